@@ -1,0 +1,47 @@
+"""The plugin hook specifications (pluggy project "acstudy").
+
+A plugin is a module registered under the ``acstudy`` entry-point group that implements any of
+these hooks with ``@acstudy.hookimpl``. Each hook receives ``register``, a callable::
+
+    register(name, factory, *, params=None, summary="")
+
+name: the component's name in study files (unique per kind across all plugins);
+factory: builds the component (signatures below); params: a pydantic model validating the
+component's ``params`` table in the study file (its fields typed ``acstudy.ModelRef`` name design
+models the component needs); summary: one line for ``acstudy plugins``.
+"""
+
+import pluggy
+
+hookspec = pluggy.HookspecMarker("acstudy")
+
+
+@hookspec
+def acstudy_register_plants(register):
+    """Register plants: ``factory(params) -> Plant``."""
+
+
+@hookspec
+def acstudy_register_model_builders(register):
+    """Register design-model builders: ``factory(params) -> ModelBuilder``."""
+
+
+@hookspec
+def acstudy_register_controllers(register):
+    """Register controllers: ``factory(params, context: ControllerContext) -> Controller``."""
+
+
+@hookspec
+def acstudy_register_signals(register):
+    """Register signal kinds: ``factory(params, context: SignalContext) -> SignalSource``.
+
+    A SignalSource maps time (s, float or numpy array) to values of the same shape.
+    """
+
+
+@hookspec
+def acstudy_register_metrics(register):
+    """Register metrics: ``factory(params) -> Metric``.
+
+    A Metric is ``metric(run: RunTrace) -> list[MetricValue]`` (see ``acstudy.metrics``).
+    """

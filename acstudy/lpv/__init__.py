@@ -1,0 +1,1 @@
+"""LPV models: grid LPV, tensor-product transformation, polytopes."""

@@ -1,0 +1,232 @@
+"""The component contract: signals, operating points, and the Plant / ModelBuilder / Controller
+protocols that plugins implement.
+
+Conventions (as in python-control): continuous time, state-space form
+``dx/dt = A dx + B du + Bd dd``, ``dy = C dx + D du + Dd dd`` about an operating point; arrays are
+numpy float64; vectors follow the order of the plant's declared signals. Units are SI (Pa, K,
+kg/s, W, s) except the actuators' conventional units (compressor speed in rpm, valve opening in %).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A named scalar signal.
+
+    name: identifier used in study files (``pe``, ``Nc``); unit: SI or conventional unit string;
+    lower/upper: hard limits (for inputs: actuator limits the runner enforces);
+    nominal: a typical value (default disturbance level, scaling hint).
+    """
+
+    name: str
+    unit: str
+    description: str = ""
+    lower: float = -math.inf
+    upper: float = math.inf
+    nominal: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlantSignals:
+    """The signals of a plant, in vector order."""
+
+    states: tuple[Signal, ...]
+    inputs: tuple[Signal, ...]
+    disturbances: tuple[Signal, ...]
+    outputs: tuple[Signal, ...]
+
+    def names(self, kind: str) -> tuple[str, ...]:
+        """Names of ``kind`` ("states", "inputs", "disturbances" or "outputs")."""
+        return tuple(s.name for s in getattr(self, kind))
+
+    def index(self, kind: str, name: str) -> int:
+        """Position of signal ``name`` in the ``kind`` vector; KeyError naming the choices."""
+        names = self.names(kind)
+        if name not in names:
+            raise KeyError(f"no {kind[:-1]} named {name!r}; the plant has {', '.join(names)}")
+        return names.index(name)
+
+    def nominal_disturbances(self) -> np.ndarray:
+        return np.array([s.nominal for s in self.disturbances], dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingPoint:
+    """A plant state with the inputs and disturbances that hold it, and the outputs there."""
+
+    signals: PlantSignals
+    state: np.ndarray
+    inputs: np.ndarray
+    disturbances: np.ndarray
+    outputs: np.ndarray
+
+    def __getitem__(self, name: str) -> float:
+        for kind, values in (("outputs", self.outputs), ("inputs", self.inputs),
+                             ("disturbances", self.disturbances), ("states", self.state)):
+            if name in self.signals.names(kind):
+                return float(values[self.signals.index(kind, name)])
+        raise KeyError(f"operating point has no signal {name!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Linearization:
+    """Jacobian linearization about ``point`` in the coordinates ``states``.
+
+    ``states`` may differ from the plant's full state (e.g. a charge-preserving reduced
+    coordinate); it is the same at every operating point of one plant. ``E`` is the descriptor
+    matrix (``E dx/dt = A dx + ...``) when the plant is a descriptor system, else None.
+    """
+
+    point: OperatingPoint
+    states: tuple[Signal, ...]
+    A: np.ndarray
+    B: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Dd: np.ndarray
+    E: np.ndarray | None = None
+
+
+class PlantError(RuntimeError):
+    """A plant cannot do what was asked (unreachable trim target, integrator failure).
+
+    ``time`` (s, simulation time) and ``state`` are given when the failure happened in a run.
+    """
+
+    def __init__(self, message: str, *, time: float | None = None,
+                 state: np.ndarray | None = None):
+        super().__init__(message)
+        self.time = time
+        self.state = state
+
+
+@runtime_checkable
+class PlantSimulator(Protocol):
+    """Advances one plant instance over fixed sample intervals (zero-order-hold inputs)."""
+
+    sample_time: float
+
+    def reset(self, point: OperatingPoint) -> None:
+        """Start from ``point.state``."""
+
+    def advance(self, inputs: np.ndarray, disturbances: np.ndarray) -> None:
+        """Integrate over one sample interval holding ``inputs`` and ``disturbances``.
+
+        Raises PlantError on integrator failure.
+        """
+
+    def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
+        """Outputs at the current state with the given inputs and disturbances."""
+
+    @property
+    def state(self) -> np.ndarray:
+        """The current state vector."""
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """A controlled process. ``signals.inputs`` carry the actuator limits."""
+
+    signals: PlantSignals
+
+    def trim(self, targets: Mapping[str, float],
+             disturbances: Mapping[str, float] | None = None) -> OperatingPoint:
+        """Equilibrium with the named inputs/outputs held at ``targets``.
+
+        ``targets`` has as many entries as the plant has inputs (e.g. ``{"Nc": 1500, "SH": 5}``
+        or ``{"pe": 2e5, "SH": 5}``); unnamed disturbances take their nominal values.
+        Raises PlantError naming the target when it is unreachable.
+        """
+
+    def linearize(self, point: OperatingPoint) -> Linearization:
+        """Jacobian linearization at ``point``."""
+
+    def simulator(self, sample_time: float) -> PlantSimulator:
+        """A fresh simulator advancing by ``sample_time`` seconds per call."""
+
+
+@runtime_checkable
+class DesignModel(Protocol):
+    """A built design model (grid LPV, TP polytope, ...). Saved without pickle."""
+
+    def save(self, directory: Path) -> None:
+        """Write the model into ``directory`` (npz + json)."""
+
+
+@dataclass(frozen=True)
+class BuildContext:
+    """What a model builder gets: the plant and the design models it referenced (by ModelRef)."""
+
+    plant: Plant
+    models: Mapping[str, DesignModel]
+
+
+@runtime_checkable
+class ModelBuilder(Protocol):
+    """Builds a design model; ``load`` reads back what ``DesignModel.save`` wrote.
+
+    A built model may also offer ``report(directory: Path) -> str``: markdown for the study
+    report (it may write png files into ``directory`` and link them relatively).
+    """
+
+    def build(self, context: BuildContext) -> DesignModel: ...
+
+    def load(self, directory: Path) -> DesignModel: ...
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller factory gets.
+
+    plant: the plant (for trim/linearize during design); signals: its signal names and limits;
+    tracked: the output names that have references, in the order of ``references`` in ``step``;
+    models: the design models referenced by ModelRef fields of the controller's params;
+    sample_time: s; design_cache: ``design_cache(build)`` returns ``build()``'s dict of numpy
+    arrays, stored on disk and reused while the controller declaration, its models and the
+    code version are unchanged.
+    """
+
+    plant: Plant
+    signals: PlantSignals
+    tracked: tuple[str, ...]
+    models: Mapping[str, DesignModel]
+    sample_time: float
+    design_cache: Callable[[Callable[[], dict[str, np.ndarray]]], dict[str, np.ndarray]] = field(
+        default=lambda build: build())
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A sampled-data controller with its own state.
+
+    ``internal_signals`` names what ``internals()`` returns (scheduling weights, active mode).
+    """
+
+    internal_signals: tuple[Signal, ...]
+
+    def reset(self, point: OperatingPoint) -> None:
+        """Start bumplessly at ``point`` (its inputs are the inputs applied before t = 0)."""
+
+    def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
+        """Inputs to apply from ``t`` for one sample.
+
+        measurements: every plant output (noisy), in ``signals.outputs`` order;
+        references: one per ``tracked`` output.
+        """
+
+    def applied(self, inputs: np.ndarray) -> None:
+        """Told the inputs actually applied after the runner's saturation (anti-windup)."""
+
+    def internals(self) -> np.ndarray:
+        """Current values of ``internal_signals``."""
+

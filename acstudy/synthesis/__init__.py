@@ -1,0 +1,1 @@
+"""LMI-based H-infinity synthesis and analysis."""

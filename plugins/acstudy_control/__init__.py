@@ -1,0 +1,1 @@
+"""acstudy_control plugin."""

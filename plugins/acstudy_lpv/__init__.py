@@ -1,0 +1,1 @@
+"""acstudy_lpv plugin."""
