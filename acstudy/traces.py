@@ -1,0 +1,356 @@
+"""Rerun recording of a study's runs, with a blueprint, built from the stored trace files.
+
+Entity paths (every part escaped with ``rr.escape_entity_path_part``)::
+
+    /{scenario}/{group}/{signal}/{controller}/seed{seed}   per run: output, measurement,
+                                                           input, command, internal
+    /{scenario}/{group}/{signal}/seed{seed}                per scenario: reference, disturbance
+
+References and disturbances are exogenous, identical for every controller of a scenario and
+seed, so they are logged once, from the longest trace of that scenario and seed. Every entity
+carries a static ``SeriesLines`` with its legend name (the controller name, ``reference``, or
+the signal name) and a colour fixed per controller. The single timeline ``time`` is a duration
+in seconds of simulated time; the SDK's wall-clock ``log_time`` and ``log_tick`` timelines and
+the recording start time are disabled, so two builds from the same data compare equal with
+``rerun rrd compare``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import rerun as rr
+import rerun.blueprint as rrb
+
+APPLICATION_ID = "acstudy"
+RECORDING_FILE = "recording.rrd"
+TIMELINE = "time"
+
+RUN_GROUPS = ("output", "measurement", "input", "command", "internal")
+SCENARIO_GROUPS = ("reference", "disturbance")
+
+# matplotlib's "tab10" palette, so the recording and the report's figures agree.
+PALETTE = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)
+REFERENCE_COLOR = (20, 20, 20)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One run's trace file: time (s), signal columns ``group/signal``, units by column."""
+
+    run: dict
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    units: dict[str, str]
+
+    def signals(self, group: str) -> list[str]:
+        """Signal names of a group, in column order."""
+        return [name.split("/", 1)[1] for name in self.columns if name.split("/", 1)[0] == group]
+
+
+def load_manifest(result_dir: Path) -> dict:
+    """The study's manifest.json."""
+    path = Path(result_dir) / "manifest.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no manifest, not a study result directory")
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def read_trace(result_dir: Path, run: dict) -> Trace | None:
+    """The trace of a manifest run; None for a failed run that left no trace file."""
+    path = Path(result_dir) / (run.get("trace") or f"traces/{run['run_id']}.parquet")
+    if not path.is_file():
+        if run["status"] == "failed":
+            return None
+        raise FileNotFoundError(f"{path}: trace of run {run['run_id']!r} is missing")
+    table = pq.read_table(path)
+    metadata = json.loads((table.schema.metadata or {}).get(b"acstudy", b"{}"))
+    if "time" not in table.column_names:
+        raise ValueError(f"{path}: no 'time' column")
+    columns = {}
+    for name in table.column_names:
+        if name == "time":
+            continue
+        if "/" not in name:
+            raise ValueError(f"{path}: column {name!r} is not named <group>/<signal>")
+        columns[name] = table.column(name).to_numpy().astype(np.float64)
+    time = table.column("time").to_numpy().astype(np.float64)
+    return Trace(run=run, time=time, columns=columns, units=metadata.get("units", {}))
+
+
+def read_traces(result_dir: Path, manifest: dict) -> list[Trace]:
+    """The traces of every manifest run that has one, in manifest order."""
+    traces = (read_trace(result_dir, run) for run in manifest["runs"])
+    return [trace for trace in traces if trace is not None]
+
+
+def scenario_names(manifest: dict) -> list[str]:
+    """Scenarios in declaration order, then any that only runs mention."""
+    names = list(manifest.get("scenarios", {}))
+    names += [run["scenario"] for run in manifest["runs"] if run["scenario"] not in names]
+    return list(dict.fromkeys(names))
+
+
+def exogenous_traces(traces: list[Trace]) -> dict[int, Trace]:
+    """Per seed, the longest trace (first in manifest order on ties): the source of the
+    references and disturbances of one scenario."""
+    chosen: dict[int, Trace] = {}
+    for trace in traces:
+        seed = trace.run["seed"]
+        if seed not in chosen or len(trace.time) > len(chosen[seed].time):
+            chosen[seed] = trace
+    return dict(sorted(chosen.items()))
+
+
+def controller_color(manifest: dict, controller: str) -> tuple[int, int, int]:
+    """A controller's colour, fixed by its declaration order."""
+    names = list(manifest["controllers"])
+    index = names.index(controller) if controller in names else len(names)
+    return PALETTE[index % len(PALETTE)]
+
+
+def entity_path(*parts: str) -> str:
+    """An absolute entity path from unescaped parts."""
+    return "/" + "/".join(rr.escape_entity_path_part(str(part)) for part in parts)
+
+
+def recording_id(study: str) -> str:
+    """A recording id derived from the study name only."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"acstudy:study:{study}"))
+
+
+def _seconds_to_durations(time: np.ndarray) -> np.ndarray:
+    """Seconds to nanosecond durations, rounded (not truncated) to the nanosecond."""
+    return np.round(time * 1e9).astype(np.int64).astype("timedelta64[ns]")
+
+
+@dataclass(frozen=True)
+class _Series:
+    path: str
+    time: np.ndarray
+    values: np.ndarray
+    name: str
+    color: tuple[int, int, int]
+    width: float
+    visible: bool = True
+
+
+@dataclass
+class _ScenarioLayout:
+    """What was logged for one scenario, to lay out its blueprint tab."""
+
+    outputs: list[str]
+    inputs: list[str]
+    disturbances: list[str]
+    internals: dict[str, list[str]]  # controller -> internal signals
+    units: dict[str, str]  # column -> unit
+    present: set[str]  # "group/signal" present in the scenario
+
+
+def _scenario_series(
+    manifest: dict, scenario: str, traces: list[Trace]
+) -> tuple[list[_Series], _ScenarioLayout]:
+    seeds = sorted({trace.run["seed"] for trace in traces})
+
+    def suffix(trace: Trace) -> str:
+        text = f" seed{trace.run['seed']}" if len(seeds) > 1 else ""
+        return text + (" (failed)" if trace.run["status"] == "failed" else "")
+
+    series: list[_Series] = []
+    layout = _ScenarioLayout([], [], [], {}, {}, set())
+    tracked = list(manifest.get("scenarios", {}).get(scenario, {}).get("tracked", []))
+    for trace in traces:
+        controller, seed = trace.run["controller"], trace.run["seed"]
+        color = controller_color(manifest, controller)
+        for column, values in trace.columns.items():
+            group, signal = column.split("/", 1)
+            if group in SCENARIO_GROUPS:
+                continue
+            layout.units.setdefault(column, trace.units.get(column, ""))
+            layout.present.add(column)
+            path = entity_path(scenario, group, signal, controller, f"seed{seed}")
+            if group == "internal":
+                signals = layout.internals.setdefault(controller, [])
+                if signal not in signals:
+                    signals.append(signal)
+                internal_color = PALETTE[signals.index(signal) % len(PALETTE)]
+                series.append(_Series(path, trace.time, values, signal + suffix(trace), internal_color, 1.5))
+            elif group in ("measurement", "command"):
+                name = f"{controller} {group}{suffix(trace)}"
+                series.append(_Series(path, trace.time, values, name, color, 1.0, visible=False))
+            else:
+                series.append(_Series(path, trace.time, values, controller + suffix(trace), color, 2.0))
+            if group == "output" and signal not in layout.outputs:
+                layout.outputs.append(signal)
+            if group == "input" and signal not in layout.inputs:
+                layout.inputs.append(signal)
+    for seed, trace in exogenous_traces(traces).items():
+        seed_suffix = f" seed{seed}" if len(seeds) > 1 else ""
+        for group in SCENARIO_GROUPS:
+            for index, signal in enumerate(trace.signals(group)):
+                column = f"{group}/{signal}"
+                layout.units.setdefault(column, trace.units.get(column, ""))
+                layout.present.add(column)
+                path = entity_path(scenario, group, signal, f"seed{seed}")
+                if group == "reference":
+                    name, color, width = "reference" + seed_suffix, REFERENCE_COLOR, 1.5
+                else:
+                    name, color, width = signal + seed_suffix, PALETTE[index % len(PALETTE)], 1.5
+                    if signal not in layout.disturbances:
+                        layout.disturbances.append(signal)
+                series.append(_Series(path, trace.time, trace.columns[column], name, color, width))
+    layout.outputs = [s for s in tracked if s in layout.outputs] + [s for s in layout.outputs if s not in tracked]
+    return series, layout
+
+
+def _title(signal: str, unit: str) -> str:
+    return f"{signal} [{unit}]" if unit else signal
+
+
+def _scenario_tab(scenario: str, layout: _ScenarioLayout) -> rrb.Container:
+    def contents(*groups_signals: tuple[str, str]) -> list[str]:
+        return [
+            entity_path(scenario, group, signal) + "/**"
+            for group, signal in groups_signals
+            if f"{group}/{signal}" in layout.present
+        ]
+
+    output_views = [
+        rrb.TimeSeriesView(
+            origin=entity_path(scenario),
+            contents=contents(("output", signal), ("reference", signal), ("measurement", signal)),
+            name=_title(signal, layout.units[f"output/{signal}"]),
+        )
+        for signal in layout.outputs
+    ]
+    input_views = [
+        rrb.TimeSeriesView(
+            origin=entity_path(scenario),
+            contents=contents(("input", signal), ("command", signal)),
+            name=_title(signal, layout.units[f"input/{signal}"]),
+        )
+        for signal in layout.inputs
+    ]
+    other_views = [
+        rrb.TimeSeriesView(
+            origin=entity_path(scenario),
+            contents=contents(("disturbance", signal)),
+            name="disturbance " + _title(signal, layout.units[f"disturbance/{signal}"]),
+        )
+        for signal in layout.disturbances
+    ] + [
+        rrb.TimeSeriesView(
+            origin=entity_path(scenario),
+            contents=[entity_path(scenario, "internal", signal, controller) + "/**" for signal in signals],
+            name=f"{controller} internal",
+        )
+        for controller, signals in layout.internals.items()
+    ]
+    rows = [
+        rrb.Grid(*views, name=name)
+        for name, views in (("Outputs", output_views), ("Inputs", input_views), ("Disturbances, internal", other_views))
+        if views
+    ]
+    return rrb.Vertical(*rows, name=scenario)
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path next to ``path``, moved onto it if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_recording(result_dir: Path, path: Path | None = None) -> Path:
+    """Build the Rerun recording of every run in ``result_dir``'s manifest (default file
+    ``result_dir/recording.rrd``), with one blueprint tab per scenario; returns its path."""
+    result_dir = Path(result_dir)
+    path = Path(path) if path is not None else result_dir / RECORDING_FILE
+    manifest = load_manifest(result_dir)
+    traces = read_traces(result_dir, manifest)
+    study = manifest["study"]
+
+    tabs = []
+    all_series: list[_Series] = []
+    for scenario in scenario_names(manifest):
+        scenario_traces = [trace for trace in traces if trace.run["scenario"] == scenario]
+        if not scenario_traces:
+            continue
+        series, layout = _scenario_series(manifest, scenario, scenario_traces)
+        all_series += series
+        tabs.append(_scenario_tab(scenario, layout))
+    blueprint = rrb.Blueprint(rrb.Tabs(*tabs) if tabs else rrb.Grid())
+
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(study), send_properties=False)
+    if not rr.is_enabled(rec):
+        raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off): no recording written")
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint)
+        rec.send_recording_name(study)
+        for item in all_series:
+            rec.log(
+                item.path,
+                rr.SeriesLines(colors=[item.color], widths=[item.width], names=[item.name], visible_series=[item.visible]),
+                static=True,
+            )
+            rec.send_columns(
+                item.path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=_seconds_to_durations(item.time))],
+                columns=rr.Scalars.columns(scalars=item.values),
+            )
+        rec.flush()
+        rec.disconnect()
+    return path
+
+
+def rerun_command() -> list[str]:
+    """The command line of the Rerun CLI/viewer shipped with the installed rerun-sdk.
+
+    ``python -m rerun``, not ``python -m rerun_cli``: in rerun-sdk 0.41 the latter drops the
+    CLI's exit code."""
+    return [sys.executable, "-m", "rerun"]
+
+
+def recording_path(path_or_dir: Path) -> Path:
+    """The recording file given itself or its study result directory."""
+    path = Path(path_or_dir)
+    if path.is_dir():
+        path = path / RECORDING_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no Rerun recording (run `acstudy run` or build it with write_recording)")
+    return path
+
+
+def viewer_command(path_or_dir: Path) -> list[str]:
+    """The command line that opens the Rerun viewer on a recording or result directory."""
+    return [*rerun_command(), str(recording_path(path_or_dir))]
+
+
+def view(path_or_dir: Path) -> int:
+    """Open the Rerun viewer on a recording (or a result directory's); waits for it to close
+    and returns its exit code."""
+    return subprocess.run(viewer_command(path_or_dir), check=False).returncode

@@ -1,0 +1,334 @@
+"""Rerun recording of a fabricated study result: validity, determinism, contents, blueprint."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from rerun.blueprint.components import ContainerKind
+from rerun.chunk import RrdReader
+
+from acstudy import traces
+from acstudy.traces import entity_path, rerun_command, viewer_command, write_recording
+
+STUDY = "demo-study"
+CONTROLLERS = ["hinf", "pid"]
+BASELINE = "pid"
+SCENARIOS = {
+    "step": {"tracked": ["pe", "SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0, 1]},
+    "ramp": {"tracked": ["SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0]},
+}
+FAILED = {"run_id": "hinf__ramp__0", "failed_at": 5.0, "reason": "superheat went negative at t=5.0 s"}
+UNITS = {
+    "output/pe": "Pa", "output/SH": "K", "measurement/pe": "Pa", "measurement/SH": "K",
+    "reference/pe": "Pa", "reference/SH": "K", "input/N_comp": "rpm", "input/valve": "%",
+    "command/N_comp": "rpm", "command/valve": "%", "disturbance/m_ea": "kg/s",
+    "internal/w0": "", "internal/w1": "",
+}
+# (metric, signal, unit) computed per run, then made relative to the baseline
+METRICS = [("IAE", "pe", "Pa*s"), ("IAE", "SH", "K*s"), ("compressor_work", "", "J")]
+
+
+def run_id(controller: str, scenario: str, seed: int) -> str:
+    return f"{controller}__{scenario}__{seed}"
+
+
+def trace_table(controller: str, scenario: str, seed: int, gain: float) -> pa.Table:
+    """A run's trace: analytic signals that differ by controller, scenario and seed."""
+    rid = run_id(controller, scenario, seed)
+    spec = SCENARIOS[scenario]
+    end = FAILED["failed_at"] if rid == FAILED["run_id"] else spec["duration"]
+    time = np.round(np.arange(0.0, end + 1e-9, spec["sample_time"]), 10)
+    k = {"hinf": 1.0, "pid": 2.0}[controller] * gain
+    offset = {"step": 0.0, "ramp": 1.0}[scenario] + 0.1 * seed
+    reference = {"pe": 2e5 + 1e4 * (time > 2.0) + offset, "SH": 8.0 + 0 * time}
+    columns = {
+        "time": time,
+        "output/pe": reference["pe"] + 500.0 * k * np.exp(-time),
+        "output/SH": reference["SH"] + 0.2 * k * np.sin(time),
+        "measurement/pe": reference["pe"] + 500.0 * k * np.exp(-time) + 30.0,
+        "measurement/SH": reference["SH"] + 0.2 * k * np.sin(time) + 0.01,
+        "reference/pe": reference["pe"],
+        "reference/SH": reference["SH"],
+        "input/N_comp": 1500.0 + 100.0 * k * np.cos(time),
+        "input/valve": 40.0 + k * time,
+        "command/N_comp": 1500.0 + 120.0 * k * np.cos(time),
+        "command/valve": 40.0 + 1.1 * k * time,
+        "disturbance/m_ea": 0.12 + 0.03 * (np.mod(time, 4.0) < 2.0) + offset * 1e-3,
+    }
+    if controller == "hinf":
+        columns["internal/w0"] = 0.5 + 0.5 * np.sin(0.3 * time)
+        columns["internal/w1"] = 0.5 - 0.5 * np.sin(0.3 * time)
+    status = "failed" if rid == FAILED["run_id"] else "ok"
+    metadata = {
+        "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed, "status": status,
+        "units": {name: UNITS[name] for name in columns if name != "time"},
+    }
+    table = pa.table({name: pa.array(values, pa.float64()) for name, values in columns.items()})
+    return table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})
+
+
+def metric_value(controller: str, scenario: str, seed: int, metric: str, signal: str) -> float:
+    """Arbitrary distinct positive metric values."""
+    base = {"hinf": 1.0, "pid": 2.0}[controller] * (1.0 + 0.5 * seed) * (1.0 + len(scenario))
+    return round(base * (1 + len(metric) + 3 * len(signal)) * 1.2345, 6)
+
+
+def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:
+    """A study result directory: 2 controllers x 2 scenarios (one with 2 seeds), one failed run."""
+    result_dir = root / STUDY
+    (result_dir / "traces").mkdir(parents=True)
+    runs, rows = [], []
+    for scenario, spec in SCENARIOS.items():
+        for controller in CONTROLLERS:
+            for seed in spec["seeds"]:
+                rid = run_id(controller, scenario, seed)
+                failed = rid == FAILED["run_id"]
+                pq.write_table(trace_table(controller, scenario, seed, gain), result_dir / f"traces/{rid}.parquet")
+                runs.append({
+                    "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed,
+                    "status": "failed" if failed else "ok",
+                    "reason": FAILED["reason"] if failed else None,
+                    "failed_at": FAILED["failed_at"] if failed else None,
+                    "trace": f"traces/{rid}.parquet",
+                })
+                if failed:
+                    continue
+                for metric, signal, unit in METRICS:
+                    if signal and signal not in spec["tracked"]:
+                        continue
+                    value = metric_value(controller, scenario, seed, metric, signal)
+                    baseline = metric_value(BASELINE, scenario, seed, metric, signal)
+                    rows.append((rid, controller, scenario, seed, metric, signal, unit, value, value / baseline))
+                j = float(np.mean([r[8] for r in rows if r[0] == rid]))
+                rows.append((rid, controller, scenario, seed, "J", "", "", j, j))
+    manifest = {
+        "study": STUDY,
+        "baseline": BASELINE,
+        "scenarios": {
+            name: {key: spec[key] for key in ("tracked", "duration", "sample_time")}
+            for name, spec in SCENARIOS.items()
+        },
+        "controllers": CONTROLLERS,
+        "runs": runs,
+        "versions": {"python": "3.11"},
+        "hashes": {},
+    }
+    (result_dir / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    (result_dir / "study.toml").write_text(f'schema = 1\nname = "{STUDY}"\n')
+    metrics = pd.DataFrame(
+        rows, columns=["run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative"]
+    )
+    metrics.to_parquet(result_dir / "metrics.parquet", index=False)
+    metrics.to_csv(result_dir / "metrics.csv", index=False)
+    return result_dir
+
+
+def rerun_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*rerun_command(), *args], capture_output=True, text=True, timeout=60)
+
+
+def data_chunks(path: Path) -> dict[str, list]:
+    """Chunks of the (single) data recording by entity path."""
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1
+    chunks: dict[str, list] = {}
+    for chunk in reader.stream().to_chunks():
+        chunks.setdefault(chunk.entity_path, []).append(chunk)
+    return chunks
+
+
+def scalar_series(chunks: list) -> tuple[np.ndarray, np.ndarray]:
+    """(time in s, value) of an entity's Scalars, sorted by time."""
+    times, values = [], []
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" not in batch.schema.names:
+            continue
+        assert chunk.timeline_names == ["time"]
+        times.append(batch.column("time").cast(pa.int64()).to_numpy() / 1e9)
+        values.append(np.array([v[0] for v in batch.column("Scalars:scalars").to_pylist()]))
+    time, value = np.concatenate(times), np.concatenate(values)
+    order = np.argsort(time, kind="stable")
+    return time[order], value[order]
+
+
+def static_names(chunks: list) -> list[str]:
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        if chunk.is_static and "SeriesLines:names" in batch.schema.names:
+            return batch.column("SeriesLines:names").to_pylist()[0]
+    raise AssertionError("no SeriesLines names")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> tuple[Path, Path]:
+    result_dir = make_result_dir(tmp_path_factory.mktemp("study"))
+    return result_dir, write_recording(result_dir)
+
+
+def test_recording_exists_and_verifies(built):
+    result_dir, path = built
+    assert path == result_dir / "recording.rrd" and path.stat().st_size > 0
+    assert not [p for p in result_dir.iterdir() if p.name.endswith(".tmp")]
+    result = rerun_cli("rrd", "verify", str(path))
+    assert result.returncode == 0, result.stderr
+
+
+def test_rebuild_compares_equal_and_changed_data_unequal(built, tmp_path):
+    result_dir, path = built
+    again = write_recording(result_dir, tmp_path / "again.rrd")
+    result = rerun_cli("rrd", "compare", str(path), str(again))
+    assert result.returncode == 0, result.stderr[-2000:]
+
+    other_dir = make_result_dir(tmp_path / "other", gain=1.5)
+    other = write_recording(other_dir)
+    assert rerun_cli("rrd", "compare", str(path), str(other)).returncode != 0
+
+
+def test_no_wall_clock_timelines_or_start_time(built):
+    _, path = built
+    for entity, chunks in data_chunks(path).items():
+        for chunk in chunks:
+            assert set(chunk.timeline_names) <= {"time"}, entity
+            assert "RecordingInfo:start_time" not in chunk.to_record_batch().schema.names
+    entry = RrdReader(path).recordings()[0]
+    assert entry.application_id == "acstudy"
+    assert entry.recording_id == traces.recording_id(STUDY)
+
+
+def test_entities_and_values_match_traces(built):
+    result_dir, path = built
+    chunks = data_chunks(path)
+    for scenario, spec in SCENARIOS.items():
+        for controller in CONTROLLERS:
+            for seed in spec["seeds"]:
+                table = pq.read_table(result_dir / f"traces/{run_id(controller, scenario, seed)}.parquet")
+                time = table.column("time").to_numpy()
+                for column in table.column_names:
+                    group, signal = column.split("/", 1) if "/" in column else (None, None)
+                    if group is None or group in ("reference", "disturbance"):
+                        continue
+                    entity = entity_path(scenario, group, signal, controller, f"seed{seed}")
+                    assert entity in chunks, entity
+                    got_time, got = scalar_series(chunks[entity])
+                    np.testing.assert_allclose(got_time, time, rtol=0, atol=1e-9)
+                    np.testing.assert_array_equal(got, table.column(column).to_numpy())
+    assert entity_path("ramp", "internal", "w0", "pid", "seed0") not in chunks
+
+
+def test_exogenous_signals_logged_once_from_longest_trace(built):
+    result_dir, path = built
+    chunks = data_chunks(path)
+    # hinf's ramp run failed at 5 s: the reference comes from pid's complete trace
+    table = pq.read_table(result_dir / f"traces/{run_id('pid', 'ramp', 0)}.parquet")
+    time, values = scalar_series(chunks[entity_path("ramp", "reference", "pe", "seed0")])
+    np.testing.assert_allclose(time, table.column("time").to_numpy(), atol=1e-9)
+    np.testing.assert_array_equal(values, table.column("reference/pe").to_numpy())
+    assert static_names(chunks[entity_path("ramp", "reference", "pe", "seed0")]) == ["reference"]
+    assert static_names(chunks[entity_path("step", "reference", "pe", "seed1")]) == ["reference seed1"]
+    assert static_names(chunks[entity_path("ramp", "disturbance", "m_ea", "seed0")]) == ["m_ea"]
+    assert not [e for e in chunks if "/reference/" in e and e.count("/") > 4]
+
+
+def test_series_names(built):
+    _, path = built
+    chunks = data_chunks(path)
+    assert static_names(chunks[entity_path("ramp", "output", "pe", "pid", "seed0")]) == ["pid"]
+    assert static_names(chunks[entity_path("ramp", "output", "pe", "hinf", "seed0")]) == ["hinf (failed)"]
+    assert static_names(chunks[entity_path("step", "output", "SH", "hinf", "seed1")]) == ["hinf seed1"]
+    assert static_names(chunks[entity_path("ramp", "internal", "w1", "hinf", "seed0")]) == ["w1 (failed)"]
+    assert static_names(chunks[entity_path("ramp", "command", "valve", "pid", "seed0")]) == ["pid command"]
+
+
+def blueprint_tree(path: Path) -> tuple:
+    """The stored blueprint as nested (kind, name, children) tuples; views as
+    ("view", name, query)."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    rows: dict[str, dict] = {}
+    for chunk in reader.stream(store=store).to_chunks():
+        for row in chunk.to_record_batch().to_pylist():
+            rows.setdefault(chunk.entity_path.lstrip("/"), {}).update(row)
+
+    def node(key: str) -> tuple:
+        row = rows[key]
+        if key.startswith("view/"):
+            return ("view", row["ViewBlueprint:display_name"][0], rows[f"{key}/ViewContents"]["ViewContents:query"])
+        kind = ContainerKind(row["ContainerBlueprint:container_kind"][0]).name
+        name = (row.get("ContainerBlueprint:display_name") or [None])[0]
+        return (kind, name, [node(child) for child in row["ContainerBlueprint:contents"]])
+
+    (root,) = [key for key, row in rows.items() if key.startswith("container/") and not any(
+        key in (other.get("ContainerBlueprint:contents") or []) for other in rows.values())]
+    return node(root)
+
+
+def test_blueprint_layout(built):
+    _, path = built
+    kind, _, tabs = blueprint_tree(path)
+    assert kind == "Tabs" and [(tab[0], tab[1]) for tab in tabs] == [("Vertical", "step"), ("Vertical", "ramp")]
+    step = {name: views for _, name, views in tabs[0][2]}
+    assert list(step) == ["Outputs", "Inputs", "Disturbances, internal"]
+    assert step["Outputs"] == [
+        ("view", "pe [Pa]", ["/step/output/pe/**", "/step/reference/pe/**", "/step/measurement/pe/**"]),
+        ("view", "SH [K]", ["/step/output/SH/**", "/step/reference/SH/**", "/step/measurement/SH/**"]),
+    ]
+    assert step["Inputs"] == [
+        ("view", "N_comp [rpm]", ["/step/input/N_comp/**", "/step/command/N_comp/**"]),
+        ("view", "valve [%]", ["/step/input/valve/**", "/step/command/valve/**"]),
+    ]
+    assert step["Disturbances, internal"] == [
+        ("view", "disturbance m_ea [kg/s]", ["/step/disturbance/m_ea/**"]),
+        ("view", "hinf internal", ["/step/internal/w0/hinf/**", "/step/internal/w1/hinf/**"]),
+    ]
+    ramp = {name: views for _, name, views in tabs[1][2]}
+    assert [view[1] for view in ramp["Outputs"]] == ["SH [K]", "pe [Pa]"]  # tracked first
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="manifest.json"):
+        write_recording(tmp_path)
+    result_dir = make_result_dir(tmp_path)
+    (result_dir / "traces" / f"{run_id('pid', 'step', 1)}.parquet").unlink()
+    with pytest.raises(FileNotFoundError, match="pid__step__1.parquet"):
+        write_recording(result_dir)
+    assert not (result_dir / "recording.rrd").exists()
+
+
+def test_failed_run_without_trace_is_skipped(tmp_path):
+    result_dir = make_result_dir(tmp_path)
+    (result_dir / "traces" / f"{FAILED['run_id']}.parquet").unlink()
+    chunks = data_chunks(write_recording(result_dir))
+    assert entity_path("ramp", "output", "pe", "pid", "seed0") in chunks
+    assert entity_path("ramp", "output", "pe", "hinf", "seed0") not in chunks
+
+
+def test_viewer_command(built, monkeypatch):
+    result_dir, path = built
+    assert viewer_command(result_dir) == [*rerun_command(), str(path)]
+    assert viewer_command(path) == [*rerun_command(), str(path)]
+    calls = []
+
+    def fake_run(cmd, check):
+        calls.append(cmd)
+        return subprocess.CompletedProcess(cmd, 0)
+
+    monkeypatch.setattr(traces.subprocess, "run", fake_run)
+    assert traces.view(result_dir) == 0
+    assert calls == [[*rerun_command(), str(path)]]
+    with pytest.raises(FileNotFoundError, match="recording.rrd"):
+        viewer_command(result_dir / "traces")
+
+
+def test_rerun_command_runs_installed_cli():
+    assert shutil.which(rerun_command()[0])
+    result = rerun_cli("rrd", "--help")
+    assert result.returncode == 0 and "verify" in result.stdout and "compare" in result.stdout
