@@ -4,7 +4,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import pluggy
 
-from acstudy.params import ModelRef
+from acstudy.params import ModelRef, StudyPath
 from acstudy.protocols import (
     BuildContext,
     Controller,
@@ -29,6 +29,6 @@ hookimpl = pluggy.HookimplMarker("acstudy")
 
 __all__ = [
     "BuildContext", "Controller", "ControllerContext", "DesignModel", "Linearization",
-    "ModelBuilder", "ModelRef", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
+    "ModelBuilder", "ModelRef", "StudyPath", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
     "PlantSimulator", "Signal", "hookimpl", "__version__",
 ]

@@ -1,6 +1,9 @@
 """Types for component params models."""
 
+from pathlib import Path
 from typing import Annotated
+
+from pydantic import AfterValidator, ValidationInfo
 
 
 class _ModelRefMarker:
@@ -15,3 +18,17 @@ MODEL_REF = _ModelRefMarker()
 ModelRef = Annotated[str, MODEL_REF]
 """A params field typed ``ModelRef`` names a ``[models.NAME]`` section; the study validator checks
 it and the runner builds that model first and passes it in the component's context."""
+
+
+def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:
+    base = (info.context or {}).get("study_dir")
+    path = Path(value).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = Path(base) / path
+    if not path.is_file():
+        raise ValueError(f"file not found: {path}")
+    return path.resolve()
+
+
+StudyPath = Annotated[Path, AfterValidator(_resolve_study_path)]
+"""A params field typed ``StudyPath`` is a file path relative to the study file; it must exist."""

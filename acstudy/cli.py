@@ -1,0 +1,138 @@
+"""The ``acstudy`` command: run, validate, schema, plugins, view, report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from acstudy.study import StudyError
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
+
+
+def _progress_printer():
+    """Rich progress bar on a terminal, plain log lines otherwise."""
+    if not sys.stderr.isatty():
+        def say(message, done=None, total=None):
+            print(message, file=sys.stderr, flush=True)
+        return say, None
+    from rich.progress import Progress
+    progress = Progress(transient=False)
+    task = progress.add_task("runs", total=None)
+
+    def say(message, done=None, total=None):
+        progress.console.log(message)
+        if total is not None:
+            progress.update(task, completed=done, total=total)
+    return say, progress
+
+
+def cmd_run(args) -> int:
+    from acstudy.runner import run_study
+    say, bar = _progress_printer()
+    try:
+        if bar is not None:
+            with bar:
+                code = run_study(args.study, args.output, jobs=args.jobs,
+                                 scheduler=args.scheduler, force=args.force, progress=say)
+        else:
+            code = run_study(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                             force=args.force, progress=say)
+    except StudyError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("interrupted: completed runs are kept; run again to resume", file=sys.stderr)
+        return 130
+    print(f"results in {(args.output / _study_name(args.study)).resolve()}", file=sys.stderr)
+    return code
+
+
+def _study_name(path: Path) -> str:
+    from acstudy.study import parse_toml
+    return parse_toml(path)["name"]
+
+
+def cmd_validate(args) -> int:
+    from acstudy.plugins import default_registry
+    from acstudy.study import load_study
+    try:
+        study = load_study(args.study, default_registry())
+    except StudyError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
+    print(f"{args.study}: valid, {len(study.runs)} runs")
+    return EXIT_OK
+
+
+def cmd_schema(args) -> int:
+    from acstudy.study import study_schema
+    print(json.dumps(study_schema(), indent=2))
+    return EXIT_OK
+
+
+def cmd_plugins(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from acstudy.plugins import default_registry
+    registry = default_registry()
+    table = Table("kind", "name", "distribution", "version", "summary")
+    for c in registry.all():
+        table.add_row(c.kind.replace("_", " "), c.name, c.distribution, c.version, c.summary)
+    console = Console(width=max(100, Console().width))
+    console.print(table)
+    for broken in registry.broken:
+        console.print(f"[red]broken[/red] plugin {broken.plugin} ({broken.distribution} "
+                      f"{broken.version}): {broken.error}", markup=True, highlight=False)
+    return EXIT_OK
+
+
+def cmd_view(args) -> int:
+    from acstudy.traces import view
+    view(args.path)
+    return EXIT_OK
+
+
+def cmd_report(args) -> int:
+    from acstudy.report import build_report
+    path = build_report(args.directory)
+    print(path)
+    return EXIT_OK
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="acstudy", description=__doc__)
+    sub = top.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a study")
+    run.add_argument("study", type=Path)
+    run.add_argument("-o", "--output", type=Path, default=Path("results"),
+                     help="results root (default: results/)")
+    run.add_argument("-j", "--jobs", type=int, default=1, help="worker processes")
+    run.add_argument("--scheduler", help="Dask scheduler address (runs go to that cluster)")
+    run.add_argument("--force", action="store_true", help="rerun completed runs")
+    run.set_defaults(func=cmd_run)
+    validate = sub.add_parser("validate", help="check a study file (exit 0 or 2)")
+    validate.add_argument("study", type=Path)
+    validate.set_defaults(func=cmd_validate)
+    sub.add_parser("schema", help="print the study file's JSON schema").set_defaults(
+        func=cmd_schema)
+    sub.add_parser("plugins", help="list every plugin component").set_defaults(func=cmd_plugins)
+    view = sub.add_parser("view", help="open the Rerun viewer on a result")
+    view.add_argument("path", type=Path, help="a results directory or an .rrd file")
+    view.set_defaults(func=cmd_view)
+    report = sub.add_parser("report", help="rebuild report.md from stored results")
+    report.add_argument("directory", type=Path)
+    report.set_defaults(func=cmd_report)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

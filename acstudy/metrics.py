@@ -1,0 +1,221 @@
+"""Built-in metrics (KPIs of one run) and the baseline-relative indices of a study.
+
+A metric plugin's factory takes its params and returns ``metric(trace) -> list[MetricValue]``.
+Errors are ``reference - true output`` (noise-free). Reference segments are the plateaus of a
+reference (maximal intervals on which it is constant); ITAE and settling time restart at each.
+Relative indices (value / baseline value) and the weighted overall index J follow Bejarano et al.
+(IFAC PID 2018): J < 1 is better than the baseline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from pydantic import BaseModel, ConfigDict, Field
+
+from acstudy import hookimpl
+from acstudy.simulate import RunTrace
+
+
+@dataclass(frozen=True)
+class MetricValue:
+    metric: str
+    signal: str
+    unit: str
+    value: float
+
+
+class _Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class NoParams(_Params):
+    pass
+
+
+class SettlingParams(_Params):
+    band_fraction: float = Field(0.02, gt=0, description="Settled when |error| stays within "
+                                 "this fraction of the segment's step size.")
+    band: dict[str, float] = Field(default_factory=dict, description="Absolute band per output "
+                                   "(output unit); overrides band_fraction for that output.")
+
+
+class SafetyParams(_Params):
+    signal: str = Field("SH", description="Output watched (superheat, K).")
+    threshold: float = Field(1.0, description="Unsafe below this value (signal unit).")
+
+
+def _integral(time: np.ndarray, values: np.ndarray) -> float:
+    return float(np.trapezoid(values, time)) if len(time) > 1 else 0.0
+
+
+def plateaus(reference: np.ndarray, rtol: float = 1e-9) -> list[tuple[int, int]]:
+    """Index ranges [start, stop) on which ``reference`` is constant, at least 2 samples long."""
+    scale = max(float(np.max(np.abs(reference))), 1e-300)
+    changed = np.abs(np.diff(reference)) > rtol * scale
+    segments, start = [], 0
+    for k, moving in enumerate(changed, start=1):
+        if moving:
+            if k - start >= 2:
+                segments.append((start, k))
+            start = k
+    if len(reference) - start >= 2:
+        segments.append((start, len(reference)))
+    return segments
+
+
+def _errors(trace: RunTrace):
+    for name in trace.tracked:
+        error = trace.column("reference", name) - trace.column("output", name)
+        yield name, trace.units.get(f"output/{name}", ""), error
+
+
+def iae(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        return [MetricValue("IAE", name, f"{unit}*s", _integral(trace.time, np.abs(e)))
+                for name, unit, e in _errors(trace)]
+    return metric
+
+
+def itae(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        values = []
+        for name, unit, e in _errors(trace):
+            total = 0.0
+            for start, stop in plateaus(trace.column("reference", name)):
+                t = trace.time[start:stop]
+                total += _integral(t, (t - t[0]) * np.abs(e[start:stop]))
+            values.append(MetricValue("ITAE", name, f"{unit}*s^2", total))
+        return values
+    return metric
+
+
+def max_abs_error(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        return [MetricValue("max_abs_error", name, unit, float(np.max(np.abs(e))))
+                for name, unit, e in _errors(trace)]
+    return metric
+
+
+def settling_time(params: SettlingParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        values = []
+        for name, _, e in _errors(trace):
+            reference = trace.column("reference", name)
+            worst = np.nan
+            previous = None
+            for start, stop in plateaus(reference):
+                level = reference[start]
+                if previous is not None and level != previous:
+                    band = params.band.get(name, params.band_fraction * abs(level - previous))
+                    outside = np.nonzero(np.abs(e[start:stop]) > band)[0]
+                    last = start + outside[-1] + 1 if len(outside) else start
+                    settle = trace.time[min(last, stop - 1)] - trace.time[start]
+                    worst = settle if np.isnan(worst) else max(worst, settle)
+                previous = level
+            values.append(MetricValue("settling_time", name, "s", float(worst)))
+        return values
+    return metric
+
+
+def iavu(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        return [MetricValue("IAVU", name, trace.units.get(f"input/{name}", ""),
+                            float(np.sum(np.abs(np.diff(trace.column("input", name))))))
+                for name in trace.inputs]
+    return metric
+
+
+def safety(params: SafetyParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        if params.signal not in trace.outputs:
+            return []
+        values = trace.column("output", params.signal)
+        unit = trace.units.get(f"output/{params.signal}", "")
+        below = values < params.threshold
+        dt = np.diff(trace.time, append=trace.time[-1])
+        return [MetricValue(f"time_{params.signal}_below", params.signal, "s",
+                            float(np.sum(dt[below]))),
+                MetricValue(f"min_{params.signal}", params.signal, unit, float(np.min(values)))]
+    return metric
+
+
+def energy(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        if "W_c" not in trace.outputs:
+            return []
+        work = _integral(trace.time, trace.column("output", "W_c"))
+        values = [MetricValue("compressor_work", "W_c", "J", work)]
+        if "Q_e" in trace.outputs and work > 0:
+            cooling = _integral(trace.time, trace.column("output", "Q_e"))
+            values.append(MetricValue("mean_COP", "", "-", cooling / work))
+        return values
+    return metric
+
+
+def time_ratio(params: NoParams):
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        steps = max(trace.controller_steps, 1)
+        return [MetricValue("time_ratio", "", "-",
+                            trace.controller_seconds / steps / trace.sample_time)]
+    return metric
+
+
+@hookimpl
+def acstudy_register_metrics(register):
+    register("iae", iae, params=NoParams, summary="integrated absolute tracking error")
+    register("itae", itae, params=NoParams,
+             summary="time-weighted IAE, time restarting on each reference plateau")
+    register("max_abs_error", max_abs_error, params=NoParams, summary="max |tracking error|")
+    register("settling_time", settling_time, params=SettlingParams,
+             summary="worst settling time after a reference change")
+    register("iavu", iavu, params=NoParams,
+             summary="integrated absolute variation of each applied input")
+    register("safety", safety, params=SafetyParams,
+             summary="time below a threshold and minimum of a watched output (superheat)")
+    register("energy", energy, params=NoParams,
+             summary="compressor work and mean COP, where the plant has W_c and Q_e")
+    register("time_ratio", time_ratio, params=NoParams,
+             summary="controller time per step / sample time")
+
+
+#: default weights of the overall index J (relative indices averaged per metric)
+DEFAULT_INDEX_WEIGHTS = {"IAE": 1.0, "ITAE": 1.0, "IAVU": 1.0}
+
+COLUMNS = ["run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value",
+           "relative"]
+
+
+def relative_table(rows: pd.DataFrame, baseline: str | None,
+                   weights: dict[str, float]) -> pd.DataFrame:
+    """Add ``relative`` = value / baseline value (same scenario, seed, metric, signal) and, when
+    a baseline is declared, one row per run with metric "J": the weighted mean over ``weights``'
+    metrics of their relative values (each metric averaged over its signals)."""
+    table = rows.copy()
+    table["relative"] = np.nan
+    if baseline is None or table.empty:
+        return table[COLUMNS]
+    keys = ["scenario", "seed", "metric", "signal"]
+    base = table[table["controller"] == baseline][keys + ["value"]].rename(
+        columns={"value": "baseline_value"})
+    merged = table.merge(base, on=keys, how="left")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = merged["value"] / merged["baseline_value"]
+    table["relative"] = ratio.where(merged["baseline_value"].abs() > 0).to_numpy()
+    index_rows = []
+    for run_id, run in table.groupby("run_id", sort=False):
+        per_metric = run[run["metric"].isin(weights)].groupby("metric")["relative"].mean()
+        per_metric = per_metric.dropna()
+        if per_metric.empty:
+            continue
+        w = np.array([weights[m] for m in per_metric.index])
+        j = float(np.sum(w * per_metric.to_numpy()) / np.sum(w))
+        first = run.iloc[0]
+        index_rows.append({"run_id": run_id, "controller": first["controller"],
+                           "scenario": first["scenario"], "seed": first["seed"], "metric": "J",
+                           "signal": "", "unit": "-", "value": j, "relative": j})
+    if index_rows:
+        table = pd.concat([table, pd.DataFrame(index_rows)], ignore_index=True)
+    return table[COLUMNS]

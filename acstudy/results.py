@@ -1,0 +1,103 @@
+"""The results layout on disk, written atomically (temporary name in the same folder, then
+``os.replace``), so an interrupted study never leaves a half-written file.
+
+``DIR/<study>/``: study.toml, manifest.json, metrics.parquet, metrics.csv,
+traces/<run_id>.parquet (column ``time`` s, then ``group/signal`` columns; schema metadata
+``acstudy`` = JSON with run_id, controller, scenario, seed, status, units), runs/<run_id>.json
+(one run's status and metrics, for resuming), models/<model>.md (design-model report parts),
+cache/ (built models, controller designs), recording.rrd, report.md, figures/.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import platform
+import tempfile
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from acstudy.simulate import RunTrace
+
+KEY_PACKAGES = ("numpy", "scipy", "casadi", "cvxpy", "clarabel", "control", "slycot", "pandas",
+                "pyarrow", "rerun-sdk", "pluggy", "pydantic", "CoolProp", "matplotlib")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: Path, data: Any) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default)
+                      + "\n")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(Path(path).read_text())
+
+
+def write_parquet(path: Path, table: pa.Table) -> None:
+    buffer = io.BytesIO()
+    pq.write_table(table, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> None:
+    """One run's trace as parquet with ``meta`` (plus units) in the schema metadata."""
+    arrays = {"time": trace.time, **trace.columns}
+    table = pa.table({name: pa.array(np.asarray(values, dtype=np.float64))
+                      for name, values in arrays.items()})
+    metadata = {**meta, "units": {"time": "s", **trace.units}}
+    table = table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})
+    write_parquet(path, table)
+
+
+def read_trace(path: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    table = pq.read_table(path)
+    meta = json.loads(table.schema.metadata[b"acstudy"])
+    return table.to_pandas(), meta
+
+
+def write_metrics(directory: Path, table: pd.DataFrame) -> None:
+    write_parquet(directory / "metrics.parquet", pa.Table.from_pandas(table, preserve_index=False))
+    atomic_write_text(directory / "metrics.csv", table.to_csv(index=False))
+
+
+def package_versions(distributions: set[str]) -> dict[str, str]:
+    """Versions of python, acstudy, the given plugin distributions and the key packages."""
+    found = {"python": platform.python_version()}
+    for name in ("acstudy", *sorted(distributions), *KEY_PACKAGES):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return found

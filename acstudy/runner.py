@@ -1,0 +1,394 @@
+"""Run a whole study: build and cache design models, pre-design controllers, run every
+(controller x scenario x seed) through a concurrent.futures Executor, collect the results.
+
+Workers receive declarations (the parsed study file and a run id), never built objects; each
+rebuilds the plant, loads the cached models and controller designs, and writes its own trace and
+run record atomically. A run whose record matches its declaration hash is skipped on a rerun
+(unless ``force``). A run that fails is recorded with its reason; the others go on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import shutil
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import tomli_w
+
+from acstudy.metrics import COLUMNS, relative_table
+from acstudy.plugins import Registry, default_registry
+from acstudy.protocols import BuildContext, ControllerContext, DesignModel, Plant
+from acstudy.results import (atomic_write_bytes, atomic_write_text, package_versions,
+                             read_json, write_json, write_metrics, write_trace)
+from acstudy.signals import SignalContext
+from acstudy.simulate import RunFailure, RunSetup, initial_point, simulate
+from acstudy.study import RunSpec, Study, parse_toml, validate_study
+
+def _digest(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class Workspace:
+    """A study declaration made concrete: plant, cached models, controllers, run setups."""
+
+    def __init__(self, data: dict[str, Any], study_path: Path, out_dir: Path,
+                 registry: Registry | None = None):
+        self.registry = registry or default_registry()
+        self.data = data
+        self.study: Study = validate_study(data, study_path, self.registry, check_plant=False)
+        self.out_dir = out_dir
+        self.resolved = self.study.resolved()
+        decl = self.study.decl
+        plant_component = self.registry.get("plant", decl.plant.plugin)
+        self._plant_component = plant_component
+        self.plant: Plant = plant_component.factory(self.study.params["plant"])
+        self._plant_key = _digest(self.resolved["plant"],
+                                  self.registry.code_fingerprint(plant_component))
+        self.model_keys: dict[str, str] = {}
+        for name in self.study.model_order():
+            component = self.registry.get("model_builder", decl.models[name].plugin)
+            self.model_keys[name] = _digest(
+                self.resolved["models"][name], self._plant_key,
+                [self.model_keys[r] for r in self.study.model_refs.get(f"models.{name}", [])],
+                self.registry.code_fingerprint(component))
+        self._models: dict[str, DesignModel] = {}
+
+    # -- design models -------------------------------------------------------------------
+    def model_dir(self, name: str) -> Path:
+        return self.out_dir / "cache" / "models" / f"{name}-{self.model_keys[name]}"
+
+    def model(self, name: str) -> DesignModel:
+        """The built model ``name``, loaded from the cache or built (and cached) now."""
+        if name in self._models:
+            return self._models[name]
+        decl = self.study.decl.models[name]
+        builder = self.registry.get("model_builder", decl.plugin).factory(
+            self.study.params[f"models.{name}"])
+        directory = self.model_dir(name)
+        if (directory / ".complete").is_file():
+            model = builder.load(directory)
+        else:
+            refs = {r: self.model(r) for r in self.study.model_refs.get(f"models.{name}", [])}
+            model = builder.build(BuildContext(self.plant, refs))
+            tmp = directory.with_name(directory.name + ".tmp")
+            if tmp.exists():
+                _remove_tree(tmp)
+            tmp.mkdir(parents=True)
+            model.save(tmp)
+            (tmp / ".complete").write_text(self.model_keys[name])
+            if directory.exists():
+                _remove_tree(directory)
+            tmp.rename(directory)
+        self._models[name] = model
+        return model
+
+    # -- controllers -----------------------------------------------------------------------
+    def controller(self, name: str, scenario: str):
+        decl = self.study.decl.controllers[name]
+        component = self.registry.get("controller", decl.plugin)
+        refs = self.study.model_refs.get(f"controllers.{name}", [])
+        scenario_decl = self.study.decl.scenarios[scenario]
+        tracked = tuple(scenario_decl.references)
+        key = _digest(self.resolved["controllers"][name], self._plant_key,
+                      [self.model_keys[r] for r in refs], tracked, scenario_decl.sample_time,
+                      self.registry.code_fingerprint(component))
+        path = self.out_dir / "cache" / "controllers" / f"{name}-{key}.npz"
+        context = ControllerContext(
+            plant=self.plant, signals=self.plant.signals, tracked=tracked,
+            models={r: self.model(r) for r in refs}, sample_time=scenario_decl.sample_time,
+            design_cache=lambda build: _design_cache(path, build))
+        return component.factory(self.study.params[f"controllers.{name}"], context)
+
+    # -- runs ------------------------------------------------------------------------------
+    def setup(self, spec: RunSpec) -> RunSetup:
+        decl = self.study.decl.scenarios[spec.scenario]
+        context = SignalContext(self.study.study_dir)
+
+        def sources(group: dict[str, dict[str, Any]]):
+            built = {}
+            for signal_name, signal in group.items():
+                component = self.registry.get("signal", signal["kind"])
+                params = component.params.model_validate(
+                    {k: v for k, v in signal.items() if k != "kind"},
+                    context={"study_dir": self.study.study_dir}) if component.params else None
+                built[signal_name] = component.factory(params, context)
+            return built
+        seed = np.random.SeedSequence([self.study.decl.seed & 0xFFFFFFFF, spec.seed,
+                                       int(_digest(spec.scenario), 16) & 0xFFFFFFFF])
+        return RunSetup(
+            duration=decl.duration, sample_time=decl.sample_time,
+            references=sources(decl.references),
+            disturbances=sources(decl.disturbances),
+            forced_inputs=sources(decl.inputs),
+            noise_std={name: n.std for name, n in decl.noise.items()}, noise_seed=seed,
+            initial=decl.initial, wall_time_limit=decl.wall_time_limit)
+
+    def run_hash(self, spec: RunSpec) -> str:
+        refs = self.study.model_refs.get(f"controllers.{spec.controller}", [])
+        component = self.registry.get("controller", self.study.decl.controllers[
+            spec.controller].plugin)
+        return _digest(self.resolved["controllers"][spec.controller],
+                       self.resolved["scenarios"][spec.scenario], self.resolved["metrics"],
+                       self._plant_key, [self.model_keys[r] for r in refs],
+                       self.study.decl.seed, spec.seed, self.registry.code_fingerprint(component))
+
+    def metrics(self, trace) -> list[dict[str, Any]]:
+        rows = []
+        for name in self.study.metric_names():
+            component = self.registry.get("metric", name)
+            metric = component.factory(self.study.params[f"metrics.{name}"])
+            rows.extend(vars(value) for value in metric(trace))
+        return rows
+
+
+def _remove_tree(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def _design_cache(path: Path, build: Callable[[], dict[str, np.ndarray]]):
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    design = {k: np.asarray(v) for k, v in build().items()}
+    buffer = io.BytesIO()
+    np.savez(buffer, **design)
+    atomic_write_bytes(path, buffer.getvalue())
+    return design
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """What a worker receives: the parsed study, where it came from, which run, where to write."""
+
+    data: dict[str, Any]
+    study_path: str
+    out_dir: str
+    run_id: str
+
+
+_WORKSPACES: dict[str, Workspace] = {}
+
+
+def execute_run(task: RunTask) -> dict[str, Any]:
+    """Run one run in this process; returns (and writes) its record. Never raises for a run
+    failure: the reason goes into the record."""
+    key = _digest(task.data, task.study_path, task.out_dir)
+    if key not in _WORKSPACES:
+        _WORKSPACES.clear()
+        _WORKSPACES[key] = Workspace(task.data, Path(task.study_path), Path(task.out_dir))
+    ws = _WORKSPACES[key]
+    spec = next(r for r in ws.study.runs if r.run_id == task.run_id)
+    out_dir = Path(task.out_dir)
+    record: dict[str, Any] = {"run_id": spec.run_id, "controller": spec.controller,
+                              "scenario": spec.scenario, "seed": spec.seed,
+                              "hash": ws.run_hash(spec), "trace": f"traces/{spec.run_id}.parquet"}
+    trace = None
+    try:
+        setup = ws.setup(spec)
+        point = initial_point(ws.plant, setup)
+        try:
+            controller = ws.controller(spec.controller, spec.scenario)
+        except Exception as exc:
+            raise RunFailure(f"controller {spec.controller!r} could not be built: "
+                             f"{type(exc).__name__}: {exc}", 0.0) from exc
+        outcome = simulate(ws.plant, controller, setup, point)
+        trace = outcome.trace
+        record.update(status=outcome.status, reason=outcome.reason, failed_at=outcome.failed_at)
+    except RunFailure as exc:
+        record.update(status="failed", reason=str(exc), failed_at=exc.time)
+    except Exception as exc:  # a bug in a plugin or the core: keep the traceback tail
+        tail = traceback.format_exception(exc)[-3:]
+        record.update(status="failed", reason=f"{type(exc).__name__}: {exc}\n{''.join(tail)}",
+                      failed_at=None)
+    rows: list[dict[str, Any]] = []
+    if trace is not None:
+        meta = {k: record[k] for k in ("run_id", "controller", "scenario", "seed", "status")}
+        write_trace(out_dir / record["trace"], trace, meta)
+        if len(trace.time) > 1:
+            try:
+                rows = ws.metrics(trace)
+            except Exception as exc:
+                record.update(status="failed", reason=f"metrics failed: {exc}")
+    else:
+        record["trace"] = None
+    record["metrics"] = rows
+    write_json(out_dir / "runs" / f"{spec.run_id}.json", record)
+    return record
+
+
+class InlineExecutor(Executor):
+    """Runs each submitted call at once in this process (``-j 1``)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:
+            future.set_exception(exc)
+        return future
+
+
+@contextmanager
+def make_executor(jobs: int, scheduler: str | None) -> Iterator[Executor]:
+    if scheduler is not None:
+        from distributed import Client
+        with Client(scheduler) as client:
+            yield client.get_executor()
+    elif jobs <= 1:
+        yield InlineExecutor()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            yield pool
+
+
+def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str | None = None,
+              force: bool = False,
+              progress: Callable[..., None] | None = None) -> int:
+    """Run a study into ``out_root/<name>/``; returns 0 if every run is ok, else 1.
+
+    Raises StudyError (nothing run) when the study file is invalid. ``progress(message,
+    done=None, total=None)`` is told what happens (done/total count finished runs).
+    """
+    from acstudy.study import load_study
+    say = progress or (lambda message, done=None, total=None: None)
+    registry = default_registry()
+    load_study(study_path, registry)  # full validation, plant signal names included
+    data = parse_toml(study_path)
+    study_path = study_path.resolve()
+    name = data["name"]
+    out_dir = (out_root / name).resolve()
+    ws = Workspace(data, study_path, out_dir, registry)
+    if jobs <= 1 and scheduler is None:  # inline runs reuse this workspace
+        _WORKSPACES.clear()
+        _WORKSPACES[_digest(data, str(study_path), str(out_dir))] = ws
+    atomic_write_text(out_dir / "study.toml", tomli_w.dumps(_toml_safe(ws.resolved)))
+
+    model_errors: dict[str, str] = {}
+    for model_name in ws.study.model_order():
+        say(f"model {model_name}: building (or loading from cache)")
+        try:
+            model = ws.model(model_name)
+            if hasattr(model, "report"):
+                (out_dir / "models").mkdir(parents=True, exist_ok=True)
+                markdown = model.report(out_dir / "models")
+                atomic_write_text(out_dir / "models" / f"{model_name}.md", markdown)
+        except Exception as exc:
+            model_errors[model_name] = f"model {model_name!r} could not be built: " \
+                                       f"{type(exc).__name__}: {exc}"
+            say(model_errors[model_name])
+
+    records: dict[str, dict[str, Any]] = {}
+    pending: list[RunSpec] = []
+    designed: dict[tuple[str, str], str | None] = {}
+    for spec in ws.study.runs:
+        record_path = out_dir / "runs" / f"{spec.run_id}.json"
+        if not force and record_path.is_file():
+            old = read_json(record_path)
+            if old.get("hash") == ws.run_hash(spec) and old.get("status") == "ok" and \
+                    (out_dir / old["trace"]).is_file():
+                records[spec.run_id] = old
+                continue
+        needs = ws.study.model_refs.get(f"controllers.{spec.controller}", [])
+        broken = [model_errors[m] for m in needs if m in model_errors]
+        if broken:
+            records[spec.run_id] = _failed_record(ws, spec, "; ".join(broken), out_dir)
+            continue
+        pair = (spec.controller, spec.scenario)
+        if pair not in designed:  # design once here so workers find it in the cache
+            say(f"controller {spec.controller} for {spec.scenario}: designing")
+            try:
+                ws.controller(*pair)
+                designed[pair] = None
+            except Exception as exc:
+                designed[pair] = (f"controller {spec.controller!r} could not be built: "
+                                  f"{type(exc).__name__}: {exc}")
+        if designed[pair] is not None:
+            records[spec.run_id] = _failed_record(ws, spec, designed[pair], out_dir)
+            continue
+        pending.append(spec)
+
+    skipped = len(ws.study.runs) - len(pending)
+    say(f"{len(pending)} runs to do ({skipped} already complete or failed before running)",
+        done=0, total=len(pending))
+    with make_executor(jobs, scheduler) as executor:
+        futures = {executor.submit(execute_run, RunTask(data, str(study_path), str(out_dir),
+                                                        spec.run_id)): spec
+                   for spec in pending}
+        for done, future in enumerate(as_completed(futures), start=1):
+            spec = futures[future]
+            try:
+                record = future.result()
+            except Exception as exc:  # the worker itself died
+                record = _failed_record(ws, spec, f"worker failed: {type(exc).__name__}: "
+                                                  f"{exc}", out_dir)
+            records[spec.run_id] = record
+            say(f"[{done}/{len(pending)}] {spec.run_id}: {record['status']}"
+                + (f" ({record['reason']})" if record.get("reason") else ""),
+                done=done, total=len(pending))
+
+    ordered = [records[spec.run_id] for spec in ws.study.runs]
+    _write_summary(ws, ordered, registry, out_dir)
+    from acstudy.report import build_report
+    from acstudy.traces import write_recording
+    write_recording(out_dir)
+    build_report(out_dir)
+    return 0 if all(r["status"] == "ok" for r in ordered) else 1
+
+
+def _failed_record(ws: Workspace, spec: RunSpec, reason: str, out_dir: Path) -> dict[str, Any]:
+    record = {"run_id": spec.run_id, "controller": spec.controller, "scenario": spec.scenario,
+              "seed": spec.seed, "hash": ws.run_hash(spec), "trace": None, "status": "failed",
+              "reason": reason, "failed_at": None, "metrics": []}
+    write_json(out_dir / "runs" / f"{spec.run_id}.json", record)
+    return record
+
+
+def _write_summary(ws: Workspace, records: list[dict[str, Any]], registry: Registry,
+                   out_dir: Path) -> None:
+    rows = [{"run_id": r["run_id"], "controller": r["controller"], "scenario": r["scenario"],
+             "seed": r["seed"], **m} for r in records for m in r["metrics"]]
+    table = pd.DataFrame(rows, columns=[c for c in COLUMNS if c != "relative"])
+    table["seed"] = table["seed"].astype("int64")
+    table["value"] = table["value"].astype("float64")
+    table = relative_table(table, ws.study.baseline, ws.study.decl.index)
+    write_metrics(out_dir, table)
+    decl = ws.study.decl
+    distributions = {c.distribution for c in registry.all()}
+    manifest = {
+        "study": decl.name,
+        "study_file": str(ws.study.path),
+        "baseline": ws.study.baseline,
+        "controllers": list(decl.run.controllers or decl.controllers),
+        "scenarios": {name: {"tracked": list(s.references), "duration": s.duration,
+                             "sample_time": s.sample_time}
+                      for name, s in decl.scenarios.items()
+                      if name in (decl.run.scenarios or decl.scenarios)},
+        "runs": [{k: r.get(k) for k in ("run_id", "controller", "scenario", "seed", "status",
+                                        "reason", "failed_at", "trace")} for r in records],
+        "versions": package_versions(distributions),
+        "hashes": {"study_file": hashlib.sha256(ws.study.path.read_bytes()).hexdigest(),
+                   "models": ws.model_keys,
+                   "runs": {r["run_id"]: r["hash"] for r in records}},
+    }
+    write_json(out_dir / "manifest.json", manifest)
+
+
+def _toml_safe(value: Any) -> Any:
+    """Drop None (TOML has no null) and turn tuples into lists, recursively."""
+    if isinstance(value, dict):
+        return {k: _toml_safe(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_toml_safe(v) for v in value if v is not None]
+    return value
+

@@ -1,0 +1,153 @@
+"""Built-in signal kinds (references, disturbances, forced inputs) and measurement noise.
+
+A signal is declared in a study as ``{ kind = "ramps", points = [[0, 2e5], [300, 2.1e5]] }``:
+``kind`` names a registered signal plugin, the other keys are its params. A built signal maps
+time t (s; float or numpy array) to values in the signal's own unit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from acstudy import hookimpl
+from acstudy.params import StudyPath
+
+SignalSource = Callable[[np.ndarray | float], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SignalContext:
+    """What a signal factory gets: the folder of the study file (for relative paths)."""
+
+    study_dir: Path
+
+
+class _Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ConstantParams(_Params):
+    value: float = Field(description="Value, in the signal's unit.")
+
+
+class StepsParams(_Params):
+    initial: float = Field(description="Value before the first step.")
+    steps: list[tuple[float, float]] = Field(
+        description="[[t_s, value], ...]: from time t_s (s) on, the signal is value.")
+
+    @field_validator("steps")
+    @classmethod
+    def _increasing(cls, steps):
+        times = [t for t, _ in steps]
+        if any(b < a for a, b in zip(times, times[1:])):
+            raise ValueError("step times must be non-decreasing")
+        return steps
+
+
+class RampsParams(_Params):
+    points: list[tuple[float, float]] = Field(
+        min_length=1,
+        description="[[t_s, value], ...] corners of a piecewise-linear signal; held constant "
+                    "before the first and after the last point.")
+
+    @field_validator("points")
+    @classmethod
+    def _increasing(cls, points):
+        times = [t for t, _ in points]
+        if any(b < a for a, b in zip(times, times[1:])):
+            raise ValueError("point times must be non-decreasing")
+        return points
+
+
+class PulseParams(_Params):
+    base: float = Field(description="Level between pulses.")
+    amplitude: float = Field(description="Added to base during a pulse.")
+    period: float = Field(gt=0, description="Pulse period, s.")
+    width: float = Field(gt=0, description="Pulse width, s (<= period).")
+    start: float = Field(0.0, description="Time of the first pulse's rising edge, s.")
+
+    @model_validator(mode="after")
+    def _width(self):
+        if self.width > self.period:
+            raise ValueError(f"width ({self.width} s) must not exceed period ({self.period} s)")
+        return self
+
+
+class SineParams(_Params):
+    offset: float = Field(0.0, description="Mean value.")
+    amplitude: float = Field(description="Amplitude.")
+    period: float = Field(gt=0, description="Period, s.")
+    phase: float = Field(0.0, description="Phase, rad.")
+
+
+class TableParams(_Params):
+    file: StudyPath = Field(description="CSV file, relative to the study file.")
+    time_column: str = Field("time_s", description="Column holding time, s.")
+    value_column: str = Field(description="Column holding the values.")
+    scale: float = Field(1.0, description="Values are multiplied by scale, then offset added.")
+    offset: float = 0.0
+
+
+def constant(params: ConstantParams, context: SignalContext) -> SignalSource:
+    return lambda t: np.full(np.shape(t), params.value, dtype=float)
+
+
+def steps(params: StepsParams, context: SignalContext) -> SignalSource:
+    times = np.array([t for t, _ in params.steps], dtype=float)
+    values = np.array([params.initial] + [v for _, v in params.steps], dtype=float)
+    return lambda t: values[np.searchsorted(times, np.asarray(t, dtype=float), side="right")]
+
+
+def ramps(params: RampsParams, context: SignalContext) -> SignalSource:
+    times = np.array([t for t, _ in params.points], dtype=float)
+    values = np.array([v for _, v in params.points], dtype=float)
+    return lambda t: np.interp(np.asarray(t, dtype=float), times, values)
+
+
+def pulse(params: PulseParams, context: SignalContext) -> SignalSource:
+    def source(t):
+        phase = np.mod(np.asarray(t, dtype=float) - params.start, params.period)
+        started = np.asarray(t, dtype=float) >= params.start
+        return params.base + params.amplitude * (started & (phase < params.width))
+    return source
+
+
+def sine(params: SineParams, context: SignalContext) -> SignalSource:
+    omega = 2 * np.pi / params.period
+    return lambda t: params.offset + params.amplitude * np.sin(
+        omega * np.asarray(t, dtype=float) + params.phase)
+
+
+def table(params: TableParams, context: SignalContext) -> SignalSource:
+    import pandas as pd
+
+    frame = pd.read_csv(params.file)
+    for column in (params.time_column, params.value_column):
+        if column not in frame.columns:
+            raise ValueError(f"{params.file}: no column {column!r} "
+                             f"(columns: {', '.join(frame.columns)})")
+    times = frame[params.time_column].to_numpy(dtype=float)
+    values = frame[params.value_column].to_numpy(dtype=float) * params.scale + params.offset
+    return lambda t: np.interp(np.asarray(t, dtype=float), times, values)
+
+
+def gaussian_noise(std: np.ndarray, n_samples: int, seed: np.random.SeedSequence) -> np.ndarray:
+    """White Gaussian measurement noise, shape (n_samples, len(std)), reproducible from seed."""
+    rng = np.random.default_rng(seed)
+    return rng.standard_normal((n_samples, len(std))) * np.asarray(std, dtype=float)
+
+
+@hookimpl
+def acstudy_register_signals(register):
+    register("constant", constant, params=ConstantParams, summary="constant value")
+    register("steps", steps, params=StepsParams, summary="steps at given times")
+    register("ramps", ramps, params=RampsParams, summary="piecewise-linear through points")
+    register("pulse", pulse, params=PulseParams, summary="periodic rectangular pulse")
+    register("sine", sine, params=SineParams, summary="sinusoid")
+    register("table", table, params=TableParams, summary="interpolated from a CSV file")
+

@@ -1,0 +1,186 @@
+"""Closed-loop sampled-data simulation of one run.
+
+At each sample t_k = k Ts (k = 0..N): the controller gets the noisy measurements of the plant
+outputs and the references, returns the commanded inputs; the runner saturates them to the plant's
+input limits, replaces any inputs the scenario forces, tells the controller what was applied, and
+the plant advances one sample with those inputs and the disturbances held (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from acstudy.protocols import Controller, OperatingPoint, Plant, PlantError
+from acstudy.signals import SignalSource, gaussian_noise
+
+GROUPS = ("output", "measurement", "reference", "input", "command", "disturbance", "internal")
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """Everything a run needs besides the plant and controller.
+
+    duration, sample_time: s; references: tracked output -> source; disturbances: name -> source
+    (undeclared ones stay at their nominal value); forced_inputs: input -> source, overriding the
+    controller; noise_std: output -> standard deviation (output unit); initial: trim targets for
+    the starting point (default: the references and forced inputs at t = 0);
+    wall_time_limit: s of wall time for the whole run, or None.
+    """
+
+    duration: float
+    sample_time: float
+    references: Mapping[str, SignalSource]
+    disturbances: Mapping[str, SignalSource] = field(default_factory=dict)
+    forced_inputs: Mapping[str, SignalSource] = field(default_factory=dict)
+    noise_std: Mapping[str, float] = field(default_factory=dict)
+    noise_seed: np.random.SeedSequence = field(default_factory=lambda: np.random.SeedSequence(0))
+    initial: Mapping[str, float] | None = None
+    wall_time_limit: float | None = None
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(round(self.duration / self.sample_time) + 1) * self.sample_time
+
+
+@dataclass
+class RunTrace:
+    """Every logged signal of one run against ``time`` (s); columns are "group/name"."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    units: dict[str, str]
+    tracked: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    sample_time: float
+    controller_seconds: float = 0.0
+    controller_steps: int = 0
+
+    def column(self, group: str, name: str) -> np.ndarray:
+        return self.columns[f"{group}/{name}"]
+
+
+@dataclass
+class RunOutcome:
+    trace: RunTrace
+    status: str  # "ok" or "failed"
+    reason: str | None = None
+    failed_at: float | None = None
+
+
+class RunFailure(RuntimeError):
+    """A run cannot go on; ``time`` is the simulation time (s) it stopped at."""
+
+    def __init__(self, message: str, time: float | None):
+        super().__init__(message)
+        self.time = time
+
+
+def initial_point(plant: Plant, setup: RunSetup) -> OperatingPoint:
+    """Trim at the declared initial targets, or at the references and forced inputs at t = 0."""
+    disturbances = {name: float(source(0.0)) for name, source in setup.disturbances.items()}
+    if setup.initial is not None:
+        targets = dict(setup.initial)
+    else:
+        targets = {name: float(s(0.0)) for name, s in setup.references.items()}
+        targets.update({name: float(s(0.0)) for name, s in setup.forced_inputs.items()})
+    try:
+        return plant.trim(targets, disturbances)
+    except PlantError as exc:
+        raise RunFailure(f"cannot trim the initial point {targets}: {exc}", 0.0) from exc
+
+
+def simulate(plant: Plant, controller: Controller, setup: RunSetup,
+             point: OperatingPoint) -> RunOutcome:
+    """Run the closed loop from ``point``; a failure keeps the trace up to the failing sample."""
+    signals = plant.signals
+    times = setup.times
+    n = len(times)
+    outputs, inputs = signals.names("outputs"), signals.names("inputs")
+    tracked = tuple(setup.references)
+    references = np.column_stack([setup.references[r](times) for r in tracked]) \
+        if tracked else np.zeros((n, 0))
+    disturbances = np.tile(signals.nominal_disturbances(), (n, 1))
+    for name, source in setup.disturbances.items():
+        disturbances[:, signals.index("disturbances", name)] = source(times)
+    forced = {signals.index("inputs", name): source(times)
+              for name, source in setup.forced_inputs.items()}
+    noise_std = np.array([setup.noise_std.get(name, 0.0) for name in outputs])
+    noise = gaussian_noise(noise_std, n, setup.noise_seed)
+    lower = np.array([s.lower for s in signals.inputs])
+    upper = np.array([s.upper for s in signals.inputs])
+    internal_names = tuple(s.name for s in controller.internal_signals)
+
+    log = {group: np.full((n, size), np.nan) for group, size in (
+        ("output", len(outputs)), ("measurement", len(outputs)), ("input", len(inputs)),
+        ("command", len(inputs)), ("internal", len(internal_names)))}
+    status, reason, failed_at, logged = "ok", None, None, 0
+    controller_seconds = 0.0
+    started = wallclock.perf_counter()
+    try:
+        simulator = plant.simulator(setup.sample_time)
+        simulator.reset(point)
+        controller.reset(point)
+        y = np.asarray(simulator.outputs(point.inputs, disturbances[0]), dtype=float)
+        for k in range(n):
+            t = float(times[k])
+            _check_finite(y, outputs, "output", t)
+            measured = y + noise[k]
+            tick = wallclock.perf_counter()
+            try:
+                command = np.asarray(controller.step(t, measured, references[k]), dtype=float)
+                _check_finite(command, inputs, "controller command", t)
+                u = np.clip(command, lower, upper)
+                for index, values in forced.items():
+                    u[index] = values[k]
+                controller.applied(u.copy())
+                internal = np.asarray(controller.internals(), dtype=float)
+            except RunFailure:
+                raise
+            except Exception as exc:
+                raise RunFailure(f"controller raised {type(exc).__name__}: {exc}", t) from exc
+            controller_seconds += wallclock.perf_counter() - tick
+            log["output"][k], log["measurement"][k] = y, measured
+            log["command"][k], log["input"][k], log["internal"][k] = command, u, internal
+            logged = k + 1
+            if k + 1 < n:
+                try:
+                    simulator.advance(u, disturbances[k])
+                    y = np.asarray(simulator.outputs(u, disturbances[k]), dtype=float)
+                except PlantError as exc:
+                    raise RunFailure(f"plant failed: {exc}",
+                                     exc.time if exc.time is not None else t) from exc
+            if setup.wall_time_limit is not None and \
+                    wallclock.perf_counter() - started > setup.wall_time_limit:
+                raise RunFailure(f"wall-time limit of {setup.wall_time_limit} s exceeded", t)
+    except RunFailure as exc:
+        status, reason, failed_at = "failed", str(exc), exc.time
+    columns = {}
+    units = {}
+    for group, names, values, sigs in (
+            ("output", outputs, log["output"], signals.outputs),
+            ("measurement", outputs, log["measurement"], signals.outputs),
+            ("input", inputs, log["input"], signals.inputs),
+            ("command", inputs, log["command"], signals.inputs),
+            ("disturbance", signals.names("disturbances"), disturbances, signals.disturbances),
+            ("internal", internal_names, log["internal"], controller.internal_signals)):
+        for j, (name, sig) in enumerate(zip(names, sigs)):
+            columns[f"{group}/{name}"] = values[:logged, j]
+            units[f"{group}/{name}"] = sig.unit
+    for j, name in enumerate(tracked):
+        columns[f"reference/{name}"] = references[:logged, j]
+        units[f"reference/{name}"] = units[f"output/{name}"]
+    trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
+                     setup.sample_time, controller_seconds, logged)
+    return RunOutcome(trace, status, reason, failed_at)
+
+
+def _check_finite(values: np.ndarray, names: tuple[str, ...], what: str, t: float) -> None:
+    if not np.all(np.isfinite(values)):
+        bad = [name for name, v in zip(names, values) if not math.isfinite(v)]
+        raise RunFailure(f"non-finite {what} {', '.join(bad)} at t = {t:g} s", t)

@@ -1,0 +1,145 @@
+"""Multi-loop PID: one loop per declared (output, input) pair.
+
+Per loop, with error e = r - y, sample time Ts (s):
+    u = u0 + Kc e + I + D,
+    D filtered derivative on the measurement (filter time Td / N),
+    I += Kc Ts / Ti e + Ts / Tt (u_applied - u)   (back-calculation anti-windup),
+started bumplessly at the operating point (u0 = its input, I = D = 0).
+Gains are given, or tuned by the SIMC rules (Skogestad 2003) from the plant's linearization: each
+paired channel is approximated as first order plus delay by its moments (gain g = G(0), mean
+residence time T = -G'(0)/G(0)), with delay theta = Ts/2 (zero-order hold):
+    Kc = tau / (g (tau_c + theta)),  Ti = min(tau, 4 (tau_c + theta)),  tau = T - theta.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from acstudy import ControllerContext, OperatingPoint, Signal
+
+
+class LoopParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    output: str = Field(description="Controlled output (must have a reference).")
+    input: str = Field(description="Manipulated input.")
+    kp: float | None = Field(None, description="Proportional gain, input unit / output unit. "
+                                               "Omit to tune by SIMC.")
+    ti: float | None = Field(None, gt=0, description="Integral time, s (with kp).")
+    td: float = Field(0.0, ge=0, description="Derivative time, s.")
+    derivative_filter: float = Field(10.0, gt=0, description="N: derivative filter time Td/N.")
+    tt: float | None = Field(None, gt=0, description="Anti-windup tracking time, s "
+                                                     "(default sqrt(Ti Td), or Ti if Td = 0).")
+    tau_c: float | None = Field(None, gt=0, description="SIMC closed-loop time constant, s "
+                                                        "(default: the channel's tau).")
+
+    @model_validator(mode="after")
+    def _gains(self):
+        if (self.kp is None) != (self.ti is None):
+            raise ValueError("give both kp and ti, or neither (SIMC tuning)")
+        return self
+
+
+class PidParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    loops: list[LoopParams] = Field(min_length=1, description="One loop per pairing.")
+    tuning_point: dict[str, float] | None = Field(
+        None, description="Trim targets of the SIMC tuning point (default: each run's "
+                          "initial operating point).")
+
+
+def simc_gains(G0: float, dG0: float, sample_time: float,
+               tau_c: float | None) -> tuple[float, float]:
+    """SIMC PI gains (Kc, Ti s) from G(0) and dG/ds(0) of one channel."""
+    if G0 == 0:
+        raise ValueError("the paired channel has zero steady-state gain")
+    theta = sample_time / 2
+    tau = max(-dG0 / G0 - theta, theta)
+    tau_c = tau if tau_c is None else tau_c
+    return tau / (G0 * (tau_c + theta)), min(tau, 4 * (tau_c + theta))
+
+
+def channel_moments(A, B, C, D, output: int, input: int) -> tuple[float, float]:
+    """G(0) and dG/ds(0) of the (output, input) channel of (A, B, C, D)."""
+    b = np.linalg.solve(A, B[:, input])
+    G0 = -C[output] @ b + D[output, input]
+    dG0 = -C[output] @ np.linalg.solve(A, b)
+    return float(G0), float(dG0)
+
+
+class Pid:
+    """Multi-loop PID controller (see module docstring)."""
+
+    def __init__(self, params: PidParams, context: ControllerContext):
+        signals = context.signals
+        self.context = context
+        self.params = params
+        self.ts = context.sample_time
+        self._inputs = [signals.index("inputs", loop.input) for loop in params.loops]
+        self._outputs = [signals.index("outputs", loop.output) for loop in params.loops]
+        for loop in params.loops:
+            if loop.output not in context.tracked:
+                raise ValueError(f"loop on {loop.output!r} has no reference in this scenario "
+                                 f"(tracked: {', '.join(context.tracked) or 'none'})")
+        self._refs = [context.tracked.index(loop.output) for loop in params.loops]
+        if len(set(self._inputs)) != len(self._inputs):
+            raise ValueError("two loops drive the same input")
+        self.internal_signals = tuple(
+            Signal(f"I_{loop.input}", signals.inputs[i].unit, "integral term")
+            for loop, i in zip(params.loops, self._inputs))
+        self._tuned_at_point = any(loop.kp is None for loop in params.loops) and \
+            params.tuning_point is None
+        if not self._tuned_at_point:
+            point = context.plant.trim(params.tuning_point) if params.tuning_point else None
+            self._set_gains(point)
+
+    def _set_gains(self, point: OperatingPoint | None) -> None:
+        lin = self.context.plant.linearize(point) if point is not None else None
+        kc, ti, td, tt = [], [], [], []
+        for loop, i, j in zip(self.params.loops, self._inputs, self._outputs):
+            if loop.kp is None:
+                k, t = simc_gains(*channel_moments(lin.A, lin.B, lin.C, lin.D, j, i),
+                                  self.ts, loop.tau_c)
+            else:
+                k, t = loop.kp, loop.ti
+            kc.append(k)
+            ti.append(t)
+            td.append(loop.td)
+            tt.append(loop.tt or (np.sqrt(t * loop.td) if loop.td > 0 else t))
+        self.kc, self.ti, self.td, self.tt = map(np.array, (kc, ti, td, tt))
+        n = np.array([loop.derivative_filter for loop in self.params.loops])
+        self._d_pole = self.td / (self.td + n * self.ts)
+        self._d_gain = self.kc * self.td * n / (self.td + n * self.ts)
+
+    def reset(self, point: OperatingPoint) -> None:
+        if self._tuned_at_point:
+            self._set_gains(point)
+        self._u0 = point.inputs[self._inputs].astype(float)
+        self._integral = np.zeros(len(self._inputs))
+        self._derivative = np.zeros(len(self._inputs))
+        self._y_prev = point.outputs[self._outputs].astype(float)
+        self._u = np.array(point.inputs, dtype=float)
+
+    def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
+        y = measurements[self._outputs]
+        self._error = references[self._refs] - y
+        self._derivative = self._d_pole * self._derivative - self._d_gain * (y - self._y_prev)
+        self._y_prev = y
+        self._command = self._u0 + self.kc * self._error + self._integral + self._derivative
+        u = self._u.copy()
+        u[self._inputs] = self._command
+        return u
+
+    def applied(self, inputs: np.ndarray) -> None:
+        self._u = np.array(inputs, dtype=float)
+        self._integral += (self.kc * self.ts / self.ti * self._error
+                           + self.ts / self.tt * (inputs[self._inputs] - self._command))
+
+    def internals(self) -> np.ndarray:
+        return self._integral.copy()
+
+
+def make_pid(params: PidParams, context: ControllerContext) -> Pid:
+    return Pid(params, context)

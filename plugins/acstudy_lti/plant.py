@@ -1,0 +1,160 @@
+"""A continuous-time LTI plant: dx/dt = A x + B u + Bd d, y = C x + D u + Dd d.
+
+Matrices come from the study file or from an .npz file (arrays A, B, C, D and optional Bd, Dd).
+Simulation is exact for zero-order-hold inputs (matrix exponential of the augmented system).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from scipy.linalg import expm
+
+from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal, StudyPath
+
+
+class SignalSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    unit: str = ""
+    description: str = ""
+    lower: float = Field(-math.inf, description="Lower limit (inputs: enforced by the runner).")
+    upper: float = Field(math.inf, description="Upper limit.")
+    nominal: float = Field(0.0, description="Nominal value (disturbances: default level).")
+
+    def signal(self) -> Signal:
+        return Signal(self.name, self.unit, self.description, self.lower, self.upper,
+                      self.nominal)
+
+
+Matrix = list[list[float]]
+
+
+class LtiParams(BaseModel):
+    """Either the matrices or ``file``; signal lists give names, units and limits."""
+
+    model_config = ConfigDict(extra="forbid")
+    file: StudyPath | None = Field(None, description=".npz with A, B, C, D (and Bd, Dd).")
+    A: Matrix | None = None
+    B: Matrix | None = None
+    C: Matrix | None = None
+    D: Matrix | None = None
+    Bd: Matrix | None = None
+    Dd: Matrix | None = None
+    states: list[SignalSpec] = Field(description="One per state.")
+    inputs: list[SignalSpec] = Field(description="One per input (column of B).")
+    outputs: list[SignalSpec] = Field(description="One per output (row of C).")
+    disturbances: list[SignalSpec] = Field(default_factory=list,
+                                           description="One per column of Bd.")
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        m = self.matrices()
+        n, nu, ny, nd = (len(self.states), len(self.inputs), len(self.outputs),
+                         len(self.disturbances))
+        expected = {"A": (n, n), "B": (n, nu), "C": (ny, n), "D": (ny, nu), "Bd": (n, nd),
+                    "Dd": (ny, nd)}
+        for key, shape in expected.items():
+            if m[key].shape != shape:
+                raise ValueError(f"{key} has shape {m[key].shape}, expected {shape} from the "
+                                 f"declared states, inputs, outputs and disturbances")
+        return self
+
+    def matrices(self) -> dict[str, np.ndarray]:
+        if self.file is not None:
+            with np.load(self.file, allow_pickle=False) as data:
+                given = {k: np.asarray(data[k], dtype=float) for k in data.files}
+        else:
+            given = {k: np.asarray(getattr(self, k), dtype=float)
+                     for k in ("A", "B", "C", "D", "Bd", "Dd") if getattr(self, k) is not None}
+        for key in ("A", "B", "C", "D"):
+            if key not in given:
+                raise ValueError(f"matrix {key} is missing (give it, or a file holding it)")
+        n, ny = given["A"].shape[0], given["C"].shape[0]
+        nd = len(self.disturbances)
+        given.setdefault("Bd", np.zeros((n, nd)))
+        given.setdefault("Dd", np.zeros((ny, nd)))
+        return given
+
+
+class LtiPlant:
+    """The LTI plant of ``LtiParams``."""
+
+    def __init__(self, params: LtiParams):
+        m = params.matrices()
+        self.A, self.B, self.C, self.D, self.Bd, self.Dd = (
+            m[k] for k in ("A", "B", "C", "D", "Bd", "Dd"))
+        self.signals = PlantSignals(*(tuple(s.signal() for s in getattr(params, kind))
+                                      for kind in ("states", "inputs", "disturbances",
+                                                   "outputs")))
+
+    def output(self, x: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        return self.C @ x + self.D @ u + self.Dd @ d
+
+    def trim(self, targets: Mapping[str, float],
+             disturbances: Mapping[str, float] | None = None) -> OperatingPoint:
+        s = self.signals
+        n, m = self.A.shape[0], self.B.shape[1]
+        d = s.nominal_disturbances()
+        for name, value in (disturbances or {}).items():
+            d[s.index("disturbances", name)] = value
+        if len(targets) != m:
+            raise PlantError(f"trim needs {m} targets (one per input), got {dict(targets)}")
+        rows, rhs = [np.hstack([self.A, self.B])], [-self.Bd @ d]
+        for name, value in targets.items():
+            if name in s.names("inputs"):
+                row = np.zeros(n + m)
+                row[n + s.index("inputs", name)] = 1.0
+                rows.append(row[None, :])
+                rhs.append(np.array([value]))
+            elif name in s.names("outputs"):
+                j = s.index("outputs", name)
+                rows.append(np.hstack([self.C[j], self.D[j]])[None, :])
+                rhs.append(np.array([value - self.Dd[j] @ d]))
+            else:
+                raise PlantError(f"trim target {name!r} is neither an input nor an output")
+        matrix, vector = np.vstack(rows), np.concatenate(rhs)
+        if np.linalg.matrix_rank(matrix) < n + m:
+            raise PlantError(f"no unique equilibrium with targets {dict(targets)} "
+                             "(the trim equations are singular)")
+        z = np.linalg.solve(matrix, vector)
+        x, u = z[:n], z[n:]
+        return OperatingPoint(s, x, u, d, self.output(x, u, d))
+
+    def linearize(self, point: OperatingPoint) -> Linearization:
+        return Linearization(point, self.signals.states, self.A, self.B, self.Bd, self.C,
+                             self.D, self.Dd)
+
+    def simulator(self, sample_time: float) -> LtiSimulator:
+        return LtiSimulator(self, sample_time)
+
+
+class LtiSimulator:
+    """Exact ZOH stepping: x+ = Ad x + Bd_u u + Bd_d d."""
+
+    def __init__(self, plant: LtiPlant, sample_time: float):
+        self.plant = plant
+        self.sample_time = sample_time
+        n, m, nd = plant.A.shape[0], plant.B.shape[1], plant.Bd.shape[1]
+        augmented = np.zeros((n + m + nd, n + m + nd))
+        augmented[:n, :n], augmented[:n, n:n + m], augmented[:n, n + m:] = (
+            plant.A, plant.B, plant.Bd)
+        phi = expm(augmented * sample_time)
+        self._Ad, self._Bu, self._Bdist = phi[:n, :n], phi[:n, n:n + m], phi[:n, n + m:]
+        self._x = np.zeros(n)
+
+    def reset(self, point: OperatingPoint) -> None:
+        self._x = np.array(point.state, dtype=float)
+
+    def advance(self, inputs: np.ndarray, disturbances: np.ndarray) -> None:
+        self._x = self._Ad @ self._x + self._Bu @ inputs + self._Bdist @ disturbances
+
+    def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
+        return self.plant.output(self._x, inputs, disturbances)
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._x.copy()
