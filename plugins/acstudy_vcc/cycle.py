@@ -1,0 +1,236 @@
+"""Cycle assembly: evaporator + compressor + condenser + valve as ``Z(x) xdot = f(x, u, d)``.
+
+States x (12): evaporator [zeta_e1, pe, h_eo, Tw_e1, Tw_e2], condenser [zeta_c1, zeta_c2, pc,
+h_co, Tw_c1, Tw_c2, Tw_c3]. Inputs u = [Nc (rpm), alpha (%)]; disturbances d = [m_ea (kg/s),
+T_ea_in (K), m_ca (kg/s), T_ca_in (K)].
+
+Every row of Z is the AD gradient of a symbolic storage (zone mass m_k(x), zone enthalpy H_k(x),
+wall energy C_w zeta_k Tw_k, boundary positions), so d/dt sum_k m_k = 0 holds exactly:
+
+- per zone (descriptor form): mass  dm_k/dx . xdot = w_in - w_out,
+  energy (dH_k/dx - V_k dp/dx) . xdot = w_in h_in - w_out h_out + Q_k, with the internal
+  boundary flows w as algebraic variables (``descriptor_*``);
+- ODE form: the internal flows eliminated by combining the zone rows (energy rows minus boundary
+  enthalpy times mass rows, and one total-mass row per heat exchanger);
+- walls: C_w [d(zeta_k Tw_k)/dx - Tb_k db_k/dx + Tb_(k-1) db_(k-1)/dx] . xdot = Qa_k - Q_k, with
+  b_k the boundary positions and Tb the mean of the two adjacent wall temperatures (wall energy
+  exact too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from acstudy import Signal
+from acstudy_vcc.flow_devices import compressor, valve_mass_flow
+from acstudy_vcc.heat_exchangers import HeatExchanger, condenser, evaporator
+from acstudy_vcc.parameters import VccParams
+from acstudy_vcc.properties import refrigerant
+
+STATES = (
+    Signal("zeta_e1", "-", "evaporator two-phase zone length fraction", 0.0, 1.0, 0.9),
+    Signal("pe", "Pa", "evaporator pressure", 0.5e5, 30e5, 2.0e5),
+    Signal("h_eo", "J/kg", "evaporator outlet enthalpy", nominal=4.0e5),
+    Signal("Tw_e1", "K", "evaporator two-phase zone wall temperature", nominal=285.0),
+    Signal("Tw_e2", "K", "evaporator superheated zone wall temperature", nominal=295.0),
+    Signal("zeta_c1", "-", "condenser superheated zone length fraction", 0.0, 1.0, 0.15),
+    Signal("zeta_c2", "-", "condenser two-phase zone length fraction", 0.0, 1.0, 0.7),
+    Signal("pc", "Pa", "condenser pressure", 0.5e5, 34e5, 14e5),
+    Signal("h_co", "J/kg", "condenser outlet enthalpy", nominal=2.6e5),
+    Signal("Tw_c1", "K", "condenser superheated zone wall temperature", nominal=330.0),
+    Signal("Tw_c2", "K", "condenser two-phase zone wall temperature", nominal=320.0),
+    Signal("Tw_c3", "K", "condenser subcooled zone wall temperature", nominal=315.0),
+)
+STATE_SCALES = (1.0, 1e5, 1e4, 10.0, 10.0, 1.0, 1.0, 1e5, 1e4, 10.0, 10.0, 10.0)
+
+INPUTS = (
+    Signal("Nc", "rpm", "compressor speed", 800.0, 4000.0, 1500.0),
+    Signal("alpha", "%", "expansion valve opening", 5.0, 100.0, 40.0),
+)
+INPUT_SCALES = (1000.0, 10.0)
+
+DISTURBANCE_NAMES = ("m_ea", "T_ea_in", "m_ca", "T_ca_in")
+DISTURBANCE_UNITS = ("kg/s", "K", "kg/s", "K")
+DISTURBANCE_TEXT = ("evaporator air mass flow", "evaporator air inlet temperature",
+                    "condenser air mass flow", "condenser air inlet temperature")
+
+OUTPUTS = (
+    Signal("pe", "Pa", "evaporator pressure", nominal=2.0e5),
+    Signal("pc", "Pa", "condenser pressure", nominal=14e5),
+    Signal("T_eo", "K", "evaporator outlet (compressor suction) temperature", nominal=273.0),
+    Signal("SH", "K", "evaporator outlet superheat T_eo - Tsat(pe)", nominal=5.0),
+    Signal("SC", "K", "condenser outlet subcooling Tsat(pc) - T_co", nominal=5.0),
+    Signal("Q_e", "W", "evaporator capacity (heat from the air)", nominal=3600.0),
+    Signal("Q_c", "W", "condenser heat rejection (heat to the air)", nominal=5400.0),
+    Signal("W_c", "W", "compressor power m_comp (h_dis - h_eo)", nominal=1800.0),
+    Signal("COP", "-", "coefficient of performance Q_e / W_c", nominal=2.0),
+    Signal("charge", "kg", "refrigerant mass in the two heat exchangers", nominal=0.133),
+    Signal("m_comp", "kg/s", "compressor mass flow", nominal=0.028),
+    Signal("m_valve", "kg/s", "expansion valve mass flow", nominal=0.028),
+    Signal("zeta_e1", "-", "evaporator two-phase length fraction", nominal=0.9),
+    Signal("zeta_e2", "-", "evaporator superheated length fraction", nominal=0.1),
+    Signal("zeta_c1", "-", "condenser superheated length fraction", nominal=0.15),
+    Signal("zeta_c2", "-", "condenser two-phase length fraction", nominal=0.7),
+    Signal("zeta_c3", "-", "condenser subcooled length fraction", nominal=0.15),
+    Signal("T_dis", "K", "compressor discharge temperature", nominal=358.0),
+    Signal("T_co", "K", "condenser outlet (valve inlet) temperature", nominal=315.0),
+    Signal("Tsat_e", "K", "evaporator saturation temperature", nominal=265.0),
+    Signal("Tsat_c", "K", "condenser saturation temperature", nominal=325.0),
+)
+OUTPUT_SCALES = {"pe": 1e4, "pc": 1e5, "T_eo": 1.0, "SH": 1.0, "SC": 1.0, "Q_e": 1e3,
+                 "Q_c": 1e3, "W_c": 1e3, "COP": 0.1, "charge": 1e-2, "m_comp": 1e-2,
+                 "m_valve": 1e-2, "T_dis": 1.0, "T_co": 1.0, "Tsat_e": 1.0, "Tsat_c": 1.0}
+
+ALGEBRAIC = (
+    Signal("m_valve", "kg/s", "valve mass flow (evaporator inlet)"),
+    Signal("m_e12", "kg/s", "evaporator two-phase -> superheated boundary flow"),
+    Signal("m_comp", "kg/s", "compressor mass flow (evaporator outlet, condenser inlet)"),
+    Signal("m_c12", "kg/s", "condenser superheated -> two-phase boundary flow"),
+    Signal("m_c23", "kg/s", "condenser two-phase -> subcooled boundary flow"),
+)
+ALGEBRAIC_SCALES = (1e-2,) * 5
+
+
+def _wall_rows(hx: HeatExchanger, x: ca.MX) -> tuple[list[ca.MX], list[ca.MX]]:
+    """Wall energy rows (lhs gradient rows, rhs) of one heat exchanger."""
+    zones = hx.zones
+    boundary = [ca.MX(0.0)]
+    for zone in zones[:-1]:
+        boundary.append(boundary[-1] + zone.length)
+    boundary.append(ca.MX(1.0))
+    Tb = [None] + [(a.wall_temperature + b.wall_temperature) / 2
+                   for a, b in zip(zones[:-1], zones[1:])] + [None]
+    rows, rhs = [], []
+    for k, zone in enumerate(zones):
+        storage = ca.jacobian(zone.length * zone.wall_temperature, x)
+        if Tb[k + 1] is not None:
+            storage -= Tb[k + 1] * ca.jacobian(boundary[k + 1], x)
+        if Tb[k] is not None:
+            storage += Tb[k] * ca.jacobian(boundary[k], x)
+        rows.append(hx.wall_heat_capacity * storage)
+        rhs.append(zone.heat_from_air - zone.heat_to_refrigerant)
+    return rows, rhs
+
+
+@dataclass
+class Cycle:
+    """Symbolic model (MX) with its CasADi Functions.
+
+    Functions: ``ode(x, u, d) -> (Z, f)``; ``xdot(x, u, d)``; ``outputs(x, u, d)``;
+    ``charge(x)``; ``descriptor(x, z, u, d) -> (E_x, F)`` with E_x the 17 x 12 coefficient of
+    xdot (the algebraic z have zero columns in E).
+    """
+
+    params: VccParams
+    ode: ca.Function
+    xdot: ca.Function
+    outputs: ca.Function
+    charge: ca.Function
+    descriptor: ca.Function
+
+
+def build_cycle(params: VccParams) -> Cycle:
+    """Build the symbolic cycle model for ``params``."""
+    props = refrigerant(params.refrigerant)
+    x = ca.MX.sym("x", len(STATES))
+    u = ca.MX.sym("u", len(INPUTS))
+    d = ca.MX.sym("d", len(DISTURBANCE_NAMES))
+    z = ca.MX.sym("z", len(ALGEBRAIC))
+    (ze1, pe, h_eo, Twe1, Twe2, zc1, zc2, pc, h_co, Twc1, Twc2, Twc3) = ca.vertsplit(x)
+    Nc, alpha = ca.vertsplit(u)
+    m_ea, T_ea, m_ca, T_ca = ca.vertsplit(d)
+
+    evap = evaporator(props, params.evaporator, length_two_phase=ze1, pressure=pe,
+                      outlet_enthalpy=h_eo, wall_temperatures=(Twe1, Twe2), inlet_enthalpy=h_co,
+                      air_flow=m_ea, air_temperature=T_ea, air_cp=params.air_cp)
+    comp = compressor(props, params.compressor, suction_pressure=pe, suction_enthalpy=h_eo,
+                      discharge_pressure=pc, speed_rpm=Nc, suction_sat=evap.saturation)
+    cond = condenser(props, params.condenser, lengths=(zc1, zc2), pressure=pc,
+                     outlet_enthalpy=h_co, wall_temperatures=(Twc1, Twc2, Twc3),
+                     inlet_enthalpy=comp.discharge_enthalpy, air_flow=m_ca, air_temperature=T_ca,
+                     air_cp=params.air_cp)
+    m_v = valve_mass_flow(props, params.valve, inlet_pressure=pc, inlet_enthalpy=h_co,
+                          outlet_pressure=pe, opening_percent=alpha, inlet_sat=cond.saturation)
+    m_c = comp.mass_flow
+
+    def grad(e):
+        return ca.jacobian(e, x)
+
+    def mass_row(zone):
+        return grad(zone.mass)
+
+    def energy_row(zone, hx):
+        return grad(zone.enthalpy) - zone.volume * grad(hx.pressure)
+
+    e1, e2 = evap.zones
+    c1, c2, c3 = cond.zones
+    esat, csat = evap.saturation, cond.saturation
+    h_dis = comp.discharge_enthalpy
+
+    # ODE form: internal boundary flows eliminated.
+    e_walls, e_wall_rhs = _wall_rows(evap, x)
+    c_walls, c_wall_rhs = _wall_rows(cond, x)
+    Z = ca.vertcat(
+        energy_row(e1, evap) - esat["h_g"] * mass_row(e1),
+        mass_row(e1) + mass_row(e2),
+        energy_row(e2, evap) - esat["h_g"] * mass_row(e2),
+        *e_walls,
+        energy_row(c1, cond) - csat["h_g"] * mass_row(c1),
+        energy_row(c2, cond) + csat["h_g"] * mass_row(c1) + csat["h_f"] * mass_row(c3),
+        mass_row(c1) + mass_row(c2) + mass_row(c3),
+        energy_row(c3, cond) - csat["h_f"] * mass_row(c3),
+        *c_walls,
+    )
+    f = ca.vertcat(
+        m_v * (h_co - esat["h_g"]) + e1.heat_to_refrigerant,
+        m_v - m_c,
+        m_c * (esat["h_g"] - h_eo) + e2.heat_to_refrigerant,
+        *e_wall_rhs,
+        m_c * (h_dis - csat["h_g"]) + c1.heat_to_refrigerant,
+        m_c * csat["h_g"] - m_v * csat["h_f"] + c2.heat_to_refrigerant,
+        m_c - m_v,
+        m_v * (csat["h_f"] - h_co) + c3.heat_to_refrigerant,
+        *c_wall_rhs,
+    )
+
+    # Descriptor form: one mass and one energy row per zone, internal flows algebraic.
+    w_v, w_e12, w_c, w_c12, w_c23 = ca.vertsplit(z)
+    E = ca.vertcat(
+        mass_row(e1), energy_row(e1, evap), mass_row(e2), energy_row(e2, evap), *e_walls,
+        mass_row(c1), energy_row(c1, cond), mass_row(c2), energy_row(c2, cond),
+        mass_row(c3), energy_row(c3, cond), *c_walls,
+        ca.MX(2, len(STATES)),
+    )
+    F = ca.vertcat(
+        w_v - w_e12, w_v * h_co - w_e12 * esat["h_g"] + e1.heat_to_refrigerant,
+        w_e12 - w_c, w_e12 * esat["h_g"] - w_c * h_eo + e2.heat_to_refrigerant,
+        *e_wall_rhs,
+        w_c - w_c12, w_c * h_dis - w_c12 * csat["h_g"] + c1.heat_to_refrigerant,
+        w_c12 - w_c23, w_c12 * csat["h_g"] - w_c23 * csat["h_f"] + c2.heat_to_refrigerant,
+        w_c23 - w_v, w_c23 * csat["h_f"] - w_v * h_co + c3.heat_to_refrigerant,
+        *c_wall_rhs,
+        w_v - m_v,
+        w_c - m_c,
+    )
+
+    charge = e1.mass + e2.mass + c1.mass + c2.mass + c3.mass
+    Q_e = e1.heat_from_air + e2.heat_from_air
+    Q_c = -(c1.heat_from_air + c2.heat_from_air + c3.heat_from_air)
+    T_eo = props.vapour(pe, h_eo, esat)["T"]
+    T_co = props.liquid(pc, h_co, csat)["T"]
+    y = ca.vertcat(pe, pc, T_eo, T_eo - esat["T"], csat["T"] - T_co, Q_e, Q_c, comp.power,
+                   Q_e / comp.power, charge, m_c, m_v, ze1, 1 - ze1, zc1, zc2, 1 - zc1 - zc2,
+                   comp.discharge_temperature, T_co, esat["T"], csat["T"])
+    assert y.shape[0] == len(OUTPUTS)
+
+    return Cycle(
+        params=params,
+        ode=ca.Function("ode", [x, u, d], [Z, f], ["x", "u", "d"], ["Z", "f"]),
+        xdot=ca.Function("xdot", [x, u, d], [ca.solve(Z, f)], ["x", "u", "d"], ["xdot"]),
+        outputs=ca.Function("outputs", [x, u, d], [y], ["x", "u", "d"], ["y"]),
+        charge=ca.Function("charge", [x], [charge], ["x"], ["charge"]),
+        descriptor=ca.Function("descriptor", [x, z, u, d], [E, F], ["x", "z", "u", "d"],
+                               ["E", "F"]),
+    )

@@ -1,0 +1,187 @@
+"""Refrigerant properties as CasADi B-spline tables generated from CoolProp (HEOS).
+
+Tables (cubic B-splines, MX graphs, differentiable to any order by AD):
+
+- saturation on ``log p``: T_sat (K), rho_f (kg/m3), log rho_g, h_f, h_g (J/kg), s_g (J/kg/K);
+  pressure derivatives (h_g', rho_f', ...) are the AD derivatives of these splines;
+- superheated vapour on ``(log p, h - h_g(p))``: log rho, T, s;
+- subcooled liquid on ``(log p, h - h_f(p))``: rho, T;
+- isentropic vapour on ``(log p, s - s_g(p))``: h - h_g (for the compressor's h(p, s)).
+
+The tabulated data are computed once per table definition and stored as ``.npz`` (no pickle)
+under ``user_cache_dir()/properties``; the file name carries a hash of the definition and the
+CoolProp version, so a changed definition or CoolProp release builds a new table.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from functools import cache
+from pathlib import Path
+
+import casadi as ca
+import CoolProp
+import CoolProp.CoolProp as CP
+import numpy as np
+
+from acstudy.paths import user_cache_dir
+
+TABLE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class TableDefinition:
+    """Grids of the property tables. Pressures in Pa, enthalpy offsets J/kg, entropy J/kg/K."""
+
+    fluid: str = "R134a"
+    p_min: float = 0.5e5
+    p_max_fraction: float = 0.84
+    n_sat: int = 200
+    vapour_dh_max: float = 160e3
+    n_vapour_p: int = 90
+    n_vapour_h: int = 90
+    liquid_p_min: float = 2e5
+    liquid_dh_min: float = -90e3
+    n_liquid_p: int = 60
+    n_liquid_h: int = 40
+    isentropic_ds_max: float = 700.0
+    n_isentropic_p: int = 90
+    n_isentropic_s: int = 60
+
+    def key(self) -> str:
+        """Hash of the definition, the table format and the CoolProp version."""
+        text = json.dumps({**asdict(self), "format": TABLE_FORMAT,
+                           "coolprop": CoolProp.__version__}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def grids(self, p_critical: float) -> dict[str, np.ndarray]:
+        """Table grids; the upper pressure is ``p_max_fraction`` x the critical pressure (Pa)."""
+        lo, hi = np.log(self.p_min), np.log(self.p_max_fraction * p_critical)
+        return {
+            "sat_logp": np.linspace(lo, hi, self.n_sat),
+            "vap_logp": np.linspace(lo, hi, self.n_vapour_p),
+            "vap_dh": np.linspace(0.0, self.vapour_dh_max, self.n_vapour_h),
+            "liq_logp": np.linspace(np.log(self.liquid_p_min), hi, self.n_liquid_p),
+            "liq_dh": np.linspace(self.liquid_dh_min, 0.0, self.n_liquid_h),
+            "ise_logp": np.linspace(lo, hi, self.n_isentropic_p),
+            "ise_ds": np.linspace(0.0, self.isentropic_ds_max, self.n_isentropic_s),
+        }
+
+
+def _saturation(state: CP.AbstractState, p: float) -> tuple[float, ...]:
+    state.update(CP.PQ_INPUTS, p, 0.0)
+    T, rho_f, h_f = state.T(), state.rhomass(), state.hmass()
+    state.update(CP.PQ_INPUTS, p, 1.0)
+    return T, rho_f, state.rhomass(), h_f, state.hmass(), state.smass()
+
+
+def compute_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
+    """Evaluate CoolProp (HEOS) on the table grids. Arrays are (n_p, n_second, n_outputs)."""
+    try:
+        state = CP.AbstractState("HEOS", definition.fluid)
+    except ValueError as err:
+        raise ValueError(f"CoolProp does not know refrigerant {definition.fluid!r}: {err}") from err
+    if not 0.0 < definition.p_max_fraction < 1.0:
+        raise ValueError("p_max_fraction must lie in (0, 1): the tables stay subcritical")
+    g = definition.grids(state.p_critical())
+    sat = np.array([_saturation(state, p) for p in np.exp(g["sat_logp"])])
+    sat[:, 2] = np.log(sat[:, 2])
+
+    def single_phase(logp, offsets, base_index, inputs, outputs):
+        out = np.empty((len(logp), len(offsets), len(outputs)))
+        for i, p in enumerate(np.exp(logp)):
+            base = _saturation(state, p)[base_index]
+            for j, d in enumerate(offsets):
+                if inputs == "ph":
+                    state.update(CP.HmassP_INPUTS, base + d, p)
+                else:
+                    state.update(CP.PSmass_INPUTS, p, base + d)
+                out[i, j] = [fn(state) for fn in outputs]
+        return out
+
+    vapour = single_phase(g["vap_logp"], g["vap_dh"], 4, "ph",
+                          [lambda s: np.log(s.rhomass()), lambda s: s.T(), lambda s: s.smass()])
+    liquid = single_phase(g["liq_logp"], g["liq_dh"], 3, "ph",
+                          [lambda s: s.rhomass(), lambda s: s.T()])
+    isentropic = single_phase(g["ise_logp"], g["ise_ds"], 5, "ps", [lambda s: s.hmass()])
+    isentropic[:, :, 0] -= np.array([_saturation(state, p)[4]
+                                     for p in np.exp(g["ise_logp"])])[:, None]
+    return {**g, "p_critical": np.array(state.p_critical()), "sat": sat, "vapour": vapour, "liquid": liquid, "isentropic": isentropic}
+
+
+def load_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
+    """Tabulated data for ``definition``, computed on first use and cached on disk."""
+    path = table_path(definition)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists():
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    tables = compute_tables(definition)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, **tables)
+    os.replace(tmp, path)
+    return tables
+
+
+def _spline(name: str, grids: list[np.ndarray], values: np.ndarray) -> ca.Function:
+    """Cubic B-spline interpolant; ``values`` has the grid axes first, outputs last."""
+    m = values.shape[-1]
+    flat = values.reshape(-1, m, order="F") if len(grids) == 1 else \
+        values.transpose(1, 0, 2).reshape(-1, m)
+    return ca.interpolant(name, "bspline", grids, flat.ravel(), {"linear_solver": "csparse"})
+
+
+class Refrigerant:
+    """R134a, R1234yf, ... properties as CasADi expressions (MX only: B-splines have no SX form).
+
+    Every method takes MX pressures (Pa) and enthalpies (J/kg) and returns MX expressions.
+    """
+
+    def __init__(self, definition: TableDefinition):
+        self.definition = definition
+        t = load_tables(definition)
+        self._sat = _spline("sat", [t["sat_logp"]], t["sat"])
+        self._vapour = _spline("vapour", [t["vap_logp"], t["vap_dh"]], t["vapour"])
+        self._liquid = _spline("liquid", [t["liq_logp"], t["liq_dh"]], t["liquid"])
+        self._isentropic = _spline("isentropic", [t["ise_logp"], t["ise_ds"]], t["isentropic"])
+
+    @property
+    def name(self) -> str:
+        return self.definition.fluid
+
+    def saturation(self, p) -> dict[str, ca.MX]:
+        """T (K), rho_f, rho_g (kg/m3), h_f, h_g (J/kg), s_g (J/kg/K) at saturation pressure p."""
+        v = self._sat(ca.log(p))
+        return {"T": v[0], "rho_f": v[1], "rho_g": ca.exp(v[2]), "h_f": v[3], "h_g": v[4],
+                "s_g": v[5]}
+
+    def vapour(self, p, h, sat: dict | None = None) -> dict[str, ca.MX]:
+        """Superheated vapour at (p, h): rho (kg/m3), T (K), s (J/kg/K)."""
+        sat = sat or self.saturation(p)
+        v = self._vapour(ca.vertcat(ca.log(p), h - sat["h_g"]))
+        return {"rho": ca.exp(v[0]), "T": v[1], "s": v[2]}
+
+    def liquid(self, p, h, sat: dict | None = None) -> dict[str, ca.MX]:
+        """Subcooled liquid at (p, h): rho (kg/m3), T (K)."""
+        sat = sat or self.saturation(p)
+        v = self._liquid(ca.vertcat(ca.log(p), h - sat["h_f"]))
+        return {"rho": v[0], "T": v[1]}
+
+    def vapour_enthalpy_ps(self, p, s, sat: dict | None = None) -> ca.MX:
+        """Vapour enthalpy (J/kg) at pressure p and entropy s (s >= s_g(p))."""
+        sat = sat or self.saturation(p)
+        return sat["h_g"] + self._isentropic(ca.vertcat(ca.log(p), s - sat["s_g"]))
+
+
+@cache
+def refrigerant(fluid: str = "R134a") -> Refrigerant:
+    """The property tables of ``fluid`` (a CoolProp fluid name), built once per process."""
+    return Refrigerant(TableDefinition(fluid=fluid))
+
+
+def table_path(definition: TableDefinition) -> Path:
+    """Where the cached tables of ``definition`` live."""
+    return user_cache_dir() / "properties" / f"{definition.fluid}-{definition.key()}.npz"
