@@ -76,9 +76,10 @@ def trace_table(controller: str, scenario: str, seed: int, gain: float) -> pa.Ta
 
 
 def metric_value(controller: str, scenario: str, seed: int, metric: str, signal: str) -> float:
-    """Arbitrary distinct positive metric values."""
-    base = {"hinf": 1.0, "pid": 2.0}[controller] * (1.0 + 0.5 * seed) * (1.0 + len(scenario))
-    return round(base * (1 + len(metric) + 3 * len(signal)) * 1.2345, 6)
+    """Arbitrary distinct positive metric values; hinf's ratio to pid varies by metric and seed."""
+    ratio = {"IAE": 0.6 + 0.2 * seed, "compressor_work": 1.3, "J": 1.0}[metric] if controller == "hinf" else 1.0
+    signal_factor = {"pe": 700.0, "SH": 3.0, "": 50.0}[signal]
+    return round(ratio * signal_factor * (1.0 + 0.5 * seed) * (1.0 + len(scenario)) * 1.2345, 6)
 
 
 def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:

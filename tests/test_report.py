@@ -1,0 +1,184 @@
+"""report.md + figures of a fabricated study result: tables, failures, figures, fragments."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_traces import BASELINE, CONTROLLERS, FAILED, SCENARIOS, make_result_dir, metric_value
+
+from acstudy.report import build_report, include_fragment
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+FRAGMENT = """# TP model
+
+Singular values of the HOSVD, see ![singular values](../figures/tp-singular-values.png)
+and the [vertex table](tp-vertices.csv) or the [paper](https://example.org/paper.pdf#sec2).
+
+```python
+# not a heading
+x = "[a](b.png)"
+```
+
+## Vertices
+"""
+
+
+@pytest.fixture(scope="module")
+def result_dir(tmp_path_factory) -> Path:
+    result_dir = make_result_dir(tmp_path_factory.mktemp("study"))
+    (result_dir / "models").mkdir()
+    (result_dir / "models" / "tp.md").write_text(FRAGMENT)
+    build_report(result_dir)
+    return result_dir
+
+
+@pytest.fixture(scope="module")
+def report(result_dir) -> str:
+    return (result_dir / "report.md").read_text()
+
+
+def section(report: str, scenario: str) -> str:
+    parts = re.split(r"^## ", report, flags=re.M)
+    (part,) = [p for p in parts if p.startswith(f"Scenario `{scenario}`")]
+    return part
+
+
+def tables(text: str) -> list[dict[str, list[str]]]:
+    """Markdown tables of a text as {first cell: other cells}, header row under key "header"."""
+    found, current = [], None
+    for line in text.splitlines():
+        if not line.startswith("|"):
+            current = None
+            continue
+        cells = [cell.strip() for cell in line.strip().strip("|").split(" | ")]
+        if current is None:
+            current = {"header": cells[1:]}
+            found.append(current)
+        elif not set(cells[0]) <= set("-:"):
+            current[cells[0]] = cells[1:]
+    return found
+
+
+def expected_mean(controller: str, scenario: str, metric: str, signal: str, relative: bool) -> float:
+    """Mean over the seeds of the fabricated metric (or its ratio to the baseline's)."""
+    values = [
+        metric_value(controller, scenario, seed, metric, signal)
+        / (metric_value(BASELINE, scenario, seed, metric, signal) if relative else 1.0)
+        for seed in SCENARIOS[scenario]["seeds"]
+    ]
+    return float(np.mean(values))
+
+
+def expected_j(controller: str, scenario: str) -> float:
+    tracked = SCENARIOS[scenario]["tracked"]
+    per_seed = []
+    for seed in SCENARIOS[scenario]["seeds"]:
+        keys = [("IAE", s) for s in ("pe", "SH") if s in tracked] + [("compressor_work", "")]
+        per_seed.append(np.mean([
+            metric_value(controller, scenario, seed, m, s) / metric_value(BASELINE, scenario, seed, m, s)
+            for m, s in keys
+        ]))
+    return float(np.mean(per_seed))
+
+
+def test_summary_names_controllers_scenarios_and_failure(report):
+    assert report.startswith("# Study `demo-study`\n")
+    assert "6 runs, 5 ok, 1 failed." in report
+    assert "- Controllers: `hinf`, `pid` (baseline)" in report
+    assert "- Seeds: 0, 1" in report
+    (failed_table,) = [t for t in tables(report.split("## Scenario")[0]) if FAILED["run_id"] in t]
+    assert failed_table[FAILED["run_id"]] == ["hinf", "ramp", "0", "5", FAILED["reason"]]
+    assert f"`hinf` seed 0 failed at 5 s: {FAILED['reason']}" in section(report, "ramp")
+
+
+def test_absolute_and_relative_tables_match_metrics(report):
+    for scenario, spec in SCENARIOS.items():
+        absolute, relative = tables(section(report, scenario))
+        kpis = [("IAE", s) for s in ("pe", "SH") if s in spec["tracked"]] + [("compressor_work", "")]
+        units = {"pe": "Pa*s", "SH": "K*s", "": "J"}
+        assert absolute["header"] == [f"{m} {s} [{units[s]}]" if s else f"{m} [J]" for m, s in kpis]
+        assert relative["header"] == [f"{m} {s}" if s else m for m, s in kpis] + ["J"]
+        for controller in CONTROLLERS:
+            assert controller in absolute and controller in relative
+            if scenario == "ramp" and controller == "hinf":  # the failed run
+                assert set(absolute[controller]) == {"—"} and set(relative[controller]) == {"—"}
+                continue
+            for cell, (metric, signal) in zip(absolute[controller], kpis):
+                assert float(cell) == pytest.approx(expected_mean(controller, scenario, metric, signal, False), rel=1e-3)
+            for cell, (metric, signal) in zip(relative[controller], kpis):
+                assert float(cell) == pytest.approx(expected_mean(controller, scenario, metric, signal, True), abs=1e-3)
+            assert float(relative[controller][-1]) == pytest.approx(expected_j(controller, scenario), abs=1e-3)
+        assert relative[BASELINE] == ["1.000"] * (len(kpis) + 1)
+    hinf_j = expected_j("hinf", "step")
+    assert hinf_j < 1.0
+    assert f"Ranking by J: hinf ({hinf_j:.3f}), pid (1.000)." in section(report, "step")
+    assert "Ranking by J: pid (1.000)." in section(report, "ramp")
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE and data[12:16] == b"IHDR", path
+    return struct.unpack(">II", data[16:24])
+
+
+def test_figures_exist_are_png_and_linked(result_dir, report):
+    scenarios = report.split("## Design models")[0]
+    linked = re.findall(r"!\[[^\]]*\]\((figures/[^)]+)\)", scenarios)
+    expected = {
+        f"figures/{scenario}-{name}.png"
+        for scenario in SCENARIOS
+        for name in ("output-pe", "output-SH", "input-N_comp", "input-valve", "disturbances")
+    }
+    assert set(linked) == expected and len(linked) == len(expected)
+    for relative in linked:
+        width, height = png_size(result_dir / relative)
+        assert width == 770 and height > 200  # 7 in at 110 dpi
+    assert not list(result_dir.rglob("*.tmp"))
+
+
+def test_design_model_fragment_included_with_rebased_links(report):
+    models = report.split("## Design models\n", 1)[1]
+    assert models.startswith("\n### tp\n\n### TP model\n")
+    assert "![singular values](figures/tp-singular-values.png)" in models
+    assert "[vertex table](models/tp-vertices.csv)" in models
+    assert "[paper](https://example.org/paper.pdf#sec2)" in models
+    assert '# not a heading\nx = "[a](b.png)"' in models
+    assert "#### Vertices" in models
+
+
+def test_include_fragment_reference_links_and_heading_cap():
+    text = include_fragment("###### deep\n[ref]: ./plots/a.png\n[abs]: /tmp/x.png\n")
+    assert text == "###### deep\n[ref]: models/plots/a.png\n[abs]: /tmp/x.png"
+
+
+def test_rebuild_is_identical(result_dir, report):
+    figures = {p.name: p.read_bytes() for p in (result_dir / "figures").iterdir()}
+    build_report(result_dir)
+    assert (result_dir / "report.md").read_text() == report
+    assert {p.name: p.read_bytes() for p in (result_dir / "figures").iterdir()} == figures
+
+
+def test_without_baseline_no_relative_table(tmp_path):
+    result_dir = make_result_dir(tmp_path)
+    manifest = json.loads((result_dir / "manifest.json").read_text())
+    manifest["baseline"] = None
+    (result_dir / "manifest.json").write_text(json.dumps(manifest))
+    report = build_report(result_dir).read_text()
+    assert "No baseline controller: no relative indices." in report
+    assert len(tables(section(report, "step"))) == 1
+    assert "(baseline)" not in report and "## Design models" not in report
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="manifest.json"):
+        build_report(tmp_path)
+    result_dir = make_result_dir(tmp_path)
+    (result_dir / "metrics.parquet").unlink()
+    with pytest.raises(FileNotFoundError, match="metrics.parquet"):
+        build_report(result_dir)
+    assert not (result_dir / "report.md").exists()
