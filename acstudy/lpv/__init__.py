@@ -1,1 +1,17 @@
-"""LPV models: grid LPV, tensor-product transformation, polytopes."""
+"""LPV models: grid LPV, tensor-product (TP) model transformation, convex polytopes.
+
+- :class:`GridLPV`: system matrices sampled on a rectangular scheduling grid, interpolated
+  (linear or cubic) inside the box, frozen LTI systems, resampling, npz + json storage.
+- :func:`tp_transform` -> :class:`TPModel`: HOSVD per scheduling dimension, convex hull
+  manipulation (:mod:`acstudy.lpv.hulls`), vertex systems and 1-D weighting functions.
+- :class:`SystemMatrices`: one LTI system's matrices (unpacks as A, B, C, D).
+"""
+
+from acstudy.lpv.grid import GridLPV
+from acstudy.lpv.hulls import HULLS
+from acstudy.lpv.interpolation import METHODS
+from acstudy.lpv.matrices import Dimensions, SystemMatrices
+from acstudy.lpv.tpmodel import TPError, TPModel, tp_transform
+
+__all__ = ["Dimensions", "GridLPV", "HULLS", "METHODS", "SystemMatrices", "TPError",
+           "TPModel", "tp_transform"]

@@ -1,0 +1,180 @@
+"""Convex hull manipulation of TP weighting matrices.
+
+A weighting matrix W (I x r) holds r weighting functions sampled at I grid points (rows).
+W is sum-normalized (SN) when every row sums to 1 and non-negative (NN) when every entry is
+>= 0; then row i holds the barycentric coordinates of a point v_i with respect to a simplex
+of r vertices, and each hull type below is one choice of that enclosing simplex. Every
+transformation keeps the column space (W -> W T with T invertible), so the TP model stays exact
+on the retained subspace.
+
+"hosvd": the orthonormal HOSVD basis itself (no convexity).
+"snnn": SN + NN: a SN basis mapped by ``W -> d 1 1^T + c W`` so that its minimum is 0.
+"ino": inverted normalization ``W -> (W - 1 m^T) / (1 - sum m)``, m = column minima: every
+    column reaches 0 (every facet of the simplex touches a point).
+"rno": relaxed normalization: INO, then the smallest homothety of the simplex that makes all
+    column maxima equal (closed form), keeping SN and NN.
+"cno": close to normal: from INO, repeatedly move every vertex towards the point with the
+    largest weight for it and re-apply INO, accepting only steps that reduce
+    ``sum_j (1 - max_i W_ij)`` (backtracking); deterministic, monotone, converges.
+"mvs": minimal-volume enclosing simplex (Kuti, Galambos & Baranyi 2014): from INO, sequential
+    linear programming on the barycentric coordinate functions with a trust region, taking
+    only steps that reduce the volume, to a stationary point of the non-convex problem (a
+    local optimum); deterministic.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy import sparse
+from scipy.linalg import null_space, orth
+from scipy.optimize import linprog
+
+HULLS: tuple[str, ...] = ("hosvd", "snnn", "ino", "rno", "cno", "mvs")
+
+ONES_TOL = 1e-8
+"""The ones vector is in span(U) when its relative distance from the span is below this."""
+
+
+def spans_ones(U: np.ndarray, tol: float = ONES_TOL) -> bool:
+    """True when the constant vector lies in the column space of ``U``."""
+    Q = orth(U)
+    ones = np.ones(U.shape[0])
+    return bool(np.linalg.norm(ones - Q @ (Q.T @ ones)) <= tol * np.linalg.norm(ones))
+
+
+def _barycentric_frame(U: np.ndarray) -> np.ndarray:
+    """[1, V] (I x r): V an orthonormal basis of span(U) orthogonal to the ones vector."""
+    Q = orth(U)
+    ones = np.ones(U.shape[0]) / np.sqrt(U.shape[0])
+    complement = null_space((Q.T @ ones)[None, :])
+    return np.hstack([np.ones((U.shape[0], 1)), Q @ complement])
+
+
+def sum_normalized(U: np.ndarray) -> np.ndarray:
+    """A SN basis of span(U) (which must contain the ones vector): 1/r + V B^T, with B an
+    orthonormal basis of the zero-sum vectors of R^r."""
+    frame = _barycentric_frame(U)
+    r = frame.shape[1]
+    return 1.0 / r + frame[:, 1:] @ null_space(np.ones((1, r))).T
+
+
+def snnn(W: np.ndarray) -> np.ndarray:
+    """SN + NN from a SN ``W``: ``d + c W`` with m = min(W), c = 1/(1 - r m), d = -c m, so the
+    smallest entry becomes 0 (a uniform scaling of the simplex about its centroid)."""
+    m = W.min()
+    if 1.0 - W.shape[1] * m <= 1e-12:  # every entry is 1/r: a single point
+        return W
+    return (W - m) / (1.0 - W.shape[1] * m)
+
+
+def ino(W: np.ndarray) -> np.ndarray:
+    """Inverted normalization of a SN ``W``: every column minimum becomes 0."""
+    m = W.min(axis=0)
+    return (W - m) / (1.0 - m.sum())
+
+
+def rno(W: np.ndarray) -> np.ndarray:
+    """Relaxed normalization of an INO ``W``: equal column maxima.
+
+    The simplex is scaled by s about the point with barycentric coordinates g:
+    ``W -> g + (W - g) / s`` with h = column maxima, s = 1 + r max(h) - sum(h),
+    g = (max(h) - h) / (s - 1); every column maximum becomes max(h) / s, minima stay >= 0.
+    """
+    h = W.max(axis=0)
+    s = 1.0 + W.shape[1] * h.max() - h.sum()
+    if s - 1.0 <= 1e-12:
+        return W
+    g = (h.max() - h) / (s - 1.0)
+    return g + (W - g) / s
+
+
+def _distance_to_normal(W: np.ndarray) -> float:
+    return float(np.sum(1.0 - W.max(axis=0)))
+
+
+def cno(W: np.ndarray, max_iter: int = 500, tol: float = 1e-12) -> np.ndarray:
+    """Close to normal from a SN ``W`` (see module doc)."""
+    W = ino(W)
+    r = W.shape[1]
+    distance = _distance_to_normal(W)
+    for _ in range(max_iter):
+        if distance <= tol:
+            break
+        extreme = W[W.argmax(axis=0)]  # row j: coordinates of the point nearest vertex j
+        step, accepted = 1.0, False
+        while step >= 1.0 / 1024:
+            move = (1.0 - step) * np.eye(r) + step * extreme
+            if np.linalg.cond(move) < 1e12:
+                candidate = ino(np.linalg.solve(move.T, W.T).T)  # W move^-1
+                candidate_distance = _distance_to_normal(candidate)
+                if candidate_distance < distance - tol:
+                    W, distance, accepted = candidate, candidate_distance, True
+                    break
+            step /= 2.0
+        if not accepted:
+            break
+    return W
+
+
+def mvs(W: np.ndarray, max_iter: int = 1000, tol: float = 1e-12) -> np.ndarray:
+    """Minimal-volume enclosing simplex from a SN ``W`` (see module doc).
+
+    W = F G with F = [1, V] fixed; the simplex volume is proportional to 1/|det G|.
+    Sequential linear programming with a trust region on the weights: maximize the linearized
+    ``log|det(G + dG)| ~ log|det G| + <G^-T, dG>`` subject to NN (``F (G + dG) >= 0``), SN
+    (``dG 1 = 0``) and ``|F dG| <= rho``; a step is taken only if the true volume decreases.
+    Stops at a first-order stationary point (no ascent direction in the trust region).
+    """
+    W = ino(W)
+    I, r = W.shape
+    if r <= 2:
+        return W  # the INO segment [min, max] is already minimal
+    F = _barycentric_frame(W)
+    G = np.linalg.lstsq(F, W, rcond=None)[0]
+    blocks = sparse.block_diag([F] * r, format="csr")  # acts on dG flattened column by column
+    A_ub = sparse.vstack([-blocks, blocks, -blocks], format="csr")
+    A_eq = sparse.hstack([sparse.eye(r)] * r, format="csr")  # rows of dG sum to 0
+    log_det, rho = np.linalg.slogdet(G)[1], 0.25
+    for _ in range(max_iter):
+        if rho < 1e-10:
+            break
+        gradient = np.linalg.inv(G).T.ravel(order="F")
+        b_ub = np.concatenate([(F @ G).ravel(order="F"), np.full(2 * I * r, rho)])
+        result = linprog(-gradient, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=np.zeros(r),
+                         bounds=(None, None), method="highs")
+        if result.status != 0:
+            rho /= 4.0
+            continue
+        if gradient @ result.x < tol:
+            break
+        step = result.x.reshape((r, r), order="F")
+        candidate = np.linalg.slogdet(G + step)[1]
+        if candidate > log_det:
+            G, log_det, rho = G + step, candidate, min(2.0 * rho, 1.0)
+        else:
+            rho /= 4.0
+    else:
+        warnings.warn(f"mvs: not converged after {max_iter} iterations", stacklevel=2)
+    return ino(F @ G)
+
+
+def weighting_matrix(U: np.ndarray, hull: str) -> tuple[np.ndarray, bool]:
+    """Weighting matrix of type ``hull`` spanning span(U), and whether a vertex was added.
+
+    For the convex types, when the ones vector is not in span(U) the column ``1 - U 1`` is
+    appended first (one more weighting function, i.e. one more vertex along this dimension).
+    """
+    if hull not in HULLS:
+        raise ValueError(f"hull must be one of {HULLS}, got {hull!r}")
+    if hull == "hosvd":
+        return U, False
+    added = not spans_ones(U)
+    if added:
+        U = np.column_stack([U, 1.0 - U.sum(axis=1)])
+    W = snnn(sum_normalized(U))
+    if hull == "snnn":
+        return W, added
+    transform = {"ino": ino, "rno": lambda X: rno(ino(X)), "cno": cno, "mvs": mvs}[hull]
+    return transform(W), added
