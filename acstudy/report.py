@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import posixpath
 import re
-from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -24,9 +23,11 @@ from matplotlib.figure import Figure
 from acstudy.traces import (
     Trace,
     atomic_path,
+    column_unit,
     controller_color,
     exogenous_traces,
     load_manifest,
+    ordered_signals,
     read_traces,
     scenario_names,
 )
@@ -35,7 +36,9 @@ REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"
 MODELS_DIR = "models"
 DPI = 110
-METRIC_COLUMNS = ("run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative")
+METRIC_COLUMNS = (
+    "run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative",
+)
 OVERALL_INDEX = "J"
 
 
@@ -86,26 +89,32 @@ def _rgb(manifest: dict, controller: str) -> tuple[float, float, float]:
     return tuple(c / 255 for c in controller_color(manifest, controller))
 
 
+def _once(seen: set[str], label: str) -> str | None:
+    """``label`` the first time it is asked for, else None (one legend entry each)."""
+    if label in seen:
+        return None
+    seen.add(label)
+    return label
+
+
 def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str) -> None:
     """Every run's ``column`` on ``ax``, coloured by controller, failures marked with x."""
-    labelled: set[str] = set()
+    seen: set[str] = set()
     for trace in traces:
         if column not in trace.columns:
             continue
         controller = trace.run["controller"]
         color = _rgb(manifest, controller)
-        label = None if controller in labelled else controller
-        labelled.add(controller)
-        ax.plot(trace.time, trace.columns[column], color=color, lw=1.3, label=label)
+        values = trace.columns[column]
+        ax.plot(trace.time, values, color=color, lw=1.3, label=_once(seen, controller))
         if trace.run["status"] == "failed" and len(trace.time):
-            label = f"{controller} failed"
-            if label in labelled:
-                label = None
-            labelled.add(f"{controller} failed")
-            ax.plot(trace.time[-1], trace.columns[column][-1], "x", color=color, ms=8, mew=2, label=label)
+            label = _once(seen, f"{controller} failed")
+            ax.plot(trace.time[-1], values[-1], "x", color=color, ms=8, mew=2, label=label)
 
 
-def _plot_exogenous(ax: Axes, traces: list[Trace], column: str, label: str | None = None, **style) -> None:
+def _plot_exogenous(
+    ax: Axes, traces: list[Trace], column: str, label: str | None = None, **style
+) -> None:
     """A reference or disturbance ``column``, once per seed, labelled once."""
     for index, trace in enumerate(exogenous_traces(traces).values()):
         if column in trace.columns:
@@ -126,17 +135,9 @@ def _label(signal: str, unit: str) -> str:
     return f"{signal} [{unit}]" if unit else signal
 
 
-def _signals(traces: list[Trace], group: str, first: Sequence[str] = ()) -> list[str]:
-    found = [signal for trace in traces for signal in trace.signals(group)]
-    found = list(dict.fromkeys(found))
-    return [s for s in first if s in found] + [s for s in found if s not in first]
-
-
-def _unit(traces: list[Trace], column: str) -> str:
-    return next((trace.units[column] for trace in traces if trace.units.get(column)), "")
-
-
-def _scenario_figures(result_dir: Path, manifest: dict, scenario: str, traces: list[Trace]) -> list[str]:
+def _scenario_figures(
+    result_dir: Path, manifest: dict, scenario: str, traces: list[Trace]
+) -> list[str]:
     """Writes the scenario's figures; returns their markdown image lines."""
     tracked = manifest.get("scenarios", {}).get(scenario, {}).get("tracked", [])
     images = []
@@ -146,27 +147,30 @@ def _scenario_figures(result_dir: Path, manifest: dict, scenario: str, traces: l
         _save(fig, result_dir / relative)
         images.append(f"![{caption}]({relative})")
 
-    for signal in _signals(traces, "output", tracked):
+    for signal in ordered_signals(traces, "output", tracked):
         column = f"output/{signal}"
-        fig, ax = _figure(f"{scenario}: output {signal}", _label(signal, _unit(traces, column)))
+        ylabel = _label(signal, column_unit(traces, column))
+        fig, ax = _figure(f"{scenario}: output {signal}", ylabel)
         _plot_runs(ax, manifest, traces, column)
-        _plot_exogenous(ax, traces, f"reference/{signal}", color="black", ls="--", lw=1.0, label="reference")
+        _plot_exogenous(ax, traces, f"reference/{signal}", label="reference",
+                        color="black", ls="--", lw=1.0)
         ax.legend(loc="best", fontsize="small")
         emit(fig, f"output-{_slug(signal)}", f"{scenario}: output {signal}")
-    for signal in _signals(traces, "input"):
+    for signal in ordered_signals(traces, "input"):
         column = f"input/{signal}"
-        fig, ax = _figure(f"{scenario}: input {signal}", _label(signal, _unit(traces, column)))
+        ylabel = _label(signal, column_unit(traces, column))
+        fig, ax = _figure(f"{scenario}: input {signal}", ylabel)
         _plot_runs(ax, manifest, traces, column)
         ax.legend(loc="best", fontsize="small")
         emit(fig, f"input-{_slug(signal)}", f"{scenario}: input {signal}")
-    disturbances = _signals(traces, "disturbance")
+    disturbances = ordered_signals(traces, "disturbance")
     if disturbances:
         fig = Figure(figsize=(7.0, 2.4 * len(disturbances)), layout="constrained")
         axes = fig.subplots(len(disturbances), 1, sharex=True, squeeze=False)[:, 0]
         for ax, signal in zip(axes, disturbances):
             column = f"disturbance/{signal}"
             _plot_exogenous(ax, traces, column, color="tab:gray", lw=1.3)
-            ax.set_ylabel(_label(signal, _unit(traces, column)))
+            ax.set_ylabel(_label(signal, column_unit(traces, column)))
             ax.grid(True, alpha=0.3)
         axes[0].set_title(f"{scenario}: disturbances")
         axes[-1].set_xlabel("time [s]")
@@ -174,15 +178,21 @@ def _scenario_figures(result_dir: Path, manifest: dict, scenario: str, traces: l
     return images
 
 
+def _mean(values: pd.Series) -> float:
+    """Mean over seeds; undefined (NaN) if any seed's value is (e.g. never settled)."""
+    return float(values.mean(skipna=False))
+
+
 def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
     """Absolute and relative controllers x metrics tables of one scenario's metrics."""
     if metrics.empty:
         return ["No metrics for this scenario."]
-    means = metrics.groupby(["controller", "metric", "signal"], sort=False).agg(
-        value=("value", "mean"), relative=("relative", "mean"), unit=("unit", "first")
-    )
-    keys = list(dict.fromkeys(zip(metrics["metric"], metrics["signal"])))
+    groups = metrics.groupby(["controller", "metric", "signal"], sort=False)
+    means = groups.agg(value=("value", _mean), relative=("relative", _mean))
+    units = metrics.groupby(["metric", "signal"], sort=False)["unit"].first()
+    keys = list(units.index)
     kpis = [key for key in keys if key[0] != OVERALL_INDEX]
+    overall = [key for key in keys if key[0] == OVERALL_INDEX]
     controllers = list(manifest["controllers"])
     controllers += [c for c in dict.fromkeys(metrics["controller"]) if c not in controllers]
 
@@ -193,49 +203,46 @@ def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
     def name(key: tuple[str, str]) -> str:
         return f"{key[0]} {key[1]}" if key[1] else key[0]
 
-    units = {key: means.xs(key, level=("metric", "signal"))["unit"].iloc[0] for key in kpis}
+    def table(keys: list[tuple[str, str]], header: list[str], field: str, spec: str) -> str:
+        rows = [[c, *[_number(mean(c, key, field), spec) for key in keys]] for c in controllers]
+        return markdown_table(["controller", *header], rows, ["l", *["r"] * len(keys)])
+
     out = [
         "Absolute values, mean over seeds:",
         "",
-        markdown_table(
-            ["controller", *[_label(name(key), units[key]) for key in kpis]],
-            [[c, *[_number(mean(c, key, "value")) for key in kpis]] for c in controllers],
-            ["l", *["r"] * len(kpis)],
-        ),
+        table(kpis, [_label(name(key), units[key]) for key in kpis], "value", ".4g"),
     ]
     baseline = manifest.get("baseline")
     if not baseline:
         return [*out, "", "No baseline controller: no relative indices."]
-    relative_keys = kpis + [key for key in keys if key[0] == OVERALL_INDEX]
     out += [
         "",
         f"Relative to the baseline `{baseline}` (value / baseline value, mean over seeds; "
         f"{OVERALL_INDEX} is the weighted overall index, lower is better):",
         "",
-        markdown_table(
-            ["controller", *[name(key) for key in relative_keys]],
-            [[c, *[_number(mean(c, key, "relative"), ".3f") for key in relative_keys]] for c in controllers],
-            ["l", *["r"] * len(relative_keys)],
-        ),
+        table(kpis + overall, [name(key) for key in kpis + overall], "relative", ".3f"),
     ]
-    ranked = sorted(
-        (value, c) for c in controllers if not math.isnan(value := mean(c, (OVERALL_INDEX, ""), "relative"))
-    )
+    index = {c: mean(c, (OVERALL_INDEX, ""), "relative") for c in controllers}
+    ranked = sorted((value, c) for c, value in index.items() if not math.isnan(value))
     if ranked:
-        out += ["", f"Ranking by {OVERALL_INDEX}: " + ", ".join(f"{c} ({v:.3f})" for v, c in ranked) + "."]
+        ranking = ", ".join(f"{c} ({value:.3f})" for value, c in ranked)
+        out += ["", f"Ranking by {OVERALL_INDEX}: {ranking}."]
     return out
 
 
 def _failure(run: dict) -> str:
     at = f" at {_seconds(run['failed_at'])}" if run.get("failed_at") is not None else ""
-    return f"`{run['controller']}` seed {run['seed']} failed{at}: {run.get('reason') or 'no reason given'}"
+    reason = run.get("reason") or "no reason given"
+    return f"`{run['controller']}` seed {run['seed']} failed{at}: {reason}"
 
 
 def _summary(manifest: dict) -> list[str]:
     runs = manifest["runs"]
     failed = [run for run in runs if run["status"] == "failed"]
     baseline = manifest.get("baseline")
-    controllers = [f"`{c}`" + (" (baseline)" if c == baseline else "") for c in manifest["controllers"]]
+    controllers = [
+        f"`{c}`" + (" (baseline)" if c == baseline else "") for c in manifest["controllers"]
+    ]
     scenarios = []
     for name in scenario_names(manifest):
         spec = manifest.get("scenarios", {}).get(name, {})
@@ -254,20 +261,15 @@ def _summary(manifest: dict) -> list[str]:
         "- Seeds: " + ", ".join(str(s) for s in seeds),
     ]
     if failed:
-        out += [
-            "",
-            "Failed runs:",
-            "",
-            markdown_table(
-                ["run", "controller", "scenario", "seed", "failed at [s]", "reason"],
-                [
-                    [run["run_id"], run["controller"], run["scenario"], str(run["seed"]),
-                     "—" if run.get("failed_at") is None else f"{run['failed_at']:g}", run.get("reason") or "—"]
-                    for run in failed
-                ],
-                ["l", "l", "l", "r", "r", "l"],
-            ),
+        rows = [
+            [run["run_id"], run["controller"], run["scenario"], str(run["seed"]),
+             "—" if run.get("failed_at") is None else f"{run['failed_at']:g}",
+             run.get("reason") or "—"]
+            for run in failed
         ]
+        header = ["run", "controller", "scenario", "seed", "failed at [s]", "reason"]
+        align = ["l", "l", "l", "r", "r", "l"]
+        out += ["", "Failed runs:", "", markdown_table(header, rows, align)]
     return out
 
 
@@ -299,6 +301,27 @@ def include_fragment(text: str, levels: int = 2) -> str:
     return "\n".join(lines).strip()
 
 
+def _scenario_section(
+    result_dir: Path, manifest: dict, scenario: str, metrics: pd.DataFrame, traces: list[Trace]
+) -> list[str]:
+    spec = manifest.get("scenarios", {}).get(scenario, {})
+    runs = [run for run in manifest["runs"] if run["scenario"] == scenario]
+    failed = [run for run in runs if run["status"] == "failed"]
+    out = ["", f"## Scenario `{scenario}`", ""]
+    if spec.get("tracked"):
+        out += ["Tracked outputs: " + ", ".join(spec["tracked"]) + ".", ""]
+    if failed:
+        failures = "; ".join(_failure(run) for run in failed)
+        out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
+    out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
+    images = _scenario_figures(result_dir, manifest, scenario, traces)
+    if images:
+        out += ["", "### Figures"]
+        for image in images:
+            out += ["", image]
+    return out
+
+
 def build_report(result_dir: Path) -> Path:
     """Rebuild ``result_dir``/report.md and its figures from the stored files; returns the
     report's path."""
@@ -311,25 +334,17 @@ def build_report(result_dir: Path) -> Path:
 
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     for scenario in scenario_names(manifest):
-        spec = manifest.get("scenarios", {}).get(scenario, {})
-        scenario_traces = [trace for trace in traces if trace.run["scenario"] == scenario]
-        failed = [run for run in manifest["runs"] if run["scenario"] == scenario and run["status"] == "failed"]
-        lines += ["", f"## Scenario `{scenario}`", ""]
-        if spec.get("tracked"):
-            lines += ["Tracked outputs: " + ", ".join(spec["tracked"]) + ".", ""]
-        if failed:
-            lines += ["Failed runs (their metrics are not in the means): "
-                      + "; ".join(_failure(run) for run in failed) + ".", ""]
-        lines += ["### Metrics", "", *_metric_tables(manifest, metrics[metrics["scenario"] == scenario])]
-        images = _scenario_figures(result_dir, manifest, scenario, scenario_traces)
-        if images:
-            lines += ["", "### Figures", ""] + [line for image in images for line in (image, "")][:-1]
-
+        lines += _scenario_section(
+            result_dir, manifest, scenario,
+            metrics[metrics["scenario"] == scenario],
+            [trace for trace in traces if trace.run["scenario"] == scenario],
+        )
     fragments = sorted((result_dir / MODELS_DIR).glob("*.md"))
     if fragments:
         lines += ["", "## Design models"]
         for fragment in fragments:
-            lines += ["", f"### {fragment.stem}", "", include_fragment(fragment.read_text(encoding="utf-8"))]
+            text = include_fragment(fragment.read_text(encoding="utf-8"))
+            lines += ["", f"### {fragment.stem}", "", text]
 
     path = result_dir / REPORT_FILE
     with atomic_path(path) as tmp:

@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +37,6 @@ APPLICATION_ID = "acstudy"
 RECORDING_FILE = "recording.rrd"
 TIMELINE = "time"
 
-RUN_GROUPS = ("output", "measurement", "input", "command", "internal")
 SCENARIO_GROUPS = ("reference", "disturbance")
 
 # matplotlib's "tab10" palette, so the recording and the report's figures agree.
@@ -72,6 +71,8 @@ def load_manifest(result_dir: Path) -> dict:
 
 def read_trace(result_dir: Path, run: dict) -> Trace | None:
     """The trace of a manifest run; None for a failed run that left no trace file."""
+    if run.get("trace") is None and run["status"] == "failed":  # failed before simulating
+        return None
     path = Path(result_dir) / (run.get("trace") or f"traces/{run['run_id']}.parquet")
     if not path.is_file():
         if run["status"] == "failed":
@@ -138,6 +139,18 @@ def _seconds_to_durations(time: np.ndarray) -> np.ndarray:
     return np.round(time * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
+def ordered_signals(traces: list[Trace], group: str, first: Sequence[str] = ()) -> list[str]:
+    """The signals of a group in any of the traces: those in ``first`` (in that order), then
+    the others in order of appearance."""
+    found = list(dict.fromkeys(signal for trace in traces for signal in trace.signals(group)))
+    return [s for s in first if s in found] + [s for s in found if s not in first]
+
+
+def column_unit(traces: list[Trace], column: str) -> str:
+    """A column's unit, from the first trace that gives one."""
+    return next((trace.units[column] for trace in traces if trace.units.get(column)), "")
+
+
 @dataclass(frozen=True)
 class _Series:
     path: str
@@ -149,122 +162,94 @@ class _Series:
     visible: bool = True
 
 
-@dataclass
-class _ScenarioLayout:
-    """What was logged for one scenario, to lay out its blueprint tab."""
+def _run_series(
+    manifest: dict, scenario: str, trace: Trace, internals: list[str], label_seed: bool
+) -> list[_Series]:
+    """A run's own signals: output, measurement, input, command, internal."""
+    controller, seed = trace.run["controller"], trace.run["seed"]
+    color = controller_color(manifest, controller)
+    suffix = f" seed{seed}" if label_seed else ""
+    if trace.run["status"] == "failed":
+        suffix += " (failed)"
+    series = []
+    for column, values in trace.columns.items():
+        group, signal = column.split("/", 1)
+        if group in SCENARIO_GROUPS:
+            continue
+        path = entity_path(scenario, group, signal, controller, f"seed{seed}")
+        if group == "internal":
+            internal_color = PALETTE[internals.index(signal) % len(PALETTE)]
+            series.append(_Series(path, trace.time, values, signal + suffix, internal_color, 1.5))
+        elif group in ("measurement", "command"):  # hidden until toggled in the legend
+            name = f"{controller} {group}{suffix}"
+            series.append(_Series(path, trace.time, values, name, color, 1.0, visible=False))
+        else:
+            series.append(_Series(path, trace.time, values, controller + suffix, color, 2.0))
+    return series
 
-    outputs: list[str]
-    inputs: list[str]
-    disturbances: list[str]
-    internals: dict[str, list[str]]  # controller -> internal signals
-    units: dict[str, str]  # column -> unit
-    present: set[str]  # "group/signal" present in the scenario
+
+def _exogenous_series(scenario: str, seed: int, trace: Trace, label_seed: bool) -> list[_Series]:
+    """A scenario's references and disturbances for one seed."""
+    suffix = f" seed{seed}" if label_seed else ""
+    series = []
+    for index, signal in enumerate(trace.signals("disturbance")):
+        path = entity_path(scenario, "disturbance", signal, f"seed{seed}")
+        values = trace.columns[f"disturbance/{signal}"]
+        color = PALETTE[index % len(PALETTE)]
+        series.append(_Series(path, trace.time, values, signal + suffix, color, 1.5))
+    for signal in trace.signals("reference"):
+        path = entity_path(scenario, "reference", signal, f"seed{seed}")
+        values = trace.columns[f"reference/{signal}"]
+        series.append(_Series(path, trace.time, values, "reference" + suffix, REFERENCE_COLOR, 1.5))
+    return series
 
 
-def _scenario_series(
-    manifest: dict, scenario: str, traces: list[Trace]
-) -> tuple[list[_Series], _ScenarioLayout]:
-    seeds = sorted({trace.run["seed"] for trace in traces})
-
-    def suffix(trace: Trace) -> str:
-        text = f" seed{trace.run['seed']}" if len(seeds) > 1 else ""
-        return text + (" (failed)" if trace.run["status"] == "failed" else "")
-
-    series: list[_Series] = []
-    layout = _ScenarioLayout([], [], [], {}, {}, set())
-    tracked = list(manifest.get("scenarios", {}).get(scenario, {}).get("tracked", []))
+def _scenario_series(manifest: dict, scenario: str, traces: list[Trace]) -> list[_Series]:
+    label_seed = len({trace.run["seed"] for trace in traces}) > 1
+    series = []
     for trace in traces:
-        controller, seed = trace.run["controller"], trace.run["seed"]
-        color = controller_color(manifest, controller)
-        for column, values in trace.columns.items():
-            group, signal = column.split("/", 1)
-            if group in SCENARIO_GROUPS:
-                continue
-            layout.units.setdefault(column, trace.units.get(column, ""))
-            layout.present.add(column)
-            path = entity_path(scenario, group, signal, controller, f"seed{seed}")
-            if group == "internal":
-                signals = layout.internals.setdefault(controller, [])
-                if signal not in signals:
-                    signals.append(signal)
-                internal_color = PALETTE[signals.index(signal) % len(PALETTE)]
-                series.append(_Series(path, trace.time, values, signal + suffix(trace), internal_color, 1.5))
-            elif group in ("measurement", "command"):
-                name = f"{controller} {group}{suffix(trace)}"
-                series.append(_Series(path, trace.time, values, name, color, 1.0, visible=False))
-            else:
-                series.append(_Series(path, trace.time, values, controller + suffix(trace), color, 2.0))
-            if group == "output" and signal not in layout.outputs:
-                layout.outputs.append(signal)
-            if group == "input" and signal not in layout.inputs:
-                layout.inputs.append(signal)
+        same_controller = [t for t in traces if t.run["controller"] == trace.run["controller"]]
+        internals = ordered_signals(same_controller, "internal")
+        series += _run_series(manifest, scenario, trace, internals, label_seed)
     for seed, trace in exogenous_traces(traces).items():
-        seed_suffix = f" seed{seed}" if len(seeds) > 1 else ""
-        for group in SCENARIO_GROUPS:
-            for index, signal in enumerate(trace.signals(group)):
-                column = f"{group}/{signal}"
-                layout.units.setdefault(column, trace.units.get(column, ""))
-                layout.present.add(column)
-                path = entity_path(scenario, group, signal, f"seed{seed}")
-                if group == "reference":
-                    name, color, width = "reference" + seed_suffix, REFERENCE_COLOR, 1.5
-                else:
-                    name, color, width = signal + seed_suffix, PALETTE[index % len(PALETTE)], 1.5
-                    if signal not in layout.disturbances:
-                        layout.disturbances.append(signal)
-                series.append(_Series(path, trace.time, trace.columns[column], name, color, width))
-    layout.outputs = [s for s in tracked if s in layout.outputs] + [s for s in layout.outputs if s not in tracked]
-    return series, layout
+        series += _exogenous_series(scenario, seed, trace, label_seed)
+    return series
 
 
-def _title(signal: str, unit: str) -> str:
-    return f"{signal} [{unit}]" if unit else signal
+def _scenario_tab(manifest: dict, scenario: str, traces: list[Trace]) -> rrb.Container:
+    """One scenario's tab: a view per output (with reference, measurements hidden), per input
+    (with commands hidden), per disturbance, and of each controller's internal signals."""
+    present = {column for trace in traces for column in trace.columns}
+    origin = entity_path(scenario)
 
-
-def _scenario_tab(scenario: str, layout: _ScenarioLayout) -> rrb.Container:
-    def contents(*groups_signals: tuple[str, str]) -> list[str]:
-        return [
+    def view(name: str, column: str, *groups: str) -> rrb.TimeSeriesView:
+        signal = column.split("/", 1)[1]
+        contents = [
             entity_path(scenario, group, signal) + "/**"
-            for group, signal in groups_signals
-            if f"{group}/{signal}" in layout.present
+            for group in groups
+            if f"{group}/{signal}" in present
         ]
+        unit = column_unit(traces, column)
+        title = f"{name} [{unit}]" if unit else name
+        return rrb.TimeSeriesView(origin=origin, contents=contents, name=title)
 
-    output_views = [
-        rrb.TimeSeriesView(
-            origin=entity_path(scenario),
-            contents=contents(("output", signal), ("reference", signal), ("measurement", signal)),
-            name=_title(signal, layout.units[f"output/{signal}"]),
-        )
-        for signal in layout.outputs
-    ]
-    input_views = [
-        rrb.TimeSeriesView(
-            origin=entity_path(scenario),
-            contents=contents(("input", signal), ("command", signal)),
-            name=_title(signal, layout.units[f"input/{signal}"]),
-        )
-        for signal in layout.inputs
-    ]
-    other_views = [
-        rrb.TimeSeriesView(
-            origin=entity_path(scenario),
-            contents=contents(("disturbance", signal)),
-            name="disturbance " + _title(signal, layout.units[f"disturbance/{signal}"]),
-        )
-        for signal in layout.disturbances
-    ] + [
-        rrb.TimeSeriesView(
-            origin=entity_path(scenario),
-            contents=[entity_path(scenario, "internal", signal, controller) + "/**" for signal in signals],
-            name=f"{controller} internal",
-        )
-        for controller, signals in layout.internals.items()
-    ]
-    rows = [
-        rrb.Grid(*views, name=name)
-        for name, views in (("Outputs", output_views), ("Inputs", input_views), ("Disturbances, internal", other_views))
-        if views
-    ]
+    tracked = manifest.get("scenarios", {}).get(scenario, {}).get("tracked", [])
+    outputs = [view(s, f"output/{s}", "output", "reference", "measurement")
+               for s in ordered_signals(traces, "output", tracked)]
+    inputs = [view(s, f"input/{s}", "input", "command") for s in ordered_signals(traces, "input")]
+    others = [view(f"disturbance {s}", f"disturbance/{s}", "disturbance")
+              for s in ordered_signals(traces, "disturbance")]
+    for controller in dict.fromkeys(trace.run["controller"] for trace in traces):
+        own = [trace for trace in traces if trace.run["controller"] == controller]
+        contents = [
+            entity_path(scenario, "internal", signal, controller) + "/**"
+            for signal in ordered_signals(own, "internal")
+        ]
+        if contents:
+            name = f"{controller} internal"
+            others.append(rrb.TimeSeriesView(origin=origin, contents=contents, name=name))
+    groups = (("Outputs", outputs), ("Inputs", inputs), ("Disturbances, internal", others))
+    rows = [rrb.Grid(*views, name=name) for name, views in groups if views]
     return rrb.Vertical(*rows, name=scenario)
 
 
@@ -296,27 +281,30 @@ def write_recording(result_dir: Path, path: Path | None = None) -> Path:
     all_series: list[_Series] = []
     for scenario in scenario_names(manifest):
         scenario_traces = [trace for trace in traces if trace.run["scenario"] == scenario]
-        if not scenario_traces:
-            continue
-        series, layout = _scenario_series(manifest, scenario, scenario_traces)
-        all_series += series
-        tabs.append(_scenario_tab(scenario, layout))
+        if scenario_traces:
+            all_series += _scenario_series(manifest, scenario, scenario_traces)
+            tabs.append(_scenario_tab(manifest, scenario, scenario_traces))
     blueprint = rrb.Blueprint(rrb.Tabs(*tabs) if tabs else rrb.Grid())
 
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(study), send_properties=False)
+    # send_properties=False: the default properties include the wall-clock start time
+    rec = rr.RecordingStream(
+        APPLICATION_ID, recording_id=recording_id(study), send_properties=False
+    )
     if not rr.is_enabled(rec):
-        raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off): no recording written")
+        raise RuntimeError(
+            "Rerun logging is disabled (environment variable RERUN=off): no recording written"
+        )
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     with atomic_path(path) as tmp:
         rec.save(tmp, default_blueprint=blueprint)
         rec.send_recording_name(study)
         for item in all_series:
-            rec.log(
-                item.path,
-                rr.SeriesLines(colors=[item.color], widths=[item.width], names=[item.name], visible_series=[item.visible]),
-                static=True,
+            style = rr.SeriesLines(
+                colors=[item.color], widths=[item.width], names=[item.name],
+                visible_series=[item.visible],
             )
+            rec.log(item.path, style, static=True)
             rec.send_columns(
                 item.path,
                 indexes=[rr.TimeColumn(TIMELINE, duration=_seconds_to_durations(item.time))],
@@ -341,7 +329,9 @@ def recording_path(path_or_dir: Path) -> Path:
     if path.is_dir():
         path = path / RECORDING_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no Rerun recording (run `acstudy run` or build it with write_recording)")
+        raise FileNotFoundError(
+            f"{path}: no Rerun recording (run the study, or build it with write_recording)"
+        )
     return path
 
 

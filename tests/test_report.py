@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import struct
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from test_traces import BASELINE, CONTROLLERS, FAILED, SCENARIOS, make_result_dir, metric_value
 
@@ -64,25 +66,29 @@ def tables(text: str) -> list[dict[str, list[str]]]:
     return found
 
 
-def expected_mean(controller: str, scenario: str, metric: str, signal: str, relative: bool) -> float:
-    """Mean over the seeds of the fabricated metric (or its ratio to the baseline's)."""
-    values = [
-        metric_value(controller, scenario, seed, metric, signal)
-        / (metric_value(BASELINE, scenario, seed, metric, signal) if relative else 1.0)
-        for seed in SCENARIOS[scenario]["seeds"]
-    ]
-    return float(np.mean(values))
-
-
-def expected_j(controller: str, scenario: str) -> float:
+def kpis(scenario: str) -> list[tuple[str, str]]:
+    """The fabricated (metric, signal) pairs of a scenario, in table order (J apart)."""
     tracked = SCENARIOS[scenario]["tracked"]
+    return [("IAE", s) for s in ("pe", "SH") if s in tracked] + [("compressor_work", "")]
+
+
+def ratio(controller: str, scenario: str, seed: int, metric: str, signal: str) -> float:
+    return (metric_value(controller, scenario, seed, metric, signal)
+            / metric_value(BASELINE, scenario, seed, metric, signal))
+
+
+def expected(controller: str, scenario: str, metric: str, signal: str, relative: bool) -> float:
+    """Mean over the seeds of a fabricated metric, or of its ratio to the baseline's; J is the
+    mean of a run's ratios."""
     per_seed = []
     for seed in SCENARIOS[scenario]["seeds"]:
-        keys = [("IAE", s) for s in ("pe", "SH") if s in tracked] + [("compressor_work", "")]
-        per_seed.append(np.mean([
-            metric_value(controller, scenario, seed, m, s) / metric_value(BASELINE, scenario, seed, m, s)
-            for m, s in keys
-        ]))
+        if metric == "J":
+            ratios = [ratio(controller, scenario, seed, *key) for key in kpis(scenario)]
+            per_seed.append(np.mean(ratios))
+        elif relative:
+            per_seed.append(ratio(controller, scenario, seed, metric, signal))
+        else:
+            per_seed.append(metric_value(controller, scenario, seed, metric, signal))
     return float(np.mean(per_seed))
 
 
@@ -97,27 +103,43 @@ def test_summary_names_controllers_scenarios_and_failure(report):
 
 
 def test_absolute_and_relative_tables_match_metrics(report):
-    for scenario, spec in SCENARIOS.items():
+    units = {"pe": "Pa*s", "SH": "K*s", "": "J"}
+    for scenario in SCENARIOS:
         absolute, relative = tables(section(report, scenario))
-        kpis = [("IAE", s) for s in ("pe", "SH") if s in spec["tracked"]] + [("compressor_work", "")]
-        units = {"pe": "Pa*s", "SH": "K*s", "": "J"}
-        assert absolute["header"] == [f"{m} {s} [{units[s]}]" if s else f"{m} [J]" for m, s in kpis]
-        assert relative["header"] == [f"{m} {s}" if s else m for m, s in kpis] + ["J"]
+        keys = kpis(scenario)
+        assert absolute["header"] == [f"{m} {s} [{units[s]}]" if s else f"{m} [J]" for m, s in keys]
+        assert relative["header"] == [f"{m} {s}" if s else m for m, s in keys] + ["J"]
         for controller in CONTROLLERS:
-            assert controller in absolute and controller in relative
             if scenario == "ramp" and controller == "hinf":  # the failed run
                 assert set(absolute[controller]) == {"—"} and set(relative[controller]) == {"—"}
                 continue
-            for cell, (metric, signal) in zip(absolute[controller], kpis):
-                assert float(cell) == pytest.approx(expected_mean(controller, scenario, metric, signal, False), rel=1e-3)
-            for cell, (metric, signal) in zip(relative[controller], kpis):
-                assert float(cell) == pytest.approx(expected_mean(controller, scenario, metric, signal, True), abs=1e-3)
-            assert float(relative[controller][-1]) == pytest.approx(expected_j(controller, scenario), abs=1e-3)
-        assert relative[BASELINE] == ["1.000"] * (len(kpis) + 1)
-    hinf_j = expected_j("hinf", "step")
+            for cell, key in zip(absolute[controller], keys, strict=True):
+                want = expected(controller, scenario, *key, relative=False)
+                assert float(cell) == pytest.approx(want, rel=1e-3)
+            for cell, key in zip(relative[controller], [*keys, ("J", "")], strict=True):
+                want = expected(controller, scenario, *key, relative=True)
+                assert float(cell) == pytest.approx(want, abs=1e-3)
+        assert relative[BASELINE] == ["1.000"] * (len(keys) + 1)
+    hinf_j = expected("hinf", "step", "J", "", relative=True)
     assert hinf_j < 1.0
     assert f"Ranking by J: hinf ({hinf_j:.3f}), pid (1.000)." in section(report, "step")
     assert "Ranking by J: pid (1.000)." in section(report, "ramp")
+
+
+def test_metric_undefined_for_one_seed_is_undefined_in_the_mean(tmp_path):
+    result_dir = make_result_dir(tmp_path)
+    metrics = pd.read_parquet(result_dir / "metrics.parquet")
+    settling = {("hinf", 0): math.nan, ("hinf", 1): 12.0, ("pid", 0): 10.0, ("pid", 1): 14.0}
+    extra = pd.DataFrame([
+        {"run_id": f"{c}__step__{seed}", "controller": c, "scenario": "step", "seed": seed,
+         "metric": "settling_time", "signal": "pe", "unit": "s", "value": value,
+         "relative": math.nan}
+        for (c, seed), value in settling.items()
+    ])
+    pd.concat([metrics, extra]).to_parquet(result_dir / "metrics.parquet", index=False)
+    absolute, _ = tables(section(build_report(result_dir).read_text(), "step"))
+    column = absolute["header"].index("settling_time pe [s]")
+    assert absolute["hinf"][column] == "—" and absolute["pid"][column] == "12"
 
 
 def png_size(path: Path) -> tuple[int, int]:

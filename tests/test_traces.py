@@ -25,7 +25,9 @@ SCENARIOS = {
     "step": {"tracked": ["pe", "SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0, 1]},
     "ramp": {"tracked": ["SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0]},
 }
-FAILED = {"run_id": "hinf__ramp__0", "failed_at": 5.0, "reason": "superheat went negative at t=5.0 s"}
+FAILED = {
+    "run_id": "hinf__ramp__0", "failed_at": 5.0, "reason": "superheat went negative at t=5.0 s",
+}
 UNITS = {
     "output/pe": "Pa", "output/SH": "K", "measurement/pe": "Pa", "measurement/SH": "K",
     "reference/pe": "Pa", "reference/SH": "K", "input/N_comp": "rpm", "input/valve": "%",
@@ -40,13 +42,13 @@ def run_id(controller: str, scenario: str, seed: int) -> str:
     return f"{controller}__{scenario}__{seed}"
 
 
-def trace_table(controller: str, scenario: str, seed: int, gain: float) -> pa.Table:
+def trace_table(controller: str, scenario: str, seed: int) -> pa.Table:
     """A run's trace: analytic signals that differ by controller, scenario and seed."""
     rid = run_id(controller, scenario, seed)
     spec = SCENARIOS[scenario]
     end = FAILED["failed_at"] if rid == FAILED["run_id"] else spec["duration"]
     time = np.round(np.arange(0.0, end + 1e-9, spec["sample_time"]), 10)
-    k = {"hinf": 1.0, "pid": 2.0}[controller] * gain
+    k = {"hinf": 1.0, "pid": 2.0}[controller]
     offset = {"step": 0.0, "ramp": 1.0}[scenario] + 0.1 * seed
     reference = {"pe": 2e5 + 1e4 * (time > 2.0) + offset, "SH": 8.0 + 0 * time}
     columns = {
@@ -68,7 +70,8 @@ def trace_table(controller: str, scenario: str, seed: int, gain: float) -> pa.Ta
         columns["internal/w1"] = 0.5 - 0.5 * np.sin(0.3 * time)
     status = "failed" if rid == FAILED["run_id"] else "ok"
     metadata = {
-        "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed, "status": status,
+        "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed,
+        "status": status,
         "units": {name: UNITS[name] for name in columns if name != "time"},
     }
     table = pa.table({name: pa.array(values, pa.float64()) for name, values in columns.items()})
@@ -77,12 +80,15 @@ def trace_table(controller: str, scenario: str, seed: int, gain: float) -> pa.Ta
 
 def metric_value(controller: str, scenario: str, seed: int, metric: str, signal: str) -> float:
     """Arbitrary distinct positive metric values; hinf's ratio to pid varies by metric and seed."""
-    ratio = {"IAE": 0.6 + 0.2 * seed, "compressor_work": 1.3, "J": 1.0}[metric] if controller == "hinf" else 1.0
+    ratio = 1.0
+    if controller == "hinf":
+        ratio = {"IAE": 0.6 + 0.2 * seed, "compressor_work": 1.3}[metric]
     signal_factor = {"pe": 700.0, "SH": 3.0, "": 50.0}[signal]
-    return round(ratio * signal_factor * (1.0 + 0.5 * seed) * (1.0 + len(scenario)) * 1.2345, 6)
+    scale = (1.0 + 0.5 * seed) * (1.0 + len(scenario)) * 1.2345
+    return round(ratio * signal_factor * scale, 6)
 
 
-def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:
+def make_result_dir(root: Path) -> Path:
     """A study result directory: 2 controllers x 2 scenarios (one with 2 seeds), one failed run."""
     result_dir = root / STUDY
     (result_dir / "traces").mkdir(parents=True)
@@ -92,7 +98,8 @@ def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:
             for seed in spec["seeds"]:
                 rid = run_id(controller, scenario, seed)
                 failed = rid == FAILED["run_id"]
-                pq.write_table(trace_table(controller, scenario, seed, gain), result_dir / f"traces/{rid}.parquet")
+                table = trace_table(controller, scenario, seed)
+                pq.write_table(table, result_dir / f"traces/{rid}.parquet")
                 runs.append({
                     "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed,
                     "status": "failed" if failed else "ok",
@@ -107,7 +114,8 @@ def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:
                         continue
                     value = metric_value(controller, scenario, seed, metric, signal)
                     baseline = metric_value(BASELINE, scenario, seed, metric, signal)
-                    rows.append((rid, controller, scenario, seed, metric, signal, unit, value, value / baseline))
+                    key = (rid, controller, scenario, seed, metric, signal, unit)
+                    rows.append((*key, value, value / baseline))
                 j = float(np.mean([r[8] for r in rows if r[0] == rid]))
                 rows.append((rid, controller, scenario, seed, "J", "", "", j, j))
     manifest = {
@@ -124,9 +132,9 @@ def make_result_dir(root: Path, *, gain: float = 1.0) -> Path:
     }
     (result_dir / "manifest.json").write_text(json.dumps(manifest, indent=2))
     (result_dir / "study.toml").write_text(f'schema = 1\nname = "{STUDY}"\n')
-    metrics = pd.DataFrame(
-        rows, columns=["run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative"]
-    )
+    metrics = pd.DataFrame(rows, columns=[
+        "run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative",
+    ])
     metrics.to_parquet(result_dir / "metrics.parquet", index=False)
     metrics.to_csv(result_dir / "metrics.csv", index=False)
     return result_dir
@@ -161,12 +169,17 @@ def scalar_series(chunks: list) -> tuple[np.ndarray, np.ndarray]:
     return time[order], value[order]
 
 
-def static_names(chunks: list) -> list[str]:
+def static_value(chunks: list, component: str) -> list:
+    """An entity's static component value (e.g. its SeriesLines names)."""
     for chunk in chunks:
         batch = chunk.to_record_batch()
-        if chunk.is_static and "SeriesLines:names" in batch.schema.names:
-            return batch.column("SeriesLines:names").to_pylist()[0]
-    raise AssertionError("no SeriesLines names")
+        if chunk.is_static and component in batch.schema.names:
+            return batch.column(component).to_pylist()[0]
+    raise AssertionError(f"no static {component}")
+
+
+def names(chunks: dict[str, list], *parts: str) -> list[str]:
+    return static_value(chunks[entity_path(*parts)], "SeriesLines:names")
 
 
 @pytest.fixture(scope="module")
@@ -189,9 +202,16 @@ def test_rebuild_compares_equal_and_changed_data_unequal(built, tmp_path):
     result = rerun_cli("rrd", "compare", str(path), str(again))
     assert result.returncode == 0, result.stderr[-2000:]
 
-    other_dir = make_result_dir(tmp_path / "other", gain=1.5)
+    other_dir = make_result_dir(tmp_path / "other")
+    trace_path = other_dir / f"traces/{run_id('pid', 'step', 1)}.parquet"
+    table = pq.read_table(trace_path)
+    values = table.column("output/SH").to_numpy().copy()
+    values[10] += 1e-3
+    index = table.schema.get_field_index("output/SH")
+    pq.write_table(table.set_column(index, "output/SH", pa.array(values)), trace_path)
     other = write_recording(other_dir)
-    assert rerun_cli("rrd", "compare", str(path), str(other)).returncode != 0
+    result = rerun_cli("rrd", "compare", str(path), str(other))
+    assert result.returncode != 0 and "/step/output/SH/pid/seed1" in result.stderr
 
 
 def test_no_wall_clock_timelines_or_start_time(built):
@@ -211,7 +231,8 @@ def test_entities_and_values_match_traces(built):
     for scenario, spec in SCENARIOS.items():
         for controller in CONTROLLERS:
             for seed in spec["seeds"]:
-                table = pq.read_table(result_dir / f"traces/{run_id(controller, scenario, seed)}.parquet")
+                rid = run_id(controller, scenario, seed)
+                table = pq.read_table(result_dir / f"traces/{rid}.parquet")
                 time = table.column("time").to_numpy()
                 for column in table.column_names:
                     group, signal = column.split("/", 1) if "/" in column else (None, None)
@@ -233,20 +254,26 @@ def test_exogenous_signals_logged_once_from_longest_trace(built):
     time, values = scalar_series(chunks[entity_path("ramp", "reference", "pe", "seed0")])
     np.testing.assert_allclose(time, table.column("time").to_numpy(), atol=1e-9)
     np.testing.assert_array_equal(values, table.column("reference/pe").to_numpy())
-    assert static_names(chunks[entity_path("ramp", "reference", "pe", "seed0")]) == ["reference"]
-    assert static_names(chunks[entity_path("step", "reference", "pe", "seed1")]) == ["reference seed1"]
-    assert static_names(chunks[entity_path("ramp", "disturbance", "m_ea", "seed0")]) == ["m_ea"]
+    assert names(chunks, "ramp", "reference", "pe", "seed0") == ["reference"]
+    assert names(chunks, "step", "reference", "pe", "seed1") == ["reference seed1"]
+    assert names(chunks, "ramp", "disturbance", "m_ea", "seed0") == ["m_ea"]
     assert not [e for e in chunks if "/reference/" in e and e.count("/") > 4]
 
 
 def test_series_names(built):
     _, path = built
     chunks = data_chunks(path)
-    assert static_names(chunks[entity_path("ramp", "output", "pe", "pid", "seed0")]) == ["pid"]
-    assert static_names(chunks[entity_path("ramp", "output", "pe", "hinf", "seed0")]) == ["hinf (failed)"]
-    assert static_names(chunks[entity_path("step", "output", "SH", "hinf", "seed1")]) == ["hinf seed1"]
-    assert static_names(chunks[entity_path("ramp", "internal", "w1", "hinf", "seed0")]) == ["w1 (failed)"]
-    assert static_names(chunks[entity_path("ramp", "command", "valve", "pid", "seed0")]) == ["pid command"]
+    assert names(chunks, "ramp", "output", "pe", "pid", "seed0") == ["pid"]
+    assert names(chunks, "ramp", "output", "pe", "hinf", "seed0") == ["hinf (failed)"]
+    assert names(chunks, "step", "output", "SH", "hinf", "seed1") == ["hinf seed1"]
+    assert names(chunks, "ramp", "internal", "w1", "hinf", "seed0") == ["w1 (failed)"]
+    assert names(chunks, "ramp", "command", "valve", "pid", "seed0") == ["pid command"]
+    # measurements and commands start hidden; outputs visible
+    visible = "SeriesLines:visible_series"
+    measurement = chunks[entity_path("step", "measurement", "pe", "pid", "seed0")]
+    assert static_value(measurement, visible) == [False]
+    output = chunks[entity_path("step", "output", "pe", "pid", "seed0")]
+    assert static_value(output, visible) == [True]
 
 
 def blueprint_tree(path: Path) -> tuple:
@@ -262,25 +289,29 @@ def blueprint_tree(path: Path) -> tuple:
     def node(key: str) -> tuple:
         row = rows[key]
         if key.startswith("view/"):
-            return ("view", row["ViewBlueprint:display_name"][0], rows[f"{key}/ViewContents"]["ViewContents:query"])
+            query = rows[f"{key}/ViewContents"]["ViewContents:query"]
+            return ("view", row["ViewBlueprint:display_name"][0], query)
         kind = ContainerKind(row["ContainerBlueprint:container_kind"][0]).name
         name = (row.get("ContainerBlueprint:display_name") or [None])[0]
         return (kind, name, [node(child) for child in row["ContainerBlueprint:contents"]])
 
-    (root,) = [key for key, row in rows.items() if key.startswith("container/") and not any(
-        key in (other.get("ContainerBlueprint:contents") or []) for other in rows.values())]
+    children = {c for row in rows.values() for c in row.get("ContainerBlueprint:contents") or []}
+    (root,) = [key for key in rows if key.startswith("container/") and key not in children]
     return node(root)
 
 
 def test_blueprint_layout(built):
     _, path = built
     kind, _, tabs = blueprint_tree(path)
-    assert kind == "Tabs" and [(tab[0], tab[1]) for tab in tabs] == [("Vertical", "step"), ("Vertical", "ramp")]
+    assert kind == "Tabs"
+    assert [(tab[0], tab[1]) for tab in tabs] == [("Vertical", "step"), ("Vertical", "ramp")]
     step = {name: views for _, name, views in tabs[0][2]}
     assert list(step) == ["Outputs", "Inputs", "Disturbances, internal"]
     assert step["Outputs"] == [
-        ("view", "pe [Pa]", ["/step/output/pe/**", "/step/reference/pe/**", "/step/measurement/pe/**"]),
-        ("view", "SH [K]", ["/step/output/SH/**", "/step/reference/SH/**", "/step/measurement/SH/**"]),
+        ("view", "pe [Pa]",
+         ["/step/output/pe/**", "/step/reference/pe/**", "/step/measurement/pe/**"]),
+        ("view", "SH [K]",
+         ["/step/output/SH/**", "/step/reference/SH/**", "/step/measurement/SH/**"]),
     ]
     assert step["Inputs"] == [
         ("view", "N_comp [rpm]", ["/step/input/N_comp/**", "/step/command/N_comp/**"]),
@@ -304,9 +335,16 @@ def test_missing_files_are_named(tmp_path):
     assert not (result_dir / "recording.rrd").exists()
 
 
-def test_failed_run_without_trace_is_skipped(tmp_path):
+@pytest.mark.parametrize("manifest_trace", ["unchanged", None])
+def test_failed_run_without_trace_is_skipped(tmp_path, manifest_trace):
     result_dir = make_result_dir(tmp_path)
     (result_dir / "traces" / f"{FAILED['run_id']}.parquet").unlink()
+    if manifest_trace is None:  # failed before simulating: the runner writes "trace": null
+        manifest = json.loads((result_dir / "manifest.json").read_text())
+        for run in manifest["runs"]:
+            if run["run_id"] == FAILED["run_id"]:
+                run["trace"] = None
+        (result_dir / "manifest.json").write_text(json.dumps(manifest))
     chunks = data_chunks(write_recording(result_dir))
     assert entity_path("ramp", "output", "pe", "pid", "seed0") in chunks
     assert entity_path("ramp", "output", "pe", "hinf", "seed0") not in chunks
