@@ -135,7 +135,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
             try:
                 command = np.asarray(controller.step(t, measured, references[k]), dtype=float)
                 _check_finite(command, inputs, "controller command", t)
-                u = np.clip(command, lower, upper)
+                u = np.minimum(np.maximum(command, lower), upper)
                 for index, values in forced.items():
                     u[index] = values[k]
                 controller.applied(u.copy())
@@ -181,6 +181,6 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
 
 
 def _check_finite(values: np.ndarray, names: tuple[str, ...], what: str, t: float) -> None:
-    if not np.all(np.isfinite(values)):
+    if not math.isfinite(values.sum()):  # a NaN or inf anywhere makes the sum non-finite
         bad = [name for name, v in zip(names, values) if not math.isfinite(v)]
         raise RunFailure(f"non-finite {what} {', '.join(bad)} at t = {t:g} s", t)

@@ -1,0 +1,52 @@
+"""Shared fixtures: small LTI studies written to tmp files."""
+
+import copy
+from pathlib import Path
+
+import pytest
+import tomli_w
+
+FIRST_ORDER = {
+    "plugin": "lti",
+    "params": {
+        "A": [[-0.5]], "B": [[0.5]], "C": [[1.0]], "D": [[0.0]], "Bd": [[1.0]], "Dd": [[0.0]],
+        "states": [{"name": "x", "unit": "K"}],
+        "inputs": [{"name": "u", "unit": "W", "lower": -2.0, "upper": 2.0}],
+        "outputs": [{"name": "y", "unit": "K"}],
+        "disturbances": [{"name": "d", "unit": "K/s"}],
+    },
+}
+
+
+def small_study(**overrides):
+    """A valid one-loop study on a first-order LTI plant (tau 2 s, gain 1)."""
+    study = {
+        "schema": 1, "name": "small", "seed": 3,
+        "plant": copy.deepcopy(FIRST_ORDER),
+        "controllers": {
+            "pi": {"plugin": "pid", "baseline": True,
+                   "params": {"loops": [{"output": "y", "input": "u", "kp": 2.0, "ti": 2.0}]}},
+            "slow": {"plugin": "pid",
+                     "params": {"loops": [{"output": "y", "input": "u", "kp": 0.5,
+                                           "ti": 4.0}]}},
+        },
+        "scenarios": {
+            "step": {"duration": 20.0, "sample_time": 0.1,
+                     "references": {"y": {"kind": "steps", "initial": 0.0,
+                                          "steps": [[1.0, 1.0]]}},
+                     "noise": {"y": {"std": 0.01}}},
+        },
+        "run": {"seeds": [0, 1]},
+    }
+    study.update(overrides)
+    return study
+
+
+def write_study(path: Path, data: dict) -> Path:
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+@pytest.fixture
+def study_file(tmp_path):
+    return write_study(tmp_path / "small.toml", small_study())

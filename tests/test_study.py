@@ -1,0 +1,146 @@
+"""Study file validation: a corpus of malformed files, each exit 2 with the key path named."""
+
+import copy
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import small_study, write_study
+
+from acstudy.cli import main
+from acstudy.plugins import default_registry
+from acstudy.study import load_study
+
+
+def _mutate(change):
+    data = small_study()
+    change(data)
+    return data
+
+
+def _set(path, value):
+    def change(data):
+        target = data
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+    return change
+
+
+MALFORMED = {
+    "unknown-key": (_set(["scenarios", "step", "durration"], 5.0), "scenarios.step.durration",
+                    "unknown key"),
+    "wrong-type": (_set(["scenarios", "step", "duration"], "long"), "scenarios.step.duration",
+                   "valid number"),
+    "negative-duration": (_set(["scenarios", "step", "duration"], -5.0),
+                          "scenarios.step.duration", "greater than 0"),
+    "unknown-plugin": (_set(["controllers", "pi", "plugin"], "pdi"), "controllers.pi.plugin",
+                       "no controller plugin named 'pdi'"),
+    "missing-plant": (lambda d: d.pop("plant"), "plant", "required key is missing"),
+    "undeclared-scenario": (_set(["run", "scenarios"], ["step", "ramp"]), "run.scenarios.1",
+                            "'ramp' is not declared"),
+    "undeclared-controller": (_set(["run", "controllers"], ["pid"]), "run.controllers.0",
+                              "'pid' is not declared"),
+    "bad-signal-params": (_set(["scenarios", "step", "references", "y"],
+                               {"kind": "pulse", "base": 0.0, "amplitude": 1.0, "period": 10.0,
+                                "width": 20.0}),
+                          "scenarios.step.references.y.params", "must not exceed period"),
+    "bad-signal-kind": (_set(["scenarios", "step", "references", "y"], {"kind": "square"}),
+                        "scenarios.step.references.y.plugin", "no signal plugin named"),
+    "signal-without-kind": (_set(["scenarios", "step", "references", "y"], {"value": 1.0}),
+                            "scenarios.step.references.y.kind", "required key is missing"),
+    "unknown-output": (_set(["scenarios", "step", "references", "T"],
+                            {"kind": "constant", "value": 1.0}),
+                       "scenarios.step.references.T", "the plant has no output 'T'"),
+    "bad-plugin-params": (_set(["controllers", "pi", "params"], {"loops": [{"output": "y"}]}),
+                          "controllers.pi.params.loops.0.input", "required key is missing"),
+    "bad-plant-params": (_set(["plant", "params", "A"], [[1.0, 2.0]]), "plant.params",
+                         "A has shape (1, 2), expected (1, 1)"),
+    "two-baselines": (_set(["controllers", "slow", "baseline"], True), "controllers",
+                      "only one baseline"),
+    "schema-version": (_set(["schema"], 2), "schema", "Input should be 1"),
+    "unknown-metric": (_set(["metrics"], {"iea": {}}), "metrics.iea.plugin",
+                       "no metric plugin named 'iea'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED))
+def test_malformed_study_exit_2_with_key_path(case, tmp_path, capsys):
+    change, key_path, expected = MALFORMED[case]
+    path = write_study(tmp_path / f"{case}.toml", _mutate(change))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err
+    assert f": {key_path}: " in err, err
+    assert expected in err, err
+    assert "Traceback" not in err
+
+
+def test_toml_syntax_error(tmp_path, capsys):
+    path = tmp_path / "broken.toml"
+    path.write_text('schema = 1\nname = "x"\n[plant\nplugin = "lti"\n')
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "TOML syntax error" in err and "line 3" in err and str(path) in err
+
+
+def test_model_ref_to_undeclared_model(tmp_path, capsys):
+    # a controller param typed ModelRef must name a declared [models.X]
+    from pydantic import BaseModel
+
+    from acstudy import ModelRef, hookimpl
+    from acstudy.plugins import load_registry
+    from acstudy.study import StudyError, validate_study
+
+    class Params(BaseModel):
+        model: ModelRef
+
+    class Plugin:
+        @staticmethod
+        @hookimpl
+        def acstudy_register_controllers(register):
+            register("needs-model", lambda p, c: None, params=Params)
+
+    registry = load_registry(extra=(("needs-model", Plugin),))
+    data = small_study()
+    data["controllers"]["pi"] = {"plugin": "needs-model", "params": {"model": "tp"}}
+    with pytest.raises(StudyError) as info:
+        validate_study(data, tmp_path / "s.toml", registry)
+    assert ("controllers.pi.params.model",
+            "names model 'tp', which is not declared (declared models: none)") in \
+        info.value.errors
+
+
+def test_run_matrix_expansion(study_file):
+    study = load_study(study_file, default_registry())
+    assert [r.run_id for r in study.runs] == [
+        "pi--step--seed0", "pi--step--seed1", "slow--step--seed0", "slow--step--seed1"]
+    assert study.baseline == "pi"
+
+
+def test_resolved_study_fills_defaults(study_file):
+    study = load_study(study_file, default_registry())
+    resolved = study.resolved()
+    loop = resolved["controllers"]["pi"]["params"]["loops"][0]
+    assert loop["derivative_filter"] == 10.0 and loop["td"] == 0.0
+    assert set(resolved["metrics"]) >= {"iae", "itae", "iavu", "settling_time"}
+
+
+def test_cli_invalid_study_is_not_run(tmp_path):
+    data = small_study()
+    data["scenarios"]["step"]["duration"] = -1.0
+    path = write_study(tmp_path / "bad.toml", data)
+    result = subprocess.run([sys.executable, "-m", "acstudy.cli", "run", str(path), "-o",
+                             str(tmp_path / "out")], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "scenarios.step.duration" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_schema_command(capsys):
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert schema["additionalProperties"] is False
+    assert {"schema", "name", "plant", "controllers", "scenarios"} <= set(schema["required"])
