@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import rerun as rr
 import rerun.blueprint as rrb
@@ -78,7 +79,10 @@ def read_trace(result_dir: Path, run: dict) -> Trace | None:
         if run["status"] == "failed":
             return None
         raise FileNotFoundError(f"{path}: trace of run {run['run_id']!r} is missing")
-    table = pq.read_table(path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise ValueError(f"{path}: unreadable trace of run {run['run_id']!r}: {exc}") from exc
     metadata = json.loads((table.schema.metadata or {}).get(b"acstudy", b"{}"))
     if "time" not in table.column_names:
         raise ValueError(f"{path}: no 'time' column")

@@ -333,6 +333,9 @@ def test_missing_files_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="pid__step__1.parquet"):
         write_recording(result_dir)
     assert not (result_dir / "recording.rrd").exists()
+    (result_dir / "traces" / f"{run_id('pid', 'step', 1)}.parquet").write_bytes(b"not parquet")
+    with pytest.raises(ValueError, match="pid__step__1.parquet: unreadable trace"):
+        write_recording(result_dir)
 
 
 @pytest.mark.parametrize("manifest_trace", ["unchanged", None])
