@@ -126,22 +126,6 @@ def test_absolute_and_relative_tables_match_metrics(report):
     assert "Ranking by J: pid (1.000)." in section(report, "ramp")
 
 
-def test_metric_undefined_for_one_seed_is_undefined_in_the_mean(tmp_path):
-    result_dir = make_result_dir(tmp_path)
-    metrics = pd.read_parquet(result_dir / "metrics.parquet")
-    settling = {("hinf", 0): math.nan, ("hinf", 1): 12.0, ("pid", 0): 10.0, ("pid", 1): 14.0}
-    extra = pd.DataFrame([
-        {"run_id": f"{c}__step__{seed}", "controller": c, "scenario": "step", "seed": seed,
-         "metric": "settling_time", "signal": "pe", "unit": "s", "value": value,
-         "relative": math.nan}
-        for (c, seed), value in settling.items()
-    ])
-    pd.concat([metrics, extra]).to_parquet(result_dir / "metrics.parquet", index=False)
-    absolute, _ = tables(section(build_report(result_dir).read_text(), "step"))
-    column = absolute["header"].index("settling_time pe [s]")
-    assert absolute["hinf"][column] == "—" and absolute["pid"][column] == "12"
-
-
 def png_size(path: Path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == PNG_SIGNATURE and data[12:16] == b"IHDR", path
@@ -185,15 +169,35 @@ def test_rebuild_is_identical(result_dir, report):
     assert {p.name: p.read_bytes() for p in (result_dir / "figures").iterdir()} == figures
 
 
-def test_without_baseline_no_relative_table(tmp_path):
-    result_dir = make_result_dir(tmp_path)
+@pytest.fixture(scope="module")
+def variant(tmp_path_factory) -> str:
+    """The report of a study without baseline, where one seed's settling time is undefined."""
+    result_dir = make_result_dir(tmp_path_factory.mktemp("variant"))
     manifest = json.loads((result_dir / "manifest.json").read_text())
     manifest["baseline"] = None
     (result_dir / "manifest.json").write_text(json.dumps(manifest))
-    report = build_report(result_dir).read_text()
-    assert "No baseline controller: no relative indices." in report
-    assert len(tables(section(report, "step"))) == 1
-    assert "(baseline)" not in report and "## Design models" not in report
+    metrics = pd.read_parquet(result_dir / "metrics.parquet")
+    settling = {("hinf", 0): math.nan, ("hinf", 1): 12.0, ("pid", 0): 10.0, ("pid", 1): 14.0}
+    extra = pd.DataFrame([
+        {"run_id": f"{c}__step__{seed}", "controller": c, "scenario": "step", "seed": seed,
+         "metric": "settling_time", "signal": "pe", "unit": "s", "value": value,
+         "relative": math.nan}
+        for (c, seed), value in settling.items()
+    ])
+    pd.concat([metrics, extra]).to_parquet(result_dir / "metrics.parquet", index=False)
+    return build_report(result_dir).read_text()
+
+
+def test_without_baseline_no_relative_table(variant):
+    assert "No baseline controller: no relative indices." in variant
+    assert len(tables(section(variant, "step"))) == 1
+    assert "(baseline)" not in variant and "## Design models" not in variant
+
+
+def test_metric_undefined_for_one_seed_is_undefined_in_the_mean(variant):
+    (absolute,) = tables(section(variant, "step"))
+    column = absolute["header"].index("settling_time pe [s]")
+    assert absolute["hinf"][column] == "—" and absolute["pid"][column] == "12"
 
 
 def test_missing_files_are_named(tmp_path):

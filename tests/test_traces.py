@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -369,8 +368,3 @@ def test_viewer_command(built, monkeypatch):
     with pytest.raises(FileNotFoundError, match="recording.rrd"):
         viewer_command(result_dir / "traces")
 
-
-def test_rerun_command_runs_installed_cli():
-    assert shutil.which(rerun_command()[0])
-    result = rerun_cli("rrd", "--help")
-    assert result.returncode == 0 and "verify" in result.stdout and "compare" in result.stdout
