@@ -1,1 +1,22 @@
-"""LMI-based H-infinity synthesis and analysis."""
+"""LMI-based H-infinity synthesis and analysis (cvxpy + Clarabel).
+
+- :func:`hinf_lti`: LTI output-feedback H-inf synthesis (change-of-variables LMI);
+- :func:`hinf_polytopic`: quadratic self-scheduled H-inf over a polytope of plants;
+- :func:`hinf_rate_bounded`: grid LPV synthesis with parameter-dependent Lyapunov matrices;
+- :func:`induced_l2_bound`, :func:`hinf_norm`: analysis;
+- :func:`pole_region`, :class:`LMIRegion`: closed-loop pole constraints.
+"""
+
+from acstudy.synthesis.analysis import GainBound, hinf_norm, induced_l2_bound
+from acstudy.synthesis.lmi import InfeasibleError, SolverError
+from acstudy.synthesis.filters import IOFilter
+from acstudy.synthesis.lti import HinfResult, hinf_lti
+from acstudy.synthesis.polytopic import PolytopicResult, hinf_polytopic
+from acstudy.synthesis.regions import LMIRegion, pole_region
+from acstudy.synthesis.verification import Verification, blend, verify
+
+__all__ = [
+    "GainBound", "HinfResult", "IOFilter", "InfeasibleError", "LMIRegion", "PolytopicResult",
+    "SolverError", "Verification", "blend", "hinf_lti", "hinf_norm", "hinf_polytopic",
+    "induced_l2_bound", "pole_region", "verify",
+]

@@ -93,25 +93,42 @@ ALGEBRAIC = (
 ALGEBRAIC_SCALES = (1e-2,) * 5
 
 
-def _wall_rows(hx: HeatExchanger, x: ca.MX) -> tuple[list[ca.MX], list[ca.MX]]:
-    """Wall energy rows (lhs gradient rows, rhs) of one heat exchanger."""
+Row = list[tuple[ca.MX, ca.MX]]
+"""A row of Z as a combination sum_j c_j(x) d g_j/dx of storage gradients: [(c_j, g_j), ...]."""
+
+
+def _wall_rows(hx: HeatExchanger) -> tuple[list[Row], list[ca.MX]]:
+    """Wall energy rows and right-hand sides of one heat exchanger."""
     zones = hx.zones
-    boundary = [ca.MX(0.0)]
+    boundary = [None]
     for zone in zones[:-1]:
-        boundary.append(boundary[-1] + zone.length)
-    boundary.append(ca.MX(1.0))
+        boundary.append(zone.length if boundary[-1] is None else boundary[-1] + zone.length)
+    boundary.append(None)
     Tb = [None] + [(a.wall_temperature + b.wall_temperature) / 2
                    for a, b in zip(zones[:-1], zones[1:])] + [None]
     rows, rhs = [], []
     for k, zone in enumerate(zones):
-        storage = ca.jacobian(zone.length * zone.wall_temperature, x)
-        if Tb[k + 1] is not None:
-            storage -= Tb[k + 1] * ca.jacobian(boundary[k + 1], x)
-        if Tb[k] is not None:
-            storage += Tb[k] * ca.jacobian(boundary[k], x)
-        rows.append(hx.wall_heat_capacity * storage)
+        C = hx.wall_heat_capacity
+        row = [(C, zone.length * zone.wall_temperature)]
+        if boundary[k + 1] is not None:
+            row.append((-C * Tb[k + 1], boundary[k + 1]))
+        if boundary[k] is not None:
+            row.append((C * Tb[k], boundary[k]))
+        rows.append(row)
         rhs.append(zone.heat_from_air - zone.heat_to_refrigerant)
     return rows, rhs
+
+
+def _matrix(rows: list[Row], x: ca.MX) -> ca.MX:
+    """Z = [sum_j c_j dg_j/dx] by AD."""
+    return ca.vertcat(*[sum((c * ca.jacobian(g, x) for c, g in row), ca.MX(1, x.shape[0]))
+                        for row in rows])
+
+
+def _product(rows: list[Row], x: ca.MX, v: ca.MX) -> ca.MX:
+    """Z v by forward directional derivatives of the storages (no full Jacobian)."""
+    return ca.vertcat(*[sum((c * ca.jtimes(g, x, v) for c, g in row), ca.MX(0.0))
+                        for row in rows])
 
 
 @dataclass
@@ -120,7 +137,9 @@ class Cycle:
 
     Functions: ``ode(x, u, d) -> (Z, f)``; ``xdot(x, u, d)``; ``outputs(x, u, d)``;
     ``charge(x)``; ``descriptor(x, z, u, d) -> (E_x, F)`` with E_x the 17 x 12 coefficient of
-    xdot (the algebraic z have zero columns in E).
+    xdot (the algebraic z have zero columns in E); implicit residuals for integrators, with
+    E v computed by directional derivatives: ``residual(x, v, z, u, d) = Z(x) v - f`` (z empty)
+    and ``descriptor_residual(x, v, z, u, d) = E_x(x) v - F``.
     """
 
     params: VccParams
@@ -129,6 +148,8 @@ class Cycle:
     outputs: ca.Function
     charge: ca.Function
     descriptor: ca.Function
+    residual: ca.Function
+    descriptor_residual: ca.Function
 
 
 def build_cycle(params: VccParams) -> Cycle:
@@ -142,47 +163,51 @@ def build_cycle(params: VccParams) -> Cycle:
     Nc, alpha = ca.vertsplit(u)
     m_ea, T_ea, m_ca, T_ca = ca.vertsplit(d)
 
-    evap = evaporator(props, params.evaporator, length_two_phase=ze1, pressure=pe,
+    esat, csat = props.saturation(pe), props.saturation(pc)
+    suction = props.vapour(pe, h_eo, esat)
+    valve_inlet = props.liquid(pc, h_co, csat)
+    evap = evaporator(props, params.evaporator, length_two_phase=ze1, pressure=pe, sat=esat,
                       outlet_enthalpy=h_eo, wall_temperatures=(Twe1, Twe2), inlet_enthalpy=h_co,
                       air_flow=m_ea, air_temperature=T_ea, air_cp=params.air_cp)
     comp = compressor(props, params.compressor, suction_pressure=pe, suction_enthalpy=h_eo,
-                      discharge_pressure=pc, speed_rpm=Nc, suction_sat=evap.saturation)
-    cond = condenser(props, params.condenser, lengths=(zc1, zc2), pressure=pc,
+                      suction_state=suction, discharge_pressure=pc, discharge_sat=csat,
+                      speed_rpm=Nc)
+    cond = condenser(props, params.condenser, lengths=(zc1, zc2), pressure=pc, sat=csat,
                      outlet_enthalpy=h_co, wall_temperatures=(Twc1, Twc2, Twc3),
                      inlet_enthalpy=comp.discharge_enthalpy, air_flow=m_ca, air_temperature=T_ca,
                      air_cp=params.air_cp)
-    m_v = valve_mass_flow(props, params.valve, inlet_pressure=pc, inlet_enthalpy=h_co,
-                          outlet_pressure=pe, opening_percent=alpha, inlet_sat=cond.saturation)
+    m_v = valve_mass_flow(params.valve, inlet_density=valve_inlet["rho"], inlet_pressure=pc,
+                          outlet_pressure=pe, opening_percent=alpha)
     m_c = comp.mass_flow
-
-    def grad(e):
-        return ca.jacobian(e, x)
-
-    def mass_row(zone):
-        return grad(zone.mass)
-
-    def energy_row(zone, hx):
-        return grad(zone.enthalpy) - zone.volume * grad(hx.pressure)
 
     e1, e2 = evap.zones
     c1, c2, c3 = cond.zones
-    esat, csat = evap.saturation, cond.saturation
     h_dis = comp.discharge_enthalpy
 
+    def mass(zone) -> Row:
+        return [(1.0, zone.mass)]
+
+    def energy(zone, hx) -> Row:
+        return [(1.0, zone.enthalpy), (-zone.volume, hx.pressure)]
+
+    def scaled(c, row: Row) -> Row:
+        return [(c * a, g) for a, g in row]
+
+    e_walls, e_wall_rhs = _wall_rows(evap)
+    c_walls, c_wall_rhs = _wall_rows(cond)
+
     # ODE form: internal boundary flows eliminated.
-    e_walls, e_wall_rhs = _wall_rows(evap, x)
-    c_walls, c_wall_rhs = _wall_rows(cond, x)
-    Z = ca.vertcat(
-        energy_row(e1, evap) - esat["h_g"] * mass_row(e1),
-        mass_row(e1) + mass_row(e2),
-        energy_row(e2, evap) - esat["h_g"] * mass_row(e2),
+    rows = [
+        energy(e1, evap) + scaled(-esat["h_g"], mass(e1)),
+        mass(e1) + mass(e2),
+        energy(e2, evap) + scaled(-esat["h_g"], mass(e2)),
         *e_walls,
-        energy_row(c1, cond) - csat["h_g"] * mass_row(c1),
-        energy_row(c2, cond) + csat["h_g"] * mass_row(c1) + csat["h_f"] * mass_row(c3),
-        mass_row(c1) + mass_row(c2) + mass_row(c3),
-        energy_row(c3, cond) - csat["h_f"] * mass_row(c3),
+        energy(c1, cond) + scaled(-csat["h_g"], mass(c1)),
+        energy(c2, cond) + scaled(csat["h_g"], mass(c1)) + scaled(csat["h_f"], mass(c3)),
+        mass(c1) + mass(c2) + mass(c3),
+        energy(c3, cond) + scaled(-csat["h_f"], mass(c3)),
         *c_walls,
-    )
+    ]
     f = ca.vertcat(
         m_v * (h_co - esat["h_g"]) + e1.heat_to_refrigerant,
         m_v - m_c,
@@ -197,12 +222,9 @@ def build_cycle(params: VccParams) -> Cycle:
 
     # Descriptor form: one mass and one energy row per zone, internal flows algebraic.
     w_v, w_e12, w_c, w_c12, w_c23 = ca.vertsplit(z)
-    E = ca.vertcat(
-        mass_row(e1), energy_row(e1, evap), mass_row(e2), energy_row(e2, evap), *e_walls,
-        mass_row(c1), energy_row(c1, cond), mass_row(c2), energy_row(c2, cond),
-        mass_row(c3), energy_row(c3, cond), *c_walls,
-        ca.MX(2, len(STATES)),
-    )
+    d_rows = [mass(e1), energy(e1, evap), mass(e2), energy(e2, evap), *e_walls,
+              mass(c1), energy(c1, cond), mass(c2), energy(c2, cond),
+              mass(c3), energy(c3, cond), *c_walls, [], []]
     F = ca.vertcat(
         w_v - w_e12, w_v * h_co - w_e12 * esat["h_g"] + e1.heat_to_refrigerant,
         w_e12 - w_c, w_e12 * esat["h_g"] - w_c * h_eo + e2.heat_to_refrigerant,
@@ -214,12 +236,15 @@ def build_cycle(params: VccParams) -> Cycle:
         w_v - m_v,
         w_c - m_c,
     )
+    Z = _matrix(rows, x)
+    E = _matrix(d_rows, x)
+    v = ca.MX.sym("v", len(STATES))
+    no_z = ca.MX.sym("no_z", 0)
 
     charge = e1.mass + e2.mass + c1.mass + c2.mass + c3.mass
     Q_e = e1.heat_from_air + e2.heat_from_air
     Q_c = -(c1.heat_from_air + c2.heat_from_air + c3.heat_from_air)
-    T_eo = props.vapour(pe, h_eo, esat)["T"]
-    T_co = props.liquid(pc, h_co, csat)["T"]
+    T_eo, T_co = suction["T"], valve_inlet["T"]
     y = ca.vertcat(pe, pc, T_eo, T_eo - esat["T"], csat["T"] - T_co, Q_e, Q_c, comp.power,
                    Q_e / comp.power, charge, m_c, m_v, ze1, 1 - ze1, zc1, zc2, 1 - zc1 - zc2,
                    comp.discharge_temperature, T_co, esat["T"], csat["T"])
@@ -233,4 +258,9 @@ def build_cycle(params: VccParams) -> Cycle:
         charge=ca.Function("charge", [x], [charge], ["x"], ["charge"]),
         descriptor=ca.Function("descriptor", [x, z, u, d], [E, F], ["x", "z", "u", "d"],
                                ["E", "F"]),
+        residual=ca.Function("residual", [x, v, no_z, u, d], [_product(rows, x, v) - f],
+                             ["x", "v", "z", "u", "d"], ["r"]),
+        descriptor_residual=ca.Function(
+            "descriptor_residual", [x, v, z, u, d], [_product(d_rows, x, v) - F],
+            ["x", "v", "z", "u", "d"], ["r"]),
     )

@@ -29,36 +29,29 @@ def isentropic_efficiency(par: CompressorParams, pressure_ratio):
     return par.eta_s + par.eta_s_slope * (pressure_ratio - par.pressure_ratio_ref)
 
 
-def discharge_enthalpy(props: Refrigerant, par: CompressorParams, suction_pressure,
-                       suction_enthalpy, discharge_pressure, suction_sat=None):
-    """h2 = h1 + (h2s - h1)/eta_s with h2s = h(pc, s(pe, h1)), J/kg. Depends on the state only."""
-    s1 = props.vapour(suction_pressure, suction_enthalpy, suction_sat)["s"]
-    h2s = props.vapour_enthalpy_ps(discharge_pressure, s1)
-    eta_s = isentropic_efficiency(par, discharge_pressure / suction_pressure)
-    return suction_enthalpy + (h2s - suction_enthalpy) / eta_s
-
-
 def compressor(props: Refrigerant, par: CompressorParams, *, suction_pressure, suction_enthalpy,
-               discharge_pressure, speed_rpm, suction_sat=None) -> CompressorFlow:
+               suction_state: dict, discharge_pressure, discharge_sat: dict,
+               speed_rpm) -> CompressorFlow:
     """m = eta_v V_d rho_1 Nc/60 (V_d per revolution), discharge state and shaft power.
 
-    The paper writes eta_v V_d rho_1 omega with omega in rad/s; with V_d per revolution that is
-    2 pi too large (0.18 kg/s instead of REFERENCE's 28 g/s at the nominal point), so V_d omega
-    is read as the swept volume flow V_d Nc / 60.
+    ``suction_state``: props.vapour at the suction (rho, s); h2 = h1 + (h2s - h1)/eta_s with
+    h2s = h(pc, s1) depends on the state only. The paper writes eta_v V_d rho_1 omega with omega
+    in rad/s; with V_d per revolution that is 2 pi too large (0.18 kg/s instead of REFERENCE's
+    28 g/s at the nominal point), so V_d omega is read as the swept volume flow V_d Nc / 60.
     """
-    rho1 = props.vapour(suction_pressure, suction_enthalpy, suction_sat)["rho"]
     pressure_ratio = discharge_pressure / suction_pressure
     swept_volume_flow = par.displacement * speed_rpm / 60
-    m = volumetric_efficiency(par, pressure_ratio, speed_rpm) * swept_volume_flow * rho1
-    h2 = discharge_enthalpy(props, par, suction_pressure, suction_enthalpy, discharge_pressure,
-                            suction_sat)
-    T2 = props.vapour(discharge_pressure, h2)["T"]
+    m = volumetric_efficiency(par, pressure_ratio, speed_rpm) * swept_volume_flow * \
+        suction_state["rho"]
+    h2s = props.vapour_enthalpy_ps(discharge_pressure, suction_state["s"], discharge_sat)
+    h2 = suction_enthalpy + (h2s - suction_enthalpy) / isentropic_efficiency(par, pressure_ratio)
+    T2 = props.vapour(discharge_pressure, h2, discharge_sat)["T"]
     return CompressorFlow(m, h2, T2, m * (h2 - suction_enthalpy))
 
 
-def valve_mass_flow(props: Refrigerant, par: ValveParams, *, inlet_pressure, inlet_enthalpy,
-                    outlet_pressure, opening_percent, inlet_sat=None):
+def valve_mass_flow(par: ValveParams, *, inlet_density, inlet_pressure, outlet_pressure,
+                    opening_percent):
     """Orifice flow m = C_d (alpha/100) A_max sqrt(2 rho_3 (p_3 - p_4)), kg/s (h_4 = h_3)."""
-    rho3 = props.liquid(inlet_pressure, inlet_enthalpy, inlet_sat)["rho"]
     area = opening_percent / 100 * par.max_area
-    return par.discharge_coefficient * area * ca.sqrt(2 * rho3 * (inlet_pressure - outlet_pressure))
+    return par.discharge_coefficient * area * \
+        ca.sqrt(2 * inlet_density * (inlet_pressure - outlet_pressure))

@@ -70,14 +70,14 @@ def _two_phase(length, volume, sat, gamma):
         volume * length * (liquid * sat["h_f"] + vapour * sat["h_g"])
 
 
-def evaporator(props: Refrigerant, par: EvaporatorParams, *, length_two_phase, pressure,
+def evaporator(props: Refrigerant, par: EvaporatorParams, *, length_two_phase, pressure, sat,
                outlet_enthalpy, wall_temperatures, inlet_enthalpy, air_flow, air_temperature,
                air_cp: float) -> HeatExchanger:
     """Evaporator: zone 1 two-phase (inlet quality -> 1), zone 2 superheated to ``outlet_enthalpy``.
 
     The inlet enthalpy (condenser outlet) enters the zone-1 void fraction, hence its storages.
+    ``sat`` = props.saturation(pressure).
     """
-    sat = props.saturation(pressure)
     x_in = (inlet_enthalpy - sat["h_f"]) / (sat["h_g"] - sat["h_f"])
     gamma = zivi_mean_void_fraction(x_in, 1.0, sat["rho_g"] / sat["rho_f"])
     eps = _air_effectiveness(par.ua_air, air_flow, air_cp)
@@ -99,15 +99,16 @@ def evaporator(props: Refrigerant, par: EvaporatorParams, *, length_two_phase, p
     return HeatExchanger(zones, pressure, sat, par.wall_heat_capacity)
 
 
-def condenser(props: Refrigerant, par: CondenserParams, *, lengths, pressure, outlet_enthalpy,
+def condenser(props: Refrigerant, par: CondenserParams, *, lengths, pressure, sat,
+              outlet_enthalpy,
               wall_temperatures, inlet_enthalpy, air_flow, air_temperature,
               air_cp: float) -> HeatExchanger:
     """Condenser: zone 1 superheated (inlet -> h_g), zone 2 two-phase (1 -> 0), zone 3 subcooled.
 
     ``lengths`` = (zeta1, zeta2); zeta3 = 1 - zeta1 - zeta2. The inlet enthalpy (compressor
-    discharge) enters the zone-1 mean enthalpy, hence its storages.
+    discharge) enters the zone-1 mean enthalpy, hence its storages. ``sat`` =
+    props.saturation(pressure).
     """
-    sat = props.saturation(pressure)
     gamma = zivi_mean_void_fraction(0.0, 1.0, sat["rho_g"] / sat["rho_f"])
     eps = _air_effectiveness(par.ua_air, air_flow, air_cp)
     z1, z2 = lengths

@@ -126,12 +126,63 @@ def load_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
     return tables
 
 
-def _spline(name: str, grids: list[np.ndarray], values: np.ndarray) -> ca.Function:
-    """Cubic B-spline interpolant; ``values`` has the grid axes first, outputs last."""
-    m = values.shape[-1]
-    flat = values.reshape(-1, m, order="F") if len(grids) == 1 else \
-        values.transpose(1, 0, 2).reshape(-1, m)
-    return ca.interpolant(name, "bspline", grids, flat.ravel(), {"linear_solver": "csparse"})
+class UniformCubicBSpline:
+    """Tensor-product cubic B-spline on uniform knots, evaluated inside the CasADi MX graph.
+
+    Interpolates the tabulated values (clamped end conditions, end slopes from 4th-order one-sided
+    differences); the coefficients are a constant lookup table fetched with a parametric index,
+    the basis weights are cubic polynomials, so AD gives exact derivatives of the spline at the
+    cost of a few multiply-adds. Outside the grid the end polynomials are extended.
+    """
+
+    def __init__(self, grids: list[np.ndarray], values: np.ndarray):
+        self.origin = np.array([g[0] for g in grids])
+        self.step = np.array([g[1] - g[0] for g in grids])
+        self.n_intervals = [len(g) - 1 for g in grids]
+        coef = values
+        for axis, g in enumerate(grids):
+            coef = _interpolation_coefficients(g, coef, axis)
+        self.shape = coef.shape  # (n1 + 2, [n2 + 2,] m)
+        self.m = coef.shape[-1]
+        self.coefficients = ca.DM(coef.ravel())  # C order: last axis fastest
+        strides = np.cumprod((1,) + coef.shape[::-1])[::-1][1:]
+        offsets = [0]
+        for axis in range(len(grids)):
+            offsets = [o + k * strides[axis] for o in offsets for k in range(4)]
+        self.block = ca.DM([o + j for o in offsets for j in range(self.m)])
+        self.strides = strides
+
+    def __call__(self, *args) -> list[ca.MX]:
+        """Outputs (list of m MX scalars) at the point ``args`` (one MX scalar per grid axis)."""
+        weights = None
+        start = 0
+        for axis, arg in enumerate(args):
+            s = (arg - self.origin[axis]) / self.step[axis]
+            i = ca.fmin(ca.fmax(ca.floor(s), 0), self.n_intervals[axis] - 1)
+            t = s - i
+            t2, t3 = t * t, t * t * t
+            w = ca.vertcat(1 - 3 * t + 3 * t2 - t3, 4 - 6 * t2 + 3 * t3,
+                           1 + 3 * t + 3 * t2 - 3 * t3, t3) / 6
+            weights = w if weights is None else ca.vec(ca.mtimes(ca.repmat(weights, 1, 1),
+                                                                 w.T).T)
+            start = start + i * int(self.strides[axis])
+        c = ca.MX(self.coefficients)[start + ca.MX(self.block)]
+        out = ca.mtimes(ca.reshape(c, self.m, -1), weights)
+        return ca.vertsplit(out)
+
+
+def _interpolation_coefficients(grid: np.ndarray, values: np.ndarray, axis: int) -> np.ndarray:
+    """Uniform-knot cubic B-spline coefficients interpolating ``values`` along ``axis``."""
+    from scipy.interpolate import make_interp_spline
+
+    h = grid[1] - grid[0]
+    knots = grid[0] + h * np.arange(-3, len(grid) + 3)
+    y = np.moveaxis(values, axis, 0)
+    stencil = np.array([-25, 48, -36, 16, -3]) / (12 * h)
+    left = np.tensordot(stencil, y[:5], axes=1)
+    right = -np.tensordot(stencil, y[::-1][:5], axes=1)
+    spline = make_interp_spline(grid, y, k=3, t=knots, bc_type=([(1, left)], [(1, right)]))
+    return np.moveaxis(spline.c, 0, axis)
 
 
 class Refrigerant:
@@ -143,10 +194,10 @@ class Refrigerant:
     def __init__(self, definition: TableDefinition):
         self.definition = definition
         t = load_tables(definition)
-        self._sat = _spline("sat", [t["sat_logp"]], t["sat"])
-        self._vapour = _spline("vapour", [t["vap_logp"], t["vap_dh"]], t["vapour"])
-        self._liquid = _spline("liquid", [t["liq_logp"], t["liq_dh"]], t["liquid"])
-        self._isentropic = _spline("isentropic", [t["ise_logp"], t["ise_ds"]], t["isentropic"])
+        self._sat = UniformCubicBSpline([t["sat_logp"]], t["sat"])
+        self._vapour = UniformCubicBSpline([t["vap_logp"], t["vap_dh"]], t["vapour"])
+        self._liquid = UniformCubicBSpline([t["liq_logp"], t["liq_dh"]], t["liquid"])
+        self._isentropic = UniformCubicBSpline([t["ise_logp"], t["ise_ds"]], t["isentropic"])
 
     @property
     def name(self) -> str:
@@ -161,19 +212,19 @@ class Refrigerant:
     def vapour(self, p, h, sat: dict | None = None) -> dict[str, ca.MX]:
         """Superheated vapour at (p, h): rho (kg/m3), T (K), s (J/kg/K)."""
         sat = sat or self.saturation(p)
-        v = self._vapour(ca.vertcat(ca.log(p), h - sat["h_g"]))
+        v = self._vapour(ca.log(p), h - sat["h_g"])
         return {"rho": ca.exp(v[0]), "T": v[1], "s": v[2]}
 
     def liquid(self, p, h, sat: dict | None = None) -> dict[str, ca.MX]:
         """Subcooled liquid at (p, h): rho (kg/m3), T (K)."""
         sat = sat or self.saturation(p)
-        v = self._liquid(ca.vertcat(ca.log(p), h - sat["h_f"]))
+        v = self._liquid(ca.log(p), h - sat["h_f"])
         return {"rho": v[0], "T": v[1]}
 
     def vapour_enthalpy_ps(self, p, s, sat: dict | None = None) -> ca.MX:
         """Vapour enthalpy (J/kg) at pressure p and entropy s (s >= s_g(p))."""
         sat = sat or self.saturation(p)
-        return sat["h_g"] + self._isentropic(ca.vertcat(ca.log(p), s - sat["s_g"]))
+        return sat["h_g"] + self._isentropic(ca.log(p), s - sat["s_g"])[0]
 
 
 @cache
