@@ -92,8 +92,11 @@ def cmd_plugins(args) -> int:
 
 def cmd_view(args) -> int:
     from acstudy.traces import view
-    view(args.path)
-    return EXIT_OK
+    try:
+        return view(args.path)
+    except FileNotFoundError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
 
 
 def cmd_report(args) -> int:

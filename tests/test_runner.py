@@ -178,3 +178,16 @@ def test_design_cache_builds_once(tmp_path):
     second = _design_cache(tmp_path / "c.npz", build)
     assert len(calls) == 1
     assert np.array_equal(first["K"], second["K"]) and float(second["gamma"]) == 0.3
+
+
+def test_same_study_and_seed_give_equal_recordings(study_file, tmp_path):
+    from acstudy.traces import rerun_command
+    for name in ("a", "b"):
+        assert run_study(study_file, tmp_path / name) == 0
+    first, second = (tmp_path / n / "small" / "recording.rrd" for n in ("a", "b"))
+    verify = subprocess.run([*rerun_command(), "rrd", "verify", str(first)],
+                            capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    compare = subprocess.run([*rerun_command(), "rrd", "compare", str(first), str(second)],
+                             capture_output=True, text=True)
+    assert compare.returncode == 0, compare.stdout + compare.stderr
