@@ -1,6 +1,8 @@
-"""Controllers: "pid" (multi-loop PID, the industrial baseline), "hold" (open loop)."""
+"""Controllers: "pid" (multi-loop PID, the industrial baseline), "hinf-lpv" (self-scheduled
+H-inf on a TP polytope model), "hold" (open loop)."""
 
 from acstudy import hookimpl
+from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.hold import Hold
 from acstudy_control.pid import PidParams, make_pid
 
@@ -9,4 +11,6 @@ from acstudy_control.pid import PidParams, make_pid
 def acstudy_register_controllers(register):
     register("pid", make_pid, params=PidParams,
              summary="multi-loop PID with back-calculation anti-windup; SIMC tuning")
+    register("hinf-lpv", make_hinf_lpv, params=HinfLpvParams,
+             summary="self-scheduled polytopic H-inf LPV controller on a TP model")
     register("hold", Hold, summary="holds the inputs of the initial operating point")

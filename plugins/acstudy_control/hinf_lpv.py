@@ -1,0 +1,206 @@
+"""Controller "hinf-lpv": self-scheduled H-inf LPV control on a TP polytope model.
+
+Design (once, cached): the tracked outputs' rows of every TP vertex system are scaled and
+augmented with the weights of :mod:`acstudy_control.weights`; quadratic polytopic H-inf
+synthesis (Apkarian & Gahinet 1995, :func:`acstudy.synthesis.hinf_polytopic`) gives one vertex
+controller K_i per TP vertex (actuator/sensor filters included where the plant's B2 or C2 vary).
+
+Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i with
+the TP weights, integrated in the controller's own coordinates by the trapezoidal rule with the
+measured error held over the sample (A-stable, consistent when p moves), u = u0 + K(p) e in
+physical units, u0 the input at the starting operating point (bumpless start).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
+
+from acstudy import ControllerContext, ModelRef, OperatingPoint, Signal
+from acstudy.synthesis import hinf_polytopic, pole_region
+from acstudy_control.weights import DesignWeights, generalized_plant
+
+#: default signal scales (physical unit per design unit)
+DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
+                  "m_ca": 0.1, "T_ea_in": 1.0, "T_ca_in": 1.0}
+
+#: the paper's weights (as printed: W_e low-pass of DC gain 0.5 and 0.125), a named variant
+PAPER = {"error_gain": [200.0, 100.0], "error_pole": [400.0, 800.0],
+         "output_weight": {"gain": 1.0, "eps": 0.1, "omega": 1.0}}
+
+
+class OutputWeight(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    gain: float = Field(description="K_y of W_y = K_y s / (eps_y s + w_y).")
+    eps: PositiveFloat = Field(description="eps_y.")
+    omega: PositiveFloat = Field(description="w_y, rad/s.")
+
+
+class HinfLpvParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    model: ModelRef = Field(description="A tp-polytope design model.")
+    weights: Literal["default", "paper"] = Field(
+        "default", description='"paper": the seed paper\'s printed weights (low-pass error '
+                               'weights; kept for comparison, they do not give zero '
+                               'steady-state error); explicit fields below override.')
+    error_gain: list[float] | None = Field(None, description="K_e per tracked output "
+                                                             "(design units).")
+    error_pole: list[float] | None = Field(None, description="eps_e per tracked output, 1/s.")
+    control_weight: list[float] | None = Field(None, description="W_u per input.")
+    output_weight: OutputWeight | None = Field(None, description="Optional W_y (high-pass).")
+    noise: list[float] | None = Field(None, description="Noise level per tracked output, "
+                                                        "physical units (default 500 Pa, "
+                                                        "0.2 K or 1 % of the scale).")
+    disturbances: list[str] = Field(default_factory=lambda: ["m_ea", "m_ca"],
+                                    description="Disturbance channels in the design.")
+    scales: dict[str, PositiveFloat] = Field(default_factory=dict,
+                                             description="Physical unit per design unit, by "
+                                                         "signal name (defaults: kPa, K, 1000 "
+                                                         "rpm, 10 %, 0.01 kg/s ...).")
+    actuator_bandwidth: PositiveFloat = Field(10.0, description="Input filter bandwidth, rad/s, "
+                                                                "where B2 varies.")
+    pole_limit: PositiveFloat = Field(150.0, description="Closed-loop poles kept at "
+                                                         "Re(s) > -pole_limit, 1/s.")
+    backoff: float = Field(1.03, ge=1.0, description="gamma = backoff x gamma_opt.")
+    reference_filter: list[float] | None = Field(
+        None, description="Time constant per tracked output of a first-order reference "
+                          "prefilter, s (0: none).")
+
+
+def _scale(name: str, params: HinfLpvParams) -> float:
+    return params.scales.get(name, DEFAULT_SCALES.get(name, 1.0))
+
+
+class HinfLpv:
+    """See module docstring."""
+
+    def __init__(self, params: HinfLpvParams, context: ControllerContext):
+        self.params = params
+        self.ts = context.sample_time
+        signals = context.signals
+        model = context.models[params.model]
+        if not hasattr(model, "weights") or not hasattr(model, "vertices"):
+            raise ValueError(f"model {params.model!r} is not a polytope model (tp-polytope)")
+        self.model = model
+        grid = model.source
+        self.tracked = context.tracked
+        missing = [name for name in self.tracked if name not in grid.output_names]
+        if missing:
+            raise ValueError(f"tracked outputs {missing} are not outputs of model "
+                             f"{params.model!r} (it has {', '.join(grid.output_names)})")
+        if tuple(grid.input_names) != signals.names("inputs"):
+            raise ValueError(f"model inputs {grid.input_names} differ from the plant inputs "
+                             f"{signals.names('inputs')}")
+        self._y_rows = [grid.output_names.index(name) for name in self.tracked]
+        self._d_cols = [grid.disturbance_names.index(name) for name in params.disturbances]
+        self._sched = [signals.index("outputs", name) for name in model.names]
+        bounds = grid.bounds
+        self._lo = np.array([bounds[name][0] for name in model.names])
+        self._hi = np.array([bounds[name][1] for name in model.names])
+        self._su = np.array([_scale(name, params) for name in signals.names("inputs")])
+        self._sy = np.array([_scale(name, params) for name in self.tracked])
+        self._y_index = [signals.index("outputs", name) for name in self.tracked]
+        design = context.design_cache(self._design)
+        self.gamma = float(design["gamma"])
+        AK, BK, CK, DK = (design[k] for k in ("AK", "BK", "CK", "DK"))
+        self._nk = AK.shape[1]
+        # stacked vertex controllers [[A_K, B_K], [C_K, D_K]], flattened for one blend per step
+        self._stack = np.concatenate([np.concatenate([AK, BK], axis=2),
+                                      np.concatenate([CK, DK], axis=2)], axis=1)
+        self._stack_shape = self._stack.shape[1:]
+        self._stack = self._stack.reshape(len(AK), -1)
+        tau = np.zeros(len(self.tracked)) if params.reference_filter is None \
+            else np.asarray(params.reference_filter, dtype=float)
+        self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
+        self.internal_signals = tuple(
+            Signal(f"w{r}", "-", f"TP vertex weight {model.vertex_index(r)}")
+            for r in range(model.n_vertices))
+
+    def _weights(self) -> DesignWeights:
+        p = self.params
+        base = PAPER if p.weights == "paper" else {
+            "error_gain": [0.3, 0.1], "error_pole": [1e-3, 1e-3], "output_weight": None}
+        q, m = len(self.tracked), len(self._su)
+
+        def per(values, count, what):
+            values = list(values)
+            if len(values) == 1:
+                values *= count
+            if len(values) != count:
+                raise ValueError(f"{what} needs {count} values, got {len(values)}")
+            return np.asarray(values, dtype=float)
+        gain = per(p.error_gain or base["error_gain"][:q], q, "error_gain")
+        pole = per(p.error_pole or base["error_pole"][:q], q, "error_pole")
+        noise_default = [{"pe": 500.0, "SH": 0.2}.get(n, 0.01 * s)
+                         for n, s in zip(self.tracked, self._sy)]
+        noise = per(p.noise or noise_default, q, "noise") / self._sy
+        output = p.output_weight or (OutputWeight(**base["output_weight"])
+                                     if base["output_weight"] else None)
+        return DesignWeights(gain, pole, per(p.control_weight or [2.0], m, "control_weight"),
+                             noise, None if output is None else output.gain,
+                             output.eps if output else 0.1, output.omega if output else 1.0)
+
+    def _design(self) -> dict[str, np.ndarray]:
+        weights = self._weights()
+        sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
+        plants = []
+        for vertex in self.model.vertices:
+            A = vertex.A
+            B = vertex.B * self._su
+            Bd = (vertex.Bd[:, self._d_cols] if vertex.Bd is not None else
+                  np.zeros((A.shape[0], 0))) * sd
+            C = vertex.C[self._y_rows] / self._sy[:, None]
+            D = vertex.D[self._y_rows] * self._su / self._sy[:, None]
+            Dd = (vertex.Dd[np.ix_(self._y_rows, self._d_cols)] if vertex.Dd is not None
+                  else np.zeros((len(self._y_rows), 0))) * sd / self._sy[:, None]
+            plants.append(generalized_plant(A, B, Bd, C, D, Dd, weights))
+        result = hinf_polytopic(plants, nmeas=len(self.tracked), ncon=len(self._su),
+                                backoff=self.params.backoff,
+                                pole_region=pole_region(rmax=self.params.pole_limit),
+                                filter_bandwidth=self.params.actuator_bandwidth)
+        check = result.verification
+        if check is not None and not check.passed:
+            raise ValueError(f"a posteriori check failed: worst closed-loop H-inf norm "
+                             f"{check.worst_norm:.4g} vs gamma {result.gamma:.4g}, max pole "
+                             f"real part {check.max_pole_real:.3g} 1/s")
+        return {"gamma": np.array(result.gamma), "gamma_opt": np.array(result.gamma_opt),
+                "AK": np.stack([np.asarray(K.A) for K in result.controllers]),
+                "BK": np.stack([np.asarray(K.B) for K in result.controllers]),
+                "CK": np.stack([np.asarray(K.C) for K in result.controllers]),
+                "DK": np.stack([np.asarray(K.D) for K in result.controllers])}
+
+    def reset(self, point: OperatingPoint) -> None:
+        self._u0 = np.array(point.inputs, dtype=float)
+        self._x = np.zeros(self._nk)
+        self._eye = np.eye(self._nk)
+        self._ref = point.outputs[self._y_index].astype(float)
+        self._w = self.model.weights(self._clip(point.outputs))
+        self._u = self._u0.copy()
+
+    def _clip(self, outputs: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(outputs[self._sched], self._lo), self._hi)
+
+    def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
+        self._ref = self._ref_pole * self._ref + (1 - self._ref_pole) * references
+        error = (self._ref - measurements[self._y_index]) / self._sy
+        self._w = self.model.weights(self._clip(measurements))
+        K = (self._w @ self._stack).reshape(self._stack_shape)
+        nk = self._nk
+        A, B, C, D = K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]
+        u = self._u0 + (C @ self._x + D @ error) * self._su
+        half = 0.5 * self.ts
+        self._x = np.linalg.solve(self._eye - half * A,
+                                  self._x + half * (A @ self._x) + self.ts * (B @ error))
+        return u
+
+    def applied(self, inputs: np.ndarray) -> None:
+        self._u = inputs
+
+    def internals(self) -> np.ndarray:
+        return self._w.copy()
+
+
+def make_hinf_lpv(params: HinfLpvParams, context: ControllerContext) -> HinfLpv:
+    return HinfLpv(params, context)

@@ -1,0 +1,70 @@
+"""The augmented (generalized) plant of the H-inf LPV design (REFERENCE section 6).
+
+Signals are scaled first (value / scale: e.g. Pa / 1e3 -> kPa, rpm / 1e3, % / 10). With the
+scaled plant ``x' = A x + B u + Bd d``, ``y = C x + D u + Dd d`` (tracked outputs only):
+
+    exogenous w = [d (disturbances), r (references), n (normalized noise)]
+    controls  u
+    measured  e_m = r - y - Wn n              (the controller sees the measured error)
+    z_e = W_e(s) e_m, W_e,i = K_e,i / (s + eps_e,i)    (integral-type for small eps_e)
+    z_u = W_u u
+    z_y = W_y(s) y, W_y,i = K_y s / (eps_y s + w_y)   (optional, the paper's output weight)
+
+Weighting the measured error (not r - y) removes the floor that flat noise puts under gamma.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DesignWeights:
+    """Weights in scaled units, one entry per tracked output (error, output, noise) or input
+    (control). output_gain None: no W_y."""
+
+    error_gain: np.ndarray
+    error_pole: np.ndarray
+    control_weight: np.ndarray
+    noise: np.ndarray
+    output_gain: float | None = None
+    output_eps: float = 0.1
+    output_omega: float = 1.0
+
+
+def generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights) -> control.StateSpace:
+    """Generalized plant P with inputs [d, r, n, u] and outputs [z_e, z_u, (z_y), e_m]."""
+    n, m = B.shape
+    q = C.shape[0]
+    md = Bd.shape[1]
+    Wn = np.diag(w.noise)
+    Ke, eps = np.diag(w.error_gain), np.diag(w.error_pole)
+    # states [x, s_e (error weight), (s_y output weight)]
+    blocks_A = [[A, np.zeros((n, q))], [-C, -eps]]
+    B_w = [[Bd, np.zeros((n, q)), np.zeros((n, q))], [-Dd, np.eye(q), -Wn]]
+    B_u = [[B], [-D]]
+    C_z = [[np.zeros((q, n)), Ke], [np.zeros((m, n)), np.zeros((m, q))]]
+    D_zw = [[np.zeros((q, md + 2 * q))], [np.zeros((m, md + 2 * q))]]
+    D_zu = [[np.zeros((q, m))], [np.diag(w.control_weight)]]
+    if w.output_gain is not None:
+        a = w.output_omega / w.output_eps
+        g = w.output_gain / w.output_eps
+        blocks_A = [row + [np.zeros((row[0].shape[0], q))] for row in blocks_A]
+        blocks_A.append([C, np.zeros((q, q)), -a * np.eye(q)])
+        B_w.append([Dd, np.zeros((q, q)), np.zeros((q, q))])
+        B_u.append([D])
+        C_z = [row + [np.zeros((row[0].shape[0], q))] for row in C_z]
+        C_z.append([g * C, np.zeros((q, q)), -g * a * np.eye(q)])
+        D_zw.append([np.hstack([g * Dd, np.zeros((q, 2 * q))])])
+        D_zu.append([g * D])
+    A_P = np.block(blocks_A)
+    nP = A_P.shape[0]
+    C_e = np.hstack([-C, np.zeros((q, nP - n))])
+    B_P = np.hstack([np.block(B_w), np.block(B_u)])
+    C_P = np.vstack([np.block(C_z), C_e])
+    D_P = np.block([[np.block(D_zw), np.block(D_zu)],
+                    [np.hstack([-Dd, np.eye(q), -Wn]), -D]])
+    return control.StateSpace(A_P, B_P, C_P, D_P)
