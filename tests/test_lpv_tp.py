@@ -133,27 +133,34 @@ def test_hull_properties_on_the_grid(convex_models):
                 assert np.allclose(W.max(axis=0), W.max(), atol=1e-12)
 
 
-def distance_to_normal(W):
-    return np.sum(1.0 - W.max(axis=0))
-
-
 def simplex_volume(W, coordinates):
     """Volume of the simplex whose barycentric coordinates are W, in ``coordinates``."""
     vertices = np.linalg.lstsq(W, coordinates, rcond=None)[0]
     return abs(np.linalg.det(np.column_stack([vertices, np.ones(len(vertices))])))
 
 
-def test_cno_is_closer_to_normal_and_mvs_tighter_than_ino(convex_models):
+def test_cno_is_closer_to_normal_and_cno_mvs_tighter_than_ino(convex_models):
     a, b = (convex_models["ino"].axes[name] for name in ("a", "b"))
     coordinates = {"a": np.column_stack([np.sin(a), a ** 2]),
                    "b": np.column_stack([b, np.exp(b)])}
     for name in ("a", "b"):
-        ino = convex_models["ino"].weight_matrices[name]
-        cno = convex_models["cno"].weight_matrices[name]
-        mvs = convex_models["mvs"].weight_matrices[name]
-        assert distance_to_normal(cno) <= distance_to_normal(ino) + 1e-12
-        assert (simplex_volume(mvs, coordinates[name])
-                <= simplex_volume(ino, coordinates[name]) * (1 + 1e-9))
+        ino, cno, mvs = (convex_models[hull].weight_matrices[name]
+                         for hull in ("ino", "cno", "mvs"))
+        assert cno.max(axis=0).min() >= ino.max(axis=0).min() - 1e-12
+        ino_volume = simplex_volume(ino, coordinates[name])
+        assert simplex_volume(cno, coordinates[name]) <= ino_volume * (1 + 1e-9)
+        assert simplex_volume(mvs, coordinates[name]) <= ino_volume * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("hull", CONVEX)
+def test_ranks_above_the_numerical_rank_keep_the_hull_proper(hull):
+    # rank 3 along a, asked for 6: the extra singular vectors carry no data
+    grid = model_2d(nonlinear, a=np.linspace(0.0, 2.0, 9))
+    tp = tp_transform(grid, ranks=[6, 3], hull=hull)
+    assert tp.ranks == (6, 3)
+    assert np.linalg.cond(tp.weight_matrices["a"]) < 1e4
+    error = tp.error(n_random=10)
+    assert error.grid_max < 1e-9 * error.scale
 
 
 @pytest.mark.parametrize("hull", ["ino", "rno", "cno", "mvs"])

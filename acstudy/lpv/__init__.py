@@ -5,6 +5,7 @@
 - :func:`tp_transform` -> :class:`TPModel`: HOSVD per scheduling dimension, convex hull
   manipulation (:mod:`acstudy.lpv.hulls`), vertex systems and 1-D weighting functions.
 - :class:`SystemMatrices`: one LTI system's matrices (unpacks as A, B, C, D).
+- :mod:`acstudy.lpv.storage`: atomic npz + json files (never pickle).
 """
 
 from acstudy.lpv.grid import GridLPV

@@ -8,7 +8,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from acstudy.lpv._storage import check_format, read_json, read_npz, write_json, write_npz
+from acstudy.lpv.storage import check_format, read_json, read_npz, write_json, write_npz
 from acstudy.lpv.interpolation import GridInterpolant, as_points, check_axes, check_method
 from acstudy.lpv.matrices import Dimensions, SystemMatrices, split, stack
 

@@ -13,9 +13,9 @@ on the retained subspace.
     column reaches 0 (every facet of the simplex touches a point).
 "rno": relaxed normalization: INO, then the smallest homothety of the simplex that makes all
     column maxima equal (closed form), keeping SN and NN.
-"cno": close to normal: from INO, repeatedly move every vertex towards the point with the
-    largest weight for it and re-apply INO, accepting only steps that reduce
-    ``sum_j (1 - max_i W_ij)`` (backtracking); deterministic, monotone, converges.
+"cno": close to normal: from INO, push every column maximum towards 1 (first the smallest,
+    then their sum) by alternating between fixing each vertex's nearest point and linear
+    programs in the weighting functions; deterministic, monotone, converges.
 "mvs": minimal-volume enclosing simplex (Kuti, Galambos & Baranyi 2014): from INO, sequential
     linear programming on the barycentric coordinate functions with a trust region, taking
     only steps that reduce the volume, to a stationary point of the non-convex problem (a
@@ -90,31 +90,67 @@ def rno(W: np.ndarray) -> np.ndarray:
     return g + (W - g) / s
 
 
-def _distance_to_normal(W: np.ndarray) -> float:
-    return float(np.sum(1.0 - W.max(axis=0)))
+def _log_volume(frame: np.ndarray, W: np.ndarray) -> float:
+    """log of the simplex volume (up to a constant) of W = frame G: -log|det G|."""
+    return -float(np.linalg.slogdet(np.linalg.lstsq(frame, W, rcond=None)[0])[1])
 
 
-def cno(W: np.ndarray, max_iter: int = 500, tol: float = 1e-12) -> np.ndarray:
-    """Close to normal from a SN ``W`` (see module doc)."""
+def _maxima(W: np.ndarray) -> tuple[float, float]:
+    """(smallest column maximum, sum of column maxima): the CNO score, compared in order."""
+    maxima = W.max(axis=0)
+    return float(maxima.min()), float(maxima.sum())
+
+
+def cno(W: np.ndarray, max_iter: int = 200, step: float = 0.5,
+        tol: float = 1e-9) -> np.ndarray:
+    """Close to normal from a SN ``W`` (see module doc).
+
+    Each iteration picks, per vertex j, the point k_j where column j is largest and takes a
+    step ``W -> W (I + Y)`` with ``|Y_ab| <= step / r`` (so I + Y stays invertible: the span
+    and the vertex count are kept) and ``Y 1 = 0`` (SN): first a linear program maximizing t
+    subject to ``W(I + Y)[k_j, j] >= t`` and NN, then one maximizing ``sum_j W(I + Y)[k_j, j]``
+    keeping that t. The result is re-tightened with INO and accepted while (smallest column
+    maximum, sum of column maxima) increases lexicographically and the simplex stays no larger
+    than the INO one (a CNO hull is at least as tight as INO).
+    """
     W = ino(W)
-    r = W.shape[1]
-    distance = _distance_to_normal(W)
+    I, r = W.shape
+    if r <= 2:
+        return W  # INO is already normal
+    frame = _barycentric_frame(W)
+    volume_limit = _log_volume(frame, W) + 1e-9
+    normalized = sparse.hstack([sparse.eye(r)] * r, format="csr")  # on Y flattened by columns
+    bounds = [(-step / r, step / r)] * (r * r)
+    score = _maxima(W)
     for _ in range(max_iter):
-        if distance <= tol:
+        nonnegative = -sparse.block_diag([W] * r, format="csr")
+        chosen_rows = W.argmax(axis=0)
+        chosen = sparse.block_diag(list(W[chosen_rows][:, None, :]), format="csr")
+        current = W[chosen_rows, np.arange(r)]
+        # 1) max t  s.t.  W(I + Y) >= 0, Y 1 = 0, t <= W(I + Y)[k_j, j]; variables [vec(Y), t]
+        first = linprog(np.r_[np.zeros(r * r), -1.0],
+                        A_ub=sparse.vstack([sparse.hstack([nonnegative, np.zeros((I * r, 1))]),
+                                            sparse.hstack([-chosen, np.ones((r, 1))])],
+                                           format="csr"),
+                        b_ub=np.concatenate([W.ravel(order="F"), current]),
+                        A_eq=sparse.hstack([normalized, np.zeros((r, 1))], format="csr"),
+                        b_eq=np.zeros(r), bounds=bounds + [(None, None)], method="highs")
+        if first.status != 0:
             break
-        extreme = W[W.argmax(axis=0)]  # row j: coordinates of the point nearest vertex j
-        step, accepted = 1.0, False
-        while step >= 1.0 / 1024:
-            move = (1.0 - step) * np.eye(r) + step * extreme
-            if np.linalg.cond(move) < 1e12:
-                candidate = ino(np.linalg.solve(move.T, W.T).T)  # W move^-1
-                candidate_distance = _distance_to_normal(candidate)
-                if candidate_distance < distance - tol:
-                    W, distance, accepted = candidate, candidate_distance, True
-                    break
-            step /= 2.0
-        if not accepted:
+        # 2) max sum_j W(I + Y)[k_j, j]  keeping every chosen weight >= t
+        second = linprog(-np.asarray(chosen.sum(axis=0)).ravel(),
+                         A_ub=sparse.vstack([nonnegative, -chosen], format="csr"),
+                         b_ub=np.concatenate([W.ravel(order="F"),
+                                              current - (first.x[-1] - tol)]),
+                         A_eq=normalized, b_eq=np.zeros(r), bounds=bounds, method="highs")
+        Y = (second.x if second.status == 0 else first.x[:-1]).reshape((r, r), order="F")
+        candidate = ino(W + W @ Y)
+        candidate_score = _maxima(candidate)
+        better = (candidate_score[0] > score[0] + tol or
+                  (candidate_score[0] >= score[0] - tol and candidate_score[1] > score[1] + tol))
+        if not better or _log_volume(frame, candidate) > volume_limit:
             break
+        W, score = candidate, candidate_score
     return W
 
 

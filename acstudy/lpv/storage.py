@@ -1,4 +1,5 @@
-"""Atomic npz + json files for LPV models (never pickle)."""
+"""Atomic npz + json files for models (never pickle): the storage the LPV models use, public
+for plugins that store alongside them."""
 
 from __future__ import annotations
 

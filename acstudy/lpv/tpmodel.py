@@ -16,7 +16,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from acstudy.lpv._storage import check_format, read_json, read_npz, write_json, write_npz
+from acstudy.lpv.storage import check_format, read_json, read_npz, write_json, write_npz
 from acstudy.lpv.grid import GridLPV
 from acstudy.lpv.hosvd import mode_product, mode_svd, ones_constrained_basis, truncation_rank
 from acstudy.lpv.hulls import HULLS, weighting_matrix

@@ -1,0 +1,101 @@
+"""The "tp-polytope" design model: a TP model with its report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from acstudy.lpv import TPModel
+from acstudy_lpv.figures import digest, markdown_table, new_figure, number, save_png
+
+SHOWN_SINGULAR_VALUES = 8
+"""Singular values per dimension listed in the report's table."""
+
+
+class TPPolytopeModel(TPModel):
+    """A :class:`acstudy.lpv.TPModel` that writes a report fragment."""
+
+    def __init__(self, tp: TPModel):
+        super().__init__(tp.source, tp.core, tp.weight_matrices, tp.singular_values, tp.hull,
+                         tp.added_vertex, tp.row_scale, tp.col_scale)
+
+    @classmethod
+    def load(cls, directory: Path) -> TPPolytopeModel:
+        return cls(TPModel.load(directory))
+
+    def report(self, directory: Path) -> str:
+        """Markdown: singular values, weighting functions (figures) and the error table."""
+        directory = Path(directory)
+        key = digest(self.core)
+        sv_name = save_png(self._singular_value_figure(), directory, f"tp-{key}-sv.png")
+        w_name = save_png(self._weights_figure(), directory, f"tp-{key}-weights.png")
+        ranks = " x ".join(f"{r} ({name})" for name, r in zip(self.names, self.ranks))
+        lines = [f"TP polytopic model, hull `{self.hull}`: {ranks} = {self.n_vertices} vertex "
+                 f"systems (vertex r = C-order index of (i_1, ..., i_N)).", ""]
+        added = [name for name, flag in self.added_vertex.items() if flag]
+        if added:
+            lines += [f"The constant function was not in the span of the kept singular vectors "
+                      f"along {', '.join(added)}: one weighting function (vertex) was added "
+                      f"along each.", ""]
+        if not np.all(self.row_scale == 1.0) or not np.all(self.col_scale == 1.0):
+            lines += ["The transformation worked on the scaled system matrix (errors below "
+                      "are in those scaled units).", ""]
+        lines += [f"![singular values]({sv_name})", "", self._singular_value_table(), "",
+                  f"![weighting functions]({w_name})", "", self._error_table()]
+        return "\n".join(lines) + "\n"
+
+    def _singular_value_table(self) -> str:
+        count = min(SHOWN_SINGULAR_VALUES, max(s.size for s in self.singular_values.values()))
+        header = ["parameter", "kept"] + [f"σ{k + 1}/σ1" for k in range(count)]
+        rows = []
+        for name, rank in zip(self.names, self.ranks):
+            s = self.singular_values[name]
+            relative = [number(v / s[0]) for v in s[:count]] + [""] * (count - min(count, s.size))
+            kept = rank - int(self.added_vertex[name])
+            rows.append([name, str(kept)] + relative)
+        return markdown_table(header, rows)
+
+    def _error_table(self) -> str:
+        error = self.error()
+        relative = error.relative()
+        rows = [[label, number(getattr(error, key)), number(relative[key])]
+                for label, key in (("grid points, max", "grid_max"),
+                                   ("grid points, mean", "grid_mean"),
+                                   (f"{error.n_random} random points, max", "random_max"),
+                                   (f"{error.n_random} random points, mean", "random_mean"))]
+        return ("Approximation error ‖S_TP(p) − S_grid(p)‖₂ of the system matrix "
+                f"(relative to max ‖S_grid‖₂ = {number(error.scale)}):\n\n"
+                + markdown_table(["where", "absolute", "relative"], rows))
+
+    def _singular_value_figure(self):
+        figure = new_figure(4.2 * len(self.names), 3.2)
+        for ax, name, rank in zip(figure.subplots(1, len(self.names), squeeze=False)[0],
+                                  self.names, self.ranks):
+            s = self.singular_values[name]
+            kept = rank - int(self.added_vertex[name])
+            index = np.arange(1, s.size + 1)
+            positive = s > 0
+            ax.semilogy(index[positive], s[positive], "o", mfc="none", color="0.5",
+                        label="discarded")
+            ax.semilogy(index[:kept], s[:kept], "o", color="C0", label="kept")
+            ax.set_xlabel("index")
+            ax.set_ylabel("singular value")
+            ax.set_title(f"mode {name}")
+            ax.legend(fontsize="small")
+        return figure
+
+    def _weights_figure(self):
+        figure = new_figure(4.2 * len(self.names), 3.2)
+        for n, (ax, name) in enumerate(zip(figure.subplots(1, len(self.names),
+                                                           squeeze=False)[0], self.names)):
+            lo, hi = self.source.bounds[name]
+            x = np.linspace(lo, hi, 400)
+            weights = self.axis_weights(name, x)
+            for j in range(weights.shape[1]):
+                ax.plot(x, weights[:, j], label=f"w{n + 1},{j + 1}")
+            ax.set_xlabel(name)
+            ax.set_ylabel("weight")
+            ax.set_title(f"weighting functions along {name}")
+            ax.legend(fontsize="x-small")
+        return figure
