@@ -21,7 +21,7 @@ from acstudy.lpv.grid import GridLPV
 from acstudy.lpv.hosvd import mode_product, mode_svd, ones_constrained_basis, truncation_rank
 from acstudy.lpv.hulls import HULLS, weighting_matrix
 from acstudy.lpv.interpolation import as_points
-from acstudy.lpv.matrices import SystemMatrices, split
+from acstudy.lpv.matrices import Dimensions, SystemMatrices, split
 
 _FORMAT = 1
 
@@ -104,7 +104,7 @@ class TPModel:
         return self.source.names
 
     @property
-    def dims(self):
+    def dims(self) -> Dimensions:
         return self.source.dims
 
     @property
@@ -153,11 +153,14 @@ class TPModel:
             w = np.multiply.outer(w, self.axis_weights(name, [value])[0]).ravel()
         return w
 
+    def system_at(self, p) -> np.ndarray:
+        """Stacked ``sum_r w_r(p) S_r`` at one point, (rows, cols)."""
+        flat = self.core.reshape(self.n_vertices, -1)
+        return (self.weights(p) @ flat).reshape(self.dims.rows, self.dims.cols)
+
     def evaluate(self, p) -> SystemMatrices:
         """``sum_r w_r(p) S_r`` at one point; unpacks as (A, B, C, D)."""
-        flat = self.core.reshape(self.n_vertices, -1)
-        S = (self.weights(p) @ flat).reshape(self.dims.rows, self.dims.cols)
-        return split(self.dims, S)
+        return split(self.dims, self.system_at(p))
 
     def _reconstruct_grid(self) -> np.ndarray:
         tensor = self.core
@@ -175,17 +178,13 @@ class TPModel:
         lows, highs = zip(*self.source.bounds.values())
         points = rng.uniform(lows, highs, size=(n_random, len(lows)))
         random_errors = np.array([
-            np.linalg.norm(scale * (self._stacked(point) - self.source.system_at(point)[0]), 2)
+            np.linalg.norm(scale * (self.system_at(point) - self.source.system_at(point)[0]), 2)
             for point in points])
         return TPError(grid_max=float(grid_errors.max()), grid_mean=float(grid_errors.mean()),
                        random_max=float(random_errors.max(initial=0.0)),
                        random_mean=float(random_errors.mean()) if n_random else 0.0,
                        scale=float(np.linalg.norm(grid, ord=2, axis=(1, 2)).max()),
                        n_random=n_random)
-
-    def _stacked(self, p) -> np.ndarray:
-        flat = self.core.reshape(self.n_vertices, -1)
-        return (self.weights(p) @ flat).reshape(self.dims.rows, self.dims.cols)
 
     # -- storage ---------------------------------------------------------------------------
     def save(self, directory: Path) -> None:
