@@ -8,7 +8,9 @@ controller K_i per TP vertex (actuator/sensor filters included where the plant's
 Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i with
 the TP weights, integrated in the controller's own coordinates by the trapezoidal rule with the
 measured error held over the sample (A-stable, consistent when p moves), u = u0 + K(p) e in
-physical units, u0 the input at the starting operating point (bumpless start).
+physical units, u0 the input at the starting operating point (bumpless start). With integral
+action (default) K(p) gives the input rate v and u = u0 + integral of v, with conditional
+integration while an input saturates (anti-windup).
 """
 
 from __future__ import annotations
@@ -48,7 +50,10 @@ class HinfLpvParams(BaseModel):
     error_gain: list[float] | None = Field(None, description="K_e per tracked output "
                                                              "(design units).")
     error_pole: list[float] | None = Field(None, description="eps_e per tracked output, 1/s.")
-    control_weight: list[float] | None = Field(None, description="W_u per input.")
+    control_weight: list[float] | None = Field(None, description="W_u per input (on the "
+                                               "input rate with integral_action).")
+    integral_action: bool | None = Field(None, description="Integrator at each plant input "
+                                         "(default true; false for the paper variant).")
     output_weight: OutputWeight | None = Field(None, description="Optional W_y (high-pass).")
     noise: list[float] | None = Field(None, description="Noise level per tracked output, "
                                                         "physical units (default 500 Pa, "
@@ -61,8 +66,9 @@ class HinfLpvParams(BaseModel):
                                                          "rpm, 10 %, 0.01 kg/s ...).")
     actuator_bandwidth: PositiveFloat = Field(10.0, description="Input filter bandwidth, rad/s, "
                                                                 "where B2 varies.")
-    pole_limit: PositiveFloat = Field(150.0, description="Closed-loop poles kept at "
-                                                         "Re(s) > -pole_limit, 1/s.")
+    pole_limit: float = Field(150.0, ge=0, description="Closed-loop poles kept at "
+                                                       "Re(s) > -pole_limit, 1/s (0: no pole "
+                                                       "region).")
     backoff: float = Field(1.03, ge=1.0, description="gamma = backoff x gamma_opt.")
     reference_filter: list[float] | None = Field(
         None, description="Time constant per tracked output of a first-order reference "
@@ -102,6 +108,7 @@ class HinfLpv:
         self._su = np.array([_scale(name, params) for name in signals.names("inputs")])
         self._sy = np.array([_scale(name, params) for name in self.tracked])
         self._y_index = [signals.index("outputs", name) for name in self.tracked]
+        self._integral = self._weights().integral_action
         design = context.design_cache(self._design)
         self.gamma = float(design["gamma"])
         AK, BK, CK, DK = (design[k] for k in ("AK", "BK", "CK", "DK"))
@@ -138,9 +145,12 @@ class HinfLpv:
         noise = per(p.noise or noise_default, q, "noise") / self._sy
         output = p.output_weight or (OutputWeight(**base["output_weight"])
                                      if base["output_weight"] else None)
+        integral = p.integral_action if p.integral_action is not None else \
+            p.weights == "default"
         return DesignWeights(gain, pole, per(p.control_weight or [2.0], m, "control_weight"),
                              noise, None if output is None else output.gain,
-                             output.eps if output else 0.1, output.omega if output else 1.0)
+                             output.eps if output else 0.1, output.omega if output else 1.0,
+                             integral)
 
     def _design(self) -> dict[str, np.ndarray]:
         weights = self._weights()
@@ -158,7 +168,8 @@ class HinfLpv:
             plants.append(generalized_plant(A, B, Bd, C, D, Dd, weights))
         result = hinf_polytopic(plants, nmeas=len(self.tracked), ncon=len(self._su),
                                 backoff=self.params.backoff,
-                                pole_region=pole_region(rmax=self.params.pole_limit),
+                                pole_region=pole_region(rmax=self.params.pole_limit)
+                                if self.params.pole_limit > 0 else None,
                                 filter_bandwidth=self.params.actuator_bandwidth)
         check = result.verification
         if check is not None and not check.passed:
@@ -174,10 +185,10 @@ class HinfLpv:
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = np.array(point.inputs, dtype=float)
         self._x = np.zeros(self._nk)
+        self._v_integral = np.zeros(len(self._su))
         self._eye = np.eye(self._nk)
         self._ref = point.outputs[self._y_index].astype(float)
         self._w = self.model.weights(self._clip(point.outputs))
-        self._u = self._u0.copy()
 
     def _clip(self, outputs: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(outputs[self._sched], self._lo), self._hi)
@@ -189,14 +200,23 @@ class HinfLpv:
         K = (self._w @ self._stack).reshape(self._stack_shape)
         nk = self._nk
         A, B, C, D = K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]
-        u = self._u0 + (C @ self._x + D @ error) * self._su
+        v = C @ self._x + D @ error
+        if self._integral:
+            self._command = self._u0 + self._v_integral * self._su
+            self._v = v
+        else:
+            self._command = self._u0 + v * self._su
         half = 0.5 * self.ts
         self._x = np.linalg.solve(self._eye - half * A,
                                   self._x + half * (A @ self._x) + self.ts * (B @ error))
-        return u
+        return self._command
 
     def applied(self, inputs: np.ndarray) -> None:
-        self._u = inputs
+        # input integrators: conditional integration (held while an input saturates against v)
+        if self._integral:
+            pushing = ((inputs > self._command + 1e-12) & (self._v < 0)) | \
+                      ((inputs < self._command - 1e-12) & (self._v > 0))
+            self._v_integral += self.ts * np.where(pushing, 0.0, self._v)
 
     def internals(self) -> np.ndarray:
         return self._w.copy()

@@ -11,6 +11,11 @@ scaled plant ``x' = A x + B u + Bd d``, ``y = C x + D u + Dd d`` (tracked output
     z_y = W_y(s) y, W_y,i = K_y s / (eps_y s + w_y)   (optional, the paper's output weight)
 
 Weighting the measured error (not r - y) removes the floor that flat noise puts under gamma.
+
+With ``integral_action`` the plant input is the output of an integrator, u = integral of v, and
+the synthesis designs v = K(s) e_m: the implemented controller then contains a pure integrator
+per input (zero steady-state error whenever the loop is stable), W_u weights the input rate v,
+and B2 = [0; I] is the same at every vertex.
 """
 
 from __future__ import annotations
@@ -33,10 +38,19 @@ class DesignWeights:
     output_gain: float | None = None
     output_eps: float = 0.1
     output_omega: float = 1.0
+    integral_action: bool = False
 
 
 def generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights) -> control.StateSpace:
-    """Generalized plant P with inputs [d, r, n, u] and outputs [z_e, z_u, (z_y), e_m]."""
+    """Generalized plant P with inputs [d, r, n, u (or v)] and outputs [z_e, z_u, (z_y), e_m];
+    with ``w.integral_action`` its first states after x are the input integrators."""
+    if w.integral_action:
+        n, m = B.shape
+        A = np.block([[A, B], [np.zeros((m, n + m))]])
+        B = np.vstack([np.zeros((n, m)), np.eye(m)])
+        Bd = np.vstack([Bd, np.zeros((m, Bd.shape[1]))])
+        C = np.hstack([C, D])
+        D = np.zeros_like(D)
     n, m = B.shape
     q = C.shape[0]
     md = Bd.shape[1]

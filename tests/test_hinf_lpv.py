@@ -1,0 +1,106 @@
+"""hinf-lpv on a plant with a constant model (one TP vertex, the quadruple tank): the design
+agrees with SLICOT's Riccati synthesis of the same generalized plant where SLICOT applies; with
+integral action (input integrators: jw-axis modes that SLICOT rejects) the LMI design still
+solves and the scheduled loop tracks without steady-state error."""
+
+import multiprocessing as mp
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+import tomli_w
+import tomllib
+from acstudy_control.weights import DesignWeights, generalized_plant
+
+from acstudy.runner import Workspace
+from acstudy.signals import SignalContext, StepsParams, steps
+from acstudy.simulate import RunSetup, initial_point, simulate
+from acstudy.synthesis import hinf_norm
+
+ROOT = Path(__file__).resolve().parents[1]
+HINF = {"model": "tp", "disturbances": ["q1", "q2"],
+        "scales": {"y1": 1.0, "y2": 1.0, "v1": 1.0, "v2": 1.0, "q1": 1.0, "q2": 1.0},
+        "error_gain": [1.0], "error_pole": [0.01], "control_weight": [0.5], "noise": [0.02],
+        "pole_limit": 0.0}
+
+
+def workspace(tmp, integral_action):
+    data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
+    data["models"] = {
+        "grid": {"plugin": "jacobian-grid", "params": {
+            "scheduling": ["y1", "y2"], "trim": {"y1": [-1.0, 1.0, 2], "y2": [-1.0, 1.0, 2]},
+            "dense": {"y1": 3, "y2": 3}}},
+        "tp": {"plugin": "tp-polytope", "params": {"source": "grid", "ranks": [1, 1],
+                                                   "hull": "snnn"}}}
+    data["controllers"] = {"hinf": {"plugin": "hinf-lpv",
+                                    "params": {**HINF, "integral_action": integral_action}}}
+    path = tmp / "study.toml"
+    path.write_text(tomli_w.dumps(data))
+    return Workspace(data, path, tmp / "out")
+
+
+def generalized(ws, integral_action):
+    plant = ws.plant
+    lin = plant.linearize(plant.trim({"y1": 0.0, "y2": 0.0}))
+    weights = DesignWeights(np.ones(2), np.full(2, 0.01), np.full(2, 0.5), np.full(2, 0.02),
+                            integral_action=integral_action)
+    return generalized_plant(lin.A, lin.B, lin.Bd, lin.C, lin.D, lin.Dd, weights)
+
+
+def _slicot(matrices, queue):
+    try:
+        K, CL, gamma, _ = control.hinfsyn(control.ss(*matrices), 2, 2)
+        queue.put(("ok", float(gamma), hinf_norm(CL)))
+    except Exception as exc:
+        queue.put(("error", str(exc), None))
+
+
+def slicot(P):
+    """control.hinfsyn in a separate process under a time limit (it can hang)."""
+    context = mp.get_context("spawn")
+    queue = context.Queue()
+    process = context.Process(target=_slicot, args=((P.A, P.B, P.C, P.D), queue))
+    process.start()
+    process.join(60)
+    if process.is_alive():
+        process.kill()
+        return ("timeout", None, None)
+    return queue.get(timeout=5)
+
+
+def vertex_controller(controller):
+    K, nk = controller._stack[0].reshape(controller._stack_shape), controller._nk
+    return control.ss(K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:])
+
+
+def test_design_agrees_with_slicot(tmp_path):
+    ws = workspace(tmp_path, integral_action=False)
+    controller = ws.controller("hinf", "steps")
+    P = generalized(ws, integral_action=False)
+    status, slicot_gamma, slicot_achieved = slicot(P)
+    assert status == "ok", slicot_gamma
+    assert slicot_achieved <= slicot_gamma * (1 + 1e-3)  # SLICOT achieves what it reports
+    # the LMI optimum matches SLICOT's; the implemented level is the 3 % back-off
+    assert controller.gamma / 1.03 == pytest.approx(slicot_gamma, rel=2e-3)
+    loop = control.lft(P, vertex_controller(controller))
+    assert np.all(np.linalg.eigvals(loop.A).real < 0)
+    assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)
+
+
+def test_integral_action_where_slicot_fails(tmp_path):
+    ws = workspace(tmp_path, integral_action=True)
+    P = generalized(ws, integral_action=True)
+    assert slicot(P)[0] in ("error", "timeout")
+    controller = ws.controller("hinf", "steps")
+    plant = ws.plant
+    ref = steps(StepsParams(initial=0.0, steps=[(10.0, 0.5)]), SignalContext(None))
+    setup = RunSetup(duration=2000.0, sample_time=0.5, references={"y1": ref, "y2": ref})
+    outcome = simulate(plant, controller, setup, initial_point(plant, setup))
+    assert outcome.status == "ok"
+    trace = outcome.trace
+    for name in ("y1", "y2"):
+        error = np.abs(0.5 - trace.column("output", name))
+        assert error[-1] < 1e-4
+        assert error[-1] < error[len(error) // 2]  # still converging: no offset
+    assert np.allclose(trace.column("internal", "w0"), 1.0)
