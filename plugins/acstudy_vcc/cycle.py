@@ -150,6 +150,14 @@ class Cycle:
     descriptor: ca.Function
     residual: ca.Function
     descriptor_residual: ca.Function
+    mass_storage: ca.Function
+    descriptor_mass_storage: ca.Function
+
+
+MASS_ROWS = (1, 7)
+"""Rows of the ODE form that are exact time derivatives of ``mass_storage`` (heat exchangers)."""
+DESCRIPTOR_MASS_ROWS = (0, 2, 6, 8, 10)
+"""Rows of the descriptor form that are time derivatives of ``descriptor_mass_storage`` (zones)."""
 
 
 def build_cycle(params: VccParams) -> Cycle:
@@ -263,4 +271,8 @@ def build_cycle(params: VccParams) -> Cycle:
         descriptor_residual=ca.Function(
             "descriptor_residual", [x, v, z, u, d], [_product(d_rows, x, v) - F],
             ["x", "v", "z", "u", "d"], ["r"]),
+        mass_storage=ca.Function("mass_storage", [x], [ca.vertcat(
+            e1.mass + e2.mass, c1.mass + c2.mass + c3.mass)], ["x"], ["m"]),
+        descriptor_mass_storage=ca.Function("descriptor_mass_storage", [x], [ca.vertcat(
+            e1.mass, e2.mass, c1.mass, c2.mass, c3.mass)], ["x"], ["m"]),
     )

@@ -77,11 +77,12 @@ class SimulationParams(_Strict):
     """Fixed-step stiff integrator used by ``plant.simulator``."""
 
     substeps: int = Field(1, ge=1, le=100, description="integration steps per sample interval, -")
-    newton_iterations: int = Field(3, ge=1, le=20,
+    newton_iterations: int = Field(2, ge=1, le=20,
                                    description="simplified-Newton iterations per stage, -")
-    residual_tolerance: float = Field(1e-6, gt=0, description=(
-        "largest accepted scaled Newton correction at the end of a step (relative to the "
-        "state scales); larger raises PlantError"))
+    residual_tolerance: float = Field(1e-4, gt=0, description=(
+        "largest accepted last Newton correction of a sample, relative to the state scales "
+        "(1 for lengths, 1e5 Pa, 1e4 J/kg, 10 K); above it the sample is redone with a fresh "
+        "Newton matrix, then with 10x smaller steps, then PlantError"))
     compile: bool = Field(True, description="code-generate the step to C and compile with the "
                           "system compiler (falls back to the CasADi virtual machine)")
 

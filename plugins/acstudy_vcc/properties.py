@@ -172,17 +172,25 @@ class UniformCubicBSpline:
 
 
 def _interpolation_coefficients(grid: np.ndarray, values: np.ndarray, axis: int) -> np.ndarray:
-    """Uniform-knot cubic B-spline coefficients interpolating ``values`` along ``axis``."""
-    from scipy.interpolate import make_interp_spline
+    """Uniform-knot cubic B-spline coefficients interpolating ``values`` along ``axis``.
 
-    h = grid[1] - grid[0]
-    knots = grid[0] + h * np.arange(-3, len(grid) + 3)
-    y = np.moveaxis(values, axis, 0)
+    At knot x_i the spline is (c_i + 4 c_(i+1) + c_(i+2)) / 6 and its slope
+    (c_(i+2) - c_i) / (2 h); the two end slopes come from 4th-order one-sided differences.
+    """
+    n, h = len(grid), grid[1] - grid[0]
+    y = np.moveaxis(values, axis, 0).reshape(n, -1)
     stencil = np.array([-25, 48, -36, 16, -3]) / (12 * h)
-    left = np.tensordot(stencil, y[:5], axes=1)
-    right = -np.tensordot(stencil, y[::-1][:5], axes=1)
-    spline = make_interp_spline(grid, y, k=3, t=knots, bc_type=([(1, left)], [(1, right)]))
-    return np.moveaxis(spline.c, 0, axis)
+    M = np.zeros((n + 2, n + 2))
+    rhs = np.zeros((n + 2, y.shape[1]))
+    for i in range(n):
+        M[i, i:i + 3] = (1 / 6, 4 / 6, 1 / 6)
+    M[n, [0, 2]] = (-1 / (2 * h), 1 / (2 * h))
+    M[n + 1, [n - 1, n + 1]] = (-1 / (2 * h), 1 / (2 * h))
+    rhs[:n] = y
+    rhs[n] = stencil @ y[:5]
+    rhs[n + 1] = -stencil @ y[::-1][:5]
+    coef = np.linalg.solve(M, rhs).reshape((n + 2,) + np.moveaxis(values, axis, 0).shape[1:])
+    return np.moveaxis(coef, 0, axis)
 
 
 class Refrigerant:

@@ -1,0 +1,128 @@
+"""CasADi functions code-generated to C, compiled once with the system compiler, called by ctypes.
+
+The shared library is cached under ``user_cache_dir()/compiled``, named by a hash of the
+generated source (so a changed model or parameter set compiles anew). Calls go straight through
+ctypes into preallocated numpy buffers (about 1 us of overhead instead of about 30 us for a
+CasADi Function call from Python). Without a compiler (or with ``compile=False``) the same
+interface evaluates the CasADi functions in CasADi's virtual machine, with a warning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from acstudy.paths import user_cache_dir
+
+COMPILER_FLAGS = ("-O2", "-fPIC", "-shared")
+
+
+class NumericFunction:
+    """Base of the two evaluators: fixed dense numpy input/output buffers.
+
+    Write ``inputs[i][:]``, call ``f()``, read ``outputs[j]`` (flat, column-major for matrices).
+    """
+
+    def __init__(self, fn: ca.Function):
+        for i in range(fn.n_in()):
+            if not fn.sparsity_in(i).is_dense():
+                raise ValueError(f"{fn.name()}: input {i} must be dense")
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise ValueError(f"{fn.name()}: output {i} must be dense")
+        self.name = fn.name()
+        self.inputs = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+
+
+
+class _VirtualMachine(NumericFunction):
+    def __init__(self, fn: ca.Function):
+        super().__init__(fn)
+        self._fn = fn
+
+    def __call__(self) -> None:
+        for out, value in zip(self.outputs, self._fn.call(self.inputs)):
+            out[:] = np.asarray(value, dtype=float).ravel(order="F")
+
+
+class _Compiled(NumericFunction):
+    def __init__(self, fn: ca.Function, library: ctypes.CDLL):
+        super().__init__(fn)
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(library, f"{self.name}_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(s.value, 1) for s in sizes)
+        real_p = ctypes.POINTER(ctypes.c_double)
+        self._arg = (real_p * max(n_arg, len(self.inputs)))(
+            *[b.ctypes.data_as(real_p) for b in self.inputs])
+        self._res = (real_p * max(n_res, len(self.outputs)))(
+            *[b.ctypes.data_as(real_p) for b in self.outputs])
+        self._iw = np.zeros(n_iw, dtype=np.int64)
+        self._w = np.zeros(n_w)
+        self._library = library
+        self._fn = getattr(library, self.name)
+        self._fn.restype = ctypes.c_int
+        self._args = (self._arg, self._res, self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+                      self._w.ctypes.data_as(real_p), ctypes.c_int(0))
+
+    def __call__(self) -> None:
+        if self._fn(*self._args):
+            raise RuntimeError(f"compiled function {self.name} failed")
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+
+
+def _library(functions: list[ca.Function], stem: str) -> Path | None:
+    """Compile ``functions`` into one cached shared library; None without a compiler."""
+    compiler = _compiler()
+    if compiler is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False, "casadi_int": "long long int"})
+        for fn in functions:
+            cg.add(fn)
+        cg.generate(tmp + os.sep)
+        source = Path(tmp, f"{stem}.c")
+        digest = hashlib.sha256(source.read_bytes() + " ".join(COMPILER_FLAGS).encode())
+        target = user_cache_dir() / "compiled" / f"{stem}-{digest.hexdigest()[:20]}.so"
+        if target.exists():
+            return target
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o", str(partial),
+                                 "-lm"], capture_output=True, text=True)
+        if result.returncode != 0:
+            warnings.warn(f"compiling {stem} failed ({compiler}): {result.stderr[-2000:]}",
+                          RuntimeWarning, stacklevel=3)
+            return None
+        os.replace(partial, target)
+        return target
+
+
+def compile_library(functions: list[ca.Function], stem: str, compile: bool = True) -> Path | None:
+    """The cached compiled library of ``functions``; None (with a warning if ``compile``) when
+    there is no working compiler."""
+    path = _library(functions, stem) if compile else None
+    if path is None and compile:
+        warnings.warn(f"no working C compiler: {stem} runs uncompiled in CasADi's virtual "
+                      "machine (much slower)", RuntimeWarning, stacklevel=2)
+    return path
+
+
+def bind(functions: list[ca.Function], library: Path | None) -> dict[str, NumericFunction]:
+    """Name -> NumericFunction with fresh buffers (compiled if ``library``, else CasADi's VM)."""
+    if library is None:
+        return {fn.name(): _VirtualMachine(fn) for fn in functions}
+    handle = ctypes.CDLL(str(library))
+    return {fn.name(): _Compiled(fn, handle) for fn in functions}

@@ -1,0 +1,166 @@
+"""The plants "vcc-mbm" (ODE Z(x) xdot = f) and "vcc-descriptor" (DAE E xdot = F, mass flows
+algebraic): signals, trim, linearization and the compiled simulator."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from functools import cache
+
+import casadi as ca
+import numpy as np
+
+from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
+from acstudy_vcc import linearize as lin
+from acstudy_vcc.codegen import bind, compile_library
+from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES, MASS_ROWS, DISTURBANCE_TEXT, DISTURBANCE_UNITS,
+                               INPUTS, OUTPUTS, STATE_SCALES, STATES, Cycle, build_cycle)
+from acstudy_vcc.integrator import sdirk_functions
+from acstudy_vcc.parameters import VccParams
+from acstudy_vcc.simulator import FixedStepSimulator
+from acstudy_vcc.trim import Trimmer, anchor_equilibrium
+
+DISTURBANCE_LIMITS = ((0.03, 0.4), (263.15, 323.15), (0.1, 1.5), (263.15, 323.15))
+ROBUST_SUBSTEPS = 10
+ROBUST_ITERATIONS = 6
+
+
+@cache
+def _cycle(params_json: str) -> Cycle:
+    return build_cycle(VccParams.model_validate_json(params_json))
+
+
+def plant_signals(params: VccParams) -> PlantSignals:
+    nominal = params.nominal
+    disturbances = tuple(
+        Signal(name, unit, text, lo, hi, getattr(nominal, name))
+        for name, unit, text, (lo, hi) in zip(DISTURBANCE_NAMES, DISTURBANCE_UNITS,
+                                              DISTURBANCE_TEXT, DISTURBANCE_LIMITS))
+    return PlantSignals(states=STATES, inputs=INPUTS, disturbances=disturbances,
+                        outputs=OUTPUTS)
+
+
+class VccPlant:
+    """Moving-boundary A/C cycle (REFERENCE section 2) at fixed refrigerant charge.
+
+    ``descriptor=False``: "vcc-mbm"; linearize gives the charge-preserving 11-state model.
+    ``descriptor=True``: "vcc-descriptor"; same physics as a DAE with the five mass flows
+    (valve, evaporator boundary, compressor, two condenser boundaries) algebraic; linearize gives
+    E, A, B, C, D on [11 reduced states; 5 mass flows].
+    """
+
+    def __init__(self, params: VccParams, *, descriptor: bool = False):
+        self.params = params
+        self.descriptor = descriptor
+        self.cycle = _cycle(params.model_dump_json())
+        self.signals = plant_signals(params)
+        self._trimmer = Trimmer(self.cycle, self.signals)
+        self._trimmer.remember(anchor_equilibrium(
+            self._trimmer, params.refrigerant, self.signals.nominal_disturbances(),
+            params.charge))
+        self._ode_jacobians = lin.ode_jacobians(self.cycle)
+        self._descriptor_jacobians = lin.descriptor_jacobians(self.cycle) if descriptor else None
+        self._simulators: dict[float, tuple] = {}
+
+    # operating points -------------------------------------------------------------------------
+    def _disturbances(self, disturbances: Mapping[str, float] | None) -> np.ndarray:
+        d = self.signals.nominal_disturbances()
+        for name, value in (disturbances or {}).items():
+            d[self.signals.index("disturbances", name)] = float(value)
+        for s, v in zip(self.signals.disturbances, d):
+            if not s.lower <= v <= s.upper:
+                raise PlantError(f"disturbance {s.name} = {v:g} {s.unit} is outside the "
+                                 f"model's range {s.lower:g}-{s.upper:g} {s.unit}")
+        return d
+
+    def point(self, state: np.ndarray, inputs: np.ndarray,
+              disturbances: np.ndarray) -> OperatingPoint:
+        """The operating point (with outputs) at a given state, inputs and disturbances."""
+        y = np.asarray(self.cycle.outputs(state, inputs, disturbances), float).ravel()
+        return OperatingPoint(self.signals, np.asarray(state, float), np.asarray(inputs, float),
+                              np.asarray(disturbances, float), y)
+
+    def trim(self, targets: Mapping[str, float],
+             disturbances: Mapping[str, float] | None = None) -> OperatingPoint:
+        """Equilibrium at the plant's charge with the named inputs/outputs at ``targets``."""
+        eq = self._trimmer.trim(targets, self._disturbances(disturbances), self.params.charge)
+        return self.point(eq.state, eq.inputs, eq.disturbances)
+
+    def charge(self, state: np.ndarray) -> float:
+        """Refrigerant mass in the heat exchangers at ``state``, kg."""
+        return float(self.cycle.charge(state))
+
+    # linearization ----------------------------------------------------------------------------
+    def full_jacobians(self, point: OperatingPoint) -> list[np.ndarray]:
+        """A, B, Bd, C, D, Dd, dM/dx of the full 12-state model at ``point`` (AD)."""
+        return lin.evaluate(self._ode_jacobians, point.state, point.inputs, point.disturbances)
+
+    def linearize(self, point: OperatingPoint) -> Linearization:
+        A, B, Bd, C, D, Dd, q = self.full_jacobians(point)
+        if not self.descriptor:
+            Ar, Br, Bdr, Cr, Dr, Ddr = lin.reduce_ode(A, B, Bd, C, D, Dd, q)
+            return Linearization(point, lin.KEPT_STATES, Ar, Br, Bdr, Cr, Dr, Ddr)
+        z = self._algebraic_at(point)
+        mats = lin.evaluate(self._descriptor_jacobians, point.state, z, point.inputs,
+                            point.disturbances)
+        E, Ad, Bdes, Bdd, Cd, Dd_, Ddd = lin.reduce_descriptor(*mats, q)
+        return Linearization(point, lin.KEPT_STATES + ALGEBRAIC, Ad, Bdes, Bdd, Cd, Dd_, Ddd,
+                             E=E)
+
+    def _algebraic_at(self, point: OperatingPoint) -> np.ndarray:
+        """Mass flows consistent with the state: valve and compressor from their equations,
+        the boundary flows from the descriptor equations (exact also off equilibrium)."""
+        z_sym = ca.MX.sym("z", len(ALGEBRAIC))
+        Ex, F = self.cycle.descriptor(point.state, z_sym, point.inputs, point.disturbances)
+        xdot = np.asarray(self.cycle.xdot(point.state, point.inputs, point.disturbances)).ravel()
+        residual = ca.mtimes(Ex, ca.DM(xdot)) - F
+        solve = ca.Function("flows", [z_sym], [residual, ca.jacobian(residual, z_sym)])
+        r0, J = (np.asarray(v, float) for v in solve(np.zeros(len(ALGEBRAIC))))
+        z, *_ = np.linalg.lstsq(J, -r0.ravel(), rcond=None)
+        return z
+
+    # simulation -------------------------------------------------------------------------------
+    def _functions(self, sample_time: float) -> dict:
+        key = round(float(sample_time), 12)
+        if key not in self._simulators:
+            sim = self.params.simulation
+            nz = len(ALGEBRAIC) if self.descriptor else 0
+            if self.descriptor:
+                forms = (self.cycle.descriptor_residual, self.cycle.descriptor_mass_storage,
+                         DESCRIPTOR_MASS_ROWS)
+            else:
+                forms = (self.cycle.residual, self.cycle.mass_storage, MASS_ROWS)
+            fns = sdirk_functions(*forms, len(STATES), nz, len(INPUTS),
+                                  len(DISTURBANCE_NAMES), sample_time=sample_time,
+                                  substeps=sim.substeps, newton_iterations=sim.newton_iterations,
+                                  robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
+                                  robust_iterations=ROBUST_ITERATIONS,
+                                  state_scale=np.array(STATE_SCALES))
+            x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
+                                                     ("d", len(DISTURBANCE_NAMES))))
+            outputs = ca.Function("outputs", [x, u, d], [self.cycle.outputs(x, u, d)])
+            stem = f"vcc_{'descriptor' if self.descriptor else 'mbm'}"
+            fns = fns + [outputs]
+            self._simulators[key] = (fns, compile_library(fns, stem, sim.compile))
+        return self._simulators[key]
+
+    def simulator(self, sample_time: float) -> FixedStepSimulator:
+        if not sample_time > 0:
+            raise PlantError(f"sample_time must be positive, got {sample_time!r}")
+        fns = bind(*self._functions(sample_time))
+        if self.descriptor:
+            def initial(point):
+                return self._algebraic_at(point)
+        else:
+            def initial(point):
+                return np.zeros(0)
+        return FixedStepSimulator(fns, sample_time, self.params.simulation, initial)
+
+
+def make_mbm(params: VccParams | None = None) -> VccPlant:
+    """Factory of "vcc-mbm"."""
+    return VccPlant(params or VccParams())
+
+
+def make_descriptor(params: VccParams | None = None) -> VccPlant:
+    """Factory of "vcc-descriptor"."""
+    return VccPlant(params or VccParams(), descriptor=True)
