@@ -294,3 +294,22 @@ def test_save_and_load_round_trip(tmp_path, convex_models):
     p = [0.3, -0.6]
     assert np.array_equal(loaded.weights(p), tp.weights(p))
     assert loaded.error(n_random=5) == tp.error(n_random=5)
+
+
+def test_disturbance_channels_and_descriptor_matrix_are_transformed_too():
+    a = np.linspace(0.0, 1.0, 6)
+    E = np.array([np.diag([1.0 + x, 2.0 + x ** 2]) for x in a])
+    Bd = np.array([[[x], [1.0]] for x in a])
+    grid = GridLPV({"a": a}, np.broadcast_to(-np.eye(2), (6, 2, 2)), np.ones((6, 2, 1)),
+                   np.ones((6, 1, 2)), np.zeros((6, 1, 1)), Bd=Bd, E=E,
+                   disturbance_names=["d"])
+    tp = tp_transform(grid, hull="cno")
+    assert tp.ranks == (3,)  # E brings {1, a, a^2}
+    x = 0.37
+    vertex_sum = sum(w * v.E for w, v in zip(tp.weights([x]), tp.vertices))
+    assert np.allclose(vertex_sum, grid.evaluate([x]).E, atol=1e-12)
+    assert np.allclose(tp.evaluate([x]).Bd, [[x], [1.0]], atol=1e-12)
+    system = tp.vertex_systems(disturbances=True)[0]
+    assert system.input_labels == ["u0", "d"]
+    vertex = tp.vertices[0]
+    assert np.allclose(system.A, np.linalg.solve(vertex.E, vertex.A))
