@@ -97,6 +97,10 @@ def test_params_defaults_and_validation():
         JacobianGridParams(grid=3)
     with pytest.raises(ValidationError, match="exactly the scheduling signals"):
         JacobianGridParams(scheduling=["pe"])
+    other = JacobianGridParams(scheduling=["y1", "SH"], trim={"y1": [0, 1, 3], "SH": [2, 15, 3]})
+    assert other.dense == {"SH": 5}
+    with pytest.raises(ValidationError, match="not scheduling signals"):
+        JacobianGridParams(scheduling=["y1"], trim={"y1": [0, 1, 3]}, dense={"pe": 4})
     with pytest.raises(ValidationError, match="lower < upper"):
         JacobianGridParams(trim={"pe": [2.0, 1.0, 3], "SH": [2.0, 15.0, 3]})
     tp = TPPolytopeParams(source="grid")

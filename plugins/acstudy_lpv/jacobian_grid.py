@@ -31,7 +31,8 @@ class JacobianGridParams(BaseModel):
         default_factory=lambda: {"pe": 30, "SH": 5},
         description="per scheduling signal the number of points of the dense grid the model "
                     "is interpolated onto (evenly spaced over the trim range; a signal not "
-                    "named keeps its trim grid)")
+                    "named keeps its trim grid); the default applies to pe and SH when they "
+                    "are scheduling signals")
     disturbances: dict[str, float] | None = Field(
         default=None,
         description="disturbance values for the trim (SI units); unnamed disturbances take "
@@ -52,6 +53,8 @@ class JacobianGridParams(BaseModel):
             if not lower < upper or points < 2:
                 raise ValueError(f"trim.{name} = [{lower}, {upper}, {points}] needs "
                                  f"lower < upper and at least 2 points")
+        if "dense" not in self.model_fields_set:
+            self.dense = {name: n for name, n in self.dense.items() if name in self.scheduling}
         unknown = set(self.dense) - set(self.scheduling)
         if unknown:
             raise ValueError(f"dense names {sorted(unknown)} are not scheduling signals "
