@@ -9,6 +9,8 @@ to compressor speed and condenser air flow.
 from acstudy import hookimpl
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import VccPlant, make_descriptor, make_mbm
+from acstudy_vcc.sc03 import (CompressorSpeedParams, CondenserAirParams, compressor_speed_source,
+                              condenser_air_source)
 
 __all__ = ["VccParams", "VccPlant", "make_mbm", "make_descriptor"]
 
@@ -20,3 +22,11 @@ def acstudy_register_plants(register):
                      "exact charge invariant, compiled stiff simulator")
     register("vcc-descriptor", make_descriptor, params=VccParams,
              summary="vcc-mbm as a descriptor system (mass flows algebraic): E xdot = F")
+
+
+@hookimpl
+def acstudy_register_signals(register):
+    register("sc03-compressor-speed", compressor_speed_source, params=CompressorSpeedParams,
+             summary="SC03 drive cycle -> compressor speed (gear map, pulley), rpm")
+    register("sc03-condenser-air", condenser_air_source, params=CondenserAirParams,
+             summary="SC03 drive cycle -> condenser air flow (fan + ram air), kg/s")

@@ -23,7 +23,7 @@ import numpy as np
 
 from acstudy.paths import user_cache_dir
 
-COMPILER_FLAGS = ("-O2", "-fPIC", "-shared")
+COMPILER_FLAGS = ("-O1", "-fPIC", "-shared")
 
 
 class NumericFunction:
