@@ -101,6 +101,8 @@ def test_params_defaults_and_validation():
     assert other.dense == {"SH": 5}
     with pytest.raises(ValidationError, match="not scheduling signals"):
         JacobianGridParams(scheduling=["y1"], trim={"y1": [0, 1, 3]}, dense={"pe": 4})
+    with pytest.raises(ValidationError, match="coarser than the trim grid"):
+        JacobianGridParams(trim={"pe": [180e3, 220e3, 6], "SH": [2.0, 15.0, 8]})
     with pytest.raises(ValidationError, match="lower < upper"):
         JacobianGridParams(trim={"pe": [2.0, 1.0, 3], "SH": [2.0, 15.0, 3]})
     tp = TPPolytopeParams(source="grid")

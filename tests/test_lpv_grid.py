@@ -128,6 +128,27 @@ def test_disturbance_channels_and_descriptor_form():
     assert frozen.input_labels == ["u0", "d"]
 
 
+def test_index_one_descriptor_eliminates_the_algebraic_states():
+    """x1' = -x1 + p x2, 0 = x2 - 2 x1 + u, y = x2  =>  x1' = (2p - 1) x1 - p u,
+    y = 2 x1 - u; equations mixed by a rotation so E has no zero rows."""
+    p = np.array([0.5, 1.0, 1.5])
+    c, s = np.cos(0.3), np.sin(0.3)
+    mix = np.array([[c, -s], [s, c]])
+    E = np.broadcast_to(mix @ np.array([[1.0, 0.0], [0.0, 0.0]]), (3, 2, 2))
+    A = np.array([mix @ np.array([[-1.0, x], [-2.0, 1.0]]) for x in p])
+    B = np.broadcast_to(mix @ np.array([[0.0], [1.0]]), (3, 2, 1))
+    model = GridLPV({"p": p}, A, B, np.broadcast_to([[0.0, 1.0]], (3, 1, 2)),
+                    np.zeros((3, 1, 1)), E=E, state_names=["x1", "x2"])
+    frozen = model.frozen([1.25])
+    assert frozen.state_labels == ["x1"]
+    assert np.allclose(frozen.A, [[1.5]]) and np.allclose(frozen.B, [[-1.25]])
+    assert np.allclose(frozen.C, [[2.0]]) and np.allclose(frozen.D, [[-1.0]])
+    singular = GridLPV({"p": p}, A, B, np.broadcast_to([[0.0, 1.0]], (3, 1, 2)),
+                       np.zeros((3, 1, 1)), E=np.broadcast_to([[1.0, 1.0], [1.0, 1.0]], (3, 2, 2)))
+    with pytest.raises(ValueError, match="not spanned by algebraic variables"):
+        singular.frozen([1.0])
+
+
 def test_resample_onto_a_denser_grid_interpolates():
     coarse = sample(bilinear, axes_with(3))
     dense = coarse.resample({"a": 11})

@@ -70,7 +70,7 @@ def test_grid_model_against_direct_linearization_off_the_grid(registry, plant):
     assert np.allclose(trim.A[2, 1], lin.A, rtol=1e-9, atol=1e-12 * np.abs(lin.A).max())
     results = {"paper grid 6 x 3, linear": off_grid_errors(plant, paper, points)}
     finer = build(registry, "jacobian-grid", plant, interpolation="cubic",
-                  trim={"pe": [180e3, 220e3, 6], "SH": [2.0, 15.0, 6]})
+                  trim={"pe": [180e3, 220e3, 6], "SH": [2.0, 15.0, 6]}, dense={"pe": 30, "SH": 6})
     results["trim grid 6 x 6, cubic"] = off_grid_errors(plant, finer, points)
     print("\nrelative 2-norm error of [A B; C D] at 12 random off-grid trim points")
     for label, (raw, scaled) in results.items():
@@ -96,3 +96,25 @@ def test_tp_polytope_of_the_ac_model(registry, plant):
     for p in ([181e3, 2.5], [219e3, 14.0], [200e3, 8.0]):
         w = tp.weights(p)
         assert w.min() >= 0 and w.sum() == pytest.approx(1.0)
+
+
+def test_frozen_stability_of_the_interpolated_models(registry, plant):
+    """Prints where the paper-grid model's interpolated frozen systems are unstable while the
+    plant's own linearizations are stable: the explicit 11-state form (A interpolated
+    entrywise; its eigenvalues are very sensitive) vs the descriptor form (E, A interpolated,
+    then the algebraic states eliminated)."""
+    try:
+        component = registry.get("plant", "vcc-descriptor")
+    except UnknownComponent:
+        pytest.skip("the descriptor plant 'vcc-descriptor' is not registered")
+    descriptor_plant = component.factory(component.params())
+    pe, sh = np.linspace(181e3, 219e3, 13), np.linspace(2.3, 14.7, 13)
+    for label, source in (("vcc-mbm (explicit)", plant),
+                          ("vcc-descriptor (E, A interpolated)", descriptor_plant)):
+        model = build(registry, "jacobian-grid", source)
+        largest = np.array([[model.frozen([x, y]).poles().real.max() for y in sh] for x in pe])
+        print(f"\n{label}: frozen systems unstable at {100 * np.mean(largest > 0):.0f} % of "
+              f"13 x 13 off-grid points, largest real part {largest.max():.3g} 1/s")
+        assert np.all(np.isfinite(largest))
+    direct = plant.linearize(plant.trim({"pe": 203e3, "SH": 7.0}))
+    assert np.linalg.eigvals(direct.A).real.max() < 0

@@ -170,7 +170,8 @@ class GridLPV:
         """Frozen LTI system at ``p`` as a python-control StateSpace with the signal names.
 
         Inputs are [u, d] when ``disturbances``; a descriptor model is returned in standard
-        form (E^-1 A, E^-1 B, C, D).
+        form (:func:`acstudy.lpv.matrices.standard_form`: E^-1 A, E^-1 B for nonsingular E;
+        an index-1 DAE on its differential states, the algebraic ones eliminated).
         """
         inputs = self.input_names + (self.disturbance_names if disturbances else ())
         return self.evaluate(p, method).statespace(

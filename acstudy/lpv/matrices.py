@@ -72,18 +72,56 @@ class SystemMatrices:
                    outputs=None) -> control.StateSpace:
         """python-control system; inputs [u, d] when ``disturbances``.
 
-        A descriptor system (E nonsingular) is returned as ``(E^-1 A, E^-1 B, C, D)``.
-        ``states``/``inputs``/``outputs``: signal names (defaults: python-control's).
+        A descriptor system is returned in standard form (:func:`standard_form`): with E
+        nonsingular on all states, else on its differential states only (the algebraic ones
+        eliminated). ``states``/``inputs``/``outputs``: signal names (default python-control's).
         """
         B, D = self.B, self.D
         if disturbances and self.Bd is not None:
             B, D = np.hstack([B, self.Bd]), np.hstack([D, self.Dd])
-        A = self.A
-        if self.E is not None:
-            A, B = np.linalg.solve(self.E, A), np.linalg.solve(self.E, B)
+        A, B, C, D, kept = standard_form(self.A, B, self.C, D, self.E)
+        if states:
+            states = [states[i] for i in kept]
         names = {key: list(value) for key, value in
                  (("states", states), ("inputs", inputs), ("outputs", outputs)) if value}
-        return control.ss(A, B, self.C, D, **names)
+        return control.ss(A, B, C, D, **names)
+
+
+def standard_form(A, B, C, D, E=None):
+    """``dx/dt = A x + B u, y = C x + D u`` from ``E dx/dt = A x + B u``.
+
+    Returns (A, B, C, D, kept): kept = indices of the states of the result. E nonsingular:
+    ``E^-1 A, E^-1 B`` on all states. E singular with its null space spanned by zero columns
+    (algebraic variables x_a, the others differential x_d) and index 1: with N a basis of the
+    left null space of E_d and P one of its range, ``0 = N^T (A_d x_d + A_a x_a + B u)`` gives
+    x_a, and ``P^T E_d dx_d/dt = P^T (...)`` the dynamics. Otherwise ValueError.
+    """
+    n = A.shape[0]
+    if E is None:
+        return A, B, C, D, list(range(n))
+    rank = np.linalg.matrix_rank(E)
+    if rank == n:
+        return np.linalg.solve(E, A), np.linalg.solve(E, B), C, D, list(range(n))
+    algebraic = np.flatnonzero(~np.any(E != 0.0, axis=0))
+    if algebraic.size != n - rank:
+        raise ValueError(f"descriptor matrix E is singular (rank {rank} of {n}) and its null "
+                         f"space is not spanned by algebraic variables (zero columns of E): "
+                         f"no standard state-space form")
+    kept = [i for i in range(n) if i not in set(algebraic)]
+    U, _, _ = np.linalg.svd(E[:, kept])
+    P, N = U[:, :rank], U[:, rank:]  # range and left null space of E_d
+    constraint = N.T @ A[:, algebraic]
+    if np.linalg.cond(constraint) > 1e12:
+        raise ValueError(f"descriptor system has index > 1 (the algebraic variables "
+                         f"{list(algebraic)} are not determined by the algebraic equations)")
+    # x_a = Xd x_d + Xu u
+    Xd = -np.linalg.solve(constraint, N.T @ A[:, kept])
+    Xu = -np.linalg.solve(constraint, N.T @ B)
+    A_full = A[:, kept] + A[:, algebraic] @ Xd
+    B_full = B + A[:, algebraic] @ Xu
+    lhs = P.T @ E[:, kept]
+    return (np.linalg.solve(lhs, P.T @ A_full), np.linalg.solve(lhs, P.T @ B_full),
+            C[:, kept] + C[:, algebraic] @ Xd, D + C[:, algebraic] @ Xu, kept)
 
 
 def stack(dims: Dimensions, A, B, C, D, Bd=None, Dd=None, E=None) -> np.ndarray:

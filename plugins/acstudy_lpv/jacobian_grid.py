@@ -60,8 +60,10 @@ class JacobianGridParams(BaseModel):
             raise ValueError(f"dense names {sorted(unknown)} are not scheduling signals "
                              f"{self.scheduling}")
         for name, points in self.dense.items():
-            if points < 2:
-                raise ValueError(f"dense.{name} = {points} needs at least 2 points")
+            if points < self.trim[name][2]:
+                raise ValueError(f"dense.{name} = {points} is coarser than the trim grid "
+                                 f"({self.trim[name][2]} points): resampling would discard "
+                                 f"linearizations")
         return self
 
 
