@@ -13,8 +13,10 @@ wall energy C_w zeta_k Tw_k, boundary positions), so d/dt sum_k m_k = 0 holds ex
 - ODE form: the internal flows eliminated by combining the zone rows (energy rows minus boundary
   enthalpy times mass rows, and one total-mass row per heat exchanger);
 - walls: C_w [d(zeta_k Tw_k)/dx - Tb_k db_k/dx + Tb_(k-1) db_(k-1)/dx] . xdot = Qa_k - Q_k, with
-  b_k the boundary positions and Tb the mean of the two adjacent wall temperatures (wall energy
-  exact too).
+  b_k the boundary positions and Tb = (zeta_a Tw_b + zeta_b Tw_a) / (zeta_a + zeta_b) between
+  zones a and b (wall energy exact). This smooth boundary temperature leans towards the shorter
+  zone's wall, so a shrinking zone keeps its wall temperature bounded; the plain mean
+  (Tw_a + Tw_b)/2 amplifies it by dzeta/zeta and runs away as a zone nearly vanishes.
 """
 
 from __future__ import annotations
@@ -104,8 +106,8 @@ def _wall_rows(hx: HeatExchanger) -> tuple[list[Row], list[ca.MX]]:
     for zone in zones[:-1]:
         boundary.append(zone.length if boundary[-1] is None else boundary[-1] + zone.length)
     boundary.append(None)
-    Tb = [None] + [(a.wall_temperature + b.wall_temperature) / 2
-                   for a, b in zip(zones[:-1], zones[1:])] + [None]
+    Tb = [None] + [(a.length * b.wall_temperature + b.length * a.wall_temperature)
+                   / (a.length + b.length) for a, b in zip(zones[:-1], zones[1:])] + [None]
     rows, rhs = [], []
     for k, zone in enumerate(zones):
         C = hx.wall_heat_capacity
@@ -191,6 +193,7 @@ def build_cycle(params: VccParams) -> Cycle:
     e1, e2 = evap.zones
     c1, c2, c3 = cond.zones
     h_dis = comp.discharge_enthalpy
+    he12, hc12, hc23 = esat["h_g"], csat["h_g"], csat["h_f"]  # phase-boundary enthalpies
 
     def mass(zone) -> Row:
         return [(1.0, zone.mass)]
@@ -206,25 +209,25 @@ def build_cycle(params: VccParams) -> Cycle:
 
     # ODE form: internal boundary flows eliminated.
     rows = [
-        energy(e1, evap) + scaled(-esat["h_g"], mass(e1)),
+        energy(e1, evap) + scaled(-he12, mass(e1)),
         mass(e1) + mass(e2),
-        energy(e2, evap) + scaled(-esat["h_g"], mass(e2)),
+        energy(e2, evap) + scaled(-he12, mass(e2)),
         *e_walls,
-        energy(c1, cond) + scaled(-csat["h_g"], mass(c1)),
-        energy(c2, cond) + scaled(csat["h_g"], mass(c1)) + scaled(csat["h_f"], mass(c3)),
+        energy(c1, cond) + scaled(-hc12, mass(c1)),
+        energy(c2, cond) + scaled(hc12, mass(c1)) + scaled(hc23, mass(c3)),
         mass(c1) + mass(c2) + mass(c3),
-        energy(c3, cond) + scaled(-csat["h_f"], mass(c3)),
+        energy(c3, cond) + scaled(-hc23, mass(c3)),
         *c_walls,
     ]
     f = ca.vertcat(
-        m_v * (h_co - esat["h_g"]) + e1.heat_to_refrigerant,
+        m_v * (h_co - he12) + e1.heat_to_refrigerant,
         m_v - m_c,
-        m_c * (esat["h_g"] - h_eo) + e2.heat_to_refrigerant,
+        m_c * (he12 - h_eo) + e2.heat_to_refrigerant,
         *e_wall_rhs,
-        m_c * (h_dis - csat["h_g"]) + c1.heat_to_refrigerant,
-        m_c * csat["h_g"] - m_v * csat["h_f"] + c2.heat_to_refrigerant,
+        m_c * (h_dis - hc12) + c1.heat_to_refrigerant,
+        m_c * hc12 - m_v * hc23 + c2.heat_to_refrigerant,
         m_c - m_v,
-        m_v * (csat["h_f"] - h_co) + c3.heat_to_refrigerant,
+        m_v * (hc23 - h_co) + c3.heat_to_refrigerant,
         *c_wall_rhs,
     )
 
@@ -234,12 +237,12 @@ def build_cycle(params: VccParams) -> Cycle:
               mass(c1), energy(c1, cond), mass(c2), energy(c2, cond),
               mass(c3), energy(c3, cond), *c_walls, [], []]
     F = ca.vertcat(
-        w_v - w_e12, w_v * h_co - w_e12 * esat["h_g"] + e1.heat_to_refrigerant,
-        w_e12 - w_c, w_e12 * esat["h_g"] - w_c * h_eo + e2.heat_to_refrigerant,
+        w_v - w_e12, w_v * h_co - w_e12 * he12 + e1.heat_to_refrigerant,
+        w_e12 - w_c, w_e12 * he12 - w_c * h_eo + e2.heat_to_refrigerant,
         *e_wall_rhs,
-        w_c - w_c12, w_c * h_dis - w_c12 * csat["h_g"] + c1.heat_to_refrigerant,
-        w_c12 - w_c23, w_c12 * csat["h_g"] - w_c23 * csat["h_f"] + c2.heat_to_refrigerant,
-        w_c23 - w_v, w_c23 * csat["h_f"] - w_v * h_co + c3.heat_to_refrigerant,
+        w_c - w_c12, w_c * h_dis - w_c12 * hc12 + c1.heat_to_refrigerant,
+        w_c12 - w_c23, w_c12 * hc12 - w_c23 * hc23 + c2.heat_to_refrigerant,
+        w_c23 - w_v, w_c23 * hc23 - w_v * h_co + c3.heat_to_refrigerant,
         *c_wall_rhs,
         w_v - m_v,
         w_c - m_c,
