@@ -8,6 +8,8 @@ ranks)``, the last parameter varying fastest.
 
 from __future__ import annotations
 
+from bisect import bisect_right
+
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -73,10 +75,14 @@ class TPModel:
             raise ValueError(f"weight matrices {list(weight_matrices)} do not match the "
                              f"scheduling parameters {list(source.names)}")
         self.source = source
+        self._axes = source.axes
+        self._box = [(float(a[0]), float(a[-1])) for a in self._axes.values()]
         self.hull = hull
         self.weight_matrices = {name: np.asarray(W, dtype=float)
                                 for name, W in weight_matrices.items()}
         self.ranks = tuple(W.shape[1] for W in self.weight_matrices.values())
+        self._axis_tables = [(self._axes[name].tolist(), W)
+                             for name, W in self.weight_matrices.items()]
         dims = source.dims
         core = np.asarray(core, dtype=float)
         if core.shape != self.ranks + (dims.rows, dims.cols):
@@ -139,18 +145,24 @@ class TPModel:
         """Weighting functions along ``name`` at ``values``: (len(values), rank)."""
         if name not in self.weight_matrices:
             raise KeyError(f"no scheduling parameter {name!r}; the model has {self.names}")
-        axis = self.axes[name]
+        axis = self._axes[name]
         points = as_points({name: axis}, np.reshape(np.asarray(values, dtype=float), (-1, 1)))
-        W = self.weight_matrices[name]
-        return np.column_stack([np.interp(points[:, 0], axis, W[:, j])
-                                for j in range(W.shape[1])])
+        return _interpolate_rows(axis, self.weight_matrices[name], points[:, 0])
 
     def weights(self, p) -> np.ndarray:
-        """Vertex weights at one point p (mapping or sequence in axes order): (n_vertices,)."""
-        point = as_points(self.axes, p)[0]
-        w = np.ones(1)
-        for value, name in zip(point, self.names):
-            w = np.multiply.outer(w, self.axis_weights(name, [value])[0]).ravel()
+        """Vertex weights at one point p (mapping or sequence in axes order): (n_vertices,).
+
+        Called at every controller sample: a point inside the box takes a scalar fast path."""
+        values = [float(v) for v in p] if not isinstance(p, Mapping) else None
+        if values is None or len(values) != len(self._axes) or not all(
+                lo <= v <= hi for v, (lo, hi) in zip(values, self._box)):
+            values = as_points(self._axes, p)[0].tolist()
+        w = None
+        for value, (axis, W) in zip(values, self._axis_tables):
+            i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
+            f = (value - axis[i]) / (axis[i + 1] - axis[i])
+            row = W[i] + f * (W[i + 1] - W[i])
+            w = row if w is None else np.multiply.outer(w, row).ravel()
         return w
 
     def system_at(self, p) -> np.ndarray:
@@ -217,6 +229,14 @@ class TPModel:
     def __repr__(self) -> str:
         ranks = " x ".join(f"{name}[{r}]" for name, r in zip(self.names, self.ranks))
         return f"TPModel({ranks} = {self.n_vertices} vertices, hull={self.hull!r})"
+
+
+def _interpolate_rows(axis: np.ndarray, W: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Rows of W (one per grid point of ``axis``) linearly interpolated at ``values`` (in the
+    box): (len(values), W.shape[1])."""
+    i = np.clip(np.searchsorted(axis, values, side="right") - 1, 0, len(axis) - 2)
+    f = ((values - axis[i]) / (axis[i + 1] - axis[i]))[:, None]
+    return (1.0 - f) * W[i] + f * W[i + 1]
 
 
 def _scales(grid: GridLPV, scaling: Mapping[str, float] | None) -> tuple[np.ndarray, np.ndarray]:
