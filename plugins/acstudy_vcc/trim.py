@@ -172,26 +172,29 @@ class Trimmer:
         values = np.array([float(targets[n]) for n in names])
         disturbances = np.asarray(disturbances, float)
         problem = self.problem(names)
-        for guess in self._nearest(disturbances, charge):
-            found = problem.solve(guess, values, disturbances, charge)
-            if found is not None:
-                return self._accept(found, names, values)
-        for start in self._nearest(disturbances, charge):
-            found, lam = self.continuation(start, names, values, disturbances, charge)
+        found = next((eq for eq in (problem.solve(guess, values, disturbances, charge)
+                                    for guess in self._nearest(disturbances, charge))
+                      if eq is not None), None)
+        for start in ([] if found else self._nearest(disturbances, charge)):
+            eq, lam = self.continuation(start, names, values, disturbances, charge)
             if lam >= 1.0:
-                return self._accept(found, names, values)
-        raise PlantError(self._unreachable_message(names, values, disturbances, charge))
+                found = eq
+                break
+        violation = self._limit_violation(found) if found else ""
+        if found and not violation:
+            self.remember(found)
+            return found
+        raise PlantError(violation + self._unreachable_message(names, values, disturbances,
+                                                               charge))
 
-    def _accept(self, eq: Equilibrium, names: tuple[str, ...], values: np.ndarray) -> Equilibrium:
+    def _limit_violation(self, eq: Equilibrium) -> str:
+        """'needs Nc = ... outside its limits; ' for an input beyond its limits, else ''."""
         for i, signal in enumerate(self.signals.inputs):
             if not signal.lower <= eq.inputs[i] <= signal.upper:
-                wanted = ", ".join(f"{n} = {v:g}" for n, v in zip(names, values))
-                raise PlantError(
-                    f"trim target {wanted} needs {signal.name} = {eq.inputs[i]:.4g} "
-                    f"{signal.unit}, outside its limits {signal.lower:g}-{signal.upper:g} "
-                    f"{signal.unit}")
-        self.remember(eq)
-        return eq
+                return (f"the equilibrium needs {signal.name} = {eq.inputs[i]:.4g} "
+                        f"{signal.unit}, outside its limits {signal.lower:g}-{signal.upper:g} "
+                        f"{signal.unit}; ")
+        return ""
 
     def _check_targets(self, targets: Mapping[str, float]) -> tuple[str, ...]:
         inputs, outputs = self.signals.names("inputs"), self.signals.names("outputs")
@@ -220,7 +223,7 @@ class Trimmer:
         free = [s for s in self.signals.inputs if s.name not in fixed]
         outputs = [n for n in names if n not in inputs]
         found: list[np.ndarray] = []
-        grids = [np.linspace(s.lower, s.upper, 7) for s in free]
+        grids = [np.linspace(s.lower, s.upper, 5) for s in free]
         mesh = np.meshgrid(*grids, indexing="ij") if grids else []
         combos = np.stack([m.ravel() for m in mesh], axis=1) if grids else np.zeros((1, 0))
         for combo in combos:
