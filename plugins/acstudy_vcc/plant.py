@@ -99,16 +99,16 @@ class VccPlant:
         if not self.descriptor:
             Ar, Br, Bdr, Cr, Dr, Ddr = lin.reduce_ode(A, B, Bd, C, D, Dd, q)
             return Linearization(point, lin.KEPT_STATES, Ar, Br, Bdr, Cr, Dr, Ddr)
-        z = self._algebraic_at(point)
+        z = self.algebraic_flows(point)
         mats = lin.evaluate(self._descriptor_jacobians, point.state, z, point.inputs,
                             point.disturbances)
         E, Ad, Bdes, Bdd, Cd, Dd_, Ddd = lin.reduce_descriptor(*mats, q)
         return Linearization(point, lin.KEPT_STATES + ALGEBRAIC, Ad, Bdes, Bdd, Cd, Dd_, Ddd,
                              E=E)
 
-    def _algebraic_at(self, point: OperatingPoint) -> np.ndarray:
-        """Mass flows consistent with the state: valve and compressor from their equations,
-        the boundary flows from the descriptor equations (exact also off equilibrium)."""
+    def algebraic_flows(self, point: OperatingPoint) -> np.ndarray:
+        """The descriptor form's mass flows (kg/s, order of ALGEBRAIC) consistent with
+        ``point``'s state, inputs and disturbances (also off equilibrium)."""
         z_sym = ca.MX.sym("z", len(ALGEBRAIC))
         Ex, F = self.cycle.descriptor(point.state, z_sym, point.inputs, point.disturbances)
         xdot = np.asarray(self.cycle.xdot(point.state, point.inputs, point.disturbances)).ravel()
@@ -149,7 +149,7 @@ class VccPlant:
         fns = bind(*self._functions(sample_time))
         if self.descriptor:
             def initial(point):
-                return self._algebraic_at(point)
+                return self.algebraic_flows(point)
         else:
             def initial(point):
                 return np.zeros(0)

@@ -1,0 +1,221 @@
+"""Compiled fixed-step simulator against CVODES, charge conservation, energy balance, the
+descriptor form against the ODE form (IDAS vs CVODES), and the 900 s run (slow)."""
+
+import time
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg
+
+from acstudy import PlantError
+from acstudy_vcc import VccParams, make_descriptor, make_mbm
+from acstudy_vcc.cycle import ALGEBRAIC, STATE_SCALES
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return make_mbm()
+
+
+@pytest.fixture(scope="module")
+def start(plant):
+    return plant.trim({"Nc": 1700.0, "SH": 6.0})
+
+
+def _cvodes_sample(plant, dt, tol=1e-10):
+    x, p = ca.MX.sym("x", 12), ca.MX.sym("p", 6)
+    return ca.integrator("cvodes", "cvodes", {"x": x, "p": p,
+                                              "ode": plant.cycle.xdot(x, p[:2], p[2:])},
+                         0.0, dt, {"abstol": tol, "reltol": tol})
+
+
+def _schedule(point, t):
+    """Inputs and disturbances with steps in every channel (moderate, inside the two-zone range)."""
+    u, d = point.inputs.copy(), point.disturbances.copy()
+    if t >= 5.0:
+        u[1] -= 1.0
+    if t >= 15.0:
+        u[0] += 150.0
+    if t >= 25.0:
+        d[0] += 0.01
+    if t >= 35.0:
+        d[1] += 1.0
+    if t >= 45.0:
+        d[2] -= 0.05
+    if t >= 55.0:
+        d[3] += 1.0
+    return u, d
+
+
+def test_fixed_step_matches_cvodes(plant, start):
+    dt, n = 0.1, 700
+    sim = plant.simulator(dt)
+    sim.reset(start)
+    step = _cvodes_sample(plant, dt)
+    x_ref = start.state.copy()
+    worst = np.zeros(12)
+    out_err = {"pe": 0.0, "pc": 0.0, "SH": 0.0}
+    idx = {k: plant.signals.index("outputs", k) for k in out_err}
+    for k in range(n):
+        u, d = _schedule(start, k * dt)
+        sim.advance(u, d)
+        x_ref = np.asarray(step(x0=x_ref, p=np.r_[u, d])["xf"]).ravel()
+        worst = np.maximum(worst, np.abs(sim.state - x_ref) / np.array(STATE_SCALES))
+        y, y_ref = sim.outputs(u, d), np.asarray(plant.cycle.outputs(x_ref, u, d)).ravel()
+        for key in out_err:
+            out_err[key] = max(out_err[key], abs(y[idx[key]] - y_ref[idx[key]]))
+    print("max |x - x_cvodes| / scale:", np.array2string(worst, precision=2))
+    print("max output errors: pe %.1f Pa, pc %.1f Pa, SH %.4f K" % tuple(out_err.values()))
+    assert out_err["pe"] < 100.0 and out_err["pc"] < 500.0 and out_err["SH"] < 0.05
+    drift = plant.charge(sim.state) / plant.charge(start.state) - 1
+    print(f"charge drift {drift:.2e}")
+    assert abs(drift) < 1e-6
+
+
+def test_cvodes_conserves_charge_exactly(plant, start):
+    """The model itself (not the integrator) keeps the charge: tight CVODES over steps."""
+    step = _cvodes_sample(plant, 10.0, tol=1e-11)
+    x = start.state.copy()
+    for t in (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0):
+        u, d = _schedule(start, t)
+        x = np.asarray(step(x0=x, p=np.r_[u, d])["xf"]).ravel()
+    drift = plant.charge(x) / plant.charge(start.state) - 1
+    print(f"CVODES charge drift over 70 s of steps: {drift:.2e}")
+    assert abs(drift) < 1e-8
+
+
+def test_simulator_reports_failure_with_time_and_state(plant, start):
+    sim = plant.simulator(0.1)
+    sim.reset(start)
+    with pytest.raises(PlantError) as err:
+        for _ in range(200):  # valve wide open at low speed floods the evaporator
+            sim.advance(np.array([800.0, 100.0]), start.disturbances)
+    assert err.value.time is not None and err.value.state is not None
+    assert "t =" in str(err.value)
+
+
+@pytest.fixture(scope="module")
+def descriptor():
+    return make_descriptor()
+
+
+def test_descriptor_linearization_is_a_regular_pencil(plant, descriptor, start):
+    point = descriptor.trim({"Nc": 1700.0, "SH": 6.0})
+    assert np.allclose(point.state, start.state, rtol=1e-10)
+    lin = descriptor.linearize(point)
+    assert lin.E.shape == lin.A.shape == (16, 16)
+    assert [s.name for s in lin.states][-5:] == [s.name for s in ALGEBRAIC]
+    assert np.linalg.matrix_rank(lin.E) == 11  # singular E: 5 algebraic mass flows
+    ev = scipy.linalg.eigvals(lin.A, lin.E)
+    finite = np.sort_complex(ev[np.isfinite(ev)])
+    ode = np.sort_complex(np.linalg.eigvals(plant.linearize(start).A))
+    assert len(finite) == 11 and np.allclose(finite, ode, rtol=1e-7)
+    # same steady-state gains from [Nc, alpha] to the outputs
+    G_desc = lin.D - lin.C @ np.linalg.solve(lin.A, lin.B)
+    ode_lin = plant.linearize(start)
+    G_ode = ode_lin.D - ode_lin.C @ np.linalg.solve(ode_lin.A, ode_lin.B)
+    assert np.allclose(G_desc, G_ode, rtol=1e-6, atol=1e-9 * np.abs(G_ode).max())
+
+
+def test_descriptor_dae_equals_ode(plant, descriptor, start):
+    """E(x) xdot = F(x, z) solved for (xdot, z) at every right-hand-side call (the per-zone rows
+    with the internal mass flows as unknowns) and integrated by CVODES, against CVODES on the
+    ODE form (rows combined so that the internal flows cancel)."""
+    x, w, p = ca.MX.sym("x", 12), ca.MX.sym("w", 17), ca.MX.sym("p", 6)
+    E, F = descriptor.cycle.descriptor(x, w[12:], p[:2], p[2:])
+    residual = ca.mtimes(E, w[:12]) - F  # linear in w = [xdot; z]
+    J, r0 = ca.substitute([ca.jacobian(residual, w), residual], [w], [ca.DM.zeros(17)])
+    w_sol = ca.solve(J, -r0)
+    ode = {"x": x, "p": p, "ode": w_sol[:12]}
+    desc = ca.integrator("desc", "cvodes", ode, 0.0, 1.0, {"abstol": 1e-11, "reltol": 1e-11})
+    cvodes = _cvodes_sample(plant, 1.0, tol=1e-11)
+    flows = ca.Function("flows", [x, p], [w_sol[12:]])
+    xd, xc = start.state.copy(), start.state.copy()
+    worst = 0.0
+    for k in range(20):
+        u, d = _schedule(start, 3.0 * k)
+        xd = np.asarray(desc(x0=xd, p=np.r_[u, d])["xf"]).ravel()
+        xc = np.asarray(cvodes(x0=xc, p=np.r_[u, d])["xf"]).ravel()
+        worst = max(worst, np.max(np.abs(xd - xc) / np.abs(xc)))
+    print(f"descriptor vs ODE (both CVODES 1e-11): max relative state difference {worst:.2e}")
+    assert worst < 1e-6
+    z = np.asarray(flows(xd, np.r_[u, d])).ravel()
+    assert np.allclose(z, descriptor.algebraic_flows(descriptor.point(xd, u, d)), rtol=1e-8)
+
+
+@pytest.mark.slow
+def test_descriptor_simulator_equals_mbm(plant, descriptor, start):
+    sim_ode, sim_dae = plant.simulator(0.1), descriptor.simulator(0.1)
+    point = descriptor.trim({"Nc": 1700.0, "SH": 6.0})
+    sim_ode.reset(start)
+    sim_dae.reset(point)
+    worst = 0.0
+    for k in range(700):
+        u, d = _schedule(start, k * 0.1)
+        sim_ode.advance(u, d)
+        sim_dae.advance(u, d)
+        worst = max(worst, np.max(np.abs(sim_dae.state - sim_ode.state)
+                                  / np.array(STATE_SCALES)))
+    print(f"fixed-step descriptor vs ODE: max scaled state difference {worst:.2e}")
+    assert worst < 1e-4
+
+
+@pytest.mark.slow
+def test_900s_run_with_steps_in_every_channel(plant, start):
+    sim = plant.simulator(0.1)
+    sim.reset(start)
+    u, d = start.inputs.copy(), start.disturbances.copy()
+    events = {1000: ("u", 1, -1.0), 2000: ("u", 0, 200.0), 3000: ("d", 0, 0.02),
+              4000: ("d", 1, 2.0), 5000: ("d", 2, -0.1), 6000: ("d", 3, 2.0),
+              7000: ("u", 0, -300.0)}
+    tic = time.perf_counter()
+    for k in range(9000):
+        if k in events:
+            kind, i, delta = events[k]
+            (u if kind == "u" else d)[i] += delta
+        sim.advance(u, d)
+    elapsed = time.perf_counter() - tic
+    print(f"900 s at 0.1 s samples in {elapsed:.3f} s: {900 / elapsed:.0f}x real time "
+          f"({sim.newton_refreshes} Newton matrix refreshes, {sim.robust_steps} robust steps)")
+    drift = plant.charge(sim.state) / plant.charge(start.state) - 1
+    print(f"charge drift {drift:.2e}")
+    assert abs(drift) < 1e-6
+    y = sim.outputs(u, d)
+    out = dict(zip(plant.signals.names("outputs"), y))
+    balance = out["Q_c"] / (out["Q_e"] + out["W_c"]) - 1
+    print(f"final energy balance Q_c / (Q_e + W_c) - 1 = {balance:.2e}")
+    assert abs(balance) < 1e-3
+    final = plant.trim({"Nc": u[0], "alpha": u[1]}, dict(zip(plant.signals.names(
+        "disturbances"), d)))
+    assert out["pe"] == pytest.approx(final["pe"], rel=1e-4)
+    assert out["SH"] == pytest.approx(final["SH"], abs=0.01)
+
+
+@pytest.mark.slow
+def test_no_failure_across_the_envelope(plant):
+    """Trimmed points at the corners of the disturbance envelope and the speed range, SH 5 K,
+    then steps in speed and air flows: the simulator must not fail."""
+    sim = plant.simulator(0.1)
+    count = 0
+    for Nc in (800.0, 2400.0, 4000.0):
+        for m_ea, m_ca, T in ((0.08, 0.2, 293.15), (0.25, 1.0, 318.15), (0.08, 1.0, 318.15),
+                              (0.25, 0.2, 293.15)):
+            dist = {"m_ea": m_ea, "T_ea_in": T, "m_ca": m_ca, "T_ca_in": T}
+            try:
+                point = plant.trim({"Nc": Nc, "SH": 8.0}, dist)
+            except PlantError as err:
+                print("no trim:", err)
+                continue
+            sim.reset(point)
+            u, d = point.inputs.copy(), point.disturbances.copy()
+            for k in range(300):
+                if k == 100:
+                    u[0] = min(4000.0, u[0] * 1.1)
+                if k == 200:
+                    d[0] *= 1.05
+                    d[2] *= 0.9
+                sim.advance(u, d)
+            count += 1
+    print(f"{count} corner runs without failure")
+    assert count >= 10
