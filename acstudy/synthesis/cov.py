@@ -1,0 +1,188 @@
+"""Change-of-variables H-inf LMIs (Scherer, Gahinet & Chilali 1997) and controller reconstruction.
+
+Closed-loop Lyapunov matrix P with ``P = [X N; N^T *]``, ``P^-1 = [Y M; M^T *]``, N M^T = I - X Y.
+With the new variables (D22 = 0)::
+
+    Ahat = N AK M^T + N BK C2 Y + X B2 CK M^T + X (A + B2 DK C2) Y
+    Bhat = N BK + X B2 DK,   Chat = CK M^T + DK C2 Y,   Dhat = DK
+
+the bounded-real lemma ``||T_zw||_inf < gamma`` becomes the LMI (linear in gamma)::
+
+    [ A Y + B2 Chat + (.)^T   Ahat^T + A + B2 Dhat C2   B1 + B2 Dhat D21   (C1 Y + D12 Chat)^T    ]
+    [ *                       X A + Bhat C2 + (.)^T + Xdot  X B1 + Bhat D21  (C1 + D12 Dhat C2)^T ]  < 0
+    [ *                       *                         -gamma I           (D11 + D12 Dhat D21)^T ]
+    [ *                       *                         *                  -gamma I               ]
+
+with ``[Y I; I X] > 0``; Xdot = dX/dt for a parameter-dependent X(p(t)) with Y and M constant
+(zero for LTI and quadratic designs). Pole regions use
+``Pi^T P Pi = [Y I; I X]`` and ``Pi^T P A_cl Pi = [A Y + B2 Chat, A + B2 Dhat C2; Ahat, X A + Bhat C2]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from acstudy.synthesis.lmi import InfeasibleError, solve, sym
+from acstudy.synthesis.plant import Partition
+from acstudy.synthesis.regions import LMIRegion
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerVariables:
+    """cvxpy variables Ahat (n x n), Bhat (n x ny), Chat (nu x n), Dhat (nu x ny) of one point."""
+
+    Ahat: cp.Expression
+    Bhat: cp.Expression
+    Chat: cp.Expression
+    Dhat: cp.Expression
+
+    @classmethod
+    def create(cls, n: int, nu: int, ny: int, strictly_proper: bool) -> ControllerVariables:
+        Dhat = cp.Constant(np.zeros((nu, ny))) if strictly_proper else cp.Variable((nu, ny))
+        return cls(cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)), Dhat)
+
+    def values(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return tuple(np.asarray(v.value, dtype=float)  # type: ignore[return-value]
+                     for v in (self.Ahat, self.Bhat, self.Chat, self.Dhat))
+
+
+def hinf_lmi(p: Partition, X: cp.Expression, Y: cp.Expression, v: ControllerVariables,
+             gamma: cp.Expression, Xdot: cp.Expression | None = None) -> cp.Expression:
+    """The (2n + nw + nz) square bounded-real LMI matrix above (must be < 0). D22 is ignored."""
+    A, B1, B2, C1, C2, D11, D12, D21 = p.A, p.B1, p.B2, p.C1, p.C2, p.D11, p.D12, p.D21
+    Ah, Bh, Ch, Dh = v.Ahat, v.Bhat, v.Chat, v.Dhat
+    a11 = A @ Y + B2 @ Ch
+    a22 = X @ A + Bh @ C2
+    b22 = a22 + a22.T if Xdot is None else a22 + a22.T + Xdot
+    return sym([
+        [a11 + a11.T, Ah.T + A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, (C1 @ Y + D12 @ Ch).T],
+        [None, b22, X @ B1 + Bh @ D21, (C1 + D12 @ Dh @ C2).T],
+        [None, None, -gamma * np.eye(p.nw), (D11 + D12 @ Dh @ D21).T],
+        [None, None, None, -gamma * np.eye(p.nz)],
+    ])
+
+
+def feedthrough_dhat(p: Partition, gamma: float, solvers: Sequence[str]) -> np.ndarray:
+    """Dhat minimizing ||D11 + D12 Dhat D21||_2 (zero when D11 = 0); raises InfeasibleError when
+    that minimum is not below gamma."""
+    if not np.any(p.D11) or not np.any(p.D12) or not np.any(p.D21):
+        Dhat = np.zeros((p.nu, p.ny))
+    else:
+        D = cp.Variable((p.nu, p.ny))
+        problem = cp.Problem(cp.Minimize(cp.sigma_max(p.D11 + p.D12 @ D @ p.D21)
+                                         + 1e-9 * cp.sum_squares(D)))
+        solve(problem, "closed-loop feedthrough D11 + D12 DK D21", solvers)
+        Dhat = np.asarray(D.value, dtype=float)
+    if np.linalg.norm(p.D11 + p.D12 @ Dhat @ p.D21, 2) >= gamma:
+        raise InfeasibleError("closed-loop feedthrough D11 + D12 DK D21",
+                              f"its norm cannot be made smaller than gamma = {gamma:.6g}")
+    return Dhat
+
+
+def central_chat(p: Partition, Y: np.ndarray, Dhat: np.ndarray, gamma: float) -> np.ndarray:
+    """Chat making the (Y side, w, z) rows/columns of :func:`hinf_lmi` negative definite.
+
+    By the Schur complement on the (w, z) block, that matrix is < 0 iff
+    ``S(Chat) = H + G Chat + Chat^T G^T + Chat^T R Chat < 0``; Chat = -(R + rho I)^-1 G^T with the
+    largest rho (smallest gain) that reaches half of the most negative max eigenvalue of S over
+    rho (rho -> 0 is the completion of squares; rho > 0 also covers a singular R = rank-deficient
+    D12).
+    """
+    Dcl = p.D11 + p.D12 @ Dhat @ p.D21
+    Q = -np.linalg.inv(np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]]))
+    Psi1r = np.hstack([p.B1 + p.B2 @ Dhat @ p.D21, Y @ p.C1.T])
+    Ur = np.vstack([np.zeros((p.nw, p.nu)), p.D12])
+    H = p.A @ Y + Y @ p.A.T + Psi1r @ Q @ Psi1r.T
+    G = p.B2 + Psi1r @ Q @ Ur
+    return _central_gain([H], G, Ur.T @ Q @ Ur).T
+
+
+def central_bhat(p: Partition, X: np.ndarray, Dhat: np.ndarray, gamma: float,
+                 Xdots: Sequence[np.ndarray | None]) -> np.ndarray:
+    """Bhat making the (X side, w, z) rows/columns of :func:`hinf_lmi` negative definite at every
+    Xdot (the dual of :func:`central_chat`)."""
+    Dcl = p.D11 + p.D12 @ Dhat @ p.D21
+    Q = -np.linalg.inv(np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]]))
+    Psi1r = np.hstack([X @ p.B1, (p.C1 + p.D12 @ Dhat @ p.C2).T])
+    Vr = np.hstack([p.D21, np.zeros((p.ny, p.nz))])
+    lyap = X @ p.A + p.A.T @ X + Psi1r @ Q @ Psi1r.T
+    Hs = [lyap if Xdot is None else lyap + Xdot for Xdot in Xdots]
+    G = p.C2.T + Psi1r @ Q @ Vr.T
+    return _central_gain(Hs, G, Vr @ Q @ Vr.T)
+
+
+def _central_gain(Hs: Sequence[np.ndarray], G: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """K = -G (R + rho I)^-1 for ``H + G K^T + K G^T + K R K^T < 0`` at every H (see
+    :func:`central_chat`)."""
+    m = R.shape[0]
+
+    def gain(rho: float) -> np.ndarray:
+        return -np.linalg.solve(R + rho * np.eye(m), G.T).T
+
+    def worst(K: np.ndarray) -> float:
+        return max(float(np.linalg.eigvalsh(H + G @ K.T + K @ G.T + K @ R @ K.T).max()) for H in Hs)
+
+    scale = max(float(np.linalg.norm(R, 2)),
+                float(np.linalg.norm(G, 2)) ** 2 / max(float(np.linalg.norm(Hs[0], 2)), 1e-300),
+                1e-300)
+    rhos = scale * 10.0 ** -np.arange(0, 16)
+    values = [worst(gain(rho)) for rho in rhos]
+    best = min(values)
+    if best >= 0:
+        raise InfeasibleError("controller reconstruction",
+                              "no gain makes the side LMI negative definite (X, Y not strictly "
+                              "feasible; numerical trouble)")
+    return gain(next(rho for rho, v in zip(rhos, values) if v <= 0.5 * best))
+
+
+def explicit_ahat(p: Partition, X: np.ndarray, Y: np.ndarray, Bhat: np.ndarray, Chat: np.ndarray,
+                  Dhat: np.ndarray, gamma: float) -> np.ndarray:
+    """The Ahat that zeroes the (Y side, X side) block of the Schur complement of :func:`hinf_lmi`
+    with respect to its (w, z) block: ``Ahat^T = M1r Mrr^-1 M2r^T - (A + B2 Dhat C2)``.
+
+    With it, :func:`hinf_lmi` < 0 iff :func:`y_side_lmi` < 0 and :func:`x_side_lmi` < 0.
+    """
+    Dcl = p.D11 + p.D12 @ Dhat @ p.D21
+    Mrr = np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]])
+    M1r = np.hstack([p.B1 + p.B2 @ Dhat @ p.D21, (p.C1 @ Y + p.D12 @ Chat).T])
+    M2r = np.hstack([X @ p.B1 + Bhat @ p.D21, (p.C1 + p.D12 @ Dhat @ p.C2).T])
+    return (M1r @ np.linalg.solve(Mrr, M2r.T)).T - (p.A + p.B2 @ Dhat @ p.C2).T
+
+
+def region_lmi(p: Partition, X: cp.Expression, Y: cp.Expression, v: ControllerVariables,
+               region: LMIRegion) -> cp.Expression:
+    """Chilali-Gahinet region matrix of the closed loop in the new variables (must be < 0)."""
+    n = p.n
+    I = np.eye(n)
+    lyap = cp.bmat([[Y, I], [I, X]])
+    phi = cp.bmat([[p.A @ Y + p.B2 @ v.Chat, p.A + p.B2 @ v.Dhat @ p.C2],
+                   [v.Ahat, X @ p.A + v.Bhat @ p.C2]])
+    k = region.L.shape[0]
+    blocks = [[region.L[i, j] * lyap + region.M[i, j] * phi + region.M[j, i] * phi.T
+               for j in range(k)] for i in range(k)]
+    return cp.bmat(blocks)
+
+
+def coupling_lmi(X: cp.Expression, Y: cp.Expression, tau: float | cp.Expression) -> cp.Expression:
+    """``[Y tau I; tau I X]`` (must be > 0; tau > 1 keeps I - X Y away from singular)."""
+    I = np.eye(X.shape[0])
+    return cp.bmat([[Y, tau * I], [tau * I, X]])
+
+
+def reconstruct(p: Partition, X: np.ndarray, Y: np.ndarray, M: np.ndarray,
+                Ahat: np.ndarray, Bhat: np.ndarray, Chat: np.ndarray,
+                Dhat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Controller (AK, BK, CK, DK) for D22 = 0 from the new variables; N = (I - X Y) M^-T."""
+    n = p.n
+    Mt = M.T
+    N = np.linalg.solve(M, (np.eye(n) - X @ Y).T).T
+    DK = Dhat
+    CK = np.linalg.solve(Mt.T, (Chat - DK @ p.C2 @ Y).T).T
+    BK = np.linalg.solve(N, Bhat - X @ p.B2 @ DK)
+    inner = Ahat - N @ BK @ p.C2 @ Y - X @ p.B2 @ CK @ Mt - X @ (p.A + p.B2 @ DK @ p.C2) @ Y
+    AK = np.linalg.solve(Mt.T, np.linalg.solve(N, inner).T).T
+    return AK, BK, CK, DK

@@ -1,0 +1,220 @@
+"""The shared LMI design behind the LTI, polytopic and rate-bounded syntheses.
+
+Points g = 0..G-1 (an LTI plant, polytope vertices or grid points) share Y and the coefficients of
+``X(p_g) = X_0 + sum_j F[g, j] X_j``; each point has its own controller variables. At point g the
+H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j rates[g][r, j] X_j``
+(d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
+
+Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
+backoff * gamma_opt. (2) maximize tau (<= 2) and (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
+with tau fixed halfway between 1 and that maximum, both at gamma_s = gamma_opt (1 + 0.75 (backoff -
+1)) < gamma_b and for the plants shifted to A + d I (d = 1e-3 x the slowest plant mode). The trace
+keeps X and Y small; tau > 1 keeps the eigenvalues of X Y away from 1 (X >= tau^2 Y^-1), so
+I - X Y and the controller reconstruction are well conditioned; gamma_s < gamma_b and the shift
+leave the later steps strictly feasible, and the shift certifies a closed-loop decay rate.
+
+Without a pole region the stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and
+Y only); then, point by point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form
+at gamma_b (plant shifted by d / 2): :func:`acstudy.synthesis.cov.central_chat` and friends. A pole region (or DK = 0) couples
+the controller variables to X and Y, so then every stage solves the full change-of-variables LMIs
+(slower) and the controller comes from stage 3.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import cvxpy as cp
+import numpy as np
+
+from acstudy.synthesis.cov import (ControllerVariables, central_bhat, central_chat,
+                                   coupling_lmi, explicit_ahat, feedthrough_dhat, hinf_lmi,
+                                   reconstruct, region_lmi)
+from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, lmi_ge, lmi_le, solve
+from acstudy.synthesis.plant import Partition
+from acstudy.synthesis.projected import projectors, r_lmi, s_lmi
+from acstudy.synthesis.regions import LMIRegion
+
+_TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
+_STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamma_b
+_DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
+
+Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True, eq=False)
+class DesignSolution:
+    """Solution of the design; matrices in the coordinates of the given plants.
+
+    ``X[g]`` is X(p_g); ``controllers[g]`` = (AK, BK, CK, DK) for the plant of point g with D22 = 0,
+    all in one controller-state coordinate system (constant M).
+    """
+
+    gamma_opt: float
+    gamma: float
+    X: list[np.ndarray]
+    Y: np.ndarray
+    controllers: list[Matrices]
+    coupling: float
+    solver: str
+    solve_seconds: float
+    coupling_condition: float
+
+
+class _Lyapunov:
+    """Decision variables X_0, X_j, Y and the rate corners."""
+
+    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None) -> None:
+        self.F, self.rates, self.J = F, rates, 0 if F is None else F.shape[1]
+        self.X0 = cp.Variable((n, n), symmetric=True)
+        self.Xj = [cp.Variable((n, n), symmetric=True) for _ in range(self.J)]
+        self.Y = cp.Variable((n, n), symmetric=True)
+
+    def X_at(self, g: int) -> cp.Expression:
+        if self.J == 0:
+            return self.X0
+        return self.X0 + sum(self.F[g, j] * self.Xj[j] for j in range(self.J))
+
+    def Xdots(self, g: int) -> list[cp.Expression | None]:
+        """dX/dt at every rate corner of point g (None: zero)."""
+        if self.J == 0 or self.rates is None:
+            return [None]
+        return [sum(r[j] * self.Xj[j] for j in range(self.J) if r[j] != 0) if np.any(r) else None
+                for r in self.rates[g]]
+
+    def Xdot_values(self, g: int) -> list[np.ndarray | None]:
+        return [None if e is None else np.asarray(e.value, dtype=float) for e in self.Xdots(g)]
+
+    def trace(self, G: int) -> cp.Expression:
+        return cp.trace(self.Y) + sum(cp.trace(self.X_at(g)) for g in range(G)) / G
+
+
+Constraints = Callable[[Sequence[Partition], cp.Expression | float, cp.Expression | float],
+                       list[cp.Constraint]]
+
+
+def _projected_constraints(lyap: _Lyapunov) -> Constraints:
+    def build(plants, gamma, tau):
+        out = []
+        for g, p in enumerate(plants):
+            W_R, W_S = projectors(p)
+            Xg = lyap.X_at(g)
+            out.append(lmi_le(r_lmi(p, W_R, lyap.Y, gamma)))
+            out += [lmi_le(s_lmi(p, W_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+            out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+        return out
+    return build
+
+
+def _cov_constraints(lyap: _Lyapunov, variables: Sequence[ControllerVariables],
+                     region: LMIRegion | None, shift: float) -> Constraints:
+    """Full LMIs; ``shift`` is the decay the plants passed to ``build`` are shifted by."""
+    def build(plants, gamma, tau):
+        out = []
+        for g, (p, v) in enumerate(zip(plants, variables)):
+            Xg = lyap.X_at(g)
+            out += [lmi_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+            out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+            if region is not None:
+                out.append(lmi_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift))))
+        return out
+    return build
+
+
+def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
+           rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
+           pole_region: LMIRegion | None = None, strictly_proper: bool = False,
+           solvers: Sequence[str] = DEFAULT_SOLVERS,
+           what: str = "H-inf synthesis") -> DesignSolution:
+    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after)."""
+    if not backoff > 1:
+        raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
+    p0, G = plants[0], len(plants)
+    lyap = _Lyapunov(p0.n, F, rates)
+    decay = _decay_margin(plants)
+    projected = pole_region is None and not strictly_proper
+    if projected:
+        build = _projected_constraints(lyap)
+    else:
+        variables = [ControllerVariables.create(p0.n, p0.nu, p0.ny, strictly_proper) for _ in plants]
+        build = _cov_constraints(lyap, variables, pole_region, 0.0)
+    t0 = time.perf_counter()
+
+    gamma = cp.Variable()
+    solve(cp.Problem(cp.Minimize(gamma), build(plants, gamma, 1.0)),
+          f"{what} (gamma minimization)", solvers)
+    gamma_opt = float(gamma.value)
+    gamma_b = backoff * gamma_opt
+    gamma_s = gamma_opt * (1 + _STRICT * (backoff - 1))
+    shifted = [_shift(p, decay) for p in plants]
+    if not projected:
+        build = _cov_constraints(lyap, variables, pole_region, decay)
+    where = f"at the back-off gamma = {gamma_b:.6g} (gamma_opt = {gamma_opt:.6g})"
+    try:
+        tau = cp.Variable()
+        solve(cp.Problem(cp.Maximize(tau), [tau <= _TAU_MAX, *build(shifted, gamma_s, tau)]),
+              f"{what} (coupling maximization {where})", solvers)
+        tau_mid = 1.0 + 0.5 * max(float(tau.value) - 1.0, 0.0)
+        solver = solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau_mid)),
+                       f"{what} (trace minimization {where})", solvers)
+    except InfeasibleError as exc:
+        raise InfeasibleError(
+            what, f"no strictly feasible solution {where}: the plant may not be stabilizable from "
+            f"u or detectable from y{' within the pole region' if pole_region else ''}") from exc
+
+    Xs = [_symmetric(lyap.X_at(g).value) for g in range(G)]
+    Y = _symmetric(lyap.Y.value)
+    if projected:
+        decay /= 2
+        shifted = [_shift(p, decay) for p in plants]
+        values = [_controller_variables(p, X, Y, lyap.Xdot_values(g), gamma_b, solvers)
+                  for g, (p, X) in enumerate(zip(shifted, Xs))]
+    else:
+        values = [v.values() for v in variables]
+    seconds = time.perf_counter() - t0
+    M, cond = _common_factor(Xs, Y)
+    controllers = []
+    for p, X, v in zip(shifted, Xs, values):
+        AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
+        controllers.append((AK - decay * np.eye(AK.shape[0]), BK, CK, DK))
+    return DesignSolution(gamma_opt=gamma_opt, gamma=gamma_b, X=Xs, Y=Y, controllers=controllers,
+                          coupling=tau_mid, solver=solver, solve_seconds=seconds,
+                          coupling_condition=cond)
+
+
+def _decay_margin(plants: Sequence[Partition]) -> float:
+    """``_DECAY`` x the smallest nonzero |eigenvalue| of the plants' A (0 if there is none)."""
+    mags = np.concatenate([np.abs(np.linalg.eigvals(p.A)) for p in plants])
+    nonzero = mags[mags > 1e-9 * max(1.0, float(mags.max()))]
+    return _DECAY * float(nonzero.min()) if nonzero.size else 0.0
+
+
+def _shift(p: Partition, decay: float) -> Partition:
+    """The plant with A + decay I: an LMI certificate for it proves decay rate ``decay``."""
+    return replace(p, A=p.A + decay * np.eye(p.n))
+
+
+def _controller_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
+                          Xdots: Sequence[np.ndarray | None], gamma: float,
+                          solvers: Sequence[str]) -> Matrices:
+    """Ahat, Bhat, Chat, Dhat for fixed X, Y in closed form (central gains, explicit Ahat)."""
+    Dhat = feedthrough_dhat(p, gamma, solvers)
+    Bhat = central_bhat(p, X, Dhat, gamma, Xdots)
+    Chat = central_chat(p, Y, Dhat, gamma)
+    return explicit_ahat(p, X, Y, Bhat, Chat, Dhat, gamma), Bhat, Chat, Dhat
+
+
+def _symmetric(value: np.ndarray) -> np.ndarray:
+    value = np.asarray(value, dtype=float)
+    return (value + value.T) / 2
+
+
+def _common_factor(Xs: Sequence[np.ndarray], Y: np.ndarray) -> tuple[np.ndarray, float]:
+    """Constant M (balanced SVD factor of I - X Y at the mean X) and the worst cond(I - X(p) Y)."""
+    n = Y.shape[0]
+    _, s, Vt = np.linalg.svd(np.eye(n) - np.mean(Xs, axis=0) @ Y)
+    M = Vt.T * np.sqrt(s)[None, :]
+    cond = max(float(np.linalg.cond(np.eye(n) - X @ Y)) for X in Xs)
+    return M, cond

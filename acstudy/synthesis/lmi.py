@@ -1,0 +1,103 @@
+"""cvxpy plumbing for the LMI problems: errors, symmetric block matrices, solver calls.
+
+Every problem is solved by Clarabel first; when Clarabel fails numerically (solver error, or an
+inaccurate status whose solution violates a constraint by more than ``ACCEPT_VIOLATION``) the next
+solver of the list is tried (SCS by default). An infeasible or unbounded status is reported at
+once as :class:`InfeasibleError`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import cvxpy as cp
+import numpy as np
+
+DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
+ACCEPT_VIOLATION = 1e-7  # largest relative violation accepted from an "inaccurate" solution
+
+_SOLVER_OPTIONS: dict[str, dict] = {
+    "CLARABEL": {"max_iter": 400},
+    "SCS": {"eps": 1e-8, "max_iters": 20_000},
+}
+
+
+class InfeasibleError(RuntimeError):
+    """An LMI problem has no solution; ``what`` names the problem."""
+
+    def __init__(self, what: str, detail: str = "") -> None:
+        self.what = what
+        super().__init__(f"{what} is infeasible" + (f": {detail}" if detail else ""))
+
+
+class SolverError(RuntimeError):
+    """No solver returned an accurate solution of an LMI problem."""
+
+
+def sym(blocks: Sequence[Sequence[cp.Expression | np.ndarray | None]]) -> cp.Expression:
+    """Symmetric block matrix from its upper triangle (``None`` below the diagonal is mirrored).
+
+    ``blocks[i][j]`` for j >= i is given; blocks below the diagonal may be None and are taken as
+    the transposes of their mirror images. Diagonal blocks must be symmetric expressions.
+    """
+    k = len(blocks)
+    rows = []
+    for i in range(k):
+        row = []
+        for j in range(k):
+            b = blocks[i][j] if j >= i else blocks[j][i]
+            row.append(b if j >= i else b.T)
+        rows.append(row)
+    return cp.bmat(rows)
+
+
+def lmi_le(expr: cp.Expression, margin: float = 0.0) -> cp.Constraint:
+    """``expr <= -margin I`` for a symmetric expression (negative semidefinite with margin)."""
+    n = expr.shape[0]
+    return -(expr + expr.T) / 2 - margin * np.eye(n) >> 0
+
+
+def lmi_ge(expr: cp.Expression, margin: float = 0.0) -> cp.Constraint:
+    """``expr >= margin I`` for a symmetric expression."""
+    n = expr.shape[0]
+    return (expr + expr.T) / 2 - margin * np.eye(n) >> 0
+
+
+def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS) -> str:
+    """Solve ``problem``; return the name of the solver that succeeded.
+
+    Raises InfeasibleError (naming ``what``) on an infeasible/unbounded status and SolverError when
+    every solver fails or is inaccurate.
+    """
+    installed = set(cp.installed_solvers())
+    failures = []
+    for name in solvers:
+        if name not in installed:
+            failures.append(f"{name}: not installed")
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
+        except cp.error.SolverError as exc:
+            failures.append(f"{name}: {exc}")
+            continue
+        status = problem.status
+        if status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE
+                                    and _violation(problem) <= ACCEPT_VIOLATION):
+            return name
+        if status in (cp.INFEASIBLE, cp.UNBOUNDED):
+            raise InfeasibleError(what, f"{name} status {status}")
+        failures.append(f"{name}: status {status}")
+    raise SolverError(f"{what}: no solver succeeded ({'; '.join(failures)})")
+
+
+def _violation(problem: cp.Problem) -> float:
+    """Largest constraint violation of the current solution, relative to the size of the
+    constrained expression (inf when there is no solution)."""
+    try:
+        return max(float(np.max(c.violation())) / max(1.0, float(np.max(np.abs(c.args[0].value))))
+                   for c in problem.constraints)
+    except (TypeError, ValueError):
+        return float("inf")

@@ -1,0 +1,79 @@
+"""LMI H-inf output-feedback synthesis for one LTI generalized plant.
+
+Conventions in :mod:`acstudy.synthesis.plant` (last ``nmeas`` outputs measured, last ``ncon``
+inputs controlled, ``u = K y``). No rank or orthogonality assumptions on D12 / D21; D11 and D22
+may be nonzero (D22 by the loop shift K = K0 (I + D22 K0)^-1 of a design for D22 = 0).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from acstudy.synthesis.analysis import hinf_norm
+from acstudy.synthesis.design import design
+from acstudy.synthesis.lmi import DEFAULT_SOLVERS
+from acstudy.synthesis.plant import Partition, closed_loop, shift_d22
+from acstudy.synthesis.regions import LMIRegion
+from acstudy.synthesis.scaling import Scaling
+
+ACHIEVE_TOL = 1e-3  # relative tolerance of the a posteriori check ``achieved <= gamma``
+
+
+@dataclass(frozen=True, eq=False)
+class HinfResult:
+    """Result of :func:`hinf_lti`.
+
+    gamma: level the LMI certifies for ``controller`` (backoff * gamma_opt);
+    gamma_opt: optimal level (infimum over full-order controllers, within the pole region);
+    controller: full-order controller (n states), u = K y;
+    achieved: closed-loop H-inf norm with ``controller``, computed by python-control
+    (``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
+    diagnostics: solver, solve_seconds, coupling (tau used in the back-off stage),
+    coupling_condition (cond(I - X Y), scaled coordinates).
+    """
+
+    gamma: float
+    gamma_opt: float
+    controller: control.StateSpace
+    achieved: float
+    closed_loop_poles: np.ndarray
+    diagnostics: dict
+
+
+def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1.03,
+             pole_region: LMIRegion | None = None, strictly_proper: bool = False,
+             solvers: Sequence[str] = DEFAULT_SOLVERS) -> HinfResult:
+    """H-inf synthesis by the change-of-variables LMI (Scherer, Gahinet & Chilali 1997).
+
+    Minimizes gamma (stage 1), then re-solves at ``backoff * gamma_opt`` minimizing trace(X + Y)
+    and pushing ``[Y tau I; tau I X] >= 0`` to tau > 1 (stage 2) for a well-conditioned
+    controller. ``pole_region`` (see :func:`acstudy.synthesis.pole_region`) constrains every
+    closed-loop pole (plant modes the controller cannot move must lie in it too);
+    ``strictly_proper`` forces DK = 0. The plant is balanced and u, y normalized first.
+
+    Raises InfeasibleError when no stabilizing controller (in the region) exists, SolverError when
+    no solver succeeds, ValueError for bad dimensions.
+    """
+    plant = Partition.from_statespace(P, nmeas, ncon)
+    scaling = Scaling.fit([plant])
+    sol = design([scaling.apply(plant.without_d22())], backoff=backoff,
+                 pole_region=pole_region, strictly_proper=strictly_proper, solvers=solvers,
+                 what="LTI H-inf synthesis")
+    AK, BK, CK, DK = shift_d22(*scaling.controller(*sol.controllers[0]), plant.D22)
+    K = control.StateSpace(AK, BK, CK, DK)
+    cl = closed_loop(plant, K)
+    achieved = hinf_norm(cl)
+    if not achieved <= sol.gamma * (1 + ACHIEVE_TOL):
+        warnings.warn(f"hinf_lti: the reconstructed controller achieves {achieved:.6g}, above the "
+                      f"certified gamma = {sol.gamma:.6g} (numerical trouble; try a larger backoff)",
+                      RuntimeWarning, stacklevel=2)
+    return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K, achieved=achieved,
+                      closed_loop_poles=np.linalg.eigvals(cl.A),
+                      diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
+                                   "coupling": sol.coupling,
+                                   "coupling_condition": sol.coupling_condition})
