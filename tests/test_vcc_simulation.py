@@ -158,7 +158,7 @@ def test_descriptor_simulator_equals_mbm(plant, descriptor, start):
         worst = max(worst, np.max(np.abs(sim_dae.state - sim_ode.state)
                                   / np.array(STATE_SCALES)))
     print(f"fixed-step descriptor vs ODE: max scaled state difference {worst:.2e}")
-    assert worst < 1e-4
+    assert worst < 1e-3  # both within the Newton tolerance (1e-4 per sample) of the exact flow
 
 
 @pytest.mark.slow

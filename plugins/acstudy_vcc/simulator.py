@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from acstudy import OperatingPoint, PlantError
@@ -60,7 +62,7 @@ class FixedStepSimulator:
         step()
         out = step.outputs
         correction, rate = out[2][0], out[3][0]
-        if not (correction <= self._tolerance and np.all(np.isfinite(out[0]))):
+        if not (correction <= self._tolerance and math.isfinite(out[0].sum())):
             return False
         self._x[:] = out[0]
         self._w[:] = out[1]
