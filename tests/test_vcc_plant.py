@@ -81,14 +81,18 @@ def test_unreachable_target_names_target_and_range(plant):
     text = str(err.value)
     print(text)
     assert "SH = 120" in text and "reachable range" in text and "alpha" in text
-    with pytest.raises(PlantError) as err:
-        plant.trim({"pe": 60e3, "SH": 5.0})
-    print(err.value)
-    assert "pe = 60000" in str(err.value)
     with pytest.raises(PlantError, match="outside its limits"):
         plant.trim({"Nc": 5000.0, "SH": 5.0})
     with pytest.raises(PlantError, match="neither inputs"):
         plant.trim({"Nc": 1500.0, "bogus": 1.0})
+
+
+@pytest.mark.slow
+def test_unreachable_output_pair_reports_both_ranges(plant):
+    with pytest.raises(PlantError) as err:
+        plant.trim({"pe": 60e3, "SH": 5.0})
+    print(err.value)
+    assert "pe = 60000" in str(err.value) and "Nc 800-4000 rpm" in str(err.value)
 
 
 def test_params_are_strict_and_overridable():

@@ -33,23 +33,23 @@ def _cvodes_sample(plant, dt, tol=1e-10):
 def _schedule(point, t):
     """Inputs and disturbances with steps in every channel (moderate, inside the two-zone range)."""
     u, d = point.inputs.copy(), point.disturbances.copy()
-    if t >= 5.0:
+    if t >= 3.0:
         u[1] -= 1.0
-    if t >= 15.0:
+    if t >= 8.0:
         u[0] += 150.0
-    if t >= 25.0:
+    if t >= 13.0:
         d[0] += 0.01
-    if t >= 35.0:
+    if t >= 18.0:
         d[1] += 1.0
-    if t >= 45.0:
+    if t >= 23.0:
         d[2] -= 0.05
-    if t >= 55.0:
+    if t >= 28.0:
         d[3] += 1.0
     return u, d
 
 
 def test_fixed_step_matches_cvodes(plant, start):
-    dt, n = 0.1, 700
+    dt, n = 0.1, 400
     sim = plant.simulator(dt)
     sim.reset(start)
     step = _cvodes_sample(plant, dt)
@@ -77,7 +77,7 @@ def test_cvodes_conserves_charge_exactly(plant, start):
     """The model itself (not the integrator) keeps the charge: tight CVODES over steps."""
     step = _cvodes_sample(plant, 10.0, tol=1e-11)
     x = start.state.copy()
-    for t in (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0):
+    for t in (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0):  # 10 s intervals: every step inside
         u, d = _schedule(start, t)
         x = np.asarray(step(x0=x, p=np.r_[u, d])["xf"]).ravel()
     drift = plant.charge(x) / plant.charge(start.state) - 1
@@ -133,7 +133,7 @@ def test_descriptor_dae_equals_ode(plant, descriptor, start):
     flows = ca.Function("flows", [x, p], [w_sol[12:]])
     xd, xc = start.state.copy(), start.state.copy()
     worst = 0.0
-    for k in range(20):
+    for k in range(12):
         u, d = _schedule(start, 3.0 * k)
         xd = np.asarray(desc(x0=xd, p=np.r_[u, d])["xf"]).ravel()
         xc = np.asarray(cvodes(x0=xc, p=np.r_[u, d])["xf"]).ravel()
@@ -151,7 +151,7 @@ def test_descriptor_simulator_equals_mbm(plant, descriptor, start):
     sim_ode.reset(start)
     sim_dae.reset(point)
     worst = 0.0
-    for k in range(700):
+    for k in range(400):
         u, d = _schedule(start, k * 0.1)
         sim_ode.advance(u, d)
         sim_dae.advance(u, d)

@@ -175,8 +175,9 @@ class Trimmer:
         found = next((eq for eq in (problem.solve(guess, values, disturbances, charge)
                                     for guess in self._nearest(disturbances, charge))
                       if eq is not None), None)
-        for start in ([] if found else self._nearest(disturbances, charge)):
-            eq, lam = self.continuation(start, names, values, disturbances, charge)
+        for start in ([] if found else self._nearest(disturbances, charge)[:1]):
+            eq, lam = self.continuation(start, names, values, disturbances, charge,
+                                        max_steps=25)
             if lam >= 1.0:
                 found = eq
                 break
@@ -223,15 +224,17 @@ class Trimmer:
         free = [s for s in self.signals.inputs if s.name not in fixed]
         outputs = [n for n in names if n not in inputs]
         found: list[np.ndarray] = []
-        grids = [np.linspace(s.lower, s.upper, 5) for s in free]
+        grids = [np.linspace(s.lower, s.upper, 5 if len(free) == 1 else 4) for s in free]
         mesh = np.meshgrid(*grids, indexing="ij") if grids else []
         combos = np.stack([m.ravel() for m in mesh], axis=1) if grids else np.zeros((1, 0))
+        previous = None
         for combo in combos:
             u = dict(fixed)
             u.update({s.name: c for s, c in zip(free, combo)})
             uvals = np.array([u[n] for n in inputs])
-            start = self._nearest(disturbances, charge)[0]
-            eq, lam = self.continuation(start, inputs, uvals, disturbances, charge, max_steps=20)
+            start = previous or self._nearest(disturbances, charge)[0]
+            eq, lam = self.continuation(start, inputs, uvals, disturbances, charge, max_steps=10)
+            previous = eq if lam >= 1.0 else previous
             if lam >= 1.0:
                 found.append(self.values_at(eq, outputs))
         if not outputs:
