@@ -5,6 +5,7 @@ import CoolProp.CoolProp as CP
 import numpy as np
 import pytest
 
+from acstudy.paths import user_cache_dir
 from acstudy_vcc.properties import TableDefinition, refrigerant, table_path
 
 rng = np.random.default_rng(1)
@@ -111,7 +112,7 @@ def test_cache_file_keyed_by_definition():
     base = TableDefinition()
     refrigerant("R134a")
     assert table_path(base).exists()
-    assert "acstudy" in str(table_path(base))
+    assert table_path(base).parent.parent == user_cache_dir()  # outside the repository
     changed = TableDefinition(n_sat=150)
     assert base.key() != changed.key()
     assert table_path(base) != table_path(changed)

@@ -9,7 +9,7 @@ import pytest
 import scipy.linalg
 
 from acstudy import PlantError
-from acstudy_vcc import VccParams, make_descriptor, make_mbm
+from acstudy_vcc import make_descriptor, make_mbm
 from acstudy_vcc.cycle import ALGEBRAIC, STATE_SCALES
 
 

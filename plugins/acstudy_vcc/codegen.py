@@ -71,7 +71,8 @@ class _Compiled(NumericFunction):
         self._library = library
         self._fn = getattr(library, self.name)
         self._fn.restype = ctypes.c_int
-        self._args = (self._arg, self._res, self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+        int_p = ctypes.POINTER(ctypes.c_longlong)
+        self._args = (self._arg, self._res, self._iw.ctypes.data_as(int_p),
                       self._w.ctypes.data_as(real_p), ctypes.c_int(0))
 
     def __call__(self) -> None:

@@ -94,7 +94,8 @@ class _Scheme:
 
 
 def sdirk_functions(residual: ca.Function, storage: ca.Function, storage_rows: tuple[int, ...],
-                    nx: int, nz: int, nu: int, nd: int, *, sample_time: float, substeps: int, newton_iterations: int,
+                    nx: int, nz: int, nu: int, nd: int, *, sample_time: float, substeps: int,
+                    newton_iterations: int,
                     robust_substeps: int, robust_iterations: int,
                     state_scale: np.ndarray) -> list[ca.Function]:
     """[newton_inverse, fast_step, robust_step] for ``residual(x, xdot, z, u, d)``.

@@ -21,9 +21,12 @@ class EvaporatorParams(_Strict):
     volume: float = Field(0.6e-3, gt=0, description="refrigerant-side internal volume, m3")
     inner_area: float = Field(1.0, gt=0, description="refrigerant-side heat transfer area, m2")
     wall_heat_capacity: float = Field(1350.0, gt=0, description="wall heat capacity C_w, J/K")
-    alpha_two_phase: float = Field(2500.0, gt=0, description="two-phase heat transfer coefficient, W/m2/K")
-    alpha_superheated: float = Field(150.0, gt=0, description="superheated heat transfer coefficient, W/m2/K")
-    ua_air: float = Field(250.0, gt=0, description="air-side conductance UA_a of the whole coil, W/K")
+    alpha_two_phase: float = Field(2500.0, gt=0,
+                                  description="two-phase heat transfer coefficient, W/m2/K")
+    alpha_superheated: float = Field(150.0, gt=0,
+                                    description="superheated heat transfer coefficient, W/m2/K")
+    ua_air: float = Field(250.0, gt=0,
+                         description="air-side conductance UA_a of the whole coil, W/K")
 
 
 class CondenserParams(_Strict):
@@ -32,10 +35,14 @@ class CondenserParams(_Strict):
     volume: float = Field(0.35e-3, gt=0, description="refrigerant-side internal volume, m3")
     inner_area: float = Field(0.7, gt=0, description="refrigerant-side heat transfer area, m2")
     wall_heat_capacity: float = Field(1350.0, gt=0, description="wall heat capacity C_w, J/K")
-    alpha_superheated: float = Field(400.0, gt=0, description="superheated heat transfer coefficient, W/m2/K")
-    alpha_two_phase: float = Field(2500.0, gt=0, description="two-phase heat transfer coefficient, W/m2/K")
-    alpha_subcooled: float = Field(500.0, gt=0, description="subcooled heat transfer coefficient, W/m2/K")
-    ua_air: float = Field(700.0, gt=0, description="air-side conductance UA_a of the whole coil, W/K")
+    alpha_superheated: float = Field(400.0, gt=0,
+                                    description="superheated heat transfer coefficient, W/m2/K")
+    alpha_two_phase: float = Field(2500.0, gt=0,
+                                  description="two-phase heat transfer coefficient, W/m2/K")
+    alpha_subcooled: float = Field(500.0, gt=0,
+                                  description="subcooled heat transfer coefficient, W/m2/K")
+    ua_air: float = Field(700.0, gt=0,
+                         description="air-side conductance UA_a of the whole coil, W/K")
 
 
 class CompressorParams(_Strict):
@@ -48,12 +55,14 @@ class CompressorParams(_Strict):
 
     displacement: float = Field(155e-6, gt=0, description="displacement V_d, m3 per revolution")
     eta_v_a: float = Field(1.05, description="volumetric efficiency constant a, -")
-    eta_v_b: float = Field(0.05, description="volumetric efficiency pressure-ratio coefficient b, -")
+    eta_v_b: float = Field(0.05,
+                          description="volumetric efficiency pressure-ratio coefficient b, -")
     eta_v_n: float = Field(1.1, gt=0, description="volumetric efficiency polytropic exponent n, -")
     eta_v_speed: float = Field(6e-5, description="volumetric efficiency speed coefficient c, 1/rpm")
     eta_v_speed_ref: float = Field(1000.0, description="reference speed N_ref, rpm")
     eta_s: float = Field(0.65, gt=0, le=1, description="isentropic efficiency s0 at PR_ref, -")
-    eta_s_slope: float = Field(0.0, description="isentropic efficiency slope s1, 1/(pressure ratio)")
+    eta_s_slope: float = Field(0.0,
+                              description="isentropic efficiency slope s1, 1/(pressure ratio)")
     pressure_ratio_ref: float = Field(7.0, gt=0, description="reference pressure ratio PR_ref, -")
 
 
@@ -101,7 +110,8 @@ class VccParams(_Strict):
     system: Literal["automotive-r134a", "automotive-r1234yf"] = Field(
         "automotive-r134a", description="named parameter set; fields below override it")
     refrigerant: str = Field("R134a", description="CoolProp fluid name")
-    charge: float = Field(0.133, gt=0, description="refrigerant charge in the two heat exchangers, kg")
+    charge: float = Field(0.133, gt=0,
+                         description="refrigerant charge in the two heat exchangers, kg")
     air_cp: float = Field(1006.0, gt=0, description="specific heat of air, J/kg/K")
     evaporator: EvaporatorParams = EvaporatorParams()
     condenser: CondenserParams = CondenserParams()

@@ -12,7 +12,8 @@ import numpy as np
 from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
 from acstudy_vcc import linearize as lin
 from acstudy_vcc.codegen import bind, compile_library
-from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES, MASS_ROWS, DISTURBANCE_TEXT, DISTURBANCE_UNITS,
+from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES,
+                               DISTURBANCE_TEXT, DISTURBANCE_UNITS, MASS_ROWS,
                                INPUTS, OUTPUTS, STATE_SCALES, STATES, Cycle, build_cycle)
 from acstudy_vcc.integrator import sdirk_functions
 from acstudy_vcc.parameters import VccParams

@@ -109,7 +109,8 @@ def compute_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
     isentropic = single_phase(g["ise_logp"], g["ise_ds"], 5, "ps", [lambda s: s.hmass()])
     isentropic[:, :, 0] -= np.array([_saturation(state, p)[4]
                                      for p in np.exp(g["ise_logp"])])[:, None]
-    return {**g, "p_critical": np.array(state.p_critical()), "sat": sat, "vapour": vapour, "liquid": liquid, "isentropic": isentropic}
+    return {**g, "p_critical": np.array(state.p_critical()), "sat": sat, "vapour": vapour,
+            "liquid": liquid, "isentropic": isentropic}
 
 
 def load_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
