@@ -6,12 +6,13 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 (d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
-backoff * gamma_opt. (2) maximize tau (<= 2) and (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
-with tau fixed halfway between 1 and that maximum, both at gamma_s = gamma_opt (1 + 0.75 (backoff -
-1)) < gamma_b and for the plants shifted to A + d I (d = 1e-3 x the slowest plant mode). The trace
+backoff * gamma_opt. (3) minimize ``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at
+gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
+(d = 1e-3 x the slowest plant mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
+halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing tau. The trace
 keeps X and Y small; tau > 1 keeps the eigenvalues of X Y away from 1 (X >= tau^2 Y^-1), so
 I - X Y and the controller reconstruction are well conditioned; gamma_s < gamma_b and the shift
-leave the later steps strictly feasible, and the shift certifies a closed-loop decay rate.
+leave the reconstruction strictly feasible, and the shift certifies a closed-loop decay rate.
 
 Without a pole region the stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and
 Y only); then, point by point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form
@@ -34,9 +35,11 @@ from acstudy.synthesis.cov import (ControllerVariables, central_bhat, central_ch
                                    reconstruct, region_lmi)
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, lmi_ge, lmi_le, solve
 from acstudy.synthesis.plant import Partition
-from acstudy.synthesis.projected import projectors, r_lmi, s_lmi
+from acstudy.synthesis.projected import (kernels, projectors, r_lmi, r_lmi_fixed, s_lmi,
+                                         s_lmi_fixed)
 from acstudy.synthesis.regions import LMIRegion
 
+_TAU_GUESS = 0.3  # stage 3 first tries tau = 1 + _TAU_GUESS (backoff - 1)
 _TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
 _STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamma_b
 _DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
@@ -96,14 +99,21 @@ Constraints = Callable[[Sequence[Partition], cp.Expression | float, cp.Expressio
 
 
 def _projected_constraints(lyap: _Lyapunov) -> Constraints:
+    """Projected LMIs; at a fixed (float) gamma the variables stand for gamma X and gamma Y."""
     def build(plants, gamma, tau):
         out = []
         for g, p in enumerate(plants):
-            W_R, W_S = projectors(p)
             Xg = lyap.X_at(g)
-            out.append(lmi_le(r_lmi(p, W_R, lyap.Y, gamma)))
-            out += [lmi_le(s_lmi(p, W_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
-            out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+            if isinstance(gamma, float):
+                N_R, N_S = kernels(p)
+                out.append(lmi_le(r_lmi_fixed(p, N_R, lyap.Y, gamma)))
+                out += [lmi_le(s_lmi_fixed(p, N_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, gamma * tau)))
+            else:
+                W_R, W_S = projectors(p)
+                out.append(lmi_le(r_lmi(p, W_R, lyap.Y, gamma)))
+                out += [lmi_le(s_lmi(p, W_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
         return out
     return build
 
@@ -152,24 +162,34 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     if not projected:
         build = _cov_constraints(lyap, variables, pole_region, decay)
     where = f"at the back-off gamma = {gamma_b:.6g} (gamma_opt = {gamma_opt:.6g})"
-    try:
-        tau = cp.Variable()
-        solve(cp.Problem(cp.Maximize(tau), [tau <= _TAU_MAX, *build(shifted, gamma_s, tau)]),
-              f"{what} (coupling maximization {where})", solvers)
-        tau_mid = 1.0 + 0.5 * max(float(tau.value) - 1.0, 0.0)
-        solver = solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau_mid)),
-                       f"{what} (trace minimization {where})", solvers)
-    except InfeasibleError as exc:
-        raise InfeasibleError(
-            what, f"no strictly feasible solution {where}: the plant may not be stabilizable from "
-            f"u or detectable from y{' within the pole region' if pole_region else ''}") from exc
+    def trace_minimization(tau: float) -> str:
+        return solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau)),
+                     f"{what} (trace minimization {where})", solvers)
 
-    Xs = [_symmetric(lyap.X_at(g).value) for g in range(G)]
-    Y = _symmetric(lyap.Y.value)
+    tau_used = 1.0 + _TAU_GUESS * (backoff - 1)
+    try:
+        solver = trace_minimization(tau_used)
+    except InfeasibleError:
+        try:
+            tau = cp.Variable()
+            solve(cp.Problem(cp.Maximize(tau), [tau <= _TAU_MAX, *build(shifted, gamma_s, tau)]),
+                  f"{what} (coupling maximization {where})", solvers)
+            tau_used = 1.0 + 0.5 * max(float(tau.value) - 1.0, 0.0)
+            solver = trace_minimization(tau_used)
+        except InfeasibleError as exc:
+            raise InfeasibleError(
+                what, f"no strictly feasible solution {where}: the plant may not be stabilizable "
+                f"from u or detectable from y{' within the pole region' if pole_region else ''}"
+            ) from exc
+
+    unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, gamma_s Y
+    Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
+    Y = _symmetric(lyap.Y.value) / unit
     if projected:
         decay /= 2
         shifted = [_shift(p, decay) for p in plants]
-        values = [_controller_variables(p, X, Y, lyap.Xdot_values(g), gamma_b, solvers)
+        values = [_controller_variables(p, X, Y, [None if D is None else D / unit
+                                                  for D in lyap.Xdot_values(g)], gamma_b, solvers)
                   for g, (p, X) in enumerate(zip(shifted, Xs))]
     else:
         values = [v.values() for v in variables]
@@ -180,7 +200,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
         controllers.append((AK - decay * np.eye(AK.shape[0]), BK, CK, DK))
     return DesignSolution(gamma_opt=gamma_opt, gamma=gamma_b, X=Xs, Y=Y, controllers=controllers,
-                          coupling=tau_mid, solver=solver, solve_seconds=seconds,
+                          coupling=tau_used, solver=solver, solve_seconds=seconds,
                           coupling_condition=cond)
 
 

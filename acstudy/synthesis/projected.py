@@ -10,6 +10,15 @@ with W_R = diag(N_R, I_nw), W_S = diag(N_S, I_nz) and ``[Y I; I X] > 0`` (Xdot =
 parameter-dependent X with Y constant). The LMIs are of size (n + nz - rank[B2; D12]) + nw and
 (n + nw - rank[C2, D21]) + nz, and free of controller variables: far cheaper than the
 change-of-variables LMI, whose controller variables are recovered afterwards point by point.
+
+At a fixed gamma the unprojected -gamma I blocks are Schur-complemented away (``*_fixed``): in the
+scaled variables Ys = gamma Y, Xs = gamma X (Xsdot = gamma Xdot)::
+
+    N_R^T [A Ys + Ys A^T + B1 B1^T, Ys C1^T + B1 D11^T; *, D11 D11^T - gamma^2 I] N_R < 0
+    N_S^T [Xs A + A^T Xs + Xsdot + C1^T C1, Xs B1 + C1^T D11; *, D11^T D11 - gamma^2 I] N_S < 0
+    [Ys gamma I; gamma I Xs] > 0,
+
+LMIs smaller by nw and nz rows.
 """
 
 from __future__ import annotations
@@ -22,10 +31,14 @@ from acstudy.synthesis.lmi import sym
 from acstudy.synthesis.plant import Partition
 
 
+def kernels(p: Partition) -> tuple[np.ndarray, np.ndarray]:
+    """N_R and N_S (orthonormal columns)."""
+    return null_space(np.hstack([p.B2.T, p.D12.T])), null_space(np.hstack([p.C2, p.D21]))
+
+
 def projectors(p: Partition) -> tuple[np.ndarray, np.ndarray]:
-    """W_R (n + nz + nw columns reduced) and W_S, orthonormal columns."""
-    N_R = null_space(np.hstack([p.B2.T, p.D12.T]))
-    N_S = null_space(np.hstack([p.C2, p.D21]))
+    """W_R = diag(N_R, I_nw) and W_S = diag(N_S, I_nz)."""
+    N_R, N_S = kernels(p)
     return block_diag(N_R, np.eye(p.nw)), block_diag(N_S, np.eye(p.nz))
 
 
@@ -45,3 +58,19 @@ def s_lmi(p: Partition, W_S: np.ndarray, X: cp.Expression, gamma: cp.Expression 
              [None, -gamma * np.eye(p.nw), p.D11.T],
              [None, None, -gamma * np.eye(p.nz)]])
     return W_S.T @ M @ W_S
+
+
+def r_lmi_fixed(p: Partition, N_R: np.ndarray, Ys: cp.Expression, gamma: float) -> cp.Expression:
+    """The Y-side projected matrix at fixed gamma in Ys = gamma Y (must be < 0)."""
+    M = sym([[p.A @ Ys + Ys @ p.A.T + p.B1 @ p.B1.T, Ys @ p.C1.T + p.B1 @ p.D11.T],
+             [None, p.D11 @ p.D11.T - gamma**2 * np.eye(p.nz)]])
+    return N_R.T @ M @ N_R
+
+
+def s_lmi_fixed(p: Partition, N_S: np.ndarray, Xs: cp.Expression, gamma: float,
+                Xsdot: cp.Expression | None = None) -> cp.Expression:
+    """The X-side projected matrix at fixed gamma in Xs = gamma X (must be < 0)."""
+    lyap = Xs @ p.A + p.A.T @ Xs + p.C1.T @ p.C1
+    M = sym([[lyap if Xsdot is None else lyap + Xsdot, Xs @ p.B1 + p.C1.T @ p.D11],
+             [None, p.D11.T @ p.D11 - gamma**2 * np.eye(p.nw)]])
+    return N_S.T @ M @ N_S
