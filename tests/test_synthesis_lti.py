@@ -75,7 +75,7 @@ def test_scherer_gahinet_chilali_example_7():
     result = hinf_lti(example7(), 1, 1)
     assert result.gamma_opt == pytest.approx(9.5081, rel=2e-5)
     assert result.gamma_opt == pytest.approx(9.5080855, rel=1e-5)   # SLICOT SB10AD
-    assert result.gamma_opt == pytest.approx(control.hinfsyn(example7(), 1, 1)[2], rel=1e-5)
+    assert result.gamma_opt == pytest.approx(slicot_hinfsyn(example7(), 1, 1)[1], rel=1e-5)
     assert_achieves(result, example7(), 1, 1)
 
 

@@ -12,11 +12,14 @@ from acstudy.synthesis.lmi import InfeasibleError, SolverError
 from acstudy.synthesis.filters import IOFilter
 from acstudy.synthesis.lti import HinfResult, hinf_lti
 from acstudy.synthesis.polytopic import PolytopicResult, hinf_polytopic
+from acstudy.synthesis.rate_bounded import (BasisFunction, RateBoundedResult, affine_basis,
+                                            hinf_rate_bounded)
 from acstudy.synthesis.regions import LMIRegion, pole_region
 from acstudy.synthesis.verification import Verification, blend, verify
 
 __all__ = [
-    "GainBound", "HinfResult", "IOFilter", "InfeasibleError", "LMIRegion", "PolytopicResult",
-    "SolverError", "Verification", "blend", "hinf_lti", "hinf_norm", "hinf_polytopic",
-    "induced_l2_bound", "pole_region", "verify",
+    "BasisFunction", "GainBound", "HinfResult", "IOFilter", "InfeasibleError", "LMIRegion",
+    "PolytopicResult", "RateBoundedResult", "SolverError", "Verification", "affine_basis", "blend",
+    "hinf_lti", "hinf_norm", "hinf_polytopic", "hinf_rate_bounded", "induced_l2_bound",
+    "pole_region", "verify",
 ]

@@ -37,9 +37,10 @@ def induced_l2_bound(vertices: Sequence[control.StateSpace], *,
 
         [A_i^T P + P A_i, P B_i, C_i^T; B_i^T P, -gamma I, D_i^T; C_i, D_i, -gamma I] <= 0,
 
-    minimizing gamma. For one stable LTI system this is its H-inf norm. The bound holds for
-    arbitrarily fast variation of the convex weights. Raises InfeasibleError when no common
-    quadratic Lyapunov function exists (e.g. an unstable vertex).
+    minimizing gamma (the vertices are checked to be stable first, so the infimum over the
+    non-strict LMIs is the strict one). For one stable LTI system this is its H-inf norm. The bound
+    holds for arbitrarily fast variation of the convex weights. Raises InfeasibleError when no
+    common quadratic Lyapunov function exists (e.g. an unstable vertex).
     """
     if len(vertices) == 0:
         raise ValueError("induced_l2_bound needs at least one vertex")
@@ -48,18 +49,20 @@ def induced_l2_bound(vertices: Sequence[control.StateSpace], *,
     for i, m in enumerate(mats):
         if tuple(M.shape for M in m) != shape:
             raise ValueError(f"vertex {i} has shapes {[M.shape for M in m]}, vertex 0 has {list(shape)}")
+    for i, (A, *_) in enumerate(mats):
+        if np.max(np.linalg.eigvals(A).real) >= 0:
+            raise InfeasibleError("quadratic induced-L2 bound",
+                                  f"vertex {i} is not stable: no common quadratic Lyapunov function")
     n, nw, nz = shape[0][0], shape[1][1], shape[2][0]
     t = balance_states(*zip(*[(A, B, C) for A, B, C, _ in mats]))
     mats = [(A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in mats]
-    scale = max(1.0, max(np.abs(A).max() for A, *_ in mats))
     P = cp.Variable((n, n), symmetric=True)
     gamma = cp.Variable(nonneg=True)
-    constraints = [lmi_ge(P, 1e-9)]
+    constraints = [lmi_ge(P)]
     for A, B, C, D in mats:
         constraints.append(lmi_le(sym([[A.T @ P + P @ A, P @ B, C.T],
                                        [None, -gamma * np.eye(nw), D.T],
-                                       [None, None, -gamma * np.eye(nz)]])
-                                  + 1e-9 * scale * np.eye(n + nw + nz)))
+                                       [None, None, -gamma * np.eye(nz)]])))
     problem = cp.Problem(cp.Minimize(gamma), constraints)
     try:
         solve(problem, "quadratic induced-L2 bound", solvers)

@@ -20,7 +20,7 @@ with ``[Y I; I X] > 0``; Xdot = dX/dt for a parameter-dependent X(p(t)) with Y a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -86,19 +86,24 @@ def feedthrough_dhat(p: Partition, gamma: float, solvers: Sequence[str]) -> np.n
 def central_chat(p: Partition, Y: np.ndarray, Dhat: np.ndarray, gamma: float) -> np.ndarray:
     """Chat making the (Y side, w, z) rows/columns of :func:`hinf_lmi` negative definite.
 
-    By the Schur complement on the (w, z) block, that matrix is < 0 iff
-    ``S(Chat) = H + G Chat + Chat^T G^T + Chat^T R Chat < 0``; Chat = -(R + rho I)^-1 G^T with the
-    largest rho (smallest gain) that reaches half of the most negative max eigenvalue of S over
-    rho (rho -> 0 is the completion of squares; rho > 0 also covers a singular R = rank-deficient
-    D12).
+    By the Schur complement on the (w, z) block, that matrix L(Chat) is < 0 iff
+    ``H + G Chat + Chat^T G^T + Chat^T R Chat < 0``. Chat = -(R + rho I)^-1 G^T (rho -> 0: the
+    completion of squares; rho > 0 also covers a singular R, i.e. a rank-deficient D12), with the
+    largest rho (smallest gain) whose max eigenvalue of L is within half of the best over rho.
     """
     Dcl = p.D11 + p.D12 @ Dhat @ p.D21
-    Q = -np.linalg.inv(np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]]))
+    Mrr = np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]])
+    Q = -np.linalg.inv(Mrr)
     Psi1r = np.hstack([p.B1 + p.B2 @ Dhat @ p.D21, Y @ p.C1.T])
     Ur = np.vstack([np.zeros((p.nw, p.nu)), p.D12])
-    H = p.A @ Y + Y @ p.A.T + Psi1r @ Q @ Psi1r.T
+
+    def lmi(K: np.ndarray) -> list[np.ndarray]:
+        a11 = p.A @ Y + p.B2 @ K.T
+        m1r = Psi1r + K @ Ur.T
+        return [np.block([[a11 + a11.T, m1r], [m1r.T, Mrr]])]
+
     G = p.B2 + Psi1r @ Q @ Ur
-    return _central_gain([H], G, Ur.T @ Q @ Ur).T
+    return _central_gain(lmi, G, Ur.T @ Q @ Ur).T
 
 
 def central_bhat(p: Partition, X: np.ndarray, Dhat: np.ndarray, gamma: float,
@@ -106,30 +111,34 @@ def central_bhat(p: Partition, X: np.ndarray, Dhat: np.ndarray, gamma: float,
     """Bhat making the (X side, w, z) rows/columns of :func:`hinf_lmi` negative definite at every
     Xdot (the dual of :func:`central_chat`)."""
     Dcl = p.D11 + p.D12 @ Dhat @ p.D21
-    Q = -np.linalg.inv(np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]]))
+    Mrr = np.block([[-gamma * np.eye(p.nw), Dcl.T], [Dcl, -gamma * np.eye(p.nz)]])
+    Q = -np.linalg.inv(Mrr)
     Psi1r = np.hstack([X @ p.B1, (p.C1 + p.D12 @ Dhat @ p.C2).T])
     Vr = np.hstack([p.D21, np.zeros((p.ny, p.nz))])
-    lyap = X @ p.A + p.A.T @ X + Psi1r @ Q @ Psi1r.T
-    Hs = [lyap if Xdot is None else lyap + Xdot for Xdot in Xdots]
+
+    def lmi(K: np.ndarray) -> list[np.ndarray]:
+        a22 = X @ p.A + K @ p.C2
+        m1r = Psi1r + K @ Vr
+        return [np.block([[a22 + a22.T + (0 if Xdot is None else Xdot), m1r], [m1r.T, Mrr]])
+                for Xdot in Xdots]
+
     G = p.C2.T + Psi1r @ Q @ Vr.T
-    return _central_gain(Hs, G, Vr @ Q @ Vr.T)
+    return _central_gain(lmi, G, Vr @ Q @ Vr.T)
 
 
-def _central_gain(Hs: Sequence[np.ndarray], G: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """K = -G (R + rho I)^-1 for ``H + G K^T + K G^T + K R K^T < 0`` at every H (see
-    :func:`central_chat`)."""
+def _central_gain(lmi: Callable[[np.ndarray], list[np.ndarray]], G: np.ndarray,
+                  R: np.ndarray) -> np.ndarray:
+    """K = -G (R + rho I)^-1 with rho chosen as in :func:`central_chat` (``lmi(K)`` < 0 wanted)."""
     m = R.shape[0]
 
     def gain(rho: float) -> np.ndarray:
         return -np.linalg.solve(R + rho * np.eye(m), G.T).T
 
     def worst(K: np.ndarray) -> float:
-        return max(float(np.linalg.eigvalsh(H + G @ K.T + K @ G.T + K @ R @ K.T).max()) for H in Hs)
+        return max(float(np.linalg.eigvalsh((L + L.T) / 2).max()) for L in lmi(K))
 
-    scale = max(float(np.linalg.norm(R, 2)),
-                float(np.linalg.norm(G, 2)) ** 2 / max(float(np.linalg.norm(Hs[0], 2)), 1e-300),
-                1e-300)
-    rhos = scale * 10.0 ** -np.arange(0, 16)
+    scale = max(float(np.linalg.norm(R, 2)), float(np.linalg.norm(G, 2)) ** 2, 1e-300)
+    rhos = scale * 10.0 ** -np.arange(-2, 14, 0.5)
     values = [worst(gain(rho)) for rho in rhos]
     best = min(values)
     if best >= 0:

@@ -2,8 +2,8 @@
 
 Every problem is solved by Clarabel first; when Clarabel fails numerically (solver error, or an
 inaccurate status whose solution violates a constraint by more than ``ACCEPT_VIOLATION``) the next
-solver of the list is tried (SCS by default). An infeasible or unbounded status is reported at
-once as :class:`InfeasibleError`.
+solver of the list is tried (SCS by default). An infeasible or status is reported at once as
+:class:`InfeasibleError` (the problems here are bounded, so "unbounded" is a numerical failure).
 """
 
 from __future__ import annotations
@@ -67,8 +67,8 @@ def lmi_ge(expr: cp.Expression, margin: float = 0.0) -> cp.Constraint:
 def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS) -> str:
     """Solve ``problem``; return the name of the solver that succeeded.
 
-    Raises InfeasibleError (naming ``what``) on an infeasible/unbounded status and SolverError when
-    every solver fails or is inaccurate.
+    Raises InfeasibleError (naming ``what``) on an infeasible status and SolverError when every
+    solver fails or is inaccurate.
     """
     installed = set(cp.installed_solvers())
     failures = []
@@ -87,7 +87,7 @@ def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVE
         if status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE
                                     and _violation(problem) <= ACCEPT_VIOLATION):
             return name
-        if status in (cp.INFEASIBLE, cp.UNBOUNDED):
+        if status == cp.INFEASIBLE:
             raise InfeasibleError(what, f"{name} status {status}")
         failures.append(f"{name}: status {status}")
     raise SolverError(f"{what}: no solver succeeded ({'; '.join(failures)})")
