@@ -6,8 +6,9 @@
    four disturbances (compiled SDIRK3 simulator, one advance() call per sample);
 3. trim and linearization time (the paper's 18-point grid and 150 points);
 4. the same equations written the naive way (numpy + CoolProp PropsSI, Z by finite differences of
-   the zone storages, scipy solve_ivp BDF), on the first 60 s of the run (a valve and a speed
-   step); the 900 s time is extrapolated from it, and the speed ratio is taken on equal spans.
+   the zone storages, scipy solve_ivp BDF), on the first 15 s of the run (steady, then a valve
+   step at 10 s): far too slow for 900 s, so the 900 s time is extrapolated from it and the speed
+   ratio is taken on the same 15 s (the compiled run's first 15 s are the same).
 """
 
 from __future__ import annotations
@@ -247,7 +248,7 @@ def main():
         plant.linearize(plant.trim({"pe": pe, "SH": sh}))
     print(f"150 trims + linearizations (30 x 5 grid): {time.perf_counter() - tic:.2f} s")
 
-    span = 60.0
+    span = 15.0
     naive_time, x_naive = bench_naive(plant, point, span)
     fast_time, sim = run_compiled(plant, point, int(span * 10))
     print(f"compiled over the same {span:.0f} s: {fast_time * 1e3:.1f} ms -> speed ratio "
