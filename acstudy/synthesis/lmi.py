@@ -52,16 +52,14 @@ def sym(blocks: Sequence[Sequence[cp.Expression | np.ndarray | None]]) -> cp.Exp
     return cp.bmat(rows)
 
 
-def lmi_le(expr: cp.Expression, margin: float = 0.0) -> cp.Constraint:
-    """``expr <= -margin I`` for a symmetric expression (negative semidefinite with margin)."""
-    n = expr.shape[0]
-    return -(expr + expr.T) / 2 - margin * np.eye(n) >> 0
+def lmi_le(expr: cp.Expression) -> cp.Constraint:
+    """``expr <= 0`` (negative semidefinite) for a symmetric expression."""
+    return -(expr + expr.T) / 2 >> 0
 
 
-def lmi_ge(expr: cp.Expression, margin: float = 0.0) -> cp.Constraint:
-    """``expr >= margin I`` for a symmetric expression."""
-    n = expr.shape[0]
-    return (expr + expr.T) / 2 - margin * np.eye(n) >> 0
+def lmi_ge(expr: cp.Expression) -> cp.Constraint:
+    """``expr >= 0`` (positive semidefinite) for a symmetric expression."""
+    return (expr + expr.T) / 2 >> 0
 
 
 def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS) -> str:
