@@ -7,11 +7,14 @@ n_pe, n_SH] (6), z = [We e_pe, We e_SH, Wu Nc, Wu alpha, Wy pe, Wy SH] (6), y = 
 errors (2), u = actuator commands (2). Nine vertices perturb A and the plant input matrix (which
 sits behind the actuator filter, so B2, C2, D12, D21 stay vertex-independent).
 
-Run: python benchmarks/bench_synthesis.py
+Run: python benchmarks/bench_synthesis.py [--region]   (--region adds the polytopic design with a
+pole region, which solves the full change-of-variables LMIs and takes minutes)
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 
 import control
@@ -62,21 +65,30 @@ def _augment(Ap, Bp, Bd, Cp) -> control.StateSpace:
                               np.block([[np.zeros((6, 6)), D12], [D21, np.zeros((2, 2))]]))
 
 
+def _timed(label: str, run):
+    t, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    print(f"{label:<42s}{time.perf_counter() - t:7.2f} s (cpu {time.process_time() - cpu:6.2f} s)  "
+          f"gamma_opt {result.gamma_opt:.5g}, "
+          f"certified {result.gamma:.5g}, " + (
+              f"achieved {result.achieved:.5g}" if hasattr(result, "achieved")
+              else f"worst verified {result.verification.worst_norm:.5g} "
+                   f"({'passed' if result.verification.passed else 'FAILED'})"))
+    return result
+
+
 def main() -> None:
     vertices = ac_sized_vertices()
-    print(f"plant: {vertices[0].nstates} states, 6 w, 6 z, 2 y, 2 u; {len(vertices)} vertices")
-    t = time.perf_counter()
-    lti = hinf_lti(vertices[0], 2, 2)
-    print(f"hinf_lti (vertex 0):            {time.perf_counter() - t:6.2f} s  "
-          f"gamma_opt {lti.gamma_opt:.4g}, achieved {lti.achieved:.4g}")
-    t = time.perf_counter()
-    lti = hinf_lti(vertices[0], 2, 2, pole_region=pole_region(rmax=500.0))
-    print(f"hinf_lti (+ Re(s) > -500):      {time.perf_counter() - t:6.2f} s  "
-          f"gamma_opt {lti.gamma_opt:.4g}, achieved {lti.achieved:.4g}")
-    t = time.perf_counter()
-    poly = hinf_polytopic(vertices, 2, 2)
-    print(f"hinf_polytopic (9 vertices):    {time.perf_counter() - t:6.2f} s  "
-          f"gamma_opt {poly.gamma_opt:.4g}, worst verified {poly.verification.worst_norm:.4g}")
+    print(f"plant: {vertices[0].nstates} states, 6 w, 6 z, 2 y, 2 u; {len(vertices)} vertices; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    region = pole_region(rmax=500.0)
+    _timed("hinf_lti (vertex 0)", lambda: hinf_lti(vertices[0], 2, 2))
+    _timed("hinf_lti (vertex 0, Re(s) > -500)",
+           lambda: hinf_lti(vertices[0], 2, 2, pole_region=region))
+    _timed("hinf_polytopic (9 vertices, 20 checks)", lambda: hinf_polytopic(vertices, 2, 2))
+    if "--region" in sys.argv:   # full change-of-variables LMIs at 9 vertices: minutes
+        _timed("hinf_polytopic (9 vertices, Re(s) > -500)",
+               lambda: hinf_polytopic(vertices, 2, 2, pole_region=region))
 
 
 if __name__ == "__main__":

@@ -108,12 +108,13 @@ def _projected_constraints(lyap: _Lyapunov) -> Constraints:
                 N_R, N_S = kernels(p)
                 out.append(lmi_le(r_lmi_fixed(p, N_R, lyap.Y, gamma)))
                 out += [lmi_le(s_lmi_fixed(p, N_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
-                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, gamma * tau)))
             else:
                 W_R, W_S = projectors(p)
                 out.append(lmi_le(r_lmi(p, W_R, lyap.Y, gamma)))
                 out += [lmi_le(s_lmi(p, W_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
-                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+            if lyap.J or g == 0:   # X(p_g) differs between points only with a basis
+                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
+                                               else tau)))
         return out
     return build
 
@@ -126,7 +127,8 @@ def _cov_constraints(lyap: _Lyapunov, variables: Sequence[ControllerVariables],
         for g, (p, v) in enumerate(zip(plants, variables)):
             Xg = lyap.X_at(g)
             out += [lmi_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
-            out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+            if lyap.J or g == 0:
+                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
             if region is not None:
                 out.append(lmi_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift))))
         return out
