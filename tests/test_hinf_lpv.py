@@ -83,7 +83,7 @@ def test_design_agrees_with_slicot(tmp_path):
     assert slicot_achieved <= slicot_gamma * (1 + 1e-3)  # SLICOT achieves what it reports
     # the LMI optimum matches SLICOT's; the implemented level is the 3 % back-off
     assert controller.gamma / 1.03 == pytest.approx(slicot_gamma, rel=2e-3)
-    loop = control.lft(P, vertex_controller(controller))
+    loop = P.lft(vertex_controller(controller))
     assert np.all(np.linalg.eigvals(loop.A).real < 0)
     assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)
 
