@@ -76,4 +76,5 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
                       closed_loop_poles=np.linalg.eigvals(cl.A),
                       diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
                                    "coupling": sol.coupling,
-                                   "coupling_condition": sol.coupling_condition})
+                                   "coupling_condition": sol.coupling_condition,
+                     "method": sol.method})

@@ -93,7 +93,8 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, controllers=full, core_controllers=core,
         filter=io_filter, verification=None,
         diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition})
+                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition,
+                     "method": sol.method})
     if n_verify < 0:
         return result
     check = verify(result, vertices, n_random=n_verify, tol=verify_tol)

@@ -131,4 +131,5 @@ def hinf_rate_bounded(grid_plants: Sequence[tuple[Sequence[float], control.State
         X=[X * t_inv[:, None] * t_inv[None, :] for X in sol.X],
         Y=sol.Y * scaling.t[:, None] * scaling.t[None, :], frozen_norms=np.array(frozen),
         diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition})
+                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition,
+                     "method": sol.method})
