@@ -313,3 +313,16 @@ def test_disturbance_channels_and_descriptor_matrix_are_transformed_too():
     assert system.input_labels == ["u0", "d"]
     vertex = tp.vertices[0]
     assert np.allclose(system.A, np.linalg.solve(vertex.E, vertex.A))
+
+
+@pytest.mark.parametrize("hull", ["snnn", "ino", "rno", "cno", "mvs"])
+def test_constant_model_has_one_vertex_of_weight_one(hull):
+    axes = {"a": np.linspace(0.0, 1.0, 4), "b": np.linspace(-1.0, 1.0, 3)}
+    A = np.broadcast_to(np.array([[-1.0, 0.3], [0.0, -2.0]]), (4, 3, 2, 2))
+    B = np.broadcast_to(np.array([[1.0], [0.5]]), (4, 3, 2, 1))
+    C = np.broadcast_to(np.array([[1.0, 0.0]]), (4, 3, 1, 2))
+    D = np.zeros((4, 3, 1, 1))
+    tp = tp_transform(GridLPV(axes, A, B, C, D), ranks=[1, 1], hull=hull)
+    assert tp.n_vertices == 1
+    assert tp.weights([0.3, 0.2]) == pytest.approx([1.0])
+    assert np.allclose(tp.vertices[0].A, A[0, 0])

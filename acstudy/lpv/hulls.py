@@ -71,6 +71,8 @@ def snnn(W: np.ndarray) -> np.ndarray:
 
 def ino(W: np.ndarray) -> np.ndarray:
     """Inverted normalization of a SN ``W``: every column minimum becomes 0."""
+    if W.shape[1] == 1:  # a single vertex: the weight is 1 everywhere
+        return W
     m = W.min(axis=0)
     return (W - m) / (1.0 - m.sum())
 
