@@ -91,6 +91,10 @@ class HinfLpv:
             raise ValueError(f"model {params.model!r} is not a polytope model (tp-polytope)")
         self.model = model
         grid = model.source
+        if grid.E is not None:
+            raise ValueError(f"model {params.model!r} is a descriptor model (E(p)); hinf-lpv "
+                             "designs on explicit state-space vertices: build the grid from "
+                             "vcc-mbm")
         self.tracked = context.tracked
         missing = [name for name in self.tracked if name not in grid.output_names]
         if missing:
