@@ -8,9 +8,13 @@ import numpy as np
 
 from acstudy.lpv import TPModel
 from acstudy_lpv.figures import digest, markdown_table, new_figure, number, save_png
+from acstudy_lpv.time_domain import (DURATION, SAMPLE_TIME, STEP_FRACTION, comparison_figure,
+                                     compare)
 
 SHOWN_SINGULAR_VALUES = 8
 """Singular values per dimension listed in the report's table."""
+NUMERICAL_ZERO = 1e-9
+"""Kept singular values below this fraction of the largest are reported as numerically zero."""
 
 
 class TPPolytopeModel(TPModel):
@@ -25,11 +29,15 @@ class TPPolytopeModel(TPModel):
         return cls(TPModel.load(directory))
 
     def report(self, directory: Path) -> str:
-        """Markdown: singular values, weighting functions (figures) and the error table."""
+        """Markdown: singular values, weighting functions (figures), the error table and the
+        time-domain comparison with the source grid model (figure and table)."""
         directory = Path(directory)
         key = digest(self.core)
         sv_name = save_png(self._singular_value_figure(), directory, f"tp-{key}-sv.png")
         w_name = save_png(self._weights_figure(), directory, f"tp-{key}-weights.png")
+        comparison = compare(self)
+        time_name = save_png(comparison_figure(comparison, self), directory,
+                             f"tp-{key}-time-{self.source.method}.png")
         ranks = " x ".join(f"{r} ({name})" for name, r in zip(self.names, self.ranks))
         lines = [f"TP polytopic model, hull `{self.hull}`: {ranks} = {self.n_vertices} vertex "
                  f"systems (vertex r = C-order index of (i_1, ..., i_N)).", ""]
@@ -38,12 +46,47 @@ class TPPolytopeModel(TPModel):
             lines += [f"The constant function was not in the span of the kept singular vectors "
                       f"along {', '.join(added)}: one weighting function (vertex) was added "
                       f"along each.", ""]
+        for name, rank in zip(self.names, self.ranks):
+            s = self.singular_values[name]
+            kept = s[:rank - int(self.added_vertex[name])]
+            zero = np.flatnonzero(kept < NUMERICAL_ZERO * s[0])
+            if zero.size:
+                listed = ", ".join(f"σ{k + 1}" for k in zero)
+                lines += [f"Along {name} the kept {listed} {'is' if zero.size == 1 else 'are'} "
+                          f"below {NUMERICAL_ZERO:g} σ1: the source has rank "
+                          f"{kept.size - zero.size} there (e.g. interpolated from that many trim "
+                          f"points), so the extra weighting functions add vertices but no "
+                          f"accuracy.", ""]
         if not np.all(self.row_scale == 1.0) or not np.all(self.col_scale == 1.0):
-            lines += ["The transformation worked on the scaled system matrix (errors below "
-                      "are in those scaled units).", ""]
+            lines += ["The transformation worked on the scaled system matrix (the system-"
+                      "matrix errors below are in those scaled units).", ""]
         lines += [f"![singular values]({sv_name})", "", self._singular_value_table(), "",
-                  f"![weighting functions]({w_name})", "", self._error_table()]
+                  f"![weighting functions]({w_name})", "", self._error_table(), "",
+                  self._time_text(comparison), "",
+                  f"![TP and grid responses along the sweep]({time_name})", "",
+                  markdown_table(["output", "reference", "grid peak", "max error",
+                                  "RMS error", "max / peak", "RMS / peak"],
+                                 comparison.error_rows())]
         return "\n".join(lines) + "\n"
+
+    def _time_text(self, comparison) -> str:
+        times = ["once", "twice"]
+        sweeps = ", ".join(f"{name} crosses [{number(lo)}, {number(hi)}] "
+                           + (times[k] if k < len(times) else f"{k + 1} times")
+                           for k, (name, (lo, hi)) in enumerate(self.source.bounds.items()))
+        steps = ", ".join(f"{name} {number(a)}" for name, a in zip(
+            self.source.input_names, np.abs(comparison.u).max(axis=0)))
+        own = self.source.method
+        return (f"Time domain: the TP model and its source grid model simulated from zero "
+                f"deviation along one {number(DURATION)} s scheduling trajectory ({sweeps}), "
+                f"each input stepped up and back in turn by {number(100 * STEP_FRACTION)} % "
+                f"of its scaling magnitude ({steps}); exact matrix exponential per "
+                f"{number(SAMPLE_TIME)} s sample. Errors in plant units against the grid "
+                f"interpolated linearly between its grid points, as the TP weighting functions "
+                f"are (the truncation error alone)"
+                + (f", and against the grid in its own `{own}` interpolation (adds the "
+                   f"difference between the two interpolations)" if own != "linear" else "")
+                + ":")
 
     def _singular_value_table(self) -> str:
         count = min(SHOWN_SINGULAR_VALUES, max(s.size for s in self.singular_values.values()))
