@@ -100,8 +100,9 @@ def simulate(model: LPVSystem, time, p, u, d=None, x0=None) -> LPVResponse:
     time: (N,) strictly increasing sample times [s] (need not be evenly spaced); p: (N, N_p)
     scheduling values in the model's axes order (every point inside its box); u: (N, m) inputs
     and d: (N, md) disturbances (None: no disturbance channels used), both linearly
-    interpolated between samples; a 1-D array stands for one column; x0: (n,) initial state (default zeros). One ``evaluate`` and
-    one matrix exponential of size n + 2 (m + md) per sample.
+    interpolated between samples; a 1-D array stands for one column; x0: (n,) initial state
+    (default zeros). One ``evaluate`` and one matrix exponential of size n + 2 (m + md) per
+    sample.
     """
     time = np.asarray(time, dtype=float)
     if time.ndim != 1 or time.size < 2 or not np.all(np.diff(time) > 0):
