@@ -52,7 +52,8 @@ class DesignSolution:
     """Solution of the design; matrices in the coordinates of the given plants.
 
     ``X[g]`` is X(p_g); ``controllers[g]`` = (AK, BK, CK, DK) for the plant of point g with D22 = 0,
-    all in one controller-state coordinate system (constant M).
+    all in one controller-state coordinate system (constant M); method: "projected" or "change of
+    variables" (with a pole region or DK = 0).
     """
 
     gamma_opt: float
@@ -141,38 +142,19 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            pole_region: LMIRegion | None = None, strictly_proper: bool = False,
            solvers: Sequence[str] = DEFAULT_SOLVERS,
            what: str = "H-inf synthesis") -> DesignSolution:
-    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after).
-
-    With a pole region the fast route is tried first: X, Y from the projected stages without the
-    region, then per point the controller variables with the region LMI (X, Y fixed, a small
-    SDP); gamma_opt is then the optimum without the region (a lower bound). When that SDP is
-    infeasible, every stage is solved with the region ("change of variables").
-    """
+    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after)."""
     if not backoff > 1:
         raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
-    t0 = time.perf_counter()
-    if not strictly_proper:
-        try:
-            return _run(plants, F, rates, backoff, pole_region, False, solvers, what, t0,
-                        projected=True)
-        except InfeasibleError:
-            if pole_region is None:
-                raise
-    return _run(plants, F, rates, backoff, pole_region, strictly_proper, solvers, what, t0,
-                projected=False)
-
-
-def _run(plants: Sequence[Partition], F: np.ndarray | None, rates: Sequence[np.ndarray] | None,
-         backoff: float, region: LMIRegion | None, strictly_proper: bool,
-         solvers: Sequence[str], what: str, t0: float, *, projected: bool) -> DesignSolution:
     p0, G = plants[0], len(plants)
     lyap = _Lyapunov(p0.n, F, rates)
     decay = _decay_margin(plants)
+    projected = pole_region is None and not strictly_proper
     if projected:
         build = _projected_constraints(lyap)
     else:
         variables = [ControllerVariables.create(p0.n, p0.nu, p0.ny, strictly_proper) for _ in plants]
-        build = _cov_constraints(lyap, variables, region, 0.0)
+        build = _cov_constraints(lyap, variables, pole_region, 0.0)
+    t0 = time.perf_counter()
 
     gamma = cp.Variable()
     solve(cp.Problem(cp.Minimize(gamma), build(plants, gamma, 1.0)),
@@ -182,7 +164,7 @@ def _run(plants: Sequence[Partition], F: np.ndarray | None, rates: Sequence[np.n
     gamma_s = gamma_opt * (1 + _STRICT * (backoff - 1))
     shifted = [_shift(p, decay) for p in plants]
     if not projected:
-        build = _cov_constraints(lyap, variables, region, decay)
+        build = _cov_constraints(lyap, variables, pole_region, decay)
     where = f"at the back-off gamma = {gamma_b:.6g} (gamma_opt = {gamma_opt:.6g})"
 
     def trace_minimization(tau: float) -> str:
@@ -202,36 +184,30 @@ def _run(plants: Sequence[Partition], F: np.ndarray | None, rates: Sequence[np.n
         except InfeasibleError as exc:
             raise InfeasibleError(
                 what, f"no strictly feasible solution {where}: the plant may not be stabilizable "
-                f"from u or detectable from y{' within the pole region' if region else ''}"
+                f"from u or detectable from y{' within the pole region' if pole_region else ''}"
             ) from exc
 
-    unit = gamma_s if projected else 1.0  # the projected stages solve for gamma_s X, gamma_s Y
+    unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, gamma_s Y
     Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
     Y = _symmetric(lyap.Y.value) / unit
     if projected:
         decay /= 2
         shifted = [_shift(p, decay) for p in plants]
-        Xdots = [[None if D is None else D / unit for D in lyap.Xdot_values(g)] for g in range(G)]
-        if region is None:
-            values = [_central_variables(p, X, Y, Xd, gamma_b, solvers)
-                      for p, X, Xd in zip(shifted, Xs, Xdots)]
-        else:
-            values = [_region_variables(p, X, Y, Xd, gamma_b, region.shifted(decay), solvers,
-                                        f"{what} (pole region at point {g}, X and Y fixed)")
-                      for g, (p, X, Xd) in enumerate(zip(shifted, Xs, Xdots))]
+        values = [_central_variables(p, X, Y, [None if D is None else D / unit
+                                               for D in lyap.Xdot_values(g)], gamma_b, solvers)
+                  for g, (p, X) in enumerate(zip(shifted, Xs))]
     else:
         values = [v.values() for v in variables]
+    seconds = time.perf_counter() - t0
     M, cond = _common_factor(Xs, Y)
     controllers = []
     for p, X, v in zip(shifted, Xs, values):
         AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
         controllers.append((AK - decay * np.eye(AK.shape[0]), BK, CK, DK))
-    method = ("projected" if region is None else "projected, then region with X, Y fixed"
-              ) if projected else "change of variables"
     return DesignSolution(gamma_opt=gamma_opt, gamma=gamma_b, X=Xs, Y=Y, controllers=controllers,
-                          coupling=tau_used, solver=solver,
-                          solve_seconds=time.perf_counter() - t0, coupling_condition=cond,
-                          method=method)
+                          coupling=tau_used, solver=solver, solve_seconds=seconds,
+                          coupling_condition=cond,
+                          method="projected" if projected else "change of variables")
 
 
 def _decay_margin(plants: Sequence[Partition]) -> float:
@@ -244,18 +220,6 @@ def _decay_margin(plants: Sequence[Partition]) -> float:
 def _shift(p: Partition, decay: float) -> Partition:
     """The plant with A + decay I: an LMI certificate for it proves decay rate ``decay``."""
     return replace(p, A=p.A + decay * np.eye(p.n))
-
-
-def _region_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
-                      Xdots: Sequence[np.ndarray | None], gamma: float, region: LMIRegion,
-                      solvers: Sequence[str], what: str) -> Matrices:
-    """Smallest Bhat, Chat, Dhat (and an Ahat) with the full H-inf and region LMIs, X, Y fixed."""
-    v = ControllerVariables.create(p.n, p.nu, p.ny, False)
-    constraints = [lmi_le(hinf_lmi(p, X, Y, v, gamma, Xdot)) for Xdot in Xdots]
-    constraints.append(lmi_le(region_lmi(p, X, Y, v, region)))
-    size = cp.sum_squares(v.Bhat) + cp.sum_squares(v.Chat) + cp.sum_squares(v.Dhat)
-    solve(cp.Problem(cp.Minimize(size), constraints), what, solvers)
-    return v.values()
 
 
 def _central_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
