@@ -41,7 +41,8 @@ def ac_sized_vertices(n_vertices: int = 9, seed: int = 0) -> list[control.StateS
 
 
 def _augment(Ap, Bp, Bd, Cp) -> control.StateSpace:
-    """States [x (11), actuator (2), error weights (2)]; inputs [w (6), u (2)]; outputs [z (6), y (2)]."""
+    """States [x (11), actuator (2), error weights (2)]; inputs [w (6), u (2)]; outputs
+    [z (6), y (2)]."""
     n = Ap.shape[0]
     wa, eps = 20.0, 1e-3
     ke, wu, noise = np.array([0.3, 0.1]), 2.0, np.array([0.5, 0.2])

@@ -27,7 +27,8 @@ def test_single_system_bound_is_its_hinf_norm(seed):
 
 def test_stiff_system_bound():
     sys = control.ss(np.diag([-1e-3, -0.12, -190.0]), [[1], [1], [1]], [[1, 1, 1]], [[0]])
-    assert induced_l2_bound([sys]).gamma == pytest.approx(float(control.norm(sys, p="inf")), rel=1e-5)
+    expected = float(control.norm(sys, p="inf"))
+    assert induced_l2_bound([sys]).gamma == pytest.approx(expected, rel=1e-5)
 
 
 def test_polytope_bound_dominates_every_frozen_system():

@@ -43,7 +43,8 @@ def random_regular_plant(seed: int, n=4, nw=3, nz=3, nu=2, ny=2) -> control.Stat
                  rng.standard_normal((ny, n)), np.zeros((nz, nw)), D12, D21)
 
 
-def slicot_hinfsyn(P: control.StateSpace, nmeas: int, ncon: int) -> tuple[control.StateSpace, float]:
+def slicot_hinfsyn(P: control.StateSpace, nmeas: int,
+                   ncon: int) -> tuple[control.StateSpace, float]:
     """SLICOT SB10AD as control.hinfsyn calls it, but with the bisection started at gamma = 1e6
     instead of 1e100 (the same answer, seconds faster). Returns (controller, reported gamma)."""
     import slycot

@@ -48,11 +48,12 @@ def induced_l2_bound(vertices: Sequence[control.StateSpace], *,
     shape = tuple(M.shape for M in mats[0])
     for i, m in enumerate(mats):
         if tuple(M.shape for M in m) != shape:
-            raise ValueError(f"vertex {i} has shapes {[M.shape for M in m]}, vertex 0 has {list(shape)}")
+            raise ValueError(f"vertex {i} has shapes {[M.shape for M in m]}, "
+                             f"vertex 0 has {list(shape)}")
     for i, (A, *_) in enumerate(mats):
         if np.max(np.linalg.eigvals(A).real) >= 0:
-            raise InfeasibleError("quadratic induced-L2 bound",
-                                  f"vertex {i} is not stable: no common quadratic Lyapunov function")
+            raise InfeasibleError("quadratic induced-L2 bound", f"vertex {i} is not stable: "
+                                  "no common quadratic Lyapunov function")
     n, nw, nz = shape[0][0], shape[1][1], shape[2][0]
     t = balance_states(*zip(*[(A, B, C) for A, B, C, _ in mats]))
     mats = [(A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in mats]
@@ -68,6 +69,6 @@ def induced_l2_bound(vertices: Sequence[control.StateSpace], *,
         solve(problem, "quadratic induced-L2 bound", solvers)
     except InfeasibleError as exc:
         raise InfeasibleError("quadratic induced-L2 bound",
-                              "no common quadratic Lyapunov function (is every vertex stable?)") from exc
+                              "no common quadratic Lyapunov function") from exc
     Ps = np.asarray(P.value, dtype=float)
     return GainBound(gamma=float(gamma.value), P=Ps / t[:, None] / t[None, :])

@@ -9,13 +9,14 @@ With the new variables (D22 = 0)::
 the bounded-real lemma ``||T_zw||_inf < gamma`` becomes the LMI (linear in gamma)::
 
     [ A Y + B2 Chat + (.)^T   Ahat^T + A + B2 Dhat C2   B1 + B2 Dhat D21   (C1 Y + D12 Chat)^T    ]
-    [ *                       X A + Bhat C2 + (.)^T + Xdot  X B1 + Bhat D21  (C1 + D12 Dhat C2)^T ]  < 0
+    [ *                 X A + Bhat C2 + (.)^T + Xdot  X B1 + Bhat D21  (C1 + D12 Dhat C2)^T ]  < 0
     [ *                       *                         -gamma I           (D11 + D12 Dhat D21)^T ]
     [ *                       *                         *                  -gamma I               ]
 
 with ``[Y I; I X] > 0``; Xdot = dX/dt for a parameter-dependent X(p(t)) with Y and M constant
 (zero for LTI and quadratic designs). Pole regions use
-``Pi^T P Pi = [Y I; I X]`` and ``Pi^T P A_cl Pi = [A Y + B2 Chat, A + B2 Dhat C2; Ahat, X A + Bhat C2]``.
+``Pi^T P Pi = [Y I; I X]`` and
+``Pi^T P A_cl Pi = [A Y + B2 Chat, A + B2 Dhat C2; Ahat, X A + Bhat C2]``.
 """
 
 from __future__ import annotations

@@ -16,9 +16,10 @@ leave the reconstruction strictly feasible, and the shift certifies a closed-loo
 
 Without a pole region the stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and
 Y only); then, point by point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form
-at gamma_b (plant shifted by d / 2): :func:`acstudy.synthesis.cov.central_chat` and friends. A pole region (or DK = 0) couples
-the controller variables to X and Y, so then every stage solves the full change-of-variables LMIs
-(slower) and the controller comes from stage 3.
+at gamma_b for the plant shifted by d / 2 (:func:`acstudy.synthesis.cov.central_chat`,
+:func:`~acstudy.synthesis.cov.central_bhat`, :func:`~acstudy.synthesis.cov.explicit_ahat`). A pole
+region (or DK = 0) couples the controller variables to X and Y, so then every stage solves the
+full change-of-variables LMIs (much slower) and the controller comes from stage 3.
 """
 
 from __future__ import annotations
@@ -152,7 +153,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     if projected:
         build = _projected_constraints(lyap)
     else:
-        variables = [ControllerVariables.create(p0.n, p0.nu, p0.ny, strictly_proper) for _ in plants]
+        variables = [ControllerVariables.create(p0.n, p0.nu, p0.ny, strictly_proper)
+                     for _ in plants]
         build = _cov_constraints(lyap, variables, pole_region, 0.0)
     t0 = time.perf_counter()
 

@@ -53,7 +53,7 @@ class IOFilter:
             D11=p.D11, D12=p.D12 @ Pn, D21=Qn @ p.D21, D22=Qn @ p.D22 @ Pn)
 
     def wrap(self, K: control.StateSpace) -> control.StateSpace:
-        """Implemented controller y -> u from a core controller yhat -> uc of the augmented plant."""
+        """Implemented controller y -> u from a core controller yhat -> uc (augmented plant)."""
         Ef, Pn, Sf, Qn = self._selectors()
         w, a, b = self.bandwidth, Ef.shape[1], Sf.shape[1]
         AK, BK, CK, DK = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))

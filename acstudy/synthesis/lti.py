@@ -33,8 +33,9 @@ class HinfResult:
     controller: full-order controller (n states), u = K y;
     achieved: closed-loop H-inf norm with ``controller``, computed by python-control
     (``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
-    diagnostics: solver, solve_seconds, coupling (tau used in the back-off stage),
-    coupling_condition (cond(I - X Y), scaled coordinates).
+    diagnostics: solver, solve_seconds, coupling (tau of ``[Y tau I; tau I X] >= 0`` in the
+    back-off stage), coupling_condition (cond(I - X Y), scaled coordinates), method ("projected"
+    or "change of variables").
     """
 
     gamma: float
@@ -48,13 +49,15 @@ class HinfResult:
 def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1.03,
              pole_region: LMIRegion | None = None, strictly_proper: bool = False,
              solvers: Sequence[str] = DEFAULT_SOLVERS) -> HinfResult:
-    """H-inf synthesis by the change-of-variables LMI (Scherer, Gahinet & Chilali 1997).
+    """H-inf output-feedback synthesis by LMIs (Gahinet & Apkarian 1994; Scherer, Gahinet &
+    Chilali 1997), see :mod:`acstudy.synthesis.design` for the stages.
 
-    Minimizes gamma (stage 1), then re-solves at ``backoff * gamma_opt`` minimizing trace(X + Y)
-    and pushing ``[Y tau I; tau I X] >= 0`` to tau > 1 (stage 2) for a well-conditioned
-    controller. ``pole_region`` (see :func:`acstudy.synthesis.pole_region`) constrains every
-    closed-loop pole (plant modes the controller cannot move must lie in it too);
-    ``strictly_proper`` forces DK = 0. The plant is balanced and u, y normalized first.
+    Minimizes gamma, then re-solves just below ``backoff * gamma_opt`` minimizing trace(X + Y)
+    with ``[Y tau I; tau I X] >= 0``, tau > 1, for a well-conditioned controller, reconstructed
+    from X, Y by the change of variables. ``pole_region`` (see
+    :func:`acstudy.synthesis.pole_region`) constrains every closed-loop pole (plant modes the
+    controller cannot move must lie in it too) and needs the full change-of-variables LMIs;
+    ``strictly_proper`` forces DK = 0 (idem). The plant is balanced and u, y normalized first.
 
     Raises InfeasibleError when no stabilizing controller (in the region) exists, SolverError when
     no solver succeeds, ValueError for bad dimensions.
@@ -69,8 +72,9 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     cl = closed_loop(plant, K)
     achieved = hinf_norm(cl)
     if not achieved <= sol.gamma * (1 + ACHIEVE_TOL):
-        warnings.warn(f"hinf_lti: the reconstructed controller achieves {achieved:.6g}, above the "
-                      f"certified gamma = {sol.gamma:.6g} (numerical trouble; try a larger backoff)",
+        warnings.warn(f"hinf_lti: the reconstructed controller achieves {achieved:.6g}, above "
+                      f"the certified gamma = {sol.gamma:.6g} (numerical trouble; try a larger "
+                      f"backoff)",
                       RuntimeWarning, stacklevel=2)
     return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K, achieved=achieved,
                       closed_loop_poles=np.linalg.eigvals(cl.A),

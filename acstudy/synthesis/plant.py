@@ -38,7 +38,8 @@ class Partition:
     def from_statespace(cls, P: control.StateSpace, nmeas: int, ncon: int) -> Partition:
         """Split ``P`` (last ``nmeas`` outputs measured, last ``ncon`` inputs controlled)."""
         if not isinstance(P, control.StateSpace):
-            raise TypeError(f"the generalized plant must be a control.StateSpace, got {type(P).__name__}")
+            raise TypeError("the generalized plant must be a control.StateSpace, "
+                            f"got {type(P).__name__}")
         if not P.isctime():
             raise ValueError("the generalized plant must be continuous time (dt = 0)")
         A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
@@ -46,9 +47,11 @@ class Partition:
         if n == 0:
             raise ValueError("the generalized plant has no states")
         if not 0 < ncon < m:
-            raise ValueError(f"ncon = {ncon} must leave at least one exogenous input (plant has {m} inputs)")
+            raise ValueError(f"ncon = {ncon} must leave at least one exogenous input "
+                             f"(plant has {m} inputs)")
         if not 0 < nmeas < p:
-            raise ValueError(f"nmeas = {nmeas} must leave at least one performance output (plant has {p} outputs)")
+            raise ValueError(f"nmeas = {nmeas} must leave at least one performance output "
+                             f"(plant has {p} outputs)")
         nw, nz = m - ncon, p - nmeas
         return cls(A=A, B1=B[:, :nw], B2=B[:, nw:], C1=C[:nz], C2=C[nz:],
                    D11=D[:nz, :nw], D12=D[:nz, nw:], D21=D[nz:, :nw], D22=D[nz:, nw:])

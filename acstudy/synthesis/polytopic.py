@@ -112,7 +112,8 @@ def _filter_for(parts: Sequence[Partition], bandwidth: float | None) -> IOFilter
     """The filters needed to make B2, C2, D12, D21 vertex-independent and D22 zero."""
     nu, ny = parts[0].nu, parts[0].ny
     cols = [np.vstack([p.B2, p.D12, p.D22]) for p in parts]
-    inputs = np.flatnonzero(_varies(cols, 0) | np.any([np.any(p.D22 != 0, axis=0) for p in parts], axis=0))
+    d22_used = np.any([np.any(p.D22 != 0, axis=0) for p in parts], axis=0)
+    inputs = np.flatnonzero(_varies(cols, 0) | d22_used)
     if bandwidth is None:
         bandwidth = 10.0 * max(float(np.max(np.abs(np.linalg.eigvals(p.A)))) for p in parts)
         bandwidth = max(bandwidth, 1.0)

@@ -42,7 +42,8 @@ def projectors(p: Partition) -> tuple[np.ndarray, np.ndarray]:
     return block_diag(N_R, np.eye(p.nw)), block_diag(N_S, np.eye(p.nz))
 
 
-def r_lmi(p: Partition, W_R: np.ndarray, Y: cp.Expression, gamma: cp.Expression | float) -> cp.Expression:
+def r_lmi(p: Partition, W_R: np.ndarray, Y: cp.Expression,
+          gamma: cp.Expression | float) -> cp.Expression:
     """The Y-side projected matrix (must be < 0)."""
     M = sym([[p.A @ Y + Y @ p.A.T, Y @ p.C1.T, p.B1],
              [None, -gamma * np.eye(p.nz), p.D11],

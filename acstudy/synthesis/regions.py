@@ -25,7 +25,7 @@ class LMIRegion:
     def __post_init__(self) -> None:
         L, M = np.atleast_2d(np.asarray(self.L, float)), np.atleast_2d(np.asarray(self.M, float))
         if L.shape != M.shape or L.shape[0] != L.shape[1]:
-            raise ValueError(f"L and M must be square of the same size, got {L.shape} and {M.shape}")
+            raise ValueError(f"L and M must be square of one size, got {L.shape} and {M.shape}")
         if not np.allclose(L, L.T):
             raise ValueError("L must be symmetric")
         object.__setattr__(self, "L", L)

@@ -43,7 +43,8 @@ class Scaling:
     def apply(self, p: Partition) -> Partition:
         t, su, sy = self.t, self.su, self.sy
         return Partition(
-            A=p.A * t[None, :] / t[:, None], B1=p.B1 / t[:, None], B2=p.B2 * su[None, :] / t[:, None],
+            A=p.A * t[None, :] / t[:, None], B1=p.B1 / t[:, None],
+            B2=p.B2 * su[None, :] / t[:, None],
             C1=p.C1 * t[None, :], C2=p.C2 * t[None, :] / sy[:, None],
             D11=p.D11, D12=p.D12 * su[None, :], D21=p.D21 / sy[:, None],
             D22=p.D22 * su[None, :] / sy[:, None])
