@@ -1,9 +1,10 @@
 """cvxpy plumbing for the LMI problems: errors, symmetric block matrices, solver calls.
 
-Every problem is solved by Clarabel first; when Clarabel fails numerically (solver error, or an
-inaccurate status whose solution violates a constraint by more than ``ACCEPT_VIOLATION``) the next
-solver of the list is tried (SCS by default). An infeasible or status is reported at once as
-:class:`InfeasibleError` (the problems here are bounded, so "unbounded" is a numerical failure).
+Every problem is solved by Clarabel first; when it fails numerically (solver error, or an
+inaccurate status whose solution violates a constraint by more than ``ACCEPT_VIOLATION``) it is
+tried again with stronger regularization and looser tolerances, then the next solver of the list
+(SCS by default). An infeasible status is reported at once as :class:`InfeasibleError` (the
+problems here are bounded, so "unbounded" is a numerical failure).
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ import numpy as np
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 ACCEPT_VIOLATION = 1e-7  # largest relative violation accepted from an "inaccurate" solution
 
-_SOLVER_OPTIONS: dict[str, dict] = {
-    "CLARABEL": {"max_iter": 400},
-    "SCS": {"eps": 1e-8, "max_iters": 20_000},
+_SOLVER_OPTIONS: dict[str, tuple[dict, ...]] = {  # attempts per solver, in order
+    "CLARABEL": ({"max_iter": 400},
+                 {"max_iter": 400, "static_regularization_constant": 1e-7,
+                  "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}),
+    "SCS": ({"eps": 1e-8, "max_iters": 20_000},),
 }
 
 
@@ -74,20 +77,21 @@ def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVE
         if name not in installed:
             failures.append(f"{name}: not installed")
             continue
-        try:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
-        except cp.error.SolverError as exc:
-            failures.append(f"{name}: {exc}")
-            continue
-        status = problem.status
-        if status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE
-                                    and _violation(problem) <= ACCEPT_VIOLATION):
-            return name
-        if status == cp.INFEASIBLE:
-            raise InfeasibleError(what, f"{name} status {status}")
-        failures.append(f"{name}: status {status}")
+        for options in _SOLVER_OPTIONS.get(name, ({},)):
+            try:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                    problem.solve(solver=name, **options)
+            except cp.error.SolverError as exc:
+                failures.append(f"{name}: {exc}")
+                continue
+            status = problem.status
+            if status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE
+                                        and _violation(problem) <= ACCEPT_VIOLATION):
+                return name
+            if status == cp.INFEASIBLE:
+                raise InfeasibleError(what, f"{name} status {status}")
+            failures.append(f"{name}: status {status}")
     raise SolverError(f"{what}: no solver succeeded ({'; '.join(failures)})")
 
 
