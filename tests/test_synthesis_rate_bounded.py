@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from acstudy.synthesis import (BasisFunction, affine_basis, hinf_norm, hinf_polytopic,
-                               hinf_rate_bounded)
+                               hinf_rate_bounded, pole_region)
 from acstudy.synthesis.plant import Partition, closed_loop
 
 _RNG = np.random.default_rng(0)
@@ -81,3 +81,14 @@ def test_rate_bound_validation():
         hinf_rate_bounded(GRID, 1, 1, affine_basis(2), [1.0])
     with pytest.raises(ValueError, match="rate_bounds"):
         hinf_rate_bounded(GRID, 1, 1, affine_basis(2), [1.0, -1.0])
+
+
+@pytest.mark.slow
+def test_frozen_pole_region_with_rate_bounds():
+    region = pole_region(rmax=20.0)
+    result = hinf_rate_bounded(GRID, 1, 1, affine_basis(2), [0.5, 0.5], pole_region=region)
+    assert result.diagnostics["method"] == "change of variables"
+    for (_, P), K in zip(GRID, result.controllers):
+        poles = np.linalg.eigvals(closed_loop(Partition.from_statespace(P, 1, 1), K).A)
+        assert all(region.contains(s) for s in poles)
+    assert np.all(result.frozen_norms <= result.gamma * (1 + 1e-3))
