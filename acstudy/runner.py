@@ -279,10 +279,12 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         say(f"model {model_name}: building (or loading from cache)")
         try:
             model = ws.model(model_name)
-            if hasattr(model, "report"):
+            fragment = out_dir / "models" / f"{model_name}.md"
+            stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
+            current = fragment.is_file() and fragment.read_text().startswith(stamp)
+            if hasattr(model, "report") and not current:
                 (out_dir / "models").mkdir(parents=True, exist_ok=True)
-                markdown = model.report(out_dir / "models")
-                atomic_write_text(out_dir / "models" / f"{model_name}.md", markdown)
+                atomic_write_text(fragment, stamp + model.report(out_dir / "models"))
         except Exception as exc:
             model_errors[model_name] = f"model {model_name!r} could not be built: " \
                                        f"{type(exc).__name__}: {exc}"

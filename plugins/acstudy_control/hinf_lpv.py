@@ -69,7 +69,7 @@ class HinfLpvParams(BaseModel):
     pole_limit: float = Field(150.0, ge=0, description="Closed-loop poles kept at "
                                                        "Re(s) > -pole_limit, 1/s (0: no pole "
                                                        "region).")
-    backoff: float = Field(1.03, ge=1.0, description="gamma = backoff x gamma_opt.")
+    backoff: float = Field(1.03, gt=1.0, description="gamma = backoff x gamma_opt.")
     reference_filter: list[float] | None = Field(
         None, description="Time constant per tracked output of a first-order reference "
                           "prefilter, s (0: none).")
