@@ -10,9 +10,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from acstudy import hookimpl
 from acstudy.params import StudyPath
@@ -35,33 +36,27 @@ class ConstantParams(_Params):
     value: float = Field(description="Value, in the signal's unit.")
 
 
+def _time_ordered(pairs: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    times = [t for t, _ in pairs]
+    if any(b < a for a, b in zip(times, times[1:])):
+        raise ValueError("times must be non-decreasing")
+    return pairs
+
+
+TimedValues = Annotated[list[tuple[float, float]], AfterValidator(_time_ordered)]
+
+
 class StepsParams(_Params):
     initial: float = Field(description="Value before the first step.")
-    steps: list[tuple[float, float]] = Field(
+    steps: TimedValues = Field(
         description="[[t_s, value], ...]: from time t_s (s) on, the signal is value.")
-
-    @field_validator("steps")
-    @classmethod
-    def _increasing(cls, steps):
-        times = [t for t, _ in steps]
-        if any(b < a for a, b in zip(times, times[1:])):
-            raise ValueError("step times must be non-decreasing")
-        return steps
 
 
 class RampsParams(_Params):
-    points: list[tuple[float, float]] = Field(
+    points: TimedValues = Field(
         min_length=1,
         description="[[t_s, value], ...] corners of a piecewise-linear signal; held constant "
                     "before the first and after the last point.")
-
-    @field_validator("points")
-    @classmethod
-    def _increasing(cls, points):
-        times = [t for t, _ in points]
-        if any(b < a for a, b in zip(times, times[1:])):
-            raise ValueError("point times must be non-decreasing")
-        return points
 
 
 class PulseParams(_Params):
