@@ -20,11 +20,10 @@ import json
 import os
 from dataclasses import asdict, dataclass
 from functools import cache
+from importlib.metadata import version
 from pathlib import Path
 
 import casadi as ca
-import CoolProp
-import CoolProp.CoolProp as CP
 import numpy as np
 
 from acstudy.paths import user_cache_dir
@@ -54,7 +53,7 @@ class TableDefinition:
     def key(self) -> str:
         """Hash of the definition, the table format and the CoolProp version."""
         text = json.dumps({**asdict(self), "format": TABLE_FORMAT,
-                           "coolprop": CoolProp.__version__}, sort_keys=True)
+                           "coolprop": version("CoolProp")}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def grids(self, p_critical: float) -> dict[str, np.ndarray]:
@@ -71,7 +70,9 @@ class TableDefinition:
         }
 
 
-def _saturation(state: CP.AbstractState, p: float) -> tuple[float, ...]:
+def _saturation(state, p: float) -> tuple[float, ...]:
+    """T, rho_f, rho_g, h_f, h_g, s_g at saturation pressure p (Pa) from a CoolProp state."""
+    import CoolProp.CoolProp as CP
     state.update(CP.PQ_INPUTS, p, 0.0)
     T, rho_f, h_f = state.T(), state.rhomass(), state.hmass()
     state.update(CP.PQ_INPUTS, p, 1.0)
@@ -79,7 +80,10 @@ def _saturation(state: CP.AbstractState, p: float) -> tuple[float, ...]:
 
 
 def compute_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
-    """Evaluate CoolProp (HEOS) on the table grids. Arrays are (n_p, n_second, n_outputs)."""
+    """Evaluate CoolProp (HEOS) on the table grids. Arrays are (n_p, n_second, n_outputs).
+
+    CoolProp is imported here only: importing it takes seconds, and cached tables need none."""
+    import CoolProp.CoolProp as CP
     try:
         state = CP.AbstractState("HEOS", definition.fluid)
     except ValueError as err:
