@@ -21,7 +21,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
 from acstudy import ControllerContext, ModelRef, OperatingPoint, Signal
-from acstudy.synthesis import hinf_polytopic, pole_region
 from acstudy_control.weights import DesignWeights, generalized_plant
 
 #: default signal scales (physical unit per design unit)
@@ -157,6 +156,7 @@ class HinfLpv:
                              integral)
 
     def _design(self) -> dict[str, np.ndarray]:
+        from acstudy.synthesis import hinf_polytopic, pole_region  # cvxpy: import when designing
         weights = self._weights()
         sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
         plants = []

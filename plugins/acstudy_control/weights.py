@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 
@@ -41,9 +40,10 @@ class DesignWeights:
     integral_action: bool = False
 
 
-def generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights) -> control.StateSpace:
+def generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights):
     """Generalized plant P with inputs [d, r, n, u (or v)] and outputs [z_e, z_u, (z_y), e_m];
     with ``w.integral_action`` its first states after x are the input integrators."""
+    import control  # python-control: imported at design time only
     if w.integral_action:
         n, m = B.shape
         A = np.block([[A, B], [np.zeros((m, n + m))]])
