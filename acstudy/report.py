@@ -20,9 +20,9 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from acstudy.atomic import atomic_path
 from acstudy.traces import (
     Trace,
-    atomic_path,
     column_unit,
     controller_color,
     exogenous_traces,

@@ -29,7 +29,8 @@ import tomli_w
 from acstudy.metrics import COLUMNS, relative_table
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import BuildContext, ControllerContext, DesignModel, Plant
-from acstudy.results import (atomic_write_bytes, atomic_write_text, package_versions,
+from acstudy.atomic import atomic_write_bytes, atomic_write_text
+from acstudy.results import (package_versions,
                              read_json, write_json, write_metrics, write_trace)
 from acstudy.signals import SignalContext
 from acstudy.simulate import RunFailure, RunSetup, initial_point, simulate

@@ -18,13 +18,10 @@ the recording start time are disabled, so two builds from the same data compare 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-import tempfile
 import uuid
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +30,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import rerun as rr
 import rerun.blueprint as rrb
+
+from acstudy.atomic import atomic_path
 
 APPLICATION_ID = "acstudy"
 RECORDING_FILE = "recording.rrd"
@@ -255,21 +254,6 @@ def _scenario_tab(manifest: dict, scenario: str, traces: list[Trace]) -> rrb.Con
     groups = (("Outputs", outputs), ("Inputs", inputs), ("Disturbances, internal", others))
     rows = [rrb.Grid(*views, name=name) for name, views in groups if views]
     return rrb.Vertical(*rows, name=scenario)
-
-
-@contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary path next to ``path``, moved onto it if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_recording(result_dir: Path, path: Path | None = None) -> Path:

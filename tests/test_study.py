@@ -1,6 +1,5 @@
 """Study file validation: a corpus of malformed files, each exit 2 with the key path named."""
 
-import copy
 import json
 import subprocess
 import sys

@@ -13,7 +13,6 @@ residence time T = -G'(0)/G(0)), with delay theta = Ts/2 (zero-order hold):
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
