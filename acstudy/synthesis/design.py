@@ -225,7 +225,8 @@ def _decay_margin(plants: Sequence[Partition]) -> float:
 
 
 def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
-                      solvers: Sequence[str] = DEFAULT_SOLVERS) -> tuple[float, float]:
+                      solvers: Sequence[str] = DEFAULT_SOLVERS,
+                      sides: str = "RS") -> tuple[float, float]:
     """Margins t_R, t_S of the gamma-free necessary conditions for a common Y, X.
 
     ``t_R = min max_g lambda_max(N_g^T (A_g Y + Y A_g^T) N_g)`` over ``Y >= I`` (and t >= -1),
@@ -234,11 +235,14 @@ def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
     detectability from y); both for the plants shifted to A + decay I. The conditions are
     homogeneous, so a common Y (X) satisfying the strict LMIs exists iff t_R < 0 (t_S < 0): a
     positive margin proves that the synthesis LMIs are infeasible for every gamma. NaN when the
-    solver gives no accurate answer.
+    solver gives no accurate answer or the side is not in ``sides``.
     """
     n = plants[0].n
     out = []
     for side in ("R", "S"):
+        if side not in sides:
+            out.append(float("nan"))
+            continue
         P, t = cp.Variable((n, n), symmetric=True), cp.Variable()
         cons = [P >> np.eye(n), t >= -1.0]
         for p in plants:
@@ -260,7 +264,7 @@ def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
 def _check_quadratic(plants: Sequence[Partition], decay: float, constant_x: bool, what: str,
                      solvers: Sequence[str]) -> None:
     """Raise InfeasibleError when no common Y (or, for ``constant_x``, X) exists."""
-    t_r, t_s = quadratic_margins(plants, decay, solvers)
+    t_r, t_s = quadratic_margins(plants, decay, solvers, "RS" if constant_x else "R")
     failed = []
     if t_r > _MARGIN_TOL:
         failed.append(f"stabilizable from u (margin {t_r:.3g} > 0)")
