@@ -8,7 +8,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from acstudy.lpv.storage import check_format, read_json, read_npz, write_json, write_npz
+from acstudy.lpv.storage import read_checked, write_json, write_npz
 from acstudy.lpv.interpolation import GridInterpolant, as_points, check_axes, check_method
 from acstudy.lpv.matrices import Dimensions, SystemMatrices, split, stack
 
@@ -231,9 +231,7 @@ class GridLPV:
     def load(cls, directory: Path) -> GridLPV:
         """Read a model written by :meth:`save`."""
         directory = Path(directory)
-        meta = read_json(directory / "grid_lpv.json")
-        check_format(meta, "GridLPV", _FORMAT, directory / "grid_lpv.json")
-        arrays = read_npz(directory / "grid_lpv.npz")
+        meta, arrays = read_checked(directory, "grid_lpv", "GridLPV", _FORMAT)
         axes = {name: arrays[f"axis_{i}"] for i, name in enumerate(meta["axes"])}
         dims = Dimensions(**meta["dims"])
         blocks = split(dims, arrays["system"])

@@ -50,3 +50,13 @@ def check_format(meta: Mapping[str, Any], kind: str, version: int, path: Path) -
     if meta.get("kind") != kind or meta.get("format") != version:
         raise ValueError(f"{path} is not a {kind} file of format {version} "
                          f"(found kind={meta.get('kind')!r}, format={meta.get('format')!r})")
+
+
+def read_checked(directory: Path, stem: str, kind: str, version: int
+                 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The json metadata (checked to declare ``kind`` at ``version``) and the arrays of a model
+    saved as ``directory/stem.json`` + ``directory/stem.npz``."""
+    directory = Path(directory)
+    meta = read_json(directory / f"{stem}.json")
+    check_format(meta, kind, version, directory / f"{stem}.json")
+    return meta, read_npz(directory / f"{stem}.npz")

@@ -18,7 +18,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from acstudy.lpv.storage import check_format, read_json, read_npz, write_json, write_npz
+from acstudy.lpv.storage import read_checked, write_json, write_npz
 from acstudy.lpv.grid import GridLPV
 from acstudy.lpv.hosvd import mode_product, mode_svd, ones_constrained_basis, truncation_rank
 from acstudy.lpv.hulls import HULLS, weighting_matrix
@@ -216,9 +216,7 @@ class TPModel:
     def load(cls, directory: Path) -> TPModel:
         """Read a model written by :meth:`save`."""
         directory = Path(directory)
-        meta = read_json(directory / "tp_model.json")
-        check_format(meta, "TPModel", _FORMAT, directory / "tp_model.json")
-        arrays = read_npz(directory / "tp_model.npz")
+        meta, arrays = read_checked(directory, "tp_model", "TPModel", _FORMAT)
         names = meta["axes"]
         return TPModel(GridLPV.load(directory / "source"), arrays["core"],
                        {name: arrays[f"weights_{i}"] for i, name in enumerate(names)},

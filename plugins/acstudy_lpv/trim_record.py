@@ -9,7 +9,7 @@ import numpy as np
 
 from acstudy import OperatingPoint, PlantSignals
 from acstudy.lpv import GridLPV
-from acstudy.lpv.storage import check_format, read_json, read_npz, write_json, write_npz
+from acstudy.lpv.storage import read_checked, write_json, write_npz
 
 _KINDS = ("states", "inputs", "outputs", "disturbances")
 _FORMAT = 1
@@ -81,9 +81,7 @@ class TrimRecord:
     @classmethod
     def load(cls, directory: Path) -> TrimRecord:
         directory = Path(directory)
-        meta = read_json(directory / "trim.json")
-        check_format(meta, "TrimRecord", _FORMAT, directory / "trim.json")
-        values = read_npz(directory / "trim.npz")
+        meta, values = read_checked(directory, "trim", "TrimRecord", _FORMAT)
         return cls(GridLPV.load(directory / "model"), {kind: values[kind] for kind in _KINDS},
                    {kind: tuple(meta["names"][kind]) for kind in _KINDS},
                    {kind: tuple(meta["units"][kind]) for kind in _KINDS})
