@@ -34,7 +34,7 @@ from acstudy.results import (package_versions,
                              read_json, write_json, write_metrics, write_trace)
 from acstudy.signals import SignalContext
 from acstudy.simulate import RunFailure, RunSetup, initial_point, simulate
-from acstudy.study import RunSpec, Study, parse_toml, validate_study
+from acstudy.study import RunSpec, Study, load_study, parse_toml, validate_study
 
 def _digest(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -261,7 +261,6 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     Raises StudyError (nothing run) when the study file is invalid. ``progress(message,
     done=None, total=None)`` is told what happens (done/total count finished runs).
     """
-    from acstudy.study import load_study
     say = progress or (lambda message, done=None, total=None: None)
     registry = default_registry()
     load_study(study_path, registry)  # full validation, plant signal names included
