@@ -1,7 +1,8 @@
-"""hinf-lpv on a plant with a constant model (one TP vertex, the quadruple tank): the design
-agrees with SLICOT's Riccati synthesis of the same generalized plant where SLICOT applies; with
-integral action (input integrators: jw-axis modes that SLICOT rejects) the LMI design still
-solves and the scheduled loop tracks without steady-state error."""
+"""hinf-lpv on a plant with a constant model (one TP vertex, or a grid of equal points: the
+quadruple tank): the sampled-data design agrees with SLICOT's Riccati synthesis of the same
+w-plane generalized plant where SLICOT applies; with integral action (input integrators: jw-axis
+modes that SLICOT rejects) the LMI design still solves and the scheduled loop tracks without
+steady-state error; the grid synthesis on equal points gives the LTI optimum."""
 
 import multiprocessing as mp
 from pathlib import Path
@@ -11,21 +12,26 @@ import numpy as np
 import pytest
 import tomli_w
 import tomllib
-from acstudy_control.weights import DesignWeights, generalized_plant
+from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
 from acstudy.runner import Workspace
 from acstudy.signals import SignalContext, StepsParams, steps
 from acstudy.simulate import RunSetup, initial_point, simulate
-from acstudy.synthesis import hinf_norm
+from acstudy.synthesis import hinf_lti, hinf_norm
 
 ROOT = Path(__file__).resolve().parents[1]
 HINF = {"model": "tp", "disturbances": ["q1", "q2"],
         "scales": {"y1": 1.0, "y2": 1.0, "v1": 1.0, "v2": 1.0, "q1": 1.0, "q2": 1.0},
         "error_gain": [1.0], "error_pole": [0.01], "control_weight": [0.5], "noise": [0.02],
         "pole_limit": 0.0}
+# Input filter bandwidth (rad/s) for the w-plane feedthrough D22: the filtered polytopic design
+# is numerically sensitive to it (measured: the a posteriori check fails at 10, 40 and 80 rad/s
+# without integral action, the reconstruction at 100 rad/s with it).
+BANDWIDTH = {False: 100.0, True: 20.0}
+SAMPLE_TIME = 0.5  # the lti-demo scenarios' sample time
 
 
-def workspace(tmp, integral_action):
+def workspace(tmp, integral_action, synthesis="polytopic"):
     data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
     data["models"] = {
         "grid": {"plugin": "jacobian-grid", "params": {
@@ -33,8 +39,12 @@ def workspace(tmp, integral_action):
             "dense": {"y1": 3, "y2": 3}}},
         "tp": {"plugin": "tp-polytope", "params": {"source": "grid", "ranks": [1, 1],
                                                    "hull": "snnn"}}}
-    data["controllers"] = {"hinf": {"plugin": "hinf-lpv",
-                                    "params": {**HINF, "integral_action": integral_action}}}
+    params = {**HINF, "integral_action": integral_action}
+    if synthesis == "grid":
+        params.update(model="grid", synthesis="grid", design_points={"y1": 2, "y2": 2})
+    else:
+        params["actuator_bandwidth"] = BANDWIDTH[integral_action]
+    data["controllers"] = {"hinf": {"plugin": "hinf-lpv", "params": params}}
     path = tmp / "study.toml"
     path.write_text(tomli_w.dumps(data))
     return Workspace(data, path, tmp / "out")
@@ -45,7 +55,8 @@ def generalized(ws, integral_action):
     lin = plant.linearize(plant.trim({"y1": 0.0, "y2": 0.0}))
     weights = DesignWeights(np.ones(2), np.full(2, 0.01), np.full(2, 0.5), np.full(2, 0.02),
                             integral_action=integral_action)
-    return generalized_plant(lin.A, lin.B, lin.Bd, lin.C, lin.D, lin.Dd, weights)
+    return sampled_generalized_plant(lin.A, lin.B, lin.Bd, lin.C, lin.D, lin.Dd, weights,
+                                     SAMPLE_TIME)
 
 
 def _slicot(matrices, queue):
@@ -104,3 +115,16 @@ def test_integral_action_where_slicot_fails(tmp_path):
         assert error[-1] < 1e-4
         assert error[-1] < error[len(error) // 2]  # still converging: no offset
     assert np.allclose(trace.column("internal", "w0"), 1.0)
+
+
+def test_grid_synthesis_on_equal_points_gives_the_lti_optimum(tmp_path):
+    ws = workspace(tmp_path, integral_action=True, synthesis="grid")
+    controller = ws.controller("hinf", "steps")
+    assert len(controller.internal_signals) == 4
+    P = generalized(ws, integral_action=True)
+    lti = hinf_lti(P, 2, 2)
+    assert controller.gamma / 1.03 == pytest.approx(lti.gamma / 1.03, rel=2e-3)
+    for r in range(4):
+        K, nk = controller._stack[r].reshape(controller._stack_shape), controller._nk
+        loop = P.lft(control.ss(K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]))
+        assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)

@@ -13,6 +13,9 @@ halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing t
 keeps X and Y small; tau > 1 keeps the eigenvalues of X Y away from 1 (X >= tau^2 Y^-1), so
 I - X Y and the controller reconstruction are well conditioned; gamma_s < gamma_b and the shift
 leave the reconstruction strictly feasible, and the shift certifies a closed-loop decay rate.
+Near gamma_opt the feasible set of stages 2-3 can be too thin for the solver (a multi-point
+design with common X, Y typically is): they are then repeated at the back-offs 1.1, 1.3 and 2,
+and the solution reports the back-off that was used.
 
 Without a pole region the stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and
 Y only); then, point by point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form
@@ -46,6 +49,7 @@ _TAU_GUESS = 0.3  # stage 3 first tries tau = 1 + _TAU_GUESS (backoff - 1)
 _TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
 _STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamma_b
 _DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
+_BACKOFF_STEPS = (1.1, 1.3, 2.0)  # larger back-offs tried when stages 2-3 fail at the requested one
 _MARGIN_TOL = 1e-6  # a quadratic stabilizability / detectability margin above this fails at once
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -70,6 +74,7 @@ class DesignSolution:
     solve_seconds: float
     coupling_condition: float
     method: str
+    backoff: float
 
 
 class _Lyapunov:
@@ -167,32 +172,45 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     solve(cp.Problem(cp.Minimize(gamma), build(plants, gamma, 1.0)),
           f"{what} (gamma minimization)", solvers)
     gamma_opt = float(gamma.value)
-    gamma_b = backoff * gamma_opt
-    gamma_s = gamma_opt * (1 + _STRICT * (backoff - 1))
     shifted = [_shift(p, decay) for p in plants]
     if not projected:
         build = _cov_constraints(lyap, variables, pole_region, decay)
-    where = f"at the back-off gamma = {gamma_b:.6g} (gamma_opt = {gamma_opt:.6g})"
 
-    def trace_minimization(tau: float) -> str:
-        return solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau)),
-                     f"{what} (trace minimization {where})", solvers)
+    def certify(backoff: float) -> tuple[float, float, str]:
+        """Stages 2-3 at ``backoff``: (gamma_s, tau, solver)."""
+        gamma_s = gamma_opt * (1 + _STRICT * (backoff - 1))
+        where = f"at the back-off gamma = {backoff * gamma_opt:.6g} (gamma_opt = {gamma_opt:.6g})"
 
-    tau_used = 1.0 + _TAU_GUESS * (backoff - 1)
-    try:
-        solver = trace_minimization(tau_used)
-    except InfeasibleError:
+        def trace_minimization(tau: float) -> str:
+            return solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau)),
+                         f"{what} (trace minimization {where})", solvers)
+
+        tau = 1.0 + _TAU_GUESS * (backoff - 1)
         try:
-            tau = cp.Variable()
-            solve(cp.Problem(cp.Maximize(tau), [tau <= _TAU_MAX, *build(shifted, gamma_s, tau)]),
-                  f"{what} (coupling maximization {where})", solvers)
-            tau_used = 1.0 + 0.5 * max(float(tau.value) - 1.0, 0.0)
-            solver = trace_minimization(tau_used)
-        except InfeasibleError as exc:
-            raise InfeasibleError(
-                what, f"no strictly feasible solution {where}: the plant may not be stabilizable "
-                f"from u or detectable from y{' within the pole region' if pole_region else ''}"
-            ) from exc
+            return gamma_s, tau, trace_minimization(tau)
+        except InfeasibleError:
+            try:
+                t = cp.Variable()
+                solve(cp.Problem(cp.Maximize(t), [t <= _TAU_MAX, *build(shifted, gamma_s, t)]),
+                      f"{what} (coupling maximization {where})", solvers)
+                tau = 1.0 + 0.5 * max(float(t.value) - 1.0, 0.0)
+                return gamma_s, tau, trace_minimization(tau)
+            except InfeasibleError as exc:
+                raise InfeasibleError(
+                    what, f"no strictly feasible solution {where}: the plant may not be "
+                    f"stabilizable from u or detectable from y"
+                    f"{' within the pole region' if pole_region else ''}") from exc
+
+    for attempt in (backoff, *[b for b in _BACKOFF_STEPS if b > backoff]):
+        try:
+            gamma_s, tau_used, solver = certify(attempt)
+            break
+        except (InfeasibleError, SolverError) as exc:
+            failure = exc
+    else:
+        raise failure
+    backoff = attempt
+    gamma_b = backoff * gamma_opt
 
     unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, gamma_s Y
     Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
@@ -214,7 +232,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     return DesignSolution(gamma_opt=gamma_opt, gamma=gamma_b, X=Xs, Y=Y, controllers=controllers,
                           coupling=tau_used, solver=solver, solve_seconds=seconds,
                           coupling_condition=cond,
-                          method="projected" if projected else "change of variables")
+                          method="projected" if projected else "change of variables",
+                          backoff=backoff)
 
 
 def _decay_margin(plants: Sequence[Partition]) -> float:

@@ -35,7 +35,7 @@ class HinfResult:
     (``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
     diagnostics: solver, solve_seconds, coupling (tau of ``[Y tau I; tau I X] >= 0`` in the
     back-off stage), coupling_condition (cond(I - X Y), scaled coordinates), method ("projected"
-    or "change of variables").
+    or "change of variables"), backoff (the one used).
     """
 
     gamma: float
@@ -81,4 +81,5 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
                       diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
                                    "coupling": sol.coupling,
                                    "coupling_condition": sol.coupling_condition,
+                                   "backoff": sol.backoff,
                      "method": sol.method})

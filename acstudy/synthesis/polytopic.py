@@ -37,7 +37,7 @@ class PolytopicResult:
     same order as the vertices; core_controllers: the controllers of the augmented plant
     (yhat -> uc, equal to ``controllers`` without filters); filter: the filters added (None if
     none was needed); verification: a posteriori checks (None when ``n_verify`` < 0);
-    diagnostics: solver, solve_seconds, coupling, coupling_condition.
+    diagnostics: solver, solve_seconds, coupling, coupling_condition, backoff (the one used).
     """
 
     gamma: float
@@ -93,7 +93,7 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, controllers=full, core_controllers=core,
         filter=io_filter, verification=None,
         diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition,
+                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition, "backoff": sol.backoff,
                      "method": sol.method})
     if n_verify < 0:
         return result

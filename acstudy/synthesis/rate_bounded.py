@@ -59,7 +59,7 @@ class RateBoundedResult:
     block of the closed-loop Lyapunov matrix, and Y, that of its inverse, in the plant's state
     coordinates; frozen_norms:
     closed-loop H-inf norms (python-control) of the frozen LTI loops at the grid points;
-    diagnostics: solver, solve_seconds, coupling, coupling_condition.
+    diagnostics: solver, solve_seconds, coupling, coupling_condition, backoff (the one used).
     """
 
     gamma: float
@@ -131,5 +131,5 @@ def hinf_rate_bounded(grid_plants: Sequence[tuple[Sequence[float], control.State
         X=[X * t_inv[:, None] * t_inv[None, :] for X in sol.X],
         Y=sol.Y * scaling.t[:, None] * scaling.t[None, :], frozen_norms=np.array(frozen),
         diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition,
+                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition, "backoff": sol.backoff,
                      "method": sol.method})

@@ -1,16 +1,28 @@
-"""Controller "hinf-lpv": self-scheduled H-inf LPV control on a TP polytope model.
+"""Controller "hinf-lpv": self-scheduled H-inf LPV control on a TP polytope or a grid LPV model.
 
-Design (once, cached): the tracked outputs' rows of every TP vertex system are scaled and
-augmented with the weights of :mod:`acstudy_control.weights`; quadratic polytopic H-inf
-synthesis (Apkarian & Gahinet 1995, :func:`acstudy.synthesis.hinf_polytopic`) gives one vertex
-controller K_i per TP vertex (actuator/sensor filters included where the plant's B2 or C2 vary).
+Design (once, cached): the tracked outputs' rows of every design system are scaled and augmented
+with the weights of :mod:`acstudy_control.weights`. Two syntheses:
 
-Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i with
-the TP weights, integrated in the controller's own coordinates by the trapezoidal rule with the
-measured error held over the sample (A-stable, consistent when p moves), u = u0 + K(p) e in
-physical units, u0 the input at the starting operating point (bumpless start). With integral
-action (default) K(p) gives the input rate v and u = u0 + integral of v, with conditional
-integration while an input saturates (anti-windup).
+- ``synthesis = "polytopic"`` (model: tp-polytope): quadratic polytopic H-inf (Apkarian &
+  Gahinet 1995, :func:`acstudy.synthesis.hinf_polytopic`) over the TP vertex systems, one
+  controller K_i per vertex (actuator/sensor filters where the plant's B2 or C2 vary); the
+  weights w_i(p) are the TP weighting functions.
+- ``synthesis = "grid"`` (model: a grid LPV model, e.g. jacobian-grid): gridded LPV H-inf
+  (:func:`acstudy.synthesis.hinf_rate_bounded`) at the points of a rectangular design grid over
+  the model's box, with a constant Lyapunov matrix or one affine in p with declared rate bounds;
+  B2 and C2 may vary, so no filters; w_i(p) are multilinear interpolation weights
+  (:class:`acstudy_control.scheduling.GridSchedule`). Frozen closed loops at the design points
+  and at the cell centres (interpolated plant, blended controller) are checked a posteriori.
+
+The design is sampled-data: every design system is the ZOH discretization at the scenario's
+sample time, mapped to the w-plane (:func:`acstudy_control.weights.sampled_generalized_plant`),
+so gamma is the discrete-time closed-loop level.
+
+Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i (the
+w-plane controllers share one state coordinate system), stepped by the Tustin rule (the exact
+inverse of the w-plane map), u = u0 + K(p) e in physical units, u0 the input at the starting
+operating point (bumpless start). With integral action (default) K(p) gives the input rate v and
+u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
 """
 
 from __future__ import annotations
@@ -21,7 +33,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
 from acstudy import ControllerContext, ModelRef, OperatingPoint, Signal
-from acstudy_control.weights import DesignWeights, generalized_plant
+from acstudy_control.scheduling import GridSchedule
+from acstudy_control.weights import DesignWeights, sampled_generalized_plant, tustin_step
 
 #: default signal scales (physical unit per design unit)
 DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
@@ -41,7 +54,20 @@ class OutputWeight(BaseModel):
 
 class HinfLpvParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    model: ModelRef = Field(description="A tp-polytope design model.")
+    model: ModelRef = Field(description="The design model: a tp-polytope model (synthesis "
+                                        "polytopic) or a grid LPV model (synthesis grid).")
+    synthesis: Literal["polytopic", "grid"] = Field(
+        "polytopic", description='"polytopic": quadratic design on the TP vertices; "grid": '
+                                 'gridded LPV design on design points of a grid model.')
+    design_points: dict[str, int] = Field(
+        default_factory=dict, description="grid synthesis: points per scheduling signal of the "
+                                          "design grid over the model's box (default 3 each).")
+    lyapunov: Literal["constant", "affine"] = Field(
+        "constant", description="grid synthesis: X constant (any parameter rate) or affine in "
+                                "p (rates bounded by rate_bounds).")
+    rate_bounds: dict[str, PositiveFloat] = Field(
+        default_factory=dict, description="grid synthesis with an affine X: |dp/dt| bound per "
+                                          "scheduling signal, its unit per second.")
     weights: Literal["default", "paper"] = Field(
         "default", description='"paper": the seed paper\'s printed weights (low-pass error '
                                'weights; kept for comparison, they do not give zero '
@@ -86,14 +112,20 @@ class HinfLpv:
         self.ts = context.sample_time
         signals = context.signals
         model = context.models[params.model]
-        if not hasattr(model, "weights") or not hasattr(model, "vertices"):
-            raise ValueError(f"model {params.model!r} is not a polytope model (tp-polytope)")
-        self.model = model
-        grid = model.source
+        polytope = hasattr(model, "weights") and hasattr(model, "vertices")
+        if params.synthesis == "polytopic" and not polytope:
+            raise ValueError(f"model {params.model!r} is not a polytope model (tp-polytope), "
+                             "which synthesis 'polytopic' needs")
+        if params.synthesis == "grid" and (polytope or not hasattr(model, "evaluate")):
+            raise ValueError(f"model {params.model!r} is not a grid LPV model (e.g. "
+                             "jacobian-grid), which synthesis 'grid' needs")
+        grid = model.source if polytope else model
         if grid.E is not None:
             raise ValueError(f"model {params.model!r} is a descriptor model (E(p)); hinf-lpv "
                              "designs on explicit state-space vertices: build the grid from "
                              "vcc-mbm")
+        self._grid = grid
+        self.schedule = model if polytope else self._design_grid(grid)
         self.tracked = context.tracked
         missing = [name for name in self.tracked if name not in grid.output_names]
         if missing:
@@ -104,10 +136,10 @@ class HinfLpv:
                              f"{signals.names('inputs')}")
         self._y_rows = [grid.output_names.index(name) for name in self.tracked]
         self._d_cols = [grid.disturbance_names.index(name) for name in params.disturbances]
-        self._sched = [signals.index("outputs", name) for name in model.names]
+        self._sched = [signals.index("outputs", name) for name in grid.names]
         bounds = grid.bounds
-        self._lo = np.array([bounds[name][0] for name in model.names])
-        self._hi = np.array([bounds[name][1] for name in model.names])
+        self._lo = np.array([bounds[name][0] for name in grid.names])
+        self._hi = np.array([bounds[name][1] for name in grid.names])
         self._su = np.array([_scale(name, params) for name in signals.names("inputs")])
         self._sy = np.array([_scale(name, params) for name in self.tracked])
         self._y_index = [signals.index("outputs", name) for name in self.tracked]
@@ -125,8 +157,31 @@ class HinfLpv:
             else np.asarray(params.reference_filter, dtype=float)
         self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
         self.internal_signals = tuple(
-            Signal(f"w{r}", "-", f"TP vertex weight {model.vertex_index(r)}")
-            for r in range(model.n_vertices))
+            Signal(f"w{r}", "-", f"TP vertex weight {tuple(int(i) for i in point)}" if polytope else
+                   "design point weight (" + ", ".join(
+                       f"{name} {value:g}" for name, value in zip(grid.names, point)) + ")")
+            for r, point in enumerate(self._points()))
+
+    def _design_grid(self, grid) -> GridSchedule:
+        p = self.params
+        unknown = set(p.design_points) - set(grid.names)
+        if unknown:
+            raise ValueError(f"design_points names {sorted(unknown)} are not scheduling "
+                             f"signals of model {p.model!r} ({', '.join(grid.names)})")
+        counts = {name: p.design_points.get(name, 3) for name in grid.names}
+        if min(counts.values()) < 2:
+            raise ValueError(f"design_points needs at least 2 points per signal, got {counts}")
+        if p.lyapunov == "affine" and set(p.rate_bounds) != set(grid.names):
+            raise ValueError(f"lyapunov 'affine' needs rate_bounds for exactly the scheduling "
+                             f"signals {list(grid.names)}, got {sorted(p.rate_bounds)}")
+        return GridSchedule(grid.bounds, counts)
+
+    def _points(self) -> np.ndarray:
+        """Design points (grid synthesis) or vertex indices (polytopic), one row each."""
+        if isinstance(self.schedule, GridSchedule):
+            return self.schedule.points
+        return np.array([self.schedule.vertex_index(r)
+                         for r in range(self.schedule.n_vertices)])
 
     def _weights(self) -> DesignWeights:
         p = self.params
@@ -156,43 +211,94 @@ class HinfLpv:
                              integral)
 
     def _design(self) -> dict[str, np.ndarray]:
-        from acstudy.synthesis import hinf_polytopic, pole_region  # cvxpy: import when designing
         weights = self._weights()
         sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
-        plants = []
-        for vertex in self.model.vertices:
-            A = vertex.A
-            B = vertex.B * self._su
-            Bd = (vertex.Bd[:, self._d_cols] if vertex.Bd is not None else
-                  np.zeros((A.shape[0], 0))) * sd
-            C = vertex.C[self._y_rows] / self._sy[:, None]
-            D = vertex.D[self._y_rows] * self._su / self._sy[:, None]
-            Dd = (vertex.Dd[np.ix_(self._y_rows, self._d_cols)] if vertex.Dd is not None
-                  else np.zeros((len(self._y_rows), 0))) * sd / self._sy[:, None]
-            plants.append(generalized_plant(A, B, Bd, C, D, Dd, weights))
+        if isinstance(self.schedule, GridSchedule):
+            systems = [self._grid.evaluate(point) for point in self.schedule.points]
+        else:
+            systems = self.schedule.vertices
+        plants = [self._generalized(system, weights, sd) for system in systems]
+        if isinstance(self.schedule, GridSchedule):
+            gamma, gamma_opt, controllers = self._grid_synthesis(plants, weights, sd)
+        else:
+            gamma, gamma_opt, controllers = self._polytopic_synthesis(plants)
+        return {"gamma": np.array(gamma), "gamma_opt": np.array(gamma_opt),
+                "AK": np.stack([np.asarray(K.A) for K in controllers]),
+                "BK": np.stack([np.asarray(K.B) for K in controllers]),
+                "CK": np.stack([np.asarray(K.C) for K in controllers]),
+                "DK": np.stack([np.asarray(K.D) for K in controllers])}
+
+    def _generalized(self, system, weights: DesignWeights, sd: np.ndarray):
+        """The scaled, weighted generalized plant of one design system (SystemMatrices)."""
+        A = system.A
+        B = system.B * self._su
+        Bd = (system.Bd[:, self._d_cols] if system.Bd is not None else
+              np.zeros((A.shape[0], 0))) * sd
+        C = system.C[self._y_rows] / self._sy[:, None]
+        D = system.D[self._y_rows] * self._su / self._sy[:, None]
+        Dd = (system.Dd[np.ix_(self._y_rows, self._d_cols)] if system.Dd is not None
+              else np.zeros((len(self._y_rows), 0))) * sd / self._sy[:, None]
+        return sampled_generalized_plant(A, B, Bd, C, D, Dd, weights, self.ts)
+
+    def _region(self):
+        from acstudy.synthesis import pole_region
+        return pole_region(rmax=self.params.pole_limit) if self.params.pole_limit > 0 else None
+
+    def _polytopic_synthesis(self, plants):
+        from acstudy.synthesis import hinf_polytopic  # cvxpy: import when designing
         result = hinf_polytopic(plants, nmeas=len(self.tracked), ncon=len(self._su),
-                                backoff=self.params.backoff,
-                                pole_region=pole_region(rmax=self.params.pole_limit)
-                                if self.params.pole_limit > 0 else None,
+                                backoff=self.params.backoff, pole_region=self._region(),
                                 filter_bandwidth=self.params.actuator_bandwidth)
         check = result.verification
         if check is not None and not check.passed:
             raise ValueError(f"a posteriori check failed: worst closed-loop H-inf norm "
                              f"{check.worst_norm:.4g} vs gamma {result.gamma:.4g}, max pole "
                              f"real part {check.max_pole_real:.3g} 1/s")
-        return {"gamma": np.array(result.gamma), "gamma_opt": np.array(result.gamma_opt),
-                "AK": np.stack([np.asarray(K.A) for K in result.controllers]),
-                "BK": np.stack([np.asarray(K.B) for K in result.controllers]),
-                "CK": np.stack([np.asarray(K.C) for K in result.controllers]),
-                "DK": np.stack([np.asarray(K.D) for K in result.controllers])}
+        return result.gamma, result.gamma_opt, result.controllers
+
+    def _grid_synthesis(self, plants, weights: DesignWeights, sd: np.ndarray):
+        from acstudy.synthesis import BasisFunction, hinf_rate_bounded
+        schedule, p = self.schedule, self.params
+        centre = np.array([(a[0] + a[-1]) / 2 for a in schedule.axes])
+        half = np.array([(a[-1] - a[0]) / 2 for a in schedule.axes])
+        basis, rates = [], [0.0] * len(schedule.names)
+        if p.lyapunov == "affine":  # f_k = (p_k - centre_k) / half-range_k
+            basis = [BasisFunction(value=lambda q, k=k: float((q[k] - centre[k]) / half[k]),
+                                   gradient=lambda q, k=k: np.eye(len(half))[k] / half[k])
+                     for k in range(len(half))]
+            rates = [p.rate_bounds[name] for name in schedule.names]
+        result = hinf_rate_bounded(list(zip(schedule.points, plants)), nmeas=len(self.tracked),
+                                   ncon=len(self._su), basis=basis, rate_bounds=rates,
+                                   backoff=p.backoff, pole_region=self._region())
+        self._check_grid(result, weights, sd)
+        return result.gamma, result.gamma_opt, result.controllers
+
+    def _check_grid(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
+        """Frozen loops: norm <= gamma at the design points; stable at the cell centres."""
+        from acstudy.synthesis import blend, hinf_norm
+        from acstudy.synthesis.plant import Partition, closed_loop
+        bound = result.gamma * (1 + 1e-3)
+        if not np.all(result.frozen_norms <= bound):
+            worst = int(np.argmax(result.frozen_norms))
+            raise ValueError(f"a posteriori check failed: closed-loop H-inf norm "
+                             f"{result.frozen_norms[worst]:.4g} > gamma {result.gamma:.4g} at "
+                             f"design point {result.points[worst]}")
+        axes = self.schedule.axes
+        mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
+        for point in np.stack([m.ravel() for m in mids], axis=1):
+            P = self._generalized(self._grid.evaluate(point), weights, sd)
+            K = blend(result.controllers, self.schedule.weights(point))
+            part = Partition.from_statespace(P, len(self.tracked), len(self._su))
+            if not np.isfinite(hinf_norm(closed_loop(part, K))):
+                raise ValueError(f"a posteriori check failed: the scheduled controller does "
+                                 f"not stabilize the frozen model at {point}")
 
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = np.array(point.inputs, dtype=float)
         self._x = np.zeros(self._nk)
         self._v_integral = np.zeros(len(self._su))
-        self._eye = np.eye(self._nk)
         self._ref = point.outputs[self._y_index].astype(float)
-        self._w = self.model.weights(self._clip(point.outputs))
+        self._w = self.schedule.weights(self._clip(point.outputs))
 
     def _clip(self, outputs: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(outputs[self._sched], self._lo), self._hi)
@@ -200,19 +306,16 @@ class HinfLpv:
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         self._ref = self._ref_pole * self._ref + (1 - self._ref_pole) * references
         error = (self._ref - measurements[self._y_index]) / self._sy
-        self._w = self.model.weights(self._clip(measurements))
+        self._w = self.schedule.weights(self._clip(measurements))
         K = (self._w @ self._stack).reshape(self._stack_shape)
         nk = self._nk
         A, B, C, D = K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]
-        v = C @ self._x + D @ error
+        v, self._x = tustin_step(A, B, C, D, self._x, error, self.ts)
         if self._integral:
             self._command = self._u0 + self._v_integral * self._su
             self._v = v
         else:
             self._command = self._u0 + v * self._su
-        half = 0.5 * self.ts
-        self._x = np.linalg.solve(self._eye - half * A,
-                                  self._x + half * (A @ self._x) + self.ts * (B @ error))
         return self._command
 
     def applied(self, inputs: np.ndarray) -> None:

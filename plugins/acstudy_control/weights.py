@@ -16,11 +16,20 @@ With ``integral_action`` the plant input is the output of an integrator, u = int
 the synthesis designs v = K(s) e_m: the implemented controller then contains a pure integrator
 per input (zero steady-state error whenever the loop is stable), W_u weights the input rate v,
 and B2 = [0; I] is the same at every vertex.
+
+Sampled-data design (:func:`sampled_generalized_plant`): the controller runs at the sample time
+h with the plant inputs held (ZOH), so the design plant is the ZOH discretization of the
+generalized plant (integrators, if any, as discrete accumulators u_{k+1} = u_k + h v_k, since
+the runner holds u over the sample), mapped to the w-plane by the inverse bilinear transform
+s = (2/h)(z - 1)/(z + 1). The bilinear map preserves the H-inf norm and stability, so a
+continuous-time design on the w-plane plant is an exact discrete-time design: implemented by the
+Tustin rule (:func:`tustin_step`) it gives the same closed loop. Fast plant modes (|lambda| h >> 1)
+land near -2/h in the w-plane, which also conditions the LMIs.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -82,3 +91,39 @@ def generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights):
     D_P = np.block([[np.block(D_zw), np.block(D_zu)],
                     [np.hstack([-Dd, np.eye(q), -Wn]), -D]])
     return control.StateSpace(A_P, B_P, C_P, D_P)
+
+
+def sampled_generalized_plant(A, B, Bd, C, D, Dd, w: DesignWeights, sample_time: float):
+    """The w-plane generalized plant of the sampled-data design at ``sample_time`` (s): same
+    inputs, outputs and state order as :func:`generalized_plant`."""
+    import control
+    h = float(sample_time)
+    P = generalized_plant(A, B, Bd, C, D, Dd, replace(w, integral_action=False))
+    Pd = P.sample(h, method="zoh")
+    Ad, Bd_, Cd, Dd_ = (np.asarray(M, dtype=float) for M in (Pd.A, Pd.B, Pd.C, Pd.D))
+    if w.integral_action:  # states [x, s, u]: u_{k+1} = u_k + h v_k, u held over the sample
+        m, q = B.shape[1], C.shape[0]
+        n, nw = Ad.shape[0], Bd_.shape[1] - m
+        Bu, Du = Bd_[:, nw:], Dd_[:, nw:].copy()
+        Du[q:q + m] = 0.0  # z_u weights v, not u
+        Ad = np.block([[Ad, Bu], [np.zeros((m, n)), np.eye(m)]])
+        Bd_ = np.block([[Bd_[:, :nw], np.zeros((n, m))], [np.zeros((m, nw)), h * np.eye(m)]])
+        Cd = np.hstack([Cd, Du])
+        Dd_ = np.hstack([Dd_[:, :nw], np.zeros((Dd_.shape[0], m))])
+        Dd_[q:q + m, nw:] = np.diag(w.control_weight)
+    return control.StateSpace(*w_plane(Ad, Bd_, Cd, Dd_, h))
+
+
+def w_plane(Ad, Bd, Cd, Dd, h: float):
+    """Continuous (A, B, C, D) whose Tustin discretization at h (scipy ``cont2discrete``,
+    "bilinear") is the discrete (Ad, Bd, Cd, Dd); needs I + Ad invertible."""
+    M = np.linalg.inv(np.eye(Ad.shape[0]) + Ad)
+    return (2.0 / h) * (Ad - np.eye(Ad.shape[0])) @ M, (2.0 / h) * M @ Bd, 2.0 * Cd @ M, \
+        Dd - Cd @ M @ Bd
+
+
+def tustin_step(A, B, C, D, x, e, h: float):
+    """One sample of the Tustin discretization of ``x' = A x + B e, v = C x + D e`` at h with the
+    (scipy "bilinear") realization: returns (v_k, x_{k+1}) for input e_k."""
+    q = np.linalg.solve(np.eye(len(x)) - 0.5 * h * A, x + 0.5 * h * (B @ e))
+    return C @ q + D @ e, 2.0 * q - x
