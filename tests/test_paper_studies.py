@@ -1,0 +1,59 @@
+"""The paper's closed-loop studies on the moving-boundary plant (slow: about a minute each).
+
+Acceptance figures of the H-inf LPV issue, read from the recorded traces: in
+paper-global-tracking hinf-lpv keeps pe within 2 kPa of its reference on every plateau after
+settling (30 s after the ramp ends) and SH within 3 K of its reference after the first 20 s and
+never below 1 K; in paper-disturbance SH never goes below 1 K. The report puts hinf-lpv beside
+the pid baseline with relative indices.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+PLATEAUS = [(0.0, 300.0), (360.0, 600.0), (660.0, 900.0)]  # pe reference plateaus, s
+SETTLE = 30.0  # s after a plateau starts
+
+
+def run_study(name, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
+                           str(ROOT / "studies" / f"{name}.toml"), "-o", str(tmp_path)],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = tmp_path / name
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {r["status"] for r in manifest["runs"]} == {"ok"}
+    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]}
+    return out, traces
+
+
+def test_global_tracking(tmp_path):
+    out, traces = run_study("paper-global-tracking", tmp_path)
+    trace = traces["hinf-lpv"]
+    t = trace["time"].to_numpy()
+    pe_error = np.abs(trace["output/pe"] - trace["reference/pe"]).to_numpy()
+    for start, end in PLATEAUS:
+        settled = (t >= start + SETTLE) & (t <= end)
+        assert pe_error[settled].max() < 2e3, (start, pe_error[settled].max())
+    sh = trace["output/SH"].to_numpy()
+    sh_error = np.abs(sh - trace["reference/SH"].to_numpy())
+    assert sh_error[t >= 20.0].max() < 3.0
+    assert sh.min() > 1.0
+    report = (out / "report.md").read_text()
+    assert "hinf-lpv" in report and "pid" in report
+    metrics = pd.read_parquet(out / "metrics.parquet")
+    iae = metrics[(metrics.metric == "IAE") & (metrics.controller == "hinf-lpv")]
+    assert np.isfinite(iae["relative"]).all() and len(iae) == 2
+
+
+def test_disturbance_keeps_superheat(tmp_path):
+    _, traces = run_study("paper-disturbance", tmp_path)
+    assert traces["hinf-lpv"]["output/SH"].min() > 1.0
