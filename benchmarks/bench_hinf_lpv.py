@@ -1,0 +1,122 @@
+"""Timings of the hinf-lpv controller on the real A/C plant (printed, not asserted).
+
+Study: studies/paper-global-tracking.toml (vcc-mbm plant; gridded LPV H-inf on 9 design points).
+The workspace writes its caches to a temporary directory, so nothing is reused from earlier runs.
+
+1. Design time of controller "hinf-lpv" (target <= 10 s): the design model (trim + linearization)
+   is built first and not timed; one design through ``Workspace.controller`` (the study's own
+   path, first-call overheads included) gives the controller for part 2; then the design function
+   (``HinfLpv._design``: generalized plants, LMI synthesis, a posteriori checks, no cache) is
+   timed REPEATS times, with gamma, gamma_opt and the back-off used (gamma / gamma_opt).
+2. Real-time factor (simulated s / wall s) of the scenario "global-tracking" (900 s at 0.1 s,
+   with the study's references and measurement noise, set up as ``execute_run`` does) with
+   "hinf-lpv" (target >= 500x) and with "pid". Not timed: the designs and the plant's one-off
+   build of its compiled simulator (once per plant and sample time). Per step: the controller's
+   mean time as ``simulate`` measures it (step, applied, internals); the plant's from replaying
+   the run's inputs and disturbances through a fresh simulator (advance + outputs); the
+   remainder of the wall time is the loop itself (noise, saturation, checks, logging).
+
+The load average is printed first: other processes share the machine's cores, and wall times
+above the cpu times mean this process waited for a core.
+
+Run: python benchmarks/bench_hinf_lpv.py
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from acstudy.runner import Workspace
+from acstudy.simulate import RunTrace, initial_point, simulate
+
+STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
+CONTROLLER, BASELINE, SCENARIO, MODEL = "hinf-lpv", "pid", "global-tracking", "design"
+REPEATS = 3
+
+
+def _timed(run):
+    """(result, wall s, cpu s) of ``run()``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    return result, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def bench_design(ws: Workspace):
+    """Print the design timings; return the controller designed through the workspace."""
+    _, wall, _ = _timed(lambda: ws.model(MODEL))
+    print(f"design model {MODEL!r} built in {wall:.2f} s (not timed below)")
+    controller, wall, cpu = _timed(lambda: ws.controller(CONTROLLER, SCENARIO))
+    print(f"first design via Workspace.controller    {wall:6.2f} s (cpu {cpu:6.2f} s)")
+    walls = []
+    for k in range(REPEATS):
+        design, wall, cpu = _timed(controller._design)
+        walls.append(wall)
+        gamma, gamma_opt = float(design["gamma"]), float(design["gamma_opt"])
+        print(f"design {k + 1}/{REPEATS} (HinfLpv._design)          {wall:6.2f} s "
+              f"(cpu {cpu:6.2f} s)  gamma {gamma:.5g}, gamma_opt {gamma_opt:.5g}, "
+              f"back-off {gamma / gamma_opt:.3g}")
+    print(f"median design time {statistics.median(walls):.2f} s (target <= 10 s)")
+    return controller
+
+
+def plant_seconds(ws: Workspace, trace: RunTrace, point) -> float:
+    """Wall time of the plant alone on the run's inputs and disturbances (one fresh simulator)."""
+    signals = ws.plant.signals
+    u = np.column_stack([trace.column("input", name) for name in signals.names("inputs")])
+    d = np.column_stack([trace.column("disturbance", name)
+                         for name in signals.names("disturbances")])
+    simulator = ws.plant.simulator(trace.sample_time)
+    simulator.reset(point)
+    start = time.perf_counter()
+    for k in range(len(trace.time) - 1):
+        simulator.advance(u[k], d[k])
+        simulator.outputs(u[k], d[k])
+    return time.perf_counter() - start
+
+
+def build_simulator(ws: Workspace) -> None:
+    """Build (and let the plant cache) its simulator at the scenario's sample time."""
+    sample_time = ws.study.decl.scenarios[SCENARIO].sample_time
+    _, wall, _ = _timed(lambda: ws.plant.simulator(sample_time))
+    print(f"plant simulator built in {wall:.2f} s (once per plant and sample time; not timed)")
+
+
+def bench_closed_loop(ws: Workspace, name: str, controller) -> None:
+    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
+    setup = ws.setup(spec)
+    point = initial_point(ws.plant, setup)
+    outcome, wall, cpu = _timed(lambda: simulate(ws.plant, controller, setup, point))
+    trace = outcome.trace
+    steps = trace.controller_steps
+    plant = plant_seconds(ws, trace, point)
+    print(f"{name:<9s} {outcome.status:<6s} {setup.duration:4.0f} s in {wall:5.2f} s "
+          f"(cpu {cpu:5.2f} s): RTF {setup.duration / wall:4.0f}x (on cpu time "
+          f"{setup.duration / cpu:4.0f}x); per step: controller "
+          f"{1e6 * trace.controller_seconds / steps:5.1f} us, plant "
+          f"{1e6 * plant / (steps - 1):5.1f} us, remainder (loop, logging) "
+          f"{1e6 * (wall - trace.controller_seconds - plant) / steps:5.1f} us")
+
+
+def main() -> None:
+    load = os.getloadavg()
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+    data = tomllib.loads(STUDY.read_text())
+    with tempfile.TemporaryDirectory() as out_dir:
+        ws = Workspace(data, STUDY, Path(out_dir))
+        controller = bench_design(ws)
+        print(f"\nscenario {SCENARIO!r} (target RTF >= 500x for {CONTROLLER})")
+        build_simulator(ws)
+        bench_closed_loop(ws, CONTROLLER, controller)
+        bench_closed_loop(ws, BASELINE, ws.controller(BASELINE, SCENARIO))
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
