@@ -80,11 +80,6 @@ def slicot(P):
     return queue.get(timeout=5)
 
 
-def vertex_controller(controller):
-    K, nk = controller._stack[0].reshape(controller._stack_shape), controller._nk
-    return control.ss(K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:])
-
-
 def test_design_agrees_with_slicot(tmp_path):
     ws = workspace(tmp_path, integral_action=False)
     controller = ws.controller("hinf", "steps")
@@ -94,7 +89,7 @@ def test_design_agrees_with_slicot(tmp_path):
     assert slicot_achieved <= slicot_gamma * (1 + 1e-3)  # SLICOT achieves what it reports
     # the LMI optimum matches SLICOT's; the implemented level is the 3 % back-off
     assert controller.gamma / 1.03 == pytest.approx(slicot_gamma, rel=2e-3)
-    loop = P.lft(vertex_controller(controller))
+    loop = P.lft(controller.controllers[0])
     assert np.all(np.linalg.eigvals(loop.A).real < 0)
     assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)
 
@@ -124,7 +119,6 @@ def test_grid_synthesis_on_equal_points_gives_the_lti_optimum(tmp_path):
     P = generalized(ws, integral_action=True)
     lti = hinf_lti(P, 2, 2)
     assert controller.gamma / 1.03 == pytest.approx(lti.gamma / 1.03, rel=2e-3)
-    for r in range(4):
-        K, nk = controller._stack[r].reshape(controller._stack_shape), controller._nk
-        loop = P.lft(control.ss(K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]))
+    for K in controller.controllers:
+        loop = P.lft(K)
         assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)

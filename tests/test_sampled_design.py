@@ -1,14 +1,14 @@
 """The sampled-data design of hinf-lpv against independent references: the w-plane plant is the
 inverse Tustin map of the ZOH discretization (python-control ``sample_system``), it keeps the
-H-inf norm (python-control's discrete norm), the Tustin step is scipy's bilinear realization,
-and the design-grid weights interpolate multilinear functions exactly."""
+H-inf norm (python-control's discrete norm), the Tustin discretization is python-control's, and
+the design-grid weights interpolate multilinear functions exactly."""
 
 import control
 import numpy as np
 import pytest
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.weights import (DesignWeights, generalized_plant,
-                                     sampled_generalized_plant, tustin_step, w_plane)
+                                     sampled_generalized_plant, tustin, w_plane)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import cont2discrete
@@ -79,18 +79,19 @@ def test_w_plane_keeps_the_hinf_norm():
     assert control.norm(stable, "inf") == pytest.approx(control.norm(discrete, "inf"), rel=1e-6)
 
 
-def test_tustin_step_is_the_bilinear_realization():
+def test_tustin_matches_python_control():
     A, B, _, C, _, _ = random_plant(5)
     D = np.eye(2)
     Kd = control.sample_system(control.ss(A, B, C, D), H, method="tustin")
-    rng = np.random.default_rng(0)
-    e = rng.standard_normal((2, 60))
+    e = np.random.default_rng(0).standard_normal((2, 60))
     want = control.forced_response(Kd, U=e).outputs
+    Ad, Bd, Cd, Dd = tustin(A, B, C, D, H)
     x, got = np.zeros(A.shape[0]), []
     for k in range(e.shape[1]):
-        v, x = tustin_step(A, B, C, D, x, e[:, k], H)
-        got.append(v)
+        got.append(Cd @ x + Dd @ e[:, k])
+        x = Ad @ x + Bd @ e[:, k]
     assert np.allclose(np.array(got).T, want, atol=1e-10)
+    assert all(np.allclose(a, b) for a, b in zip(w_plane(Ad, Bd, Cd, Dd, H), (A, B, C, D)))
 
 
 coefficients = st.lists(st.floats(-10, 10), min_size=4, max_size=4)

@@ -18,9 +18,11 @@ The design is sampled-data: every design system is the ZOH discretization at the
 sample time, mapped to the w-plane (:func:`acstudy_control.weights.sampled_generalized_plant`),
 so gamma is the discrete-time closed-loop level.
 
-Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i (the
-w-plane controllers share one state coordinate system), stepped by the Tustin rule (the exact
-inverse of the w-plane map), u = u0 + K(p) e in physical units, u0 the input at the starting
+Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i with
+K_i the Tustin discretization (the exact inverse of the w-plane map) of design controller i;
+they share one state coordinate system, so at a design point or vertex K(p) is exactly the
+designed discrete controller and in between its matrices are interpolated (no matrix solve per
+step; the grid design's check at the cell centres blends the same discrete matrices). u = u0 + K(p) e in physical units, u0 the input at the starting
 operating point (bumpless start). With integral action (default) K(p) gives the input rate v and
 u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
 """
@@ -34,7 +36,8 @@ from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
 from acstudy import ControllerContext, ModelRef, OperatingPoint, Signal
 from acstudy_control.scheduling import GridSchedule
-from acstudy_control.weights import DesignWeights, sampled_generalized_plant, tustin_step
+from acstudy_control.weights import (DesignWeights, sampled_generalized_plant, tustin,
+                                     w_plane)
 
 #: default signal scales (physical unit per design unit)
 DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
@@ -146,13 +149,17 @@ class HinfLpv:
         self._integral = self._weights().integral_action
         design = context.design_cache(self._design)
         self.gamma = float(design["gamma"])
-        AK, BK, CK, DK = (design[k] for k in ("AK", "BK", "CK", "DK"))
-        self._nk = AK.shape[1]
-        # stacked vertex controllers [[A_K, B_K], [C_K, D_K]], flattened for one blend per step
-        self._stack = np.concatenate([np.concatenate([AK, BK], axis=2),
-                                      np.concatenate([CK, DK], axis=2)], axis=1)
-        self._stack_shape = self._stack.shape[1:]
-        self._stack = self._stack.reshape(len(AK), -1)
+        import control  # python-control: the design's controllers as StateSpace objects
+        #: w-plane controllers of the design points / vertices (e_m -> v or u, design units)
+        self.controllers = [control.StateSpace(*K) for K in
+                            zip(*(design[k] for k in ("AK", "BK", "CK", "DK")))]
+        self._nk = self.controllers[0].nstates
+        # their Tustin discretizations, stacked [[Ad, Bd], [Cd, Dd]] and flattened for one
+        # blend per step
+        stack = np.stack([np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
+                          (tustin(K.A, K.B, K.C, K.D, self.ts) for K in self.controllers)])
+        self._stack_shape = stack.shape[1:]
+        self._stack = stack.reshape(len(stack), -1)
         tau = np.zeros(len(self.tracked)) if params.reference_filter is None \
             else np.asarray(params.reference_filter, dtype=float)
         self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
@@ -275,7 +282,8 @@ class HinfLpv:
 
     def _check_grid(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
         """Frozen loops: norm <= gamma at the design points; stable at the cell centres."""
-        from acstudy.synthesis import blend, hinf_norm
+        import control
+        from acstudy.synthesis import hinf_norm
         from acstudy.synthesis.plant import Partition, closed_loop
         bound = result.gamma * (1 + 1e-3)
         if not np.all(result.frozen_norms <= bound):
@@ -285,9 +293,13 @@ class HinfLpv:
                              f"design point {result.points[worst]}")
         axes = self.schedule.axes
         mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
+        discrete = np.array([tustin(K.A, K.B, K.C, K.D, self.ts) for K in result.controllers],
+                            dtype=object)
         for point in np.stack([m.ravel() for m in mids], axis=1):
             P = self._generalized(self._grid.evaluate(point), weights, sd)
-            K = blend(result.controllers, self.schedule.weights(point))
+            blended = [sum(w * M for w, M in zip(self.schedule.weights(point), discrete[:, k]))
+                       for k in range(4)]
+            K = control.StateSpace(*w_plane(*blended, self.ts))  # the implemented K(p)
             part = Partition.from_statespace(P, len(self.tracked), len(self._su))
             if not np.isfinite(hinf_norm(closed_loop(part, K))):
                 raise ValueError(f"a posteriori check failed: the scheduled controller does "
@@ -309,8 +321,8 @@ class HinfLpv:
         self._w = self.schedule.weights(self._clip(measurements))
         K = (self._w @ self._stack).reshape(self._stack_shape)
         nk = self._nk
-        A, B, C, D = K[:nk, :nk], K[:nk, nk:], K[nk:, :nk], K[nk:, nk:]
-        v, self._x = tustin_step(A, B, C, D, self._x, error, self.ts)
+        v = K[nk:, :nk] @ self._x + K[nk:, nk:] @ error
+        self._x = K[:nk, :nk] @ self._x + K[:nk, nk:] @ error
         if self._integral:
             self._command = self._u0 + self._v_integral * self._su
             self._v = v

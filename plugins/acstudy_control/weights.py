@@ -23,7 +23,7 @@ generalized plant (integrators, if any, as discrete accumulators u_{k+1} = u_k +
 the runner holds u over the sample), mapped to the w-plane by the inverse bilinear transform
 s = (2/h)(z - 1)/(z + 1). The bilinear map preserves the H-inf norm and stability, so a
 continuous-time design on the w-plane plant is an exact discrete-time design: implemented by the
-Tustin rule (:func:`tustin_step`) it gives the same closed loop. Fast plant modes (|lambda| h >> 1)
+Tustin rule (:func:`tustin`) it gives the same closed loop. Fast plant modes (|lambda| h >> 1)
 land near -2/h in the w-plane, which also conditions the LMIs.
 """
 
@@ -122,8 +122,10 @@ def w_plane(Ad, Bd, Cd, Dd, h: float):
         Dd - Cd @ M @ Bd
 
 
-def tustin_step(A, B, C, D, x, e, h: float):
-    """One sample of the Tustin discretization of ``x' = A x + B e, v = C x + D e`` at h with the
-    (scipy "bilinear") realization: returns (v_k, x_{k+1}) for input e_k."""
-    q = np.linalg.solve(np.eye(len(x)) - 0.5 * h * A, x + 0.5 * h * (B @ e))
-    return C @ q + D @ e, 2.0 * q - x
+def tustin(A, B, C, D, h: float):
+    """Tustin discretization at h of ``x' = A x + B e, v = C x + D e`` in the realization that
+    keeps the state x (scipy ``cont2discrete`` "bilinear"): (Ad, Bd, Cd, Dd)."""
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (A, B, C, D))
+    inverse = np.linalg.inv(np.eye(A.shape[0]) - 0.5 * h * A)
+    Bd = h * inverse @ B
+    return inverse @ (np.eye(A.shape[0]) + 0.5 * h * A), Bd, C @ inverse, D + 0.5 * C @ Bd
