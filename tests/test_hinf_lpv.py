@@ -31,7 +31,7 @@ BANDWIDTH = {False: 100.0, True: 20.0}
 SAMPLE_TIME = 0.5  # the lti-demo scenarios' sample time
 
 
-def workspace(tmp, integral_action, synthesis="polytopic"):
+def workspace(tmp, integral_action, design="polytopic", **extra):
     data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
     data["models"] = {
         "grid": {"plugin": "jacobian-grid", "params": {
@@ -40,10 +40,11 @@ def workspace(tmp, integral_action, synthesis="polytopic"):
         "tp": {"plugin": "tp-polytope", "params": {"source": "grid", "ranks": [1, 1],
                                                    "hull": "snnn"}}}
     params = {**HINF, "integral_action": integral_action}
-    if synthesis == "grid":
+    if design == "grid":
         params.update(model="grid", synthesis="grid", design_points={"y1": 2, "y2": 2})
     else:
         params["actuator_bandwidth"] = BANDWIDTH[integral_action]
+    params.update(extra)
     data["controllers"] = {"hinf": {"plugin": "hinf-lpv", "params": params}}
     path = tmp / "study.toml"
     path.write_text(tomli_w.dumps(data))
@@ -113,7 +114,7 @@ def test_integral_action_where_slicot_fails(tmp_path):
 
 
 def test_grid_synthesis_on_equal_points_gives_the_lti_optimum(tmp_path):
-    ws = workspace(tmp_path, integral_action=True, synthesis="grid")
+    ws = workspace(tmp_path, integral_action=True, design="grid")
     controller = ws.controller("hinf", "steps")
     assert len(controller.internal_signals) == 4
     P = generalized(ws, integral_action=True)
@@ -122,3 +123,23 @@ def test_grid_synthesis_on_equal_points_gives_the_lti_optimum(tmp_path):
     for K in controller.controllers:
         loop = P.lft(K)
         assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)
+
+
+def test_affine_lyapunov_on_equal_points_matches_the_constant_design(tmp_path):
+    ws = workspace(tmp_path, integral_action=True, design="grid", lyapunov="affine",
+                   rate_bounds={"y1": 0.01, "y2": 0.01})
+    controller = ws.controller("hinf", "steps")
+    lti = hinf_lti(generalized(ws, integral_action=True), 2, 2)
+    assert controller.gamma / 1.03 == pytest.approx(lti.gamma / 1.03, rel=2e-3)
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"synthesis": "grid"}, "not a grid LPV model"),
+    ({"model": "grid"}, "not a polytope model"),
+    ({"model": "grid", "synthesis": "grid", "lyapunov": "affine"}, "needs rate_bounds"),
+    ({"model": "grid", "synthesis": "grid", "design_points": {"q": 3}}, "not scheduling"),
+])
+def test_model_and_synthesis_mismatches_are_named(tmp_path, params, message):
+    ws = workspace(tmp_path, integral_action=True, **params)
+    with pytest.raises(ValueError, match=message):
+        ws.controller("hinf", "steps")
