@@ -1,7 +1,7 @@
 """The paper's closed-loop studies on the moving-boundary plant (slow: about a minute each).
 
-Acceptance figures of the H-inf LPV issue, read from the recorded traces: in
-paper-global-tracking hinf-lpv keeps pe within 2 kPa of its reference on every plateau after
+Acceptance figures of the H-inf LPV issue, read from the recorded traces, for both H-inf
+variants (constant and parameter-dependent Lyapunov matrix): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
 settling (30 s after the ramp ends) and SH within 3 K of its reference after the first 20 s and
 never below 1 K; in paper-disturbance SH never goes below 1 K. The report puts hinf-lpv beside
 the pid baseline with relative indices.
@@ -35,9 +35,18 @@ def run_study(name, tmp_path):
     return out, traces
 
 
-def test_global_tracking(tmp_path):
-    out, traces = run_study("paper-global-tracking", tmp_path)
-    trace = traces["hinf-lpv"]
+HINF = ("hinf-lpv", "hinf-lpv-rate")
+
+
+@pytest.fixture(scope="module")
+def global_tracking(tmp_path_factory):
+    return run_study("paper-global-tracking", tmp_path_factory.mktemp("results"))
+
+
+@pytest.mark.parametrize("controller", HINF)
+def test_global_tracking(global_tracking, controller):
+    out, traces = global_tracking
+    trace = traces[controller]
     t = trace["time"].to_numpy()
     pe_error = np.abs(trace["output/pe"] - trace["reference/pe"]).to_numpy()
     for start, end in PLATEAUS:
@@ -48,12 +57,13 @@ def test_global_tracking(tmp_path):
     assert sh_error[t >= 20.0].max() < 3.0
     assert sh.min() > 1.0
     report = (out / "report.md").read_text()
-    assert "hinf-lpv" in report and "pid" in report
+    assert controller in report and "pid" in report
     metrics = pd.read_parquet(out / "metrics.parquet")
-    iae = metrics[(metrics.metric == "IAE") & (metrics.controller == "hinf-lpv")]
+    iae = metrics[(metrics.metric == "IAE") & (metrics.controller == controller)]
     assert np.isfinite(iae["relative"]).all() and len(iae) == 2
 
 
 def test_disturbance_keeps_superheat(tmp_path):
     _, traces = run_study("paper-disturbance", tmp_path)
-    assert traces["hinf-lpv"]["output/SH"].min() > 1.0
+    for controller in HINF:
+        assert traces[controller]["output/SH"].min() > 1.0, controller
