@@ -15,6 +15,8 @@ The workspace writes its caches to a temporary directory, so nothing is reused f
    mean time as ``simulate`` measures it (step, applied, internals); the plant's from replaying
    the run's inputs and disturbances through a fresh simulator (advance + outputs); the
    remainder of the wall time is the loop itself (noise, saturation, checks, logging).
+3. One design of "hinf-lpv-rate" (affine, rate-bounded Lyapunov matrix; no target) and its
+   closed loop, as in 2.
 
 The load average is printed first: other processes share the machine's cores, and wall times
 above the cpu times mean this process waited for a core.
@@ -38,6 +40,7 @@ from acstudy.simulate import RunTrace, initial_point, simulate
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
 CONTROLLER, BASELINE, SCENARIO, MODEL = "hinf-lpv", "pid", "global-tracking", "design"
+RATE_BOUNDED = "hinf-lpv-rate"  # the same design with an affine, rate-bounded Lyapunov matrix
 REPEATS = 3
 
 
@@ -115,6 +118,10 @@ def main() -> None:
         build_simulator(ws)
         bench_closed_loop(ws, CONTROLLER, controller)
         bench_closed_loop(ws, BASELINE, ws.controller(BASELINE, SCENARIO))
+        rate, wall, cpu = _timed(lambda: ws.controller(RATE_BOUNDED, SCENARIO))
+        print(f"\n{RATE_BOUNDED} design (once)   {wall:6.2f} s (cpu {cpu:6.2f} s)  gamma "
+              f"{rate.gamma:.5g}")
+        bench_closed_loop(ws, RATE_BOUNDED, rate)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
