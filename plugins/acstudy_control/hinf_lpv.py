@@ -331,11 +331,13 @@ class HinfLpv:
         return self._command
 
     def applied(self, inputs: np.ndarray) -> None:
-        # input integrators: conditional integration (held while an input saturates against v)
+        # input integrators: conditional integration (held while an input saturates against v);
+        # scalar code: it runs at every sample
         if self._integral:
-            pushing = ((inputs > self._command + 1e-12) & (self._v < 0)) | \
-                      ((inputs < self._command - 1e-12) & (self._v > 0))
-            self._v_integral += self.ts * np.where(pushing, 0.0, self._v)
+            for i, (u, command, rate) in enumerate(zip(inputs.tolist(), self._command.tolist(),
+                                                       self._v.tolist())):
+                if not ((u > command + 1e-12 and rate < 0) or (u < command - 1e-12 and rate > 0)):
+                    self._v_integral[i] += self.ts * rate
 
     def internals(self) -> np.ndarray:
         return self._w.copy()
