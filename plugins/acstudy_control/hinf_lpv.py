@@ -94,9 +94,10 @@ class HinfLpvParams(BaseModel):
                                                          "rpm, 10 %, 0.01 kg/s ...).")
     actuator_bandwidth: PositiveFloat = Field(10.0, description="Input filter bandwidth, rad/s, "
                                                                 "where B2 varies.")
-    pole_limit: float = Field(150.0, ge=0, description="Closed-loop poles kept at "
-                                                       "Re(s) > -pole_limit, 1/s (0: no pole "
-                                                       "region).")
+    pole_limit: float = Field(150.0, ge=0, description="Closed-loop poles of the w-plane "
+                                                       "design kept at Re(s) > -pole_limit, 1/s "
+                                                       "(0: no pole region; a region makes the "
+                                                       "design much slower).")
     backoff: float = Field(1.03, gt=1.0, description="gamma = backoff x gamma_opt.")
     reference_filter: list[float] | None = Field(
         None, description="Time constant per tracked output of a first-order reference "
