@@ -210,6 +210,8 @@ class Controller(Protocol):
     """A sampled-data controller with its own state.
 
     ``internal_signals`` names what ``internals()`` returns (scheduling weights, active mode).
+    A controller may also offer ``design_summary() -> dict[str, float]``: figures of its design
+    (e.g. gamma), recorded with each run and tabulated in the study report.
     """
 
     internal_signals: tuple[Signal, ...]

@@ -314,12 +314,28 @@ def _scenario_section(
         failures = "; ".join(_failure(run) for run in failed)
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
+    out += _design_table(runs)
     images = _scenario_figures(result_dir, manifest, scenario, traces)
     if images:
         out += ["", "### Figures"]
         for image in images:
             out += ["", image]
     return out
+
+
+def _design_table(runs: list[dict]) -> list[str]:
+    """Controllers' design figures (``design_summary``), one row per controller (first seed)."""
+    designs: dict[str, dict[str, float]] = {}
+    for run in runs:
+        if run.get("design") and run["controller"] not in designs:
+            designs[run["controller"]] = run["design"]
+    if not designs:
+        return []
+    keys = list(dict.fromkeys(k for design in designs.values() for k in design))
+    rows = [[f"`{c}`"] + [_number(d[k]) if k in d else "—" for k in keys]
+            for c, d in designs.items()]
+    return ["", "### Controller designs", "",
+            markdown_table(["controller", *keys], rows, ["l"] + ["r"] * len(keys))]
 
 
 def build_report(result_dir: Path) -> Path:

@@ -203,6 +203,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         except Exception as exc:
             raise RunFailure(f"controller {spec.controller!r} could not be built: "
                              f"{type(exc).__name__}: {exc}", 0.0) from exc
+        summary = getattr(controller, "design_summary", None)
+        if summary is not None:
+            record["design"] = {str(k): float(v) for k, v in summary().items()}
         outcome = simulate(ws.plant, controller, setup, point)
         trace = outcome.trace
         record.update(status=outcome.status, reason=outcome.reason, failed_at=outcome.failed_at)
@@ -377,7 +380,8 @@ def _write_summary(ws: Workspace, records: list[dict[str, Any]], registry: Regis
                       for name, s in decl.scenarios.items()
                       if name in (decl.run.scenarios or decl.scenarios)},
         "runs": [{k: r.get(k) for k in ("run_id", "controller", "scenario", "seed", "status",
-                                        "reason", "failed_at", "trace")} for r in records],
+                                        "reason", "failed_at", "trace", "design")}
+                 for r in records],
         "versions": package_versions(distributions),
         "hashes": {"study_file": hashlib.sha256(ws.study.path.read_bytes()).hexdigest(),
                    "models": ws.model_keys,

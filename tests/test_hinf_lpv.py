@@ -4,6 +4,7 @@ w-plane generalized plant where SLICOT applies; with integral action (input inte
 modes that SLICOT rejects) the LMI design still solves and the scheduled loop tracks without
 steady-state error; the grid synthesis on equal points gives the LTI optimum."""
 
+import json
 import multiprocessing as mp
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import tomli_w
 import tomllib
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
-from acstudy.runner import Workspace
+from acstudy.runner import Workspace, run_study
 from acstudy.signals import SignalContext, StepsParams, steps
 from acstudy.simulate import RunSetup, initial_point, simulate
 from acstudy.synthesis import hinf_lti, hinf_norm
@@ -154,3 +155,19 @@ def test_filtered_design_with_a_pole_region(tmp_path, integral_action):
     loop = generalized(ws, integral_action).lft(controller.controllers[0])
     assert np.min(np.linalg.eigvals(loop.A).real) > -40.0 * (1 + 1e-6)
     assert hinf_norm(loop) <= controller.gamma * (1 + 1e-3)
+
+
+def test_design_summary_reaches_the_run_record_and_the_report(tmp_path):
+    ws = workspace(tmp_path, integral_action=True, design="grid")
+    study = tmp_path / "study.toml"
+    data = tomllib.loads(study.read_text())
+    data["run"] = {"controllers": ["hinf"], "scenarios": ["steps"], "seeds": [0]}
+    study.write_text(tomli_w.dumps(data))
+    assert run_study(study, tmp_path / "results") == 0
+    out = tmp_path / "results" / data["name"]
+    record = json.loads(next((out / "runs").glob("hinf--*.json")).read_text())
+    controller = ws.controller("hinf", "steps")
+    assert record["design"]["gamma"] == pytest.approx(controller.gamma)
+    assert record["design"]["worst checked norm"] <= controller.gamma * (1 + 1e-3)
+    assert record["design"]["design points"] == 4
+    assert "### Controller designs" in (out / "report.md").read_text()

@@ -150,6 +150,10 @@ class HinfLpv:
         self._integral = self._weights().integral_action
         design = context.design_cache(self._design)
         self.gamma = float(design["gamma"])
+        self._summary = {"gamma": self.gamma, "gamma_opt": float(design["gamma_opt"]),
+                         "worst checked norm": float(design["worst_norm"]),
+                         "design points": float(len(design["AK"])),
+                         "controller states": float(design["AK"].shape[1])}
         import control  # python-control: the design's controllers as StateSpace objects
         #: w-plane controllers of the design points / vertices (e_m -> v or u, design units)
         self.controllers = [control.StateSpace(*K) for K in
@@ -227,10 +231,11 @@ class HinfLpv:
             systems = self.schedule.vertices
         plants = [self._generalized(system, weights, sd) for system in systems]
         if isinstance(self.schedule, GridSchedule):
-            gamma, gamma_opt, controllers = self._grid_synthesis(plants, weights, sd)
+            gamma, gamma_opt, controllers, worst = self._grid_synthesis(plants, weights, sd)
         else:
-            gamma, gamma_opt, controllers = self._polytopic_synthesis(plants)
+            gamma, gamma_opt, controllers, worst = self._polytopic_synthesis(plants)
         return {"gamma": np.array(gamma), "gamma_opt": np.array(gamma_opt),
+                "worst_norm": np.array(worst),
                 "AK": np.stack([np.asarray(K.A) for K in controllers]),
                 "BK": np.stack([np.asarray(K.B) for K in controllers]),
                 "CK": np.stack([np.asarray(K.C) for K in controllers]),
@@ -262,7 +267,8 @@ class HinfLpv:
             raise ValueError(f"a posteriori check failed: worst closed-loop H-inf norm "
                              f"{check.worst_norm:.4g} vs gamma {result.gamma:.4g}, max pole "
                              f"real part {check.max_pole_real:.3g} 1/s")
-        return result.gamma, result.gamma_opt, result.controllers
+        worst = check.worst_norm if check is not None else float("nan")
+        return result.gamma, result.gamma_opt, result.controllers, worst
 
     def _grid_synthesis(self, plants, weights: DesignWeights, sd: np.ndarray):
         from acstudy.synthesis import BasisFunction, hinf_rate_bounded
@@ -279,7 +285,8 @@ class HinfLpv:
                                    ncon=len(self._su), basis=basis, rate_bounds=rates,
                                    backoff=p.backoff, pole_region=self._region())
         self._check_grid(result, weights, sd)
-        return result.gamma, result.gamma_opt, result.controllers
+        return (result.gamma, result.gamma_opt, result.controllers,
+                float(np.max(result.frozen_norms)))
 
     def _check_grid(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
         """Frozen loops: norm <= gamma at the design points; stable at the cell centres."""
@@ -305,6 +312,12 @@ class HinfLpv:
             if not np.isfinite(hinf_norm(closed_loop(part, K))):
                 raise ValueError(f"a posteriori check failed: the scheduled controller does "
                                  f"not stabilize the frozen model at {point}")
+
+    def design_summary(self) -> dict[str, float]:
+        """gamma (discrete-time level certified), gamma_opt, the worst closed-loop H-inf norm of
+        the a posteriori check (design points or vertices and interior points), the number of
+        design points (vertices) and the controller order."""
+        return dict(self._summary)
 
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = np.array(point.inputs, dtype=float)
