@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 import tomli_w
 import tomllib
+from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
 from acstudy.runner import Workspace, run_study
 from acstudy.signals import SignalContext, StepsParams, steps
 from acstudy.simulate import RunSetup, initial_point, simulate
 from acstudy.synthesis import hinf_lti, hinf_norm
+from acstudy.testing import check_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 HINF = {"model": "tp", "disturbances": ["q1", "q2"],
@@ -171,3 +173,11 @@ def test_design_summary_reaches_the_run_record_and_the_report(tmp_path):
     assert record["design"]["worst checked norm"] <= controller.gamma * (1 + 1e-3)
     assert record["design"]["design points"] == 4
     assert "### Controller designs" in (out / "report.md").read_text()
+
+
+def test_passes_the_controller_contract(tmp_path):
+    ws = workspace(tmp_path, integral_action=True, design="grid")
+    params = HinfLpvParams(**{**HINF, "model": "grid", "synthesis": "grid",
+                              "design_points": {"y1": 2, "y2": 2}})
+    check_controller(make_hinf_lpv, params, ws.plant, {"y1": 0.2, "y2": -0.1},
+                     models={"grid": ws.model("grid")}, sample_time=SAMPLE_TIME)

@@ -57,7 +57,7 @@ def test_global_tracking(global_tracking, controller):
     assert sh_error[t >= 20.0].max() < 3.0
     assert sh.min() > 1.0
     report = (out / "report.md").read_text()
-    assert controller in report and "pid" in report
+    assert controller in report and "pid" in report and "### Controller designs" in report
     metrics = pd.read_parquet(out / "metrics.parquet")
     iae = metrics[(metrics.metric == "IAE") & (metrics.controller == controller)]
     assert np.isfinite(iae["relative"]).all() and len(iae) == 2
