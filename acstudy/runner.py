@@ -238,7 +238,7 @@ class InlineExecutor(Executor):
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:
+        except Exception as exc:  # KeyboardInterrupt stops the study at once
             future.set_exception(exc)
         return future
 

@@ -99,15 +99,25 @@ def test_interrupted_study_resumes(tmp_path):
     data["run"] = {"seeds": [0, 1, 2]}
     path = write_study(tmp_path / "study.toml", data)
     out = tmp_path / "out"
+    # SIG_DFL in the child: a shell running the tests in the background ignores SIGINT, the
+    # child would inherit that and Python would not install its KeyboardInterrupt handler
     process = subprocess.Popen([sys.executable, "-m", "acstudy.cli", "run", str(path), "-o",
                                 str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+                               text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     runs = out / "small" / "runs"
     deadline = time.time() + 120
     while time.time() < deadline and not (runs.is_dir() and any(runs.glob("*.json"))):
         time.sleep(0.05)
-    process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
+    for _ in range(10):  # once is enough; again in case a C extension swallowed it
+        process.send_signal(signal.SIGINT)
+        try:
+            _, err = process.communicate(timeout=0.5)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    else:
+        _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     completed = sorted(p.stem for p in runs.glob("*.json"))
     assert 1 <= len(completed) < 6
