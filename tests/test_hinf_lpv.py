@@ -181,3 +181,18 @@ def test_passes_the_controller_contract(tmp_path):
                               "design_points": {"y1": 2, "y2": 2}})
     check_controller(make_hinf_lpv, params, ws.plant, {"y1": 0.2, "y2": -0.1},
                      models={"grid": ws.model("grid")}, sample_time=SAMPLE_TIME)
+
+
+def test_schedule_filter_smooths_the_scheduling_signals(tmp_path):
+    ws = workspace(tmp_path, integral_action=True, design="grid", schedule_filter=2.0)
+    controller = ws.controller("hinf", "steps")
+    plant = ws.plant
+    point = plant.trim({"y1": 0.0, "y2": 0.0})
+    controller.reset(point)
+    measured = np.array(point.outputs, dtype=float)
+    measured[plant.signals.index("outputs", "y1")] = 0.5
+    a = np.exp(-SAMPLE_TIME / 2.0)
+    for k in range(1, 4):
+        controller.step(k * SAMPLE_TIME, measured, np.zeros(2))
+        p = np.array([(1 - a ** k) * 0.5, 0.0])
+        assert np.allclose(controller.internals(), controller.schedule.weights(p))

@@ -18,7 +18,8 @@ The design is sampled-data: every design system is the ZOH discretization at the
 sample time, mapped to the w-plane (:func:`acstudy_control.weights.sampled_generalized_plant`),
 so gamma is the discrete-time closed-loop level.
 
-Run: p = measured scheduling signals (clipped to the model's box), K(p) = sum_i w_i(p) K_i with
+Run: p = measured scheduling signals (clipped to the model's box; optionally low-pass filtered,
+``schedule_filter``), K(p) = sum_i w_i(p) K_i with
 K_i the Tustin discretization (the exact inverse of the w-plane map) of design controller i;
 they share one state coordinate system, so at a design point or vertex K(p) is exactly the
 designed discrete controller and in between its matrices are interpolated (no matrix solve per
@@ -99,6 +100,10 @@ class HinfLpvParams(BaseModel):
                                                        "(0: no pole region; a region makes the "
                                                        "design much slower).")
     backoff: float = Field(1.03, gt=1.0, description="gamma = backoff x gamma_opt.")
+    schedule_filter: float = Field(
+        0.0, ge=0, description="Time constant of a first-order filter on the measured "
+                               "scheduling signals, s (0: none). It keeps measurement noise out "
+                               "of the scheduling weights and the parameter rate.")
     reference_filter: list[float] | None = Field(
         None, description="Time constant per tracked output of a first-order reference "
                           "prefilter, s (0: none).")
@@ -168,6 +173,8 @@ class HinfLpv:
         tau = np.zeros(len(self.tracked)) if params.reference_filter is None \
             else np.asarray(params.reference_filter, dtype=float)
         self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
+        self._p_pole = float(np.exp(-self.ts / params.schedule_filter)) \
+            if params.schedule_filter > 0 else 0.0
         self.internal_signals = tuple(
             Signal(f"w{r}", "-", f"TP vertex weight {tuple(int(i) for i in point)}" if polytope else
                    "design point weight (" + ", ".join(
@@ -324,7 +331,8 @@ class HinfLpv:
         self._x = np.zeros(self._nk)
         self._v_integral = np.zeros(len(self._su))
         self._ref = point.outputs[self._y_index].astype(float)
-        self._w = self.schedule.weights(self._clip(point.outputs))
+        self._p = self._clip(point.outputs)
+        self._w = self.schedule.weights(self._p)
 
     def _clip(self, outputs: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(outputs[self._sched], self._lo), self._hi)
@@ -332,7 +340,8 @@ class HinfLpv:
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         self._ref = self._ref_pole * self._ref + (1 - self._ref_pole) * references
         error = (self._ref - measurements[self._y_index]) / self._sy
-        self._w = self.schedule.weights(self._clip(measurements))
+        self._p = self._p_pole * self._p + (1 - self._p_pole) * self._clip(measurements)
+        self._w = self.schedule.weights(self._p)
         K = (self._w @ self._stack).reshape(self._stack_shape)
         nk = self._nk
         v = K[nk:, :nk] @ self._x + K[nk:, nk:] @ error
