@@ -1,5 +1,5 @@
-"""Controllers: "pid" (multi-loop PID, the industrial baseline), "hinf-lpv" (self-scheduled
-H-inf on a TP polytope model), "hold" (open loop)."""
+"""Controllers: "pid" (multi-loop PID, the industrial baseline), "hinf-lpv" (self-scheduled,
+sampled-data H-inf LPV on a TP polytope or a grid LPV model), "hold" (open loop)."""
 
 from acstudy import hookimpl
 from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
@@ -12,5 +12,6 @@ def acstudy_register_controllers(register):
     register("pid", make_pid, params=PidParams,
              summary="multi-loop PID with back-calculation anti-windup; SIMC tuning")
     register("hinf-lpv", make_hinf_lpv, params=HinfLpvParams,
-             summary="self-scheduled polytopic H-inf LPV controller on a TP model")
+             summary="self-scheduled sampled-data H-inf LPV: polytopic on a TP model "
+                     "or gridded (constant / rate-bounded Lyapunov) on a grid model")
     register("hold", Hold, summary="holds the inputs of the initial operating point")
