@@ -74,8 +74,10 @@ def test_integral_action_is_a_discrete_accumulator_of_the_rate():
 def test_w_plane_keeps_the_hinf_norm():
     plant = random_plant(3)
     Pw = sampled_generalized_plant(*plant, weights(False), H)
-    stable = control.ss(Pw.A, Pw.B[:, :6], Pw.C[:2], Pw.D[:2, :6])  # w -> z_e, open loop
-    discrete = control.sample_system(stable, H, method="tustin")
+    Pd = control.sample_system(generalized_plant(*plant, weights(False)), H, method="zoh")
+    w_to_ze = (slice(0, 2), slice(0, 6))  # w -> z_e, open loop (stable)
+    stable = control.ss(Pw.A, Pw.B[:, w_to_ze[1]], Pw.C[w_to_ze[0]], Pw.D[w_to_ze])
+    discrete = control.ss(Pd.A, Pd.B[:, w_to_ze[1]], Pd.C[w_to_ze[0]], Pd.D[w_to_ze], H)
     assert control.norm(stable, "inf") == pytest.approx(control.norm(discrete, "inf"), rel=1e-6)
 
 

@@ -5,6 +5,8 @@
 - :func:`tp_transform` -> :class:`TPModel`: HOSVD per scheduling dimension, convex hull
   manipulation (:mod:`acstudy.lpv.hulls`), vertex systems and 1-D weighting functions.
 - :class:`SystemMatrices`: one LTI system's matrices (unpacks as A, B, C, D).
+- :func:`product_weights`: tensor-product weights at one point (TP weights; multilinear
+  interpolation weights with identity weight matrices).
 - :func:`simulate` -> :class:`LPVResponse`: time response of any of them along a scheduling
   trajectory (exact matrix exponential per sample, stiff-safe).
 - :mod:`acstudy.lpv.storage`: atomic npz + json files (never pickle).
@@ -12,10 +14,11 @@
 
 from acstudy.lpv.grid import GridLPV
 from acstudy.lpv.hulls import HULLS
-from acstudy.lpv.interpolation import METHODS
+from acstudy.lpv.interpolation import METHODS, product_weights
 from acstudy.lpv.matrices import Dimensions, SystemMatrices
 from acstudy.lpv.simulate import LPVResponse, LPVSystem, simulate
 from acstudy.lpv.tpmodel import TPError, TPModel, tp_transform
 
 __all__ = ["Dimensions", "GridLPV", "HULLS", "LPVResponse", "LPVSystem", "METHODS",
-           "SystemMatrices", "TPError", "TPModel", "simulate", "tp_transform"]
+           "SystemMatrices", "TPError", "TPModel", "product_weights", "simulate",
+           "tp_transform"]

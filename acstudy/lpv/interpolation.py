@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 from typing import Literal
 
@@ -94,3 +95,21 @@ class GridInterpolant:
         if self.method == "linear":
             return self._linear(points)
         return self._spline(points)
+
+
+def product_weights(tables: Sequence[tuple[Sequence[float], np.ndarray]],
+                    values: Sequence[float]) -> np.ndarray:
+    """Tensor-product weights at one point inside the box: per axis the rows of its weight
+    matrix W (one row per grid point of ``axis``, a list) linearly interpolated at the value,
+    then their outer product, flattened in C order (last axis fastest).
+
+    Scalar code on purpose: controllers call it at every sample. With W = I the weights are the
+    multilinear (hat-function) interpolation weights of the grid points.
+    """
+    w = None
+    for value, (axis, W) in zip(values, tables):
+        i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
+        f = (value - axis[i]) / (axis[i + 1] - axis[i])
+        row = W[i] + f * (W[i + 1] - W[i])
+        w = row if w is None else np.multiply.outer(w, row).ravel()
+    return w

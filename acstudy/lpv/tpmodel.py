@@ -8,8 +8,6 @@ ranks)``, the last parameter varying fastest.
 
 from __future__ import annotations
 
-from bisect import bisect_right
-
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -22,7 +20,7 @@ from acstudy.lpv.storage import read_checked, write_json, write_npz
 from acstudy.lpv.grid import GridLPV
 from acstudy.lpv.hosvd import mode_product, mode_svd, ones_constrained_basis, truncation_rank
 from acstudy.lpv.hulls import HULLS, weighting_matrix
-from acstudy.lpv.interpolation import as_points
+from acstudy.lpv.interpolation import as_points, product_weights
 from acstudy.lpv.matrices import Dimensions, SystemMatrices, split
 
 _FORMAT = 1
@@ -157,13 +155,7 @@ class TPModel:
         if values is None or len(values) != len(self._axes) or not all(
                 lo <= v <= hi for v, (lo, hi) in zip(values, self._box)):
             values = as_points(self._axes, p)[0].tolist()
-        w = None
-        for value, (axis, W) in zip(values, self._axis_tables):
-            i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
-            f = (value - axis[i]) / (axis[i + 1] - axis[i])
-            row = W[i] + f * (W[i + 1] - W[i])
-            w = row if w is None else np.multiply.outer(w, row).ravel()
-        return w
+        return product_weights(self._axis_tables, values)
 
     def system_at(self, p) -> np.ndarray:
         """Stacked ``sum_r w_r(p) S_r`` at one point, (rows, cols)."""

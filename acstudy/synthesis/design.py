@@ -76,6 +76,12 @@ class DesignSolution:
     method: str
     backoff: float
 
+    def diagnostics(self) -> dict:
+        """solver, solve_seconds, coupling, coupling_condition, method, backoff."""
+        return {"solver": self.solver, "solve_seconds": self.solve_seconds,
+                "coupling": self.coupling, "coupling_condition": self.coupling_condition,
+                "method": self.method, "backoff": self.backoff}
+
 
 class _Lyapunov:
     """Decision variables X_0, X_j, Y and the rate corners."""
@@ -209,8 +215,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
             failure = exc
     else:
         raise failure
-    backoff = attempt
-    gamma_b = backoff * gamma_opt
+    gamma_b = attempt * gamma_opt
 
     unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, gamma_s Y
     Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
@@ -233,7 +238,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                           coupling=tau_used, solver=solver, solve_seconds=seconds,
                           coupling_condition=cond,
                           method="projected" if projected else "change of variables",
-                          backoff=backoff)
+                          backoff=attempt)
 
 
 def _decay_margin(plants: Sequence[Partition]) -> float:

@@ -78,8 +78,4 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
                       RuntimeWarning, stacklevel=2)
     return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K, achieved=achieved,
                       closed_loop_poles=np.linalg.eigvals(cl.A),
-                      diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                                   "coupling": sol.coupling,
-                                   "coupling_condition": sol.coupling_condition,
-                                   "backoff": sol.backoff,
-                     "method": sol.method})
+                      diagnostics=sol.diagnostics())

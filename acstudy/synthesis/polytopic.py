@@ -92,9 +92,7 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
     result = PolytopicResult(
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, controllers=full, core_controllers=core,
         filter=io_filter, verification=None,
-        diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition, "backoff": sol.backoff,
-                     "method": sol.method})
+        diagnostics=sol.diagnostics())
     if n_verify < 0:
         return result
     check = verify(result, vertices, n_random=n_verify, tol=verify_tol)

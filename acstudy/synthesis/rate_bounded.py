@@ -130,6 +130,4 @@ def hinf_rate_bounded(grid_plants: Sequence[tuple[Sequence[float], control.State
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, points=points, controllers=controllers,
         X=[X * t_inv[:, None] * t_inv[None, :] for X in sol.X],
         Y=sol.Y * scaling.t[:, None] * scaling.t[None, :], frozen_norms=np.array(frozen),
-        diagnostics={"solver": sol.solver, "solve_seconds": sol.solve_seconds,
-                     "coupling": sol.coupling, "coupling_condition": sol.coupling_condition, "backoff": sol.backoff,
-                     "method": sol.method})
+        diagnostics=sol.diagnostics())

@@ -164,12 +164,7 @@ class HinfLpv:
         self.controllers = [control.StateSpace(*K) for K in
                             zip(*(design[k] for k in ("AK", "BK", "CK", "DK")))]
         self._nk = self.controllers[0].nstates
-        # their Tustin discretizations, stacked [[Ad, Bd], [Cd, Dd]] and flattened for one
-        # blend per step
-        stack = np.stack([np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
-                          (tustin(K.A, K.B, K.C, K.D, self.ts) for K in self.controllers)])
-        self._stack_shape = stack.shape[1:]
-        self._stack = stack.reshape(len(stack), -1)
+        self._stack = _DiscreteStack(self.controllers, self.ts)
         tau = np.zeros(len(self.tracked)) if params.reference_filter is None \
             else np.asarray(params.reference_filter, dtype=float)
         self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
@@ -233,13 +228,11 @@ class HinfLpv:
         weights = self._weights()
         sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
         if isinstance(self.schedule, GridSchedule):
-            systems = [self._grid.evaluate(point) for point in self.schedule.points]
-        else:
-            systems = self.schedule.vertices
-        plants = [self._generalized(system, weights, sd) for system in systems]
-        if isinstance(self.schedule, GridSchedule):
+            plants = [self._generalized(self._grid.evaluate(point), weights, sd)
+                      for point in self.schedule.points]
             gamma, gamma_opt, controllers, worst = self._grid_synthesis(plants, weights, sd)
         else:
+            plants = [self._generalized(vertex, weights, sd) for vertex in self.schedule.vertices]
             gamma, gamma_opt, controllers, worst = self._polytopic_synthesis(plants)
         return {"gamma": np.array(gamma), "gamma_opt": np.array(gamma_opt),
                 "worst_norm": np.array(worst),
@@ -308,13 +301,11 @@ class HinfLpv:
                              f"design point {result.points[worst]}")
         axes = self.schedule.axes
         mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
-        discrete = np.array([tustin(K.A, K.B, K.C, K.D, self.ts) for K in result.controllers],
-                            dtype=object)
+        stack = _DiscreteStack(result.controllers, self.ts)
         for point in np.stack([m.ravel() for m in mids], axis=1):
             P = self._generalized(self._grid.evaluate(point), weights, sd)
-            blended = [sum(w * M for w, M in zip(self.schedule.weights(point), discrete[:, k]))
-                       for k in range(4)]
-            K = control.StateSpace(*w_plane(*blended, self.ts))  # the implemented K(p)
+            blended = stack.blend(self.schedule.weights(point))  # the implemented K(p)
+            K = control.StateSpace(*w_plane(*blended, self.ts))
             part = Partition.from_statespace(P, len(self.tracked), len(self._su))
             if not np.isfinite(hinf_norm(closed_loop(part, K))):
                 raise ValueError(f"a posteriori check failed: the scheduled controller does "
@@ -342,10 +333,9 @@ class HinfLpv:
         error = (self._ref - measurements[self._y_index]) / self._sy
         self._p = self._p_pole * self._p + (1 - self._p_pole) * self._clip(measurements)
         self._w = self.schedule.weights(self._p)
-        K = (self._w @ self._stack).reshape(self._stack_shape)
-        nk = self._nk
-        v = K[nk:, :nk] @ self._x + K[nk:, nk:] @ error
-        self._x = K[:nk, :nk] @ self._x + K[:nk, nk:] @ error
+        Ad, Bd, Cd, Dd = self._stack.blend(self._w)
+        v = Cd @ self._x + Dd @ error
+        self._x = Ad @ self._x + Bd @ error
         if self._integral:
             self._command = self._u0 + self._v_integral * self._su
             self._v = v
@@ -364,6 +354,23 @@ class HinfLpv:
 
     def internals(self) -> np.ndarray:
         return self._w.copy()
+
+
+class _DiscreteStack:
+    """Tustin discretizations of controllers sharing one state basis, stacked
+    [[Ad, Bd], [Cd, Dd]] and flattened, so that a convex blend is one matrix product."""
+
+    def __init__(self, controllers, h: float):
+        blocks = [np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
+                  (tustin(K.A, K.B, K.C, K.D, h) for K in controllers)]
+        self._shape = blocks[0].shape
+        self._n = controllers[0].nstates
+        self._flat = np.stack(blocks).reshape(len(blocks), -1)
+
+    def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
+        K, n = (w @ self._flat).reshape(self._shape), self._n
+        return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
 
 
 def make_hinf_lpv(params: HinfLpvParams, context: ControllerContext) -> HinfLpv:

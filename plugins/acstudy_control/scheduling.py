@@ -9,10 +9,11 @@ interpolation of the design-point controllers.
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+
+from acstudy.lpv import product_weights
 
 
 class GridSchedule:
@@ -23,26 +24,13 @@ class GridSchedule:
         self.axes = [np.linspace(*bounds[name], int(counts[name])) for name in self.names]
         mesh = np.meshgrid(*self.axes, indexing="ij")
         self.points = np.stack([axis.ravel() for axis in mesh], axis=1)
-        self.shape = tuple(len(axis) for axis in self.axes)
-        self._axes = [axis.tolist() for axis in self.axes]
-        self._strides = [int(np.prod(self.shape[k + 1:])) for k in range(len(self.shape))]
+        self._tables = [(axis.tolist(), np.eye(len(axis))) for axis in self.axes]
 
     @property
     def n_points(self) -> int:
         return len(self.points)
 
     def weights(self, p: Sequence[float]) -> np.ndarray:
-        """Convex weights of the design points at ``p`` (clipped to the grid's box).
-
-        Scalar code on purpose: it runs at every controller sample.
-        """
-        corners, values = [0], [1.0]
-        for axis, stride, value in zip(self._axes, self._strides, p):
-            v = min(max(float(value), axis[0]), axis[-1])
-            k = min(bisect.bisect_right(axis, v) - 1, len(axis) - 2)
-            s = (v - axis[k]) / (axis[k + 1] - axis[k])
-            corners = [c + (k + j) * stride for c in corners for j in (0, 1)]
-            values = [a * b for a in values for b in (1.0 - s, s)]
-        w = np.zeros(self.n_points)
-        w[corners] = values  # the corners of one cell are distinct
-        return w
+        """Convex weights of the design points at ``p`` (clipped to the grid's box)."""
+        return product_weights(self._tables, [min(max(float(v), axis[0]), axis[-1])
+                                              for v, (axis, _) in zip(p, self._tables)])

@@ -125,7 +125,6 @@ def w_plane(Ad, Bd, Cd, Dd, h: float):
 def tustin(A, B, C, D, h: float):
     """Tustin discretization at h of ``x' = A x + B e, v = C x + D e`` in the realization that
     keeps the state x (scipy ``cont2discrete`` "bilinear"): (Ad, Bd, Cd, Dd)."""
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (A, B, C, D))
-    inverse = np.linalg.inv(np.eye(A.shape[0]) - 0.5 * h * A)
-    Bd = h * inverse @ B
-    return inverse @ (np.eye(A.shape[0]) + 0.5 * h * A), Bd, C @ inverse, D + 0.5 * C @ Bd
+    from scipy.signal import cont2discrete
+    return cont2discrete(tuple(np.asarray(M, dtype=float) for M in (A, B, C, D)), h,
+                         method="bilinear")[:4]
