@@ -148,12 +148,7 @@ class VccPlant:
         if not sample_time > 0:
             raise PlantError(f"sample_time must be positive, got {sample_time!r}")
         fns = bind(*self._functions(sample_time))
-        if self.descriptor:
-            def initial(point):
-                return self.algebraic_flows(point)
-        else:
-            def initial(point):
-                return np.zeros(0)
+        initial = self.algebraic_flows if self.descriptor else (lambda point: np.zeros(0))
         return FixedStepSimulator(fns, sample_time, self.params.simulation, initial)
 
 
