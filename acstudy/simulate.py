@@ -4,6 +4,11 @@ At each sample t_k = k Ts (k = 0..N): the controller gets the noisy measurements
 outputs and the references, returns the commanded inputs; the runner saturates them to the plant's
 input limits, replaces any inputs the scenario forces, tells the controller what was applied, and
 the plant advances one sample with those inputs and the disturbances held (zero-order hold).
+
+The outputs logged (and measured) at t_k are the plant's outputs at the state x(t_k) with the
+disturbances d(t_k) logged in the same row and the inputs held over the interval that ends at t_k
+(at t_0, the operating point's inputs): an output with disturbance feedthrough is consistent with
+the disturbance logged next to it.
 """
 
 from __future__ import annotations
@@ -17,9 +22,6 @@ import numpy as np
 
 from acstudy.protocols import Controller, OperatingPoint, Plant, PlantError
 from acstudy.signals import SignalSource, gaussian_noise
-
-GROUPS = ("output", "measurement", "reference", "input", "command", "disturbance", "internal")
-
 
 @dataclass(frozen=True)
 class RunSetup:
@@ -134,6 +136,10 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
             tick = wallclock.perf_counter()
             try:
                 command = np.asarray(controller.step(t, measured, references[k]), dtype=float)
+                if command.shape != (len(inputs),):
+                    raise RunFailure(f"controller command has shape {command.shape}, expected "
+                                     f"({len(inputs)},): one value per input "
+                                     f"{', '.join(inputs)}", t)
                 _check_finite(command, inputs, "controller command", t)
                 u = np.minimum(np.maximum(command, lower), upper)
                 for index, values in forced.items():
@@ -151,7 +157,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
             if k + 1 < n:
                 try:
                     simulator.advance(u, disturbances[k])
-                    y = np.asarray(simulator.outputs(u, disturbances[k]), dtype=float)
+                    y = np.asarray(simulator.outputs(u, disturbances[k + 1]), dtype=float)
                 except PlantError as exc:
                     raise RunFailure(f"plant failed: {exc}",
                                      exc.time if exc.time is not None else t) from exc

@@ -152,3 +152,34 @@ def test_failures_keep_the_trace_up_to_the_failure(kind, reason):
     assert outcome.failed_at >= 1.0 - 1e-9
     assert len(outcome.trace.time) >= 10 and outcome.trace.time[-1] < 10.0
     assert np.all(np.isfinite(outcome.trace.column("input", "u")))
+
+
+def test_outputs_with_disturbance_feedthrough_match_the_disturbance_logged_beside_them():
+    # y = x + 2 d: each logged output row must use the disturbance logged in the same row
+    params = copy.deepcopy(FIRST_ORDER["params"])
+    params["Dd"] = [[2.0]]
+    p = LtiPlant(LtiParams(**params))
+    setup = RunSetup(duration=10.0, sample_time=TS, references={},
+                     forced_inputs={"u": step_reference(3.0, 1.0)}, initial={"u": 0.0},
+                     disturbances={"d": step_reference(1.05, 0.5)})
+    trace = simulate(p, Hold(None, context(p, ())), setup, initial_point(p, setup)).trace
+    u, d = trace.column("input", "u"), trace.column("disturbance", "d")
+    discrete = control.c2d(control.ss(-0.5, [[0.5, 1.0]], 1.0, [[0.0, 0.0]]), TS, method="zoh")
+    x = control.forced_response(discrete, T=trace.time, U=np.vstack([u, d]), X0=0.0).outputs
+    assert np.max(np.abs(trace.column("output", "y") - (x + 2.0 * d))) < 1e-12
+
+
+class ShortCommand(Hold):
+    def step(self, t, measurements, references):
+        return np.zeros(1)
+
+
+def test_a_command_of_the_wrong_length_fails_the_run_instead_of_broadcasting():
+    params = copy.deepcopy(FIRST_ORDER["params"])
+    params.update(B=[[0.5, 0.2]], D=[[0.0, 0.0]],
+                  inputs=[{"name": "u"}, {"name": "v"}])
+    p = LtiPlant(LtiParams(**params))
+    setup = RunSetup(duration=1.0, sample_time=TS, references={}, initial={"u": 0.0, "v": 0.0})
+    outcome = simulate(p, ShortCommand(None, context(p, ())), setup, initial_point(p, setup))
+    assert outcome.status == "failed" and outcome.failed_at == 0.0
+    assert "controller command has shape (1,), expected (2,)" in outcome.reason
