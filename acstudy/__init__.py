@@ -4,12 +4,14 @@ from importlib.metadata import PackageNotFoundError, version
 
 import pluggy
 
-from acstudy.params import ModelRef, StudyPath
+from acstudy.params import EstimatorRef, ModelRef, StudyPath
 from acstudy.protocols import (
     BuildContext,
     Controller,
     ControllerContext,
     DesignModel,
+    Estimator,
+    EstimatorContext,
     Linearization,
     ModelBuilder,
     OperatingPoint,
@@ -28,7 +30,8 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 hookimpl = pluggy.HookimplMarker("acstudy")
 
 __all__ = [
-    "BuildContext", "Controller", "ControllerContext", "DesignModel", "Linearization",
+    "BuildContext", "Controller", "ControllerContext", "DesignModel", "Estimator",
+    "EstimatorContext", "EstimatorRef", "Linearization",
     "ModelBuilder", "ModelRef", "StudyPath", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
     "PlantSimulator", "Signal", "hookimpl", "__version__",
 ]

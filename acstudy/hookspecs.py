@@ -8,7 +8,7 @@ these hooks with ``@acstudy.hookimpl``. Each hook receives ``register``, a calla
 name: the component's name in study files (unique per kind across all plugins);
 factory: builds the component (signatures below); params: a pydantic model validating the
 component's ``params`` table in the study file (its fields typed ``acstudy.ModelRef`` name design
-models the component needs); summary: one line for ``acstudy plugins``.
+models the component needs, ``acstudy.EstimatorRef`` the estimators a controller uses); summary: one line for ``acstudy plugins``.
 """
 
 import pluggy
@@ -29,6 +29,15 @@ def acstudy_register_model_builders(register):
 @hookspec
 def acstudy_register_controllers(register):
     """Register controllers: ``factory(params, context: ControllerContext) -> Controller``."""
+
+
+@hookspec
+def acstudy_register_estimators(register):
+    """Register estimators: ``factory(params, context: EstimatorContext) -> Estimator``.
+
+    The factory designs at ``context.point``; a study declares ``[estimators.NAME]`` tables and a
+    controller names one in a params field typed ``acstudy.EstimatorRef``.
+    """
 
 
 @hookspec

@@ -20,6 +20,21 @@ ModelRef = Annotated[str, MODEL_REF]
 it and the runner builds that model first and passes it in the component's context."""
 
 
+class _EstimatorRefMarker:
+    """Marks a params field whose value names an estimator declared in the study."""
+
+    def __repr__(self) -> str:
+        return "EstimatorRef"
+
+
+ESTIMATOR_REF = _EstimatorRefMarker()
+
+EstimatorRef = Annotated[str, ESTIMATOR_REF]
+"""A controller params field typed ``EstimatorRef`` names an ``[estimators.NAME]`` section; the
+runner designs that estimator at the run's operating point, passes it in the controller's context
+and feeds it the measurements and applied inputs each sample."""
+
+
 def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:
     base = (info.context or {}).get("study_dir")
     path = Path(value).expanduser()

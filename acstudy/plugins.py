@@ -29,6 +29,7 @@ KINDS = {
     "plant": "acstudy_register_plants",
     "model_builder": "acstudy_register_model_builders",
     "controller": "acstudy_register_controllers",
+    "estimator": "acstudy_register_estimators",
     "signal": "acstudy_register_signals",
     "metric": "acstudy_register_metrics",
 }

@@ -184,6 +184,63 @@ class ModelBuilder(Protocol):
     def load(self, directory: Path) -> DesignModel: ...
 
 
+DesignCache = Callable[[Callable[[], dict[str, np.ndarray]]], dict[str, np.ndarray]]
+"""``design_cache(build)`` returns ``build()``'s dict of numpy arrays, stored on disk by the
+runner and reused while the component's declaration, its models, the operating point and the
+code are unchanged."""
+
+
+def _no_cache(build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return build()
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """A sampled-data state estimator (observer, Kalman filter) with its own state.
+
+    Designed by its factory at ``EstimatorContext.point``; at run time the runner calls, at each
+    sample t_k and before the controller's ``step``::
+
+        estimates_k = update(t_k, measurements_k, inputs_{k-1})
+
+    measurements: the measured outputs (noisy), in ``EstimatorContext.measured`` order;
+    inputs: the plant inputs applied over the last sample [t_{k-1}, t_k) (at k = 0, the inputs
+    of the operating point given to ``reset``), in ``signals.inputs`` order. It returns
+    x_hat(t_k | y_0..y_k): one value per entry of ``estimates``, in their units. An estimate that
+    carries the name of a plant state, output or disturbance estimates that signal (the trace
+    logs it next to the true value); others (e.g. an input-disturbance state) are named freely.
+    """
+
+    estimates: tuple[Signal, ...]
+
+    def reset(self, point: OperatingPoint) -> None:
+        """Start at ``point`` (its state, inputs and disturbances are the prior mean)."""
+
+    def update(self, t: float, measurements: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Fold in one sample; the estimates at ``t`` (s)."""
+
+
+@dataclass(frozen=True)
+class EstimatorContext:
+    """What an estimator factory gets; the factory designs at ``point``.
+
+    plant, signals: as for controllers; measured: the names of the measurement vector
+    ``update`` receives (the measured outputs of the run); noise_std: measured name ->
+    standard deviation of its measurement noise (output unit, 0 where the scenario adds none);
+    models: the design models named by ModelRef fields of the estimator's params;
+    point: the run's initial operating point (the design point); sample_time: s.
+    """
+
+    plant: Plant
+    signals: PlantSignals
+    measured: tuple[str, ...]
+    noise_std: Mapping[str, float]
+    models: Mapping[str, DesignModel]
+    point: OperatingPoint
+    sample_time: float
+    design_cache: DesignCache = field(default=_no_cache)
+
+
 @dataclass(frozen=True)
 class ControllerContext:
     """What a controller factory gets.
@@ -191,9 +248,12 @@ class ControllerContext:
     plant: the plant (for trim/linearize during design); signals: its signal names and limits;
     tracked: the output names that have references, in the order of ``references`` in ``step``;
     models: the design models referenced by ModelRef fields of the controller's params;
-    sample_time: s; design_cache: ``design_cache(build)`` returns ``build()``'s dict of numpy
-    arrays, stored on disk and reused while the controller declaration, its models and the
-    code version are unchanged.
+    sample_time: s; design_cache: see ``DesignCache``;
+    measured: the names of the ``measurements`` vector ``step`` receives (default: every plant
+    output); point: the run's initial operating point, where a controller that designs at the
+    operating point designs (None when unknown); estimators: the estimators named by
+    EstimatorRef fields of the controller's params, designed at ``point`` (the runner updates
+    them; the controller only reads their ``estimates`` declaration).
     """
 
     plant: Plant
@@ -201,8 +261,14 @@ class ControllerContext:
     tracked: tuple[str, ...]
     models: Mapping[str, DesignModel]
     sample_time: float
-    design_cache: Callable[[Callable[[], dict[str, np.ndarray]]], dict[str, np.ndarray]] = field(
-        default=lambda build: build())
+    design_cache: DesignCache = field(default=_no_cache)
+    measured: tuple[str, ...] | None = None
+    point: OperatingPoint | None = None
+    estimators: Mapping[str, Estimator] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.measured is None:
+            object.__setattr__(self, "measured", self.signals.names("outputs"))
 
 
 @runtime_checkable
@@ -222,8 +288,10 @@ class Controller(Protocol):
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         """Inputs to apply from ``t`` for one sample.
 
-        measurements: every plant output (noisy), in ``signals.outputs`` order;
-        references: one per ``tracked`` output.
+        measurements: the measured outputs (noisy), in ``ControllerContext.measured`` order;
+        references: one per ``tracked`` output. A controller whose context has estimators is
+        called with a keyword ``estimates``: estimator name -> its values at ``t`` (in the order
+        of that estimator's ``estimates``).
         """
 
     def applied(self, inputs: np.ndarray) -> None:

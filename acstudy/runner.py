@@ -28,7 +28,8 @@ import tomli_w
 
 from acstudy.metrics import COLUMNS, relative_table
 from acstudy.plugins import Registry, default_registry
-from acstudy.protocols import BuildContext, ControllerContext, DesignModel, Plant
+from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
+                               EstimatorContext, OperatingPoint, Plant)
 from acstudy.atomic import atomic_write_bytes, atomic_write_text
 from acstudy.results import (package_versions,
                              read_json, write_json, write_metrics, write_trace)
@@ -64,6 +65,7 @@ class Workspace:
                 [self.model_keys[r] for r in self.study.model_refs.get(f"models.{name}", [])],
                 self.registry.code_fingerprint(component))
         self._models: dict[str, DesignModel] = {}
+        self._points: dict[str, OperatingPoint] = {}
 
     # -- design models -------------------------------------------------------------------
     def model_dir(self, name: str) -> Path:
@@ -94,21 +96,71 @@ class Workspace:
         self._models[name] = model
         return model
 
-    # -- controllers -----------------------------------------------------------------------
-    def controller(self, name: str, scenario: str):
+    # -- controllers and estimators -------------------------------------------------------
+    def initial_point(self, scenario: str) -> OperatingPoint:
+        """The scenario's initial operating point (trimmed once per scenario); RunFailure."""
+        if scenario not in self._points:
+            setup = self.setup(RunSpec(f"initial--{scenario}", "", scenario, 0))
+            self._points[scenario] = initial_point(self.plant, setup)
+        return self._points[scenario]
+
+    def measured(self, scenario: str) -> tuple[str, ...]:
+        """The outputs controllers and estimators receive in ``scenario``."""
+        return self.plant.signals.names("outputs")
+
+    def _design_key(self, section: str, name: str, scenario: str, plugin: str, kind: str,
+                    point: OperatingPoint, *extra: Any) -> str:
+        scenario_decl = self.study.decl.scenarios[scenario]
+        refs = self.study.model_refs.get(f"{section}.{name}", [])
+        return _digest(self.resolved[section][name], self._plant_key,
+                       [self.model_keys[r] for r in refs], tuple(scenario_decl.references),
+                       scenario_decl.sample_time, self.measured(scenario), _point_key(point),
+                       self.registry.code_fingerprint(self.registry.get(kind, plugin)), *extra)
+
+    def estimator(self, name: str, scenario: str, point: OperatingPoint) -> Estimator:
+        """Estimator ``name`` designed at ``point`` (its design cached on disk)."""
+        decl = self.study.decl.estimators[name]
+        scenario_decl = self.study.decl.scenarios[scenario]
+        noise = {n: d.std for n, d in scenario_decl.noise.items()}
+        measured = self.measured(scenario)
+        key = self._design_key("estimators", name, scenario, decl.plugin, "estimator", point,
+                               sorted(noise.items()))
+        path = self.out_dir / "cache" / "estimators" / f"{name}-{key}.npz"
+        refs = self.study.model_refs.get(f"estimators.{name}", [])
+        context = EstimatorContext(
+            plant=self.plant, signals=self.plant.signals, measured=measured,
+            noise_std={n: noise.get(n, 0.0) for n in measured},
+            models={r: self.model(r) for r in refs}, point=point,
+            sample_time=scenario_decl.sample_time,
+            design_cache=lambda build: _design_cache(path, build))
+        component = self.registry.get("estimator", decl.plugin)
+        return component.factory(self.study.params[f"estimators.{name}"], context)
+
+    def estimators(self, controller: str, scenario: str,
+                   point: OperatingPoint) -> dict[str, Estimator]:
+        """The estimators controller ``controller`` names, designed at ``point``."""
+        return {name: self.estimator(name, scenario, point)
+                for name in self.study.estimator_refs.get(f"controllers.{controller}", [])}
+
+    def controller(self, name: str, scenario: str, point: OperatingPoint | None = None,
+                   estimators: dict[str, Estimator] | None = None):
+        """Controller ``name`` for ``scenario``, designed at ``point`` (default: the scenario's
+        initial point); its design is cached per (declaration, models, operating point, code)."""
+        point = self.initial_point(scenario) if point is None else point
+        estimators = self.estimators(name, scenario, point) if estimators is None else estimators
         decl = self.study.decl.controllers[name]
         component = self.registry.get("controller", decl.plugin)
         refs = self.study.model_refs.get(f"controllers.{name}", [])
         scenario_decl = self.study.decl.scenarios[scenario]
-        tracked = tuple(scenario_decl.references)
-        key = _digest(self.resolved["controllers"][name], self._plant_key,
-                      [self.model_keys[r] for r in refs], tracked, scenario_decl.sample_time,
-                      self.registry.code_fingerprint(component))
+        key = self._design_key("controllers", name, scenario, decl.plugin, "controller", point,
+                               [self.resolved["estimators"][e] for e in estimators])
         path = self.out_dir / "cache" / "controllers" / f"{name}-{key}.npz"
         context = ControllerContext(
-            plant=self.plant, signals=self.plant.signals, tracked=tracked,
+            plant=self.plant, signals=self.plant.signals,
+            tracked=tuple(scenario_decl.references),
             models={r: self.model(r) for r in refs}, sample_time=scenario_decl.sample_time,
-            design_cache=lambda build: _design_cache(path, build))
+            design_cache=lambda build: _design_cache(path, build),
+            measured=self.measured(scenario), point=point, estimators=estimators)
         return component.factory(self.study.params[f"controllers.{name}"], context)
 
     # -- runs ------------------------------------------------------------------------------
@@ -133,7 +185,8 @@ class Workspace:
             disturbances=sources(decl.disturbances),
             forced_inputs=sources(decl.inputs),
             noise_std={name: n.std for name, n in decl.noise.items()}, noise_seed=seed,
-            initial=decl.initial, wall_time_limit=decl.wall_time_limit)
+            initial=decl.initial, wall_time_limit=decl.wall_time_limit,
+            measured=self.measured(spec.scenario))
 
     def run_hash(self, spec: RunSpec) -> str:
         refs = self.study.model_refs.get(f"controllers.{spec.controller}", [])
@@ -151,6 +204,12 @@ class Workspace:
             metric = component.factory(self.study.params[f"metrics.{name}"])
             rows.extend(vars(value) for value in metric(trace))
         return rows
+
+
+def _point_key(point: OperatingPoint) -> list[list[float]]:
+    """The operating point's numbers, for cache keys (repr round-trips every float)."""
+    return [[repr(float(v)) for v in values]
+            for values in (point.state, point.inputs, point.disturbances)]
 
 
 def _remove_tree(path: Path) -> None:
@@ -197,16 +256,17 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     trace = None
     try:
         setup = ws.setup(spec)
-        point = initial_point(ws.plant, setup)
+        point = ws.initial_point(spec.scenario)
         try:
-            controller = ws.controller(spec.controller, spec.scenario)
+            estimators = ws.estimators(spec.controller, spec.scenario, point)
+            controller = ws.controller(spec.controller, spec.scenario, point, estimators)
         except Exception as exc:
             raise RunFailure(f"controller {spec.controller!r} could not be built: "
                              f"{type(exc).__name__}: {exc}", 0.0) from exc
+        outcome = simulate(ws.plant, controller, setup, point, estimators)
         summary = getattr(controller, "design_summary", None)
-        if summary is not None:
+        if summary is not None:  # after the run: the design exists whenever it was made
             record["design"] = {str(k): float(v) for k, v in summary().items()}
-        outcome = simulate(ws.plant, controller, setup, point)
         trace = outcome.trace
         record.update(status=outcome.status, reason=outcome.reason, failed_at=outcome.failed_at)
     except RunFailure as exc:
@@ -315,6 +375,8 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
             try:
                 ws.controller(*pair)
                 designed[pair] = None
+            except RunFailure as exc:  # the initial point cannot be trimmed
+                designed[pair] = str(exc)
             except Exception as exc:
                 designed[pair] = (f"controller {spec.controller!r} could not be built: "
                                   f"{type(exc).__name__}: {exc}")

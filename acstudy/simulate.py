@@ -1,9 +1,14 @@
 """Closed-loop sampled-data simulation of one run.
 
-At each sample t_k = k Ts (k = 0..N): the controller gets the noisy measurements of the plant
-outputs and the references, returns the commanded inputs; the runner saturates them to the plant's
-input limits, replaces any inputs the scenario forces, tells the controller what was applied, and
-the plant advances one sample with those inputs and the disturbances held (zero-order hold).
+At each sample t_k = k Ts (k = 0..N): the estimators (if any) get the noisy measured outputs and
+the inputs applied over the last sample and return their estimates; the controller gets the noisy
+measured outputs, the references (and the estimates), returns the commanded inputs; the runner
+saturates them to the plant's input limits, replaces any inputs the scenario forces, tells the
+controller what was applied, and the plant advances one sample with those inputs and the
+disturbances held (zero-order hold).
+
+Estimator E's estimate X is logged as ``internal/E.X``; when X is a plant state, its true value
+is logged as ``state/X`` (plant outputs and disturbances are logged anyway).
 
 The outputs logged (and measured) at t_k are the plant's outputs at the state x(t_k) with the
 disturbances d(t_k) logged in the same row and the inputs held over the interval that ends at t_k
@@ -20,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from acstudy.protocols import Controller, OperatingPoint, Plant, PlantError
+from acstudy.protocols import Controller, Estimator, OperatingPoint, Plant, PlantError
 from acstudy.signals import SignalSource, gaussian_noise
 
 @dataclass(frozen=True)
@@ -31,7 +36,8 @@ class RunSetup:
     (undeclared ones stay at their nominal value); forced_inputs: input -> source, overriding the
     controller; noise_std: output -> standard deviation (output unit); initial: trim targets for
     the starting point (default: the references and forced inputs at t = 0);
-    wall_time_limit: s of wall time for the whole run, or None.
+    wall_time_limit: s of wall time for the whole run, or None; measured: the outputs the
+    controller and estimators receive (default: every output).
     """
 
     duration: float
@@ -43,6 +49,7 @@ class RunSetup:
     noise_seed: np.random.SeedSequence = field(default_factory=lambda: np.random.SeedSequence(0))
     initial: Mapping[str, float] | None = None
     wall_time_limit: float | None = None
+    measured: tuple[str, ...] | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -97,13 +104,27 @@ def initial_point(plant: Plant, setup: RunSetup) -> OperatingPoint:
         raise RunFailure(f"cannot trim the initial point {targets}: {exc}", 0.0) from exc
 
 
-def simulate(plant: Plant, controller: Controller, setup: RunSetup,
-             point: OperatingPoint) -> RunOutcome:
-    """Run the closed loop from ``point``; a failure keeps the trace up to the failing sample."""
+def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: OperatingPoint,
+             estimators: Mapping[str, Estimator] | None = None) -> RunOutcome:
+    """Run the closed loop from ``point``; a failure keeps the trace up to the failing sample.
+
+    estimators: name -> estimator, updated each sample; the controller's ``step`` then gets
+    ``estimates=`` (name -> values). Shapes are checked as the run goes (RunFailure names the
+    component and what it returned).
+    """
     signals = plant.signals
     times = setup.times
     n = len(times)
     outputs, inputs = signals.names("outputs"), signals.names("inputs")
+    measured_names = outputs if setup.measured is None else tuple(setup.measured)
+    measured_index = [signals.index("outputs", name) for name in measured_names]
+    estimators = dict(estimators or {})
+    estimate_signals = [(f"{e}.{s.name}", s) for e, est in estimators.items()
+                        for s in est.estimates]
+    state_names = signals.names("states")
+    true_states = [name for name in dict.fromkeys(s.name for _, s in estimate_signals)
+                   if name in state_names]
+    true_state_index = [state_names.index(name) for name in true_states]
     tracked = tuple(setup.references)
     references = np.column_stack([setup.references[r](times) for r in tracked]) \
         if tracked else np.zeros((n, 0))
@@ -112,15 +133,19 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
         disturbances[:, signals.index("disturbances", name)] = source(times)
     forced = {signals.index("inputs", name): source(times)
               for name, source in setup.forced_inputs.items()}
-    noise_std = np.array([setup.noise_std.get(name, 0.0) for name in outputs])
+    noise_std = np.array([setup.noise_std.get(name, 0.0) for name in measured_names])
     noise = gaussian_noise(noise_std, n, setup.noise_seed)
     lower = np.array([s.lower for s in signals.inputs])
     upper = np.array([s.upper for s in signals.inputs])
-    internal_names = tuple(s.name for s in controller.internal_signals)
+    internal_signals = tuple(controller.internal_signals) + tuple(s for _, s in estimate_signals)
+    internal_names = tuple(s.name for s in controller.internal_signals) + \
+        tuple(name for name, _ in estimate_signals)
+    n_internal = len(controller.internal_signals)
 
     log = {group: np.full((n, size), np.nan) for group, size in (
-        ("output", len(outputs)), ("measurement", len(outputs)), ("input", len(inputs)),
-        ("command", len(inputs)), ("internal", len(internal_names)))}
+        ("output", len(outputs)), ("measurement", len(measured_names)), ("input", len(inputs)),
+        ("command", len(inputs)), ("internal", len(internal_names)),
+        ("state", len(true_states)))}
     status, reason, failed_at, logged = "ok", None, None, 0
     controller_seconds = 0.0
     started = wallclock.perf_counter()
@@ -128,31 +153,40 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
         simulator = plant.simulator(setup.sample_time)
         simulator.reset(point)
         controller.reset(point)
+        for estimator in estimators.values():
+            estimator.reset(point)
         y = np.asarray(simulator.outputs(point.inputs, disturbances[0]), dtype=float)
+        u = np.array(point.inputs, dtype=float)
         for k in range(n):
             t = float(times[k])
+            _check_shape(y, len(outputs), "plant outputs", t)
             _check_finite(y, outputs, "output", t)
-            measured = y + noise[k]
+            measured = y[measured_index] + noise[k]
             tick = wallclock.perf_counter()
+            estimates = _update_estimators(estimators, t, measured, u)
             try:
-                command = np.asarray(controller.step(t, measured, references[k]), dtype=float)
-                if command.shape != (len(inputs),):
-                    raise RunFailure(f"controller command has shape {command.shape}, expected "
-                                     f"({len(inputs)},): one value per input "
-                                     f"{', '.join(inputs)}", t)
+                command = np.asarray(controller.step(t, measured, references[k], estimates=estimates)
+                                     if estimators else
+                                     controller.step(t, measured, references[k]), dtype=float)
+                _check_shape(command, len(inputs), "controller command", t, inputs)
                 _check_finite(command, inputs, "controller command", t)
                 u = np.minimum(np.maximum(command, lower), upper)
                 for index, values in forced.items():
                     u[index] = values[k]
                 controller.applied(u.copy())
                 internal = np.asarray(controller.internals(), dtype=float)
+                _check_shape(internal, n_internal, "controller internals()", t)
             except RunFailure:
                 raise
             except Exception as exc:
                 raise RunFailure(f"controller raised {type(exc).__name__}: {exc}", t) from exc
             controller_seconds += wallclock.perf_counter() - tick
             log["output"][k], log["measurement"][k] = y, measured
-            log["command"][k], log["input"][k], log["internal"][k] = command, u, internal
+            log["command"][k], log["input"][k] = command, u
+            log["internal"][k] = np.concatenate([internal, *estimates.values()]) \
+                if estimators else internal
+            if true_states:
+                log["state"][k] = np.asarray(simulator.state, dtype=float)[true_state_index]
             logged = k + 1
             if k + 1 < n:
                 try:
@@ -170,11 +204,14 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
     units = {}
     for group, names, values, sigs in (
             ("output", outputs, log["output"], signals.outputs),
-            ("measurement", outputs, log["measurement"], signals.outputs),
+            ("measurement", measured_names, log["measurement"],
+             [signals.outputs[i] for i in measured_index]),
             ("input", inputs, log["input"], signals.inputs),
             ("command", inputs, log["command"], signals.inputs),
             ("disturbance", signals.names("disturbances"), disturbances, signals.disturbances),
-            ("internal", internal_names, log["internal"], controller.internal_signals)):
+            ("internal", internal_names, log["internal"], internal_signals),
+            ("state", true_states, log["state"],
+             [signals.states[i] for i in true_state_index])):
         for j, (name, sig) in enumerate(zip(names, sigs)):
             columns[f"{group}/{name}"] = values[:logged, j]
             units[f"{group}/{name}"] = sig.unit
@@ -184,6 +221,30 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup,
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
                      setup.sample_time, controller_seconds, logged)
     return RunOutcome(trace, status, reason, failed_at)
+
+
+def _update_estimators(estimators: Mapping[str, Estimator], t: float, measured: np.ndarray,
+                       applied: np.ndarray) -> dict[str, np.ndarray]:
+    """Each estimator's estimates at ``t``; RunFailure names the estimator that broke."""
+    estimates = {}
+    for name, estimator in estimators.items():
+        try:
+            values = np.asarray(estimator.update(t, measured.copy(), applied.copy()), dtype=float)
+        except Exception as exc:
+            raise RunFailure(f"estimator {name!r} raised {type(exc).__name__}: {exc}", t) from exc
+        _check_shape(values, len(estimator.estimates), f"estimator {name!r} estimates", t)
+        _check_finite(values, tuple(s.name for s in estimator.estimates),
+                      f"estimator {name!r} estimate", t)
+        estimates[name] = values
+    return estimates
+
+
+def _check_shape(values: np.ndarray, size: int, what: str, t: float,
+                 names: tuple[str, ...] = ()) -> None:
+    if values.shape != (size,):
+        per = f": one value per {', '.join(names)}" if names else ""
+        raise RunFailure(f"{what} has shape {values.shape}, expected ({size},) at t = {t:g} s"
+                         f"{per}", t)
 
 
 def _check_finite(values: np.ndarray, names: tuple[str, ...], what: str, t: float) -> None:

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import tomllib
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dataclass_field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
-from acstudy.params import MODEL_REF
+from acstudy.params import ESTIMATOR_REF, MODEL_REF
 from acstudy.plugins import Registry, UnknownComponent
 
 
@@ -96,6 +96,9 @@ class StudyDecl(_Strict):
     seed: int = Field(0, description="Study seed, combined with each run's seed for noise.")
     plant: ComponentDecl
     models: dict[str, ComponentDecl] = Field(default_factory=dict)
+    estimators: dict[str, ComponentDecl] = Field(
+        default_factory=dict, description="Estimators, named by controllers' EstimatorRef "
+                                          "params and designed at each run's operating point.")
     controllers: dict[str, ControllerDecl] = Field(min_length=1)
     scenarios: dict[str, ScenarioDecl] = Field(min_length=1)
     metrics: dict[str, dict[str, Any]] | None = Field(
@@ -119,9 +122,12 @@ class Study:
 
     path: Path
     decl: StudyDecl
-    params: dict[str, BaseModel | None]  # "plant", "models.X", "controllers.X", "metrics.X"
+    params: dict[str, BaseModel | None]  # "plant", "models.X", "estimators.X", "controllers.X",
+    # "metrics.X"
     model_refs: dict[str, list[str]]  # component key -> model names it references
     runs: tuple[RunSpec, ...]
+    estimator_refs: dict[str, list[str]] = dataclass_field(default_factory=dict)
+    # "controllers.X" -> estimator names it references
 
     @property
     def study_dir(self) -> Path:
@@ -181,14 +187,20 @@ def _pydantic_errors(exc: ValidationError, prefix: str = "") -> list[tuple[str, 
     return errors
 
 
-def _model_ref_fields(params_model: type[BaseModel]) -> list[str]:
+def _model_ref_fields(params_model: type[BaseModel], marker: Any = MODEL_REF) -> list[str]:
+    """Fields of ``params_model`` typed with ``marker`` (ModelRef, EstimatorRef)."""
     def marked(annotation: Any) -> bool:
-        if annotation is MODEL_REF:
+        if annotation is marker:
             return True
         return any(marked(arg) for arg in typing.get_args(annotation)) or any(
             marked(m) for m in getattr(annotation, "__metadata__", ()))
     return [name for name, info in params_model.model_fields.items()
-            if MODEL_REF in info.metadata or marked(info.annotation)]
+            if marker in info.metadata or marked(info.annotation)]
+
+
+def _ref_values(validated: BaseModel, field: str) -> list[str]:
+    value = getattr(validated, field)
+    return [value] if isinstance(value, str) else list(value or [])
 
 
 def _validate_params(registry: Registry, kind: str, decl_plugin: str, params: dict[str, Any],
@@ -253,7 +265,9 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
 
     plant_component, params["plant"] = _validate_params(
         registry, "plant", decl.plant.plugin, decl.plant.params, "plant", study_dir, errors)
-    for section, kind in (("models", "model_builder"), ("controllers", "controller")):
+    estimator_refs: dict[str, list[str]] = {}
+    for section, kind in (("models", "model_builder"), ("estimators", "estimator"),
+                          ("controllers", "controller")):
         for name, comp in getattr(decl, section).items():
             key = f"{section}.{name}"
             component, validated = _validate_params(registry, kind, comp.plugin, comp.params,
@@ -274,6 +288,18 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                         errors.append((f"{key}.params.{field}", "a model cannot use itself"))
                     else:
                         refs[key].append(ref)
+            if section != "controllers":
+                continue
+            estimator_refs[key] = []
+            for field in _model_ref_fields(type(validated), ESTIMATOR_REF):
+                for ref in _ref_values(validated, field):
+                    if ref not in decl.estimators:
+                        declared = ", ".join(decl.estimators) or "none"
+                        errors.append((f"{key}.params.{field}",
+                                       f"names estimator {ref!r}, which is not declared "
+                                       f"(declared estimators: {declared})"))
+                    else:
+                        estimator_refs[key].append(ref)
     _check_cycles(refs, errors)
 
     baselines = [n for n, c in decl.controllers.items() if c.baseline]
@@ -313,7 +339,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for s in (decl.run.scenarios or list(decl.scenarios))
                  for c in (decl.run.controllers or list(decl.controllers))
                  for seed in decl.run.seeds)
-    return Study(path, decl, params, refs, runs)
+    return Study(path, decl, params, refs, runs, estimator_refs)
 
 
 def _check_cycles(refs: dict[str, list[str]], errors: list[tuple[str, str]]) -> None:
