@@ -22,7 +22,7 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm
 from scipy.stats import chi2
 
-from acstudy import BuildContext
+from acstudy import BuildContext, EstimatorContext
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = 0.5
@@ -46,8 +46,13 @@ def grid(plant):
     return make_jacobian_grid(params).build(BuildContext(plant, {}))
 
 
-def kalman(plant, **params):
-    return KalmanEstimator(KalmanParams(**{**NOISE, **params}), plant, None, OUTPUTS, TS)
+def context(plant, point, models=None, ts=TS):
+    return EstimatorContext(plant=plant, signals=plant.signals, measured=OUTPUTS, noise_std={},
+                            models=models or {}, point=point, sample_time=ts)
+
+
+def kalman(plant, point, **params):
+    return KalmanEstimator(KalmanParams(**{**NOISE, **params}), context(plant, point))
 
 
 def truth_model(plant):
@@ -69,22 +74,23 @@ def average_nees(plant, runs, steps, measurement_std, seed=0):
     point = plant.trim({"y1": 0.5, "y2": 0.3})
     n = plant.A.shape[0]
     rng = np.random.default_rng(seed)
+    Lq = np.linalg.cholesky(Q)
     nees = np.zeros((runs, steps))
+    est = kalman(plant, point)
+    model = est.model
+    scale = np.concatenate([model.scale, np.ones(2)])
     for r in range(runs):
-        est = kalman(plant)
         est.reset(point)
-        model = est.model
-        scale = np.concatenate([model.scale, np.ones(2)])
         z = rng.multivariate_normal(np.zeros(n + 2), model.P0) * scale  # physical deviation
         u = point.inputs.copy()
         for k in range(steps):
             y = point.outputs + plant.C @ z[:n] + z[n:] + measurement_std * rng.standard_normal(2)
-            estimate = est.step(y, u)
+            estimate = est.update(k * TS, y, u)
             error = (np.concatenate([point.state + z[:n], z[n:]]) - estimate[:n + 2]) / scale
             nees[r, k] = error @ np.linalg.solve(est.covariance, error)
             u = point.inputs + np.array([0.4 * np.sin(0.05 * k), 0.3 * np.cos(0.03 * k)])
             z = np.concatenate([Phi @ z[:n] + Gamma @ (u - point.inputs), z[n:]]) \
-                + rng.multivariate_normal(np.zeros(n + 2), Q)
+                + Lq @ rng.standard_normal(n + 2)
     return nees.mean(axis=0), n + 2
 
 
@@ -106,18 +112,17 @@ def test_nees_detects_an_inconsistent_filter(plant):
 
 def test_ukf_equals_the_kalman_filter_on_a_linear_model(plant, grid):
     point = plant.trim({"y1": 0.5, "y2": 0.3})
-    filters = [kalman(plant),
-               KalmanEstimator(KalmanParams(model="grid", **NOISE), plant, grid, OUTPUTS, TS),
-               UkfEstimator(UkfParams(model="grid", **NOISE), plant, grid, OUTPUTS, TS)]
-    for est in filters:
-        est.reset(point)
+    filters = [kalman(plant, point),
+               KalmanEstimator(KalmanParams(model="grid", **NOISE),
+                               context(plant, point, {"grid": grid})),
+               UkfEstimator(UkfParams(model="grid", **NOISE), context(plant, point, {"grid": grid}))]
     sim = plant.simulator(TS)
     sim.reset(point)
     rng = np.random.default_rng(1)
     u, d = point.inputs.copy(), np.array([1.0, -0.5])
     for k in range(300):
         y = sim.outputs(u, d) + 0.01 * rng.standard_normal(2)
-        kf, kf_grid, ukf = (est.step(y, u) for est in filters)
+        kf, kf_grid, ukf = (est.update(k * TS, y, u) for est in filters)
         np.testing.assert_allclose(ukf, kf, rtol=0, atol=1e-11)
         np.testing.assert_allclose(kf_grid, kf, rtol=0, atol=1e-11)
         np.testing.assert_allclose(filters[2].covariance, filters[0].covariance, rtol=1e-11,
@@ -140,15 +145,14 @@ def test_offset_free_estimate_of_a_constant_disturbance(plant, grid, disturbance
               "disturbance_model": disturbance_model}
     point = plant.trim({"y1": 0.5, "y2": 0.3})
     q = np.array([1.0, 0.5])  # cm^3/s into the lower tanks, unknown to the filters
-    filters = [KalmanEstimator(KalmanParams(**params), plant, None, OUTPUTS, ts),
-               UkfEstimator(UkfParams(model="grid", **params), plant, grid, OUTPUTS, ts)]
-    for est in filters:
-        est.reset(point)
+    filters = [KalmanEstimator(KalmanParams(**params), context(plant, point, ts=ts)),
+               UkfEstimator(UkfParams(model="grid", **params),
+                            context(plant, point, {"grid": grid}, ts))]
     sim = plant.simulator(ts)
     sim.reset(point)
-    for _ in range(round(1500 / ts)):
+    for k in range(round(1500 / ts)):
         y = sim.outputs(point.inputs, q)
-        estimates = [est.step(y, point.inputs) for est in filters]
+        estimates = [est.update(k * ts, y, point.inputs) for est in filters]
         sim.advance(point.inputs, q)
     n = plant.A.shape[0]
     disturbance_gain = control.dcgain(control.ss(plant.A, plant.Bd, plant.C, plant.Dd))
@@ -163,10 +167,13 @@ def test_offset_free_estimate_of_a_constant_disturbance(plant, grid, disturbance
 
 
 def test_bad_names_are_clear_errors(plant, grid):
+    point = plant.trim({"y1": 0.0, "y2": 0.0})
     with pytest.raises(ValueError, match="measurements \\['y3'\\] are not measured outputs"):
-        kalman(plant, measurements=["y3"])
+        kalman(plant, point, measurements=["y3"])
     with pytest.raises(ValueError, match="measurement_noise needs a standard deviation for 'y2'"):
-        KalmanEstimator(KalmanParams(measurement_noise={"y1": 0.01}), plant, None, OUTPUTS,
-                        TS).reset(plant.trim({"y1": 0.0, "y2": 0.0}))
+        KalmanEstimator(KalmanParams(measurement_noise={"y1": 0.01}), context(plant, point))
     with pytest.raises(ValueError, match="state_noise names \\['h9'\\]"):
-        kalman(plant, state_noise={"h9": 1.0}).reset(plant.trim({"y1": 0.0, "y2": 0.0}))
+        kalman(plant, point, state_noise={"h9": 1.0})
+    with pytest.raises(ValueError, match="disturbance_noise names \\['y1'\\] are not among "
+                                         "v1, v2"):
+        kalman(plant, point, disturbance_model="input", disturbance_noise={"y1": 1.0})

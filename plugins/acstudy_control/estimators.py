@@ -43,13 +43,13 @@ from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from acstudy import OperatingPoint, Plant, Signal
-from acstudy.lpv import product_weights
+from acstudy import EstimatorContext, ModelRef, OperatingPoint, Plant, Signal
+from acstudy.lpv import GridLPV, product_weights
 
 
 class KalmanParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    model: str | None = Field(None, description="A grid LPV design model (e.g. jacobian-grid) "
+    model: ModelRef | None = Field(None, description="A grid LPV design model (e.g. jacobian-grid) "
                                                 "evaluated at the operating point; none: the "
                                                 "plant's linearization there.")
     measurements: list[str] | None = Field(
@@ -80,7 +80,7 @@ class KalmanParams(BaseModel):
 
 
 class UkfParams(KalmanParams):
-    model: str = Field(description="A trimmed grid model (jacobian-grid): its trim points and "
+    model: ModelRef = Field(description="A trimmed grid model (jacobian-grid): its trim points and "
                                    "Jacobians form the process model.")
     alpha: PositiveFloat = Field(0.5, description="Sigma-point spread (Merwe).")
     beta: float = Field(2.0, description="Prior-distribution parameter (2: Gaussian).")
@@ -183,7 +183,7 @@ def _noise(params: KalmanParams, defaults: dict[str, float], name: str) -> float
     value = params.measurement_noise.get(name, defaults.get(name))
     if value is None or not value > 0:
         raise ValueError(f"measurement_noise needs a standard deviation for {name!r} (the "
-                         f"plant declares no sensor noise for it)")
+                         f"scenario adds no noise to it)")
     return float(value)
 
 
@@ -194,40 +194,51 @@ def _check_names(given: dict, names: Sequence[str], key: str) -> None:
 
 
 class _Filter:
-    """Shared bookkeeping of both filters: the augmented state, its estimates and signals."""
+    """Shared bookkeeping of both filters: the design, the estimates and their signals.
+
+    Estimates, in order: the states (physical units) except those that are also estimated
+    outputs, the disturbances, the estimated outputs (an output's estimate includes its
+    disturbance, so for a state that is also an output, e.g. pe, the output's is given).
+    """
 
     model: AugmentedModel
     layout: Layout
 
-    def _signals(self, units: dict[str, str]) -> tuple[Signal, ...]:
+    def _declare(self, plant: Plant) -> None:
+        units = {s.name: s.unit for kind in ("states", "inputs", "outputs")
+                 for s in getattr(plant.signals, kind)}
+        m, lay = self.model, self.layout
+        self._keep = [i for i, name in enumerate(m.states) if name not in lay.estimated]
+        self._used = [lay.measured.index(name) for name in lay.used]
+        self.estimates = tuple(
+            [Signal(m.states[i], units.get(m.states[i], ""), "estimated state")
+             for i in self._keep]
+            + [Signal(name, units.get(name[2:], ""), f"estimated {self.params.disturbance_model} "
+                      f"disturbance on {name[2:]}") for name in m.disturbances]
+            + [Signal(name, units.get(name, ""), "estimated output") for name in lay.estimated])
+
+    def _prior(self, point: OperatingPoint) -> np.ndarray:
+        """The augmented state of ``point`` (its states, no disturbance)."""
         m = self.model
-        return tuple(
-            [Signal(name, units.get(name, ""), "estimated state") for name in m.states]
-            + [Signal(name, units.get(name[2:], ""), "estimated disturbance")
-               for name in m.disturbances]
-            + [Signal(name, units.get(name, ""), "estimated output")
-               for name in self.layout.estimated])
+        x = np.array([point[name] for name in m.states])
+        return np.concatenate([(x - m.x0) / m.scale, np.zeros(len(m.disturbances))])
 
-    def _start(self) -> None:
-        self._used = [self.layout.measured.index(name) for name in self.layout.used]
-        self._du = np.zeros(len(self.model.u0))
-        self._started = False
-
-    def step(self, measurements: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """Predict with ``inputs`` (applied over the last interval; not at the first call),
-        update with ``measurements`` (in ``layout.measured`` order); the new estimates."""
+    def update(self, t: float, measurements: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Predict with ``inputs`` (applied over the last sample; not at the first call),
+        update with ``measurements`` (in ``context.measured`` order); the estimates at ``t``."""
         du = np.asarray(inputs, dtype=float) - self.model.u0
         if self._started:
             self._predict(du)
         self._started, self._du = True, du
         self._update(np.asarray(measurements, dtype=float)[self._used], du)
-        return self.estimates()
-
-    def estimates(self) -> np.ndarray:
-        """States (physical units), disturbances, estimated outputs."""
         m, z = self.model, self.state
         n = len(m.states)
-        return np.concatenate([m.x0 + m.scale * z[:n], z[n:], self._outputs(z, self._du)])
+        return np.concatenate([(m.x0 + m.scale * z[:n])[self._keep], z[n:],
+                               self._outputs(z, du)])
+
+    def _start(self) -> None:
+        self._du = np.zeros(len(self.model.u0))
+        self._started = False
 
     @property
     def covariance(self) -> np.ndarray:
@@ -240,55 +251,52 @@ class _Filter:
         return np.ravel(self._filter.x).copy()
 
 
+def _grid_model(models, name: str, estimator: str) -> GridLPV:
+    model = models[name]
+    if not isinstance(model, GridLPV):
+        raise ValueError(f"{estimator}: model {name!r} is not a grid LPV model (e.g. "
+                         "jacobian-grid)")
+    if model.dims.descriptor:
+        raise ValueError(f"{estimator}: model {name!r} is a descriptor model (E(p)); build it "
+                         "from vcc-mbm")
+    return model
+
+
 class KalmanEstimator(_Filter):
-    """Linear Kalman filter on the design model at the operating point (see module docstring).
+    """Linear Kalman filter on the design model at ``context.point`` (see module docstring)."""
 
-    plant: for its linearization (when ``params.model`` is None) and signal units; model: the
-    design model named by ``params.model`` or None; measured: names of the measurement vector;
-    noise: default sensor noise std per output.
-    """
-
-    def __init__(self, params: KalmanParams, plant: Plant, model, measured: Sequence[str],
-                 sample_time: float, noise: dict[str, float] | None = None):
-        self.params, self.plant, self.design, self.ts = params, plant, model, sample_time
-        self._noise = dict(noise or {})
-        outputs = plant.signals.names("outputs")
-        self.layout = layout(params, measured, outputs if model is None else model.output_names)
-        self._units = {s.name: s.unit for kind in ("states", "inputs", "outputs")
-                       for s in getattr(plant.signals, kind)}
-        self.estimate_signals = None
-
-    def reset(self, point: OperatingPoint) -> None:
-        """Design the filter at ``point`` (ZOH, Van Loan, Riccati) and start there."""
-        signals = self.plant.signals
-        if self.design is None:
-            lin = self.plant.linearize(point)
-            matrices, names = (lin.A, lin.B, lin.C, lin.D), tuple(s.name for s in lin.states)
-            outputs = signals.names("outputs")
+    def __init__(self, params: KalmanParams, context: EstimatorContext):
+        self.params, self.ts = params, context.sample_time
+        point, plant = context.point, context.plant
+        if params.model is None:
+            lin = plant.linearize(point)
             if lin.E is not None:
                 raise ValueError("kalman: the plant's linearization is a descriptor system; "
                                  "name an explicit grid design model instead")
+            matrices, names = (lin.A, lin.B, lin.C, lin.D), tuple(s.name for s in lin.states)
+            outputs = plant.signals.names("outputs")
         else:
-            grid = self.design
+            grid = _grid_model(context.models, params.model, "kalman")
             p = [min(max(point[name], lo), hi) for name, (lo, hi) in grid.bounds.items()]
             system = grid.evaluate(p)
-            if system.E is not None:
-                raise ValueError("kalman: the design model is a descriptor model (E(p)); "
-                                 "build it from vcc-mbm")
-            matrices, names = (system.A, system.B, system.C, system.D), grid.state_names
-            outputs = grid.output_names
-        x0 = np.array([point[name] for name in names])
+            matrices, names, outputs = (system.A, system.B, system.C, system.D), \
+                grid.state_names, grid.output_names
+        self.layout = layout(params, context.measured, outputs)
         y0 = np.array([point[name] for name in outputs])
-        self.model = augmented_model(self.params, self.layout, names, signals.names("inputs"),
-                                     outputs, x0, np.array(point.inputs, float), y0,
-                                     *matrices, self.ts, self._noise)
+        self.model = augmented_model(params, self.layout, names, plant.signals.names("inputs"),
+                                     outputs, np.array([point[name] for name in names]),
+                                     np.array(point.inputs, float), y0, *matrices, self.ts,
+                                     dict(context.noise_std))
         self._y0_used = y0[[list(outputs).index(n) for n in self.layout.used]]
         self._y0_est = y0[[list(outputs).index(n) for n in self.layout.estimated]]
-        self.estimate_signals = self._signals(self._units)
+        self._declare(plant)
+        self.reset(point)
+
+    def reset(self, point: OperatingPoint) -> None:
         m = self.model
         kf = KalmanFilter(dim_x=m.F.shape[0], dim_z=m.H.shape[0], dim_u=m.G.shape[1])
         kf.F, kf.B, kf.H, kf.Q, kf.R = m.F, m.G, m.H, m.Q, m.R
-        kf.x, kf.P = np.zeros((m.F.shape[0], 1)), m.P0.copy()
+        kf.x, kf.P = self._prior(point)[:, None], m.P0.copy()
         self._filter = kf
         self._start()
 
@@ -311,9 +319,6 @@ class LocalModelNetwork:
 
     def __init__(self, trim, ts: float):
         grid = trim.model
-        if grid.dims.descriptor:
-            raise ValueError("ukf: the design model is a descriptor model (E(p)); build it "
-                             "from vcc-mbm")
         self.names = grid.names
         self.state_names, self.input_names = grid.state_names, grid.input_names
         self.output_names = grid.output_names
@@ -357,47 +362,44 @@ class LocalModelNetwork:
 class UkfEstimator(_Filter):
     """Unscented Kalman filter on the local-model network of a trimmed grid model."""
 
-    def __init__(self, params: UkfParams, plant: Plant, model, measured: Sequence[str],
-                 sample_time: float, noise: dict[str, float] | None = None):
+    def __init__(self, params: UkfParams, context: EstimatorContext):
+        model = _grid_model(context.models, params.model, "ukf")
         trim = getattr(model, "trim", None)
         if trim is None:
             raise ValueError(f"ukf: model {params.model!r} carries no trim points (use a "
                              "jacobian-grid model)")
-        self.params, self.plant, self.ts = params, plant, sample_time
-        self._noise = dict(noise or {})
-        self.network = LocalModelNetwork(trim, sample_time)
-        self.layout = layout(params, measured, self.network.output_names)
-        self._units = {s.name: s.unit for kind in ("states", "inputs", "outputs")
-                       for s in getattr(plant.signals, kind)}
-        self.estimate_signals = None
-
-    def reset(self, point: OperatingPoint) -> None:
-        net, lay = self.network, self.layout
-        x0 = np.array([point[name] for name in net.state_names])
+        self.params, self.ts = params, context.sample_time
+        self.network = net = LocalModelNetwork(trim, self.ts)
+        self.layout = lay = layout(params, context.measured, net.output_names)
+        point = context.point
         y0 = np.array([point[name] for name in net.output_names])
         self._srows = [net.output_names.index(name) for name in net.names]
-        u0 = np.array(point.inputs, dtype=float)
-        self.model = augmented_model(self.params, lay, net.state_names, net.input_names,
-                                     net.output_names, x0, u0, y0,
+        self.model = augmented_model(params, lay, net.state_names, net.input_names,
+                                     net.output_names,
+                                     np.array([point[name] for name in net.state_names]),
+                                     np.array(point.inputs, dtype=float), y0,
                                      *net.linearization(y0[self._srows]), self.ts,
-                                     self._noise)
-        self.estimate_signals = self._signals(self._units)
+                                     dict(context.noise_std))
         self._rows = [net.output_names.index(name) for name in lay.used]
         self._erows = [net.output_names.index(name) for name in lay.estimated]
-        self._output_dist = self.params.disturbance_model == "output"
+        self._output_dist = params.disturbance_model == "output"
         self._dist_used, self._dist_est, self._sched_dist = (
             self._disturbance_rows(names) for names in (lay.used, lay.estimated, net.names))
-        self._schedule_at(y0[self._srows])
+        self._declare(context.plant)
+        self.reset(point)
+
+    def reset(self, point: OperatingPoint) -> None:
         m = self.model
         dim = m.F.shape[0]
         points = MerweScaledSigmaPoints(dim, alpha=self.params.alpha, beta=self.params.beta,
                                         kappa=self.params.kappa)
-        ukf = UnscentedKalmanFilter(dim_x=dim, dim_z=len(lay.used), dt=self.ts, hx=self._hx,
+        ukf = UnscentedKalmanFilter(dim_x=dim, dim_z=len(self._rows), dt=self.ts, hx=self._hx,
                                     fx=self._fx, points=points)
-        ukf.x, ukf.P, ukf.Q, ukf.R = np.zeros(dim), m.P0.copy(), m.Q, m.R
+        ukf.x, ukf.P, ukf.Q, ukf.R = self._prior(point), m.P0.copy(), m.Q, m.R
         ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)  # the first update has no predict
         self._filter = ukf
         self._start()
+        self._schedule_at(np.array([point[name] for name in self.network.names]))
 
     def _disturbance_rows(self, outputs: Sequence[str]) -> np.ndarray:
         """Which output disturbances add to ``outputs`` (zero for input disturbances)."""
@@ -452,3 +454,11 @@ class UkfEstimator(_Filter):
 
     def _outputs(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
         return self._output(z, du, self._erows, self._dist_est)
+
+
+def make_kalman(params: KalmanParams, context: EstimatorContext) -> KalmanEstimator:
+    return KalmanEstimator(params, context)
+
+
+def make_ukf(params: UkfParams, context: EstimatorContext) -> UkfEstimator:
+    return UkfEstimator(params, context)
