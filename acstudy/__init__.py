@@ -10,16 +10,21 @@ from acstudy.protocols import (
     Controller,
     ControllerContext,
     DesignModel,
+    DesignSummary,
     Estimator,
     EstimatorContext,
     Linearization,
+    LpvGridModel,
     ModelBuilder,
     OperatingPoint,
     Plant,
     PlantError,
     PlantSignals,
     PlantSimulator,
+    PolytopicModel,
+    ReportingModel,
     Signal,
+    TrimScaledModel,
 )
 
 try:
@@ -30,8 +35,9 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 hookimpl = pluggy.HookimplMarker("acstudy")
 
 __all__ = [
-    "BuildContext", "Controller", "ControllerContext", "DesignModel", "Estimator",
-    "EstimatorContext", "EstimatorRef", "Linearization",
-    "ModelBuilder", "ModelRef", "StudyPath", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
-    "PlantSimulator", "Signal", "hookimpl", "__version__",
+    "BuildContext", "Controller", "ControllerContext", "DesignModel", "DesignSummary",
+    "Estimator", "EstimatorContext", "EstimatorRef", "Linearization", "LpvGridModel",
+    "ModelBuilder", "ModelRef", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
+    "PlantSimulator", "PolytopicModel", "ReportingModel", "Signal", "StudyPath",
+    "TrimScaledModel", "hookimpl", "__version__",
 ]

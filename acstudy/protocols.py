@@ -163,6 +163,72 @@ class DesignModel(Protocol):
         """Write the model into ``directory`` (npz + json)."""
 
 
+@runtime_checkable
+class LpvGridModel(Protocol):
+    """Capability of a design model that is an LPV system over a box of scheduling signals
+    (e.g. "jacobian-grid"): dx/dt = A(p) x + B(p) u + Bd(p) d, y = C(p) x + D(p) u + Dd(p) d.
+
+    names: the scheduling signals (plant output names); bounds: name -> (lower, upper);
+    *_names: the model's signal names in vector order; E: None, or the descriptor matrices
+    (a model in descriptor form); ``evaluate(p)`` gives the frozen system at p (one value per
+    name) with fields A, B, Bd, C, D, Dd (Bd/Dd None without disturbances).
+    """
+
+    names: tuple[str, ...]
+    bounds: Mapping[str, tuple[float, float]]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    disturbance_names: tuple[str, ...]
+    E: np.ndarray | None
+
+    def evaluate(self, p) -> object: ...
+
+
+@runtime_checkable
+class PolytopicModel(Protocol):
+    """Capability of a design model that is a convex polytope of LTI vertex systems (e.g.
+    "tp-polytope"): S(p) = sum_r w_r(p) S_r.
+
+    vertices: the vertex systems (fields as ``LpvGridModel.evaluate``); n_vertices;
+    ``weights(p)``: the convex weights at p (nonnegative, sum 1); ``vertex_index(r)``: the
+    vertex's multi-index; source: the LpvGridModel the polytope was built from.
+    """
+
+    vertices: list
+    n_vertices: int
+    source: LpvGridModel
+
+    def weights(self, p) -> np.ndarray: ...
+
+    def vertex_index(self, r: int) -> tuple[int, ...]: ...
+
+
+@runtime_checkable
+class TrimScaledModel(Protocol):
+    """Capability of a design model built from trim points: ``typical_variation()`` gives
+    signal name -> its typical variation over the trim points (a scaling, signal unit)."""
+
+    def typical_variation(self) -> dict[str, float]: ...
+
+
+@runtime_checkable
+class ReportingModel(Protocol):
+    """Optional capability of a design model: a part of the study report."""
+
+    def report(self, directory: Path) -> str:
+        """Markdown; may write png files into ``directory`` and link them relatively."""
+
+
+@runtime_checkable
+class DesignSummary(Protocol):
+    """Optional capability of a controller: figures of its design (e.g. gamma), recorded with
+    each run (after it, so a design made at the operating point exists) and tabulated in the
+    report."""
+
+    def design_summary(self) -> dict[str, float]: ...
+
+
 @dataclass(frozen=True)
 class BuildContext:
     """What a model builder gets: the plant and the design models it referenced (by ModelRef)."""

@@ -29,7 +29,7 @@ import tomli_w
 from acstudy.metrics import COLUMNS, relative_table
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
-                               EstimatorContext, OperatingPoint, Plant)
+                               EstimatorContext, OperatingPoint, Plant, ReportingModel)
 from acstudy.atomic import atomic_write_bytes, atomic_write_text
 from acstudy.results import (package_versions,
                              read_json, write_json, write_metrics, write_trace)
@@ -142,26 +142,33 @@ class Workspace:
         return {name: self.estimator(name, scenario, point)
                 for name in self.study.estimator_refs.get(f"controllers.{controller}", [])}
 
-    def controller(self, name: str, scenario: str, point: OperatingPoint | None = None,
-                   estimators: dict[str, Estimator] | None = None):
-        """Controller ``name`` for ``scenario``, designed at ``point`` (default: the scenario's
-        initial point); its design is cached per (declaration, models, operating point, code)."""
+    def controller_context(self, name: str, scenario: str, point: OperatingPoint | None = None,
+                           estimators: dict[str, Estimator] | None = None) -> ControllerContext:
+        """What controller ``name``'s factory gets for ``scenario`` at ``point`` (default: the
+        scenario's initial point); its design cache is keyed by (declaration, models,
+        operating point, estimators, code)."""
         point = self.initial_point(scenario) if point is None else point
         estimators = self.estimators(name, scenario, point) if estimators is None else estimators
         decl = self.study.decl.controllers[name]
-        component = self.registry.get("controller", decl.plugin)
         refs = self.study.model_refs.get(f"controllers.{name}", [])
         scenario_decl = self.study.decl.scenarios[scenario]
         key = self._design_key("controllers", name, scenario, decl.plugin, "controller", point,
                                [self.resolved["estimators"][e] for e in estimators])
         path = self.out_dir / "cache" / "controllers" / f"{name}-{key}.npz"
-        context = ControllerContext(
+        return ControllerContext(
             plant=self.plant, signals=self.plant.signals,
             tracked=tuple(scenario_decl.references),
             models={r: self.model(r) for r in refs}, sample_time=scenario_decl.sample_time,
             design_cache=lambda build: _design_cache(path, build),
             measured=self.measured(scenario), point=point, estimators=estimators)
-        return component.factory(self.study.params[f"controllers.{name}"], context)
+
+    def controller(self, name: str, scenario: str, point: OperatingPoint | None = None,
+                   estimators: dict[str, Estimator] | None = None):
+        """Controller ``name`` for ``scenario``, designed (or loaded from the design cache) at
+        ``point``; see ``controller_context``."""
+        component = self.registry.get("controller", self.study.decl.controllers[name].plugin)
+        return component.factory(self.study.params[f"controllers.{name}"],
+                                 self.controller_context(name, scenario, point, estimators))
 
     # -- runs ------------------------------------------------------------------------------
     def setup(self, spec: RunSpec) -> RunSetup:
@@ -345,7 +352,7 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
             fragment = out_dir / "models" / f"{model_name}.md"
             stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
             current = fragment.is_file() and fragment.read_text().startswith(stamp)
-            if hasattr(model, "report") and not current:
+            if isinstance(model, ReportingModel) and not current:
                 (out_dir / "models").mkdir(parents=True, exist_ok=True)
                 atomic_write_text(fragment, stamp + model.report(out_dir / "models"))
         except Exception as exc:

@@ -82,7 +82,7 @@ def check_controller(factory: Callable[..., Controller], params, plant: Plant,
     tracked = tuple(t for t in targets if t in s.names("outputs")) if tracked is None \
         else tracked
     context = ControllerContext(plant=plant, signals=s, tracked=tracked,
-                                models=models or {}, sample_time=sample_time)
+                                models=models or {}, sample_time=sample_time, point=point)
     controller = factory(params, context)
     assert isinstance(controller, Controller), \
         "controller lacks internal_signals/reset/step/applied/internals"

@@ -6,7 +6,7 @@ The workspace writes its caches to a temporary directory, so nothing is reused f
 1. Design time of controller "hinf-lpv" (target <= 10 s): the design model (trim + linearization)
    is built first and not timed; one design through ``Workspace.controller`` (the study's own
    path, first-call overheads included) gives the controller for part 2; then the design function
-   (``HinfLpv._design``: generalized plants, LMI synthesis, a posteriori checks, no cache) is
+   (``HinfLpvDesign.design``: generalized plants, LMI synthesis, a posteriori checks, no cache) is
    timed REPEATS times, with gamma, gamma_opt and the back-off used (gamma / gamma_opt).
 2. Real-time factor (simulated s / wall s) of the scenario "global-tracking" (900 s at 0.1 s,
    with the study's references and measurement noise, set up as ``execute_run`` does) with
@@ -51,6 +51,13 @@ def _timed(run):
     return result, time.perf_counter() - wall, time.process_time() - cpu
 
 
+def design_of(ws: Workspace):
+    """The uncached design step of the study's hinf-lpv controller."""
+    from acstudy_control.hinf_lpv import HinfLpvDesign
+    return HinfLpvDesign(ws.study.params[f"controllers.{CONTROLLER}"],
+                         ws.controller_context(CONTROLLER, SCENARIO)).design
+
+
 def bench_design(ws: Workspace):
     """Print the design timings; return the controller designed through the workspace."""
     _, wall, _ = _timed(lambda: ws.model(MODEL))
@@ -59,10 +66,10 @@ def bench_design(ws: Workspace):
     print(f"first design via Workspace.controller    {wall:6.2f} s (cpu {cpu:6.2f} s)")
     walls = []
     for k in range(REPEATS):
-        design, wall, cpu = _timed(controller._design)
+        design, wall, cpu = _timed(design_of(ws))
         walls.append(wall)
         gamma, gamma_opt = float(design["gamma"]), float(design["gamma_opt"])
-        print(f"design {k + 1}/{REPEATS} (HinfLpv._design)          {wall:6.2f} s "
+        print(f"design {k + 1}/{REPEATS} (HinfLpvDesign.design)       {wall:6.2f} s "
               f"(cpu {cpu:6.2f} s)  gamma {gamma:.5g}, gamma_opt {gamma_opt:.5g}, "
               f"back-off {gamma / gamma_opt:.3g}")
     print(f"median design time {statistics.median(walls):.2f} s (target <= 10 s)")

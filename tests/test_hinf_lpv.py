@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import tomli_w
 import tomllib
+from acstudy_control.bank import ControllerBank, InputIntegrators
 from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
@@ -196,3 +197,33 @@ def test_schedule_filter_smooths_the_scheduling_signals(tmp_path):
         controller.step(k * SAMPLE_TIME, measured, np.zeros(2))
         p = np.array([(1 - a ** k) * 0.5, 0.0])
         assert np.allclose(controller.internals(), controller.schedule.weights(p))
+
+
+def test_bank_is_python_controls_tustin_at_a_vertex_and_blends_linearly():
+    rng = np.random.default_rng(1)
+    h = 0.2
+    systems = [control.rss(3, 2, 2, strictly_proper=False) for _ in range(2)]
+    bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in systems], h)
+    e = rng.standard_normal((30, 2))
+    for i, K in enumerate(systems):
+        w = np.eye(2)[i]
+        bank.reset()
+        ours = np.array([bank.step(w, ek) for ek in e])
+        reference = control.forced_response(control.c2d(K, h, method="tustin"),
+                                            T=np.arange(30) * h, U=e.T).outputs.T
+        assert np.allclose(ours, reference, atol=1e-9)
+    mixed = bank.blend(np.array([0.25, 0.75]))
+    for part, a, b in zip(mixed, bank.blend(np.eye(2)[0]), bank.blend(np.eye(2)[1])):
+        assert np.allclose(part, 0.25 * a + 0.75 * b)
+
+
+def test_input_integrators_hold_while_saturated_against_the_rate():
+    integrators = InputIntegrators(np.array([2.0, 1.0]), 0.5)
+    integrators.reset(np.array([1.0, 0.0]))
+    u = integrators.command(np.array([1.0, -1.0]))
+    assert np.array_equal(u, [1.0, 0.0])
+    integrators.applied(u)  # unsaturated: both integrate
+    assert np.allclose(integrators.z, [0.5, -0.5])
+    u = integrators.command(np.array([1.0, 1.0]))  # u = [2, -0.5]
+    integrators.applied(np.array([1.5, -0.5]))  # input 0 clipped from above, rate > 0: held
+    assert np.allclose(integrators.z, [0.5, 0.0])

@@ -235,7 +235,7 @@ def test_tp_polytope_scaling_from_the_trim_points(grid_model):
     assert tp.col_scale[0] == pytest.approx(2.0)  # state x1 ranges over [0, 2]
     assert np.allclose(tp.evaluate([0.7, 1.3]).A, grid_model.evaluate([0.7, 1.3]).A)
     plain = GridLPV(grid_model.axes, *grid_model.matrices)
-    with pytest.raises(TypeError, match="needs a jacobian-grid source"):
+    with pytest.raises(TypeError, match="needs a source built from trim points"):
         factory(params(source="grid", scaling="trim")).build(
             BuildContext(AnalyticPlant(), {"grid": plain}))
     with pytest.raises(TypeError, match="not a grid LPV model"):

@@ -27,9 +27,9 @@ def step_reference(at=1.0, value=1.0):
     return steps(StepsParams(initial=0.0, steps=[(at, value)]), CTX)
 
 
-def context(p, tracked=("y",)):
+def context(p, tracked=("y",), point=None):
     return ControllerContext(plant=p, signals=p.signals, tracked=tracked, models={},
-                             sample_time=TS)
+                             sample_time=TS, point=point)
 
 
 def test_lti_trim_and_exact_zoh_against_python_control():
@@ -102,11 +102,22 @@ def test_simc_gains_match_closed_form():
 
 def test_pid_is_bumpless_and_tunes_at_the_initial_point():
     p = plant()
-    controller = Pid(PidParams(loops=[LoopParams(output="y", input="u")]), context(p))
     setup = RunSetup(duration=5.0, sample_time=TS,
                      references={"y": constant(ConstantParams(value=1.0), CTX)},
                      disturbances={"d": constant(ConstantParams(value=0.3), CTX)})
-    outcome = simulate(p, controller, setup, initial_point(p, setup))
+    point = initial_point(p, setup)
+    with pytest.raises(ValueError, match="needs ControllerContext.point"):
+        Pid(PidParams(loops=[LoopParams(output="y", input="u")]), context(p))
+    calls = []
+
+    def cache(build):
+        calls.append(1)
+        return build()
+    ctx = ControllerContext(plant=p, signals=p.signals, tracked=("y",), models={},
+                            sample_time=TS, point=point, design_cache=cache)
+    controller = Pid(PidParams(loops=[LoopParams(output="y", input="u")]), ctx)
+    assert calls == [1]  # designed through the cache, once
+    outcome = simulate(p, controller, setup, point)
     u = outcome.trace.column("input", "u")
     assert np.allclose(u, u[0]) and u[0] == pytest.approx(1.0 - 2 * 0.3)
 

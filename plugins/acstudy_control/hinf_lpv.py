@@ -35,10 +35,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
-from acstudy import ControllerContext, ModelRef, OperatingPoint, Signal
+from acstudy import (ControllerContext, EstimatorRef, LpvGridModel, ModelRef, PolytopicModel,
+                     Signal)
+from acstudy_control.bank import ControllerBank, ScheduledController
 from acstudy_control.scheduling import GridSchedule
-from acstudy_control.weights import (DesignWeights, sampled_generalized_plant, tustin,
-                                     w_plane)
+from acstudy_control.weights import DesignWeights, sampled_generalized_plant, w_plane
 
 #: default signal scales (physical unit per design unit)
 DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
@@ -107,25 +108,29 @@ class HinfLpvParams(BaseModel):
     reference_filter: list[float] | None = Field(
         None, description="Time constant per tracked output of a first-order reference "
                           "prefilter, s (0: none).")
+    estimator: EstimatorRef | None = Field(
+        None, description="Schedule on this estimator's estimates of the scheduling signals "
+                          "instead of the measurements (schedule_filter still applies).")
 
 
 def _scale(name: str, params: HinfLpvParams) -> float:
     return params.scales.get(name, DEFAULT_SCALES.get(name, 1.0))
 
 
-class HinfLpv:
-    """See module docstring."""
+class HinfLpvDesign:
+    """The design of hinf-lpv: the model checks, the design grid or polytope, the weights and
+    the synthesis (``design()``, run once per design key through the runner's cache)."""
 
     def __init__(self, params: HinfLpvParams, context: ControllerContext):
         self.params = params
         self.ts = context.sample_time
         signals = context.signals
         model = context.models[params.model]
-        polytope = hasattr(model, "weights") and hasattr(model, "vertices")
+        polytope = isinstance(model, PolytopicModel)
         if params.synthesis == "polytopic" and not polytope:
             raise ValueError(f"model {params.model!r} is not a polytope model (tp-polytope), "
                              "which synthesis 'polytopic' needs")
-        if params.synthesis == "grid" and (polytope or not hasattr(model, "evaluate")):
+        if params.synthesis == "grid" and (polytope or not isinstance(model, LpvGridModel)):
             raise ValueError(f"model {params.model!r} is not a grid LPV model (e.g. "
                              "jacobian-grid), which synthesis 'grid' needs")
         grid = model.source if polytope else model
@@ -134,6 +139,7 @@ class HinfLpv:
                              "designs on explicit state-space vertices: build the grid from "
                              "vcc-mbm")
         self._grid = grid
+        self.polytope = polytope
         self.schedule = model if polytope else self._design_grid(grid)
         self.tracked = context.tracked
         missing = [name for name in self.tracked if name not in grid.output_names]
@@ -143,36 +149,21 @@ class HinfLpv:
         if tuple(grid.input_names) != signals.names("inputs"):
             raise ValueError(f"model inputs {grid.input_names} differ from the plant inputs "
                              f"{signals.names('inputs')}")
+        self.scheduling = tuple(grid.names)
+        self.bounds = grid.bounds
         self._y_rows = [grid.output_names.index(name) for name in self.tracked]
         self._d_cols = [grid.disturbance_names.index(name) for name in params.disturbances]
-        self._sched = [signals.index("outputs", name) for name in grid.names]
-        bounds = grid.bounds
-        self._lo = np.array([bounds[name][0] for name in grid.names])
-        self._hi = np.array([bounds[name][1] for name in grid.names])
         self._su = np.array([_scale(name, params) for name in signals.names("inputs")])
         self._sy = np.array([_scale(name, params) for name in self.tracked])
-        self._y_index = [signals.index("outputs", name) for name in self.tracked]
-        self._integral = self._weights().integral_action
-        design = context.design_cache(self._design)
-        self.gamma = float(design["gamma"])
-        self._summary = {"gamma": self.gamma, "gamma_opt": float(design["gamma_opt"]),
-                         "worst checked norm": float(design["worst_norm"]),
-                         "design points": float(len(design["AK"])),
-                         "controller states": float(design["AK"].shape[1])}
-        import control  # python-control: the design's controllers as StateSpace objects
-        #: w-plane controllers of the design points / vertices (e_m -> v or u, design units)
-        self.controllers = [control.StateSpace(*K) for K in
-                            zip(*(design[k] for k in ("AK", "BK", "CK", "DK")))]
-        self._nk = self.controllers[0].nstates
-        self._stack = _DiscreteStack(self.controllers, self.ts)
-        tau = np.zeros(len(self.tracked)) if params.reference_filter is None \
-            else np.asarray(params.reference_filter, dtype=float)
-        self._ref_pole = np.where(tau > 0, np.exp(-self.ts / np.maximum(tau, 1e-300)), 0.0)
-        self._p_pole = float(np.exp(-self.ts / params.schedule_filter)) \
-            if params.schedule_filter > 0 else 0.0
-        self.internal_signals = tuple(
-            Signal(f"w{r}", "-", f"TP vertex weight {tuple(int(i) for i in point)}" if polytope else
-                   "design point weight (" + ", ".join(
+        self.input_scale, self.output_scale = self._su, self._sy
+        self.integral = self._weights().integral_action
+
+    def weight_signals(self) -> tuple[Signal, ...]:
+        """One internal signal per design point (grid) or TP vertex (polytopic)."""
+        grid = self._grid
+        return tuple(
+            Signal(f"w{r}", "-", f"TP vertex weight {tuple(int(i) for i in point)}"
+                   if self.polytope else "design point weight (" + ", ".join(
                        f"{name} {value:g}" for name, value in zip(grid.names, point)) + ")")
             for r, point in enumerate(self._points()))
 
@@ -224,7 +215,8 @@ class HinfLpv:
                              output.eps if output else 0.1, output.omega if output else 1.0,
                              integral)
 
-    def _design(self) -> dict[str, np.ndarray]:
+    def design(self) -> dict[str, np.ndarray]:
+        """gamma, gamma_opt, worst_norm and the stacked w-plane controllers AK, BK, CK, DK."""
         weights = self._weights()
         sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
         if isinstance(self.schedule, GridSchedule):
@@ -301,15 +293,65 @@ class HinfLpv:
                              f"design point {result.points[worst]}")
         axes = self.schedule.axes
         mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
-        stack = _DiscreteStack(result.controllers, self.ts)
+        bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in result.controllers], self.ts)
         for point in np.stack([m.ravel() for m in mids], axis=1):
             P = self._generalized(self._grid.evaluate(point), weights, sd)
-            blended = stack.blend(self.schedule.weights(point))  # the implemented K(p)
+            blended = bank.blend(self.schedule.weights(point))  # the implemented K(p)
             K = control.StateSpace(*w_plane(*blended, self.ts))
             part = Partition.from_statespace(P, len(self.tracked), len(self._su))
             if not np.isfinite(hinf_norm(closed_loop(part, K))):
                 raise ValueError(f"a posteriori check failed: the scheduled controller does "
                                  f"not stabilize the frozen model at {point}")
+
+class HinfLpv(ScheduledController):
+    """The run-time hinf-lpv controller: the designed bank, scheduled on the measured (or the
+    estimator's) scheduling signals. ``controllers``: the w-plane design controllers (python-control
+    StateSpace, error -> input rate or input, design units); ``schedule``: the weights' source."""
+
+    def __init__(self, design: HinfLpvDesign, matrices: dict[str, np.ndarray],
+                 context: ControllerContext):
+        import control  # python-control: the design's controllers as StateSpace objects
+        params = design.params
+        self.gamma = float(matrices["gamma"])
+        self._summary = {"gamma": self.gamma, "gamma_opt": float(matrices["gamma_opt"]),
+                         "worst checked norm": float(matrices["worst_norm"]),
+                         "design points": float(len(matrices["AK"])),
+                         "controller states": float(matrices["AK"].shape[1])}
+        stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))
+        self.controllers = [control.StateSpace(*K) for K in stacked]
+        self.schedule = design.schedule
+        outputs = context.signals.names("outputs")
+        scheduling = None
+        if params.estimator is not None:
+            estimator = context.estimators[params.estimator]
+            names = [s.name for s in estimator.estimates]
+            missing = [n for n in design.scheduling if n not in names]
+            if missing:
+                raise ValueError(f"estimator {params.estimator!r} does not estimate the "
+                                 f"scheduling signals {missing} (it estimates "
+                                 f"{', '.join(names)})")
+            index = [names.index(n) for n in design.scheduling]
+            scheduling = lambda estimates, e=params.estimator: estimates[e][index]  # noqa: E731
+        unmeasured = [n for n in design.tracked + (design.scheduling if scheduling is None
+                                                   else ()) if n not in context.measured]
+        if unmeasured:
+            raise ValueError(f"outputs {unmeasured} are not measured (measured: "
+                             f"{', '.join(context.measured)}); name an estimator for the "
+                             "scheduling signals")
+        super().__init__(
+            ControllerBank(stacked, context.sample_time), design.schedule.weights,
+            tracked_index=[context.measured.index(n) for n in design.tracked],
+            schedule_index=[] if scheduling else
+            [context.measured.index(n) for n in design.scheduling],
+            point_tracked=[outputs.index(n) for n in design.tracked],
+            point_schedule=[outputs.index(n) for n in design.scheduling],
+            lower=np.array([design.bounds[n][0] for n in design.scheduling]),
+            upper=np.array([design.bounds[n][1] for n in design.scheduling]),
+            output_scale=design.output_scale, input_scale=design.input_scale,
+            integral=design.integral, sample_time=context.sample_time,
+            reference_tau=0.0 if params.reference_filter is None else params.reference_filter,
+            schedule_tau=params.schedule_filter, internal_signals=design.weight_signals(),
+            scheduling=scheduling)
 
     def design_summary(self) -> dict[str, float]:
         """gamma (discrete-time level certified), gamma_opt, the worst closed-loop H-inf norm of
@@ -317,61 +359,7 @@ class HinfLpv:
         design points (vertices) and the controller order."""
         return dict(self._summary)
 
-    def reset(self, point: OperatingPoint) -> None:
-        self._u0 = np.array(point.inputs, dtype=float)
-        self._x = np.zeros(self._nk)
-        self._v_integral = np.zeros(len(self._su))
-        self._ref = point.outputs[self._y_index].astype(float)
-        self._p = self._clip(point.outputs)
-        self._w = self.schedule.weights(self._p)
-
-    def _clip(self, outputs: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(outputs[self._sched], self._lo), self._hi)
-
-    def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
-        self._ref = self._ref_pole * self._ref + (1 - self._ref_pole) * references
-        error = (self._ref - measurements[self._y_index]) / self._sy
-        self._p = self._p_pole * self._p + (1 - self._p_pole) * self._clip(measurements)
-        self._w = self.schedule.weights(self._p)
-        Ad, Bd, Cd, Dd = self._stack.blend(self._w)
-        v = Cd @ self._x + Dd @ error
-        self._x = Ad @ self._x + Bd @ error
-        if self._integral:
-            self._command = self._u0 + self._v_integral * self._su
-            self._v = v
-        else:
-            self._command = self._u0 + v * self._su
-        return self._command
-
-    def applied(self, inputs: np.ndarray) -> None:
-        # input integrators: conditional integration (held while an input saturates against v);
-        # scalar code: it runs at every sample
-        if self._integral:
-            for i, (u, command, rate) in enumerate(zip(inputs.tolist(), self._command.tolist(),
-                                                       self._v.tolist())):
-                if not ((u > command + 1e-12 and rate < 0) or (u < command - 1e-12 and rate > 0)):
-                    self._v_integral[i] += self.ts * rate
-
-    def internals(self) -> np.ndarray:
-        return self._w.copy()
-
-
-class _DiscreteStack:
-    """Tustin discretizations of controllers sharing one state basis, stacked
-    [[Ad, Bd], [Cd, Dd]] and flattened, so that a convex blend is one matrix product."""
-
-    def __init__(self, controllers, h: float):
-        blocks = [np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
-                  (tustin(K.A, K.B, K.C, K.D, h) for K in controllers)]
-        self._shape = blocks[0].shape
-        self._n = controllers[0].nstates
-        self._flat = np.stack(blocks).reshape(len(blocks), -1)
-
-    def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
-        K, n = (w @ self._flat).reshape(self._shape), self._n
-        return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
-
 
 def make_hinf_lpv(params: HinfLpvParams, context: ControllerContext) -> HinfLpv:
-    return HinfLpv(params, context)
+    design = HinfLpvDesign(params, context)
+    return HinfLpv(design, context.design_cache(design.design), context)

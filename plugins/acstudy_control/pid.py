@@ -46,7 +46,7 @@ class PidParams(BaseModel):
     loops: list[LoopParams] = Field(min_length=1, description="One loop per pairing.")
     tuning_point: dict[str, float] | None = Field(
         None, description="Trim targets of the SIMC tuning point (default: each run's "
-                          "initial operating point).")
+                          "initial operating point, tuned once per point).")
 
 
 def simc_gains(G0: float, dG0: float, sample_time: float,
@@ -68,13 +68,41 @@ def channel_moments(A, B, C, D, output: int, input: int) -> tuple[float, float]:
     return float(G0), float(dG0)
 
 
+def pid_design(params: PidParams, context: ControllerContext) -> dict[str, np.ndarray]:
+    """Per-loop gains kc, ti (s), td (s), tt (s): given, or SIMC-tuned at the tuning point (its
+    trim) or else at the run's operating point ``context.point``."""
+    signals = context.signals
+    lin = None
+    if any(loop.kp is None for loop in params.loops):
+        if params.tuning_point is not None:
+            point = context.plant.trim(params.tuning_point)
+        elif context.point is not None:
+            point = context.point
+        else:
+            raise ValueError("SIMC tuning at the operating point needs ControllerContext.point "
+                             "(or params.tuning_point)")
+        lin = context.plant.linearize(point)
+    kc, ti, td, tt = [], [], [], []
+    for loop in params.loops:
+        if loop.kp is None:
+            k, t = simc_gains(*channel_moments(
+                lin.A, lin.B, lin.C, lin.D, signals.index("outputs", loop.output),
+                signals.index("inputs", loop.input)), context.sample_time, loop.tau_c)
+        else:
+            k, t = loop.kp, loop.ti
+        kc.append(k)
+        ti.append(t)
+        td.append(loop.td)
+        tt.append(loop.tt or (np.sqrt(t * loop.td) if loop.td > 0 else t))
+    return {"kc": np.array(kc), "ti": np.array(ti), "td": np.array(td), "tt": np.array(tt)}
+
+
 class Pid:
-    """Multi-loop PID controller (see module docstring)."""
+    """Multi-loop PID controller (see module docstring); designed once (``pid_design``, through
+    the runner's design cache), the run itself only updates its state."""
 
     def __init__(self, params: PidParams, context: ControllerContext):
         signals = context.signals
-        self.context = context
-        self.params = params
         self.ts = context.sample_time
         self._inputs = [signals.index("inputs", loop.input) for loop in params.loops]
         self._outputs = [signals.index("outputs", loop.output) for loop in params.loops]
@@ -82,39 +110,23 @@ class Pid:
             if loop.output not in context.tracked:
                 raise ValueError(f"loop on {loop.output!r} has no reference in this scenario "
                                  f"(tracked: {', '.join(context.tracked) or 'none'})")
+            if loop.output not in context.measured:
+                raise ValueError(f"loop on {loop.output!r}: the output is not measured "
+                                 f"(measured: {', '.join(context.measured)})")
+        self._measured = [context.measured.index(loop.output) for loop in params.loops]
         self._refs = [context.tracked.index(loop.output) for loop in params.loops]
         if len(set(self._inputs)) != len(self._inputs):
             raise ValueError("two loops drive the same input")
         self.internal_signals = tuple(
             Signal(f"I_{loop.input}", signals.inputs[i].unit, "integral term")
             for loop, i in zip(params.loops, self._inputs))
-        self._tuned_at_point = any(loop.kp is None for loop in params.loops) and \
-            params.tuning_point is None
-        if not self._tuned_at_point:
-            point = context.plant.trim(params.tuning_point) if params.tuning_point else None
-            self._set_gains(point)
-
-    def _set_gains(self, point: OperatingPoint | None) -> None:
-        lin = self.context.plant.linearize(point) if point is not None else None
-        kc, ti, td, tt = [], [], [], []
-        for loop, i, j in zip(self.params.loops, self._inputs, self._outputs):
-            if loop.kp is None:
-                k, t = simc_gains(*channel_moments(lin.A, lin.B, lin.C, lin.D, j, i),
-                                  self.ts, loop.tau_c)
-            else:
-                k, t = loop.kp, loop.ti
-            kc.append(k)
-            ti.append(t)
-            td.append(loop.td)
-            tt.append(loop.tt or (np.sqrt(t * loop.td) if loop.td > 0 else t))
-        self.kc, self.ti, self.td, self.tt = map(np.array, (kc, ti, td, tt))
-        n = np.array([loop.derivative_filter for loop in self.params.loops])
+        design = context.design_cache(lambda: pid_design(params, context))
+        self.kc, self.ti, self.td, self.tt = (design[k] for k in ("kc", "ti", "td", "tt"))
+        n = np.array([loop.derivative_filter for loop in params.loops])
         self._d_pole = self.td / (self.td + n * self.ts)
         self._d_gain = self.kc * self.td * n / (self.td + n * self.ts)
 
     def reset(self, point: OperatingPoint) -> None:
-        if self._tuned_at_point:
-            self._set_gains(point)
         self._u0 = point.inputs[self._inputs].astype(float)
         self._integral = np.zeros(len(self._inputs))
         self._derivative = np.zeros(len(self._inputs))
@@ -122,7 +134,7 @@ class Pid:
         self._u = np.array(point.inputs, dtype=float)
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
-        y = measurements[self._outputs]
+        y = measurements[self._measured]
         self._error = references[self._refs] - y
         self._derivative = self._d_pole * self._derivative - self._d_gain * (y - self._y_prev)
         self._y_prev = y

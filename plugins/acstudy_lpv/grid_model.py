@@ -31,6 +31,10 @@ class JacobianGridModel(GridLPV):
     def load(cls, directory: Path) -> JacobianGridModel:
         return cls(GridLPV.load(directory), TrimRecord.load(Path(directory) / "trim"))
 
+    def typical_variation(self) -> dict[str, float]:
+        """Signal name -> typical variation over the trim points (TrimScaledModel)."""
+        return self.trim.typical_variation()
+
     def report(self, directory: Path) -> str:
         """Markdown: envelope figure (trim points, dense grid, inputs) and the trim table."""
         directory = Path(directory)

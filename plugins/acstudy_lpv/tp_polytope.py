@@ -7,9 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt
 
-from acstudy import BuildContext, ModelRef
+from acstudy import BuildContext, ModelRef, TrimScaledModel
 from acstudy.lpv import GridLPV, tp_transform
-from acstudy_lpv.grid_model import JacobianGridModel
 from acstudy_lpv.polytope_model import TPPolytopeModel
 
 
@@ -58,10 +57,11 @@ class TPPolytopeBuilder:
             raise TypeError(f"tp-polytope: model {params.source!r} is a "
                             f"{type(source).__name__}, not a grid LPV model")
         if params.scaling == "trim":
-            if not isinstance(source, JacobianGridModel):
-                raise TypeError(f"tp-polytope: scaling = 'trim' needs a jacobian-grid source; "
-                                f"{params.source!r} is a {type(source).__name__}")
-            scaling = source.trim.typical_variation()
+            if not isinstance(source, TrimScaledModel):
+                raise TypeError(f"tp-polytope: scaling = 'trim' needs a source built from trim "
+                                f"points (e.g. jacobian-grid); {params.source!r} is a "
+                                f"{type(source).__name__}")
+            scaling = source.typical_variation()
             model_signals = set(source.state_names + source.input_names + source.output_names
                                 + source.disturbance_names)
             scaling = {name: value for name, value in scaling.items() if name in model_signals}
