@@ -1,0 +1,145 @@
+"""Model builder "reduced-grid": a low-order grid LPV design model in output coordinates.
+
+The seed paper's TP tensor has (n + q) x (n + m) = 4 x 5 blocks, i.e. a design model of about
+two states, where the plant's linearizations have eleven. On the full order the 9-vertex TP
+polytope admits no common Lyapunov matrix; on a 2-state model in output coordinates it does.
+This builder reduces every grid point of a grid LPV source (:func:`acstudy.lpv.reduce_grid`) to
+r states, r = the number of kept (tracked) outputs, and puts the result in the coordinates of
+those outputs, which are the same at every grid point.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
+
+from acstudy import BuildContext, ModelRef
+from acstudy.lpv import GridLPV, reduce_grid
+from acstudy.lpv.storage import read_checked, write_json, write_npz
+from acstudy_lpv.figures import digest, number, save_png
+from acstudy_lpv.reduction_error import ReductionErrors, reduction_errors
+
+_FORMAT = 1
+
+
+class ReducedGridParams(BaseModel):
+    """Params of the "reduced-grid" model builder."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    source: ModelRef = Field(description="the grid LPV model to reduce (e.g. a jacobian-grid "
+                                         "model); it must be stable at every grid point")
+    outputs: list[str] | None = Field(
+        default=None, min_length=1,
+        description="outputs kept, in order; they become the states (output coordinates), so "
+                    "the reduced order is their number. Default: the source's scheduling "
+                    "signals (e.g. pe, SH)")
+    disturbances: list[str] | None = Field(
+        default=None, description="disturbance channels kept (default: all of the source's)")
+    method: Literal["residualization", "truncation"] = Field(
+        default="residualization",
+        description="balanced residualization (singular perturbation: the DC gain is kept "
+                    "exactly) or balanced truncation")
+    scaling: Literal["none", "trim"] | dict[str, PositiveFloat] = Field(
+        default="trim",
+        description="typical magnitude of each input, disturbance and output for the "
+                    "balancing: 'trim' (each signal's range over the source's trim points; "
+                    "needs a source with a trim record, e.g. jacobian-grid), 'none', or a "
+                    "table signal name -> magnitude (others 1)")
+
+
+def _scales(params: ReducedGridParams, source: GridLPV) -> dict[str, float]:
+    if params.scaling == "none":
+        return {}
+    if params.scaling == "trim":
+        trim = getattr(source, "trim", None)
+        if trim is None:
+            raise TypeError(f"reduced-grid: scaling = 'trim' needs a source with trim points "
+                            f"(e.g. jacobian-grid); {params.source!r} is a "
+                            f"{type(source).__name__}: give a scaling table")
+        return trim.typical_variation()
+    return dict(params.scaling)
+
+
+class ReducedGridModel(GridLPV):
+    """The reduced GridLPV plus its Hankel singular values and reduction errors.
+
+    hankel: ``grid_shape + (n_full,)`` Hankel singular values of the full systems (scaled).
+    errors: :class:`ReductionErrors` at the source's trim points (or its grid points).
+    """
+
+    def __init__(self, grid: GridLPV, hankel: np.ndarray, errors: ReductionErrors,
+                 method: str):
+        blocks = grid.matrices
+        super().__init__(grid.axes, blocks.A, blocks.B, blocks.C, blocks.D, Bd=blocks.Bd,
+                         Dd=blocks.Dd, method=grid.method, **grid.signal_names())
+        self.hankel = np.asarray(hankel, dtype=float)
+        self.errors = errors
+        self.reduction = method
+
+    def save(self, directory: Path) -> None:
+        directory = Path(directory)
+        super().save(directory)
+        write_npz(directory / "reduction.npz", {"hankel": self.hankel,
+                                                 **self.errors.arrays()})
+        write_json(directory / "reduction.json", {"kind": "ReducedGrid", "format": _FORMAT,
+                                                  "method": self.reduction,
+                                                  **self.errors.meta()})
+
+    @classmethod
+    def load(cls, directory: Path) -> ReducedGridModel:
+        directory = Path(directory)
+        meta, arrays = read_checked(directory, "reduction", "ReducedGrid", _FORMAT)
+        return cls(GridLPV.load(directory), arrays["hankel"],
+                   ReductionErrors.from_stored(meta, arrays), meta["method"])
+
+    def report(self, directory: Path) -> str:
+        """Markdown: Hankel singular values and the reduction error per point (figure and
+        table), and the step responses of the full and reduced models at the worst point."""
+        directory = Path(directory)
+        figure = save_png(self.errors.figure(self.hankel, self.names, self.grid_points()),
+                          directory, f"reduced-grid-{digest(self.system_tensor)}.png")
+        e = self.errors
+        lines = [
+            f"Reduced grid LPV model: balanced {self.reduction} of every grid point to "
+            f"{self.dims.n_states} states in the coordinates of the outputs "
+            f"{', '.join(self.output_names)} (inputs {', '.join(self.input_names)}; "
+            f"disturbances {', '.join(self.disturbance_names) or 'none'}). Against the full "
+            f"linearizations at {len(e.points)} points: relative H-inf error "
+            f"{number(e.hinf.min())}-{number(e.hinf.max())}, step-response error "
+            f"{number(e.step.min())}-{number(e.step.max())} (scaled channels), DC gain error "
+            f"{number(e.dc.max())}.", "", f"![reduction]({figure})", "", e.table()]
+        return "\n".join(lines) + "\n"
+
+
+class ReducedGridBuilder:
+    """Builds the reduced model of ``context.models[params.source]``."""
+
+    def __init__(self, params: ReducedGridParams):
+        self.params = params
+
+    def build(self, context: BuildContext) -> ReducedGridModel:
+        params = self.params
+        source = context.models[params.source]
+        if not isinstance(source, GridLPV):
+            raise TypeError(f"reduced-grid: model {params.source!r} is a "
+                            f"{type(source).__name__}, not a grid LPV model")
+        outputs = params.outputs or list(source.names)
+        scales = _scales(params, source)
+        reduced, hankel = reduce_grid(source, len(outputs), outputs=outputs,
+                                      disturbances=params.disturbances, method=params.method,
+                                      scales=scales)
+        trim = getattr(source, "trim", None)
+        full = trim.model if trim is not None else source
+        errors = reduction_errors(full, reduced, scales)
+        return ReducedGridModel(reduced, hankel, errors, params.method)
+
+    def load(self, directory: Path) -> ReducedGridModel:
+        return ReducedGridModel.load(directory)
+
+
+def make_reduced_grid(params: ReducedGridParams) -> ReducedGridBuilder:
+    return ReducedGridBuilder(params)
