@@ -1,9 +1,25 @@
-"""acstudy: comparative studies of automotive air-conditioning control."""
+"""acstudy: comparative studies of automotive air-conditioning control.
 
+The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.md):
+
+- ``hookimpl`` marks hook implementations; the hooks are documented in ``acstudy.hookspecs``.
+- Plants: ``Plant``, ``PlantSimulator``, ``PlantSignals``, ``Signal``, ``OperatingPoint``,
+  ``Linearization``, ``PlantError``.
+- Design models: ``ModelBuilder``, ``BuildContext``, ``DesignModel``, ``ReportingModel``, and
+  the model kinds ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``.
+- Estimators and controllers: ``Estimator``, ``EstimatorContext``, ``Controller``,
+  ``ControllerContext``, ``DesignSummary``.
+- Signal kinds: ``SignalContext`` (what a factory gets), ``SignalSource`` (what it returns).
+- Metrics: ``RunTrace`` (what a metric reads), ``MetricValue`` (what it returns), ``Metric``,
+  ``plateaus`` (the constant segments of a reference).
+- Params fields: ``ModelRef`` (names a design model), ``EstimatorRef`` (names an estimator),
+  ``StudyPath`` (a file relative to the study).
+"""
+
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 
-import pluggy
-
+from acstudy.hookspecs import hookimpl
 from acstudy.params import EstimatorRef, ModelRef, StudyPath
 from acstudy.protocols import (
     BuildContext,
@@ -32,12 +48,34 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-hookimpl = pluggy.HookimplMarker("acstudy")
+#: exported name -> defining module, imported on first use (keeps ``import acstudy`` light)
+_LAZY = {
+    "SignalContext": "acstudy.signals",
+    "SignalSource": "acstudy.signals",
+    "RunTrace": "acstudy.simulate",
+    "MetricValue": "acstudy.metrics",
+    "Metric": "acstudy.metrics",
+    "plateaus": "acstudy.metrics",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'acstudy' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "BuildContext", "Controller", "ControllerContext", "DesignModel", "DesignSummary",
-    "Estimator", "EstimatorContext", "EstimatorRef", "Linearization", "LpvGridModel",
-    "ModelBuilder", "ModelRef", "OperatingPoint", "Plant", "PlantError", "PlantSignals",
-    "PlantSimulator", "PolytopicModel", "ReportingModel", "Signal", "StudyPath",
-    "TrimScaledModel", "hookimpl", "__version__",
+    "Estimator", "EstimatorContext", "EstimatorRef", "Linearization", "LpvGridModel", "Metric",
+    "MetricValue", "ModelBuilder", "ModelRef", "OperatingPoint", "Plant", "PlantError",
+    "PlantSignals", "PlantSimulator", "PolytopicModel", "ReportingModel", "RunTrace", "Signal",
+    "SignalContext", "SignalSource", "StudyPath", "TrimScaledModel", "hookimpl", "plateaus",
+    "__version__",
 ]

@@ -14,6 +14,8 @@ models the component needs, ``acstudy.EstimatorRef`` the estimators a controller
 import pluggy
 
 hookspec = pluggy.HookspecMarker("acstudy")
+hookimpl = pluggy.HookimplMarker("acstudy")
+"""Marks a plugin module's hook implementations (re-exported as ``acstudy.hookimpl``)."""
 
 
 @hookspec

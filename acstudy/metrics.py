@@ -1,30 +1,42 @@
 """Built-in metrics (KPIs of one run) and the baseline-relative indices of a study.
 
-A metric plugin's factory takes its params and returns ``metric(trace) -> list[MetricValue]``.
-Errors are ``reference - true output`` (noise-free). Reference segments are the plateaus of a
-reference (maximal intervals on which it is constant); ITAE and settling time restart at each.
-Relative indices (value / baseline value) and the weighted overall index J follow Bejarano et al.
+A metric plugin's factory takes its params and returns a ``Metric``:
+``metric(trace: RunTrace) -> list[MetricValue]``. Errors are ``reference - true output``
+(noise-free). Reference segments are the plateaus of a reference (maximal intervals on which it
+is constant, see ``plateaus``); ITAE and settling time restart at each. Relative indices (value / baseline value) and the weighted overall index J follow Bejarano et al.
 (IFAC PID 2018): J < 1 is better than the baseline.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
-from acstudy import hookimpl
+from acstudy.hookspecs import hookimpl
 from acstudy.simulate import RunTrace
 
 
 @dataclass(frozen=True)
 class MetricValue:
+    """One figure of one run.
+
+    metric: its name in the tables (``"IAE"``; one metric plugin may return several names);
+    signal: the signal it is about (``"pe"``), or "" for a whole-run figure; unit: of ``value``
+    (e.g. ``"Pa*s"``); value: float; NaN when undefined for this run, inf when unbounded.
+    """
+
     metric: str
     signal: str
     unit: str
     value: float
+
+
+Metric = Callable[[RunTrace], list[MetricValue]]
+"""What a metric factory returns: ``metric(trace)`` -> the run's values."""
 
 
 class _Params(BaseModel):
@@ -52,7 +64,12 @@ def _integral(time: np.ndarray, values: np.ndarray) -> float:
 
 
 def plateaus(reference: np.ndarray, rtol: float = 1e-9) -> list[tuple[int, int]]:
-    """Index ranges [start, stop) on which ``reference`` is constant, at least 2 samples long."""
+    """Index ranges [start, stop) on which ``reference`` is constant, at least 2 samples long.
+
+    Constant means consecutive samples differ by at most ``rtol`` times max |reference|; ramps
+    between plateaus belong to no range. ``reference`` is a trace column, e.g.
+    ``trace.column("reference", "pe")``.
+    """
     scale = max(float(np.max(np.abs(reference))), 1e-300)
     changed = np.abs(np.diff(reference)) > rtol * scale
     segments, start = [], 0
@@ -100,6 +117,9 @@ def max_abs_error(params: NoParams):
 
 
 def settling_time(params: SettlingParams):
+    """Worst time, over the plateaus that follow a reference change, from the plateau start
+    until |error| stays within the band; inf if the error is still outside the band at the
+    plateau's last sample (never settled), NaN if the reference never changes."""
     def metric(trace: RunTrace) -> list[MetricValue]:
         values = []
         for name, _, e in _errors(trace):
@@ -111,8 +131,12 @@ def settling_time(params: SettlingParams):
                 if previous is not None and level != previous:
                     band = params.band.get(name, params.band_fraction * abs(level - previous))
                     outside = np.nonzero(np.abs(e[start:stop]) > band)[0]
-                    last = start + outside[-1] + 1 if len(outside) else start
-                    settle = trace.time[min(last, stop - 1)] - trace.time[start]
+                    if not len(outside):
+                        settle = 0.0
+                    elif start + outside[-1] + 1 >= stop:
+                        settle = np.inf
+                    else:
+                        settle = trace.time[start + outside[-1] + 1] - trace.time[start]
                     worst = settle if np.isnan(worst) else max(worst, settle)
                 previous = level
             values.append(MetricValue("settling_time", name, "s", float(worst)))
@@ -190,9 +214,10 @@ COLUMNS = ["run_id", "controller", "scenario", "seed", "metric", "signal", "unit
 
 def relative_table(rows: pd.DataFrame, baseline: str | None,
                    weights: dict[str, float]) -> pd.DataFrame:
-    """Add ``relative`` = value / baseline value (same scenario, seed, metric, signal) and, when
-    a baseline is declared, one row per run with metric "J": the weighted mean over ``weights``'
-    metrics of their relative values (each metric averaged over its signals)."""
+    """Add ``relative`` = value / baseline value (same scenario, seed, metric, signal; NaN where
+    either is not finite or the baseline value is 0) and, when a baseline is declared, one row
+    per run with metric "J": the weighted mean over ``weights``' metrics of their relative values
+    (each metric averaged over its signals)."""
     table = rows.copy()
     table["relative"] = np.nan
     if baseline is None or table.empty:
@@ -203,7 +228,9 @@ def relative_table(rows: pd.DataFrame, baseline: str | None,
     merged = table.merge(base, on=keys, how="left")
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = merged["value"] / merged["baseline_value"]
-    table["relative"] = ratio.where(merged["baseline_value"].abs() > 0).to_numpy()
+    defined = (merged["baseline_value"].abs() > 0) & np.isfinite(merged["baseline_value"]) & \
+        np.isfinite(merged["value"])
+    table["relative"] = ratio.where(defined).to_numpy()
     index_rows = []
     for run_id, run in table.groupby("run_id", sort=False):
         per_metric = run[run["metric"].isin(weights)].groupby("metric")["relative"].mean()

@@ -15,6 +15,7 @@ import posixpath
 import re
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -68,7 +69,9 @@ def markdown_table(header: list[str], rows: list[list[str]], align: list[str]) -
 
 
 def _number(value: float, spec: str = ".4g") -> str:
-    return "—" if value is None or math.isnan(value) else format(value, spec)
+    if value is None or math.isnan(value):
+        return "—"
+    return "∞" if math.isinf(value) else format(value, spec)
 
 
 def _seconds(value: float) -> str:
@@ -212,6 +215,9 @@ def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
         "",
         table(kpis, [_label(name(key), units[key]) for key in kpis], "value", ".4g"),
     ]
+    if np.isinf(means["value"].to_numpy(dtype=float)).any():
+        out += ["", "∞: unbounded on some run (settling_time: the error was still outside the "
+                "band when the reference changed again or the run ended: never settled)."]
     baseline = manifest.get("baseline")
     if not baseline:
         return [*out, "", "No baseline controller: no relative indices."]

@@ -62,12 +62,6 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> None:
     write_parquet(path, table)
 
 
-def read_trace(path: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
-    table = pq.read_table(path)
-    meta = json.loads(table.schema.metadata[b"acstudy"])
-    return table.to_pandas(), meta
-
-
 def write_metrics(directory: Path, table: pd.DataFrame) -> None:
     write_parquet(directory / "metrics.parquet", pa.Table.from_pandas(table, preserve_index=False))
     atomic_write_text(directory / "metrics.csv", table.to_csv(index=False))

@@ -15,7 +15,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
-from acstudy import hookimpl
+from acstudy.hookspecs import hookimpl
 from acstudy.params import StudyPath
 
 SignalSource = Callable[[np.ndarray | float], np.ndarray]

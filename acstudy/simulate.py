@@ -58,7 +58,19 @@ class RunSetup:
 
 @dataclass
 class RunTrace:
-    """Every logged signal of one run against ``time`` (s); columns are "group/name"."""
+    """Every logged signal of one run: what a metric reads, and what traces/RUN.parquet stores.
+
+    time: sample times t_k = k * sample_time (s), one row per logged sample (a failed run stops
+    early). columns: "GROUP/NAME" -> array like ``time``, GROUP one of
+    ``output`` (true plant output), ``measurement`` (output + noise, what the controller saw),
+    ``reference`` (tracked outputs only), ``input`` (applied, after saturation and forcing),
+    ``command`` (what the controller asked), ``disturbance``, ``internal`` (the controller's
+    ``internal_signals``); NAME is the plant's (or controller's) signal name.
+    units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
+    a reference, in the order the controller got them; inputs, outputs: the plant's names.
+    sample_time: s; controller_seconds: wall time spent in the controller; controller_steps:
+    number of controller calls. ``column(group, name)`` reads one column.
+    """
 
     time: np.ndarray
     columns: dict[str, np.ndarray]

@@ -54,6 +54,24 @@ def test_settling_time_of_first_order():
         TAU * np.log(2.0 / 0.2), abs=2e-3)
 
 
+def test_settling_time_never_settled_is_inf_and_no_reference_change_is_nan():
+    t0 = 10.0
+    r = np.where(T < t0, 0.0, 2.0)
+    # tau 20 s: at the end of the 30 s plateau the error is 2 exp(-1.5) = 0.45 > band 0.04
+    slow = np.where(T < t0, 0.0, 2.0 * (1.0 - np.exp(-(T - t0) / 20.0)))
+    settle = values(m.settling_time(m.SettlingParams()), trace_of(T, slow, r))
+    assert settle[("settling_time", "y")] == np.inf
+    # the worst over two changes is the unsettled one
+    r2 = np.where(T < 5.0, 0.0, np.where(T < 20.0, 1.0, 3.0))
+    y2 = np.where(T < 20.0, r2, 1.0)
+    worst = values(m.settling_time(m.SettlingParams()), trace_of(T, y2, r2))
+    assert worst[("settling_time", "y")] == np.inf
+    flat = values(m.settling_time(m.SettlingParams()), trace_of(T, FIRST_ORDER, np.ones_like(T)))
+    assert np.isnan(flat[("settling_time", "y")])
+    exact = values(m.settling_time(m.SettlingParams()), trace_of(T, r, r))
+    assert exact[("settling_time", "y")] == 0.0
+
+
 def test_max_abs_error_iavu_time_ratio():
     t = np.arange(0.0, 10.0, 1.0)
     u = np.array([0, 1, 3, 2, 2, 2, 5, 5, 5, 4], dtype=float)
@@ -103,3 +121,24 @@ def test_relative_indices_and_overall_index():
     pid = table[table.controller == "pid"].set_index(["metric", "signal"])["relative"]
     assert pid[("J", "")] == pytest.approx(1.0)
     assert list(table.columns) == m.COLUMNS
+
+
+def test_relative_index_of_an_unbounded_value_is_undefined():
+    rows = [{"run_id": f"{c}-r", "controller": c, "scenario": "s", "seed": 0,
+             "metric": "settling_time", "signal": "pe", "unit": "s", "value": v}
+            for c, v in (("pid", np.inf), ("hinf", 5.0), ("slow", np.inf))]
+    table = m.relative_table(pd.DataFrame(rows), "pid", {})
+    assert table["relative"].isna().all()
+
+
+def test_public_exports_are_the_modules_objects():
+    import acstudy
+    from acstudy.signals import SignalContext, SignalSource
+    from acstudy.simulate import RunTrace
+    assert (acstudy.MetricValue, acstudy.Metric, acstudy.plateaus) == (
+        m.MetricValue, m.Metric, m.plateaus)
+    assert (acstudy.RunTrace, acstudy.SignalContext, acstudy.SignalSource) == (
+        RunTrace, SignalContext, SignalSource)
+    assert set(acstudy.__all__) <= set(dir(acstudy))
+    for name in acstudy.__all__:
+        getattr(acstudy, name)

@@ -177,12 +177,14 @@ def variant(tmp_path_factory) -> str:
     manifest["baseline"] = None
     (result_dir / "manifest.json").write_text(json.dumps(manifest))
     metrics = pd.read_parquet(result_dir / "metrics.parquet")
-    settling = {("hinf", 0): math.nan, ("hinf", 1): 12.0, ("pid", 0): 10.0, ("pid", 1): 14.0}
+    settling = {("hinf", 0, "pe"): math.nan, ("hinf", 1, "pe"): 12.0, ("pid", 0, "pe"): 10.0,
+                ("pid", 1, "pe"): 14.0, ("hinf", 0, "SH"): 5.0, ("hinf", 1, "SH"): 7.0,
+                ("pid", 0, "SH"): math.inf, ("pid", 1, "SH"): 3.0}
     extra = pd.DataFrame([
         {"run_id": f"{c}__step__{seed}", "controller": c, "scenario": "step", "seed": seed,
-         "metric": "settling_time", "signal": "pe", "unit": "s", "value": value,
+         "metric": "settling_time", "signal": signal, "unit": "s", "value": value,
          "relative": math.nan}
-        for (c, seed), value in settling.items()
+        for (c, seed, signal), value in settling.items()
     ])
     pd.concat([metrics, extra]).to_parquet(result_dir / "metrics.parquet", index=False)
     return build_report(result_dir).read_text()
@@ -198,6 +200,15 @@ def test_metric_undefined_for_one_seed_is_undefined_in_the_mean(variant):
     (absolute,) = tables(section(variant, "step"))
     column = absolute["header"].index("settling_time pe [s]")
     assert absolute["hinf"][column] == "—" and absolute["pid"][column] == "12"
+
+
+def test_never_settled_is_flagged(variant):
+    text = section(variant, "step")
+    (absolute,) = tables(text)
+    column = absolute["header"].index("settling_time SH [s]")
+    assert absolute["pid"][column] == "∞" and absolute["hinf"][column] == "6"
+    assert "∞: unbounded on some run (settling_time: the error was still outside" in text
+    assert "∞" not in section(variant, "ramp")
 
 
 def test_missing_files_are_named(tmp_path):

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
-from typing import Literal
 
 import numpy as np
 from scipy.interpolate import NdBSpline, RegularGridInterpolator, make_interp_spline
 
-Method = Literal["linear", "cubic"]
 METHODS: tuple[str, ...] = ("linear", "cubic")
 
 _EDGE = 1e-9

@@ -92,7 +92,6 @@ ALGEBRAIC = (
     Signal("m_c12", "kg/s", "condenser superheated -> two-phase boundary flow"),
     Signal("m_c23", "kg/s", "condenser two-phase -> subcooled boundary flow"),
 )
-ALGEBRAIC_SCALES = (1e-2,) * 5
 
 
 Row = list[tuple[ca.MX, ca.MX]]
