@@ -1,4 +1,4 @@
-"""The ``acstudy`` command: run, validate, schema, plugins, view, report."""
+"""The ``acstudy`` command: run, validate, schema, params, plugins, view, report."""
 
 from __future__ import annotations
 
@@ -68,8 +68,37 @@ def cmd_validate(args) -> int:
 
 
 def cmd_schema(args) -> int:
+    from acstudy.describe import embed_components
+    from acstudy.plugins import default_registry
     from acstudy.study import study_schema
-    print(json.dumps(study_schema(), indent=2))
+    print(json.dumps(embed_components(study_schema(), default_registry()), indent=2))
+    return EXIT_OK
+
+
+def cmd_params(args) -> int:
+    from acstudy.describe import component_schema, find_components, params_text
+    from acstudy.plugins import KINDS, default_registry
+    registry = default_registry()
+    kind = args.kind.replace("-", "_") if args.kind else None
+    if kind is not None and kind not in KINDS:
+        print(f"--kind {args.kind}: expected one of {', '.join(k.replace('_', '-') for k in KINDS)}",
+              file=sys.stderr)
+        return EXIT_INVALID
+    found = find_components(registry, args.component, kind)
+    if not found:
+        names = sorted({c.name for c in registry.all() if kind in (None, c.kind)})
+        print(f"no component named {args.component!r} (installed: {', '.join(names)})",
+              file=sys.stderr)
+        return EXIT_INVALID
+    if args.json:
+        schemas = {}
+        for c in found:
+            defs: dict = {}
+            schema = component_schema(c, defs)
+            schemas[f"{c.kind}.{c.name}"] = {**schema, "$defs": defs} if defs else schema
+        print(json.dumps(schemas if len(found) > 1 else next(iter(schemas.values())), indent=2))
+    else:
+        print("\n\n".join(params_text(c) for c in found))
     return EXIT_OK
 
 
@@ -122,6 +151,12 @@ def parser() -> argparse.ArgumentParser:
     validate.set_defaults(func=cmd_validate)
     sub.add_parser("schema", help="print the study file's JSON schema").set_defaults(
         func=cmd_schema)
+    params = sub.add_parser("params", help="one component's params: types, units, defaults")
+    params.add_argument("component", help="component name, as in `acstudy plugins`")
+    params.add_argument("--kind", help="plant, model-builder, controller, signal or metric "
+                                       "(when several kinds share the name)")
+    params.add_argument("--json", action="store_true", help="the params' JSON schema")
+    params.set_defaults(func=cmd_params)
     sub.add_parser("plugins", help="list every plugin component").set_defaults(func=cmd_plugins)
     view = sub.add_parser("view", help="open the Rerun viewer on a result")
     view.add_argument("path", type=Path, help="a results directory or an .rrd file")
