@@ -62,10 +62,12 @@ class RunTrace:
 
     time: sample times t_k = k * sample_time (s), one row per logged sample (a failed run stops
     early). columns: "GROUP/NAME" -> array like ``time``, GROUP one of
-    ``output`` (true plant output), ``measurement`` (output + noise, what the controller saw),
-    ``reference`` (tracked outputs only), ``input`` (applied, after saturation and forcing),
-    ``command`` (what the controller asked), ``disturbance``, ``internal`` (the controller's
-    ``internal_signals``); NAME is the plant's (or controller's) signal name.
+    ``output`` (true plant output, every output), ``measurement`` (output + noise, what the
+    controller saw; the scenario's measured outputs only), ``reference`` (tracked outputs only),
+    ``input`` (applied, after saturation and forcing), ``command`` (what the controller asked),
+    ``disturbance``, ``internal`` (the controller's ``internal_signals``, and estimator E's
+    estimate X as ``internal/E.X``), ``state`` (true plant states that an estimator
+    estimates); NAME is the plant's (or controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
     a reference, in the order the controller got them; inputs, outputs: the plant's names.
     sample_time: s; controller_seconds: wall time spent in the controller; controller_steps:
