@@ -157,6 +157,6 @@ def test_reduced_grid_builder_registered_and_round_trips(tmp_path):
     assert np.array_equal(loaded.system_tensor, model.system_tensor)
     assert np.array_equal(loaded.errors.hinf, model.errors.hinf)
     assert "relative H-inf error" in loaded.report(tmp_path)
-    with pytest.raises(TypeError, match="trim points"):
+    with pytest.raises(TypeError, match="built from trim"):
         component.factory(component.params(source="grid", outputs=["pe", "SH"])).build(
             BuildContext(plant=None, models={"grid": source}))

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
-from acstudy import BuildContext, ModelRef
+from acstudy import BuildContext, ModelRef, TrimScaledModel
 from acstudy.lpv import GridLPV, reduce_grid
 from acstudy.lpv.storage import read_checked, write_json, write_npz
 from acstudy_lpv.figures import digest, number, save_png
@@ -55,12 +55,11 @@ def _scales(params: ReducedGridParams, source: GridLPV) -> dict[str, float]:
     if params.scaling == "none":
         return {}
     if params.scaling == "trim":
-        trim = getattr(source, "trim", None)
-        if trim is None:
-            raise TypeError(f"reduced-grid: scaling = 'trim' needs a source with trim points "
-                            f"(e.g. jacobian-grid); {params.source!r} is a "
+        if not isinstance(source, TrimScaledModel):
+            raise TypeError(f"reduced-grid: scaling = 'trim' needs a source built from trim "
+                            f"points (e.g. jacobian-grid); {params.source!r} is a "
                             f"{type(source).__name__}: give a scaling table")
-        return trim.typical_variation()
+        return source.typical_variation()
     return dict(params.scaling)
 
 
@@ -68,7 +67,7 @@ class ReducedGridModel(GridLPV):
     """The reduced GridLPV plus its Hankel singular values and reduction errors.
 
     hankel: ``grid_shape + (n_full,)`` Hankel singular values of the full systems (scaled).
-    errors: :class:`ReductionErrors` at the source's trim points (or its grid points).
+    errors: :class:`ReductionErrors` at the source's grid points.
     """
 
     def __init__(self, grid: GridLPV, hankel: np.ndarray, errors: ReductionErrors,
@@ -132,9 +131,7 @@ class ReducedGridBuilder:
         reduced, hankel = reduce_grid(source, len(outputs), outputs=outputs,
                                       disturbances=params.disturbances, method=params.method,
                                       scales=scales)
-        trim = getattr(source, "trim", None)
-        full = trim.model if trim is not None else source
-        errors = reduction_errors(full, reduced, scales)
+        errors = reduction_errors(source, reduced, scales)
         return ReducedGridModel(reduced, hankel, errors, params.method)
 
     def load(self, directory: Path) -> ReducedGridModel:

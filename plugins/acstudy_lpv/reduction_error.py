@@ -1,6 +1,6 @@
 """How far a reduced grid LPV model is from the full linearizations it came from.
 
-At each point of the full model (its trim points for a jacobian-grid source), on the channels
+At each grid point of the full model, on the channels
 the reduced model keeps, both scaled by the typical signal magnitudes used for the reduction
 (G_s = diag(1/s_y) G diag(s_u)):
 
