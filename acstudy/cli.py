@@ -10,6 +10,7 @@ from pathlib import Path
 from acstudy.study import StudyError
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
+EXIT_BROKEN_PLUGIN = 1  # `acstudy plugins`: some plugin is broken
 
 
 def _progress_printer():
@@ -103,20 +104,38 @@ def cmd_params(args) -> int:
 
 
 def cmd_plugins(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
     from acstudy.plugins import default_registry
     registry = default_registry()
+    components = registry.all()
+    if args.check:
+        registry.check()
+    if args.json:
+        print(json.dumps({
+            "components": [{"kind": c.kind, "name": c.name, "plugin": c.plugin,
+                            "distribution": c.distribution, "version": c.version,
+                            "summary": c.summary} for c in components
+                           if (c.kind, c.name) not in registry.failed_components()],
+            "broken": [{"plugin": b.plugin, "distribution": b.distribution,
+                        "version": b.version, "error": b.error} for b in registry.broken],
+        }, indent=2))
+    else:
+        _print_plugins(registry, components)
+    return EXIT_BROKEN_PLUGIN if registry.broken else EXIT_OK
+
+
+def _print_plugins(registry, components) -> None:
+    from rich.console import Console
+    from rich.table import Table
     table = Table("kind", "name", "distribution", "version", "summary")
-    for c in registry.all():
-        table.add_row(c.kind.replace("_", " "), c.name, c.distribution, c.version, c.summary)
+    for c in components:
+        if (c.kind, c.name) not in registry.failed_components():
+            table.add_row(c.kind.replace("_", " "), c.name, c.distribution, c.version,
+                          c.summary)
     console = Console(width=max(100, Console().width))
     console.print(table)
     for broken in registry.broken:
         console.print(f"[red]broken[/red] plugin {broken.plugin} ({broken.distribution} "
                       f"{broken.version}): {broken.error}", markup=True, highlight=False)
-    return EXIT_OK
 
 
 def cmd_view(args) -> int:
@@ -157,7 +176,12 @@ def parser() -> argparse.ArgumentParser:
                                        "(when several kinds share the name)")
     params.add_argument("--json", action="store_true", help="the params' JSON schema")
     params.set_defaults(func=cmd_params)
-    sub.add_parser("plugins", help="list every plugin component").set_defaults(func=cmd_plugins)
+    plugins = sub.add_parser("plugins", help="list every plugin component (exit 1 if a "
+                                             "plugin is broken)")
+    plugins.add_argument("--json", action="store_true", help="machine-readable listing")
+    plugins.add_argument("--check", action="store_true",
+                         help="also import every component's code (factory, params)")
+    plugins.set_defaults(func=cmd_plugins)
     view = sub.add_parser("view", help="open the Rerun viewer on a result")
     view.add_argument("path", type=Path, help="a results directory or an .rrd file")
     view.set_defaults(func=cmd_view)

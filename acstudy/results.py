@@ -57,9 +57,28 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> None:
     arrays = {"time": trace.time, **trace.columns}
     table = pa.table({name: pa.array(np.asarray(values, dtype=np.float64))
                       for name, values in arrays.items()})
-    metadata = {**meta, "units": {"time": "s", **trace.units}}
+    metadata = {**meta, "units": {"time": "s", **trace.units},
+                "run": {"tracked": list(trace.tracked), "inputs": list(trace.inputs),
+                        "outputs": list(trace.outputs), "sample_time": trace.sample_time,
+                        "controller_seconds": trace.controller_seconds,
+                        "controller_steps": trace.controller_steps}}
     table = table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})
     write_parquet(path, table)
+
+
+def read_run_trace(path: Path) -> RunTrace | None:
+    """The RunTrace written by ``write_trace`` (None for a trace without the "run" metadata)."""
+    table = pq.read_table(path)
+    meta = json.loads(table.schema.metadata[b"acstudy"])
+    if "run" not in meta:
+        return None
+    run = meta["run"]
+    columns = {name: table.column(name).to_numpy() for name in table.column_names
+               if name != "time"}
+    units = {name: unit for name, unit in meta["units"].items() if name != "time"}
+    return RunTrace(table.column("time").to_numpy(), columns, units, tuple(run["tracked"]),
+                    tuple(run["inputs"]), tuple(run["outputs"]), run["sample_time"],
+                    run["controller_seconds"], run["controller_steps"])
 
 
 def write_metrics(directory: Path, table: pd.DataFrame) -> None:

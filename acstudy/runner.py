@@ -30,9 +30,10 @@ from acstudy.metrics import COLUMNS, relative_table
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
                                EstimatorContext, OperatingPoint, Plant, ReportingModel)
+from acstudy.provenance import source_digest
 from acstudy.atomic import atomic_write_bytes, atomic_write_text
-from acstudy.results import (package_versions,
-                             read_json, write_json, write_metrics, write_trace)
+from acstudy.results import (package_versions, read_json, read_run_trace, write_json,
+                             write_metrics, write_trace)
 from acstudy.signals import SignalContext
 from acstudy.simulate import RunFailure, RunSetup, initial_point, simulate
 from acstudy.study import RunSpec, Study, load_study, parse_toml, validate_study
@@ -196,13 +197,34 @@ class Workspace:
             measured=self.measured(spec.scenario))
 
     def run_hash(self, spec: RunSpec) -> str:
+        """Hash of everything the run's trace depends on: declarations, seeds, the code of the
+        plant, models, estimators, controller and signal kinds, and of the simulation loop."""
         refs = self.study.model_refs.get(f"controllers.{spec.controller}", [])
         component = self.registry.get("controller", self.study.decl.controllers[
             spec.controller].plugin)
+        scenario = self.study.decl.scenarios[spec.scenario]
+        kinds = sorted({signal["kind"] for group in (scenario.references,
+                                                     scenario.disturbances, scenario.inputs)
+                        for signal in group.values()})
+        estimators = [(self.resolved["estimators"][name], [
+            self.model_keys[r] for r in self.study.model_refs.get(f"estimators.{name}", [])],
+            self.registry.code_fingerprint(self.registry.get(
+                "estimator", self.study.decl.estimators[name].plugin)))
+            for name in self.study.estimator_refs.get(f"controllers.{spec.controller}", [])]
         return _digest(self.resolved["controllers"][spec.controller],
-                       self.resolved["scenarios"][spec.scenario], self.resolved["metrics"],
-                       self._plant_key, [self.model_keys[r] for r in refs],
-                       self.study.decl.seed, spec.seed, self.registry.code_fingerprint(component))
+                       self.resolved["scenarios"][spec.scenario],
+                       self._plant_key, [self.model_keys[r] for r in refs], estimators,
+                       self.study.decl.seed, spec.seed, self.registry.code_fingerprint(component),
+                       [self.registry.code_fingerprint(self.registry.get("signal", kind))
+                        for kind in kinds],
+                       self.registry.modules_fingerprint("acstudy.simulate"),
+                       source_digest("acstudy.runner"))
+
+    def metrics_hash(self) -> str:
+        """Hash of the metric set: names, params and code (metrics are computed from traces)."""
+        return _digest(self.resolved["metrics"], {
+            name: self.registry.code_fingerprint(self.registry.get("metric", name))
+            for name in self.study.metric_names()})
 
     def metrics(self, trace) -> list[dict[str, Any]]:
         rows = []
@@ -259,7 +281,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     out_dir = Path(task.out_dir)
     record: dict[str, Any] = {"run_id": spec.run_id, "controller": spec.controller,
                               "scenario": spec.scenario, "seed": spec.seed,
-                              "hash": ws.run_hash(spec), "trace": f"traces/{spec.run_id}.parquet"}
+                              "hash": ws.run_hash(spec), "metrics_hash": ws.metrics_hash(),
+                              "trace": f"traces/{spec.run_id}.parquet"}
     trace = None
     try:
         setup = ws.setup(spec)
@@ -366,9 +389,8 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     for spec in ws.study.runs:
         record_path = out_dir / "runs" / f"{spec.run_id}.json"
         if not force and record_path.is_file():
-            old = read_json(record_path)
-            if old.get("hash") == ws.run_hash(spec) and old.get("status") == "ok" and \
-                    (out_dir / old["trace"]).is_file():
+            old = complete_record(ws, spec, out_dir)
+            if old is not None:
                 records[spec.run_id] = old
                 continue
         needs = ws.study.model_refs.get(f"controllers.{spec.controller}", [])
@@ -420,9 +442,32 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     return 0 if all(r["status"] == "ok" for r in ordered) else 1
 
 
+def complete_record(ws: Workspace, spec: RunSpec, out_dir: Path) -> dict[str, Any] | None:
+    """The stored record of ``spec`` if its trace is current (same run hash, status ok), with
+    its metrics recomputed from the stored trace when the metric set changed; else None."""
+    record_path = out_dir / "runs" / f"{spec.run_id}.json"
+    record = read_json(record_path)
+    if record.get("hash") != ws.run_hash(spec) or record.get("status") != "ok" or \
+            not record.get("trace") or not (out_dir / record["trace"]).is_file():
+        return None
+    if record.get("metrics_hash") == ws.metrics_hash():
+        return record
+    trace = read_run_trace(out_dir / record["trace"])
+    if trace is None:  # written before traces carried what metrics need: simulate again
+        return None
+    try:
+        record["metrics"] = ws.metrics(trace)
+    except Exception as exc:
+        record.update(status="failed", reason=f"metrics failed: {exc}", metrics=[])
+    record["metrics_hash"] = ws.metrics_hash()
+    write_json(record_path, record)
+    return record
+
+
 def _failed_record(ws: Workspace, spec: RunSpec, reason: str, out_dir: Path) -> dict[str, Any]:
     record = {"run_id": spec.run_id, "controller": spec.controller, "scenario": spec.scenario,
-              "seed": spec.seed, "hash": ws.run_hash(spec), "trace": None, "status": "failed",
+              "seed": spec.seed, "hash": ws.run_hash(spec), "metrics_hash": ws.metrics_hash(),
+              "trace": None, "status": "failed",
               "reason": reason, "failed_at": None, "metrics": []}
     write_json(out_dir / "runs" / f"{spec.run_id}.json", record)
     return record
