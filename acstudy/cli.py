@@ -82,8 +82,8 @@ def cmd_params(args) -> int:
     registry = default_registry()
     kind = args.kind.replace("-", "_") if args.kind else None
     if kind is not None and kind not in KINDS:
-        print(f"--kind {args.kind}: expected one of {', '.join(k.replace('_', '-') for k in KINDS)}",
-              file=sys.stderr)
+        kinds = ", ".join(k.replace("_", "-") for k in KINDS)
+        print(f"--kind {args.kind}: expected one of {kinds}", file=sys.stderr)
         return EXIT_INVALID
     found = find_components(registry, args.component, kind)
     if not found:

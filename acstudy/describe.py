@@ -162,11 +162,18 @@ def _rebase_refs(node: Any, prefix: str) -> Any:
 
 
 def component_schema(component: Component, defs: dict[str, Any]) -> dict[str, Any]:
-    """JSON schema of one component's params; its nested definitions go into ``defs``."""
-    if component.params is None:
+    """JSON schema of one component's params; its nested definitions go into ``defs``.
+
+    A component whose params model cannot be imported gets an unconstrained schema saying why.
+    """
+    try:
+        params = component.params
+    except Exception as exc:  # a broken plugin must not break the whole schema
+        return {"description": f"params unavailable: {type(exc).__name__}: {exc}"}
+    if params is None:
         return {"type": "object", "additionalProperties": False}
     prefix = f"{component.kind}.{component.name}."
-    schema = _rebase_refs(component.params.model_json_schema(), prefix)
+    schema = _rebase_refs(params.model_json_schema(), prefix)
     for name, definition in schema.pop("$defs", {}).items():
         defs[prefix + name] = definition
     return schema
@@ -195,12 +202,12 @@ def _branches(registry: Registry, kind: str, defs: dict[str, Any], key: str, inl
 
 def embed_components(schema: dict[str, Any], registry: Registry) -> dict[str, Any]:
     """``schema`` (the study file's) with every registered component's params schema: the
-    plant's, each model's and controller's ``params`` by their ``plugin``, each signal's table
-    by its ``kind``, and the ``[metrics]`` table by metric name."""
+    plant's, each model's, estimator's and controller's ``params`` by their ``plugin``, each
+    signal's table by its ``kind``, and the ``[metrics]`` table by metric name."""
     schema = copy.deepcopy(schema)
     defs = schema.setdefault("$defs", {})
     for kind, decl in (("plant", "PlantDecl"), ("model_builder", "ModelDecl"),
-                       ("controller", "ControllerByPlugin")):
+                       ("estimator", "EstimatorDecl"), ("controller", "ControllerByPlugin")):
         branches, names = _branches(registry, kind, defs, "plugin", inline=False)
         base = "ControllerDecl" if kind == "controller" else "ComponentDecl"
         defs[decl] = {"allOf": [{"$ref": _DEFS + base}, names, *branches]}
@@ -213,6 +220,8 @@ def embed_components(schema: dict[str, Any], registry: Registry) -> dict[str, An
     top = schema["properties"]
     top["plant"] = {"$ref": _DEFS + "PlantDecl"}
     top["models"] = {**top["models"], "additionalProperties": {"$ref": _DEFS + "ModelDecl"}}
+    top["estimators"] = {**top["estimators"],
+                         "additionalProperties": {"$ref": _DEFS + "EstimatorDecl"}}
     top["controllers"] = {**top["controllers"],
                           "additionalProperties": {"$ref": _DEFS + "ControllerByPlugin"}}
     top["metrics"] = {"anyOf": [{"$ref": _DEFS + "MetricsDecl"}, {"type": "null"}],

@@ -3,12 +3,15 @@
 A plugin is a module registered under the ``acstudy`` entry-point group that implements any of
 these hooks with ``@acstudy.hookimpl``. Each hook receives ``register``, a callable::
 
-    register(name, factory, *, params=None, summary="")
+    register(name, factory, *, params=None, summary="", signals=None)
 
 name: the component's name in study files (unique per kind across all plugins);
 factory: builds the component (signatures below); params: a pydantic model validating the
 component's ``params`` table in the study file (its fields typed ``acstudy.ModelRef`` name design
-models the component needs, ``acstudy.EstimatorRef`` the estimators a controller uses); summary: one line for ``acstudy plugins``.
+models the component needs, ``acstudy.EstimatorRef`` the estimators a controller uses);
+summary: one line for ``acstudy plugins``; signals (plants only): ``signals(params) ->
+PlantSignals`` without building the plant. factory, params and signals may be
+``"module:attribute"`` strings, imported when first needed. Reference: docs/protocols.md.
 """
 
 import pluggy

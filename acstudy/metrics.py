@@ -3,8 +3,9 @@
 A metric plugin's factory takes its params and returns a ``Metric``:
 ``metric(trace: RunTrace) -> list[MetricValue]``. Errors are ``reference - true output``
 (noise-free). Reference segments are the plateaus of a reference (maximal intervals on which it
-is constant, see ``plateaus``); ITAE and settling time restart at each. Relative indices (value / baseline value) and the weighted overall index J follow Bejarano et al.
-(IFAC PID 2018): J < 1 is better than the baseline.
+is constant, see ``plateaus``); ITAE and settling time restart at each. Relative indices
+(value / baseline value) and the weighted overall index J follow Bejarano et al. (IFAC PID
+2018): J < 1 is better than the baseline. Definitions and literature: docs/metrics.md.
 """
 
 from __future__ import annotations

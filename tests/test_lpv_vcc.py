@@ -92,7 +92,7 @@ def test_tp_polytope_of_the_ac_model(registry, plant):
           f"{error['grid_max']:.2e}, random max {error['random_max']:.2e}; singular values "
           + "; ".join(f"{name} {np.array2string(s, precision=3)}" for name, s in sv.items()))
     assert tp.n_vertices == 9
-    assert error["random_max"] < 0.01  # REFERENCE section 8: about 0.7 % keeping 3 x 3
+    assert error["random_max"] < 0.01  # docs/scenarios.md (TP model study): < 1 % keeping 3 x 3
     for p in ([181e3, 2.5], [219e3, 14.0], [200e3, 8.0]):
         w = tp.weights(p)
         assert w.min() >= 0 and w.sum() == pytest.approx(1.0)

@@ -1,6 +1,6 @@
-"""vcc-mbm: operating points against the REFERENCE sanity point and an independent CoolProp
-calculation of the cycle, trim modes and errors, AD linearization against finite differences,
-the charge invariant."""
+"""vcc-mbm: operating points against the nominal point of docs/parameters.md and an independent
+CoolProp calculation of the cycle, trim modes and errors, AD linearization against finite
+differences, the charge invariant."""
 
 import math
 
@@ -19,7 +19,8 @@ SANITY = {"alpha": 42.0, "pe": 204e3, "pc": 1430e3, "m_comp": 0.028, "Q_e": 3600
 
 @pytest.fixture(scope="module")
 def plant():
-    return make_mbm(VccParams(nominal={"T_ea_in": 300.15}))  # REFERENCE section 2: 27 C
+    # docs/parameters.md: the nominal point is at 27 C evaporator air
+    return make_mbm(VccParams(nominal={"T_ea_in": 300.15}))
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,7 @@ def nominal(plant):
 def test_reference_sanity_point(nominal):
     for name, expected in SANITY.items():
         got = nominal[name]
-        print(f"{name}: {got:.5g} (REFERENCE {expected:g})")
+        print(f"{name}: {got:.5g} (docs/parameters.md: {expected:g})")
         assert abs(got / expected - 1) < 0.05, name
     assert nominal["charge"] == pytest.approx(0.133, rel=1e-9)
 
@@ -153,7 +154,7 @@ def test_charge_invariant_and_reduced_coordinate(plant, nominal):
     assert np.allclose(reduced, nonzero, rtol=1e-8)
     print("eigenvalues", np.round(reduced.real, 4))
     assert reduced.real.max() < -0.05 and reduced.real.min() > -400
-    # DC gains [Nc, alpha] -> [pe, SH] keep REFERENCE's sign pattern [[-, +], [+, -]]
+    # DC gains [Nc, alpha] -> [pe, SH] keep the sign pattern of docs/parameters.md [[-, +], [+, -]]
     G = lin.D - lin.C @ np.linalg.solve(lin.A, lin.B)
     rows = [plant.signals.index("outputs", n) for n in ("pe", "SH")]
     assert np.array_equal(np.sign(G[rows]), [[-1, 1], [1, -1]])

@@ -1,4 +1,4 @@
-"""The augmented (generalized) plant of the H-inf LPV design (REFERENCE section 6).
+"""The augmented (generalized) plant of the H-inf LPV design (docs/controllers.md).
 
 Signals are scaled first (value / scale: e.g. Pa / 1e3 -> kPa, rpm / 1e3, % / 10). With the
 scaled plant ``x' = A x + B u + Bd d``, ``y = C x + D u + Dd d`` (tracked outputs only):

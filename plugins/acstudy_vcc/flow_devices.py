@@ -1,4 +1,4 @@
-"""Static compressor and expansion valve (REFERENCE section 2) as CasADi expressions."""
+"""Static compressor and expansion valve (docs/model.md) as CasADi expressions."""
 
 from __future__ import annotations
 
@@ -36,8 +36,9 @@ def compressor(props: Refrigerant, par: CompressorParams, *, suction_pressure, s
 
     ``suction_state``: props.vapour at the suction (rho, s); h2 = h1 + (h2s - h1)/eta_s with
     h2s = h(pc, s1) depends on the state only. The paper writes eta_v V_d rho_1 omega with omega
-    in rad/s; with V_d per revolution that is 2 pi too large (0.18 kg/s instead of REFERENCE's
-    28 g/s at the nominal point), so V_d omega is read as the swept volume flow V_d Nc / 60.
+    in rad/s; with V_d per revolution that is 2 pi too large (0.18 kg/s instead of the 28 g/s
+    of the nominal point in docs/parameters.md), so V_d omega is read as the swept volume flow
+    V_d Nc / 60.
     """
     pressure_ratio = discharge_pressure / suction_pressure
     swept_volume_flow = par.displacement * speed_rpm / 60

@@ -5,7 +5,7 @@ J), its volume V_k (m3), its inlet/outlet boundary enthalpies and its heat flows
 rows of the model are built from these storages by automatic differentiation (``cycle.py``), so
 the total refrigerant charge sum_k m_k is an exact invariant of the equations.
 
-Assumptions (REFERENCE section 2): 1-D flow, no pressure drop, no axial conduction, one lumped
+Assumptions (docs/model.md): 1-D flow, no pressure drop, no axial conduction, one lumped
 wall temperature per zone, linear enthalpy in single-phase zones, Zivi slip mean void fraction in
 two-phase zones, dry coil, cross-flow air split by zone length over a uniform wall.
 """

@@ -100,7 +100,7 @@ SYSTEMS: dict[str, dict[str, Any]] = {
     "automotive-r134a": {"refrigerant": "R134a", "charge": 0.133},
     "automotive-r1234yf": {"refrigerant": "R1234yf", "charge": 0.125},
 }
-"""Named parameter sets: plausible small automotive systems (REFERENCE section 2). Fields not
+"""Named parameter sets: plausible small automotive systems (docs/parameters.md). Fields not
 listed take the model defaults above."""
 
 

@@ -41,7 +41,7 @@ def plant_signals(params: VccParams) -> PlantSignals:
 
 
 class VccPlant:
-    """Moving-boundary A/C cycle (REFERENCE section 2) at fixed refrigerant charge.
+    """Moving-boundary A/C cycle (docs/model.md) at fixed refrigerant charge.
 
     ``descriptor=False``: "vcc-mbm"; linearize gives the charge-preserving 11-state model.
     ``descriptor=True``: "vcc-descriptor"; same physics as a DAE with the five mass flows
