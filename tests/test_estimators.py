@@ -6,16 +6,23 @@
 - the UKF on the local-model network of a jacobian-grid model equals the linear KF (a linear
   plant makes every local model the same linear model, and the unscented transform is exact for
   linear maps);
-- offset-free estimation of a constant unmeasured disturbance, against python-control's DC gains.
+- offset-free estimation of a constant unmeasured disturbance, against python-control's DC gains;
+- (slow) studies/paper-kalman.toml: hinf-lpv scheduled through "kalman" on vcc-mbm meets the
+  paper-global-tracking criteria.
 """
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import control
 import numpy as np
+import pandas as pd
 import pytest
 import tomllib
-from acstudy_control.estimators import KalmanEstimator, KalmanParams, UkfEstimator, UkfParams
+from acstudy_control.estimators import KalmanEstimator, KalmanParams, UkfParams
+from acstudy_control.ukf import LocalModelNetwork, UkfEstimator
 from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
 from acstudy_lti.plant import LtiParams, LtiPlant
 from scipy.integrate import quad_vec
@@ -23,6 +30,7 @@ from scipy.linalg import expm
 from scipy.stats import chi2
 
 from acstudy import BuildContext, EstimatorContext
+from acstudy.lpv import product_weights
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = 0.5
@@ -166,6 +174,15 @@ def test_offset_free_estimate_of_a_constant_disturbance(plant, grid, disturbance
         np.testing.assert_allclose(estimate[n:n + 2], expected, rtol=1e-5)
 
 
+def test_network_weights_are_the_multilinear_interpolation_weights(grid):
+    network = LocalModelNetwork(grid.trim, TS)
+    rng = np.random.default_rng(2)
+    P = rng.uniform(-1.5, 1.5, size=(50, 2))  # inside and outside the box (clipped)
+    tables = [(list(axis), np.eye(len(axis))) for axis in grid.trim.model.axes.values()]
+    expected = [product_weights(tables, np.clip(p, -1.0, 1.0)) for p in P]
+    np.testing.assert_allclose(network.weights(P), expected, atol=1e-15)
+
+
 def test_bad_names_are_clear_errors(plant, grid):
     point = plant.trim({"y1": 0.0, "y2": 0.0})
     with pytest.raises(ValueError, match="measurements \\['y3'\\] are not measured outputs"):
@@ -177,3 +194,38 @@ def test_bad_names_are_clear_errors(plant, grid):
     with pytest.raises(ValueError, match="disturbance_noise names \\['y1'\\] are not among "
                                          "v1, v2"):
         kalman(plant, point, disturbance_model="input", disturbance_noise={"y1": 1.0})
+
+
+PLATEAUS = [(0.0, 300.0), (360.0, 600.0), (660.0, 900.0)]  # pe reference plateaus, s
+SETTLE = 30.0  # s after a plateau starts
+
+
+@pytest.mark.slow
+def test_paper_kalman_study(tmp_path):
+    """hinf-lpv scheduled through "kalman" on vcc-mbm meets the paper-global-tracking criteria
+    (pe within 2 kPa on each plateau after settling, SH within 3 K after 20 s and never below
+    1 K), as the low-pass version does; the filter's pe and SH are better than the raw
+    measurements against the true outputs."""
+    done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
+                           str(ROOT / "studies" / "paper-kalman.toml"), "-o", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = tmp_path / "paper-kalman"
+    manifest = json.loads((out / "manifest.json").read_text())
+    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]}
+    for name in ("hinf-lpv-kalman", "hinf-lpv-lowpass"):
+        trace = traces[name]
+        t = trace["time"].to_numpy()
+        pe_error = np.abs(trace["output/pe"] - trace["reference/pe"]).to_numpy()
+        for start, end in PLATEAUS:
+            settled = (t >= start + SETTLE) & (t <= end)
+            assert pe_error[settled].max() < 2e3, (name, start, pe_error[settled].max())
+        sh = trace["output/SH"].to_numpy()
+        assert np.abs(sh - trace["reference/SH"].to_numpy())[t >= 20.0].max() < 3.0, name
+        assert sh.min() > 1.0, name
+    trace = traces["hinf-lpv-kalman"]
+    for signal in ("pe", "SH"):
+        true = trace[f"output/{signal}"]
+        estimate_rms = np.sqrt(np.mean((trace[f"internal/kf.{signal}"] - true) ** 2))
+        measured_rms = np.sqrt(np.mean((trace[f"measurement/{signal}"] - true) ** 2))
+        assert estimate_rms < 0.6 * measured_rms, (signal, estimate_rms, measured_rms)

@@ -1,12 +1,14 @@
 """Controllers: "pid" (multi-loop PID, the industrial baseline), "hinf-lpv" (self-scheduled,
-sampled-data H-inf LPV on a TP polytope or a grid LPV model), "hold" (open loop); estimators "kalman" (linear Kalman filter at the operating point) and "ukf"
-(unscented Kalman filter on a local-model network), both with offset-free disturbance states."""
+sampled-data H-inf LPV on a TP polytope or a grid LPV model), "hold" (open loop); estimators
+"kalman" (linear Kalman filter at the operating point) and "ukf" (unscented Kalman filter on a
+local-model network), both with offset-free disturbance states."""
 
 from acstudy import hookimpl
-from acstudy_control.estimators import KalmanParams, UkfParams, make_kalman, make_ukf
+from acstudy_control.estimators import KalmanParams, UkfParams, make_kalman
 from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.hold import Hold
 from acstudy_control.pid import PidParams, make_pid
+from acstudy_control.ukf import make_ukf
 
 
 @hookimpl

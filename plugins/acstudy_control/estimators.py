@@ -20,14 +20,8 @@ direct feedthrough, the update uses the previous inputs (the new ones are not ye
 
 - "kalman": a linear Kalman filter (``filterpy.kalman.KalmanFilter``) on a design model at the
   operating point: a grid LPV model evaluated there, or the plant's own linearization; ZOH.
-- "ukf": an unscented Kalman filter (``filterpy.kalman.UnscentedKalmanFilter`` with
-  ``MerweScaledSigmaPoints``) on the local-model network of a trimmed grid model (e.g.
-  jacobian-grid): every trim point i is an equilibrium (x_i, u_i, y_i) with its ZOH Jacobians,
-  ``x+ = sum_i w_i(p) [x_i + Ad_i (x - x_i) + Bd_i (u - u_i)]``,
-  ``y = sum_i w_i(p) [y_i + C_i (x - x_i) + D_i (u - u_i)]``, w_i multilinear weights of the
-  scheduling outputs p over the trim grid (clipped to its box), p evaluated from each sigma
-  point by one fixed-point pass from the filter's current p. An affine quasi-LPV model, exact at
-  every trim equilibrium, a few matrix products per sigma point instead of a plant simulation.
+- "ukf" (:mod:`acstudy_control.ukf`): an unscented Kalman filter on the local-model network
+  of a trimmed grid model.
 """
 
 from __future__ import annotations
@@ -38,13 +32,13 @@ from typing import Literal
 
 import numpy as np
 from filterpy.common import van_loan_discretization
-from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import KalmanFilter
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from acstudy import EstimatorContext, ModelRef, OperatingPoint, Plant, Signal
-from acstudy.lpv import GridLPV, product_weights
+from acstudy import (EstimatorContext, LpvGridModel, ModelRef, OperatingPoint, Plant,
+                     Signal)
 
 
 class KalmanParams(BaseModel):
@@ -67,13 +61,13 @@ class KalmanParams(BaseModel):
         default_factory=dict, description="Process-noise intensity per state, state unit / "
                                           "sqrt(s).")
     state_noise_fraction: PositiveFloat = Field(
-        1e-3, description="Intensity of the states not in state_noise: this fraction of the "
+        1e-4, description="Intensity of the states not in state_noise: this fraction of the "
                           "state's operating value (1 where that is 0) per sqrt(s).")
     disturbance_noise: dict[str, PositiveFloat] = Field(
         default_factory=dict, description="Random-walk intensity per disturbance (named by its "
                                           "output or input), unit / sqrt(s).")
     disturbance_bandwidth: PositiveFloat = Field(
-        0.5, description="Default disturbance intensities: an output disturbance follows an "
+        1.0, description="Default disturbance intensities: an output disturbance follows an "
                          "offset at about this bandwidth, rad/s (noise std x sqrt(Ts) x "
                          "bandwidth); an input disturbance gets 1 % of |u0| (1 where 0) x "
                          "bandwidth.")
@@ -251,12 +245,12 @@ class _Filter:
         return np.ravel(self._filter.x).copy()
 
 
-def _grid_model(models, name: str, estimator: str) -> GridLPV:
+def _grid_model(models, name: str, estimator: str) -> LpvGridModel:
     model = models[name]
-    if not isinstance(model, GridLPV):
+    if not isinstance(model, LpvGridModel):
         raise ValueError(f"{estimator}: model {name!r} is not a grid LPV model (e.g. "
                          "jacobian-grid)")
-    if model.dims.descriptor:
+    if model.E is not None:
         raise ValueError(f"{estimator}: model {name!r} is a descriptor model (E(p)); build it "
                          "from vcc-mbm")
     return model
@@ -310,155 +304,5 @@ class KalmanEstimator(_Filter):
         return self._y0_est + self.model.He @ z + self.model.Je @ du
 
 
-class LocalModelNetwork:
-    """The affine discrete local models of a trimmed grid model (see module docstring).
-
-    trim: the model's trim record (``model``: the GridLPV of the trim-point Jacobians, ``values``
-    and ``names``: the operating points); outputs: model outputs to evaluate; ts: s.
-    """
-
-    def __init__(self, trim, ts: float):
-        grid = trim.model
-        self.names = grid.names
-        self.state_names, self.input_names = grid.state_names, grid.input_names
-        self.output_names = grid.output_names
-        self._tables = [(axis.tolist(), np.eye(len(axis))) for axis in grid.axes.values()]
-        self._lo = np.array([axis[0] for axis in grid.axes.values()])
-        self._hi = np.array([axis[-1] for axis in grid.axes.values()])
-        states = [trim.names["states"].index(name) for name in grid.state_names]
-        x = trim.values["states"].reshape(-1, len(trim.names["states"]))[:, states]
-        u = trim.values["inputs"].reshape(-1, len(trim.names["inputs"]))
-        y = trim.values["outputs"].reshape(-1, len(trim.names["outputs"]))
-        y = y[:, [trim.names["outputs"].index(name) for name in grid.output_names]]
-        self.points = grid.grid_points()
-        blocks, continuous = [], []
-        for i, p in enumerate(self.points):
-            s = grid.evaluate(p)
-            Ad, Bd, *_ = cont2discrete((s.A, s.B, s.C, s.D), ts, "zoh")
-            c = x[i] - Ad @ x[i] - Bd @ u[i]
-            e = y[i] - s.C @ x[i] - s.D @ u[i]
-            blocks.append(np.block([[Ad, Bd, c[:, None]], [s.C, s.D, e[:, None]]]))
-            continuous.append(np.block([[s.A, s.B], [s.C, s.D]]))
-        self._shape = blocks[0].shape
-        self._flat = np.stack(blocks).reshape(len(blocks), -1)
-        self._continuous = np.stack(continuous).reshape(len(continuous), -1)
-        self._n, self._m = len(grid.state_names), len(grid.input_names)
-
-    def weights(self, p: np.ndarray) -> np.ndarray:
-        return product_weights(self._tables, np.minimum(np.maximum(p, self._lo), self._hi))
-
-    def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """[Ad Bd c; C D e] of sum_i w_i model_i, split as (state rows, output rows, n)."""
-        M = (w @ self._flat).reshape(self._shape)
-        return M[:self._n], M[self._n:], self._n
-
-    def linearization(self, p: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Blended continuous (A, B, C, D) at ``p`` (the filter's design point)."""
-        n, m = self._n, self._m
-        M = (self.weights(p) @ self._continuous).reshape(-1, n + m)
-        return M[:n, :n], M[:n, n:], M[n:, :n], M[n:, n:]
-
-
-class UkfEstimator(_Filter):
-    """Unscented Kalman filter on the local-model network of a trimmed grid model."""
-
-    def __init__(self, params: UkfParams, context: EstimatorContext):
-        model = _grid_model(context.models, params.model, "ukf")
-        trim = getattr(model, "trim", None)
-        if trim is None:
-            raise ValueError(f"ukf: model {params.model!r} carries no trim points (use a "
-                             "jacobian-grid model)")
-        self.params, self.ts = params, context.sample_time
-        self.network = net = LocalModelNetwork(trim, self.ts)
-        self.layout = lay = layout(params, context.measured, net.output_names)
-        point = context.point
-        y0 = np.array([point[name] for name in net.output_names])
-        self._srows = [net.output_names.index(name) for name in net.names]
-        self.model = augmented_model(params, lay, net.state_names, net.input_names,
-                                     net.output_names,
-                                     np.array([point[name] for name in net.state_names]),
-                                     np.array(point.inputs, dtype=float), y0,
-                                     *net.linearization(y0[self._srows]), self.ts,
-                                     dict(context.noise_std))
-        self._rows = [net.output_names.index(name) for name in lay.used]
-        self._erows = [net.output_names.index(name) for name in lay.estimated]
-        self._output_dist = params.disturbance_model == "output"
-        self._dist_used, self._dist_est, self._sched_dist = (
-            self._disturbance_rows(names) for names in (lay.used, lay.estimated, net.names))
-        self._declare(context.plant)
-        self.reset(point)
-
-    def reset(self, point: OperatingPoint) -> None:
-        m = self.model
-        dim = m.F.shape[0]
-        points = MerweScaledSigmaPoints(dim, alpha=self.params.alpha, beta=self.params.beta,
-                                        kappa=self.params.kappa)
-        ukf = UnscentedKalmanFilter(dim_x=dim, dim_z=len(self._rows), dt=self.ts, hx=self._hx,
-                                    fx=self._fx, points=points)
-        ukf.x, ukf.P, ukf.Q, ukf.R = self._prior(point), m.P0.copy(), m.Q, m.R
-        ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)  # the first update has no predict
-        self._filter = ukf
-        self._start()
-        self._schedule_at(np.array([point[name] for name in self.network.names]))
-
-    def _disturbance_rows(self, outputs: Sequence[str]) -> np.ndarray:
-        """Which output disturbances add to ``outputs`` (zero for input disturbances)."""
-        used, n_dist = self.layout.used, len(self.model.disturbances)
-        rows = np.zeros((len(outputs), n_dist))
-        if self._output_dist:
-            for k, name in enumerate(outputs):
-                if name in used:
-                    rows[k, used.index(name)] = 1.0
-        return rows
-
-    def _physical(self, z: np.ndarray, du: np.ndarray):
-        m, n = self.model, len(self.model.states)
-        x = m.x0 + m.scale * z[:n]
-        u = m.u0 + du + (0.0 if self._output_dist else z[n:])
-        return x, u, z[n:]
-
-    def _schedule_at(self, p: np.ndarray) -> None:
-        """Set the filter's scheduling point and the scheduling-output rows of its model."""
-        out = self.network.blend(self.network.weights(p))[1][self._srows]
-        n = len(self.model.states)
-        self._sched_model = (out[:, :n], out[:, n:-1], out[:, -1])
-
-    def _local(self, x: np.ndarray, u: np.ndarray, delta: np.ndarray):
-        """Blended local model at the scheduling outputs of (x, u): one fixed-point pass from
-        the model at the filter's scheduling point."""
-        Cs, Ds, es = self._sched_model
-        p = Cs @ x + Ds @ u + es + self._sched_dist @ delta
-        return self.network.blend(self.network.weights(p))
-
-    def _fx(self, z: np.ndarray, dt: float, du: np.ndarray) -> np.ndarray:
-        x, u, delta = self._physical(z, du)
-        state, _, n = self._local(x, u, delta)
-        x_next = state[:, :n] @ x + state[:, n:-1] @ u + state[:, -1]
-        return np.concatenate([(x_next - self.model.x0) / self.model.scale, delta])
-
-    def _hx(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        return self._output(z, du, self._rows, self._dist_used)
-
-    def _output(self, z: np.ndarray, du: np.ndarray, rows: list[int],
-                dist: np.ndarray) -> np.ndarray:
-        x, u, delta = self._physical(z, du)
-        _, out, n = self._local(x, u, delta)
-        return out[rows, :n] @ x + out[rows, n:-1] @ u + out[rows, -1] + dist @ delta
-
-    def _predict(self, du: np.ndarray) -> None:
-        self._filter.predict(du=du)
-
-    def _update(self, y: np.ndarray, du: np.ndarray) -> None:
-        self._filter.update(y, du=du)
-        self._schedule_at(self._output(self.state, du, self._srows, self._sched_dist))
-
-    def _outputs(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
-        return self._output(z, du, self._erows, self._dist_est)
-
-
 def make_kalman(params: KalmanParams, context: EstimatorContext) -> KalmanEstimator:
     return KalmanEstimator(params, context)
-
-
-def make_ukf(params: UkfParams, context: EstimatorContext) -> UkfEstimator:
-    return UkfEstimator(params, context)
