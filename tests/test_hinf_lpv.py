@@ -37,13 +37,15 @@ BANDWIDTH = {False: 100.0, True: 20.0}
 SAMPLE_TIME = 0.5  # the lti-demo scenarios' sample time
 
 
-def workspace(tmp, integral_action, design="polytopic", **extra):
+def workspace(tmp, integral_action, design="polytopic", models=None, tp_source="grid",
+              **extra):
     data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
     data["models"] = {
         "grid": {"plugin": "jacobian-grid", "params": {
             "scheduling": ["y1", "y2"], "trim": {"y1": [-1.0, 1.0, 2], "y2": [-1.0, 1.0, 2]},
             "dense": {"y1": 3, "y2": 3}}},
-        "tp": {"plugin": "tp-polytope", "params": {"source": "grid", "ranks": [1, 1],
+        **(models or {}),
+        "tp": {"plugin": "tp-polytope", "params": {"source": tp_source, "ranks": [1, 1],
                                                    "hull": "snnn"}}}
     params = {**HINF, "integral_action": integral_action}
     if design == "grid":
@@ -52,6 +54,7 @@ def workspace(tmp, integral_action, design="polytopic", **extra):
         params["actuator_bandwidth"] = BANDWIDTH[integral_action]
     params.update(extra)
     data["controllers"] = {"hinf": {"plugin": "hinf-lpv", "params": params}}
+    tmp.mkdir(parents=True, exist_ok=True)
     path = tmp / "study.toml"
     path.write_text(tomli_w.dumps(data))
     return Workspace(data, path, tmp / "out")

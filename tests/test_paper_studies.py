@@ -1,7 +1,8 @@
-"""The paper's closed-loop studies on the moving-boundary plant (slow: about a minute each).
+"""The paper's closed-loop studies on the moving-boundary plant (slow: a few minutes each).
 
-Acceptance figures of the H-inf LPV issue, read from the recorded traces, for both H-inf
-variants (constant and parameter-dependent Lyapunov matrix): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
+Acceptance figures, read from the recorded traces, for the three H-inf designs (gridded with a
+constant or a parameter-dependent Lyapunov matrix, and the paper's TP route on the reduced
+model): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
 settling (30 s after the ramp ends) and SH within 3 K of its reference after the first 20 s and
 never below 1 K; in paper-disturbance SH never goes below 1 K. The report puts hinf-lpv beside
 the pid baseline with relative indices.
@@ -35,7 +36,7 @@ def run_study(name, tmp_path):
     return out, traces
 
 
-HINF = ("hinf-lpv", "hinf-lpv-rate")
+HINF = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp")
 
 
 @pytest.fixture(scope="module")

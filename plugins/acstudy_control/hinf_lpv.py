@@ -111,6 +111,12 @@ class HinfLpvParams(BaseModel):
     estimator: EstimatorRef | None = Field(
         None, description="Schedule on this estimator's estimates of the scheduling signals "
                           "instead of the measurements (schedule_filter still applies).")
+    full_order_model: ModelRef | None = Field(
+        None, description="A grid LPV model of the plant at full order (e.g. the jacobian-grid "
+                          "a reduced-grid design model came from): the a posteriori check also "
+                          "closes the implemented controller around its frozen systems at its "
+                          "grid points and cell centres (each must be stable; the worst "
+                          "closed-loop norm is reported as 'worst full-order norm').")
 
 
 def _scale(name: str, params: HinfLpvParams) -> float:
@@ -157,6 +163,18 @@ class HinfLpvDesign:
         self._sy = np.array([_scale(name, params) for name in self.tracked])
         self.input_scale, self.output_scale = self._su, self._sy
         self.integral = self._weights().integral_action
+        self._full = None
+        if params.full_order_model is not None:
+            full = context.models[params.full_order_model]
+            if not isinstance(full, LpvGridModel) or full.E is not None:
+                raise ValueError(f"full_order_model {params.full_order_model!r} is not an "
+                                 "explicit grid LPV model (e.g. jacobian-grid from vcc-mbm)")
+            if tuple(full.names) != self.scheduling or any(
+                    name not in full.output_names for name in self.tracked):
+                raise ValueError(f"full_order_model {params.full_order_model!r} must schedule "
+                                 f"on {self.scheduling} and have the tracked outputs "
+                                 f"{self.tracked}")
+            self._full = full
 
     def weight_signals(self) -> tuple[Signal, ...]:
         """One internal signal per design point (grid) or TP vertex (polytopic)."""
@@ -226,23 +244,30 @@ class HinfLpvDesign:
         else:
             plants = [self._generalized(vertex, weights, sd) for vertex in self.schedule.vertices]
             gamma, gamma_opt, controllers, worst = self._polytopic_synthesis(plants)
+        full_norm = (self._check_full_order(controllers, weights, sd)
+                      if self._full is not None else float("nan"))
         return {"gamma": np.array(gamma), "gamma_opt": np.array(gamma_opt),
-                "worst_norm": np.array(worst),
+                "worst_norm": np.array(worst), "full_order_norm": np.array(full_norm),
                 "AK": np.stack([np.asarray(K.A) for K in controllers]),
                 "BK": np.stack([np.asarray(K.B) for K in controllers]),
                 "CK": np.stack([np.asarray(K.C) for K in controllers]),
                 "DK": np.stack([np.asarray(K.D) for K in controllers])}
 
-    def _generalized(self, system, weights: DesignWeights, sd: np.ndarray):
-        """The scaled, weighted generalized plant of one design system (SystemMatrices)."""
+    def _generalized(self, system, weights: DesignWeights, sd: np.ndarray, rows=None,
+                     cols=None):
+        """The scaled, weighted generalized plant of one design system (SystemMatrices);
+        rows/cols: the tracked outputs' rows and the disturbances' columns in ``system``
+        (default: the design model's)."""
+        rows = self._y_rows if rows is None else rows
+        cols = self._d_cols if cols is None else cols
         A = system.A
         B = system.B * self._su
-        Bd = (system.Bd[:, self._d_cols] if system.Bd is not None else
+        Bd = (system.Bd[:, cols] if system.Bd is not None else
               np.zeros((A.shape[0], 0))) * sd
-        C = system.C[self._y_rows] / self._sy[:, None]
-        D = system.D[self._y_rows] * self._su / self._sy[:, None]
-        Dd = (system.Dd[np.ix_(self._y_rows, self._d_cols)] if system.Dd is not None
-              else np.zeros((len(self._y_rows), 0))) * sd / self._sy[:, None]
+        C = system.C[rows] / self._sy[:, None]
+        D = system.D[rows] * self._su / self._sy[:, None]
+        Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
+              else np.zeros((len(rows), 0))) * sd / self._sy[:, None]
         return sampled_generalized_plant(A, B, Bd, C, D, Dd, weights, self.ts)
 
     def _region(self):
@@ -280,6 +305,34 @@ class HinfLpvDesign:
         return (result.gamma, result.gamma_opt, result.controllers,
                 float(np.max(result.frozen_norms)))
 
+    def _check_full_order(self, controllers, weights: DesignWeights, sd: np.ndarray) -> float:
+        """The implemented K(p) around the full-order frozen systems at the full model's grid
+        points and cell centres: every loop stable; returns the worst closed-loop H-inf norm."""
+        import control
+        from acstudy.synthesis import hinf_norm
+        from acstudy.synthesis.plant import Partition, closed_loop
+        full = self._full
+        axes = [np.asarray(axis) for axis in full.axes.values()]
+        mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
+        points = np.vstack([full.grid_points(), np.stack([m.ravel() for m in mids], axis=1)])
+        bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in controllers], self.ts)
+        rows = [full.output_names.index(name) for name in self.tracked]
+        cols = [full.disturbance_names.index(name) for name in self.params.disturbances]
+        worst = 0.0
+        for point in points:
+            P = self._generalized(full.evaluate(point), weights, sd, rows, cols)
+            K = control.StateSpace(*w_plane(*bank.blend(self.schedule.weights(point)),
+                                            self.ts))
+            norm = hinf_norm(closed_loop(Partition.from_statespace(
+                P, len(self.tracked), len(self._su)), K))
+            if not np.isfinite(norm):
+                raise ValueError(f"a posteriori check failed: the scheduled controller does "
+                                 f"not stabilize the full-order model "
+                                 f"{self.params.full_order_model!r} at " + ", ".join(
+                                     f"{n} = {v:g}" for n, v in zip(full.names, point)))
+            worst = max(worst, float(norm))
+        return worst
+
     def _check_grid(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
         """Frozen loops: norm <= gamma at the design points; stable at the cell centres."""
         import control
@@ -315,6 +368,8 @@ class HinfLpv(ScheduledController):
         self.gamma = float(matrices["gamma"])
         self._summary = {"gamma": self.gamma, "gamma_opt": float(matrices["gamma_opt"]),
                          "worst checked norm": float(matrices["worst_norm"]),
+                         **({"worst full-order norm": float(matrices["full_order_norm"])}
+                            if np.isfinite(matrices.get("full_order_norm", np.nan)) else {}),
                          "design points": float(len(matrices["AK"])),
                          "controller states": float(matrices["AK"].shape[1])}
         stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))

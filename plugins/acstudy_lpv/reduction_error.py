@@ -69,6 +69,7 @@ class ReductionErrors:
         right.semilogy(index, self.hinf, "o-", label="relative H-inf")
         right.semilogy(index, self.step, "s-", label="step response")
         right.semilogy(index, np.maximum(self.dc, 1e-16), "^-", label="DC gain")
+        right.set_xticks(index[::max(1, len(index) // 12)])
         right.set_xlabel("point (" + ", ".join(names) + ", C order)")
         right.set_title("reduction error against the full linearizations")
         right.legend(fontsize="small")
