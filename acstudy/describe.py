@@ -4,7 +4,9 @@ component schemas embedded in ``acstudy schema``.
 A params field's unit is ``json_schema_extra={"unit": "..."}`` when given, else the first word
 after a comma in its description that is a unit (``"Pulse period, s."`` -> s,
 ``"wall heat capacity C_w, J/K"`` -> J/K, ``"efficiency, -"`` -> - for dimensionless); units
-are SI symbols (Pa, K, kg, m3, W, J, s ...) or rpm, %, combined with / and *.
+are SI symbols (Pa, K, kg, m3, W, J, s, V ...) or rpm, %, with exponents (m2 or m^2) and
+combined with / and * (``W/m2/K``, ``1/%^2``); a unit with spaces or parentheses needs the
+explicit ``unit``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pydantic_core import PydanticUndefined
 from acstudy.params import MODEL_REF, StudyPath
 from acstudy.plugins import KINDS, Component, Registry
 
-_ATOM = r"(?:[kmcM]?(?:Pa|g|m|W|J|s|K|L|Hz|N|rad)|rpm|bar|%|1|h|min)\d?"
+_ATOM = r"(?:[kmcM]?(?:Pa|g|m|W|J|s|K|L|Hz|N|rad|V)|rpm|bar|%|1|h|min)(?:\d|\^-?\d)?"
 _UNIT = re.compile(rf"^(?:-|{_ATOM}(?:[/*]{_ATOM})*)$")
 _DEFS = "#/$defs/"
 

@@ -33,6 +33,8 @@ class ChairParams(BaseModel):
     mass: float = Field(6.0, json_schema_extra={"unit": "kg"}, description="How heavy.")
     legs: list[Leg] = Field(default_factory=list, description="One per leg.")
     style: str = Field("plain", description="Style, in words.")
+    stiffness: float = Field(1.0, description="Weight on the squared error, 1/%^2.")
+    weight: float = Field(1.0, description="Weight, 1/(K s)^2 (not parsed: spaces).")
 
 
 @hookimpl
@@ -90,6 +92,7 @@ def test_field_docs_give_types_units_defaults_and_nested_fields():
         "float", "m", "0.45")
     assert docs["mass"].unit == "kg"
     assert docs["style"].unit == ""  # "in words" is not a unit
+    assert (docs["stiffness"].unit, docs["weight"].unit) == ("1/%^2", "")
     assert (docs["legs"].type, docs["legs"].default) == ("list[Leg]", "[]")
     assert (docs["legs[].length"].unit, docs["legs[].length"].required) == ("m", True)
 
