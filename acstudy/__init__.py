@@ -13,14 +13,15 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Metrics: ``RunTrace`` (what a metric reads), ``MetricValue`` (what it returns), ``Metric``,
   ``plateaus`` (the constant segments of a reference).
 - Params fields: ``ModelRef`` (names a design model), ``EstimatorRef`` (names an estimator),
-  ``StudyPath`` (a file relative to the study).
+  ``StudyPath`` (a file relative to the study, inside its folder), ``Name`` (a name that may
+  become a file name or a key).
 """
 
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 
 from acstudy.hookspecs import hookimpl
-from acstudy.params import EstimatorRef, ModelRef, StudyPath
+from acstudy.params import EstimatorRef, ModelRef, Name, StudyPath
 from acstudy.protocols import (
     BuildContext,
     Controller,
@@ -74,7 +75,7 @@ def __dir__() -> list[str]:
 __all__ = [
     "BuildContext", "Controller", "ControllerContext", "DesignModel", "DesignSummary",
     "Estimator", "EstimatorContext", "EstimatorRef", "Linearization", "LpvGridModel", "Metric",
-    "MetricValue", "ModelBuilder", "ModelRef", "OperatingPoint", "Plant", "PlantError",
+    "MetricValue", "ModelBuilder", "ModelRef", "Name", "OperatingPoint", "Plant", "PlantError",
     "PlantSignals", "PlantSimulator", "PolytopicModel", "ReportingModel", "RunTrace", "Signal",
     "SignalContext", "SignalSource", "StudyPath", "TrimScaledModel", "hookimpl", "plateaus",
     "__version__",

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from acstudy.study import StudyError
+from acstudy.study import InputError
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
 EXIT_BROKEN_PLUGIN = 1  # `acstudy plugins`: some plugin is broken
+#: s to wait for a Dask scheduler to answer before giving up
+SCHEDULER_TIMEOUT = 5.0
 
 
 def _progress_printer():
@@ -32,6 +35,11 @@ def _progress_printer():
 
 def cmd_run(args) -> int:
     from acstudy.runner import run_study
+    try:
+        _check_run_arguments(args)
+    except InputError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
     say, bar = _progress_printer()
     try:
         if bar is not None:
@@ -41,7 +49,7 @@ def cmd_run(args) -> int:
         else:
             code = run_study(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
                              force=args.force, progress=say)
-    except StudyError as exc:
+    except InputError as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
@@ -56,12 +64,68 @@ def _study_name(path: Path) -> str:
     return parse_toml(path)["name"]
 
 
+def _check_run_arguments(args) -> None:
+    """InputError unless the study file is readable TOML, the results directory can be
+    written and the scheduler (if any) answers; the study itself is validated by the runner."""
+    from acstudy.params import is_name
+    from acstudy.study import parse_toml
+    name = parse_toml(args.study).get("name")
+    _check_output(args.output / name if is_name(name) else args.output)
+    if args.scheduler is not None:
+        _check_scheduler(args.scheduler)
+
+
+def _check_output(target: Path) -> None:
+    """The results directory ``target`` is (or can be created as) a writable directory."""
+    def refuse(path: Path, message: str) -> InputError:
+        return InputError(path, [("-o", message)])
+    try:
+        existing = next(p for p in (target, *target.parents) if p.exists())
+        if not existing.is_dir():
+            raise refuse(existing, "exists and is not a directory (results go to "
+                                   "-o DIR/<study name>/)")
+        protected = os.geteuid() == 0 and not existing.stat().st_mode & 0o222
+        if protected or not os.access(existing, os.W_OK | os.X_OK):
+            raise refuse(existing, "directory is not writable")
+    except OSError as exc:
+        raise refuse(target, f"cannot be used: {exc.strerror or exc}") from None
+
+
+def _check_scheduler(address: str) -> None:
+    """The Dask scheduler at ``address`` answers an identity request within
+    SCHEDULER_TIMEOUT s."""
+    import asyncio
+
+    def refuse(message: str) -> InputError:
+        return InputError(address, [("--scheduler", message)])
+    try:
+        from distributed.comm import connect
+    except ImportError:
+        raise refuse("needs the dask extra: pip install 'acstudy[dask]'") from None
+
+    async def identity():
+        comm = await connect(address, timeout=SCHEDULER_TIMEOUT)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+    try:
+        reply = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT))
+    except (TimeoutError, asyncio.TimeoutError):
+        raise refuse(f"no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s") from None
+    except Exception as exc:
+        raise refuse(f"cannot reach a Dask scheduler: {exc}") from None
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        raise refuse("the server that answered is not a Dask scheduler")
+
+
 def cmd_validate(args) -> int:
     from acstudy.plugins import default_registry
     from acstudy.study import load_study
     try:
         study = load_study(args.study, default_registry())
-    except StudyError as exc:
+    except InputError as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
     print(f"{args.study}: valid, {len(study.runs)} runs")
@@ -154,14 +218,32 @@ def cmd_report(args) -> int:
     return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line, exit 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_INVALID, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _jobs(text: str) -> int:
+    try:
+        jobs = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of worker processes, got "
+                                         f"{text!r}") from None
+    if jobs < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {jobs}")
+    return jobs
+
+
 def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(prog="acstudy", description=__doc__)
+    top = _Parser(prog="acstudy", description=__doc__)
     sub = top.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a study")
     run.add_argument("study", type=Path)
     run.add_argument("-o", "--output", type=Path, default=Path("results"),
                      help="results root (default: results/)")
-    run.add_argument("-j", "--jobs", type=int, default=1, help="worker processes")
+    run.add_argument("-j", "--jobs", type=_jobs, default=1, help="worker processes (>= 1)")
     run.add_argument("--scheduler", help="Dask scheduler address (runs go to that cluster)")
     run.add_argument("--force", action="store_true", help="rerun completed runs")
     run.set_defaults(func=cmd_run)

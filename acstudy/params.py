@@ -1,9 +1,56 @@
-"""Types for component params models."""
+"""Types for component params models, and the rules every study value follows.
 
+- Names that become file names or keys (study, models, controllers, scenarios, signals) match
+  ``NAME_PATTERN`` (``Name``).
+- Numbers are finite: NaN is never accepted, and +-inf only in a field whose default is infinite
+  (such as a limit that defaults to "none") or that declares ``Field(allow_inf_nan=True)``.
+  ``non_finite_errors`` checks a validated params model for the study loader, so every plugin's
+  params follow the rule without doing anything.
+- Files named by a study (``StudyPath``) stay inside the study's folder.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import AfterValidator, ValidationInfo
+import numpy as np
+from pydantic import AfterValidator, BaseModel, ValidationInfo, WithJsonSchema
+from pydantic.fields import FieldInfo
+
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*(-[A-Za-z0-9_]+)*$"
+NAME_MAX_LENGTH = 64
+NAME_RULE = (f"a name is 1 to {NAME_MAX_LENGTH} letters, digits, '_' and '-', starting with a "
+             "letter or digit, with '-' only between other characters and never doubled")
+
+_NAME = re.compile(NAME_PATTERN)
+
+
+def is_name(value: Any) -> bool:
+    """Whether ``value`` is a string that follows ``NAME_RULE``."""
+    return isinstance(value, str) and len(value) <= NAME_MAX_LENGTH and bool(
+        _NAME.fullmatch(value))
+
+
+def _check_name(value: str) -> str:
+    if not is_name(value):
+        raise ValueError(f"{shorten(value)} is not a valid name: {NAME_RULE}")
+    return value
+
+
+Name = Annotated[str, AfterValidator(_check_name), WithJsonSchema(
+    {"type": "string", "pattern": NAME_PATTERN, "maxLength": NAME_MAX_LENGTH})]
+"""A name that may become a file name or a key: see ``NAME_RULE``. Run ids join names with
+``--``, which a name cannot contain, so different runs never share an id."""
+
+
+def shorten(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to about ``limit`` characters (for one-line error messages)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 class _ModelRefMarker:
@@ -37,13 +84,80 @@ and feeds it the measurements and applied inputs each sample."""
 
 def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:
     base = (info.context or {}).get("study_dir")
-    path = Path(value).expanduser()
-    if not path.is_absolute() and base is not None:
+    path = Path(value)
+    if base is not None:
+        if path.is_absolute() or os.path.normpath(path).split(os.sep)[0] == "..":
+            raise ValueError(f"{str(value)!r} is outside the study's folder: give a path "
+                             "relative to the study file, inside its folder (copy or link the "
+                             "file there)")
         path = Path(base) / path
-    if not path.is_file():
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, not a file")
+    if not path.exists():
         raise ValueError(f"file not found: {path}")
+    if not path.is_file():
+        raise ValueError(f"{path} is not a regular file")
     return path.resolve()
 
 
 StudyPath = Annotated[Path, AfterValidator(_resolve_study_path)]
-"""A params field typed ``StudyPath`` is a file path relative to the study file; it must exist."""
+"""A params field typed ``StudyPath`` is a file path relative to the study file, inside the study's
+folder (absolute paths and ``..`` are refused; links placed there are followed); it must be an
+existing regular file."""
+
+
+def _accepts(info: FieldInfo) -> tuple[bool, bool]:
+    """(accepts +-inf, accepts NaN) for one params field."""
+    declared = any(getattr(m, "allow_inf_nan", None) for m in info.metadata)
+    default = info.default
+    infinite_default = isinstance(default, float) and math.isinf(default)
+    return declared or infinite_default, declared
+
+
+def non_finite_errors(model: BaseModel, prefix: str = "") -> list[tuple[str, str]]:
+    """(key path, message) for every non-finite number given in a validated params model.
+
+    Only values given in the study are checked (defaults are the plugin's own); nested models,
+    lists, tuples, dicts and numpy arrays are searched.
+    """
+    errors: list[tuple[str, str]] = []
+    for name, info in type(model).model_fields.items():
+        if name not in model.model_fields_set:
+            continue
+        key = info.alias if isinstance(info.alias, str) else name
+        inf_ok, nan_ok = _accepts(info)
+        _check_value(getattr(model, name), _join(prefix, key), inf_ok, nan_ok, errors)
+    return errors
+
+
+def _join(prefix: str, key: Any) -> str:
+    return f"{prefix}.{key}" if prefix else str(key)
+
+
+def _check_value(value: Any, path: str, inf_ok: bool, nan_ok: bool,
+                 errors: list[tuple[str, str]]) -> None:
+    if isinstance(value, BaseModel):
+        errors.extend(non_finite_errors(value, path))
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            _check_value(item, _join(path, key), inf_ok, nan_ok, errors)
+    elif isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            _check_value(item, _join(path, i), inf_ok, nan_ok, errors)
+    elif isinstance(value, np.ndarray) and value.dtype.kind in "fc":
+        bad = ~np.isfinite(value)
+        if nan_ok:
+            bad &= ~np.isnan(value)
+        if inf_ok:
+            bad &= ~np.isinf(value)
+        if bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            errors.append((path, f"{value[index]} at index {index}: {_FINITE}"))
+    elif isinstance(value, (float, np.floating)):
+        if math.isnan(value) and not nan_ok:
+            errors.append((path, f"got nan: {_FINITE}"))
+        elif math.isinf(value) and not inf_ok:
+            errors.append((path, f"got {value}: {_FINITE}"))
+
+
+_FINITE = "numbers must be finite"

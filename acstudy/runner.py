@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import shutil
 import traceback
 from collections.abc import Callable, Iterator
@@ -70,7 +71,7 @@ class Workspace:
 
     # -- design models -------------------------------------------------------------------
     def model_dir(self, name: str) -> Path:
-        return self.out_dir / "cache" / "models" / f"{name}-{self.model_keys[name]}"
+        return result_path(self.out_dir, "cache", "models", f"{name}-{self.model_keys[name]}")
 
     def model(self, name: str) -> DesignModel:
         """The built model ``name``, loaded from the cache or built (and cached) now."""
@@ -126,7 +127,7 @@ class Workspace:
         measured = self.measured(scenario)
         key = self._design_key("estimators", name, scenario, decl.plugin, "estimator", point,
                                sorted(noise.items()))
-        path = self.out_dir / "cache" / "estimators" / f"{name}-{key}.npz"
+        path = result_path(self.out_dir, "cache", "estimators", f"{name}-{key}.npz")
         refs = self.study.model_refs.get(f"estimators.{name}", [])
         context = EstimatorContext(
             plant=self.plant, signals=self.plant.signals, measured=measured,
@@ -155,7 +156,7 @@ class Workspace:
         scenario_decl = self.study.decl.scenarios[scenario]
         key = self._design_key("controllers", name, scenario, decl.plugin, "controller", point,
                                [self.resolved["estimators"][e] for e in estimators])
-        path = self.out_dir / "cache" / "controllers" / f"{name}-{key}.npz"
+        path = result_path(self.out_dir, "cache", "controllers", f"{name}-{key}.npz")
         return ControllerContext(
             plant=self.plant, signals=self.plant.signals,
             tracked=tuple(scenario_decl.references),
@@ -185,7 +186,7 @@ class Workspace:
                     context={"study_dir": self.study.study_dir}) if component.params else None
                 built[signal_name] = component.factory(params, context)
             return built
-        seed = np.random.SeedSequence([self.study.decl.seed & 0xFFFFFFFF, spec.seed,
+        seed = np.random.SeedSequence([self.study.decl.seed, spec.seed,  # < 2**32 each
                                        int(_digest(spec.scenario), 16) & 0xFFFFFFFF])
         return RunSetup(
             duration=decl.duration, sample_time=decl.sample_time,
@@ -239,6 +240,15 @@ def _point_key(point: OperatingPoint) -> list[list[float]]:
     """The operating point's numbers, for cache keys (repr round-trips every float)."""
     return [[repr(float(v)) for v in values]
             for values in (point.state, point.inputs, point.disturbances)]
+
+
+def result_path(out_dir: Path, *parts: str) -> Path:
+    """``out_dir / parts``, refused (ValueError) unless it stays inside ``out_dir``: names are
+    validated, this is the last check before anything is written."""
+    path = Path(os.path.normpath(out_dir.joinpath(*parts)))
+    if path == out_dir or not path.is_relative_to(os.path.normpath(out_dir)):
+        raise ValueError(f"refusing to write {path}: outside the results directory {out_dir}")
+    return path
 
 
 def _remove_tree(path: Path) -> None:
@@ -308,7 +318,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     if trace is not None:
         meta = {k: record[k] for k in ("run_id", "controller", "scenario", "seed", "status")}
-        write_trace(out_dir / record["trace"], trace, meta)
+        write_trace(result_path(out_dir, record["trace"]), trace, meta)
         if len(trace.time) > 1:
             try:
                 rows = ws.metrics(trace)
@@ -317,7 +327,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     else:
         record["trace"] = None
     record["metrics"] = rows
-    write_json(out_dir / "runs" / f"{spec.run_id}.json", record)
+    write_json(result_path(out_dir, "runs", f"{spec.run_id}.json"), record)
     return record
 
 
@@ -372,7 +382,7 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         say(f"model {model_name}: building (or loading from cache)")
         try:
             model = ws.model(model_name)
-            fragment = out_dir / "models" / f"{model_name}.md"
+            fragment = result_path(out_dir, "models", f"{model_name}.md")
             stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
             current = fragment.is_file() and fragment.read_text().startswith(stamp)
             if isinstance(model, ReportingModel) and not current:
@@ -445,7 +455,7 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
 def complete_record(ws: Workspace, spec: RunSpec, out_dir: Path) -> dict[str, Any] | None:
     """The stored record of ``spec`` if its trace is current (same run hash, status ok), with
     its metrics recomputed from the stored trace when the metric set changed; else None."""
-    record_path = out_dir / "runs" / f"{spec.run_id}.json"
+    record_path = result_path(out_dir, "runs", f"{spec.run_id}.json")
     record = read_json(record_path)
     if record.get("hash") != ws.run_hash(spec) or record.get("status") != "ok" or \
             not record.get("trace") or not (out_dir / record["trace"]).is_file():
@@ -469,7 +479,7 @@ def _failed_record(ws: Workspace, spec: RunSpec, reason: str, out_dir: Path) -> 
               "seed": spec.seed, "hash": ws.run_hash(spec), "metrics_hash": ws.metrics_hash(),
               "trace": None, "status": "failed",
               "reason": reason, "failed_at": None, "metrics": []}
-    write_json(out_dir / "runs" / f"{spec.run_id}.json", record)
+    write_json(result_path(out_dir, "runs", f"{spec.run_id}.json"), record)
     return record
 
 

@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo,
+                      field_validator, model_validator)
 
 from acstudy.hookspecs import hookimpl
-from acstudy.params import StudyPath
+from acstudy.params import StudyPath, shorten
 
 SignalSource = Callable[[np.ndarray | float], np.ndarray]
 
@@ -81,11 +82,59 @@ class SineParams(_Params):
 
 
 class TableParams(_Params):
-    file: StudyPath = Field(description="CSV file, relative to the study file.")
-    time_column: str = Field("time_s", description="Column holding time, s.")
+    time_column: str = Field("time_s", description="Column holding time, s (strictly "
+                                                   "increasing).")
     value_column: str = Field(description="Column holding the values.")
     scale: float = Field(1.0, description="Values are multiplied by scale, then offset added.")
     offset: float = 0.0
+    file: StudyPath = Field(description="CSV file with a header row, relative to the study "
+                                        "file; every time and value a finite number.")
+
+    @field_validator("file")
+    @classmethod
+    def _readable(cls, file: Path, info: ValidationInfo) -> Path:
+        if {"time_column", "value_column"} <= set(info.data):  # else their own errors show
+            read_table(file, info.data["time_column"], info.data["value_column"])
+        return file
+
+
+def read_table(path: Path, time_column: str, value_column: str) -> tuple[np.ndarray, np.ndarray]:
+    """(times, values) from a CSV file; ValueError says what is wrong with it and where."""
+    import pandas as pd
+
+    try:
+        frame = pd.read_csv(path, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"{path} is empty") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a UTF-8 text CSV file") from None
+    except (pd.errors.ParserError, ValueError, OSError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path} is not a CSV table: {reason}") from None
+    columns = [str(c) for c in frame.columns]
+    for column in (time_column, value_column):
+        if column not in columns:
+            raise ValueError(f"{path} has no column {column!r} (columns: "
+                             f"{shorten(', '.join(columns), 80)})")
+    if frame.empty:
+        raise ValueError(f"{path} has a header but no data rows")
+    arrays = []
+    for column in (time_column, value_column):
+        raw = frame.iloc[:, columns.index(column)]
+        numbers = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(numbers)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise ValueError(f"{path}, line {row + 2}, column {column!r}: "
+                             f"{shorten(raw.iloc[row])} is not a finite number")
+        arrays.append(numbers)
+    times, values = arrays
+    steps = np.diff(times)
+    if (steps <= 0).any():
+        row = int(np.argmax(steps <= 0)) + 1
+        raise ValueError(f"{path}, line {row + 2}: time {times[row]:g} does not follow "
+                         f"{times[row - 1]:g}; the time column must increase strictly")
+    return times, values
 
 
 def constant(params: ConstantParams, context: SignalContext) -> SignalSource:
@@ -119,15 +168,8 @@ def sine(params: SineParams, context: SignalContext) -> SignalSource:
 
 
 def table(params: TableParams, context: SignalContext) -> SignalSource:
-    import pandas as pd
-
-    frame = pd.read_csv(params.file)
-    for column in (params.time_column, params.value_column):
-        if column not in frame.columns:
-            raise ValueError(f"{params.file}: no column {column!r} "
-                             f"(columns: {', '.join(frame.columns)})")
-    times = frame[params.time_column].to_numpy(dtype=float)
-    values = frame[params.value_column].to_numpy(dtype=float) * params.scale + params.offset
+    times, values = read_table(params.file, params.time_column, params.value_column)
+    values = values * params.scale + params.offset
     return lambda t: np.interp(np.asarray(t, dtype=float), times, values)
 
 

@@ -1,29 +1,39 @@
 """A continuous-time LTI plant: dx/dt = A x + B u + Bd d, y = C x + D u + Dd d.
 
-Matrices come from the study file or from an .npz file (arrays A, B, C, D and optional Bd, Dd).
-Simulation is exact for zero-order-hold inputs (matrix exponential of the augmented system).
+Matrices come from the study file or from an .npz file (2-d float arrays A, B, C, D and optional
+Bd, Dd, finite; loaded without pickle). Simulation is exact for zero-order-hold inputs (matrix exponential of the augmented system).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from scipy.linalg import expm
 
-from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal, StudyPath
+from acstudy import (Linearization, Name, OperatingPoint, PlantError, PlantSignals, Signal,
+                     StudyPath)
+
+MATRICES = ("A", "B", "C", "D", "Bd", "Dd")
 
 
 class SignalSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    name: str
+    name: Name
     unit: str = ""
     description: str = ""
     lower: float = Field(-math.inf, description="Lower limit (inputs: enforced by the runner).")
     upper: float = Field(math.inf, description="Upper limit.")
     nominal: float = Field(0.0, description="Nominal value (disturbances: default level).")
+
+    @model_validator(mode="after")
+    def _limits(self):
+        if self.lower > self.upper:
+            raise ValueError(f"lower ({self.lower}) exceeds upper ({self.upper})")
+        return self
 
     def signal(self) -> Signal:
         return Signal(self.name, self.unit, self.description, self.lower, self.upper,
@@ -50,8 +60,26 @@ class LtiParams(BaseModel):
     disturbances: list[SignalSpec] = Field(default_factory=list,
                                            description="One per column of Bd.")
 
+    @field_validator("file")
+    @classmethod
+    def _npz(cls, file: Path | None) -> Path | None:
+        if file is not None:
+            load_npz(file)
+        return file
+
     @model_validator(mode="after")
     def _shapes(self):
+        inline = [k for k in MATRICES if getattr(self, k) is not None]
+        if self.file is not None and inline:
+            raise ValueError(f"give either file or the matrices, not both (got file and "
+                             f"{', '.join(inline)})")
+        for kinds in (("states",), ("inputs",), ("outputs",), ("disturbances",),
+                      ("inputs", "outputs")):
+            names = [s.name for kind in kinds for s in getattr(self, kind)]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise ValueError(f"{' and '.join(kinds)} name {', '.join(twice)} more than "
+                                 "once (names must be unique)")
         m = self.matrices()
         n, nu, ny, nd = (len(self.states), len(self.inputs), len(self.outputs),
                          len(self.disturbances))
@@ -65,11 +93,10 @@ class LtiParams(BaseModel):
 
     def matrices(self) -> dict[str, np.ndarray]:
         if self.file is not None:
-            with np.load(self.file, allow_pickle=False) as data:
-                given = {k: np.asarray(data[k], dtype=float) for k in data.files}
+            given = load_npz(self.file)
         else:
-            given = {k: np.asarray(getattr(self, k), dtype=float)
-                     for k in ("A", "B", "C", "D", "Bd", "Dd") if getattr(self, k) is not None}
+            given = {k: _inline_matrix(k, getattr(self, k))
+                     for k in MATRICES if getattr(self, k) is not None}
         for key in ("A", "B", "C", "D"):
             if key not in given:
                 raise ValueError(f"matrix {key} is missing (give it, or a file holding it)")
@@ -78,6 +105,48 @@ class LtiParams(BaseModel):
         given.setdefault("Bd", np.zeros((n, nd)))
         given.setdefault("Dd", np.zeros((ny, nd)))
         return given
+
+
+def _inline_matrix(key: str, rows: Matrix) -> np.ndarray:
+    if len({len(row) for row in rows}) > 1:
+        raise ValueError(f"{key}: rows have different lengths")
+    return np.array(rows, dtype=float).reshape(len(rows), len(rows[0]) if rows else 0)
+
+
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    """The matrices of an .npz archive; ValueError says what is wrong with the file."""
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except Exception as exc:  # empty, truncated, not numpy, pickled objects
+        raise ValueError(f"{path} cannot be read as an .npz archive: "
+                         f"{_reason(exc)}") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path} holds a single array (.npy), not an .npz archive of the "
+                         f"matrices {', '.join(MATRICES)}")
+    with archive:
+        unknown = sorted(set(archive.files) - set(MATRICES))
+        if unknown:
+            raise ValueError(f"{path}: unknown arrays {', '.join(unknown)} (expected "
+                             f"{', '.join(MATRICES)})")
+        matrices = {}
+        for key in archive.files:
+            try:
+                array = archive[key]
+            except Exception as exc:
+                raise ValueError(f"{path}: array {key} cannot be read: {_reason(exc)}") from None
+            if array.dtype.kind not in "biuf":
+                raise ValueError(f"{path}: {key} holds {array.dtype} values, not real numbers")
+            if array.ndim != 2:
+                raise ValueError(f"{path}: {key} is a {array.ndim}-d array, expected a matrix")
+            if not np.isfinite(array).all():
+                raise ValueError(f"{path}: {key} has non-finite entries")
+            matrices[key] = array.astype(float)
+    return matrices
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
 
 
 class LtiPlant:
