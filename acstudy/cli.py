@@ -13,7 +13,7 @@ from acstudy.study import InputError
 EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
 EXIT_BROKEN_PLUGIN = 1  # `acstudy plugins`: some plugin is broken
 #: s to wait for a Dask scheduler to answer before giving up
-SCHEDULER_TIMEOUT = 5.0
+SCHEDULER_TIMEOUT = 3.0
 
 
 def _progress_printer():
@@ -92,8 +92,8 @@ def _check_output(target: Path) -> None:
 
 
 def _check_scheduler(address: str) -> None:
-    """The Dask scheduler at ``address`` answers an identity request within
-    SCHEDULER_TIMEOUT s."""
+    """The Dask scheduler at ``address`` accepts a connection within SCHEDULER_TIMEOUT s and
+    answers an identity request within as long again."""
     import asyncio
 
     def refuse(message: str) -> InputError:
@@ -110,10 +110,11 @@ def _check_scheduler(address: str) -> None:
             return await comm.read()
         finally:
             comm.abort()
+    bound = 2 * SCHEDULER_TIMEOUT  # connecting, then the identity exchange
     try:
-        reply = asyncio.run(asyncio.wait_for(identity(), SCHEDULER_TIMEOUT))
+        reply = asyncio.run(asyncio.wait_for(identity(), bound))
     except (TimeoutError, asyncio.TimeoutError):
-        raise refuse(f"no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s") from None
+        raise refuse(f"no Dask scheduler answered within {bound:g} s") from None
     except Exception as exc:
         raise refuse(f"cannot reach a Dask scheduler: {exc}") from None
     if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):

@@ -100,33 +100,44 @@ class TableParams(_Params):
 
 def read_table(path: Path, time_column: str, value_column: str) -> tuple[np.ndarray, np.ndarray]:
     """(times, values) from a CSV file; ValueError says what is wrong with it and where."""
+    import io
+
     import pandas as pd
 
+    raw = Path(path).read_bytes()
+    if b"\x00" in raw:
+        raise ValueError(f"{path} is a binary file, not a CSV table")
     try:
-        frame = pd.read_csv(path, skipinitialspace=True)
-    except pd.errors.EmptyDataError:
-        raise ValueError(f"{path} is empty") from None
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise ValueError(f"{path} is not a UTF-8 text CSV file") from None
-    except (pd.errors.ParserError, ValueError, OSError) as exc:
+    if not text.strip():
+        raise ValueError(f"{path} is empty")
+    try:
+        frame = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False,
+                            skipinitialspace=True)
+    except (pd.errors.ParserError, ValueError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ValueError(f"{path} is not a CSV table: {reason}") from None
     columns = [str(c) for c in frame.columns]
     for column in (time_column, value_column):
         if column not in columns:
-            raise ValueError(f"{path} has no column {column!r} (columns: "
-                             f"{shorten(', '.join(columns), 80)})")
+            listed = ", ".join(columns)
+            listed = listed if len(listed) <= 80 else listed[:77] + "..."
+            raise ValueError(f"{path} has no column {column!r} (columns: {listed})")
     if frame.empty:
         raise ValueError(f"{path} has a header but no data rows")
     arrays = []
     for column in (time_column, value_column):
-        raw = frame.iloc[:, columns.index(column)]
-        numbers = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+        cells = frame.iloc[:, columns.index(column)]
+        numbers = pd.to_numeric(cells, errors="coerce").to_numpy(dtype=float)
         bad = ~np.isfinite(numbers)
         if bad.any():
             row = int(np.argmax(bad))
-            raise ValueError(f"{path}, line {row + 2}, column {column!r}: "
-                             f"{shorten(raw.iloc[row])} is not a finite number")
+            cell = cells.iloc[row]
+            what = shorten(cell) if cell.strip() else "an empty cell"
+            raise ValueError(f"{path}, line {row + 2}, column {column!r}: {what} is not a "
+                             "finite number")
         arrays.append(numbers)
     times, values = arrays
     steps = np.diff(times)

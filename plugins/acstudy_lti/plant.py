@@ -134,6 +134,8 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
                 array = archive[key]
             except Exception as exc:
                 raise ValueError(f"{path}: array {key} cannot be read: {_reason(exc)}") from None
+            if not isinstance(array, np.ndarray):
+                raise ValueError(f"{path}: member {key} is not a .npy array")
             if array.dtype.kind not in "biuf":
                 raise ValueError(f"{path}: {key} holds {array.dtype} values, not real numbers")
             if array.ndim != 2:
