@@ -80,9 +80,9 @@ def build_grid(plant=None, **changes):
     return factory(params(**(GRID | changes))).build(BuildContext(plant or AnalyticPlant(), {}))
 
 
-def test_both_builders_are_registered_with_params_and_summaries():
+def test_the_builders_are_registered_with_params_and_summaries():
     builders = registered()
-    assert set(builders) == {"jacobian-grid", "tp-polytope"}
+    assert set(builders) == {"jacobian-grid", "tp-polytope", "reduced-grid"}
     assert builders["jacobian-grid"][1] is JacobianGridParams
     assert builders["tp-polytope"][1] is TPPolytopeParams
     assert all(summary for _, _, summary in builders.values())

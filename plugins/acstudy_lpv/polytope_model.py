@@ -9,7 +9,7 @@ import numpy as np
 from acstudy.lpv import TPModel
 from acstudy_lpv.figures import digest, markdown_table, new_figure, number, save_png
 from acstudy_lpv.time_domain import (DURATION, SAMPLE_TIME, STEP_FRACTION, comparison_figure,
-                                     compare)
+                                     compare, compared_outputs)
 
 SHOWN_SINGULAR_VALUES = 8
 """Singular values per dimension listed in the report's table."""
@@ -35,6 +35,7 @@ class TPPolytopeModel(TPModel):
         key = digest(self.core)
         sv_name = save_png(self._singular_value_figure(), directory, f"tp-{key}-sv.png")
         w_name = save_png(self._weights_figure(), directory, f"tp-{key}-weights.png")
+        v_name = save_png(self._vertex_figure(), directory, f"tp-{key}-vertices.png")
         comparison = compare(self)
         time_name = save_png(comparison_figure(comparison, self), directory,
                              f"tp-{key}-time-{self.source.method}.png")
@@ -61,7 +62,11 @@ class TPPolytopeModel(TPModel):
             lines += ["The transformation worked on the scaled system matrix (the system-"
                       "matrix errors below are in those scaled units).", ""]
         lines += [f"![singular values]({sv_name})", "", self._singular_value_table(), "",
-                  f"![weighting functions]({w_name})", "", self._error_table(), "",
+                  f"![weighting functions]({w_name})", "",
+                  f"Vertex systems: unit-step responses of every vertex (each input to each "
+                  f"output, plant units; an unstable vertex is drawn dashed up to its "
+                  f"divergence), against the source at the box corners and centre.", "",
+                  f"![vertex systems]({v_name})", "", self._error_table(), "",
                   self._time_text(comparison), "",
                   f"![TP and grid responses along the sweep]({time_name})", "",
                   markdown_table(["output", "reference", "grid peak", "max error",
@@ -126,6 +131,44 @@ class TPPolytopeModel(TPModel):
             ax.set_ylabel("singular value")
             ax.set_title(f"mode {name}")
             ax.legend(fontsize="small")
+        return figure
+
+    def _vertex_figure(self):
+        """Step responses of the vertex systems (C0-C8...) and of the source grid model at the
+        box's corners and centre (black), one panel per (output, input)."""
+        from scipy.signal import lsim
+        source = self.source
+        outputs = compared_outputs(self)
+        m = source.dims.n_inputs
+        figure = new_figure(3.2 * m, 2.4 * len(outputs))
+        axes = figure.subplots(len(outputs), m, squeeze=False)
+        slowest = min(np.min(np.abs(np.linalg.eigvals(np.asarray(v.statespace().A)).real))
+                      for v in self.vertices)
+        time = np.linspace(0.0, min(5.0 / max(slowest, 1e-3), 600.0), 300)
+        bounds = list(source.bounds.values())
+        corners = [list(c) for c in np.array(np.meshgrid(*bounds, indexing="ij")).reshape(
+            len(bounds), -1).T] + [[(lo + hi) / 2 for lo, hi in bounds]]
+        systems = [(v, f"C{r % 10}", "-", f"vertex {r}") for r, v in enumerate(self.vertices)]
+        systems += [(source.evaluate(c), "k", ":", "source" if k == 0 else None)
+                    for k, c in enumerate(corners)]
+        for matrices, colour, style, label in systems:
+            system = matrices.statespace()  # standard form for a descriptor model
+            A, B, C, D = (np.asarray(M) for M in (system.A, system.B, system.C, system.D))
+            unstable = np.max(np.linalg.eigvals(A).real) > 0
+            for j in range(m):
+                u = np.zeros((time.size, m))
+                u[:, j] = 1.0
+                y = lsim((A, B, C[outputs], D[outputs]), u, time)[1].reshape(time.size, -1)
+                for i in range(len(outputs)):
+                    axes[i, j].plot(time, y[:, i], color=colour,
+                                    ls="--" if unstable else style, lw=0.9,
+                                    label=label if (i, j) == (0, 0) else None)
+        for i, row in enumerate(outputs):
+            for j in range(m):
+                axes[i, j].set_title(f"{source.input_names[j]} -> {source.output_names[row]}",
+                                     fontsize="small")
+                axes[i, j].set_xlabel("time [s]")
+        axes[0, 0].legend(fontsize="xx-small", ncol=2)
         return figure
 
     def _weights_figure(self):
