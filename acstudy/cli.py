@@ -80,7 +80,9 @@ def _check_output(target: Path) -> None:
     def refuse(path: Path, message: str) -> InputError:
         return InputError(path, [("-o", message)])
     try:
-        existing = next(p for p in (target, *target.parents) if p.exists())
+        existing = next(p for p in (target, *target.parents) if p.exists() or p.is_symlink())
+        if existing.is_symlink() and not existing.exists():
+            raise refuse(existing, "is a broken or looping link")
         if not existing.is_dir():
             raise refuse(existing, "exists and is not a directory (results go to "
                                    "-o DIR/<study name>/)")

@@ -114,8 +114,10 @@ class ScenarioDecl(_Strict):
 
 
 class RunDecl(_Strict):
-    controllers: list[str] | None = Field(None, description="Default: every controller.")
-    scenarios: list[str] | None = Field(None, description="Default: every scenario.")
+    controllers: list[str] | None = Field(None, min_length=1,
+                                          description="Default: every controller.")
+    scenarios: list[str] | None = Field(None, min_length=1,
+                                        description="Default: every scenario.")
     seeds: list[Seed] = Field(default_factory=lambda: [0], min_length=1,
                               description="Noise seeds in [0, 2**32); each gives one run per "
                                           "pair.")

@@ -173,6 +173,7 @@ STUDY_CASES = {
                            "more than once"),
     "run-controller-twice": (at("run.controllers", ["pid-simc", "pid-simc"]), {},
                              "run.controllers.1", "listed twice"),
+    "run-scenarios-empty": (at("run.scenarios", []), {}, "run.scenarios", "at least 1 item"),
     # numbers: finite, in range
     "duration-inf": (at("scenarios.steps.duration", math.inf), {}, "scenarios.steps.duration",
                      "finite number"),
@@ -431,6 +432,11 @@ def _file(tmp_path: Path) -> Path:
     return path
 
 
+def _looping_link(tmp_path: Path) -> Path:
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    return tmp_path / "loop"
+
+
 def _name_is_file(tmp_path: Path) -> Path:
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "lti-demo").write_text("x")
@@ -443,6 +449,7 @@ OUTPUT_CASES = {
                      "exists and is not a directory"),
     "dev-null": (lambda tmp: Path("/dev/null"), lambda tmp: Path("/dev/null"),
                  "exists and is not a directory"),
+    "looping-link": (_looping_link, lambda tmp: tmp / "loop", "is a broken or looping link"),
     "read-only": (_read_only_dir, lambda tmp: tmp / "read-only", "directory is not writable"),
     "name-is-a-file": (_name_is_file, lambda tmp: tmp / "out" / "lti-demo",
                        "exists and is not a directory"),
@@ -536,3 +543,26 @@ def test_a_running_scheduler_passes_the_check():
     with distributed.LocalCluster(n_workers=0, processes=False,
                                   dashboard_address=None) as cluster:
         _check_scheduler(cluster.scheduler_address)
+
+
+@pytest.mark.slow
+def test_a_run_writes_only_inside_its_results_directory(tmp_path, capsys):
+    """A complete run (lti plant, two controllers, one seed) touches nothing but
+    OUT/<name>/, and the study folder is left as it was."""
+    data = copy.deepcopy(BASE)
+    for scenario in data["scenarios"].values():
+        scenario["duration"] = 20.0
+    data["scenarios"].pop("inflow-pulse")
+    data["run"] = {"seeds": [0]}
+    study_dir = tmp_path / "study"
+    study_dir.mkdir()
+    path = study_dir / "lti-demo.toml"
+    path.write_text(tomli_w.dumps(data))
+    before = _files(tmp_path)
+    code, output = cli(["run", str(path), "-o", str(tmp_path / "out")], capsys)
+    assert code == 0, output
+    results = tmp_path / "out" / "lti-demo"
+    written = _files(tmp_path) - before - {tmp_path / "out"}
+    outside = [p for p in written if not p.is_relative_to(results)]
+    assert not outside
+    assert results / "runs" / "pid-simc--steps--seed0.json" in written
