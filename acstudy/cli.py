@@ -154,8 +154,11 @@ def cmd_params(args) -> int:
         return EXIT_INVALID
     found = find_components(registry, args.component, kind)
     if not found:
+        import difflib
         names = sorted({c.name for c in registry.all() if kind in (None, c.kind)})
-        print(f"no component named {args.component!r} (installed: {', '.join(names)})",
+        close = difflib.get_close_matches(args.component, names, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        print(f"no component named {args.component!r} ({hint}installed: {', '.join(names)})",
               file=sys.stderr)
         return EXIT_INVALID
     if args.json:

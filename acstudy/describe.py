@@ -132,13 +132,17 @@ def params_text(component: Component) -> str:
     """Plain-text description of one component's params (``acstudy params NAME``)."""
     head = (f"{component.kind.replace('_', ' ')} {component.name!r} "
             f"({component.distribution} {component.version}): {component.summary}")
-    if component.params is None:
+    try:
+        params = component.params
+    except Exception as exc:  # the plugin's params model does not import
+        return f"{head}\nparams unavailable: {type(exc).__name__}: {exc}"
+    if params is None:
         return f"{head}\nno params"
-    lines = [head, f"params model: {component.params.__module__}.{component.params.__name__}"]
-    doc = (component.params.__doc__ or "").strip()
-    if doc and not doc.startswith(f"{component.params.__name__}("):
+    lines = [head, f"params model: {params.__module__}.{params.__name__}"]
+    doc = (params.__doc__ or "").strip()
+    if doc and not doc.startswith(f"{params.__name__}("):
         lines.append(doc)
-    fields = field_docs(component.params)
+    fields = field_docs(params)
     if not fields:
         lines.append("no params")
         return "\n".join(lines)
@@ -221,15 +225,22 @@ def embed_components(schema: dict[str, Any], registry: Registry) -> dict[str, An
 
     top = schema["properties"]
     top["plant"] = {"$ref": _DEFS + "PlantDecl"}
-    top["models"] = {**top["models"], "additionalProperties": {"$ref": _DEFS + "ModelDecl"}}
-    top["estimators"] = {**top["estimators"],
-                         "additionalProperties": {"$ref": _DEFS + "EstimatorDecl"}}
-    top["controllers"] = {**top["controllers"],
-                          "additionalProperties": {"$ref": _DEFS + "ControllerByPlugin"}}
+    for key, decl in (("models", "ModelDecl"), ("estimators", "EstimatorDecl"),
+                      ("controllers", "ControllerByPlugin")):
+        top[key] = _with_values(top[key], {"$ref": _DEFS + decl})
     top["metrics"] = {"anyOf": [{"$ref": _DEFS + "MetricsDecl"}, {"type": "null"}],
                       "description": top["metrics"].get("description", "")}
     scenario = defs["ScenarioDecl"]["properties"]
     for group in ("references", "disturbances", "inputs"):
-        scenario[group] = {**scenario[group],
-                           "additionalProperties": {"$ref": _DEFS + "SignalDecl"}}
+        scenario[group] = _with_values(scenario[group], {"$ref": _DEFS + "SignalDecl"})
     return schema
+
+
+def _with_values(mapping: dict[str, Any], value: dict[str, Any]) -> dict[str, Any]:
+    """A name -> table property whose tables follow ``value`` (its name patterns kept)."""
+    mapping = dict(mapping)
+    if "patternProperties" in mapping:
+        mapping["patternProperties"] = {pattern: value for pattern in mapping["patternProperties"]}
+    else:
+        mapping["additionalProperties"] = value
+    return mapping

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from acstudy import ModelRef, hookimpl
 from acstudy.cli import main
-from acstudy.describe import embed_components, field_docs, params_text
+from acstudy.describe import component_schema, embed_components, field_docs, params_text
 from acstudy.plugins import load_registry
 from acstudy.study import study_schema
 
@@ -97,6 +97,15 @@ def test_field_docs_give_types_units_defaults_and_nested_fields():
     assert (docs["legs[].length"].unit, docs["legs[].length"].required) == ("m", True)
 
 
+def test_a_params_model_that_does_not_import_is_reported(registry):
+    import dataclasses
+    broken = dataclasses.replace(registry.get("controller", "chair"),
+                                 params_ref="no_such_module_xyz:Params")
+    assert params_text(broken).splitlines()[1].startswith(
+        "params unavailable: ModuleNotFoundError: No module named 'no_such_module_xyz'")
+    assert component_schema(broken, {})["description"].startswith("params unavailable: ")
+
+
 def test_params_text_of_a_registered_component(registry):
     text = params_text(registry.get("controller", "chair"))
     assert text.splitlines()[0].startswith("controller 'chair' ((extra) 0): a chair")
@@ -114,5 +123,7 @@ def test_params_command(capsys):
                                                                "width"]
     assert main(["params", "no-such-thing"]) == 2
     assert capsys.readouterr().err.startswith("no component named 'no-such-thing' (installed: ")
+    assert main(["params", "pulce"]) == 2
+    assert capsys.readouterr().err.startswith("no component named 'pulce' (did you mean 'pulse'? ")
     assert main(["params", "pulse", "--kind", "gadget"]) == 2
     assert capsys.readouterr().err.startswith("--kind gadget: expected one of plant, ")
