@@ -1,4 +1,4 @@
-"""Analysis: H-inf norms of LTI systems and quadratic induced-L2 bounds of polytopic systems."""
+"""Analysis: quadratic induced-L2 bounds of polytopic systems (H-inf norms: :mod:`acstudy.synthesis.norm`)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,6 @@ import numpy as np
 
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, lmi_ge, lmi_le, solve, sym
 from acstudy.synthesis.scaling import balance_states
-
-
-def hinf_norm(sys: control.StateSpace) -> float:
-    """H-inf norm of a stable continuous-time system by python-control; ``inf`` if unstable."""
-    if sys.nstates and np.max(np.linalg.eigvals(sys.A).real) >= 0:
-        return float("inf")
-    return float(control.norm(sys, p="inf", tol=1e-7, print_warning=False))
 
 
 @dataclass(frozen=True, eq=False)

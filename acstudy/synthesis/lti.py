@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from acstudy.synthesis.analysis import hinf_norm
+from acstudy.synthesis.norm import hinf_norm
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
 from acstudy.synthesis.plant import Partition, closed_loop, shift_d22
@@ -31,8 +31,8 @@ class HinfResult:
     gamma: level the LMI certifies for ``controller`` (backoff * gamma_opt);
     gamma_opt: optimal level (infimum over full-order controllers, within the pole region);
     controller: full-order controller (n states), u = K y;
-    achieved: closed-loop H-inf norm with ``controller``, computed by python-control
-    (``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
+    achieved: closed-loop H-inf norm with ``controller`` (:func:`acstudy.synthesis.hinf_norm`,
+    ``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
     diagnostics: solver, solve_seconds, coupling (tau of ``[Y tau I; tau I X] >= 0`` in the
     back-off stage), coupling_condition (cond(I - X Y), scaled coordinates), method ("projected"
     or "change of variables"), backoff (the one used).

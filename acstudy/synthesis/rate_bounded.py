@@ -26,7 +26,7 @@ import control
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from acstudy.synthesis.analysis import hinf_norm
+from acstudy.synthesis.norm import hinf_norm
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
 from acstudy.synthesis.plant import closed_loop, partitions, shift_d22
@@ -57,8 +57,8 @@ class RateBoundedResult:
     rate bounds (backoff * gamma_opt); gamma_opt: optimal level; points: (G x np) grid points;
     controllers: controller at each grid point (y -> u, same order); X: X(p_g), the plant-state
     block of the closed-loop Lyapunov matrix, and Y, that of its inverse, in the plant's state
-    coordinates; frozen_norms:
-    closed-loop H-inf norms (python-control) of the frozen LTI loops at the grid points;
+    coordinates; frozen_norms: closed-loop H-inf norms (:func:`~acstudy.synthesis.hinf_norm`)
+    of the frozen LTI loops at the grid points;
     diagnostics: solver, solve_seconds, coupling, coupling_condition, backoff (the one used).
     """
 

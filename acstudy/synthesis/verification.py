@@ -3,7 +3,7 @@
 The scheduled controller at convex weights alpha (alpha_i >= 0, sum 1) is
 ``K(alpha) = sum_i alpha_i K_i`` matrix-wise (all K_i share one state coordinate system), run on
 the plant ``P(alpha) = sum_i alpha_i P_i``. The checks compute closed-loop H-inf norms with
-python-control, independently of the LMIs.
+:func:`acstudy.synthesis.hinf_norm`, independently of the LMIs.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Protocol
 import control
 import numpy as np
 
-from acstudy.synthesis.analysis import hinf_norm
+from acstudy.synthesis.norm import hinf_norm
 from acstudy.synthesis.plant import Partition, closed_loop
 
 
@@ -38,7 +38,7 @@ class _Scheduled(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class Verification:
-    """Closed-loop H-inf norms (python-control) at the vertices and at random interior points.
+    """Closed-loop H-inf norms (:func:`~acstudy.synthesis.hinf_norm`) at the vertices and at random interior points.
 
     interior_weights: (n_random x n_vertices) convex weights of the interior points;
     max_pole_real: largest closed-loop pole real part over all checked points;
