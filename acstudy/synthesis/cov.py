@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from acstudy.synthesis.lmi import InfeasibleError, solve, sym
+from acstudy.synthesis.lmi import InfeasibleError, lmi_le, solve, sym
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.regions import LMIRegion
 
@@ -82,6 +82,29 @@ def feedthrough_dhat(p: Partition, gamma: float, solvers: Sequence[str]) -> np.n
         raise InfeasibleError("closed-loop feedthrough D11 + D12 DK D21",
                               f"its norm cannot be made smaller than gamma = {gamma:.6g}")
     return Dhat
+
+
+def fixed_lyapunov_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
+                             Xdots: Sequence[np.ndarray | None], gamma: float,
+                             solvers: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                              np.ndarray]:
+    """Ahat, Bhat, Chat, Dhat for fixed X, Y by one LMI solve: minimize the largest eigenvalue t
+    of :func:`hinf_lmi` (relative to gamma) at every Xdot. The fallback of the closed-form gains
+    when those fail on a singular problem (rank-deficient D12 or D21). Raises InfeasibleError
+    when t >= 0 (X, Y do not certify gamma)."""
+    v = ControllerVariables.create(p.n, p.nu, p.ny, strictly_proper=False)
+    t = cp.Variable()
+    size = 2 * p.n + p.nw + p.nz
+    constraints = [lmi_le(hinf_lmi(p, cp.Constant(X), cp.Constant(Y), v, gamma,
+                                   None if Xdot is None else cp.Constant(Xdot))
+                          - t * gamma * np.eye(size)) for Xdot in Xdots]
+    constraints.append(t >= -1.0)
+    what = "controller reconstruction (LMI in the controller variables, X and Y fixed)"
+    solve(cp.Problem(cp.Minimize(t), constraints), what, solvers)
+    if not float(t.value) < 0:
+        raise InfeasibleError(what, f"X, Y do not certify gamma = {gamma:.6g} (margin "
+                              f"{float(t.value):.3g} >= 0)")
+    return v.values()
 
 
 def central_chat(p: Partition, Y: np.ndarray, Dhat: np.ndarray, gamma: float) -> np.ndarray:

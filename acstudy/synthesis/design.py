@@ -36,8 +36,8 @@ import numpy as np
 from scipy.linalg import null_space
 
 from acstudy.synthesis.cov import (ControllerVariables, central_bhat, central_chat,
-                                   coupling_lmi, explicit_ahat, feedthrough_dhat, hinf_lmi,
-                                   reconstruct, region_lmi)
+                                   coupling_lmi, explicit_ahat, feedthrough_dhat,
+                                   fixed_lyapunov_variables, hinf_lmi, reconstruct, region_lmi)
 from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_ge,
                                    lmi_le, solve)
 from acstudy.synthesis.plant import Partition
@@ -51,6 +51,9 @@ _STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamm
 _DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
 _BACKOFF_STEPS = (1.1, 1.3, 2.0)  # larger back-offs tried when stages 2-3 fail at the requested one
 _MARGIN_TOL = 1e-6  # a quadratic stabilizability / detectability margin above this fails at once
+_ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt is below them,
+# relative to the plant scale (_plant_scale), tried in turn
+_PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -155,9 +158,13 @@ def _cov_constraints(lyap: _Lyapunov, variables: Sequence[ControllerVariables],
 def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
            pole_region: LMIRegion | None = None, strictly_proper: bool = False,
-           solvers: Sequence[str] = DEFAULT_SOLVERS,
-           what: str = "H-inf synthesis") -> DesignSolution:
-    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after)."""
+           solvers: Sequence[str] = DEFAULT_SOLVERS, what: str = "H-inf synthesis",
+           accept: Callable[[list[Matrices], float], bool] | None = None) -> DesignSolution:
+    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after).
+
+    ``accept(controllers, gamma)``, when given, checks the reconstructed controllers a
+    posteriori; a rejected reconstruction is retried at the next back-off.
+    """
     if not backoff > 1:
         raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
     p0, G = plants[0], len(plants)
@@ -171,21 +178,24 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                      for _ in plants]
         build = _cov_constraints(lyap, variables, pole_region, 0.0)
     t0 = time.perf_counter()
+    _check_modes(plants, what)
     if G > 1:
         _check_quadratic(plants, decay, F is None, what, solvers)
 
     gamma = cp.Variable()
     solve(cp.Problem(cp.Minimize(gamma), build(plants, gamma, 1.0)),
           f"{what} (gamma minimization)", solvers)
-    gamma_opt = float(gamma.value)
+    gamma_opt = max(float(gamma.value), 0.0)
+    scale = _plant_scale(plants)  # an optimum "about 0" is backed off from floors instead
+    levels = sorted({max(gamma_opt, z * scale) for z in _ZERO_LEVELS})
     shifted = [_shift(p, decay) for p in plants]
     if not projected:
         build = _cov_constraints(lyap, variables, pole_region, decay)
 
-    def certify(backoff: float) -> tuple[float, float, str]:
-        """Stages 2-3 at ``backoff``: (gamma_s, tau, solver)."""
-        gamma_s = gamma_opt * (1 + _STRICT * (backoff - 1))
-        where = f"at the back-off gamma = {backoff * gamma_opt:.6g} (gamma_opt = {gamma_opt:.6g})"
+    def certify(level: float, backoff: float) -> tuple[float, float, str]:
+        """Stages 2-3 at ``backoff`` x ``level``: (gamma_s, tau, solver)."""
+        gamma_s = level * (1 + _STRICT * (backoff - 1))
+        where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
 
         def trace_minimization(tau: float) -> str:
             return solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau)),
@@ -207,38 +217,73 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                     f"stabilizable from u or detectable from y"
                     f"{' within the pole region' if pole_region else ''}") from exc
 
-    for attempt in (backoff, *[b for b in _BACKOFF_STEPS if b > backoff]):
+    def controllers_at(gamma_b: float, gamma_s: float) -> tuple[list[Matrices], list,
+                                                                 np.ndarray, float, float]:
+        """Reconstruction after stages 2-3: (controllers, Xs, Y, decay used, cond(I - X Y))."""
+        unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, ...
+        Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
+        Y = _symmetric(lyap.Y.value) / unit
+        used = decay
+        if projected:
+            used = decay / 2
+            points = [_shift(p, used) for p in plants]
+            values = [_controller_variables(p, X, Y, [None if D is None else D / unit
+                                                      for D in lyap.Xdot_values(g)],
+                                            gamma_b, solvers)
+                      for g, (p, X) in enumerate(zip(points, Xs))]
+        else:
+            points, values = shifted, [v.values() for v in variables]
+        M, cond = _common_factor(Xs, Y)
+        controllers = []
+        for p, X, v in zip(points, Xs, values):
+            AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
+            controllers.append((AK - used * np.eye(AK.shape[0]), BK, CK, DK))
+        if accept is not None and not accept(controllers, gamma_b):
+            raise InfeasibleError("controller reconstruction",
+                                  f"the controller does not achieve gamma = {gamma_b:.6g} a "
+                                  f"posteriori (numerical trouble)")
+        return controllers, Xs, Y, used, cond
+
+    attempts = [(level, backoff) for level in levels]
+    attempts += [(levels[-1], b) for b in _BACKOFF_STEPS if b > backoff]
+    for level, attempt in attempts:
         try:
-            gamma_s, tau_used, solver = certify(attempt)
+            gamma_s, tau_used, solver = certify(level, attempt)
+            controllers, Xs, Y, used, cond = controllers_at(attempt * level, gamma_s)
             break
         except (InfeasibleError, SolverError) as exc:
             failure = exc
     else:
         raise failure
-    gamma_b = attempt * gamma_opt
-
-    unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, gamma_s Y
-    Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
-    Y = _symmetric(lyap.Y.value) / unit
-    if projected:
-        decay /= 2
-        shifted = [_shift(p, decay) for p in plants]
-        values = [_central_variables(p, X, Y, [None if D is None else D / unit
-                                               for D in lyap.Xdot_values(g)], gamma_b, solvers)
-                  for g, (p, X) in enumerate(zip(shifted, Xs))]
-    else:
-        values = [v.values() for v in variables]
     seconds = time.perf_counter() - t0
-    M, cond = _common_factor(Xs, Y)
-    controllers = []
-    for p, X, v in zip(shifted, Xs, values):
-        AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
-        controllers.append((AK - decay * np.eye(AK.shape[0]), BK, CK, DK))
-    return DesignSolution(gamma_opt=gamma_opt, gamma=gamma_b, X=Xs, Y=Y, controllers=controllers,
-                          coupling=tau_used, solver=solver, solve_seconds=seconds,
-                          coupling_condition=cond,
+    return DesignSolution(gamma_opt=gamma_opt, gamma=attempt * level, X=Xs, Y=Y,
+                          controllers=controllers, coupling=tau_used, solver=solver,
+                          solve_seconds=seconds, coupling_condition=cond,
                           method="projected" if projected else "change of variables",
                           backoff=attempt)
+
+
+def _plant_scale(plants: Sequence[Partition]) -> float:
+    """Largest singular value of [[A, B1], [C1, D11]] over the (scaled) plants: the size of the
+    performance channel that sets the smallest level :func:`design` backs off from."""
+    return max(float(np.linalg.norm(np.block([[p.A, p.B1], [p.C1, p.D11]]), 2)) for p in plants)
+
+
+def _check_modes(plants: Sequence[Partition], what: str) -> None:
+    """Raise InfeasibleError when a plant has a mode with Re >= 0 that u cannot move or y cannot
+    see (PBH rank test): then no controller stabilizes it, whatever gamma."""
+    for g, p in enumerate(plants):
+        for lam in np.linalg.eigvals(p.A):
+            if lam.real < 0:
+                continue
+            shifted = p.A - lam * np.eye(p.n)
+            for name, M in (("stabilizable from u", np.hstack([shifted, p.B2])),
+                            ("detectable from y", np.vstack([shifted, p.C2]))):
+                s = np.linalg.svd(M, compute_uv=False)
+                if s[p.n - 1] <= _PBH_TOL * max(1.0, float(s[0])):
+                    where = f"plant {g} " if len(plants) > 1 else "the plant "
+                    raise InfeasibleError(what, f"{where}is not {name}: its mode "
+                                          f"{lam:.6g} has Re >= 0 and fails the PBH rank test")
 
 
 def _decay_margin(plants: Sequence[Partition]) -> float:
@@ -307,14 +352,36 @@ def _shift(p: Partition, decay: float) -> Partition:
     return replace(p, A=p.A + decay * np.eye(p.n))
 
 
-def _central_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
-                       Xdots: Sequence[np.ndarray | None], gamma: float,
-                       solvers: Sequence[str]) -> Matrices:
-    """Ahat, Bhat, Chat, Dhat for fixed X, Y in closed form (central gains, explicit Ahat)."""
-    Dhat = feedthrough_dhat(p, gamma, solvers)
-    Bhat = central_bhat(p, X, Dhat, gamma, Xdots)
-    Chat = central_chat(p, Y, Dhat, gamma)
-    return explicit_ahat(p, X, Y, Bhat, Chat, Dhat, gamma), Bhat, Chat, Dhat
+def _controller_variables(p: Partition, X: np.ndarray, Y: np.ndarray,
+                          Xdots: Sequence[np.ndarray | None], gamma: float,
+                          solvers: Sequence[str]) -> Matrices:
+    """Ahat, Bhat, Chat, Dhat for fixed X, Y: in closed form (central gains, explicit Ahat), or,
+    when that fails, from the change-of-variables LMI with X and Y fixed
+    (:func:`acstudy.synthesis.cov.fixed_lyapunov_variables`)."""
+    try:
+        Dhat = feedthrough_dhat(p, gamma, solvers)
+        Bhat = central_bhat(p, X, Dhat, gamma, Xdots)
+        Chat = central_chat(p, Y, Dhat, gamma)
+        values = explicit_ahat(p, X, Y, Bhat, Chat, Dhat, gamma), Bhat, Chat, Dhat
+        if _lmi_margin(p, X, Y, values, gamma, Xdots) < 0:
+            return values
+    except InfeasibleError:
+        pass
+    return fixed_lyapunov_variables(p, X, Y, Xdots, gamma, solvers)
+
+
+def _lmi_margin(p: Partition, X: np.ndarray, Y: np.ndarray, values: Matrices, gamma: float,
+                Xdots: Sequence[np.ndarray | None]) -> float:
+    """Largest eigenvalue of the bounded-real LMI matrices at the given controller variables,
+    relative to their size (< 0: the reconstruction certifies gamma)."""
+    v = ControllerVariables(*(cp.Constant(M) for M in values))
+    worst = -np.inf
+    for Xdot in Xdots:
+        L = np.asarray(hinf_lmi(p, cp.Constant(X), cp.Constant(Y), v, gamma,
+                                None if Xdot is None else cp.Constant(Xdot)).value)
+        L = (L + L.T) / 2
+        worst = max(worst, float(np.linalg.eigvalsh(L)[-1]) / max(1.0, np.abs(L).max()))
+    return worst
 
 
 def _symmetric(value: np.ndarray) -> np.ndarray:

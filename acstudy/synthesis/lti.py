@@ -7,7 +7,6 @@ may be nonzero (D22 by the loop shift K = K0 (I + D22 K0)^-1 of a design for D22
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,7 +27,8 @@ ACHIEVE_TOL = 1e-3  # relative tolerance of the a posteriori check ``achieved <=
 class HinfResult:
     """Result of :func:`hinf_lti`.
 
-    gamma: level the LMI certifies for ``controller`` (backoff * gamma_opt);
+    gamma: level the LMI certifies for ``controller`` (backoff * gamma_opt, or backoff x the
+    floor when gamma_opt is about 0), checked a posteriori;
     gamma_opt: optimal level (infimum over full-order controllers, within the pole region);
     controller: full-order controller (n states), u = K y;
     achieved: closed-loop H-inf norm with ``controller`` (:func:`acstudy.synthesis.hinf_norm`,
@@ -59,23 +59,31 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     controller cannot move must lie in it too) and needs the full change-of-variables LMIs;
     ``strictly_proper`` forces DK = 0 (idem). The plant is balanced and u, y normalized first.
 
-    Raises InfeasibleError when no stabilizing controller (in the region) exists, SolverError when
-    no solver succeeds, ValueError for bad dimensions.
+    Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0): an optimum
+    below 1e-5 x the plant scale is backed off from that floor (then 1e-4, 1e-3, 1e-2); where the closed-form
+    reconstruction fails, the controller variables come from an LMI with X, Y fixed; and every
+    controller is checked a posteriori (closed-loop :func:`acstudy.synthesis.hinf_norm` <=
+    gamma (1 + ACHIEVE_TOL)), a failed check retrying at the next back-off.
+
+    Raises InfeasibleError when no stabilizing controller (in the region) exists (a mode with
+    Re >= 0 that u cannot move or y cannot see is reported by name), SolverError when no solver
+    succeeds, ValueError for bad dimensions.
     """
     plant = Partition.from_statespace(P, nmeas, ncon)
     scaling = Scaling.fit([plant])
+
+    def controller(matrices) -> control.StateSpace:
+        return control.StateSpace(*shift_d22(*scaling.controller(*matrices), plant.D22))
+
+    def achieves(controllers, gamma: float) -> bool:
+        return hinf_norm(closed_loop(plant, controller(controllers[0]))) <= \
+            gamma * (1 + ACHIEVE_TOL)
+
     sol = design([scaling.apply(plant.without_d22())], backoff=backoff,
                  pole_region=pole_region, strictly_proper=strictly_proper, solvers=solvers,
-                 what="LTI H-inf synthesis")
-    AK, BK, CK, DK = shift_d22(*scaling.controller(*sol.controllers[0]), plant.D22)
-    K = control.StateSpace(AK, BK, CK, DK)
+                 what="LTI H-inf synthesis", accept=achieves)
+    K = controller(sol.controllers[0])
     cl = closed_loop(plant, K)
-    achieved = hinf_norm(cl)
-    if not achieved <= sol.gamma * (1 + ACHIEVE_TOL):
-        warnings.warn(f"hinf_lti: the reconstructed controller achieves {achieved:.6g}, above "
-                      f"the certified gamma = {sol.gamma:.6g} (numerical trouble; try a larger "
-                      f"backoff)",
-                      RuntimeWarning, stacklevel=2)
-    return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K, achieved=achieved,
-                      closed_loop_poles=np.linalg.eigvals(cl.A),
+    return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K,
+                      achieved=hinf_norm(cl), closed_loop_poles=np.linalg.eigvals(cl.A),
                       diagnostics=sol.diagnostics())
