@@ -23,6 +23,17 @@ at gamma_b for the plant shifted by d / 2 (:func:`acstudy.synthesis.cov.central_
 :func:`~acstudy.synthesis.cov.central_bhat`, :func:`~acstudy.synthesis.cov.explicit_ahat`). A pole
 region (or DK = 0) couples the controller variables to X and Y, so then every stage solves the
 full change-of-variables LMIs (much slower) and the controller comes from stage 3.
+
+Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0). Every plant mode
+with Re >= 0 must pass the PBH rank tests for u and y (else InfeasibleError at once). For one plant
+(G = 1), a singular optimum is approached with X or Y unbounded and the solver stops early: while
+cond(X) or cond(Y) exceeds 1e3, stage 1 is re-solved in the state coordinates where X = Y is
+diagonal (:func:`_balancing`; at most 3 times, kept while gamma_opt drops by over 1e-4). A
+gamma_opt below 1e-5 x the plant scale (:func:`_plant_scale`) is backed off from that floor, then
+from 1e-4, 1e-3, 1e-2 x the scale. Where the closed-form gains fail, the controller variables
+come from the change-of-variables LMI with X, Y fixed
+(:func:`acstudy.synthesis.cov.fixed_lyapunov_variables`), and ``accept`` can reject a
+reconstruction a posteriori: each failure moves on to the next floor or back-off.
 """
 
 from __future__ import annotations
@@ -54,6 +65,9 @@ _MARGIN_TOL = 1e-6  # a quadratic stabilizability / detectability margin above t
 _ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt is below them,
 # relative to the plant scale (_plant_scale), tried in turn
 _PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
+_REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when cond(X), cond(Y)
+_REBALANCE_GAIN = 1e-4  # exceeds this, kept while gamma_opt drops by more than this (relative),
+_REBALANCE_STEPS = 3  # at most this many times
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -182,11 +196,31 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     if G > 1:
         _check_quadratic(plants, decay, F is None, what, solvers)
 
-    gamma = cp.Variable()
-    solve(cp.Problem(cp.Minimize(gamma), build(plants, gamma, 1.0)),
-          f"{what} (gamma minimization)", solvers)
-    gamma_opt = max(float(gamma.value), 0.0)
     scale = _plant_scale(plants)  # an optimum "about 0" is backed off from floors instead
+    gamma = cp.Variable()
+
+    def minimize_gamma(points: Sequence[Partition]) -> float:
+        solve(cp.Problem(cp.Minimize(gamma), build(points, gamma, 1.0)),
+              f"{what} (gamma minimization)", solvers)
+        return max(float(gamma.value), 0.0)
+
+    gamma_opt = minimize_gamma(plants)
+    T = np.eye(p0.n)  # plant state x = T xi of the stages below (see _rebalance)
+    for _ in range(_REBALANCE_STEPS if G == 1 else 0):
+        X0, Y0 = _symmetric(lyap.X_at(0).value), _symmetric(lyap.Y.value)
+        if max(np.linalg.cond(X0), np.linalg.cond(Y0)) < _REBALANCE_COND:
+            break
+        step = _balancing(X0, Y0)
+        if step is None:
+            break
+        try:
+            candidate = minimize_gamma([_similar(p, T @ step) for p in [p0]])
+        except (InfeasibleError, SolverError):
+            break
+        if not candidate < gamma_opt * (1 - _REBALANCE_GAIN):
+            break
+        gamma_opt, T = candidate, T @ step
+    plants = [_similar(p, T) for p in plants]
     levels = sorted({max(gamma_opt, z * scale) for z in _ZERO_LEVELS})
     shifted = [_shift(p, decay) for p in plants]
     if not projected:
@@ -256,11 +290,31 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     else:
         raise failure
     seconds = time.perf_counter() - t0
+    Ti = np.linalg.inv(T)
+    Xs, Y = [Ti.T @ X @ Ti for X in Xs], T @ Y @ T.T
     return DesignSolution(gamma_opt=gamma_opt, gamma=attempt * level, X=Xs, Y=Y,
                           controllers=controllers, coupling=tau_used, solver=solver,
                           solve_seconds=seconds, coupling_condition=cond,
                           method="projected" if projected else "change of variables",
                           backoff=attempt)
+
+
+def _balancing(X: np.ndarray, Y: np.ndarray) -> np.ndarray | None:
+    """T with T^T X T = T^-1 Y T^-T diagonal (None when X is not positive definite)."""
+    try:
+        R = np.linalg.cholesky(X).T  # X = R^T R
+    except np.linalg.LinAlgError:
+        return None
+    U, s, _ = np.linalg.svd(R @ Y @ R.T)
+    if not s[-1] > 0:
+        return None
+    return np.linalg.solve(R, U) * s[None, :] ** 0.25
+
+
+def _similar(p: Partition, T: np.ndarray) -> Partition:
+    """The plant in the state coordinates xi, x = T xi."""
+    Ti = np.linalg.inv(T)
+    return replace(p, A=Ti @ p.A @ T, B1=Ti @ p.B1, B2=Ti @ p.B2, C1=p.C1 @ T, C2=p.C2 @ T)
 
 
 def _plant_scale(plants: Sequence[Partition]) -> float:
