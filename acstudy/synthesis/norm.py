@@ -26,10 +26,12 @@ from __future__ import annotations
 
 import control
 import numpy as np
-from scipy.linalg import eig, matrix_balance
+from scipy.linalg import eig
+
+from acstudy.synthesis.scaling import balance_states
 
 DEFAULT_RTOL = 1e-9  # the norm lies in [value, value * (1 + rtol)]
-_AXIS_TOL = 1e-6  # |Re s| (| |z| - 1 |) below this x max(1, |s|) counts as on the axis (circle)
+_AXIS_TOL = 1e-4  # |Re s| (| |z| - 1 |) below this x max(1, |s|) counts as on the axis (circle)
 _MAX_ITER = 60
 
 
@@ -57,8 +59,8 @@ def peak_gain(sys: control.StateSpace, rtol: float = DEFAULT_RTOL) -> tuple[floa
     poles = np.linalg.eigvals(A)
     if (np.max(np.abs(poles)) >= 1) if discrete else (np.max(poles.real) >= 0):
         return float("inf"), float("nan")
-    _, (scale, _) = matrix_balance(A, permute=False, separate=True)
-    A, B, C = A * scale[None, :] / scale[:, None], B / scale[:, None], C * scale[None, :]
+    t = balance_states([A], [B], [C])  # diagonal similarity; balancing A alone can make the
+    A, B, C = A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :]  # pencil worse
 
     def gain(freq: float) -> float:
         s = np.exp(1j * freq) if discrete else 1j * freq
