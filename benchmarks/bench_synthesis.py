@@ -20,7 +20,8 @@ import time
 import control
 import numpy as np
 
-from acstudy.synthesis import hinf_lti, hinf_polytopic, pole_region
+from acstudy.synthesis import hinf_lti, hinf_norm, hinf_polytopic, pole_region
+from acstudy.synthesis.plant import Partition, closed_loop
 
 
 def ac_sized_vertices(n_vertices: int = 9, seed: int = 0) -> list[control.StateSpace]:
@@ -78,12 +79,26 @@ def _timed(label: str, run):
     return result
 
 
+def _norm_timings(P: control.StateSpace, K: control.StateSpace, repeats: int = 20) -> None:
+    """acstudy.synthesis.hinf_norm against python-control's SLICOT norm on one closed loop."""
+    cl = closed_loop(Partition.from_statespace(P, 2, 2), K)
+    for label, norm in (("hinf_norm (acstudy)", hinf_norm),
+                        ("control.norm (SLICOT AB13DD)",
+                         lambda sys: float(control.norm(sys, "inf", tol=1e-9)))):
+        t = time.perf_counter()
+        for _ in range(repeats):
+            value = norm(cl)
+        print(f"{label + f' ({cl.nstates}-state closed loop)':<42s}"
+              f"{(time.perf_counter() - t) / repeats * 1e3:7.2f} ms per call, norm {value:.10g}")
+
+
 def main() -> None:
     vertices = ac_sized_vertices()
     print(f"plant: {vertices[0].nstates} states, 6 w, 6 z, 2 y, 2 u; {len(vertices)} vertices; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     region = pole_region(rmax=500.0)
-    _timed("hinf_lti (vertex 0)", lambda: hinf_lti(vertices[0], 2, 2))
+    lti = _timed("hinf_lti (vertex 0)", lambda: hinf_lti(vertices[0], 2, 2))
+    _norm_timings(vertices[0], lti.controller)
     _timed("hinf_lti (vertex 0, Re(s) > -500)",
            lambda: hinf_lti(vertices[0], 2, 2, pole_region=region))
     _timed("hinf_polytopic (9 vertices, 20 checks)", lambda: hinf_polytopic(vertices, 2, 2))

@@ -28,7 +28,8 @@ Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0). E
 with Re >= 0 must pass the PBH rank tests for u and y (else InfeasibleError at once). For one plant
 (G = 1), a singular optimum is approached with X or Y unbounded and the solver stops early: while
 cond(X) or cond(Y) exceeds 1e3, stage 1 is re-solved in the state coordinates where X = Y is
-diagonal (:func:`_balancing`; at most 3 times, kept while gamma_opt drops by over 1e-4). A
+diagonal (:func:`_balancing`; at most 3 times, kept while gamma_opt drops by over 1e-3; stages
+2-3 fall back to the given coordinates when they fail in these). A
 gamma_opt below 1e-5 x the plant scale (:func:`_plant_scale`) is backed off from that floor, then
 from 1e-4, 1e-3, 1e-2 x the scale. Where the closed-form gains fail, the controller variables
 come from the change-of-variables LMI with X, Y fixed
@@ -66,7 +67,7 @@ _ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt
 # relative to the plant scale (_plant_scale), tried in turn
 _PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
 _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when cond(X), cond(Y)
-_REBALANCE_GAIN = 1e-4  # exceeds this, kept while gamma_opt drops by more than this (relative),
+_REBALANCE_GAIN = 1e-3  # exceeds this, kept while gamma_opt drops by more than this (relative),
 _REBALANCE_STEPS = 3  # at most this many times
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -220,13 +221,15 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         if not candidate < gamma_opt * (1 - _REBALANCE_GAIN):
             break
         gamma_opt, T = candidate, T @ step
-    plants = [_similar(p, T) for p in plants]
+    # stages 2-3 in the rebalanced coordinates, then (when they fail there) in the given ones
+    frames = [T] if np.array_equal(T, np.eye(p0.n)) else [T, np.eye(p0.n)]
     levels = sorted({max(gamma_opt, z * scale) for z in _ZERO_LEVELS})
-    shifted = [_shift(p, decay) for p in plants]
+    given = plants
     if not projected:
         build = _cov_constraints(lyap, variables, pole_region, decay)
 
-    def certify(level: float, backoff: float) -> tuple[float, float, str]:
+    def certify(shifted: list[Partition], level: float,
+                backoff: float) -> tuple[float, float, str]:
         """Stages 2-3 at ``backoff`` x ``level``: (gamma_s, tau, solver)."""
         gamma_s = level * (1 + _STRICT * (backoff - 1))
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
@@ -251,8 +254,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                     f"stabilizable from u or detectable from y"
                     f"{' within the pole region' if pole_region else ''}") from exc
 
-    def controllers_at(gamma_b: float, gamma_s: float) -> tuple[list[Matrices], list,
-                                                                 np.ndarray, float, float]:
+    def controllers_at(plants: list[Partition], shifted: list[Partition], gamma_b: float,
+                       gamma_s: float) -> tuple[list[Matrices], list, np.ndarray, float, float]:
         """Reconstruction after stages 2-3: (controllers, Xs, Y, decay used, cond(I - X Y))."""
         unit = gamma_s if projected else 1.0  # the projected stages 2-3 solve for gamma_s X, ...
         Xs = [_symmetric(lyap.X_at(g).value) / unit for g in range(G)]
@@ -278,12 +281,15 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                                   f"posteriori (numerical trouble)")
         return controllers, Xs, Y, used, cond
 
-    attempts = [(level, backoff) for level in levels]
-    attempts += [(levels[-1], b) for b in _BACKOFF_STEPS if b > backoff]
-    for level, attempt in attempts:
+    attempts = [(level, backoff, T) for level in levels for T in frames]
+    attempts += [(levels[-1], b, T) for b in _BACKOFF_STEPS if b > backoff for T in frames]
+    for level, attempt, T in attempts:
+        plants = [_similar(p, T) for p in given]
+        shifted = [_shift(p, decay) for p in plants]
         try:
-            gamma_s, tau_used, solver = certify(level, attempt)
-            controllers, Xs, Y, used, cond = controllers_at(attempt * level, gamma_s)
+            gamma_s, tau_used, solver = certify(shifted, level, attempt)
+            controllers, Xs, Y, used, cond = controllers_at(plants, shifted, attempt * level,
+                                                            gamma_s)
             break
         except (InfeasibleError, SolverError) as exc:
             failure = exc
