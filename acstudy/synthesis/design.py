@@ -28,10 +28,10 @@ Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0). E
 with Re >= 0 must pass the PBH rank tests for u and y (else InfeasibleError at once). For one plant
 (G = 1), a singular optimum is approached with X or Y unbounded and the solver stops early: while
 cond(X) or cond(Y) exceeds 1e3, stage 1 is re-solved in the state coordinates where X = Y is
-diagonal (:func:`_balancing`; at most 3 times, kept while gamma_opt drops by over 1e-3; stages
-2-3 fall back to the given coordinates when they fail in these). A
-gamma_opt below 1e-5 x the plant scale (:func:`_plant_scale`) is backed off from that floor, then
-from 1e-4, 1e-3, 1e-2 x the scale. Where the closed-form gains fail, the controller variables
+diagonal (:func:`_balancing`; at most 3 times, kept while gamma_opt drops by over 1e-3, then
+1e-4; stages 2-3 fall back to the given coordinates when they fail in these). A gamma_opt below
+1e-5 x the plant scale (:func:`_plant_scale`) is backed off from that floor, then from 1e-4,
+1e-3, 1e-2 x the scale. Where the closed-form gains fail, the controller variables
 come from the change-of-variables LMI with X, Y fixed
 (:func:`acstudy.synthesis.cov.fixed_lyapunov_variables`), and ``accept`` can reject a
 reconstruction a posteriori: each failure moves on to the next floor or back-off.
@@ -67,8 +67,9 @@ _ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt
 # relative to the plant scale (_plant_scale), tried in turn
 _PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
 _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when cond(X), cond(Y)
-_REBALANCE_GAIN = 1e-3  # exceeds this, kept while gamma_opt drops by more than this (relative),
-_REBALANCE_STEPS = 3  # at most this many times
+_REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than this (relative;
+# a tenth of it for the later steps), at most _REBALANCE_STEPS times
+_REBALANCE_STEPS = 3
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -218,7 +219,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
             candidate = minimize_gamma([_similar(p, T @ step) for p in [p0]])
         except (InfeasibleError, SolverError):
             break
-        if not candidate < gamma_opt * (1 - _REBALANCE_GAIN):
+        first = np.array_equal(T, np.eye(p0.n))
+        if not candidate < gamma_opt * (1 - (_REBALANCE_GAIN if first else _REBALANCE_GAIN / 10)):
             break
         gamma_opt, T = candidate, T @ step
     # stages 2-3 in the rebalanced coordinates, then (when they fail there) in the given ones
