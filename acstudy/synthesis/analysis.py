@@ -1,4 +1,5 @@
-"""Analysis: quadratic induced-L2 bounds of polytopic systems (H-inf norms: :mod:`acstudy.synthesis.norm`)."""
+"""Analysis: quadratic induced-L2 bounds of polytopic systems (H-inf norms of LTI systems:
+:mod:`acstudy.synthesis.norm`)."""
 
 from __future__ import annotations
 

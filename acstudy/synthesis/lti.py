@@ -59,11 +59,13 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     controller cannot move must lie in it too) and needs the full change-of-variables LMIs;
     ``strictly_proper`` forces DK = 0 (idem). The plant is balanced and u, y normalized first.
 
-    Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0): an optimum
-    below 1e-5 x the plant scale is backed off from that floor (then 1e-4, 1e-3, 1e-2); where the closed-form
+    Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0): an
+    ill-conditioned optimum is re-solved in balanced state coordinates; an optimum below 1e-5 x
+    the plant scale is backed off from that floor (then 1e-4, 1e-3, 1e-2); where the closed-form
     reconstruction fails, the controller variables come from an LMI with X, Y fixed; and every
     controller is checked a posteriori (closed-loop :func:`acstudy.synthesis.hinf_norm` <=
-    gamma (1 + ACHIEVE_TOL)), a failed check retrying at the next back-off.
+    gamma (1 + ACHIEVE_TOL)), a failed check retrying at the next back-off (details in
+    :mod:`acstudy.synthesis.design`).
 
     Raises InfeasibleError when no stabilizing controller (in the region) exists (a mode with
     Re >= 0 that u cannot move or y cannot see is reported by name), SolverError when no solver

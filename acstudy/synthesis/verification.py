@@ -38,7 +38,8 @@ class _Scheduled(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class Verification:
-    """Closed-loop H-inf norms (:func:`~acstudy.synthesis.hinf_norm`) at the vertices and at random interior points.
+    """Closed-loop H-inf norms (:func:`~acstudy.synthesis.hinf_norm`) at the vertices and at
+    random interior points.
 
     interior_weights: (n_random x n_vertices) convex weights of the interior points;
     max_pole_real: largest closed-loop pole real part over all checked points;
