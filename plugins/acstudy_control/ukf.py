@@ -65,8 +65,8 @@ class LocalModelNetwork:
         k = np.arange(len(P))
         W = np.ones((len(P), 1))
         for j, axis in enumerate(self._axes):
-            v = np.clip(P[:, j], axis[0], axis[-1])
-            i = np.clip(np.searchsorted(axis, v, side="right") - 1, 0, len(axis) - 2)
+            v = np.minimum(np.maximum(P[:, j], axis[0]), axis[-1])
+            i = np.minimum(np.searchsorted(axis, v, side="right") - 1, len(axis) - 2)
             f = (v - axis[i]) / (axis[i + 1] - axis[i])
             row = np.zeros((len(P), len(axis)))
             row[k, i], row[k, i + 1] = 1.0 - f, f
