@@ -291,14 +291,24 @@ class KalmanEstimator(_Filter):
         kf = KalmanFilter(dim_x=m.F.shape[0], dim_z=m.H.shape[0], dim_u=m.G.shape[1])
         kf.F, kf.B, kf.H, kf.Q, kf.R = m.F, m.G, m.H, m.Q, m.R
         kf.x, kf.P = self._prior(point)[:, None], m.P0.copy()
+        # P0 is the stationary prior, so the covariance and the gain stay constant: filterpy's
+        # steady-state predict/update with K = P0 H' (H P0 H' + R)^-1
+        S = m.H @ m.P0 @ m.H.T + m.R
+        kf.K = np.linalg.solve(S, m.H @ m.P0).T
+        self._posterior = m.P0 - kf.K @ S @ kf.K.T
         self._filter = kf
         self._start()
 
     def _predict(self, du: np.ndarray) -> None:
-        self._filter.predict(u=du[:, None])
+        self._filter.predict_steadystate(u=du[:, None], B=self.model.G)
 
     def _update(self, y: np.ndarray, du: np.ndarray) -> None:
-        self._filter.update((y - self._y0_used - self.model.J @ du)[:, None])
+        self._filter.update_steadystate((y - self._y0_used - self.model.J @ du)[:, None])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Posterior covariance of the augmented state z (constant: the filter is stationary)."""
+        return self._posterior.copy()
 
     def _outputs(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
         return self._y0_est + self.model.He @ z + self.model.Je @ du
