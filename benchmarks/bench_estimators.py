@@ -9,9 +9,9 @@ Study: studies/paper-kalman.toml (vcc-mbm; the design model's 9 trim points; sce
    step the controller's time as ``simulate`` measures it (estimator update included).
 2. The kalman run's measurements and applied inputs replayed through fresh estimators: the
    study's "kalman" and a "ukf" with the same tuning on the same design model (its local-model
-   network on the 9 trim points; 2 n + 1 sigma points): wall time per ``update``, against the
-   plant simulator's time per sample (what one sigma point would cost if the UKF propagated the
-   plant itself); the estimates' RMS error on pe and SH against the true outputs after 20 s,
+   network on the 9 trim points; 2 n + 1 sigma points): wall and cpu time per ``update``, the
+   cpu time against the plant simulator's per sample (what one sigma point would cost if the UKF
+   propagated the plant itself); the estimates' RMS error on pe and SH against the true outputs after 20 s,
    beside the raw measurement and the 1 s low-pass filter of it.
 
 The load average is printed first: other processes share the cores, and wall times above the
@@ -81,17 +81,20 @@ def replay(estimator, measured: np.ndarray, inputs: np.ndarray, u0: np.ndarray):
     return out, wall / len(measured), cpu / len(measured)
 
 
-def plant_step_seconds(ws: Workspace, trace, point) -> float:
+def plant_step_seconds(ws: Workspace, trace, point) -> tuple[float, float]:
+    """Wall and cpu s per sample of the plant simulator replaying the run's inputs."""
     signals = ws.plant.signals
     u = np.column_stack([trace.column("input", n) for n in signals.names("inputs")])
     d = np.column_stack([trace.column("disturbance", n) for n in signals.names("disturbances")])
     simulator = ws.plant.simulator(trace.sample_time)
     simulator.reset(point)
-    start = time.perf_counter()
-    for k in range(len(trace.time) - 1):
-        simulator.advance(u[k], d[k])
-        simulator.outputs(u[k], d[k])
-    return (time.perf_counter() - start) / (len(trace.time) - 1)
+
+    def run():
+        for k in range(len(trace.time) - 1):
+            simulator.advance(u[k], d[k])
+            simulator.outputs(u[k], d[k])
+    _, wall, cpu = _timed(run)
+    return wall / (len(trace.time) - 1), cpu / (len(trace.time) - 1)
 
 
 def rms_errors(estimate: np.ndarray, true: np.ndarray, settled: np.ndarray) -> str:
@@ -119,9 +122,10 @@ def main() -> None:
         context = kalman_context(ws, point, setup)
         ukf_params = UkfParams(**ws.study.params[f"estimators.{ESTIMATOR}"].model_dump())
         ukf = make_ukf(ukf_params, context)
-        plant_step = plant_step_seconds(ws, trace, point)
-        print(f"\nestimators on the {CONTROLLERS[0]} run (plant simulator "
-              f"{1e6 * plant_step:.1f} us per sample); RMS error after 20 s")
+        plant_wall, plant_cpu = plant_step_seconds(ws, trace, point)
+        print(f"\nestimators on the {CONTROLLERS[0]} run (plant simulator per sample "
+              f"{1e6 * plant_wall:.1f} us wall, {1e6 * plant_cpu:.1f} us cpu); RMS error "
+              f"after 20 s")
         raw = np.column_stack([trace.column("measurement", n) for n in SCHEDULING])
         alpha = np.exp(-setup.sample_time / 1.0)
         lowpass = np.zeros_like(raw)
@@ -137,7 +141,7 @@ def main() -> None:
             sigma = f", {2 * dim + 1} sigma points" if name == "ukf" else ""
             print(f"{name + f' ({dim} states{sigma})':<28s} {rms_errors(estimate, true, settled)}"
                   f"   per update {1e6 * wall:7.1f} us wall, {1e6 * cpu:7.1f} us cpu "
-                  f"({wall / plant_step:5.1f} plant samples)")
+                  f"(cpu: {cpu / plant_cpu:5.2f} plant samples)")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
