@@ -14,11 +14,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
+from typing import TYPE_CHECKING
 from pydantic import BaseModel, ConfigDict, Field
 
 from acstudy.hookspecs import hookimpl
 from acstudy.simulate import RunTrace
+
+if TYPE_CHECKING:  # pandas is imported by relative_table only: registering metrics stays light
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -219,6 +222,7 @@ def relative_table(rows: pd.DataFrame, baseline: str | None,
     either is not finite or the baseline value is 0) and, when a baseline is declared, one row
     per run with metric "J": the weighted mean over ``weights``' metrics of their relative values
     (each metric averaged over its signals)."""
+    import pandas as pd
     table = rows.copy()
     table["relative"] = np.nan
     if baseline is None or table.empty:

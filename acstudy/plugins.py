@@ -178,6 +178,8 @@ class Registry:
         plugin = self.declared.get((kind, name))
         if plugin is not None and plugin.name in self._pending:
             self._load(plugin)
+        elif plugin is None and name not in self._components[kind]:
+            self.load_all()  # a plugin may register more than it declares
         if (kind, name) in self.conflicts:
             raise UnknownComponent(self.conflicts[(kind, name)])
         component = self._components[kind].get(name)

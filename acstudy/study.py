@@ -539,7 +539,7 @@ def _check_cycles(refs: dict[str, list[str]], errors: list[tuple[str, str]]) -> 
 
 def _check_signal_names(decl: StudyDecl, component, plant_params, errors) -> None:
     try:
-        signals = component.factory(plant_params).signals
+        signals = component.plant_signals(plant_params)
     except Exception as exc:
         errors.append(("plant.params", f"the plant could not be built: {exc}"))
         return

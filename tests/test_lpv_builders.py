@@ -9,8 +9,8 @@ from pydantic import ValidationError
 from acstudy import (BuildContext, Linearization, OperatingPoint, PlantError, PlantSignals,
                      Signal)
 from acstudy.lpv import GridLPV, TPModel
+from acstudy.plugins import load_registry
 from acstudy.testing import check_model_builder
-from acstudy_lpv import acstudy_register_model_builders
 from acstudy_lpv.jacobian_grid import JacobianGridParams
 from acstudy_lpv.tp_polytope import TPPolytopeParams
 
@@ -68,11 +68,9 @@ GRID = {"scheduling": ["y1", "y2"], "trim": {"y1": [0.0, 2.0, 5], "y2": [1.0, 3.
 
 
 def registered():
-    builders = {}
-    acstudy_register_model_builders(
-        lambda name, factory, *, params=None, summary="": builders.update(
-            {name: (factory, params, summary)}))
-    return builders
+    """The model builders of the "lpv" plugin: name -> (factory, params model, summary)."""
+    return {c.name: (c.factory, c.params, c.summary) for c in load_registry().all()
+            if c.kind == "model_builder" and c.plugin == "lpv"}
 
 
 def build_grid(plant=None, **changes):

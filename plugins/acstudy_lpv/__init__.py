@@ -3,16 +3,18 @@
 balanced reduction into output coordinates)."""
 
 from acstudy import hookimpl
-from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
-from acstudy_lpv.reduced_grid import ReducedGridParams, make_reduced_grid
-from acstudy_lpv.tp_polytope import TPPolytopeParams, make_tp_polytope
+
+# "module:attribute" references: each is imported when its component is first used
 
 
 @hookimpl
 def acstudy_register_model_builders(register):
-    register("jacobian-grid", make_jacobian_grid, params=JacobianGridParams,
+    register("jacobian-grid", "acstudy_lpv.jacobian_grid:make_jacobian_grid",
+             params="acstudy_lpv.jacobian_grid:JacobianGridParams",
              summary="trim + Jacobian linearization on a scheduling grid, resampled dense")
-    register("tp-polytope", make_tp_polytope, params=TPPolytopeParams,
+    register("tp-polytope", "acstudy_lpv.tp_polytope:make_tp_polytope",
+             params="acstudy_lpv.tp_polytope:TPPolytopeParams",
              summary="TP model transformation of a grid LPV model into a convex polytope")
-    register("reduced-grid", make_reduced_grid, params=ReducedGridParams,
+    register("reduced-grid", "acstudy_lpv.reduced_grid:make_reduced_grid",
+             params="acstudy_lpv.reduced_grid:ReducedGridParams",
              summary="balanced reduction of a grid LPV model, states = the tracked outputs")

@@ -6,27 +6,38 @@ algebraic). Signals: "sc03-compressor-speed" and "sc03-condenser-air" map the SC
 to compressor speed and condenser air flow.
 """
 
-from acstudy import hookimpl
-from acstudy_vcc.parameters import VccParams
-from acstudy_vcc.plant import VccPlant, make_descriptor, make_mbm
-from acstudy_vcc.sc03 import (CompressorSpeedParams, CondenserAirParams, compressor_speed_source,
-                              condenser_air_source)
+from importlib import import_module
 
-__all__ = ["VccParams", "VccPlant", "make_mbm", "make_descriptor"]
+from acstudy import hookimpl
+
+_EXPORTS = {"VccParams": "acstudy_vcc.parameters", "VccPlant": "acstudy_vcc.plant",
+            "make_mbm": "acstudy_vcc.plant", "make_descriptor": "acstudy_vcc.plant"}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    """The exports, imported on first access (registering the plugin imports nothing heavy)."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'acstudy_vcc' has no attribute {name!r}")
+    return getattr(import_module(_EXPORTS[name]), name)
 
 
 @hookimpl
 def acstudy_register_plants(register):
-    register("vcc-mbm", make_mbm, params=VccParams,
+    register("vcc-mbm", "acstudy_vcc.plant:make_mbm", params="acstudy_vcc.parameters:VccParams",
+             signals="acstudy_vcc.plant:plant_signals",
              summary="A/C cycle, moving-boundary evaporator (2 zones) and condenser (3 zones), "
                      "exact charge invariant, compiled stiff simulator")
-    register("vcc-descriptor", make_descriptor, params=VccParams,
+    register("vcc-descriptor", "acstudy_vcc.plant:make_descriptor",
+             params="acstudy_vcc.parameters:VccParams", signals="acstudy_vcc.plant:plant_signals",
              summary="vcc-mbm as a descriptor system (mass flows algebraic): E xdot = F")
 
 
 @hookimpl
 def acstudy_register_signals(register):
-    register("sc03-compressor-speed", compressor_speed_source, params=CompressorSpeedParams,
+    register("sc03-compressor-speed", "acstudy_vcc.sc03:compressor_speed_source",
+             params="acstudy_vcc.sc03:CompressorSpeedParams",
              summary="SC03 drive cycle -> compressor speed (gear map, pulley), rpm")
-    register("sc03-condenser-air", condenser_air_source, params=CondenserAirParams,
+    register("sc03-condenser-air", "acstudy_vcc.sc03:condenser_air_source",
+             params="acstudy_vcc.sc03:CondenserAirParams",
              summary="SC03 drive cycle -> condenser air flow (fan + ram air), kg/s")
