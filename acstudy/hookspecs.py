@@ -10,8 +10,18 @@ factory: builds the component (signatures below); params: a pydantic model valid
 component's ``params`` table in the study file (its fields typed ``acstudy.ModelRef`` name design
 models the component needs, ``acstudy.EstimatorRef`` the estimators a controller uses);
 summary: one line for ``acstudy plugins``; signals (plants only): ``signals(params) ->
-PlantSignals`` without building the plant. factory, params and signals may be
-``"module:attribute"`` strings, imported when first needed. Reference: docs/protocols.md.
+PlantSignals``, so that validating a study does not build the plant.
+
+factory, params and signals may be ``"package.module:attribute"`` strings, imported when the
+component is first used: the hook module then stays cheap to import, and ``acstudy plugins``
+and ``acstudy validate`` stay fast. A distribution may also declare the names it registers, so
+that its plugin is imported only when one of them is used::
+
+    [project.entry-points."acstudy.controllers"]     # also acstudy.plants, .model_builders,
+    my-lqr = "my_package"                            # .estimators, .signals, .metrics
+
+A hook that raises is reported (``acstudy plugins``) and skipped; the plugin's other hooks
+still register. Reference: docs/protocols.md.
 """
 
 import pluggy

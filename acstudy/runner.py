@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cached_property
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -56,7 +57,6 @@ class Workspace:
         decl = self.study.decl
         plant_component = self.registry.get("plant", decl.plant.plugin)
         self._plant_component = plant_component
-        self.plant: Plant = plant_component.factory(self.study.params["plant"])
         self._plant_key = _digest(self.resolved["plant"],
                                   self.registry.code_fingerprint(plant_component))
         self.model_keys: dict[str, str] = {}
@@ -68,6 +68,11 @@ class Workspace:
                 self.registry.code_fingerprint(component))
         self._models: dict[str, DesignModel] = {}
         self._points: dict[str, OperatingPoint] = {}
+
+    @cached_property
+    def plant(self) -> Plant:
+        """The plant, built on first use (a rerun with every run complete builds none)."""
+        return self._plant_component.factory(self.study.params["plant"])
 
     # -- design models -------------------------------------------------------------------
     def model_dir(self, name: str) -> Path:
@@ -377,14 +382,19 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         _WORKSPACES[_digest(data, str(study_path), str(out_dir))] = ws
     atomic_write_text(out_dir / "study.toml", tomli_w.dumps(_toml_safe(ws.resolved)))
 
+    complete = {} if force else {spec.run_id: record for spec in ws.study.runs
+                                 if (record := complete_record(ws, spec, out_dir)) is not None}
+    needed = _models_needed(ws, [s for s in ws.study.runs if s.run_id not in complete])
     model_errors: dict[str, str] = {}
     for model_name in ws.study.model_order():
+        fragment = result_path(out_dir, "models", f"{model_name}.md")
+        stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
+        current = fragment.is_file() and fragment.read_text().startswith(stamp)
+        if current and model_name not in needed:
+            continue
         say(f"model {model_name}: building (or loading from cache)")
         try:
             model = ws.model(model_name)
-            fragment = result_path(out_dir, "models", f"{model_name}.md")
-            stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
-            current = fragment.is_file() and fragment.read_text().startswith(stamp)
             if isinstance(model, ReportingModel) and not current:
                 (out_dir / "models").mkdir(parents=True, exist_ok=True)
                 atomic_write_text(fragment, stamp + model.report(out_dir / "models"))
@@ -397,12 +407,9 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     pending: list[RunSpec] = []
     designed: dict[tuple[str, str], str | None] = {}
     for spec in ws.study.runs:
-        record_path = out_dir / "runs" / f"{spec.run_id}.json"
-        if not force and record_path.is_file():
-            old = complete_record(ws, spec, out_dir)
-            if old is not None:
-                records[spec.run_id] = old
-                continue
+        if spec.run_id in complete:
+            records[spec.run_id] = complete[spec.run_id]
+            continue
         needs = ws.study.model_refs.get(f"controllers.{spec.controller}", [])
         broken = [model_errors[m] for m in needs if m in model_errors]
         if broken:
@@ -445,17 +452,50 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
 
     ordered = [records[spec.run_id] for spec in ws.study.runs]
     _write_summary(ws, ordered, registry, out_dir)
-    from acstudy.report import build_report
-    from acstudy.traces import write_recording
-    write_recording(out_dir)
-    build_report(out_dir)
+    stamp = _outputs_stamp(out_dir, registry)
+    stamp_path = out_dir / "cache" / "outputs.stamp"
+    if not (stamp_path.is_file() and stamp_path.read_text() == stamp
+            and (out_dir / "recording.rrd").is_file() and (out_dir / "report.md").is_file()):
+        from acstudy.report import build_report
+        from acstudy.traces import write_recording
+        write_recording(out_dir)
+        build_report(out_dir)
+        atomic_write_text(stamp_path, stamp)
     return 0 if all(r["status"] == "ok" for r in ordered) else 1
+
+
+def _models_needed(ws: Workspace, specs: list[RunSpec]) -> set[str]:
+    """The design models the runs ``specs`` use, directly or through other components."""
+    keys = [f"controllers.{s.controller}" for s in specs]
+    keys += [f"estimators.{e}" for s in specs
+             for e in ws.study.estimator_refs.get(f"controllers.{s.controller}", [])]
+    needed: set[str] = set()
+    while keys:
+        for ref in ws.study.model_refs.get(keys.pop(), []):
+            if ref not in needed:
+                needed.add(ref)
+                keys.append(f"models.{ref}")
+    return needed
+
+
+def _outputs_stamp(out_dir: Path, registry: Registry) -> str:
+    """Hash of what the recording and the report are made from: manifest, metrics, model
+    report parts, and the code that writes them."""
+    digest = hashlib.sha256(registry.modules_fingerprint("acstudy.report",
+                                                         "acstudy.traces").encode())
+    for path in [out_dir / "manifest.json", out_dir / "metrics.csv",
+                 *sorted((out_dir / "models").glob("*.md"))]:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
 
 
 def complete_record(ws: Workspace, spec: RunSpec, out_dir: Path) -> dict[str, Any] | None:
     """The stored record of ``spec`` if its trace is current (same run hash, status ok), with
     its metrics recomputed from the stored trace when the metric set changed; else None."""
     record_path = result_path(out_dir, "runs", f"{spec.run_id}.json")
+    if not record_path.is_file():
+        return None
     record = read_json(record_path)
     if record.get("hash") != ws.run_hash(spec) or record.get("status") != "ok" or \
             not record.get("trace") or not (out_dir / record["trace"]).is_file():

@@ -26,6 +26,7 @@ import acstudy_control
 from acstudy import runner
 from acstudy.plugins import load_registry
 from acstudy.runner import run_study
+from acstudy.study import load_study
 
 ROOT = Path(acstudy.__file__).resolve().parents[1]
 PLUGIN_ROOT = Path(acstudy_control.__file__).resolve().parents[1]
@@ -239,3 +240,56 @@ def test_a_changed_metric_table_recomputes_only_the_metrics(tmp_path):
     write_study(study, changed)
     assert run_study(study, out) == 0
     assert all(_trace_stamps(out / "small")[name] != stamp for name, stamp in stamps.items())
+
+
+COUNTING_PLANT = """
+    from acstudy import hookimpl
+    from acstudy_lti.plant import LtiParams, LtiPlant, lti_signals
+
+    BUILT = []
+
+    class CountingPlant(LtiPlant):
+        def __init__(self, params):
+            BUILT.append(params)
+            super().__init__(params)
+
+    @hookimpl
+    def acstudy_register_plants(register):
+        register("counting-lti", CountingPlant, params=LtiParams, signals=lti_signals)
+"""
+
+
+def _output_stamps(directory: Path) -> dict[Path, int]:
+    """Recording, report, figures, model parts and traces -> modification time."""
+    return {p: p.stat().st_mtime_ns for p in directory.rglob("*")
+            if p.suffix in (".rrd", ".md", ".png") or p.parent.name == "traces"}
+
+
+def test_plant_built_once_and_a_complete_rerun_rewrites_nothing(tmp_path, monkeypatch):
+    (tmp_path / "counting_plant.py").write_text(textwrap.dedent(COUNTING_PLANT))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import counting_plant
+    registry = load_registry(extra=(("counting", counting_plant),))
+    monkeypatch.setattr(runner, "default_registry", lambda: registry)
+    data = small_study(plant=dict(FIRST_ORDER, plugin="counting-lti"))
+    study = write_study(tmp_path / "small.toml", data)
+    load_study(study, registry)  # validation checks signal names without building the plant
+    assert counting_plant.BUILT == []
+
+    out = tmp_path / "results"
+    assert run_study(study, out) == 0
+    assert len(counting_plant.BUILT) == 1  # validation, designs and 4 inline runs: one plant
+    written = _output_stamps(out / "small")
+    assert any(p.suffix == ".rrd" for p in written) and any(p.suffix == ".png" for p in written)
+
+    assert run_study(study, out) == 0  # every run complete: no plant, no file rewritten
+    assert len(counting_plant.BUILT) == 1
+    assert _output_stamps(out / "small") == written
+    report = out / "small" / "report.md"
+    assert report.stat().st_mtime_ns == written[report]
+
+    write_study(study, {**data, "metrics": {"iae": {}}})  # new metric set: a new report
+    assert run_study(study, out) == 0
+    assert len(counting_plant.BUILT) == 1
+    assert report.stat().st_mtime_ns != written[report]
+    assert "ITAE" not in report.read_text() and "IAE" in report.read_text()

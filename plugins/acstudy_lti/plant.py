@@ -151,6 +151,12 @@ def _reason(exc: Exception) -> str:
     return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
 
 
+def lti_signals(params: LtiParams) -> PlantSignals:
+    """The signals ``params`` declares (no matrices loaded)."""
+    return PlantSignals(*(tuple(s.signal() for s in getattr(params, kind))
+                          for kind in ("states", "inputs", "disturbances", "outputs")))
+
+
 class LtiPlant:
     """The LTI plant of ``LtiParams``."""
 
@@ -158,9 +164,7 @@ class LtiPlant:
         m = params.matrices()
         self.A, self.B, self.C, self.D, self.Bd, self.Dd = (
             m[k] for k in ("A", "B", "C", "D", "Bd", "Dd"))
-        self.signals = PlantSignals(*(tuple(s.signal() for s in getattr(params, kind))
-                                      for kind in ("states", "inputs", "disturbances",
-                                                   "outputs")))
+        self.signals = lti_signals(params)
 
     def output(self, x: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         return self.C @ x + self.D @ u + self.Dd @ d
