@@ -98,11 +98,14 @@ class Component:
             return _resolve(self.signals_ref)(params)
         return self.factory(params).signals
 
-    def resolve(self) -> None:
-        """Import what the component's references name (raises what the import raises)."""
-        _ = self.factory, self.params
-        if self.signals_ref is not None:
-            _resolve(self.signals_ref)
+    def resolve(self, *, code: bool = True) -> None:
+        """Import what the component's references name: the params model, and with ``code``
+        the factory and signals function (raises what the import raises)."""
+        _ = self.params
+        if code:
+            _ = self.factory
+            if self.signals_ref is not None:
+                _resolve(self.signals_ref)
 
     def source_modules(self) -> set[str]:
         """The modules defining the factory and the params model."""
@@ -173,8 +176,9 @@ class Registry:
         plugins that do not declare their names)."""
         return sorted({n for k, n in self.declared if k == kind} | set(self._components[kind]))
 
-    def get(self, kind: str, name: str) -> Component:
-        """The component ``name`` of ``kind``, imported; UnknownComponent says why not."""
+    def get(self, kind: str, name: str, *, code: bool = False) -> Component:
+        """The component ``name`` of ``kind`` with its params model imported (with ``code``
+        also its factory); UnknownComponent says why not."""
         plugin = self.declared.get((kind, name))
         if plugin is not None and plugin.name in self._pending:
             self._load(plugin)
@@ -187,7 +191,7 @@ class Registry:
             raise UnknownComponent(self._unknown_message(kind, name))
         try:
             if component is not None:
-                component.resolve()
+                component.resolve(code=code)
         except Exception as exc:
             broken = BrokenPlugin(component.plugin, component.distribution, component.version,
                                   f"importing {kind.replace('_', ' ')} {name!r} failed: "
@@ -235,7 +239,7 @@ class Registry:
         """Import every component's code; the broken plugins found (before and now)."""
         for component in self.all():
             try:
-                self.get(component.kind, component.name)
+                self.get(component.kind, component.name, code=True)
             except UnknownComponent:
                 pass
         return self.broken

@@ -176,8 +176,9 @@ def test_declared_plugin_is_imported_only_when_used(tmp_path, monkeypatch):
     hold = registry.get("controller", "lazy-hold")
     assert "lazy_plugin" in sys.modules and (hold.summary, hold.plugin) == ("held", "lazy")
     assert hold.factory.__name__ == "Hold"
+    registry.get("controller", "lazy-missing")  # its params model (none) imports
     with pytest.raises(UnknownComponent) as info:
-        registry.get("controller", "lazy-missing")
+        registry.get("controller", "lazy-missing", code=True)
     assert str(info.value) == (
         "controller 'lazy-missing' belongs to plugin lazy (lazy-plugin 1.2.3), which is "
         "installed but broken: importing controller 'lazy-missing' failed: "

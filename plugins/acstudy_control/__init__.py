@@ -13,7 +13,7 @@ def acstudy_register_controllers(register):
     register("pid", "acstudy_control.pid:make_pid", params="acstudy_control.pid:PidParams",
              summary="multi-loop PID with back-calculation anti-windup; SIMC tuning")
     register("hinf-lpv", "acstudy_control.hinf_lpv:make_hinf_lpv",
-             params="acstudy_control.hinf_lpv:HinfLpvParams",
+             params="acstudy_control.hinf_lpv_params:HinfLpvParams",
              summary="self-scheduled sampled-data H-inf LPV: polytopic on a TP model "
                      "or gridded (constant / rate-bounded Lyapunov) on a grid model")
     register("hold", "acstudy_control.hold:Hold",

@@ -10,7 +10,7 @@ from acstudy import hookimpl
 @hookimpl
 def acstudy_register_model_builders(register):
     register("jacobian-grid", "acstudy_lpv.jacobian_grid:make_jacobian_grid",
-             params="acstudy_lpv.jacobian_grid:JacobianGridParams",
+             params="acstudy_lpv.jacobian_grid_params:JacobianGridParams",
              summary="trim + Jacobian linearization on a scheduling grid, resampled dense")
     register("tp-polytope", "acstudy_lpv.tp_polytope:make_tp_polytope",
              params="acstudy_lpv.tp_polytope:TPPolytopeParams",
