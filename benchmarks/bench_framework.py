@@ -3,9 +3,18 @@
 1. Wall time of `acstudy run studies/lti-demo.toml` (8 runs, in-process and -j 2).
 2. Per-step cost of the closed-loop simulation loop: a 1-state LTI plant with the "hold"
    controller, minus the cost of the plant and controller calls measured on their own.
+3. The everyday commands, each a fresh process: `acstudy plugins`, `acstudy validate` of the
+   paper study, and a rerun of studies/paper-global-tracking.toml with every run complete
+   (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
 
-    python benchmarks/bench_framework.py
+    python benchmarks/bench_framework.py [--paper-results DIR] [--no-paper]
+
+--paper-results reuses (or fills) DIR as the results root of the paper study.
 """
+
+import argparse
+import resource
+import subprocess
 
 import copy
 import sys
@@ -63,6 +72,41 @@ def bench_loop(steps: int = 100_000) -> None:
           f"per step ({steps} steps)")
 
 
+def _timed(*args: str) -> tuple[float, float]:
+    """Wall and CPU time (s) of ``acstudy ARGS`` in a fresh process; raises if it fails."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "acstudy.cli", *args], check=True, cwd=ROOT,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _best(label: str, *args: str, repeat: int = 3) -> None:
+    wall, cpu = min(_timed(*args) for _ in range(repeat))
+    print(f"{label}: {wall:.2f} s wall, {cpu:.2f} s CPU (best of {repeat})")
+
+
+def bench_commands(paper_results: Path | None, paper: bool) -> None:
+    study = "studies/paper-global-tracking.toml"
+    _best("acstudy plugins", "plugins")
+    _best("acstudy validate paper-global-tracking", "validate", study)
+    if not paper:
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        out = paper_results or Path(tmp)
+        wall, cpu = _timed("run", study, "-o", str(out))
+        print(f"paper-global-tracking first run (runs done as needed): {wall:.1f} s wall, "
+              f"{cpu:.1f} s CPU")
+        _best("paper-global-tracking rerun, every run complete", "run", study, "-o", str(out))
+
+
 if __name__ == "__main__":
+    options = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    options.add_argument("--paper-results", type=Path)
+    options.add_argument("--no-paper", action="store_true")
+    args = options.parse_args()
+    bench_commands(args.paper_results, not args.no_paper)
     bench_loop()
     bench_demo()
