@@ -200,7 +200,8 @@ def test_unknown_component_of_a_broken_plugin_says_so(tmp_path, monkeypatch):
     with pytest.raises(UnknownComponent) as info:  # undeclared: the broken ones may provide it
         registry.get("plant", "my-plant")
     message = str(info.value)
-    assert message.startswith("no plant plugin named 'my-plant' (installed: lti, vcc-")
+    assert message.startswith("no plant plugin named 'my-plant' (installed: ")
+    assert {"lti", "vcc-mbm"} <= set(message.split("(installed: ")[1].split(")")[0].split(", "))
     assert "installed but broken, and may provide it: badimport (bad-import 1.2.3): import " \
            "failed: ModuleNotFoundError" in message
 
