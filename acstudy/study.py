@@ -22,7 +22,8 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
                       model_validator)
 
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
-from acstudy.params import ESTIMATOR_REF, MODEL_REF, Name, non_finite_errors, shorten
+from acstudy.params import (ESTIMATOR_REF, MODEL_REF, NAME_MAX_LENGTH, NAME_PATTERN, Name,
+                            non_finite_errors, shorten)
 from acstudy.plugins import Registry, UnknownComponent
 
 
@@ -560,4 +561,21 @@ def _check_signal_names(decl: StudyDecl, component, plant_params, errors) -> Non
 
 def study_schema() -> dict[str, Any]:
     """JSON schema of the study file (component params are plugin-defined objects)."""
-    return StudyDecl.model_json_schema(by_alias=True)
+    schema = StudyDecl.model_json_schema(by_alias=True)
+    _name_keys(schema)
+    return schema
+
+
+def _name_keys(node: Any) -> None:
+    """Tables keyed by ``Name``: pydantic's ``patternProperties`` become ``propertyNames`` plus
+    ``additionalProperties`` (the value schema), so every key gets the value schema."""
+    if isinstance(node, dict):
+        patterns = node.get("patternProperties")
+        if patterns is not None and list(patterns) == [NAME_PATTERN]:
+            node["additionalProperties"] = node.pop("patternProperties")[NAME_PATTERN]
+            node["propertyNames"] = {"pattern": NAME_PATTERN, "maxLength": NAME_MAX_LENGTH}
+        for value in node.values():
+            _name_keys(value)
+    elif isinstance(node, list):
+        for value in node:
+            _name_keys(value)
