@@ -209,12 +209,30 @@ def _print_plugins(registry, components) -> None:
 
 
 def cmd_view(args) -> int:
-    from acstudy.traces import view
+    from acstudy.viewer import NoDisplayError, serve_web, view
+
+    def announce(url: str) -> None:
+        print(f"Rerun web viewer: {url}\n(serving {args.path} on ports {args.port} and "
+              f"{args.port + 1} of localhost; from another machine forward both, e.g. "
+              f"ssh -L {args.port}:localhost:{args.port} -L {args.port + 1}:localhost:"
+              f"{args.port + 1} HOST; Ctrl-C stops)", flush=True)
     try:
+        if args.web:
+            return serve_web(args.path, args.port, announce)
         return view(args.path)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, NoDisplayError) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
+    except (OSError, RuntimeError) as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_RUN_FAILED
+
+
+def _port(text: str) -> int:
+    port = int(text) if text.isdigit() else -1
+    if not 1 <= port <= 65534:
+        raise argparse.ArgumentTypeError(f"expected a port number 1-65534, got {text!r}")
+    return port
 
 
 def cmd_report(args) -> int:
@@ -272,6 +290,11 @@ def parser() -> argparse.ArgumentParser:
     plugins.set_defaults(func=cmd_plugins)
     view = sub.add_parser("view", help="open the Rerun viewer on a result")
     view.add_argument("path", type=Path, help="a results directory or an .rrd file")
+    view.add_argument("--web", action="store_true",
+                      help="serve the Rerun web viewer on localhost instead (until Ctrl-C)")
+    view.add_argument("--port", type=_port, default=9090,
+                      help="with --web: the web viewer's port N; the data goes on N+1 "
+                           "(default 9090)")
     view.set_defaults(func=cmd_view)
     report = sub.add_parser("report", help="rebuild report.md from stored results")
     report.add_argument("directory", type=Path)

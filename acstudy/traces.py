@@ -1,15 +1,19 @@
-"""Rerun recording of a study's runs, with a blueprint, built from the stored trace files.
+"""A study result directory's stored runs, and their Rerun recording (blueprint in
+``acstudy.blueprint``).
 
 Entity paths (every part escaped with ``rr.escape_entity_path_part``)::
 
     /{scenario}/{group}/{signal}/{controller}/seed{seed}   per run: output, measurement,
-                                                           input, command, internal
+                                                           input, command, internal, state, ...
     /{scenario}/{group}/{signal}/seed{seed}                per scenario: reference, disturbance
+    /{scenario}/threshold/{signal}                         the safety metric's threshold
 
 References and disturbances are exogenous, identical for every controller of a scenario and
-seed, so they are logged once, from the longest trace of that scenario and seed. Every entity
-carries a static ``SeriesLines`` with its legend name (the controller name, ``reference``, or
-the signal name) and a colour fixed per controller. The single timeline ``time`` is a duration
+seed, so they are logged once, from the longest trace of that scenario and seed. Values are
+logged in display units (``acstudy.display``; the traces stay SI). Every entity carries a
+static ``SeriesLines`` with its legend name (the controller name for every seed of it, so the
+legend has one entry per controller; ``reference``; the signal name) and a colour fixed per
+controller (its internal signals in shades of it). The single timeline ``time`` is a duration
 in seconds of simulated time; the SDK's wall-clock ``log_time`` and ``log_tick`` timelines and
 the recording start time are disabled, so two builds from the same data compare equal with
 ``rerun rrd compare``.
@@ -18,8 +22,7 @@ the recording start time are disabled, so two builds from the same data compare 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+import tomllib
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,9 +32,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import rerun as rr
-import rerun.blueprint as rrb
 
 from acstudy.atomic import atomic_path
+from acstudy.display import DisplayUnit, ScenarioLayout, display_units, internal_groups, \
+    scenario_layout
 
 APPLICATION_ID = "acstudy"
 RECORDING_FILE = "recording.rrd"
@@ -44,7 +48,8 @@ PALETTE = (
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
 )
-REFERENCE_COLOR = (20, 20, 20)
+REFERENCE_COLOR = (120, 120, 120)  # readable on the viewer's light and dark themes
+THRESHOLD_COLOR = (200, 0, 0)
 
 
 @dataclass(frozen=True)
@@ -154,125 +159,185 @@ def column_unit(traces: list[Trace], column: str) -> str:
     return next((trace.units[column] for trace in traces if trace.units.get(column)), "")
 
 
+def read_declaration(result_dir: Path) -> dict:
+    """The resolved study declaration (``study.toml``, defaults filled in); empty if absent."""
+    path = Path(result_dir) / "study.toml"
+    if not path.is_file():
+        return {}
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: unreadable study declaration: {exc}") from exc
+
+
+def safety_threshold(declaration: dict) -> tuple[str, float] | None:
+    """(watched output, threshold in its SI unit) of the study's safety metric, if it has one."""
+    params = declaration.get("metrics", {}).get("safety")
+    if params is None:
+        return None
+    from acstudy.metrics import SafetyParams
+    safety = SafetyParams(**params)
+    return safety.signal, safety.threshold
+
+
+def study_units(traces: list[Trace]) -> dict[str, DisplayUnit]:
+    """Display unit of every column of the traces (``acstudy.display.display_units``)."""
+    units = {column: unit for trace in traces for column, unit in trace.units.items()}
+    columns = ((column, values) for trace in traces for column, values in trace.columns.items())
+    return display_units(columns, units)
+
+
+def layout(manifest: dict, declaration: dict, scenario: str, traces: list[Trace]) -> ScenarioLayout:
+    """Which signals of a scenario's traces are shown where."""
+    tracked = manifest.get("scenarios", {}).get(scenario, {}).get("tracked", [])
+    declared = list(declaration.get("scenarios", {}).get(scenario, {}).get("disturbances", {}))
+    internals = {}
+    for controller in dict.fromkeys(trace.run["controller"] for trace in traces):
+        own = [trace for trace in traces if trace.run["controller"] == controller]
+        units = {s: column_unit(own, f"internal/{s}") for s in ordered_signals(own, "internal")}
+        present = {column for trace in own for column in trace.columns}
+        groups = internal_groups(list(units), units, present)
+        if groups:
+            internals[controller] = groups
+    return scenario_layout(
+        ordered_signals(traces, "output"), ordered_signals(traces, "input"), tracked, declared,
+        ordered_signals(traces, "disturbance"), internals,
+    )
+
+
+def shade(color: tuple[int, int, int], index: int, count: int) -> tuple[int, int, int]:
+    """The ``index``-th of ``count`` shades of ``color``, from darker to lighter."""
+    if count <= 1:
+        return color
+    mix = -0.45 + 1.0 * index / (count - 1)  # -0.45 (towards black) .. 0.55 (towards white)
+    target = 255 if mix > 0 else 0
+    return tuple(int(round(c + abs(mix) * (target - c))) for c in color)
+
+
 @dataclass(frozen=True)
-class _Series:
+class Series:
+    """One logged entity: its trace group and signal, path, time (s), values (display unit),
+    legend name, style."""
+
+    group: str
+    signal: str
     path: str
     time: np.ndarray
     values: np.ndarray
     name: str
     color: tuple[int, int, int]
     width: float
-    visible: bool = True
 
 
 def _run_series(
-    manifest: dict, scenario: str, trace: Trace, internals: list[str], label_seed: bool
-) -> list[_Series]:
-    """A run's own signals: output, measurement, input, command, internal."""
+    manifest: dict, scenario: str, trace: Trace, units: dict[str, DisplayUnit],
+    internal_colors: dict[str, tuple[int, int, int]],
+) -> list[Series]:
+    """A run's own signals: every group but the exogenous ones."""
     controller, seed = trace.run["controller"], trace.run["seed"]
     color = controller_color(manifest, controller)
-    suffix = f" seed{seed}" if label_seed else ""
-    if trace.run["status"] == "failed":
-        suffix += " (failed)"
+    failed = " (failed)" if trace.run["status"] == "failed" else ""
     series = []
     for column, values in trace.columns.items():
         group, signal = column.split("/", 1)
         if group in SCENARIO_GROUPS:
             continue
         path = entity_path(scenario, group, signal, controller, f"seed{seed}")
+        values = units[column](values)
         if group == "internal":
-            internal_color = PALETTE[internals.index(signal) % len(PALETTE)]
-            series.append(_Series(path, trace.time, values, signal + suffix, internal_color, 1.5))
-        elif group in ("measurement", "command"):  # hidden until toggled in the legend
-            name = f"{controller} {group}{suffix}"
-            series.append(_Series(path, trace.time, values, name, color, 1.0, visible=False))
-        else:
-            series.append(_Series(path, trace.time, values, controller + suffix, color, 2.0))
+            name, line_color, width = signal, internal_colors[signal], 1.5
+        elif group in ("measurement", "command"):
+            name, line_color, width = f"{controller} {group}", color, 1.0
+        elif group == "output" or group == "input":
+            name, line_color, width = controller, color, 2.0
+        else:  # true values of estimated states, and any group a plugin adds
+            name, line_color, width = f"{controller} {group}", color, 1.5
+        series.append(Series(group, signal, path, trace.time, values, name + failed, line_color,
+                             width))
     return series
 
 
-def _exogenous_series(scenario: str, seed: int, trace: Trace, label_seed: bool) -> list[_Series]:
+def _exogenous_series(
+    scenario: str, seed: int, trace: Trace, units: dict[str, DisplayUnit]
+) -> list[Series]:
     """A scenario's references and disturbances for one seed."""
-    suffix = f" seed{seed}" if label_seed else ""
     series = []
     for index, signal in enumerate(trace.signals("disturbance")):
         path = entity_path(scenario, "disturbance", signal, f"seed{seed}")
-        values = trace.columns[f"disturbance/{signal}"]
+        column = f"disturbance/{signal}"
         color = PALETTE[index % len(PALETTE)]
-        series.append(_Series(path, trace.time, values, signal + suffix, color, 1.5))
+        series.append(Series("disturbance", signal, path, trace.time,
+                             units[column](trace.columns[column]), signal, color, 1.5))
     for signal in trace.signals("reference"):
         path = entity_path(scenario, "reference", signal, f"seed{seed}")
-        values = trace.columns[f"reference/{signal}"]
-        series.append(_Series(path, trace.time, values, "reference" + suffix, REFERENCE_COLOR, 1.5))
+        column = f"reference/{signal}"
+        series.append(Series("reference", signal, path, trace.time,
+                             units[column](trace.columns[column]), "reference", REFERENCE_COLOR,
+                             1.5))
     return series
 
 
-def _scenario_series(manifest: dict, scenario: str, traces: list[Trace]) -> list[_Series]:
-    label_seed = len({trace.run["seed"] for trace in traces}) > 1
+def threshold_series(
+    scenario: str, signal: str, threshold: float, unit: DisplayUnit, duration: float
+) -> Series:
+    """The safety threshold of ``signal`` as a line over the whole run."""
+    time = np.array([0.0, duration])
+    values = unit(np.full(2, threshold))
+    name = f"safety threshold {values[0]:g} {unit.unit}".rstrip()
+    return Series("threshold", signal, entity_path(scenario, "threshold", signal), time, values,
+                  name, THRESHOLD_COLOR, 1.5)
+
+
+def scenario_series(
+    manifest: dict, scenario: str, traces: list[Trace], units: dict[str, DisplayUnit],
+    plan: ScenarioLayout, safety: tuple[str, float] | None,
+) -> list[Series]:
+    """Every series of one scenario, run by run, then the exogenous ones and the threshold."""
+    colors = {}
+    for controller, groups in plan.internals.items():
+        base = controller_color(manifest, controller)
+        colors[controller] = {
+            signal: shade(base, index, len(group.signals))
+            for group in groups for index, signal in enumerate(group.signals)
+        }
     series = []
     for trace in traces:
-        same_controller = [t for t in traces if t.run["controller"] == trace.run["controller"]]
-        internals = ordered_signals(same_controller, "internal")
-        series += _run_series(manifest, scenario, trace, internals, label_seed)
+        series += _run_series(manifest, scenario, trace, units,
+                              colors.get(trace.run["controller"], {}))
     for seed, trace in exogenous_traces(traces).items():
-        series += _exogenous_series(scenario, seed, trace, label_seed)
+        series += _exogenous_series(scenario, seed, trace, units)
+    if safety is not None and safety[0] in plan.tracked + plan.others:
+        column = f"output/{safety[0]}"
+        duration = manifest.get("scenarios", {}).get(scenario, {}).get("duration") or max(
+            float(trace.time[-1]) for trace in traces if len(trace.time))
+        series.append(threshold_series(scenario, safety[0], safety[1], units[column], duration))
     return series
-
-
-def _scenario_tab(manifest: dict, scenario: str, traces: list[Trace]) -> rrb.Container:
-    """One scenario's tab: a view per output (with reference, measurements hidden), per input
-    (with commands hidden), per disturbance, and of each controller's internal signals."""
-    present = {column for trace in traces for column in trace.columns}
-    origin = entity_path(scenario)
-
-    def view(name: str, column: str, *groups: str) -> rrb.TimeSeriesView:
-        signal = column.split("/", 1)[1]
-        contents = [
-            entity_path(scenario, group, signal) + "/**"
-            for group in groups
-            if f"{group}/{signal}" in present
-        ]
-        unit = column_unit(traces, column)
-        title = f"{name} [{unit}]" if unit else name
-        return rrb.TimeSeriesView(origin=origin, contents=contents, name=title)
-
-    tracked = manifest.get("scenarios", {}).get(scenario, {}).get("tracked", [])
-    outputs = [view(s, f"output/{s}", "output", "reference", "measurement")
-               for s in ordered_signals(traces, "output", tracked)]
-    inputs = [view(s, f"input/{s}", "input", "command") for s in ordered_signals(traces, "input")]
-    others = [view(f"disturbance {s}", f"disturbance/{s}", "disturbance")
-              for s in ordered_signals(traces, "disturbance")]
-    for controller in dict.fromkeys(trace.run["controller"] for trace in traces):
-        own = [trace for trace in traces if trace.run["controller"] == controller]
-        contents = [
-            entity_path(scenario, "internal", signal, controller) + "/**"
-            for signal in ordered_signals(own, "internal")
-        ]
-        if contents:
-            name = f"{controller} internal"
-            others.append(rrb.TimeSeriesView(origin=origin, contents=contents, name=name))
-    groups = (("Outputs", outputs), ("Inputs", inputs), ("Disturbances, internal", others))
-    rows = [rrb.Grid(*views, name=name) for name, views in groups if views]
-    return rrb.Vertical(*rows, name=scenario)
 
 
 def write_recording(result_dir: Path, path: Path | None = None) -> Path:
     """Build the Rerun recording of every run in ``result_dir``'s manifest (default file
-    ``result_dir/recording.rrd``), with one blueprint tab per scenario; returns its path."""
+    ``result_dir/recording.rrd``), with the comparison blueprint; returns its path."""
+    from acstudy.blueprint import study_blueprint
+
     result_dir = Path(result_dir)
     path = Path(path) if path is not None else result_dir / RECORDING_FILE
     manifest = load_manifest(result_dir)
+    declaration = read_declaration(result_dir)
     traces = read_traces(result_dir, manifest)
+    units = study_units(traces)
+    safety = safety_threshold(declaration)
     study = manifest["study"]
 
-    tabs = []
-    all_series: list[_Series] = []
+    scenarios = []
+    all_series: list[Series] = []
     for scenario in scenario_names(manifest):
         scenario_traces = [trace for trace in traces if trace.run["scenario"] == scenario]
         if scenario_traces:
-            all_series += _scenario_series(manifest, scenario, scenario_traces)
-            tabs.append(_scenario_tab(manifest, scenario, scenario_traces))
-    blueprint = rrb.Blueprint(rrb.Tabs(*tabs) if tabs else rrb.Grid())
+            plan = layout(manifest, declaration, scenario, scenario_traces)
+            series = scenario_series(manifest, scenario, scenario_traces, units, plan, safety)
+            all_series += series
+            scenarios.append((scenario, plan, series))
+    blueprint = study_blueprint(manifest, scenarios, units)
 
     # send_properties=False: the default properties include the wall-clock start time
     rec = rr.RecordingStream(
@@ -288,10 +353,7 @@ def write_recording(result_dir: Path, path: Path | None = None) -> Path:
         rec.save(tmp, default_blueprint=blueprint)
         rec.send_recording_name(study)
         for item in all_series:
-            style = rr.SeriesLines(
-                colors=[item.color], widths=[item.width], names=[item.name],
-                visible_series=[item.visible],
-            )
+            style = rr.SeriesLines(colors=[item.color], widths=[item.width], names=[item.name])
             rec.log(item.path, style, static=True)
             rec.send_columns(
                 item.path,
@@ -301,34 +363,3 @@ def write_recording(result_dir: Path, path: Path | None = None) -> Path:
         rec.flush()
         rec.disconnect()
     return path
-
-
-def rerun_command() -> list[str]:
-    """The command line of the Rerun CLI/viewer shipped with the installed rerun-sdk.
-
-    ``python -m rerun``, not ``python -m rerun_cli``: in rerun-sdk 0.41 the latter drops the
-    CLI's exit code."""
-    return [sys.executable, "-m", "rerun"]
-
-
-def recording_path(path_or_dir: Path) -> Path:
-    """The recording file given itself or its study result directory."""
-    path = Path(path_or_dir)
-    if path.is_dir():
-        path = path / RECORDING_FILE
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{path}: no Rerun recording (run the study, or build it with write_recording)"
-        )
-    return path
-
-
-def viewer_command(path_or_dir: Path) -> list[str]:
-    """The command line that opens the Rerun viewer on a recording or result directory."""
-    return [*rerun_command(), str(recording_path(path_or_dir))]
-
-
-def view(path_or_dir: Path) -> int:
-    """Open the Rerun viewer on a recording (or a result directory's); waits for it to close
-    and returns its exit code."""
-    return subprocess.run(viewer_command(path_or_dir), check=False).returncode

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,19 +12,24 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import tomli_w
 from rerun.blueprint.components import ContainerKind
 from rerun.chunk import RrdReader
 
-from acstudy import traces
-from acstudy.traces import entity_path, rerun_command, viewer_command, write_recording
+from acstudy import traces, viewer
+from acstudy.traces import entity_path, write_recording
+from acstudy.viewer import rerun_command, viewer_command
 
 STUDY = "demo-study"
 CONTROLLERS = ["hinf", "pid"]
 BASELINE = "pid"
 SCENARIOS = {
-    "step": {"tracked": ["pe", "SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0, 1]},
-    "ramp": {"tracked": ["SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0]},
+    "step": {"tracked": ["pe", "SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0, 1],
+             "disturbances": ["m_ea"]},
+    "ramp": {"tracked": ["SH"], "duration": 10.0, "sample_time": 0.1, "seeds": [0],
+             "disturbances": []},
 }
+SAFETY_THRESHOLD = 1.0  # K
 FAILED = {
     "run_id": "hinf__ramp__0", "failed_at": 5.0, "reason": "superheat went negative at t=5.0 s",
 }
@@ -31,7 +37,7 @@ UNITS = {
     "output/pe": "Pa", "output/SH": "K", "measurement/pe": "Pa", "measurement/SH": "K",
     "reference/pe": "Pa", "reference/SH": "K", "input/N_comp": "rpm", "input/valve": "%",
     "command/N_comp": "rpm", "command/valve": "%", "disturbance/m_ea": "kg/s",
-    "internal/w0": "", "internal/w1": "",
+    "internal/w0": "", "internal/w1": "", "output/Q_e": "W", "output/T_eo": "K",
 }
 # (metric, signal, unit) computed per run, then made relative to the baseline
 METRICS = [("IAE", "pe", "Pa*s"), ("IAE", "SH", "K*s"), ("compressor_work", "", "J")]
@@ -63,6 +69,8 @@ def trace_table(controller: str, scenario: str, seed: int) -> pa.Table:
         "command/N_comp": 1500.0 + 120.0 * k * np.cos(time),
         "command/valve": 40.0 + 1.1 * k * time,
         "disturbance/m_ea": 0.12 + 0.03 * (np.mod(time, 4.0) < 2.0) + offset * 1e-3,
+        "output/Q_e": 3000.0 + 100.0 * k * np.sin(time),
+        "output/T_eo": 281.0 + 0.5 * k * np.cos(time),
     }
     if controller == "hinf":
         columns["internal/w0"] = 0.5 + 0.5 * np.sin(0.3 * time)
@@ -130,7 +138,14 @@ def make_result_dir(root: Path) -> Path:
         "hashes": {},
     }
     (result_dir / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    (result_dir / "study.toml").write_text(f'schema = 1\nname = "{STUDY}"\n')
+    declaration = {
+        "schema": 1, "name": STUDY,
+        "scenarios": {name: {"disturbances": {d: {"kind": "constant", "value": 0.12}
+                                              for d in spec["disturbances"]}}
+                      for name, spec in SCENARIOS.items()},
+        "metrics": {"safety": {"signal": "SH", "threshold": SAFETY_THRESHOLD}},
+    }
+    (result_dir / "study.toml").write_text(tomli_w.dumps(declaration))
     metrics = pd.DataFrame(rows, columns=[
         "run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative",
     ])
@@ -198,7 +213,7 @@ def test_recording_exists_and_verifies(built):
 def test_rebuild_compares_equal_and_changed_data_unequal(built, tmp_path):
     result_dir, path = built
     again = write_recording(result_dir, tmp_path / "again.rrd")
-    result = rerun_cli("rrd", "compare", str(path), str(again))
+    result = rerun_cli("rrd", "compare", "--unordered", str(path), str(again))
     assert result.returncode == 0, result.stderr[-2000:]
 
     other_dir = make_result_dir(tmp_path / "other")
@@ -209,7 +224,7 @@ def test_rebuild_compares_equal_and_changed_data_unequal(built, tmp_path):
     index = table.schema.get_field_index("output/SH")
     pq.write_table(table.set_column(index, "output/SH", pa.array(values)), trace_path)
     other = write_recording(other_dir)
-    result = rerun_cli("rrd", "compare", str(path), str(other))
+    result = rerun_cli("rrd", "compare", "--unordered", str(path), str(other))
     assert result.returncode != 0 and "/step/output/SH/pid/seed1" in result.stderr
 
 
@@ -241,7 +256,11 @@ def test_entities_and_values_match_traces(built):
                     assert entity in chunks, entity
                     got_time, got = scalar_series(chunks[entity])
                     np.testing.assert_allclose(got_time, time, rtol=0, atol=1e-9)
-                    np.testing.assert_array_equal(got, table.column(column).to_numpy())
+                    stored = table.column(column).to_numpy()
+                    # display units: kPa, kW, degC; superheat and the rest as stored
+                    want = {"pe": stored / 1000.0, "Q_e": stored / 1000.0,
+                            "T_eo": stored - 273.15}.get(signal, stored)
+                    np.testing.assert_allclose(got, want, rtol=1e-12)
     assert entity_path("ramp", "internal", "w0", "pid", "seed0") not in chunks
 
 
@@ -252,9 +271,10 @@ def test_exogenous_signals_logged_once_from_longest_trace(built):
     table = pq.read_table(result_dir / f"traces/{run_id('pid', 'ramp', 0)}.parquet")
     time, values = scalar_series(chunks[entity_path("ramp", "reference", "pe", "seed0")])
     np.testing.assert_allclose(time, table.column("time").to_numpy(), atol=1e-9)
-    np.testing.assert_array_equal(values, table.column("reference/pe").to_numpy())
+    np.testing.assert_allclose(values, table.column("reference/pe").to_numpy() / 1000.0,
+                               rtol=1e-12)
     assert names(chunks, "ramp", "reference", "pe", "seed0") == ["reference"]
-    assert names(chunks, "step", "reference", "pe", "seed1") == ["reference seed1"]
+    assert names(chunks, "step", "reference", "pe", "seed1") == ["reference"]
     assert names(chunks, "ramp", "disturbance", "m_ea", "seed0") == ["m_ea"]
     assert not [e for e in chunks if "/reference/" in e and e.count("/") > 4]
 
@@ -264,15 +284,39 @@ def test_series_names(built):
     chunks = data_chunks(path)
     assert names(chunks, "ramp", "output", "pe", "pid", "seed0") == ["pid"]
     assert names(chunks, "ramp", "output", "pe", "hinf", "seed0") == ["hinf (failed)"]
-    assert names(chunks, "step", "output", "SH", "hinf", "seed1") == ["hinf seed1"]
+    # every seed of a controller has its name: one legend entry per controller
+    assert names(chunks, "step", "output", "SH", "hinf", "seed1") == ["hinf"]
     assert names(chunks, "ramp", "internal", "w1", "hinf", "seed0") == ["w1 (failed)"]
     assert names(chunks, "ramp", "command", "valve", "pid", "seed0") == ["pid command"]
-    # measurements and commands start hidden; outputs visible
-    visible = "SeriesLines:visible_series"
-    measurement = chunks[entity_path("step", "measurement", "pe", "pid", "seed0")]
-    assert static_value(measurement, visible) == [False]
-    output = chunks[entity_path("step", "output", "pe", "pid", "seed0")]
-    assert static_value(output, visible) == [True]
+    assert names(chunks, "step", "threshold", "SH") == ["safety threshold 1 K"]
+
+
+def test_colours_one_per_controller_internals_in_its_shades(built):
+    _, path = built
+    chunks = data_chunks(path)
+
+    def color(*parts):
+        packed = static_value(chunks[entity_path(*parts)], "SeriesLines:colors")[0]
+        return packed >> 24, (packed >> 16) & 255, (packed >> 8) & 255
+
+    for scenario, group, signal in [("step", "output", "pe"), ("ramp", "input", "valve"),
+                                    ("step", "measurement", "SH")]:
+        assert color(scenario, group, signal, "hinf", "seed0") == traces.PALETTE[0]
+        assert color(scenario, group, signal, "pid", "seed0") == traces.PALETTE[1]
+    blue = np.array(traces.PALETTE[0], dtype=float)
+    w0, w1 = (np.array(color("step", "internal", w, "hinf", "seed0"), dtype=float)
+              for w in ("w0", "w1"))
+    assert np.all(w0 < blue) and np.all(w1 >= blue)  # darker, lighter
+    for shade in (w0, w1):  # same hue: a mix of blue with black or white
+        mix = (shade - blue) / ((0.0 if shade is w0 else 255.0) - blue)
+        np.testing.assert_allclose(mix, mix[0], atol=0.02)
+
+
+def test_threshold_spans_the_run_at_the_safety_threshold(built):
+    _, path = built
+    time, values = scalar_series(data_chunks(path)[entity_path("step", "threshold", "SH")])
+    assert time.tolist() == [0.0, SCENARIOS["step"]["duration"]]
+    assert values.tolist() == [SAFETY_THRESHOLD, SAFETY_THRESHOLD]
 
 
 def blueprint_tree(path: Path) -> tuple:
@@ -301,27 +345,104 @@ def blueprint_tree(path: Path) -> tuple:
 
 def test_blueprint_layout(built):
     _, path = built
-    kind, _, tabs = blueprint_tree(path)
+    kind, _, scenarios = blueprint_tree(path)
     assert kind == "Tabs"
-    assert [(tab[0], tab[1]) for tab in tabs] == [("Vertical", "step"), ("Vertical", "ramp")]
-    step = {name: views for _, name, views in tabs[0][2]}
-    assert list(step) == ["Outputs", "Inputs", "Disturbances, internal"]
-    assert step["Outputs"] == [
-        ("view", "pe [Pa]",
-         ["/step/output/pe/**", "/step/reference/pe/**", "/step/measurement/pe/**"]),
+    assert [(tab[0], tab[1]) for tab in scenarios] == [("Tabs", "step"), ("Tabs", "ramp")]
+    step = {name: (kind, views) for kind, name, views in scenarios[0][2]}
+    assert list(step) == ["tracking", "inputs, disturbances", "energy", "internals", "outputs"]
+    assert step["tracking"] == ("Vertical", [
+        ("view", "pe [kPa]", ["/step/output/pe/**", "/step/reference/pe/**"]),
         ("view", "SH [K]",
-         ["/step/output/SH/**", "/step/reference/SH/**", "/step/measurement/SH/**"]),
-    ]
-    assert step["Inputs"] == [
+         ["/step/output/SH/**", "/step/reference/SH/**", "/step/threshold/SH/**"]),
+    ])
+    assert step["inputs, disturbances"] == ("Vertical", [
         ("view", "N_comp [rpm]", ["/step/input/N_comp/**", "/step/command/N_comp/**"]),
         ("view", "valve [%]", ["/step/input/valve/**", "/step/command/valve/**"]),
-    ]
-    assert step["Disturbances, internal"] == [
         ("view", "disturbance m_ea [kg/s]", ["/step/disturbance/m_ea/**"]),
-        ("view", "hinf internal", ["/step/internal/w0/hinf/**", "/step/internal/w1/hinf/**"]),
-    ]
-    ramp = {name: views for _, name, views in tabs[1][2]}
-    assert [view[1] for view in ramp["Outputs"]] == ["SH [K]", "pe [Pa]"]  # tracked first
+    ])
+    assert step["energy"] == ("Vertical", [("view", "Q_e [kW]", ["/step/output/Q_e/**"])])
+    assert step["internals"] == ("Grid", [
+        ("view", "hinf: w", ["/step/internal/w0/hinf/**", "/step/internal/w1/hinf/**"]),
+    ])
+    assert step["outputs"] == ("Grid", [
+        ("view", "T_eo [degC]", ["/step/output/T_eo/**"]),
+        ("view", "pe measured [kPa]", ["/step/measurement/pe/**"]),
+        ("view", "SH measured [K]", ["/step/measurement/SH/**"]),
+    ])
+    ramp = {name: (kind, views) for kind, name, views in scenarios[1][2]}
+    # no disturbance declared: none shown; untracked pe joins the other outputs
+    assert list(ramp) == ["tracking", "inputs", "energy", "internals", "outputs"]
+    assert [view[1] for view in ramp["tracking"][1]] == ["SH [K]"]
+    assert [view[1] for view in ramp["outputs"][1]] == ["pe [kPa]", "T_eo [degC]",
+                                                        "SH measured [K]"]
+    assert ramp["outputs"][1][0][2] == ["/ramp/output/pe/**", "/ramp/measurement/pe/**"]
+
+
+def view_properties(path: Path) -> dict[str, dict]:
+    """Per view name, its property rows (TimeAxis, ScalarAxis, PlotLegend) merged."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    rows: dict[str, dict] = {}
+    for chunk in reader.stream(store=store).to_chunks():
+        for row in chunk.to_record_batch().to_pylist():
+            rows.setdefault(chunk.entity_path.lstrip("/"), {}).update(row)
+    out: dict[str, dict] = {}
+    for key, row in rows.items():
+        if key.startswith("view/") and key.count("/") == 1:
+            scenario = rows[f"{key}/ViewContents"]["ViewContents:query"][0].split("/")[1]
+            merged = {}
+            for sub, values in rows.items():
+                if sub.startswith(key + "/"):
+                    merged.update(values)
+            out[f"{scenario}: {row['ViewBlueprint:display_name'][0]}"] = merged
+    return out
+
+
+def test_every_view_shows_the_whole_run_and_legends_sit_off_the_curves(built):
+    result_dir, path = built
+    properties = view_properties(path)
+    assert "step: pe [kPa]" in properties and "ramp: SH [K]" in properties
+    for name, props in properties.items():
+        start, end = props["TimeAxis:view_range"][0].values()
+        assert sorted([start, end]) == [0, int(10.0 * 1e9)], name
+    chunks = data_chunks(path)
+    for name in ("step: pe [kPa]", "step: SH [K]"):
+        props = properties[name]
+        assert props["PlotLegend:visible"] == [True]
+        lo, hi = props["ScalarAxis:range"][0]
+        signal = name.split(": ")[1].split(" ")[0]
+        curves = [e for e in chunks if e.startswith(f"/step/output/{signal}/")
+                  or e.startswith(f"/step/reference/{signal}/")]
+        values = np.concatenate([scalar_series(chunks[e])[1] for e in curves])
+        assert lo <= values.min() and values.max() <= hi  # every curve in the opening view
+    assert properties["step: T_eo [degC]"]["PlotLegend:visible"] == [False]
+
+
+def test_legend_placement_keeps_the_box_clear():
+    from acstudy.blueprint import legend_placement
+    from acstudy.traces import Series
+
+    time = np.linspace(0.0, 100.0, 1001)
+
+    def series(values, name):
+        return Series("output", "y", f"/s/output/y/{name}", time, values, name, (0, 0, 0), 1.0)
+
+    rising = series(time / 100.0, "a")  # fills the left bottom and the right top
+    placement = legend_placement([rising], 100.0, (1000.0, 300.0))
+    assert placement.corner in ("LeftTop", "RightBottom")
+    assert placement.y_range[0] <= 0.0 and placement.y_range[1] >= 1.0
+
+    # curves everywhere across the plot: the range grows so the box is clear of them
+    names = [series(0.5 + 0.5 * np.sin(time + k), f"controller-{k}") for k in range(4)]
+    placement = legend_placement(names, 100.0, (1000.0, 300.0))
+    lo, hi = placement.y_range
+    box_h = (4 * 18 + 14) / 300.0  # legend rows of 18 px + padding, of a 300 px plot
+    box_w = (len("controller-0") * 7.5 + 40) / 1000.0
+    left, top = placement.corner.startswith("Left"), placement.corner.endswith("Top")
+    span = (time / 100.0 <= box_w) if left else (time / 100.0 >= 1 - box_w)
+    for s in names:
+        height = (s.values[span] - lo) / (hi - lo)  # 0 bottom, 1 top of the plot
+        assert np.all(height <= 1 - box_h + 1e-9) if top else np.all(height >= box_h - 1e-9)
 
 
 def test_missing_files_are_named(tmp_path):
@@ -354,17 +475,25 @@ def test_failed_run_without_trace_is_skipped(tmp_path, manifest_trace):
 
 def test_viewer_command(built, monkeypatch):
     result_dir, path = built
-    assert viewer_command(result_dir) == [*rerun_command(), str(path)]
-    assert viewer_command(path) == [*rerun_command(), str(path)]
+    (binary,) = rerun_command()
+    assert Path(binary).is_file() and Path(binary).name.startswith("rerun")
+    assert viewer_command(result_dir) == [binary, str(path)]
+    assert viewer_command(path) == [binary, str(path)]
     calls = []
 
     def fake_run(cmd, check):
         calls.append(cmd)
         return subprocess.CompletedProcess(cmd, 0)
 
-    monkeypatch.setattr(traces.subprocess, "run", fake_run)
-    assert traces.view(result_dir) == 0
-    assert calls == [[*rerun_command(), str(path)]]
+    monkeypatch.setattr(viewer.subprocess, "run", fake_run)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert viewer.view(result_dir) == 0
+    assert calls == [[binary, str(path)]]
     with pytest.raises(FileNotFoundError, match="recording.rrd"):
         viewer_command(result_dir / "traces")
-
+    monkeypatch.delenv("DISPLAY")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        with pytest.raises(viewer.NoDisplayError, match="--web"):
+            viewer.view(result_dir)
+        assert len(calls) == 1
