@@ -191,7 +191,7 @@ def test_design_cache_builds_once(tmp_path):
 
 
 def test_same_study_and_seed_give_equal_recordings(study_file, tmp_path):
-    from acstudy.traces import rerun_command
+    from acstudy.viewer import rerun_command
     for name in ("a", "b"):
         assert run_study(study_file, tmp_path / name) == 0
     first, second = (tmp_path / n / "small" / "recording.rrd" for n in ("a", "b"))
