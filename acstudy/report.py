@@ -3,8 +3,8 @@
 Figures are drawn on the Agg canvas directly (no pyplot, no global backend switch).
 
 Per scenario: controllers x metrics tables (absolute, mean over seeds, with units; relative to
-the baseline with the overall index J), and figures of every output (reference dashed), every
-input and the disturbances, all controllers overlaid. Design-model fragments (models/*.md) are
+the baseline with the overall index J), and the figures of ``acstudy.figures`` (the comparison
+summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). Design-model fragments (models/*.md) are
 included with their relative links rewritten for report.md's location.
 """
 
@@ -17,26 +17,23 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from acstudy.atomic import atomic_path
+from acstudy.figures import save_figure, scenario_figures
 from acstudy.traces import (
     Trace,
-    column_unit,
-    controller_color,
-    exogenous_traces,
+    layout,
     load_manifest,
-    ordered_signals,
+    read_declaration,
     read_traces,
+    safety_threshold,
     scenario_names,
+    study_units,
 )
 
 REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"
 MODELS_DIR = "models"
-DPI = 110
 METRIC_COLUMNS = (
     "run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative",
 )
@@ -82,102 +79,26 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
 
 
-def _save(fig: Figure, path: Path) -> None:
-    FigureCanvasAgg(fig)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI)
-
-
-def _rgb(manifest: dict, controller: str) -> tuple[float, float, float]:
-    return tuple(c / 255 for c in controller_color(manifest, controller))
-
-
-def _once(seen: set[str], label: str) -> str | None:
-    """``label`` the first time it is asked for, else None (one legend entry each)."""
-    if label in seen:
-        return None
-    seen.add(label)
-    return label
-
-
-def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str) -> None:
-    """Every run's ``column`` on ``ax``, coloured by controller, failures marked with x."""
-    seen: set[str] = set()
-    for trace in traces:
-        if column not in trace.columns:
-            continue
-        controller = trace.run["controller"]
-        color = _rgb(manifest, controller)
-        values = trace.columns[column]
-        ax.plot(trace.time, values, color=color, lw=1.3, label=_once(seen, controller))
-        if trace.run["status"] == "failed" and len(trace.time):
-            label = _once(seen, f"{controller} failed")
-            ax.plot(trace.time[-1], values[-1], "x", color=color, ms=8, mew=2, label=label)
-
-
-def _plot_exogenous(
-    ax: Axes, traces: list[Trace], column: str, label: str | None = None, **style
-) -> None:
-    """A reference or disturbance ``column``, once per seed, labelled once."""
-    for index, trace in enumerate(exogenous_traces(traces).values()):
-        if column in trace.columns:
-            ax.plot(trace.time, trace.columns[column], label=label if index == 0 else None, **style)
-
-
-def _figure(title: str, ylabel: str) -> tuple[Figure, Axes]:
-    fig = Figure(figsize=(7.0, 3.2), layout="constrained")
-    ax = fig.subplots()
-    ax.set_title(title)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(ylabel)
-    ax.grid(True, alpha=0.3)
-    return fig, ax
-
-
 def _label(signal: str, unit: str) -> str:
     return f"{signal} [{unit}]" if unit else signal
 
 
 def _scenario_figures(
-    result_dir: Path, manifest: dict, scenario: str, traces: list[Trace]
+    result_dir: Path, manifest: dict, scenario: str, traces: list[Trace], metrics: pd.DataFrame,
+    units: dict, declaration: dict,
 ) -> list[str]:
-    """Writes the scenario's figures; returns their markdown image lines."""
-    tracked = manifest.get("scenarios", {}).get(scenario, {}).get("tracked", [])
+    """Writes the scenario's figures (``acstudy.figures``); returns their markdown image lines."""
     images = []
 
-    def emit(fig: Figure, name: str, caption: str) -> None:
-        relative = f"{FIGURES_DIR}/{_slug(scenario)}-{name}.png"
-        _save(fig, result_dir / relative)
+    def emit(fig, name: str, caption: str) -> None:
+        relative = f"{FIGURES_DIR}/{_slug(scenario)}-{_slug(name)}.png"
+        save_figure(fig, result_dir / relative)
         images.append(f"![{caption}]({relative})")
 
-    for signal in ordered_signals(traces, "output", tracked):
-        column = f"output/{signal}"
-        ylabel = _label(signal, column_unit(traces, column))
-        fig, ax = _figure(f"{scenario}: output {signal}", ylabel)
-        _plot_runs(ax, manifest, traces, column)
-        _plot_exogenous(ax, traces, f"reference/{signal}", label="reference",
-                        color="black", ls="--", lw=1.0)
-        ax.legend(loc="best", fontsize="small")
-        emit(fig, f"output-{_slug(signal)}", f"{scenario}: output {signal}")
-    for signal in ordered_signals(traces, "input"):
-        column = f"input/{signal}"
-        ylabel = _label(signal, column_unit(traces, column))
-        fig, ax = _figure(f"{scenario}: input {signal}", ylabel)
-        _plot_runs(ax, manifest, traces, column)
-        ax.legend(loc="best", fontsize="small")
-        emit(fig, f"input-{_slug(signal)}", f"{scenario}: input {signal}")
-    disturbances = ordered_signals(traces, "disturbance")
-    if disturbances:
-        fig = Figure(figsize=(7.0, 2.4 * len(disturbances)), layout="constrained")
-        axes = fig.subplots(len(disturbances), 1, sharex=True, squeeze=False)[:, 0]
-        for ax, signal in zip(axes, disturbances):
-            column = f"disturbance/{signal}"
-            _plot_exogenous(ax, traces, column, color="tab:gray", lw=1.3)
-            ax.set_ylabel(_label(signal, column_unit(traces, column)))
-            ax.grid(True, alpha=0.3)
-        axes[0].set_title(f"{scenario}: disturbances")
-        axes[-1].set_xlabel("time [s]")
-        emit(fig, "disturbances", f"{scenario}: disturbances")
+    if traces or not metrics.empty:
+        plan = layout(manifest, declaration, scenario, traces)
+        scenario_figures(manifest, scenario, traces, plan, units, metrics,
+                         safety_threshold(declaration), emit)
     return images
 
 
@@ -308,7 +229,8 @@ def include_fragment(text: str, levels: int = 2) -> str:
 
 
 def _scenario_section(
-    result_dir: Path, manifest: dict, scenario: str, metrics: pd.DataFrame, traces: list[Trace]
+    result_dir: Path, manifest: dict, scenario: str, metrics: pd.DataFrame, traces: list[Trace],
+    units: dict, declaration: dict,
 ) -> list[str]:
     spec = manifest.get("scenarios", {}).get(scenario, {})
     runs = [run for run in manifest["runs"] if run["scenario"] == scenario]
@@ -321,7 +243,8 @@ def _scenario_section(
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += _design_table(runs)
-    images = _scenario_figures(result_dir, manifest, scenario, traces)
+    images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
+                               declaration)
     if images:
         out += ["", "### Figures"]
         for image in images:
@@ -353,6 +276,8 @@ def build_report(result_dir: Path) -> Path:
     metrics = read_metrics(result_dir)
     metrics = metrics[metrics["run_id"].isin(ok_runs)]
     traces = read_traces(result_dir, manifest)
+    units = study_units(traces)
+    declaration = read_declaration(result_dir)
 
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     for scenario in scenario_names(manifest):
@@ -360,6 +285,7 @@ def build_report(result_dir: Path) -> Path:
             result_dir, manifest, scenario,
             metrics[metrics["scenario"] == scenario],
             [trace for trace in traces if trace.run["scenario"] == scenario],
+            units, declaration,
         )
     fragments = sorted((result_dir / MODELS_DIR).glob("*.md"))
     if fragments:

@@ -9,6 +9,7 @@ anything else on a search path) can be imported in its place.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -107,6 +108,10 @@ def _port_free(port: int) -> bool:
         return True
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def serve_web(path_or_dir: Path, port: int = WEB_PORT, announce=print) -> int:
     """Serve a recording to the Rerun web viewer on localhost until interrupted (Ctrl-C);
     ``announce`` gets the viewer's URL once both ports answer. Returns 0 after Ctrl-C, else
@@ -118,6 +123,7 @@ def serve_web(path_or_dir: Path, port: int = WEB_PORT, announce=print) -> int:
                       f"(the web viewer takes N and N+1)")
     log = tempfile.TemporaryFile()  # the server's log, for the reason it stopped
     server = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops the server too
     try:
         deadline = time.monotonic() + START_TIMEOUT
         while not (_port_open(port) and _port_open(port + 1)):
@@ -135,6 +141,7 @@ def serve_web(path_or_dir: Path, port: int = WEB_PORT, announce=print) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if server.poll() is None:
             server.terminate()
             try:

@@ -30,6 +30,7 @@ SCENARIOS = {
              "disturbances": []},
 }
 SAFETY_THRESHOLD = 1.0  # K
+PALETTE_OF_CONTROLLERS = [(31, 119, 180), (255, 127, 14)]  # tab10 blue, orange: hinf, pid
 FAILED = {
     "run_id": "hinf__ramp__0", "failed_at": 5.0, "reason": "superheat went negative at t=5.0 s",
 }

@@ -1,0 +1,182 @@
+"""The report's figures of one scenario, on the Agg canvas (no pyplot), in the recording's
+display units (``acstudy.display``) and controller colours:
+
+1. the comparison summary: each controller's relative indices (value / baseline value, mean
+   over seeds) as bars against the baseline's 1, J first;
+2. each tracked output (reference dashed, the safety threshold dotted on its signal);
+3. each input;
+4. the rest as one small-multiples figure: energy, the other outputs, the declared disturbances.
+
+Legends sit outside the axes, right of the curves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from acstudy.atomic import atomic_path
+from acstudy.display import DisplayUnit, ScenarioLayout
+from acstudy.traces import THRESHOLD_COLOR, Trace, controller_color, exogenous_traces
+
+DPI = 110
+WIDTH = 7.0  # in
+OVERALL_INDEX = "J"
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """Write ``fig`` as PNG at ``DPI``, atomically."""
+    FigureCanvasAgg(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI)
+
+
+def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
+    return tuple(c / 255 for c in color)
+
+
+def _label(signal: str, unit: DisplayUnit | None) -> str:
+    return f"{signal} [{unit.unit}]" if unit is not None and unit.unit not in ("", "-") \
+        else signal
+
+
+def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str,
+               unit: DisplayUnit) -> None:
+    """Every run's ``column`` on ``ax``, coloured by controller, failures marked with x; one
+    legend entry per controller."""
+    seen: set[str] = set()
+    for trace in traces:
+        if column not in trace.columns:
+            continue
+        controller = trace.run["controller"]
+        color = _rgb(controller_color(manifest, controller))
+        values = unit(trace.columns[column])
+        label = None if controller in seen else controller
+        seen.add(controller)
+        ax.plot(trace.time, values, color=color, lw=1.3, label=label)
+        if trace.run["status"] == "failed" and len(trace.time):
+            failed = f"{controller} failed"
+            ax.plot(trace.time[-1], values[-1], "x", color=color, ms=8, mew=2,
+                    label=None if failed in seen else failed)
+            seen.add(failed)
+
+
+def _plot_exogenous(ax: Axes, traces: list[Trace], column: str, unit: DisplayUnit,
+                    label: str | None = None, **style) -> None:
+    """A reference or disturbance ``column``, once per seed, labelled once."""
+    for index, trace in enumerate(exogenous_traces(traces).values()):
+        if column in trace.columns:
+            ax.plot(trace.time, unit(trace.columns[column]),
+                    label=label if index == 0 else None, **style)
+
+
+def _time_figure(title: str, ylabel: str) -> tuple[Figure, Axes]:
+    fig = Figure(figsize=(WIDTH, 3.0), layout="constrained")
+    ax = fig.subplots()
+    ax.set_title(title)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _legend_outside(ax: Axes) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small",
+                  frameon=False)
+
+
+def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figure | None:
+    """Relative indices per controller (horizontal bars, log scale) against the baseline's 1;
+    None without a baseline or relative values."""
+    baseline = manifest.get("baseline")
+    relative = metrics.dropna(subset=["relative"])
+    relative = relative[relative["controller"] != baseline]
+    if not baseline or relative.empty:
+        return None
+    means = relative.groupby(["metric", "signal", "controller"], sort=False)["relative"].mean()
+    keys = list(dict.fromkeys((m, s) for m, s, _ in means.index))
+    keys.sort(key=lambda key: key[0] != OVERALL_INDEX)  # J first, the rest in table order
+    controllers = [c for c in manifest["controllers"] if c in set(relative["controller"])]
+    height = 0.8 / max(len(controllers), 1)
+    fig = Figure(figsize=(WIDTH, 0.9 + 0.28 * len(keys) * max(1, len(controllers)) ** 0.5),
+                 layout="constrained")
+    ax = fig.subplots()
+    positions = np.arange(len(keys))
+    for index, controller in enumerate(controllers):
+        values = [means.get((m, s, controller), math.nan) for m, s in keys]
+        ax.barh(positions - 0.4 + height * (index + 0.5), values, height=height * 0.9,
+                color=_rgb(controller_color(manifest, controller)), label=controller)
+    ax.axvline(1.0, color="black", lw=1.0, label=f"baseline {baseline} = 1")
+    ax.set_yticks(positions, [f"{m} {s}".strip() for m, s in keys])
+    ax.invert_yaxis()
+    finite = [v for v in means.to_numpy() if np.isfinite(v) and v > 0]
+    if finite and max(finite) / min(finite) > 4:
+        ax.set_xscale("log")
+    ax.set_xlabel(f"value / value of {baseline} (lower is better for J, errors, effort)")
+    ax.set_title(f"{scenario}: relative to the baseline")
+    ax.grid(True, axis="x", alpha=0.3)
+    _legend_outside(ax)
+    return fig
+
+
+def scenario_figures(
+    manifest: dict, scenario: str, traces: list[Trace], plan: ScenarioLayout,
+    units: dict[str, DisplayUnit], metrics: pd.DataFrame, safety: tuple[str, float] | None,
+    emit: Callable[[Figure, str, str], None],
+) -> None:
+    """Draws the scenario's figures, handing each to ``emit(figure, name, caption)``."""
+    summary = summary_figure(manifest, scenario, metrics)
+    if summary is not None:
+        emit(summary, "summary", f"{scenario}: relative indices against the baseline")
+    for signal in plan.tracked:
+        column = f"output/{signal}"
+        unit = units[column]
+        fig, ax = _time_figure(f"{scenario}: {signal}", _label(signal, unit))
+        _plot_runs(ax, manifest, traces, column, unit)
+        _plot_exogenous(ax, traces, f"reference/{signal}", unit, label="reference",
+                        color="black", ls="--", lw=1.0)
+        if safety is not None and safety[0] == signal:
+            ax.axhline(unit(np.array([safety[1]]))[0], color=_rgb(THRESHOLD_COLOR), ls=":",
+                       lw=1.2, label="safety threshold")
+        _legend_outside(ax)
+        emit(fig, f"output-{signal}", f"{scenario}: output {signal}")
+    for signal in plan.inputs:
+        column = f"input/{signal}"
+        unit = units[column]
+        fig, ax = _time_figure(f"{scenario}: {signal}", _label(signal, unit))
+        _plot_runs(ax, manifest, traces, column, unit)
+        _legend_outside(ax)
+        emit(fig, f"input-{signal}", f"{scenario}: input {signal}")
+    panels = [f"output/{s}" for s in plan.energy + plan.others]
+    panels += [f"disturbance/{s}" for s in plan.disturbances]
+    if panels:
+        columns = 3 if len(panels) > 4 else min(2, len(panels))
+        rows = math.ceil(len(panels) / columns)
+        fig = Figure(figsize=(WIDTH * 1.4, 1.7 * rows + 0.6), layout="constrained")
+        axes = fig.subplots(rows, columns, sharex=True, squeeze=False).ravel()
+        for ax, column in zip(axes, panels):
+            group, signal = column.split("/", 1)
+            if group == "disturbance":
+                _plot_exogenous(ax, traces, column, units[column], color="tab:gray", lw=1.2)
+            else:
+                _plot_runs(ax, manifest, traces, column, units[column])
+            ax.set_title(_label(signal, units[column]), fontsize="small")
+            ax.tick_params(labelsize="x-small")
+            ax.grid(True, alpha=0.3)
+        for ax in axes[len(panels):]:
+            ax.set_visible(False)
+        for ax in axes[-columns:]:
+            ax.set_xlabel("time [s]", fontsize="small")
+        handles, labels = axes[0].get_legend_handles_labels()
+        if handles:
+            fig.legend(handles, labels, loc="outside upper center", ncols=len(handles),
+                       fontsize="small", frameon=False)
+        emit(fig, "others", f"{scenario}: energy, other outputs and disturbances")
