@@ -168,7 +168,8 @@ def scenario_figures(
                 _plot_exogenous(ax, traces, column, units[column], color="tab:gray", lw=1.2)
             else:
                 _plot_runs(ax, manifest, traces, column, units[column])
-            ax.set_title(_label(signal, units[column]), fontsize="small")
+            name = f"disturbance {signal}" if group == "disturbance" else signal
+            ax.set_title(_label(name, units[column]), fontsize="small")
             ax.tick_params(labelsize="x-small")
             ax.grid(True, alpha=0.3)
         for ax in axes[len(panels):]:

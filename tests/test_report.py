@@ -135,17 +135,56 @@ def png_size(path: Path) -> tuple[int, int]:
 def test_figures_exist_are_png_and_linked(result_dir, report):
     scenarios = report.split("## Design models")[0]
     linked = re.findall(r"!\[[^\]]*\]\((figures/[^)]+)\)", scenarios)
-    expected = {
-        f"figures/{scenario}-{name}.png"
-        for scenario in SCENARIOS
-        for name in ("output-pe", "output-SH", "input-N_comp", "input-valve", "disturbances")
-    }
-    assert set(linked) == expected and len(linked) == len(expected)
+    # summary first (step: hinf against pid; ramp: hinf failed, nothing to compare), then
+    # tracked outputs, inputs, and one figure for the rest
+    assert linked == [
+        "figures/step-summary.png", "figures/step-output-pe.png", "figures/step-output-SH.png",
+        "figures/step-input-N_comp.png", "figures/step-input-valve.png",
+        "figures/step-others.png",
+        "figures/ramp-output-SH.png", "figures/ramp-input-N_comp.png",
+        "figures/ramp-input-valve.png", "figures/ramp-others.png",
+    ]
     for relative in linked:
         width, height = png_size(result_dir / relative)
-        assert width == 770 and height > 200  # 7 in at 110 dpi
+        assert width >= 770 and height > 200  # at least 7 in at 110 dpi
     assert not list(result_dir.rglob("*.tmp"))
 
+
+def test_figures_in_display_units(result_dir):
+    """The pe figure's y data are in kPa, T_eo in degC; the traces stay SI."""
+    import pyarrow.parquet as pq
+    from matplotlib.figure import Figure
+
+    from acstudy import figures
+    from acstudy.display import DisplayUnit
+    from acstudy.traces import layout, load_manifest, read_declaration, read_traces, study_units
+
+    manifest = load_manifest(result_dir)
+    traces = [t for t in read_traces(result_dir, manifest) if t.run["scenario"] == "step"]
+    units = study_units(traces)
+    assert units["output/pe"] == DisplayUnit("kPa", 1e-3)
+    assert units["output/T_eo"] == DisplayUnit("degC", 1.0, -273.15)
+    assert units["output/SH"] == DisplayUnit("K")  # a difference stays in kelvin
+    drawn: dict[str, Figure] = {}
+    figures.scenario_figures(manifest, "step", traces,
+                             layout(manifest, read_declaration(result_dir), "step", traces),
+                             units, pd.DataFrame(columns=["controller", "metric", "signal",
+                                                          "relative"]),
+                             ("SH", 1.0), lambda fig, name, caption: drawn.update({name: fig}))
+    assert list(drawn) == ["output-pe", "output-SH", "input-N_comp", "input-valve", "others"]
+    stored = pq.read_table(result_dir / "traces/pid__step__0.parquet")
+    pe_line = [line for line in drawn["output-pe"].axes[0].lines if line.get_label() == "pid"]
+    np.testing.assert_allclose(pe_line[0].get_ydata(),
+                               stored.column("output/pe").to_numpy() / 1000.0, rtol=1e-12)
+    assert stored.column("output/pe").to_numpy().min() > 1e5  # still Pa on disk
+    panels = {ax.get_title(): ax for ax in drawn["others"].axes if ax.get_visible()}
+    assert list(panels) == ["Q_e [kW]", "T_eo [degC]", "disturbance m_ea [kg/s]"]
+    t_eo = [line for line in panels["T_eo [degC]"].lines][0].get_ydata()
+    hinf = pq.read_table(result_dir / "traces/hinf__step__0.parquet")
+    np.testing.assert_allclose(t_eo, hinf.column("output/T_eo").to_numpy() - 273.15)
+    threshold = [line for line in drawn["output-SH"].axes[0].lines
+                 if line.get_label() == "safety threshold"]
+    assert threshold and set(threshold[0].get_ydata()) == {1.0}
 
 def test_design_model_fragment_included_with_rebased_links(report):
     models = report.split("## Design models\n", 1)[1]
