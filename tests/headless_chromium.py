@@ -16,6 +16,7 @@ import base64
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -50,6 +51,7 @@ class Chromium:
                 "--hide-scrollbars", f"--window-size={width},{height}",
                 f"--user-data-dir={self._profile.name}", "about:blank"]
         self.process = subprocess.Popen(args, pass_fds=(3, 4), preexec_fn=wire,
+                                        start_new_session=True,  # its helpers: one group
                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.close(to_browser)
         os.close(from_browser)
@@ -114,7 +116,10 @@ class Chromium:
     def close(self) -> None:
         for fd in (self._commands, self._replies):
             os.close(fd)
-        self.process.kill()
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)  # the browser and its helpers
+        except ProcessLookupError:
+            pass
         self.process.wait()
         self._profile.cleanup()
 
