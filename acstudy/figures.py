@@ -21,6 +21,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import ScalarFormatter
 
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
@@ -112,14 +113,16 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     positions = np.arange(len(keys))
     for index, controller in enumerate(controllers):
         values = [means.get((m, s, controller), math.nan) for m, s in keys]
-        ax.barh(positions - 0.4 + height * (index + 0.5), values, height=height * 0.9,
-                color=_rgb(controller_color(manifest, controller)), label=controller)
+        ax.barh(positions - 0.4 + height * (index + 0.5), np.asarray(values) - 1.0, left=1.0,
+                height=height * 0.9, color=_rgb(controller_color(manifest, controller)),
+                label=controller)  # from the baseline's 1: left is less, right more
     ax.axvline(1.0, color="black", lw=1.0, label=f"baseline {baseline} = 1")
     ax.set_yticks(positions, [f"{m} {s}".strip() for m, s in keys])
     ax.invert_yaxis()
     finite = [v for v in means.to_numpy() if np.isfinite(v) and v > 0]
     if finite and max(finite) / min(finite) > 4:
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.set_xlabel(f"value / value of {baseline} (lower is better for J, errors, effort)")
     ax.set_title(f"{scenario}: relative to the baseline")
     ax.grid(True, axis="x", alpha=0.3)
@@ -174,8 +177,9 @@ def scenario_figures(
             ax.grid(True, alpha=0.3)
         for ax in axes[len(panels):]:
             ax.set_visible(False)
-        for ax in axes[-columns:]:
+        for ax in axes[max(0, len(panels) - columns):len(panels)]:  # last in each column
             ax.set_xlabel("time [s]", fontsize="small")
+            ax.tick_params(labelbottom=True)
         handles, labels = axes[0].get_legend_handles_labels()
         if handles:
             fig.legend(handles, labels, loc="outside upper center", ncols=len(handles),
