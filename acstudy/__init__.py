@@ -3,7 +3,8 @@
 The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.md):
 
 - ``hookimpl`` marks hook implementations; the hooks are documented in ``acstudy.hookspecs``.
-- Plants: ``Plant``, ``PlantSimulator``, ``PlantSignals``, ``Signal``, ``OperatingPoint``,
+- Plants: ``Plant``, ``PlantSimulator``, ``PlantSignals``, ``Signal``, ``Sensor``,
+  ``DerivedMeasurement``, ``OperatingPoint``,
   ``Linearization``, ``PlantError``.
 - Design models: ``ModelBuilder``, ``BuildContext``, ``DesignModel``, ``ReportingModel``, and
   the model kinds ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``.
@@ -26,6 +27,7 @@ from acstudy.protocols import (
     BuildContext,
     Controller,
     ControllerContext,
+    DerivedMeasurement,
     DesignModel,
     DesignSummary,
     Estimator,
@@ -40,6 +42,7 @@ from acstudy.protocols import (
     PlantSimulator,
     PolytopicModel,
     ReportingModel,
+    Sensor,
     Signal,
     TrimScaledModel,
 )
@@ -73,10 +76,10 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "BuildContext", "Controller", "ControllerContext", "DesignModel", "DesignSummary",
-    "Estimator", "EstimatorContext", "EstimatorRef", "Linearization", "LpvGridModel", "Metric",
-    "MetricValue", "ModelBuilder", "ModelRef", "Name", "OperatingPoint", "Plant", "PlantError",
-    "PlantSignals", "PlantSimulator", "PolytopicModel", "ReportingModel", "RunTrace", "Signal",
-    "SignalContext", "SignalSource", "StudyPath", "TrimScaledModel", "hookimpl", "plateaus",
-    "__version__",
+    "BuildContext", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
+    "DesignSummary", "Estimator", "EstimatorContext", "EstimatorRef", "Linearization",
+    "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
+    "OperatingPoint", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
+    "ReportingModel", "RunTrace", "Sensor", "Signal", "SignalContext", "SignalSource",
+    "StudyPath", "TrimScaledModel", "hookimpl", "plateaus", "__version__",
 ]

@@ -36,13 +36,45 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class Sensor:
+    """An output a real installation measures, with its default white-noise standard deviation
+    (output unit; a scenario's ``noise`` table overrides it)."""
+
+    output: str
+    noise_std: float = 0.0
+
+
+@dataclass(frozen=True)
+class DerivedMeasurement:
+    """A measurement computed from sensor readings, standing for the plant output ``output``
+    (e.g. SH = T_eo - Tsat(pe)): ``compute(*readings)`` with one noisy reading per name in
+    ``sources`` (sensed outputs), in the output's unit."""
+
+    output: str
+    sources: tuple[str, ...]
+    compute: Callable[..., float]
+
+
+@dataclass(frozen=True)
 class PlantSignals:
-    """The signals of a plant, in vector order."""
+    """The signals of a plant, in vector order.
+
+    sensors: the outputs a real installation measures (empty: every output is measurable,
+    without default noise); derived: measurements computed from sensor readings. Controllers
+    and estimators receive only measurements (``acstudy.measurements``); traces and metrics see
+    every output. modes: the names of the plant's discrete modes (see ``OperatingPoint.mode``),
+    empty for a single-mode plant. internal: signals the simulator reports each sample besides
+    the outputs (active mode, events), in ``PlantSimulator.internals()`` order.
+    """
 
     states: tuple[Signal, ...]
     inputs: tuple[Signal, ...]
     disturbances: tuple[Signal, ...]
     outputs: tuple[Signal, ...]
+    sensors: tuple[Sensor, ...] = ()
+    derived: tuple[DerivedMeasurement, ...] = ()
+    modes: tuple[str, ...] = ()
+    internal: tuple[Signal, ...] = ()
 
     def names(self, kind: str) -> tuple[str, ...]:
         """Names of ``kind`` ("states", "inputs", "disturbances" or "outputs")."""
@@ -357,7 +389,9 @@ class Controller(Protocol):
         measurements: the measured outputs (noisy), in ``ControllerContext.measured`` order;
         references: one per ``tracked`` output. A controller whose context has estimators is
         called with a keyword ``estimates``: estimator name -> its values at ``t`` (in the order
-        of that estimator's ``estimates``).
+        of that estimator's ``estimates``). A controller with an attribute ``preview = P > 0``
+        is called with a keyword ``preview``: the references at the next P samples, shape
+        (P, len(tracked)) (the last reference repeats past the end of the run).
         """
 
     def applied(self, inputs: np.ndarray) -> None:

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
+from acstudy.measurements import Measurements
 from acstudy.metrics import COLUMNS, relative_table
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
@@ -111,9 +112,15 @@ class Workspace:
             self._points[scenario] = initial_point(self.plant, setup)
         return self._points[scenario]
 
+    def measurements(self, scenario: str) -> Measurements:
+        """The measurement model of ``scenario`` (sensed outputs, noise, derived ones)."""
+        decl = self.study.decl.scenarios[scenario]
+        return Measurements(self.plant.signals, decl.measured,
+                            {name: n.std for name, n in decl.noise.items()})
+
     def measured(self, scenario: str) -> tuple[str, ...]:
-        """The outputs controllers and estimators receive in ``scenario``."""
-        return self.plant.signals.names("outputs")
+        """The names of the measurement vector controllers and estimators receive."""
+        return self.measurements(scenario).names
 
     def _design_key(self, section: str, name: str, scenario: str, plugin: str, kind: str,
                     point: OperatingPoint, *extra: Any) -> str:
@@ -128,15 +135,15 @@ class Workspace:
         """Estimator ``name`` designed at ``point`` (its design cached on disk)."""
         decl = self.study.decl.estimators[name]
         scenario_decl = self.study.decl.scenarios[scenario]
-        noise = {n: d.std for n, d in scenario_decl.noise.items()}
-        measured = self.measured(scenario)
+        measurements = self.measurements(scenario)
+        noise = measurements.noise_at(point.outputs)
         key = self._design_key("estimators", name, scenario, decl.plugin, "estimator", point,
                                sorted(noise.items()))
         path = result_path(self.out_dir, "cache", "estimators", f"{name}-{key}.npz")
         refs = self.study.model_refs.get(f"estimators.{name}", [])
         context = EstimatorContext(
-            plant=self.plant, signals=self.plant.signals, measured=measured,
-            noise_std={n: noise.get(n, 0.0) for n in measured},
+            plant=self.plant, signals=self.plant.signals, measured=measurements.names,
+            noise_std=noise,
             models={r: self.model(r) for r in refs}, point=point,
             sample_time=scenario_decl.sample_time,
             design_cache=lambda build: _design_cache(path, build))
@@ -200,7 +207,7 @@ class Workspace:
             forced_inputs=sources(decl.inputs),
             noise_std={name: n.std for name, n in decl.noise.items()}, noise_seed=seed,
             initial=decl.initial, wall_time_limit=decl.wall_time_limit,
-            measured=self.measured(spec.scenario))
+            measured=decl.measured)
 
     def run_hash(self, spec: RunSpec) -> str:
         """Hash of everything the run's trace depends on: declarations, seeds, the code of the

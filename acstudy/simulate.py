@@ -1,8 +1,10 @@
 """Closed-loop sampled-data simulation of one run.
 
-At each sample t_k = k Ts (k = 0..N): the estimators (if any) get the noisy measured outputs and
-the inputs applied over the last sample and return their estimates; the controller gets the noisy
-measured outputs, the references (and the estimates), returns the commanded inputs; the runner
+At each sample t_k = k Ts (k = 0..N): the estimators (if any) get the measurements (noisy sensed
+outputs and what is derived from them, ``acstudy.measurements``) and the inputs applied over the
+last sample and return their estimates; the controller gets the measurements, the references
+(and the estimates, and a preview of the references if it asks for one), returns the commanded
+inputs; the runner
 saturates them to the plant's input limits, replaces any inputs the scenario forces, tells the
 controller what was applied, and the plant advances one sample with those inputs and the
 disturbances held (zero-order hold).
@@ -25,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from acstudy.measurements import Measurements
 from acstudy.protocols import Controller, Estimator, OperatingPoint, Plant, PlantError
 from acstudy.signals import SignalSource, gaussian_noise
 
@@ -34,10 +37,11 @@ class RunSetup:
 
     duration, sample_time: s; references: tracked output -> source; disturbances: name -> source
     (undeclared ones stay at their nominal value); forced_inputs: input -> source, overriding the
-    controller; noise_std: output -> standard deviation (output unit); initial: trim targets for
-    the starting point (default: the references and forced inputs at t = 0);
-    wall_time_limit: s of wall time for the whole run, or None; measured: the outputs the
-    controller and estimators receive (default: every output).
+    controller; noise_std: sensed output -> standard deviation (output unit), overriding the
+    plant's sensor default; initial: trim targets for the starting point (default: the
+    references and forced inputs at t = 0); wall_time_limit: s of wall time for the whole run,
+    or None; measured: the outputs sensed (default: the plant's sensors; see
+    ``acstudy.measurements``).
     """
 
     duration: float
@@ -130,8 +134,9 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     times = setup.times
     n = len(times)
     outputs, inputs = signals.names("outputs"), signals.names("inputs")
-    measured_names = outputs if setup.measured is None else tuple(setup.measured)
-    measured_index = [signals.index("outputs", name) for name in measured_names]
+    measure = Measurements(signals, setup.measured, setup.noise_std)  # MeasurementError
+    measured_names = measure.names
+    preview = int(getattr(controller, "preview", 0) or 0)
     estimators = dict(estimators or {})
     estimate_signals = [(f"{e}.{s.name}", s) for e, est in estimators.items()
                         for s in est.estimates]
@@ -147,8 +152,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
         disturbances[:, signals.index("disturbances", name)] = source(times)
     forced = {signals.index("inputs", name): source(times)
               for name, source in setup.forced_inputs.items()}
-    noise_std = np.array([setup.noise_std.get(name, 0.0) for name in measured_names])
-    noise = gaussian_noise(noise_std, n, setup.noise_seed)
+    noise = gaussian_noise(measure.noise_std, n, setup.noise_seed)
     lower = np.array([s.lower for s in signals.inputs])
     upper = np.array([s.upper for s in signals.inputs])
     internal_signals = tuple(controller.internal_signals) + tuple(s for _, s in estimate_signals)
@@ -175,13 +179,18 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
             t = float(times[k])
             _check_shape(y, len(outputs), "plant outputs", t)
             _check_finite(y, outputs, "output", t)
-            measured = y[measured_index] + noise[k]
+            measured = measure(y, noise[k])
             tick = wallclock.perf_counter()
             estimates = _update_estimators(estimators, t, measured, u)
             try:
-                command = np.asarray(controller.step(t, measured, references[k], estimates=estimates)
-                                     if estimators else
-                                     controller.step(t, measured, references[k]), dtype=float)
+                extra = {}
+                if estimators:
+                    extra["estimates"] = estimates
+                if preview:
+                    extra["preview"] = references[np.minimum(np.arange(k + 1, k + 1 + preview),
+                                                             n - 1)]
+                command = np.asarray(controller.step(t, measured, references[k], **extra),
+                                     dtype=float)
                 _check_shape(command, len(inputs), "controller command", t, inputs)
                 _check_finite(command, inputs, "controller command", t)
                 u = np.minimum(np.maximum(command, lower), upper)
@@ -219,7 +228,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     for group, names, values, sigs in (
             ("output", outputs, log["output"], signals.outputs),
             ("measurement", measured_names, log["measurement"],
-             [signals.outputs[i] for i in measured_index]),
+             [signals.outputs[signals.index("outputs", name)] for name in measured_names]),
             ("input", inputs, log["input"], signals.inputs),
             ("command", inputs, log["command"], signals.inputs),
             ("disturbance", signals.names("disturbances"), disturbances, signals.disturbances),

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
+from acstudy.measurements import MeasurementError, Measurements
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.params import (ESTIMATOR_REF, MODEL_REF, NAME_MAX_LENGTH, NAME_PATTERN, Name,
                             non_finite_errors, shorten)
@@ -101,6 +102,10 @@ class ScenarioDecl(_Strict):
         None, description="Trim targets of the initial point (default: references and forced "
                           "inputs at t = 0).")
     wall_time_limit: float | None = Field(None, gt=0, description="Per-run wall-time limit, s.")
+    measured: list[str] | None = Field(
+        None, description="Outputs sensed in this scenario (default: the plant's sensors); "
+                          "controllers and estimators receive only these and what the plant "
+                          "derives from them.")
 
     @model_validator(mode="after")
     def _sample_time(self):
@@ -551,12 +556,19 @@ def _check_signal_names(decl: StudyDecl, component, plant_params, errors) -> Non
                                       "disturbance"),
                                      ("inputs", inputs, "input"),
                                      ("noise", outputs, "output"),
+                                     ("measured", outputs, "output"),
                                      ("initial", outputs + inputs, "output or input")):
             for name in (getattr(scenario, group) or {}):
                 if name not in allowed:
                     errors.append((f"scenarios.{scenario_name}.{group}.{name}",
                                    f"the plant has no {what} {name!r} "
                                    f"(it has: {', '.join(allowed)})" + _hint(name, allowed)))
+        try:
+            Measurements(signals, None if scenario.measured is None else
+                         [name for name in scenario.measured if name in outputs],
+                         {name: n.std for name, n in scenario.noise.items() if name in outputs})
+        except MeasurementError as exc:
+            errors.append((f"scenarios.{scenario_name}.noise", str(exc)))
 
 
 def study_schema() -> dict[str, Any]:

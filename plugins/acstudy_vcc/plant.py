@@ -9,7 +9,8 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
-from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
+from acstudy import (DerivedMeasurement, Linearization, OperatingPoint, PlantError,
+                     PlantSignals, Sensor, Signal)
 from acstudy_vcc import linearize as lin
 from acstudy_vcc.codegen import bind, compile_library
 from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES,
@@ -17,6 +18,7 @@ from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAME
                                INPUTS, OUTPUTS, STATE_SCALES, STATES, Cycle, build_cycle)
 from acstudy_vcc.integrator import sdirk_functions
 from acstudy_vcc.parameters import VccParams
+from acstudy_vcc.properties import refrigerant
 from acstudy_vcc.simulator import FixedStepSimulator
 from acstudy_vcc.trim import Trimmer, anchor_equilibrium
 
@@ -30,6 +32,42 @@ def _cycle(params_json: str) -> Cycle:
     return build_cycle(VccParams.model_validate_json(params_json))
 
 
+#: the sensors of an automotive A/C loop: suction and discharge pressure transducers and the
+#: evaporator outlet temperature probe; default noise (std, output unit) of each
+SENSORS = (Sensor("pe", 300.0), Sensor("pc", 2000.0), Sensor("T_eo", 0.05))
+
+
+class Superheat:
+    """SH = T_eo - Tsat(pe) (K) from the pe (Pa) and T_eo (K) readings, on the plant's
+    refrigerant tables (the saturation spline of the model's SH output, tabulated once on
+    ``TABLE_POINTS`` log-spaced pressures over ``TABLE_RANGE`` Pa and interpolated linearly
+    in log p: within 1e-4 K of the spline; the spline itself outside the range)."""
+
+    TABLE_RANGE = (0.5e5, 10e5)
+    TABLE_POINTS = 4001
+
+    def __init__(self, fluid: str):
+        self.fluid = fluid
+        self._table = None
+
+    def _build(self) -> None:
+        p = ca.MX.sym("p")
+        self._spline = ca.Function("tsat", [p], [refrigerant(self.fluid).saturation(p)["T"]])
+        self._logp = np.linspace(*np.log(self.TABLE_RANGE), self.TABLE_POINTS)
+        self._table = np.asarray(self._spline.map(self.TABLE_POINTS)(np.exp(self._logp)),
+                                 dtype=float).ravel()
+
+    def saturation_temperature(self, pe: float) -> float:
+        if self._table is None:
+            self._build()
+        if self.TABLE_RANGE[0] <= pe <= self.TABLE_RANGE[1]:
+            return float(np.interp(np.log(pe), self._logp, self._table))
+        return float(self._spline(pe))
+
+    def __call__(self, pe: float, T_eo: float) -> float:
+        return float(T_eo) - self.saturation_temperature(float(pe))
+
+
 def plant_signals(params: VccParams) -> PlantSignals:
     nominal = params.nominal
     disturbances = tuple(
@@ -37,7 +75,9 @@ def plant_signals(params: VccParams) -> PlantSignals:
         for name, unit, text, (lo, hi) in zip(DISTURBANCE_NAMES, DISTURBANCE_UNITS,
                                               DISTURBANCE_TEXT, DISTURBANCE_LIMITS))
     return PlantSignals(states=STATES, inputs=INPUTS, disturbances=disturbances,
-                        outputs=OUTPUTS)
+                        outputs=OUTPUTS, sensors=SENSORS,
+                        derived=(DerivedMeasurement("SH", ("pe", "T_eo"),
+                                                    Superheat(params.refrigerant)),))
 
 
 class VccPlant:

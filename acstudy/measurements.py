@@ -1,0 +1,82 @@
+"""What a run measures: the sensed plant outputs with their noise, and the measurements derived
+from them (e.g. superheat from a pressure and a temperature sensor).
+
+The measurement vector that controllers and estimators receive is the sensed outputs (each plus
+white Gaussian noise of its standard deviation) followed by every derived measurement whose
+sources are all sensed (computed from the noisy readings). Metrics and traces see every true
+output regardless.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from acstudy.protocols import PlantSignals
+
+
+class MeasurementError(ValueError):
+    """A measured list or noise table that the plant's sensors cannot provide."""
+
+
+class Measurements:
+    """The measurement model of a run.
+
+    sensed: the outputs read directly (default: the plant's declared sensors, or every output
+    when it declares none); noise_std: output -> standard deviation (output unit) overriding the
+    sensor's default. ``names``: the measurement vector's names; ``noise_std``: per sensed output.
+    """
+
+    def __init__(self, signals: PlantSignals, sensed: Sequence[str] | None = None,
+                 noise_std: Mapping[str, float] | None = None):
+        outputs = signals.names("outputs")
+        defaults = {s.output: s.noise_std for s in signals.sensors}
+        if sensed is None:
+            sensed = tuple(defaults) or outputs
+        unknown = [name for name in sensed if name not in outputs]
+        if unknown:
+            raise MeasurementError(f"the plant has no output {', '.join(map(repr, unknown))} "
+                                   f"(it has: {', '.join(outputs)})")
+        self.sensed = tuple(sensed)
+        derived = [d for d in signals.derived
+                   if d.output not in self.sensed and all(s in self.sensed for s in d.sources)]
+        self.derived = tuple(derived)
+        noise_std = dict(noise_std or {})
+        not_sensed = [name for name in noise_std if name not in self.sensed]
+        if not_sensed:
+            computed = {d.output: d.sources for d in derived}
+            hints = [f"{n} is computed from {', '.join(computed[n])}: give their noise"
+                     if n in computed else f"{n} is not measured" for n in not_sensed]
+            raise MeasurementError("; ".join(hints))
+        self.noise_std = np.array([noise_std.get(name, defaults.get(name, 0.0))
+                                   for name in self.sensed])
+        self.names = self.sensed + tuple(d.output for d in derived)
+        self._index = np.array([outputs.index(name) for name in self.sensed], dtype=int)
+        self._sources = [[self.sensed.index(s) for s in d.sources] for d in derived]
+
+    def __call__(self, outputs: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """The measurement vector from the true outputs and this sample's sensor noise."""
+        sensed = outputs[self._index] + noise
+        if not self.derived:
+            return sensed
+        values = [d.compute(*sensed[index]) for d, index in zip(self.derived, self._sources)]
+        return np.concatenate([sensed, np.asarray(values, dtype=float)])
+
+    def noise_at(self, outputs: np.ndarray) -> dict[str, float]:
+        """Standard deviation of each measurement at the true ``outputs``: the sensor's, or for
+        a derived one its first-order propagation (central differences, independent sensors)."""
+        std = dict(zip(self.sensed, self.noise_std.tolist()))
+        sensed = outputs[self._index].astype(float)
+        for d, index in zip(self.derived, self._sources):
+            variance = 0.0
+            for i in index:
+                step = 1e-6 * max(abs(sensed[i]), 1.0)
+                plus, minus = sensed[index].copy(), sensed[index].copy()
+                j = index.index(i)
+                plus[j] += step
+                minus[j] -= step
+                slope = (d.compute(*plus) - d.compute(*minus)) / (2 * step)
+                variance += (slope * self.noise_std[i]) ** 2
+            std[d.output] = float(np.sqrt(variance))
+        return std
