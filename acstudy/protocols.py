@@ -93,13 +93,28 @@ class PlantSignals:
 
 @dataclass(frozen=True, eq=False)
 class OperatingPoint:
-    """A plant state with the inputs and disturbances that hold it, and the outputs there."""
+    """A plant state with the inputs and disturbances that hold it, and the outputs there.
+
+    mode: the plant's discrete mode at the point (one of ``signals.modes``), None for a
+    single-mode plant.
+
+    Modes and the state vector: a plant with several modes keeps ONE state vector
+    (``signals.states``) across all of them; a mode only selects the dynamics (and may leave
+    some states frozen, e.g. the length of a zone that does not exist in that mode). A switch
+    maps the state with the plant's own reset rule inside ``advance``. Its ``linearize`` gives
+    the Jacobians of the point's mode (``Linearization.mode``). The "jacobian-grid" builder
+    trims each grid point without a mode (the plant picks the mode its equilibrium falls in)
+    and linearizes there, so each local model belongs to the mode that holds at its point; a
+    grid whose box crosses a mode boundary interpolates across it, so build one grid per mode
+    over a box inside that mode's region.
+    """
 
     signals: PlantSignals
     state: np.ndarray
     inputs: np.ndarray
     disturbances: np.ndarray
     outputs: np.ndarray
+    mode: str | None = None
 
     def __getitem__(self, name: str) -> float:
         for kind, values in (("outputs", self.outputs), ("inputs", self.inputs),
@@ -127,6 +142,7 @@ class Linearization:
     D: np.ndarray
     Dd: np.ndarray
     E: np.ndarray | None = None
+    mode: str | None = None
 
 
 class PlantError(RuntimeError):
@@ -164,6 +180,10 @@ class PlantSimulator(Protocol):
     def state(self) -> np.ndarray:
         """The current state vector."""
 
+    # A plant with ``signals.internal`` signals also offers ``internals() -> np.ndarray``: their
+    # values over the last sample (active mode index, 1.0 when an event happened inside it),
+    # read after each ``advance``; the trace logs them as ``internal/plant.NAME``.
+
 
 @runtime_checkable
 class Plant(Protocol):
@@ -177,7 +197,9 @@ class Plant(Protocol):
 
         ``targets`` has as many entries as the plant has inputs (e.g. ``{"Nc": 1500, "SH": 5}``
         or ``{"pe": 2e5, "SH": 5}``); unnamed disturbances take their nominal values.
-        Raises PlantError naming the target when it is unreachable.
+        Raises PlantError naming the target when it is unreachable. A plant with modes takes a
+        keyword ``mode`` (None: the mode its equilibrium falls in) and raises PlantError when
+        the equilibrium is not in the requested mode.
         """
 
     def linearize(self, point: OperatingPoint) -> Linearization:

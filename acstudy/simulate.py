@@ -10,7 +10,9 @@ controller what was applied, and the plant advances one sample with those inputs
 disturbances held (zero-order hold).
 
 Estimator E's estimate X is logged as ``internal/E.X``; when X is a plant state, its true value
-is logged as ``state/X`` (plant outputs and disturbances are logged anyway).
+is logged as ``state/X`` (plant outputs and disturbances are logged anyway). The plant's own
+internal signals (``PlantSignals.internal``: active mode, events) are logged as
+``internal/plant.NAME``.
 
 The outputs logged (and measured) at t_k are the plant's outputs at the state x(t_k) with the
 disturbances d(t_k) logged in the same row and the inputs held over the interval that ends at t_k
@@ -155,9 +157,12 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     noise = gaussian_noise(measure.noise_std, n, setup.noise_seed)
     lower = np.array([s.lower for s in signals.inputs])
     upper = np.array([s.upper for s in signals.inputs])
-    internal_signals = tuple(controller.internal_signals) + tuple(s for _, s in estimate_signals)
+    plant_internal = tuple(signals.internal)
+    internal_signals = tuple(controller.internal_signals) + tuple(
+        s for _, s in estimate_signals) + plant_internal
     internal_names = tuple(s.name for s in controller.internal_signals) + \
-        tuple(name for name, _ in estimate_signals)
+        tuple(name for name, _ in estimate_signals) + \
+        tuple(f"plant.{s.name}" for s in plant_internal)
     n_internal = len(controller.internal_signals)
 
     log = {group: np.full((n, size), np.nan) for group, size in (
@@ -174,6 +179,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
         for estimator in estimators.values():
             estimator.reset(point)
         y = np.asarray(simulator.outputs(point.inputs, disturbances[0]), dtype=float)
+        plant_values = _plant_internals(simulator, len(plant_internal), 0.0)
         u = np.array(point.inputs, dtype=float)
         for k in range(n):
             t = float(times[k])
@@ -206,8 +212,8 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
             controller_seconds += wallclock.perf_counter() - tick
             log["output"][k], log["measurement"][k] = y, measured
             log["command"][k], log["input"][k] = command, u
-            log["internal"][k] = np.concatenate([internal, *estimates.values()]) \
-                if estimators else internal
+            log["internal"][k] = np.concatenate([internal, *estimates.values(), plant_values]) \
+                if estimators or plant_internal else internal
             if true_states:
                 log["state"][k] = np.asarray(simulator.state, dtype=float)[true_state_index]
             logged = k + 1
@@ -215,6 +221,7 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
                 try:
                     simulator.advance(u, disturbances[k])
                     y = np.asarray(simulator.outputs(u, disturbances[k + 1]), dtype=float)
+                    plant_values = _plant_internals(simulator, len(plant_internal), t)
                 except PlantError as exc:
                     raise RunFailure(f"plant failed: {exc}",
                                      exc.time if exc.time is not None else t) from exc
@@ -260,6 +267,15 @@ def _update_estimators(estimators: Mapping[str, Estimator], t: float, measured: 
                       f"estimator {name!r} estimate", t)
         estimates[name] = values
     return estimates
+
+
+def _plant_internals(simulator, size: int, t: float) -> np.ndarray:
+    """The simulator's internal signals (mode, events) over the last sample."""
+    if not size:
+        return np.zeros(0)
+    values = np.asarray(simulator.internals(), dtype=float)
+    _check_shape(values, size, "plant simulator internals()", t)
+    return values
 
 
 def _check_shape(values: np.ndarray, size: int, what: str, t: float,

@@ -73,3 +73,95 @@ def test_trim_targets_are_checked():
                                point.outputs + np.array([0.1, 0.0]))
     with pytest.raises(AssertionError, match="misses its target"):
         check_plant(Lying(LtiParams(**copy.deepcopy(TWO_BY_TWO))), {"y1": 1.0, "y2": 2.0})
+
+
+def _run(checks, name):
+    return next(c for c in checks if c.name == name)
+
+
+class WrongB(LtiPlant):
+    """Linearization with a B 10 % off the simulated plant."""
+
+    def linearize(self, point):
+        lin = super().linearize(point)
+        return type(lin)(lin.point, lin.states, lin.A, lin.B * 1.1, lin.Bd, lin.C, lin.D,
+                         lin.Dd)
+
+
+class Sticky(LtiPlant):
+    """Its simulator's reset keeps the previous run's state."""
+
+    def simulator(self, sample_time):
+        sim = super().simulator(sample_time)
+        first = sim.reset
+
+        def reset(point, used=[]):
+            if not used:
+                used.append(1)
+                first(point)
+        sim.reset = reset
+        return sim
+
+
+def test_new_plant_checks_catch_what_they_name():
+    from acstudy.testing import plant_checks
+    good = {c.name for c in plant_checks(plant(), {"y1": 1.0, "u2": 0.5})}
+    assert "plant: linearize matches a one-sample finite difference" in good
+    wrong = WrongB(LtiParams(**copy.deepcopy(TWO_BY_TWO)))
+    with pytest.raises(AssertionError, match="over one sample is"):
+        _run(plant_checks(wrong, {"y1": 1.0, "u2": 0.5}),
+             "plant: linearize matches a one-sample finite difference")()
+    sticky = Sticky(LtiParams(**copy.deepcopy(TWO_BY_TWO)))
+    with pytest.raises(AssertionError, match="reset does not restore a used simulator"):
+        _run(plant_checks(sticky, {"y1": 1.0, "u2": 0.5}), "plant: reset of a used simulator")()
+    for check in plant_checks(plant(), {"y1": 1.0, "u2": 0.5}):
+        check()
+
+
+def test_signal_and_metric_checks_catch_broken_ones():
+    from acstudy.metrics import MetricValue
+    from acstudy.signals import ConstantParams, constant
+    from acstudy.testing import check_metric, check_signal, closed_loop
+    check_signal(constant, ConstantParams(value=1.0))
+    with pytest.raises(AssertionError, match="for a float differs"):
+        check_signal(lambda params, context: (lambda t: np.asarray(t) * 0 + np.ndim(t)), None)
+    p = plant()
+    outcome = closed_loop(p, Hold(None, _hold_context(p)), duration=2.0, sample_time=0.1,
+                          initial={"u1": 0.0, "u2": 0.0})
+    assert outcome.status == "ok"
+
+    def mutating(params):
+        def metric(trace):
+            trace.columns["output/y1"][:] = 99.0
+            return [MetricValue("m", "y1", "-", 1.0)]
+        return metric
+    with pytest.raises(AssertionError, match="modified the trace"):
+        check_metric(mutating, None, outcome.trace)
+
+
+def _hold_context(p):
+    from acstudy import ControllerContext
+    return ControllerContext(plant=p, signals=p.signals, tracked=(), models={}, sample_time=0.1)
+
+
+class Drifter:
+    """An estimator whose estimate of y1 walks away from the equilibrium."""
+
+    from acstudy import Signal as _Signal
+    estimates = (_Signal("y1", ""),)
+
+    def __init__(self, params, context):
+        self.y0 = context.point["y1"]
+
+    def reset(self, point):
+        self.k = 0
+
+    def update(self, t, measurements, inputs):
+        self.k += 1
+        return np.array([self.y0 + 0.01 * self.k])
+
+
+def test_estimator_check_catches_a_drifting_estimate():
+    from acstudy.testing import check_estimator
+    with pytest.raises(AssertionError, match="estimate y1 leaves the equilibrium value"):
+        check_estimator(Drifter, None, plant(), {"y1": 1.0, "u2": 0.5})
