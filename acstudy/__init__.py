@@ -22,6 +22,7 @@ from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 
 from acstudy.hookspecs import hookimpl
+from acstudy.atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from acstudy.params import EstimatorRef, ModelRef, Name, StudyPath
 from acstudy.protocols import (
     BuildContext,
@@ -81,5 +82,6 @@ __all__ = [
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
     "OperatingPoint", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
     "ReportingModel", "RunTrace", "Sensor", "Signal", "SignalContext", "SignalSource",
-    "StudyPath", "TrimScaledModel", "hookimpl", "plateaus", "__version__",
+    "StudyPath", "TrimScaledModel", "atomic_path", "atomic_write_bytes",
+    "atomic_write_text", "hookimpl", "plateaus", "__version__",
 ]

@@ -34,6 +34,7 @@ def _progress_printer():
 
 
 def cmd_run(args) -> int:
+    from acstudy.results import ResultsBusy
     from acstudy.runner import run_study
     try:
         _check_run_arguments(args)
@@ -49,7 +50,7 @@ def cmd_run(args) -> int:
         else:
             code = run_study(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
                              force=args.force, progress=say)
-    except InputError as exc:
+    except (InputError, ResultsBusy) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
@@ -237,7 +238,15 @@ def _port(text: str) -> int:
 
 def cmd_report(args) -> int:
     from acstudy.report import build_report
-    path = build_report(args.directory)
+    from acstudy.results import ResultError, ResultsBusy, lock_results
+    from acstudy.traces import load_manifest
+    try:
+        load_manifest(args.directory)  # before the lock: never create a directory here
+        with lock_results(args.directory):
+            path = build_report(args.directory)
+    except (ResultError, ResultsBusy) as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
     print(path)
     return EXIT_OK
 
@@ -304,7 +313,12 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except OSError as exc:  # a full disk, a directory we may not write: one line, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"acstudy {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
 
 
 if __name__ == "__main__":

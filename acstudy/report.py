@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from acstudy.atomic import atomic_path
+from acstudy.results import ResultError
 from acstudy.figures import save_figure, scenario_figures
 from acstudy.traces import (
     Trace,
@@ -44,11 +46,14 @@ def read_metrics(result_dir: Path) -> pd.DataFrame:
     """The tidy metrics table of a result directory."""
     path = Path(result_dir) / "metrics.parquet"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no metrics table")
-    metrics = pd.read_parquet(path)
+        raise ResultError(f"{path}: no metrics table")
+    try:
+        metrics = pd.read_parquet(path)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise ResultError(f"{path}: unreadable (damaged or truncated): {exc}") from None
     missing = [column for column in METRIC_COLUMNS if column not in metrics.columns]
     if missing:
-        raise ValueError(f"{path}: missing columns {missing}")
+        raise ResultError(f"{path}: missing columns {missing}")
     metrics["signal"] = metrics["signal"].fillna("").astype(str)
     metrics["unit"] = metrics["unit"].fillna("").astype(str)
     return metrics

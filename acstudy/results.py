@@ -10,9 +10,15 @@ cache/ (built models, controller designs), recording.rrd, report.md, figures/.
 
 from __future__ import annotations
 
+import errno
+import fcntl
+import hashlib
 import io
 import json
+import os
 import platform
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -46,14 +52,18 @@ def read_json(path: Path) -> Any:
     return json.loads(Path(path).read_text())
 
 
-def write_parquet(path: Path, table: pa.Table) -> None:
+def write_parquet(path: Path, table: pa.Table) -> str:
+    """Write ``table`` to ``path`` atomically; returns the file's SHA-256 (hex)."""
     buffer = io.BytesIO()
     pq.write_table(table, buffer)
-    atomic_write_bytes(path, buffer.getvalue())
+    data = buffer.getvalue()
+    atomic_write_bytes(path, data)
+    return hashlib.sha256(data).hexdigest()
 
 
-def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> None:
-    """One run's trace as parquet with ``meta`` (plus units) in the schema metadata."""
+def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> str:
+    """One run's trace as parquet with ``meta`` (plus units) in the schema metadata; returns
+    the file's SHA-256 (hex), which the run record keeps to detect a damaged trace."""
     arrays = {"time": trace.time, **trace.columns}
     table = pa.table({name: pa.array(np.asarray(values, dtype=np.float64))
                       for name, values in arrays.items()})
@@ -63,7 +73,7 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> None:
                         "controller_seconds": trace.controller_seconds,
                         "controller_steps": trace.controller_steps}}
     table = table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})
-    write_parquet(path, table)
+    return write_parquet(path, table)
 
 
 def read_run_trace(path: Path) -> RunTrace | None:
@@ -84,6 +94,45 @@ def read_run_trace(path: Path) -> RunTrace | None:
 def write_metrics(directory: Path, table: pd.DataFrame) -> None:
     write_parquet(directory / "metrics.parquet", pa.Table.from_pandas(table, preserve_index=False))
     atomic_write_text(directory / "metrics.csv", table.to_csv(index=False))
+
+
+LOCK_FILE = ".lock"
+
+
+class ResultError(ValueError):
+    """A results directory that is missing, is not one, or is damaged; the message names the
+    file and what is wrong with it."""
+
+
+class ResultsBusy(RuntimeError):
+    """Another process holds the results directory."""
+
+
+@contextmanager
+def lock_results(directory: Path) -> Iterator[None]:
+    """Hold ``directory``'s lock (``directory/.lock``, created if need be) for the block;
+    raises ResultsBusy at once if another process holds it. The lock goes with the process,
+    so a killed run never leaves the directory locked."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    handle = open(directory / LOCK_FILE, "a+")
+    try:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise ResultsBusy(f"{directory}: in use by another acstudy process (pid {holder}); "
+                              "wait for it to finish, or write elsewhere with -o") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield
+    finally:
+        handle.close()
 
 
 def package_versions(distributions: set[str]) -> dict[str, str]:

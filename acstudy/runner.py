@@ -1,10 +1,13 @@
 """Run a whole study: build and cache design models, pre-design controllers, run every
-(controller x scenario x seed) through a concurrent.futures Executor, collect the results.
+(controller x scenario x seed) in this process, on worker processes or on a Dask cluster,
+collect the results.
 
 Workers receive declarations (the parsed study file and a run id), never built objects; each
 rebuilds the plant, loads the cached models and controller designs, and writes its own trace and
-run record atomically. A run whose record matches its declaration hash is skipped on a rerun
-(unless ``force``). A run that fails is recorded with its reason; the others go on.
+run record atomically. A run whose record matches its declaration hash, and whose trace is
+the one written (SHA-256), is skipped on a rerun (unless ``force``). A run that fails is
+recorded with its reason; the others go on. One ``acstudy run`` at a time holds a results
+directory (a lock), and removes the temporaries an interrupted run left there.
 """
 
 from __future__ import annotations
@@ -13,14 +16,12 @@ import hashlib
 import io
 import json
 import os
-import shutil
 import traceback
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from concurrent.futures import as_completed
+from contextlib import closing
 from dataclasses import dataclass
 from functools import cached_property
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +35,15 @@ from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
                                EstimatorContext, OperatingPoint, Plant, ReportingModel)
 from acstudy.provenance import source_digest
-from acstudy.atomic import atomic_write_bytes, atomic_write_text
-from acstudy.results import (package_versions, read_json, read_run_trace, write_json,
+from acstudy.atomic import (atomic_directory, atomic_write_bytes, atomic_write_text, file_digest,
+                            remove_stale_temps)
+from acstudy.results import (lock_results, package_versions, read_json, read_run_trace,
+                             write_json,
                              write_metrics, write_trace)
 from acstudy.signals import SignalContext
 from acstudy.simulate import RunFailure, RunSetup, initial_point, simulate
 from acstudy.study import RunSpec, Study, load_study, parse_toml, validate_study
+from acstudy.workers import run_unordered
 
 def _digest(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -87,20 +91,13 @@ class Workspace:
         builder = self.registry.get("model_builder", decl.plugin).factory(
             self.study.params[f"models.{name}"])
         directory = self.model_dir(name)
-        if (directory / ".complete").is_file():
-            model = builder.load(directory)
-        else:
+        model = _load_cached_model(builder, directory)
+        if model is None:
             refs = {r: self.model(r) for r in self.study.model_refs.get(f"models.{name}", [])}
             model = builder.build(BuildContext(self.plant, refs))
-            tmp = directory.with_name(directory.name + ".tmp")
-            if tmp.exists():
-                _remove_tree(tmp)
-            tmp.mkdir(parents=True)
-            model.save(tmp)
-            (tmp / ".complete").write_text(self.model_keys[name])
-            if directory.exists():
-                _remove_tree(directory)
-            tmp.rename(directory)
+            with atomic_directory(directory) as tmp:
+                model.save(tmp)
+                _write_checksums(tmp, self.model_keys[name])
         self._models[name] = model
         return model
 
@@ -263,14 +260,51 @@ def result_path(out_dir: Path, *parts: str) -> Path:
     return path
 
 
-def _remove_tree(path: Path) -> None:
-    shutil.rmtree(path, ignore_errors=True)
+CHECKSUMS = ".complete"  # a cached model's key and the SHA-256 of each of its files
+
+
+def _write_checksums(directory: Path, key: str) -> None:
+    files = {str(p.relative_to(directory)): file_digest(p)
+             for p in sorted(directory.rglob("*")) if p.is_file()}
+    atomic_write_text(directory / CHECKSUMS, json.dumps({"key": key, "files": files}, indent=1))
+
+
+def _checksums_hold(directory: Path) -> bool:
+    """Whether a cached model directory is complete and undamaged (every file as written)."""
+    try:
+        recorded = json.loads((directory / CHECKSUMS).read_text())["files"]
+        present = {str(p.relative_to(directory)) for p in directory.rglob("*") if p.is_file()}
+        return present - {CHECKSUMS} == set(recorded) and all(
+            file_digest(directory / name) == digest for name, digest in recorded.items())
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def _load_cached_model(builder, directory: Path) -> DesignModel | None:
+    """The model cached in ``directory``; None if there is none or it is damaged (rebuild)."""
+    if not _checksums_hold(directory):
+        return None
+    try:
+        return builder.load(directory)
+    except Exception:  # written by older code, or a format the builder no longer reads
+        return None
+
+
+def _read_design(path: Path) -> dict[str, np.ndarray] | None:
+    """A cached controller design; None if missing or damaged (zip CRCs are checked on read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        return None
+    except Exception:  # truncated or corrupt: BadZipFile, EOFError, zlib.error, ValueError
+        return None
 
 
 def _design_cache(path: Path, build: Callable[[], dict[str, np.ndarray]]):
-    if path.is_file():
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+    cached = _read_design(path)
+    if cached is not None:
+        return cached
     design = {k: np.asarray(v) for k, v in build().items()}
     buffer = io.BytesIO()
     np.savez(buffer, **design)
@@ -293,7 +327,8 @@ _WORKSPACES: dict[str, Workspace] = {}
 
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one run in this process; returns (and writes) its record. Never raises for a run
-    failure: the reason goes into the record."""
+    failure: the reason goes into the record. Raises OSError when the results cannot be written
+    (a full disk): that stops the study."""
     key = _digest(task.data, task.study_path, task.out_dir)
     if key not in _WORKSPACES:
         _WORKSPACES.clear()
@@ -330,7 +365,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     if trace is not None:
         meta = {k: record[k] for k in ("run_id", "controller", "scenario", "seed", "status")}
-        write_trace(result_path(out_dir, record["trace"]), trace, meta)
+        record["trace_sha256"] = write_trace(result_path(out_dir, record["trace"]), trace,
+                                             meta)
         if len(trace.time) > 1:
             try:
                 rows = ws.metrics(trace)
@@ -343,29 +379,27 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     return record
 
 
-class InlineExecutor(Executor):
-    """Runs each submitted call at once in this process (``-j 1``)."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        future: Future = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except Exception as exc:  # KeyboardInterrupt stops the study at once
-            future.set_exception(exc)
-        return future
-
-
-@contextmanager
-def make_executor(jobs: int, scheduler: str | None) -> Iterator[Executor]:
+def _execute(tasks: list[RunTask], jobs: int, scheduler: str | None
+             ) -> Iterator[tuple[RunTask, bool, Any]]:
+    """Every task through ``execute_run``: in this process (``jobs`` 1), on a pool of worker
+    processes, or on a Dask cluster; yields ``(task, True, record)`` or ``(task, False,
+    exception)`` as each finishes."""
     if scheduler is not None:
         from distributed import Client
         with Client(scheduler) as client:
-            yield client.get_executor()
+            executor = client.get_executor()
+            futures = {executor.submit(execute_run, task): task for task in tasks}
+            for future in as_completed(futures):
+                error = future.exception()
+                yield futures[future], error is None, error or future.result()
     elif jobs <= 1:
-        yield InlineExecutor()
+        for task in tasks:
+            try:
+                yield task, True, execute_run(task)
+            except Exception as exc:  # KeyboardInterrupt stops the study at once
+                yield task, False, exc
     else:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-            yield pool
+        yield from run_unordered(execute_run, tasks, jobs)
 
 
 def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str | None = None,
@@ -373,21 +407,44 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
               progress: Callable[..., None] | None = None) -> int:
     """Run a study into ``out_root/<name>/``; returns 0 if every run is ok, else 1.
 
-    Raises StudyError (nothing run) when the study file is invalid. ``progress(message,
-    done=None, total=None)`` is told what happens (done/total count finished runs).
+    Raises StudyError (nothing run) when the study file is invalid, ResultsBusy (nothing run)
+    when another process holds the results directory, OSError when results cannot be written
+    (files already there are left as they were). ``progress(message, done=None, total=None)``
+    is told what happens (done/total count finished runs).
     """
     say = progress or (lambda message, done=None, total=None: None)
     registry = default_registry()
     load_study(study_path, registry)  # full validation, plant signal names included
     data = parse_toml(study_path)
     study_path = study_path.resolve()
-    name = data["name"]
-    out_dir = (out_root / name).resolve()
+    out_dir = (out_root / data["name"]).resolve()
+    with lock_results(out_dir):
+        stale = remove_stale_temps(out_dir)
+        if stale:
+            say(f"removed {len(stale)} temporary files left by an interrupted run")
+        return _run_locked(data, study_path, out_dir, registry, jobs, scheduler, force, say)
+
+
+def _run_complete(out_dir: Path, record_path: Path, run_hash: str) -> dict[str, Any] | None:
+    """The stored record of a run that needs no rerun: readable, of this declaration, ok, and
+    its trace as written (SHA-256); else None."""
+    try:
+        old = read_json(record_path)
+        if old.get("hash") != run_hash or old.get("status") != "ok":
+            return None
+        if file_digest(out_dir / old["trace"]) != old["trace_sha256"]:
+            return None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return old
+
+
+def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry: Registry,
+                jobs: int, scheduler: str | None, force: bool, say: Callable[..., None]) -> int:
     ws = Workspace(data, study_path, out_dir, registry)
     if jobs <= 1 and scheduler is None:  # inline runs reuse this workspace
         _WORKSPACES.clear()
         _WORKSPACES[_digest(data, str(study_path), str(out_dir))] = ws
-    atomic_write_text(out_dir / "study.toml", tomli_w.dumps(_toml_safe(ws.resolved)))
 
     complete = {} if force else {spec.run_id: record for spec in ws.study.runs
                                  if (record := complete_record(ws, spec, out_dir)) is not None}
@@ -441,17 +498,18 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     skipped = len(ws.study.runs) - len(pending)
     say(f"{len(pending)} runs to do ({skipped} already complete or failed before running)",
         done=0, total=len(pending))
-    with make_executor(jobs, scheduler) as executor:
-        futures = {executor.submit(execute_run, RunTask(data, str(study_path), str(out_dir),
-                                                        spec.run_id)): spec
-                   for spec in pending}
-        for done, future in enumerate(as_completed(futures), start=1):
-            spec = futures[future]
-            try:
-                record = future.result()
-            except Exception as exc:  # the worker itself died
-                record = _failed_record(ws, spec, f"worker failed: {type(exc).__name__}: "
-                                                  f"{exc}", out_dir)
+    specs = {spec.run_id: spec for spec in pending}
+    tasks = [RunTask(data, str(study_path), str(out_dir), spec.run_id) for spec in pending]
+    with closing(_execute(tasks, jobs, scheduler)) as outcomes:  # closing stops the workers
+        for done, (task, ok, value) in enumerate(outcomes, start=1):
+            spec = specs[task.run_id]
+            if ok:
+                record = value
+            elif isinstance(value, OSError):  # results cannot be written: stop the study
+                raise value
+            else:  # the worker died, or the run could not even be set up
+                record = _failed_record(ws, spec, f"worker failed: {type(value).__name__}: "
+                                                  f"{value}", out_dir)
             records[spec.run_id] = record
             say(f"[{done}/{len(pending)}] {spec.run_id}: {record['status']}"
                 + (f" ({record['reason']})" if record.get("reason") else ""),
@@ -558,6 +616,7 @@ def _write_summary(ws: Workspace, records: list[dict[str, Any]], registry: Regis
                    "models": ws.model_keys,
                    "runs": {r["run_id"]: r["hash"] for r in records}},
     }
+    atomic_write_text(out_dir / "study.toml", tomli_w.dumps(_toml_safe(ws.resolved)))
     write_json(out_dir / "manifest.json", manifest)
 
 

@@ -33,9 +33,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import rerun as rr
 
-from acstudy.atomic import atomic_path
+from acstudy.atomic import atomic_write_bytes
 from acstudy.display import DisplayUnit, ScenarioLayout, display_units, internal_groups, \
     scenario_layout
+from acstudy.results import ResultError
 
 APPLICATION_ID = "acstudy"
 RECORDING_FILE = "recording.rrd"
@@ -66,39 +67,69 @@ class Trace:
         return [name.split("/", 1)[1] for name in self.columns if name.split("/", 1)[0] == group]
 
 
+_RUN_FIELDS = {"run_id": str, "controller": str, "scenario": str, "seed": int, "status": str}
+
+
 def load_manifest(result_dir: Path) -> dict:
-    """The study's manifest.json."""
-    path = Path(result_dir) / "manifest.json"
+    """The study's manifest.json, checked to be one acstudy wrote (ResultError if not)."""
+    result_dir = Path(result_dir)
+    if not result_dir.is_dir():
+        what = "not a directory" if result_dir.exists() else "no such directory"
+        raise ResultError(f"{result_dir}: {what}")
+    path = result_dir / "manifest.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no manifest, not a study result directory")
-    return json.loads(path.read_text(encoding="utf-8"))
+        raise ResultError(f"{path}: no manifest, not a study result directory")
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ResultError(f"{path}: unreadable (damaged or truncated): {exc}") from None
+    if not isinstance(manifest, dict):
+        raise ResultError(f"{path}: expected a JSON object, found {type(manifest).__name__}")
+    for key, kind in (("study", str), ("controllers", list), ("runs", list)):
+        if not isinstance(manifest.get(key), kind):
+            found = "nothing" if key not in manifest else type(manifest[key]).__name__
+            raise ResultError(f"{path}: {key}: expected a {kind.__name__}, found {found}")
+    if not isinstance(manifest.get("scenarios", {}), dict):
+        raise ResultError(f"{path}: scenarios: expected an object")
+    for index, run in enumerate(manifest["runs"]):
+        if not isinstance(run, dict):
+            raise ResultError(f"{path}: runs[{index}]: expected an object")
+        for key, kind in _RUN_FIELDS.items():
+            if not isinstance(run.get(key), kind) or isinstance(run.get(key), bool):
+                raise ResultError(f"{path}: runs[{index}].{key}: expected a {kind.__name__}")
+        if run["status"] not in ("ok", "failed"):
+            raise ResultError(f"{path}: runs[{index}].status: expected 'ok' or 'failed'")
+    return manifest
 
 
 def read_trace(result_dir: Path, run: dict) -> Trace | None:
-    """The trace of a manifest run; None for a failed run that left no trace file."""
+    """The trace of a manifest run; None for a failed run that left no trace file. ResultError
+    when an ok run's trace is missing or a trace is damaged."""
     if run.get("trace") is None and run["status"] == "failed":  # failed before simulating
         return None
     path = Path(result_dir) / (run.get("trace") or f"traces/{run['run_id']}.parquet")
     if not path.is_file():
         if run["status"] == "failed":
             return None
-        raise FileNotFoundError(f"{path}: trace of run {run['run_id']!r} is missing")
+        raise ResultError(f"{path}: trace of run {run['run_id']!r} is missing")
     try:
         table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as exc:
-        raise ValueError(f"{path}: unreadable trace of run {run['run_id']!r}: {exc}") from exc
-    metadata = json.loads((table.schema.metadata or {}).get(b"acstudy", b"{}"))
+        metadata = json.loads((table.schema.metadata or {}).get(b"acstudy", b"{}"))
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise ResultError(f"{path}: unreadable trace of run {run['run_id']!r} (damaged or "
+                          f"truncated): {exc}") from None
     if "time" not in table.column_names:
-        raise ValueError(f"{path}: no 'time' column")
+        raise ResultError(f"{path}: no 'time' column")
     columns = {}
     for name in table.column_names:
         if name == "time":
             continue
         if "/" not in name:
-            raise ValueError(f"{path}: column {name!r} is not named <group>/<signal>")
+            raise ResultError(f"{path}: column {name!r} is not named <group>/<signal>")
         columns[name] = table.column(name).to_numpy().astype(np.float64)
     time = table.column("time").to_numpy().astype(np.float64)
-    return Trace(run=run, time=time, columns=columns, units=metadata.get("units", {}))
+    units = metadata.get("units", {}) if isinstance(metadata, dict) else {}
+    return Trace(run=run, time=time, columns=columns, units=units)
 
 
 def read_traces(result_dir: Path, manifest: dict) -> list[Trace]:
@@ -167,7 +198,7 @@ def read_declaration(result_dir: Path) -> dict:
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: unreadable study declaration: {exc}") from exc
+        raise ResultError(f"{path}: unreadable study declaration: {exc}") from None
 
 
 def safety_threshold(declaration: dict) -> tuple[str, float] | None:
@@ -349,17 +380,19 @@ def write_recording(result_dir: Path, path: Path | None = None) -> Path:
         )
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    with atomic_path(path) as tmp:
-        rec.save(tmp, default_blueprint=blueprint)
-        rec.send_recording_name(study)
-        for item in all_series:
-            style = rr.SeriesLines(colors=[item.color], widths=[item.width], names=[item.name])
-            rec.log(item.path, style, static=True)
-            rec.send_columns(
-                item.path,
-                indexes=[rr.TimeColumn(TIMELINE, duration=_seconds_to_durations(item.time))],
-                columns=rr.Scalars.columns(scalars=item.values),
-            )
-        rec.flush()
-        rec.disconnect()
+    # encoded in memory, then written by us: a full disk is an OSError here, not a stuck sink
+    stream = rr.binary_stream(recording=rec)
+    rec.send_blueprint(blueprint, make_active=False, make_default=True)
+    rec.send_recording_name(study)
+    for item in all_series:
+        style = rr.SeriesLines(colors=[item.color], widths=[item.width], names=[item.name])
+        rec.log(item.path, style, static=True)
+        rec.send_columns(
+            item.path,
+            indexes=[rr.TimeColumn(TIMELINE, duration=_seconds_to_durations(item.time))],
+            columns=rr.Scalars.columns(scalars=item.values),
+        )
+    data = stream.read(flush=True)
+    rec.disconnect()
+    atomic_write_bytes(path, data or b"")
     return path

@@ -14,6 +14,7 @@ import pytest
 from test_traces import BASELINE, CONTROLLERS, FAILED, SCENARIOS, make_result_dir, metric_value
 
 from acstudy.report import build_report, include_fragment
+from acstudy.results import ResultError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FRAGMENT = """# TP model
@@ -251,10 +252,10 @@ def test_never_settled_is_flagged(variant):
 
 
 def test_missing_files_are_named(tmp_path):
-    with pytest.raises(FileNotFoundError, match="manifest.json"):
+    with pytest.raises(ResultError, match="manifest.json"):
         build_report(tmp_path)
     result_dir = make_result_dir(tmp_path)
     (result_dir / "metrics.parquet").unlink()
-    with pytest.raises(FileNotFoundError, match="metrics.parquet"):
+    with pytest.raises(ResultError, match="metrics.parquet"):
         build_report(result_dir)
     assert not (result_dir / "report.md").exists()

@@ -109,10 +109,10 @@ def test_interrupted_study_resumes(tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline and not (runs.is_dir() and any(runs.glob("*.json"))):
         time.sleep(0.05)
-    for _ in range(10):  # once is enough; again in case a C extension swallowed it
-        process.send_signal(signal.SIGINT)
+    for _ in range(3):  # once is enough; again in case a C extension swallowed it (not sooner:
+        process.send_signal(signal.SIGINT)  # a second one would hit the interpreter's exit)
         try:
-            _, err = process.communicate(timeout=0.5)
+            _, err = process.communicate(timeout=20)
             break
         except subprocess.TimeoutExpired:
             continue

@@ -17,6 +17,7 @@ from rerun.blueprint.components import ContainerKind
 from rerun.chunk import RrdReader
 
 from acstudy import traces, viewer
+from acstudy.results import ResultError
 from acstudy.traces import entity_path, write_recording
 from acstudy.viewer import rerun_command, viewer_command
 
@@ -447,15 +448,15 @@ def test_legend_placement_keeps_the_box_clear():
 
 
 def test_missing_files_are_named(tmp_path):
-    with pytest.raises(FileNotFoundError, match="manifest.json"):
+    with pytest.raises(ResultError, match="manifest.json"):
         write_recording(tmp_path)
     result_dir = make_result_dir(tmp_path)
     (result_dir / "traces" / f"{run_id('pid', 'step', 1)}.parquet").unlink()
-    with pytest.raises(FileNotFoundError, match="pid__step__1.parquet"):
+    with pytest.raises(ResultError, match="pid__step__1.parquet"):
         write_recording(result_dir)
     assert not (result_dir / "recording.rrd").exists()
     (result_dir / "traces" / f"{run_id('pid', 'step', 1)}.parquet").write_bytes(b"not parquet")
-    with pytest.raises(ValueError, match="pid__step__1.parquet: unreadable trace"):
+    with pytest.raises(ResultError, match="pid__step__1.parquet: unreadable trace"):
         write_recording(result_dir)
 
 

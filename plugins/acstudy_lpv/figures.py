@@ -9,6 +9,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from acstudy import atomic_path
+
 
 def new_figure(width: float, height: float) -> Figure:
     figure = Figure(figsize=(width, height), layout="constrained")
@@ -17,9 +19,10 @@ def new_figure(width: float, height: float) -> Figure:
 
 
 def save_png(figure: Figure, directory: Path, name: str) -> str:
-    """Write ``figure`` as ``directory/name`` (png, 120 dpi); returns ``name`` for links."""
-    directory.mkdir(parents=True, exist_ok=True)
-    figure.savefig(directory / name, dpi=120)
+    """Write ``figure`` as ``directory/name`` (png, 120 dpi, atomically); returns ``name`` for
+    links."""
+    with atomic_path(directory / name) as tmp:
+        figure.savefig(tmp, format="png", dpi=120)
     return name
 
 

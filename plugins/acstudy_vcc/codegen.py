@@ -21,6 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from acstudy import atomic_path
 from acstudy.paths import user_cache_dir
 
 COMPILER_FLAGS = ("-O1", "-fPIC", "-shared")
@@ -84,6 +85,10 @@ def _compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
+class _CompileError(RuntimeError):
+    """The C compiler refused the generated source (its stderr)."""
+
+
 def _library(functions: list[ca.Function], stem: str) -> Path | None:
     """Compile ``functions`` into one cached shared library; None without a compiler."""
     compiler = _compiler()
@@ -99,15 +104,16 @@ def _library(functions: list[ca.Function], stem: str) -> Path | None:
         target = user_cache_dir() / "compiled" / f"{stem}-{digest.hexdigest()[:20]}.so"
         if target.exists():
             return target
-        target.parent.mkdir(parents=True, exist_ok=True)
-        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-        result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o", str(partial),
-                                 "-lm"], capture_output=True, text=True)
-        if result.returncode != 0:
-            warnings.warn(f"compiling {stem} failed ({compiler}): {result.stderr[-2000:]}",
-                          RuntimeWarning, stacklevel=3)
+        try:
+            with atomic_path(target, mode=0o777) as partial:
+                result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o",
+                                         str(partial), "-lm"], capture_output=True, text=True)
+                if result.returncode != 0:
+                    raise _CompileError(result.stderr[-2000:])
+        except _CompileError as exc:
+            warnings.warn(f"compiling {stem} failed ({compiler}): {exc}", RuntimeWarning,
+                          stacklevel=3)
             return None
-        os.replace(partial, target)
         return target
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass
 from functools import cache
 from importlib.metadata import version
@@ -26,6 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from acstudy import atomic_path
 from acstudy.paths import user_cache_dir
 
 TABLE_FORMAT = 1
@@ -125,9 +125,8 @@ def load_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
     tables = compute_tables(definition)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, **tables)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **tables)
     return tables
 
 
