@@ -34,7 +34,10 @@ def atomic_path(path: Path, mode: int = 0o666) -> Iterator[Path]:
     set to ``mode`` less the umask before it replaces ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot write: {exc.strerror}", str(path)) from exc
     os.close(fd)
     tmp = Path(tmp_name)
     try:

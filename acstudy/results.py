@@ -126,10 +126,13 @@ def lock_results(directory: Path) -> Iterator[None]:
             holder = handle.read().strip() or "unknown"
             raise ResultsBusy(f"{directory}: in use by another acstudy process (pid {holder}); "
                               "wait for it to finish, or write elsewhere with -o") from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(str(os.getpid()))
-        handle.flush()
+        try:  # who holds it, for the message above (best effort: the disk may be full)
+            handle.seek(0)
+            handle.truncate()
+            handle.write(str(os.getpid()))
+            handle.flush()
+        except OSError:
+            pass
         yield
     finally:
         handle.close()
