@@ -12,6 +12,7 @@ directory (a lock), and removes the temporaries an interrupted run left there.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
@@ -439,6 +440,15 @@ def _run_complete(out_dir: Path, record_path: Path, run_hash: str) -> dict[str, 
     return old
 
 
+_DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO)
+
+
+def _raise_if_disk_error(exc: Exception) -> None:
+    """A full or failing disk stops the study (it is not one component's failure)."""
+    if isinstance(exc, OSError) and exc.errno in _DISK_ERRORS:
+        raise exc
+
+
 def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry: Registry,
                 jobs: int, scheduler: str | None, force: bool, say: Callable[..., None]) -> int:
     ws = Workspace(data, study_path, out_dir, registry)
@@ -463,6 +473,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                 (out_dir / "models").mkdir(parents=True, exist_ok=True)
                 atomic_write_text(fragment, stamp + model.report(out_dir / "models"))
         except Exception as exc:
+            _raise_if_disk_error(exc)
             model_errors[model_name] = f"model {model_name!r} could not be built: " \
                                        f"{type(exc).__name__}: {exc}"
             say(model_errors[model_name])
@@ -488,6 +499,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
             except RunFailure as exc:  # the initial point cannot be trimmed
                 designed[pair] = str(exc)
             except Exception as exc:
+                _raise_if_disk_error(exc)
                 designed[pair] = (f"controller {spec.controller!r} could not be built: "
                                   f"{type(exc).__name__}: {exc}")
         if designed[pair] is not None:

@@ -336,22 +336,52 @@ def test_killed_worker_fails_only_its_run(tmp_path):
     assert "1 runs to do" in result.stderr
 
 
+MARKING = """
+    import os
+
+    from acstudy import hookimpl
+    from acstudy_control.hold import Hold
+
+    class Marking(Hold):
+        def __init__(self, params, context):
+            super().__init__(params, context)
+            with open(os.environ["ACSTUDY_TEST_LOG"], "a") as log:
+                log.write(f"{os.getpid()}\\n")
+
+    @hookimpl
+    def acstudy_register_controllers(register):
+        register("marking", Marking)
+"""
+
+
 def test_workers_exit_when_the_main_process_is_killed(tmp_path):
-    study = long_study(tmp_path, seeds=(0, 1), duration=400.0)
+    make_distribution(tmp_path / "site", "marking-plugin", {"marking_plugin": MARKING},
+                      {"marking": "marking_plugin"})
+    data = small_study()
+    data["controllers"] = {"marking": {"plugin": "marking"}}
+    data["scenarios"]["step"].update(duration=2000.0, sample_time=0.005)
+    study = write_study(tmp_path / "study.toml", data)
+    log = tmp_path / "log"
+    env = dict(os.environ, ACSTUDY_TEST_LOG=str(log),
+               PYTHONPATH=os.pathsep.join([str(tmp_path / "site"),
+                                           os.environ.get("PYTHONPATH", "")]))
     process = subprocess.Popen([sys.executable, "-m", "acstudy.cli", "run", str(study), "-o",
                                 str(tmp_path / "out"), "-j", "2"], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True)
-    try:
-        wait_for(lambda: len(worker_pids(process.pid)) == 2, 120)
-        time.sleep(1.0)  # into the runs
+                               stderr=subprocess.DEVNULL, start_new_session=True, env=env)
+    try:  # both workers are running a run (they built its controller)
+        wait_for(lambda: log.is_file() and len(set(log.read_text().split())
+                                               - {str(process.pid)}) == 2, 180)
         spawned = children(process.pid)  # the workers and the resource tracker
-        assert len(spawned) >= 2
+        assert len(spawned) == 3, [cmdline(pid) for pid in spawned]
         process.kill()
         process.wait()
         elapsed = wait_for(lambda: not any(alive(pid) for pid in spawned), 10)
         print(f"orphaned workers gone {elapsed:.2f} s after SIGKILL of the main process")
-    finally:
-        os.killpg(process.pid, signal.SIGKILL) if alive(process.pid) else None
+    finally:  # whatever is left of the process group
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def test_second_run_into_one_directory_is_refused(results_copy, tmp_path):
