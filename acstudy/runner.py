@@ -426,20 +426,6 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         return _run_locked(data, study_path, out_dir, registry, jobs, scheduler, force, say)
 
 
-def _run_complete(out_dir: Path, record_path: Path, run_hash: str) -> dict[str, Any] | None:
-    """The stored record of a run that needs no rerun: readable, of this declaration, ok, and
-    its trace as written (SHA-256); else None."""
-    try:
-        old = read_json(record_path)
-        if old.get("hash") != run_hash or old.get("status") != "ok":
-            return None
-        if file_digest(out_dir / old["trace"]) != old["trace_sha256"]:
-            return None
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return None
-    return old
-
-
 _DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO)
 
 
@@ -568,14 +554,17 @@ def _outputs_stamp(out_dir: Path, registry: Registry) -> str:
 
 
 def complete_record(ws: Workspace, spec: RunSpec, out_dir: Path) -> dict[str, Any] | None:
-    """The stored record of ``spec`` if its trace is current (same run hash, status ok), with
-    its metrics recomputed from the stored trace when the metric set changed; else None."""
+    """The stored record of ``spec`` if its trace is current (same run hash, status ok) and
+    undamaged (the SHA-256 recorded when it was written), with its metrics recomputed from the
+    stored trace when the metric set changed; else None (also for an unreadable record, or one
+    whose trace path leaves the results directory)."""
     record_path = result_path(out_dir, "runs", f"{spec.run_id}.json")
-    if not record_path.is_file():
-        return None
-    record = read_json(record_path)
-    if record.get("hash") != ws.run_hash(spec) or record.get("status") != "ok" or \
-            not record.get("trace") or not (out_dir / record["trace"]).is_file():
+    try:
+        record = read_json(record_path)
+        if record.get("hash") != ws.run_hash(spec) or record.get("status") != "ok" or \
+                file_digest(result_path(out_dir, record["trace"])) != record["trace_sha256"]:
+            return None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
     if record.get("metrics_hash") == ws.metrics_hash():
         return record

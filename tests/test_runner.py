@@ -78,7 +78,8 @@ def test_failing_plugin_run_does_not_stop_the_others(tmp_path):
     data["controllers"]["flaky"] = {"plugin": "flaky", "params": {"fail_at": 0.5}}
     data["run"] = {"seeds": [0]}
     path = write_study(tmp_path / "study.toml", data)
-    env = dict(os.environ, PYTHONPATH=str(tmp_path / "site"))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path / "site"),
+                                                      os.environ.get("PYTHONPATH", "")]))
     result = run_cli("run", path, "-o", tmp_path / "out", "-j", "2", env=env)
     assert result.returncode == 1, result.stderr
     manifest = json.loads((tmp_path / "out" / "small" / "manifest.json").read_text())
