@@ -13,6 +13,7 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Signal kinds: ``SignalContext`` (what a factory gets), ``SignalSource`` (what it returns).
 - Metrics: ``RunTrace`` (what a metric reads), ``MetricValue`` (what it returns), ``Metric``,
   ``plateaus`` (the constant segments of a reference).
+- Files: ``atomic_path``, ``atomic_write_bytes``, ``atomic_write_text`` (atomic writes).
 - Params fields: ``ModelRef`` (names a design model), ``EstimatorRef`` (names an estimator),
   ``StudyPath`` (a file relative to the study, inside its folder), ``Name`` (a name that may
   become a file name or a key).
