@@ -4,7 +4,7 @@ At each grid point of the full model, on the channels
 the reduced model keeps, both scaled by the typical signal magnitudes used for the reduction
 (G_s = diag(1/s_y) G diag(s_u)):
 
-- relative H-inf error ``||G_s - G_r,s||_inf / ||G_s||_inf``;
+- relative H-inf error ``||G_s - G_r,s||_inf / ||G_s||_inf`` (:func:`acstudy.synthesis.hinf_norm`);
 - step-response error: the largest deviation between the unit-step responses of every scaled
   input channel over 5 slowest time constants, relative to the largest full response;
 - DC gain error ``max |G_s(0) - G_r,s(0)| / max |G_s(0)|``.
@@ -100,6 +100,7 @@ def reduction_errors(full: GridLPV, reduced: GridLPV,
     su = np.array([scales.get(name, 1.0)
                    for name in reduced.input_names + reduced.disturbance_names])
     sy = np.array([scales.get(name, 1.0) for name in reduced.output_names])
+    from acstudy.synthesis import hinf_norm  # cvxpy comes with it: import when building
     points = full.grid_points()
     hinf, step, dc = (np.empty(len(points)) for _ in range(3))
     for k, point in enumerate(points):
@@ -107,7 +108,7 @@ def reduction_errors(full: GridLPV, reduced: GridLPV,
         g = _scaled(control.ss(g.A, g.B[:, columns], g.C[rows], g.D[np.ix_(rows, columns)]),
                     su, sy)
         r = _scaled(reduced.frozen(point, disturbances=True), su, sy)
-        hinf[k] = control.norm(g - r, "inf") / control.norm(g, "inf")
+        hinf[k] = hinf_norm(g - r) / hinf_norm(g)
         step[k] = _step_error(g, r)
         dc_full = control.dcgain(g)
         dc[k] = np.max(np.abs(dc_full - control.dcgain(r))) / np.max(np.abs(dc_full))
