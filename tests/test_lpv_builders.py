@@ -12,7 +12,7 @@ from acstudy.lpv import GridLPV, TPModel
 from acstudy.plugins import load_registry
 from acstudy.testing import check_model_builder
 from acstudy_lpv.jacobian_grid import JacobianGridParams
-from acstudy_lpv.tp_polytope import TPPolytopeParams
+from acstudy_lpv.tp_polytope_params import TPPolytopeParams
 
 SIGNALS = PlantSignals(
     states=(Signal("x1", "K"), Signal("x2", "Pa")),

@@ -13,8 +13,8 @@ def acstudy_register_model_builders(register):
              params="acstudy_lpv.jacobian_grid_params:JacobianGridParams",
              summary="trim + Jacobian linearization on a scheduling grid, resampled dense")
     register("tp-polytope", "acstudy_lpv.tp_polytope:make_tp_polytope",
-             params="acstudy_lpv.tp_polytope:TPPolytopeParams",
+             params="acstudy_lpv.tp_polytope_params:TPPolytopeParams",
              summary="TP model transformation of a grid LPV model into a convex polytope")
     register("reduced-grid", "acstudy_lpv.reduced_grid:make_reduced_grid",
-             params="acstudy_lpv.reduced_grid:ReducedGridParams",
+             params="acstudy_lpv.reduced_grid_params:ReducedGridParams",
              summary="balanced reduction of a grid LPV model, states = the tracked outputs")

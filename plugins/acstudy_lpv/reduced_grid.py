@@ -11,44 +11,16 @@ those outputs, which are the same at every grid point.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
-
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
-from acstudy import BuildContext, ModelRef, TrimScaledModel
+from acstudy import BuildContext, TrimScaledModel
 from acstudy.lpv import GridLPV, reduce_grid
 from acstudy.lpv.storage import read_checked, write_json, write_npz
 from acstudy_lpv.figures import digest, number, save_png
+from acstudy_lpv.reduced_grid_params import ReducedGridParams
 from acstudy_lpv.reduction_error import ReductionErrors, reduction_errors
 
 _FORMAT = 1
-
-
-class ReducedGridParams(BaseModel):
-    """Params of the "reduced-grid" model builder."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    source: ModelRef = Field(description="the grid LPV model to reduce (e.g. a jacobian-grid "
-                                         "model); it must be stable at every grid point")
-    outputs: list[str] | None = Field(
-        default=None, min_length=1,
-        description="outputs kept, in order; they become the states (output coordinates), so "
-                    "the reduced order is their number. Default: the source's scheduling "
-                    "signals (e.g. pe, SH)")
-    disturbances: list[str] | None = Field(
-        default=None, description="disturbance channels kept (default: all of the source's)")
-    method: Literal["residualization", "truncation"] = Field(
-        default="residualization",
-        description="balanced residualization (singular perturbation: the DC gain is kept "
-                    "exactly) or balanced truncation")
-    scaling: Literal["none", "trim"] | dict[str, PositiveFloat] = Field(
-        default="trim",
-        description="typical magnitude of each input, disturbance and output for the "
-                    "balancing: 'trim' (each signal's range over the source's trim points; "
-                    "needs a source with a trim record, e.g. jacobian-grid), 'none', or a "
-                    "table signal name -> magnitude (others 1)")
 
 
 def _scales(params: ReducedGridParams, source: GridLPV) -> dict[str, float]:
