@@ -27,10 +27,6 @@ HINF = {"model": "grid", "synthesis": "grid", "design_points": {"y1": 2, "y2": 2
         "control_weight": [0.5], "noise": [0.02], "pole_limit": 0.0,
         "scales": {"y1": 1.0, "y2": 1.0, "v1": 1.0, "v2": 1.0, "q1": 1.0, "q2": 1.0}}
 AC_TARGETS = {"pe": 2.0e5, "SH": 8.0}
-# The A/C simulator's fixed-step SDIRK3 (reused Newton matrix) differs from the exact ZOH
-# response of its linearization over one 0.1 s sample by up to 3.4 % (dpe/dNc, measured: the
-# fast pe mode, -65 .. -385 1/s, within the sample); a wrong Jacobian entry is far outside 5 %.
-AC_LINEARIZE_TOLERANCE = 0.05
 
 
 def component(kind, name):
@@ -79,8 +75,7 @@ def plant_cases():
                                    {"y": 1.0}))
     for name in ("vcc-mbm", "vcc-descriptor"):
         # lazily built: the A/C plant takes ~10 s to build
-        yield name, slow(plant_checks(_Lazy(lambda n=name: plant(n)), AC_TARGETS, slow=True,
-                                      linearize_tolerance=AC_LINEARIZE_TOLERANCE))
+        yield name, slow(plant_checks(_Lazy(lambda n=name: plant(n)), AC_TARGETS, slow=True))
 
 
 class _Lazy:
