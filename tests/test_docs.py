@@ -13,7 +13,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGES = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md",
                                                ROOT / "examples" / "plugin-template" / "README.md"]
 LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)\s]*)?\)")
-OUTSIDE = re.compile(r"REFERENCE section|REFERENCE\.md|DESIGN\.md|\.\./shared|/work/shared")
+# the developers' documents outside the repository (pattern built from parts, so this file
+# does not itself match it)
+OUTSIDE = re.compile("|".join([r"REFERENCE" + r" section", r"REFERENCE" + r"\.md",
+                               r"DESIGN" + r"\.md", r"\.\./" + "shared", "/work/" + "shared"]))
 
 
 def tracked_files() -> list[Path]:
