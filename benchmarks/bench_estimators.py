@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import time
 import tomllib
 from pathlib import Path
 
@@ -35,17 +34,12 @@ from acstudy.runner import Workspace
 from acstudy.simulate import initial_point, simulate
 from acstudy_control.estimators import UkfParams
 from acstudy_control.ukf import make_ukf
+from timing import print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-kalman.toml"
 SCENARIO, ESTIMATOR = "global-tracking", "kf"
 CONTROLLERS = ("hinf-lpv-kalman", "hinf-lpv-lowpass")
 SCHEDULING = ("pe", "SH")
-
-
-def _timed(run):
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = run()
-    return result, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def closed_loop(ws: Workspace, name: str):
@@ -55,7 +49,7 @@ def closed_loop(ws: Workspace, name: str):
     estimators = ws.estimators(name, SCENARIO, point)
     controller = ws.controller(name, SCENARIO, point, estimators)
     ws.plant.simulator(setup.sample_time)  # the one-off compiled-simulator build, not timed
-    outcome, wall, cpu = _timed(lambda: simulate(ws.plant, controller, setup, point,
+    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point,
                                                  estimators))
     trace = outcome.trace
     print(f"{name:<17s} {outcome.status:<4s} {setup.duration:4.0f} s in {wall:6.2f} s (cpu "
@@ -77,7 +71,7 @@ def replay(estimator, measured: np.ndarray, inputs: np.ndarray, u0: np.ndarray):
         for k in range(len(measured)):
             out[k] = estimator.update(0.1 * k, measured[k], previous)[index]
             previous = inputs[k]
-    _, wall, cpu = _timed(run)
+    _, wall, cpu = timed(run)
     return out, wall / len(measured), cpu / len(measured)
 
 
@@ -93,7 +87,7 @@ def plant_step_seconds(ws: Workspace, trace, point) -> tuple[float, float]:
         for k in range(len(trace.time) - 1):
             simulator.advance(u[k], d[k])
             simulator.outputs(u[k], d[k])
-    _, wall, cpu = _timed(run)
+    _, wall, cpu = timed(run)
     return wall / (len(trace.time) - 1), cpu / (len(trace.time) - 1)
 
 
@@ -104,8 +98,7 @@ def rms_errors(estimate: np.ndarray, true: np.ndarray, settled: np.ndarray) -> s
 
 
 def main() -> None:
-    load = os.getloadavg()
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+    print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))

@@ -37,18 +37,12 @@ import numpy as np
 
 from acstudy.runner import Workspace
 from acstudy.simulate import RunTrace, initial_point, simulate
+from timing import print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
 CONTROLLER, BASELINE, SCENARIO, MODEL = "hinf-lpv", "pid", "global-tracking", "design"
 RATE_BOUNDED = "hinf-lpv-rate"  # the same design with an affine, rate-bounded Lyapunov matrix
 REPEATS = 3
-
-
-def _timed(run):
-    """(result, wall s, cpu s) of ``run()``."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = run()
-    return result, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def design_of(ws: Workspace):
@@ -60,13 +54,13 @@ def design_of(ws: Workspace):
 
 def bench_design(ws: Workspace):
     """Print the design timings; return the controller designed through the workspace."""
-    _, wall, _ = _timed(lambda: ws.model(MODEL))
+    _, wall, _ = timed(lambda: ws.model(MODEL))
     print(f"design model {MODEL!r} built in {wall:.2f} s (not timed below)")
-    controller, wall, cpu = _timed(lambda: ws.controller(CONTROLLER, SCENARIO))
+    controller, wall, cpu = timed(lambda: ws.controller(CONTROLLER, SCENARIO))
     print(f"first design via Workspace.controller    {wall:6.2f} s (cpu {cpu:6.2f} s)")
     walls = []
     for k in range(REPEATS):
-        design, wall, cpu = _timed(design_of(ws))
+        design, wall, cpu = timed(design_of(ws))
         walls.append(wall)
         gamma, gamma_opt = float(design["gamma"]), float(design["gamma_opt"])
         print(f"design {k + 1}/{REPEATS} (HinfLpvDesign.design)       {wall:6.2f} s "
@@ -94,7 +88,7 @@ def plant_seconds(ws: Workspace, trace: RunTrace, point) -> float:
 def build_simulator(ws: Workspace) -> None:
     """Build (and let the plant cache) its simulator at the scenario's sample time."""
     sample_time = ws.study.decl.scenarios[SCENARIO].sample_time
-    _, wall, _ = _timed(lambda: ws.plant.simulator(sample_time))
+    _, wall, _ = timed(lambda: ws.plant.simulator(sample_time))
     print(f"plant simulator built in {wall:.2f} s (once per plant and sample time; not timed)")
 
 
@@ -102,7 +96,7 @@ def bench_closed_loop(ws: Workspace, name: str, controller) -> None:
     spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
     setup = ws.setup(spec)
     point = initial_point(ws.plant, setup)
-    outcome, wall, cpu = _timed(lambda: simulate(ws.plant, controller, setup, point))
+    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point))
     trace = outcome.trace
     steps = trace.controller_steps
     plant = plant_seconds(ws, trace, point)
@@ -115,8 +109,7 @@ def bench_closed_loop(ws: Workspace, name: str, controller) -> None:
 
 
 def main() -> None:
-    load = os.getloadavg()
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+    print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))
@@ -125,7 +118,7 @@ def main() -> None:
         build_simulator(ws)
         bench_closed_loop(ws, CONTROLLER, controller)
         bench_closed_loop(ws, BASELINE, ws.controller(BASELINE, SCENARIO))
-        rate, wall, cpu = _timed(lambda: ws.controller(RATE_BOUNDED, SCENARIO))
+        rate, wall, cpu = timed(lambda: ws.controller(RATE_BOUNDED, SCENARIO))
         print(f"\n{RATE_BOUNDED} design (once)   {wall:6.2f} s (cpu {cpu:6.2f} s)  gamma "
               f"{rate.gamma:.5g}")
         bench_closed_loop(ws, RATE_BOUNDED, rate)

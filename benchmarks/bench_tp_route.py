@@ -17,27 +17,19 @@ Run: python benchmarks/bench_tp_route.py
 
 from __future__ import annotations
 
-import os
 import tempfile
-import time
 import tomllib
 from pathlib import Path
 
 from acstudy.runner import Workspace
+from timing import print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-tp-route.toml"
 CONTROLLER, SCENARIO = "hinf-tp", "global-tracking"
 
 
-def _timed(run):
-    """(result, wall s, cpu s) of ``run()``."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    result = run()
-    return result, time.perf_counter() - wall, time.process_time() - cpu
-
-
 def main() -> None:
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(data, STUDY, Path(tmp))
@@ -47,7 +39,7 @@ def main() -> None:
                            ("TP 3 x 3 (CNO)", lambda: ws.model("tp")),
                            ("hinf-lpv polytopic design + checks",
                             lambda: ws.controller(CONTROLLER, SCENARIO))):
-            result, wall, cpu = _timed(run)
+            result, wall, cpu = timed(run)
             if label != "Jacobian grid (18 trims + linearizations)":
                 route += wall
             print(f"{label:45s} {wall:8.2f} s wall {cpu:8.2f} s cpu")
