@@ -1,4 +1,5 @@
-"""hinf_polytopic: reduction to LTI, a posteriori checks, filtering, blending."""
+"""hinf_polytopic: reduction to LTI, a posteriori checks, filtering or common unknowns,
+blending."""
 
 from __future__ import annotations
 
@@ -104,6 +105,37 @@ def test_varying_b2_c2_d22_are_filtered():
     K_blend = blend(result.controllers, w)
     K_wrap = result.filter.wrap(blend(result.core_controllers, w))
     np.testing.assert_allclose(np.asarray(K_blend.A), np.asarray(K_wrap.A), atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_varying_b2_c2_d22_with_common_unknowns_hold_over_the_polytope(seed):
+    """vertex_io = "common": no filter states, BK and CK shared (D22 != 0), DK = 0, and the
+    norm bound holds at random interior points of the polytope, not only at the vertices."""
+    vertices = random_polytope(seed, vary_b2=True, vary_c2=True, d22=True)
+    result = hinf_polytopic(vertices, 1, 1, vertex_io="common", n_verify=-1)
+    assert result.filter is None
+    for K in result.controllers:
+        assert K.nstates == vertices[0].nstates
+        np.testing.assert_array_equal(np.asarray(K.D), 0.0)
+        np.testing.assert_allclose(np.asarray(K.B), np.asarray(result.controllers[0].B))
+        np.testing.assert_allclose(np.asarray(K.C), np.asarray(result.controllers[0].C))
+    rng = np.random.default_rng(seed)
+    for w in [np.eye(3)[i] for i in range(3)] + list(rng.dirichlet(np.ones(3), size=8)):
+        P = Partition.from_statespace(blend(vertices, w), 1, 1)   # D22(w) in the loop
+        cl = closed_loop(P, blend(result.controllers, w))
+        assert np.max(np.linalg.eigvals(cl.A).real) < 0
+        assert hinf_norm(cl) <= result.gamma * (1 + 1e-3)
+    # restricting the controller class can only cost: never below the hardest vertex alone
+    assert result.gamma_opt >= max(lti_gamma(P) for P in vertices) * (1 - 1e-5)
+
+
+def test_common_unknowns_without_varying_blocks_is_the_plain_design():
+    vertices = random_polytope(0)
+    plain = hinf_polytopic(vertices, 1, 1, n_verify=-1)
+    common = hinf_polytopic(vertices, 1, 1, vertex_io="common", n_verify=-1)
+    assert common.gamma_opt == pytest.approx(plain.gamma_opt, rel=1e-4)
+    with pytest.raises(ValueError, match="vertex_io"):
+        hinf_polytopic(vertices, 1, 1, vertex_io="shared")
 
 
 def test_pole_region_holds_over_the_polytope():

@@ -46,6 +46,22 @@ class ControllerVariables:
         Dhat = cp.Constant(np.zeros((nu, ny))) if strictly_proper else cp.Variable((nu, ny))
         return cls(cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)), Dhat)
 
+    @classmethod
+    def family(cls, count: int, n: int, nu: int, ny: int, strictly_proper: bool,
+               common: frozenset[str] = frozenset()) -> list[ControllerVariables]:
+        """Variables of ``count`` points; those named in ``common`` ("Bhat", "Chat") are one
+        variable shared by every point."""
+        unknown = set(common) - {"Bhat", "Chat"}
+        if unknown:
+            raise ValueError(f"only Bhat and Chat can be common, got {sorted(unknown)}")
+        first = cls.create(n, nu, ny, strictly_proper)
+        return [first] + [
+            cls(cp.Variable((n, n)),
+                first.Bhat if "Bhat" in common else cp.Variable((n, ny)),
+                first.Chat if "Chat" in common else cp.Variable((nu, n)),
+                first.Dhat if strictly_proper else cp.Variable((nu, ny)))
+            for _ in range(count - 1)]
+
     def values(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return tuple(np.asarray(v.value, dtype=float)  # type: ignore[return-value]
                      for v in (self.Ahat, self.Bhat, self.Chat, self.Dhat))

@@ -188,28 +188,29 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            pole_region: LMIRegion | None = None, strictly_proper: bool = False,
            solvers: Sequence[str] = DEFAULT_SOLVERS, what: str = "H-inf synthesis",
            accept: Callable[[list[Matrices], float], bool] | None = None,
-           orderings: Sequence[np.ndarray] = ()) -> DesignSolution:
+           orderings: Sequence[np.ndarray] = (),
+           common: frozenset[str] = frozenset()) -> DesignSolution:
     """Run the stages on ``plants`` (their D22 is ignored: shift it before/after).
 
     ``accept(controllers, gamma)``, when given, checks the reconstructed controllers a
     posteriori; a rejected reconstruction is retried at the next back-off. ``orderings``: rows
     c (length J, needs F) each adding ``sum_j c_j X_j >= 0`` to every stage (homogeneous, so
     the scaled variables of the projected stages keep it), e.g. X(p_a) >= X(p_b) for
-    ``c = F(p_a) - F(p_b)``.
+    ``c = F(p_a) - F(p_b)``. ``common`` ("Bhat", "Chat"): change-of-variables unknowns shared
+    by every point (forces the change-of-variables stages).
     """
     if not backoff > 1:
         raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
     p0, G = plants[0], len(plants)
     lyap = _Lyapunov(p0.n, F, rates)
     decay = _decay_margin(plants)
-    projected = pole_region is None and not strictly_proper
+    projected = pole_region is None and not strictly_proper and not common
     if len(orderings) and lyap.J == 0:
         raise ValueError("orderings need a parameter-dependent X (F)")
     if projected:
         build = _ordered(_projected_constraints(lyap), lyap, orderings)
     else:
-        variables = [ControllerVariables.create(p0.n, p0.nu, p0.ny, strictly_proper)
-                     for _ in plants]
+        variables = ControllerVariables.family(G, p0.n, p0.nu, p0.ny, strictly_proper, common)
         build = _ordered(_cov_constraints(lyap, variables, pole_region, 0.0), lyap, orderings)
     t0 = time.perf_counter()
     _check_modes(plants, what)

@@ -6,9 +6,23 @@ controllers K_i share one state coordinate system and ``K(alpha) = sum_i alpha_i
 (:func:`acstudy.synthesis.blend`) guarantees ``||T_zw|| <= gamma`` for any, even arbitrarily fast,
 variation of alpha(t). Conventions in :mod:`acstudy.synthesis.plant`.
 
-Vertex-dependent B2 / D12 / D22 columns or C2 / D21 rows are moved behind first-order filters
-(:mod:`acstudy.synthesis.filters`); ``controllers`` always map the real measurements to the real
-plant inputs, with the filters included.
+Vertex-dependent B2, D12, D22 columns or C2, D21 rows break the vertex property: products
+such as ``B2(alpha) Chat(alpha)`` are not affine in alpha. Two ways out (``vertex_io``):
+
+- ``"filter"`` (default): those channels are moved behind first-order filters
+  (:mod:`acstudy.synthesis.filters`); each filter adds a state.
+- ``"common"``: no states added; instead the unknowns multiplying a varying block are the same
+  at every vertex. Chat is common when B2 or D12 varies, Bhat when C2 or D21 varies, and
+  Dhat = 0 when both vary. Every term of the LMIs is then affine in alpha, so the vertex LMIs
+  hold on the whole polytope. The reconstructed BK = N^-1 (Bhat - X B2 DK) and
+  CK = (Chat - DK C2 Y) M^-T are affine in alpha too, so blending the vertex controllers gives
+  exactly the controller of the blended variables. A D22 != 0 needs DK = 0 and common BK and
+  CK: the controller acts on y - D22(alpha) u, i.e. its vertex state matrices are
+  AK_i - BK D22_i CK, which is again exact under blending. This restricts the controller
+  class, so gamma may be higher than with filters; the LMIs are smaller (the design faster).
+
+``controllers`` always map the real measurements to the real plant inputs, with any filters
+included.
 """
 
 from __future__ import annotations
@@ -68,7 +82,8 @@ class PolytopicResult:
 
 def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int, *,
                    backoff: float = 1.03, pole_region: LMIRegion | None = None,
-                   filter_bandwidth: float | None = None, strictly_proper: bool = False,
+                   filter_bandwidth: float | None = None, vertex_io: str = "filter",
+                   strictly_proper: bool = False,
                    n_verify: int = 20, verify_tol: float = 1e-3,
                    solvers: Sequence[str] = DEFAULT_SOLVERS) -> PolytopicResult:
     """Quadratic H-inf synthesis over ``co{vertices}`` (change-of-variables LMIs, common X, Y).
@@ -77,17 +92,27 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
     minimization). ``pole_region`` holds for the closed loop at every point of the polytope.
     When B2, D12, D22 columns / C2, D21 rows vary (or D22 != 0), those channels are filtered with
     bandwidth ``filter_bandwidth`` (rad/s; default 10 x the largest |eigenvalue| of the vertex A
-    matrices). ``n_verify`` random interior points (plus all vertices) are checked a posteriori
+    matrices) with ``vertex_io = "filter"``, or handled by common unknowns with ``"common"``
+    (module docstring). ``n_verify`` random interior points (plus all vertices) are checked a posteriori
     (:func:`acstudy.synthesis.verify`, tolerance ``verify_tol``); ``n_verify < 0`` skips the check.
     """
+    if vertex_io not in ("filter", "common"):
+        raise ValueError(f'vertex_io must be "filter" or "common", got {vertex_io!r}')
     parts = partitions(vertices, nmeas, ncon)
-    io_filter = _filter_for(parts, filter_bandwidth)
+    common: frozenset[str] = frozenset()
+    io_filter = _filter_for(parts, filter_bandwidth) if vertex_io == "filter" else None
+    if vertex_io == "common":
+        common, proper = _common_unknowns(parts)
+        strictly_proper = strictly_proper or not proper
     design_parts = parts if io_filter is None else [io_filter.augment(p) for p in parts]
     scaling = Scaling.fit(design_parts)
     sol = design([scaling.apply(p) for p in design_parts], backoff=backoff,
                  pole_region=pole_region, strictly_proper=strictly_proper, solvers=solvers,
-                 what=f"polytopic H-inf synthesis ({len(parts)} vertices)")
+                 what=f"polytopic H-inf synthesis ({len(parts)} vertices)", common=common)
     core = [control.StateSpace(*scaling.controller(*K)) for K in sol.controllers]
+    if vertex_io == "common":  # act on y - D22_i u (DK = 0, BK and CK common when D22 != 0)
+        core = [control.StateSpace(K.A - K.B @ p.D22 @ K.C, K.B, K.C, K.D)
+                for K, p in zip(core, parts)]
     full = core if io_filter is None else [io_filter.wrap(K) for K in core]
     result = PolytopicResult(
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, controllers=full, core_controllers=core,
@@ -104,6 +129,16 @@ def _varies(blocks: Sequence[np.ndarray], axis: int) -> np.ndarray:
     stack = np.stack(blocks)
     scale = max(1.0, float(np.abs(stack).max()))
     return np.any(np.abs(stack - stack[0]) > 1e-10 * scale, axis=(0, 1 + axis))
+
+
+def _common_unknowns(parts: Sequence[Partition]) -> tuple[frozenset[str], bool]:
+    """(the unknowns to share, whether Dhat may be nonzero) for ``vertex_io = "common"``."""
+    b_varies = bool(np.any(_varies([np.vstack([p.B2, p.D12]) for p in parts], 0)))
+    c_varies = bool(np.any(_varies([np.hstack([p.C2, p.D21]) for p in parts], 1)))
+    d22 = any(np.any(p.D22 != 0) for p in parts)
+    common = {"Chat"} if b_varies or d22 else set()
+    common |= {"Bhat"} if c_varies or d22 else set()
+    return frozenset(common), not ((b_varies and c_varies) or d22)
 
 
 def _filter_for(parts: Sequence[Partition], bandwidth: float | None) -> IOFilter | None:

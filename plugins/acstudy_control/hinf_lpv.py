@@ -5,8 +5,9 @@ with the weights of :mod:`acstudy_control.weights`. Two syntheses:
 
 - ``synthesis = "polytopic"`` (model: tp-polytope): quadratic polytopic H-inf (Apkarian &
   Gahinet 1995, :func:`acstudy.synthesis.hinf_polytopic`) over the TP vertex systems, one
-  controller K_i per vertex (actuator/sensor filters where the plant's B2 or C2 vary); the
-  weights w_i(p) are the TP weighting functions.
+  controller K_i per vertex (where the plant's B2 or C2 vary: actuator/sensor filters, or
+  controller unknowns common to the vertices with ``vertex_io = "common"``); the weights
+  w_i(p) are the TP weighting functions.
 - ``synthesis = "grid"`` (model: a grid LPV model, e.g. jacobian-grid): gridded LPV H-inf
   (:func:`acstudy.synthesis.hinf_rate_bounded`) at the points of a rectangular design grid over
   the model's box, with a constant Lyapunov matrix or one affine in p with declared rate bounds;
@@ -206,7 +207,8 @@ class HinfLpvDesign:
         from acstudy.synthesis import hinf_polytopic  # cvxpy: import when designing
         result = hinf_polytopic(plants, nmeas=len(self.tracked), ncon=len(self._su),
                                 backoff=self.params.backoff, pole_region=self._region(),
-                                filter_bandwidth=self.params.actuator_bandwidth)
+                                filter_bandwidth=self.params.actuator_bandwidth,
+                                vertex_io=self.params.vertex_io)
         check = result.verification
         if check is not None and not check.passed:
             raise ValueError(f"a posteriori check failed: worst closed-loop H-inf norm "

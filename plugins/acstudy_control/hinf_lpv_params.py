@@ -56,6 +56,13 @@ class HinfLpvParams(BaseModel):
                                                          "rpm, 10 %, 0.01 kg/s ...).")
     actuator_bandwidth: PositiveFloat = Field(10.0, description="Input filter bandwidth, rad/s, "
                                                                 "where B2 varies.")
+    vertex_io: Literal["filter", "common"] = Field(
+        "filter", description='polytopic synthesis, where B2, C2 or the D blocks differ between '
+                              'vertices: "filter" adds first-order filters there (bandwidth '
+                              'actuator_bandwidth, one state each); "common" adds no states and '
+                              'shares the controller unknowns that multiply them between the '
+                              'vertices (Dhat = 0 where both sides vary: a strictly proper '
+                              'controller), which makes the LMIs smaller and the design faster.')
     pole_limit: float = Field(150.0, ge=0, description="Closed-loop poles of the w-plane "
                                                        "design kept at Re(s) > -pole_limit, 1/s "
                                                        "(0: no pole region; a region makes the "

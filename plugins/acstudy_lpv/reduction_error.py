@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from scipy.linalg import expm
 
 from acstudy.lpv import GridLPV
 from acstudy_lpv.figures import markdown_table, new_figure, number
@@ -81,11 +82,27 @@ def _scaled(system: control.StateSpace, su: np.ndarray, sy: np.ndarray) -> contr
                       system.D / sy[:, None] * su)
 
 
+def _step_responses(system: control.StateSpace, dt: float) -> np.ndarray:
+    """Unit-step responses of every input at t = k dt, k < STEP_SAMPLES: (k, outputs, inputs).
+
+    Exact at the samples: x_{k+1} = Ad x_k + Bd with the zero-order-hold pair (Ad, Bd) of one
+    dt (a unit step is constant over every interval).
+    """
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (system.A, system.B, system.C, system.D))
+    n, m = B.shape
+    pair = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
+    Ad, Bd = pair[:n, :n], pair[:n, n:]
+    x, y = np.zeros((n, m)), np.empty((STEP_SAMPLES, C.shape[0], m))
+    for k in range(STEP_SAMPLES):
+        y[k] = C @ x + D
+        x = Ad @ x + Bd
+    return y
+
+
 def _step_error(full: control.StateSpace, reduced: control.StateSpace) -> float:
     slowest = np.min(np.abs(np.linalg.eigvals(full.A).real))
-    time = np.linspace(0.0, 5.0 / max(slowest, 1e-6), STEP_SAMPLES)
-    y_full = np.asarray(control.step_response(full, time).outputs)
-    y_red = np.asarray(control.step_response(reduced, time).outputs)
+    dt = 5.0 / max(slowest, 1e-6) / (STEP_SAMPLES - 1)
+    y_full, y_red = _step_responses(full, dt), _step_responses(reduced, dt)
     return float(np.max(np.abs(y_full - y_red)) / np.max(np.abs(y_full)))
 
 
