@@ -33,7 +33,7 @@ def main() -> None:
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(data, STUDY, Path(tmp))
-        route = 0.0
+        route = route_cpu = 0.0
         for label, run in (("Jacobian grid (18 trims + linearizations)", lambda: ws.model("grid")),
                            ("reduction to 2 states", lambda: ws.model("reduced")),
                            ("TP 3 x 3 (CNO)", lambda: ws.model("tp")),
@@ -42,12 +42,14 @@ def main() -> None:
             result, wall, cpu = timed(run)
             if label != "Jacobian grid (18 trims + linearizations)":
                 route += wall
+                route_cpu += cpu
             print(f"{label:45s} {wall:8.2f} s wall {cpu:8.2f} s cpu")
         summary = result.design_summary()
         print(f"gamma {summary['gamma']:.3f} (gamma_opt {summary['gamma_opt']:.3f}), worst "
               f"checked norm {summary['worst checked norm']:.3f}, worst full-order norm "
               f"{summary['worst full-order norm']:.3f}")
-        print(f"paper route (reduction + TP + design) {route:.1f} s wall (target <= 15 s)")
+        print(f"paper route (reduction + TP + design) {route:.1f} s wall, {route_cpu:.1f} s cpu "
+              f"(target <= 15 s)")
 
 
 if __name__ == "__main__":
