@@ -2,8 +2,9 @@
 sampled-data H-inf LPV on a TP polytope or a grid LPV model), "switched-lpv" (switched LPV
 with hysteresis over overlapping subsets), "smc" (sliding-mode control with a scheduled
 first-order model), "hold" (open loop); estimators
-"kalman" (linear Kalman filter at the operating point) and "ukf" (unscented Kalman filter on a
-local-model network), both with offset-free disturbance states."""
+"kalman" (linear Kalman filter at the operating point), "ukf" (unscented Kalman filter on a
+local-model network) and "ekf" (extended Kalman filter on the same network), all with
+offset-free disturbance states."""
 
 from acstudy import hookimpl
 
@@ -40,3 +41,7 @@ def acstudy_register_estimators(register):
              params="acstudy_control.estimators:UkfParams",
              summary="unscented Kalman filter (filterpy) on the local-model network of a "
                      "jacobian-grid model, integrating disturbances")
+    register("ekf", "acstudy_control.ekf:make_ekf",
+             params="acstudy_control.estimators:EkfParams",
+             summary="extended Kalman filter (filterpy) on the local-model network of a "
+                     "jacobian-grid model (the ukf's), integrating disturbances")

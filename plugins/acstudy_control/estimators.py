@@ -11,6 +11,15 @@ estimated relative to its operating value) and ``delta`` the disturbance states:
 Disturbances are random walks. Process noise is white with intensity ``state_noise`` (state
 unit/sqrt(s)) on the state derivatives and ``disturbance_noise`` (unit/sqrt(s)) on the
 disturbances, discretized exactly at the sample time (Van Loan); R = diag(measurement_noise^2).
+With input disturbances, ``disturbance_steps`` adds the intensity of stated plant-disturbance
+steps: for steps of plant disturbance j of at most ``size`` at least ``interval`` apart on
+average, input disturbance i gets sum_j g_ij^2 size_j^2 / interval_j (added to its
+disturbance_noise^2), g_j the input offset with the same steady-state effect on the used
+measurements as a unit step of j (the design model's DC gains, least squares where there are
+more measurements than inputs). Such steps are a compound-Poisson process whose variance grows
+at size^2 / interval per second, as the random walk's does. The input disturbances stay
+independent: a rank-one covariance in the direction g would commit the filter to the design
+model's direction of the disturbance.
 The filter starts in its steady state at the operating point: P0 is the stationary prior
 covariance (discrete algebraic Riccati equation).
 
@@ -22,6 +31,7 @@ direct feedthrough, the update uses the previous inputs (the new ones are not ye
   operating point: a grid LPV model evaluated there, or the plant's own linearization; ZOH.
 - "ukf" (:mod:`acstudy_control.ukf`): an unscented Kalman filter on the local-model network
   of a trimmed grid model.
+- "ekf" (:mod:`acstudy_control.ekf`): an extended Kalman filter on the same network.
 """
 
 from __future__ import annotations
@@ -39,6 +49,12 @@ from scipy.signal import cont2discrete
 
 from acstudy import (EstimatorContext, LpvGridModel, ModelRef, OperatingPoint, Plant,
                      Signal)
+
+
+class DisturbanceSteps(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    size: PositiveFloat = Field(description="Largest step of the plant disturbance, its unit.")
+    interval: PositiveFloat = Field(description="Shortest mean time between its steps, s.")
 
 
 class KalmanParams(BaseModel):
@@ -71,11 +87,21 @@ class KalmanParams(BaseModel):
                          "offset at about this bandwidth, rad/s (noise std x sqrt(Ts) x "
                          "bandwidth); an input disturbance gets 1 % of |u0| (1 where 0) x "
                          "bandwidth.")
+    disturbance_steps: dict[str, DisturbanceSteps] = Field(
+        default_factory=dict, description='disturbance_model = "input": plant disturbances '
+                                          'whose stated steps the input disturbances follow, '
+                                          'e.g. m_ea = { size = 0.03, interval = 50 }: input '
+                                          'disturbance i gets the intensity |g_i| size / '
+                                          'sqrt(interval), g the input offset with the '
+                                          'steady-state effect of a unit step.')
 
 
-class UkfParams(KalmanParams):
+class EkfParams(KalmanParams):
     model: ModelRef = Field(description="A trimmed grid model (jacobian-grid): its trim points and "
                                    "Jacobians form the process model.")
+
+
+class UkfParams(EkfParams):
     alpha: PositiveFloat = Field(0.5, description="Sigma-point spread (Merwe).")
     beta: float = Field(2.0, description="Prior-distribution parameter (2: Gaussian).")
     kappa: float = Field(0.0, description="Secondary scaling parameter.")
@@ -134,8 +160,10 @@ def layout(params: KalmanParams, measured: Sequence[str], model_outputs: Sequenc
 def augmented_model(params: KalmanParams, lay: Layout, state_names: Sequence[str],
                     input_names: Sequence[str], output_names: Sequence[str],
                     x0: np.ndarray, u0: np.ndarray, y0: np.ndarray,
-                    A, B, C, D, ts: float, noise: dict[str, float]) -> AugmentedModel:
-    """The filter model of the continuous linearization (A, B, C, D) at (x0, u0, y0)."""
+                    A, B, C, D, ts: float, noise: dict[str, float],
+                    disturbances: tuple | None = None) -> AugmentedModel:
+    """The filter model of the continuous linearization (A, B, C, D) at (x0, u0, y0);
+    disturbances: (names, Bd, Dd) of the plant disturbances, for ``disturbance_steps``."""
     n, m = A.shape[0], B.shape[1]
     scale = np.where(np.abs(x0) > 0, np.abs(x0), 1.0)
     rows = [list(output_names).index(name) for name in lay.used]
@@ -163,6 +191,7 @@ def augmented_model(params: KalmanParams, lay: Layout, state_names: Sequence[str
                         for name, s in zip(state_names, scale)])
     q_dist = np.array([params.disturbance_noise.get(name[2:], value)
                        for name, value in zip(names, default)])
+    q_dist = np.hypot(q_dist, step_intensity(params, rows, A, B, C, D, disturbances))
     _, Q = van_loan_discretization(Ac, np.diag(np.concatenate([q_state, q_dist])), ts)
     Q = (Q + Q.T) / 2
     H = np.hstack([C[rows] * scale, Hdist])
@@ -171,6 +200,28 @@ def augmented_model(params: KalmanParams, lay: Layout, state_names: Sequence[str
     P0 = solve_discrete_are(F.T, H.T, Q, R)
     return AugmentedModel(tuple(state_names), names, x0, u0, y0, scale, F, G, H, D[rows], He,
                           D[erows], Q, R, (P0 + P0.T) / 2)
+
+
+def step_intensity(params: KalmanParams, rows: list[int], A, B, C, D,
+                   disturbances: tuple | None) -> np.ndarray | float:
+    """Per input disturbance the intensity of the ``disturbance_steps``, input unit / sqrt(s)
+    (0 without them; see the module docstring)."""
+    steps = params.disturbance_steps
+    if not steps:
+        return 0.0
+    if params.disturbance_model != "input":
+        raise ValueError('disturbance_steps needs disturbance_model = "input"')
+    names, Bd, Dd = disturbances if disturbances is not None else ((), None, None)
+    unknown = sorted(set(steps) - set(names))
+    if unknown:
+        raise ValueError(f"disturbance_steps names {unknown} are not disturbances of the "
+                         f"design model ({', '.join(names) or 'none'})")
+    cols = [list(names).index(name) for name in steps]
+    Gu = D[rows] - C[rows] @ np.linalg.solve(A, B)
+    Gd = Dd[np.ix_(rows, cols)] - C[rows] @ np.linalg.solve(A, Bd[:, cols])
+    g = np.linalg.lstsq(Gu, Gd, rcond=None)[0]
+    rates = np.array([s.size ** 2 / s.interval for s in steps.values()])
+    return np.sqrt(g ** 2 @ rates)
 
 
 def _noise(params: KalmanParams, defaults: dict[str, float], name: str) -> float:
@@ -269,18 +320,20 @@ class KalmanEstimator(_Filter):
                                  "name an explicit grid design model instead")
             matrices, names = (lin.A, lin.B, lin.C, lin.D), tuple(s.name for s in lin.states)
             outputs = plant.signals.names("outputs")
+            disturbances = (plant.signals.names("disturbances"), lin.Bd, lin.Dd)
         else:
             grid = _grid_model(context.models, params.model, "kalman")
             p = [min(max(point[name], lo), hi) for name, (lo, hi) in grid.bounds.items()]
             system = grid.evaluate(p)
             matrices, names, outputs = (system.A, system.B, system.C, system.D), \
                 grid.state_names, grid.output_names
+            disturbances = (grid.disturbance_names, system.Bd, system.Dd)
         self.layout = layout(params, context.measured, outputs)
         y0 = np.array([point[name] for name in outputs])
         self.model = augmented_model(params, self.layout, names, plant.signals.names("inputs"),
                                      outputs, np.array([point[name] for name in names]),
                                      np.array(point.inputs, float), y0, *matrices, self.ts,
-                                     dict(context.noise_std))
+                                     dict(context.noise_std), disturbances)
         self._y0_used = y0[[list(outputs).index(n) for n in self.layout.used]]
         self._y0_est = y0[[list(outputs).index(n) for n in self.layout.estimated]]
         self._declare(plant)

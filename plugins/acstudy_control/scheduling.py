@@ -9,6 +9,7 @@ interpolation of the design-point controllers.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -34,3 +35,26 @@ class GridSchedule:
         """Convex weights of the design points at ``p`` (clipped to the grid's box)."""
         return product_weights(self._tables, [min(max(float(v), axis[0]), axis[-1])
                                               for v, (axis, _) in zip(p, self._tables)])
+
+
+def cell_weights(axes: Sequence[Sequence[float]], p: Sequence[float]
+                 ) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """Multilinear interpolation on a grid (axes: lists of grid values) at ``p``, clipped to the
+    box: the flat indices (C order, last axis fastest) of the 2^k corners of p's cell, their
+    weights w and the weights' derivatives dw/dp (k x 2^k, 1/unit of p; zero where p is
+    clipped)."""
+    index, weights, slopes = [0], [1.0], [[] for _ in axes]
+    for k, (axis, value) in enumerate(zip(axes, p)):
+        value = float(value)
+        i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
+        width = axis[i + 1] - axis[i]
+        inside = axis[0] <= value <= axis[-1]
+        f = min(max((value - axis[i]) / width, 0.0), 1.0)
+        dot = 1.0 / width if inside else 0.0
+        index = [j * len(axis) + i + c for j in index for c in (0, 1)]
+        pair, dpair = (1.0 - f, f), (-dot, dot)
+        for row in slopes[:k]:
+            row[:] = [r * a for r in row for a in pair]
+        slopes[k] = [w * a for w in weights for a in dpair]
+        weights = [w * a for w in weights for a in pair]
+    return index, np.array(weights), np.array(slopes)

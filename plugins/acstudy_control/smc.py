@@ -14,7 +14,12 @@ input disturbance. Setting ds/dt = v gives the equivalent control plus the switc
 
 y and p are the estimator's estimates of the tracked and scheduling outputs when one is named
 (else the measurements); d_u_hat its input-disturbance estimates d_<input> when it has them (an
-estimator with disturbance_model = "input": the air-flow disturbance acts through them), else 0.
+estimator with disturbance_model = "input": the air-flow disturbance acts through them), else 0,
+through a first-order low-pass of time constant ``disturbance_filter`` (backward Euler; 0:
+none). The filter keeps the estimate's sample-to-sample noise, which the equivalent control
+would pass to the inputs one to one, out of them; what it delays of a disturbance step decays
+as exp(-t / tau_f) from at most the step's effect, which the disturbance part of the bound
+(below) already covers.
 dr/dt comes from a one-sample reference preview. The gains follow from the stated bounds
 (``surfaces.*.model_error`` plus the effect of ``disturbance_range`` through max |E(p)| over
 the grid): K = D + eta, layer phi = K tau.
@@ -121,6 +126,7 @@ class Smc:
         """Where y, p and d_u come from: the estimator's estimates or the measurements."""
         self._estimator = params.estimator
         self._d_index = None
+        self._d_gain = self.h / (params.disturbance_filter + self.h)
         if params.estimator is None:
             missing = [n for n in tracked + self.names if n not in context.measured]
             if missing:
@@ -194,7 +200,7 @@ class Smc:
             values = estimates[self._estimator]
             y, p = values[self._y_index], values[self._p_index]
             if self._d_index is not None:
-                self._d = values[self._d_index]
+                self._d = self._d + self._d_gain * (values[self._d_index] - self._d)
         r_next = references if preview is None else preview[0]
         self._command, self._s, self._v, self._e = self._law(y, p, self._d, references, r_next)
         self._y = y

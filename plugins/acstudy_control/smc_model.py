@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from acstudy.lpv import product_weights
+from acstudy_control.scheduling import cell_weights
 
 
 def first_order_model(A, B, Bd, C, D, Dd, fit: str = "residence"
@@ -67,7 +67,7 @@ class ScheduledModel:
         self.axes = [np.asarray(axis, dtype=float) for axis in axes]
         self.y, self.u, self.d = (np.asarray(v, dtype=float) for v in (y, u, d))
         self.A, self.B, self.E = (np.asarray(v, dtype=float) for v in (A, B, E))
-        self._tables = [(axis.tolist(), np.eye(len(axis))) for axis in self.axes]
+        self._axes = [axis.tolist() for axis in self.axes]
         q, m, nd = self.y.shape[1], self.u.shape[1], self.d.shape[1]
         self._sizes = (q, m, nd, q * q, q * m, q * nd)
         self._flat = np.hstack([self.y, self.u, self.d, self.A.reshape(len(self.A), -1),
@@ -84,9 +84,8 @@ class ScheduledModel:
 
     def evaluate(self, p: Sequence[float]) -> tuple[np.ndarray, ...]:
         """(y*, u*, d*, A, B, E) at the scheduling point ``p`` (clipped to the box)."""
-        values = [min(max(float(v), axis[0]), axis[-1]) for v, (axis, _) in
-                  zip(p, self._tables)]
-        row = product_weights(self._tables, values) @ self._flat
+        index, w, _ = cell_weights(self._axes, p)
+        row = w @ self._flat[index]
         parts, start = [], 0
         for size in self._sizes:
             parts.append(row[start:start + size])

@@ -55,6 +55,10 @@ class SmcParams(BaseModel):
     rate_limits: dict[str, PositiveFloat] = Field(
         default_factory=dict, description="Largest |du/dt| per input, its unit / s (the "
                                           "actuator limits come from the plant).")
+    disturbance_filter: NonNegativeFloat = Field(
+        0.0, description="Time constant of a first-order low-pass on the estimator's input-"
+                         "disturbance estimates in the equivalent control, s (0: none): keeps "
+                         "their sample-to-sample noise out of the inputs.")
     estimator: EstimatorRef | None = Field(
         None, description="Estimator whose estimates of the tracked outputs the law uses "
                           "instead of the measurements, and whose input-disturbance estimates "

@@ -41,6 +41,7 @@ class LocalModelNetwork:
         self.state_names, self.input_names = grid.state_names, grid.input_names
         self.output_names = grid.output_names
         self._axes = [np.asarray(axis, dtype=float) for axis in grid.axes.values()]
+        self.axis_lists = [axis.tolist() for axis in self._axes]
         states = [trim.names["states"].index(name) for name in grid.state_names]
         x = trim.values["states"].reshape(-1, len(trim.names["states"]))[:, states]
         u = trim.values["inputs"].reshape(-1, len(trim.names["inputs"]))
@@ -53,11 +54,14 @@ class LocalModelNetwork:
             c = x[i] - Ad @ x[i] - Bd @ u[i]
             e = y[i] - s.C @ x[i] - s.D @ u[i]
             blocks.append(np.block([[Ad, Bd, c[:, None]], [s.C, s.D, e[:, None]]]))
-            continuous.append(np.block([[s.A, s.B], [s.C, s.D]]))
+            Bd = s.Bd if s.Bd is not None else np.zeros((len(s.A), 0))
+            Dd = s.Dd if s.Dd is not None else np.zeros((len(s.C), Bd.shape[1]))
+            continuous.append(np.block([[s.A, s.B, Bd], [s.C, s.D, Dd]]))
         self.shape = blocks[0].shape
         self._flat = np.stack(blocks).reshape(len(blocks), -1)
         self._continuous = np.stack(continuous).reshape(len(continuous), -1)
         self.n, self.m = len(grid.state_names), len(grid.input_names)
+        self.disturbance_names = tuple(grid.disturbance_names) if s.Bd is not None else ()
 
     def weights(self, P: np.ndarray) -> np.ndarray:
         """Multilinear weights (k, trim points) of the trim points at the rows of ``P``
@@ -77,11 +81,18 @@ class LocalModelNetwork:
         """[[Ad Bd c]; [C D e]] of the blended local model for each row of weights ``W``."""
         return (W @ self._flat).reshape((len(W),) + self.shape)
 
+    def rows(self, rows: Sequence[int]) -> np.ndarray:
+        """The local models' rows ``rows`` of [[Ad Bd c]; [C D e]], flattened per trim point
+        (trim points, len(rows) * (n + m + 1))."""
+        blocks = self._flat.reshape((len(self._flat),) + self.shape)
+        return blocks[:, list(rows)].reshape(len(blocks), -1)
+
     def linearization(self, p: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Blended continuous (A, B, C, D) at one point ``p``."""
+        """Blended continuous (A, B, C, D, Bd, Dd) at one point ``p``."""
         n, m = self.n, self.m
-        M = (self.weights(np.atleast_2d(p)) @ self._continuous).reshape(-1, n + m)
-        return M[:n, :n], M[:n, n:], M[n:, :n], M[n:, n:]
+        M = (self.weights(np.atleast_2d(p)) @ self._continuous).reshape(
+            n + len(self.output_names), -1)
+        return M[:n, :n], M[:n, n:n + m], M[n:, :n], M[n:, n:n + m], M[:n, n + m:], M[n:, n + m:]
 
 
 class _BatchUKF(UnscentedKalmanFilter):
@@ -112,12 +123,13 @@ class UkfEstimator(_Filter):
         point = context.point
         y0 = np.array([point[name] for name in net.output_names])
         self._srows = [net.output_names.index(name) for name in net.names]
+        A, B, C, D, Bd, Dd = net.linearization(y0[self._srows])
+        self._noise_std = dict(context.noise_std)
         self.model = augmented_model(params, lay, net.state_names, net.input_names,
                                      net.output_names,
                                      np.array([point[name] for name in net.state_names]),
-                                     np.array(point.inputs, dtype=float), y0,
-                                     *net.linearization(y0[self._srows]), self.ts,
-                                     dict(context.noise_std))
+                                     np.array(point.inputs, dtype=float), y0, A, B, C, D,
+                                     self.ts, self._noise_std, (net.disturbance_names, Bd, Dd))
         n = net.n
         self._rows = [n + net.output_names.index(name) for name in lay.used]
         self._erows = [n + net.output_names.index(name) for name in lay.estimated]
