@@ -2,9 +2,11 @@
 (printed, not asserted).
 
 Study: studies/paper-global-tracking.toml (vcc-mbm, scenario "global-tracking", 900 s at
-0.1 s), controller "smc" (boundary layer, estimator "ukf" on the box grid) as the study
-declares it, the same controller with a "kalman" of the same tuning in place of the ukf (added
-here), and the PID baseline. The workspace writes its caches to a temporary directory.
+0.1 s), controller "smc" (boundary layer, estimator "ekf" on the box grid) as the study
+declares it, the same controller with a "ukf" of the same tuning in place of the ekf (added
+here), the PID baseline and "hold" (the inputs held: the plant simulation and the loop alone,
+the ceiling of any controller's RTF). The workspace writes its caches to a temporary
+directory.
 
 Per run: simulated s / wall s and / cpu s (the RTF), and per step the controller's time as
 ``simulate`` measures it (the estimator update included); then the law alone (``step`` and
@@ -34,14 +36,15 @@ STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking
 SCENARIO = "global-tracking"
 
 
-def with_kalman(data: dict) -> dict:
-    """The study plus "smc-kalman": smc with a kalman estimator of the ukf's tuning."""
+def with_variants(data: dict) -> dict:
+    """The study plus "smc-ukf" (smc with a ukf of the ekf's tuning) and "hold"."""
     data = copy.deepcopy(data)
     smc = data["controllers"]["smc"]
-    ukf = data["estimators"][smc["params"]["estimator"]]
-    data["estimators"]["kalman-bench"] = {"plugin": "kalman", "params": dict(ukf["params"])}
-    data["controllers"]["smc-kalman"] = {
-        "plugin": "smc", "params": {**smc["params"], "estimator": "kalman-bench"}}
+    ekf = data["estimators"][smc["params"]["estimator"]]
+    data["estimators"]["ukf-bench"] = {"plugin": "ukf", "params": dict(ekf["params"])}
+    data["controllers"]["smc-ukf"] = {
+        "plugin": "smc", "params": {**smc["params"], "estimator": "ukf-bench"}}
+    data["controllers"]["hold"] = {"plugin": "hold"}
     return data
 
 
@@ -84,11 +87,11 @@ def closed_loop(ws: Workspace, name: str) -> None:
 
 def main() -> None:
     print_load()
-    data = with_kalman(tomllib.loads(STUDY.read_text()))
+    data = with_variants(tomllib.loads(STUDY.read_text()))
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))
         print(f"closed loop, scenario {SCENARIO!r}")
-        for name in ("smc", "smc-kalman", "pid"):
+        for name in ("smc", "smc-ukf", "pid", "hold"):
             closed_loop(ws, name)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 

@@ -165,7 +165,8 @@ def controller_cases():
 
 def estimator_cases():
     tank = quadruple_tank()
-    for name, values, needs_grid in (("kalman", {}, False), ("ukf", {"model": "grid"}, True)):
+    for name, values, needs_grid in (("kalman", {}, False), ("ukf", {"model": "grid"}, True),
+                                     ("ekf", {"model": "grid"}, True)):
         def run(name=name, values=values, needs_grid=needs_grid):
             models = {"grid": grid_model()} if needs_grid else {}
             for check in estimator_checks(component("estimator", name).factory,

@@ -1,4 +1,5 @@
-"""Estimators "kalman" and "ukf" on a linear plant (the quadruple tank of studies/lti-demo.toml):
+"""Estimators "kalman", "ukf" and "ekf" on a linear plant (the quadruple tank of
+studies/lti-demo.toml):
 
 - consistency: over Monte Carlo runs of the plant with the process and measurement noise the
   filter assumes (simulated here from python-control's ZOH model and a quadrature of the noise
@@ -6,7 +7,12 @@
 - the UKF on the local-model network of a jacobian-grid model equals the linear KF (a linear
   plant makes every local model the same linear model, and the unscented transform is exact for
   linear maps);
+- so does the EKF on the same network (its Jacobian is then the linear model's);
 - offset-free estimation of a constant unmeasured disturbance, against python-control's DC gains;
+- the intensity of stated disturbance steps on the input disturbances: (g size)^2 / interval,
+  g from python-control's DC gains, in the closed-form discrete covariance of a random walk;
+- the multilinear cell weights and their derivatives against the full interpolation weights
+  and finite differences;
 - (slow) studies/paper-kalman.toml: hinf-lpv scheduled through "kalman" on vcc-mbm meets the
   paper-global-tracking criteria.
 """
@@ -21,7 +27,9 @@ import numpy as np
 import pandas as pd
 import pytest
 import tomllib
-from acstudy_control.estimators import KalmanEstimator, KalmanParams, UkfParams
+from acstudy_control.ekf import EkfEstimator
+from acstudy_control.estimators import EkfParams, KalmanEstimator, KalmanParams, UkfParams
+from acstudy_control.scheduling import cell_weights
 from acstudy_control.ukf import LocalModelNetwork, UkfEstimator
 from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
 from acstudy_lti.plant import LtiParams, LtiPlant
@@ -118,23 +126,26 @@ def test_nees_detects_an_inconsistent_filter(plant):
     assert np.mean(mean > high) > 0.9
 
 
-def test_ukf_equals_the_kalman_filter_on_a_linear_model(plant, grid):
+def test_ukf_and_ekf_equal_the_kalman_filter_on_a_linear_model(plant, grid):
     point = plant.trim({"y1": 0.5, "y2": 0.3})
     filters = [kalman(plant, point),
                KalmanEstimator(KalmanParams(model="grid", **NOISE),
                                context(plant, point, {"grid": grid})),
-               UkfEstimator(UkfParams(model="grid", **NOISE), context(plant, point, {"grid": grid}))]
+               UkfEstimator(UkfParams(model="grid", **NOISE), context(plant, point, {"grid": grid})),
+               EkfEstimator(EkfParams(model="grid", **NOISE), context(plant, point, {"grid": grid}))]
     sim = plant.simulator(TS)
     sim.reset(point)
     rng = np.random.default_rng(1)
     u, d = point.inputs.copy(), np.array([1.0, -0.5])
     for k in range(300):
         y = sim.outputs(u, d) + 0.01 * rng.standard_normal(2)
-        kf, kf_grid, ukf = (est.update(k * TS, y, u) for est in filters)
+        kf, kf_grid, ukf, ekf = (est.update(k * TS, y, u) for est in filters)
         np.testing.assert_allclose(ukf, kf, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(ekf, kf, rtol=0, atol=1e-11)
         np.testing.assert_allclose(kf_grid, kf, rtol=0, atol=1e-11)
-        np.testing.assert_allclose(filters[2].covariance, filters[0].covariance, rtol=1e-11,
-                                   atol=1e-13)
+        for est in filters[2:]:
+            np.testing.assert_allclose(est.covariance, filters[0].covariance, rtol=1e-11,
+                                       atol=1e-13)
         u = point.inputs + np.array([0.5 * np.sin(0.02 * k), 0.2])
         sim.advance(u, d)
 
@@ -155,6 +166,8 @@ def test_offset_free_estimate_of_a_constant_disturbance(plant, grid, disturbance
     q = np.array([1.0, 0.5])  # cm^3/s into the lower tanks, unknown to the filters
     filters = [KalmanEstimator(KalmanParams(**params), context(plant, point, ts=ts)),
                UkfEstimator(UkfParams(model="grid", **params),
+                            context(plant, point, {"grid": grid}, ts)),
+               EkfEstimator(EkfParams(model="grid", **params),
                             context(plant, point, {"grid": grid}, ts))]
     sim = plant.simulator(ts)
     sim.reset(point)
@@ -172,6 +185,65 @@ def test_offset_free_estimate_of_a_constant_disturbance(plant, grid, disturbance
     for estimate in estimates:
         np.testing.assert_allclose(estimate[-2:], y, atol=1e-6)      # estimated outputs
         np.testing.assert_allclose(estimate[n:n + 2], expected, rtol=1e-5)
+
+
+@pytest.mark.parametrize("estimator", ["kalman", "ekf"])
+def test_disturbance_steps_set_the_input_disturbance_intensity(plant, grid, estimator):
+    point = plant.trim({"y1": 0.5, "y2": 0.3})
+    size, interval, floor = np.array([2.0, 1.0]), np.array([50.0, 200.0]), np.array([0.01, 0.02])
+    params = {"measurement_noise": NOISE["measurement_noise"], "disturbance_model": "input",
+              "disturbance_noise": {"v1": floor[0], "v2": floor[1]},
+              "disturbance_steps": {"q1": {"size": size[0], "interval": interval[0]},
+                                    "q2": {"size": size[1], "interval": interval[1]}}}
+    if estimator == "kalman":
+        est = KalmanEstimator(KalmanParams(**params), context(plant, point))
+    else:
+        est = EkfEstimator(EkfParams(model="grid", **params), context(plant, point, {"grid": grid}))
+    # g: the input offsets with the steady-state effect of unit steps of q1, q2
+    Gu = control.dcgain(control.ss(plant.A, plant.B, plant.C, plant.D))
+    Gd = control.dcgain(control.ss(plant.A, plant.Bd, plant.C, plant.Dd))
+    g = np.linalg.solve(Gu, Gd)
+    intensity = floor ** 2 + (g ** 2) @ (size ** 2 / interval)
+    # the disturbances are random walks no state drives: their block of Q is intensity x ts
+    n = plant.A.shape[0]
+    np.testing.assert_allclose(est.model.Q[n:, n:], np.diag(intensity) * TS, rtol=1e-9)
+    with pytest.raises(ValueError, match="disturbance_steps names \\['q9'\\] are not "
+                                         "disturbances of the design model"):
+        KalmanEstimator(KalmanParams(**{**params, "disturbance_steps": {
+            "q9": {"size": 1.0, "interval": 1.0}}}), context(plant, point))
+    with pytest.raises(ValueError, match='disturbance_steps needs disturbance_model = "input"'):
+        KalmanEstimator(KalmanParams(**{**params, "disturbance_model": "output",
+                                        "disturbance_noise": {}}), context(plant, point))
+
+
+def test_cell_weights_and_their_slopes():
+    axes = [[180e3, 188e3, 196e3, 220e3], [2.0, 8.5, 15.0]]
+    tables = [(axis, np.eye(len(axis))) for axis in axes]
+    rng = np.random.default_rng(3)
+    for p in rng.uniform([175e3, 0.0], [225e3, 17.0], size=(40, 2)):
+        index, w, dw = cell_weights(axes, p)
+        full = np.zeros(12)
+        full[index] = w
+        clipped = [min(max(v, a[0]), a[-1]) for v, a in zip(p, axes)]
+        np.testing.assert_allclose(full, product_weights(tables, clipped), atol=1e-15)
+        for k in range(2):
+            step = 1e-4 * (axes[k][1] - axes[k][0])
+            slope = np.zeros(12)
+            slope[index] = dw[k]
+            if not axes[k][0] <= p[k] <= axes[k][-1]:
+                assert np.all(dw[k] == 0)              # clipped: the weights do not move
+                continue
+            plus, minus = p.copy(), p.copy()
+            plus[k] += step
+            minus[k] -= step
+            if not axes[k][0] < minus[k] < plus[k] < axes[k][-1]:
+                continue
+            hi, lo = np.zeros(12), np.zeros(12)
+            i, v, _ = cell_weights(axes, plus)
+            hi[i] = v
+            i, v, _ = cell_weights(axes, minus)
+            lo[i] = v
+            np.testing.assert_allclose(slope, (hi - lo) / (2 * step), atol=1e-9 / step)
 
 
 def test_network_weights_are_the_multilinear_interpolation_weights(grid):

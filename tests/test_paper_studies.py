@@ -88,11 +88,7 @@ def assert_tracks(trace):
     assert sh.min() > 1.0
 
 
-@pytest.mark.parametrize("study", [
-    "global_tracking",
-    pytest.param("disturbance", marks=pytest.mark.xfail(
-        strict=True, reason="open: smc misses the air-flow pulse criteria (pe 2.44 kPa off on "
-        "the 185 kPa plateau, IAVU Nc 1.56 x the PID's, measured)"))])
+@pytest.mark.parametrize("study", ["global_tracking", "disturbance"])
 def test_sliding_mode(study, request):
     out, traces = request.getfixturevalue(study)
     assert_tracks(traces["smc"])

@@ -220,3 +220,47 @@ def test_errors_name_the_problem():
         smc(plant, point, surfaces={"y": surface}, rate_limits={"v": 1.0})
     with pytest.raises(ValueError, match="needs model_error_rate"):
         smc(plant, point, surfaces={"y": surface}, switching="super-twisting")
+
+
+def test_disturbance_filter_is_a_first_order_low_pass_of_the_estimate():
+    """The input-disturbance estimate enters the equivalent control through the backward-Euler
+    low-pass d_f[k] = d_f[k-1] + h / (tau_f + h) (d[k] - d_f[k-1]): after a unit step of the
+    estimate, d_f = 1 - (tau_f / (tau_f + h))^j at the j-th sample, and the command differs
+    from the unfiltered law's by exactly d - d_f."""
+    from acstudy_control.estimators import KalmanEstimator, KalmanParams
+
+    from acstudy import EstimatorContext
+    plant = first_order(limit=10.0)
+    point = plant.trim({"y": 0.5})
+    kf = KalmanEstimator(KalmanParams(disturbance_model="input", measurement_noise={"y": 0.01}),
+                         EstimatorContext(plant=plant, signals=plant.signals, measured=("y",),
+                                          noise_std={}, models={}, point=point, sample_time=H))
+    names = [e.name for e in kf.estimates]
+    assert "d_u" in names and "y" in names
+    surfaces = {"y": {"pole": 0.2, "model_error": 0.0, "margin": 0.3, "layer_time": 1.0}}
+    tau_f = 0.7
+    laws = {}
+    for tf in (tau_f, 0.0):
+        c = REGISTRY.get("controller", "smc")
+        laws[tf] = c.factory(c.params.model_validate({
+            "model": "grid", "estimator": "kf", "disturbance_filter": tf,
+            "surfaces": surfaces}), ControllerContext(
+                plant=plant, signals=plant.signals, tracked=("y",),
+                models={"grid": grid(plant)}, sample_time=H, point=point,
+                measured=("y",), estimators={"kf": kf}))
+        laws[tf].reset(point)
+    estimate = np.zeros(len(names))
+    estimate[names.index("y")] = 0.5
+    ratio = tau_f / (tau_f + H)
+    for k in range(30):
+        estimate[names.index("d_u")] = 1.0 if k >= 10 else 0.0
+        u = {tf: law.step(k * H, np.array([0.5]), np.array([0.5]),
+                          estimates={"kf": estimate.copy()}, preview=np.array([[0.5]]))
+             for tf, law in laws.items()}
+        expected = 1.0 - ratio ** (k - 9) if k >= 10 else 0.0
+        d_f = laws[tau_f].internals()[-1]
+        assert d_f == pytest.approx(expected, abs=1e-12)
+        assert u[tau_f][0] - u[0.0][0] == pytest.approx(
+            estimate[names.index("d_u")] - expected, abs=1e-9)
+        for tf, law in laws.items():
+            law.applied(u[tf])
