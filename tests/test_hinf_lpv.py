@@ -83,7 +83,7 @@ def slicot(P):
     queue = context.Queue()
     process = context.Process(target=_slicot, args=((P.A, P.B, P.C, P.D), queue))
     process.start()
-    process.join(60)
+    process.join(240)  # ~15 s alone, 40 s on a loaded 2-core machine
     if process.is_alive():
         process.kill()
         return ("timeout", None, None)
