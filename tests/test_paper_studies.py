@@ -4,7 +4,8 @@ Acceptance figures, read from the recorded traces, for the three H-inf designs (
 constant or a parameter-dependent Lyapunov matrix, and the paper's TP route on the reduced
 model): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
 settling (30 s after the ramp ends) and SH within 3 K of its reference after the first 20 s and
-never below 1 K; in paper-disturbance SH never goes below 1 K. The report puts hinf-lpv beside
+never below 1 K; in paper-disturbance SH never goes below 1 K, and the TP route (hinf-tp) also
+keeps the tracking figures. The report puts hinf-lpv beside
 the pid baseline with relative indices. The sliding-mode controller smc meets the same tracking
 figures in both studies, with an overall index J below the PID's and at most 1.5 times its
 input variation (IAVU) on each input.
@@ -86,6 +87,12 @@ def assert_tracks(trace):
     sh = trace["output/SH"].to_numpy()
     assert np.abs(sh - trace["reference/SH"].to_numpy())[t >= 20.0].max() < 3.0
     assert sh.min() > 1.0
+
+
+def test_paper_route_tracks_through_the_disturbance(disturbance):
+    """The reduced-model TP design keeps the tracking figures under the air-flow pulse too."""
+    _, traces = disturbance
+    assert_tracks(traces["hinf-tp"])
 
 
 @pytest.mark.parametrize("study", ["global_tracking", "disturbance"])
