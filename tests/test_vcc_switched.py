@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 from CoolProp.CoolProp import PropsSI
 
-from acstudy_vcc.switched_modes import ZETA_OFF, ZETA_ON
+from acstudy_vcc.switched_evaporator import ZETA_OFF, ZETA_ON
 from acstudy_vcc.switched_plant import make_switched
 
 pytestmark = pytest.mark.slow
 
 CHARGE, ZETA_E1, SH, T_EO, PE = 9, 12, 3, 2, 0
+SWITCHES, X_EO, ZETA_EQ = 3, 5, 6  # internals
+SH_SC, FL_SC = "superheated/subcooled", "flooded/subcooled"
 
 
 @pytest.fixture(scope="module")
@@ -60,32 +62,30 @@ def flooding(plant, start):
 
 def test_floods_and_recovers_both_ways(flooding):
     states, y, internals, modes, sim = flooding
-    assert [(a, b) for _, a, b in sim.events] == [("superheated", "flooded"),
-                                                   ("flooded", "superheated")]
+    assert [(a, b) for _, a, b in sim.events] == [(SH_SC, FL_SC), (FL_SC, SH_SC)]
     t_flood, t_recover = (t for t, _, _ in sim.events)
     assert 0.0 < t_flood < 60.0 < t_recover < 70.0
-    flooded = np.array([m == "flooded" for m in modes])
+    flooded = np.array([m == FL_SC for m in modes])
     # the flooded evaporator: one two-phase zone, no superheat while the outlet is wet (above
     # quality 1 the flooded mode lumps a thin superheated fringe), wet at the flooded steady
     # state, suction at the saturation temperature (CoolProp)
-    wet = internals[:, 3] < 1.0
+    wet = internals[:, X_EO] < 1.0
     assert wet.sum() > 100 and np.all(flooded[wet])
     assert np.all(y[wet, SH] == 0.0) and np.all(y[flooded, ZETA_E1] == 1.0)
     k = int(59.0 / 0.1)
-    assert modes[k] == "flooded" and internals[k, 3] < 0.97
+    assert modes[k] == FL_SC and internals[k, X_EO] < 0.97
     assert y[k, T_EO] == pytest.approx(PropsSI("T", "P", y[k, PE], "Q", 1, "R134a"), abs=0.02)
     assert np.all(internals[flooded, 0] == 2) and np.all(internals[~flooded, 0] == 1)
-    assert internals[:, 1].sum() == 2
+    assert internals[:, SWITCHES].sum() == 2
     # after recovery: a superheated zone of at least the recovery threshold, positive SH
     assert y[-1, SH] > 1.0 and 1 - states[-1, 0] > ZETA_ON
 
 
 def test_reset_maps_keep_charge_pressure_and_wall_energy(plant, flooding):
     states, _, _, modes, sim = flooding
-    k_sh = modes.index("flooded") - 1          # last superheated sample before flooding
-    k_fl = len(modes) - 1 - modes[::-1].index("flooded")  # last flooded sample
-    for source, target, x in (("superheated", "flooded", states[k_sh]),
-                              ("flooded", "superheated", states[k_fl])):
+    k_sh = modes.index(FL_SC) - 1          # last superheated sample before flooding
+    k_fl = len(modes) - 1 - modes[::-1].index(FL_SC)  # last flooded sample
+    for source, target, x in ((SH_SC, FL_SC, states[k_sh]), (FL_SC, SH_SC, states[k_fl])):
         y = plant.switch_map(source, target, x)
         m_before, m_after = plant.charge(x, source), plant.charge(y, target)
         assert abs(m_after - m_before) / m_before < 1e-12
@@ -98,12 +98,12 @@ def test_hysteresis_leaves_the_new_mode_inside_its_region(plant, flooding):
     """Flooding at zeta_e2 = ZETA_OFF lands at least half the hysteresis band away from the
     recovery threshold; after recovery the superheated zone stays above ZETA_OFF."""
     states, _, _, modes, sim = flooding
-    x = states[modes.index("flooded") - 1].copy()
+    x = states[modes.index(FL_SC) - 1].copy()
     x[0] = 1 - ZETA_OFF  # on the flooding surface
-    y = plant.switch_map("superheated", "flooded", x)
-    guard = float(plant.models["flooded"].guard(y, np.zeros(2), np.r_[np.zeros(4), 1.0]))
+    y = plant.switch_map(SH_SC, FL_SC, x)
+    guard = float(plant.models[FL_SC].guard(y, np.zeros(2), np.r_[plant.signals.nominal_disturbances(), 1, 1])[0])
     assert guard < -0.5 * (ZETA_ON - ZETA_OFF)
-    recovered = len(modes) - modes[::-1].index("flooded")
+    recovered = len(modes) - modes[::-1].index(FL_SC)
     assert np.all(1 - states[recovered:, 0] > ZETA_OFF)
 
 
@@ -120,7 +120,7 @@ def test_without_a_switch_it_is_vcc_mbm(plant, start):
         u[1] += 1.0 if t >= 1.0 else 0.0
         return u, start.disturbances
     _, y, _, modes, sim = run(plant, start, schedule, 20.0)
-    assert set(modes) == {"superheated"} and not sim.events
+    assert set(modes) == {SH_SC} and not sim.events
     mbm = plant.base.simulator(0.1)
     mbm.reset(start)
     for k in range(len(y)):
@@ -160,7 +160,7 @@ def test_chattering_guard_near_the_flooding_boundary(plant, start):
             (0.3 * np.sin(2 * np.pi * t / 2.0) if t > 20 else 0.0)
         return u, start.disturbances
     *_, internals, modes, sim = run(plant, start, schedule, 120.0)
-    crossings = np.count_nonzero(np.diff(np.sign(internals[:, 4] - ZETA_OFF)))
+    crossings = np.count_nonzero(np.diff(np.sign(internals[:, ZETA_EQ] - ZETA_OFF)))
     times = [t for t, _, _ in sim.events]
     assert crossings >= 4, crossings
     assert len(times) <= 1, times

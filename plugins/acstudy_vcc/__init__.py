@@ -33,10 +33,11 @@ def acstudy_register_plants(register):
              params="acstudy_vcc.parameters:VccParams", signals="acstudy_vcc.plant:plant_signals",
              summary="vcc-mbm as a descriptor system (mass flows algebraic): E xdot = F")
     register("vcc-switched", "acstudy_vcc.switched_plant:make_switched",
-             params="acstudy_vcc.parameters:VccParams",
+             params="acstudy_vcc.switched_parameters:SwitchedParams",
              signals="acstudy_vcc.switched_plant:switched_signals",
-             summary="vcc-mbm with a switching evaporator (two-zone / flooded), events located "
-                     "inside the sample, charge kept across switches")
+             summary="vcc-mbm with switching heat exchangers (evaporator flooded / dry, "
+                     "condenser zones appearing and vanishing) and a compressor clutch, events "
+                     "located inside the sample, charge kept across switches")
 
 
 @hookimpl

@@ -52,7 +52,8 @@ class _VirtualMachine(NumericFunction):
         self._fn = fn
 
     def __call__(self) -> None:
-        for out, value in zip(self.outputs, self._fn.call(self.inputs)):
+        args = [b.reshape(self._fn.size_in(i), order="F") for i, b in enumerate(self.inputs)]
+        for out, value in zip(self.outputs, self._fn.call(args)):
             out[:] = np.asarray(value, dtype=float).ravel(order="F")
 
 

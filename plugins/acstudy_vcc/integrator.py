@@ -200,12 +200,15 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
                           storage_rows: tuple[int, ...], nx: int, nz: int, nu: int, nd: int, *,
                           sample_time: float, substeps: int, newton_iterations: int,
                           robust_substeps: int, robust_iterations: int, state_scale: np.ndarray,
-                          system: ca.Function | None = None) -> list[ca.Function]:
+                          system: ca.Function | None = None,
+                          projection_iterations: int = STEP_PROJECTION_ITERATIONS
+                          ) -> list[ca.Function]:
     """[rate_jacobian, exponential_step, charge_projection, charge, robust_step] for
     ``residual(x, v, z, u, d) = E(x) v - F(x, z, u, d)``, affine in v and z. The arguments are
     those of ``sdirk_functions``, whose ``robust_step`` is the fallback (``storage_rows``,
     ``newton_iterations``, ``robust_*`` serve it only); optional ``system(x, z, u, d) -> (E, F)``
-    (E the coefficient of xdot, nx + nz rows) makes the rates about twice as cheap.
+    (E the coefficient of xdot, nx + nz rows) makes the rates about twice as cheap;
+    ``projection_iterations``: Newton steps of the projection after each exponential step.
 
     - ``rate_jacobian(x, u, d) -> hL`` (nx x nx, column-major): h dg/dx, h = sample_time /
       substeps the step compiled in;
@@ -218,7 +221,7 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     rate, jacobian = _rates(residual, system, nx, nz, nu, nd, h)
     project = _projection("charge_projection", storage, nx, state_scale, PROJECTION_ITERATIONS)
     step_projection = _projection("step_projection", storage, nx, state_scale,
-                                  STEP_PROJECTION_ITERATIONS)
+                                  projection_iterations)
     x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nd)
     hL, Phi1, Phi2 = (ca.MX.sym(n, nx, nx) for n in ("hL", "Phi1", "Phi2"))
     target = ca.MX.sym("M0")

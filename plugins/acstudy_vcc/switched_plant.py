@@ -1,6 +1,7 @@
-"""The plant "vcc-switched": the moving-boundary cycle with a switching evaporator
-(``switched_modes``: superheated / flooded), events located inside the sample
-(``switched_simulator``), the charge kept across every switch."""
+"""The plant "vcc-switched": the moving-boundary cycle whose evaporator floods and recovers and
+whose condenser gains and loses its superheated and subcooled zones (``switched_modes``), with a
+compressor clutch (Nc = 0 allowed, optional thermostat), events located inside the sample
+(``switched_simulator``) and the charge kept across every switch (``switched_maps``)."""
 
 from __future__ import annotations
 
@@ -8,137 +9,192 @@ from collections.abc import Mapping
 from dataclasses import replace
 from functools import cache
 
+import casadi as ca
 import numpy as np
 
 from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
 from acstudy_vcc.codegen import bind, compile_library
 from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, MASS_ROWS, STATE_SCALES, STATES
 from acstudy_vcc.integrator import exponential_functions
-from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import ROBUST_ITERATIONS, ROBUST_SUBSTEPS, VccPlant, plant_signals
+from acstudy_vcc.properties import refrigerant
 from acstudy_vcc.simulator import ExponentialSimulator
-from acstudy_vcc.switched_modes import (MODES, ModeModel, build_modes, charge_function)
+from acstudy_vcc.switched_maps import ResetMaps
+from acstudy_vcc.switched_modes import MODES, RUNNING, ModeModel, build_mode
+from acstudy_vcc.switched_parameters import SwitchedParams
 from acstudy_vcc.switched_simulator import ModeRuntime, SwitchedSimulator
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
-TRANSITIONS = {"superheated": "flooded", "flooded": "superheated"}
+EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
+PROJECTION_ITERATIONS = 2  # onto the charge after each step (one leaves ~1e-8 in fast
+#                            transients such as a draining condenser)
 INTERNALS = (
     Signal("evaporator_mode", "-", "evaporator mode: 1 two-phase + superheated, 2 flooded"),
-    Signal("switches", "-", "mode switches inside the last sample"),
-    Signal("switch_time", "s", "time of the last mode switch (-1 before any)"),
+    Signal("condenser_mode", "-", "condenser mode: 1 superheated + two-phase + subcooled, "
+           "2 no subcooled zone, 3 no superheated zone, 4 two-phase only"),
+    Signal("clutch", "-", "compressor clutch: 1 engaged, 0 released (thermostat)"),
+    Signal("switches", "-", "mode and clutch switches inside the last sample"),
+    Signal("switch_time", "s", "time of the last switch (-1 before any)"),
     Signal("x_eo", "-", "evaporator outlet quality (h_eo - h_f) / h_fg; above 1 superheated"),
     Signal("zeta_eq", "-", "superheated length (equivalent length in the flooded mode)"),
+    Signal("x_co", "-", "condenser outlet quality (h_co - h_f) / h_fg; below 0 subcooled"),
+    Signal("zeta_c3_eq", "-", "subcooled length (equivalent length without subcooled zone)"),
+    Signal("T_ea_out", "K", "evaporator air outlet temperature (the thermostat's input)"),
 )
+NC_CLUTCH = Signal("Nc", "rpm", "compressor speed (0: stopped)", 0.0, INPUTS[0].upper,
+                   INPUTS[0].nominal)
 
 
-def switched_signals(params: VccParams) -> PlantSignals:
-    """The "vcc-mbm" signals with the evaporator modes and the switching internals."""
-    return replace(plant_signals(params), modes=MODES, internal=INTERNALS)
+def switched_signals(params: SwitchedParams) -> PlantSignals:
+    """The "vcc-mbm" signals with Nc down to 0, the modes and the switching internals."""
+    base = plant_signals(params)
+    return replace(base, inputs=(NC_CLUTCH,) + base.inputs[1:], modes=MODES, internal=INTERNALS)
 
 
 @cache
-def _modes(params_json: str) -> dict[str, ModeModel]:
-    return build_modes(VccParams.model_validate_json(params_json))
+def _models(params_json: str) -> dict[str, ModeModel]:
+    params = SwitchedParams.model_validate_json(params_json).base()
+    return {mode: build_mode(params, mode) for mode in MODES}
 
 
 class VccSwitchedPlant:
-    """Moving-boundary A/C cycle whose evaporator floods and recovers (``switched_modes``).
+    """Moving-boundary A/C cycle with switching heat exchangers and a clutch (module doc).
 
-    Trim and linearization are those of "vcc-mbm" in the superheated mode (an equilibrium of the
-    flooded mode is not trimmed: it needs the charge and targets of a flooded operating point,
-    which the two-zone trim cannot reach).
+    Trim and linearization are those of "vcc-mbm" in the mode "superheated/subcooled"; a trim
+    at Nc = 0 gives the equalized stopped system (``equalized``).
     """
 
-    def __init__(self, params: VccParams):
+    def __init__(self, params: SwitchedParams):
         self.params = params
-        self.base = VccPlant(params)
+        base = params.base()
+        self.base = VccPlant(base)
         self.signals = switched_signals(params)
-        self.models = _modes(params.model_dump_json())
-        self._charge = {name: charge_function(m) for name, m in self.models.items()}
+        self.models = _models(base.model_dump_json())
+        p = ca.MX.sym("p")
+        sat = refrigerant(base.refrigerant).saturation(p)
+        self._saturation = ca.Function("sat", [p], [sat["T"], sat["h_f"], sat["h_g"]])
+        self.maps = ResetMaps(self.models, lambda pc: float(self._saturation(pc)[1]))
         self._libraries: dict[str, tuple] = {}
 
     def _point(self, op: OperatingPoint, mode: str) -> OperatingPoint:
         return OperatingPoint(self.signals, op.state, op.inputs, op.disturbances, op.outputs,
                               mode)
 
+    def _ds(self, d) -> np.ndarray:
+        return np.r_[d, 1.0, 1.0]
+
     def trim(self, targets: Mapping[str, float], disturbances: Mapping[str, float] | None = None,
              mode: str | None = None) -> OperatingPoint:
-        """Equilibrium at the plant's charge in the superheated mode (``VccPlant.trim``)."""
-        if mode not in (None, "superheated"):
-            raise PlantError(f"trim in mode {mode!r} is not available: vcc-switched trims "
-                             "superheated equilibria only (the flooded mode is reached in a run)")
-        return self._point(self.base.trim(targets, disturbances), "superheated")
+        """Equilibrium at the plant's charge: "vcc-mbm"'s in the running mode, or the equalized
+        stopped system when ``targets`` has Nc = 0."""
+        if targets.get("Nc") == 0.0:
+            return self.equalized(targets, disturbances)
+        if mode not in (None, RUNNING):
+            raise PlantError(f"trim in mode {mode!r} is not available: vcc-switched trims the "
+                             f"running mode {RUNNING!r} (or Nc = 0, the equalized system)")
+        return self._point(self.base.trim(targets, disturbances), RUNNING)
+
+    def equalized(self, targets: Mapping[str, float],
+                  disturbances: Mapping[str, float] | None = None) -> OperatingPoint:
+        """The stopped system in equilibrium with air at one temperature T: both pressures at
+        Psat(T), walls at T, both heat exchangers two-phase with the same mean density (the
+        condenser from quality 1 to x, the evaporator fed at x up to quality 1)."""
+        d = self.base._disturbances(disturbances)
+        T = float(d[1])
+        if abs(d[3] - T) > 1e-9:
+            raise PlantError(f"an equalized (Nc = 0) initial point needs the air at one "
+                             f"temperature: T_ea_in = {d[1]:g} K but T_ca_in = {d[3]:g} K")
+        unknown = set(targets) - {"Nc", "alpha"}
+        if unknown:
+            raise PlantError(f"an equalized (Nc = 0) initial point takes the targets Nc and "
+                             f"alpha only, not {', '.join(sorted(unknown))}")
+        p = 2e5
+        for _ in range(50):
+            Tsat = float(self._saturation(p)[0])
+            dT = float(self._saturation(p * 1.001)[0]) - Tsat
+            step = (T - Tsat) / dT * 0.001 * p
+            p += step
+            if abs(step) < 1e-10 * p:
+                break
+        _, h_f, h_g = (float(v) for v in self._saturation(p))
+        x = np.array([1.0, p, h_g, T, T, 0.0, 1.0, p, h_f + 0.3 * (h_g - h_f), T, T, T])
+        for _ in range(50):
+            m = self.charge(x, EQUALIZED)
+            x[8] += 1.0
+            slope = self.charge(x, EQUALIZED) - m
+            x[8] -= 1.0
+            step = (self.params.charge - m) / slope
+            x[8] += step
+            if abs(step) < 1e-9:
+                break
+        if not h_f < x[8] < h_g:
+            raise PlantError(f"the charge {self.params.charge:g} kg cannot be two-phase in both "
+                             f"heat exchangers at {T:g} K")
+        u = np.array([0.0, float(targets.get("alpha", self.signals.inputs[1].nominal))])
+        y = np.asarray(self.models[EQUALIZED].outputs(x, u, self._ds(d)), float).ravel()
+        return OperatingPoint(self.signals, x, u, d, y, EQUALIZED)
 
     def linearize(self, point: OperatingPoint) -> Linearization:
-        if point.mode not in (None, "superheated"):
+        if point.mode not in (None, RUNNING):
             raise PlantError(f"linearize in mode {point.mode!r} is not available: vcc-switched "
-                             "linearizes the superheated mode only")
-        return replace(self.base.linearize(point), mode="superheated")
+                             f"linearizes the running mode {RUNNING!r} only")
+        return replace(self.base.linearize(point), mode=RUNNING)
 
-    def charge(self, state: np.ndarray, mode: str = "superheated") -> float:
+    def charge(self, state: np.ndarray, mode: str = RUNNING) -> float:
         """Refrigerant mass in the heat exchangers at ``state`` in ``mode``, kg."""
         return float(np.sum(np.asarray(self.models[mode].storage(state), float)))
 
     def switch_map(self, source: str, target: str, x: np.ndarray) -> np.ndarray:
         """The state of mode ``target`` with the same charge and wall energy as ``x`` in mode
-        ``source`` (``switched_modes`` module docstring); pe and the condenser states kept."""
-        y = np.array(x, float)
-        mass = float(self._charge[source](x)[0])
-        if target == "flooded":
-            wall = x[0] * x[3] + (1 - x[0]) * x[4]
-            y[0], y[3], y[4] = 1.0, wall, wall
-            unknown = 2  # outlet enthalpy: start from the superheated outlet's
-        else:
-            d_s = np.r_[self.signals.nominal_disturbances(), 1.0]
-            zeta_eq = float(self.models["flooded"].internals(x, np.zeros(len(INPUTS)), d_s)[1])
-            y[0], y[4] = 1.0 - zeta_eq, x[3]
-            unknown = 0  # two-phase length: polish the closed form
-        for _ in range(20):
-            m, grad = (np.asarray(v, float).ravel() for v in self._charge[target](y))
-            error = m[0] - mass
-            if abs(error) <= 1e-15 * max(mass, 1.0):
-                return y
-            y[unknown] -= error / grad[unknown]
-        raise PlantError(f"the {source} -> {target} reset map did not keep the charge "
-                         f"({error:.3g} kg off)", state=np.array(x, float))
+        ``source`` (``switched_maps``), at the nominal disturbances."""
+        return self.maps(source, target, x, np.zeros(len(INPUTS)),
+                         self._ds(self.signals.nominal_disturbances()))
 
-    def _compiled(self, mode: str) -> tuple:
+    def compiled(self, mode: str) -> tuple:
         """The mode's step compiled once for ``STEP_TIME`` (any sample time runs it
-        time-scaled)."""
+        time-scaled); built on first use, cached on disk."""
         if mode not in self._libraries:
             sim = self.params.simulation
             model = self.models[mode]
             fns = exponential_functions(model.residual, model.storage, MASS_ROWS, len(STATES),
-                                        0, len(INPUTS), len(DISTURBANCE_NAMES) + 1,
+                                        0, len(INPUTS), len(DISTURBANCE_NAMES) + 2,
                                         sample_time=STEP_TIME, substeps=sim.substeps,
                                         newton_iterations=sim.newton_iterations,
                                         robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                         robust_iterations=ROBUST_ITERATIONS,
-                                        state_scale=np.array(STATE_SCALES))
+                                        state_scale=np.array(STATE_SCALES),
+                                        projection_iterations=PROJECTION_ITERATIONS)
             fns = fns + [model.outputs, model.guard, model.internals]
-            self._libraries[mode] = (fns, compile_library(fns, f"vcc_switched_{mode}",
-                                                         sim.compile))
+            stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
+            self._libraries[mode] = (fns, compile_library(fns, stem, sim.compile))
         return self._libraries[mode]
 
     def simulator(self, sample_time: float) -> SwitchedSimulator:
         if not sample_time > 0:
             raise PlantError(f"sample_time must be positive, got {sample_time!r}")
         settings = self.params.simulation
-        runtimes = {}
-        for mode in MODES:
-            compiled = self._compiled(mode)
-            main_fns, probe_fns = bind(*compiled), bind(*compiled)
-            runtimes[mode] = ModeRuntime(
-                mode, ExponentialSimulator(main_fns, sample_time, settings, _no_algebraic),
-                ExponentialSimulator(probe_fns, sample_time, settings, _no_algebraic), main_fns)
-        return SwitchedSimulator(self.signals, runtimes, sample_time, STEP_TIME,
-                                 self.switch_map, TRANSITIONS)
+        runtimes: dict[str, ModeRuntime] = {}
+
+        def runtime(mode: str) -> ModeRuntime:
+            if mode not in runtimes:
+                compiled = self.compiled(mode)
+                main_fns, probe_fns = bind(*compiled), bind(*compiled)
+                runtimes[mode] = ModeRuntime(
+                    mode, ExponentialSimulator(main_fns, sample_time, settings, _no_algebraic),
+                    ExponentialSimulator(probe_fns, sample_time, settings, _no_algebraic),
+                    main_fns)
+            return runtimes[mode]
+
+        thermostat = self.params.thermostat
+        return SwitchedSimulator(self.signals, runtime, sample_time, STEP_TIME, self.maps,
+                                 None if thermostat is None else
+                                 (thermostat.off_below, thermostat.on_above))
 
 
 def _no_algebraic(point: OperatingPoint) -> np.ndarray:
     return np.zeros(0)
 
 
-def make_switched(params: VccParams | None = None) -> VccSwitchedPlant:
+def make_switched(params: SwitchedParams | None = None) -> VccSwitchedPlant:
     """Factory of "vcc-switched"."""
-    return VccSwitchedPlant(params or VccParams())
+    return VccSwitchedPlant(params or SwitchedParams())

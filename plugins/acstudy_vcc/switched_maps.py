@@ -1,0 +1,112 @@
+"""Reset maps of "vcc-switched": the state of the new mode at a switch, with the same total
+refrigerant charge and the same wall energy of the heat exchanger that switched.
+
+One heat exchanger switches at a time; the other one's slots and both pressures are kept.
+The new mode's geometry is set in closed form and one slot is polished by Newton until the
+charge of the new mode equals the old one to round-off (the total, not the exchanger's mass:
+the condenser's superheated-zone mass moves with the discharge enthalpy, which depends on the
+evaporator outlet):
+
+- evaporator floods: zeta_e1 = 1, both walls at the mean wall temperature; unknown h_eo;
+- evaporator recovers: zeta_e2 = zeta_eq (mass-equivalent length), Tw_e2 = Tw_e1; unknown zeta_e1;
+- condenser superheated zone vanishes: the two-phase zone takes its length; unknown zeta_c2
+  (or h_co where there is no subcooled zone);
+- superheated zone appears with length ``NEW_ZONE`` taken from the two-phase zone; unknown
+  zeta_c2 (the subcooled zone makes up the mass) or h_co;
+- subcooled zone vanishes: the two-phase zone takes its length; unknown h_co (now the
+  two-phase outlet's, slightly below h_f);
+- subcooled zone appears with its mass-equivalent length zeta_c3_eq, h_co kept; unknown zeta_c2;
+- two-phase only <-> vapour only: unknown h_co.
+
+Condenser walls: the two-phase zone's wall takes whatever keeps sum zeta_k Tw_k, an appearing
+zone starts at its temperature, the pseudo walls of absent zones are set to it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from acstudy import PlantError
+from acstudy_vcc import switched_condenser as sc
+from acstudy_vcc.switched_modes import ModeModel, charge_function, split
+
+ZE1, HEO, TWE1, TWE2, ZC1, ZC2, HCO, TWC1, TWC2, TWC3 = 0, 2, 3, 4, 5, 6, 8, 9, 10, 11
+
+
+class ResetMaps:
+    """``maps(source, target, x, u, d_s) -> x'`` over the plant's mode models."""
+
+    def __init__(self, models: dict[str, ModeModel], saturated_liquid_enthalpy):
+        self._models = models
+        self._charge = {name: charge_function(m) for name, m in models.items()}
+        self._h_f = saturated_liquid_enthalpy  # pc (Pa) -> h_f (J/kg)
+
+    def charge(self, mode: str, x) -> float:
+        return float(self._charge[mode](x)[0])
+
+    def __call__(self, source: str, target: str, x, u, ds) -> np.ndarray:
+        (e0, c0), (e1, c1) = split(source), split(target)
+        y = np.array(x, float)
+        walls = sum(z * y[k] for z, k in zip(sc.lengths(c0, y[ZC1], y[ZC2]), CONDENSER_WALLS))
+        if e0 != e1:
+            unknown = self._evaporator(e1, source, y, u, ds)
+        else:
+            unknown = self._condenser(c0, c1, source, y, u, ds)
+        self._polish(source, target, x, y, unknown)
+        if c0 != c1:
+            _keep_wall_energy(c0, c1, y, walls)
+        return y
+
+    def _evaporator(self, target: str, source: str, y, u, ds) -> int:
+        if target == "flooded":
+            wall = y[ZE1] * y[TWE1] + (1 - y[ZE1]) * y[TWE2]
+            y[ZE1], y[TWE1], y[TWE2] = 1.0, wall, wall
+            return HEO
+        zeta_eq = float(self._models[source].internals(y, u, ds)[1])
+        y[ZE1], y[TWE2] = 1.0 - zeta_eq, y[TWE1]
+        return ZE1
+
+    def _condenser(self, c0: str, c1: str, source: str, y, u, ds) -> int:
+        z1, z2, z3 = sc.lengths(c0, y[ZC1], y[ZC2])
+        if "vapour" in (c0, c1):  # vapour only <-> two-phase only: the same slots
+            return HCO
+        if sc.HAS_SUPERHEATED[c0] != sc.HAS_SUPERHEATED[c1]:
+            z1_new = sc.NEW_ZONE if sc.HAS_SUPERHEATED[c1] else 0.0
+            z2, z1 = z2 + z1 - z1_new, z1_new
+            unknown = ZC2 if sc.HAS_SUBCOOLED[c1] else HCO
+        elif sc.HAS_SUBCOOLED[c1]:  # the subcooled zone appears, h_co kept
+            z2 -= float(self._models[source].internals(y, u, ds)[3])
+            unknown = ZC2
+        else:  # the subcooled zone vanishes
+            y[HCO] = self._h_f(y[7])
+            unknown = HCO
+        y[ZC1], y[ZC2] = z1, z2
+        return unknown
+
+    def _polish(self, source: str, target: str, x, y, unknown: int) -> None:
+        mass = self.charge(source, x)
+        for _ in range(30):
+            m, grad = (np.asarray(v, float).ravel() for v in self._charge[target](y))
+            error = m[0] - mass
+            if abs(error) <= 1e-15 * max(mass, 1.0):
+                return
+            y[unknown] -= error / grad[unknown]
+        raise PlantError(f"the {source} -> {target} reset map did not keep the charge "
+                         f"({error:.3g} kg off)", state=np.array(x, float))
+
+
+CONDENSER_WALLS = (TWC1, TWC2, TWC3)
+
+
+def _keep_wall_energy(c0: str, c1: str, y, walls: float) -> None:
+    """Condenser walls after a switch c0 -> c1 (module docstring): sum zeta_k Tw_k = walls."""
+    z1, z2, z3 = sc.lengths(c1, y[ZC1], y[ZC2])
+    kept_sh = sc.HAS_SUPERHEATED[c0] and sc.HAS_SUPERHEATED[c1]
+    kept_sc = sc.HAS_SUBCOOLED[c0] and sc.HAS_SUBCOOLED[c1]
+    others = (z1 * y[TWC1] if kept_sh else 0.0) + (z3 * y[TWC3] if kept_sc else 0.0)
+    shared = z2 + (0.0 if kept_sh else z1) + (0.0 if kept_sc else z3)
+    y[TWC2] = (walls - others) / shared
+    if not kept_sh:
+        y[TWC1] = y[TWC2]
+    if not kept_sc:
+        y[TWC3] = y[TWC2]

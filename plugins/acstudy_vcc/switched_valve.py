@@ -1,0 +1,33 @@
+"""Expansion valve of "vcc-switched": the orifice of ``flow_devices`` made smooth at pc = pe.
+
+m = C_d (alpha/100) A_max sqrt(2 rho_3 |dp|) sign(dp) for |dp| >= ``DP_LINEAR`` (the same
+floating-point operations as ``flow_devices.valve_mass_flow`` for dp >= DP_LINEAR, so a running
+cycle is unchanged), and below it the odd cubic sqrt(DP_LINEAR) (5 s - s^3) / 4, s = dp /
+DP_LINEAR, which matches the value and the slope at |dp| = DP_LINEAR and has a finite slope at
+dp = 0 (sqrt's is infinite): the pressures equalize smoothly after the compressor stops. A reverse
+flow (pe > pc) carries the condenser-outlet density and enthalpy (the model has one flow
+direction; it appears only in the last kPa of an equalization).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from acstudy_vcc.parameters import ValveParams
+
+DP_LINEAR = 1.0e4  # Pa: below this pressure difference the valve flow is a cubic in dp
+
+
+def valve_mass_flow(par: ValveParams, *, inlet_density, inlet_pressure, outlet_pressure,
+                    opening_percent):
+    """Valve mass flow, kg/s (module docstring); positive from the condenser to the evaporator."""
+    area = opening_percent / 100 * par.max_area
+    dp = inlet_pressure - outlet_pressure
+    forward = par.discharge_coefficient * area * \
+        ca.sqrt(2 * inlet_density * ca.fmax(dp, DP_LINEAR))
+    reverse = -(par.discharge_coefficient * area *
+                ca.sqrt(2 * inlet_density * ca.fmax(-dp, DP_LINEAR)))
+    s = dp / DP_LINEAR
+    linear = par.discharge_coefficient * area * ca.sqrt(2 * inlet_density * DP_LINEAR) * \
+        (5 * s - s ** 3) / 4
+    return ca.if_else(dp >= DP_LINEAR, forward, ca.if_else(dp <= -DP_LINEAR, reverse, linear))
