@@ -7,7 +7,10 @@
    of the guard check and the charge projection per sample;
 3. 200 s in the flooded mode (valve steps, no switch) against CasADi's CVODES on the same
    flooded-mode equations (xdot = Z^-1 f, one integrator call per constant-input segment, dense
-   output every 0.1 s), in this process: the speed ratio and the final states' difference.
+   output every 0.1 s), in this process: the speed ratio and the final states' difference;
+4. real-time factor of the start-up/shut-down scenario of ``studies/startup-shutdown.toml``
+   (1000 s: clutch on from equalized pressures at 30 C, off at 300 s, on at 700 s), with the
+   switches, the time in their samples and the charge drift.
 """
 
 from __future__ import annotations
@@ -22,14 +25,17 @@ from acstudy_vcc.cycle import STATE_SCALES
 from acstudy_vcc.switched_plant import make_switched
 from timing import print_load, timed
 
+FLOODED = "flooded/subcooled"
+
 
 def valve(t: float, start: float) -> float:
     return float(np.interp(t, [0, 20, 80, 200, 230, 400],
                            [start, start, 42.0, 42.0, start - 5.0, start - 5.0]))
 
 
-def run(sim, point, schedule, samples: int):
-    """(wall s of all samples, wall s of the samples that switched, number of switches)."""
+def run(sim, point, schedule, samples: int, on_sample=None):
+    """(wall s of all samples, wall s of the samples that switched, number of switches);
+    ``on_sample()`` after each sample, outside the timing."""
     sim.reset(point)
     total = switching = 0.0
     for k in range(samples):
@@ -38,6 +44,8 @@ def run(sim, point, schedule, samples: int):
         tic = time.perf_counter()
         sim.advance(u, d)
         elapsed = time.perf_counter() - tic
+        if on_sample is not None:
+            on_sample()
         total += elapsed
         if len(getattr(sim, "events", ())) > before:
             switching += elapsed
@@ -75,15 +83,36 @@ def main() -> None:
     sim.reset(low_load)
     for k in range(1500):  # into the flooded steady state of the flooding scenario
         sim.advance(*flooding(k * 0.1))
-    assert sim.mode == "flooded"
+    assert sim.mode == FLOODED
     bench_cvodes(plant, sim.state, np.array([1500.0, 42.0]), low_load.disturbances)
+    bench_startup_shutdown(plant)
+
+
+def bench_startup_shutdown(plant) -> None:
+    air = {"T_ea_in": 303.15, "T_ca_in": 303.15}
+    stopped = plant.trim({"Nc": 0.0, "alpha": 45.0}, air)
+
+    def clutch(t):
+        return np.array([0.0 if 300.0 <= t < 700.0 else 1500.0, 45.0]), stopped.disturbances
+
+    sim = plant.simulator(0.1)
+    charges = []
+
+    def log_charge():
+        charges.append(sim.outputs(*clutch(sim.time))[9])
+    (total, switching, switches), wall, cpu = timed(
+        lambda: run(sim, stopped, clutch, 10000, on_sample=log_charge))
+    drift = np.abs(np.array(charges) / plant.charge(stopped.state, stopped.mode) - 1).max()
+    print(f"start-up/shut-down 1000 s: {total:.3f} s in advance() (wall {wall:.3f} s, cpu "
+          f"{cpu:.3f} s), real-time factor {1000.0 / total:.0f}x; {switches} switches, "
+          f"{switching * 1e3:.1f} ms in their samples; charge drift {drift:.1e}")
 
 
 def flooded_ode(plant):
     """xdot(x, [u; d]) of the flooded mode, from its residual r(x, v) = Z v - f."""
-    model = plant.models["flooded"]
+    model = plant.models[FLOODED]
     x, v, p = ca.MX.sym("x", 12), ca.MX.sym("v", 12), ca.MX.sym("p", 6)
-    ds = ca.vertcat(p[2:], 1.0)
+    ds = ca.vertcat(p[2:], 1.0, 1.0)  # clutch engaged, sigma 1
     r = model.residual(x, v, ca.MX(0, 1), p[:2], ds)
     parts = ca.Function("parts", [x, v, p], [ca.jacobian(r, v), r])
     Z, r0 = parts(x, ca.DM.zeros(12), p)
@@ -95,7 +124,7 @@ def bench_cvodes(plant, flooded_state, u0, d) -> None:
         return u0[1] + (1.0 if 10.0 <= t < 100.0 else 0.0) - (1.0 if t >= 100.0 else 0.0)
 
     point = OperatingPoint(plant.signals, flooded_state, u0, d,
-                           np.zeros(len(plant.signals.outputs)), "flooded")
+                           np.zeros(len(plant.signals.outputs)), FLOODED)
     sim = plant.simulator(0.1)
     sim.reset(point)
 

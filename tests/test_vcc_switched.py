@@ -101,8 +101,9 @@ def test_hysteresis_leaves_the_new_mode_inside_its_region(plant, flooding):
     x = states[modes.index(FL_SC) - 1].copy()
     x[0] = 1 - ZETA_OFF  # on the flooding surface
     y = plant.switch_map(SH_SC, FL_SC, x)
-    guard = float(plant.models[FL_SC].guard(y, np.zeros(2), np.r_[plant.signals.nominal_disturbances(), 1, 1])[0])
-    assert guard < -0.5 * (ZETA_ON - ZETA_OFF)
+    ds = np.r_[plant.signals.nominal_disturbances(), 1.0, 1.0]
+    zeta_eq = float(plant.models[FL_SC].internals(y, np.zeros(2), ds)[1])
+    assert zeta_eq - ZETA_ON < -0.5 * (ZETA_ON - ZETA_OFF)
     recovered = len(modes) - modes[::-1].index(FL_SC)
     assert np.all(1 - states[recovered:, 0] > ZETA_OFF)
 

@@ -2,9 +2,10 @@
 
 Plants: "vcc-mbm" (ODE Z(x) xdot = f, exact charge invariant, 12 states, 11-state charge-
 preserving linearization) and "vcc-descriptor" (the same physics as a DAE with the mass flows
-algebraic) and "vcc-switched" (the evaporator floods and recovers: mode switching located
-inside the sample, the charge kept across every switch). Signals: "sc03-compressor-speed" and "sc03-condenser-air" map the SC03 drive cycle
-to compressor speed and condenser air flow.
+algebraic) and "vcc-switched" (the evaporator floods and recovers, the condenser gains and loses
+zones, the compressor clutch starts and stops the cycle: mode switching located inside the
+sample, the charge kept across every switch). Signals: "sc03-compressor-speed" and
+"sc03-condenser-air" map the SC03 drive cycle to compressor speed and condenser air flow.
 """
 
 from importlib import import_module

@@ -16,8 +16,10 @@ Guard (crosses 0 upward when the mode must be left), with hysteresis:
   zeta_eq = (rho_tp(x_in->1) - rho_tp(x_in->x_out)) / (rho_tp(x_in->1) - rho_2), rises through
   ``ZETA_ON`` > ``ZETA_OFF`` (rho_tp: two-phase mean density, rho_2 the superheated-zone density
   at h_eo, or at h_g where the outlet is wet). That needs x_out slightly above 1 (a thin
-  superheated fringe the flooded mode lumps into its two-phase zone): at fixed pressure a two-zone evaporator always holds less refrigerant
-  than a saturated-outlet one, so no mass-preserving map could start it from x_out <= 1.
+  superheated fringe the flooded mode lumps into its two-phase zone): at fixed pressure a
+  two-zone evaporator always holds less refrigerant than a saturated-outlet one, so no
+  mass-preserving map could start it from x_out <= 1. (The guard is zeta_eq - ZETA_ON times the
+  denominator, which vanishes as the inlet dries after a stop.)
 """
 
 from __future__ import annotations

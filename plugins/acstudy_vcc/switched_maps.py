@@ -30,6 +30,8 @@ from acstudy import PlantError
 from acstudy_vcc import switched_condenser as sc
 from acstudy_vcc.switched_modes import ModeModel, charge_function, split
 
+MAP_ITERATIONS = 30
+MAP_TOLERANCE = 1e-13  # relative charge error a map may leave (round-off of the mass sums)
 ZE1, HEO, TWE1, TWE2, ZC1, ZC2, HCO, TWC1, TWC2, TWC3 = 0, 2, 3, 4, 5, 6, 8, 9, 10, 11
 
 
@@ -85,14 +87,19 @@ class ResetMaps:
 
     def _polish(self, source: str, target: str, x, y, unknown: int) -> None:
         mass = self.charge(source, x)
-        for _ in range(30):
+        best, best_error = y[unknown], np.inf
+        for _ in range(MAP_ITERATIONS):
             m, grad = (np.asarray(v, float).ravel() for v in self._charge[target](y))
             error = m[0] - mass
-            if abs(error) <= 1e-15 * max(mass, 1.0):
-                return
+            if abs(error) < abs(best_error):
+                best, best_error = y[unknown], error
+            if abs(error) <= 4 * np.finfo(float).eps * mass:
+                break
             y[unknown] -= error / grad[unknown]
-        raise PlantError(f"the {source} -> {target} reset map did not keep the charge "
-                         f"({error:.3g} kg off)", state=np.array(x, float))
+        y[unknown] = best
+        if not abs(best_error) <= MAP_TOLERANCE * mass:
+            raise PlantError(f"the {source} -> {target} reset map did not keep the charge "
+                             f"({best_error:.3g} kg off)", state=np.array(x, float))
 
 
 CONDENSER_WALLS = (TWC1, TWC2, TWC3)

@@ -16,6 +16,7 @@ from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Sig
 from acstudy_vcc.codegen import bind, compile_library
 from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, MASS_ROWS, STATE_SCALES, STATES
 from acstudy_vcc.integrator import exponential_functions
+from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import ROBUST_ITERATIONS, ROBUST_SUBSTEPS, VccPlant, plant_signals
 from acstudy_vcc.properties import refrigerant
 from acstudy_vcc.simulator import ExponentialSimulator
@@ -53,8 +54,26 @@ def switched_signals(params: SwitchedParams) -> PlantSignals:
 
 @cache
 def _models(params_json: str) -> dict[str, ModeModel]:
-    params = SwitchedParams.model_validate_json(params_json).base()
+    """Every mode's model for the "vcc-mbm" parameters ``params_json``."""
+    params = VccParams.model_validate_json(params_json)
     return {mode: build_mode(params, mode) for mode in MODES}
+
+
+@cache
+def _compiled(params_json: str, mode: str) -> tuple:
+    params = VccParams.model_validate_json(params_json)
+    sim = params.simulation
+    model = _models(params_json)[mode]
+    fns = exponential_functions(model.residual, model.storage, MASS_ROWS, len(STATES), 0,
+                                len(INPUTS), len(DISTURBANCE_NAMES) + 2, sample_time=STEP_TIME,
+                                substeps=sim.substeps, newton_iterations=sim.newton_iterations,
+                                robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
+                                robust_iterations=ROBUST_ITERATIONS,
+                                state_scale=np.array(STATE_SCALES),
+                                projection_iterations=PROJECTION_ITERATIONS)
+    fns = fns + [model.outputs, model.guard, model.internals]
+    stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
+    return fns, compile_library(fns, stem, sim.compile)
 
 
 class VccSwitchedPlant:
@@ -74,7 +93,6 @@ class VccSwitchedPlant:
         sat = refrigerant(base.refrigerant).saturation(p)
         self._saturation = ca.Function("sat", [p], [sat["T"], sat["h_f"], sat["h_g"]])
         self.maps = ResetMaps(self.models, lambda pc: float(self._saturation(pc)[1]))
-        self._libraries: dict[str, tuple] = {}
 
     def _point(self, op: OperatingPoint, mode: str) -> OperatingPoint:
         return OperatingPoint(self.signals, op.state, op.inputs, op.disturbances, op.outputs,
@@ -152,22 +170,8 @@ class VccSwitchedPlant:
 
     def compiled(self, mode: str) -> tuple:
         """The mode's step compiled once for ``STEP_TIME`` (any sample time runs it
-        time-scaled); built on first use, cached on disk."""
-        if mode not in self._libraries:
-            sim = self.params.simulation
-            model = self.models[mode]
-            fns = exponential_functions(model.residual, model.storage, MASS_ROWS, len(STATES),
-                                        0, len(INPUTS), len(DISTURBANCE_NAMES) + 2,
-                                        sample_time=STEP_TIME, substeps=sim.substeps,
-                                        newton_iterations=sim.newton_iterations,
-                                        robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
-                                        robust_iterations=ROBUST_ITERATIONS,
-                                        state_scale=np.array(STATE_SCALES),
-                                        projection_iterations=PROJECTION_ITERATIONS)
-            fns = fns + [model.outputs, model.guard, model.internals]
-            stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
-            self._libraries[mode] = (fns, compile_library(fns, stem, sim.compile))
-        return self._libraries[mode]
+        time-scaled); built on first use, cached on disk and in the process."""
+        return _compiled(self.params.base().model_dump_json(), mode)
 
     def simulator(self, sample_time: float) -> SwitchedSimulator:
         if not sample_time > 0:

@@ -60,6 +60,15 @@ class ModeRuntime:
         return self._eval(self._internals, x, u, ds).copy()
 
 
+def _advance(integrator: ExponentialSimulator, u, ds) -> None:
+    """One step; a failed evaluation of the compiled functions (RuntimeError, e.g. a state far
+    outside the property tables) is a failed step like a diverged one (PlantError)."""
+    try:
+        integrator.advance(u, ds)
+    except RuntimeError as exc:
+        raise PlantError(f"the step failed: {exc}", state=integrator.state) from exc
+
+
 def _state_point(signals: PlantSignals, x: np.ndarray) -> OperatingPoint:
     return OperatingPoint(signals, np.array(x, float), np.zeros(len(signals.inputs)),
                           np.zeros(len(signals.disturbances)), np.zeros(len(signals.outputs)))
@@ -118,7 +127,7 @@ class SwitchedSimulator:
     def _partial(self, runtime: ModeRuntime, x, u, d, tau: float) -> np.ndarray:
         """x(tau) from x by one time-scaled step of the mode's integrator."""
         runtime.probe.reset(_state_point(self.signals, x))
-        runtime.probe.advance(u, self._ds(d, tau / self._step_time))
+        _advance(runtime.probe, u, self._ds(d, tau / self._step_time))
         return runtime.probe.state
 
     def _crossing(self, runtime: ModeRuntime, x, u, d, g0: float, left: float,
@@ -155,7 +164,7 @@ class SwitchedSimulator:
         x0 = self._x.copy()
         self._switches = 0
         try:
-            runtime.main.advance(u, self._ds(d, self.sample_time / self._step_time))
+            _advance(runtime.main, u, self._ds(d, self.sample_time / self._step_time))
             x1 = runtime.main.state
             crossed = self._guards(runtime, x1, u, d).max() > 0
         except PlantError:

@@ -1,0 +1,73 @@
+"""vcc-switched building blocks without a compiled plant: the smooth valve against the orifice
+law, the near-uniform two-phase void fraction against quadrature of Zivi's local void fraction,
+and the thermostat parameters."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from scipy.integrate import quad
+
+from acstudy_vcc.flow_devices import valve_mass_flow as orifice
+from acstudy_vcc.parameters import ValveParams
+from acstudy_vcc.switched_evaporator import NEAR_UNIFORM, two_phase_density
+from acstudy_vcc.switched_parameters import SwitchedParams
+from acstudy_vcc.switched_valve import DP_LINEAR, valve_mass_flow
+
+RHO, ALPHA, PC = 1150.0, 40.0, 12e5
+
+
+def _flow(law):
+    pe = ca.MX.sym("pe")
+    m = law(ValveParams(), inlet_density=RHO, inlet_pressure=PC, outlet_pressure=pe,
+            opening_percent=ALPHA)
+    return ca.Function("m", [pe], [m, ca.jacobian(m, pe)])
+
+
+def test_valve_is_the_orifice_above_the_linear_band_and_smooth_through_zero():
+    smooth, plain = _flow(valve_mass_flow), _flow(orifice)
+    for dp in (DP_LINEAR, 2 * DP_LINEAR, 1e5, 11e5):
+        assert float(smooth(PC - dp)[0]) == float(plain(PC - dp)[0])  # bit-identical
+    gain = 0.8 * ALPHA / 100 * 1.6e-6 * np.sqrt(2 * RHO)  # C_d A sqrt(2 rho), kg/s/sqrt(Pa)
+    for dp in (-3e4, -DP_LINEAR, DP_LINEAR, 5e4):  # the orifice law both ways outside the band
+        m = float(smooth(PC - dp)[0])
+        assert m == pytest.approx(np.sign(dp) * gain * np.sqrt(abs(dp)), rel=1e-12)
+    band = np.linspace(-DP_LINEAR, DP_LINEAR, 201)[1:-1]  # inside: odd, increasing, below sqrt
+    m = np.array([float(smooth(PC - dp)[0]) for dp in band])
+    assert np.all(np.diff(m) > 0) and np.allclose(m, -m[::-1], rtol=0, atol=1e-18)
+    assert np.all(np.abs(m) <= gain * np.sqrt(np.abs(band)))
+    assert float(smooth(PC)[0]) == 0.0
+    # value and slope continuous at the band edges; finite slope 5/4 gain / sqrt(DP) at dp = 0
+    for edge in (DP_LINEAR, -DP_LINEAR):
+        inside, outside = smooth(PC - edge * (1 - 1e-9)), smooth(PC - edge * (1 + 1e-9))
+        assert float(inside[0]) == pytest.approx(float(outside[0]), rel=1e-8)
+        assert float(inside[1]) == pytest.approx(float(outside[1]), rel=1e-6)
+    assert -float(smooth(PC)[1]) == pytest.approx(1.25 * gain / np.sqrt(DP_LINEAR), rel=1e-12)
+
+
+@pytest.mark.parametrize("x_in, dx", [(0.3, 0.0), (0.3, 1e-7), (0.95, -1e-5), (0.02, 4e-4),
+                                      (0.6, 2e-3), (0.1, 0.7), (1.0, -1.0)])
+def test_two_phase_density_is_the_mean_of_zivis_local_void_fraction(x_in, dx):
+    rho_f, rho_g = 1190.0, 32.0
+    sat = {"rho_f": ca.DM(rho_f), "rho_g": ca.DM(rho_g)}
+    rho, gamma = (float(v) for v in two_phase_density(sat, ca.DM(x_in), ca.DM(x_in + dx)))
+    c = (rho_g / rho_f) ** (2 / 3)
+
+    def local(x):  # Zivi: slip (rho_f / rho_g)^(1/3)
+        return x / (c + (1 - c) * x)
+    if dx == 0.0:
+        reference = local(x_in)
+    else:
+        reference = quad(local, x_in, x_in + dx, epsabs=0, epsrel=1e-13)[0] / dx
+    tolerance = 1e-9 if abs(dx) < NEAR_UNIFORM else 1e-12
+    assert gamma == pytest.approx(reference, rel=tolerance, abs=1e-14)
+    assert rho == pytest.approx(rho_f * (1 - reference) + rho_g * reference, rel=1e-9)
+
+
+def test_thermostat_parameters():
+    params = SwitchedParams.model_validate(
+        {"system": "automotive-r134a", "thermostat": {"off_below": 274.0, "on_above": 277.0}})
+    assert params.thermostat.on_above == 277.0
+    assert params.base().model_dump() == SwitchedParams().base().model_dump()
+    with pytest.raises(ValidationError, match="on_above .* must be above off_below"):
+        SwitchedParams.model_validate({"thermostat": {"off_below": 277.0, "on_above": 276.0}})
