@@ -8,7 +8,11 @@ the condenser's superheated-zone mass moves with the discharge enthalpy, which d
 evaporator outlet):
 
 - evaporator floods: zeta_e1 = 1, both walls at the mean wall temperature; unknown h_eo;
-- evaporator recovers: zeta_e2 = zeta_eq (mass-equivalent length), Tw_e2 = Tw_e1; unknown zeta_e1;
+- evaporator recovers: zeta_e2 = zeta_eq (mass-equivalent length), h_eo kept (the lumped fringe's
+  slight superheat); the new zone's wall starts at its balance between the air and the
+  refrigerant (``_superheated_wall``: with the two-phase wall's temperature it would get no
+  heat and collapse at once), the two-phase wall takes the rest of the wall energy; unknown
+  zeta_e1;
 - condenser superheated zone vanishes: the two-phase zone takes its length; unknown zeta_c2
   (or h_co where there is no subcooled zone);
 - superheated zone appears with length ``NEW_ZONE`` taken from the two-phase zone; unknown
@@ -18,7 +22,7 @@ evaporator outlet):
 - subcooled zone appears with its mass-equivalent length zeta_c3_eq, h_co kept; unknown zeta_c2;
 - two-phase only <-> vapour only: unknown h_co.
 
-Condenser walls: the two-phase zone's wall takes whatever keeps sum zeta_k Tw_k, an appearing
+Condenser walls (the evaporator's: above; flooding merges them into their mean): the two-phase zone's wall takes whatever keeps sum zeta_k Tw_k, an appearing
 zone starts at its temperature, the pseudo walls of absent zones are set to it.
 """
 
@@ -28,6 +32,7 @@ import numpy as np
 
 from acstudy import PlantError
 from acstudy_vcc import switched_condenser as sc
+from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.switched_modes import ModeModel, charge_function, split
 
 MAP_ITERATIONS = 30
@@ -38,10 +43,17 @@ ZE1, HEO, TWE1, TWE2, ZC1, ZC2, HCO, TWC1, TWC2, TWC3 = 0, 2, 3, 4, 5, 6, 8, 9, 
 class ResetMaps:
     """``maps(source, target, x, u, d_s) -> x'`` over the plant's mode models."""
 
-    def __init__(self, models: dict[str, ModeModel], saturated_liquid_enthalpy):
+    def __init__(self, models: dict[str, ModeModel], params: VccParams, saturation):
         self._models = models
+        self._params = params
         self._charge = {name: charge_function(m) for name, m in models.items()}
-        self._h_f = saturated_liquid_enthalpy  # pc (Pa) -> h_f (J/kg)
+        self._saturation = saturation  # p (Pa) -> (T_sat K, h_f J/kg, h_g J/kg)
+
+    def _h_f(self, p: float) -> float:
+        return float(self._saturation(p)[1])
+
+    def _T_sat(self, p: float) -> float:
+        return float(self._saturation(p)[0])
 
     def charge(self, mode: str, x) -> float:
         return float(self._charge[mode](x)[0])
@@ -65,8 +77,19 @@ class ResetMaps:
             y[ZE1], y[TWE1], y[TWE2] = 1.0, wall, wall
             return HEO
         zeta_eq = float(self._models[source].internals(y, u, ds)[1])
-        y[ZE1], y[TWE2] = 1.0 - zeta_eq, y[TWE1]
+        wall = y[TWE1]
+        y[ZE1], y[TWE2] = 1.0 - zeta_eq, self._superheated_wall(y[1], ds[0], ds[1])
+        y[TWE1] = (wall - zeta_eq * y[TWE2]) / (1.0 - zeta_eq)
         return ZE1
+
+    def _superheated_wall(self, pe: float, air_flow: float, air_temperature: float) -> float:
+        """Wall temperature (K) of a new superheated zone in balance between the air and
+        refrigerant at saturation: (k_a T_air + k_r T_sat) / (k_a + k_r) with k_a = eps m_a c_p,
+        k_r = alpha_2 A_i (both per unit zone length)."""
+        par, cp = self._params.evaporator, self._params.air_cp
+        k_air = (1 - np.exp(-par.ua_air / (air_flow * cp))) * air_flow * cp
+        k_ref = par.alpha_superheated * par.inner_area
+        return (k_air * air_temperature + k_ref * self._T_sat(pe)) / (k_air + k_ref)
 
     def _condenser(self, c0: str, c1: str, source: str, y, u, ds) -> int:
         z1, z2, z3 = sc.lengths(c0, y[ZC1], y[ZC2])

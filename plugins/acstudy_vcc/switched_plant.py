@@ -92,7 +92,8 @@ class VccSwitchedPlant:
         p = ca.MX.sym("p")
         sat = refrigerant(base.refrigerant).saturation(p)
         self._saturation = ca.Function("sat", [p], [sat["T"], sat["h_f"], sat["h_g"]])
-        self.maps = ResetMaps(self.models, lambda pc: float(self._saturation(pc)[1]))
+        self.maps = ResetMaps(self.models, base,
+                              lambda p: [float(v) for v in self._saturation(p)])
 
     def _point(self, op: OperatingPoint, mode: str) -> OperatingPoint:
         return OperatingPoint(self.signals, op.state, op.inputs, op.disturbances, op.outputs,

@@ -13,6 +13,14 @@ heat exchanger's mode (state mapped by the plant's reset map: charge and wall en
 clutch, and the rest of the sample is integrated in the new mode, which may switch again (in
 halved steps where the new mode's first fast transient needs them).
 
+Dwell: a zone that has vanished (flooded evaporator, condenser without its superheated or
+subcooled zone) may reappear only ``DWELL`` seconds later. Where the two modes' dynamics point
+across the boundary (a hard compressor start boils the evaporator up to its outlet while the
+flooded outlet dries), hysteresis alone would switch back and forth at once; the reappearing
+guard is therefore masked from the switch time to DWELL after it, measured at sample starts (a
+switch it held back happens at the first sample start after the dwell, where the guard is then
+already past zero).
+
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
 """
@@ -36,6 +44,7 @@ MAX_SWITCHES_PER_SAMPLE = 8
 MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample time
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
+DWELL = 1.0                   # s: a vanished zone may not reappear sooner (no chattering)
 
 
 class ModeRuntime:
@@ -97,6 +106,7 @@ class SwitchedSimulator:
         self.events: list[tuple[float, str, str]] = []
         self._switches = 0
         self._last_switch = -1.0
+        self._vanished = np.full(THERMOSTAT, -math.inf)  # last switch time by guard, s
         self._x = np.zeros(len(signals.states))
         self._u = np.zeros(len(signals.inputs))
         self._d = signals.nominal_disturbances()
@@ -108,14 +118,22 @@ class SwitchedSimulator:
         self._u, self._d = np.array(point.inputs, float), np.array(point.disturbances, float)
         self._runtime(self.mode).main.reset(point)
         self.time, self._switches, self._last_switch = 0.0, 0, -1.0
+        self._vanished[:] = -math.inf
         self.events = []
 
     def _ds(self, d, sigma: float) -> np.ndarray:
         return np.r_[d, self.clutch, sigma]
 
     def _guards(self, runtime: ModeRuntime, x, u, d) -> np.ndarray:
-        """The mode's guards and the thermostat's (-1 without a thermostat)."""
+        """The mode's guards (reappearing zones masked during the dwell) and the thermostat's
+        (-1 without a thermostat)."""
         g = runtime.guard(x, u, self._ds(d, 1.0))
+        evaporator, condenser = split(runtime.name)
+        absent = (evaporator == "flooded", not HAS_SUPERHEATED[condenser],
+                  not HAS_SUBCOOLED[condenser], False)
+        for i in range(THERMOSTAT):
+            if absent[i] and self.time < self._vanished[i] + DWELL:
+                g[i] = -1.0
         if self._thermostat is None:
             g[THERMOSTAT] = -1.0
         else:
@@ -206,6 +224,7 @@ class SwitchedSimulator:
             target = f"{evaporator}/{condenser}"
             x = self._map(source, target, x, u, self._ds(d, 1.0))
             self.mode = target
+            self._vanished[index] = self._last_switch
         self.events.append((self._last_switch, source, target))
         return x
 
