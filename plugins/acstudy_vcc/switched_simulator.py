@@ -44,7 +44,7 @@ MAX_SWITCHES_PER_SAMPLE = 8
 MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample time
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
-DWELL = 1.0                   # s: a vanished zone may not reappear sooner (no chattering)
+DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
 
 
 class ModeRuntime:
