@@ -7,7 +7,8 @@ import control
 import numpy as np
 import pytest
 
-from acstudy.synthesis import SwitchingSurface, affine_basis, hinf_rate_bounded, hinf_switched
+from acstudy.synthesis import (SolverError, SwitchingSurface, affine_basis, hinf_rate_bounded,
+                               hinf_switched)
 from acstudy.synthesis.plant import Partition, closed_loop
 
 BASIS = affine_basis(1)
@@ -92,6 +93,27 @@ def test_controllers_achieve_gamma_at_every_subset_point(switched):
             assert np.all(np.real(cl.poles()) < 0)
 
 
+def test_margin_centring_gives_controllers_that_achieve_gamma(switched):
+    # centring "margin" changes only how X, Y are picked at the back-off: the same optimum, and
+    # controllers that achieve the certified level (SLICOT norm) and keep the switching condition
+    result = hinf_switched([grid(-1, 0.2), grid(-0.2, 1)], 1, 2, BASIS, RATE,
+                           surfaces(0.2, -0.2), centring="margin")
+    assert result.gamma_opt == pytest.approx(switched.gamma_opt, rel=1e-5)
+    assert result.surface_margin >= -1e-6
+    for points, controllers in zip(result.points, result.controllers):
+        for (p,), K in zip(points, controllers):
+            cl = closed_loop(Partition.from_statespace(plant(p), 1, 2), K)
+            assert np.all(np.real(cl.poles()) < 0)
+            assert float(control.norm(cl, "inf", tol=1e-9)) <= result.gamma * (1 + 1e-6)
+
+
+def test_a_solver_time_limit_stops_the_attempt():
+    # the solver reports its own time limit (status user_limit), and the synthesis fails
+    with pytest.raises(SolverError, match="user_limit"):
+        hinf_switched([grid(-1, 0.2), grid(-0.2, 1)], 1, 2, BASIS, RATE, surfaces(0.2, -0.2),
+                      solvers=("CLARABEL",), time_limit=1e-4)
+
+
 def test_switching_condition_holds_at_the_surfaces(switched):
     result = switched
     for source, target, at in ((0, 1, 0.2), (1, 0, -0.2)):
@@ -126,5 +148,7 @@ def test_scalar_subsets_have_the_closed_form_optimum():
 def test_bad_surfaces_and_rates_are_refused():
     with pytest.raises(ValueError, match="two different subsets"):
         hinf_switched([grid(-1, 1)], 1, 2, BASIS, RATE, [SwitchingSurface(0, 1, [0.0], [0.0])])
+    with pytest.raises(ValueError, match="centring"):
+        hinf_switched([grid(-1, 1)], 1, 2, BASIS, RATE, [], centring="volume")
     with pytest.raises(ValueError, match="rate_bounds"):
         hinf_switched([grid(-1, 1), grid(-1, 1)], 1, 2, BASIS, [1.0, 2.0], surfaces(0.5, -0.5))

@@ -15,7 +15,11 @@ I - X Y and the controller reconstruction are well conditioned; gamma_s < gamma_
 leave the reconstruction strictly feasible, and the shift certifies a closed-loop decay rate.
 Near gamma_opt the feasible set of stages 2-3 can be too thin for the solver (a multi-point
 design with common X, Y typically is): they are then repeated at the back-offs 1.1, 1.3 and 2,
-and the solution reports the back-off that was used.
+and the solution reports the back-off that was used. Where the trace minimization itself fails
+numerically (large gridded designs: it drives X or Y towards singular directions), centring
+"margin" replaces stages 2-3: maximize t with every H-inf matrix <= -t I, the coupling (tau = 1)
+>= t I, and X(p_g), Y bounded by a multiple of their stage-1 size; a t > 0 is a well-centred,
+strictly feasible point, and the reconstruction below is the same.
 
 Without a pole region the stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and
 Y only); then, point by point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form
@@ -70,6 +74,7 @@ _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when 
 _REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than this (relative;
 # a tenth of it for the later steps), at most _REBALANCE_STEPS times
 _REBALANCE_STEPS = 3
+_MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -130,27 +135,29 @@ class _Lyapunov:
         return cp.trace(self.Y) + sum(cp.trace(self.X_at(g)) for g in range(G)) / G
 
 
-Constraints = Callable[[Sequence[Partition], cp.Expression | float, cp.Expression | float],
-                       list[cp.Constraint]]
+Constraints = Callable[..., list[cp.Constraint]]
+# build(plants, gamma, tau, margin=None): the LMIs at gamma with coupling tau; with a margin t
+# (expression) the H-inf (and region) matrices must be <= -t I and the coupling >= t I
 
 
 def _projected_constraints(lyap: _Lyapunov) -> Constraints:
     """Projected LMIs; at a fixed (float) gamma the variables stand for gamma X and gamma Y."""
-    def build(plants, gamma, tau):
+    def build(plants, gamma, tau, margin=None):
         out = []
         for g, p in enumerate(plants):
             Xg = lyap.X_at(g)
             if isinstance(gamma, float):
                 N_R, N_S = kernels(p)
-                out.append(lmi_le(r_lmi_fixed(p, N_R, lyap.Y, gamma)))
-                out += [lmi_le(s_lmi_fixed(p, N_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+                out.append(_le(r_lmi_fixed(p, N_R, lyap.Y, gamma), margin))
+                out += [_le(s_lmi_fixed(p, N_S, Xg, gamma, Xdot), margin)
+                        for Xdot in lyap.Xdots(g)]
             else:
                 W_R, W_S = projectors(p)
-                out.append(lmi_le(r_lmi(p, W_R, lyap.Y, gamma)))
-                out += [lmi_le(s_lmi(p, W_S, Xg, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+                out.append(_le(r_lmi(p, W_R, lyap.Y, gamma), margin))
+                out += [_le(s_lmi(p, W_S, Xg, gamma, Xdot), margin) for Xdot in lyap.Xdots(g)]
             if lyap.J or g == 0:   # X(p_g) differs between points only with a basis
-                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
-                                               else tau)))
+                out.append(_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
+                                            else tau), margin))
         return out
     return build
 
@@ -158,17 +165,30 @@ def _projected_constraints(lyap: _Lyapunov) -> Constraints:
 def _cov_constraints(lyap: _Lyapunov, variables: Sequence[ControllerVariables],
                      region: LMIRegion | None, shift: float) -> Constraints:
     """Full LMIs; ``shift`` is the decay the plants passed to ``build`` are shifted by."""
-    def build(plants, gamma, tau):
+    def build(plants, gamma, tau, margin=None):
         out = []
         for g, (p, v) in enumerate(zip(plants, variables)):
             Xg = lyap.X_at(g)
-            out += [lmi_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot)) for Xdot in lyap.Xdots(g)]
+            out += [_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot), margin)
+                    for Xdot in lyap.Xdots(g)]
             if lyap.J or g == 0:
-                out.append(lmi_ge(coupling_lmi(Xg, lyap.Y, tau)))
+                out.append(_ge(coupling_lmi(Xg, lyap.Y, tau), margin))
             if region is not None:
-                out.append(lmi_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift))))
+                out.append(_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift)), margin))
         return out
     return build
+
+
+def _le(matrix: cp.Expression, margin: cp.Expression | None) -> cp.Constraint:
+    """``matrix <= 0``, or ``matrix <= -margin I``."""
+    if margin is None:
+        return lmi_le(matrix)
+    return lmi_le(matrix + margin * np.eye(matrix.shape[0]))
+
+
+def _ge(matrix: cp.Expression, margin: cp.Expression | None) -> cp.Constraint:
+    """``matrix >= 0``, or ``matrix >= margin I``."""
+    return _le(-matrix, margin)
 
 
 def _ordered(build: Constraints, lyap: _Lyapunov, orderings: Sequence[np.ndarray]) -> Constraints:
@@ -176,10 +196,10 @@ def _ordered(build: Constraints, lyap: _Lyapunov, orderings: Sequence[np.ndarray
     if not len(orderings):
         return build
 
-    def with_orderings(plants, gamma, tau):
+    def with_orderings(plants, gamma, tau, margin=None):
         extra = [lmi_ge(sum(float(c[j]) * lyap.Xj[j] for j in range(lyap.J) if c[j] != 0))
                  for c in orderings if np.any(c)]
-        return build(plants, gamma, tau) + extra
+        return build(plants, gamma, tau, margin) + extra
     return with_orderings
 
 
@@ -189,7 +209,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            solvers: Sequence[str] = DEFAULT_SOLVERS, what: str = "H-inf synthesis",
            accept: Callable[[list[Matrices], float], bool] | None = None,
            orderings: Sequence[np.ndarray] = (),
-           common: frozenset[str] = frozenset()) -> DesignSolution:
+           common: frozenset[str] = frozenset(), centring: str = "trace",
+           time_limit: float | None = None) -> DesignSolution:
     """Run the stages on ``plants`` (their D22 is ignored: shift it before/after).
 
     ``accept(controllers, gamma)``, when given, checks the reconstructed controllers a
@@ -198,9 +219,17 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     the scaled variables of the projected stages keep it), e.g. X(p_a) >= X(p_b) for
     ``c = F(p_a) - F(p_b)``. ``common`` ("Bhat", "Chat"): change-of-variables unknowns shared
     by every point (forces the change-of-variables stages).
+    ``centring``: how stage 3 picks X, Y inside the feasible set at
+    gamma_s: "trace" (minimize the trace, the default) or "margin" (maximize t with every H-inf
+    matrix <= -t I, the coupling [Y I; I X(p_g)] >= t I and X(p_g), Y <= ``_MARGIN_BOUND`` x
+    their stage-1 size: a well-centred point, for problems where the trace minimization fails
+    numerically). ``time_limit`` (s)
+    caps every solver attempt of stages 1-3 (a capped attempt counts as failed).
     """
     if not backoff > 1:
         raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
+    if centring not in ("trace", "margin"):
+        raise ValueError(f"centring must be 'trace' or 'margin', got {centring!r}")
     p0, G = plants[0], len(plants)
     lyap = _Lyapunov(p0.n, F, rates)
     decay = _decay_margin(plants)
@@ -222,10 +251,16 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
 
     def minimize_gamma(points: Sequence[Partition]) -> float:
         solve(cp.Problem(cp.Minimize(gamma), build(points, gamma, 1.0)),
-              f"{what} (gamma minimization)", solvers)
+              f"{what} (gamma minimization)", solvers, time_limit)
         return max(float(gamma.value), 0.0)
 
+    def stage1_size() -> float:
+        """Largest eigenvalue of Y and of the X(p_g) of the last stage-1 solution."""
+        return max(float(np.linalg.eigvalsh(_symmetric(M.value))[-1])
+                   for M in [lyap.Y, *(lyap.X_at(g) for g in range(G))])
+
     gamma_opt = minimize_gamma(plants)
+    sizes = {False: stage1_size()}  # by "rebalanced coordinates": the margin stage's bound
     T = np.eye(p0.n)  # plant state x = T xi of the stages below (see _rebalance)
     for _ in range(_REBALANCE_STEPS if G == 1 else 0):
         X0, Y0 = _symmetric(lyap.X_at(0).value), _symmetric(lyap.Y.value)
@@ -242,6 +277,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         if not candidate < gamma_opt * (1 - (_REBALANCE_GAIN if first else _REBALANCE_GAIN / 10)):
             break
         gamma_opt, T = candidate, T @ step
+        sizes[True] = stage1_size()
     # stages 2-3 in the rebalanced coordinates, then (when they fail there) in the given ones
     frames = [T] if np.array_equal(T, np.eye(p0.n)) else [T, np.eye(p0.n)]
     levels = sorted({max(gamma_opt, z * scale) for z in _ZERO_LEVELS})
@@ -250,16 +286,18 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         build = _ordered(_cov_constraints(lyap, variables, pole_region, decay), lyap,
                          orderings)
 
-    def certify(shifted: list[Partition], level: float,
-                backoff: float) -> tuple[float, float, str]:
+    def certify(shifted: list[Partition], level: float, backoff: float,
+                rebalanced: bool) -> tuple[float, float, str]:
         """Stages 2-3 at ``backoff`` x ``level``: (gamma_s, tau, solver)."""
         gamma_s = level * (1 + _STRICT * (backoff - 1))
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
 
         def trace_minimization(tau: float) -> str:
             return solve(cp.Problem(cp.Minimize(lyap.trace(G)), build(shifted, gamma_s, tau)),
-                         f"{what} (trace minimization {where})", solvers)
+                         f"{what} (trace minimization {where})", solvers, time_limit)
 
+        if centring == "margin":  # tau = 1: the margin keeps the coupling strict
+            return gamma_s, 1.0, margin_maximization(shifted, gamma_s, where, sizes[rebalanced])
         tau = 1.0 + _TAU_GUESS * (backoff - 1)
         try:
             return gamma_s, tau, trace_minimization(tau)
@@ -267,7 +305,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
             try:
                 t = cp.Variable()
                 solve(cp.Problem(cp.Maximize(t), [t <= _TAU_MAX, *build(shifted, gamma_s, t)]),
-                      f"{what} (coupling maximization {where})", solvers)
+                      f"{what} (coupling maximization {where})", solvers, time_limit)
                 tau = 1.0 + 0.5 * max(float(t.value) - 1.0, 0.0)
                 return gamma_s, tau, trace_minimization(tau)
             except InfeasibleError as exc:
@@ -275,6 +313,21 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                     what, f"no strictly feasible solution {where}: the plant may not be "
                     f"stabilizable from u or detectable from y"
                     f"{' within the pole region' if pole_region else ''}") from exc
+
+    def margin_maximization(shifted: list[Partition], gamma_s: float, where: str,
+                            size: float) -> str:
+        """Stage 3 with centring "margin"; InfeasibleError when the best margin is <= 0."""
+        t = cp.Variable()
+        bound = _MARGIN_BOUND * size * (gamma_s if projected else 1.0)  # the projected stage
+        # solves for gamma_s X, gamma_s Y
+        I = np.eye(p0.n)
+        limits = [lmi_le(M - bound * I) for M in [lyap.Y, *(lyap.X_at(g) for g in range(G))]]
+        name = solve(cp.Problem(cp.Maximize(t), [*limits, *build(shifted, gamma_s, 1.0, t)]),
+                     f"{what} (margin maximization {where})", solvers, time_limit)
+        if not float(t.value) > 0:
+            raise InfeasibleError(what, f"no strictly feasible solution {where} (best margin "
+                                  f"{float(t.value):.3g})")
+        return name
 
     def controllers_at(plants: list[Partition], shifted: list[Partition], gamma_b: float,
                        gamma_s: float) -> tuple[list[Matrices], list, np.ndarray, float, float]:
@@ -309,7 +362,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         plants = [_similar(p, T) for p in given]
         shifted = [_shift(p, decay) for p in plants]
         try:
-            gamma_s, tau_used, solver = certify(shifted, level, attempt)
+            gamma_s, tau_used, solver = certify(shifted, level, attempt,
+                                                not np.array_equal(T, np.eye(p0.n)))
             controllers, Xs, Y, used, cond = controllers_at(plants, shifted, attempt * level,
                                                             gamma_s)
             break

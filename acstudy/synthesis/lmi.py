@@ -24,6 +24,7 @@ _SOLVER_OPTIONS: dict[str, tuple[dict, ...]] = {  # attempts per solver, in orde
                   "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}),
     "SCS": ({"eps": 1e-8, "max_iters": 20_000},),
 }
+_TIME_LIMIT_OPTION = {"CLARABEL": "time_limit", "SCS": "time_limit_secs"}  # seconds
 
 
 class InfeasibleError(RuntimeError):
@@ -65,11 +66,13 @@ def lmi_ge(expr: cp.Expression) -> cp.Constraint:
     return (expr + expr.T) / 2 >> 0
 
 
-def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS) -> str:
+def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS,
+          time_limit: float | None = None) -> str:
     """Solve ``problem``; return the name of the solver that succeeded.
 
     Raises InfeasibleError (naming ``what``) on an infeasible status and SolverError when every
-    solver fails or is inaccurate.
+    solver fails or is inaccurate. ``time_limit`` (s, Clarabel and SCS) caps every attempt: one
+    that hits it counts as failed.
     """
     installed = set(cp.installed_solvers())
     failures = []
@@ -78,6 +81,8 @@ def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVE
             failures.append(f"{name}: not installed")
             continue
         for options in _SOLVER_OPTIONS.get(name, ({},)):
+            if time_limit is not None and name in _TIME_LIMIT_OPTION:
+                options = {**options, _TIME_LIMIT_OPTION[name]: float(time_limit)}
             try:
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", message="Solution may be inaccurate")

@@ -107,13 +107,15 @@ class SwitchedResult:
 def hinf_switched(subsets: Sequence[Sequence[tuple[Sequence[float], control.StateSpace]]],
                   nmeas: int, ncon: int, basis: Sequence[BasisFunction],
                   rate_bounds: Sequence[float], surfaces: Sequence[SwitchingSurface], *,
-                  backoff: float = 1.03,
-                  solvers: Sequence[str] = DEFAULT_SOLVERS) -> SwitchedResult:
+                  backoff: float = 1.03, solvers: Sequence[str] = DEFAULT_SOLVERS,
+                  centring: str = "trace", time_limit: float | None = None) -> SwitchedResult:
     """Switched LPV H-inf synthesis (see the module doc).
 
     subsets: per subset its (p, P(p)) grid pairs; basis: the f_j of every X_i(p) (empty: constant
     X_i, which with switching both ways equals the single quadratic design); rate_bounds: nu_k
-    >= 0 per parameter; surfaces: the switching surfaces (source, target subset indices).
+    >= 0 per parameter; surfaces: the switching surfaces (source, target subset indices);
+    centring, time_limit: as :func:`acstudy.synthesis.design.design` ("margin" where the trace
+    minimization fails numerically, e.g. on large gridded plants).
     """
     S = len(subsets)
     if S == 0 or any(len(s) == 0 for s in subsets):
@@ -157,6 +159,7 @@ def hinf_switched(subsets: Sequence[Sequence[tuple[Sequence[float], control.Stat
     sol = design([scaling.apply(p.without_d22()) for p in parts],
                  F=np.array(F) if width else None, rates=rates if width else None,
                  orderings=orderings if width else (), backoff=backoff, solvers=solvers,
+                 centring=centring, time_limit=time_limit,
                  what=f"switched LPV H-inf synthesis ({S} subsets, {len(plants)} grid points)")
     t_inv = 1.0 / scaling.t
     Xs = [X * t_inv[:, None] * t_inv[None, :] for X in sol.X]

@@ -5,7 +5,9 @@ Design (once, cached): hinf-lpv's scaled, weighted, sampled-data generalized pla
 (:class:`acstudy_control.hinf_lpv.HinfLpvDesign`) at a rectangular design grid over each subset
 (``design_points`` per signal and subset), one X_i(p) per subset (affine in p, normalized over
 the whole box, for the declared rate bounds), a common Y, and the switching conditions at the
-hysteresis surfaces of :class:`acstudy_control.switching.SubsetChain`. Checked afterwards: the
+hysteresis surfaces of :class:`acstudy_control.switching.SubsetChain`; X, Y are centred by the
+margin maximization (``centring="margin"`` of :func:`acstudy.synthesis.design.design`), every
+solver attempt capped at 10 min. Checked afterwards: the
 frozen loops at every subset's design points (norm <= gamma), the switching condition at
 sampled surface points, and the implemented discrete controller (Tustin bank blend) at every
 subset's cell centres (stable).
@@ -34,7 +36,7 @@ from acstudy_control.switching import HysteresisSelector, SubsetChain
 from acstudy_control.weights import DesignWeights, w_plane
 
 _SURFACE_TOL = 1e-6  # relative eigenvalue tolerance of the switching condition check
-_FIRST_SOLVERS = ("CLARABEL",)  # the synthesis is tried with these first, then the defaults
+_TIME_LIMIT = 600.0  # s per LMI solver attempt: a stuck solve fails instead of running on
 
 
 class SwitchedLpvDesign(HinfLpvDesign):
@@ -56,22 +58,19 @@ class SwitchedLpvDesign(HinfLpvDesign):
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm, surface_margin, sizes (points per subset) and the
         stacked w-plane controllers of every subset, subset after subset."""
-        from acstudy.synthesis import SolverError, SwitchingSurface, hinf_switched
+        from acstudy.synthesis import SwitchingSurface, hinf_switched
         weights = self._weights()
         sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
         subsets = [[(point, self._generalized(self._grid.evaluate(point), weights, sd))
                     for point in schedule.points] for schedule in self.schedules]
         basis, rates = self._basis()
         surfaces = [SwitchingSurface(s, t, lo, hi) for s, t, lo, hi in self.chain.surfaces()]
-        def synthesis(**solvers):
-            return hinf_switched(subsets, nmeas=len(self.tracked), ncon=len(self._su),
-                                 basis=basis, rate_bounds=rates, surfaces=surfaces,
-                                 backoff=self.params.backoff, **solvers)
-        try:  # Clarabel alone first: on the A/C problem a failing trace minimization retried by
-            # SCS took over 20 min (measured), the next back-off with Clarabel is far cheaper
-            result = synthesis(solvers=_FIRST_SOLVERS)
-        except SolverError:
-            result = synthesis()
+        # centring "margin": on the A/C model the trace minimization failed numerically at
+        # every back-off (about 45 min); the margin maximization takes about a minute there
+        result = hinf_switched(subsets, nmeas=len(self.tracked), ncon=len(self._su),
+                               basis=basis, rate_bounds=rates, surfaces=surfaces,
+                               backoff=self.params.backoff, centring="margin",
+                               time_limit=_TIME_LIMIT)
         self._check(result, weights, sd)
         controllers = [K for ks in result.controllers for K in ks]
         return {"gamma": np.array(result.gamma), "gamma_opt": np.array(result.gamma_opt),

@@ -20,6 +20,9 @@ class SwitchedLpvParams(HinfLpvParams):
                               "constant (then switching both ways forces one common X: the "
                               "single quadratic design).")
     pole_limit: float = Field(0.0, ge=0, description="As hinf-lpv (default 0: no pole region).")
+    backoff: float = Field(
+        1.1, gt=1.0, description="gamma = backoff x gamma_opt (default 1.1: at 1.03 the feasible "
+                                 "set is too thin for the solver on the A/C model, measured).")
     subsets: list[dict[str, tuple[float, float]]] = Field(
         min_length=1,
         description="The overlapping subsets of the model's box, in order along one scheduling "
