@@ -75,6 +75,8 @@ _REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than t
 # a tenth of it for the later steps), at most _REBALANCE_STEPS times
 _REBALANCE_STEPS = 3
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
+_MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
+# stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
 
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -323,7 +325,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         I = np.eye(p0.n)
         limits = [lmi_le(M - bound * I) for M in [lyap.Y, *(lyap.X_at(g) for g in range(G))]]
         name = solve(cp.Problem(cp.Maximize(t), [*limits, *build(shifted, gamma_s, 1.0, t)]),
-                     f"{what} (margin maximization {where})", solvers, time_limit)
+                     f"{what} (margin maximization {where})", solvers, time_limit,
+                     gap=_MARGIN_GAP)
         if not float(t.value) > 0:
             raise InfeasibleError(what, f"no strictly feasible solution {where} (best margin "
                                   f"{float(t.value):.3g})")

@@ -67,12 +67,13 @@ def lmi_ge(expr: cp.Expression) -> cp.Constraint:
 
 
 def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS,
-          time_limit: float | None = None) -> str:
+          time_limit: float | None = None, gap: float | None = None) -> str:
     """Solve ``problem``; return the name of the solver that succeeded.
 
     Raises InfeasibleError (naming ``what``) on an infeasible status and SolverError when every
     solver fails or is inaccurate. ``time_limit`` (s, Clarabel and SCS) caps every attempt: one
-    that hits it counts as failed.
+    that hits it counts as failed. ``gap``: Clarabel's absolute and relative duality-gap
+    tolerances, for problems that need a feasible point more than an accurate optimum.
     """
     installed = set(cp.installed_solvers())
     failures = []
@@ -83,6 +84,8 @@ def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVE
         for options in _SOLVER_OPTIONS.get(name, ({},)):
             if time_limit is not None and name in _TIME_LIMIT_OPTION:
                 options = {**options, _TIME_LIMIT_OPTION[name]: float(time_limit)}
+            if gap is not None and name == "CLARABEL":
+                options = {**options, "tol_gap_abs": float(gap), "tol_gap_rel": float(gap)}
             try:
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", message="Solution may be inaccurate")

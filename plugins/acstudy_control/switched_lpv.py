@@ -6,8 +6,8 @@ Design (once, cached): hinf-lpv's scaled, weighted, sampled-data generalized pla
 (``design_points`` per signal and subset), one X_i(p) per subset (affine in p, normalized over
 the whole box, for the declared rate bounds), a common Y, and the switching conditions at the
 hysteresis surfaces of :class:`acstudy_control.switching.SubsetChain`; X, Y are centred by the
-margin maximization (``centring="margin"`` of :func:`acstudy.synthesis.design.design`), every
-solver attempt capped at 10 min. Checked afterwards: the
+margin maximization (``centring="margin"`` of :func:`acstudy.synthesis.design.design`), with
+Clarabel only and every solver attempt capped at 10 min. Checked afterwards: the
 frozen loops at every subset's design points (norm <= gamma), the switching condition at
 sampled surface points, and the implemented discrete controller (Tustin bank blend) at every
 subset's cell centres (stable).
@@ -37,6 +37,7 @@ from acstudy_control.weights import DesignWeights, w_plane
 
 _SURFACE_TOL = 1e-6  # relative eigenvalue tolerance of the switching condition check
 _TIME_LIMIT = 600.0  # s per LMI solver attempt: a stuck solve fails instead of running on
+_SOLVERS = ("CLARABEL",)  # SCS at its default accuracy took tens of minutes per failing solve
 
 
 class SwitchedLpvDesign(HinfLpvDesign):
@@ -70,7 +71,7 @@ class SwitchedLpvDesign(HinfLpvDesign):
         result = hinf_switched(subsets, nmeas=len(self.tracked), ncon=len(self._su),
                                basis=basis, rate_bounds=rates, surfaces=surfaces,
                                backoff=self.params.backoff, centring="margin",
-                               time_limit=_TIME_LIMIT)
+                               solvers=_SOLVERS, time_limit=_TIME_LIMIT)
         self._check(result, weights, sd)
         controllers = [K for ks in result.controllers for K in ks]
         return {"gamma": np.array(result.gamma), "gamma_opt": np.array(result.gamma_opt),
