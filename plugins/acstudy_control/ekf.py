@@ -77,15 +77,18 @@ class EkfEstimator(UkfEstimator):
         M = (w @ self._flat[index]).reshape(-1, self._width)
         self._schedule = M[self._slices[2]]
 
-    def _local(self, z: np.ndarray, du: np.ndarray):
+    def _local(self, z: np.ndarray, du: np.ndarray, slopes: bool = True):
         """At one augmented state: xu1 = [x; u_eff; 1], D, the blended rows M at its
-        scheduling point, their slopes dM in p (k, rows, cols) and dp/dz."""
+        scheduling point and, with ``slopes``, their slopes dM in p (k, rows, cols) and
+        dp/dz."""
         model, n = self.model, self.network.n
         D = z[n:]
         u = model.u0 + du if self._output_dist else model.u0 + du + D
         xu1 = np.concatenate([model.x0 + model.scale * z[:n], u, [1.0]])
         p = self._schedule @ xu1 + self._dist_sched @ D
         index, w, dw = cell_weights(self.network.axis_lists, p)
+        if not slopes:
+            return xu1, D, (w @ self._flat[index]).reshape(-1, self._width), None, None
         M = (np.vstack([w, dw]) @ self._flat[index]).reshape(len(dw) + 1, -1, self._width)
         self._cell = index, w
         S = self._schedule
@@ -124,7 +127,7 @@ class EkfEstimator(UkfEstimator):
             Y = Y + self._dist_used @ D
             H[:, self.network.n:] += self._dist_used
         kf.update(y[:, None], lambda x: H, lambda x: Y[:, None])
-        xu1, D, M, _, _ = self._local(kf.x[:, 0], du)
+        xu1, D, M, _, _ = self._local(kf.x[:, 0], du, slopes=False)
         self._schedule = M[self._slices[2]]
         self._estimated = M[self._slices[3]] @ xu1 + self._dist_est @ D
 
