@@ -26,7 +26,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from acstudy import EstimatorContext, OperatingPoint
 from acstudy_control.estimators import EkfParams, augmented_model
-from acstudy_control.scheduling import cell_weights
+from acstudy_control.scheduling import cell_weight_rows, cell_weights
 from acstudy_control.ukf import UkfEstimator
 
 
@@ -75,7 +75,14 @@ class EkfEstimator(UkfEstimator):
         p = np.array([point[name] for name in self.network.names])
         index, w, _ = cell_weights(self.network.axis_lists, p)
         M = (w @ self._flat[index]).reshape(-1, self._width)
-        self._schedule = M[self._slices[2]]
+        self._set_schedule(M[self._slices[2]])
+
+    def _set_schedule(self, S: np.ndarray) -> None:
+        """The scheduling rows [C D e] that give p from [x; u_eff; 1], and dp/dz."""
+        n, m = self.network.n, self.network.m
+        self._schedule = S
+        self._dp = np.hstack([S[:, :n] * self.model.scale,
+                              self._dist_sched if self._output_dist else S[:, n:n + m]])
 
     def _local(self, z: np.ndarray, du: np.ndarray, slopes: bool = True):
         """At one augmented state: xu1 = [x; u_eff; 1], D, the blended rows M at its
@@ -85,16 +92,16 @@ class EkfEstimator(UkfEstimator):
         D = z[n:]
         u = model.u0 + du if self._output_dist else model.u0 + du + D
         xu1 = np.concatenate([model.x0 + model.scale * z[:n], u, [1.0]])
-        p = self._schedule @ xu1 + self._dist_sched @ D
-        index, w, dw = cell_weights(self.network.axis_lists, p)
+        p = self._schedule @ xu1
+        if self._output_dist:
+            p = p + self._dist_sched @ D
+        index, W = cell_weight_rows(self.network.axis_lists, p)
+        rows = self._flat[index]
         if not slopes:
-            return xu1, D, (w @ self._flat[index]).reshape(-1, self._width), None, None
-        M = (np.vstack([w, dw]) @ self._flat[index]).reshape(len(dw) + 1, -1, self._width)
-        self._cell = index, w
-        S = self._schedule
-        dp = np.hstack([S[:, :n] * model.scale,
-                        self._dist_sched if self._output_dist else S[:, n:n + self.network.m]])
-        return xu1, D, M[0], M[1:], dp
+            return xu1, D, (W[0] @ rows).reshape(-1, self._width), None, None
+        M = (W @ rows).reshape(len(W), -1, self._width)
+        self._cell = index, W[0]
+        return xu1, D, M[0], M[1:], self._dp
 
     def _jacobian(self, rows: slice, xu1, M, dM, dp, scale_rows) -> tuple[np.ndarray, ...]:
         """Values of the network rows ``rows`` and their Jacobian in z."""
@@ -128,7 +135,7 @@ class EkfEstimator(UkfEstimator):
             H[:, self.network.n:] += self._dist_used
         kf.update(y[:, None], lambda x: H, lambda x: Y[:, None])
         xu1, D, M, _, _ = self._local(kf.x[:, 0], du, slopes=False)
-        self._schedule = M[self._slices[2]]
+        self._set_schedule(M[self._slices[2]])
         self._estimated = M[self._slices[3]] @ xu1 + self._dist_est @ D
 
     def _outputs(self, z: np.ndarray, du: np.ndarray) -> np.ndarray:
