@@ -1,0 +1,74 @@
+"""The clutch studies of "vcc-switched" end to end (slow: minutes, first run builds the mode
+libraries): startup-shutdown and sc03-clutch-cycling run to the end, every clutch and zone
+switch with the charge kept to 1e-9, the stop equalizing at Psat(30 C) from CoolProp."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from CoolProp.CoolProp import PropsSI
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+SUBCOOLED, SATURATED_INLET, TWO_PHASE, VAPOUR = 1, 3, 4, 5  # condenser_mode values
+TWO_PHASE_OUTLET = 2
+
+
+def run_study(name, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
+                           str(ROOT / "studies" / f"{name}.toml"), "-o", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stdout + done.stderr
+    manifest = json.loads((tmp_path / name / "manifest.json").read_text())
+    assert {r["status"] for r in manifest["runs"]} == {"ok"}
+    (run,) = manifest["runs"]
+    return pd.read_parquet(tmp_path / name / run["trace"])
+
+
+def transitions(trace, column):
+    values = trace[f"internal/plant.{column}"].to_numpy()
+    return {(int(a), int(b)) for a, b in zip(values[:-1], values[1:]) if a != b}
+
+
+def charge_drift(trace):
+    charge = trace["output/charge"].to_numpy()
+    return np.abs(charge / charge[0] - 1).max()
+
+
+def test_startup_shutdown(tmp_path):
+    trace = run_study("startup-shutdown", tmp_path)
+    assert trace["time"].iloc[-1] == 1000.0
+    assert charge_drift(trace) < 1e-9
+    psat = PropsSI("P", "T", 303.15, "Q", 0, "R134a")
+    before_restart = trace.loc[trace["time"].sub(699.9).abs().idxmin()]
+    assert before_restart["output/pe"] == pytest.approx(psat, rel=1e-4)
+    assert before_restart["output/pc"] == pytest.approx(psat, rel=1e-4)
+    assert transitions(trace, "evaporator_mode") == {(1, 2), (2, 1)}
+    assert {(SUBCOOLED, SATURATED_INLET), (SATURATED_INLET, TWO_PHASE), (TWO_PHASE, VAPOUR),
+            (VAPOUR, TWO_PHASE), (TWO_PHASE, TWO_PHASE_OUTLET),
+            (TWO_PHASE_OUTLET, SUBCOOLED)} <= transitions(trace, "condenser_mode")
+    # the two starts (from the equalized soak and from the drained condenser) end at the same
+    # running equilibrium
+    for name in ("output/pe", "output/pc", "output/SH"):
+        at = (trace.loc[trace["time"].sub(t).abs().idxmin(), name] for t in (299.9, 999.9))
+        assert next(at) == pytest.approx(next(at), rel=1e-6)
+
+
+def test_sc03_clutch_cycling(tmp_path):
+    trace = run_study("sc03-clutch-cycling", tmp_path)
+    assert trace["time"].iloc[-1] == 600.0
+    assert charge_drift(trace) < 1e-9
+    clutch = trace["internal/plant.clutch"].to_numpy()
+    assert np.count_nonzero(np.diff(clutch)) >= 20
+    assert np.all(trace["output/m_comp"].to_numpy()[clutch == 0.0] == 0.0)
+    assert transitions(trace, "evaporator_mode") == {(1, 2), (2, 1)}
+    # engaged, the air outlet stays above the release threshold, released below the engage
+    # threshold (each switch located where the temperature crosses: the thermostat band
+    # holds at every sample, to the lag of the wall)
+    T = trace["internal/plant.T_ea_out"].to_numpy()
+    assert T[clutch == 1.0].min() > 274.15 - 0.05 and T[clutch == 0.0].max() < 281.15 + 0.05
