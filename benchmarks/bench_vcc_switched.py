@@ -22,6 +22,7 @@ import numpy as np
 
 from acstudy import OperatingPoint
 from acstudy_vcc.cycle import STATE_SCALES
+from acstudy_vcc.switched_modes import MODES
 from acstudy_vcc.switched_plant import make_switched
 from timing import print_load, timed
 
@@ -55,6 +56,10 @@ def run(sim, point, schedule, samples: int, on_sample=None):
 def main() -> None:
     print_load()
     plant = make_switched()
+    tic = time.perf_counter()
+    for mode in MODES:  # code generation (for the cache key) and loading, outside the timings
+        plant.compiled(mode)
+    print(f"{len(MODES)} mode libraries loaded in {time.perf_counter() - tic:.1f} s")
     low_load = plant.trim({"Nc": 1500.0, "SH": 8.0}, {"m_ea": 0.08})
     alpha0 = float(low_load.inputs[1])
 
