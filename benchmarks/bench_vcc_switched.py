@@ -1,7 +1,8 @@
 """Benchmark of "vcc-switched" (printed, not asserted). Run: python benchmarks/bench_vcc_switched.py
 
-1. real-time factor of the evaporator-flooding scenario (400 s at 0.1 s samples: the valve opens
-   until the evaporator floods, then closes until it recovers), one advance() per sample, with
+1. real-time factor of a flooding scenario (400 s at 0.1 s samples: the valve opens to 42 % until
+   the evaporator floods, the condenser keeping its zones, then closes until it recovers; the
+   study's valve opens wide), one advance() per sample, with
    the time spent in the samples that switch (event location) apart;
 2. the same plant on a 400 s run without a switch against "vcc-mbm" (the same step): the cost
    of the guard check and the charge projection per sample;
