@@ -27,15 +27,17 @@ PLATEAUS = [(0.0, 300.0), (360.0, 600.0), (660.0, 900.0)]  # pe reference platea
 SETTLE = 30.0  # s after a plateau starts
 
 
-def run_study(name, tmp_path):
+def run_study(name, tmp_path, timeout=900, all_ok=True):
     done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
                            str(ROOT / "studies" / f"{name}.toml"), "-o", str(tmp_path)],
-                          capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout + done.stderr
+                          capture_output=True, text=True, timeout=timeout)
+    assert done.returncode in ((0,) if all_ok else (0, 1)), done.stdout + done.stderr
     out = tmp_path / name
     manifest = json.loads((out / "manifest.json").read_text())
-    assert {r["status"] for r in manifest["runs"]} == {"ok"}
-    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]}
+    if all_ok:
+        assert {r["status"] for r in manifest["runs"]} == {"ok"}
+    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]
+              if r["status"] == "ok"}
     return out, traces
 
 
@@ -104,3 +106,49 @@ def test_sliding_mode(study, request):
     assert smc[smc.metric == "J"]["value"].item() < 1.0
     iavu = smc[smc.metric == "IAVU"].set_index("signal")["relative"]
     assert set(iavu.index) == {"Nc", "alpha"} and (iavu <= 1.5).all(), iavu.to_dict()
+
+
+# paper-full-envelope: segments with both references constant (SH steps at 100, 500, 900 s; pe
+# ramps over 300-360 and 700-760 s); their last 60 s count as settled
+ENVELOPE_SEGMENTS = [(0.0, 100.0), (100.0, 300.0), (360.0, 500.0), (500.0, 700.0),
+                     (760.0, 900.0), (900.0, 1200.0)]
+
+
+@pytest.fixture(scope="module")
+def full_envelope(tmp_path_factory):
+    return run_study("paper-full-envelope", tmp_path_factory.mktemp("results"), timeout=3600,
+                     all_ok=False)
+
+
+@pytest.mark.parametrize("controller", [
+    "switched-lpv-2",
+    pytest.param("switched-lpv-3", marks=pytest.mark.xfail(
+        strict=True, reason="open: with 2 x 2 design points per subset the bank blend fails "
+        "the cell-centre stability check (measured), so the run has no controller"))])
+def test_full_envelope_switched_lpv(full_envelope, controller):
+    # switches both ways, SH above 1 K, settled within 2 kPa / 1 K of every plateau, and an
+    # overall index J (against the PID) below that of hinf-lpv designed on the whole box
+    out, traces = full_envelope
+    assert controller in traces
+    trace = traces[controller]
+    switch = trace["internal/switch"].to_numpy()
+    assert (switch > 0).any() and (switch < 0).any()
+    assert trace["output/SH"].min() > 1.0
+    t = trace["time"].to_numpy()
+    for start, end in ENVELOPE_SEGMENTS:
+        settled = (t >= end - 60.0) & (t < end)
+        for name, tol in (("pe", 2e3), ("SH", 1.0)):
+            error = np.abs(trace[f"output/{name}"] - trace[f"reference/{name}"]).to_numpy()
+            assert error[settled].max() < tol, (name, start, error[settled].max())
+    metrics = pd.read_parquet(out / "metrics.parquet")
+    J = metrics[metrics.metric == "J"].set_index("controller")["value"]
+    assert J[controller] < J["hinf-lpv-box"], J.to_dict()
+
+
+@pytest.mark.xfail(strict=True, reason="open: switched-lpv's gamma is 0.239 x the whole-box "
+                   "design's (3.737 against 15.63; the common Y binds), measured")
+def test_full_envelope_switched_gamma_is_a_fifth_of_the_whole_box(full_envelope):
+    out, _ = full_envelope
+    manifest = json.loads((out / "manifest.json").read_text())
+    gamma = {r["controller"]: r["design"]["gamma"] for r in manifest["runs"] if "design" in r}
+    assert gamma["switched-lpv-2"] <= gamma["hinf-lpv-box"] / 5, gamma
