@@ -116,15 +116,10 @@ ENVELOPE_SEGMENTS = [(0.0, 100.0), (100.0, 300.0), (360.0, 500.0), (500.0, 700.0
 
 @pytest.fixture(scope="module")
 def full_envelope(tmp_path_factory):
-    return run_study("paper-full-envelope", tmp_path_factory.mktemp("results"), timeout=3600,
-                     all_ok=False)
+    return run_study("paper-full-envelope", tmp_path_factory.mktemp("results"), timeout=3600)
 
 
-@pytest.mark.parametrize("controller", [
-    "switched-lpv-2",
-    pytest.param("switched-lpv-3", marks=pytest.mark.xfail(
-        strict=True, reason="open: with 2 x 2 design points per subset the bank blend fails "
-        "the cell-centre stability check (measured), so the run has no controller"))])
+@pytest.mark.parametrize("controller", ["switched-lpv-2", "switched-lpv-3"])
 def test_full_envelope_switched_lpv(full_envelope, controller):
     # switches both ways, SH above 1 K, settled within 2 kPa / 1 K of every plateau, and an
     # overall index J (against the PID) below that of hinf-lpv designed on the whole box
