@@ -27,17 +27,15 @@ PLATEAUS = [(0.0, 300.0), (360.0, 600.0), (660.0, 900.0)]  # pe reference platea
 SETTLE = 30.0  # s after a plateau starts
 
 
-def run_study(name, tmp_path, timeout=900, all_ok=True):
+def run_study(name, tmp_path, timeout=900):
     done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
                            str(ROOT / "studies" / f"{name}.toml"), "-o", str(tmp_path)],
                           capture_output=True, text=True, timeout=timeout)
-    assert done.returncode in ((0,) if all_ok else (0, 1)), done.stdout + done.stderr
+    assert done.returncode == 0, done.stdout + done.stderr
     out = tmp_path / name
     manifest = json.loads((out / "manifest.json").read_text())
-    if all_ok:
-        assert {r["status"] for r in manifest["runs"]} == {"ok"}
-    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]
-              if r["status"] == "ok"}
+    assert {r["status"] for r in manifest["runs"]} == {"ok"}
+    traces = {r["controller"]: pd.read_parquet(out / r["trace"]) for r in manifest["runs"]}
     return out, traces
 
 
@@ -124,7 +122,6 @@ def test_full_envelope_switched_lpv(full_envelope, controller):
     # switches both ways, SH above 1 K, settled within 2 kPa / 1 K of every plateau, and an
     # overall index J (against the PID) below that of hinf-lpv designed on the whole box
     out, traces = full_envelope
-    assert controller in traces
     trace = traces[controller]
     switch = trace["internal/switch"].to_numpy()
     assert (switch > 0).any() and (switch < 0).any()
