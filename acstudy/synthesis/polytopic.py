@@ -93,15 +93,17 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
     When B2, D12, D22 columns / C2, D21 rows vary (or D22 != 0), those channels are filtered with
     bandwidth ``filter_bandwidth`` (rad/s; default 10 x the largest |eigenvalue| of the vertex A
     matrices) with ``vertex_io = "filter"``, or handled by common unknowns with ``"common"``
-    (module docstring). ``n_verify`` random interior points (plus all vertices) are checked a posteriori
-    (:func:`acstudy.synthesis.verify`, tolerance ``verify_tol``); ``n_verify < 0`` skips the check.
+    (module docstring). ``n_verify`` random interior points (plus all vertices) are checked a
+    posteriori (:func:`acstudy.synthesis.verify`, tolerance ``verify_tol``); ``n_verify < 0``
+    skips the check.
     """
     if vertex_io not in ("filter", "common"):
         raise ValueError(f'vertex_io must be "filter" or "common", got {vertex_io!r}')
     parts = partitions(vertices, nmeas, ncon)
-    common: frozenset[str] = frozenset()
-    io_filter = _filter_for(parts, filter_bandwidth) if vertex_io == "filter" else None
-    if vertex_io == "common":
+    io_filter, common = None, frozenset()
+    if vertex_io == "filter":
+        io_filter = _filter_for(parts, filter_bandwidth)
+    else:
         common, proper = _common_unknowns(parts)
         strictly_proper = strictly_proper or not proper
     design_parts = parts if io_filter is None else [io_filter.augment(p) for p in parts]

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from scipy.linalg import expm
 
 from acstudy.lpv import GridLPV
 from acstudy_lpv.figures import markdown_table, new_figure, number
@@ -88,11 +87,10 @@ def _step_responses(system: control.StateSpace, dt: float) -> np.ndarray:
     Exact at the samples: x_{k+1} = Ad x_k + Bd with the zero-order-hold pair (Ad, Bd) of one
     dt (a unit step is constant over every interval).
     """
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (system.A, system.B, system.C, system.D))
-    n, m = B.shape
-    pair = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
-    Ad, Bd = pair[:n, :n], pair[:n, n:]
-    x, y = np.zeros((n, m)), np.empty((STEP_SAMPLES, C.shape[0], m))
+    sampled = system.sample(dt, method="zoh")
+    Ad, Bd, C, D = (np.asarray(M, dtype=float)
+                    for M in (sampled.A, sampled.B, sampled.C, sampled.D))
+    x, y = np.zeros(Bd.shape), np.empty((STEP_SAMPLES, C.shape[0], Bd.shape[1]))
     for k in range(STEP_SAMPLES):
         y[k] = C @ x + D
         x = Ad @ x + Bd
