@@ -13,6 +13,8 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Signal kinds: ``SignalContext`` (what a factory gets), ``SignalSource`` (what it returns).
 - Metrics: ``RunTrace`` (what a metric reads), ``MetricValue`` (what it returns), ``Metric``,
   ``plateaus`` (the constant segments of a reference).
+- Compiled per-sample code: ``acstudy.codegen`` (``compile_library``, ``bind``: CasADi
+  functions generated to C, compiled once and cached, called through ctypes buffers).
 - Files: ``atomic_path``, ``atomic_write_bytes``, ``atomic_write_text`` (atomic writes).
 - Params fields: ``ModelRef`` (names a design model), ``EstimatorRef`` (names an estimator),
   ``StudyPath`` (a file relative to the study, inside its folder), ``Name`` (a name that may

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from acstudy_vcc import VccParams, make_descriptor, make_mbm
-from acstudy_vcc.codegen import bind, compile_library
+from acstudy.codegen import bind, compile_library
 from acstudy_vcc.cycle import MASS_ROWS, STATE_SCALES
 from acstudy_vcc.flow_devices import volumetric_efficiency
 from acstudy_vcc.integrator import sdirk_functions

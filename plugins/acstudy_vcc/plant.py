@@ -12,7 +12,7 @@ import numpy as np
 from acstudy import (DerivedMeasurement, Linearization, OperatingPoint, PlantError,
                      PlantSignals, Sensor, Signal)
 from acstudy_vcc import linearize as lin
-from acstudy_vcc.codegen import bind, compile_library
+from acstudy.codegen import bind, compile_library
 from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES,
                                DISTURBANCE_TEXT, DISTURBANCE_UNITS, MASS_ROWS,
                                INPUTS, OUTPUTS, STATE_SCALES, STATES, Cycle, build_cycle)

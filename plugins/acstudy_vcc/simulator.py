@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from acstudy import OperatingPoint, PlantError
-from acstudy_vcc.codegen import NumericFunction
+from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import phi_products
 from acstudy_vcc.parameters import SimulationParams
 

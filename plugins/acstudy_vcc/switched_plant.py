@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
-from acstudy_vcc.codegen import bind, compile_library
+from acstudy.codegen import bind, compile_library
 from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, MASS_ROWS, STATE_SCALES, STATES
 from acstudy_vcc.integrator import exponential_functions
 from acstudy_vcc.parameters import VccParams

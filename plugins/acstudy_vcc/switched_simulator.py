@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from acstudy import OperatingPoint, PlantError, PlantSignals
-from acstudy_vcc.codegen import NumericFunction
+from acstudy.codegen import NumericFunction
 from acstudy_vcc.simulator import ExponentialSimulator
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
