@@ -15,7 +15,7 @@ from acstudy.synthesis import hinf_norm
 
 REDUCED = {"reduced": {"plugin": "reduced-grid", "params": {
     "source": "grid", "outputs": ["y1", "y2"], "method": "residualization"}}}
-DESIGN = {"integral_action": True, "pole_limit": 40.0, "actuator_bandwidth": 10.0}
+DESIGN = {"integral_action": True, "pole_limit": 40.0, "vertex_io": "common"}
 
 
 def implemented_loop(ws, controller):
