@@ -9,7 +9,8 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Design models: ``ModelBuilder``, ``BuildContext``, ``DesignModel``, ``ReportingModel``, and
   the model kinds ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``.
 - Estimators and controllers: ``Estimator``, ``EstimatorContext``, ``Controller``,
-  ``ControllerContext``, ``DesignSummary``.
+  ``ControllerContext``, ``DesignSummary``; a switching controller's partition:
+  ``SwitchingController``, ``SwitchingPartition``, ``SwitchingThreshold``.
 - Signal kinds: ``SignalContext`` (what a factory gets), ``SignalSource`` (what it returns).
 - Metrics: ``RunTrace`` (what a metric reads), ``MetricValue`` (what it returns), ``Metric``,
   ``plateaus`` (the constant segments of a reference).
@@ -48,8 +49,10 @@ from acstudy.protocols import (
     ReportingModel,
     Sensor,
     Signal,
+    SwitchingController,
     TrimScaledModel,
 )
+from acstudy.partition import SwitchingPartition, SwitchingThreshold
 
 try:
     __version__ = version("acstudy")
@@ -85,6 +88,7 @@ __all__ = [
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
     "OperatingPoint", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
     "ReportingModel", "RunTrace", "Sensor", "Signal", "SignalContext", "SignalSource",
-    "StudyPath", "TrimScaledModel", "atomic_path", "atomic_write_bytes",
+    "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
+    "TrimScaledModel", "atomic_path", "atomic_write_bytes",
     "atomic_write_text", "hookimpl", "plateaus", "__version__",
 ]

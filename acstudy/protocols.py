@@ -17,6 +17,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from acstudy.partition import SwitchingPartition
+
 
 @dataclass(frozen=True)
 class Signal:
@@ -281,6 +283,16 @@ class DesignSummary(Protocol):
     report."""
 
     def design_summary(self) -> dict[str, float]: ...
+
+
+@runtime_checkable
+class SwitchingController(Protocol):
+    """Optional capability of a controller that switches between modes (logging the active one,
+    1-based, as internal signal ``mode``): the partition of its scheduling box (per mode a box,
+    and the switching thresholds), recorded with each run; the report draws the mode sequence
+    on it."""
+
+    def switching_partition(self) -> SwitchingPartition: ...
 
 
 @dataclass(frozen=True)

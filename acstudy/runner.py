@@ -355,6 +355,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         summary = getattr(controller, "design_summary", None)
         if summary is not None:  # after the run: the design exists whenever it was made
             record["design"] = {str(k): float(v) for k, v in summary().items()}
+        partition = getattr(controller, "switching_partition", None)
+        if partition is not None:
+            record["partition"] = partition().to_record()
         trace = outcome.trace
         record.update(status=outcome.status, reason=outcome.reason, failed_at=outcome.failed_at)
     except RunFailure as exc:
@@ -610,7 +613,8 @@ def _write_summary(ws: Workspace, records: list[dict[str, Any]], registry: Regis
                       for name, s in decl.scenarios.items()
                       if name in (decl.run.scenarios or decl.scenarios)},
         "runs": [{k: r.get(k) for k in ("run_id", "controller", "scenario", "seed", "status",
-                                        "reason", "failed_at", "trace", "design")}
+                                        "reason", "failed_at", "trace", "design",
+                                        "partition")}
                  for r in records],
         "versions": package_versions(distributions),
         "hashes": {"study_file": hashlib.sha256(ws.study.path.read_bytes()).hexdigest(),

@@ -152,3 +152,85 @@ def test_report_draws_the_mode_sequence_with_the_switches_on_the_outputs():
     dots = [line for line in output.lines if line.get_marker() == "o"][0]
     np.testing.assert_array_equal(dots.get_xdata(), [2.0, 5.0])   # the two switches
     np.testing.assert_array_equal(dots.get_ydata(), [9.2, 7.9])
+
+
+
+def test_partition_names_the_subsets_and_the_hysteresis_thresholds():
+    from acstudy import SwitchingController
+    from acstudy_control.switched_lpv import SwitchedLpvDesign
+    design = SwitchedLpvDesign.__new__(SwitchedLpvDesign)   # only the partition's inputs
+    design.chain = chain(0.5, ({"SH": (2.0, 7.0)}, {"SH": (6.0, 11.0)}, {"SH": (10.0, 15.0)}))
+    partition = design.partition()
+    assert [box["SH"] for box in partition.modes] == [(2.0, 7.0), (6.0, 11.0), (10.0, 15.0)]
+    assert all(box["pe"] == BOX["pe"] for box in partition.modes)
+    # half of each 1 K overlap between the surfaces: up at 6.75 / 10.75, down at 6.25 / 10.25
+    assert [(t.source, t.target, t.value) for t in partition.thresholds] == [
+        (1, 2, 6.75), (2, 1, 6.25), (2, 3, 10.75), (3, 2, 10.25)]
+    assert partition.column("SH") == "internal/schedule.SH"
+    assert partition.column("pe") == "output/pe"
+    assert partition.switching_signals == ("SH",)
+    ctl = SwitchedLpv.__new__(SwitchedLpv)
+    ctl._partition = partition
+    assert isinstance(ctl, SwitchingController) and ctl.switching_partition() is partition
+
+
+@pytest.mark.parametrize("record, message", [
+    ({"modes": []}, "at least one mode"),
+    ({"modes": [{"SH": [2, 9]}, {"pe": [1, 2]}]}, "same scheduling signals"),
+    ({"modes": [{"SH": [9, 2]}]}, "increasing"),
+    ({"modes": [{"SH": [2, 9]}, {"SH": [8, 15]}],
+      "thresholds": [{"source": 1, "target": 3, "signal": "SH", "value": 9}]}, "two different"),
+    ({"modes": [{"SH": [2, 9]}, {"SH": [8, 15]}],
+      "thresholds": [{"source": 1, "target": 2, "signal": "pe", "value": 9}]}, "scheduling signal"),
+    ({"modes": [{"SH": [2, 9]}], "schedule": {"pe": "internal/x"}}, "no mode bounds"),
+    ({"thresholds": []}, "malformed"),
+])
+def test_bad_partitions_are_refused(record, message):
+    from acstudy import SwitchingPartition
+    with pytest.raises(ValueError, match=message):
+        SwitchingPartition.from_record(record)
+
+
+def test_report_draws_the_switching_sequence_on_the_partition():
+    from acstudy.display import DisplayUnit
+    from acstudy.figures import MODE_COLORS, partition_figure
+    from acstudy.traces import Trace
+    from matplotlib.colors import to_rgb
+    design = __import__("acstudy_control.switched_lpv", fromlist=["x"]).SwitchedLpvDesign
+    d = design.__new__(design)
+    d.chain = chain(1.0)                     # up at 9 K, down at 8 K
+    partition = d.partition()
+    t = np.arange(8) * 1.0
+    sh = np.array([7.0, 8.5, 9.3, 10.0, 8.6, 7.9, 7.5, 7.0])   # the selector's view
+    mode = np.array([1, 1, 2, 2, 2, 1, 1, 1.0])
+    pe = np.linspace(200e3, 215e3, 8)
+    run = {"run_id": "s", "controller": "switched", "scenario": "x", "seed": 0, "status": "ok",
+           "partition": partition.to_record()}
+    trace = Trace(run, t, {"internal/mode": mode, "internal/schedule.SH": sh,
+                           "output/pe": pe, "output/SH": sh + 0.1}, {})
+    units = {"internal/schedule.SH": DisplayUnit("K"), "output/pe": DisplayUnit("kPa", 1e-3),
+             "output/SH": DisplayUnit("K")}
+    fig = partition_figure({"controllers": {"switched": {}}}, "x", trace, units)
+    top, band, plane = fig.axes
+    np.testing.assert_array_equal(top.lines[0].get_ydata(), mode)
+    # the two subsets as shaded bands over their SH intervals (overlap 8-9 K)
+    spans = sorted((p.get_y(), p.get_y() + p.get_height()) if hasattr(p, "get_y") else
+                   tuple(sorted({v[1] for v in p.get_path().vertices})) for p in band.patches)
+    assert spans == [(2.0, 9.0), (8.0, 15.0)]
+    thresholds = sorted(line.get_ydata()[0] for line in band.lines if line.get_linestyle() == "--")
+    assert thresholds == [8.0, 9.0]
+    # the trajectory drawn from the selector's column, in the active mode's colour
+    curves = [line for line in band.lines if line.get_linestyle() == "-"]
+    np.testing.assert_array_equal(np.concatenate([c.get_ydata() for c in curves[:1]]), sh[:3])
+    assert to_rgb(curves[0].get_color()) == to_rgb(MODE_COLORS[0])
+    assert to_rgb(curves[1].get_color()) == to_rgb(MODE_COLORS[1])
+    up = [line for line in band.lines if line.get_marker() == "^"][0]
+    down = [line for line in band.lines if line.get_marker() == "v"][0]
+    assert (list(up.get_xdata()), list(up.get_ydata())) == ([2.0], [9.3])
+    assert (list(down.get_xdata()), list(down.get_ydata())) == ([5.0], [7.9])
+    # the scheduling plane: both subsets' boxes in kPa x K, the switches at their (pe, SH)
+    boxes = [line for line in plane.lines if len(line.get_xdata()) == 5]
+    assert sorted((min(b.get_ydata()), max(b.get_ydata())) for b in boxes) == [(2, 9), (8, 15)]
+    assert all(np.allclose(sorted(set(b.get_xdata())), [180.0, 220.0]) for b in boxes)
+    up_plane = [line for line in plane.lines if line.get_marker() == "^"][0]
+    np.testing.assert_allclose(up_plane.get_xdata(), [pe[2] * 1e-3])
