@@ -19,15 +19,17 @@ scheduled at that point clipped to its subset. At a switch the reset map keeps t
 controller state continuous (``ControllerBank.continuous_state`` of the old bank is set in the
 new one), which is what the design's Lyapunov argument needs; the output is then continuous
 where the two subsets' controllers agree at the switching point (e.g. identical subsets). The
-active subset (internal signal ``mode``, 1-based: the report draws its sequence) and the switch
-events (``switch``: +1 up, -1 down) are internal signals.
+active subset (internal signal ``mode``, 1-based), the switch events (``switch``: +1 up, -1
+down) and the value the selector switches on (``schedule.SIGNAL``) are internal signals; the
+subsets and thresholds are the controller's ``switching_partition()`` (the report draws the
+switching sequence on it).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from acstudy import ControllerContext, Signal
+from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThreshold
 from acstudy_control.bank import ControllerBank, ScheduledController
 from acstudy_control.hinf_lpv import HinfLpvDesign, _scale
 from acstudy_control.scheduling import GridSchedule
@@ -48,13 +50,27 @@ class SwitchedLpvDesign(HinfLpvDesign):
             raise ValueError("switched-lpv has no full_order_model check; leave it out")
         super().__init__(params, context)
         self.chain = SubsetChain(self.bounds, params.subsets, params.hysteresis)
+        self._units = {s.name: s.unit for s in context.signals.outputs}
         counts = {name: params.design_points.get(name, 3) for name in self.scheduling}
         self.schedules = [GridSchedule(box, counts) for box in self.chain.boxes]
 
     def weight_signals(self) -> tuple[Signal, ...]:
-        return (Signal("mode", "-", "active subset (1-based, along "
-                       f"{self.chain.signal})"),
-                Signal("switch", "-", "switch at this sample: +1 up, -1 down, 0 none"))
+        signal = self.chain.signal
+        unit = self._units.get(signal, "")
+        return (Signal("mode", "-", f"active subset (1-based, along {signal})"),
+                Signal("switch", "-", "switch at this sample: +1 up, -1 down, 0 none"),
+                Signal(f"schedule.{signal}", unit, f"{signal} as the switching logic sees it "
+                       "(filtered, clipped to the box)"))
+
+    def partition(self) -> SwitchingPartition:
+        """The subsets (modes 1..S) and the hysteresis thresholds, for the report."""
+        chain, signal = self.chain, self.chain.signal
+        thresholds = []
+        for i in range(len(chain.boxes) - 1):
+            thresholds += [SwitchingThreshold(i + 1, i + 2, signal, float(chain.up[i])),
+                           SwitchingThreshold(i + 2, i + 1, signal, float(chain.down[i + 1]))]
+        return SwitchingPartition(modes=tuple(chain.boxes), thresholds=tuple(thresholds),
+                                  schedule={signal: f"internal/schedule.{signal}"})
 
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm, surface_margin, sizes (points per subset) and the
@@ -144,6 +160,7 @@ class SwitchedLpv(ScheduledController):
         lows = [np.array([box[n][0] for n in design.scheduling]) for box in design.chain.boxes]
         highs = [np.array([box[n][1] for n in design.scheduling]) for box in design.chain.boxes]
         self._boxes = list(zip(lows, highs))
+        self._partition = design.partition()
         self._summary = {"gamma": float(matrices["gamma"]),
                          "gamma_opt": float(matrices["gamma_opt"]),
                          "worst checked norm": float(matrices["worst_norm"]),
@@ -195,7 +212,12 @@ class SwitchedLpv(ScheduledController):
         return self.bank.step(self._w, error)
 
     def internals(self) -> np.ndarray:
-        return np.array([self.active + 1.0, float(self.selector.switch)])
+        return np.array([self.active + 1.0, float(self.selector.switch),
+                         self._schedule.value[self.chain.index]])
+
+    def switching_partition(self) -> SwitchingPartition:
+        """The partition the selector works on (``acstudy.SwitchingController``)."""
+        return self._partition
 
     def design_summary(self) -> dict[str, float]:
         """gamma (certified for the switched loop, every subset), gamma_opt, the worst frozen
