@@ -1,6 +1,6 @@
 """switched-lpv's run-time parts: the subset chain and its surfaces, the selector's hysteresis and
-dwell time, and the reset map at a switch (w-plane controller state continuous; output continuous
-when the two subsets' controllers agree)."""
+dwell time, the reset map at a switch (w-plane controller state continuous; output continuous
+when the two subsets' controllers agree), and the partition it publishes as the report draws it."""
 
 from __future__ import annotations
 
@@ -195,9 +195,9 @@ def test_report_draws_the_switching_sequence_on_the_partition():
     from acstudy.display import DisplayUnit
     from acstudy.figures import MODE_COLORS, partition_figure
     from acstudy.traces import Trace
+    from acstudy_control.switched_lpv import SwitchedLpvDesign
     from matplotlib.colors import to_rgb
-    design = __import__("acstudy_control.switched_lpv", fromlist=["x"]).SwitchedLpvDesign
-    d = design.__new__(design)
+    d = SwitchedLpvDesign.__new__(SwitchedLpvDesign)
     d.chain = chain(1.0)                     # up at 9 K, down at 8 K
     partition = d.partition()
     t = np.arange(8) * 1.0
@@ -214,14 +214,14 @@ def test_report_draws_the_switching_sequence_on_the_partition():
     top, band, plane = fig.axes
     np.testing.assert_array_equal(top.lines[0].get_ydata(), mode)
     # the two subsets as shaded bands over their SH intervals (overlap 8-9 K)
-    spans = sorted((p.get_y(), p.get_y() + p.get_height()) if hasattr(p, "get_y") else
-                   tuple(sorted({v[1] for v in p.get_path().vertices})) for p in band.patches)
+    spans = sorted((p.get_y(), p.get_y() + p.get_height()) if hasattr(p, "get_y") else  # >= 3.9
+                   tuple(sorted({v[1] for v in p.get_xy()})) for p in band.patches)  # Polygon
     assert spans == [(2.0, 9.0), (8.0, 15.0)]
     thresholds = sorted(line.get_ydata()[0] for line in band.lines if line.get_linestyle() == "--")
     assert thresholds == [8.0, 9.0]
     # the trajectory drawn from the selector's column, in the active mode's colour
     curves = [line for line in band.lines if line.get_linestyle() == "-"]
-    np.testing.assert_array_equal(np.concatenate([c.get_ydata() for c in curves[:1]]), sh[:3])
+    np.testing.assert_array_equal(curves[0].get_ydata(), sh[:3])   # to the first switch
     assert to_rgb(curves[0].get_color()) == to_rgb(MODE_COLORS[0])
     assert to_rgb(curves[1].get_color()) == to_rgb(MODE_COLORS[1])
     up = [line for line in band.lines if line.get_marker() == "^"][0]
