@@ -53,15 +53,20 @@ class Measurements:
                                    for name in self.sensed])
         self.names = self.sensed + tuple(d.output for d in derived)
         self._index = np.array([outputs.index(name) for name in self.sensed], dtype=int)
+        self._positions = self._index.tolist()
         self._sources = [[self.sensed.index(s) for s in d.sources] for d in derived]
 
     def __call__(self, outputs: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """The measurement vector from the true outputs and this sample's sensor noise."""
-        sensed = outputs[self._index] + noise
-        if not self.derived:
-            return sensed
-        values = [d.compute(*sensed[index]) for d, index in zip(self.derived, self._sources)]
-        return np.concatenate([sensed, np.asarray(values, dtype=float)])
+        # scalar code: the loop calls it at every sample and the vectors are short
+        values, noise = np.asarray(outputs, dtype=float).tolist(), np.asarray(noise).tolist()
+        if len(noise) != len(self.sensed):
+            raise ValueError(f"noise has {len(noise)} values, expected one per sensed output "
+                             f"({', '.join(self.sensed)})")
+        sensed = [values[i] + e for i, e in zip(self._positions, noise)]
+        for d, index in zip(self.derived, self._sources):
+            sensed.append(d.compute(*[sensed[i] for i in index]))
+        return np.array(sensed, dtype=float)
 
     def noise_at(self, outputs: np.ndarray) -> dict[str, float]:
         """Standard deviation of each measurement at the true ``outputs``: the sensor's, or for

@@ -130,7 +130,9 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
 
     estimators: name -> estimator, updated each sample; the controller's ``step`` then gets
     ``estimates=`` (name -> values). Shapes are checked as the run goes (RunFailure names the
-    component and what it returned).
+    component and what it returned). The controller and the estimators get their own copies of
+    the measurements and the applied inputs; the references (and their preview) are read-only
+    views.
     """
     signals = plant.signals
     times = setup.times
@@ -149,14 +151,16 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     tracked = tuple(setup.references)
     references = np.column_stack([setup.references[r](times) for r in tracked]) \
         if tracked else np.zeros((n, 0))
+    # the preview of sample k is rows k+1..k+preview, the last reference repeated past the end
+    padded = np.concatenate([references, np.repeat(references[-1:], preview, axis=0)])
+    padded.flags.writeable = False
     disturbances = np.tile(signals.nominal_disturbances(), (n, 1))
     for name, source in setup.disturbances.items():
         disturbances[:, signals.index("disturbances", name)] = source(times)
-    forced = {signals.index("inputs", name): source(times)
-              for name, source in setup.forced_inputs.items()}
+    forced = [(signals.index("inputs", name), source(times).tolist())
+              for name, source in setup.forced_inputs.items()]
     noise = gaussian_noise(measure.noise_std, n, setup.noise_seed)
-    lower = np.array([s.lower for s in signals.inputs])
-    upper = np.array([s.upper for s in signals.inputs])
+    bounds = [(float(s.lower), float(s.upper)) for s in signals.inputs]
     plant_internal = tuple(signals.internal)
     internal_signals = tuple(controller.internal_signals) + tuple(
         s for _, s in estimate_signals) + plant_internal
@@ -164,14 +168,28 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
         tuple(name for name, _ in estimate_signals) + \
         tuple(f"plant.{s.name}" for s in plant_internal)
     n_internal = len(controller.internal_signals)
+    # where each estimator's estimates and the plant's internals go in the internal row
+    slots, start = [], n_internal
+    for name, estimator in estimators.items():
+        size = len(estimator.estimates)
+        slots.append((name, estimator, size, tuple(s.name for s in estimator.estimates),
+                      slice(start, start + size)))
+        start += size
+    plant_slot = slice(start, start + len(plant_internal))
 
     log = {group: np.full((n, size), np.nan) for group, size in (
         ("output", len(outputs)), ("measurement", len(measured_names)), ("input", len(inputs)),
         ("command", len(inputs)), ("internal", len(internal_names)),
         ("state", len(true_states)))}
+    log_output, log_measurement, log_input, log_command, log_internal, log_state = (
+        log[group] for group in ("output", "measurement", "input", "command", "internal",
+                                 "state"))
     status, reason, failed_at, logged = "ok", None, None, 0
     controller_seconds = 0.0
-    started = wallclock.perf_counter()
+    clock = wallclock.perf_counter
+    limit = setup.wall_time_limit
+    started = clock()
+    output_shape, command_shape, internal_shape = (len(outputs),), (len(inputs),), (n_internal,)
     try:
         simulator = plant.simulator(setup.sample_time)
         simulator.reset(point)
@@ -181,66 +199,92 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
         y = np.asarray(simulator.outputs(point.inputs, disturbances[0]), dtype=float)
         plant_values = _plant_internals(simulator, len(plant_internal), 0.0)
         u = np.array(point.inputs, dtype=float)
-        for k in range(n):
-            t = float(times[k])
-            _check_shape(y, len(outputs), "plant outputs", t)
-            _check_finite(y, outputs, "output", t)
+        step = controller.step
+        for k, t in enumerate(times.tolist()):
+            if y.shape != output_shape:
+                _check_shape(y, len(outputs), "plant outputs", t)
+            if not math.isfinite(sum(y.tolist())):
+                _check_finite(y, outputs, "output", t)
             measured = measure(y, noise[k])
-            tick = wallclock.perf_counter()
-            estimates = _update_estimators(estimators, t, measured, u)
+            log_output[k] = y
+            log_measurement[k] = measured
+            tick = clock()
+            estimates = {}
+            for name, estimator, size, names, slot in slots:
+                try:
+                    values = np.asarray(estimator.update(t, measured.copy(), u.copy()),
+                                        dtype=float)
+                except Exception as exc:
+                    raise RunFailure(f"estimator {name!r} raised {type(exc).__name__}: {exc}",
+                                     t) from exc
+                if values.shape != (size,):
+                    _check_shape(values, size, f"estimator {name!r} estimates", t)
+                if not math.isfinite(sum(values.tolist())):
+                    _check_finite(values, names, f"estimator {name!r} estimate", t)
+                estimates[name] = values
+                log_internal[k, slot] = values
             try:
-                extra = {}
-                if estimators:
-                    extra["estimates"] = estimates
-                if preview:
-                    extra["preview"] = references[np.minimum(np.arange(k + 1, k + 1 + preview),
-                                                             n - 1)]
-                command = np.asarray(controller.step(t, measured, references[k], **extra),
-                                     dtype=float)
-                _check_shape(command, len(inputs), "controller command", t, inputs)
-                _check_finite(command, inputs, "controller command", t)
-                u = np.minimum(np.maximum(command, lower), upper)
-                for index, values in forced.items():
-                    u[index] = values[k]
+                if estimators and preview:
+                    command = step(t, measured, padded[k], estimates=estimates,
+                                   preview=padded[k + 1:k + 1 + preview])
+                elif estimators:
+                    command = step(t, measured, padded[k], estimates=estimates)
+                elif preview:
+                    command = step(t, measured, padded[k], preview=padded[k + 1:k + 1 + preview])
+                else:
+                    command = step(t, measured, padded[k])
+                command = np.asarray(command, dtype=float)
+                if command.shape != command_shape:
+                    _check_shape(command, len(inputs), "controller command", t, inputs)
+                values = command.tolist()
+                if not math.isfinite(sum(values)):
+                    _check_finite(command, inputs, "controller command", t)
+                values = [min(max(c, lo), hi) for c, (lo, hi) in zip(values, bounds)]
+                for index, series in forced:
+                    values[index] = series[k]
+                u = np.array(values, dtype=float)
                 controller.applied(u.copy())
                 internal = np.asarray(controller.internals(), dtype=float)
-                _check_shape(internal, n_internal, "controller internals()", t)
+                if internal.shape != internal_shape:
+                    _check_shape(internal, n_internal, "controller internals()", t)
             except RunFailure:
                 raise
             except Exception as exc:
                 raise RunFailure(f"controller raised {type(exc).__name__}: {exc}", t) from exc
-            controller_seconds += wallclock.perf_counter() - tick
-            log["output"][k], log["measurement"][k] = y, measured
-            log["command"][k], log["input"][k] = command, u
-            log["internal"][k] = np.concatenate([internal, *estimates.values(), plant_values]) \
-                if estimators or plant_internal else internal
+            controller_seconds += clock() - tick
+            log_command[k] = command
+            log_input[k] = u
+            if n_internal:
+                log_internal[k, :n_internal] = internal
+            if plant_internal:
+                log_internal[k, plant_slot] = plant_values
             if true_states:
-                log["state"][k] = np.asarray(simulator.state, dtype=float)[true_state_index]
+                log_state[k] = np.asarray(simulator.state, dtype=float)[true_state_index]
             logged = k + 1
             if k + 1 < n:
                 try:
                     simulator.advance(u, disturbances[k])
                     y = np.asarray(simulator.outputs(u, disturbances[k + 1]), dtype=float)
-                    plant_values = _plant_internals(simulator, len(plant_internal), t)
+                    if plant_internal:
+                        plant_values = _plant_internals(simulator, len(plant_internal), t)
                 except PlantError as exc:
                     raise RunFailure(f"plant failed: {exc}",
                                      exc.time if exc.time is not None else t) from exc
-            if setup.wall_time_limit is not None and \
-                    wallclock.perf_counter() - started > setup.wall_time_limit:
-                raise RunFailure(f"wall-time limit of {setup.wall_time_limit} s exceeded", t)
+            if limit is not None and clock() - started > limit:
+                raise RunFailure(f"wall-time limit of {limit} s exceeded", t)
     except RunFailure as exc:
         status, reason, failed_at = "failed", str(exc), exc.time
     columns = {}
     units = {}
     for group, names, values, sigs in (
-            ("output", outputs, log["output"], signals.outputs),
-            ("measurement", measured_names, log["measurement"],
+            ("output", outputs, log_output, signals.outputs),
+            ("measurement", measured_names, log_measurement,
              [signals.outputs[signals.index("outputs", name)] for name in measured_names]),
-            ("input", inputs, log["input"], signals.inputs),
-            ("command", inputs, log["command"], signals.inputs),
+            ("input", inputs, log_input, signals.inputs),
+            ("command", inputs, log_command, signals.inputs),
             ("disturbance", signals.names("disturbances"), disturbances, signals.disturbances),
-            ("internal", internal_names, log["internal"], internal_signals),
-            ("state", true_states, log["state"],
+            ("internal", internal_names, log_internal, internal_signals),
+            ("state", true_states, log_state,
              [signals.states[i] for i in true_state_index])):
         for j, (name, sig) in enumerate(zip(names, sigs)):
             columns[f"{group}/{name}"] = values[:logged, j]
@@ -251,22 +295,6 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
                      setup.sample_time, controller_seconds, logged)
     return RunOutcome(trace, status, reason, failed_at)
-
-
-def _update_estimators(estimators: Mapping[str, Estimator], t: float, measured: np.ndarray,
-                       applied: np.ndarray) -> dict[str, np.ndarray]:
-    """Each estimator's estimates at ``t``; RunFailure names the estimator that broke."""
-    estimates = {}
-    for name, estimator in estimators.items():
-        try:
-            values = np.asarray(estimator.update(t, measured.copy(), applied.copy()), dtype=float)
-        except Exception as exc:
-            raise RunFailure(f"estimator {name!r} raised {type(exc).__name__}: {exc}", t) from exc
-        _check_shape(values, len(estimator.estimates), f"estimator {name!r} estimates", t)
-        _check_finite(values, tuple(s.name for s in estimator.estimates),
-                      f"estimator {name!r} estimate", t)
-        estimates[name] = values
-    return estimates
 
 
 def _plant_internals(simulator, size: int, t: float) -> np.ndarray:
@@ -287,6 +315,8 @@ def _check_shape(values: np.ndarray, size: int, what: str, t: float,
 
 
 def _check_finite(values: np.ndarray, names: tuple[str, ...], what: str, t: float) -> None:
-    if not math.isfinite(values.sum()):  # a NaN or inf anywhere makes the sum non-finite
-        bad = [name for name, v in zip(names, values) if not math.isfinite(v)]
+    """RunFailure naming the non-finite entries of ``values``, if any (the loop calls it when
+    their sum is not finite)."""
+    bad = [name for name, v in zip(names, values.tolist()) if not math.isfinite(v)]
+    if bad:
         raise RunFailure(f"non-finite {what} {', '.join(bad)} at t = {t:g} s", t)

@@ -3,6 +3,7 @@ algebraic): signals, trim, linearization and the compiled simulator."""
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Mapping
 from functools import cache
 
@@ -41,7 +42,10 @@ class Superheat:
     """SH = T_eo - Tsat(pe) (K) from the pe (Pa) and T_eo (K) readings, on the plant's
     refrigerant tables (the saturation spline of the model's SH output, tabulated once on
     ``TABLE_POINTS`` log-spaced pressures over ``TABLE_RANGE`` Pa and interpolated linearly
-    in log p: within 1e-4 K of the spline; the spline itself outside the range)."""
+    in log p: within 1e-4 K of the spline; the spline itself outside the range).
+
+    Scalar code (it runs at every sample): the interpolation is numpy's ``interp`` on the table
+    done in Python floats, giving the same values."""
 
     TABLE_RANGE = (0.5e5, 10e5)
     TABLE_POINTS = 4001
@@ -56,13 +60,22 @@ class Superheat:
         self._logp = np.linspace(*np.log(self.TABLE_RANGE), self.TABLE_POINTS)
         self._table = np.asarray(self._spline.map(self.TABLE_POINTS)(np.exp(self._logp)),
                                  dtype=float).ravel()
+        self._x, self._y = self._logp.tolist(), self._table.tolist()
 
     def saturation_temperature(self, pe: float) -> float:
         if self._table is None:
             self._build()
-        if self.TABLE_RANGE[0] <= pe <= self.TABLE_RANGE[1]:
-            return float(np.interp(np.log(pe), self._logp, self._table))
-        return float(self._spline(pe))
+        if not self.TABLE_RANGE[0] <= pe <= self.TABLE_RANGE[1]:
+            return float(self._spline(pe))
+        x, xs, ys = float(np.log(pe)), self._x, self._y
+        j = bisect_right(xs, x) - 1  # xs[j] <= x < xs[j + 1]
+        if j < 0:
+            return ys[0]
+        if j >= len(xs) - 1:
+            return ys[-1]
+        if xs[j] == x:
+            return ys[j]
+        return (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]) * (x - xs[j]) + ys[j]
 
     def __call__(self, pe: float, T_eo: float) -> float:
         return float(T_eo) - self.saturation_temperature(float(pe))
