@@ -170,7 +170,9 @@ def test_super_twisting_converges_in_finite_time():
 
 
 class _NoAntiWindup:
-    """The same law integrating sigma always (a reference for the anti-windup test)."""
+    """The same law integrating sigma always (a reference for the anti-windup test): the
+    law's state records the applied inputs as its last unlimited command, so that the next
+    sample integrates whatever the limits did."""
 
     def __init__(self, controller):
         self.c = controller
@@ -184,8 +186,9 @@ class _NoAntiWindup:
         return self.c.step(*args, **kwargs)
 
     def applied(self, inputs):
-        self.c._sigma = self.c._sigma + self.c.h * self.c._e
-        self.c._u = np.array(inputs, dtype=float)
+        self.c.applied(inputs)
+        q = len(inputs)
+        self.c._state[3 * q:4 * q] = inputs        # [sigma, nu, d_f, command, e, s, started]
 
     def internals(self):
         return self.c.internals()

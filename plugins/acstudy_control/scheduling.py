@@ -12,6 +12,7 @@ from __future__ import annotations
 from bisect import bisect_right
 from collections.abc import Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
 from acstudy.lpv import product_weights
@@ -64,3 +65,27 @@ def cell_weight_rows(axes: Sequence[Sequence[float]], p: Sequence[float]
         slopes[k] = [w * a for w in weights for a in dpair]
         weights = [w * a for w in weights for a in pair]
     return index, np.array([weights, *slopes])
+
+
+def grid_weights(axes: Sequence[ca.SX], p: ca.SX) -> ca.SX:
+    """The weights of every grid point (C order, last axis fastest) at ``p`` as a CasADi
+    expression: :func:`cell_weights` spread over the whole grid (zero outside p's cell), so
+    that compiled code needs no index look-up. axes: column vectors of grid values (symbols or
+    numbers); p clipped to the box, so the weights' slopes vanish outside it."""
+    weights = ca.SX.ones(1, 1)
+    for k, axis in enumerate(axes):
+        count = axis.numel()
+        v = ca.fmin(ca.fmax(p[k], axis[0]), axis[count - 1])
+        hats = []
+        for j in range(count):
+            hat = ca.SX(0.0)
+            if j > 0:      # p in the cell on the left: the fraction f of that cell
+                upper = v <= axis[j] if j == count - 1 else v < axis[j]
+                hat += ca.if_else((axis[j - 1] <= v) * upper,
+                                  (v - axis[j - 1]) / (axis[j] - axis[j - 1]), 0.0)
+            if j < count - 1:  # p in the cell on the right: 1 - f
+                hat += ca.if_else((axis[j] <= v) * (v < axis[j + 1]),
+                                  1.0 - (v - axis[j]) / (axis[j + 1] - axis[j]), 0.0)
+            hats.append(hat)
+        weights = ca.vertcat(*[w * h for w in ca.vertsplit(weights) for h in hats])
+    return weights

@@ -34,12 +34,72 @@ estimator, the estimated outputs y_hat_<output> and disturbances d_hat_<input> t
 
 from __future__ import annotations
 
+from functools import lru_cache
+
+import casadi as ca
 import numpy as np
 
 from acstudy import ControllerContext, LpvGridModel, OperatingPoint, Signal
+from acstudy.codegen import bind, compile_library
+from acstudy_control.scheduling import grid_weights
 from acstudy_control.smc_law import BoundaryLayer, SuperTwisting, surface_gains
 from acstudy_control.smc_model import ScheduledModel, scheduled_model
 from acstudy_control.smc_params import SmcParams
+
+# inputs of the compiled law: the sample, its state, then the design
+_INPUTS = ("source", "r", "r_next", "applied", "state", "axes", "model", "pole", "gains",
+           "lower", "upper", "rate", "h", "d_gain")
+
+
+@lru_cache(maxsize=16)
+def _law_function(n_source: int, y_index: tuple[int, ...], p_index: tuple[int, ...],
+                  d_index: tuple[int, ...] | None, counts: tuple[int, ...], switching: str,
+                  log_y: bool) -> ca.Function:
+    """One sample of the law (module docstring) as a CasADi function of ``_INPUTS`` to the
+    command u, the next state and the internal signals. source: the estimates (or
+    measurements) the law reads y (y_index), p (p_index) and d_u (d_index) from; state:
+    [sigma, nu, d_f, unlimited command, e, s, started] of the last sample. First the
+    conditional integration of the last sample (when its command was applied unlimited),
+    then the new command."""
+    q, G = len(y_index), int(np.prod(counts))
+    term = BoundaryLayer if switching == "boundary-layer" else SuperTwisting
+    sym = ca.SX.sym
+    source, r, r_next, applied = sym("source", n_source), sym("r", q), sym("r_next", q), \
+        sym("applied", q)
+    state = sym("state", 6 * q + 1)
+    axes, model = sym("axes", sum(counts)), sym("model", 2 * q + 2 * q * q, G)
+    pole, gains, lower, upper, rate = (sym(name, size) for name, size in (
+        ("pole", q), ("gains", 2 * q), ("lower", q), ("upper", q), ("rate", q)))
+    h, d_gain = sym("h"), sym("d_gain")
+    sigma, nu, d, command, e, s = (state[k * q:(k + 1) * q] for k in range(6))
+    limited = ca.sum1(ca.fabs(applied - command) > 1e-9 * ca.fmax(1.0, ca.fabs(command))) > 0
+    integrate = (state[6 * q] > 0.5) * (1 - limited)
+    sigma = ca.if_else(integrate, sigma + h * e, sigma)
+    nu = ca.if_else(integrate, term.advance(nu, s, h, gains), nu)
+    pick = lambda index: ca.vertcat(*[source[i] for i in index])  # noqa: E731
+    y, p = pick(y_index), pick(p_index)
+    if d_index is not None:
+        d = d + d_gain * (pick(d_index) - d)
+    bounds = np.cumsum((0,) + counts)
+    row = model @ grid_weights([axes[int(a):int(b)] for a, b in zip(bounds[:-1], bounds[1:])],
+                               p)
+    y_star, u_star = row[:q], row[q:2 * q]
+    A = ca.reshape(row[2 * q:2 * q + q * q], q, q)
+    B = ca.reshape(row[2 * q + q * q:], q, q)
+    e = y - r
+    s = e + pole * sigma
+    v = term.term(s, nu, gains)
+    w = (r_next - r) / h - pole * e - A @ (y - y_star)
+    command = u_star - d + ca.solve(B, w + v)
+    u = ca.fmin(ca.fmax(command, applied - rate), applied + rate)
+    u = ca.fmin(ca.fmax(u, lower), upper)
+    internals = [s, v] + ([y] if log_y else []) + ([d] if d_index is not None else [])
+    symbols = dict(source=source, r=r, r_next=r_next, applied=applied, state=state, axes=axes,
+                   model=model, pole=pole, gains=gains, lower=lower, upper=upper, rate=rate,
+                   h=h, d_gain=d_gain)
+    return ca.Function("acstudy_smc_law", [symbols[k] for k in _INPUTS],
+                       [u, ca.vertcat(sigma, nu, d, command, e, s, 1.0), ca.vertcat(*internals)],
+                       list(_INPUTS), ["u", "state_next", "internals"])
 
 
 def _trim_record(params: SmcParams, context: ControllerContext):
@@ -110,6 +170,8 @@ class Smc:
         self._outputs = [s.names("outputs").index(n) for n in tracked]
         self._sched_outputs = [s.names("outputs").index(n) for n in self.names]
         self._source(params, context, tracked, inputs)
+        self._compile(params, len(context.measured) if self._estimator is None
+                      else len(context.estimators[params.estimator].estimates))
         units = {x.name: x.unit for x in s.outputs}
         signals = [Signal(f"s_{n}", units[n], "sliding variable") for n in tracked]
         signals += [Signal(f"v_{n}", f"{units[n]}/s", "switching term") for n in tracked]
@@ -170,58 +232,51 @@ class Smc:
         return dict(self._summary)
 
     # -- run --------------------------------------------------------------------------------
-    def _law(self, y, p, d_u, r, r_next):
-        """(unlimited command, s, v, e) at one sample."""
-        y_star, u_star, _, A, B, _ = self.model.evaluate(p)
-        e = y - r
-        s = e + self.gains.pole * self._sigma
-        v = self.switching.term(s)
-        w = (r_next - r) / self.h - self.gains.pole * e - A @ (y - y_star)
-        return u_star - d_u + np.linalg.solve(B, w + v), s, v, e
+    def _compile(self, params: SmcParams, n_source: int) -> None:
+        """The compiled law with the design written into its inputs."""
+        d_index = None if self._d_index is None else tuple(self._d_index)
+        fn = _law_function(n_source, tuple(self._y_index), tuple(self._p_index), d_index,
+                           tuple(len(a) for a in self.model.axes), params.switching,
+                           self._estimator is not None)
+        self._law_fn = f = bind([fn], compile_library([fn], "acstudy_smc"))[fn.name()]
+        design = dict(axes=np.concatenate(self.model.axes),
+                      model=self.model.table().ravel(order="F"), pole=self.gains.pole,
+                      gains=self.switching.constants(), lower=self._lo, upper=self._hi,
+                      rate=self._rate, h=self.h, d_gain=self._d_gain)
+        for name, value in design.items():
+            f.inputs[_INPUTS.index(name)][:] = value
+        self._in_source, self._in_r, self._in_r_next, self._in_applied, self._state = (
+            f.inputs[_INPUTS.index(k)] for k in ("source", "r", "r_next", "applied", "state"))
 
     def reset(self, point: OperatingPoint) -> None:
-        self._u = np.array(point.inputs, dtype=float)
+        """Bumpless start: sigma (or nu) such that the first command is the point's input."""
+        u = np.array(point.inputs, dtype=float)
         y = point.outputs[self._outputs].astype(float)
         y_star, u_star, _, A, B, _ = self.model.evaluate(point.outputs[self._sched_outputs])
-        self._sigma = np.zeros(len(y))
-        s0 = self.switching.reset(B @ (self._u - u_star) + A @ (y - y_star))
-        self._sigma = s0 / self.gains.pole
-        self._s = s0
-        self._v = self.switching.term(s0)
-        self._e = np.zeros(len(y))
-        self._y, self._d = y, np.zeros(len(self._u))
+        s0, nu0 = self.switching.start(B @ (u - u_star) + A @ (y - y_star))
+        self._state[:] = 0.0
+        q = len(y)
+        self._state[:q], self._state[q:2 * q] = s0 / self.gains.pole, nu0
+        self._in_applied[:] = u
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray,
              estimates: dict[str, np.ndarray] | None = None,
              preview: np.ndarray | None = None) -> np.ndarray:
-        if self._estimator is None:
-            y, p = measurements[self._y_index], measurements[self._p_index]
-        else:
-            values = estimates[self._estimator]
-            y, p = values[self._y_index], values[self._p_index]
-            if self._d_index is not None:
-                self._d = self._d + self._d_gain * (values[self._d_index] - self._d)
-        r_next = references if preview is None else preview[0]
-        self._command, self._s, self._v, self._e = self._law(y, p, self._d, references, r_next)
-        self._y = y
-        u = np.clip(self._command, self._u - self._rate, self._u + self._rate)
-        return np.clip(u, self._lo, self._hi)
+        f = self._law_fn
+        self._in_source[:] = measurements if self._estimator is None \
+            else estimates[self._estimator]
+        self._in_r[:] = references
+        self._in_r_next[:] = references if preview is None else preview[0]
+        f()
+        u, state, _ = f.outputs
+        self._state[:] = state
+        return u.copy()
 
     def applied(self, inputs: np.ndarray) -> None:
-        limited = np.any(np.abs(inputs - self._command)
-                         > 1e-9 * np.maximum(1.0, np.abs(self._command)))
-        if not limited:
-            self._sigma = self._sigma + self.h * self._e
-            self.switching.advance(self._s, self.h)
-        self._u = np.array(inputs, dtype=float)
+        self._in_applied[:] = inputs
 
     def internals(self) -> np.ndarray:
-        parts = [self._s, self._v]
-        if self._estimator is not None:
-            parts.append(self._y)
-            if self._d_index is not None:
-                parts.append(self._d)
-        return np.concatenate(parts)
+        return self._law_fn.outputs[2].copy()
 
 
 def make_smc(params: SmcParams, context: ControllerContext) -> Smc:

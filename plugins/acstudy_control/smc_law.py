@@ -13,12 +13,16 @@ stated bound: model error plus the disturbances' effect). Two chattering-free te
 Sampled at h (the law is evaluated once per sample and held): the layer needs h <= tau / 2
 (inside it s_{k+1} = (1 - h / tau) s_k, no sign alternation); the super-twisting sliding set
 shrinks to |s| = O(h^2).
+
+The terms are CasADi expressions (``term``, ``advance``) of the compiled law
+(:mod:`acstudy_control.smc`); ``start`` gives the bumpless initial state in numpy.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 
@@ -51,36 +55,55 @@ def surface_gains(pole, bound, margin, layer_time, rate_bound=None) -> SurfaceGa
 class BoundaryLayer:
     """v = -K sat(s / phi)."""
 
+    integrating = False
+
     def __init__(self, gains: SurfaceGains):
         self.gain, self.layer = gains.gain, gains.layer
 
-    def reset(self, v0: np.ndarray) -> np.ndarray:
-        """The sliding variable at which v = v0 (inside the layer), for a bumpless start."""
-        return -np.asarray(v0) * self.layer / self.gain
+    def start(self, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(s, nu) at which v = v0 (inside the layer; no nu), for a bumpless start."""
+        return -np.asarray(v0) * self.layer / self.gain, np.zeros(len(self.gain))
 
-    def term(self, s: np.ndarray) -> np.ndarray:
-        return -self.gain * np.clip(s / self.layer, -1.0, 1.0)
+    def constants(self) -> np.ndarray:
+        """The gains the compiled law takes: (K, phi) per surface."""
+        return np.concatenate([self.gain, self.layer])
 
-    def advance(self, s: np.ndarray, h: float) -> None:
+    @staticmethod
+    def term(s: ca.SX, nu: ca.SX, constants: ca.SX) -> ca.SX:
+        q = s.numel()
+        gain, layer = constants[:q], constants[q:]
+        return -gain * ca.fmin(ca.fmax(s / layer, -1.0), 1.0)
+
+    @staticmethod
+    def advance(nu: ca.SX, s: ca.SX, h: ca.SX, constants: ca.SX) -> ca.SX:
         """Memoryless: nothing to integrate."""
+        return nu
 
 
 class SuperTwisting:
     """v = -k1 |s|^1/2 sign(s) + nu, nu_{k+1} = nu_k - h k2 sign(s_k)."""
 
+    integrating = True
+
     def __init__(self, gains: SurfaceGains):
         if not np.all(np.isfinite(gains.k1)):
             raise ValueError("super-twisting needs model_error_rate for every surface")
         self.k1, self.k2 = gains.k1, gains.k2
-        self.nu = np.zeros(len(gains.k1))
 
-    def reset(self, v0: np.ndarray) -> np.ndarray:
+    def start(self, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Starts with nu = v0 and s = 0 (bumpless)."""
-        self.nu = np.array(v0, dtype=float)
-        return np.zeros(len(self.nu))
+        return np.zeros(len(self.k1)), np.array(v0, dtype=float)
 
-    def term(self, s: np.ndarray) -> np.ndarray:
-        return -self.k1 * np.sqrt(np.abs(s)) * np.sign(s) + self.nu
+    def constants(self) -> np.ndarray:
+        """The gains the compiled law takes: (k1, k2) per surface."""
+        return np.concatenate([self.k1, self.k2])
 
-    def advance(self, s: np.ndarray, h: float) -> None:
-        self.nu = self.nu - h * self.k2 * np.sign(s)
+    @staticmethod
+    def term(s: ca.SX, nu: ca.SX, constants: ca.SX) -> ca.SX:
+        k1 = constants[:s.numel()]
+        return -k1 * ca.sqrt(ca.fabs(s)) * ca.sign(s) + nu
+
+    @staticmethod
+    def advance(nu: ca.SX, s: ca.SX, h: ca.SX, constants: ca.SX) -> ca.SX:
+        k2 = constants[s.numel():]
+        return nu - h * k2 * ca.sign(s)

@@ -94,6 +94,12 @@ class ScheduledModel:
         y, u, d, A, B, E = parts
         return y, u, d, A.reshape(q, q), B.reshape(q, m), E.reshape(q, nd)
 
+    def table(self) -> np.ndarray:
+        """Per grid point (columns, C order) [y*; u*; vec(A); vec(B)], the matrices column by
+        column: the scheduled model of the compiled law."""
+        return np.hstack([self.y, self.u, self.A.transpose(0, 2, 1).reshape(len(self.A), -1),
+                          self.B.transpose(0, 2, 1).reshape(len(self.B), -1)]).T
+
     def design_arrays(self) -> dict[str, np.ndarray]:
         arrays = {"y": self.y, "u": self.u, "d": self.d, "A": self.A, "B": self.B, "E": self.E}
         arrays.update({f"axis_{k}": axis for k, axis in enumerate(self.axes)})
