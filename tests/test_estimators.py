@@ -18,10 +18,12 @@ studies/lti-demo.toml):
 """
 
 import json
+from itertools import product
 import subprocess
 import sys
 from pathlib import Path
 
+import casadi as ca
 import control
 import numpy as np
 import pandas as pd
@@ -29,7 +31,7 @@ import pytest
 import tomllib
 from acstudy_control.ekf import EkfEstimator
 from acstudy_control.estimators import EkfParams, KalmanEstimator, KalmanParams, UkfParams
-from acstudy_control.scheduling import cell_weights
+from acstudy_control.scheduling import cell_weights, grid_weights
 from acstudy_control.ukf import LocalModelNetwork, UkfEstimator
 from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
 from acstudy_lti.plant import LtiParams, LtiPlant
@@ -244,6 +246,28 @@ def test_cell_weights_and_their_slopes():
             i, v, _ = cell_weights(axes, minus)
             lo[i] = v
             np.testing.assert_allclose(slope, (hi - lo) / (2 * step), atol=1e-9 / step)
+
+
+def test_grid_weights_are_the_cell_weights_over_the_whole_grid():
+    """The CasADi weights of the compiled filters: the full interpolation weights (clipped to
+    the box), on and between grid lines; their slopes those of the cell inside the box."""
+    axes = [[180e3, 188e3, 196e3, 220e3], [2.0, 8.5, 15.0]]
+    tables = [(axis, np.eye(len(axis))) for axis in axes]
+    p = ca.SX.sym("p", 2)
+    w = grid_weights([ca.SX(ca.DM(axis)) for axis in axes], p)
+    weights = ca.Function("w", [p], [w, ca.jacobian(w, p)])
+    rng = np.random.default_rng(5)
+    points = list(rng.uniform([175e3, 0.0], [225e3, 17.0], size=(40, 2)))
+    points += [np.array(v) for v in product(*axes)]            # on the grid lines
+    for q in points:
+        value, slope = (np.array(v) for v in weights(q))
+        clipped = [min(max(v, a[0]), a[-1]) for v, a in zip(q, axes)]
+        np.testing.assert_allclose(value.ravel(), product_weights(tables, clipped), atol=1e-15)
+        if all(a[0] < v < a[-1] for v, a in zip(q, axes)):
+            index, _, dw = cell_weights(axes, q)
+            expected = np.zeros((12, 2))
+            expected[index] = dw.T
+            np.testing.assert_allclose(slope, expected, atol=1e-15)
 
 
 def test_network_weights_are_the_multilinear_interpolation_weights(grid):
