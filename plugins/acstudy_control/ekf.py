@@ -40,7 +40,8 @@ from acstudy_control.ukf import UkfEstimator
 # inputs of the compiled update, in order: filter state, sample, then the design
 _STATE = ("z", "P", "S")
 _SAMPLE = ("inputs", "measurements", "started")
-_DESIGN = ("axes", "states_rows", "used_rows", "sched_rows", "est_rows", "q", "x0", "u0", "scale", "R", "dist_used", "dist_est", "dist_sched")
+_DESIGN = ("axes", "states_rows", "used_rows", "sched_rows", "est_rows", "q", "x0", "u0",
+           "scale", "R", "dist_used", "dist_est", "dist_sched")
 _INPUTS = _STATE + _SAMPLE + _DESIGN
 
 

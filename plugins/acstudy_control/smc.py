@@ -30,6 +30,10 @@ a sample in which an input was limited. Bumpless start: sigma (boundary layer) o
 (super-twisting) set so that the first command is the operating point's input.
 Internal signals: the sliding variables s_<output>, switching terms v_<output> and, with an
 estimator, the estimated outputs y_hat_<output> and disturbances d_hat_<input> the law uses.
+
+Per sample the law is one CasADi function compiled to C (:mod:`acstudy.codegen`; the model
+table, gains and limits are its inputs, so a new design reuses the cached library); the design
+and the bumpless start are numpy.
 """
 
 from __future__ import annotations
