@@ -44,13 +44,6 @@ def cell_weights(axes: Sequence[Sequence[float]], p: Sequence[float]
     box: the flat indices (C order, last axis fastest) of the 2^k corners of p's cell, their
     weights w and the weights' derivatives dw/dp (k x 2^k, 1/unit of p; zero where p is
     clipped)."""
-    index, W = cell_weight_rows(axes, p)
-    return index, W[0], W[1:]
-
-
-def cell_weight_rows(axes: Sequence[Sequence[float]], p: Sequence[float]
-                     ) -> tuple[list[int], np.ndarray]:
-    """As :func:`cell_weights`, with w and dw/dp stacked in one (1 + k, 2^k) array."""
     index, weights, slopes = [0], [1.0], [[] for _ in axes]
     for k, (axis, value) in enumerate(zip(axes, np.asarray(p, dtype=float).tolist())):
         i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
@@ -64,7 +57,7 @@ def cell_weight_rows(axes: Sequence[Sequence[float]], p: Sequence[float]
             row[:] = [r * a for r in row for a in pair]
         slopes[k] = [w * a for w in weights for a in dpair]
         weights = [w * a for w in weights for a in pair]
-    return index, np.array([weights, *slopes])
+    return index, np.array(weights), np.array(slopes)
 
 
 def grid_weights(axes: Sequence[ca.SX], p: ca.SX) -> ca.SX:
