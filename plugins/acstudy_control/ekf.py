@@ -34,7 +34,7 @@ import numpy as np
 from acstudy import EstimatorContext, OperatingPoint
 from acstudy.codegen import bind, compile_library
 from acstudy_control.estimators import EkfParams, augmented_model
-from acstudy_control.scheduling import cell_weights, grid_weights
+from acstudy_control.scheduling import cell_weights
 from acstudy_control.ukf import UkfEstimator
 
 # inputs of the compiled update, in order: filter state, sample, then the design
@@ -54,8 +54,10 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     used: the used measurements' indices in the measurement vector; n_sched, n_est: scheduling
     and estimated outputs; counts: grid points per axis; keep: the states among the estimates.
 
-    Matrix expressions (MX: compiled as loops, so the C source stays small); the weights and
-    the gain are small scalar (SX) functions it calls."""
+    Matrix expressions (MX: compiled as loops, so the C source stays small); each network
+    evaluation gathers the local models of the 2^k corners of p's grid cell (indices computed
+    in the function) and blends them. The cell and the gain are small scalar (SX) functions
+    it calls."""
     N, W, nu, G = n + nd, n + m + 1, len(used), int(np.prod(counts))
     sizes = dict(states=n, used=nu, sched=n_sched, est=n_est)
     sym = ca.MX.sym
@@ -67,36 +69,43 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     x0, u0, scale, R = sym("x0", n), sym("u0", m), sym("scale", n), sym("R", nu, nu)
     dist_used, dist_est, dist_sched = sym("dist_used", nu, nd), sym("dist_est", n_est, nd), \
         sym("dist_sched", n_sched, nd)
-    weights, gain = _weights_function(counts), _gain_function(N, nu)
+    cell, gain = _cell_function(counts), _gain_function(N, nu)
+    n_corners = 2 ** len(counts)
+
+    def gather(table, rows: int, corners):
+        """The columns ``corners`` of ``table`` (rows x trim points), as (rows, corners)."""
+        return ca.reshape(table.get_nz(False, _gather_function(rows, n_corners)(corners)),
+                          rows, n_corners)
 
     def network(zeta, part: str, jacobian: bool):
         """The network rows ``part`` at the augmented state zeta, scheduled by S (fixed over
         the sample): their values, the blended rows and, with ``jacobian``, the values'
         Jacobian in zeta (chain rule through p: the weights' slopes, and the blended local
-        model). V[:, g] are the rows of trim point g at zeta."""
+        model). V[:, c] are the rows of the cell's corner c at zeta."""
         size, table = sizes[part], tables[part]
         D = zeta[n:]
         u = u0 + (inputs - u0) + D if input_dist else u0 + (inputs - u0)  # as u0 + du
         xu1 = ca.vertcat(x0 + scale * zeta[:n], u, 1.0)
         p = S @ xu1 if input_dist else S @ xu1 + dist_sched @ D
-        w, dw = weights(p, axes)
-        V = ca.reshape(table, size, W * G) @ ca.diagcat(*[xu1] * G)
-        M = ca.reshape(table @ w, size, W)
+        corners, w, dw = cell(p, axes)
+        blocks = gather(table, size * W, corners)
+        V = ca.reshape(blocks, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
+        M = ca.reshape(blocks @ w, size, W)
         if not jacobian:
-            return V @ w, M, None, w
+            return V @ w, M, None, corners, w
         dp = ca.horzcat(S[:, :n] * ca.repmat(scale.T, n_sched, 1),
                         S[:, n:n + m] if input_dist else dist_sched)
         J = (V @ dw) @ dp + ca.horzcat(M[:, :n] * ca.repmat(scale.T, size, 1),
                                        M[:, n:n + m] if input_dist else ca.MX(size, nd))
-        return V @ w, M, J, w
+        return V @ w, M, J, corners, w
 
-    value, _, J, w = network(z, "states", True)
+    value, _, J, corners, w = network(z, "states", True)
     f = ca.vertcat((value - x0) / scale, z[n:])
     F = ca.vertcat(J / ca.repmat(scale, 1, N), ca.horzcat(ca.MX(nd, n), ca.MX.eye(nd)))
     predicted = started > 0.5
     z1 = ca.if_else(predicted, f, z)
-    P1 = ca.if_else(predicted, F @ P @ F.T + ca.reshape(q @ w, N, N), P)
-    h, _, H, _ = network(z1, "used", True)
+    P1 = ca.if_else(predicted, F @ P @ F.T + ca.reshape(gather(q, N * N, corners) @ w, N, N), P)
+    h, _, H, _, _ = network(z1, "used", True)
     if not input_dist:
         h = h + dist_used @ z1[n:]
         H = H + ca.horzcat(ca.MX(nu, n), dist_used)
@@ -104,10 +113,10 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     K = gain(PHT, H @ PHT + R)
     y = ca.vertcat(*[measurements[i] for i in used])
     x = z1 + K @ (y - h)
-    IKH = ca.MX.eye(N) - K @ H
-    P2 = IKH @ P1 @ IKH.T + K @ R @ K.T
-    estimated, _, _, _ = network(x, "est", False)
-    _, S2, _, _ = network(x, "sched", False)
+    IKH_P = P1 - K @ (H @ P1)                        # (I - K H) P, then times (I - K H)'
+    P2 = (IKH_P - (IKH_P @ H.T) @ K.T) + K @ R @ K.T
+    estimated, _, _, _, _ = network(x, "est", False)
+    _, S2, _, _, _ = network(x, "sched", False)
     estimates = ca.vertcat(x0[list(keep)] + scale[list(keep)] * x[list(keep)], x[n:],
                            estimated + dist_est @ x[n:])
     symbols = dict(z=z, P=P, S=S, inputs=inputs, measurements=measurements, started=started,
@@ -119,12 +128,40 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
                        ["z_next", "P_next", "S_next", "estimates"])
 
 
-def _weights_function(counts: tuple[int, ...]) -> ca.Function:
-    """(w, dw/dp) of every grid point at p (axes: the grid values, concatenated)."""
+def _cell_function(counts: tuple[int, ...]) -> ca.Function:
+    """At p (axes: the grid values, concatenated): the flat indices of the 2^k corners of p's
+    grid cell, their weights and the weights' slopes in p (2^k x k), as
+    :func:`~acstudy_control.scheduling.cell_weights` (the indices as numbers)."""
     p, axes = ca.SX.sym("p", len(counts)), ca.SX.sym("axes", sum(counts))
     bounds = np.cumsum((0,) + counts)
-    w = grid_weights([axes[int(a):int(b)] for a, b in zip(bounds[:-1], bounds[1:])], p)
-    return ca.Function("acstudy_ekf_weights", [p, axes], [w, ca.jacobian(w, p)])
+    index, weights, slopes = [ca.SX(0.0)], [ca.SX(1.0)], [[] for _ in counts]
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+        axis, value, count = axes[int(lo):int(hi)], p[k], int(hi - lo)
+        i = sum((axis[j] <= value for j in range(1, count - 1)), ca.SX(0.0))
+        pick = lambda j0: sum((ca.if_else(i == j - j0, axis[j], 0.0)  # noqa: E731
+                               for j in range(count)), ca.SX(0.0))
+        left, right = pick(0), pick(1)
+        width = right - left
+        f = ca.fmin(ca.fmax((value - left) / width, 0.0), 1.0)
+        dot = (axis[0] <= value) * (value <= axis[count - 1]) / width
+        index = [j * count + i + c for j in index for c in (0, 1)]
+        pair, dpair = (1.0 - f, f), (-dot, dot)
+        for row in slopes[:k]:
+            row[:] = [r * a for r in row for a in pair]
+        slopes[k] = [w * a for w in weights for a in dpair]
+        weights = [w * a for w in weights for a in pair]
+    return ca.Function("acstudy_ekf_cell", [p, axes],
+                       [ca.vertcat(*index), ca.vertcat(*weights),
+                        ca.horzcat(*[ca.vertcat(*row) for row in slopes])])
+
+
+@lru_cache(maxsize=16)
+def _gather_function(rows: int, corners: int) -> ca.Function:
+    """The nonzero indices of columns ``corners`` (numbers) of a matrix of ``rows`` rows."""
+    c = ca.SX.sym("corners", corners)
+    return ca.Function("acstudy_ekf_gather", [c],
+                       [ca.vertcat(*[rows * c[j] + r for j in range(corners)
+                                     for r in range(rows)])])
 
 
 def _gain_function(N: int, nu: int) -> ca.Function:
