@@ -31,7 +31,7 @@ import pytest
 import tomllib
 from acstudy_control.ekf import EkfEstimator
 from acstudy_control.estimators import EkfParams, KalmanEstimator, KalmanParams, UkfParams
-from acstudy_control.scheduling import cell_weights, grid_weights
+from acstudy_control.scheduling import cell_function, cell_weights, grid_weights
 from acstudy_control.ukf import LocalModelNetwork, UkfEstimator
 from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
 from acstudy_lti.plant import LtiParams, LtiPlant
@@ -268,6 +268,22 @@ def test_grid_weights_are_the_cell_weights_over_the_whole_grid():
             expected = np.zeros((12, 2))
             expected[index] = dw.T
             np.testing.assert_allclose(slope, expected, atol=1e-15)
+
+
+def test_cell_function_is_cell_weights():
+    """The compiled filters' cell look-up: the corners, weights and slopes of cell_weights,
+    inside, outside and on the grid lines."""
+    axes = [[180e3, 188e3, 196e3, 220e3], [2.0, 8.5, 15.0]]
+    cell = cell_function((4, 3))
+    rng = np.random.default_rng(6)
+    points = list(rng.uniform([175e3, 0.0], [225e3, 17.0], size=(40, 2)))
+    points += [np.array(v) for v in product(*axes)]
+    for q in points:
+        index, w, dw = cell_weights(axes, q)
+        corners, weights, slopes = (np.array(v) for v in cell(q, np.concatenate(axes)))
+        assert corners.ravel().tolist() == index
+        np.testing.assert_allclose(weights.ravel(), w, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(slopes, dw.T, rtol=0, atol=1e-15)
 
 
 def test_network_weights_are_the_multilinear_interpolation_weights(grid):

@@ -34,7 +34,7 @@ import numpy as np
 from acstudy import EstimatorContext, OperatingPoint
 from acstudy.codegen import bind, compile_library
 from acstudy_control.estimators import EkfParams, augmented_model
-from acstudy_control.scheduling import cell_weights
+from acstudy_control.scheduling import cell_function, cell_weights
 from acstudy_control.ukf import UkfEstimator
 
 # inputs of the compiled update, in order: filter state, sample, then the design
@@ -69,7 +69,7 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     x0, u0, scale, R = sym("x0", n), sym("u0", m), sym("scale", n), sym("R", nu, nu)
     dist_used, dist_est, dist_sched = sym("dist_used", nu, nd), sym("dist_est", n_est, nd), \
         sym("dist_sched", n_sched, nd)
-    cell, gain = _cell_function(counts), _gain_function(N, nu)
+    cell, gain = cell_function(counts), _gain_function(N, nu)
     n_corners = 2 ** len(counts)
 
     def gather(table, rows: int, corners):
@@ -126,33 +126,6 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     return ca.Function("acstudy_ekf_update", [symbols[k] for k in _INPUTS],
                        [x, P2, S2, estimates], list(_INPUTS),
                        ["z_next", "P_next", "S_next", "estimates"])
-
-
-def _cell_function(counts: tuple[int, ...]) -> ca.Function:
-    """At p (axes: the grid values, concatenated): the flat indices of the 2^k corners of p's
-    grid cell, their weights and the weights' slopes in p (2^k x k), as
-    :func:`~acstudy_control.scheduling.cell_weights` (the indices as numbers)."""
-    p, axes = ca.SX.sym("p", len(counts)), ca.SX.sym("axes", sum(counts))
-    bounds = np.cumsum((0,) + counts)
-    index, weights, slopes = [ca.SX(0.0)], [ca.SX(1.0)], [[] for _ in counts]
-    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
-        axis, value, count = axes[int(lo):int(hi)], p[k], int(hi - lo)
-        i = sum((axis[j] <= value for j in range(1, count - 1)), ca.SX(0.0))
-        pick = lambda j0: sum((ca.if_else(i == j - j0, axis[j], 0.0)  # noqa: E731
-                               for j in range(count)), ca.SX(0.0))
-        left, right = pick(0), pick(1)
-        width = right - left
-        f = ca.fmin(ca.fmax((value - left) / width, 0.0), 1.0)
-        dot = (axis[0] <= value) * (value <= axis[count - 1]) / width
-        index = [j * count + i + c for j in index for c in (0, 1)]
-        pair, dpair = (1.0 - f, f), (-dot, dot)
-        for row in slopes[:k]:
-            row[:] = [r * a for r in row for a in pair]
-        slopes[k] = [w * a for w in weights for a in dpair]
-        weights = [w * a for w in weights for a in pair]
-    return ca.Function("acstudy_ekf_cell", [p, axes],
-                       [ca.vertcat(*index), ca.vertcat(*weights),
-                        ca.horzcat(*[ca.vertcat(*row) for row in slopes])])
 
 
 @lru_cache(maxsize=16)

@@ -82,3 +82,30 @@ def grid_weights(axes: Sequence[ca.SX], p: ca.SX) -> ca.SX:
             hats.append(hat)
         weights = ca.vertcat(*[w * h for w in ca.vertsplit(weights) for h in hats])
     return weights
+
+
+def cell_function(counts: tuple[int, ...]) -> ca.Function:
+    """At p (axes: the grid values, concatenated): the flat indices of the 2^k corners of p's
+    grid cell, their weights and the weights' slopes in p (2^k x k), as
+    :func:`cell_weights` (the indices as numbers), as a CasADi function for compiled code."""
+    p, axes = ca.SX.sym("p", len(counts)), ca.SX.sym("axes", sum(counts))
+    bounds = np.cumsum((0,) + counts)
+    index, weights, slopes = [ca.SX(0.0)], [ca.SX(1.0)], [[] for _ in counts]
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+        axis, value, count = axes[int(lo):int(hi)], p[k], int(hi - lo)
+        i = sum((axis[j] <= value for j in range(1, count - 1)), ca.SX(0.0))
+        pick = lambda j0: sum((ca.if_else(i == j - j0, axis[j], 0.0)  # noqa: E731
+                               for j in range(count)), ca.SX(0.0))
+        left, right = pick(0), pick(1)
+        width = right - left
+        f = ca.fmin(ca.fmax((value - left) / width, 0.0), 1.0)
+        dot = (axis[0] <= value) * (value <= axis[count - 1]) / width
+        index = [j * count + i + c for j in index for c in (0, 1)]
+        pair, dpair = (1.0 - f, f), (-dot, dot)
+        for row in slopes[:k]:
+            row[:] = [r * a for r in row for a in pair]
+        slopes[k] = [w * a for w in weights for a in dpair]
+        weights = [w * a for w in weights for a in pair]
+    return ca.Function("acstudy_cell", [p, axes],
+                       [ca.vertcat(*index), ca.vertcat(*weights),
+                        ca.horzcat(*[ca.vertcat(*row) for row in slopes])])
