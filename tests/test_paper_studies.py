@@ -1,12 +1,13 @@
 """The paper's closed-loop studies on the moving-boundary plant (slow: a few minutes each).
 
-Acceptance figures, read from the recorded traces, for the three H-inf designs (gridded with a
-constant or a parameter-dependent Lyapunov matrix, and the paper's TP route on the reduced
-model): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
+Acceptance figures, read from the recorded traces, for the four H-inf designs (gridded with a
+constant or a parameter-dependent Lyapunov matrix, the paper's TP route on the reduced model, and
+switched LPV over the whole box): in paper-global-tracking they keep pe within 2 kPa of its reference on every plateau after
 settling (30 s after the ramp ends) and SH within 3 K of its reference after the first 20 s and
 never below 1 K; in paper-disturbance SH never goes below 1 K, and the TP route (hinf-tp) also
 keeps the tracking figures. The report puts hinf-lpv beside
-the pid baseline with relative indices. The sliding-mode controller smc meets the same tracking
+the pid baseline with relative indices, and draws switched-lpv's switching sequence on its
+partition. The sliding-mode controller smc meets the same tracking
 figures in both studies, with an overall index J below the PID's and at most 1.5 times its
 input variation (IAVU) on each input.
 """
@@ -39,12 +40,14 @@ def run_study(name, tmp_path, timeout=900):
     return out, traces
 
 
-HINF = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp")
+HINF = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp", "switched-lpv")
+STUDY_TIMEOUT = 2400  # s: the switched-lpv design alone takes about 9 min on a loaded machine
 
 
 @pytest.fixture(scope="module")
 def global_tracking(tmp_path_factory):
-    return run_study("paper-global-tracking", tmp_path_factory.mktemp("results"))
+    return run_study("paper-global-tracking", tmp_path_factory.mktemp("results"),
+                     timeout=STUDY_TIMEOUT)
 
 
 @pytest.mark.parametrize("controller", HINF)
@@ -67,9 +70,18 @@ def test_global_tracking(global_tracking, controller):
     assert np.isfinite(iae["relative"]).all() and len(iae) == 2
 
 
+def test_global_tracking_report_draws_the_switched_partition(global_tracking):
+    out, traces = global_tracking
+    assert set(traces["switched-lpv"]["internal/mode"].unique()) <= {1.0, 2.0}
+    report = (out / "report.md").read_text()
+    assert "figures/global-tracking-partition-switched-lpv.png" in report
+    assert (out / "figures" / "global-tracking-partition-switched-lpv.png").stat().st_size > 0
+
+
 @pytest.fixture(scope="module")
 def disturbance(tmp_path_factory):
-    return run_study("paper-disturbance", tmp_path_factory.mktemp("results"))
+    return run_study("paper-disturbance", tmp_path_factory.mktemp("results"),
+                     timeout=STUDY_TIMEOUT)
 
 
 def test_disturbance_keeps_superheat(disturbance):
