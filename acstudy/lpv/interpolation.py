@@ -95,19 +95,24 @@ class GridInterpolant:
         return self._spline(points)
 
 
-def product_weights(tables: Sequence[tuple[Sequence[float], np.ndarray]],
+def product_weights(tables: Sequence[tuple[Sequence[float], Sequence[Sequence[float]]]],
                     values: Sequence[float]) -> np.ndarray:
     """Tensor-product weights at one point inside the box: per axis the rows of its weight
-    matrix W (one row per grid point of ``axis``, a list) linearly interpolated at the value,
-    then their outer product, flattened in C order (last axis fastest).
+    matrix W (one row per grid point of ``axis``, a list; W an array or, faster, nested lists)
+    linearly interpolated at the value, then their outer product, flattened in C order (last
+    axis fastest).
 
-    Scalar code on purpose: controllers call it at every sample. With W = I the weights are the
-    multilinear (hat-function) interpolation weights of the grid points.
+    Scalar code on purpose: controllers call it at every sample (the same floating-point
+    operations as the vector form W[i] + f (W[i+1] - W[i]) and the outer product). With W = I
+    the weights are the multilinear (hat-function) interpolation weights of the grid points.
     """
     w = None
     for value, (axis, W) in zip(values, tables):
         i = min(max(bisect_right(axis, value) - 1, 0), len(axis) - 2)
         f = (value - axis[i]) / (axis[i + 1] - axis[i])
-        row = W[i] + f * (W[i + 1] - W[i])
-        w = row if w is None else np.multiply.outer(w, row).ravel()
-    return w
+        lower, upper = W[i], W[i + 1]
+        if isinstance(lower, np.ndarray):
+            lower, upper = lower.tolist(), upper.tolist()
+        row = [a + f * (b - a) for a, b in zip(lower, upper)]
+        w = row if w is None else [a * b for a in w for b in row]
+    return np.array(w, dtype=float)

@@ -79,7 +79,7 @@ class TPModel:
         self.weight_matrices = {name: np.asarray(W, dtype=float)
                                 for name, W in weight_matrices.items()}
         self.ranks = tuple(W.shape[1] for W in self.weight_matrices.values())
-        self._axis_tables = [(self._axes[name].tolist(), W)
+        self._axis_tables = [(self._axes[name].tolist(), W.tolist())
                              for name, W in self.weight_matrices.items()]
         dims = source.dims
         core = np.asarray(core, dtype=float)

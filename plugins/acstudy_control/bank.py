@@ -8,7 +8,8 @@ one with its selector and maps the state across a switch with
   sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h
   (the exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked
   matrices: one matrix product per step, no solve. ``step(w, e)`` returns
-  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k.
+  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k, both from one
+  product [x_{k+1}; y_k] = K(w) [x_k; e_k] with the stacked blend K(w) = [Ad Bd; Cd Dd](w).
 - ``LowPass``: first-order discrete low-pass z_{k+1} = a z_k + (1 - a) x_k, a = exp(-h / tau)
   per channel (tau = 0: pass-through), for reference prefilters and scheduling signals.
 - ``InputIntegrators``: u_k = u0 + s z_k with z_{k+1} = z_k + h v_k, the integral action at each
@@ -48,6 +49,7 @@ class ControllerBank:
         self.size = len(blocks)
         self._flat = np.stack(blocks).reshape(len(blocks), -1)
         self.state = np.zeros(self.n_states)
+        self._stacked = np.zeros(self._shape[1])  # [x_k; e_k]
 
     def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
@@ -71,50 +73,52 @@ class ControllerBank:
         Ad, Bd, _, _ = self.blend(w)
         self.state = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
 
-    def step(self, w: np.ndarray, e: np.ndarray) -> np.ndarray:
-        Ad, Bd, Cd, Dd = self.blend(w)
-        y = Cd @ self.state + Dd @ e
-        self.state = Ad @ self.state + Bd @ e
-        return y
+    def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
+        n, z = self.n_states, self._stacked
+        z[:n], z[n:] = self.state, e
+        out = w.dot(self._flat).reshape(self._shape).dot(z)  # .dot: less call overhead than @
+        self.state = out[:n]
+        return out[n:]
 
 
 class LowPass:
-    """First-order discrete low-pass per channel; time constants ``tau`` (s, 0: none)."""
+    """First-order discrete low-pass per channel; time constants ``tau`` (s, 0: none).
+    ``value``: the output, a list of floats (scalar code: it runs at every sample)."""
 
     def __init__(self, tau: Sequence[float] | float, sample_time: float, size: int):
         tau = np.broadcast_to(np.asarray(tau, dtype=float), (size,))
         self.pole = np.where(tau > 0, np.exp(-sample_time / np.maximum(tau, 1e-300)), 0.0)
-        self.value = np.zeros(size)
+        self._gains = list(zip(self.pole.tolist(), (1 - self.pole).tolist()))
+        self.value = [0.0] * size
 
-    def reset(self, value: np.ndarray) -> None:
-        self.value = np.array(value, dtype=float)
+    def reset(self, value: Sequence[float]) -> None:
+        self.value = np.asarray(value, dtype=float).tolist()
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        self.value = self.pole * self.value + (1 - self.pole) * x
+    def __call__(self, x: Sequence[float]) -> list[float]:
+        self.value = [a * v + b * xi for (a, b), v, xi in zip(self._gains, self.value, x)]
         return self.value
 
 
 class InputIntegrators:
-    """u = u0 + scale z, z integrating the rate v with conditional-integration anti-windup."""
+    """u = u0 + scale z, z integrating the rate v with conditional-integration anti-windup
+    (scalar code: it runs at every sample and the vectors are short)."""
 
     def __init__(self, scale: np.ndarray, sample_time: float):
         self.scale = np.asarray(scale, dtype=float)
         self.h = sample_time
-        self.z = np.zeros(len(self.scale))
+        self.z = [0.0] * len(self.scale)
 
     def reset(self, u0: np.ndarray) -> None:
-        self.u0 = np.array(u0, dtype=float)
-        self.z = np.zeros(len(self.scale))
+        self.u0 = np.array(u0, dtype=float).tolist()
+        self.z = [0.0] * len(self.scale)
 
-    def command(self, v: np.ndarray) -> np.ndarray:
-        self._v = v
-        self._command = self.u0 + self.z * self.scale
-        return self._command
+    def command(self, v: Sequence[float]) -> np.ndarray:
+        self._v = list(v)
+        self._command = [u0 + z * s for u0, z, s in zip(self.u0, self.z, self.scale.tolist())]
+        return np.array(self._command)
 
     def applied(self, inputs: np.ndarray) -> None:
-        # scalar code: it runs at every sample and the vectors are short
-        for i, (u, command, rate) in enumerate(zip(inputs.tolist(), self._command.tolist(),
-                                                   self._v.tolist())):
+        for i, (u, command, rate) in enumerate(zip(inputs.tolist(), self._command, self._v)):
             if not ((u > command + 1e-12 and rate < 0) or (u < command - 1e-12 and rate > 0)):
                 self.z[i] += self.h * rate
 
@@ -144,15 +148,17 @@ class ScheduledController:
         self._y, self._sched = list(tracked_index), list(schedule_index)
         self._point_y, self._point_sched = list(point_tracked), list(point_schedule)
         self._lo, self._hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        self._box_lo, self._box_hi = self._lo.tolist(), self._hi.tolist()
         self._sy, self._su = np.asarray(output_scale), np.asarray(input_scale)
+        self._sy_list = np.asarray(self._sy, dtype=float).tolist()
         self._integrators = InputIntegrators(self._su, sample_time) if integral else None
         self._reference = LowPass(reference_tau, sample_time, len(self._y))
         self._schedule = LowPass(schedule_tau, sample_time, len(self._lo))
         self._scheduling = scheduling
         self.internal_signals = internal_signals
 
-    def _clip(self, p: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(p, self._lo), self._hi)
+    def _clip(self, p: Sequence[float]) -> list[float]:
+        return [min(max(v, lo), hi) for v, lo, hi in zip(p, self._box_lo, self._box_hi)]
 
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = np.array(point.inputs, dtype=float)
@@ -160,14 +166,14 @@ class ScheduledController:
         if self._integrators is not None:
             self._integrators.reset(self._u0)
         self._reference.reset(point.outputs[self._point_y])
-        self._schedule.reset(self._clip(point.outputs[self._point_sched]))
+        self._schedule.reset(self._clip(point.outputs[self._point_sched].tolist()))
         self._start(self._schedule.value)
 
-    def _start(self, p: np.ndarray) -> None:
+    def _start(self, p: list[float]) -> None:
         """At reset, with the (clipped) scheduling point p."""
         self._w = self._weights(p)
 
-    def _control(self, p: np.ndarray, error: np.ndarray) -> np.ndarray:
+    def _control(self, p: list[float], error: list[float]) -> np.ndarray:
         """The bank's output at the (filtered, clipped) scheduling point p: input rate or
         deviation, design units."""
         self._w = self._weights(p)
@@ -175,12 +181,15 @@ class ScheduledController:
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray,
              estimates: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        error = (self._reference(references) - measurements[self._y]) / self._sy
-        p = measurements[self._sched] if self._scheduling is None \
-            else self._scheduling(estimates)
+        # scalar code where the vectors are short (errors, scheduling point, filters)
+        y = measurements.tolist()
+        error = [(r - y[i]) / s for r, i, s in zip(self._reference(references.tolist()),
+                                                   self._y, self._sy_list)]
+        p = [y[i] for i in self._sched] if self._scheduling is None \
+            else np.asarray(self._scheduling(estimates), dtype=float).tolist()
         v = self._control(self._schedule(self._clip(p)), error)
         if self._integrators is not None:
-            return self._integrators.command(v)
+            return self._integrators.command(v.tolist())
         return self._u0 + v * self._su
 
     def applied(self, inputs: np.ndarray) -> None:

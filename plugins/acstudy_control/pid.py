@@ -123,33 +123,42 @@ class Pid:
         design = context.design_cache(lambda: pid_design(params, context))
         self.kc, self.ti, self.td, self.tt = (design[k] for k in ("kc", "ti", "td", "tt"))
         n = np.array([loop.derivative_filter for loop in params.loops])
-        self._d_pole = self.td / (self.td + n * self.ts)
-        self._d_gain = self.kc * self.td * n / (self.td + n * self.ts)
+        d_pole = self.td / (self.td + n * self.ts)
+        d_gain = self.kc * self.td * n / (self.td + n * self.ts)
+        # per loop, in Python floats (scalar code: it runs at every sample and the loops are few):
+        # (input, measurement, reference, Kc, Kc Ts / Ti, Ts / Tt, derivative pole and gain)
+        self._loops = list(zip(self._inputs, self._measured, self._refs, self.kc.tolist(),
+                               (self.kc * self.ts / self.ti).tolist(),
+                               (self.ts / self.tt).tolist(), d_pole.tolist(), d_gain.tolist()))
 
     def reset(self, point: OperatingPoint) -> None:
-        self._u0 = point.inputs[self._inputs].astype(float)
-        self._integral = np.zeros(len(self._inputs))
-        self._derivative = np.zeros(len(self._inputs))
-        self._y_prev = point.outputs[self._outputs].astype(float)
-        self._u = np.array(point.inputs, dtype=float)
+        self._u0 = point.inputs[self._inputs].astype(float).tolist()
+        self._integral = [0.0] * len(self._inputs)
+        self._derivative = [0.0] * len(self._inputs)
+        self._y_prev = point.outputs[self._outputs].astype(float).tolist()
+        self._u = np.array(point.inputs, dtype=float).tolist()
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
-        y = measurements[self._measured]
-        self._error = references[self._refs] - y
-        self._derivative = self._d_pole * self._derivative - self._d_gain * (y - self._y_prev)
-        self._y_prev = y
-        self._command = self._u0 + self.kc * self._error + self._integral + self._derivative
-        u = self._u.copy()
-        u[self._inputs] = self._command
-        return u
+        y_all, r_all = measurements.tolist(), references.tolist()
+        u = list(self._u)
+        self._error, self._command = [], []
+        for j, (i, m, r, kc, _, _, pole, gain) in enumerate(self._loops):
+            y = y_all[m]
+            error = r_all[r] - y
+            self._derivative[j] = pole * self._derivative[j] - gain * (y - self._y_prev[j])
+            self._y_prev[j] = y
+            u[i] = self._u0[j] + kc * error + self._integral[j] + self._derivative[j]
+            self._error.append(error)
+            self._command.append(u[i])
+        return np.array(u)
 
     def applied(self, inputs: np.ndarray) -> None:
-        self._u = np.array(inputs, dtype=float)
-        self._integral += (self.kc * self.ts / self.ti * self._error
-                           + self.ts / self.tt * (inputs[self._inputs] - self._command))
+        self._u = np.array(inputs, dtype=float).tolist()
+        for j, (i, _, _, _, ki, kt, _, _) in enumerate(self._loops):
+            self._integral[j] += ki * self._error[j] + kt * (self._u[i] - self._command[j])
 
     def internals(self) -> np.ndarray:
-        return self._integral.copy()
+        return np.array(self._integral)
 
 
 def make_pid(params: PidParams, context: ControllerContext) -> Pid:

@@ -26,7 +26,7 @@ class GridSchedule:
         self.axes = [np.linspace(*bounds[name], int(counts[name])) for name in self.names]
         mesh = np.meshgrid(*self.axes, indexing="ij")
         self.points = np.stack([axis.ravel() for axis in mesh], axis=1)
-        self._tables = [(axis.tolist(), np.eye(len(axis))) for axis in self.axes]
+        self._tables = [(axis.tolist(), np.eye(len(axis)).tolist()) for axis in self.axes]
 
     @property
     def n_points(self) -> int:
