@@ -157,8 +157,8 @@ class SwitchedLpv(ScheduledController):
         self.chain = design.chain
         self.selector = HysteresisSelector(
             design.chain, int(round(params.dwell_time / context.sample_time)))
-        lows = [np.array([box[n][0] for n in design.scheduling]) for box in design.chain.boxes]
-        highs = [np.array([box[n][1] for n in design.scheduling]) for box in design.chain.boxes]
+        lows = [[float(box[n][0]) for n in design.scheduling] for box in design.chain.boxes]
+        highs = [[float(box[n][1]) for n in design.scheduling] for box in design.chain.boxes]
         self._boxes = list(zip(lows, highs))
         self._partition = design.partition()
         self._summary = {"gamma": float(matrices["gamma"]),
@@ -190,23 +190,24 @@ class SwitchedLpv(ScheduledController):
             reference_tau=0.0 if params.reference_filter is None else params.reference_filter,
             schedule_tau=params.schedule_filter, internal_signals=design.weight_signals())
 
-    def _weights_in(self, i: int, p: np.ndarray) -> np.ndarray:
+    def _weights_in(self, i: int, p: list[float]) -> np.ndarray:
         lo, hi = self._boxes[i]
-        return self.schedules[i].weights(np.minimum(np.maximum(p, lo), hi))
+        return self.schedules[i].weights([min(max(v, a), b) for v, a, b in zip(p, lo, hi)])
 
-    def _start(self, p: np.ndarray) -> None:
+    def _start(self, p: list[float]) -> None:
         for bank in self.banks:
             bank.reset()
         self.active = self.selector.reset(p)
         self.bank = self.banks[self.active]
         self._w = self._weights_in(self.active, p)
 
-    def _control(self, p: np.ndarray, error: np.ndarray) -> np.ndarray:
+    def _control(self, p: list[float], error: list[float]) -> np.ndarray:
         old = self.active
         new = self.selector.update(p)
         if new != old:  # reset map: the w-plane controller state is continuous
-            xc = self.banks[old].continuous_state(self._weights_in(old, p), error)
-            self.banks[new].set_continuous_state(self._weights_in(new, p), error, xc)
+            e = np.array(error)
+            xc = self.banks[old].continuous_state(self._weights_in(old, p), e)
+            self.banks[new].set_continuous_state(self._weights_in(new, p), e, xc)
             self.active, self.bank = new, self.banks[new]
         self._w = self._weights_in(new, p)
         return self.bank.step(self._w, error)

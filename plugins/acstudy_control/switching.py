@@ -79,26 +79,27 @@ class HysteresisSelector:
     def __init__(self, chain: SubsetChain, dwell_steps: int):
         self.chain, self.dwell = chain, int(dwell_steps)
         self.active, self.switch, self._since = 0, 0, 0
+        # plain floats: update runs at every sample
+        self._index, self._up, self._down = chain.index, chain.up.tolist(), chain.down.tolist()
 
-    def reset(self, p: np.ndarray) -> int:
+    def reset(self, p: Sequence[float]) -> int:
         """The subset whose switching interval contains p_k (the lower one where two do)."""
-        value = float(p[self.chain.index])
-        inside = [i for i in range(len(self.chain.up))
-                  if self.chain.down[i] <= value <= self.chain.up[i]]
-        self.active = inside[0] if inside else (0 if value < self.chain.down[0]
-                                                else len(self.chain.up) - 1)
+        value = float(p[self._index])
+        inside = [i for i, (lo, hi) in enumerate(zip(self._down, self._up)) if lo <= value <= hi]
+        self.active = inside[0] if inside else (0 if value < self._down[0]
+                                                else len(self._up) - 1)
         self.switch, self._since = 0, self.dwell
         return self.active
 
-    def update(self, p: np.ndarray) -> int:
+    def update(self, p: Sequence[float]) -> int:
         """The active subset at p; ``switch`` is +1 (up), -1 (down) or 0 for this sample."""
-        value, i = float(p[self.chain.index]), self.active
+        value, i = float(p[self._index]), self.active
         self._since += 1
         self.switch = 0
         if self._since >= self.dwell:
-            if value > self.chain.up[i] and i + 1 < len(self.chain.up):
+            if value > self._up[i] and i + 1 < len(self._up):
                 self.switch = 1
-            elif value < self.chain.down[i] and i > 0:
+            elif value < self._down[i] and i > 0:
                 self.switch = -1
         if self.switch:
             self.active, self._since = i + self.switch, 0
