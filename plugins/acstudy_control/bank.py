@@ -8,8 +8,7 @@ one with its selector and maps the state across a switch with
   sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h
   (the exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked
   matrices: one matrix product per step, no solve. ``step(w, e)`` returns
-  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k, both from one
-  product [x_{k+1}; y_k] = K(w) [x_k; e_k] with the stacked blend K(w) = [Ad Bd; Cd Dd](w).
+  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k.
 - ``LowPass``: first-order discrete low-pass z_{k+1} = a z_k + (1 - a) x_k, a = exp(-h / tau)
   per channel (tau = 0: pass-through), for reference prefilters and scheduling signals.
 - ``InputIntegrators``: u_k = u0 + s z_k with z_{k+1} = z_k + h v_k, the integral action at each
@@ -49,11 +48,10 @@ class ControllerBank:
         self.size = len(blocks)
         self._flat = np.stack(blocks).reshape(len(blocks), -1)
         self.state = np.zeros(self.n_states)
-        self._stacked = np.zeros(self._shape[1])  # [x_k; e_k]
 
     def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
-        K, n = (w @ self._flat).reshape(self._shape), self.n_states
+        K, n = w.dot(self._flat).reshape(self._shape), self.n_states
         return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
 
     def reset(self, state: np.ndarray | None = None) -> None:
@@ -74,11 +72,10 @@ class ControllerBank:
         self.state = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
 
     def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
-        n, z = self.n_states, self._stacked
-        z[:n], z[n:] = self.state, e
-        out = w.dot(self._flat).reshape(self._shape).dot(z)  # .dot: less call overhead than @
-        self.state = out[:n]
-        return out[n:]
+        Ad, Bd, Cd, Dd = self.blend(w)
+        e, x = np.array(e, dtype=float), self.state
+        self.state = Ad.dot(x) + Bd.dot(e)  # .dot: less call overhead than @, the same values
+        return Cd.dot(x) + Dd.dot(e)
 
 
 class LowPass:
@@ -106,6 +103,7 @@ class InputIntegrators:
     def __init__(self, scale: np.ndarray, sample_time: float):
         self.scale = np.asarray(scale, dtype=float)
         self.h = sample_time
+        self._scale = self.scale.tolist()
         self.z = [0.0] * len(self.scale)
 
     def reset(self, u0: np.ndarray) -> None:
@@ -114,7 +112,7 @@ class InputIntegrators:
 
     def command(self, v: Sequence[float]) -> np.ndarray:
         self._v = list(v)
-        self._command = [u0 + z * s for u0, z, s in zip(self.u0, self.z, self.scale.tolist())]
+        self._command = [u0 + z * s for u0, z, s in zip(self.u0, self.z, self._scale)]
         return np.array(self._command)
 
     def applied(self, inputs: np.ndarray) -> None:
