@@ -6,20 +6,29 @@
 3. The everyday commands, each a fresh process: `acstudy plugins`, `acstudy validate` of the
    paper study, and a rerun of studies/paper-global-tracking.toml with every run complete
    (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
+4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 500x, i.e.
+   at most 200 us of wall time per sample for plant, loop, controller and estimator), wall and
+   cpu, with per sample the controller's, the plant's and the loop's time: "hold" (the inputs
+   held: plant and loop alone), "pid" and "hinf-lpv" on the scenario "global-tracking" of
+   studies/paper-global-tracking.toml, "switched-lpv-2" on "full-envelope" of
+   studies/paper-full-envelope.toml. The designs are cached under --cache (default
+   /tmp/acstudy-bench-cache): the first run designs switched-lpv-2 (about 9 min), later runs of
+   the same code reuse it.
 
     python benchmarks/bench_framework.py [--paper-results DIR] [--no-paper]
+                                         [--closed-loop-only] [--cache DIR]
 
 --paper-results reuses (or fills) DIR as the results root of the paper study.
 """
 
 import argparse
+import copy
 import resource
 import subprocess
-
-import copy
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +41,13 @@ from acstudy_lti.plant import LtiParams, LtiPlant  # noqa: E402
 from conftest import FIRST_ORDER  # noqa: E402
 
 from acstudy import ControllerContext  # noqa: E402
-from acstudy.runner import run_study  # noqa: E402
+from acstudy.runner import Workspace, run_study  # noqa: E402
 from acstudy.simulate import RunSetup, initial_point, simulate  # noqa: E402
+from timing import TARGET_RTF, closed_loop, print_load  # noqa: E402
+
+#: (study, scenario, controllers) of the closed-loop real-time factors
+CLOSED_LOOPS = (("paper-global-tracking", "global-tracking", ("hold", "pid", "hinf-lpv")),
+                ("paper-full-envelope", "full-envelope", ("switched-lpv-2",)))
 
 
 def bench_demo() -> None:
@@ -102,11 +116,30 @@ def bench_commands(paper_results: Path | None, paper: bool) -> None:
         _best("paper-global-tracking rerun, every run complete", "run", study, "-o", str(out))
 
 
+def bench_closed_loops(cache: Path) -> None:
+    print(f"closed loop on vcc-mbm (target RTF >= {TARGET_RTF:.0f}x; designs cached under "
+          f"{cache})")
+    for study, scenario, names in CLOSED_LOOPS:
+        path = ROOT / "studies" / f"{study}.toml"
+        data = tomllib.loads(path.read_text())
+        data["controllers"]["hold"] = {"plugin": "hold"}
+        ws = Workspace(data, path, cache / study)
+        print(f"{study}, scenario {scenario!r}")
+        for name in names:
+            closed_loop(ws, name, scenario)
+
+
 if __name__ == "__main__":
     options = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     options.add_argument("--paper-results", type=Path)
     options.add_argument("--no-paper", action="store_true")
+    options.add_argument("--closed-loop-only", action="store_true")
+    options.add_argument("--cache", type=Path, default=Path("/tmp/acstudy-bench-cache"))
     args = options.parse_args()
-    bench_commands(args.paper_results, not args.no_paper)
-    bench_loop()
-    bench_demo()
+    print_load()
+    if not args.closed_loop_only:
+        bench_commands(args.paper_results, not args.no_paper)
+        bench_loop()
+        bench_demo()
+    bench_closed_loops(args.cache)
+    print_load()

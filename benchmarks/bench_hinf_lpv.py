@@ -29,15 +29,11 @@ from __future__ import annotations
 import os
 import statistics
 import tempfile
-import time
 import tomllib
 from pathlib import Path
 
-import numpy as np
-
 from acstudy.runner import Workspace
-from acstudy.simulate import RunTrace, initial_point, simulate
-from timing import print_load, timed
+from timing import closed_loop, print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
 CONTROLLER, BASELINE, SCENARIO, MODEL = "hinf-lpv", "pid", "global-tracking", "design"
@@ -52,11 +48,11 @@ def design_of(ws: Workspace):
                          ws.controller_context(CONTROLLER, SCENARIO)).design
 
 
-def bench_design(ws: Workspace):
-    """Print the design timings; return the controller designed through the workspace."""
+def bench_design(ws: Workspace) -> None:
+    """Print the design timings (the first through the workspace, which caches it)."""
     _, wall, _ = timed(lambda: ws.model(MODEL))
     print(f"design model {MODEL!r} built in {wall:.2f} s (not timed below)")
-    controller, wall, cpu = timed(lambda: ws.controller(CONTROLLER, SCENARIO))
+    _, wall, cpu = timed(lambda: ws.controller(CONTROLLER, SCENARIO))
     print(f"first design via Workspace.controller    {wall:6.2f} s (cpu {cpu:6.2f} s)")
     walls = []
     for k in range(REPEATS):
@@ -67,22 +63,6 @@ def bench_design(ws: Workspace):
               f"(cpu {cpu:6.2f} s)  gamma {gamma:.5g}, gamma_opt {gamma_opt:.5g}, "
               f"back-off {gamma / gamma_opt:.3g}")
     print(f"median design time {statistics.median(walls):.2f} s (target <= 10 s)")
-    return controller
-
-
-def plant_seconds(ws: Workspace, trace: RunTrace, point) -> float:
-    """Wall time of the plant alone on the run's inputs and disturbances (one fresh simulator)."""
-    signals = ws.plant.signals
-    u = np.column_stack([trace.column("input", name) for name in signals.names("inputs")])
-    d = np.column_stack([trace.column("disturbance", name)
-                         for name in signals.names("disturbances")])
-    simulator = ws.plant.simulator(trace.sample_time)
-    simulator.reset(point)
-    start = time.perf_counter()
-    for k in range(len(trace.time) - 1):
-        simulator.advance(u[k], d[k])
-        simulator.outputs(u[k], d[k])
-    return time.perf_counter() - start
 
 
 def build_simulator(ws: Workspace) -> None:
@@ -92,36 +72,20 @@ def build_simulator(ws: Workspace) -> None:
     print(f"plant simulator built in {wall:.2f} s (once per plant and sample time; not timed)")
 
 
-def bench_closed_loop(ws: Workspace, name: str, controller) -> None:
-    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
-    setup = ws.setup(spec)
-    point = initial_point(ws.plant, setup)
-    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point))
-    trace = outcome.trace
-    steps = trace.controller_steps
-    plant = plant_seconds(ws, trace, point)
-    print(f"{name:<9s} {outcome.status:<6s} {setup.duration:4.0f} s in {wall:5.2f} s "
-          f"(cpu {cpu:5.2f} s): RTF {setup.duration / wall:4.0f}x (on cpu time "
-          f"{setup.duration / cpu:4.0f}x); per step: controller "
-          f"{1e6 * trace.controller_seconds / steps:5.1f} us, plant "
-          f"{1e6 * plant / (steps - 1):5.1f} us, remainder (loop, logging) "
-          f"{1e6 * (wall - trace.controller_seconds - plant) / steps:5.1f} us")
-
-
 def main() -> None:
     print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))
-        controller = bench_design(ws)
+        bench_design(ws)
         print(f"\nscenario {SCENARIO!r} (target RTF >= 500x for {CONTROLLER})")
         build_simulator(ws)
-        bench_closed_loop(ws, CONTROLLER, controller)
-        bench_closed_loop(ws, BASELINE, ws.controller(BASELINE, SCENARIO))
+        closed_loop(ws, CONTROLLER, SCENARIO)  # its design from the workspace's cache
+        closed_loop(ws, BASELINE, SCENARIO)
         rate, wall, cpu = timed(lambda: ws.controller(RATE_BOUNDED, SCENARIO))
         print(f"\n{RATE_BOUNDED} design (once)   {wall:6.2f} s (cpu {cpu:6.2f} s)  gamma "
               f"{rate.gamma:.5g}")
-        bench_closed_loop(ws, RATE_BOUNDED, rate)
+        closed_loop(ws, RATE_BOUNDED, SCENARIO)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

@@ -25,9 +25,8 @@ import control
 import numpy as np
 
 from acstudy.runner import Workspace
-from acstudy.simulate import initial_point, simulate
 from acstudy.synthesis import SwitchingSurface, affine_basis, hinf_switched
-from timing import print_load, timed
+from timing import closed_loop, print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-full-envelope.toml"
 SCENARIO = "full-envelope"
@@ -73,20 +72,6 @@ def bench_study_designs(ws: Workspace) -> None:
               f" {wall:7.1f} s (cpu {cpu:7.1f} s), gamma {float(out['gamma']):.5g}")
 
 
-def bench_closed_loop(ws: Workspace, name: str) -> None:
-    controller = ws.controller(name, SCENARIO)
-    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
-    setup = ws.setup(spec)
-    point = initial_point(ws.plant, setup)
-    ws.plant.simulator(setup.sample_time)   # the plant's one-off build, not timed
-    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point))
-    trace = outcome.trace
-    print(f"{name:<16s} {outcome.status:<6s} {setup.duration:5.0f} s in {wall:6.2f} s (cpu "
-          f"{cpu:6.2f} s): RTF {setup.duration / wall:5.0f}x (cpu {setup.duration / cpu:5.0f}x),"
-          f" controller {1e6 * trace.controller_seconds / trace.controller_steps:5.1f} us "
-          f"per step")
-
-
 def main() -> None:
     print_load()
     bench_subset_counts()
@@ -98,7 +83,7 @@ def main() -> None:
             bench_study_designs(ws)
         print(f"\nscenario {SCENARIO!r} (target RTF >= 500x)")
         for name in switched_names(ws) + ["pid"]:
-            bench_closed_loop(ws, name)
+            closed_loop(ws, name, SCENARIO)
     print_load()
 
 

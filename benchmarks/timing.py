@@ -1,9 +1,15 @@
-"""Shared by the benchmark scripts: timing of one call and the machine's load."""
+"""Shared by the benchmark scripts: timing of one call, the machine's load, and the closed-loop
+real-time factor of one run."""
 
 from __future__ import annotations
 
 import os
 import time
+
+import numpy as np
+
+#: the closed-loop real-time factor the controllers aim at (simulated s per wall s)
+TARGET_RTF = 500.0
 
 
 def timed(run):
@@ -17,3 +23,50 @@ def print_load() -> None:
     """The load average: wall times above the cpu times mean this process waited for a core."""
     load = os.getloadavg()
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+
+
+def plant_seconds(ws, trace, point) -> tuple[float, float]:
+    """Wall and cpu s of the plant alone (advance + outputs) on a run's inputs and disturbances,
+    through a fresh simulator of the workspace's plant."""
+    signals = ws.plant.signals
+    u = np.column_stack([trace.column("input", name) for name in signals.names("inputs")])
+    d = np.column_stack([trace.column("disturbance", name)
+                         for name in signals.names("disturbances")])
+    simulator = ws.plant.simulator(trace.sample_time)
+    simulator.reset(point)
+
+    def replay():
+        for k in range(len(trace.time) - 1):
+            simulator.advance(u[k], d[k])
+            simulator.outputs(u[k], d[k + 1])
+    _, wall, cpu = timed(replay)
+    return wall, cpu
+
+
+def closed_loop(ws, name: str, scenario: str, width: int = 14):
+    """Simulate controller ``name`` on ``scenario`` as the runner does (its estimators, its
+    design from the workspace's cache; the plant's one-off simulator build not timed) and print
+    the real-time factor on wall and cpu time against ``TARGET_RTF``, and per sample the
+    controller's time as ``simulate`` measures it (estimators included), the plant's (replayed
+    alone) and the remainder (the loop: measurements, checks, logging). Returns the outcome."""
+    from acstudy.simulate import simulate
+    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == scenario)
+    setup = ws.setup(spec)
+    point = ws.initial_point(scenario)
+    estimators = ws.estimators(name, scenario, point)
+    controller = ws.controller(name, scenario, point, estimators)
+    ws.plant.simulator(setup.sample_time)
+    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point, estimators))
+    trace = outcome.trace
+    steps = trace.controller_steps
+    plant_wall, plant_cpu = plant_seconds(ws, trace, point)
+    simulated = trace.time[-1] - trace.time[0] if len(trace.time) > 1 else 0.0
+    rtf = simulated / wall
+    us = 1e6 / steps
+    print(f"{name:<{width}s} {outcome.status:<6s} {simulated:5.0f} s in {wall:6.2f} s (cpu "
+          f"{cpu:6.2f} s): RTF {rtf:5.0f}x (cpu {simulated / cpu:5.0f}x; target >= "
+          f"{TARGET_RTF:.0f}x: {'met' if rtf >= TARGET_RTF else 'NOT met'}); per sample "
+          f"{us * wall:6.1f} us = controller {us * trace.controller_seconds:6.1f} + plant "
+          f"{us * plant_wall:6.1f} (cpu {us * plant_cpu:6.1f}) + loop "
+          f"{us * (wall - trace.controller_seconds - plant_wall):5.1f} us")
+    return outcome
