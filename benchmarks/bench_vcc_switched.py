@@ -1,5 +1,12 @@
 """Benchmark of "vcc-switched" (printed, not asserted). Run: python benchmarks/bench_vcc_switched.py
 
+0. the issue's 900 s open-loop step scenario (``bench_vcc.EVENTS``: steps in Nc, alpha and the
+   four disturbances from Nc 1700 rpm, SH 6 K) for both plants against CasADi's CVODES (rtol =
+   atol = 1e-6) on the same equations, in this process, best of 3 by cpu: "vcc-mbm" against
+   ``cycle.xdot``; "vcc-switched" against its active mode's xdot = Z^-1 sigma f, one CVODES call
+   per constant-input segment and mode, output every 0.1 s, the plant's reset maps applied at
+   the switch times vcc-switched located (none on this scenario: it stays superheated/
+   subcooled); the speed ratios and the final states' agreement;
 1. real-time factor of a flooding scenario (400 s at 0.1 s samples: the valve opens to 42 % until
    the evaporator floods, the condenser keeping its zones, then closes until it recovers; the
    study's valve opens wide), one advance() per sample, with
@@ -23,8 +30,9 @@ import numpy as np
 
 from acstudy import OperatingPoint
 from acstudy_vcc.cycle import STATE_SCALES
-from acstudy_vcc.switched_modes import MODES
+from acstudy_vcc.switched_modes import MODES, split
 from acstudy_vcc.switched_plant import make_switched
+from bench_vcc import EVENTS, cvodes_run, run_compiled
 from timing import print_load, timed
 
 FLOODED = "flooded/subcooled"
@@ -61,6 +69,7 @@ def main() -> None:
     for mode in MODES:  # code generation (for the cache key) and loading, outside the timings
         plant.compiled(mode)
     print(f"{len(MODES)} mode libraries loaded in {time.perf_counter() - tic:.1f} s")
+    bench_step_scenario(plant)
     low_load = plant.trim({"Nc": 1500.0, "SH": 8.0}, {"m_ea": 0.08})
     alpha0 = float(low_load.inputs[1])
 
@@ -71,7 +80,8 @@ def main() -> None:
     (total, switching, switches), wall, cpu = timed(lambda: run(sim, low_load, flooding, 4000))
     print(f"flooding 400 s: {total:.3f} s in advance() (wall {wall:.3f} s, cpu {cpu:.3f} s), "
           f"real-time factor {400.0 / total:.0f}x; {switches} switches, "
-          f"{switching * 1e3:.1f} ms in their samples")
+          f"{switching * 1e3:.1f} ms in their samples ({sim.dense_hits} located on the dense "
+          f"output, {sim.dense_misses} refined by steps)")
 
     nominal = plant.trim({"pe": 2.0e5, "SH": 5.0})
 
@@ -94,6 +104,86 @@ def main() -> None:
     bench_startup_shutdown(plant)
 
 
+def mode_ode(plant, mode: str):
+    """(x, p, xdot) of ``mode`` with p = [u; d; clutch], from its (Z, sigma f) at sigma = 1."""
+    x, p = ca.MX.sym("x", 12), ca.MX.sym("p", 7)
+    E, F = plant.models[mode].system(x, ca.MX(0, 1), p[:2], ca.vertcat(p[2:], 1.0))
+    return x, p, ca.solve(E, F)
+
+
+def cvodes_switched(plant, point, samples: int, events, tolerance: float):
+    """The step scenario by CVODES in the mode vcc-switched was in: one call per segment
+    between input steps and switch ``events`` (time, from, to), the reset map applied at each
+    switch, output every 0.1 s. (final state, wall s, cpu s), the integrators built first."""
+    switches = sorted((t, a, b) for t, a, b in events)
+    bounds = sorted({0.0, samples * 0.1} | {k * 0.1 for k in EVENTS if k < samples}
+                    | {t for t, _, _ in switches})
+    odes, plan = {}, []
+    mode, clutch = point.mode, 1.0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        for t, source, target in switches:
+            if t == a:
+                if source.startswith("clutch"):
+                    clutch = 1.0 if target == "clutch engaged" else 0.0
+                else:
+                    mode = target
+                plan.append(("switch", source, target, clutch))
+        if mode not in odes:
+            x, p, xdot = mode_ode(plant, mode)
+            odes[mode] = {"x": x, "p": p, "ode": xdot}
+        grid = [t - a for t in 0.1 * np.arange(1, samples + 1) if a + 1e-9 < t < b - 1e-9]
+        integrator = ca.integrator("cvodes", "cvodes", odes[mode], 0.0, grid + [b - a],
+                                   {"abstol": tolerance, "reltol": tolerance})
+        plan.append(("segment", a, integrator, clutch))
+
+    def run():
+        u, d, xk = point.inputs.copy(), point.disturbances.copy(), point.state.copy()
+        for step in plan:
+            if step[0] == "switch":
+                _, source, target, engaged = step
+                if not source.startswith("clutch"):
+                    xk = plant.maps(source, target, xk, u, np.r_[d, engaged, 1.0])
+                continue
+            _, a, integrator, engaged = step
+            k = int(round(a * 10))
+            if abs(a - k * 0.1) < 1e-9 and k in EVENTS:
+                kind, i, delta = EVENTS[k]
+                (u if kind == "u" else d)[i] += delta
+            xk = np.asarray(integrator(x0=xk, p=np.r_[u, d, engaged])["xf"][:, -1]).ravel()
+        return xk
+    return timed(run)
+
+
+def best(runs):
+    """The fastest of several (result, wall, cpu) runs, by cpu time."""
+    return min(runs, key=lambda r: r[2])
+
+
+def bench_step_scenario(plant) -> None:
+    samples, repeat = 9000, 3
+    point = plant.trim({"Nc": 1700.0, "SH": 6.0})
+    mbm = plant.base
+    for label, target, reference in (("vcc-mbm", mbm, None), ("vcc-switched", plant, None)):
+        run_compiled(target, point, 10)  # load
+        ours = best([timed(lambda: run_compiled(target, point, samples)[1])
+                     for _ in range(repeat)])
+        sim = ours[0]
+        if target is mbm:
+            cv = best([cvodes_run(mbm, point, samples, 1e-6) for _ in range(repeat)])
+            extra = f"{sim.newton_refreshes} refreshes of L"
+        else:
+            cv = best([cvodes_switched(plant, point, samples, sim.events, 1e-6)
+                       for _ in range(repeat)])
+            extra = (f"{len(sim.events)} switches "
+                     f"{[(round(t, 3), b) for t, _, b in sim.events][:6]}, mode at the end "
+                     f"{sim.mode}")
+        agreement = np.max(np.abs(sim.state - cv[0]) / np.abs(cv[0]))
+        print(f"{label}, 900 s step scenario: {ours[1]:.3f} s wall, {ours[2]:.3f} s cpu "
+              f"({extra}); CVODES 1e-6 on the same equations {cv[1]:.3f} s wall, {cv[2]:.3f} s "
+              f"cpu; speed ratio CVODES / {label}: {cv[1] / ours[1]:.2f}x wall, "
+              f"{cv[2] / ours[2]:.2f}x cpu; final states agree to {agreement:.1e} (relative)")
+
+
 def bench_startup_shutdown(plant) -> None:
     air = {"T_ea_in": 303.15, "T_ca_in": 303.15}
     stopped = plant.trim({"Nc": 0.0, "alpha": 45.0}, air)
@@ -111,18 +201,8 @@ def bench_startup_shutdown(plant) -> None:
     drift = np.abs(np.array(charges) / plant.charge(stopped.state, stopped.mode) - 1).max()
     print(f"start-up/shut-down 1000 s: {total:.3f} s in advance() (wall {wall:.3f} s, cpu "
           f"{cpu:.3f} s), real-time factor {1000.0 / total:.0f}x; {switches} switches, "
-          f"{switching * 1e3:.1f} ms in their samples; charge drift {drift:.1e}")
-
-
-def flooded_ode(plant):
-    """xdot(x, [u; d]) of the flooded mode, from its residual r(x, v) = Z v - f."""
-    model = plant.models[FLOODED]
-    x, v, p = ca.MX.sym("x", 12), ca.MX.sym("v", 12), ca.MX.sym("p", 6)
-    ds = ca.vertcat(p[2:], 1.0, 1.0)  # clutch engaged, sigma 1
-    r = model.residual(x, v, ca.MX(0, 1), p[:2], ds)
-    parts = ca.Function("parts", [x, v, p], [ca.jacobian(r, v), r])
-    Z, r0 = parts(x, ca.DM.zeros(12), p)
-    return x, p, ca.solve(Z, -r0)
+          f"{switching * 1e3:.1f} ms in their samples ({sim.dense_hits} located on the dense "
+          f"output, {sim.dense_misses} refined by steps); charge drift {drift:.1e}")
 
 
 def bench_cvodes(plant, flooded_state, u0, d) -> None:
@@ -139,7 +219,7 @@ def bench_cvodes(plant, flooded_state, u0, d) -> None:
             sim.advance(np.array([u0[0], valve_at(k * 0.1)]), d)
         return sim.state
     x_ours, wall_ours, cpu_ours = timed(ours)
-    x, p, xdot = flooded_ode(plant)
+    x, p, xdot = mode_ode(plant, FLOODED)
     segments = [(0.0, 10.0), (10.0, 100.0), (100.0, 200.0)]
     integrators = [ca.integrator(f"cv{i}", "cvodes", {"x": x, "p": p, "ode": xdot}, 0.0,
                                  np.arange(1, int(round((b - a) / 0.1)) + 1) * 0.1,
@@ -149,7 +229,7 @@ def bench_cvodes(plant, flooded_state, u0, d) -> None:
     def theirs():
         state = flooded_state.copy()
         for (a, _), integrator in zip(segments, integrators):
-            out = integrator(x0=state, p=np.r_[u0[0], valve_at(a), d])["xf"]
+            out = integrator(x0=state, p=np.r_[u0[0], valve_at(a), d, 1.0])["xf"]
             state = np.asarray(out)[:, -1].ravel()
         return state
     x_cv, wall_cv, cpu_cv = timed(theirs)

@@ -7,10 +7,11 @@ import pytest
 from CoolProp.CoolProp import PropsSI
 
 from acstudy import OperatingPoint, PlantError
-from acstudy_vcc.switched_condenser import CONDENSER_MODES, lengths
+from acstudy_vcc.switched_condenser import CONDENSER_MODES, HAS_SUPERHEATED, lengths
 from acstudy_vcc.switched_modes import RUNNING, split
 from acstudy_vcc.switched_parameters import SwitchedParams
 from acstudy_vcc.switched_plant import EQUALIZED, make_switched
+from acstudy_vcc.switched_simulator import DWELL
 
 pytestmark = pytest.mark.slow
 
@@ -183,3 +184,29 @@ def test_thermostat_cycles_the_clutch_with_hysteresis(plant):
     assert np.count_nonzero(np.diff(engaged)) == len(clutch) - 1
     assert np.all(y[engaged == 0.0, 10] == 0.0)  # released: no compressor flow
     assert np.abs(y[:, CHARGE] / start["charge"] - 1).max() < 1e-9
+
+
+def test_a_switch_held_back_by_the_dwell_happens_inside_the_sample(plant):
+    """A 0.2 s clutch release: the condenser loses its superheated zone at ~1.15 s; after the
+    restart at 1.2 s the zone's guard (desuperheating load) is past zero at once, so the dwell
+    holds the switch back until DWELL after the zone vanished. It happens there, inside the
+    sample (not at the next sample start, where a check at sample starts would put it), and
+    its time converges as the sample time shrinks, as the vanishing time does."""
+    start = plant.trim({"pe": 2.0e5, "SH": 5.0})
+    held = []
+    for h in (0.05, 0.025):
+        *_, sim = run(plant, start, clutch_schedule(start, [(0.0, start.inputs[0]),
+                                                            (1.0 - 1e-9, 0.0),
+                                                            (1.2 - 1e-9, start.inputs[0])]),
+                      1.6, sample_time=h)
+        switches = [(t, split(a)[1], split(b)[1]) for t, a, b in sim.events]
+        lost = [t for t, a, b in switches if HAS_SUPERHEATED[a] and not HAS_SUPERHEATED[b]]
+        back = [t for t, a, b in switches if HAS_SUPERHEATED[b] and not HAS_SUPERHEATED[a]]
+        assert lost and back, switches
+        assert back[0] == pytest.approx(lost[0] + DWELL, abs=1e-9), switches
+        assert back[0] > 1.2, switches  # after the restart: the dwell held it back
+        phase = back[0] / h - np.floor(back[0] / h)
+        assert 1e-3 < phase < 1 - 1e-3, (h, back[0])  # inside a sample, not on the grid
+        held.append(back[0])
+    # measured 1.354176 s and 1.354616 s; deferred to sample starts they would be 1.4 and 1.375
+    assert abs(held[0] - held[1]) < 2e-3, held

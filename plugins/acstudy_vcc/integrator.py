@@ -258,3 +258,39 @@ def phi_products(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     block[n:2 * n, 2 * n:] = np.eye(n)
     top = scipy.linalg.expm(block)[:n]
     return top[:, n:2 * n], top[:, 2 * n:]
+
+
+def _phi_scalars(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """phi_1(z), phi_2(z) elementwise for complex z (Taylor series where |z| < 0.1)."""
+    small = np.abs(z) < 0.1
+    zs = np.where(small, 1.0, z)
+    e = np.exp(zs)
+    phi1 = np.where(small, 0.0, (e - 1) / zs)
+    phi2 = np.where(small, 0.0, (e - 1 - zs) / zs**2)
+    t1, t2, term = np.zeros_like(z), np.zeros_like(z), np.ones_like(z)
+    for k in range(1, 10):  # z^(k-1)/k! and z^(k-1)/(k+1)!
+        term = term / k if k > 1 else term
+        t1 = t1 + term
+        t2 = t2 + term / (k + 1)
+        term = term * z
+    return np.where(small, t1, phi1), np.where(small, t2, phi2)
+
+
+class ScaledPhi:
+    """(phi_1(s hL), phi_2(s hL)) for many scale factors s from one eigendecomposition of hL
+    (event location: steps of several lengths from one state). ``None`` from ``__call__`` where
+    the eigenvectors are too ill-conditioned for that (then use ``phi_products``)."""
+
+    MAX_CONDITION = 1e8
+
+    def __init__(self, hL: np.ndarray):
+        self._lambda, self._V = np.linalg.eig(hL)
+        self._ok = np.linalg.cond(self._V) < self.MAX_CONDITION
+        self._V_inv = np.linalg.inv(self._V) if self._ok else None
+
+    def __call__(self, s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        if not self._ok:
+            return None
+        phi1, phi2 = _phi_scalars(s * self._lambda)
+        V, V_inv = self._V, self._V_inv
+        return ((V * phi1) @ V_inv).real, ((V * phi2) @ V_inv).real

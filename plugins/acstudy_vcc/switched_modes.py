@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, OUTPUTS, STATES, _product
+from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, OUTPUTS, STATES, _matrix, _product
 from acstudy_vcc.flow_devices import compressor
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.properties import refrigerant
@@ -49,7 +49,9 @@ def split(mode: str) -> tuple[str, str]:
 class ModeModel:
     """One mode's CasADi functions. Arguments (x, u, d_s) with d_s = [d; clutch; sigma].
 
-    residual(x, v, z, u, d_s): time-scaled implicit residual; storage(x): the two heat
+    residual(x, v, z, u, d_s): time-scaled implicit residual Z(x) v - sigma f; system(x, z, u,
+    d_s) -> (Z, sigma f), the same residual's coefficient of v and its right-hand side (the
+    integrator's cheap rates); storage(x): the two heat
     exchangers' masses (rows 1 and 7 are their time derivatives); outputs(x, u, d_s): the
     plant outputs; guard(x, u, d_s): ``GUARDS`` (each crosses 0 upward when its zone must
     appear or vanish) and the evaporator air outlet temperature (K, for a thermostat);
@@ -58,6 +60,7 @@ class ModeModel:
 
     name: str
     residual: ca.Function
+    system: ca.Function
     storage: ca.Function
     outputs: ca.Function
     guard: ca.Function
@@ -106,6 +109,8 @@ def build_mode(params: VccParams, mode: str) -> ModeModel:
     return ModeModel(
         mode,
         ca.Function("residual", [x, v, z, u, ds], [residual]),
+        ca.Function("system", [x, z, u, ds], [_matrix(rows, x), sigma * f], ["x", "z", "u", "d"],
+                    ["E", "F"]),
         ca.Function("storage", [x], [ca.vertcat(evap.mass, cond.mass)]),
         ca.Function("outputs", args, [y]),
         ca.Function("guard", args, [ca.vertcat(evap.guard, *cond.guards(m_c), T_ea_out)]),

@@ -23,7 +23,7 @@ from acstudy_vcc.simulator import ExponentialSimulator
 from acstudy_vcc.switched_maps import ResetMaps
 from acstudy_vcc.switched_modes import MODES, RUNNING, ModeModel, build_mode
 from acstudy_vcc.switched_parameters import SwitchedParams
-from acstudy_vcc.switched_simulator import ModeRuntime, SwitchedSimulator
+from acstudy_vcc.switched_simulator import ModeRuntime, PartialSteps, SwitchedSimulator
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
 EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
@@ -69,11 +69,21 @@ def _compiled(params_json: str, mode: str) -> tuple:
                                 substeps=sim.substeps, newton_iterations=sim.newton_iterations,
                                 robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                 robust_iterations=ROBUST_ITERATIONS,
-                                state_scale=np.array(STATE_SCALES),
+                                state_scale=np.array(STATE_SCALES), system=model.system,
                                 projection_iterations=PROJECTION_ITERATIONS)
-    fns = fns + [model.outputs, model.guard, model.internals]
+    fns = fns + [model.outputs, model.guard, model.internals, _state_rate(model)]
     stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
     return fns, compile_library(fns, stem, sim.compile)
+
+
+def _state_rate(model: ModeModel) -> ca.Function:
+    """``state_rate(x, u, d_s) -> xdot``: the mode's state derivative (per unit of time scaled
+    by sigma), for the dense output of a step (event location)."""
+    x, u = ca.MX.sym("x", len(STATES)), ca.MX.sym("u", len(INPUTS))
+    ds = ca.MX.sym("d", len(DISTURBANCE_NAMES) + 2)
+    E, F = model.system(x, ca.MX(0, 1), u, ds)
+    return ca.Function("state_rate", [x, u, ds], [ca.solve(E, F, "qr")], ["x", "u", "d"],
+                       ["xdot"])
 
 
 class VccSwitchedPlant:
@@ -187,7 +197,7 @@ class VccSwitchedPlant:
                 runtimes[mode] = ModeRuntime(
                     mode, ExponentialSimulator(main_fns, sample_time, settings, _no_algebraic),
                     ExponentialSimulator(probe_fns, sample_time, settings, _no_algebraic),
-                    main_fns)
+                    PartialSteps(bind(*compiled), STEP_TIME), main_fns)
             return runtimes[mode]
 
         thermostat = self.params.thermostat

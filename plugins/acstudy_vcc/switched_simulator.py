@@ -5,10 +5,13 @@ Each sample first takes the mode's ordinary step (``ExponentialSimulator``, the 
 integrator with its projection onto the run's charge, compiled once for a step of
 ``step_time`` and time-scaled by sample_time / step_time): at sample_time = step_time a sample
 without a switch is a "vcc-mbm" sample.
-When a guard is crossed at the end (or the step fails), the sample is redone from its start:
-the crossing instant tau of G = max_i g_i (the mode's guards, ``switched_modes.GUARDS``, and the
-thermostat's) is found by the Illinois method on G(x(tau)) with x(tau) integrated by the same
-compiled step, time-scaled by sigma = tau / step_time; there the guard that crossed switches its
+When a guard is crossed at the end of that step (or the step fails), the crossing instant tau
+of G = max_i g_i (the mode's guards, ``switched_modes.GUARDS``, and the thermostat's) is found
+on the step's dense output: the cubic Hermite interpolant of the state between the step's ends
+(values and derivatives), on which G costs one guard evaluation per probe (Illinois method).
+One step of the same compiled integrator, time-scaled by sigma = tau / step_time, then goes to
+tau; where the crossing guard there is not within ``DENSE_TOLERANCE`` of zero, tau is refined by
+the Illinois method on G(x(tau)) with such steps. At tau the guard that crossed switches its
 heat exchanger's mode (state mapped by the plant's reset map: charge and wall energy kept) or the
 clutch, and the rest of the sample is integrated in the new mode, which may switch again (in
 halved steps where the new mode's first fast transient needs them).
@@ -17,9 +20,9 @@ Dwell: a zone that has vanished (flooded evaporator, condenser without its super
 subcooled zone) may reappear only ``DWELL`` seconds later. Where the two modes' dynamics point
 across the boundary (a hard compressor start boils the evaporator up to its outlet while the
 flooded outlet dries), hysteresis alone would switch back and forth at once; the reappearing
-guard is therefore masked from the switch time to DWELL after it, measured at sample starts (a
-switch it held back happens at the first sample start after the dwell, where the guard is then
-already past zero).
+guard is therefore masked from the switch time to DWELL after it. A sample in which a dwell ends
+is split there, so a switch the dwell held back happens at the later of the guard's crossing and
+the dwell's end, inside the sample.
 
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
@@ -33,13 +36,15 @@ import numpy as np
 
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
-from acstudy_vcc.simulator import ExponentialSimulator
+from acstudy_vcc.integrator import ScaledPhi
+from acstudy_vcc.simulator import FAILED_RATE, ExponentialSimulator
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
 from acstudy_vcc.switched_modes import MODES, split
 
 EVENT_TIME_TOLERANCE = 1e-9   # relative to the sample time
+DENSE_TOLERANCE = 1e-4        # |crossing guard| at a located switch, relative to its change
 MAX_SWITCHES_PER_SAMPLE = 8
 MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample time
 MAX_HALVINGS = 12             # of a partial step that does not converge
@@ -47,19 +52,74 @@ THERMOSTAT = 4                # index of the thermostat guard (after switched_mo
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
 
 
+class PartialSteps:
+    """Steps of any length tau from one state x0 (event location, the rest of a sample): the
+    mode's compiled exponential step time-scaled by sigma = tau / step_time, with h L taken once
+    at x0 and its phi products for each sigma from one eigendecomposition (``ScaledPhi``); the
+    charge projected onto that of x0. ``step`` returns None where the step fails (its rate above
+    ``simulator.FAILED_RATE``, a non-finite state, or eigenvectors too ill-conditioned)."""
+
+    def __init__(self, functions: dict[str, NumericFunction], step_time: float):
+        self._jacobian, self._step = functions["rate_jacobian"], functions["exponential_step"]
+        self._charge = functions["charge"]
+        self._step_time = step_time
+        self._start: tuple | None = None
+        self._phi: ScaledPhi | None = None
+        self._hL = np.zeros(0)
+
+    def _started(self, x0, u, ds) -> bool:
+        return self._start is not None and all(np.array_equal(a, b) for a, b in
+                                               zip(self._start, (x0, u, ds[:-1])))
+
+    def step(self, x0, u, ds, tau: float) -> np.ndarray | None:
+        """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here)."""
+        if not self._started(x0, u, ds):
+            f = self._jacobian
+            f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = x0, u, ds
+            f.inputs[2][-1] = 1.0
+            f()
+            n = len(x0)
+            self._hL = f.outputs[0].reshape(n, n, order="F").copy()
+            self._phi = ScaledPhi(self._hL)
+            c = self._charge
+            c.inputs[0][:] = x0
+            c()
+            self._step.inputs[6][0] = c.outputs[0][0]
+            self._start = (np.array(x0, float), np.array(u, float), np.array(ds[:-1], float))
+        sigma = tau / self._step_time
+        phi = self._phi(sigma)
+        if phi is None:
+            return None
+        ins = self._step.inputs
+        ins[0][:], ins[1][:], ins[2][:] = x0, u, ds
+        ins[2][-1] = sigma
+        ins[3][:] = (sigma * self._hL).ravel(order="F")
+        ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
+        self._step()
+        out = self._step.outputs
+        if not (out[2][0] <= FAILED_RATE and math.isfinite(out[0].sum())):
+            return None
+        return out[0].copy()
+
+
 class ModeRuntime:
-    """A mode's compiled functions: a main and a probe integrator (separate buffers), its
-    guards and internal signals."""
+    """A mode's compiled functions: a main and a probe integrator and partial steps (separate
+    buffers), its guards, state rate and internal signals."""
 
     def __init__(self, name: str, main: ExponentialSimulator, probe: ExponentialSimulator,
-                 functions: dict[str, NumericFunction]):
-        self.name, self.main, self.probe = name, main, probe
+                 partial: PartialSteps, functions: dict[str, NumericFunction]):
+        self.name, self.main, self.probe, self.partial = name, main, probe, partial
         self._guard, self._internals = functions["guard"], functions["internals"]
+        self._rate = functions["state_rate"]
 
     def _eval(self, f: NumericFunction, x, u, ds) -> np.ndarray:
         f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = x, u, ds
         f()
         return f.outputs[0]
+
+    def rate(self, x, u, ds) -> np.ndarray:
+        """The state derivative (per unit of sigma-scaled time)."""
+        return self._eval(self._rate, x, u, ds).copy()
 
     def guard(self, x, u, ds) -> np.ndarray:
         """The mode's guards and the evaporator air outlet temperature (K)."""
@@ -78,6 +138,42 @@ def _advance(integrator: ExponentialSimulator, u, ds) -> None:
         raise PlantError(f"the step failed: {exc}", state=integrator.state) from exc
 
 
+def _absent(mode: str) -> tuple[int, ...]:
+    """The guards (``switched_modes.GUARDS``) that make a vanished zone of ``mode`` reappear."""
+    evaporator, condenser = split(mode)
+    return tuple(i for i, absent in enumerate((evaporator == "flooded",
+                                               not HAS_SUPERHEATED[condenser],
+                                               not HAS_SUBCOOLED[condenser])) if absent)
+
+
+_ABSENT = {mode: _absent(mode) for mode in MODES}
+
+
+def _illinois(G, a: float, ga: float, b: float, gb: float, tolerance: float) -> float:
+    """The first t in (a, b] past the zero crossing of G (G(a) = ga <= 0 < G(b) = gb), to
+    ``tolerance``: Illinois regula falsi, bisection where G is not finite; t itself where
+    G(t) == 0 exactly."""
+    side = 0
+    while b - a > tolerance:
+        width = b - a
+        t = b - gb * width / (gb - ga) if math.isfinite(gb) and gb != ga else a + width / 2
+        t = min(max(t, a + 1e-3 * width), b - 1e-3 * width)
+        gt = G(t)
+        if gt == 0.0:
+            return t
+        if gt > 0:
+            b, gb = t, gt
+            if side == 1:
+                ga /= 2
+            side = 1
+        else:
+            a, ga = t, gt
+            if side == -1:
+                gb /= 2
+            side = -1
+    return b
+
+
 def _state_point(signals: PlantSignals, x: np.ndarray) -> OperatingPoint:
     return OperatingPoint(signals, np.array(x, float), np.zeros(len(signals.inputs)),
                           np.zeros(len(signals.disturbances)), np.zeros(len(signals.outputs)))
@@ -89,7 +185,8 @@ class SwitchedSimulator:
     ``runtime(mode)`` gives a mode's ``ModeRuntime`` (built on first use); ``switch_map(from,
     to, x, u, d_s) -> x'`` is the plant's reset map; ``thermostat`` None or (off_below,
     on_above) in K. ``events`` lists every switch of the run as (time s, from, to), modes or
-    "clutch engaged" / "clutch released".
+    "clutch engaged" / "clutch released". ``dense_hits`` / ``dense_misses`` count the
+    crossings located on the dense output alone / refined by further steps.
     """
 
     def __init__(self, signals: PlantSignals, runtime, sample_time: float, step_time: float,
@@ -104,12 +201,16 @@ class SwitchedSimulator:
         self.clutch = 1.0
         self.time = 0.0
         self.events: list[tuple[float, str, str]] = []
+        self.dense_hits = self.dense_misses = 0
         self._switches = 0
         self._last_switch = -1.0
         self._vanished = np.full(THERMOSTAT, -math.inf)  # last switch time by guard, s
         self._x = np.zeros(len(signals.states))
         self._u = np.zeros(len(signals.inputs))
         self._d = signals.nominal_disturbances()
+        nd = len(self._d)
+        self._ds_buffer = np.zeros(nd + 2)
+        self._eps = MIN_FRACTION * self.sample_time
 
     def reset(self, point: OperatingPoint) -> None:
         self.mode = point.mode or MODES[0]
@@ -120,19 +221,28 @@ class SwitchedSimulator:
         self.time, self._switches, self._last_switch = 0.0, 0, -1.0
         self._vanished[:] = -math.inf
         self.events = []
+        self.dense_hits = self.dense_misses = 0
 
     def _ds(self, d, sigma: float) -> np.ndarray:
-        return np.r_[d, self.clutch, sigma]
+        """[d; clutch; sigma] (a reused buffer: the compiled functions copy their inputs)."""
+        buffer = self._ds_buffer
+        buffer[:-2] = d
+        buffer[-2], buffer[-1] = self.clutch, sigma
+        return buffer
 
-    def _guards(self, runtime: ModeRuntime, x, u, d) -> np.ndarray:
-        """The mode's guards (reappearing zones masked during the dwell) and the thermostat's
-        (-1 without a thermostat)."""
+    def _dwell_end(self, start: float, end: float) -> float | None:
+        """The first instant in (start, end) at which a dwell ends (a held-back zone may
+        reappear), or None."""
+        ends = [self._vanished[i] + DWELL for i in _ABSENT[self.mode]
+                if start + self._eps < self._vanished[i] + DWELL < end - self._eps]
+        return min(ends) if ends else None
+
+    def _guards(self, runtime: ModeRuntime, x, u, d, t: float) -> np.ndarray:
+        """The mode's guards at time t (reappearing zones masked during their dwell) and the
+        thermostat's (-1 without a thermostat)."""
         g = runtime.guard(x, u, self._ds(d, 1.0))
-        evaporator, condenser = split(runtime.name)
-        absent = (evaporator == "flooded", not HAS_SUPERHEATED[condenser],
-                  not HAS_SUBCOOLED[condenser], False)
-        for i in range(THERMOSTAT):
-            if absent[i] and self.time < self._vanished[i] + DWELL:
+        for i in _ABSENT[self.mode]:
+            if t < self._vanished[i] + DWELL - self._eps:
                 g[i] = -1.0
         if self._thermostat is None:
             g[THERMOSTAT] = -1.0
@@ -143,53 +253,79 @@ class SwitchedSimulator:
         return g
 
     def _partial(self, runtime: ModeRuntime, x, u, d, tau: float) -> np.ndarray:
-        """x(tau) from x by one time-scaled step of the mode's integrator."""
+        """x(tau) from x by one time-scaled step of the mode's integrator (``PartialSteps``;
+        where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError)."""
+        try:
+            y = runtime.partial.step(x, u, self._ds(d, 1.0), tau)
+        except RuntimeError:
+            y = None
+        if y is not None:
+            return y
         runtime.probe.reset(_state_point(self.signals, x))
         _advance(runtime.probe, u, self._ds(d, tau / self._step_time))
         return runtime.probe.state
 
-    def _crossing(self, runtime: ModeRuntime, x, u, d, g0: float, left: float,
-                  g_end: float) -> float:
-        """The first tau in (0, left] past the zero crossing of G, to
-        ``EVENT_TIME_TOLERANCE`` (Illinois regula falsi on G(x(tau)); bisection where the step
-        fails, which counts as past the event)."""
-        a, ga, b, gb = 0.0, g0, left, g_end
-        side = 0
-        while b - a > EVENT_TIME_TOLERANCE * self.sample_time:
-            width = b - a
-            t = b - gb * width / (gb - ga) if math.isfinite(gb) and gb != ga else a + width / 2
-            t = min(max(t, a + 1e-3 * width), b - 1e-3 * width)
+    def _crossing(self, runtime: ModeRuntime, x0, x1, u, d, chunk: float, g0, g1,
+                  t: float) -> tuple[float, np.ndarray]:
+        """(tau, x(tau)): the crossing of G = max guards in the step x0 -> x1 of length chunk
+        (G(x0) <= 0 < G(x1); guards masked as at time t). First on the step's dense output (the
+        cubic Hermite interpolant of the state from its end values and derivatives), checked by
+        one step to that instant; where the step's guard is not within ``DENSE_TOLERANCE`` of
+        zero (relative to the crossing guard's change over the step), refined by the Illinois
+        method on G(x(tau)), x(tau) integrated by the same compiled step."""
+        k = int(np.argmax(g1))
+        scale = max(float(g1[k] - g0[k]), 1e-300)
+        f0, f1 = (chunk * runtime.rate(x, u, self._ds(d, 1.0)) for x in (x0, x1))
+
+        def dense(tau):
+            s = tau / chunk
+            return ((1 + 2 * s) * (1 - s) ** 2 * x0 + s * (1 - s) ** 2 * f0
+                    + s * s * (3 - 2 * s) * x1 - s * s * (1 - s) * f1)
+        tau = _illinois(lambda tau: float(self._guards(runtime, dense(tau), u, d, t).max()),
+                        0.0, float(g0.max()), chunk, float(g1.max()),
+                        EVENT_TIME_TOLERANCE * self.sample_time)
+        x_tau = self._partial(runtime, x0, u, d, tau)
+        g_tau = self._guards(runtime, x_tau, u, d, t)
+        if abs(g_tau[k]) <= DENSE_TOLERANCE * scale and g_tau.max() <= g_tau[k]:
+            self.dense_hits += 1
+            return tau, x_tau
+        self.dense_misses += 1
+        states = {tau: x_tau}
+
+        def actual(tau):
             try:
-                gt = float(self._guards(runtime, self._partial(runtime, x, u, d, t), u, d).max())
+                states[tau] = self._partial(runtime, x0, u, d, tau)
+                g = self._guards(runtime, states[tau], u, d, t)
             except PlantError:
-                gt = math.inf
-            if gt > 0:
-                b, gb = t, gt
-                if side == 1:
-                    ga /= 2
-                side = 1
-            else:
-                a, ga = t, gt
-                if side == -1:
-                    gb /= 2
-                side = -1
-        return b
+                return math.inf
+            return 0.0 if abs(g[k]) <= DENSE_TOLERANCE * scale and g.max() <= g[k] \
+                else float(g.max())
+        G = float(g_tau.max())
+        a, ga, b, gb = (0.0, float(g0.max()), tau, G) if G > 0 else (tau, G, chunk,
+                                                                     float(g1.max()))
+        tau = _illinois(actual, a, ga, b, gb, EVENT_TIME_TOLERANCE * self.sample_time)
+        return tau, states[tau] if tau in states else self._partial(runtime, x0, u, d, tau)
 
     def advance(self, inputs: np.ndarray, disturbances: np.ndarray) -> None:
         u, d = np.asarray(inputs, float), np.asarray(disturbances, float)
         self._u, self._d = u, d
         runtime = self._runtime(self.mode)
-        x0 = self._x.copy()
+        x0 = self._x
         self._switches = 0
-        try:
-            _advance(runtime.main, u, self._ds(d, self.sample_time / self._step_time))
-            x1 = runtime.main.state
-            crossed = self._guards(runtime, x1, u, d).max() > 0
-        except PlantError:
-            x1, crossed = None, True
-        if crossed:
-            x1 = self._located(x0, u, d)
-        self._x = x1
+        first = None
+        if self._dwell_end(self.time, self.time + self.sample_time) is None:
+            try:
+                _advance(runtime.main, u, self._ds(d, self.sample_time / self._step_time))
+                x1 = runtime.main.state
+                g1 = self._guards(runtime, x1, u, d, self.time + 0.5 * self.sample_time)
+                if g1.max() <= 0:
+                    self._x = x1
+                    self.time += self.sample_time
+                    return
+                first = (x1, g1)
+            except PlantError:
+                pass
+        self._x = self._located(x0.copy(), u, d, first)
         self.time += self.sample_time
 
     def _integrable(self, runtime: ModeRuntime, x, u, d, left: float):
@@ -228,25 +364,34 @@ class SwitchedSimulator:
         self.events.append((self._last_switch, source, target))
         return x
 
-    def _located(self, x: np.ndarray, u, d) -> np.ndarray:
-        """The sample from x with its switches located (module docstring)."""
+    def _located(self, x: np.ndarray, u, d, first) -> np.ndarray:
+        """The sample from x with its switches located (module docstring); ``first``: None or
+        (x, guards) at the end of the whole sample in the current mode, already integrated.
+        Steps end where a dwell ends, so a held-back zone reappears at the later of its guard
+        crossing and the dwell's end, inside the sample."""
         left, elapsed = self.sample_time, 0.0
         while left > MIN_FRACTION * self.sample_time:
             runtime = self._runtime(self.mode)
-            g = self._guards(runtime, x, u, d)
-            if g.max() > 0:  # the new mode starts past one of its guards: switch at once
+            now = self.time + elapsed
+            given, first = first, None
+            g = self._guards(runtime, x, u, d, now)
+            if g.max() > 0:  # past one of the guards (a new mode, a dwell ended): switch at once
                 tau, end_guards = 0.0, g
             else:
-                chunk, end = self._integrable(runtime, x, u, d, left)
-                end_guards = self._guards(runtime, end, u, d)
+                dwell_end = self._dwell_end(now, now + left)
+                limit = left if dwell_end is None else dwell_end - now
+                if given is not None and limit == left:
+                    chunk, (end, end_guards) = left, given
+                else:
+                    chunk, end = self._integrable(runtime, x, u, d, limit)
+                    end_guards = self._guards(runtime, end, u, d, now + 0.5 * chunk)
                 if end_guards.max() <= 0:
                     x, left, elapsed = end, left - chunk, elapsed + chunk
                     continue
-                tau = self._crossing(runtime, x, u, d, float(g.max()), chunk,
-                                     float(end_guards.max()))
-                x = self._partial(runtime, x, u, d, tau)
-                end_guards = self._guards(runtime, x, u, d)
-            self._last_switch = self.time + elapsed + tau
+                tau, x = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
+                                        now + 0.5 * chunk)
+                end_guards = self._guards(runtime, x, u, d, now + 0.5 * tau)
+            self._last_switch = float(now + tau)
             x = self._switch(int(np.argmax(end_guards)), x, u, d)
             self._switches += 1
             left, elapsed = left - tau, elapsed + tau
