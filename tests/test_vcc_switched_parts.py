@@ -71,3 +71,18 @@ def test_thermostat_parameters():
     assert params.base().model_dump() == SwitchedParams().base().model_dump()
     with pytest.raises(ValidationError, match="on_above .* must be above off_below"):
         SwitchedParams.model_validate({"thermostat": {"off_below": 277.0, "on_above": 276.0}})
+
+
+def test_scaled_phi_products_match_the_block_exponential():
+    """phi_1(s A), phi_2(s A) from one eigendecomposition (event location's partial steps)
+    equal the top row of the block exponential, for a singular A (the charge invariant makes
+    h L singular) and scale factors from 1e-9 to 3."""
+    from acstudy_vcc.integrator import ScaledPhi, phi_products
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(12, 12)) - 4.0 * np.eye(12)
+    A[:, 3] = 0.0
+    phi = ScaledPhi(A)
+    for s in (1e-9, 1e-3, 0.05, 0.5, 1.0, 3.0):
+        got, want = phi(s), phi_products(s * A)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
