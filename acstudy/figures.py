@@ -240,10 +240,15 @@ MODE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "
 
 
 def _partitioned_runs(manifest: dict, traces: list[Trace]) -> dict[str, Trace]:
-    """Per controller that records a partition and logs ``mode``: its first run (lowest seed)."""
+    """Per controller that records a partition and logs ``mode`` and the partition's scheduling
+    columns: its first run (lowest seed)."""
     out: dict[str, Trace] = {}
     for trace in sorted(traces, key=lambda tr: tr.run["seed"]):
-        if trace.run.get("partition") and MODE_COLUMN in trace.columns:
+        record = trace.run.get("partition")
+        if not record or MODE_COLUMN not in trace.columns:
+            continue
+        partition = SwitchingPartition.from_record(record)
+        if all(partition.column(n) in trace.columns for n in partition.signals):
             out.setdefault(trace.run["controller"], trace)
     return out
 
@@ -278,7 +283,7 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
         unit = _schedule_unit(partition, signal, units)
         _draw_bands(ax, partition, signal, unit)
         values = unit(trace.columns[partition.column(signal)])
-        _draw_by_mode(ax, trace.time, values, mode, partition)
+        _draw_by_mode(ax, trace.time, values, mode)
         _draw_switches(ax, trace.time[switches], values[switches], mode, switches)
         ax.set_ylabel(_label(f"{signal} (scheduling)", unit))
         ax.grid(True, alpha=0.3)
@@ -286,7 +291,7 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
             ax.set_xlabel("time [s]")
     if not others:
         _legend_outside(fig.axes[1])
-    if others:
+    else:
         ax = fig.add_subplot(grid[:, 1])
         y, x = signals[0], others[0]
         ux, uy = _schedule_unit(partition, x, units), _schedule_unit(partition, y, units)
@@ -301,7 +306,7 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
                            lw=1.0)
         xs = ux(trace.columns[partition.column(x)])
         ys = uy(trace.columns[partition.column(y)])
-        _draw_by_mode(ax, xs, ys, mode, partition, legend=False)
+        _draw_by_mode(ax, xs, ys, mode, legend=False)
         _draw_switches(ax, xs[switches], ys[switches], mode, switches, legend=False)
         ax.set_xlabel(_label(x, ux))
         ax.set_ylabel(_label(y, uy))
@@ -339,7 +344,7 @@ def _draw_bands(ax: Axes, partition: SwitchingPartition, signal: str,
 
 
 def _draw_by_mode(ax: Axes, x: np.ndarray, y: np.ndarray, mode: np.ndarray,
-                  partition: SwitchingPartition, legend: bool = True) -> None:
+                  legend: bool = True) -> None:
     """The curve (x, y) in pieces coloured by the active mode."""
     edges = np.concatenate([[0], np.flatnonzero(np.diff(mode) != 0) + 1, [len(mode)]])
     seen: set[int] = set()

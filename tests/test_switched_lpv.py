@@ -210,7 +210,14 @@ def test_report_draws_the_switching_sequence_on_the_partition():
                            "output/pe": pe, "output/SH": sh + 0.1}, {})
     units = {"internal/schedule.SH": DisplayUnit("K"), "output/pe": DisplayUnit("kPa", 1e-3),
              "output/SH": DisplayUnit("K")}
-    fig = partition_figure({"controllers": {"switched": {}}}, "x", trace, units)
+    from acstudy.figures import _partitioned_runs
+    manifest = {"controllers": {"switched": {}}}
+    # drawn only for runs that record a partition and log its scheduling column
+    bare = Trace(run, t, {"internal/mode": mode, "output/pe": pe, "output/SH": sh}, {})
+    plain = Trace({**run, "partition": None}, t, trace.columns, {})
+    assert _partitioned_runs(manifest, [bare, plain]) == {}
+    assert _partitioned_runs(manifest, [bare, trace]) == {"switched": trace}
+    fig = partition_figure(manifest, "x", trace, units)
     top, band, plane = fig.axes
     np.testing.assert_array_equal(top.lines[0].get_ydata(), mode)
     # the two subsets as shaded bands over their SH intervals (overlap 8-9 K)
