@@ -19,11 +19,11 @@ from acstudy_vcc.integrator import exponential_functions
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import ROBUST_ITERATIONS, ROBUST_SUBSTEPS, VccPlant, plant_signals
 from acstudy_vcc.properties import refrigerant
-from acstudy_vcc.simulator import ExponentialSimulator
 from acstudy_vcc.switched_maps import ResetMaps
 from acstudy_vcc.switched_modes import MODES, RUNNING, ModeModel, build_mode
 from acstudy_vcc.switched_parameters import SwitchedParams
-from acstudy_vcc.switched_simulator import ModeRuntime, PartialSteps, SwitchedSimulator
+from acstudy_vcc.switched_simulator import (ModeIntegrator, ModeRuntime, PartialSteps,
+                                            SwitchedSimulator)
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
 EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
@@ -195,8 +195,8 @@ class VccSwitchedPlant:
                 compiled = self.compiled(mode)
                 main_fns, probe_fns = bind(*compiled), bind(*compiled)
                 runtimes[mode] = ModeRuntime(
-                    mode, ExponentialSimulator(main_fns, sample_time, settings, _no_algebraic),
-                    ExponentialSimulator(probe_fns, sample_time, settings, _no_algebraic),
+                    mode, ModeIntegrator(main_fns, sample_time, settings, _no_algebraic),
+                    ModeIntegrator(probe_fns, sample_time, settings, _no_algebraic),
                     PartialSteps(bind(*compiled), STEP_TIME), main_fns)
             return runtimes[mode]
 

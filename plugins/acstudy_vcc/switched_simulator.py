@@ -36,7 +36,7 @@ import numpy as np
 
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
-from acstudy_vcc.integrator import ScaledPhi
+from acstudy_vcc.integrator import ScaledPhi, phi_products
 from acstudy_vcc.simulator import FAILED_RATE, ExponentialSimulator
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
@@ -50,6 +50,25 @@ MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample ti
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
+
+
+class ModeIntegrator(ExponentialSimulator):
+    """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
+    eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
+    the block exponential where the eigenvectors are ill-conditioned). Overrides the parent's
+    ``_refresh`` on its buffers (``_jacobian``, ``_step``): follow it if that changes."""
+
+    def _refresh(self, inputs, disturbances) -> None:
+        f = self._jacobian
+        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = self._x, inputs, disturbances
+        f()
+        step = self._step.inputs
+        step[3][:] = f.outputs[0]
+        hL = f.outputs[0].reshape(self._nx, self._nx, order="F")
+        phi = ScaledPhi(hL)(1.0) or phi_products(hL)
+        step[4][:], step[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
+        self._stale = False
+        self.newton_refreshes += 1
 
 
 class PartialSteps:
@@ -313,7 +332,8 @@ class SwitchedSimulator:
         x0 = self._x
         self._switches = 0
         first = None
-        if self._dwell_end(self.time, self.time + self.sample_time) is None:
+        if not _ABSENT[self.mode] or self._dwell_end(self.time,
+                                                     self.time + self.sample_time) is None:
             try:
                 _advance(runtime.main, u, self._ds(d, self.sample_time / self._step_time))
                 x1 = runtime.main.state
