@@ -10,7 +10,9 @@ directory.
 
 Per run: simulated s / wall s and / cpu s (the RTF), and per step the controller's time as
 ``simulate`` measures it (the estimator update included); then the law alone (``step`` and
-``applied`` replayed on the run's estimates) and one estimator update, in cpu us.
+``applied`` replayed on the run's estimates) and one estimator update, in cpu us. The smc law
+and the ekf update are compiled (acstudy.codegen) when the controller and estimator are built,
+outside the timed part, as the plant's simulator is; the last line is smc + ekf's RTF.
 
 The load average is printed first: other processes share the cores, and wall times above the
 cpu times mean this process waited for one.
@@ -48,7 +50,8 @@ def with_variants(data: dict) -> dict:
     return data
 
 
-def closed_loop(ws: Workspace, name: str) -> None:
+def closed_loop(ws: Workspace, name: str) -> tuple[float, float]:
+    """Runs controller ``name`` in closed loop and prints its figures; (RTF wall, RTF cpu)."""
     spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
     setup = ws.setup(spec)
     point = initial_point(ws.plant, setup)
@@ -62,8 +65,9 @@ def closed_loop(ws: Workspace, name: str) -> None:
           f"{cpu:6.2f} s): RTF {setup.duration / wall:5.0f}x (on cpu time "
           f"{setup.duration / cpu:5.0f}x); controller + estimator per step "
           f"{1e6 * trace.controller_seconds / trace.controller_steps:7.1f} us wall")
+    rtf = (setup.duration / wall, setup.duration / cpu)
     if not estimators:
-        return
+        return rtf
     (estimator_name, estimator), = estimators.items()
     measured = np.column_stack([trace.column("measurement", n) for n in ws.measured(SCENARIO)])
     inputs = np.column_stack([trace.column("input", n)
@@ -83,6 +87,7 @@ def closed_loop(ws: Workspace, name: str) -> None:
     _, _, cpu_law = timed(law)
     print(f"{'':<11s} law alone {1e6 * cpu_law / len(measured):6.1f} us cpu per step, "
           f"{estimator_name} update {1e6 * cpu_estimator / len(measured):7.1f} us cpu")
+    return rtf
 
 
 def main() -> None:
@@ -91,9 +96,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))
         print(f"closed loop, scenario {SCENARIO!r}")
-        for name in ("smc", "smc-ukf", "pid", "hold"):
-            closed_loop(ws, name)
+        rtf = {name: closed_loop(ws, name) for name in ("smc", "smc-ukf", "pid", "hold")}
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    wall, cpu = rtf["smc"]
+    print(f"smc + ekf (the studies' declaration): real-time factor {wall:.0f}x wall, {cpu:.0f}x "
+          f"cpu (target 500x; the plant + loop alone: {rtf['hold'][0]:.0f}x wall)")
 
 
 if __name__ == "__main__":

@@ -17,10 +17,11 @@ except that the process noise is scheduled too: Q is discretized at every trim p
 Jacobians, and its own ``disturbance_steps`` intensity, the DC gains differing across the grid)
 and blended like the model. On a linear model it is the Kalman filter.
 
-The per-sample update is one CasADi function (the Jacobians by automatic differentiation, the
-weights spread over the whole grid by :func:`~acstudy_control.scheduling.grid_weights`),
-compiled to C once per filter structure by :mod:`acstudy.codegen` (the network and noise are
-its inputs, so a new design reuses the library).
+The per-sample update is one CasADi function (the Jacobians by the chain rule through p; each
+network evaluation blends the local models of the corners of p's grid cell, found by
+:func:`~acstudy_control.scheduling.cell_function`), compiled to C once per filter structure by
+:mod:`acstudy.codegen` (the network and noise are its inputs, so a new design reuses the
+library).
 """
 
 from __future__ import annotations

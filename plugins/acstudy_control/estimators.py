@@ -274,7 +274,7 @@ class _Filter:
         du = np.asarray(inputs, dtype=float) - self.model.u0
         if self._started:
             self._predict(du)
-        self._started, self._du = True, du
+        self._started = True
         self._update(np.asarray(measurements, dtype=float)[self._used], du)
         m, z = self.model, self.state
         n = len(m.states)
@@ -282,7 +282,6 @@ class _Filter:
                                self._outputs(z, du)])
 
     def _start(self) -> None:
-        self._du = np.zeros(len(self.model.u0))
         self._started = False
 
     @property
