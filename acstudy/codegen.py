@@ -107,8 +107,11 @@ def _library(functions: list[ca.Function], stem: str) -> Path | None:
             return target
         try:
             with atomic_path(target, mode=0o777) as partial:
-                result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o",
-                                         str(partial), "-lm"], capture_output=True, text=True)
+                try:
+                    result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o",
+                                             str(partial), "-lm"], capture_output=True, text=True)
+                except OSError as exc:  # e.g. CC names a program that does not exist
+                    raise _CompileError(str(exc)) from exc
                 if result.returncode != 0:
                     raise _CompileError(result.stderr[-2000:])
         except _CompileError as exc:
