@@ -72,3 +72,29 @@ def test_sc03_clutch_cycling(tmp_path):
     # holds at every sample, to the lag of the wall)
     T = trace["internal/plant.T_ea_out"].to_numpy()
     assert T[clutch == 1.0].min() > 274.15 - 0.05 and T[clutch == 0.0].max() < 281.15 + 0.05
+
+
+def test_condenser_zones(tmp_path):
+    """Low charge, compressor running: the subcooled zone vanishes with the superheated zone
+    present (hot condenser air) and returns (cooler air); with a wide-open valve the
+    superheated one vanishes too with the subcooled one absent (wet compression); the charge
+    kept to 1e-9 in both runs."""
+    done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
+                           str(ROOT / "studies" / "condenser-zones.toml"), "-o", str(tmp_path)],
+                          capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stdout + done.stderr
+    manifest = json.loads((tmp_path / "condenser-zones" / "manifest.json").read_text())
+    runs = {r["scenario"]: r for r in manifest["runs"]}
+    assert {r["status"] for r in runs.values()} == {"ok"}
+    hot, flood = (pd.read_parquet(tmp_path / "condenser-zones" / runs[s]["trace"])
+                  for s in ("hot-air", "hot-air-flood"))
+    assert hot["time"].iloc[-1] == 200.0 and flood["time"].iloc[-1] == 150.0
+    for trace in (hot, flood):
+        assert charge_drift(trace) < 1e-9
+        assert trace["output/m_comp"].min() > 0.0  # the compressor runs throughout
+    assert transitions(hot, "condenser_mode") == {(SUBCOOLED, TWO_PHASE_OUTLET),
+                                                  (TWO_PHASE_OUTLET, SUBCOOLED)}
+    assert transitions(hot, "evaporator_mode") == set()
+    assert {(SUBCOOLED, TWO_PHASE_OUTLET), (TWO_PHASE_OUTLET, TWO_PHASE)} <= \
+        transitions(flood, "condenser_mode")
+    assert transitions(flood, "evaporator_mode") == {(1, 2)}
