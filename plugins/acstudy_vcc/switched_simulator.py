@@ -303,13 +303,17 @@ class SwitchedSimulator:
         tau = _illinois(lambda tau: float(self._guards(runtime, dense(tau), u, d, t).max()),
                         0.0, float(g0.max()), chunk, float(g1.max()),
                         EVENT_TIME_TOLERANCE * self.sample_time)
-        x_tau = self._partial(runtime, x0, u, d, tau)
-        g_tau = self._guards(runtime, x_tau, u, d, t)
-        if abs(g_tau[k]) <= DENSE_TOLERANCE * scale and g_tau.max() <= g_tau[k]:
+        try:
+            x_tau = self._partial(runtime, x0, u, d, tau)
+            g_tau = self._guards(runtime, x_tau, u, d, t)
+        except PlantError:  # the step to tau fails: counts as past the event
+            x_tau, g_tau = None, np.full(len(g1), math.inf)
+        if x_tau is not None and abs(g_tau[k]) <= DENSE_TOLERANCE * scale and \
+                g_tau.max() <= g_tau[k]:
             self.dense_hits += 1
             return tau, x_tau
         self.dense_misses += 1
-        states = {tau: x_tau}
+        states = {} if x_tau is None else {tau: x_tau}
 
         def actual(tau):
             try:
