@@ -412,8 +412,14 @@ class SwitchedSimulator:
                 if end_guards.max() <= 0:
                     x, left, elapsed = end, left - chunk, elapsed + chunk
                     continue
-                tau, x = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
-                                        now + 0.5 * chunk)
+                try:
+                    tau, x_tau = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
+                                                now + 0.5 * chunk)
+                except PlantError:  # no step reaches the crossing: advance half the chunk
+                    half, x = self._integrable(runtime, x, u, d, chunk / 2)
+                    left, elapsed = left - half, elapsed + half
+                    continue
+                x = x_tau
                 end_guards = self._guards(runtime, x, u, d, now + 0.5 * tau)
             self._last_switch = float(now + tau)
             x = self._switch(int(np.argmax(end_guards)), x, u, d)
