@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from acstudy.measurements import Measurements
 from acstudy.protocols import Controller, Estimator, OperatingPoint, Plant, PlantError
@@ -132,8 +133,16 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     ``estimates=`` (name -> values). Shapes are checked as the run goes (RunFailure names the
     component and what it returned). The controller and the estimators get their own copies of
     the measurements and the applied inputs; the references (and their preview) are read-only
-    views.
+    views. BLAS runs on one thread during the run: a sample's matrices are small, and waking
+    OpenBLAS's threads for them costs more than they save (paper-global-tracking's smc run:
+    384x real time with the default threads, 665x with one; measured in benchmarks/bench_smc.py).
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _simulate(plant, controller, setup, point, estimators)
+
+
+def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: OperatingPoint,
+              estimators: Mapping[str, Estimator] | None) -> RunOutcome:
     signals = plant.signals
     times = setup.times
     n = len(times)
