@@ -12,6 +12,9 @@
    the zone storages, scipy solve_ivp BDF), on the first 15 s of the run (steady, then a valve
    step at 10 s): far too slow for 900 s, so the 900 s time is extrapolated from it and the speed
    ratio is taken on the same 15 s (the compiled run's first 15 s are the same).
+
+BLAS runs on one thread, as in ``acstudy.simulate`` (OpenBLAS's threads cost more than they save
+on these small matrices).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import casadi as ca
 import CoolProp.CoolProp as CP
 import numpy as np
 from scipy.integrate import solve_ivp
+from threadpoolctl import threadpool_limits
 
 from acstudy_vcc import VccParams, make_descriptor, make_mbm
 from acstudy.codegen import bind, compile_library
@@ -340,4 +344,5 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(limits=1, user_api="blas"):  # as acstudy.simulate runs a loop
+        main()

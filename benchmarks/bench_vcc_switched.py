@@ -19,6 +19,8 @@
 4. real-time factor of the start-up/shut-down scenario of ``studies/startup-shutdown.toml``
    (1000 s: clutch on from equalized pressures at 30 C, off at 300 s, on at 700 s), with the
    switches, the time in their samples and the charge drift.
+BLAS runs on one thread, as in ``acstudy.simulate`` (OpenBLAS's threads cost more than they save
+on these small matrices).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import time
 
 import casadi as ca
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from acstudy import OperatingPoint
 from acstudy_vcc.cycle import STATE_SCALES
@@ -242,4 +245,5 @@ def bench_cvodes(plant, flooded_state, u0, d) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(limits=1, user_api="blas"):  # as acstudy.simulate runs a loop
+        main()
