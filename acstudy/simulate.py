@@ -233,16 +233,12 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                 estimates[name] = values
                 log_internal[k, slot] = values
             try:
-                if estimators and preview:
-                    command = step(t, measured, padded[k], estimates=estimates,
-                                   preview=padded[k + 1:k + 1 + preview])
-                elif estimators:
-                    command = step(t, measured, padded[k], estimates=estimates)
-                elif preview:
-                    command = step(t, measured, padded[k], preview=padded[k + 1:k + 1 + preview])
-                else:
-                    command = step(t, measured, padded[k])
-                command = np.asarray(command, dtype=float)
+                extra = {}
+                if estimators:
+                    extra["estimates"] = estimates
+                if preview:
+                    extra["preview"] = padded[k + 1:k + 1 + preview]
+                command = np.asarray(step(t, measured, padded[k], **extra), dtype=float)
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 values = command.tolist()

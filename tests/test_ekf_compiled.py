@@ -13,50 +13,35 @@ state and covariance equal filterpy's to 1e-10, for both disturbance models.
 
 import dataclasses
 from itertools import product
-from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 from acstudy_control.ekf import EkfEstimator
 from acstudy_control.estimators import EkfParams
 from acstudy_control.ukf import LocalModelNetwork
 from acstudy_lpv.grid_model import JacobianGridModel
-from acstudy_lpv.jacobian_grid import JacobianGridParams, make_jacobian_grid
-from acstudy_lti.plant import LtiParams, LtiPlant
 from filterpy.kalman import ExtendedKalmanFilter
+from test_estimators import TS, grid, plant  # noqa: F401 (the tank and its trim grid)
 
-from acstudy import BuildContext, EstimatorContext
+from acstudy import EstimatorContext
 from acstudy.lpv import GridLPV
 
-ROOT = Path(__file__).resolve().parents[1]
-TS = 0.5
 NOISE = {"measurement_noise": {"y1": 0.01, "y2": 0.01},
          "state_noise": {"h1": 0.05, "h2": 0.05, "h3": 0.03, "h4": 0.03}}
 
 
 @pytest.fixture(scope="module")
-def plant():
-    data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
-    return LtiPlant(LtiParams.model_validate(data["plant"]["params"]))
-
-
-@pytest.fixture(scope="module")
-def network_model(plant):
+def network_model(grid):
     """The tank's trim grid with point-dependent A, B, C (a nonlinear network)."""
-    params = JacobianGridParams(scheduling=["y1", "y2"],
-                                trim={"y1": (-1.0, 1.0, 3), "y2": (-1.0, 1.0, 3)},
-                                dense={"y1": 3, "y2": 3})
-    model = make_jacobian_grid(params).build(BuildContext(plant, {}))
-    grid = model.trim.model
-    m = grid.matrices
-    y1, y2 = np.meshgrid(*grid.axes.values(), indexing="ij")
+    trim_grid = grid.trim.model
+    m = trim_grid.matrices
+    y1, y2 = np.meshgrid(*trim_grid.axes.values(), indexing="ij")
     a = (1.0 + 0.3 * y1 - 0.2 * y2)[..., None, None]
     b = (1.0 + 0.25 * y2 + 0.1 * y1 * y2)[..., None, None]
     c = (1.0 + 0.15 * y1)[..., None, None]
-    varied = GridLPV(grid.axes, m.A * a, m.B * b, m.C * c, m.D, Bd=m.Bd, Dd=m.Dd,
-                     **grid.signal_names())
-    return JacobianGridModel(model, dataclasses.replace(model.trim, model=varied))
+    varied = GridLPV(trim_grid.axes, m.A * a, m.B * b, m.C * c, m.D, Bd=m.Bd, Dd=m.Dd,
+                     **trim_grid.signal_names())
+    return JacobianGridModel(grid, dataclasses.replace(grid.trim, model=varied))
 
 
 class _Reference(ExtendedKalmanFilter):

@@ -160,10 +160,15 @@ class ExponentialSimulator(_SampledState):
         f()
         step = self._step.inputs
         step[3][:] = f.outputs[0]
-        phi1, phi2 = phi_products(f.outputs[0].reshape(self._nx, self._nx, order="F"))
+        phi1, phi2 = self._phi(f.outputs[0].reshape(self._nx, self._nx, order="F"))
         step[4][:], step[5][:] = phi1.ravel(order="F"), phi2.ravel(order="F")
         self._stale = False
         self.newton_refreshes += 1
+
+    @staticmethod
+    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(phi_1(hL), phi_2(hL)) at a refresh of L."""
+        return phi_products(hL)
 
     def _try(self, inputs, disturbances) -> bool:
         step = self._step

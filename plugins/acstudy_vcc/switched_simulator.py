@@ -55,20 +55,11 @@ DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no c
 class ModeIntegrator(ExponentialSimulator):
     """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
     eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
-    the block exponential where the eigenvectors are ill-conditioned). Overrides the parent's
-    ``_refresh`` on its buffers (``_jacobian``, ``_step``): follow it if that changes."""
+    the block exponential where the eigenvectors are ill-conditioned)."""
 
-    def _refresh(self, inputs, disturbances) -> None:
-        f = self._jacobian
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = self._x, inputs, disturbances
-        f()
-        step = self._step.inputs
-        step[3][:] = f.outputs[0]
-        hL = f.outputs[0].reshape(self._nx, self._nx, order="F")
-        phi = ScaledPhi(hL)(1.0) or phi_products(hL)
-        step[4][:], step[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
-        self._stale = False
-        self.newton_refreshes += 1
+    @staticmethod
+    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return ScaledPhi(hL)(1.0) or phi_products(hL)
 
 
 class PartialSteps:
