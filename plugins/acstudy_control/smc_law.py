@@ -55,8 +55,6 @@ def surface_gains(pole, bound, margin, layer_time, rate_bound=None) -> SurfaceGa
 class BoundaryLayer:
     """v = -K sat(s / phi)."""
 
-    integrating = False
-
     def __init__(self, gains: SurfaceGains):
         self.gain, self.layer = gains.gain, gains.layer
 
@@ -82,8 +80,6 @@ class BoundaryLayer:
 
 class SuperTwisting:
     """v = -k1 |s|^1/2 sign(s) + nu, nu_{k+1} = nu_k - h k2 sign(s_k)."""
-
-    integrating = True
 
     def __init__(self, gains: SurfaceGains):
         if not np.all(np.isfinite(gains.k1)):
