@@ -29,7 +29,7 @@ from matplotlib.ticker import ScalarFormatter
 
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
-from acstudy.partition import SwitchingPartition, SwitchingThreshold
+from acstudy.partition import SwitchingPartition
 from acstudy.traces import THRESHOLD_COLOR, Trace, controller_color, exogenous_traces
 
 DPI = 110
@@ -300,10 +300,7 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
             color = MODE_COLORS[i % len(MODE_COLORS)]
             ax.fill([x0, x1, x1, x0], [y0, y0, y1, y1], color=color, alpha=0.15, lw=0)
             ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color=color, lw=1.0)
-        for t in partition.thresholds:
-            if t.signal == y:
-                ax.axhline(uy(np.array([t.value]))[0], color=_threshold_color(t), ls="--",
-                           lw=1.0)
+        _draw_thresholds(ax, partition, y, uy, labels=False)
         xs = ux(trace.columns[partition.column(x)])
         ys = uy(trace.columns[partition.column(y)])
         _draw_by_mode(ax, xs, ys, mode, legend=False)
@@ -325,10 +322,6 @@ def _schedule_unit(partition: SwitchingPartition, signal: str,
         or DisplayUnit("")
 
 
-def _threshold_color(threshold: SwitchingThreshold) -> str:
-    return "tab:gray" if threshold.target > threshold.source else "black"
-
-
 def _draw_bands(ax: Axes, partition: SwitchingPartition, signal: str,
                 unit: DisplayUnit) -> None:
     """Every mode's interval of ``signal`` as a shaded band, the thresholds as dashed lines."""
@@ -336,11 +329,17 @@ def _draw_bands(ax: Axes, partition: SwitchingPartition, signal: str,
         lower, upper = unit(np.array(box[signal]))
         ax.axhspan(lower, upper, color=MODE_COLORS[i % len(MODE_COLORS)], alpha=0.15, lw=0,
                    label=f"mode {i + 1}: {lower:g} to {upper:g}")
+    _draw_thresholds(ax, partition, signal, unit)
+
+
+def _draw_thresholds(ax: Axes, partition: SwitchingPartition, signal: str,
+                     unit: DisplayUnit, labels: bool = True) -> None:
+    """The thresholds on ``signal`` as dashed horizontal lines (up grey, down black)."""
     for t in partition.thresholds:
         if t.signal == signal:
             value = unit(np.array([t.value]))[0]
-            ax.axhline(value, color=_threshold_color(t), ls="--", lw=1.0,
-                       label=f"switch {t.source} -> {t.target} at {value:g}")
+            ax.axhline(value, color="tab:gray" if t.target > t.source else "black", ls="--", lw=1.0,
+                       label=f"switch {t.source} -> {t.target} at {value:g}" if labels else None)
 
 
 def _draw_by_mode(ax: Axes, x: np.ndarray, y: np.ndarray, mode: np.ndarray,
