@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from acstudy_control.bank import ControllerBank
+from acstudy_control.bank_step import ScheduledBank
+from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv import SwitchedLpv
 from acstudy_control.switching import HysteresisSelector, SubsetChain
 from acstudy_control.weights import w_plane
@@ -87,13 +89,12 @@ def test_bank_continuous_state_gives_the_continuous_controller_output():
     assert other.continuous_state(w, e) == pytest.approx(xc, rel=1e-10, abs=1e-12)
 
 
-def _switched(banks, boxes, chain_):
-    """A SwitchedLpv run-time core without a design (banks, 1-D schedules on SH)."""
-    from acstudy_control.scheduling import GridSchedule
+def _switched(controllers, chain_):
+    """A SwitchedLpv run-time core without a design: one scheduled bank per subset, on its
+    2 x 2 grid."""
     ctl = SwitchedLpv.__new__(SwitchedLpv)
-    ctl.banks = banks
-    ctl.schedules = [GridSchedule(box, {"pe": 2, "SH": 2}) for box in chain_.boxes]
-    ctl._boxes = boxes
+    ctl.banks = [ScheduledBank(ControllerBank(ks, H), GridSchedule(box, {"pe": 2, "SH": 2}).tables)
+                 for ks, box in zip(controllers, chain_.boxes)]
     ctl.selector = HysteresisSelector(chain_, 0)
     return ctl
 
@@ -107,24 +108,22 @@ def test_reset_map_at_a_switch(identical):
         lower, upper = [K] * 4, [K] * 4
     else:
         lower, upper = [_controller(rng) for _ in range(4)], [_controller(rng) for _ in range(4)]
-    banks = [ControllerBank(lower, H), ControllerBank(upper, H)]
-    boxes = [(np.array([b[n][0] for n in c.names]), np.array([b[n][1] for n in c.names]))
-             for b in c.boxes]
-    ctl = _switched(banks, boxes, c)
+    ctl = _switched([lower, upper], c)
+    banks = ctl.banks
     reference = ControllerBank(lower, H)         # the lower subset's bank, never switched
-    ctl._start(np.array([200e3, 8.5]))
+    ctl._start([200e3, 8.5])
     outputs, unswitched = [], []
     for sh in [8.5, 8.8, 9.2, 9.5]:
-        p, e = np.array([200e3, sh]), rng.standard_normal(2)
+        p, e = [200e3, sh], rng.standard_normal(2)
         old = ctl.active
-        xc = banks[old].continuous_state(ctl._weights_in(old, p), e)
-        outputs.append(ctl._control(p, e))
-        unswitched.append(reference.step(ctl._weights_in(0, p), e))
+        xc = banks[old].bank.continuous_state(banks[old].weights_at(p), e)
+        outputs.append(ctl._control(p, e.tolist()).copy())
+        unswitched.append(reference.step(banks[0].weights_at(p), e))
         if ctl.active != old:
             assert (old, ctl.active, sh) == (0, 1, 9.2)
             # the new subset's w-plane controller (the exact inverse of its Tustin blend),
             # started from the old one's w-plane state: its output is C x_c + D e
-            _, _, C, D = w_plane(*banks[1].blend(ctl._weights_in(1, p)), H)
+            _, _, C, D = w_plane(*banks[1].bank.blend(banks[1].weights_at(p)), H)
             np.testing.assert_allclose(outputs[-1], C @ xc + D @ e, rtol=1e-9, atol=1e-12)
     assert ctl.active == 1
     if identical:   # no jump: the switched run equals the unswitched bank's

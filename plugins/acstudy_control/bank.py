@@ -1,14 +1,16 @@
 """A bank of scheduled discrete controllers: the runtime of a gain-scheduled (LPV) design.
 
-Parts, each usable alone (the switched-LPV controller keeps one ``ControllerBank`` per subset, picks
-one with its selector and maps the state across a switch with
-``continuous_state`` / ``set_continuous_state``):
+Parts, each usable alone (the switched-LPV controller keeps one bank per subset, picks one with
+its selector and maps the state across a switch with ``continuous_state`` /
+``set_continuous_state``):
 
 - ``ControllerBank``: controllers K_i = (A_i, B_i, C_i, D_i) in continuous time (the w-plane of a
   sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h
   (the exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked
   matrices: one matrix product per step, no solve. ``step(w, e)`` returns
-  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k.
+  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k (numpy; at run time
+  :class:`acstudy_control.bank_step.ScheduledBank` does the weights and this step in compiled
+  code).
 - ``LowPass``: first-order discrete low-pass z_{k+1} = a z_k + (1 - a) x_k, a = exp(-h / tau)
   per channel (tau = 0: pass-through), for reference prefilters and scheduling signals.
 - ``InputIntegrators``: u_k = u0 + s z_k with z_{k+1} = z_k + h v_k, the integral action at each
@@ -23,11 +25,15 @@ one with its selector and maps the state across a switch with
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from acstudy import OperatingPoint, Signal
 from acstudy_control.weights import tustin
+
+if TYPE_CHECKING:
+    from acstudy_control.bank_step import ScheduledBank
 
 
 class ControllerBank:
@@ -46,7 +52,8 @@ class ControllerBank:
         self.n_outputs = self._shape[0] - self.n_states
         self.n_inputs = self._shape[1] - self.n_states
         self.size = len(blocks)
-        self._flat = np.stack(blocks).reshape(len(blocks), -1)
+        self.blocks = np.stack(blocks)
+        self._flat = self.blocks.reshape(len(blocks), -1)
         self.state = np.zeros(self.n_states)
 
     def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -55,8 +62,8 @@ class ControllerBank:
         return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
 
     def reset(self, state: np.ndarray | None = None) -> None:
-        """Zero state, or ``state`` (a switched controller's reset map)."""
-        self.state = np.zeros(self.n_states) if state is None else np.array(state, dtype=float)
+        """Zero state, or ``state`` (a switched controller's reset map); in place."""
+        self.state[:] = 0.0 if state is None else state
 
     def continuous_state(self, w: np.ndarray, e: np.ndarray) -> np.ndarray:
         """The state x_c of the continuous (w-plane) controller whose Tustin image is the blend
@@ -69,13 +76,16 @@ class ControllerBank:
         """Set the state so that ``continuous_state(w, e)`` is ``xc`` (a switched controller's
         reset map in the w-plane state coordinates)."""
         Ad, Bd, _, _ = self.blend(w)
-        self.state = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
+        self.state[:] = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
 
     def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
+        """y_k at weights ``w`` and error ``e``; advances the state (numpy: the reference of
+        the compiled run-time step, :class:`acstudy_control.bank_step.ScheduledBank`)."""
         Ad, Bd, Cd, Dd = self.blend(w)
         e, x = np.array(e, dtype=float), self.state
-        self.state = Ad.dot(x) + Bd.dot(e)  # .dot: less call overhead than @, the same values
-        return Cd.dot(x) + Dd.dot(e)
+        y = Cd.dot(x) + Dd.dot(e)
+        self.state[:] = Ad.dot(x) + Bd.dot(e)
+        return y
 
 
 class LowPass:
@@ -124,25 +134,26 @@ class InputIntegrators:
 class ScheduledController:
     """A gain-scheduled controller over a ``ControllerBank`` (acstudy Controller protocol).
 
-    bank: controllers from the tracking error (design units) to the input rate (integral) or
-    the input deviation, in design units; weights: scheduling point p -> bank weights;
-    tracked_index / schedule_index: positions of the tracked and scheduling outputs in the
-    measurement vector; point_index: the same outputs' positions in the plant's outputs (for the
-    bumpless start); lower, upper: the scheduling box (p is clipped to it); output_scale,
-    input_scale: physical unit per design unit; reference_tau, schedule_tau: prefilter time
-    constants, s (0: none); internal_signals: names of the weights, logged each sample.
-    ``scheduling`` may instead give p from the estimates: ``scheduling(estimates) -> p``.
+    bank: a :class:`~acstudy_control.bank_step.ScheduledBank` (the bank and its weight tables,
+    compiled step) of controllers from the tracking error (design units) to the input rate
+    (integral) or the input deviation, in design units; tracked_index / schedule_index:
+    positions of the tracked and scheduling outputs in the measurement vector; point_tracked /
+    point_schedule: the same outputs' positions in the plant's outputs (for the bumpless
+    start); lower, upper: the scheduling box (p is clipped to it); output_scale, input_scale:
+    physical unit per design unit; reference_tau, schedule_tau: prefilter time constants, s
+    (0: none); internal_signals: names of the weights, logged each sample. ``scheduling`` may
+    instead give p from the estimates: ``scheduling(estimates) -> p``.
     """
 
-    def __init__(self, bank: ControllerBank, weights: Callable[[np.ndarray], np.ndarray], *,
-                 tracked_index: Sequence[int], schedule_index: Sequence[int],
-                 point_tracked: Sequence[int], point_schedule: Sequence[int],
+    def __init__(self, bank: ScheduledBank, *, tracked_index: Sequence[int],
+                 schedule_index: Sequence[int], point_tracked: Sequence[int],
+                 point_schedule: Sequence[int],
                  lower: np.ndarray, upper: np.ndarray, output_scale: np.ndarray,
                  input_scale: np.ndarray, integral: bool, sample_time: float,
                  reference_tau: Sequence[float] | float = 0.0, schedule_tau: float = 0.0,
                  internal_signals: tuple[Signal, ...] = (),
                  scheduling: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None):
-        self.bank, self._weights = bank, weights
+        self.bank = bank
         self._y, self._sched = list(tracked_index), list(schedule_index)
         self._point_y, self._point_sched = list(point_tracked), list(point_schedule)
         self._lo, self._hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
@@ -160,7 +171,7 @@ class ScheduledController:
 
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = np.array(point.inputs, dtype=float)
-        self.bank.reset()
+        self.bank.bank.reset()
         if self._integrators is not None:
             self._integrators.reset(self._u0)
         self._reference.reset(point.outputs[self._point_y])
@@ -169,13 +180,14 @@ class ScheduledController:
 
     def _start(self, p: list[float]) -> None:
         """At reset, with the (clipped) scheduling point p."""
-        self._w = self._weights(p)
+        self._w = self.bank.weights_at(p)
 
     def _control(self, p: list[float], error: list[float]) -> np.ndarray:
         """The bank's output at the (filtered, clipped) scheduling point p: input rate or
-        deviation, design units."""
-        self._w = self._weights(p)
-        return self.bank.step(self._w, error)
+        deviation, design units (a buffer, valid until the next step)."""
+        y = self.bank.step(p, error)
+        self._w = self.bank.weights
+        return y
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray,
              estimates: dict[str, np.ndarray] | None = None) -> np.ndarray:

@@ -35,8 +35,9 @@ import numpy as np
 
 from acstudy import ControllerContext, LpvGridModel, PolytopicModel, Signal
 from acstudy_control.bank import ControllerBank, ScheduledController
+from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv_params import HinfLpvParams, OutputWeight
-from acstudy_control.scheduling import GridSchedule
+from acstudy_control.scheduling import GridSchedule, weight_tables
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant, w_plane
 
 #: default signal scales (physical unit per design unit)
@@ -324,7 +325,8 @@ class HinfLpv(ScheduledController):
                              f"{', '.join(context.measured)}); name an estimator for the "
                              "scheduling signals")
         super().__init__(
-            ControllerBank(stacked, context.sample_time), design.schedule.weights,
+            ScheduledBank(ControllerBank(stacked, context.sample_time),
+                          weight_tables(design.schedule)),
             tracked_index=[context.measured.index(n) for n in design.tracked],
             schedule_index=[] if scheduling else
             [context.measured.index(n) for n in design.scheduling],

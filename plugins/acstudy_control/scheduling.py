@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from acstudy.lpv import product_weights
+from acstudy.lpv import TPModel, product_weights
 
 
 class GridSchedule:
@@ -26,7 +26,8 @@ class GridSchedule:
         self.axes = [np.linspace(*bounds[name], int(counts[name])) for name in self.names]
         mesh = np.meshgrid(*self.axes, indexing="ij")
         self.points = np.stack([axis.ravel() for axis in mesh], axis=1)
-        self._tables = [(axis.tolist(), np.eye(len(axis)).tolist()) for axis in self.axes]
+        #: the weight tables of :func:`acstudy.lpv.product_weights` (W = I along each axis)
+        self.tables = [(axis.tolist(), np.eye(len(axis)).tolist()) for axis in self.axes]
 
     @property
     def n_points(self) -> int:
@@ -34,8 +35,21 @@ class GridSchedule:
 
     def weights(self, p: Sequence[float]) -> np.ndarray:
         """Convex weights of the design points at ``p`` (clipped to the grid's box)."""
-        return product_weights(self._tables, [min(max(float(v), axis[0]), axis[-1])
-                                              for v, (axis, _) in zip(p, self._tables)])
+        return product_weights(self.tables, [min(max(float(v), axis[0]), axis[-1])
+                                             for v, (axis, _) in zip(p, self.tables)])
+
+
+def weight_tables(schedule: GridSchedule | TPModel
+                  ) -> list[tuple[list[float], list[list[float]]]]:
+    """The (axis, W) tables of :func:`acstudy.lpv.product_weights` giving ``schedule.weights``:
+    a design grid's (W = I) or a TP model's weighting functions on its grid."""
+    if isinstance(schedule, GridSchedule):
+        return schedule.tables
+    if isinstance(schedule, TPModel):
+        return [(schedule.source.axes[name].tolist(), W.tolist())
+                for name, W in schedule.weight_matrices.items()]
+    raise ValueError(f"no weight tables for a {type(schedule).__name__} schedule: a scheduled "
+                     "bank runs on a design grid or a TP model (tp-polytope)")
 
 
 def cell_weights(axes: Sequence[Sequence[float]], p: Sequence[float]

@@ -13,7 +13,7 @@ sampled surface points, and the implemented discrete controller (Tustin bank ble
 subset's cell centres (stable).
 
 Run: one :class:`acstudy_control.bank.ControllerBank` per subset, all in one controller-state
-basis. The :class:`acstudy_control.switching.HysteresisSelector` picks the active subset from
+basis, each stepped by its compiled :class:`acstudy_control.bank_step.ScheduledBank`. The :class:`acstudy_control.switching.HysteresisSelector` picks the active subset from
 the filtered, box-clipped scheduling point (hysteresis and dwell time); the active bank is
 scheduled at that point clipped to its subset. At a switch the reset map keeps the w-plane
 controller state continuous (``ControllerBank.continuous_state`` of the old bank is set in the
@@ -31,6 +31,7 @@ import numpy as np
 
 from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThreshold
 from acstudy_control.bank import ControllerBank, ScheduledController
+from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv import HinfLpvDesign, _scale
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv_params import SwitchedLpvParams
@@ -151,15 +152,12 @@ class SwitchedLpv(ScheduledController):
         sizes = [int(n) for n in matrices["sizes"]]
         stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))
         starts = np.concatenate([[0], np.cumsum(sizes)])
-        self.banks = [ControllerBank(stacked[a:b], context.sample_time)
-                      for a, b in zip(starts[:-1], starts[1:])]
-        self.schedules = design.schedules
+        self.banks = [ScheduledBank(ControllerBank(stacked[a:b], context.sample_time),
+                                    schedule.tables)
+                      for a, b, schedule in zip(starts[:-1], starts[1:], design.schedules)]
         self.chain = design.chain
         self.selector = HysteresisSelector(
             design.chain, int(round(params.dwell_time / context.sample_time)))
-        lows = [[float(box[n][0]) for n in design.scheduling] for box in design.chain.boxes]
-        highs = [[float(box[n][1]) for n in design.scheduling] for box in design.chain.boxes]
-        self._boxes = list(zip(lows, highs))
         self._partition = design.partition()
         self._summary = {"gamma": float(matrices["gamma"]),
                          "gamma_opt": float(matrices["gamma_opt"]),
@@ -178,7 +176,7 @@ class SwitchedLpv(ScheduledController):
             raise ValueError(f"outputs {unmeasured} are not measured (measured: "
                              f"{', '.join(context.measured)})")
         super().__init__(
-            self.banks[0], self.schedules[0].weights,
+            self.banks[0],
             tracked_index=[context.measured.index(n) for n in design.tracked],
             schedule_index=[context.measured.index(n) for n in design.scheduling],
             point_tracked=[outputs.index(n) for n in design.tracked],
@@ -190,27 +188,24 @@ class SwitchedLpv(ScheduledController):
             reference_tau=0.0 if params.reference_filter is None else params.reference_filter,
             schedule_tau=params.schedule_filter, internal_signals=design.weight_signals())
 
-    def _weights_in(self, i: int, p: list[float]) -> np.ndarray:
-        lo, hi = self._boxes[i]
-        return self.schedules[i].weights([min(max(v, a), b) for v, a, b in zip(p, lo, hi)])
-
     def _start(self, p: list[float]) -> None:
         for bank in self.banks:
-            bank.reset()
+            bank.bank.reset()
         self.active = self.selector.reset(p)
         self.bank = self.banks[self.active]
-        self._w = self._weights_in(self.active, p)
+        self._w = self.bank.weights_at(p)
 
     def _control(self, p: list[float], error: list[float]) -> np.ndarray:
         old = self.active
         new = self.selector.update(p)
         if new != old:  # reset map: the w-plane controller state is continuous
-            e = np.array(error)
-            xc = self.banks[old].continuous_state(self._weights_in(old, p), e)
-            self.banks[new].set_continuous_state(self._weights_in(new, p), e, xc)
-            self.active, self.bank = new, self.banks[new]
-        self._w = self._weights_in(new, p)
-        return self.bank.step(self._w, error)
+            e, source, target = np.array(error), self.banks[old], self.banks[new]
+            xc = source.bank.continuous_state(source.weights_at(p), e)
+            target.bank.set_continuous_state(target.weights_at(p), e, xc)
+            self.active, self.bank = new, target
+        y = self.bank.step(p, error)  # the bank's weights: p clipped to its subset
+        self._w = self.bank.weights
+        return y
 
     def internals(self) -> np.ndarray:
         return np.array([self.active + 1.0, float(self.selector.switch),
