@@ -8,15 +8,16 @@
    (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
 4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 500x, i.e.
    at most 200 us of wall time per sample for plant, loop, controller and estimator), wall and
-   cpu, with per sample the controller's, the plant's and the loop's time: "hold" (the inputs
-   held: plant and loop alone), "pid" and "hinf-lpv" on the scenario "global-tracking" of
-   studies/paper-global-tracking.toml, "switched-lpv-2" on "full-envelope" of
-   studies/paper-full-envelope.toml. The designs are cached under --cache (default
-   /tmp/acstudy-bench-cache): the first run designs switched-lpv-2 (about 9 min), later runs of
-   the same code reuse it.
+   cpu, --repeats times per controller (default 3; best and median, the target judged on the
+   median), with per sample the controller's, the plant's and the loop's time and the load
+   average: "hold" (the inputs held: plant and loop alone), "pid", "hinf-lpv" and "smc" (with
+   its ekf) on the scenario "global-tracking" of studies/paper-global-tracking.toml,
+   "switched-lpv-2" on "full-envelope" of studies/paper-full-envelope.toml. The designs are
+   cached under --cache (default /tmp/acstudy-bench-cache): the first run designs
+   switched-lpv-2 (about 9 min), later runs of the same code reuse it.
 
     python benchmarks/bench_framework.py [--paper-results DIR] [--no-paper]
-                                         [--closed-loop-only] [--cache DIR]
+                                         [--closed-loop-only] [--cache DIR] [--repeats N]
 
 --paper-results reuses (or fills) DIR as the results root of the paper study.
 """
@@ -46,7 +47,7 @@ from acstudy.simulate import RunSetup, initial_point, simulate  # noqa: E402
 from timing import TARGET_RTF, closed_loop, print_load  # noqa: E402
 
 #: (study, scenario, controllers) of the closed-loop real-time factors
-CLOSED_LOOPS = (("paper-global-tracking", "global-tracking", ("hold", "pid", "hinf-lpv")),
+CLOSED_LOOPS = (("paper-global-tracking", "global-tracking", ("hold", "pid", "hinf-lpv", "smc")),
                 ("paper-full-envelope", "full-envelope", ("switched-lpv-2",)))
 
 
@@ -116,7 +117,7 @@ def bench_commands(paper_results: Path | None, paper: bool) -> None:
         _best("paper-global-tracking rerun, every run complete", "run", study, "-o", str(out))
 
 
-def bench_closed_loops(cache: Path) -> None:
+def bench_closed_loops(cache: Path, repeats: int) -> None:
     print(f"closed loop on vcc-mbm (target RTF >= {TARGET_RTF:.0f}x; designs cached under "
           f"{cache})")
     for study, scenario, names in CLOSED_LOOPS:
@@ -126,7 +127,7 @@ def bench_closed_loops(cache: Path) -> None:
         ws = Workspace(data, path, cache / study)
         print(f"{study}, scenario {scenario!r}")
         for name in names:
-            closed_loop(ws, name, scenario)
+            closed_loop(ws, name, scenario, repeats)
 
 
 if __name__ == "__main__":
@@ -135,11 +136,12 @@ if __name__ == "__main__":
     options.add_argument("--no-paper", action="store_true")
     options.add_argument("--closed-loop-only", action="store_true")
     options.add_argument("--cache", type=Path, default=Path("/tmp/acstudy-bench-cache"))
+    options.add_argument("--repeats", type=int, default=3)
     args = options.parse_args()
     print_load()
     if not args.closed_loop_only:
         bench_commands(args.paper_results, not args.no_paper)
         bench_loop()
         bench_demo()
-    bench_closed_loops(args.cache)
+    bench_closed_loops(args.cache, args.repeats)
     print_load()

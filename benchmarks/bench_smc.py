@@ -8,11 +8,14 @@ here), the PID baseline and "hold" (the inputs held: the plant simulation and th
 the ceiling of any controller's RTF). The workspace writes its caches to a temporary
 directory.
 
-Per run: simulated s / wall s and / cpu s (the RTF), and per step the controller's time as
-``simulate`` measures it (the estimator update included); then the law alone (``step`` and
-``applied`` replayed on the run's estimates) and one estimator update, in cpu us. The smc law
-and the ekf update are compiled (acstudy.codegen) when the controller and estimator are built,
-outside the timed part, as the plant's simulator is; the last line is smc + ekf's RTF.
+smc, pid and hold run 3 times each, smc-ukf once (``timing.closed_loop``): per run simulated
+s / wall s and / cpu s (the RTF) and per sample the controller's time as ``simulate`` measures
+it (the estimator update included), the plant's (replayed alone) and the loop's, with the load
+average; then the best and median RTF. For smc and smc-ukf the law alone (``step`` and
+``applied`` replayed on the run's estimates) and one estimator update follow, in cpu us. The smc
+law and the ekf update are compiled (acstudy.codegen) when the controller and estimator are
+built, outside the timed part, as the plant's simulator is; the last line is smc + ekf's median
+RTF against the 500x target, met or not.
 
 The load average is printed first: other processes share the cores, and wall times above the
 cpu times mean this process waited for one.
@@ -24,15 +27,16 @@ from __future__ import annotations
 
 import copy
 import os
+import statistics
 import tempfile
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
+import timing
 from acstudy.runner import Workspace
-from acstudy.simulate import initial_point, simulate
-from timing import print_load, timed
+from timing import TARGET_RTF, print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
 SCENARIO = "global-tracking"
@@ -50,24 +54,18 @@ def with_variants(data: dict) -> dict:
     return data
 
 
-def closed_loop(ws: Workspace, name: str) -> tuple[float, float]:
-    """Runs controller ``name`` in closed loop and prints its figures; (RTF wall, RTF cpu)."""
-    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == SCENARIO)
-    setup = ws.setup(spec)
-    point = initial_point(ws.plant, setup)
-    estimators = ws.estimators(name, SCENARIO, point)
-    controller = ws.controller(name, SCENARIO, point, estimators)
-    ws.plant.simulator(setup.sample_time)  # the one-off compiled-simulator build, not timed
-    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point,
-                                                 estimators))
+def closed_loop(ws: Workspace, name: str, repeats: int) -> float:
+    """Runs controller ``name`` in closed loop ``repeats`` times and prints its figures
+    (:func:`timing.closed_loop`), then its law alone and its estimator update replayed on the
+    last run; returns the median RTF (wall)."""
+    outcome, rtfs = timing.closed_loop(ws, name, SCENARIO, repeats, width=11)
     trace = outcome.trace
-    print(f"{name:<11s} {outcome.status:<4s} {setup.duration:4.0f} s in {wall:6.2f} s (cpu "
-          f"{cpu:6.2f} s): RTF {setup.duration / wall:5.0f}x (on cpu time "
-          f"{setup.duration / cpu:5.0f}x); controller + estimator per step "
-          f"{1e6 * trace.controller_seconds / trace.controller_steps:7.1f} us wall")
-    rtf = (setup.duration / wall, setup.duration / cpu)
+    point = ws.initial_point(SCENARIO)
+    rtf = statistics.median(rtfs)
+    estimators = ws.estimators(name, SCENARIO, point)
     if not estimators:
         return rtf
+    controller = ws.controller(name, SCENARIO, point, estimators)
     (estimator_name, estimator), = estimators.items()
     measured = np.column_stack([trace.column("measurement", n) for n in ws.measured(SCENARIO)])
     inputs = np.column_stack([trace.column("input", n)
@@ -96,11 +94,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out_dir:
         ws = Workspace(data, STUDY, Path(out_dir))
         print(f"closed loop, scenario {SCENARIO!r}")
-        rtf = {name: closed_loop(ws, name) for name in ("smc", "smc-ukf", "pid", "hold")}
+        rtf = {name: closed_loop(ws, name, repeats)
+               for name, repeats in (("smc", 3), ("smc-ukf", 1), ("pid", 3), ("hold", 3))}
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
-    wall, cpu = rtf["smc"]
-    print(f"smc + ekf (the studies' declaration): real-time factor {wall:.0f}x wall, {cpu:.0f}x "
-          f"cpu (target 500x; the plant + loop alone: {rtf['hold'][0]:.0f}x wall)")
+    print(f"smc + ekf (the studies' declaration): real-time factor {rtf['smc']:.0f}x wall "
+          f"(median of 3): target >= {TARGET_RTF:.0f}x "
+          f"{'met' if rtf['smc'] >= TARGET_RTF else 'NOT met'} (the plant + loop alone: "
+          f"{rtf['hold']:.0f}x)")
 
 
 if __name__ == "__main__":

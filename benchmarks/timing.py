@@ -4,6 +4,7 @@ real-time factor of one run."""
 from __future__ import annotations
 
 import os
+import statistics
 import time
 
 import numpy as np
@@ -43,12 +44,14 @@ def plant_seconds(ws, trace, point) -> tuple[float, float]:
     return wall, cpu
 
 
-def closed_loop(ws, name: str, scenario: str, width: int = 14):
-    """Simulate controller ``name`` on ``scenario`` as the runner does (its estimators, its
-    design from the workspace's cache; the plant's one-off simulator build not timed) and print
-    the real-time factor on wall and cpu time against ``TARGET_RTF``, and per sample the
-    controller's time as ``simulate`` measures it (estimators included), the plant's (replayed
-    alone) and the remainder (the loop: measurements, checks, logging). Returns the outcome."""
+def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14):
+    """Simulate controller ``name`` on ``scenario`` ``repeats`` times as the runner does (its
+    estimators, its design from the workspace's cache; the one-off builds not timed) and print
+    per repeat the real-time factor on wall and cpu time and per sample the controller's time
+    as ``simulate`` measures it (estimators included), the plant's (replayed alone on that
+    run's inputs) and the remainder (the loop: measurements, checks, logging), with the load
+    average; then the best and median RTF and whether the median meets ``TARGET_RTF``.
+    Returns the last outcome and the RTFs (wall)."""
     from acstudy.simulate import simulate
     spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == scenario)
     setup = ws.setup(spec)
@@ -56,17 +59,23 @@ def closed_loop(ws, name: str, scenario: str, width: int = 14):
     estimators = ws.estimators(name, scenario, point)
     controller = ws.controller(name, scenario, point, estimators)
     ws.plant.simulator(setup.sample_time)
-    outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point, estimators))
-    trace = outcome.trace
-    steps = trace.controller_steps
-    plant_wall, plant_cpu = plant_seconds(ws, trace, point)
-    simulated = trace.time[-1] - trace.time[0] if len(trace.time) > 1 else 0.0
-    rtf = simulated / wall
-    us = 1e6 / steps
-    print(f"{name:<{width}s} {outcome.status:<6s} {simulated:5.0f} s in {wall:6.2f} s (cpu "
-          f"{cpu:6.2f} s): RTF {rtf:5.0f}x (cpu {simulated / cpu:5.0f}x; target >= "
-          f"{TARGET_RTF:.0f}x: {'met' if rtf >= TARGET_RTF else 'NOT met'}); per sample "
-          f"{us * wall:6.1f} us = controller {us * trace.controller_seconds:6.1f} + plant "
-          f"{us * plant_wall:6.1f} (cpu {us * plant_cpu:6.1f}) + loop "
-          f"{us * (wall - trace.controller_seconds - plant_wall):5.1f} us")
-    return outcome
+    rtfs = []
+    for repeat in range(repeats):  # simulate resets the controller, estimators and plant
+        outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point,
+                                                     estimators))
+        trace = outcome.trace
+        steps = trace.controller_steps
+        plant_wall, plant_cpu = plant_seconds(ws, trace, point)
+        simulated = trace.time[-1] - trace.time[0] if len(trace.time) > 1 else 0.0
+        rtfs.append(simulated / wall)
+        us = 1e6 / steps
+        print(f"{name:<{width}s} {outcome.status:<6s} {simulated:5.0f} s in {wall:6.2f} s (cpu "
+              f"{cpu:6.2f} s): RTF {simulated / wall:5.0f}x (cpu {simulated / cpu:5.0f}x); per "
+              f"sample {us * wall:6.1f} us = controller {us * trace.controller_seconds:6.1f} + "
+              f"plant {us * plant_wall:6.1f} (cpu {us * plant_cpu:6.1f}) + loop "
+              f"{us * (wall - trace.controller_seconds - plant_wall):5.1f} us; load "
+              f"{os.getloadavg()[0]:.2f}")
+    median = statistics.median(rtfs)
+    print(f"{name:<{width}s} RTF best {max(rtfs):5.0f}x, median {median:5.0f}x of {repeats} "
+          f"(wall): target >= {TARGET_RTF:.0f}x {'met' if median >= TARGET_RTF else 'NOT met'}")
+    return outcome, rtfs
