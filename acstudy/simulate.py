@@ -156,7 +156,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     state_names = signals.names("states")
     true_states = [name for name in dict.fromkeys(s.name for _, s in estimate_signals)
                    if name in state_names]
-    true_state_index = [state_names.index(name) for name in true_states]
+    true_state_index = np.array([state_names.index(name) for name in true_states], dtype=np.intp)
     tracked = tuple(setup.references)
     references = np.column_stack([setup.references[r](times) for r in tracked]) \
         if tracked else np.zeros((n, 0))
@@ -166,6 +166,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     disturbances = np.tile(signals.nominal_disturbances(), (n, 1))
     for name, source in setup.disturbances.items():
         disturbances[:, signals.index("disturbances", name)] = source(times)
+    disturbance_rows = list(disturbances)  # row views, indexed at every sample
+    reference_rows = list(padded[:n])      # read-only row views
     forced = [(signals.index("inputs", name), source(times).tolist())
               for name, source in setup.forced_inputs.items()]
     noise = gaussian_noise(measure.noise_std, n, setup.noise_seed)
@@ -205,7 +207,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
         controller.reset(point)
         for estimator in estimators.values():
             estimator.reset(point)
-        y = np.asarray(simulator.outputs(point.inputs, disturbances[0]), dtype=float)
+        y = np.asarray(simulator.outputs(point.inputs, disturbance_rows[0]), dtype=float)
         plant_values = _plant_internals(simulator, len(plant_internal), 0.0)
         u = np.array(point.inputs, dtype=float)
         step = controller.step
@@ -238,7 +240,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     extra["estimates"] = estimates
                 if preview:
                     extra["preview"] = padded[k + 1:k + 1 + preview]
-                command = np.asarray(step(t, measured, padded[k], **extra), dtype=float)
+                command = np.asarray(step(t, measured, reference_rows[k], **extra), dtype=float)
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 values = command.tolist()
@@ -268,8 +270,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
             logged = k + 1
             if k + 1 < n:
                 try:
-                    simulator.advance(u, disturbances[k])
-                    y = np.asarray(simulator.outputs(u, disturbances[k + 1]), dtype=float)
+                    simulator.advance(u, disturbance_rows[k])
+                    y = np.asarray(simulator.outputs(u, disturbance_rows[k + 1]), dtype=float)
                     if plant_internal:
                         plant_values = _plant_internals(simulator, len(plant_internal), t)
                 except PlantError as exc:
