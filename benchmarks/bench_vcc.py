@@ -98,6 +98,11 @@ def sdirk_simulator(plant):
 def cvodes_run(plant, point, samples, tolerance):
     """One CVODES call per constant-input segment of EVENTS, output every 0.1 s: (final state,
     wall s, cpu s), the integrators built before the clock starts."""
+    return timed_call(cvodes_runner(plant, point, samples, tolerance))
+
+
+def cvodes_runner(plant, point, samples, tolerance):
+    """``cvodes_run``'s run (-> final state) with its integrators built."""
     x, p = ca.MX.sym("x", 12), ca.MX.sym("p", 6)
     ode = {"x": x, "p": p, "ode": plant.cycle.xdot(x, p[:2], p[2:])}
     bounds = [0] + sorted(k for k in EVENTS if k < samples) + [samples]
@@ -117,7 +122,7 @@ def cvodes_run(plant, point, samples, tolerance):
             grid = integrators[b - a](x0=xk, p=np.r_[u, d])["xf"]
             xk = np.asarray(grid[:, -1]).ravel()
         return xk
-    return timed_call(run)
+    return run
 
 
 def best(runs):

@@ -2,11 +2,13 @@
 
 0. the issue's 900 s open-loop step scenario (``bench_vcc.EVENTS``: steps in Nc, alpha and the
    four disturbances from Nc 1700 rpm, SH 6 K) for both plants against CasADi's CVODES (rtol =
-   atol = 1e-6) on the same equations, in this process, best of 3 by cpu: "vcc-mbm" against
-   ``cycle.xdot``; "vcc-switched" against its active mode's xdot = Z^-1 sigma f, one CVODES call
-   per constant-input segment and mode, output every 0.1 s, the plant's reset maps applied at
-   the switch times vcc-switched located (none on this scenario: it stays superheated/
-   subcooled); the speed ratios and the final states' agreement;
+   atol = 1e-6) on the same equations, in this process, 5 repeats each of the plant's run then
+   CVODES's (the two see the same load): "vcc-mbm" against ``cycle.xdot``; "vcc-switched"
+   against its active mode's xdot = Z^-1 sigma f, one CVODES call per constant-input segment
+   and mode, output every 0.1 s, the plant's reset maps applied at the switch times
+   vcc-switched located (none on this scenario: it stays superheated/subcooled); the speed
+   ratios per repeat (best and median), the final states' agreement, and whether the target
+   (>= 2x, median cpu ratio, states within 1e-4) is met, restated at the end;
 1. real-time factor of a flooding scenario (400 s at 0.1 s samples: the valve opens to 42 % until
    the evaporator floods, the condenser keeping its zones, then closes until it recovers; the
    study's valve opens wide), one advance() per sample, with
@@ -35,10 +37,13 @@ from acstudy import OperatingPoint
 from acstudy_vcc.cycle import STATE_SCALES
 from acstudy_vcc.switched_modes import MODES, split
 from acstudy_vcc.switched_plant import make_switched
-from bench_vcc import EVENTS, cvodes_run, run_compiled
+from bench_vcc import EVENTS, cvodes_runner, run_compiled
 from timing import print_load, timed
 
 FLOODED = "flooded/subcooled"
+REPEATS = 5  # of the step scenario, each the plant's run then CVODES's
+TARGET = 2.0  # the issue's speed target: CVODES / plant, median cpu ratio of the repeats
+AGREEMENT = 1e-4  # the final states' relative agreement the target needs
 
 
 def valve(t: float, start: float) -> float:
@@ -72,7 +77,7 @@ def main() -> None:
     for mode in MODES:  # code generation (for the cache key) and loading, outside the timings
         plant.compiled(mode)
     print(f"{len(MODES)} mode libraries loaded in {time.perf_counter() - tic:.1f} s")
-    bench_step_scenario(plant)
+    met = bench_step_scenario(plant)
     low_load = plant.trim({"Nc": 1500.0, "SH": 8.0}, {"m_ea": 0.08})
     alpha0 = float(low_load.inputs[1])
 
@@ -105,6 +110,10 @@ def main() -> None:
     assert sim.mode == FLOODED
     bench_cvodes(plant, sim.state, np.array([1500.0, 42.0]), low_load.disturbances)
     bench_startup_shutdown(plant)
+    print_load()
+    print(f"speed target (both plants >= {TARGET:g}x CVODES on the step scenario, median cpu "
+          f"ratio of {REPEATS} repeats, final states within {AGREEMENT:g}): "
+          f"{'met' if met else 'NOT met'}")
 
 
 def mode_ode(plant, mode: str):
@@ -117,7 +126,7 @@ def mode_ode(plant, mode: str):
 def cvodes_switched(plant, point, samples: int, events, tolerance: float):
     """The step scenario by CVODES in the mode vcc-switched was in: one call per segment
     between input steps and switch ``events`` (time, from, to), the reset map applied at each
-    switch, output every 0.1 s. (final state, wall s, cpu s), the integrators built first."""
+    switch, output every 0.1 s. Returns its run (-> final state), the integrators built."""
     switches = sorted((t, a, b) for t, a, b in events)
     bounds = sorted({0.0, samples * 0.1} | {k * 0.1 for k in EVENTS if k < samples}
                     | {t for t, _, _ in switches})
@@ -154,37 +163,48 @@ def cvodes_switched(plant, point, samples: int, events, tolerance: float):
                 (u if kind == "u" else d)[i] += delta
             xk = np.asarray(integrator(x0=xk, p=np.r_[u, d, engaged])["xf"][:, -1]).ravel()
         return xk
-    return timed(run)
+    return run
 
 
-def best(runs):
-    """The fastest of several (result, wall, cpu) runs, by cpu time."""
-    return min(runs, key=lambda r: r[2])
-
-
-def bench_step_scenario(plant) -> None:
-    samples, repeat = 9000, 3
+def bench_step_scenario(plant) -> bool:
+    """Both plants against CVODES on the issue's step scenario, ``REPEATS`` times, each repeat
+    the plant's run then CVODES's (so both see the same load): the per-repeat speed ratios
+    (best and median, cpu and wall) and the final states' agreement. True where both plants
+    meet ``TARGET`` (median cpu ratio) with the states agreeing to ``AGREEMENT``."""
+    samples = 9000
     point = plant.trim({"Nc": 1700.0, "SH": 6.0})
-    mbm = plant.base
-    for label, target, reference in (("vcc-mbm", mbm, None), ("vcc-switched", plant, None)):
-        run_compiled(target, point, 10)  # load
-        ours = best([timed(lambda: run_compiled(target, point, samples)[1])
-                     for _ in range(repeat)])
-        sim = ours[0]
-        if target is mbm:
-            cv = best([cvodes_run(mbm, point, samples, 1e-6) for _ in range(repeat)])
+    met = True
+    for label, target in (("vcc-mbm", plant.base), ("vcc-switched", plant)):
+        sim = target.simulator(0.1)
+        run_compiled(target, point, samples, sim)  # load; the switch events for CVODES's plan
+        if target is plant.base:
+            theirs = cvodes_runner(target, point, samples, 1e-6)
             extra = f"{sim.newton_refreshes} refreshes of L"
         else:
-            cv = best([cvodes_switched(plant, point, samples, sim.events, 1e-6)
-                       for _ in range(repeat)])
+            theirs = cvodes_switched(plant, point, samples, sim.events, 1e-6)
             extra = (f"{len(sim.events)} switches "
                      f"{[(round(t, 3), b) for t, _, b in sim.events][:6]}, mode at the end "
                      f"{sim.mode}")
-        agreement = np.max(np.abs(sim.state - cv[0]) / np.abs(cv[0]))
-        print(f"{label}, 900 s step scenario: {ours[1]:.3f} s wall, {ours[2]:.3f} s cpu "
-              f"({extra}); CVODES 1e-6 on the same equations {cv[1]:.3f} s wall, {cv[2]:.3f} s "
-              f"cpu; speed ratio CVODES / {label}: {cv[1] / ours[1]:.2f}x wall, "
-              f"{cv[2] / ours[2]:.2f}x cpu; final states agree to {agreement:.1e} (relative)")
+        ours, cvodes = [], []
+        for _ in range(REPEATS):
+            ours.append(timed(lambda: run_compiled(target, point, samples, sim)[1].state))
+            cvodes.append(timed(theirs))
+        agreement = max(np.max(np.abs(a[0] - b[0]) / np.abs(b[0])) for a, b in zip(ours, cvodes))
+        cpu = np.array([b[2] / a[2] for a, b in zip(ours, cvodes)])
+        wall = np.array([b[1] / a[1] for a, b in zip(ours, cvodes)])
+        ok = float(np.median(cpu)) >= TARGET and agreement <= AGREEMENT
+        met = met and ok
+        print(f"{label}, 900 s step scenario ({extra}), {REPEATS} repeats: {label} cpu "
+              f"{min(a[2] for a in ours):.3f} s best, {np.median([a[2] for a in ours]):.3f} s "
+              f"median (wall {np.median([a[1] for a in ours]):.3f} s); CVODES 1e-6 on the same "
+              f"equations cpu {min(b[2] for b in cvodes):.3f} s best, "
+              f"{np.median([b[2] for b in cvodes]):.3f} s median (wall "
+              f"{np.median([b[1] for b in cvodes]):.3f} s)")
+        print(f"  speed ratio CVODES / {label} per repeat: cpu best {cpu.max():.2f}x, median "
+              f"{np.median(cpu):.2f}x; wall best {wall.max():.2f}x, median {np.median(wall):.2f}x;"
+              f" final states agree to {agreement:.1e} (relative, need <= {AGREEMENT:g}); "
+              f"target >= {TARGET:g}x: {'met' if ok else 'NOT met'}")
+    return met
 
 
 def bench_startup_shutdown(plant) -> None:

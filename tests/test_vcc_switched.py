@@ -2,11 +2,13 @@
 inside the sample, hysteresis, and "vcc-mbm" wherever nothing switches. Slow: the two modes'
 compiled libraries alone take about two minutes to build on a fresh machine."""
 
+import casadi as ca
 import numpy as np
 import pytest
 from CoolProp.CoolProp import PropsSI
 
 from acstudy_vcc.switched_evaporator import ZETA_OFF, ZETA_ON
+from acstudy_vcc.switched_modes import SIGMA
 from acstudy_vcc.switched_plant import make_switched
 
 pytestmark = pytest.mark.slow
@@ -106,6 +108,15 @@ def test_hysteresis_leaves_the_new_mode_inside_its_region(plant, flooding):
     assert zeta_eq - ZETA_ON < -0.5 * (ZETA_ON - ZETA_OFF)
     recovered = len(modes) - modes[::-1].index(FL_SC)
     assert np.all(1 - states[recovered:, 0] > ZETA_OFF)
+
+
+def test_the_guards_do_not_depend_on_the_time_scale(plant):
+    """The compiled step returns the guards at its end state evaluated with its own sigma (a
+    sample's or a partial step's time scale): structurally independent of it in every mode."""
+    for mode, model in plant.models.items():
+        x, u, d = model.guard.mx_in()
+        dg_dd = ca.jacobian(model.guard.call([x, u, d], True, False)[0], d)
+        assert dg_dd[:, SIGMA].nnz() == 0, mode
 
 
 def test_charge_is_kept_over_the_run(flooding, start):

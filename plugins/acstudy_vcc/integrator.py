@@ -150,21 +150,24 @@ STEP_PROJECTION_ITERATIONS = 1  # Newton steps onto M(x) = M_0 after an exponent
 # (its charge error is ~1e-8 relative, so one quadratic step leaves round-off)
 PROJECTION_ITERATIONS = 3  # ... after a robust step (charge off by up to its Newton tolerance)
 MOTION_FLOOR = 1e-8  # scaled state change of a step below which the rate is not measured
+MERGED = {"cse": True}  # CasADi: merge common subexpressions of an inlined graph (the rows' AD
+#                         repeats the property splines: rates ~30 % cheaper, dg/dx ~5x)
 
 
 def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, nu: int,
-           nd: int, h: float) -> tuple[ca.Function, ca.Function]:
+           nd: int, h: float, merge: bool = False) -> tuple[ca.Function, ca.Function]:
     """(x, u, d) -> w = [g; z] and (x, u, d) -> h L = h dg/dx.
 
     r(x, w) = M(x) w - b(x) is affine in w = [v; z], so w = M^-1 b is one linear solve, with M
     and b from ``system(x, z, u, d) -> (E, F)`` (M = [E, -dF/dz], b = F(z = 0): about one
     residual's cost) or else by AD of ``residual`` (about twice that); dg/dx by AD of
-    ``residual`` (only at a refresh: a full Jacobian costs ~10 residuals).
+    ``residual`` (only at a refresh: a full Jacobian costs ~10 residuals). ``merge``: both
+    graphs inlined with their common subexpressions merged (``MERGED``; dg/dx ~5x cheaper).
     """
     x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nd)
     if system is not None:
         z = ca.MX.sym("z", nz)
-        E, F = system(x, z, u, d)
+        E, F = system.call([x, z, u, d], merge, False)
         E, b, F_z = ca.substitute([E, F, ca.jacobian(F, z)], [z], [ca.DM.zeros(nz)])
         matrix = ca.horzcat(E, -F_z) if nz else E
     else:
@@ -174,26 +177,34 @@ def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, 
         r0, r_v, r_z = affine(x, ca.DM.zeros(nx), ca.DM.zeros(nz), u, d)
         matrix, b = ca.horzcat(r_v, r_z), -r0
     sol = ca.solve(matrix, b, "qr")
-    rate = ca.Function("rate", [x, u, d], [sol])
+    rate = ca.Function("rate", [x, u, d], [sol], MERGED if merge else {})
     w = ca.MX.sym("w", nx + nz)
-    r_x = ca.jacobian(residual(x, w[:nx], w[nx:], u, d), x)
+    r_x = ca.jacobian(residual.call([x, w[:nx], w[nx:], u, d], merge, False)[0], x)
     jac = -h * ca.solve(matrix, ca.substitute(r_x, w, sol), "qr")[:nx, :]
     return rate, ca.Function("rate_jacobian", [x, u, d], [ca.densify(jac)], ["x", "u", "d"],
-                             ["hL"])
+                             ["hL"], MERGED if merge else {})
 
 
 def _projection(name: str, storage: ca.Function, nx: int, state_scale: np.ndarray,
-                iterations: int) -> ca.Function:
-    """(x, M_0) -> x on M(x) = M_0 along S^2 dM/dx (``iterations`` Newton steps)."""
+                iterations: int, merge: bool = False) -> ca.Function:
+    """(x, M_0) -> x on M(x) = M_0 along S^2 dM/dx (``iterations`` Newton steps). ``merge``:
+    the steps after the first reuse its gradient dM/dx (after an exponential step the first
+    leaves a charge error of ~1e-8 relative, which one such step takes to round-off: the
+    gradient moves by ~1e-8 between them) and the graph is inlined with its common
+    subexpressions merged (``MERGED``)."""
     x, target = ca.MX.sym("x", nx), ca.MX.sym("M0")
-    total = ca.sum1(storage(x))
+    total = ca.sum1(storage.call([x], merge, False)[0])
     value = ca.Function("charge_and_gradient", [x], [total, ca.gradient(total, x)])
+    charge = ca.Function("charge_only", [x], [total])
     metric = ca.DM(np.asarray(state_scale, float) ** 2)
-    y = x
+    y, q = x, None
     for _ in range(iterations):
-        M, q = value(y)
+        if merge and q is not None:
+            M, = charge.call([y], True, False)
+        else:
+            M, q = value.call([y], merge, False)
         y = y + metric * q * (target - M) / ca.dot(q, metric * q)
-    return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"])
+    return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"], MERGED if merge else {})
 
 
 def exponential_functions(residual: ca.Function, storage: ca.Function,
@@ -201,27 +212,31 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
                           sample_time: float, substeps: int, newton_iterations: int,
                           robust_substeps: int, robust_iterations: int, state_scale: np.ndarray,
                           system: ca.Function | None = None,
-                          projection_iterations: int = STEP_PROJECTION_ITERATIONS
+                          projection_iterations: int = STEP_PROJECTION_ITERATIONS,
+                          merge: bool = False, guard: ca.Function | None = None
                           ) -> list[ca.Function]:
     """[rate_jacobian, exponential_step, charge_projection, charge, robust_step] for
     ``residual(x, v, z, u, d) = E(x) v - F(x, z, u, d)``, affine in v and z. The arguments are
     those of ``sdirk_functions``, whose ``robust_step`` is the fallback (``storage_rows``,
     ``newton_iterations``, ``robust_*`` serve it only); optional ``system(x, z, u, d) -> (E, F)``
     (E the coefficient of xdot, nx + nz rows) makes the rates about twice as cheap;
-    ``projection_iterations``: Newton steps of the projection after each exponential step.
+    ``projection_iterations``: Newton steps of the projection after each exponential step;
+    ``merge``: the step's rates and projection inlined with their common subexpressions merged,
+    the projection's later Newton steps with the first one's gradient (``_projection``);
+    ``guard(x, u, d) -> g``: an extra output of the step, g at its end state.
 
     - ``rate_jacobian(x, u, d) -> hL`` (nx x nx, column-major): h dg/dx, h = sample_time /
       substeps the step compiled in;
-    - ``exponential_step(x, u, d, hL, Phi1, Phi2, M0) -> (x_next, w, rate)``: one sample in
-      ``substeps`` ETD2RK steps with Phi_k = phi_k(h L) (``phi_products``), projected onto the
-      charge M0; w = [g; z] at the sample's start;
+    - ``exponential_step(x, u, d, hL, Phi1, Phi2, M0) -> (x_next, w, rate[, guard])``: one
+      sample in ``substeps`` ETD2RK steps with Phi_k = phi_k(h L) (``phi_products``), projected
+      onto the charge M0; w = [g; z] at the sample's start;
     - ``charge_projection(x, M0) -> x_next``; ``charge(x) -> M``: the total of ``storage``.
     """
     h = sample_time / substeps
-    rate, jacobian = _rates(residual, system, nx, nz, nu, nd, h)
+    rate, jacobian = _rates(residual, system, nx, nz, nu, nd, h, merge)
     project = _projection("charge_projection", storage, nx, state_scale, PROJECTION_ITERATIONS)
     step_projection = _projection("step_projection", storage, nx, state_scale,
-                                  projection_iterations)
+                                  projection_iterations, merge)
     x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("d", nd)
     hL, Phi1, Phi2 = (ca.MX.sym(n, nx, nx) for n in ("hL", "Phi1", "Phi2"))
     target = ca.MX.sym("M0")
@@ -236,9 +251,12 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
         worst = ca.fmax(worst, h * ca.mmax(ca.fabs(change) / scale)
                         / ca.fmax(ca.mmax(ca.fabs(a - y) / scale), MOTION_FLOOR))
         y = a + h * ca.mtimes(Phi2, change)
-    step = ca.Function("exponential_step", [x, u, d, hL, Phi1, Phi2, target],
-                       [step_projection(y, target), w_start, worst],
-                       ["x", "u", "d", "hL", "Phi1", "Phi2", "M0"], ["x_next", "w", "rate"])
+    x_next = step_projection(y, target)
+    outputs, names = [x_next, w_start, worst], ["x_next", "w", "rate"]
+    if guard is not None:
+        outputs, names = outputs + [guard(x_next, u, d)], names + ["guard"]
+    step = ca.Function("exponential_step", [x, u, d, hL, Phi1, Phi2, target], outputs,
+                       ["x", "u", "d", "hL", "Phi1", "Phi2", "M0"], names)
     charge = ca.Function("charge", [x], [ca.sum1(storage(x))], ["x"], ["M"])
     sdirk = sdirk_functions(residual, storage, storage_rows, nx, nz, nu, nd,
                             sample_time=sample_time, substeps=substeps,

@@ -15,7 +15,7 @@ import numpy as np
 from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
 from acstudy.codegen import bind, compile_library
 from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, MASS_ROWS, STATE_SCALES, STATES
-from acstudy_vcc.integrator import exponential_functions
+from acstudy_vcc.integrator import MERGED, exponential_functions
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import ROBUST_ITERATIONS, ROBUST_SUBSTEPS, VccPlant, plant_signals
 from acstudy_vcc.properties import refrigerant
@@ -27,8 +27,9 @@ from acstudy_vcc.switched_simulator import (ModeIntegrator, ModeRuntime, Partial
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
 EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
-PROJECTION_ITERATIONS = 2  # onto the charge after each step (one leaves ~1e-8 in fast
-#                            transients such as a draining condenser)
+PROJECTION_ITERATIONS = 2  # onto the charge after each step, the second with the first's
+#                            gradient (one leaves ~1e-8 in fast transients such as a draining
+#                            condenser)
 INTERNALS = (
     Signal("evaporator_mode", "-", "evaporator mode: 1 two-phase + superheated, 2 flooded"),
     Signal("condenser_mode", "-", "condenser mode: 1 superheated + two-phase + subcooled, "
@@ -70,7 +71,8 @@ def _compiled(params_json: str, mode: str) -> tuple:
                                 robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                 robust_iterations=ROBUST_ITERATIONS,
                                 state_scale=np.array(STATE_SCALES), system=model.system,
-                                projection_iterations=PROJECTION_ITERATIONS)
+                                projection_iterations=PROJECTION_ITERATIONS, merge=True,
+                                guard=model.guard)
     fns = fns + [model.outputs, model.guard, model.internals, _state_rate(model)]
     stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
     return fns, compile_library(fns, stem, sim.compile)
@@ -81,9 +83,9 @@ def _state_rate(model: ModeModel) -> ca.Function:
     by sigma), for the dense output of a step (event location)."""
     x, u = ca.MX.sym("x", len(STATES)), ca.MX.sym("u", len(INPUTS))
     ds = ca.MX.sym("d", len(DISTURBANCE_NAMES) + 2)
-    E, F = model.system(x, ca.MX(0, 1), u, ds)
+    E, F = model.system.call([x, ca.MX(0, 1), u, ds], True, False)
     return ca.Function("state_rate", [x, u, ds], [ca.solve(E, F, "qr")], ["x", "u", "d"],
-                       ["xdot"])
+                       ["xdot"], MERGED)
 
 
 class VccSwitchedPlant:

@@ -55,11 +55,31 @@ DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no c
 class ModeIntegrator(ExponentialSimulator):
     """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
     eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
-    the block exponential where the eigenvectors are ill-conditioned)."""
+    the block exponential where the eigenvectors are ill-conditioned), and whose compiled step
+    also gives the mode's guards at its end state (``guards``: no further call per sample)."""
+
+    _guarded = False
 
     @staticmethod
     def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ScaledPhi(hL)(1.0) or phi_products(hL)
+
+    def reset(self, point: OperatingPoint) -> None:
+        super().reset(point)
+        self._guarded = False
+
+    def _try(self, inputs, disturbances) -> bool:
+        self._guarded = super()._try(inputs, disturbances)
+        return self._guarded
+
+    def _try_robust(self, inputs, disturbances) -> bool:
+        self._guarded = False
+        return super()._try_robust(inputs, disturbances)
+
+    def guards(self) -> np.ndarray | None:
+        """The mode's guards at the state (``ModeRuntime.guard``) where the last sample ended
+        with the exponential step, else None."""
+        return self._step.outputs[3].copy() if self._guarded else None
 
 
 class PartialSteps:
@@ -159,6 +179,12 @@ def _absent(mode: str) -> tuple[int, ...]:
 _ABSENT = {mode: _absent(mode) for mode in MODES}
 
 
+def _quiet(g: np.ndarray) -> bool:
+    """No guard above 0 and none NaN (on Python floats: cheaper than numpy for a few values)."""
+    values = g.tolist()
+    return max(values) <= 0 and not math.isnan(sum(values))
+
+
 def _illinois(G, a: float, ga: float, b: float, gb: float, tolerance: float) -> float:
     """The first t in (a, b] past the zero crossing of G (G(a) = ga <= 0 < G(b) = gb), to
     ``tolerance``: Illinois regula falsi, bisection where G is not finite; t itself where
@@ -247,10 +273,11 @@ class SwitchedSimulator:
                 if start + self._eps < self._vanished[i] + DWELL < end - self._eps]
         return min(ends) if ends else None
 
-    def _guards(self, runtime: ModeRuntime, x, u, d, t: float) -> np.ndarray:
+    def _guards(self, runtime: ModeRuntime, x, u, d, t: float,
+                raw: np.ndarray | None = None) -> np.ndarray:
         """The mode's guards at time t (reappearing zones masked during their dwell) and the
-        thermostat's (-1 without a thermostat)."""
-        g = runtime.guard(x, u, self._ds(d, 1.0))
+        thermostat's (-1 without a thermostat); ``raw``: ``runtime.guard`` at x if known."""
+        g = runtime.guard(x, u, self._ds(d, 1.0)) if raw is None else raw
         for i in _ABSENT[self.mode]:
             if t < self._vanished[i] + DWELL - self._eps:
                 g[i] = -1.0
@@ -330,10 +357,12 @@ class SwitchedSimulator:
         if not _ABSENT[self.mode] or self._dwell_end(self.time,
                                                      self.time + self.sample_time) is None:
             try:
-                _advance(runtime.main, u, self._ds(d, self.sample_time / self._step_time))
-                x1 = runtime.main.state
-                g1 = self._guards(runtime, x1, u, d, self.time + 0.5 * self.sample_time)
-                if g1.max() <= 0:
+                main = runtime.main
+                _advance(main, u, self._ds(d, self.sample_time / self._step_time))
+                x1 = main.state
+                g1 = self._guards(runtime, x1, u, d, self.time + 0.5 * self.sample_time,
+                                  main.guards())
+                if _quiet(g1):
                     self._x = x1
                     self.time += self.sample_time
                     return
