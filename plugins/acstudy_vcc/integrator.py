@@ -188,21 +188,14 @@ def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, 
 def _projection(name: str, storage: ca.Function, nx: int, state_scale: np.ndarray,
                 iterations: int, merge: bool = False) -> ca.Function:
     """(x, M_0) -> x on M(x) = M_0 along S^2 dM/dx (``iterations`` Newton steps). ``merge``:
-    the steps after the first reuse its gradient dM/dx (after an exponential step the first
-    leaves a charge error of ~1e-8 relative, which one such step takes to round-off: the
-    gradient moves by ~1e-8 between them) and the graph is inlined with its common
-    subexpressions merged (``MERGED``)."""
+    the graph inlined with its common subexpressions merged (``MERGED``)."""
     x, target = ca.MX.sym("x", nx), ca.MX.sym("M0")
     total = ca.sum1(storage.call([x], merge, False)[0])
     value = ca.Function("charge_and_gradient", [x], [total, ca.gradient(total, x)])
-    charge = ca.Function("charge_only", [x], [total])
     metric = ca.DM(np.asarray(state_scale, float) ** 2)
-    y, q = x, None
+    y = x
     for _ in range(iterations):
-        if merge and q is not None:
-            M, = charge.call([y], True, False)
-        else:
-            M, q = value.call([y], merge, False)
+        M, q = value.call([y], merge, False)
         y = y + metric * q * (target - M) / ca.dot(q, metric * q)
     return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"], MERGED if merge else {})
 
@@ -221,8 +214,8 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     ``newton_iterations``, ``robust_*`` serve it only); optional ``system(x, z, u, d) -> (E, F)``
     (E the coefficient of xdot, nx + nz rows) makes the rates about twice as cheap;
     ``projection_iterations``: Newton steps of the projection after each exponential step;
-    ``merge``: the step's rates and projection inlined with their common subexpressions merged,
-    the projection's later Newton steps with the first one's gradient (``_projection``);
+    ``merge``: the rates, their Jacobian and the step's projection inlined with their common
+    subexpressions merged (``MERGED``: the same values to round-off, cheaper);
     ``guard(x, u, d) -> g``: an extra output of the step, g at its end state.
 
     - ``rate_jacobian(x, u, d) -> hL`` (nx x nx, column-major): h dg/dx, h = sample_time /

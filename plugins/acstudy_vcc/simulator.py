@@ -19,6 +19,12 @@ STALE_RATE = 0.2  # exponential scheme: refresh L when h |N(a) - N(x)| / |a - x|
 FAILED_RATE = 1.0  # ... and redo the sample when it exceeds this (N too stiff for the step)
 
 
+def finite(x: np.ndarray) -> bool:
+    """Every entry of x finite (a sum of Python floats: several times cheaper than numpy's sum
+    on a short vector)."""
+    return math.isfinite(sum(x.tolist()))
+
+
 class _SampledState:
     """The compiled ``outputs`` function at the simulator's state ``_x``."""
 
@@ -177,7 +183,7 @@ class ExponentialSimulator(_SampledState):
         step()
         out = step.outputs
         rate = out[2][0]
-        if not (rate <= FAILED_RATE and math.isfinite(out[0].sum())):
+        if not (rate <= FAILED_RATE and finite(out[0])):
             return False
         self._x[:] = out[0]
         self._w[:] = out[1]

@@ -27,9 +27,9 @@ from acstudy_vcc.switched_simulator import (ModeIntegrator, ModeRuntime, Partial
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
 EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
-PROJECTION_ITERATIONS = 2  # onto the charge after each step, the second with the first's
-#                            gradient (one leaves ~1e-8 in fast transients such as a draining
-#                            condenser)
+PROJECTION_ITERATIONS = 2  # onto the charge after each step (one leaves ~1e-8 in fast
+#                            transients such as a draining condenser; a second with the first's
+#                            gradient left 5.8e-9 in a restart: a full Newton step is needed)
 INTERNALS = (
     Signal("evaporator_mode", "-", "evaporator mode: 1 two-phase + superheated, 2 flooded"),
     Signal("condenser_mode", "-", "condenser mode: 1 superheated + two-phase + subcooled, "

@@ -37,7 +37,7 @@ import numpy as np
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import ScaledPhi, phi_products
-from acstudy_vcc.simulator import FAILED_RATE, ExponentialSimulator
+from acstudy_vcc.simulator import FAILED_RATE, ExponentialSimulator, finite
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
@@ -76,10 +76,10 @@ class ModeIntegrator(ExponentialSimulator):
         self._guarded = False
         return super()._try_robust(inputs, disturbances)
 
-    def guards(self) -> np.ndarray | None:
+    def guards(self) -> list[float] | None:
         """The mode's guards at the state (``ModeRuntime.guard``) where the last sample ended
         with the exponential step, else None."""
-        return self._step.outputs[3].copy() if self._guarded else None
+        return self._step.outputs[3].tolist() if self._guarded else None
 
 
 class PartialSteps:
@@ -127,7 +127,7 @@ class PartialSteps:
         ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
         self._step()
         out = self._step.outputs
-        if not (out[2][0] <= FAILED_RATE and math.isfinite(out[0].sum())):
+        if not (out[2][0] <= FAILED_RATE and finite(out[0])):
             return None
         return out[0].copy()
 
@@ -177,12 +177,6 @@ def _absent(mode: str) -> tuple[int, ...]:
 
 
 _ABSENT = {mode: _absent(mode) for mode in MODES}
-
-
-def _quiet(g: np.ndarray) -> bool:
-    """No guard above 0 and none NaN (on Python floats: cheaper than numpy for a few values)."""
-    values = g.tolist()
-    return max(values) <= 0 and not math.isnan(sum(values))
 
 
 def _illinois(G, a: float, ga: float, b: float, gb: float, tolerance: float) -> float:
@@ -247,6 +241,7 @@ class SwitchedSimulator:
         nd = len(self._d)
         self._ds_buffer = np.zeros(nd + 2)
         self._eps = MIN_FRACTION * self.sample_time
+        self._sigma = self.sample_time / self._step_time  # of a whole sample
 
     def reset(self, point: OperatingPoint) -> None:
         self.mode = point.mode or MODES[0]
@@ -273,11 +268,9 @@ class SwitchedSimulator:
                 if start + self._eps < self._vanished[i] + DWELL < end - self._eps]
         return min(ends) if ends else None
 
-    def _guards(self, runtime: ModeRuntime, x, u, d, t: float,
-                raw: np.ndarray | None = None) -> np.ndarray:
-        """The mode's guards at time t (reappearing zones masked during their dwell) and the
-        thermostat's (-1 without a thermostat); ``raw``: ``runtime.guard`` at x if known."""
-        g = runtime.guard(x, u, self._ds(d, 1.0)) if raw is None else raw
+    def _masked(self, g: list[float], t: float) -> list[float]:
+        """``ModeRuntime.guard`` values g at time t with the reappearing zones masked during
+        their dwell and the thermostat's guard (-1 without a thermostat), in place."""
         for i in _ABSENT[self.mode]:
             if t < self._vanished[i] + DWELL - self._eps:
                 g[i] = -1.0
@@ -288,6 +281,10 @@ class SwitchedSimulator:
             T = g[THERMOSTAT]
             g[THERMOSTAT] = off_below - T if self.clutch else T - on_above
         return g
+
+    def _guards(self, runtime: ModeRuntime, x, u, d, t: float) -> np.ndarray:
+        """The mode's guards at x at time t (``_masked``)."""
+        return np.array(self._masked(runtime.guard(x, u, self._ds(d, 1.0)).tolist(), t))
 
     def _partial(self, runtime: ModeRuntime, x, u, d, tau: float) -> np.ndarray:
         """x(tau) from x by one time-scaled step of the mode's integrator (``PartialSteps``;
@@ -358,15 +355,16 @@ class SwitchedSimulator:
                                                      self.time + self.sample_time) is None:
             try:
                 main = runtime.main
-                _advance(main, u, self._ds(d, self.sample_time / self._step_time))
+                _advance(main, u, self._ds(d, self._sigma))
                 x1 = main.state
-                g1 = self._guards(runtime, x1, u, d, self.time + 0.5 * self.sample_time,
-                                  main.guards())
-                if _quiet(g1):
+                g = main.guards()
+                g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
+                                  else g, self.time + 0.5 * self.sample_time)
+                if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
                     self._x = x1
                     self.time += self.sample_time
                     return
-                first = (x1, g1)
+                first = (x1, np.array(g1))
             except PlantError:
                 pass
         self._x = self._located(x0.copy(), u, d, first)
