@@ -1,6 +1,7 @@
-"""The clutch studies of "vcc-switched" end to end (slow: minutes, first run builds the mode
-libraries): startup-shutdown and sc03-clutch-cycling run to the end, every clutch and zone
-switch with the charge kept to 1e-9, the stop equalizing at Psat(30 C) from CoolProp."""
+"""The studies of "vcc-switched" end to end (slow: minutes, first run builds the mode
+libraries): startup-shutdown, sc03-clutch-cycling, condenser-zones and evaporator-flooding run
+to the end, every clutch and zone switch with the charge kept to 1e-9, the stop equalizing at
+Psat(30 C) from CoolProp."""
 
 import json
 import subprocess
@@ -98,3 +99,19 @@ def test_condenser_zones(tmp_path):
     assert {(SUBCOOLED, TWO_PHASE_OUTLET), (TWO_PHASE_OUTLET, TWO_PHASE)} <= \
         transitions(flood, "condenser_mode")
     assert transitions(flood, "evaporator_mode") == {(1, 2)}
+
+
+def test_evaporator_flooding(tmp_path):
+    trace = run_study("evaporator-flooding", tmp_path)
+    assert trace["time"].iloc[-1] == 400.0
+    assert charge_drift(trace) < 1e-9
+    assert transitions(trace, "evaporator_mode") == {(1, 2), (2, 1)}
+    condenser = transitions(trace, "condenser_mode")
+    assert {(SUBCOOLED, SATURATED_INLET), (SATURATED_INLET, TWO_PHASE)} <= condenser
+    flooded = trace["internal/plant.evaporator_mode"].to_numpy() == 2
+    quality = trace["internal/plant.x_eo"].to_numpy()
+    assert quality[flooded].min() < 0.8  # a wet suction
+    wet = flooded & (quality < 1.0)  # (just after the switch the lumped fringe is superheated)
+    assert np.abs(trace["output/SH"].to_numpy()[wet]).max() < 1e-9
+    end = trace.iloc[-1]  # recovered: every zone back, superheated again
+    assert end["internal/plant.condenser_mode"] == SUBCOOLED and end["output/SH"] > 1.0
