@@ -258,7 +258,8 @@ def _scenario_section(
 
 
 def _design_table(runs: list[dict]) -> list[str]:
-    """Controllers' design figures (``design_summary``), one row per controller (first seed)."""
+    """Controllers' design figures (``design_summary``), one row per controller (first seed);
+    where two or more report a ``gamma``, a column with each gamma over the largest."""
     designs: dict[str, dict[str, float]] = {}
     for run in runs:
         if run.get("design") and run["controller"] not in designs:
@@ -268,8 +269,27 @@ def _design_table(runs: list[dict]) -> list[str]:
     keys = list(dict.fromkeys(k for design in designs.values() for k in design))
     rows = [[f"`{c}`"] + [_number(d[k]) if k in d else "—" for k in keys]
             for c, d in designs.items()]
+    header = ["controller", *keys]
+    reference = _gamma_reference(designs)
+    if reference is not None:  # each design's gamma against the largest one
+        column = keys.index("gamma") + 2
+        header.insert(column, f"gamma / gamma of `{reference}`")
+        top = designs[reference]["gamma"]
+        for row, design in zip(rows, designs.values()):
+            row.insert(column, _number(design["gamma"] / top, ".3f")
+                       if _finite(design.get("gamma")) else "—")
     return ["", "### Controller designs", "",
-            markdown_table(["controller", *keys], rows, ["l"] + ["r"] * len(keys))]
+            markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))]
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
+def _gamma_reference(designs: dict[str, dict[str, float]]) -> str | None:
+    """The controller with the largest finite gamma when two or more report one, else None."""
+    gammas = {c: d["gamma"] for c, d in designs.items() if _finite(d.get("gamma"))}
+    return max(gammas, key=gammas.get) if len(gammas) >= 2 else None
 
 
 def build_report(result_dir: Path) -> Path:

@@ -259,3 +259,29 @@ def test_missing_files_are_named(tmp_path):
     with pytest.raises(ResultError, match="metrics.parquet"):
         build_report(result_dir)
     assert not (result_dir / "report.md").exists()
+
+
+def _report_with_designs(root: Path, designs: dict[str, dict[str, float]]) -> str:
+    result_dir = make_result_dir(root)
+    manifest = json.loads((result_dir / "manifest.json").read_text())
+    for run in manifest["runs"]:
+        if run["controller"] in designs:
+            run["design"] = designs[run["controller"]]
+    (result_dir / "manifest.json").write_text(json.dumps(manifest))
+    return build_report(result_dir).read_text()
+
+
+def test_design_table_puts_each_gamma_over_the_largest(tmp_path):
+    report = _report_with_designs(tmp_path, {"hinf": {"gamma": 2.5, "gamma_opt": 2.2},
+                                             "pid": {"gamma": 12.5, "gamma_opt": 11.0}})
+    design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
+    assert design and design[0]["header"] == ["gamma", "gamma / gamma of `pid`", "gamma_opt"]
+    assert design[0]["`hinf`"] == ["2.5", "0.200", "2.2"]
+    assert design[0]["`pid`"] == ["12.5", "1.000", "11"]
+
+
+def test_design_table_without_a_second_gamma_has_no_ratio(tmp_path):
+    report = _report_with_designs(tmp_path, {"hinf": {"gamma": 2.5}, "pid": {"states": 2.0}})
+    design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
+    assert design and design[0]["header"] == ["gamma", "states"]
+    assert "gamma of" not in report
