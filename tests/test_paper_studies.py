@@ -149,10 +149,17 @@ def test_full_envelope_switched_lpv(full_envelope, controller):
     assert J[controller] < J["hinf-lpv-box"], J.to_dict()
 
 
-@pytest.mark.xfail(strict=True, reason="open: switched-lpv's gamma is 0.239 x the whole-box "
-                   "design's (3.737 against 15.63; the common Y binds), measured")
-def test_full_envelope_switched_gamma_is_a_fifth_of_the_whole_box(full_envelope):
+@pytest.mark.parametrize("controller", ["switched-lpv-2", "switched-lpv-3"])
+def test_full_envelope_switched_gamma_is_a_fifth_of_the_whole_box(full_envelope, controller):
+    # the certified gamma of each switched design at most 1/5 of the single whole-box design's
+    # (same weights), read from the run records; the report tabulates both and the ratio
     out, _ = full_envelope
     manifest = json.loads((out / "manifest.json").read_text())
-    gamma = {r["controller"]: r["design"]["gamma"] for r in manifest["runs"] if "design" in r}
-    assert gamma["switched-lpv-2"] <= gamma["hinf-lpv-box"] / 5, gamma
+    gamma = {r["controller"]: r["design"]["gamma"] for r in manifest["runs"]
+             if (r.get("design") or {}).get("gamma") is not None}
+    assert gamma[controller] <= gamma["hinf-lpv-box"] / 5, gamma
+    designs = (out / "report.md").read_text().split("### Controller designs")[1]
+    header, _, *rows = designs.strip().split("\n\n")[0].splitlines()
+    column = header.split(" | ").index("gamma / gamma of `hinf-lpv-box`")
+    (row,) = [line for line in rows if line.startswith(f"| `{controller}`")]
+    assert row.split(" | ")[column] == f"{gamma[controller] / gamma['hinf-lpv-box']:.3f}"
