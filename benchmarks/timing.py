@@ -8,6 +8,7 @@ import statistics
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 #: the closed-loop real-time factor the controllers aim at (simulated s per wall s)
 TARGET_RTF = 500.0
@@ -28,7 +29,8 @@ def print_load() -> None:
 
 def plant_seconds(ws, trace, point) -> tuple[float, float]:
     """Wall and cpu s of the plant alone (advance + outputs) on a run's inputs and disturbances,
-    through a fresh simulator of the workspace's plant."""
+    through a fresh simulator of the workspace's plant, BLAS on one thread as ``simulate`` runs
+    (with the default threads a refresh of the plant's L costs several times more)."""
     signals = ws.plant.signals
     u = np.column_stack([trace.column("input", name) for name in signals.names("inputs")])
     d = np.column_stack([trace.column("disturbance", name)
@@ -40,7 +42,8 @@ def plant_seconds(ws, trace, point) -> tuple[float, float]:
         for k in range(len(trace.time) - 1):
             simulator.advance(u[k], d[k])
             simulator.outputs(u[k], d[k + 1])
-    _, wall, cpu = timed(replay)
+    with threadpool_limits(limits=1, user_api="blas"):
+        _, wall, cpu = timed(replay)
     return wall, cpu
 
 
