@@ -190,7 +190,8 @@ class VccPlant:
                                         newton_iterations=sim.newton_iterations,
                                         robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                         robust_iterations=ROBUST_ITERATIONS,
-                                        state_scale=np.array(STATE_SCALES), system=system)
+                                        state_scale=np.array(STATE_SCALES), system=system,
+                                        merge=True)
             x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
                                                      ("d", len(DISTURBANCE_NAMES))))
             outputs = ca.Function("outputs", [x, u, d], [self.cycle.outputs(x, u, d)])
