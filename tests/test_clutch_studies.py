@@ -78,8 +78,9 @@ def test_sc03_clutch_cycling(tmp_path):
 def test_condenser_zones(tmp_path):
     """Low charge, compressor running: the subcooled zone vanishes with the superheated zone
     present (hot condenser air) and returns (cooler air); with a wide-open valve the
-    superheated one vanishes too with the subcooled one absent (wet compression); the charge
-    kept to 1e-9 in both runs."""
+    superheated one vanishes too with the subcooled one absent (wet compression), and returns
+    when the valve closes (the evaporator recovering too); the charge kept to 1e-9 in both
+    runs, and wherever the condenser has a superheated zone the discharge is superheated."""
     done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
                            str(ROOT / "studies" / "condenser-zones.toml"), "-o", str(tmp_path)],
                           capture_output=True, text=True, timeout=1800)
@@ -89,16 +90,22 @@ def test_condenser_zones(tmp_path):
     assert {r["status"] for r in runs.values()} == {"ok"}
     hot, flood = (pd.read_parquet(tmp_path / "condenser-zones" / runs[s]["trace"])
                   for s in ("hot-air", "hot-air-flood"))
-    assert hot["time"].iloc[-1] == 200.0 and flood["time"].iloc[-1] == 150.0
+    assert hot["time"].iloc[-1] == 200.0 and flood["time"].iloc[-1] == 200.0
     for trace in (hot, flood):
         assert charge_drift(trace) < 1e-9
         assert trace["output/m_comp"].min() > 0.0  # the compressor runs throughout
+        mode = trace["internal/plant.condenser_mode"].to_numpy()
+        superheated = (mode == SUBCOOLED) | (mode == TWO_PHASE_OUTLET)
+        assert np.all((trace["output/T_dis"] - trace["output/Tsat_c"])[superheated] > -1e-6)
     assert transitions(hot, "condenser_mode") == {(SUBCOOLED, TWO_PHASE_OUTLET),
                                                   (TWO_PHASE_OUTLET, SUBCOOLED)}
     assert transitions(hot, "evaporator_mode") == set()
-    assert {(SUBCOOLED, TWO_PHASE_OUTLET), (TWO_PHASE_OUTLET, TWO_PHASE)} <= \
-        transitions(flood, "condenser_mode")
-    assert transitions(flood, "evaporator_mode") == {(1, 2)}
+    assert {(SUBCOOLED, TWO_PHASE_OUTLET), (TWO_PHASE_OUTLET, TWO_PHASE),
+            (TWO_PHASE, TWO_PHASE_OUTLET)} <= transitions(flood, "condenser_mode")
+    assert transitions(flood, "evaporator_mode") == {(1, 2), (2, 1)}
+    end = flood.iloc[-1]  # recovered: superheated suction, the discharge superheated
+    assert end["internal/plant.evaporator_mode"] == 1 and end["output/SH"] > 1.0
+    assert end["internal/plant.condenser_mode"] == TWO_PHASE_OUTLET
 
 
 def test_evaporator_flooding(tmp_path):

@@ -17,9 +17,11 @@ the condenser outlet (valve inlet) enthalpy in every mode.
 
 Guards (crossing 0 upward = the zone must appear or vanish), with hysteresis:
 
-- superheated zone: vanishes when zeta_c1 falls through ``ZETA_OFF``; appears when the
-  desuperheating load m_comp (h_dis - h_g) rises through ``DESUPERHEAT_ON`` (W), zero with the
-  compressor stopped;
+- superheated zone: vanishes when zeta_c1 falls through ``ZETA_OFF`` or the discharge enthalpy
+  h_dis falls through h_g (a wet compression saturates the discharge: a superheated zone fed
+  below saturation has no meaning, and its vapour properties would leave their table);
+  appears when the desuperheating load m_comp (h_dis - h_g) rises through ``DESUPERHEAT_ON``
+  (W), zero with the compressor stopped;
 - subcooled zone: vanishes when zeta_c3 falls through ``ZETA_OFF``; appears when the subcooled
   length holding the same mass, zeta_c3_eq = L_tp (rho_tp(1->x_co) - rho_tp(1->0)) /
   (rho_3 - rho_tp(1->0)), rises through ``ZETA_ON`` (L_tp the two-phase length, rho_3 the
@@ -50,6 +52,7 @@ HAS_SUBCOOLED = {"subcooled": True, "two-phase-outlet": False, "saturated-inlet"
 VAPOUR_BAND = 0.002    # half-width of the hysteresis in x_co about 1 (two-phase <-> vapour), -
 DESUPERHEAT_ON = 300.0  # W: desuperheating load above which the superheated zone appears
 NEW_ZONE = 0.03        # length of a superheated zone when it appears, -
+DISCHARGE_SCALE = 1e3  # J/kg: the superheated zone's guard on a saturated discharge, per unit
 
 
 def condenser_mode(superheated: bool, subcooled: bool) -> str:
@@ -215,8 +218,8 @@ def condenser_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, inl
         return f
 
     def guards(m_c):
-        sh = ZETA_OFF - z1 if HAS_SUPERHEATED[mode] else \
-            m_c * (inlet_enthalpy - hg) / DESUPERHEAT_ON - 1
+        sh = ca.fmax(ZETA_OFF - z1, (hg - inlet_enthalpy) / DISCHARGE_SCALE) \
+            if HAS_SUPERHEATED[mode] else m_c * (inlet_enthalpy - hg) / DESUPERHEAT_ON - 1
         sc = ZETA_OFF - z3 if HAS_SUBCOOLED[mode] else subcooled_length - ZETA_ON
         vapour = x_co - 1 - VAPOUR_BAND if mode == "two-phase" else ca.MX(-1.0)
         return [sh, sc, vapour]
