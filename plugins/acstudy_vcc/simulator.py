@@ -25,6 +25,12 @@ def finite(x: np.ndarray) -> bool:
     return math.isfinite(sum(x.tolist()))
 
 
+def accepted(step_outputs) -> bool:
+    """An exponential step's outputs (x_next, w, rate, ...) are usable: the rate at most
+    ``FAILED_RATE`` and the state finite."""
+    return step_outputs[2][0] <= FAILED_RATE and finite(step_outputs[0])
+
+
 class _SampledState:
     """The compiled ``outputs`` function at the simulator's state ``_x``."""
 
@@ -182,12 +188,11 @@ class ExponentialSimulator(_SampledState):
         ins[0][:], ins[1][:], ins[2][:] = self._x, inputs, disturbances
         step()
         out = step.outputs
-        rate = out[2][0]
-        if not (rate <= FAILED_RATE and finite(out[0])):
+        if not accepted(out):
             return False
         self._x[:] = out[0]
         self._w[:] = out[1]
-        if rate > STALE_RATE:
+        if out[2][0] > STALE_RATE:
             self._stale = True
         return True
 

@@ -37,7 +37,7 @@ import numpy as np
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import ScaledPhi, phi_products
-from acstudy_vcc.simulator import FAILED_RATE, ExponentialSimulator, finite
+from acstudy_vcc.simulator import ExponentialSimulator, accepted
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
@@ -127,9 +127,7 @@ class PartialSteps:
         ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
         self._step()
         out = self._step.outputs
-        if not (out[2][0] <= FAILED_RATE and finite(out[0])):
-            return None
-        return out[0].copy()
+        return out[0].copy() if accepted(out) else None
 
 
 class ModeRuntime:
