@@ -277,18 +277,19 @@ def _design_table(runs: list[dict]) -> list[str]:
         top = designs[reference]["gamma"]
         for row, design in zip(rows, designs.values()):
             row.insert(column, _number(design["gamma"] / top, ".3f")
-                       if _finite(design.get("gamma")) else "—")
+                       if _positive_number(design.get("gamma")) else "—")
     return ["", "### Controller designs", "",
             markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))]
 
 
-def _finite(value) -> bool:
+def _positive_number(value) -> bool:
     return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
 
 
 def _gamma_reference(designs: dict[str, dict[str, float]]) -> str | None:
-    """The controller with the largest finite gamma when two or more report one, else None."""
-    gammas = {c: d["gamma"] for c, d in designs.items() if _finite(d.get("gamma"))}
+    """The controller with the largest positive finite gamma when two or more report one, else
+    None."""
+    gammas = {c: d["gamma"] for c, d in designs.items() if _positive_number(d.get("gamma"))}
     return max(gammas, key=gammas.get) if len(gammas) >= 2 else None
 
 

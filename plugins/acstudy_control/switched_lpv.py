@@ -13,8 +13,9 @@ sampled surface points, and the implemented discrete controller (Tustin bank ble
 subset's cell centres (stable).
 
 Run: one :class:`acstudy_control.bank.ControllerBank` per subset, all in one controller-state
-basis, each stepped by its compiled :class:`acstudy_control.bank_step.ScheduledBank`. The :class:`acstudy_control.switching.HysteresisSelector` picks the active subset from
-the filtered, box-clipped scheduling point (hysteresis and dwell time); the active bank is
+basis, each stepped by its compiled :class:`acstudy_control.bank_step.ScheduledBank`. The
+:class:`acstudy_control.switching.HysteresisSelector` picks the active subset from the
+filtered, box-clipped scheduling point (hysteresis and dwell time); the active bank is
 scheduled at that point clipped to its subset. At a switch the reset map keeps the w-plane
 controller state continuous (``ControllerBank.continuous_state`` of the old bank is set in the
 new one), which is what the design's Lyapunov argument needs; the output is then continuous
@@ -203,9 +204,7 @@ class SwitchedLpv(ScheduledController):
             xc = source.bank.continuous_state(source.weights_at(p), e)
             target.bank.set_continuous_state(target.weights_at(p), e, xc)
             self.active, self.bank = new, target
-        y = self.bank.step(p, error)  # the bank's weights: p clipped to its subset
-        self._w = self.bank.weights
-        return y
+        return super()._control(p, error)  # the bank's weights: p clipped to its subset
 
     def internals(self) -> np.ndarray:
         return np.array([self.active + 1.0, float(self.selector.switch),
