@@ -41,8 +41,8 @@ from acstudy_control.ukf import UkfEstimator
 # inputs of the compiled update, in order: filter state, sample, then the design
 _STATE = ("z", "P", "S")
 _SAMPLE = ("inputs", "measurements", "started")
-_DESIGN = ("axes", "states_rows", "used_rows", "sched_rows", "est_rows", "q", "x0", "u0",
-           "scale", "R", "dist_used", "dist_est", "dist_sched")
+_DESIGN = ("axes", "predict_rows", "used_rows", "posterior_rows", "x0", "u0", "scale", "R",
+           "dist_used", "dist_est", "dist_sched")
 _INPUTS = _STATE + _SAMPLE + _DESIGN
 
 
@@ -55,58 +55,66 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     used: the used measurements' indices in the measurement vector; n_sched, n_est: scheduling
     and estimated outputs; counts: grid points per axis; keep: the states among the estimates.
 
-    Matrix expressions (MX: compiled as loops, so the C source stays small); each network
-    evaluation gathers the local models of the 2^k corners of p's grid cell (indices computed
-    in the function) and blends them. The cell and the gain are small scalar (SX) functions
-    it calls."""
+    The design tables hold per trim point (columns) the network rows a network evaluation
+    blends: ``predict_rows`` the state rows and then vec Q (both blended at the prior),
+    ``used_rows`` the used measurements' (at the prediction), ``posterior_rows`` the estimated
+    and then the scheduling outputs' (at the posterior). Matrix expressions (MX: compiled as
+    loops, so the C source stays small); each network evaluation reads the columns of the 2^k
+    corners of p's grid cell (one parametric gather) and blends them. The cell and the gain
+    are small scalar (SX) functions it calls."""
     N, W, nu, G = n + nd, n + m + 1, len(used), int(np.prod(counts))
-    sizes = dict(states=n, used=nu, sched=n_sched, est=n_est)
     sym = ca.MX.sym
     z, P, S = sym("z", N), sym("P", N, N), sym("S", n_sched, W)
     inputs, measurements, started = sym("inputs", m), sym("measurements", max(used) + 1), \
         sym("started")
-    axes, q = sym("axes", sum(counts)), sym("q", N * N, G)
-    tables = {part: sym(f"{part}_rows", size * W, G) for part, size in sizes.items()}
+    axes = sym("axes", sum(counts))
+    tables = dict(predict=sym("predict_rows", n * W + N * N, G),
+                  used=sym("used_rows", nu * W, G),
+                  posterior=sym("posterior_rows", (n_est + n_sched) * W, G))
     x0, u0, scale, R = sym("x0", n), sym("u0", m), sym("scale", n), sym("R", nu, nu)
     dist_used, dist_est, dist_sched = sym("dist_used", nu, nd), sym("dist_est", n_est, nd), \
         sym("dist_sched", n_sched, nd)
     cell, gain = cell_function(counts), _gain_function(N, nu)
     n_corners = 2 ** len(counts)
 
-    def gather(table, rows: int, corners):
-        """The columns ``corners`` of ``table`` (rows x trim points), as (rows, corners)."""
-        return ca.reshape(table.get_nz(False, _gather_function(rows, n_corners)(corners)),
-                          rows, n_corners)
-
-    def network(zeta, part: str, jacobian: bool):
-        """The network rows ``part`` at the augmented state zeta, scheduled by S (fixed over
-        the sample): their values, the blended rows and, with ``jacobian``, the values'
-        Jacobian in zeta (chain rule through p: the weights' slopes, and the blended local
-        model). V[:, c] are the rows of the cell's corner c at zeta."""
-        size, table = sizes[part], tables[part]
+    def network(zeta, part: str, size: int, jacobian: bool):
+        """The first ``size`` network rows of table ``part`` at the augmented state zeta,
+        scheduled by S (fixed over the sample): their values, the blended rows, with
+        ``jacobian`` the values' Jacobian in zeta (chain rule through p: the weights' slopes,
+        and the blended local model), and the blend of the table's rows after them. V[:, c]
+        are the rows of the cell's corner c at zeta."""
+        table = tables[part]
+        rows = table.size1()
         D = zeta[n:]
         u = u0 + (inputs - u0) + D if input_dist else u0 + (inputs - u0)  # as u0 + du
         xu1 = ca.vertcat(x0 + scale * zeta[:n], u, 1.0)
         p = S @ xu1 if input_dist else S @ xu1 + dist_sched @ D
         corners, w, dw = cell(p, axes)
-        blocks = gather(table, size * W, corners)
-        V = ca.reshape(blocks, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
-        M = ca.reshape(blocks @ w, size, W)
+        blocks = table.get_nz(False, ca.MX(ca.DM(range(rows))), rows * corners)
+        blended = blocks @ w
+        local = blocks[:size * W, :]
+        V = ca.reshape(local, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
+        M = ca.reshape(blended[:size * W], size, W)
+        rest = blended[size * W:]
         if not jacobian:
-            return V @ w, M, None, corners, w
+            return V @ w, M, None, rest
         dp = ca.horzcat(S[:, :n] * ca.repmat(scale.T, n_sched, 1),
                         S[:, n:n + m] if input_dist else dist_sched)
         J = (V @ dw) @ dp + ca.horzcat(M[:, :n] * ca.repmat(scale.T, size, 1),
                                        M[:, n:n + m] if input_dist else ca.MX(size, nd))
-        return V @ w, M, J, corners, w
+        return V @ w, M, J, rest
 
-    value, _, J, corners, w = network(z, "states", True)
+    value, _, J, q = network(z, "predict", n, True)
     f = ca.vertcat((value - x0) / scale, z[n:])
-    F = ca.vertcat(J / ca.repmat(scale, 1, N), ca.horzcat(ca.MX(nd, n), ca.MX.eye(nd)))
+    # F = [Fx; 0 I]: F P F' = [Fx P Fx', (Fx P)[:, n:]; P[n:, :] Fx', P[n:, n:]]
+    Fx = J / ca.repmat(scale, 1, N)
+    FxP = Fx @ P
+    FPF = ca.vertcat(ca.horzcat(FxP @ Fx.T, FxP[:, n:]),
+                     ca.horzcat(P[n:, :] @ Fx.T, P[n:, n:]))
     predicted = started > 0.5
     z1 = ca.if_else(predicted, f, z)
-    P1 = ca.if_else(predicted, F @ P @ F.T + ca.reshape(gather(q, N * N, corners) @ w, N, N), P)
-    h, _, H, _, _ = network(z1, "used", True)
+    P1 = ca.if_else(predicted, FPF + ca.reshape(q, N, N), P)
+    h, _, H, _ = network(z1, "used", nu, True)
     if not input_dist:
         h = h + dist_used @ z1[n:]
         H = H + ca.horzcat(ca.MX(nu, n), dist_used)
@@ -116,26 +124,16 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     x = z1 + K @ (y - h)
     IKH_P = P1 - K @ (H @ P1)                        # (I - K H) P, then times (I - K H)'
     P2 = (IKH_P - (IKH_P @ H.T) @ K.T) + K @ R @ K.T
-    estimated, _, _, _, _ = network(x, "est", False)
-    _, S2, _, _, _ = network(x, "sched", False)
+    posterior, S2, _, _ = network(x, "posterior", n_est + n_sched, False)
     estimates = ca.vertcat(x0[list(keep)] + scale[list(keep)] * x[list(keep)], x[n:],
-                           estimated + dist_est @ x[n:])
+                           posterior[:n_est] + dist_est @ x[n:])
     symbols = dict(z=z, P=P, S=S, inputs=inputs, measurements=measurements, started=started,
-                   axes=axes, q=q, x0=x0, u0=u0, scale=scale, R=R, dist_used=dist_used,
+                   axes=axes, x0=x0, u0=u0, scale=scale, R=R, dist_used=dist_used,
                    dist_est=dist_est, dist_sched=dist_sched,
                    **{f"{part}_rows": table for part, table in tables.items()})
     return ca.Function("acstudy_ekf_update", [symbols[k] for k in _INPUTS],
-                       [x, P2, S2, estimates], list(_INPUTS),
+                       [x, P2, S2[n_est:, :], estimates], list(_INPUTS),
                        ["z_next", "P_next", "S_next", "estimates"])
-
-
-@lru_cache(maxsize=16)
-def _gather_function(rows: int, corners: int) -> ca.Function:
-    """The nonzero indices of columns ``corners`` (numbers) of a matrix of ``rows`` rows."""
-    c = ca.SX.sym("corners", corners)
-    return ca.Function("acstudy_ekf_gather", [c],
-                       [ca.vertcat(*[rows * c[j] + r for j in range(corners)
-                                     for r in range(rows)])])
 
 
 def _gain_function(N: int, nu: int) -> ca.Function:
@@ -154,9 +152,9 @@ class EkfEstimator(UkfEstimator):
         super()._declare(plant)
         net, n, m = self.network, self.network.n, self.network.m
         sched = [n + r for r in self._srows]
-        flat = net.rows(list(range(n)) + self._rows + sched + self._erows)
+        flat = net.rows(list(range(n)) + self._rows + self._erows + sched)
         width = n + m + 1
-        start = n + len(self._rows)
+        start = n + len(self._rows) + len(self._erows)
         self._sched_rows = (flat.reshape(len(flat), -1, width)[:, start:start + len(sched)]
                             .reshape(len(flat), -1))
         q_flat = np.array([self._noise_at(p).ravel(order="F")
@@ -167,12 +165,20 @@ class EkfEstimator(UkfEstimator):
                               not self._output_dist, tuple(self._keep))
         self._update_fn = f = bind([fn], compile_library([fn], "acstudy_ekf"))[fn.name()]
         blocks = flat.reshape(len(flat), -1, width)
-        bounds = np.cumsum([0, n, len(self._rows), len(sched), len(self._erows)])
-        design = {f"{part}_rows": np.concatenate([b[lo:hi].ravel(order="F") for b in blocks])
-                  for part, lo, hi in zip(("states", "used", "sched", "est"), bounds[:-1],
-                                          bounds[1:])}
+        bounds = np.cumsum([0, n, len(self._rows)])
+
+        def table(lo: int, hi: int, extra=None) -> np.ndarray:
+            """Per trim point rows lo:hi of the local models (column by column), then
+            ``extra``'s row for that point: the columns of a design table, column-major."""
+            columns = [b[lo:hi].ravel(order="F") for b in blocks]
+            if extra is not None:
+                columns = [np.concatenate([c, e]) for c, e in zip(columns, extra)]
+            return np.concatenate(columns)
+
+        design = dict(predict_rows=table(0, n, q_flat), used_rows=table(bounds[1], bounds[2]),
+                      posterior_rows=table(bounds[2], len(flat[0]) // width))
         design.update(axes=np.concatenate(net.axis_lists),
-                      q=q_flat.ravel(), x0=model.x0, u0=model.u0, scale=model.scale,
+                      x0=model.x0, u0=model.u0, scale=model.scale,
                       R=model.R.ravel(order="F"), dist_used=self._dist_used.ravel(order="F"),
                       dist_est=self._dist_est.ravel(order="F"),
                       dist_sched=self._dist_sched.ravel(order="F"))
