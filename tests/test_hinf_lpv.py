@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import tomli_w
 import tomllib
-from acstudy_control.bank import ControllerBank, InputIntegrators
+from acstudy_control.bank import ControllerBank
 from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
@@ -218,15 +218,3 @@ def test_bank_is_python_controls_tustin_at_a_vertex_and_blends_linearly():
     mixed = bank.blend(np.array([0.25, 0.75]))
     for part, a, b in zip(mixed, bank.blend(np.eye(2)[0]), bank.blend(np.eye(2)[1])):
         assert np.allclose(part, 0.25 * a + 0.75 * b)
-
-
-def test_input_integrators_hold_while_saturated_against_the_rate():
-    integrators = InputIntegrators(np.array([2.0, 1.0]), 0.5)
-    integrators.reset(np.array([1.0, 0.0]))
-    u = integrators.command(np.array([1.0, -1.0]))
-    assert np.array_equal(u, [1.0, 0.0])
-    integrators.applied(u)  # unsaturated: both integrate
-    assert np.allclose(integrators.z, [0.5, -0.5])
-    u = integrators.command(np.array([1.0, 1.0]))  # u = [2, -0.5]
-    integrators.applied(np.array([1.5, -0.5]))  # input 0 clipped from above, rate > 0: held
-    assert np.allclose(integrators.z, [0.5, 0.0])

@@ -4,9 +4,11 @@ when the two subsets' controllers agree), and the partition it publishes as the 
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
-from acstudy_control.bank import ControllerBank
+from acstudy_control.bank import ControllerBank, ScheduledController
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv import SwitchedLpv
@@ -91,11 +93,19 @@ def test_bank_continuous_state_gives_the_continuous_controller_output():
 
 def _switched(controllers, chain_):
     """A SwitchedLpv run-time core without a design: one scheduled bank per subset, on its
-    2 x 2 grid."""
+    2 x 2 grid; measurements [y0, y1, pe, SH], references = the errors (y = 0), unit scales, no
+    filters and no integral action (u is the active bank's output)."""
     ctl = SwitchedLpv.__new__(SwitchedLpv)
     ctl.banks = [ScheduledBank(ControllerBank(ks, H), GridSchedule(box, {"pe": 2, "SH": 2}).tables)
                  for ks, box in zip(controllers, chain_.boxes)]
-    ctl.selector = HysteresisSelector(chain_, 0)
+    ctl.chain, ctl.selector = chain_, HysteresisSelector(chain_, 0)
+    ScheduledController.__init__(
+        ctl, ctl.banks[0], n_measured=4, tracked_index=[0, 1], schedule_index=[2, 3],
+        point_tracked=[0, 1], point_schedule=[2, 3], lower=np.array([180e3, 2.0]),
+        upper=np.array([220e3, 15.0]), output_scale=np.ones(2), input_scale=np.ones(2),
+        integral=False, sample_time=H)
+    for bank in ctl.banks:
+        bank.bank.state = ctl._sampled.x
     return ctl
 
 
@@ -111,14 +121,15 @@ def test_reset_map_at_a_switch(identical):
     ctl = _switched([lower, upper], c)
     banks = ctl.banks
     reference = ControllerBank(lower, H)         # the lower subset's bank, never switched
-    ctl._start([200e3, 8.5])
-    outputs, unswitched = [], []
+    ctl.reset(SimpleNamespace(inputs=np.zeros(2), outputs=np.array([0.0, 0.0, 200e3, 8.5])))
+    outputs, unswitched, modes = [], [], []
     for sh in [8.5, 8.8, 9.2, 9.5]:
         p, e = [200e3, sh], rng.standard_normal(2)
         old = ctl.active
         xc = banks[old].bank.continuous_state(banks[old].weights_at(p), e)
-        outputs.append(ctl._control(p, e.tolist()).copy())
+        outputs.append(ctl.step(0.0, np.array([0.0, 0.0, *p]), e))
         unswitched.append(reference.step(banks[0].weights_at(p), e))
+        modes.append(ctl.internals()[:2].tolist())
         if ctl.active != old:
             assert (old, ctl.active, sh) == (0, 1, 9.2)
             # the new subset's w-plane controller (the exact inverse of its Tustin blend),
@@ -126,6 +137,7 @@ def test_reset_map_at_a_switch(identical):
             _, _, C, D = w_plane(*banks[1].bank.blend(banks[1].weights_at(p)), H)
             np.testing.assert_allclose(outputs[-1], C @ xc + D @ e, rtol=1e-9, atol=1e-12)
     assert ctl.active == 1
+    assert modes == [[1.0, 0.0], [1.0, 0.0], [2.0, 1.0], [2.0, 0.0]]
     if identical:   # no jump: the switched run equals the unswitched bank's
         np.testing.assert_allclose(outputs, unswitched, rtol=1e-9, atol=1e-12)
     else:

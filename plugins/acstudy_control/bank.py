@@ -1,39 +1,30 @@
 """A bank of scheduled discrete controllers: the runtime of a gain-scheduled (LPV) design.
 
-Parts, each usable alone (the switched-LPV controller keeps one bank per subset, picks one with
-its selector and maps the state across a switch with ``continuous_state`` /
-``set_continuous_state``):
-
 - ``ControllerBank``: controllers K_i = (A_i, B_i, C_i, D_i) in continuous time (the w-plane of a
   sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h
   (the exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked
   matrices: one matrix product per step, no solve. ``step(w, e)`` returns
-  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k (numpy; at run time
-  :class:`acstudy_control.bank_step.ScheduledBank` does the weights and this step in compiled
-  code).
-- ``LowPass``: first-order discrete low-pass z_{k+1} = a z_k + (1 - a) x_k, a = exp(-h / tau)
-  per channel (tau = 0: pass-through), for reference prefilters and scheduling signals.
-- ``InputIntegrators``: u_k = u0 + s z_k with z_{k+1} = z_k + h v_k, the integral action at each
-  plant input; conditional integration (anti-windup): z_i is held while input i is saturated
-  against the sign of v_i.
-- ``ScheduledController``: the acstudy Controller built from them: error
-  e = (filtered reference - measurement) / output scale, scheduling weights from the (filtered,
-  box-clipped) measured scheduling signals, u from the bank (through the input integrators when
-  the design has integral action), u = u0 + v s otherwise; bumpless start at the operating point.
+  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k (numpy: the
+  reference of the compiled step); ``continuous_state`` / ``set_continuous_state`` map the
+  state to and from the w-plane (a switched controller's reset map).
+- ``ScheduledController``: the acstudy Controller over a bank: error
+  e = (low-passed reference - measurement) / output scale, scheduling weights from the
+  box-clipped, low-passed (first order, a = exp(-h / tau) per channel, ``low_pass_pole``)
+  measured scheduling signals, u = u0 + s z with z integrating the bank's input rate v
+  (conditional-integration anti-windup: z_i is held while input i is saturated against the
+  sign of v_i) when the design has integral action, u = u0 + s v otherwise; bumpless start at
+  the operating point. The whole sample is one compiled call
+  (:class:`acstudy_control.bank_step.ScheduledStep`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from acstudy import OperatingPoint, Signal
+from acstudy_control.bank_step import ScheduledBank, ScheduledStep
 from acstudy_control.weights import tustin
-
-if TYPE_CHECKING:
-    from acstudy_control.bank_step import ScheduledBank
 
 
 class ControllerBank:
@@ -80,7 +71,7 @@ class ControllerBank:
 
     def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
         """y_k at weights ``w`` and error ``e``; advances the state (numpy: the reference of
-        the compiled run-time step, :class:`acstudy_control.bank_step.ScheduledBank`)."""
+        the compiled run-time step, :class:`acstudy_control.bank_step.ScheduledStep`)."""
         Ad, Bd, Cd, Dd = self.blend(w)
         e, x = np.array(e, dtype=float), self.state
         y = Cd.dot(x) + Dd.dot(e)
@@ -88,64 +79,29 @@ class ControllerBank:
         return y
 
 
-class LowPass:
-    """First-order discrete low-pass per channel; time constants ``tau`` (s, 0: none).
-    ``value``: the output, a list of floats (scalar code: it runs at every sample)."""
-
-    def __init__(self, tau: Sequence[float] | float, sample_time: float, size: int):
-        tau = np.broadcast_to(np.asarray(tau, dtype=float), (size,))
-        self.pole = np.where(tau > 0, np.exp(-sample_time / np.maximum(tau, 1e-300)), 0.0)
-        self._gains = list(zip(self.pole.tolist(), (1 - self.pole).tolist()))
-        self.value = [0.0] * size
-
-    def reset(self, value: Sequence[float]) -> None:
-        self.value = np.asarray(value, dtype=float).tolist()
-
-    def __call__(self, x: Sequence[float]) -> list[float]:
-        self.value = [a * v + b * xi for (a, b), v, xi in zip(self._gains, self.value, x)]
-        return self.value
-
-
-class InputIntegrators:
-    """u = u0 + scale z, z integrating the rate v with conditional-integration anti-windup
-    (scalar code: it runs at every sample and the vectors are short)."""
-
-    def __init__(self, scale: np.ndarray, sample_time: float):
-        self.scale = np.asarray(scale, dtype=float)
-        self.h = sample_time
-        self._scale = self.scale.tolist()
-        self.z = [0.0] * len(self.scale)
-
-    def reset(self, u0: np.ndarray) -> None:
-        self.u0 = np.array(u0, dtype=float).tolist()
-        self.z = [0.0] * len(self.scale)
-
-    def command(self, v: Sequence[float]) -> np.ndarray:
-        self._v = list(v)
-        self._command = [u0 + z * s for u0, z, s in zip(self.u0, self.z, self._scale)]
-        return np.array(self._command)
-
-    def applied(self, inputs: np.ndarray) -> None:
-        for i, (u, command, rate) in enumerate(zip(inputs.tolist(), self._command, self._v)):
-            if not ((u > command + 1e-12 and rate < 0) or (u < command - 1e-12 and rate > 0)):
-                self.z[i] += self.h * rate
+def low_pass_pole(tau: Sequence[float] | float, sample_time: float, size: int) -> np.ndarray:
+    """a = exp(-h / tau) per channel of the first-order low-pass z_{k+1} = a z_k + (1 - a) x_k
+    (tau in s; tau = 0: a = 0, a pass-through)."""
+    tau = np.broadcast_to(np.asarray(tau, dtype=float), (size,))
+    return np.where(tau > 0, np.exp(-sample_time / np.maximum(tau, 1e-300)), 0.0)
 
 
 class ScheduledController:
     """A gain-scheduled controller over a ``ControllerBank`` (acstudy Controller protocol).
 
-    bank: a :class:`~acstudy_control.bank_step.ScheduledBank` (the bank and its weight tables,
-    compiled step) of controllers from the tracking error (design units) to the input rate
-    (integral) or the input deviation, in design units; tracked_index / schedule_index:
-    positions of the tracked and scheduling outputs in the measurement vector; point_tracked /
-    point_schedule: the same outputs' positions in the plant's outputs (for the bumpless
-    start); lower, upper: the scheduling box (p is clipped to it); output_scale, input_scale:
-    physical unit per design unit; reference_tau, schedule_tau: prefilter time constants, s
-    (0: none); internal_signals: names of the weights, logged each sample. ``scheduling`` may
-    instead give p from the estimates: ``scheduling(estimates) -> p``.
+    bank: a :class:`~acstudy_control.bank_step.ScheduledBank` (the bank and its weight tables)
+    of controllers from the tracking error (design units) to the input rate (integral) or the
+    input deviation, in design units; n_measured: length of the measurement vector;
+    tracked_index / schedule_index: positions of the tracked and scheduling outputs in it;
+    point_tracked / point_schedule: the same outputs' positions in the plant's outputs (for the
+    bumpless start); lower, upper: the scheduling box (p is clipped to it); output_scale,
+    input_scale: physical unit per design unit; reference_tau, schedule_tau: prefilter time
+    constants, s (0: none); internal_signals: names of the weights, logged each sample.
+    ``scheduling`` may instead give p from the estimates: ``scheduling(estimates) -> p``.
+    The whole sample is one compiled call (:class:`acstudy_control.bank_step.ScheduledStep`).
     """
 
-    def __init__(self, bank: ScheduledBank, *, tracked_index: Sequence[int],
+    def __init__(self, bank: ScheduledBank, *, n_measured: int, tracked_index: Sequence[int],
                  schedule_index: Sequence[int], point_tracked: Sequence[int],
                  point_schedule: Sequence[int],
                  lower: np.ndarray, upper: np.ndarray, output_scale: np.ndarray,
@@ -154,15 +110,18 @@ class ScheduledController:
                  internal_signals: tuple[Signal, ...] = (),
                  scheduling: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None):
         self.bank = bank
-        self._y, self._sched = list(tracked_index), list(schedule_index)
         self._point_y, self._point_sched = list(point_tracked), list(point_schedule)
-        self._lo, self._hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-        self._box_lo, self._box_hi = self._lo.tolist(), self._hi.tolist()
-        self._sy, self._su = np.asarray(output_scale), np.asarray(input_scale)
-        self._sy_list = np.asarray(self._sy, dtype=float).tolist()
-        self._integrators = InputIntegrators(self._su, sample_time) if integral else None
-        self._reference = LowPass(reference_tau, sample_time, len(self._y))
-        self._schedule = LowPass(schedule_tau, sample_time, len(self._lo))
+        self._box_lo = np.asarray(lower, dtype=float).tolist()
+        self._box_hi = np.asarray(upper, dtype=float).tolist()
+        size = len(self._box_lo)
+        self._sampled = ScheduledStep(
+            bank, n_measured=n_measured, tracked=tracked_index,
+            schedule=None if scheduling is not None else schedule_index,
+            lower=self._box_lo, upper=self._box_hi, output_scale=output_scale,
+            input_scale=input_scale,
+            reference_pole=low_pass_pole(reference_tau, sample_time, len(tracked_index)),
+            schedule_pole=low_pass_pole(schedule_tau, sample_time, size),
+            integral=integral, sample_time=sample_time)
         self._scheduling = scheduling
         self.internal_signals = internal_signals
 
@@ -170,41 +129,36 @@ class ScheduledController:
         return [min(max(v, lo), hi) for v, lo, hi in zip(p, self._box_lo, self._box_hi)]
 
     def reset(self, point: OperatingPoint) -> None:
-        self._u0 = np.array(point.inputs, dtype=float)
-        self.bank.bank.reset()
-        if self._integrators is not None:
-            self._integrators.reset(self._u0)
-        self._reference.reset(point.outputs[self._point_y])
-        self._schedule.reset(self._clip(point.outputs[self._point_sched].tolist()))
-        self._start(self._schedule.value)
+        p = self._clip(point.outputs[self._point_sched].tolist())
+        self._sampled.reset(np.array(point.inputs, dtype=float),
+                            point.outputs[self._point_y].astype(float), p)
+        self._start(p)
 
     def _start(self, p: list[float]) -> None:
-        """At reset, with the (clipped) scheduling point p."""
-        self._w = self.bank.weights_at(p)
+        """At reset, with the (clipped) scheduling point p: the weights logged before the
+        first step."""
+        self._sampled.weights[:] = self.bank.weights_at(p)
 
-    def _control(self, p: list[float], error: list[float]) -> np.ndarray:
-        """The bank's output at the (filtered, clipped) scheduling point p: input rate or
-        deviation, design units (a buffer, valid until the next step)."""
-        y = self.bank.step(p, error)
-        self._w = self.bank.weights
-        return y
+    def _switch(self) -> None:
+        """After the compiled sample, before its state is committed (switched-lpv: the
+        selector and the reset map)."""
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray,
              estimates: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        # scalar code where the vectors are short (errors, scheduling point, filters)
-        y = measurements.tolist()
-        error = [(r - y[i]) / s for r, i, s in zip(self._reference(references.tolist()),
-                                                   self._y, self._sy_list)]
-        p = [y[i] for i in self._sched] if self._scheduling is None \
-            else np.asarray(self._scheduling(estimates), dtype=float).tolist()
-        v = self._control(self._schedule(self._clip(p)), error)
-        if self._integrators is not None:
-            return self._integrators.command(v.tolist())
-        return self._u0 + v * self._su
+        sampled = self._sampled
+        sampled.measurements[:] = measurements
+        sampled.references[:] = references
+        if self._scheduling is not None:
+            sampled.source[:] = self._scheduling(estimates)
+        sampled()
+        self._switch()
+        sampled.commit()
+        return sampled.command.copy()
 
     def applied(self, inputs: np.ndarray) -> None:
-        if self._integrators is not None:
-            self._integrators.applied(inputs)
+        """Kept for the next sample's anti-windup (conditional integration)."""
+        self._sampled.applied[:] = inputs
 
     def internals(self) -> np.ndarray:
-        return self._w.copy()
+        """The weights (a buffer, valid until the next step)."""
+        return self._sampled.weights

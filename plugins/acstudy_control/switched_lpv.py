@@ -177,7 +177,7 @@ class SwitchedLpv(ScheduledController):
             raise ValueError(f"outputs {unmeasured} are not measured (measured: "
                              f"{', '.join(context.measured)})")
         super().__init__(
-            self.banks[0],
+            self.banks[0], n_measured=len(context.measured),
             tracked_index=[context.measured.index(n) for n in design.tracked],
             schedule_index=[context.measured.index(n) for n in design.scheduling],
             point_tracked=[outputs.index(n) for n in design.tracked],
@@ -188,27 +188,35 @@ class SwitchedLpv(ScheduledController):
             integral=design.integral, sample_time=context.sample_time,
             reference_tau=0.0 if params.reference_filter is None else params.reference_filter,
             schedule_tau=params.schedule_filter, internal_signals=design.weight_signals())
+        # every subset's bank shares the compiled step's controller state (one state basis)
+        for bank in self.banks:
+            bank.bank.state = self._sampled.x
 
     def _start(self, p: list[float]) -> None:
-        for bank in self.banks:
-            bank.bank.reset()
         self.active = self.selector.reset(p)
         self.bank = self.banks[self.active]
-        self._w = self.bank.weights_at(p)
+        self._sampled.load(self.bank)
+        self._sampled.weights[:] = self.bank.weights_at(p)
+        self._value = float(p[self.chain.index])
 
-    def _control(self, p: list[float], error: list[float]) -> np.ndarray:
-        old = self.active
+    def _switch(self) -> None:
+        """The selector on the sample's filtered scheduling point p; at a switch the reset
+        map (the w-plane controller state continuous) and the sample again with the new bank
+        (at p clipped to its subset), from the same filter and integrator states."""
+        sampled, old = self._sampled, self.active
+        p = sampled.schedule_point.tolist()
+        self._value = p[self.chain.index]
         new = self.selector.update(p)
-        if new != old:  # reset map: the w-plane controller state is continuous
-            e, source, target = np.array(error), self.banks[old], self.banks[new]
+        if new != old:
+            e, source, target = sampled.error.copy(), self.banks[old], self.banks[new]
             xc = source.bank.continuous_state(source.weights_at(p), e)
             target.bank.set_continuous_state(target.weights_at(p), e, xc)
             self.active, self.bank = new, target
-        return super()._control(p, error)  # the bank's weights: p clipped to its subset
+            sampled.load(target)
+            sampled()
 
     def internals(self) -> np.ndarray:
-        return np.array([self.active + 1.0, float(self.selector.switch),
-                         self._schedule.value[self.chain.index]])
+        return np.array([self.active + 1.0, float(self.selector.switch), self._value])
 
     def switching_partition(self) -> SwitchingPartition:
         """The partition the selector works on (``acstudy.SwitchingController``)."""
