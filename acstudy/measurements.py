@@ -54,34 +54,39 @@ class Measurements:
         self.names = self.sensed + tuple(d.output for d in derived)
         self._index = np.array([outputs.index(name) for name in self.sensed], dtype=int)
         self._positions = self._index.tolist()
-        self._sources = [[self.sensed.index(s) for s in d.sources] for d in derived]
+        self._derived = [(d.compute, [self.sensed.index(s) for s in d.sources])
+                         for d in derived]
 
     def __call__(self, outputs: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """The measurement vector from the true outputs and this sample's sensor noise."""
-        # scalar code: the loop calls it at every sample and the vectors are short
         values, noise = np.asarray(outputs, dtype=float).tolist(), np.asarray(noise).tolist()
         if len(noise) != len(self.sensed):
             raise ValueError(f"noise has {len(noise)} values, expected one per sensed output "
                              f"({', '.join(self.sensed)})")
-        sensed = [values[i] + e for i, e in zip(self._positions, noise)]
-        for d, index in zip(self.derived, self._sources):
-            sensed.append(d.compute(*[sensed[i] for i in index]))
-        return np.array(sensed, dtype=float)
+        return np.array(self.values(values, noise), dtype=float)
+
+    def values(self, outputs: list[float], noise: list[float]) -> list[float]:
+        """``__call__`` on lists (every output; one noise value per sensed output, unchecked):
+        the simulation loop's per-sample path, scalar code since the vectors are short."""
+        measured = [outputs[i] + e for i, e in zip(self._positions, noise)]
+        for compute, sources in self._derived:
+            measured.append(compute(*[measured[i] for i in sources]))
+        return measured
 
     def noise_at(self, outputs: np.ndarray) -> dict[str, float]:
         """Standard deviation of each measurement at the true ``outputs``: the sensor's, or for
         a derived one its first-order propagation (central differences, independent sensors)."""
         std = dict(zip(self.sensed, self.noise_std.tolist()))
-        sensed = outputs[self._index].astype(float)
-        for d, index in zip(self.derived, self._sources):
+        sensed = outputs[self._index].astype(float).tolist()
+        for d, (compute, index) in zip(self.derived, self._derived):
             variance = 0.0
-            for i in index:
+            readings = [sensed[i] for i in index]
+            for j, i in enumerate(index):
                 step = 1e-6 * max(abs(sensed[i]), 1.0)
-                plus, minus = sensed[index].copy(), sensed[index].copy()
-                j = index.index(i)
+                plus, minus = readings.copy(), readings.copy()
                 plus[j] += step
                 minus[j] -= step
-                slope = (d.compute(*plus) - d.compute(*minus)) / (2 * step)
+                slope = (compute(*plus) - compute(*minus)) / (2 * step)
                 variance += (slope * self.noise_std[i]) ** 2
             std[d.output] = float(np.sqrt(variance))
         return std

@@ -77,8 +77,10 @@ class RunTrace:
     estimates); NAME is the plant's (or controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
     a reference, in the order the controller got them; inputs, outputs: the plant's names.
-    sample_time: s; controller_seconds: wall time spent in the controller; controller_steps:
-    number of controller calls. ``column(group, name)`` reads one column.
+    sample_time: s; controller_seconds: wall time (s) spent in the controller (its step,
+    applied and internals, and the estimators' updates); controller_steps: number of controller
+    calls; plant_seconds: wall time (s) spent in the plant's simulator (advance, outputs and
+    internals from one sample to the next). ``column(group, name)`` reads one column.
     """
 
     time: np.ndarray
@@ -90,6 +92,7 @@ class RunTrace:
     sample_time: float
     controller_seconds: float = 0.0
     controller_steps: int = 0
+    plant_seconds: float = 0.0
 
     def column(self, group: str, name: str) -> np.ndarray:
         return self.columns[f"{group}/{name}"]
@@ -170,8 +173,9 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     reference_rows = list(padded[:n])      # read-only row views
     forced = [(signals.index("inputs", name), source(times).tolist())
               for name, source in setup.forced_inputs.items()]
-    noise = gaussian_noise(measure.noise_std, n, setup.noise_seed)
-    bounds = [(float(s.lower), float(s.upper)) for s in signals.inputs]
+    noise_rows = gaussian_noise(measure.noise_std, n, setup.noise_seed).tolist()
+    lower = np.array([s.lower for s in signals.inputs], dtype=float)
+    upper = np.array([s.upper for s in signals.inputs], dtype=float)
     plant_internal = tuple(signals.internal)
     internal_signals = tuple(controller.internal_signals) + tuple(
         s for _, s in estimate_signals) + plant_internal
@@ -196,7 +200,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
         log[group] for group in ("output", "measurement", "input", "command", "internal",
                                  "state"))
     status, reason, failed_at, logged = "ok", None, None, 0
-    controller_seconds = 0.0
+    controller_seconds = plant_seconds = 0.0
     clock = wallclock.perf_counter
     limit = setup.wall_time_limit
     started = clock()
@@ -214,9 +218,11 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
         for k, t in enumerate(times.tolist()):
             if y.shape != output_shape:
                 _check_shape(y, len(outputs), "plant outputs", t)
-            if not math.isfinite(sum(y.tolist())):
+            output_values = y.tolist()
+            if not math.isfinite(sum(output_values)):
                 _check_finite(y, outputs, "output", t)
-            measured = measure(y, noise[k])
+            measured_values = measure.values(output_values, noise_rows[k])
+            measured = np.array(measured_values, dtype=float)
             log_output[k] = y
             log_measurement[k] = measured
             tick = clock()
@@ -243,13 +249,11 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                 command = np.asarray(step(t, measured, reference_rows[k], **extra), dtype=float)
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
-                values = command.tolist()
-                if not math.isfinite(sum(values)):
+                if not math.isfinite(sum(command.tolist())):
                     _check_finite(command, inputs, "controller command", t)
-                values = [min(max(c, lo), hi) for c, (lo, hi) in zip(values, bounds)]
+                u = command.clip(lower, upper)
                 for index, series in forced:
-                    values[index] = series[k]
-                u = np.array(values, dtype=float)
+                    u[index] = series[k]
                 controller.applied(u.copy())
                 internal = np.asarray(controller.internals(), dtype=float)
                 if internal.shape != internal_shape:
@@ -269,6 +273,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                 log_state[k] = np.asarray(simulator.state, dtype=float)[true_state_index]
             logged = k + 1
             if k + 1 < n:
+                tick = clock()
                 try:
                     simulator.advance(u, disturbance_rows[k])
                     y = np.asarray(simulator.outputs(u, disturbance_rows[k + 1]), dtype=float)
@@ -277,6 +282,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                 except PlantError as exc:
                     raise RunFailure(f"plant failed: {exc}",
                                      exc.time if exc.time is not None else t) from exc
+                plant_seconds += clock() - tick
             if limit is not None and clock() - started > limit:
                 raise RunFailure(f"wall-time limit of {limit} s exceeded", t)
     except RunFailure as exc:
@@ -300,7 +306,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
         columns[f"reference/{name}"] = references[:logged, j]
         units[f"reference/{name}"] = units[f"output/{name}"]
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
-                     setup.sample_time, controller_seconds, logged)
+                     setup.sample_time, controller_seconds, logged, plant_seconds)
     return RunOutcome(trace, status, reason, failed_at)
 
 

@@ -3,6 +3,7 @@ algebraic): signals, trim, linearization and the compiled simulator."""
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from collections.abc import Mapping
 from functools import cache
@@ -44,8 +45,8 @@ class Superheat:
     ``TABLE_POINTS`` log-spaced pressures over ``TABLE_RANGE`` Pa and interpolated linearly
     in log p: within 1e-4 K of the spline; the spline itself outside the range).
 
-    Scalar code (it runs at every sample): the interpolation is numpy's ``interp`` on the table
-    done in Python floats, giving the same values."""
+    Scalar code on floats (it runs at every sample): the interpolation is numpy's ``interp`` on
+    the table done in Python floats, giving the same values."""
 
     TABLE_RANGE = (0.5e5, 10e5)
     TABLE_POINTS = 4001
@@ -65,9 +66,10 @@ class Superheat:
     def saturation_temperature(self, pe: float) -> float:
         if self._table is None:
             self._build()
-        if not self.TABLE_RANGE[0] <= pe <= self.TABLE_RANGE[1]:
+        low, high = self.TABLE_RANGE
+        if not low <= pe <= high:
             return float(self._spline(pe))
-        x, xs, ys = float(np.log(pe)), self._x, self._y
+        x, xs, ys = math.log(pe), self._x, self._y
         j = bisect_right(xs, x) - 1  # xs[j] <= x < xs[j + 1]
         if j < 0:
             return ys[0]
@@ -78,7 +80,7 @@ class Superheat:
         return (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j]) * (x - xs[j]) + ys[j]
 
     def __call__(self, pe: float, T_eo: float) -> float:
-        return float(T_eo) - self.saturation_temperature(float(pe))
+        return T_eo - self.saturation_temperature(pe)
 
 
 def plant_signals(params: VccParams) -> PlantSignals:
