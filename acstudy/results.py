@@ -71,7 +71,8 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> str:
                 "run": {"tracked": list(trace.tracked), "inputs": list(trace.inputs),
                         "outputs": list(trace.outputs), "sample_time": trace.sample_time,
                         "controller_seconds": trace.controller_seconds,
-                        "controller_steps": trace.controller_steps}}
+                        "controller_steps": trace.controller_steps,
+                        "plant_seconds": trace.plant_seconds}}
     table = table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})
     return write_parquet(path, table)
 
@@ -88,7 +89,8 @@ def read_run_trace(path: Path) -> RunTrace | None:
     units = {name: unit for name, unit in meta["units"].items() if name != "time"}
     return RunTrace(table.column("time").to_numpy(), columns, units, tuple(run["tracked"]),
                     tuple(run["inputs"]), tuple(run["outputs"]), run["sample_time"],
-                    run["controller_seconds"], run["controller_steps"])
+                    run["controller_seconds"], run["controller_steps"],
+                    run.get("plant_seconds", 0.0))  # not recorded in older traces
 
 
 def write_metrics(directory: Path, table: pd.DataFrame) -> None:

@@ -77,10 +77,11 @@ class RunTrace:
     estimates); NAME is the plant's (or controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
     a reference, in the order the controller got them; inputs, outputs: the plant's names.
-    sample_time: s; controller_seconds: wall time (s) spent in the controller (its step,
-    applied and internals, and the estimators' updates); controller_steps: number of controller
-    calls; plant_seconds: wall time (s) spent in the plant's simulator (advance, outputs and
-    internals from one sample to the next). ``column(group, name)`` reads one column.
+    sample_time: s; controller_seconds: wall time (s) in the estimators' updates and the
+    controller's step, applied and internals, with the checks and saturation of what they
+    return; controller_steps: number of controller calls; plant_seconds: wall time (s) in the
+    plant simulator's advance, outputs and internals from one sample to the next (the rest of
+    a run's wall time is the loop's own). ``column(group, name)`` reads one column.
     """
 
     time: np.ndarray

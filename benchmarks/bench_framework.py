@@ -2,15 +2,15 @@
 
 1. Wall time of `acstudy run studies/lti-demo.toml` (8 runs, in-process and -j 2).
 2. Per-step cost of the closed-loop simulation loop: a 1-state LTI plant with the "hold"
-   controller, minus the cost of the plant and controller calls measured on their own.
+   controller, minus the time ``simulate`` measures in the controller and the plant.
 3. The everyday commands, each a fresh process: `acstudy plugins`, `acstudy validate` of the
    paper study, and a rerun of studies/paper-global-tracking.toml with every run complete
    (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
 4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 500x, i.e.
    at most 200 us of wall time per sample for plant, loop, controller and estimator), wall and
    cpu, --repeats times per controller (default 3; best and median, the target judged on the
-   median), with per sample the controller's, the plant's and the loop's time and the load
-   average: "hold" (the inputs held: plant and loop alone), "pid", "hinf-lpv" and "smc" (with
+   median), with per sample the controller's, the plant's and the loop's time (as ``simulate``
+   measures them, in the same run) and the load average: "hold" (the inputs held: plant and loop alone), "pid", "hinf-lpv" and "smc" (with
    its ekf) on the scenario "global-tracking" of studies/paper-global-tracking.toml,
    "switched-lpv-2" on "full-envelope" of studies/paper-full-envelope.toml. The designs are
    cached under --cache (default /tmp/acstudy-bench-cache): the first run designs
@@ -31,8 +31,6 @@ import tempfile
 import time
 import tomllib
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -67,24 +65,12 @@ def bench_loop(steps: int = 100_000) -> None:
     setup = RunSetup(duration=steps * 0.1, sample_time=0.1, references={}, initial={"u": 0.5})
     point = initial_point(plant, setup)
     start = time.perf_counter()
-    simulate(plant, Hold(None, context), setup, point)
+    trace = simulate(plant, Hold(None, context), setup, point).trace
     total = (time.perf_counter() - start) / steps
-
-    sim, controller = plant.simulator(0.1), Hold(None, context)
-    sim.reset(point)
-    controller.reset(point)
-    u, d, y = point.inputs, point.disturbances, point.outputs
-    start = time.perf_counter()
-    for k in range(steps):
-        controller.step(0.0, y, np.zeros(0))
-        controller.applied(u)
-        controller.internals()
-        sim.advance(u, d)
-        y = sim.outputs(u, d)
-    components = (time.perf_counter() - start) / steps
-    print(f"closed-loop step: {total * 1e6:.1f} us total, plant + controller calls "
-          f"{components * 1e6:.1f} us, loop overhead {(total - components) * 1e6:.1f} us "
-          f"per step ({steps} steps)")
+    controller, simulator = trace.controller_seconds / steps, trace.plant_seconds / steps
+    print(f"closed-loop step: {total * 1e6:.1f} us total = controller {controller * 1e6:.1f} "
+          f"+ plant {simulator * 1e6:.1f} + loop overhead "
+          f"{(total - controller - simulator) * 1e6:.1f} us per step ({steps} steps)")
 
 
 def _timed(*args: str) -> tuple[float, float]:

@@ -7,9 +7,6 @@ import os
 import statistics
 import time
 
-import numpy as np
-from threadpoolctl import threadpool_limits
-
 #: the closed-loop real-time factor the controllers aim at (simulated s per wall s)
 TARGET_RTF = 500.0
 
@@ -27,33 +24,13 @@ def print_load() -> None:
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
 
 
-def plant_seconds(ws, trace, point) -> tuple[float, float]:
-    """Wall and cpu s of the plant alone (advance + outputs) on a run's inputs and disturbances,
-    through a fresh simulator of the workspace's plant, BLAS on one thread as ``simulate`` runs
-    (with the default threads a refresh of the plant's L costs several times more)."""
-    signals = ws.plant.signals
-    u = np.column_stack([trace.column("input", name) for name in signals.names("inputs")])
-    d = np.column_stack([trace.column("disturbance", name)
-                         for name in signals.names("disturbances")])
-    simulator = ws.plant.simulator(trace.sample_time)
-    simulator.reset(point)
-
-    def replay():
-        for k in range(len(trace.time) - 1):
-            simulator.advance(u[k], d[k])
-            simulator.outputs(u[k], d[k + 1])
-    with threadpool_limits(limits=1, user_api="blas"):
-        _, wall, cpu = timed(replay)
-    return wall, cpu
-
-
 def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14):
     """Simulate controller ``name`` on ``scenario`` ``repeats`` times as the runner does (its
     estimators, its design from the workspace's cache; the one-off builds not timed) and print
-    per repeat the real-time factor on wall and cpu time and per sample the controller's time
-    as ``simulate`` measures it (estimators included), the plant's (replayed alone on that
-    run's inputs) and the remainder (the loop: measurements, checks, logging), with the load
-    average; then the best and median RTF and whether the median meets ``TARGET_RTF``.
+    per repeat the real-time factor on wall and cpu time and per sample the run's wall time as
+    ``simulate`` splits it: the controller's (estimators and the command's checks included),
+    the plant simulator's and the remainder (the loop: measurements, checks, logging), with the
+    load average; then the best and median RTF and whether the median meets ``TARGET_RTF``.
     Returns the last outcome and the RTFs (wall)."""
     from acstudy.simulate import simulate
     spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == scenario)
@@ -67,16 +44,14 @@ def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14)
         outcome, wall, cpu = timed(lambda: simulate(ws.plant, controller, setup, point,
                                                      estimators))
         trace = outcome.trace
-        steps = trace.controller_steps
-        plant_wall, plant_cpu = plant_seconds(ws, trace, point)
         simulated = trace.time[-1] - trace.time[0] if len(trace.time) > 1 else 0.0
         rtfs.append(simulated / wall)
-        us = 1e6 / steps
+        us = 1e6 / trace.controller_steps
+        loop = wall - trace.controller_seconds - trace.plant_seconds
         print(f"{name:<{width}s} {outcome.status:<6s} {simulated:5.0f} s in {wall:6.2f} s (cpu "
               f"{cpu:6.2f} s): RTF {simulated / wall:5.0f}x (cpu {simulated / cpu:5.0f}x); per "
               f"sample {us * wall:6.1f} us = controller {us * trace.controller_seconds:6.1f} + "
-              f"plant {us * plant_wall:6.1f} (cpu {us * plant_cpu:6.1f}) + loop "
-              f"{us * (wall - trace.controller_seconds - plant_wall):5.1f} us; load "
+              f"plant {us * trace.plant_seconds:6.1f} + loop {us * loop:5.1f} us; load "
               f"{os.getloadavg()[0]:.2f}")
     median = statistics.median(rtfs)
     print(f"{name:<{width}s} RTF best {max(rtfs):5.0f}x, median {median:5.0f}x of {repeats} "

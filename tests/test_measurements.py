@@ -118,3 +118,23 @@ def test_ac_superheat_is_computed_from_pe_and_T_eo():
              - CP.PropsSI("T", "P", 2.1e5 - 50, "Q", 1, "R134a")) / 100
     expected = np.hypot(0.05, slope * 300.0)
     assert m.noise_at(point.outputs)["SH"] == pytest.approx(expected, rel=0.02)
+
+
+def test_superheat_table_against_its_spline_numpy_interp_and_coolprop():
+    import CoolProp.CoolProp as CP
+    from acstudy_vcc.plant import Superheat
+    superheat = Superheat("R134a")
+    low, high = Superheat.TABLE_RANGE
+    pressures = np.r_[np.geomspace(low, high, 397), 1.7e5 + 1e3 * np.arange(61), low, high]
+    tsat = np.array([superheat.saturation_temperature(p) for p in pressures.tolist()])
+    spline = np.array([float(superheat._spline(p)) for p in pressures.tolist()])
+    assert np.max(np.abs(tsat - spline)) < 1e-4  # the documented table accuracy
+    # the same linear interpolation in log p as numpy's (to round-off: math.log vs np.log)
+    interp = np.interp(np.log(pressures), superheat._logp, superheat._table)
+    assert np.max(np.abs(tsat - interp)) < 1e-10
+    coolprop = np.array([CP.PropsSI("T", "P", p, "Q", 1, "R134a") for p in pressures.tolist()])
+    assert np.max(np.abs(tsat - coolprop)) < 0.02  # the plant's saturation curve
+    # SH from the (pe, T_eo) readings; outside the table the spline itself
+    assert superheat(2.1e5, 280.0) == pytest.approx(280.0 - CP.PropsSI("T", "P", 2.1e5, "Q", 1,
+                                                                       "R134a"), abs=0.02)
+    assert superheat(0.3e5, 250.0) == 250.0 - float(superheat._spline(0.3e5))

@@ -194,3 +194,35 @@ def test_a_command_of_the_wrong_length_fails_the_run_instead_of_broadcasting():
     outcome = simulate(p, ShortCommand(None, context(p, ())), setup, initial_point(p, setup))
     assert outcome.status == "failed" and outcome.failed_at == 0.0
     assert "controller command has shape (1,), expected (2,)" in outcome.reason
+
+
+class SlowSimulator:
+    """The plant's simulator with ``delay`` s of sleep in each advance."""
+
+    def __init__(self, simulator, delay):
+        self.simulator, self.delay = simulator, delay
+
+    def advance(self, inputs, disturbances):
+        time.sleep(self.delay)
+        self.simulator.advance(inputs, disturbances)
+
+    def __getattr__(self, name):
+        return getattr(self.simulator, name)
+
+
+def test_the_run_times_the_plant_and_the_controller_apart():
+    setup = RunSetup(duration=1.0, sample_time=TS, references={"y": step_reference(0.5)})
+    p = plant()
+    start = time.perf_counter()
+    trace = simulate(p, Hold(None, context(p)), setup, initial_point(p, setup)).trace
+    wall = time.perf_counter() - start
+    assert 0.0 < trace.plant_seconds and 0.0 < trace.controller_seconds
+    assert trace.plant_seconds + trace.controller_seconds < wall
+    slow = plant()
+    fast_simulator = slow.simulator
+    slow.simulator = lambda sample_time: SlowSimulator(fast_simulator(sample_time), 0.02)
+    start = time.perf_counter()
+    trace = simulate(slow, Hold(None, context(slow)), setup, initial_point(slow, setup)).trace
+    wall = time.perf_counter() - start
+    assert len(trace.time) == 11  # 10 advances: at least 0.2 s in the plant
+    assert 0.2 <= trace.plant_seconds < wall and trace.controller_seconds < 0.1 * 0.2
