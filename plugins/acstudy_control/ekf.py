@@ -39,21 +39,23 @@ from acstudy_control.scheduling import cell_function, cell_weights
 from acstudy_control.ukf import UkfEstimator
 
 # inputs of the compiled update, in order: filter state, sample, then the design
-_STATE = ("z", "P", "S")
-_SAMPLE = ("inputs", "measurements", "started")
+_SAMPLE = ("filter", "inputs", "measurements")
 _DESIGN = ("axes", "predict_rows", "used_rows", "posterior_rows", "x0", "u0", "scale", "R",
            "dist_used", "dist_est", "dist_sched")
-_INPUTS = _STATE + _SAMPLE + _DESIGN
+_INPUTS = _SAMPLE + _DESIGN
 
 
 @lru_cache(maxsize=16)
-def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: int,
-                     n_est: int, counts: tuple[int, ...], input_dist: bool,
+def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, ...],
+                     n_sched: int, n_est: int, counts: tuple[int, ...], input_dist: bool,
                      keep: tuple[int, ...]) -> ca.Function:
     """The filter's per-sample update as one CasADi function of the inputs ``_INPUTS`` (to
-    outputs z, P, S after the update and the estimates). n states, m inputs, nd disturbances;
-    used: the used measurements' indices in the measurement vector; n_sched, n_est: scheduling
-    and estimated outputs; counts: grid points per axis; keep: the states among the estimates.
+    the filter state after the update and the estimates). The filter state is
+    [z; vec P; vec S; started] (S: the scheduling rows of the network at the last p; started:
+    1 after the first update, which does not predict). n states, m inputs, nd disturbances;
+    n_measured measurements, of which the filter uses ``used`` (indices); n_sched, n_est:
+    scheduling and estimated outputs; counts: grid points per axis; keep: the states among the
+    estimates.
 
     The design tables hold per trim point (columns) the network rows a network evaluation
     blends: ``predict_rows`` the state rows and then vec Q (both blended at the prior),
@@ -64,9 +66,11 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     are small scalar (SX) functions it calls."""
     N, W, nu, G = n + nd, n + m + 1, len(used), int(np.prod(counts))
     sym = ca.MX.sym
-    z, P, S = sym("z", N), sym("P", N, N), sym("S", n_sched, W)
-    inputs, measurements, started = sym("inputs", m), sym("measurements", max(used) + 1), \
-        sym("started")
+    state = sym("filter", N + N * N + n_sched * W + 1)
+    z, P = state[:N], ca.reshape(state[N:N + N * N], N, N)
+    S = ca.reshape(state[N + N * N:N + N * N + n_sched * W], n_sched, W)
+    started = state[-1]
+    inputs, measurements = sym("inputs", m), sym("measurements", n_measured)
     axes = sym("axes", sum(counts))
     tables = dict(predict=sym("predict_rows", n * W + N * N, G),
                   used=sym("used_rows", nu * W, G),
@@ -127,13 +131,13 @@ def _update_function(n: int, m: int, nd: int, used: tuple[int, ...], n_sched: in
     posterior, S2, _, _ = network(x, "posterior", n_est + n_sched, False)
     estimates = ca.vertcat(x0[list(keep)] + scale[list(keep)] * x[list(keep)], x[n:],
                            posterior[:n_est] + dist_est @ x[n:])
-    symbols = dict(z=z, P=P, S=S, inputs=inputs, measurements=measurements, started=started,
+    symbols = dict(filter=state, inputs=inputs, measurements=measurements,
                    axes=axes, x0=x0, u0=u0, scale=scale, R=R, dist_used=dist_used,
                    dist_est=dist_est, dist_sched=dist_sched,
                    **{f"{part}_rows": table for part, table in tables.items()})
     return ca.Function("acstudy_ekf_update", [symbols[k] for k in _INPUTS],
-                       [x, P2, S2[n_est:, :], estimates], list(_INPUTS),
-                       ["z_next", "P_next", "S_next", "estimates"])
+                       [ca.vertcat(x, ca.vec(P2), ca.vec(S2[n_est:, :]), 1.0), estimates],
+                       list(_INPUTS), ["filter_next", "estimates"])
 
 
 def _gain_function(N: int, nu: int) -> ca.Function:
@@ -160,7 +164,8 @@ class EkfEstimator(UkfEstimator):
         q_flat = np.array([self._noise_at(p).ravel(order="F")
                            for p in product(*net.axis_lists)])
         model = self.model
-        fn = _update_function(n, m, len(model.disturbances), tuple(self._used), len(sched),
+        fn = _update_function(n, m, len(model.disturbances), len(self.layout.measured),
+                              tuple(self._used), len(sched),
                               len(self._erows), tuple(len(a) for a in net.axis_lists),
                               not self._output_dist, tuple(self._keep))
         self._update_fn = f = bind([fn], compile_library([fn], "acstudy_ekf"))[fn.name()]
@@ -184,9 +189,11 @@ class EkfEstimator(UkfEstimator):
                       dist_sched=self._dist_sched.ravel(order="F"))
         for name, value in design.items():
             f.inputs[_INPUTS.index(name)][:] = value
-        self._z, self._P, self._S = (f.inputs[_INPUTS.index(k)] for k in _STATE)
-        self._in_u, self._in_y, self._in_started = (f.inputs[_INPUTS.index(k)]
-                                                    for k in _SAMPLE)
+        self._filter, self._in_u, self._in_y = f.inputs[:len(_SAMPLE)]
+        self._next, self._estimates = f.outputs
+        N = n + len(model.disturbances)
+        self._z, self._P = self._filter[:N], self._filter[N:N + N * N]
+        self._S = self._filter[N + N * N:-1]
 
     def _noise_at(self, p) -> np.ndarray:
         """The discrete process-noise covariance of the filter model at trim point p."""
@@ -204,19 +211,16 @@ class EkfEstimator(UkfEstimator):
         self._z[:] = self._prior(point)
         self._P[:] = self.model.P0.ravel(order="F")
         self._S[:] = S.ravel(order="F")
-        self._in_started[0] = 0.0
+        self._filter[-1] = 0.0
 
     def update(self, t: float, measurements: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Predict with ``inputs`` (applied over the last sample; not at the first call),
         update with ``measurements``; the estimates at ``t``."""
-        f = self._update_fn
         self._in_u[:] = inputs
-        self._in_y[:len(self._in_y)] = measurements[:len(self._in_y)]
-        f()
-        z, P, S, estimates = f.outputs
-        self._z[:], self._P[:], self._S[:] = z, P, S
-        self._in_started[0] = 1.0
-        return estimates.copy()
+        self._in_y[:] = measurements
+        self._update_fn()
+        self._filter[:] = self._next
+        return self._estimates.copy()
 
     @property
     def covariance(self) -> np.ndarray:
