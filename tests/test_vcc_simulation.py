@@ -102,6 +102,54 @@ def test_one_sample_response_is_the_exact_one(plant, start):
         np.testing.assert_allclose(got, want, rtol=2e-3)
 
 
+def test_outputs_after_a_sample_are_those_of_its_end_state(plant, start):
+    """outputs(u, d) after advance(u, d) (taken from the step) and with other disturbances
+    (evaluated anew) equal the model's outputs at the end state (CasADi, uncompiled)."""
+    sim = plant.simulator(0.1)
+    sim.reset(start)
+    u, d = start.inputs + np.array([100.0, 0.5]), start.disturbances.copy()
+    other = d + np.array([0.0, 0.0, 0.0, 3.0])  # condenser air 3 K warmer
+    for _ in range(3):
+        sim.advance(u, d)
+        for dist in (d, other, d):
+            want = np.asarray(plant.cycle.outputs(sim.state, u, dist)).ravel()
+            np.testing.assert_allclose(sim.outputs(u, dist), want, rtol=1e-12, atol=1e-12)
+    Q_c = plant.signals.index("outputs", "Q_c")
+    assert sim.outputs(u, other)[Q_c] < sim.outputs(u, d)[Q_c] - 500.0  # warmer air: less heat
+
+
+def _phi_closed_form(lam):
+    """phi_1, phi_2 of real scalars (series near 0)."""
+    small = abs(lam) < 1e-3
+    if small:
+        return 1 + lam / 2 + lam**2 / 6 + lam**3 / 24, 0.5 + lam / 6 + lam**2 / 24 + lam**3 / 120
+    return math.expm1(lam) / lam, (math.expm1(lam) - lam) / lam**2
+
+
+def test_phi_products_of_a_badly_scaled_matrix_match_the_closed_form():
+    """A = D V diag(lambda) V^-1 D^-1 with D the state scales (1 to 1e5, as h L) and lambda from
+    -17 to 0 (singular, as the charge invariant makes h L): phi_k(A) = D V phi_k(lambda) V^-1
+    D^-1. Balanced by the scales, the block exponential is exact to ~1e-14 (scaled); the
+    unbalanced one loses about two digits more."""
+    from acstudy_vcc.integrator import phi_products
+    rng = np.random.default_rng(3)
+    scale = np.array(STATE_SCALES)
+    V = rng.normal(size=(12, 12)) + 4.0 * np.eye(12)
+    V_inv = np.linalg.inv(V)
+    lam = np.r_[-17.0, -11.1, -1.7, -0.96, -0.2, -0.05, -0.032, -0.02, -0.013, -0.005, -1e-4, 0.0]
+    A = (scale[:, None] * (V * lam) @ V_inv) / scale[None, :]
+    want = [(scale[:, None] * (V * np.array([_phi_closed_form(x)[k] for x in lam])) @ V_inv)
+            / scale[None, :] for k in (0, 1)]
+
+    def scaled_error(got, ref):
+        return np.abs((got - ref) / scale[:, None] * scale[None, :]).max() / \
+            np.abs(ref / scale[:, None] * scale[None, :]).max()
+    balanced = [scaled_error(g, w) for g, w in zip(phi_products(A, scale), want)]
+    plain = [scaled_error(g, w) for g, w in zip(phi_products(A), want)]
+    print(f"phi_1, phi_2 scaled errors: balanced {balanced}, unbalanced {plain}")
+    assert max(balanced) < 1e-13 and max(plain) < 1e-9
+
+
 def coolprop_charge(plant, x):
     """Refrigerant mass (kg) in the five zones at state x from CoolProp densities: Zivi mean void
     fraction in the two-phase zones, the density at the zone's mean enthalpy elsewhere, the

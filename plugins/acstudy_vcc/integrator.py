@@ -154,6 +154,11 @@ MERGED = {"cse": True}  # CasADi: merge common subexpressions of an inlined grap
 #                         repeats the property splines: rates ~30 % cheaper, dg/dx ~5x)
 
 
+def _options(merge: bool) -> dict:
+    """The options of a function whose graph is inlined when ``merge`` (``MERGED``)."""
+    return MERGED if merge else {}
+
+
 def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, nu: int,
            nd: int, h: float, merge: bool = False) -> tuple[ca.Function, ca.Function]:
     """(x, u, d) -> w = [g; z] and (x, u, d) -> h L = h dg/dx.
@@ -177,12 +182,12 @@ def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, 
         r0, r_v, r_z = affine(x, ca.DM.zeros(nx), ca.DM.zeros(nz), u, d)
         matrix, b = ca.horzcat(r_v, r_z), -r0
     sol = ca.solve(matrix, b, "qr")
-    rate = ca.Function("rate", [x, u, d], [sol], MERGED if merge else {})
+    rate = ca.Function("rate", [x, u, d], [sol], _options(merge))
     w = ca.MX.sym("w", nx + nz)
     r_x = ca.jacobian(residual.call([x, w[:nx], w[nx:], u, d], merge, False)[0], x)
     jac = -h * ca.solve(matrix, ca.substitute(r_x, w, sol), "qr")[:nx, :]
     return rate, ca.Function("rate_jacobian", [x, u, d], [ca.densify(jac)], ["x", "u", "d"],
-                             ["hL"], MERGED if merge else {})
+                             ["hL"], _options(merge))
 
 
 def _projection(name: str, storage: ca.Function, nx: int, state_scale: np.ndarray,
@@ -197,7 +202,7 @@ def _projection(name: str, storage: ca.Function, nx: int, state_scale: np.ndarra
     for _ in range(iterations):
         M, q = value.call([y], merge, False)
         y = y + metric * q * (target - M) / ca.dot(q, metric * q)
-    return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"], MERGED if merge else {})
+    return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"], _options(merge))
 
 
 def exponential_functions(residual: ca.Function, storage: ca.Function,
@@ -206,8 +211,8 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
                           robust_substeps: int, robust_iterations: int, state_scale: np.ndarray,
                           system: ca.Function | None = None,
                           projection_iterations: int = STEP_PROJECTION_ITERATIONS,
-                          merge: bool = False, guard: ca.Function | None = None
-                          ) -> list[ca.Function]:
+                          merge: bool = False, guard: ca.Function | None = None,
+                          outputs: ca.Function | None = None) -> list[ca.Function]:
     """[rate_jacobian, exponential_step, charge_projection, charge, robust_step] for
     ``residual(x, v, z, u, d) = E(x) v - F(x, z, u, d)``, affine in v and z. The arguments are
     those of ``sdirk_functions``, whose ``robust_step`` is the fallback (``storage_rows``,
@@ -216,11 +221,12 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     ``projection_iterations``: Newton steps of the projection after each exponential step;
     ``merge``: the rates, their Jacobian and the step's projection inlined with their common
     subexpressions merged (``MERGED``: the same values to round-off, cheaper);
-    ``guard(x, u, d) -> g``: an extra output of the step, g at its end state.
+    ``guard(x, u, d) -> g``, ``outputs(x, u, d) -> y``: extra outputs of the step, g and y at
+    its end state (in that order, after rate).
 
     - ``rate_jacobian(x, u, d) -> hL`` (nx x nx, column-major): h dg/dx, h = sample_time /
       substeps the step compiled in;
-    - ``exponential_step(x, u, d, hL, Phi1, Phi2, M0) -> (x_next, w, rate[, guard])``: one
+    - ``exponential_step(x, u, d, hL, Phi1, Phi2, M0) -> (x_next, w, rate[, guard][, y])``: one
       sample in ``substeps`` ETD2RK steps with Phi_k = phi_k(h L) (``phi_products``), projected
       onto the charge M0; w = [g; z] at the sample's start;
     - ``charge_projection(x, M0) -> x_next``; ``charge(x) -> M``: the total of ``storage``.
@@ -245,10 +251,11 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
                         / ca.fmax(ca.mmax(ca.fabs(a - y) / scale), MOTION_FLOOR))
         y = a + h * ca.mtimes(Phi2, change)
     x_next = step_projection(y, target)
-    outputs, names = [x_next, w_start, worst], ["x_next", "w", "rate"]
-    if guard is not None:
-        outputs, names = outputs + [guard(x_next, u, d)], names + ["guard"]
-    step = ca.Function("exponential_step", [x, u, d, hL, Phi1, Phi2, target], outputs,
+    results, names = [x_next, w_start, worst], ["x_next", "w", "rate"]
+    for extra, name in ((guard, "guard"), (outputs, "y")):
+        if extra is not None:
+            results, names = results + [extra(x_next, u, d)], names + [name]
+    step = ca.Function("exponential_step", [x, u, d, hL, Phi1, Phi2, target], results,
                        ["x", "u", "d", "hL", "Phi1", "Phi2", "M0"], names)
     charge = ca.Function("charge", [x], [ca.sum1(storage(x))], ["x"], ["M"])
     sdirk = sdirk_functions(residual, storage, storage_rows, nx, nz, nu, nd,
@@ -259,16 +266,28 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     return [jacobian, step, project, charge, sdirk[2]]
 
 
-def phi_products(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def phi_products(hL: np.ndarray, scale: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(phi_1(hL), phi_2(hL)) from one exponential of a 3n x 3n block matrix
-    (the top row of exp([[hL, I, 0], [0, 0, I], [0, 0, 0]]) is [e^hL, phi_1, phi_2])."""
+    (the top row of exp([[hL, I, 0], [0, 0, I], [0, 0, 0]]) is [e^hL, phi_1, phi_2]).
+
+    ``scale``: the states' scales; hL is then balanced by the similarity D^-1 hL D with D their
+    nearest powers of two (exact in floating point; phi_k(D^-1 A D) = D^-1 phi_k(A) D), so the
+    exponential's norm, and with it the number of squarings, is that of the scaled states."""
     n = len(hL)
+    if scale is not None:
+        d = np.exp2(np.round(np.log2(np.asarray(scale, float))))
+        hL = hL * (d[None, :] / d[:, None])
     block = np.zeros((3 * n, 3 * n))
     block[:n, :n] = hL
     block[:n, n:2 * n] = np.eye(n)
     block[n:2 * n, 2 * n:] = np.eye(n)
     top = scipy.linalg.expm(block)[:n]
-    return top[:, n:2 * n], top[:, 2 * n:]
+    phi1, phi2 = top[:, n:2 * n], top[:, 2 * n:]
+    if scale is not None:
+        back = d[:, None] / d[None, :]
+        phi1, phi2 = phi1 * back, phi2 * back
+    return phi1, phi2
 
 
 def _phi_scalars(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

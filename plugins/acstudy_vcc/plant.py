@@ -186,6 +186,9 @@ class VccPlant:
             else:
                 system, *forms = (self.cycle.implicit, self.cycle.residual,
                                   self.cycle.mass_storage, MASS_ROWS)
+            x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
+                                                     ("d", len(DISTURBANCE_NAMES))))
+            outputs = ca.Function("outputs", [x, u, d], [self.cycle.outputs(x, u, d)])
             fns = exponential_functions(*forms, len(STATES), nz, len(INPUTS),
                                         len(DISTURBANCE_NAMES), sample_time=sample_time,
                                         substeps=sim.substeps,
@@ -193,10 +196,7 @@ class VccPlant:
                                         robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                         robust_iterations=ROBUST_ITERATIONS,
                                         state_scale=np.array(STATE_SCALES), system=system,
-                                        merge=True)
-            x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
-                                                     ("d", len(DISTURBANCE_NAMES))))
-            outputs = ca.Function("outputs", [x, u, d], [self.cycle.outputs(x, u, d)])
+                                        merge=True, outputs=outputs)
             stem = f"vcc_{'descriptor' if self.descriptor else 'mbm'}"
             fns = fns + [outputs]
             self._simulators[key] = (fns, compile_library(fns, stem, sim.compile))
@@ -207,7 +207,8 @@ class VccPlant:
             raise PlantError(f"sample_time must be positive, got {sample_time!r}")
         fns = bind(*self._functions(sample_time))
         initial = self.algebraic_flows if self.descriptor else (lambda point: np.zeros(0))
-        return ExponentialSimulator(fns, sample_time, self.params.simulation, initial)
+        return ExponentialSimulator(fns, sample_time, self.params.simulation, initial,
+                                    state_scale=np.array(STATE_SCALES), outputs_in_step=True)
 
 
 def make_mbm(params: VccParams | None = None) -> VccPlant:

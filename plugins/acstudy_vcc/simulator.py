@@ -126,16 +126,20 @@ class ExponentialSimulator(_SampledState):
     """Advances the plant by ``sample_time`` per call (zero-order-hold inputs/disturbances) with
     the charge-projected exponential scheme (``exponential_functions``).
 
-    L = dg/dx is reused across samples and refreshed (with its phi products) when the step's
-    ``rate`` exceeds ``STALE_RATE``; a sample whose rate exceeds ``FAILED_RATE`` or whose state is
-    not finite is redone with a fresh L, then by the SDIRK3 ``robust_step`` (projected onto the
-    charge too); if that fails, PlantError with time and state. The charge M0 is the one of the
-    state given to ``reset``, so it is kept over the whole run, not from sample to sample.
-    Same constructor and methods as ``FixedStepSimulator``.
+    L = dg/dx is reused across samples and refreshed (with its phi products, balanced by
+    ``state_scale`` if given) when the step's ``rate`` exceeds ``STALE_RATE``; a sample whose
+    rate exceeds ``FAILED_RATE`` or whose state is not finite is redone with a fresh L, then by
+    the SDIRK3 ``robust_step`` (projected onto the charge too); if that fails, PlantError with
+    time and state. The charge M0 is the one of the state given to ``reset``, so it is kept over
+    the whole run, not from sample to sample. ``outputs_in_step``: the step's last output is
+    y = outputs(x_next, u, d), which ``outputs`` returns without a call when asked with the
+    step's own inputs and disturbances (the usual case: the disturbances seldom change).
+    Otherwise the same constructor and methods as ``FixedStepSimulator``.
     """
 
     def __init__(self, functions: dict[str, NumericFunction], sample_time: float,
-                 settings: SimulationParams, initial_algebraic):
+                 settings: SimulationParams, initial_algebraic, *,
+                 state_scale: np.ndarray | None = None, outputs_in_step: bool = False):
         self.sample_time = float(sample_time)
         self._jacobian = functions["rate_jacobian"]
         self._step = functions["exponential_step"]
@@ -144,20 +148,24 @@ class ExponentialSimulator(_SampledState):
         self._robust = functions["robust_step"]
         self._outputs = functions["outputs"]
         self._tolerance = settings.residual_tolerance
+        self._scale = state_scale
         self._nx = self._outputs.inputs[0].size
-        self._x = np.zeros(self._nx)
+        self._x = self._step.inputs[0]  # the state is the step's input buffer (no copy per try)
         self._w = np.zeros(self._robust.inputs[1].size)
+        self._y = self._step.outputs[-1] if outputs_in_step else None
+        self._y_at_state = False  # _y holds the outputs at the state (the last step's end)
         self._stale = True
         self.time = 0.0
         self.newton_refreshes = 0  # refreshes of L (the name FixedStepSimulator reports)
         self.robust_steps = 0
 
     def reset(self, point: OperatingPoint) -> None:
-        self._x = np.array(point.state, dtype=float)
+        self._x[:] = point.state
         f = self._charge
         f.inputs[0][:] = self._x
         f()
         self._step.inputs[6][0] = self._project.inputs[1][0] = f.outputs[0][0]
+        self._y_at_state = False
         self._stale = True
         self.time = 0.0
 
@@ -165,6 +173,14 @@ class ExponentialSimulator(_SampledState):
     def charge(self) -> float:
         """The charge every sample is projected onto (kg, from the state given to reset)."""
         return float(self._step.inputs[6][0])
+
+    def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
+        if self._y_at_state:
+            ins = self._step.inputs
+            if (np.asarray(disturbances).tolist() == ins[2].tolist()
+                    and np.asarray(inputs).tolist() == ins[1].tolist()):
+                return self._y.copy()
+        return super().outputs(inputs, disturbances)
 
     def _refresh(self, inputs, disturbances) -> None:
         f = self._jacobian
@@ -177,26 +193,28 @@ class ExponentialSimulator(_SampledState):
         self._stale = False
         self.newton_refreshes += 1
 
-    @staticmethod
-    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _phi(self, hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(phi_1(hL), phi_2(hL)) at a refresh of L."""
-        return phi_products(hL)
+        return phi_products(hL, self._scale)
 
     def _try(self, inputs, disturbances) -> bool:
         step = self._step
         ins = step.inputs
-        ins[0][:], ins[1][:], ins[2][:] = self._x, inputs, disturbances
+        ins[1][:], ins[2][:] = inputs, disturbances
         step()
         out = step.outputs
         if not accepted(out):
+            self._y_at_state = False  # the step's y is not the state's
             return False
         self._x[:] = out[0]
         self._w[:] = out[1]
+        self._y_at_state = self._y is not None
         if out[2][0] > STALE_RATE:
             self._stale = True
         return True
 
     def _try_robust(self, inputs, disturbances) -> bool:
+        self._y_at_state = False
         f = self._robust
         f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], f.inputs[3][:] = \
             self._x, self._w, inputs, disturbances
