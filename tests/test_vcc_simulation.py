@@ -129,8 +129,7 @@ def _phi_closed_form(lam):
 def test_phi_products_of_a_badly_scaled_matrix_match_the_closed_form():
     """A = D V diag(lambda) V^-1 D^-1 with D the state scales (1 to 1e5, as h L) and lambda from
     -17 to 0 (singular, as the charge invariant makes h L): phi_k(A) = D V phi_k(lambda) V^-1
-    D^-1. Balanced by the scales, the block exponential is exact to ~1e-14 (scaled); the
-    unbalanced one loses about two digits more."""
+    D^-1 (measured: ~1e-12 of the largest entry, in scaled states)."""
     from acstudy_vcc.integrator import phi_products
     rng = np.random.default_rng(3)
     scale = np.array(STATE_SCALES)
@@ -144,10 +143,9 @@ def test_phi_products_of_a_badly_scaled_matrix_match_the_closed_form():
     def scaled_error(got, ref):
         return np.abs((got - ref) / scale[:, None] * scale[None, :]).max() / \
             np.abs(ref / scale[:, None] * scale[None, :]).max()
-    balanced = [scaled_error(g, w) for g, w in zip(phi_products(A, scale), want)]
-    plain = [scaled_error(g, w) for g, w in zip(phi_products(A), want)]
-    print(f"phi_1, phi_2 scaled errors: balanced {balanced}, unbalanced {plain}")
-    assert max(balanced) < 1e-13 and max(plain) < 1e-9
+    errors = [scaled_error(g, w) for g, w in zip(phi_products(A), want)]
+    print(f"phi_1, phi_2 scaled errors: {errors}")
+    assert max(errors) < 1e-11
 
 
 def coolprop_charge(plant, x):

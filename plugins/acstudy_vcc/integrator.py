@@ -266,28 +266,16 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     return [jacobian, step, project, charge, sdirk[2]]
 
 
-def phi_products(hL: np.ndarray, scale: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def phi_products(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(phi_1(hL), phi_2(hL)) from one exponential of a 3n x 3n block matrix
-    (the top row of exp([[hL, I, 0], [0, 0, I], [0, 0, 0]]) is [e^hL, phi_1, phi_2]).
-
-    ``scale``: the states' scales; hL is then balanced by the similarity D^-1 hL D with D their
-    nearest powers of two (exact in floating point; phi_k(D^-1 A D) = D^-1 phi_k(A) D), so the
-    exponential's norm, and with it the number of squarings, is that of the scaled states."""
+    (the top row of exp([[hL, I, 0], [0, 0, I], [0, 0, 0]]) is [e^hL, phi_1, phi_2])."""
     n = len(hL)
-    if scale is not None:
-        d = np.exp2(np.round(np.log2(np.asarray(scale, float))))
-        hL = hL * (d[None, :] / d[:, None])
     block = np.zeros((3 * n, 3 * n))
     block[:n, :n] = hL
     block[:n, n:2 * n] = np.eye(n)
     block[n:2 * n, 2 * n:] = np.eye(n)
     top = scipy.linalg.expm(block)[:n]
-    phi1, phi2 = top[:, n:2 * n], top[:, 2 * n:]
-    if scale is not None:
-        back = d[:, None] / d[None, :]
-        phi1, phi2 = phi1 * back, phi2 * back
-    return phi1, phi2
+    return top[:, n:2 * n], top[:, 2 * n:]
 
 
 def _phi_scalars(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -208,7 +208,7 @@ class VccPlant:
         fns = bind(*self._functions(sample_time))
         initial = self.algebraic_flows if self.descriptor else (lambda point: np.zeros(0))
         return ExponentialSimulator(fns, sample_time, self.params.simulation, initial,
-                                    state_scale=np.array(STATE_SCALES), outputs_in_step=True)
+                                    outputs_in_step=True)
 
 
 def make_mbm(params: VccParams | None = None) -> VccPlant:

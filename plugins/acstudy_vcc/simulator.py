@@ -126,11 +126,10 @@ class ExponentialSimulator(_SampledState):
     """Advances the plant by ``sample_time`` per call (zero-order-hold inputs/disturbances) with
     the charge-projected exponential scheme (``exponential_functions``).
 
-    L = dg/dx is reused across samples and refreshed (with its phi products, balanced by
-    ``state_scale`` if given) when the step's ``rate`` exceeds ``STALE_RATE``; a sample whose
-    rate exceeds ``FAILED_RATE`` or whose state is not finite is redone with a fresh L, then by
-    the SDIRK3 ``robust_step`` (projected onto the charge too); if that fails, PlantError with
-    time and state. The charge M0 is the one of the state given to ``reset``, so it is kept over
+    L = dg/dx is reused across samples and refreshed (with its phi products) when the step's
+    ``rate`` exceeds ``STALE_RATE``; a sample whose rate exceeds ``FAILED_RATE`` or whose state
+    is not finite is redone with a fresh L, then by the SDIRK3 ``robust_step`` (projected onto
+    the charge too); if that fails, PlantError with time and state. The charge M0 is the one of the state given to ``reset``, so it is kept over
     the whole run, not from sample to sample. ``outputs_in_step``: the step's last output is
     y = outputs(x_next, u, d), which ``outputs`` returns without a call when asked with the
     step's own inputs and disturbances (the usual case: the disturbances seldom change).
@@ -139,7 +138,7 @@ class ExponentialSimulator(_SampledState):
 
     def __init__(self, functions: dict[str, NumericFunction], sample_time: float,
                  settings: SimulationParams, initial_algebraic, *,
-                 state_scale: np.ndarray | None = None, outputs_in_step: bool = False):
+                 outputs_in_step: bool = False):
         self.sample_time = float(sample_time)
         self._jacobian = functions["rate_jacobian"]
         self._step = functions["exponential_step"]
@@ -148,7 +147,6 @@ class ExponentialSimulator(_SampledState):
         self._robust = functions["robust_step"]
         self._outputs = functions["outputs"]
         self._tolerance = settings.residual_tolerance
-        self._scale = state_scale
         self._nx = self._outputs.inputs[0].size
         self._x = self._step.inputs[0]  # the state is the step's input buffer (no copy per try)
         self._w = np.zeros(self._robust.inputs[1].size)
@@ -193,9 +191,10 @@ class ExponentialSimulator(_SampledState):
         self._stale = False
         self.newton_refreshes += 1
 
-    def _phi(self, hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(phi_1(hL), phi_2(hL)) at a refresh of L."""
-        return phi_products(hL, self._scale)
+        return phi_products(hL)
 
     def _try(self, inputs, disturbances) -> bool:
         step = self._step
