@@ -122,6 +122,7 @@ class ScheduledController:
             reference_pole=low_pass_pole(reference_tau, sample_time, len(tracked_index)),
             schedule_pole=low_pass_pole(schedule_tau, sample_time, size),
             integral=integral, sample_time=sample_time)
+        self._applied = self._sampled.applied
         self._scheduling = scheduling
         self.internal_signals = internal_signals
 
@@ -157,7 +158,7 @@ class ScheduledController:
 
     def applied(self, inputs: np.ndarray) -> None:
         """Kept for the next sample's anti-windup (conditional integration)."""
-        self._sampled.applied[:] = inputs
+        self._applied[:] = inputs
 
     def internals(self) -> np.ndarray:
         """The weights (a buffer, valid until the next step)."""

@@ -197,26 +197,29 @@ class SwitchedLpv(ScheduledController):
         self.bank = self.banks[self.active]
         self._sampled.load(self.bank)
         self._sampled.weights[:] = self.bank.weights_at(p)
-        self._value = float(p[self.chain.index])
+        self._internal = np.array([self.active + 1.0, 0.0, p[self.chain.index]])
 
     def _switch(self) -> None:
         """The selector on the sample's filtered scheduling point p; at a switch the reset
         map (the w-plane controller state continuous) and the sample again with the new bank
         (at p clipped to its subset), from the same filter and integrator states."""
-        sampled, old = self._sampled, self.active
+        sampled, old, internal = self._sampled, self.active, self._internal
         p = sampled.schedule_point.tolist()
-        self._value = p[self.chain.index]
+        internal[2] = p[self.chain.index]
         new = self.selector.update(p)
+        internal[1] = self.selector.switch
         if new != old:
             e, source, target = sampled.error.copy(), self.banks[old], self.banks[new]
             xc = source.bank.continuous_state(source.weights_at(p), e)
             target.bank.set_continuous_state(target.weights_at(p), e, xc)
             self.active, self.bank = new, target
+            internal[0] = new + 1.0
             sampled.load(target)
             sampled()
 
     def internals(self) -> np.ndarray:
-        return np.array([self.active + 1.0, float(self.selector.switch), self._value])
+        """mode, switch, schedule.SIGNAL (a buffer, valid until the next step)."""
+        return self._internal
 
     def switching_partition(self) -> SwitchingPartition:
         """The partition the selector works on (``acstudy.SwitchingController``)."""
