@@ -45,6 +45,20 @@ _DESIGN = ("axes", "predict_rows", "used_rows", "posterior_rows", "x0", "u0", "s
 _INPUTS = _SAMPLE + _DESIGN
 
 
+@lru_cache(maxsize=64)
+def _column_function(rows: int, inner: int) -> ca.Function:
+    """A b for A (rows x inner) and a column b, as straight-line scalar (SX) code; the sums
+    run over the inner index in order, as CasADi's matrix product does."""
+    a, b = ca.SX.sym("a", rows, inner), ca.SX.sym("b", inner)
+    return ca.Function(f"acstudy_ekf_product_{rows}_{inner}", [a, b], [a @ b])
+
+
+def _product(A: ca.MX, B: ca.MX) -> ca.MX:
+    """A B, one call of :func:`_column_function` per column of B (A is not copied)."""
+    column = _column_function(A.size1(), A.size2())
+    return ca.horzcat(*[column(A, B[:, j]) for j in range(B.size2())])
+
+
 @lru_cache(maxsize=16)
 def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, ...],
                      n_sched: int, n_est: int, counts: tuple[int, ...], input_dist: bool,
@@ -94,7 +108,7 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
         xu1 = ca.vertcat(x0 + scale * zeta[:n], u, 1.0)
         p = S @ xu1 if input_dist else S @ xu1 + dist_sched @ D
         corners, w, dw = cell(p, axes)
-        blocks = table.get_nz(False, ca.MX(ca.DM(range(rows))), rows * corners)
+        blocks = table.get_nz(False, ca.Slice(0, rows), rows * corners)
         blended = blocks @ w
         local = blocks[:size * W, :]
         V = ca.reshape(local, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
@@ -104,7 +118,7 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
             return V @ w, M, None, rest
         dp = ca.horzcat(S[:, :n] * ca.repmat(scale.T, n_sched, 1),
                         S[:, n:n + m] if input_dist else dist_sched)
-        J = (V @ dw) @ dp + ca.horzcat(M[:, :n] * ca.repmat(scale.T, size, 1),
+        J = _product(_product(V, dw), dp) + ca.horzcat(M[:, :n] * ca.repmat(scale.T, size, 1),
                                        M[:, n:n + m] if input_dist else ca.MX(size, nd))
         return V @ w, M, J, rest
 
@@ -112,9 +126,9 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
     f = ca.vertcat((value - x0) / scale, z[n:])
     # F = [Fx; 0 I]: F P F' = [Fx P Fx', (Fx P)[:, n:]; P[n:, :] Fx', P[n:, n:]]
     Fx = J / ca.repmat(scale, 1, N)
-    FxP = Fx @ P
-    FPF = ca.vertcat(ca.horzcat(FxP @ Fx.T, FxP[:, n:]),
-                     ca.horzcat(P[n:, :] @ Fx.T, P[n:, n:]))
+    FxP = _product(Fx, P)
+    FPF = ca.vertcat(ca.horzcat(_product(FxP, Fx.T), FxP[:, n:]),
+                     ca.horzcat(_product(P[n:, :], Fx.T), P[n:, n:]))
     predicted = started > 0.5
     z1 = ca.if_else(predicted, f, z)
     P1 = ca.if_else(predicted, FPF + ca.reshape(q, N, N), P)
@@ -122,12 +136,12 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
     if not input_dist:
         h = h + dist_used @ z1[n:]
         H = H + ca.horzcat(ca.MX(nu, n), dist_used)
-    PHT = P1 @ H.T
-    K = gain(PHT, H @ PHT + R)
+    PHT = _product(P1, H.T)
+    K = gain(PHT, _product(H, PHT) + R)
     y = ca.vertcat(*[measurements[i] for i in used])
     x = z1 + K @ (y - h)
-    IKH_P = P1 - K @ (H @ P1)                        # (I - K H) P, then times (I - K H)'
-    P2 = (IKH_P - (IKH_P @ H.T) @ K.T) + K @ R @ K.T
+    IKH_P = P1 - _product(K, _product(H, P1))     # (I - K H) P, then times (I - K H)'
+    P2 = (IKH_P - _product(_product(IKH_P, H.T), K.T)) + _product(_product(K, R), K.T)
     posterior, S2, _, _ = network(x, "posterior", n_est + n_sched, False)
     estimates = ca.vertcat(x0[list(keep)] + scale[list(keep)] * x[list(keep)], x[n:],
                            posterior[:n_est] + dist_est @ x[n:])
