@@ -59,6 +59,15 @@ def _product(A: ca.MX, B: ca.MX) -> ca.MX:
     return ca.horzcat(*[column(A, B[:, j]) for j in range(B.size2())])
 
 
+def _blend(columns: ca.MX, w: ca.MX) -> ca.MX:
+    """columns @ w as a sum of weighted columns, in the order of the matrix product (vector
+    loops instead of one dot product per row)."""
+    total = columns[:, 0] * w[0]
+    for c in range(1, columns.size2()):
+        total = total + columns[:, c] * w[c]
+    return total
+
+
 @lru_cache(maxsize=16)
 def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, ...],
                      n_sched: int, n_est: int, counts: tuple[int, ...], input_dist: bool,
@@ -109,18 +118,19 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
         p = S @ xu1 if input_dist else S @ xu1 + dist_sched @ D
         corners, w, dw = cell(p, axes)
         blocks = table.get_nz(False, ca.Slice(0, rows), rows * corners)
-        blended = blocks @ w
+        blended = _blend(blocks, w)
         local = blocks[:size * W, :]
         V = ca.reshape(local, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
         M = ca.reshape(blended[:size * W], size, W)
         rest = blended[size * W:]
+        value = _blend(V, w)
         if not jacobian:
-            return V @ w, M, None, rest
+            return value, M, None, rest
         dp = ca.horzcat(S[:, :n] * ca.repmat(scale.T, n_sched, 1),
                         S[:, n:n + m] if input_dist else dist_sched)
         J = _product(_product(V, dw), dp) + ca.horzcat(M[:, :n] * ca.repmat(scale.T, size, 1),
                                        M[:, n:n + m] if input_dist else ca.MX(size, nd))
-        return V @ w, M, J, rest
+        return value, M, J, rest
 
     value, _, J, q = network(z, "predict", n, True)
     f = ca.vertcat((value - x0) / scale, z[n:])
