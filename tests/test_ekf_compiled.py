@@ -150,3 +150,22 @@ def test_compiled_ekf_equals_filterpy_across_a_cell_boundary(plant, network_mode
                                    atol=1e-10 * np.abs(kf.P).max())
         u = point.inputs + np.array([0.3 * np.sin(0.2 * k), -0.2 * np.cos(0.1 * k)])
     assert len(cells) >= 3, f"the estimate visited the grid cells {cells} only"
+
+
+@pytest.mark.parametrize("shape", [(11, 13, 13), (13, 2, 13), (2, 13, 1)])
+def test_column_products_and_blends_sum_in_the_matrix_product_order(shape):
+    """The update's scalar column products and weighted-column blends give CasADi's own
+    matrix product (which sums over the inner index in order) to the last bit, in CasADi's
+    virtual machine, and numpy's product to round-off."""
+    import casadi as ca
+    from acstudy_control.ekf import _blend, _product
+
+    rows, inner, columns = shape
+    rng = np.random.default_rng(7)
+    a, b = rng.standard_normal((rows, inner)), rng.standard_normal((inner, columns))
+    A, B = ca.MX.sym("A", rows, inner), ca.MX.sym("B", inner, columns)
+    fn = ca.Function("f", [A, B], [_product(A, B), A @ B, _blend(A, B[:, 0])])
+    ours, casadi_product, blend = (np.array(v) for v in fn(a, b))
+    assert np.array_equal(ours, casadi_product)
+    assert np.array_equal(blend[:, 0], casadi_product[:, 0])
+    np.testing.assert_allclose(ours, a @ b, rtol=1e-13, atol=1e-13)
