@@ -119,8 +119,9 @@ def _update_function(n: int, m: int, nd: int, n_measured: int, used: tuple[int, 
         corners, w, dw = cell(p, axes)
         blocks = table.get_nz(False, ca.Slice(0, rows), rows * corners)
         blended = _blend(blocks, w)
-        local = blocks[:size * W, :]
-        V = ca.reshape(local, size, W * n_corners) @ ca.diagcat(*[xu1] * n_corners)
+        at = _column_function(size, W)
+        V = ca.horzcat(*[at(ca.reshape(blocks[:size * W, c], size, W), xu1)
+                         for c in range(n_corners)])
         M = ca.reshape(blended[:size * W], size, W)
         rest = blended[size * W:]
         value = _blend(V, w)
