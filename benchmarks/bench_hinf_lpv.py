@@ -12,9 +12,9 @@ The workspace writes its caches to a temporary directory, so nothing is reused f
    with the study's references and measurement noise, set up as ``execute_run`` does) with
    "hinf-lpv" (target >= 500x) and with "pid". Not timed: the designs and the plant's one-off
    build of its compiled simulator (once per plant and sample time). Per step: the controller's
-   mean time as ``simulate`` measures it (step, applied, internals); the plant's from replaying
-   the run's inputs and disturbances through a fresh simulator (advance + outputs); the
-   remainder of the wall time is the loop itself (noise, saturation, checks, logging).
+   mean time as ``simulate`` measures it (step, applied, internals) and the plant's (advance +
+   outputs, measured in the same run); the remainder of the wall time is the loop itself
+   (noise, saturation, checks, logging).
 3. One design of "hinf-lpv-rate" (affine, rate-bounded Lyapunov matrix; no target) and its
    closed loop, as in 2.
 

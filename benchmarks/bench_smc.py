@@ -10,8 +10,8 @@ directory.
 
 smc, pid and hold run 3 times each, smc-ukf once (``timing.closed_loop``): per run simulated
 s / wall s and / cpu s (the RTF) and per sample the controller's time as ``simulate`` measures
-it (the estimator update included), the plant's (replayed alone) and the loop's, with the load
-average; then the best and median RTF. For smc and smc-ukf the law alone (``step`` and
+it (the estimator update included), the plant's (measured in the same run) and the loop's, with
+the load average; then the best and median RTF. For smc and smc-ukf the law alone (``step`` and
 ``applied`` replayed on the run's estimates) and one estimator update follow, in cpu us. The smc
 law and the ekf update are compiled (acstudy.codegen) when the controller and estimator are
 built, outside the timed part, as the plant's simulator is; the last line is smc + ekf's median
