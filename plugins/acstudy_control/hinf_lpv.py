@@ -327,7 +327,8 @@ class HinfLpv(ScheduledController):
         super().__init__(
             ScheduledBank(ControllerBank(stacked, context.sample_time),
                           weight_tables(design.schedule)),
-            n_measured=len(context.measured), tracked_index=[context.measured.index(n) for n in design.tracked],
+            n_measured=len(context.measured),
+            tracked_index=[context.measured.index(n) for n in design.tracked],
             schedule_index=[] if scheduling else
             [context.measured.index(n) for n in design.scheduling],
             point_tracked=[outputs.index(n) for n in design.tracked],

@@ -129,8 +129,9 @@ class ExponentialSimulator(_SampledState):
     L = dg/dx is reused across samples and refreshed (with its phi products) when the step's
     ``rate`` exceeds ``STALE_RATE``; a sample whose rate exceeds ``FAILED_RATE`` or whose state
     is not finite is redone with a fresh L, then by the SDIRK3 ``robust_step`` (projected onto
-    the charge too); if that fails, PlantError with time and state. The charge M0 is the one of the state given to ``reset``, so it is kept over
-    the whole run, not from sample to sample. ``outputs_in_step``: the step's last output is
+    the charge too); if that fails, PlantError with time and state. The charge M0 is the one of
+    the state given to ``reset``, so it is kept over the whole run, not from sample to sample.
+    ``outputs_in_step``: the step's last output is
     y = outputs(x_next, u, d), which ``outputs`` returns without a call when asked with the
     step's own inputs and disturbances (the usual case: the disturbances seldom change).
     Otherwise the same constructor and methods as ``FixedStepSimulator``.
