@@ -12,9 +12,10 @@
    median), with per sample the controller's, the plant's and the loop's time (as ``simulate``
    measures them, in the same run) and the load average: "hold" (the inputs held: plant and
    loop alone), "pid", "hinf-lpv" and "smc" (with its ekf) on the scenario "global-tracking"
-   of studies/paper-global-tracking.toml, "switched-lpv-2" on "full-envelope" of studies/paper-full-envelope.toml. The designs are
-   cached under --cache (default /tmp/acstudy-bench-cache): the first run designs
-   switched-lpv-2 (about 9 min), later runs of the same code reuse it.
+   of studies/paper-global-tracking.toml, "switched-lpv-2" on "full-envelope" of
+   studies/paper-full-envelope.toml. The designs are cached under --cache (default
+   /tmp/acstudy-bench-cache): the first run designs switched-lpv-2 (about 5-9 min), later runs
+   of the same code reuse it.
 
     python benchmarks/bench_framework.py [--paper-results DIR] [--no-paper]
                                          [--closed-loop-only] [--cache DIR] [--repeats N]
