@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from acstudy.lpv import GridLPV
+from spectra import assert_same_set
 
 
 def sample(function, axes, m=1, q=1, **kwargs):
@@ -103,7 +104,7 @@ def test_frozen_system_is_the_statespace_of_the_evaluated_matrices():
     assert frozen.input_labels == ["u1", "u2"]
     assert frozen.output_labels == ["y1", "y2", "y3"]
     assert frozen.state_labels == ["x", "z"]
-    assert np.allclose(frozen.poles(), np.linalg.eigvals(A))
+    assert_same_set(frozen.poles(), np.linalg.eigvals(A), rtol=1e-12, atol=1e-12)
 
 
 def test_disturbance_channels_and_descriptor_form():

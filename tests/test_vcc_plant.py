@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from acstudy import PlantError
 from acstudy_vcc import VccParams, make_mbm
 from acstudy_vcc.flow_devices import volumetric_efficiency
+from spectra import assert_same_set
 
 SANITY = {"alpha": 42.0, "pe": 204e3, "pc": 1430e3, "m_comp": 0.028, "Q_e": 3600.0,
           "W_c": 1800.0, "COP": 2.0, "T_dis": 273.15 + 85.0, "zeta_e1": 0.94}
@@ -149,9 +150,8 @@ def test_charge_invariant_and_reduced_coordinate(plant, nominal):
     lin = plant.linearize(nominal)
     assert [s.name for s in lin.states] == ["zeta_e1", "pe", "h_eo", "Tw_e1", "Tw_e2",
                                             "zeta_c1", "pc", "h_co", "Tw_c1", "Tw_c2", "Tw_c3"]
-    reduced = np.sort_complex(np.linalg.eigvals(lin.A))
-    nonzero = np.sort_complex(full[np.abs(full) > 1e-6])
-    assert np.allclose(reduced, nonzero, rtol=1e-8)
+    reduced = np.linalg.eigvals(lin.A)
+    assert_same_set(reduced, full[np.abs(full) > 1e-6], rtol=1e-8)
     print("eigenvalues", np.round(reduced.real, 4))
     assert reduced.real.max() < -0.05 and reduced.real.min() > -400
     # DC gains [Nc, alpha] -> [pe, SH] keep the sign pattern of docs/parameters.md [[-, +], [+, -]]

@@ -15,6 +15,7 @@ from CoolProp.CoolProp import PropsSI
 from acstudy import PlantError
 from acstudy_vcc import make_descriptor, make_mbm
 from acstudy_vcc.cycle import ALGEBRAIC, STATE_SCALES
+from spectra import assert_same_set
 
 
 @pytest.fixture(scope="module")
@@ -242,9 +243,9 @@ def test_descriptor_linearization_is_a_regular_pencil(plant, descriptor, start):
     assert [s.name for s in lin.states][-5:] == [s.name for s in ALGEBRAIC]
     assert np.linalg.matrix_rank(lin.E) == 11  # singular E: 5 algebraic mass flows
     ev = scipy.linalg.eigvals(lin.A, lin.E)
-    finite = np.sort_complex(ev[np.isfinite(ev)])
-    ode = np.sort_complex(np.linalg.eigvals(plant.linearize(start).A))
-    assert len(finite) == 11 and np.allclose(finite, ode, rtol=1e-7)
+    finite = ev[np.isfinite(ev)]
+    assert len(finite) == 11
+    assert_same_set(finite, np.linalg.eigvals(plant.linearize(start).A), rtol=1e-7)
     # same steady-state gains from [Nc, alpha] to the outputs
     G_desc = lin.D - lin.C @ np.linalg.solve(lin.A, lin.B)
     ode_lin = plant.linearize(start)
