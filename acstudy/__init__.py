@@ -5,7 +5,8 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - ``hookimpl`` marks hook implementations; the hooks are documented in ``acstudy.hookspecs``.
 - Plants: ``Plant``, ``PlantSimulator``, ``PlantSignals``, ``Signal``, ``Sensor``,
   ``DerivedMeasurement``, ``OperatingPoint``,
-  ``Linearization``, ``PlantError``.
+  ``Linearization``, ``PlantError``; varying parameters: ``Parameter``, ``ParametricPlant``;
+  signal roles: ``SignalRoles``, ``SafetyBound``.
 - Design models: ``ModelBuilder``, ``BuildContext``, ``DesignModel``, ``ReportingModel``, and
   the model kinds ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``.
 - Estimators and controllers: ``Estimator``, ``EstimatorContext``, ``Controller``,
@@ -41,14 +42,18 @@ from acstudy.protocols import (
     LpvGridModel,
     ModelBuilder,
     OperatingPoint,
+    Parameter,
+    ParametricPlant,
     Plant,
     PlantError,
     PlantSignals,
     PlantSimulator,
     PolytopicModel,
     ReportingModel,
+    SafetyBound,
     Sensor,
     Signal,
+    SignalRoles,
     SwitchingController,
     TrimScaledModel,
 )
@@ -86,8 +91,9 @@ __all__ = [
     "BuildContext", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
     "DesignSummary", "Estimator", "EstimatorContext", "EstimatorRef", "Linearization",
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
-    "OperatingPoint", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
-    "ReportingModel", "RunTrace", "Sensor", "Signal", "SignalContext", "SignalSource",
+    "OperatingPoint", "Parameter", "ParametricPlant", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
+    "ReportingModel", "RunTrace", "SafetyBound", "Sensor", "Signal", "SignalContext",
+    "SignalRoles", "SignalSource",
     "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
     "TrimScaledModel", "atomic_path", "atomic_write_bytes",
     "atomic_write_text", "hookimpl", "plateaus", "__version__",

@@ -9,7 +9,6 @@ kg/s, W, s) except the actuators' conventional units (compressor speed in rpm, v
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,79 +17,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from acstudy.partition import SwitchingPartition
-
-
-@dataclass(frozen=True)
-class Signal:
-    """A named scalar signal.
-
-    name: identifier used in study files (``pe``, ``Nc``); unit: SI or conventional unit string;
-    lower/upper: hard limits (for inputs: actuator limits the runner enforces);
-    nominal: a typical value (default disturbance level, scaling hint).
-    """
-
-    name: str
-    unit: str
-    description: str = ""
-    lower: float = -math.inf
-    upper: float = math.inf
-    nominal: float = 0.0
-
-
-@dataclass(frozen=True)
-class Sensor:
-    """An output a real installation measures, with its default white-noise standard deviation
-    (output unit; a scenario's ``noise`` table overrides it)."""
-
-    output: str
-    noise_std: float = 0.0
-
-
-@dataclass(frozen=True)
-class DerivedMeasurement:
-    """A measurement computed from sensor readings, standing for the plant output ``output``
-    (e.g. SH = T_eo - Tsat(pe)): ``compute(*readings)`` with one noisy reading per name in
-    ``sources`` (sensed outputs), in the output's unit."""
-
-    output: str
-    sources: tuple[str, ...]
-    compute: Callable[..., float]
-
-
-@dataclass(frozen=True)
-class PlantSignals:
-    """The signals of a plant, in vector order.
-
-    sensors: the outputs a real installation measures (empty: every output is measurable,
-    without default noise); derived: measurements computed from sensor readings. Controllers
-    and estimators receive only measurements (``acstudy.measurements``); traces and metrics see
-    every output. modes: the names of the plant's discrete modes (see ``OperatingPoint.mode``),
-    empty for a single-mode plant. internal: signals the simulator reports each sample besides
-    the outputs (active mode, events), in ``PlantSimulator.internals()`` order.
-    """
-
-    states: tuple[Signal, ...]
-    inputs: tuple[Signal, ...]
-    disturbances: tuple[Signal, ...]
-    outputs: tuple[Signal, ...]
-    sensors: tuple[Sensor, ...] = ()
-    derived: tuple[DerivedMeasurement, ...] = ()
-    modes: tuple[str, ...] = ()
-    internal: tuple[Signal, ...] = ()
-
-    def names(self, kind: str) -> tuple[str, ...]:
-        """Names of ``kind`` ("states", "inputs", "disturbances" or "outputs")."""
-        return tuple(s.name for s in getattr(self, kind))
-
-    def index(self, kind: str, name: str) -> int:
-        """Position of signal ``name`` in the ``kind`` vector; KeyError naming the choices."""
-        names = self.names(kind)
-        if name not in names:
-            raise KeyError(f"no {kind[:-1]} named {name!r}; the plant has {', '.join(names)}")
-        return names.index(name)
-
-    def nominal_disturbances(self) -> np.ndarray:
-        return np.array([s.nominal for s in self.disturbances], dtype=float)
+from acstudy.plantsignals import (  # noqa: F401  (the plant's declarations, re-exported here)
+    DerivedMeasurement, Parameter, PlantSignals, SafetyBound, Sensor, Signal, SignalRoles)
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,6 +137,16 @@ class Plant(Protocol):
 
     def simulator(self, sample_time: float) -> PlantSimulator:
         """A fresh simulator advancing by ``sample_time`` seconds per call."""
+
+
+@runtime_checkable
+class ParametricPlant(Protocol):
+    """Capability of a plant whose ``signals.parameters`` may vary from run to run."""
+
+    def with_parameters(self, values: Mapping[str, float]) -> Plant:
+        """The same plant with the named parameters at ``values`` (the others nominal), sharing
+        this plant's compiled code: N variants cost N trims, not N builds. PlantError for a
+        name the plant does not declare or a value outside the parameter's bounds."""
 
 
 @runtime_checkable

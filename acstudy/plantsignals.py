@@ -1,0 +1,134 @@
+"""The declared signals of a plant: named, unit-carrying signals, sensors and derived
+measurements, the parameters a study may vary, and the roles the core reads by.
+
+Units are SI (Pa, K, kg/s, W, s) except the actuators' conventional units (compressor speed in
+rpm, valve opening in %).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A named scalar signal.
+
+    name: identifier used in study files (``pe``, ``Nc``); unit: SI or conventional unit string;
+    lower/upper: hard limits (for inputs: actuator limits the runner enforces);
+    nominal: a typical value (default disturbance level, scaling hint).
+    """
+
+    name: str
+    unit: str
+    description: str = ""
+    lower: float = -math.inf
+    upper: float = math.inf
+    nominal: float = 0.0
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """An output a real installation measures, with its default white-noise standard deviation
+    (output unit; a scenario's ``noise`` table overrides it)."""
+
+    output: str
+    noise_std: float = 0.0
+
+
+@dataclass(frozen=True)
+class DerivedMeasurement:
+    """A measurement computed from sensor readings, standing for the plant output ``output``
+    (e.g. SH = T_eo - Tsat(pe)): ``compute(*readings)`` with one noisy reading per name in
+    ``sources`` (sensed outputs), in the output's unit."""
+
+    output: str
+    sources: tuple[str, ...]
+    compute: Callable[..., float]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A plant parameter a study may vary (``[variants]``, ``[uncertainty]``).
+
+    nominal: its value at the plant's declared params; lower/upper: the range within which the
+    model holds (a variant outside it is refused); unit: SI, or "-" for a factor.
+    """
+
+    name: str
+    unit: str
+    nominal: float
+    lower: float = -math.inf
+    upper: float = math.inf
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class SafetyBound:
+    """A bound the process must keep: output ``signal`` stays ``side`` ("above" or "below")
+    ``threshold`` (the output's unit)."""
+
+    signal: str
+    side: str
+    threshold: float
+
+
+@dataclass(frozen=True)
+class SignalRoles:
+    """What the core's metrics and displays read of a plant by role, not by signal name.
+
+    useful_heat: the output that is the useful heat flow, W (a cooling cycle's evaporator duty, a
+    heat pump's condenser duty); input_power: the output that is the power drawn, W;
+    efficiency: an output that is their ratio (COP), shown beside them; safety: the bounds the
+    safety metric watches and displays draw; display: signal name -> (display unit, scale),
+    displayed value = stored value * scale (overrides the display's own choice of unit).
+    None: the plant has no such signal.
+    """
+
+    useful_heat: str | None = None
+    input_power: str | None = None
+    efficiency: str | None = None
+    safety: tuple[SafetyBound, ...] = ()
+    display: Mapping[str, tuple[str, float]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PlantSignals:
+    """The signals of a plant, in vector order.
+
+    sensors: the outputs a real installation measures (empty: every output is measurable,
+    without default noise); derived: measurements computed from sensor readings. Controllers
+    and estimators receive only measurements (``acstudy.measurements``); traces and metrics see
+    every output. modes: the names of the plant's discrete modes (see ``OperatingPoint.mode``),
+    empty for a single-mode plant. internal: signals the simulator reports each sample besides
+    the outputs (active mode, events), in ``PlantSimulator.internals()`` order.
+    """
+
+    states: tuple[Signal, ...]
+    inputs: tuple[Signal, ...]
+    disturbances: tuple[Signal, ...]
+    outputs: tuple[Signal, ...]
+    sensors: tuple[Sensor, ...] = ()
+    derived: tuple[DerivedMeasurement, ...] = ()
+    modes: tuple[str, ...] = ()
+    internal: tuple[Signal, ...] = ()
+    parameters: tuple[Parameter, ...] = ()
+    roles: SignalRoles = SignalRoles()
+
+    def names(self, kind: str) -> tuple[str, ...]:
+        """Names of ``kind`` ("states", "inputs", "disturbances" or "outputs")."""
+        return tuple(s.name for s in getattr(self, kind))
+
+    def index(self, kind: str, name: str) -> int:
+        """Position of signal ``name`` in the ``kind`` vector; KeyError naming the choices."""
+        names = self.names(kind)
+        if name not in names:
+            raise KeyError(f"no {kind[:-1]} named {name!r}; the plant has {', '.join(names)}")
+        return names.index(name)
+
+    def nominal_disturbances(self) -> np.ndarray:
+        return np.array([s.nominal for s in self.disturbances], dtype=float)
