@@ -2,9 +2,9 @@
 from them (e.g. superheat from a pressure and a temperature sensor).
 
 The measurement vector that controllers and estimators receive is the sensed outputs (each plus
-white Gaussian noise of its standard deviation) followed by every derived measurement whose
-sources are all sensed (computed from the noisy readings). Metrics and traces see every true
-output regardless.
+its sensor's constant bias and white Gaussian noise of its standard deviation) followed by every
+derived measurement whose sources are all sensed (computed from the noisy readings). Metrics and
+traces see every true output regardless.
 """
 
 from __future__ import annotations
@@ -25,11 +25,13 @@ class Measurements:
 
     sensed: the outputs read directly (default: the plant's declared sensors, or every output
     when it declares none); noise_std: output -> standard deviation (output unit) overriding the
-    sensor's default. ``names``: the measurement vector's names; ``noise_std``: per sensed output.
+    sensor's default; bias: sensed output -> constant additive bias (output unit). ``names``: the
+    measurement vector's names; ``noise_std``: per sensed output.
     """
 
     def __init__(self, signals: PlantSignals, sensed: Sequence[str] | None = None,
-                 noise_std: Mapping[str, float] | None = None):
+                 noise_std: Mapping[str, float] | None = None,
+                 bias: Mapping[str, float] | None = None):
         outputs = signals.names("outputs")
         defaults = {s.output: s.noise_std for s in signals.sensors}
         if sensed is None:
@@ -51,6 +53,12 @@ class Measurements:
             raise MeasurementError("; ".join(hints))
         self.noise_std = np.array([noise_std.get(name, defaults.get(name, 0.0))
                                    for name in self.sensed])
+        bias = dict(bias or {})
+        unbiased = [name for name in bias if name not in self.sensed]
+        if unbiased:
+            raise MeasurementError(f"bias on {', '.join(unbiased)}, which is not sensed "
+                                   f"(sensed: {', '.join(self.sensed)})")
+        self._bias = [float(bias.get(name, 0.0)) for name in self.sensed]
         self.names = self.sensed + tuple(d.output for d in derived)
         self._index = np.array([outputs.index(name) for name in self.sensed], dtype=int)
         self._positions = self._index.tolist()
@@ -68,7 +76,7 @@ class Measurements:
     def values(self, outputs: list[float], noise: list[float]) -> list[float]:
         """``__call__`` on lists (every output; one noise value per sensed output, unchecked):
         the simulation loop's per-sample path, scalar code since the vectors are short."""
-        measured = [outputs[i] + e for i, e in zip(self._positions, noise)]
+        measured = [outputs[i] + b + e for i, b, e in zip(self._positions, self._bias, noise)]
         for compute, sources in self._derived:
             measured.append(compute(*[measured[i] for i in sources]))
         return measured

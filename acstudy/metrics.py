@@ -212,22 +212,24 @@ def acstudy_register_metrics(register):
 #: default weights of the overall index J (relative indices averaged per metric)
 DEFAULT_INDEX_WEIGHTS = {"IAE": 1.0, "ITAE": 1.0, "IAVU": 1.0}
 
-COLUMNS = ["run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value",
-           "relative"]
+COLUMNS = ["run_id", "controller", "scenario", "variant", "seed", "metric", "signal", "unit",
+           "value", "relative"]
 
 
 def relative_table(rows: pd.DataFrame, baseline: str | None,
                    weights: dict[str, float]) -> pd.DataFrame:
-    """Add ``relative`` = value / baseline value (same scenario, seed, metric, signal; NaN where
-    either is not finite or the baseline value is 0) and, when a baseline is declared, one row
-    per run with metric "J": the weighted mean over ``weights``' metrics of their relative values
+    """Add ``relative`` = value / baseline value (same scenario, variant, seed, metric, signal;
+    NaN where either is not finite or the baseline value is 0) and, when a baseline is declared,
+    one row per run with metric "J": the weighted mean over ``weights``' metrics of their relative values
     (each metric averaged over its signals)."""
     import pandas as pd
     table = rows.copy()
+    if "variant" not in table:  # rows of a study without the variant axis
+        table.insert(table.columns.get_loc("scenario") + 1, "variant", "nominal")
     table["relative"] = np.nan
     if baseline is None or table.empty:
         return table[COLUMNS]
-    keys = ["scenario", "seed", "metric", "signal"]
+    keys = ["scenario", "variant", "seed", "metric", "signal"]
     base = table[table["controller"] == baseline][keys + ["value"]].rename(
         columns={"value": "baseline_value"})
     merged = table.merge(base, on=keys, how="left")
@@ -246,7 +248,8 @@ def relative_table(rows: pd.DataFrame, baseline: str | None,
         j = float(np.sum(w * per_metric.to_numpy()) / np.sum(w))
         first = run.iloc[0]
         index_rows.append({"run_id": run_id, "controller": first["controller"],
-                           "scenario": first["scenario"], "seed": first["seed"], "metric": "J",
+                           "scenario": first["scenario"], "variant": first["variant"],
+                           "seed": first["seed"], "metric": "J",
                            "signal": "", "unit": "-", "value": j, "relative": j})
     if index_rows:
         table = pd.concat([table, pd.DataFrame(index_rows)], ignore_index=True)

@@ -44,7 +44,7 @@ class RunSetup:
     plant's sensor default; initial: trim targets for the starting point (default: the
     references and forced inputs at t = 0); wall_time_limit: s of wall time for the whole run,
     or None; measured: the outputs sensed (default: the plant's sensors; see
-    ``acstudy.measurements``).
+    ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit).
     """
 
     duration: float
@@ -57,6 +57,7 @@ class RunSetup:
     initial: Mapping[str, float] | None = None
     wall_time_limit: float | None = None
     measured: tuple[str, ...] | None = None
+    bias: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def times(self) -> np.ndarray:
@@ -151,7 +152,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     times = setup.times
     n = len(times)
     outputs, inputs = signals.names("outputs"), signals.names("inputs")
-    measure = Measurements(signals, setup.measured, setup.noise_std)  # MeasurementError
+    measure = Measurements(signals, setup.measured, setup.noise_std,  # MeasurementError
+                           setup.bias)
     measured_names = measure.names
     preview = int(getattr(controller, "preview", 0) or 0)
     estimators = dict(estimators or {})

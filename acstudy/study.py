@@ -26,6 +26,8 @@ from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.params import (ESTIMATOR_REF, MODEL_REF, NAME_MAX_LENGTH, NAME_PATTERN, Name,
                             non_finite_errors, shorten)
 from acstudy.plugins import Registry, UnknownComponent
+from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
+                              check_variant_names, check_variants, sample_names)
 
 
 #: most samples (duration / sample_time + 1) one run may have
@@ -73,6 +75,9 @@ class ComponentDecl(_Strict):
 
 class ControllerDecl(ComponentDecl):
     baseline: bool = Field(False, description="Relative indices are taken against this one.")
+    design_on: Literal["nominal", "variant"] = Field(
+        "nominal", description="Design on the nominal plant and scenario (a controller does "
+                               "not know the true plant), or on each run's variant.")
 
 
 class NoiseDecl(_Strict):
@@ -127,6 +132,9 @@ class RunDecl(_Strict):
     seeds: list[Seed] = Field(default_factory=lambda: [0], min_length=1,
                               description="Noise seeds in [0, 2**32); each gives one run per "
                                           "pair.")
+    variants: list[str] | None = Field(
+        None, min_length=1, description=f"Variants to run: {NOMINAL!r}, declared names, "
+                                        f"{UNCERTAINTY!r} for every sample (default: all).")
 
 
 class StudyDecl(_Strict):
@@ -147,6 +155,10 @@ class StudyDecl(_Strict):
     index: dict[str, Annotated[float, Field(ge=0)]] = Field(
         default_factory=lambda: dict(DEFAULT_INDEX_WEIGHTS),
         description="Weights (>= 0, not all 0) of the overall relative index J.")
+    variants: dict[Name, VariantDecl] = Field(
+        default_factory=dict, description="Declared plant variants (acstudy.variants).")
+    uncertainty: UncertaintyDecl | None = Field(
+        None, description="Sampled plant variants mc000 ... (acstudy.variants).")
     run: RunDecl = Field(default_factory=RunDecl)
 
     @field_validator("index")
@@ -163,6 +175,13 @@ class RunSpec:
     controller: str
     scenario: str
     seed: int
+    variant: str = NOMINAL
+
+
+def run_id(controller: str, scenario: str, variant: str, seed: int) -> str:
+    """``CONTROLLER--SCENARIO--seedN``, with ``--VARIANT`` before the seed unless nominal."""
+    parts = [controller, scenario] + ([] if variant == NOMINAL else [variant])
+    return "--".join(parts + [f"seed{seed}"])
 
 
 @dataclass(frozen=True)
@@ -491,6 +510,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                 errors.append((f"run.{section}.{i}", f"{name!r} is listed twice"))
     if len(set(decl.run.seeds)) != len(decl.run.seeds):
         errors.append(("run.seeds", "seeds must be unique"))
+    check_variant_names(decl.variants, decl.uncertainty, decl.run.variants, errors)
 
     if check_plant and plant_component is not None and params["plant"] is not None \
             and not errors:
@@ -498,9 +518,14 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     if errors:
         raise StudyError(path, errors)
 
-    runs = tuple(RunSpec(f"{c}--{s}--seed{seed}", c, s, seed)
+    variants: list[str] = []
+    for name in decl.run.variants or [NOMINAL, *decl.variants] + (
+            [UNCERTAINTY] if decl.uncertainty else []):
+        variants += sample_names(decl.uncertainty.samples) if name == UNCERTAINTY else [name]
+    runs = tuple(RunSpec(run_id(c, s, v, seed), c, s, seed, v)
                  for s in (decl.run.scenarios or list(decl.scenarios))
                  for c in (decl.run.controllers or list(decl.controllers))
+                 for v in variants
                  for seed in decl.run.seeds)
     return Study(path, decl, params, refs, runs, estimator_refs)
 
@@ -569,6 +594,7 @@ def _check_signal_names(decl: StudyDecl, component, plant_params, errors) -> Non
                          {name: n.std for name, n in scenario.noise.items() if name in outputs})
         except MeasurementError as exc:
             errors.append((f"scenarios.{scenario_name}.noise", str(exc)))
+    check_variants(decl.variants, decl.uncertainty, signals, errors)
 
 
 def study_schema() -> dict[str, Any]:

@@ -49,17 +49,19 @@ def _exit_with_parent(parent: int) -> None:
 
 
 def _serve(connection: Connection, parent: int) -> None:
-    """A worker's loop: receive (fn, arg), send back (True, result) or (False, exception)."""
+    """A worker's loop: receive (fn, arg), call ``fn(arg, memo)`` with a dict the worker keeps
+    across its calls, send back (True, result) or (False, exception)."""
     _exit_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C does
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))  # clean up temps
+    memo: dict = {}
     while True:
         try:
             fn, arg = connection.recv()
         except (EOFError, OSError):
             return
         try:
-            reply = (True, fn(arg))
+            reply = (True, fn(arg, memo))
         except Exception as exc:
             reply = (False, exc)
         try:
@@ -76,9 +78,10 @@ class _Worker:
     busy: bool = False
 
 
-def run_unordered(fn: Callable[[Any], Any], tasks: Iterable[Any], jobs: int
+def run_unordered(fn: Callable[[Any, dict], Any], tasks: Iterable[Any], jobs: int
                   ) -> Iterator[tuple[Any, bool, Any]]:
-    """Run ``fn(task)`` for every task on ``jobs`` worker processes (spawned); yields
+    """Run ``fn(task, memo)`` for every task on ``jobs`` worker processes (spawned; ``memo`` a
+    dict each worker keeps across its calls, for what they share); yields
     ``(task, True, result)`` or ``(task, False, exception)`` as each finishes. A dead worker's
     task yields a :class:`WorkerDied`. Closing the iterator stops the workers."""
     context = get_context("spawn")

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from acstudy import EstimatorContext
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from acstudy.simulate import initial_point, simulate
 from acstudy_control.estimators import UkfParams
 from acstudy_control.ukf import make_ukf

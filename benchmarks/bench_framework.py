@@ -41,7 +41,8 @@ from acstudy_lti.plant import LtiParams, LtiPlant  # noqa: E402
 from conftest import FIRST_ORDER  # noqa: E402
 
 from acstudy import ControllerContext  # noqa: E402
-from acstudy.runner import Workspace, run_study  # noqa: E402
+from acstudy.runner import run_study  # noqa: E402
+from acstudy.workspace import Workspace  # noqa: E402
 from acstudy.simulate import RunSetup, initial_point, simulate  # noqa: E402
 from timing import TARGET_RTF, closed_loop, print_load  # noqa: E402
 

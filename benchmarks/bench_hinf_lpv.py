@@ -32,7 +32,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from timing import closed_loop, print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import timing
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from timing import TARGET_RTF, print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"

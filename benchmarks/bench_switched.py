@@ -24,7 +24,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from acstudy.synthesis import SwitchingSurface, affine_basis, hinf_switched
 from timing import closed_loop, print_load, timed
 

@@ -21,7 +21,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from timing import print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-tp-route.toml"

@@ -16,7 +16,7 @@ from pydantic import BaseModel
 from acstudy import (ControllerContext, Estimator, EstimatorContext, EstimatorRef, Signal,
                      hookimpl)
 from acstudy.plugins import load_registry
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 from acstudy.signals import SignalContext, StepsParams, steps
 from acstudy.simulate import RunSetup, initial_point, simulate
 from acstudy.study import StudyError, validate_study

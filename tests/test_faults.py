@@ -457,15 +457,15 @@ def test_atomic_writes_leave_the_old_file_or_the_new(tmp_path):
 
 def test_declaration_is_written_with_the_results(results_copy, tmp_path, monkeypatch):
     """A study that stops before its summary leaves study.toml as the results it describes."""
-    import acstudy.runner
+    import acstudy.execute
     data = small_study()
     data["run"] = {"seeds": [0, 1, 7]}
     study = write_study(tmp_path / "small.toml", data)
     before = (results_copy / "study.toml").read_text()
 
-    def crash(task):
+    def crash(task, memo=None):
         raise KeyboardInterrupt
-    monkeypatch.setattr(acstudy.runner, "execute_run", crash)
+    monkeypatch.setattr(acstudy.execute, "execute_run", crash)
     with pytest.raises(KeyboardInterrupt):
         run_study(study, results_copy.parent)
     assert (results_copy / "study.toml").read_text() == before

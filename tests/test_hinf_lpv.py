@@ -17,7 +17,8 @@ from acstudy_control.bank import ControllerBank
 from acstudy_control.hinf_lpv import HinfLpvParams, make_hinf_lpv
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant
 
-from acstudy.runner import Workspace, run_study
+from acstudy.runner import run_study
+from acstudy.workspace import Workspace
 from acstudy.signals import SignalContext, StepsParams, steps
 from acstudy.simulate import RunSetup, initial_point, simulate
 from acstudy.synthesis import hinf_lti, hinf_norm

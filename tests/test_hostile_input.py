@@ -20,7 +20,7 @@ import pytest
 import tomli_w
 
 from acstudy.cli import main
-from acstudy.runner import result_path
+from acstudy.cache import result_path
 
 BASE = tomllib.loads((Path(__file__).parents[1] / "studies" / "lti-demo.toml").read_text())
 PLANT = BASE["plant"]["params"]

@@ -36,7 +36,7 @@ KEYS_SCRIPT = """
 import json, sys
 from pathlib import Path
 from acstudy.plugins import load_registry
-from acstudy.runner import Workspace
+from acstudy.workspace import Workspace
 registry = load_registry()
 data = json.loads(sys.argv[1])
 ws = Workspace(data, Path(sys.argv[2]), Path(sys.argv[3]), registry)

@@ -14,7 +14,8 @@ import pytest
 from conftest import small_study, write_study
 from test_plugins import make_distribution
 
-from acstudy.runner import _design_cache, run_study
+from acstudy.cache import design_cache
+from acstudy.runner import run_study
 
 FLAKY = """
     import numpy as np
@@ -185,8 +186,8 @@ def test_design_cache_builds_once(tmp_path):
     def build():
         calls.append(1)
         return {"K": np.eye(2), "gamma": np.array(0.3)}
-    first = _design_cache(tmp_path / "c.npz", build)
-    second = _design_cache(tmp_path / "c.npz", build)
+    first = design_cache(tmp_path / "c.npz", build)
+    second = design_cache(tmp_path / "c.npz", build)
     assert len(calls) == 1
     assert np.array_equal(first["K"], second["K"]) and float(second["gamma"]) == 0.3
 

@@ -1,0 +1,136 @@
+"""Executing runs: one run in this process, and a list of runs in this process, on a pool of
+worker processes or on a Dask cluster.
+
+Workers receive declarations (the parsed study file and a run id), never built objects; each
+builds its own ``Workspace`` (kept in its worker-local memo across the runs it is given, one at
+a time), loads the cached models and designs, and writes its own trace and run record atomically.
+A run that fails is recorded with its reason; the others go on.
+"""
+
+from __future__ import annotations
+
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from acstudy.cache import digest, result_path
+from acstudy.results import write_json, write_trace
+from acstudy.simulate import RunFailure, simulate
+from acstudy.workers import run_unordered
+from acstudy.workspace import Workspace
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """What a worker receives: the parsed study, where it came from, which run, where to write."""
+
+    data: dict[str, Any]
+    study_path: str
+    out_dir: str
+    run_id: str
+
+    @property
+    def workspace_key(self) -> str:
+        return digest(self.data, self.study_path, self.out_dir)
+
+
+def workspace_for(task: RunTask, memo: dict[str, Any]) -> Workspace:
+    """The task's workspace from ``memo`` (one kept: the last study's), built when missing."""
+    key = task.workspace_key
+    if key not in memo:
+        memo.clear()
+        memo[key] = Workspace(task.data, Path(task.study_path), Path(task.out_dir))
+    return memo[key]
+
+
+def base_record(ws: Workspace, spec) -> dict[str, Any]:
+    return {"run_id": spec.run_id, "controller": spec.controller, "scenario": spec.scenario,
+            "variant": spec.variant, "seed": spec.seed, "hash": ws.run_hash(spec),
+            "metrics_hash": ws.metrics_hash()}
+
+
+def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run one run in this process; returns (and writes) its record. Never raises for a run
+    failure: the reason goes into the record. Raises OSError when the results cannot be written
+    (a full disk): that stops the study. ``memo``: a dict kept across calls in one process."""
+    ws = workspace_for(task, {} if memo is None else memo)
+    spec = next(r for r in ws.study.runs if r.run_id == task.run_id)
+    out_dir = Path(task.out_dir)
+    record = base_record(ws, spec) | {"trace": f"traces/{spec.run_id}.parquet"}
+    trace = None
+    try:
+        setup = ws.setup(spec)
+        point = ws.initial_point(spec.scenario, spec.variant)
+        try:
+            design_on = ws.design_variant(spec.controller, spec.variant)
+            design_point = ws.initial_point(spec.scenario, design_on)
+            estimators = ws.estimators(spec.controller, spec.scenario, design_point, design_on)
+            controller = ws.controller(spec.controller, spec.scenario, design_point,
+                                       estimators, design_on)
+        except Exception as exc:
+            raise RunFailure(f"controller {spec.controller!r} could not be built: "
+                             f"{type(exc).__name__}: {exc}", 0.0) from exc
+        outcome = simulate(ws.variant_plant(spec.variant), controller, setup, point, estimators)
+        summary = getattr(controller, "design_summary", None)
+        if summary is not None:  # after the run: the design exists whenever it was made
+            record["design"] = {str(k): float(v) for k, v in summary().items()}
+        partition = getattr(controller, "switching_partition", None)
+        if partition is not None:
+            record["partition"] = partition().to_record()
+        trace = outcome.trace
+        record.update(status=outcome.status, reason=outcome.reason, failed_at=outcome.failed_at)
+    except RunFailure as exc:
+        record.update(status="failed", reason=str(exc), failed_at=exc.time)
+    except Exception as exc:  # a bug in a plugin or the core: keep the traceback tail
+        tail = traceback.format_exception(exc)[-3:]
+        record.update(status="failed", reason=f"{type(exc).__name__}: {exc}\n{''.join(tail)}",
+                      failed_at=None)
+    rows: list[dict[str, Any]] = []
+    if trace is not None:
+        meta = {k: record[k] for k in ("run_id", "controller", "scenario", "variant", "seed",
+                                       "status")}
+        record["trace_sha256"] = write_trace(result_path(out_dir, record["trace"]), trace,
+                                             meta)
+        if len(trace.time) > 1:
+            try:
+                rows = ws.metrics(trace)
+            except Exception as exc:
+                record.update(status="failed", reason=f"metrics failed: {exc}")
+    else:
+        record["trace"] = None
+    record["metrics"] = rows
+    write_json(result_path(out_dir, "runs", f"{spec.run_id}.json"), record)
+    return record
+
+
+def _dask_run(task: RunTask) -> dict[str, Any]:
+    """``execute_run`` on a Dask worker, with a memo kept on that worker."""
+    from distributed import get_worker
+    worker = get_worker()
+    if not hasattr(worker, "acstudy_memo"):
+        worker.acstudy_memo = {}
+    return execute_run(task, worker.acstudy_memo)
+
+
+def execute(tasks: list[RunTask], jobs: int, scheduler: str | None,
+            memo: dict[str, Any]) -> Iterator[tuple[RunTask, bool, Any]]:
+    """Every task through ``execute_run``: in this process (``jobs`` 1, reusing ``memo``), on a
+    pool of worker processes, or on a Dask cluster; yields ``(task, True, record)`` or
+    ``(task, False, exception)`` as each finishes."""
+    if scheduler is not None:
+        from distributed import Client, as_completed
+        with Client(scheduler) as client:
+            futures = {client.submit(_dask_run, task, pure=False): task for task in tasks}
+            for future in as_completed(futures):
+                error = future.exception()
+                yield futures[future], error is None, error or future.result()
+    elif jobs <= 1:
+        for task in tasks:
+            try:
+                yield task, True, execute_run(task, memo)
+            except Exception as exc:  # KeyboardInterrupt stops the study at once
+                yield task, False, exc
+    else:
+        yield from run_unordered(execute_run, tasks, jobs)

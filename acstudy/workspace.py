@@ -1,0 +1,231 @@
+"""A study declaration made concrete: the plant and its variants, cached design models,
+estimators and controllers, and the setup of each run.
+
+Controllers and estimators are designed on the nominal plant and scenario (a controller does not
+know the true plant) unless the controller declares ``design_on = "variant"``. Every run starts
+from its own plant's trim at its scenario's initial targets; the controller and estimators are
+reset there (a bumpless start from the inputs that hold the plant).
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from acstudy.cache import design_cache, digest, load_model, result_path, store_model
+from acstudy.graph import StudyGraph
+from acstudy.measurements import Measurements
+from acstudy.plugins import Registry, default_registry
+from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
+                               EstimatorContext, OperatingPoint, Plant, PlantError)
+from acstudy.signals import SignalContext
+from acstudy.simulate import RunFailure, RunSetup, initial_point
+from acstudy.study import NoiseDecl, RunSpec, ScenarioDecl, Study, validate_study
+from acstudy.variants import NOMINAL, Variant, study_variants
+
+
+class Workspace:
+    """Builds what the runs of a study need, each once, on first use."""
+
+    def __init__(self, data: dict[str, Any], study_path: Path, out_dir: Path,
+                 registry: Registry | None = None):
+        self.registry = registry or default_registry()
+        self.data = data
+        self.study: Study = validate_study(data, study_path, self.registry, check_plant=False)
+        self.out_dir = out_dir
+        self.resolved = self.study.resolved()
+        decl = self.study.decl
+        self._plant_component = self.registry.get("plant", decl.plant.plugin)
+        signals = None
+        if decl.uncertainty is not None:  # sampling needs the nominal values, not a plant
+            signals = self._plant_component.plant_signals(self.study.params["plant"])
+        self.variants: dict[str, Variant] = {v.name: v for v in study_variants(
+            decl.variants, decl.uncertainty, decl.run.variants, signals, decl.seed)}
+        self.variants.setdefault(NOMINAL, Variant(NOMINAL, "nominal"))
+        self.graph = StudyGraph(self.study, self.registry, self.variants)
+        self.model_keys = self.graph.model_keys
+        self._plants: dict[str, Plant] = {}
+        self._models: dict[str, DesignModel] = {}
+        self._points: dict[tuple[str, str], OperatingPoint] = {}
+
+    # -- plants ----------------------------------------------------------------------------
+    @cached_property
+    def plant(self) -> Plant:
+        """The nominal plant, built on first use (a rerun with every run complete builds none)."""
+        return self._plant_component.factory(self.study.params["plant"])
+
+    def variant_plant(self, variant: str) -> Plant:
+        """The plant of ``variant``: the nominal one with its parameters (no new build)."""
+        values = self.variants[variant].plant
+        if not values:
+            return self.plant
+        if variant not in self._plants:
+            vary = getattr(self.plant, "with_parameters", None)
+            if vary is None:
+                raise RunFailure(f"variant {variant!r} sets plant parameters, but plant "
+                                 f"{self.study.decl.plant.plugin!r} has no with_parameters", 0.0)
+            try:
+                self._plants[variant] = vary(values)
+            except PlantError as exc:
+                raise RunFailure(f"variant {variant!r}: {exc}", 0.0) from exc
+        return self._plants[variant]
+
+    # -- design models -------------------------------------------------------------------
+    def model_dir(self, name: str) -> Path:
+        return result_path(self.out_dir, "cache", "models", f"{name}-{self.model_keys[name]}")
+
+    def model(self, name: str) -> DesignModel:
+        """The built model ``name``, loaded from the cache or built (and cached) now."""
+        if name in self._models:
+            return self._models[name]
+        decl = self.study.decl.models[name]
+        builder = self.registry.get("model_builder", decl.plugin).factory(
+            self.study.params[f"models.{name}"])
+        directory = self.model_dir(name)
+        model = load_model(builder, directory)
+        if model is None:
+            refs = {r: self.model(r) for r in self.study.model_refs.get(f"models.{name}", [])}
+            model = builder.build(BuildContext(self.plant, refs))
+            store_model(model, directory, self.model_keys[name])
+        self._models[name] = model
+        return model
+
+    # -- scenarios under a variant ---------------------------------------------------------
+    def scenario(self, name: str, variant: str = NOMINAL) -> ScenarioDecl:
+        """Scenario ``name`` as ``variant`` changes it: its constant disturbance levels replace
+        the scenario's signals, its noise and initial targets override the scenario's."""
+        decl = self.study.decl.scenarios[name]
+        v = self.variants[variant]
+        if not (v.disturbances or v.noise or v.initial is not None):
+            return decl
+        disturbances = dict(decl.disturbances)
+        disturbances.update({d: {"kind": "constant", "value": value}
+                             for d, value in v.disturbances.items()})
+        noise = dict(decl.noise)
+        noise.update({o: NoiseDecl(std=std) for o, std in v.noise.items()})
+        return decl.model_copy(update={"disturbances": disturbances, "noise": noise,
+                                       "initial": decl.initial if v.initial is None
+                                       else v.initial})
+
+    def initial_point(self, scenario: str, variant: str = NOMINAL) -> OperatingPoint:
+        """The run's initial operating point on its plant (trimmed once); RunFailure."""
+        if (scenario, variant) not in self._points:
+            setup = self.setup(RunSpec(f"initial--{scenario}", "", scenario, 0, variant))
+            self._points[scenario, variant] = initial_point(self.variant_plant(variant), setup)
+        return self._points[scenario, variant]
+
+    def measurements(self, scenario: str, variant: str = NOMINAL) -> Measurements:
+        """The measurement model of ``scenario`` (sensed outputs, noise, derived ones)."""
+        decl = self.scenario(scenario, variant)
+        return Measurements(self.plant.signals, decl.measured,
+                            {name: n.std for name, n in decl.noise.items()},
+                            self.variants[variant].bias)
+
+    def measured(self, scenario: str) -> tuple[str, ...]:
+        """The names of the measurement vector controllers and estimators receive."""
+        return self.measurements(scenario).names
+
+    # -- controllers and estimators -------------------------------------------------------
+    def design_variant(self, controller: str, variant: str) -> str:
+        """The variant ``controller`` is designed on for a run on ``variant``."""
+        on = self.study.decl.controllers[controller].design_on
+        return variant if on == "variant" else NOMINAL
+
+    def estimator(self, name: str, scenario: str, point: OperatingPoint,
+                  variant: str = NOMINAL) -> Estimator:
+        """Estimator ``name`` designed at ``point`` on ``variant``'s plant (cached on disk)."""
+        decl = self.study.decl.estimators[name]
+        measurements = self.measurements(scenario, variant)
+        noise = measurements.noise_at(point.outputs)
+        key = self.graph.design_key("estimator", name, scenario, measurements.names, point,
+                                    None if variant == NOMINAL else variant,
+                                    sorted(noise.items()))
+        path = result_path(self.out_dir, "cache", "estimators", f"{name}-{key}.npz")
+        refs = self.study.model_refs.get(f"estimators.{name}", [])
+        plant = self.variant_plant(variant)
+        context = EstimatorContext(
+            plant=plant, signals=plant.signals, measured=measurements.names, noise_std=noise,
+            models={r: self.model(r) for r in refs}, point=point,
+            sample_time=self.study.decl.scenarios[scenario].sample_time,
+            design_cache=lambda build: design_cache(path, build))
+        component = self.registry.get("estimator", decl.plugin)
+        return component.factory(self.study.params[f"estimators.{name}"], context)
+
+    def estimators(self, controller: str, scenario: str, point: OperatingPoint,
+                   variant: str = NOMINAL) -> dict[str, Estimator]:
+        """The estimators controller ``controller`` names, designed at ``point``."""
+        return {name: self.estimator(name, scenario, point, variant)
+                for name in self.study.estimator_refs.get(f"controllers.{controller}", [])}
+
+    def controller_context(self, name: str, scenario: str, point: OperatingPoint | None = None,
+                           estimators: dict[str, Estimator] | None = None,
+                           variant: str = NOMINAL) -> ControllerContext:
+        """What controller ``name``'s factory gets for ``scenario`` on ``variant``'s plant at
+        ``point`` (default: the run's initial point); its design cache is keyed by
+        (declaration, models, estimators, code, operating point, variant)."""
+        point = self.initial_point(scenario, variant) if point is None else point
+        if estimators is None:
+            estimators = self.estimators(name, scenario, point, variant)
+        refs = self.study.model_refs.get(f"controllers.{name}", [])
+        scenario_decl = self.study.decl.scenarios[scenario]
+        measured = self.measured(scenario)
+        key = self.graph.design_key("controller", name, scenario, measured, point,
+                                    None if variant == NOMINAL else variant)
+        path = result_path(self.out_dir, "cache", "controllers", f"{name}-{key}.npz")
+        plant = self.variant_plant(variant)
+        return ControllerContext(
+            plant=plant, signals=plant.signals, tracked=tuple(scenario_decl.references),
+            models={r: self.model(r) for r in refs}, sample_time=scenario_decl.sample_time,
+            design_cache=lambda build: design_cache(path, build),
+            measured=measured, point=point, estimators=estimators)
+
+    def controller(self, name: str, scenario: str, point: OperatingPoint | None = None,
+                   estimators: dict[str, Estimator] | None = None, variant: str = NOMINAL):
+        """Controller ``name`` for ``scenario``, designed (or loaded from the design cache) at
+        ``point`` on ``variant``'s plant; see ``controller_context``."""
+        component = self.registry.get("controller", self.study.decl.controllers[name].plugin)
+        return component.factory(self.study.params[f"controllers.{name}"],
+                                 self.controller_context(name, scenario, point, estimators,
+                                                         variant))
+
+    # -- runs ------------------------------------------------------------------------------
+    def setup(self, spec: RunSpec) -> RunSetup:
+        decl = self.scenario(spec.scenario, spec.variant)
+        context = SignalContext(self.study.study_dir)
+
+        def sources(group: dict[str, dict[str, Any]]):
+            built = {}
+            for signal_name, signal in group.items():
+                component = self.registry.get("signal", signal["kind"])
+                params = component.params.model_validate(
+                    {k: v for k, v in signal.items() if k != "kind"},
+                    context={"study_dir": self.study.study_dir}) if component.params else None
+                built[signal_name] = component.factory(params, context)
+            return built
+        seed = np.random.SeedSequence([self.study.decl.seed, spec.seed,  # < 2**32 each
+                                       int(digest(spec.scenario), 16) & 0xFFFFFFFF])
+        return RunSetup(
+            duration=decl.duration, sample_time=decl.sample_time,
+            references=sources(decl.references),
+            disturbances=sources(decl.disturbances),
+            forced_inputs=sources(decl.inputs),
+            noise_std={name: n.std for name, n in decl.noise.items()}, noise_seed=seed,
+            initial=decl.initial, wall_time_limit=decl.wall_time_limit,
+            measured=decl.measured, bias=dict(self.variants[spec.variant].bias))
+
+    def run_hash(self, spec: RunSpec) -> str:
+        return self.graph.run_hash(spec)
+
+    def metrics_hash(self) -> str:
+        return self.graph.metrics_hash()
+
+    def metrics(self, trace) -> list[dict[str, Any]]:
+        rows = []
+        for name in self.study.metric_names():
+            component = self.registry.get("metric", name)
+            metric = component.factory(self.study.params[f"metrics.{name}"])
+            rows.extend(vars(value) for value in metric(trace))
+        return rows
