@@ -18,9 +18,11 @@
    of the same code reuse it.
 
     python benchmarks/bench_framework.py [--paper-results DIR] [--no-paper]
-                                         [--closed-loop-only] [--cache DIR] [--repeats N]
+                                         [--closed-loop-only | --commands-only] [--cache DIR]
+                                         [--repeats N]
 
---paper-results reuses (or fills) DIR as the results root of the paper study.
+--paper-results reuses (or fills) DIR as the results root of the paper study; --commands-only
+times item 3 alone.
 """
 
 import argparse
@@ -123,13 +125,16 @@ if __name__ == "__main__":
     options.add_argument("--paper-results", type=Path)
     options.add_argument("--no-paper", action="store_true")
     options.add_argument("--closed-loop-only", action="store_true")
+    options.add_argument("--commands-only", action="store_true")
     options.add_argument("--cache", type=Path, default=Path("/tmp/acstudy-bench-cache"))
     options.add_argument("--repeats", type=int, default=3)
     args = options.parse_args()
     print_load()
     if not args.closed_loop_only:
         bench_commands(args.paper_results, not args.no_paper)
+    if not (args.closed_loop_only or args.commands_only):
         bench_loop()
         bench_demo()
-    bench_closed_loops(args.cache, args.repeats)
+    if not args.commands_only:
+        bench_closed_loops(args.cache, args.repeats)
     print_load()
