@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import sys
@@ -73,7 +74,16 @@ def _check_run_arguments(args) -> None:
     name = parse_toml(args.study).get("name")
     _check_output(args.output / name if is_name(name) else args.output)
     if args.scheduler is not None:
-        _check_scheduler(args.scheduler)
+        from acstudy.execute import local_workers
+        try:
+            local = local_workers(args.scheduler)
+        except ValueError as exc:
+            raise InputError(args.scheduler, [("--scheduler", str(exc))]) from None
+        if local is None:
+            _check_scheduler(args.scheduler)
+        elif importlib.util.find_spec("distributed") is None:
+            raise InputError(args.scheduler, [("--scheduler", "needs the dask extra: pip "
+                                                               "install 'acstudy[dask]'")])
 
 
 def _check_output(target: Path) -> None:
@@ -277,7 +287,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", type=Path, default=Path("results"),
                      help="results root (default: results/)")
     run.add_argument("-j", "--jobs", type=_jobs, default=1, help="worker processes (>= 1)")
-    run.add_argument("--scheduler", help="Dask scheduler address (runs go to that cluster)")
+    run.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (runs go to "
+                                         "that cluster), or local:N to start a local cluster "
+                                         "of N worker processes")
     run.add_argument("--force", action="store_true", help="rerun completed runs")
     run.set_defaults(func=cmd_run)
     validate = sub.add_parser("validate", help="check a study file (exit 0 or 2)")

@@ -10,7 +10,8 @@ A run that fails is recorded with its reason; the others go on.
 from __future__ import annotations
 
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -105,27 +106,70 @@ def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, 
     return record
 
 
+class WorkerSetupError(RuntimeError):
+    """A Dask worker that cannot run a task: it does not see the study or its results."""
+
+
 def _dask_run(task: RunTask) -> dict[str, Any]:
-    """``execute_run`` on a Dask worker, with a memo kept on that worker."""
+    """``execute_run`` on a Dask worker, with a memo kept on that worker. The worker reads the
+    study's folder and the results directory (the cached designs and models) at the paths the
+    client gave, and writes its trace and record there: a shared file system."""
     from distributed import get_worker
     worker = get_worker()
+    for path, what in ((Path(task.study_path).parent, "the study's folder"),
+                       (Path(task.out_dir) / "cache", "the results directory's cache")):
+        if not path.is_dir():
+            raise WorkerSetupError(
+                f"Dask worker {worker.address} does not see {what} {path}: workers need the "
+                "study's folder and the results directory at the same absolute paths as the "
+                "client (a shared file system), and the same package versions")
     if not hasattr(worker, "acstudy_memo"):
         worker.acstudy_memo = {}
     return execute_run(task, worker.acstudy_memo)
 
 
-def execute(tasks: list[RunTask], jobs: int, scheduler: str | None,
-            memo: dict[str, Any]) -> Iterator[tuple[RunTask, bool, Any]]:
+LOCAL_PREFIX = "local:"
+
+
+def local_workers(scheduler: str) -> int | None:
+    """N of ``local:N`` (a LocalCluster of N worker processes), else None; ValueError for a
+    malformed one."""
+    if not scheduler.startswith(LOCAL_PREFIX):
+        return None
+    count = scheduler[len(LOCAL_PREFIX):]
+    if not (count.isdigit() and 1 <= int(count) <= 256):
+        raise ValueError(f"{scheduler!r}: expected local:N with N a number of workers, 1-256")
+    return int(count)
+
+
+def _on_dask(tasks: list[RunTask], scheduler: str, say: Callable[[str], None]
+             ) -> Iterator[tuple[RunTask, bool, Any]]:
+    from distributed import Client, LocalCluster, as_completed
+    workers = local_workers(scheduler)
+    with ExitStack() as stack:
+        if workers is not None:
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True,
+                dashboard_address=":0"))
+            say(f"local Dask cluster of {workers} workers, dashboard {cluster.dashboard_link}")
+            client = stack.enter_context(Client(cluster))
+        else:
+            client = stack.enter_context(Client(scheduler))
+        futures = {client.submit(_dask_run, task, pure=False): task for task in tasks}
+        for future in as_completed(futures):
+            error = future.exception()
+            yield futures[future], error is None, error or future.result()
+
+
+def execute(tasks: list[RunTask], jobs: int, scheduler: str | None, memo: dict[str, Any],
+            say: Callable[[str], None] = lambda message: None
+            ) -> Iterator[tuple[RunTask, bool, Any]]:
     """Every task through ``execute_run``: in this process (``jobs`` 1, reusing ``memo``), on a
-    pool of worker processes, or on a Dask cluster; yields ``(task, True, record)`` or
-    ``(task, False, exception)`` as each finishes."""
+    pool of worker processes, or on a Dask cluster (``scheduler`` an address, or ``local:N`` for
+    a LocalCluster started here); yields ``(task, True, record)`` or ``(task, False,
+    exception)`` as each finishes."""
     if scheduler is not None:
-        from distributed import Client, as_completed
-        with Client(scheduler) as client:
-            futures = {client.submit(_dask_run, task, pure=False): task for task in tasks}
-            for future in as_completed(futures):
-                error = future.exception()
-                yield futures[future], error is None, error or future.result()
+        yield from _on_dask(tasks, scheduler, say)
     elif jobs <= 1:
         for task in tasks:
             try:

@@ -127,7 +127,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         done=0, total=len(pending))
     specs = {spec.run_id: spec for spec in pending}
     tasks = [tasks_of[spec.run_id] for spec in pending]
-    with closing(execute.execute(tasks, jobs, scheduler, memo)) as outcomes:  # closing stops the workers
+    with closing(execute.execute(tasks, jobs, scheduler, memo, say)) as outcomes:  # closing stops the workers
         for done, (task, ok, value) in enumerate(outcomes, start=1):
             spec = specs[task.run_id]
             if ok:

@@ -150,11 +150,28 @@ def test_same_metrics_for_j1_j2_and_dask(study_file, tmp_path):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
         assert run_study(study_file, tmp_path / "dask", scheduler=cluster.scheduler_address) == 0
+    messages = []
+    assert run_study(study_file, tmp_path / "local", scheduler="local:2",
+                     progress=lambda m, done=None, total=None: messages.append(m)) == 0
+    assert any("local Dask cluster of 2 workers, dashboard http" in m for m in messages)
     reference = _metrics(tmp_path / "j1" / "small")
     assert len(reference) > 20
-    for other in ("j2", "dask"):
+    for other in ("j2", "dask", "local"):
         pd.testing.assert_frame_equal(reference, _metrics(tmp_path / other / "small"),
                                       check_exact=True)
+
+
+def test_a_dask_worker_without_the_results_directory_is_told_why(study_file, tmp_path):
+    """_dask_run on a worker that does not see the results directory (no shared file
+    system) refuses with the reason instead of failing somewhere inside the run."""
+    from distributed import Client, LocalCluster
+
+    from acstudy.execute import RunTask, WorkerSetupError, _dask_run
+    task = RunTask({}, str(study_file), str(tmp_path / "elsewhere" / "small"), "pi--step--seed0")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        with pytest.raises(WorkerSetupError, match="same absolute paths"):
+            client.submit(_dask_run, task, pure=False).result()
 
 
 def test_rerun_skips_completed_runs_unless_forced(study_file, tmp_path):
@@ -203,3 +220,10 @@ def test_same_study_and_seed_give_equal_recordings(study_file, tmp_path):
     compare = subprocess.run([*rerun_command(), "rrd", "compare", str(first), str(second)],
                              capture_output=True, text=True)
     assert compare.returncode == 0, compare.stdout + compare.stderr
+
+
+def test_a_malformed_local_cluster_is_refused_before_anything_runs(study_file, tmp_path):
+    done = run_cli("run", study_file, "-o", tmp_path / "out", "--scheduler", "local:0")
+    assert done.returncode == 2
+    assert "--scheduler: 'local:0': expected local:N" in done.stderr
+    assert not (tmp_path / "out").exists()
