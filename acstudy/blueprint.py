@@ -9,7 +9,10 @@ One tab per scenario, holding tabs of time-series views:
 - ``internals``: each controller's internal signals, one view per name-prefix group (estimates
   with their true values);
 - ``outputs``: the other outputs, the measurements, and any other logged group, as small
-  multiples without legends.
+  multiples without legends;
+- ``variants`` (a study with several variants): one tab per controller, each tracked output and
+  input overlaying its run of the main variant with its runs of every other variant (in shades
+  of its colour, without legend: the entity names the variant).
 
 Every view shows the whole run (0 to the scenario's duration). A view with a legend gets the
 corner its curves leave free (at the expected size of the view in a 1400 x 900 window); if no
@@ -28,13 +31,33 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from acstudy.display import DisplayUnit, ScenarioLayout
-from acstudy.traces import Series, entity_path
 
 WINDOW = (1400, 900)  # px, the window the opening layout is laid out for
 CHROME_HEIGHT = 150  # px of the window not given to views: menu, two tab bars, time panel
 VIEW_MARGINS = (60, 55)  # px of a view not plotted: y-axis labels; title bar and x-axis
 LEGEND_ROW, LEGEND_PAD, CHAR_WIDTH = 18, 14, 7.5  # px, egui's legend at the default font
 CORNERS = ("LeftTop", "RightTop", "LeftBottom", "RightBottom")
+VARIANTS = "variants"  # the entity level of the runs of the other variants than the main one
+
+
+def entity_path(*parts: str) -> str:
+    """An absolute entity path from unescaped parts."""
+    return "/" + "/".join(rr.escape_entity_path_part(str(part)) for part in parts)
+
+
+@dataclass(frozen=True)
+class Series:
+    """One logged entity: its trace group and signal, path, time (s), values (display unit),
+    legend name, style."""
+
+    group: str
+    signal: str
+    path: str
+    time: np.ndarray
+    values: np.ndarray
+    name: str
+    color: tuple[int, int, int]
+    width: float
 
 
 @dataclass(frozen=True)
@@ -153,9 +176,9 @@ def _arrange(name: str, views: list[rrb.TimeSeriesView], stacked: bool) -> rrb.C
 
 def scenario_tabs(
     name: str, duration: float, plan: ScenarioLayout, series: list[Series],
-    units: dict[str, DisplayUnit],
+    units: dict[str, DisplayUnit], controllers: Sequence[str] = (),
 ) -> rrb.Tabs:
-    """The tabs of one scenario."""
+    """The tabs of one scenario; ``controllers`` in declaration order (for ``variants``)."""
     sc = _Scenario(name, duration, series)
     tabs = []
 
@@ -202,14 +225,38 @@ def scenario_tabs(
     rest += [(_title(f"{s} measured", units.get(f"measurement/{s}")),
               sc.contents(sc.prefix("measurement", s))) for s in plan.tracked]
     shown = {"output", "measurement", "reference", "threshold", "input", "command",
-             "disturbance", "internal"}
+             "disturbance", "internal"}  # variants' series are in these groups too
     for group, signal in _other_groups(series, shown):
         rest.append((_title(f"{group} {signal}", units.get(f"{group}/{signal}")),
                      sc.contents(sc.prefix(group, signal))))
     rest = [(title, c) for title, c in rest if c]
     if rest:
         tabs.append(_arrange("outputs", [sc.view(t, c, None) for t, c in rest], False))
+    variants = _variant_tabs(sc, plan, controllers, units)
+    if variants:
+        tabs.append(rrb.Tabs(*variants, name=VARIANTS))
     return rrb.Tabs(*tabs, name=name)
+
+
+def _variant_tabs(sc: _Scenario, plan: ScenarioLayout, controllers: Sequence[str],
+                  units: dict[str, DisplayUnit]) -> list[rrb.Container]:
+    """Per controller with runs of other variants: its tracked outputs and inputs, each one view
+    overlaying the main variant's run, the other variants' runs and the reference."""
+    tabs = []
+    for controller in controllers:
+        views = []
+        for group, signals in (("output", plan.tracked), ("input", plan.inputs)):
+            for s in signals:
+                if not sc.contents(sc.prefix(VARIANTS, group, s, controller)):
+                    continue
+                contents = sc.contents(sc.prefix(group, s, controller),
+                                       sc.prefix(VARIANTS, group, s, controller))
+                if group == "output":
+                    contents += sc.contents(sc.prefix("reference", s), sc.prefix("threshold", s))
+                views.append(sc.view(_title(s, units.get(f"{group}/{s}")), contents, None))
+        if views:
+            tabs.append(rrb.Vertical(*views, name=controller))
+    return tabs
 
 
 def _other_groups(series: list[Series], shown: set[str]) -> list[tuple[str, str]]:
@@ -227,7 +274,8 @@ def study_blueprint(
     for name, plan, series in scenarios:
         duration = manifest.get("scenarios", {}).get(name, {}).get("duration") or max(
             (float(s.time[-1]) for s in series if len(s.time)), default=1.0)
-        tabs.append(scenario_tabs(name, duration, plan, series, units))
+        tabs.append(scenario_tabs(name, duration, plan, series, units,
+                                  list(manifest["controllers"])))
     return rrb.Blueprint(
         rrb.Tabs(*tabs) if tabs else rrb.Grid(),
         rrb.BlueprintPanel(state="collapsed"),

@@ -8,24 +8,28 @@ every run) the typical magnitude ``m`` (median of the finite absolute values) de
 - ``K``: degC if m > 100 K (an absolute temperature), kelvin otherwise (a temperature
   difference: superheat, subcooling);
 - ``W``: kW if m >= 100 W;
-- anything else unchanged.
+- anything else unchanged;
 
-Layout of a scenario: its tracked outputs (with references and, for the safety metric's
-signal, the threshold); the inputs; the disturbances the scenario declares; energy (``Q_e``,
-``W_c``, ``COP`` where the plant has them); the other outputs; each controller's internal
-signals in groups by name prefix (see ``internal_groups``).
+unless the plant's ``SignalRoles.display`` names the signal's unit and scale.
+
+Layout of a scenario: its tracked outputs (with references and, for the signals of the safety
+metric's bounds, the thresholds); the inputs; the disturbances the scenario declares; energy
+(the plant's useful heat, input power and efficiency, ``energy_signals``); the other outputs;
+each controller's internal signals in groups by name prefix (see ``internal_groups``).
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-ENERGY_SIGNALS = ("Q_e", "W_c", "COP")
+from acstudy.plantsignals import SafetyBound, SignalRoles
+
 TRUTH_GROUPS = ("output", "state", "disturbance")  # where an estimate's true value may be
+NOMINAL = "nominal"  # the variant of the runs of a study without variants
 
 
 @dataclass(frozen=True)
@@ -51,17 +55,37 @@ def display_unit(unit: str, typical: float) -> DisplayUnit:
     return DisplayUnit(unit)
 
 
+def run_variant(run: dict) -> str:
+    """A manifest run's variant (``nominal`` in a manifest without variants)."""
+    return run.get("variant") or NOMINAL
+
+
+def variant_names(manifest: dict) -> list[str]:
+    """Variants in declaration order (``manifest["variants"]``), then any only runs mention."""
+    names = list(manifest.get("variants") or {})
+    names += [run_variant(run) for run in manifest["runs"]]
+    return list(dict.fromkeys(names))
+
+
+def main_variant(manifest: dict) -> str:
+    """The variant shown as a study without variants is: nominal, else the first."""
+    names = variant_names(manifest)
+    return NOMINAL if NOMINAL in names or not names else names[0]
+
+
 def base_signal(name: str) -> str:
     """The signal a column name is about: ``E.X`` (estimator E's estimate of X) is about X."""
     return name.rsplit(".", 1)[-1]
 
 
 def display_units(
-    columns: Iterable[tuple[str, np.ndarray]], units: dict[str, str]
+    columns: Iterable[tuple[str, np.ndarray]], units: dict[str, str],
+    roles: SignalRoles = SignalRoles(),
 ) -> dict[str, DisplayUnit]:
     """Display unit per column ``group/signal``, one per (base signal, SI unit) so that an
     output, its reference, measurement and estimates always agree. ``columns`` yields
-    (column, values) pairs, possibly repeated over runs; ``units`` gives each column's SI unit."""
+    (column, values) pairs, possibly repeated over runs; ``units`` gives each column's SI unit;
+    ``roles.display`` (signal -> (unit, scale)) overrides the choice for its signals."""
     magnitudes: dict[tuple[str, str], list[np.ndarray]] = {}
     names = []
     for column, values in columns:
@@ -73,7 +97,14 @@ def display_units(
         key: float(np.median(np.concatenate(parts))) if sum(map(len, parts)) else 0.0
         for key, parts in magnitudes.items()
     }
-    return {column: display_unit(key[1], typical[key]) for column, key in names}
+    overrides = {name: DisplayUnit(unit, scale) for name, (unit, scale) in roles.display.items()}
+    return {column: overrides.get(key[0]) or display_unit(key[1], typical[key])
+            for column, key in names}
+
+
+def energy_signals(roles: SignalRoles) -> list[str]:
+    """The energy group's signals: useful heat, input power, efficiency (those declared)."""
+    return [s for s in (roles.useful_heat, roles.input_power, roles.efficiency) if s]
 
 
 def prefix(name: str) -> str:
@@ -123,7 +154,8 @@ def internal_groups(
 
 @dataclass(frozen=True)
 class ScenarioLayout:
-    """Which signals of a scenario are shown where (names, in display order)."""
+    """Which signals of a scenario are shown where (names, in display order); bounds: the
+    safety bounds drawn as thresholds on their (shown) outputs."""
 
     tracked: list[str]
     inputs: list[str]
@@ -131,16 +163,20 @@ class ScenarioLayout:
     energy: list[str]
     others: list[str]
     internals: dict[str, list[InternalGroup]] = field(default_factory=dict)
+    bounds: list[SafetyBound] = field(default_factory=list)
 
 
 def scenario_layout(
     outputs: list[str], inputs: list[str], tracked: list[str], declared_disturbances: list[str],
     disturbances: list[str], internals: dict[str, list[InternalGroup]],
+    energy_group: Sequence[str] = (), bounds: Sequence[SafetyBound] = (),
 ) -> ScenarioLayout:
     """The layout from the signals found in a scenario's traces (``outputs``, ``inputs``,
-    ``disturbances``), the scenario's tracked outputs and declared disturbances."""
+    ``disturbances``), the scenario's tracked outputs and declared disturbances, the plant's
+    energy signals (``energy_signals``) and the safety metric's bounds."""
     first = [s for s in tracked if s in outputs]
-    energy = [s for s in ENERGY_SIGNALS if s in outputs and s not in first]
+    energy = [s for s in energy_group if s in outputs and s not in first]
     others = [s for s in outputs if s not in first and s not in energy]
     shown = [s for s in disturbances if s in declared_disturbances]
-    return ScenarioLayout(first, list(inputs), shown, energy, others, internals)
+    drawn = [b for b in bounds if b.signal in outputs]
+    return ScenarioLayout(first, list(inputs), shown, energy, others, internals, drawn)

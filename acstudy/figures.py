@@ -3,7 +3,7 @@ display units (``acstudy.display``) and controller colours:
 
 1. the comparison summary: each controller's relative indices (value / baseline value, mean
    over seeds) as bars against the baseline's 1, J first;
-2. each tracked output (reference dashed, the safety threshold dotted on its signal);
+2. each tracked output (reference dashed, the safety thresholds dotted on their signals);
 3. each input;
 4. the rest as one small-multiples figure: energy, the other outputs, the declared disturbances;
 5. when a controller logs an internal signal ``mode`` (a switching controller's active mode,
@@ -137,7 +137,7 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
 
 def scenario_figures(
     manifest: dict, scenario: str, traces: list[Trace], plan: ScenarioLayout,
-    units: dict[str, DisplayUnit], metrics: pd.DataFrame, safety: tuple[str, float] | None,
+    units: dict[str, DisplayUnit], metrics: pd.DataFrame,
     emit: Callable[[Figure, str, str], None],
 ) -> None:
     """Draws the scenario's figures, handing each to ``emit(figure, name, caption)``."""
@@ -151,9 +151,9 @@ def scenario_figures(
         _plot_runs(ax, manifest, traces, column, unit)
         _plot_exogenous(ax, traces, f"reference/{signal}", unit, label="reference",
                         color="black", ls="--", lw=1.0)
-        if safety is not None and safety[0] == signal:
-            ax.axhline(unit(np.array([safety[1]]))[0], color=_rgb(THRESHOLD_COLOR), ls=":",
-                       lw=1.2, label="safety threshold")
+        for index, bound in enumerate(b for b in plan.bounds if b.signal == signal):
+            ax.axhline(unit(np.array([bound.threshold]))[0], color=_rgb(THRESHOLD_COLOR),
+                       ls=":", lw=1.2, label=None if index else "safety threshold")
         _legend_outside(ax)
         emit(fig, f"output-{signal}", f"{scenario}: output {signal}")
     for signal in plan.inputs:

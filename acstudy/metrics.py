@@ -11,13 +11,14 @@ is constant, see ``plateaus``); ITAE and settling time restart at each. Relative
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from typing import TYPE_CHECKING
 from pydantic import BaseModel, ConfigDict, Field
 
 from acstudy.hookspecs import hookimpl
+from acstudy.plantsignals import SafetyBound, SignalRoles
 from acstudy.simulate import RunTrace
 
 if TYPE_CHECKING:  # pandas is imported by relative_table only: registering metrics stays light
@@ -59,8 +60,30 @@ class SettlingParams(_Params):
 
 
 class SafetyParams(_Params):
-    signal: str = Field("SH", description="Output watched (superheat, K).")
-    threshold: float = Field(1.0, description="Unsafe below this value (signal unit).")
+    signal: str | None = Field(None, description="Output watched (default: every safety bound "
+                               "of the plant's signal roles).")
+    threshold: float | None = Field(None, description="Unsafe beyond this value (signal unit; "
+                                    "default: the plant's bound on the signal).")
+    side: Literal["above", "below"] | None = Field(
+        None, description="The side of the threshold the output must stay on (default: the "
+        "plant's bound on the signal, else above).")
+
+
+def safety_bounds(params: SafetyParams, roles: SignalRoles) -> list[SafetyBound]:
+    """The bounds the safety metric watches: the plant's (``roles.safety``), or the one on
+    ``params.signal``; ``params.threshold`` and ``params.side`` override the plant's values.
+    ValueError when a watched signal has no threshold from either."""
+    if params.signal is None:
+        bounds = list(roles.safety)
+    else:
+        own = [b for b in roles.safety if b.signal == params.signal]
+        if not own and params.threshold is None:
+            raise ValueError(f"metrics.safety: the plant declares no safety bound on "
+                             f"{params.signal!r}: give metrics.safety.threshold")
+        bounds = own[:1] or [SafetyBound(params.signal, "above", params.threshold)]
+    overrides = {key: value for key, value in (("threshold", params.threshold),
+                                               ("side", params.side)) if value is not None}
+    return [replace(bound, **overrides) for bound in bounds]
 
 
 def _integral(time: np.ndarray, values: np.ndarray) -> float:
@@ -157,28 +180,40 @@ def iavu(params: NoParams):
 
 
 def safety(params: SafetyParams):
+    """Per watched bound (``safety_bounds``) on an output of the run: the time on the unsafe
+    side and the extreme towards it. A bound "above" t on S gives ``time_S_below`` (s) and
+    ``min_S``; a bound "below" gives ``time_S_above`` and ``max_S``."""
     def metric(trace: RunTrace) -> list[MetricValue]:
-        if params.signal not in trace.outputs:
-            return []
-        values = trace.column("output", params.signal)
-        unit = trace.units.get(f"output/{params.signal}", "")
-        below = values < params.threshold
-        dt = np.diff(trace.time, append=trace.time[-1])
-        return [MetricValue(f"time_{params.signal}_below", params.signal, "s",
-                            float(np.sum(dt[below]))),
-                MetricValue(f"min_{params.signal}", params.signal, unit, float(np.min(values)))]
+        out = []
+        for bound in safety_bounds(params, trace.roles):
+            if bound.signal not in trace.outputs:
+                continue
+            values = trace.column("output", bound.signal)
+            unit = trace.units.get(f"output/{bound.signal}", "")
+            above = bound.side == "above"
+            unsafe = values < bound.threshold if above else values > bound.threshold
+            dt = np.diff(trace.time, append=trace.time[-1])
+            extreme = np.min(values) if above else np.max(values)
+            out += [MetricValue(f"time_{bound.signal}_{'below' if above else 'above'}",
+                                bound.signal, "s", float(np.sum(dt[unsafe]))),
+                    MetricValue(f"{'min' if above else 'max'}_{bound.signal}", bound.signal,
+                                unit, float(extreme))]
+        return out
     return metric
 
 
 def energy(params: NoParams):
+    """``compressor_work`` = integral of the input power (``roles.input_power``, J) and
+    ``mean_COP`` = integral of the useful heat (``roles.useful_heat``) / that work."""
     def metric(trace: RunTrace) -> list[MetricValue]:
-        if "W_c" not in trace.outputs:
+        power, heat = trace.roles.input_power, trace.roles.useful_heat
+        if power not in trace.outputs:
             return []
-        work = _integral(trace.time, trace.column("output", "W_c"))
-        values = [MetricValue("compressor_work", "W_c", "J", work)]
-        if "Q_e" in trace.outputs and work > 0:
-            cooling = _integral(trace.time, trace.column("output", "Q_e"))
-            values.append(MetricValue("mean_COP", "", "-", cooling / work))
+        work = _integral(trace.time, trace.column("output", power))
+        values = [MetricValue("compressor_work", power, "J", work)]
+        if heat in trace.outputs and work > 0:
+            useful = _integral(trace.time, trace.column("output", heat))
+            values.append(MetricValue("mean_COP", "", "-", useful / work))
         return values
     return metric
 
@@ -202,9 +237,9 @@ def acstudy_register_metrics(register):
     register("iavu", iavu, params=NoParams,
              summary="integrated absolute variation of each applied input")
     register("safety", safety, params=SafetyParams,
-             summary="time below a threshold and minimum of a watched output (superheat)")
+             summary="time beyond the plant's safety bounds and the extreme towards them")
     register("energy", energy, params=NoParams,
-             summary="compressor work and mean COP, where the plant has W_c and Q_e")
+             summary="compressor work and mean COP, from the plant's power and useful heat")
     register("time_ratio", time_ratio, params=NoParams,
              summary="controller time per step / sample time")
 

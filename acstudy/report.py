@@ -4,8 +4,11 @@ Figures are drawn on the Agg canvas directly (no pyplot, no global backend switc
 
 Per scenario: controllers x metrics tables (absolute, mean over seeds, with units; relative to
 the baseline with the overall index J), and the figures of ``acstudy.figures`` (the comparison
-summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). Design-model fragments (models/*.md) are
-included with their relative links rewritten for report.md's location.
+summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). In a
+study with several variants these are the main variant's (``acstudy.display.main_variant``),
+followed by J per variant and controller and the spread over variants and seeds (median and
+worst of J and of the index's metrics). Design-model fragments (models/*.md) are included with
+their relative links rewritten for report.md's location.
 """
 
 from __future__ import annotations
@@ -20,15 +23,16 @@ import pandas as pd
 import pyarrow as pa
 
 from acstudy.atomic import atomic_path
-from acstudy.results import ResultError
+from acstudy.display import NOMINAL, main_variant, variant_names
 from acstudy.figures import save_figure, scenario_figures
+from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
+from acstudy.results import ResultError
 from acstudy.traces import (
     Trace,
     layout,
     load_manifest,
     read_declaration,
     read_traces,
-    safety_threshold,
     scenario_names,
     study_units,
 )
@@ -54,6 +58,9 @@ def read_metrics(result_dir: Path) -> pd.DataFrame:
     missing = [column for column in METRIC_COLUMNS if column not in metrics.columns]
     if missing:
         raise ResultError(f"{path}: missing columns {missing}")
+    if "variant" not in metrics.columns:  # written before studies had variants
+        metrics["variant"] = NOMINAL
+    metrics["variant"] = metrics["variant"].fillna(NOMINAL).astype(str)
     metrics["signal"] = metrics["signal"].fillna("").astype(str)
     metrics["unit"] = metrics["unit"].fillna("").astype(str)
     return metrics
@@ -102,8 +109,7 @@ def _scenario_figures(
 
     if traces or not metrics.empty:
         plan = layout(manifest, declaration, scenario, traces)
-        scenario_figures(manifest, scenario, traces, plan, units, metrics,
-                         safety_threshold(declaration), emit)
+        scenario_figures(manifest, scenario, traces, plan, units, metrics, emit)
     return images
 
 
@@ -246,14 +252,75 @@ def _scenario_section(
     if failed:
         failures = "; ".join(_failure(run) for run in failed)
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
+    variants = variant_names(manifest)
+    main = main_variant(manifest)
+    spread = _variant_tables(manifest, metrics, variants, declaration) \
+        if len(variants) > 1 else []
+    if spread:
+        out += [f"Metrics and figures of variant `{main}`; every variant under Variants.", ""]
+        metrics = metrics[metrics["variant"] == main]
+        traces = [trace for trace in traces if trace.variant == main]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += _design_table(runs)
+    out += spread
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
                                declaration)
     if images:
         out += ["", "### Figures"]
         for image in images:
             out += ["", image]
+    return out
+
+
+def _variant_label(manifest: dict, variant: str) -> str:
+    """A variant with what it varies (``manifest["variants"]``): ``mc003 (plant.UA_e 1.1)``."""
+    spec = (manifest.get("variants") or {}).get(variant) or {}
+    varied = [f"{group}.{name} {value:.4g}" if isinstance(value, (int, float)) else
+              f"{group}.{name} {value}"
+              for group in ("plant", "disturbances", "bias")
+              for name, value in (spec.get(group) or {}).items()]
+    return f"`{variant}` ({', '.join(varied)})" if varied else f"`{variant}`"
+
+
+def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
+                    declaration: dict) -> list[str]:
+    """J per variant and controller (mean over seeds), and per controller the median and worst
+    (largest) over variants and seeds of J and of the index's metrics."""
+    if metrics.empty:
+        return []
+    controllers = [c for c in manifest["controllers"] if c in set(metrics["controller"])]
+    out = ["", "### Variants", ""]
+    overall = metrics[metrics["metric"] == OVERALL_INDEX]
+    if overall.empty:
+        out += ["No baseline controller: no overall index J per variant.", ""]
+    else:
+        means = overall.groupby(["variant", "controller"])["relative"].agg(_mean)
+        rows = [[_variant_label(manifest, v), *[_number(means.get((v, c), math.nan), ".3f")
+                                                 for c in controllers]]
+                for v in variants if v in set(overall["variant"])]
+        out += [f"{OVERALL_INDEX} per variant (mean over seeds; lower is better):", "",
+                markdown_table(["variant", *controllers], rows, ["l", *["r"] * len(controllers)]),
+                ""]
+    weights = declaration.get("index") or DEFAULT_INDEX_WEIGHTS
+    keys = [(OVERALL_INDEX, "")] if not overall.empty else []
+    keys += list(dict.fromkeys(
+        (m, s) for m, s in zip(metrics["metric"], metrics["signal"]) if m in weights))
+    field = {key: "relative" if key[0] == OVERALL_INDEX else "value" for key in keys}
+    units = metrics.groupby(["metric", "signal"])["unit"].first()
+    rows = []
+    for key in keys:
+        label = f"{key[0]} {key[1]}".strip()
+        label = _label(label, units.get(key, "")) if key[0] != OVERALL_INDEX else label
+        row = [label]
+        for c in controllers:
+            values = metrics[(metrics["controller"] == c) & (metrics["metric"] == key[0])
+                             & (metrics["signal"] == key[1])][field[key]].astype(float)
+            row.append(f"{_number(values.median())} / {_number(values.max(skipna=False))}"
+                       if len(values) else "—")
+        rows.append(row)
+    out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
+            "(largest):", "",
+            markdown_table(["metric", *controllers], rows, ["l", *["r"] * len(controllers)])]
     return out
 
 

@@ -29,7 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from acstudy.atomic import atomic_write_bytes, atomic_write_text
-from acstudy.simulate import RunTrace
+from acstudy.simulate import RunTrace, roles_from_record, roles_record
 
 KEY_PACKAGES = ("numpy", "scipy", "casadi", "cvxpy", "clarabel", "control", "slycot", "pandas",
                 "pyarrow", "rerun-sdk", "pluggy", "pydantic", "CoolProp", "matplotlib")
@@ -68,6 +68,7 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> str:
     table = pa.table({name: pa.array(np.asarray(values, dtype=np.float64))
                       for name, values in arrays.items()})
     metadata = {**meta, "units": {"time": "s", **trace.units},
+                "roles": roles_record(trace.roles),
                 "run": {"tracked": list(trace.tracked), "inputs": list(trace.inputs),
                         "outputs": list(trace.outputs), "sample_time": trace.sample_time,
                         "controller_seconds": trace.controller_seconds,
@@ -78,7 +79,8 @@ def write_trace(path: Path, trace: RunTrace, meta: dict[str, Any]) -> str:
 
 
 def read_run_trace(path: Path) -> RunTrace | None:
-    """The RunTrace written by ``write_trace`` (None for a trace without the "run" metadata)."""
+    """The RunTrace written by ``write_trace`` (None for a trace without the "run" metadata;
+    roles ``SignalRoles()`` for one written before traces carried them)."""
     table = pq.read_table(path)
     meta = json.loads(table.schema.metadata[b"acstudy"])
     if "run" not in meta:
@@ -90,7 +92,8 @@ def read_run_trace(path: Path) -> RunTrace | None:
     return RunTrace(table.column("time").to_numpy(), columns, units, tuple(run["tracked"]),
                     tuple(run["inputs"]), tuple(run["outputs"]), run["sample_time"],
                     run["controller_seconds"], run["controller_steps"],
-                    run.get("plant_seconds", 0.0))  # not recorded in older traces
+                    run.get("plant_seconds", 0.0),  # not recorded in older traces
+                    roles_from_record(meta.get("roles")))
 
 
 def write_metrics(directory: Path, table: pd.DataFrame) -> None:

@@ -31,8 +31,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from acstudy.measurements import Measurements
-from acstudy.protocols import Controller, Estimator, OperatingPoint, Plant, PlantError
+from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
+                               SafetyBound, SignalRoles)
 from acstudy.signals import SignalSource, gaussian_noise
+
 
 @dataclass(frozen=True)
 class RunSetup:
@@ -81,7 +83,8 @@ class RunTrace:
     controller's step, applied and internals, with the checks and saturation of what they
     return; controller_steps: number of controller calls; plant_seconds: wall time (s) in the
     plant simulator's advance, outputs and internals from one sample to the next (the rest of
-    a run's wall time is the loop's own). ``column(group, name)`` reads one column.
+    a run's wall time is the loop's own). roles: the plant's ``SignalRoles`` (what the energy
+    and safety metrics and the displays read). ``column(group, name)`` reads one column.
     """
 
     time: np.ndarray
@@ -94,9 +97,55 @@ class RunTrace:
     controller_seconds: float = 0.0
     controller_steps: int = 0
     plant_seconds: float = 0.0
+    roles: SignalRoles = field(default_factory=SignalRoles)
 
     def column(self, group: str, name: str) -> np.ndarray:
         return self.columns[f"{group}/{name}"]
+
+
+SIDES = ("above", "below")
+
+
+def roles_record(roles: SignalRoles) -> dict:
+    """``roles`` as JSON-ready data (the ``roles`` of a trace file's metadata)."""
+    return {"useful_heat": roles.useful_heat, "input_power": roles.input_power,
+            "efficiency": roles.efficiency,
+            "safety": [{"signal": b.signal, "side": b.side, "threshold": b.threshold}
+                       for b in roles.safety],
+            "display": {name: [unit, scale] for name, (unit, scale) in roles.display.items()}}
+
+
+def roles_from_record(record: object) -> SignalRoles:
+    """The ``SignalRoles`` of ``roles_record`` data (None: no roles, ``SignalRoles()``);
+    ValueError naming the key that is not what ``roles_record`` writes."""
+    if record is None:
+        return SignalRoles()
+    if not isinstance(record, dict):
+        raise ValueError(f"roles: expected an object, found {type(record).__name__}")
+    names = {}
+    for key in ("useful_heat", "input_power", "efficiency"):
+        value = record.get(key)
+        if value is not None and not isinstance(value, str):
+            raise ValueError(f"roles.{key}: expected a signal name or null, found {value!r}")
+        names[key] = value
+    bounds = []
+    for index, bound in enumerate(record.get("safety") or []):
+        where = f"roles.safety[{index}]"
+        if not isinstance(bound, dict) or not isinstance(bound.get("signal"), str) or \
+                bound.get("side") not in SIDES or \
+                not isinstance(bound.get("threshold"), (int, float)) or \
+                isinstance(bound.get("threshold"), bool):
+            raise ValueError(f"{where}: expected {{signal: name, side: 'above' or 'below', "
+                             f"threshold: number}}, found {bound!r}")
+        bounds.append(SafetyBound(bound["signal"], bound["side"], float(bound["threshold"])))
+    display = {}
+    for name, entry in (record.get("display") or {}).items():
+        if not (isinstance(entry, (list, tuple)) and len(entry) == 2
+                and isinstance(entry[0], str) and isinstance(entry[1], (int, float))
+                and not isinstance(entry[1], bool)):
+            raise ValueError(f"roles.display.{name}: expected [unit, scale], found {entry!r}")
+        display[name] = (entry[0], float(entry[1]))
+    return SignalRoles(**names, safety=tuple(bounds), display=display)
 
 
 @dataclass
@@ -307,7 +356,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
         columns[f"reference/{name}"] = references[:logged, j]
         units[f"reference/{name}"] = units[f"output/{name}"]
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
-                     setup.sample_time, controller_seconds, logged, plant_seconds)
+                     setup.sample_time, controller_seconds, logged, plant_seconds, signals.roles)
     return RunOutcome(trace, status, reason, failed_at)
 
 

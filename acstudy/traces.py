@@ -7,13 +7,22 @@ Entity paths (every part escaped with ``rr.escape_entity_path_part``)::
                                                            input, command, internal, state, ...
     /{scenario}/{group}/{signal}/seed{seed}                per scenario: reference, disturbance
     /{scenario}/threshold/{signal}                         the safety metric's threshold
+                                                           (.../{side} when a signal has two)
+    /{scenario}/variants/{group}/{signal}/{controller}/{variant}/seed{seed}
+    /{scenario}/variants/disturbance/{signal}/{variant}/seed{seed}
 
-References and disturbances are exogenous, identical for every controller of a scenario and
-seed, so they are logged once, from the longest trace of that scenario and seed. Values are
+The runs of the study's main variant (``nominal``, or the first when there is no nominal one)
+have the paths of a study without variants; the other variants' runs go under ``variants``,
+one subtree per signal and controller, so that a view overlays every variant of a controller.
+References and disturbances are exogenous, identical for every controller of a scenario,
+variant and seed, so they are logged once, from the longest trace of that scenario and seed
+(references from the main variant's runs, like their disturbances). Values are
 logged in display units (``acstudy.display``; the traces stay SI). Every entity carries a
 static ``SeriesLines`` with its legend name (the controller name for every seed of it, so the
-legend has one entry per controller; ``reference``; the signal name) and a colour fixed per
-controller (its internal signals in shades of it). The single timeline ``time`` is a duration
+legend has one entry per controller; ``reference``; the signal name; ``CONTROLLER VARIANT``
+for the other variants) and a colour fixed per controller (its internal signals, and its other
+variants' runs, in shades of it). The signals' roles (energy group, display units, safety
+bounds) come from the traces' metadata, never from the plant. The single timeline ``time`` is a duration
 in seconds of simulated time; the SDK's wall-clock ``log_time`` and ``log_tick`` timelines and
 the recording start time are disabled, so two builds from the same data compare equal with
 ``rerun rrd compare``.
@@ -34,9 +43,14 @@ import pyarrow.parquet as pq
 import rerun as rr
 
 from acstudy.atomic import atomic_write_bytes
-from acstudy.display import DisplayUnit, ScenarioLayout, display_units, internal_groups, \
-    scenario_layout
+from acstudy.blueprint import VARIANTS, Series, entity_path, study_blueprint
+from acstudy.display import (DisplayUnit, ScenarioLayout, display_units, energy_signals,
+                             internal_groups, main_variant, run_variant, scenario_layout,
+                             variant_names)
+from acstudy.metrics import SafetyParams, safety_bounds
+from acstudy.plantsignals import SafetyBound, SignalRoles
 from acstudy.results import ResultError
+from acstudy.simulate import roles_from_record
 
 APPLICATION_ID = "acstudy"
 RECORDING_FILE = "recording.rrd"
@@ -55,12 +69,18 @@ THRESHOLD_COLOR = (200, 0, 200)  # magenta: not a tab10 colour (red is the 4th c
 
 @dataclass(frozen=True)
 class Trace:
-    """One run's trace file: time (s), signal columns ``group/signal``, units by column."""
+    """One run's trace file: time (s), signal columns ``group/signal``, units by column, the
+    plant's signal roles (``SignalRoles()`` in a trace written before traces carried them)."""
 
     run: dict
     time: np.ndarray
     columns: dict[str, np.ndarray]
     units: dict[str, str]
+    roles: SignalRoles = SignalRoles()
+
+    @property
+    def variant(self) -> str:
+        return run_variant(self.run)
 
     def signals(self, group: str) -> list[str]:
         """Signal names of a group, in column order."""
@@ -128,8 +148,13 @@ def read_trace(result_dir: Path, run: dict) -> Trace | None:
             raise ResultError(f"{path}: column {name!r} is not named <group>/<signal>")
         columns[name] = table.column(name).to_numpy().astype(np.float64)
     time = table.column("time").to_numpy().astype(np.float64)
-    units = metadata.get("units", {}) if isinstance(metadata, dict) else {}
-    return Trace(run=run, time=time, columns=columns, units=units)
+    metadata = metadata if isinstance(metadata, dict) else {}
+    try:
+        roles = roles_from_record(metadata.get("roles"))
+    except ValueError as exc:
+        raise ResultError(f"{path}: metadata acstudy.{exc}") from None
+    return Trace(run=run, time=time, columns=columns, units=metadata.get("units", {}),
+                 roles=roles)
 
 
 def read_traces(result_dir: Path, manifest: dict) -> list[Trace]:
@@ -161,11 +186,6 @@ def controller_color(manifest: dict, controller: str) -> tuple[int, int, int]:
     names = list(manifest["controllers"])
     index = names.index(controller) if controller in names else len(names)
     return PALETTE[index % len(PALETTE)]
-
-
-def entity_path(*parts: str) -> str:
-    """An absolute entity path from unescaped parts."""
-    return "/" + "/".join(rr.escape_entity_path_part(str(part)) for part in parts)
 
 
 def recording_id(study: str) -> str:
@@ -201,21 +221,31 @@ def read_declaration(result_dir: Path) -> dict:
         raise ResultError(f"{path}: unreadable study declaration: {exc}") from None
 
 
-def safety_threshold(declaration: dict) -> tuple[str, float] | None:
-    """(watched output, threshold in its SI unit) of the study's safety metric, if it has one."""
-    params = declaration.get("metrics", {}).get("safety")
-    if params is None:
-        return None
-    from acstudy.metrics import SafetyParams
-    safety = SafetyParams(**params)
-    return safety.signal, safety.threshold
+def study_roles(traces: list[Trace]) -> SignalRoles:
+    """The plant's signal roles, from the first trace that carries any (every run of a study
+    has the same plant)."""
+    return next((trace.roles for trace in traces if trace.roles != SignalRoles()), SignalRoles())
+
+
+def shown_bounds(declaration: dict, roles: SignalRoles) -> list[SafetyBound]:
+    """The safety metric's bounds (``acstudy.metrics.safety_bounds``) with the study's params:
+    none when the study's metric set leaves the safety metric out. ResultError when its params
+    are not valid."""
+    metrics = declaration.get("metrics")
+    if metrics is not None and "safety" not in metrics:
+        return []
+    try:
+        return safety_bounds(SafetyParams(**(metrics or {}).get("safety", {})), roles)
+    except (TypeError, ValueError) as exc:
+        raise ResultError(f"study.toml: metrics.safety: {exc}") from None
 
 
 def study_units(traces: list[Trace]) -> dict[str, DisplayUnit]:
-    """Display unit of every column of the traces (``acstudy.display.display_units``)."""
+    """Display unit of every column of the traces (``acstudy.display.display_units``, with the
+    roles' display units)."""
     units = {column: unit for trace in traces for column, unit in trace.units.items()}
     columns = ((column, values) for trace in traces for column, values in trace.columns.items())
-    return display_units(columns, units)
+    return display_units(columns, units, study_roles(traces))
 
 
 def layout(manifest: dict, declaration: dict, scenario: str, traces: list[Trace]) -> ScenarioLayout:
@@ -230,9 +260,11 @@ def layout(manifest: dict, declaration: dict, scenario: str, traces: list[Trace]
         groups = internal_groups(list(units), units, present)
         if groups:
             internals[controller] = groups
+    roles = study_roles(traces)
     return scenario_layout(
         ordered_signals(traces, "output"), ordered_signals(traces, "input"), tracked, declared,
-        ordered_signals(traces, "disturbance"), internals,
+        ordered_signals(traces, "disturbance"), internals, energy_signals(roles),
+        shown_bounds(declaration, roles),
     )
 
 
@@ -245,61 +277,57 @@ def shade(color: tuple[int, int, int], index: int, count: int) -> tuple[int, int
     return tuple(int(round(c + abs(mix) * (target - c))) for c in color)
 
 
-@dataclass(frozen=True)
-class Series:
-    """One logged entity: its trace group and signal, path, time (s), values (display unit),
-    legend name, style."""
-
-    group: str
-    signal: str
-    path: str
-    time: np.ndarray
-    values: np.ndarray
-    name: str
-    color: tuple[int, int, int]
-    width: float
-
-
 def _run_series(
     manifest: dict, scenario: str, trace: Trace, units: dict[str, DisplayUnit],
-    internal_colors: dict[str, tuple[int, int, int]],
+    internal_colors: dict[str, tuple[int, int, int]], variant: tuple[int, int] | None = None,
 ) -> list[Series]:
-    """A run's own signals: every group but the exogenous ones."""
+    """A run's own signals: every group but the exogenous ones. ``variant``: (index, count)
+    of a run of another variant than the main one (its paths, names and shades)."""
     controller, seed = trace.run["controller"], trace.run["seed"]
     color = controller_color(manifest, controller)
+    suffix = "" if variant is None else f" {trace.variant}"
+    if variant is not None:
+        color = shade(color, *variant)
     failed = " (failed)" if trace.run["status"] == "failed" else ""
     series = []
     for column, values in trace.columns.items():
         group, signal = column.split("/", 1)
         if group in SCENARIO_GROUPS:
             continue
-        path = entity_path(scenario, group, signal, controller, f"seed{seed}")
+        if variant is None:
+            path = entity_path(scenario, group, signal, controller, f"seed{seed}")
+        else:
+            path = entity_path(scenario, VARIANTS, group, signal, controller, trace.variant,
+                               f"seed{seed}")
         values = units[column](values)
         if group == "internal":
             name, line_color, width = signal, internal_colors[signal], 1.5
         elif group in ("measurement", "command"):
             name, line_color, width = f"{controller} {group}", color, 1.0
         elif group == "output" or group == "input":
-            name, line_color, width = controller, color, 2.0
+            name, line_color, width = controller, color, 2.0 if variant is None else 1.0
         else:  # true values of estimated states, and any group a plugin adds
             name, line_color, width = f"{controller} {group}", color, 1.5
-        series.append(Series(group, signal, path, trace.time, values, name + failed, line_color,
-                             width))
+        series.append(Series(group, signal, path, trace.time, values, name + suffix + failed,
+                             line_color, width))
     return series
 
 
 def _exogenous_series(
-    scenario: str, seed: int, trace: Trace, units: dict[str, DisplayUnit]
+    scenario: str, seed: int, trace: Trace, units: dict[str, DisplayUnit], main: bool = True,
 ) -> list[Series]:
-    """A scenario's references and disturbances for one seed."""
+    """A scenario's references and disturbances for one seed (of another variant than the
+    main one: its disturbances only, under ``variants``)."""
     series = []
     for index, signal in enumerate(trace.signals("disturbance")):
-        path = entity_path(scenario, "disturbance", signal, f"seed{seed}")
+        path = entity_path(scenario, "disturbance", signal, f"seed{seed}") if main else \
+            entity_path(scenario, VARIANTS, "disturbance", signal, trace.variant, f"seed{seed}")
         column = f"disturbance/{signal}"
         color = PALETTE[index % len(PALETTE)]
+        name = signal if main else f"{signal} {trace.variant}"
         series.append(Series("disturbance", signal, path, trace.time,
-                             units[column](trace.columns[column]), signal, color, 1.5))
-    for signal in trace.signals("reference"):
+                             units[column](trace.columns[column]), name, color, 1.5))
+    for signal in trace.signals("reference") if main else ():
         path = entity_path(scenario, "reference", signal, f"seed{seed}")
         column = f"reference/{signal}"
         series.append(Series("reference", signal, path, trace.time,
@@ -309,21 +337,24 @@ def _exogenous_series(
 
 
 def threshold_series(
-    scenario: str, signal: str, threshold: float, unit: DisplayUnit, duration: float
+    scenario: str, bound: SafetyBound, unit: DisplayUnit, duration: float, own_side: bool = False
 ) -> Series:
-    """The safety threshold of ``signal`` as a line over the whole run."""
+    """The safety threshold of ``bound`` as a line over the whole run (at
+    ``threshold/SIGNAL/SIDE`` when ``own_side``: the signal has a bound on each side)."""
     time = np.array([0.0, duration])
-    values = unit(np.full(2, threshold))
+    values = unit(np.full(2, bound.threshold))
     name = f"safety threshold {values[0]:g} {unit.unit}".rstrip()
-    return Series("threshold", signal, entity_path(scenario, "threshold", signal), time, values,
-                  name, THRESHOLD_COLOR, 1.5)
+    parts = (bound.signal, bound.side) if own_side else (bound.signal,)
+    return Series("threshold", bound.signal, entity_path(scenario, "threshold", *parts), time,
+                  values, name, THRESHOLD_COLOR, 1.5)
 
 
 def scenario_series(
     manifest: dict, scenario: str, traces: list[Trace], units: dict[str, DisplayUnit],
-    plan: ScenarioLayout, safety: tuple[str, float] | None,
+    plan: ScenarioLayout,
 ) -> list[Series]:
-    """Every series of one scenario, run by run, then the exogenous ones and the threshold."""
+    """Every series of one scenario, run by run (the main variant's, then the other variants'),
+    then the exogenous ones and the thresholds."""
     colors = {}
     for controller, groups in plan.internals.items():
         base = controller_color(manifest, controller)
@@ -331,32 +362,35 @@ def scenario_series(
             signal: shade(base, index, len(group.signals))
             for group in groups for index, signal in enumerate(group.signals)
         }
+    main = main_variant(manifest)
+    others = [v for v in variant_names(manifest) if v != main]
     series = []
     for trace in traces:
+        place = None if trace.variant == main else (others.index(trace.variant), len(others))
         series += _run_series(manifest, scenario, trace, units,
-                              colors.get(trace.run["controller"], {}))
-    for seed, trace in exogenous_traces(traces).items():
-        series += _exogenous_series(scenario, seed, trace, units)
-    if safety is not None and safety[0] in plan.tracked + plan.others:
-        column = f"output/{safety[0]}"
-        duration = manifest.get("scenarios", {}).get(scenario, {}).get("duration") or max(
-            float(trace.time[-1]) for trace in traces if len(trace.time))
-        series.append(threshold_series(scenario, safety[0], safety[1], units[column], duration))
+                              colors.get(trace.run["controller"], {}), place)
+    for variant in [main, *others]:
+        own = [trace for trace in traces if trace.variant == variant]
+        for seed, trace in exogenous_traces(own).items():
+            series += _exogenous_series(scenario, seed, trace, units, variant == main)
+    duration = manifest.get("scenarios", {}).get(scenario, {}).get("duration") or max(
+        (float(trace.time[-1]) for trace in traces if len(trace.time)), default=0.0)
+    sides = [bound.signal for bound in plan.bounds]
+    for bound in plan.bounds:
+        series.append(threshold_series(scenario, bound, units[f"output/{bound.signal}"],
+                                       duration, sides.count(bound.signal) > 1))
     return series
 
 
 def write_recording(result_dir: Path, path: Path | None = None) -> Path:
     """Build the Rerun recording of every run in ``result_dir``'s manifest (default file
     ``result_dir/recording.rrd``), with the comparison blueprint; returns its path."""
-    from acstudy.blueprint import study_blueprint
-
     result_dir = Path(result_dir)
     path = Path(path) if path is not None else result_dir / RECORDING_FILE
     manifest = load_manifest(result_dir)
     declaration = read_declaration(result_dir)
     traces = read_traces(result_dir, manifest)
     units = study_units(traces)
-    safety = safety_threshold(declaration)
     study = manifest["study"]
 
     scenarios = []
@@ -365,7 +399,7 @@ def write_recording(result_dir: Path, path: Path | None = None) -> Path:
         scenario_traces = [trace for trace in traces if trace.run["scenario"] == scenario]
         if scenario_traces:
             plan = layout(manifest, declaration, scenario, scenario_traces)
-            series = scenario_series(manifest, scenario, scenario_traces, units, plan, safety)
+            series = scenario_series(manifest, scenario, scenario_traces, units, plan)
             all_series += series
             scenarios.append((scenario, plan, series))
     blueprint = study_blueprint(manifest, scenarios, units)

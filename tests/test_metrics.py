@@ -4,6 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from acstudy import SafetyBound, SignalRoles
 from acstudy import metrics as m
 from acstudy.simulate import RunTrace
 
@@ -89,6 +90,8 @@ def test_safety_and_energy():
     cooling = np.full_like(t, 2500.0)
     trace = trace_of(t, np.zeros_like(t), np.zeros_like(t),
                      extra={"output/SH": sh, "output/W_c": work, "output/Q_e": cooling})
+    trace.roles = SignalRoles(useful_heat="Q_e", input_power="W_c",
+                              safety=(SafetyBound("SH", "above", 3.0),))
     safety = values(m.safety(m.SafetyParams(threshold=1.0)), trace)
     assert safety[("time_SH_below", "SH")] == pytest.approx(10.0)
     assert safety[("min_SH", "SH")] == 0.5

@@ -171,7 +171,7 @@ def test_figures_in_display_units(result_dir):
                              layout(manifest, read_declaration(result_dir), "step", traces),
                              units, pd.DataFrame(columns=["controller", "metric", "signal",
                                                           "relative"]),
-                             ("SH", 1.0), lambda fig, name, caption: drawn.update({name: fig}))
+                             lambda fig, name, caption: drawn.update({name: fig}))
     assert list(drawn) == ["output-pe", "output-SH", "input-N_comp", "input-valve", "others"]
     stored = pq.read_table(result_dir / "traces/pid__step__0.parquet")
     pe_line = [line for line in drawn["output-pe"].axes[0].lines if line.get_label() == "pid"]

@@ -82,6 +82,7 @@ def trace_table(controller: str, scenario: str, seed: int) -> pa.Table:
         "run_id": rid, "controller": controller, "scenario": scenario, "seed": seed,
         "status": status,
         "units": {name: UNITS[name] for name in columns if name != "time"},
+        "roles": {"useful_heat": "Q_e", "input_power": "W_c", "efficiency": "COP"},
     }
     table = pa.table({name: pa.array(values, pa.float64()) for name, values in columns.items()})
     return table.replace_schema_metadata({b"acstudy": json.dumps(metadata).encode()})

@@ -21,6 +21,7 @@ from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAME
 from acstudy_vcc.integrator import exponential_functions
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.properties import refrigerant
+from acstudy_vcc.roles import ROLES
 from acstudy_vcc.simulator import ExponentialSimulator
 from acstudy_vcc.trim import Trimmer, anchor_equilibrium
 
@@ -92,7 +93,8 @@ def plant_signals(params: VccParams) -> PlantSignals:
     return PlantSignals(states=STATES, inputs=INPUTS, disturbances=disturbances,
                         outputs=OUTPUTS, sensors=SENSORS,
                         derived=(DerivedMeasurement("SH", ("pe", "T_eo"),
-                                                    Superheat(params.refrigerant)),))
+                                                    Superheat(params.refrigerant)),),
+                        roles=ROLES)
 
 
 class VccPlant:
