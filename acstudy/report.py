@@ -198,6 +198,12 @@ def _summary(manifest: dict) -> list[str]:
         "- Scenarios: " + ", ".join(scenarios),
         "- Seeds: " + ", ".join(str(s) for s in seeds),
     ]
+    variants = variant_names(manifest)
+    if len(variants) > 1:
+        kinds = [((manifest.get("variants") or {}).get(v) or {}).get("kind") for v in variants]
+        counts = ", ".join(f"{kinds.count(k)} {k}" for k in dict.fromkeys(kinds) if k)
+        out.append(f"- Variants ({counts or len(variants)}): "
+                   + ", ".join(f"`{v}`" for v in variants))
     if failed:
         rows = [
             [run["run_id"], run["controller"], run["scenario"], str(run["seed"]),
@@ -288,7 +294,8 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
     (largest) over variants and seeds of J and of the index's metrics."""
     if metrics.empty:
         return []
-    controllers = [c for c in manifest["controllers"] if c in set(metrics["controller"])]
+    controllers = list(manifest["controllers"])
+    controllers += [c for c in dict.fromkeys(metrics["controller"]) if c not in controllers]
     out = ["", "### Variants", ""]
     overall = metrics[metrics["metric"] == OVERALL_INDEX]
     if overall.empty:
@@ -315,8 +322,9 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
         for c in controllers:
             values = metrics[(metrics["controller"] == c) & (metrics["metric"] == key[0])
                              & (metrics["signal"] == key[1])][field[key]].astype(float)
-            row.append(f"{_number(values.median())} / {_number(values.max(skipna=False))}"
-                       if len(values) else "—")
+            spec = ".3f" if key[0] == OVERALL_INDEX else ".4g"
+            row.append(f"{_number(values.median(), spec)} / "
+                       f"{_number(values.max(skipna=False), spec)}" if len(values) else "—")
         rows.append(row)
     out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
             "(largest):", "",
