@@ -16,16 +16,16 @@ have the paths of a study without variants; the other variants' runs go under ``
 one subtree per signal and controller, so that a view overlays every variant of a controller.
 References and disturbances are exogenous, identical for every controller of a scenario,
 variant and seed, so they are logged once, from the longest trace of that scenario and seed
-(references from the main variant's runs, like their disturbances). Values are
-logged in display units (``acstudy.display``; the traces stay SI). Every entity carries a
-static ``SeriesLines`` with its legend name (the controller name for every seed of it, so the
-legend has one entry per controller; ``reference``; the signal name; ``CONTROLLER VARIANT``
-for the other variants) and a colour fixed per controller (its internal signals, and its other
+(references from the main variant's runs, like their disturbances). Values are logged in
+display units (``acstudy.display``; the traces stay SI). Every entity carries a static
+``SeriesLines`` with its legend name (the controller name for every seed of it, so the legend
+has one entry per controller; ``reference``; the signal name; ``CONTROLLER VARIANT`` for the
+other variants) and a colour fixed per controller (its internal signals, and its other
 variants' runs, in shades of it). The signals' roles (energy group, display units, safety
-bounds) come from the traces' metadata, never from the plant. The single timeline ``time`` is a duration
-in seconds of simulated time; the SDK's wall-clock ``log_time`` and ``log_tick`` timelines and
-the recording start time are disabled, so two builds from the same data compare equal with
-``rerun rrd compare``.
+bounds) come from the traces' metadata, never from the plant. The single timeline ``time`` is
+a duration in seconds of simulated time; the SDK's wall-clock ``log_time`` and ``log_tick``
+timelines and the recording start time are disabled, so two builds from the same data compare
+equal with ``rerun rrd compare``.
 """
 
 from __future__ import annotations

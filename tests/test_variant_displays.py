@@ -26,8 +26,8 @@ UA_FACTORS = {"mc000": 0.9, "mc001": 1.15}  # the sampled plant parameter of eac
 
 def add_variants(result_dir: Path, variants: dict[str, float]) -> None:
     """Copies of every ok run for each sampled variant: pe's deviation from its reference and
-    the metric values scaled by the variant's factor (squared for hinf); manifest, metrics and variants.parquet as
-    a study with variants writes them."""
+    the metric values scaled by the variant's factor (squared for hinf); manifest, metrics and
+    variants.parquet as a study with variants writes them."""
     manifest = json.loads((result_dir / "manifest.json").read_text())
     metrics = pd.read_parquet(result_dir / "metrics.parquet")
     metrics.insert(metrics.columns.get_loc("scenario") + 1, "variant", "nominal")
