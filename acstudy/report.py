@@ -258,12 +258,12 @@ def _scenario_section(
     if failed:
         failures = "; ".join(_failure(run) for run in failed)
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
-    variants = variant_names(manifest)
-    main = main_variant(manifest)
-    spread = _variant_tables(manifest, metrics, variants, declaration) \
-        if len(variants) > 1 else []
-    if spread:
-        out += [f"Metrics and figures of variant `{main}`; every variant under Variants.", ""]
+    variants, spread = variant_names(manifest), []
+    if len(variants) > 1:
+        main = main_variant(manifest)
+        spread = _variant_tables(manifest, metrics, variants, declaration)
+        out += [f"Metrics and figures of variant `{main}`"
+                + ("; every variant under Variants." if spread else "."), ""]
         metrics = metrics[metrics["variant"] == main]
         traces = [trace for trace in traces if trace.variant == main]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]

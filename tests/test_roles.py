@@ -261,3 +261,20 @@ def test_no_import_cycle_between_the_display_modules():
     assert "acstudy.blueprint" in imports["acstudy.traces"]  # the direction kept
     cycles = [module for module in modules if reaches(module, module)]
     assert not cycles, f"import cycles through {cycles}"
+
+
+def test_a_signal_bounded_on_both_sides_gets_one_threshold_per_side():
+    from acstudy.display import DisplayUnit, scenario_layout
+    from acstudy.traces import Trace, scenario_series
+    bounds = [SafetyBound("T_d", "below", 320.0), SafetyBound("T_d", "above", 290.0),
+              SafetyBound("absent", "above", 0.0)]
+    plan = scenario_layout(["T_d"], [], ["T_d"], [], [], {}, (), bounds)
+    assert plan.bounds == bounds[:2]  # a bound on a signal the runs lack is not drawn
+    run = {"run_id": "r", "controller": "pi", "scenario": "s", "seed": 0, "status": "ok"}
+    trace = Trace(run, np.arange(3.0), {"output/T_d": np.full(3, 300.0)}, {})
+    manifest = {"controllers": ["pi"], "runs": [run], "scenarios": {"s": {"duration": 2.0}}}
+    units = {"output/T_d": DisplayUnit("degC", 1.0, -273.15)}
+    lines = {s.path: s.values.tolist() for s in scenario_series(manifest, "s", [trace], units,
+                                                                 plan) if s.group == "threshold"}
+    assert lines == {"/s/threshold/T_d/below": pytest.approx([46.85, 46.85]),
+                     "/s/threshold/T_d/above": pytest.approx([16.85, 16.85])}
