@@ -9,7 +9,10 @@ display units (``acstudy.display``) and controller colours:
 5. when a controller logs an internal signal ``mode`` (a switching controller's active mode,
    1-based): the mode sequences, with the switches marked on the tracked outputs;
 6. per controller that records its switching partition (``acstudy.partition``): the switching
-   sequence over the scheduling trajectory, on the partition.
+   sequence over the scheduling trajectory, on the partition;
+
+and, in a study with several variants, the spread of J over the variants and seeds
+(``variant_figure``).
 
 Legends sit outside the axes, right of the curves.
 """
@@ -132,6 +135,29 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     ax.set_title(f"{scenario}: relative to the baseline")
     ax.grid(True, axis="x", alpha=0.3)
     _legend_outside(ax)
+    return fig
+
+
+def variant_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figure | None:
+    """J of every run (variant x seed) per controller as dots, the median as a bar, against
+    the baseline's 1; None without J values."""
+    overall = metrics[metrics["metric"] == OVERALL_INDEX].dropna(subset=["relative"])
+    controllers = [c for c in manifest["controllers"] if c in set(overall["controller"])]
+    if not controllers:
+        return None
+    fig = Figure(figsize=(WIDTH, 1.0 + 0.45 * len(controllers)), layout="constrained")
+    ax = fig.subplots()
+    for row, controller in enumerate(controllers):
+        values = overall[overall["controller"] == controller]["relative"].to_numpy(float)
+        color = _rgb(controller_color(manifest, controller))
+        ax.plot(values, np.full(len(values), row), "o", color=color, alpha=0.6, ms=5)
+        ax.plot([np.median(values)] * 2, [row - 0.3, row + 0.3], color="black", lw=2)
+    ax.axvline(1.0, color="black", lw=1.0, ls="--")
+    ax.set_yticks(range(len(controllers)), controllers)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"{OVERALL_INDEX} of each variant and seed (bar: median; lower is better)")
+    ax.set_title(f"{scenario}: {OVERALL_INDEX} over the variants")
+    ax.grid(True, axis="x", alpha=0.3)
     return fig
 
 

@@ -24,7 +24,7 @@ import pyarrow as pa
 
 from acstudy.atomic import atomic_path
 from acstudy.display import NOMINAL, main_variant, variant_names
-from acstudy.figures import save_figure, scenario_figures
+from acstudy.figures import save_figure, scenario_figures, variant_figure
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
 from acstudy.traces import (
@@ -97,9 +97,10 @@ def _label(signal: str, unit: str) -> str:
 
 def _scenario_figures(
     result_dir: Path, manifest: dict, scenario: str, traces: list[Trace], metrics: pd.DataFrame,
-    units: dict, declaration: dict,
+    units: dict, declaration: dict, variant_metrics: pd.DataFrame | None = None,
 ) -> list[str]:
-    """Writes the scenario's figures (``acstudy.figures``); returns their markdown image lines."""
+    """Writes the scenario's figures (``acstudy.figures``; with ``variant_metrics``, every
+    variant's, the spread of J over them first); returns their markdown image lines."""
     images = []
 
     def emit(fig, name: str, caption: str) -> None:
@@ -107,6 +108,10 @@ def _scenario_figures(
         save_figure(fig, result_dir / relative)
         images.append(f"![{caption}]({relative})")
 
+    spread = variant_figure(manifest, scenario, variant_metrics) \
+        if variant_metrics is not None else None
+    if spread is not None:
+        emit(spread, "variants", f"{scenario}: J over the variants and seeds")
     if traces or not metrics.empty:
         plan = layout(manifest, declaration, scenario, traces)
         scenario_figures(manifest, scenario, traces, plan, units, metrics, emit)
@@ -258,8 +263,9 @@ def _scenario_section(
     if failed:
         failures = "; ".join(_failure(run) for run in failed)
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
-    variants, spread = variant_names(manifest), []
+    variants, spread, every = variant_names(manifest), [], None
     if len(variants) > 1:
+        every = metrics
         main = main_variant(manifest)
         spread = _variant_tables(manifest, metrics, variants, declaration)
         out += [f"Metrics and figures of variant `{main}`"
@@ -270,7 +276,7 @@ def _scenario_section(
     out += _design_table(runs)
     out += spread
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
-                               declaration)
+                               declaration, every)
     if images:
         out += ["", "### Figures"]
         for image in images:

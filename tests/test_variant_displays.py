@@ -197,3 +197,25 @@ def static_color(chunks, *parts) -> tuple[int, int, int]:
     from test_traces import static_value
     packed = static_value(chunks[entity_path(*parts)], "SeriesLines:colors")[0]
     return packed >> 24, (packed >> 16) & 255, (packed >> 8) & 255
+
+
+def test_variant_figure_draws_every_run_and_the_median(results):
+    from acstudy.figures import variant_figure
+    _, varied = results
+    metrics = pd.read_parquet(varied / "metrics.parquet")
+    manifest = json.loads((varied / "manifest.json").read_text())
+    fig = variant_figure(manifest, "step", metrics[metrics["scenario"] == "step"])
+    ax = fig.axes[0]
+    dots = [line for line in ax.lines if line.get_marker() == "o"]
+    bars = [line for line in ax.lines if line.get_marker() in ("None", "", None)
+            and len(line.get_xdata()) == 2 and line.get_xdata()[0] == line.get_xdata()[1]
+            and line.get_linestyle() == "-"]
+    for row, controller in enumerate(CONTROLLERS):
+        values = [j for v in ["nominal", *UA_FACTORS]
+                  for j in j_values(varied, "step", controller, v)]
+        assert sorted(dots[row].get_xdata()) == pytest.approx(sorted(values))
+        assert set(dots[row].get_ydata()) == {row}
+        assert bars[row].get_xdata()[0] == pytest.approx(statistics.median(values))
+    assert "![step: J over the variants and seeds](figures/step-variants.png)" in (
+        varied / "report.md").read_text()
+    assert (varied / "figures" / "step-variants.png").stat().st_size > 0
