@@ -41,6 +41,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import rerun as rr
+from pydantic import ValidationError
 
 from acstudy.atomic import atomic_write_bytes
 from acstudy.blueprint import VARIANTS, Series, entity_path, study_blueprint
@@ -229,15 +230,22 @@ def study_roles(traces: list[Trace]) -> SignalRoles:
 
 def shown_bounds(declaration: dict, roles: SignalRoles) -> list[SafetyBound]:
     """The safety metric's bounds (``acstudy.metrics.safety_bounds``) with the study's params:
-    none when the study's metric set leaves the safety metric out. ResultError when its params
-    are not valid."""
+    none when the study's metric set leaves the safety metric out, or when they name a signal
+    without a threshold (the runs' metrics failed, saying so). ResultError when the params are
+    not valid."""
     metrics = declaration.get("metrics")
     if metrics is not None and "safety" not in metrics:
         return []
     try:
-        return safety_bounds(SafetyParams(**(metrics or {}).get("safety", {})), roles)
-    except (TypeError, ValueError) as exc:
-        raise ResultError(f"study.toml: metrics.safety: {exc}") from None
+        params = SafetyParams.model_validate((metrics or {}).get("safety", {}))
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(part) for part in first["loc"])
+        raise ResultError(f"study.toml: metrics.safety.{where}: {first['msg']}") from None
+    try:
+        return safety_bounds(params, roles)
+    except ValueError:
+        return []
 
 
 def study_units(traces: list[Trace]) -> dict[str, DisplayUnit]:

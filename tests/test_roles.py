@@ -278,3 +278,16 @@ def test_a_signal_bounded_on_both_sides_gets_one_threshold_per_side():
                                                                  plan) if s.group == "threshold"}
     assert lines == {"/s/threshold/T_d/below": pytest.approx([46.85, 46.85]),
                      "/s/threshold/T_d/above": pytest.approx([16.85, 16.85])}
+
+
+def test_shown_bounds_follow_the_study_metric_set():
+    from acstudy.traces import shown_bounds
+    bound = SafetyBound("T_d", "below", hp.T_D_MAX)
+    assert shown_bounds({}, hp.ROLES) == [bound]  # no declaration: every metric
+    assert shown_bounds({"metrics": {"iae": {}}}, hp.ROLES) == []
+    assert shown_bounds({"metrics": {"safety": {"threshold": 300.0}}}, hp.ROLES) == [
+        SafetyBound("T_d", "below", 300.0)]
+    assert shown_bounds({"metrics": {"safety": {"signal": "x"}}}, hp.ROLES) == []
+    with pytest.raises(ResultError,
+                       match=r"^study.toml: metrics.safety.side: Input should be .above. or"):
+        shown_bounds({"metrics": {"safety": {"side": "up"}}}, hp.ROLES)
