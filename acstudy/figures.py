@@ -3,13 +3,16 @@ display units (``acstudy.display``) and controller colours:
 
 1. the comparison summary: each controller's relative indices (value / baseline value, mean
    over seeds) as bars against the baseline's 1, J first;
-2. each tracked output (reference dashed, the safety threshold dotted on its signal);
+2. each tracked output (reference dashed, the safety thresholds dotted on their signals);
 3. each input;
 4. the rest as one small-multiples figure: energy, the other outputs, the declared disturbances;
 5. when a controller logs an internal signal ``mode`` (a switching controller's active mode,
    1-based): the mode sequences, with the switches marked on the tracked outputs;
 6. per controller that records its switching partition (``acstudy.partition``): the switching
-   sequence over the scheduling trajectory, on the partition.
+   sequence over the scheduling trajectory, on the partition;
+
+and, in a study with several variants, the spread of J over the variants and seeds
+(``variant_figure``).
 
 Legends sit outside the axes, right of the curves.
 """
@@ -135,9 +138,32 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     return fig
 
 
+def variant_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figure | None:
+    """J of every run (variant x seed) per controller as dots, the median as a bar, against
+    the baseline's 1; None without J values."""
+    overall = metrics[metrics["metric"] == OVERALL_INDEX].dropna(subset=["relative"])
+    controllers = [c for c in manifest["controllers"] if c in set(overall["controller"])]
+    if not controllers:
+        return None
+    fig = Figure(figsize=(WIDTH, 1.0 + 0.45 * len(controllers)), layout="constrained")
+    ax = fig.subplots()
+    for row, controller in enumerate(controllers):
+        values = overall[overall["controller"] == controller]["relative"].to_numpy(float)
+        color = _rgb(controller_color(manifest, controller))
+        ax.plot(values, np.full(len(values), row), "o", color=color, alpha=0.6, ms=5)
+        ax.plot([np.median(values)] * 2, [row - 0.3, row + 0.3], color="black", lw=2)
+    ax.axvline(1.0, color="black", lw=1.0, ls="--")
+    ax.set_yticks(range(len(controllers)), controllers)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"{OVERALL_INDEX} of each variant and seed (bar: median; lower is better)")
+    ax.set_title(f"{scenario}: {OVERALL_INDEX} over the variants")
+    ax.grid(True, axis="x", alpha=0.3)
+    return fig
+
+
 def scenario_figures(
     manifest: dict, scenario: str, traces: list[Trace], plan: ScenarioLayout,
-    units: dict[str, DisplayUnit], metrics: pd.DataFrame, safety: tuple[str, float] | None,
+    units: dict[str, DisplayUnit], metrics: pd.DataFrame,
     emit: Callable[[Figure, str, str], None],
 ) -> None:
     """Draws the scenario's figures, handing each to ``emit(figure, name, caption)``."""
@@ -151,9 +177,9 @@ def scenario_figures(
         _plot_runs(ax, manifest, traces, column, unit)
         _plot_exogenous(ax, traces, f"reference/{signal}", unit, label="reference",
                         color="black", ls="--", lw=1.0)
-        if safety is not None and safety[0] == signal:
-            ax.axhline(unit(np.array([safety[1]]))[0], color=_rgb(THRESHOLD_COLOR), ls=":",
-                       lw=1.2, label="safety threshold")
+        for index, bound in enumerate(b for b in plan.bounds if b.signal == signal):
+            ax.axhline(unit(np.array([bound.threshold]))[0], color=_rgb(THRESHOLD_COLOR),
+                       ls=":", lw=1.2, label=None if index else "safety threshold")
         _legend_outside(ax)
         emit(fig, f"output-{signal}", f"{scenario}: output {signal}")
     for signal in plan.inputs:

@@ -4,8 +4,11 @@ Figures are drawn on the Agg canvas directly (no pyplot, no global backend switc
 
 Per scenario: controllers x metrics tables (absolute, mean over seeds, with units; relative to
 the baseline with the overall index J), and the figures of ``acstudy.figures`` (the comparison
-summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). Design-model fragments (models/*.md) are
-included with their relative links rewritten for report.md's location.
+summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). In a
+study with several variants these are the main variant's (``acstudy.display.main_variant``),
+followed by J per variant and controller and the spread over variants and seeds (median and
+worst of J and of the index's metrics). Design-model fragments (models/*.md) are included with
+their relative links rewritten for report.md's location.
 """
 
 from __future__ import annotations
@@ -20,15 +23,16 @@ import pandas as pd
 import pyarrow as pa
 
 from acstudy.atomic import atomic_path
+from acstudy.display import NOMINAL, main_variant, variant_names
+from acstudy.figures import save_figure, scenario_figures, variant_figure
+from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
-from acstudy.figures import save_figure, scenario_figures
 from acstudy.traces import (
     Trace,
     layout,
     load_manifest,
     read_declaration,
     read_traces,
-    safety_threshold,
     scenario_names,
     study_units,
 )
@@ -54,6 +58,9 @@ def read_metrics(result_dir: Path) -> pd.DataFrame:
     missing = [column for column in METRIC_COLUMNS if column not in metrics.columns]
     if missing:
         raise ResultError(f"{path}: missing columns {missing}")
+    if "variant" not in metrics.columns:  # written before studies had variants
+        metrics["variant"] = NOMINAL
+    metrics["variant"] = metrics["variant"].fillna(NOMINAL).astype(str)
     metrics["signal"] = metrics["signal"].fillna("").astype(str)
     metrics["unit"] = metrics["unit"].fillna("").astype(str)
     return metrics
@@ -90,9 +97,10 @@ def _label(signal: str, unit: str) -> str:
 
 def _scenario_figures(
     result_dir: Path, manifest: dict, scenario: str, traces: list[Trace], metrics: pd.DataFrame,
-    units: dict, declaration: dict,
+    units: dict, declaration: dict, variant_metrics: pd.DataFrame | None = None,
 ) -> list[str]:
-    """Writes the scenario's figures (``acstudy.figures``); returns their markdown image lines."""
+    """Writes the scenario's figures (``acstudy.figures``; with ``variant_metrics``, every
+    variant's, the spread of J over them first); returns their markdown image lines."""
     images = []
 
     def emit(fig, name: str, caption: str) -> None:
@@ -100,10 +108,13 @@ def _scenario_figures(
         save_figure(fig, result_dir / relative)
         images.append(f"![{caption}]({relative})")
 
+    spread = variant_figure(manifest, scenario, variant_metrics) \
+        if variant_metrics is not None else None
+    if spread is not None:
+        emit(spread, "variants", f"{scenario}: J over the variants and seeds")
     if traces or not metrics.empty:
         plan = layout(manifest, declaration, scenario, traces)
-        scenario_figures(manifest, scenario, traces, plan, units, metrics,
-                         safety_threshold(declaration), emit)
+        scenario_figures(manifest, scenario, traces, plan, units, metrics, emit)
     return images
 
 
@@ -192,6 +203,12 @@ def _summary(manifest: dict) -> list[str]:
         "- Scenarios: " + ", ".join(scenarios),
         "- Seeds: " + ", ".join(str(s) for s in seeds),
     ]
+    variants = variant_names(manifest)
+    if len(variants) > 1:
+        kinds = [((manifest.get("variants") or {}).get(v) or {}).get("kind") for v in variants]
+        counts = ", ".join(f"{kinds.count(k)} {k}" for k in dict.fromkeys(kinds) if k)
+        out.append(f"- Variants ({counts or len(variants)}): "
+                   + ", ".join(f"`{v}`" for v in variants))
     if failed:
         rows = [
             [run["run_id"], run["controller"], run["scenario"], str(run["seed"]),
@@ -246,14 +263,78 @@ def _scenario_section(
     if failed:
         failures = "; ".join(_failure(run) for run in failed)
         out += [f"Failed runs (their metrics are not in the means): {failures}.", ""]
+    variants, spread, every = variant_names(manifest), [], None
+    if len(variants) > 1:
+        every = metrics
+        main = main_variant(manifest)
+        spread = _variant_tables(manifest, metrics, variants, declaration)
+        out += [f"Metrics and figures of variant `{main}`"
+                + ("; every variant under Variants." if spread else "."), ""]
+        metrics = metrics[metrics["variant"] == main]
+        traces = [trace for trace in traces if trace.variant == main]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += _design_table(runs)
+    out += spread
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
-                               declaration)
+                               declaration, every)
     if images:
         out += ["", "### Figures"]
         for image in images:
             out += ["", image]
+    return out
+
+
+def _variant_label(manifest: dict, variant: str) -> str:
+    """A variant with what it varies (``manifest["variants"]``): ``mc003 (plant.UA_e 1.1)``."""
+    spec = (manifest.get("variants") or {}).get(variant) or {}
+    varied = [f"{group}.{name} {value:.4g}" if isinstance(value, (int, float)) else
+              f"{group}.{name} {value}"
+              for group in ("plant", "disturbances", "bias")
+              for name, value in (spec.get(group) or {}).items()]
+    return f"`{variant}` ({', '.join(varied)})" if varied else f"`{variant}`"
+
+
+def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
+                    declaration: dict) -> list[str]:
+    """J per variant and controller (mean over seeds), and per controller the median and worst
+    (largest) over variants and seeds of J and of the index's metrics."""
+    if metrics.empty:
+        return []
+    controllers = list(manifest["controllers"])
+    controllers += [c for c in dict.fromkeys(metrics["controller"]) if c not in controllers]
+    out = ["", "### Variants", ""]
+    overall = metrics[metrics["metric"] == OVERALL_INDEX]
+    if overall.empty:
+        out += ["No baseline controller: no overall index J per variant.", ""]
+    else:
+        means = overall.groupby(["variant", "controller"])["relative"].agg(_mean)
+        rows = [[_variant_label(manifest, v), *[_number(means.get((v, c), math.nan), ".3f")
+                                                 for c in controllers]]
+                for v in variants if v in set(overall["variant"])]
+        out += [f"{OVERALL_INDEX} per variant (mean over seeds; lower is better):", "",
+                markdown_table(["variant", *controllers], rows, ["l", *["r"] * len(controllers)]),
+                ""]
+    weights = declaration.get("index") or DEFAULT_INDEX_WEIGHTS
+    keys = [(OVERALL_INDEX, "")] if not overall.empty else []
+    keys += list(dict.fromkeys(
+        (m, s) for m, s in zip(metrics["metric"], metrics["signal"]) if m in weights))
+    field = {key: "relative" if key[0] == OVERALL_INDEX else "value" for key in keys}
+    units = metrics.groupby(["metric", "signal"])["unit"].first()
+    rows = []
+    for key in keys:
+        label = f"{key[0]} {key[1]}".strip()
+        label = _label(label, units.get(key, "")) if key[0] != OVERALL_INDEX else label
+        row = [label]
+        for c in controllers:
+            values = metrics[(metrics["controller"] == c) & (metrics["metric"] == key[0])
+                             & (metrics["signal"] == key[1])][field[key]].astype(float)
+            spec = ".3f" if key[0] == OVERALL_INDEX else ".4g"
+            row.append(f"{_number(values.median(), spec)} / "
+                       f"{_number(values.max(skipna=False), spec)}" if len(values) else "—")
+        rows.append(row)
+    out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
+            "(largest):", "",
+            markdown_table(["metric", *controllers], rows, ["l", *["r"] * len(controllers)])]
     return out
 
 
