@@ -59,6 +59,12 @@ class SettlingParams(_Params):
                                    "(output unit); overrides band_fraction for that output.")
 
 
+class ExcursionParams(_Params):
+    band: dict[str, float] = Field(default_factory=dict, description="Tracked output -> "
+                                   "allowed |error| (output unit); outputs not named are not "
+                                   "measured.")
+
+
 class SafetyParams(_Params):
     signal: str | None = Field(None, description="Output watched (default: every safety bound "
                                "of the plant's signal roles).")
@@ -171,6 +177,22 @@ def settling_time(params: SettlingParams):
     return metric
 
 
+def excursion(params: ExcursionParams):
+    """Per tracked output given a band: the longest stretch of consecutive samples whose
+    |error| exceeds it, as time (samples x sample time, s); 0 when it never does."""
+    def metric(trace: RunTrace) -> list[MetricValue]:
+        values = []
+        for name, _, e in _errors(trace):
+            if name not in params.band:
+                continue
+            outside = np.r_[False, np.abs(e) > params.band[name], False]
+            edges = np.flatnonzero(np.diff(outside.astype(np.int8)))
+            longest = int(np.max(edges[1::2] - edges[::2])) if len(edges) else 0
+            values.append(MetricValue("excursion", name, "s", longest * trace.sample_time))
+        return values
+    return metric
+
+
 def iavu(params: NoParams):
     def metric(trace: RunTrace) -> list[MetricValue]:
         return [MetricValue("IAVU", name, trace.units.get(f"input/{name}", ""),
@@ -234,6 +256,8 @@ def acstudy_register_metrics(register):
     register("max_abs_error", max_abs_error, params=NoParams, summary="max |tracking error|")
     register("settling_time", settling_time, params=SettlingParams,
              summary="worst settling time after a reference change")
+    register("excursion", excursion, params=ExcursionParams,
+             summary="longest time the |tracking error| stays above a declared band")
     register("iavu", iavu, params=NoParams,
              summary="integrated absolute variation of each applied input")
     register("safety", safety, params=SafetyParams,

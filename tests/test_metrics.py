@@ -35,6 +35,22 @@ def test_iae_and_itae_of_first_order_step():
                                                                               rel=1e-4)
 
 
+def test_excursion_is_the_longest_stretch_outside_the_band():
+    # error e = exp(-t/tau) exceeds b for t < tau ln(1/b): one stretch from t = 0
+    trace = trace_of(T, FIRST_ORDER, np.ones_like(T))
+    band = 0.05
+    got = values(m.excursion(m.ExcursionParams(band={"y": band})), trace)[("excursion", "y")]
+    assert got == pytest.approx(TAU * np.log(1 / band), abs=2 * (T[1] - T[0]))
+    # |A sin| above b for a fraction 1 - 2 asin(b/A)/pi of each half period
+    t = np.arange(0.0, 100.0, 0.001)
+    sine = trace_of(t, np.zeros_like(t), 2.0 * np.sin(2 * np.pi * t / 10.0))
+    got = values(m.excursion(m.ExcursionParams(band={"y": 1.0})), sine)[("excursion", "y")]
+    assert got == pytest.approx(10.0 / 2 * (1 - 2 * np.arcsin(0.5) / np.pi), abs=0.003)
+    assert values(m.excursion(m.ExcursionParams()), trace) == {}
+    within = m.excursion(m.ExcursionParams(band={"y": 2.0}))
+    assert values(within, trace)[("excursion", "y")] == 0.0
+
+
 def test_itae_restarts_on_each_plateau():
     # a step at t0 = 10: response delayed; ITAE counts time from the plateau start
     t0 = 10.0
