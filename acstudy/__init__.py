@@ -18,7 +18,9 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Compiled per-sample code: ``acstudy.codegen`` (``compile_library``, ``bind``: CasADi
   functions generated to C, compiled once and cached, called through ctypes buffers).
 - Files: ``atomic_path``, ``atomic_write_bytes``, ``atomic_write_text`` (atomic writes).
-- Params fields: ``ModelRef`` (names a design model), ``EstimatorRef`` (names an estimator),
+- Params fields: ``ModelRef`` (names a design model; ``ModelRef[LpvGridModel]`` one with that
+  capability), ``EstimatorRef`` (names an estimator), ``SignalRef["output"]`` (names a plant
+  signal of that kind; ``SignalRef["input", "driven"]`` an input the component drives),
   ``StudyPath`` (a file relative to the study, inside its folder), ``Name`` (a name that may
   become a file name or a key).
 """
@@ -28,7 +30,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from acstudy.hookspecs import hookimpl
 from acstudy.atomic import atomic_path, atomic_write_bytes, atomic_write_text
-from acstudy.params import EstimatorRef, ModelRef, Name, StudyPath
+from acstudy.params import EstimatorRef, ModelRef, Name, SignalRef, StudyPath
 from acstudy.protocols import (
     BuildContext,
     Controller,
@@ -93,7 +95,7 @@ __all__ = [
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
     "OperatingPoint", "Parameter", "ParametricPlant", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
     "ReportingModel", "RunTrace", "SafetyBound", "Sensor", "Signal", "SignalContext",
-    "SignalRoles", "SignalSource",
+    "SignalRef", "SignalRoles", "SignalSource",
     "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
     "TrimScaledModel", "atomic_path", "atomic_write_bytes",
     "atomic_write_text", "hookimpl", "plateaus", "__version__",

@@ -22,7 +22,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticUndefined
 
-from acstudy.params import MODEL_REF, StudyPath
+from acstudy.params import StudyPath
 from acstudy.plugins import KINDS, Component, Registry
 
 _ATOM = r"(?:[kmcM]?(?:Pa|g|m|W|J|s|K|L|Hz|N|rad|V)|rpm|bar|%|1|h|min)(?:\d|\^-?\d)?"
@@ -57,8 +57,6 @@ def field_unit(info: FieldInfo) -> str:
 
 def type_name(annotation: Any, metadata: list[Any] = ()) -> str:
     """A short readable name of a params field's type (``ModelRef``, ``list[float]``, ...)."""
-    if MODEL_REF in metadata:
-        return "ModelRef"
     origin = typing.get_origin(annotation)
     if origin is typing.Annotated:
         base, *extra = typing.get_args(annotation)

@@ -7,6 +7,9 @@
   ``non_finite_errors`` checks a validated params model for the study loader, so every plugin's
   params follow the rule without doing anything.
 - Files named by a study (``StudyPath``) stay inside the study's folder.
+- References (``ModelRef``, ``EstimatorRef``, ``SignalRef``) name what the study or its plant
+  declares; the study validator finds them anywhere in a params model (nested models, lists,
+  table keys and values) and checks them.
 """
 
 from __future__ import annotations
@@ -14,12 +17,16 @@ from __future__ import annotations
 import math
 import os
 import re
+import types
+import typing
+from functools import cache
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ValidationInfo, WithJsonSchema
 from pydantic.fields import FieldInfo
+from pydantic_core import core_schema
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*(-[A-Za-z0-9_]+)*$"
 NAME_MAX_LENGTH = 64
@@ -53,33 +60,91 @@ def shorten(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-class _ModelRefMarker:
-    """Marks a params field whose value names a design model declared in the study."""
+class Reference:
+    """A params field type whose value (a ``str``) names something the study declares."""
 
-    def __repr__(self) -> str:
-        return "ModelRef"
-
-
-MODEL_REF = _ModelRefMarker()
-
-ModelRef = Annotated[str, MODEL_REF]
-"""A params field typed ``ModelRef`` names a ``[models.NAME]`` section; the study validator checks
-it and the runner builds that model first and passes it in the component's context."""
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> core_schema.CoreSchema:
+        return core_schema.str_schema()
 
 
-class _EstimatorRefMarker:
-    """Marks a params field whose value names an estimator declared in the study."""
+class ModelRef(Reference):
+    """A params field typed ``ModelRef`` names a ``[models.NAME]`` section; the study validator
+    checks it and the runner builds that model first and passes it in the component's context.
 
-    def __repr__(self) -> str:
-        return "EstimatorRef"
+    ``ModelRef[Capability]`` also states what the model must provide (the capability Protocols
+    of ``acstudy.protocols``: ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``):
+    ``ModelRef[A, B]`` needs both, ``ModelRef[A | B]`` either. The validator refuses a model
+    whose builder declares (``register(..., provides=...)``) that it lacks them.
+    """
+
+    #: per entry, the capability names of which the model must provide one
+    needs: tuple[tuple[str, ...], ...] = ()
+
+    def __class_getitem__(cls, capabilities: Any) -> type[ModelRef]:
+        items = capabilities if isinstance(capabilities, tuple) else (capabilities,)
+        return _model_ref(tuple(tuple(_capability_name(c) for c in _members(item))
+                                for item in items))
 
 
-ESTIMATOR_REF = _EstimatorRefMarker()
+def _members(item: Any) -> tuple[Any, ...]:
+    return typing.get_args(item) if typing.get_origin(item) in (
+        typing.Union, types.UnionType) else (item,)
 
-EstimatorRef = Annotated[str, ESTIMATOR_REF]
-"""A controller params field typed ``EstimatorRef`` names an ``[estimators.NAME]`` section; the
-runner designs that estimator at the run's operating point, passes it in the controller's context
-and feeds it the measurements and applied inputs each sample."""
+
+def _capability_name(capability: Any) -> str:
+    if not isinstance(capability, type):
+        raise TypeError(f"ModelRef[...] takes capability classes such as LpvGridModel, got "
+                        f"{capability!r}")
+    return capability.__name__
+
+
+@cache
+def _model_ref(needs: tuple[tuple[str, ...], ...]) -> type[ModelRef]:
+    name = f"ModelRef[{', '.join(' | '.join(alternatives) for alternatives in needs)}]"
+    return type(name, (ModelRef,), {"needs": needs, "__qualname__": name,
+                                    "__module__": __name__})
+
+
+class EstimatorRef(Reference):
+    """A controller params field typed ``EstimatorRef`` names an ``[estimators.NAME]`` section;
+    the runner designs that estimator at the run's operating point, passes it in the
+    controller's context and feeds it the measurements and applied inputs each sample."""
+
+
+#: SignalRef kind -> the ``PlantSignals`` group its names come from
+SIGNAL_KINDS = {"output": "outputs", "input": "inputs", "disturbance": "disturbances",
+                "state": "states"}
+
+
+class SignalRef(Reference):
+    """``SignalRef[KIND]`` (KIND "output", "input", "disturbance" or "state"): a params field
+    (or table key) naming a signal of the plant; the study validator checks it against the
+    plant's signals.
+
+    ``SignalRef["input", "driven"]``: an input the component drives; one component's params
+    may drive each input from one place only (two PID loops on one input are refused).
+    """
+
+    kind: str = ""
+    driven: bool = False
+
+    def __class_getitem__(cls, spec: Any) -> type[SignalRef]:
+        kind, *flags = spec if isinstance(spec, tuple) else (spec,)
+        if kind not in SIGNAL_KINDS:
+            raise TypeError(f"SignalRef kind must be one of {', '.join(SIGNAL_KINDS)}, "
+                            f"got {kind!r}")
+        if flags not in ([], ["driven"]) or (flags and kind != "input"):
+            raise TypeError(f'SignalRef takes one flag, "driven", for inputs; got {flags!r}')
+        return _signal_ref(kind, bool(flags))
+
+
+@cache
+def _signal_ref(kind: str, driven: bool) -> type[SignalRef]:
+    flag = ', "driven"' if driven else ""
+    name = f'SignalRef["{kind}"{flag}]'
+    return type(name, (SignalRef,), {"kind": kind, "driven": driven, "__qualname__": name,
+                                     "__module__": __name__})
 
 
 def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:

@@ -66,7 +66,8 @@ class Component:
     """One registered component: ``factory`` builds it, ``params`` validates its study table.
 
     A plant may also give ``signals(params) -> PlantSignals``, so its signal names can be checked
-    without building it.
+    without building it; a model builder ``provides``, the names of the capability Protocols
+    its models satisfy (None: not declared, so not checked), so ``ModelRef[...]`` needs can be.
     """
 
     kind: str
@@ -79,6 +80,7 @@ class Component:
     version: str
     module: str
     signals_ref: Any = None
+    provides: tuple[str, ...] | None = None
 
     @cached_property
     def factory(self) -> Any:
@@ -300,7 +302,8 @@ class Registry:
             staged: list[Component] = []
 
             def register(name: str, factory: Any, *, params: Any = None, summary: str = "",
-                         signals: Any = None, _kind: str = kind) -> None:
+                         signals: Any = None, provides: Any = None,
+                         _kind: str = kind) -> None:
                 if not (callable(factory) or _is_reference(factory)):
                     raise TypeError(f"factory for {name!r} is not callable")
                 if not (params is None or _is_reference(params) or (
@@ -308,8 +311,11 @@ class Registry:
                     raise TypeError(f"params for {name!r} must be a pydantic BaseModel subclass")
                 if signals is not None and _kind != "plant":
                     raise TypeError(f"signals= is for plants ({name!r} is a {_kind})")
+                if provides is not None and _kind != "model_builder":
+                    raise TypeError(f"provides= is for model builders ({name!r} is a {_kind})")
                 staged.append(Component(_kind, name, factory, params, summary, plugin,
-                                        distribution, dist_version, module.__name__, signals))
+                                        distribution, dist_version, module.__name__, signals,
+                                        None if provides is None else _capabilities(provides)))
 
             for impl in getattr(pm.hook, hook_name).get_hookimpls():
                 if impl.plugin is not module:
@@ -340,6 +346,21 @@ class Registry:
                                             component.version, message, ()))
             return
         self._components[component.kind][component.name] = component
+
+
+def _capabilities(provides: Any) -> tuple[str, ...]:
+    """Capability names from classes or names of ``acstudy.protocols`` classes."""
+    from acstudy import protocols
+    names = []
+    for item in (provides,) if isinstance(provides, (str, type)) else provides:
+        if isinstance(item, type):
+            names.append(item.__name__)
+        elif isinstance(item, str) and isinstance(getattr(protocols, item, None), type):
+            names.append(item)
+        else:
+            raise TypeError(f"provides= takes capability classes or names of acstudy's "
+                            f"(LpvGridModel, PolytopicModel, TrimScaledModel), got {item!r}")
+    return tuple(names)
 
 
 def _is_reference(value: Any) -> bool:

@@ -1,19 +1,17 @@
 """Study files: TOML -> validated ``Study`` with its run matrix.
 
 Validation has three layers, all reported together as ``FILE: key.path: message`` lines:
-the study schema (unknown keys are errors), each component's ``params`` validated by its plugin's
-own params model, and the cross-references (models named by ``ModelRef`` fields, the run matrix,
-signal names against the plant's signals). The rules of ``acstudy.params`` hold throughout: names
-that become file names or keys are ``Name``s, numbers are finite, files stay inside the study's
-folder.
+the study schema (strict types, unknown keys are errors), each component's ``params``
+validated by its plugin's own params model in pydantic's strict mode on the JSON form of the
+table (a string or a bool is not a number; arrays fill tuples), and the cross-references
+(``acstudy.studyrefs``: models, estimators and plant signals named by params, the run matrix,
+signal names against the plant's signals). The rules of ``acstudy.params`` hold throughout:
+names that become file names or keys are ``Name``s, numbers are finite, files stay inside the
+study's folder. Reading the file: ``acstudy.studyfile``; error formatting: ``acstudy.errors``.
 """
 
 from __future__ import annotations
 
-import difflib
-import tomllib
-import types
-import typing
 from dataclasses import dataclass, field as dataclass_field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -21,44 +19,26 @@ from typing import Annotated, Any, Literal
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
-from acstudy.measurements import MeasurementError, Measurements
+from acstudy.errors import InputError, StudyError, hint, pydantic_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
-from acstudy.params import (ESTIMATOR_REF, MODEL_REF, NAME_MAX_LENGTH, NAME_PATTERN, Name,
-                            non_finite_errors, shorten)
+from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
 from acstudy.plugins import Registry, UnknownComponent
+from acstudy.studyfile import MAX_DEPTH, json_text, parse_toml, too_deep
+from acstudy.studyrefs import (check_case_collisions, check_cycles, check_references,
+                               check_signal_names, references)
 
+__all__ = ["InputError", "RunSpec", "Study", "StudyDecl", "StudyError", "load_study",
+           "parse_toml", "study_schema", "validate_study"]
 
 #: most samples (duration / sample_time + 1) one run may have
 MAX_SAMPLES = 1_000_000
 #: seeds are in [0, SEED_LIMIT): each is one 32-bit word of the noise generator's seed
 SEED_LIMIT = 2**32
-#: largest study file read, bytes, and deepest nesting of tables and arrays accepted
-MAX_STUDY_BYTES = 8 * 2**20
-MAX_DEPTH = 32
-
-
-class InputError(Exception):
-    """Bad input (a study file, a command-line argument); ``errors`` are (key path, message)
-    pairs, printed one per line as ``FILE: key.path: message``."""
-
-    def __init__(self, file: Path | str, errors: list[tuple[str, str]]):
-        self.file = str(file)
-        self.errors = errors
-        super().__init__("\n".join(
-            f"{_one_line(self.file)}: {_one_line(path) or '(top level)'}: {_one_line(message)}"
-            for path, message in errors))
-
-
-class StudyError(InputError):
-    """An invalid study file."""
-
-
-def _one_line(text: str) -> str:
-    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False,
+                              strict=True)
 
 
 Seed = Annotated[int, Field(ge=0, lt=SEED_LIMIT)]
@@ -219,90 +199,6 @@ class Study:
         return data
 
 
-def _pydantic_errors(exc: ValidationError, prefix: str = "",
-                     model: type[BaseModel] | None = None) -> list[tuple[str, str]]:
-    """(key path, message) per error; ``model`` (the validated class) names the keys an unknown
-    key could have meant."""
-    errors = []
-    for err in exc.errors():
-        loc = list(err["loc"])
-        if loc and loc[-1] == "[key]":  # a table key (a name) failed: report it on its table
-            loc = loc[:-2]
-        path = ".".join(p for p in (prefix, ".".join(str(p) for p in loc)) if p)
-        if err["type"] == "extra_forbidden":
-            message = "unknown key" + _suggestion(str(loc[-1]), _keys_at(model, loc[:-1]))
-        elif err["type"] == "missing":
-            message = "required key is missing"
-        else:
-            message = err["msg"]
-            if "input" in err and err["type"] not in ("value_error", "assertion_error"):
-                message += f" (got {shorten(err['input'])})"
-        errors.append((path, message.removeprefix("Value error, ")))
-    return errors
-
-
-def _suggestion(word: str, known: list[str]) -> str:
-    """" (did you mean 'x'?)" for a close match in ``known``, else the list when it is short."""
-    match = difflib.get_close_matches(word, known, n=1, cutoff=0.6)
-    if match:
-        return f" (did you mean {match[0]!r}?)"
-    if 0 < len(known) <= 12:
-        return f" (expected one of: {', '.join(known)})"
-    return ""
-
-
-def _keys_at(model: Any, loc: list[Any]) -> list[str]:
-    """The keys the pydantic model class ``model`` accepts at location ``loc``, if known."""
-    node = model
-    for part in loc:
-        node = _strip(node)
-        if isinstance(node, type) and issubclass(node, BaseModel):
-            node = next((info.annotation for name, info in node.model_fields.items()
-                         if part in (name, info.alias)), None)
-        elif typing.get_origin(node) is dict:
-            node = typing.get_args(node)[1]
-        elif typing.get_origin(node) in (list, tuple) and typing.get_args(node):
-            node = typing.get_args(node)[0]
-        else:
-            return []
-    node = _strip(node)
-    if isinstance(node, type) and issubclass(node, BaseModel):
-        return [info.alias if isinstance(info.alias, str) else name
-                for name, info in node.model_fields.items()]
-    return []
-
-
-def _strip(annotation: Any) -> Any:
-    """``X`` from ``Annotated[X, ...]`` and ``X | None``."""
-    while True:
-        origin = typing.get_origin(annotation)
-        if origin is Annotated:
-            annotation = typing.get_args(annotation)[0]
-        elif origin in (typing.Union, types.UnionType):
-            args = [a for a in typing.get_args(annotation) if a is not type(None)]
-            if len(args) != 1:
-                return annotation
-            annotation = args[0]
-        else:
-            return annotation
-
-
-def _model_ref_fields(params_model: type[BaseModel], marker: Any = MODEL_REF) -> list[str]:
-    """Fields of ``params_model`` typed with ``marker`` (ModelRef, EstimatorRef)."""
-    def marked(annotation: Any) -> bool:
-        if annotation is marker:
-            return True
-        return any(marked(arg) for arg in typing.get_args(annotation)) or any(
-            marked(m) for m in getattr(annotation, "__metadata__", ()))
-    return [name for name, info in params_model.model_fields.items()
-            if marker in info.metadata or marked(info.annotation)]
-
-
-def _ref_values(validated: BaseModel, field: str) -> list[str]:
-    value = getattr(validated, field)
-    return [value] if isinstance(value, str) else list(value or [])
-
-
 def _validate_params(registry: Registry, kind: str, decl_plugin: str, params: dict[str, Any],
                      key: str, study_dir: Path, errors: list[tuple[str, str]], *,
                      plugin_key: str | None = None, params_key: str | None = None):
@@ -315,16 +211,17 @@ def _validate_params(registry: Registry, kind: str, decl_plugin: str, params: di
     except UnknownComponent as exc:
         known = registry.components[kind]
         errors.append((plugin_key, str(exc) + ("" if decl_plugin in known
-                                               else _hint(decl_plugin, known))))
+                                               else hint(decl_plugin, known))))
         return None, None
     if component.params is None:
         if params:
             errors.append((params_key, f"{kind} {decl_plugin!r} takes no params"))
         return component, None
-    try:
-        validated = component.params.model_validate(params, context={"study_dir": study_dir})
+    try:  # strict, on the JSON form: "600" or true is not a number, arrays still fill tuples
+        validated = component.params.model_validate_json(
+            json_text(params), strict=True, context={"study_dir": study_dir})
     except ValidationError as exc:
-        errors.extend(_pydantic_errors(exc, params_key, component.params))
+        errors.extend(pydantic_errors(exc, params_key, component.params, params))
         return component, None
     except Exception as exc:  # a plugin validator that raised something else than ValueError
         errors.append((params_key, f"invalid: {type(exc).__name__}: {exc}"))
@@ -348,54 +245,6 @@ def _validate_signal(registry: Registry, decl: dict[str, Any], key: str, study_d
                      plugin_key=f"{key}.kind", params_key=key)
 
 
-def parse_toml(path: Path | str) -> dict[str, Any]:
-    """The parsed study file; StudyError when it cannot be read or is not TOML."""
-    path = Path(path)
-
-    def refuse(message: str) -> StudyError:
-        return StudyError(path, [("", message)])
-    try:
-        if path.is_dir():
-            raise refuse("is a directory, not a study file")
-        if not path.exists():
-            raise refuse("file not found")
-        if not path.is_file():
-            raise refuse("is not a regular file")
-        with open(path, "rb") as handle:
-            raw = handle.read(MAX_STUDY_BYTES + 1)
-    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        raise refuse(f"cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
-    if len(raw) > MAX_STUDY_BYTES:
-        raise refuse(f"larger than {MAX_STUDY_BYTES // 2**20} MiB: not a study file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise refuse(f"not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start})") \
-            from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise refuse(f"TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise refuse(f"tables or arrays nested more than {MAX_DEPTH} deep") from None
-    except ValueError as exc:  # e.g. an integer with more digits than Python converts
-        raise refuse(f"TOML value error: {exc}") from None
-    return data
-
-
-def _too_deep(data: Any) -> bool:
-    stack = [(data, 0)]
-    while stack:
-        value, depth = stack.pop()
-        if depth > MAX_DEPTH:
-            return True
-        if isinstance(value, dict):
-            stack.extend((v, depth + 1) for v in value.values())
-        elif isinstance(value, list):
-            stack.extend((v, depth + 1) for v in value)
-    return False
-
-
 def load_study(path: Path | str, registry: Registry, *, check_plant: bool = True) -> Study:
     """Read and validate a study file; raises StudyError listing every problem found.
 
@@ -408,21 +257,21 @@ def load_study(path: Path | str, registry: Registry, *, check_plant: bool = True
 def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                    check_plant: bool = True) -> Study:
     """Validate a parsed study (``path`` locates relative files and names the file in errors)."""
-    if _too_deep(data):
+    if too_deep(data):
         raise StudyError(path, [("", f"tables or arrays nested more than {MAX_DEPTH} deep")])
     try:
         decl = StudyDecl.model_validate(data)
     except ValidationError as exc:
-        raise StudyError(path, _pydantic_errors(exc, model=StudyDecl)) from None
+        raise StudyError(path, pydantic_errors(exc, model=StudyDecl, data=data)) from None
     errors: list[tuple[str, str]] = []
-    _check_case_collisions(decl, errors)
+    check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
     params: dict[str, BaseModel | None] = {}
-    refs: dict[str, list[str]] = {}
+    found: dict[str, list] = {}  # component key -> the references in its params
+    builders: dict[str, Any] = {}  # model name -> its builder component
 
     plant_component, params["plant"] = _validate_params(
         registry, "plant", decl.plant.plugin, decl.plant.params, "plant", study_dir, errors)
-    estimator_refs: dict[str, list[str]] = {}
     for section, kind in (("models", "model_builder"), ("estimators", "estimator"),
                           ("controllers", "controller")):
         for name, comp in getattr(decl, section).items():
@@ -430,36 +279,12 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
             component, validated = _validate_params(registry, kind, comp.plugin, comp.params,
                                                     key, study_dir, errors)
             params[key] = validated
-            if validated is None:
-                continue
-            refs[key] = []
-            for field in _model_ref_fields(type(validated)):
-                value = getattr(validated, field)
-                for ref in ([value] if isinstance(value, str) else (value or [])):
-                    if ref not in decl.models:
-                        declared = ", ".join(decl.models) or "none"
-                        errors.append((f"{key}.params.{field}",
-                                       f"names model {ref!r}, which is not declared "
-                                       f"(declared models: {declared})"
-                                       + _hint(ref, decl.models)))
-                    elif key == f"models.{ref}":
-                        errors.append((f"{key}.params.{field}", "a model cannot use itself"))
-                    else:
-                        refs[key].append(ref)
-            if section != "controllers":
-                continue
-            estimator_refs[key] = []
-            for field in _model_ref_fields(type(validated), ESTIMATOR_REF):
-                for ref in _ref_values(validated, field):
-                    if ref not in decl.estimators:
-                        declared = ", ".join(decl.estimators) or "none"
-                        errors.append((f"{key}.params.{field}",
-                                       f"names estimator {ref!r}, which is not declared "
-                                       f"(declared estimators: {declared})"
-                                       + _hint(ref, decl.estimators)))
-                    else:
-                        estimator_refs[key].append(ref)
-    _check_cycles(refs, errors)
+            if section == "models":
+                builders[name] = component
+            if validated is not None:
+                found[key] = references(validated, f"{key}.params")
+    refs, estimator_refs = check_references(decl, found, builders, errors)
+    check_cycles(refs, errors)
 
     baselines = [n for n, c in decl.controllers.items() if c.baseline]
     if len(baselines) > 1:
@@ -486,7 +311,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
             if name not in declared:
                 errors.append((f"run.{section}.{i}", f"{shorten(name)} is not declared in "
                                f"[{section}] (declared: {', '.join(declared)})"
-                               + _hint(name, declared)))
+                               + hint(name, declared)))
             elif name in chosen[:i]:
                 errors.append((f"run.{section}.{i}", f"{name!r} is listed twice"))
     if len(set(decl.run.seeds)) != len(decl.run.seeds):
@@ -494,7 +319,8 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
 
     if check_plant and plant_component is not None and params["plant"] is not None \
             and not errors:
-        _check_signal_names(decl, plant_component, params["plant"], errors)
+        check_signal_names(decl, plant_component, params["plant"],
+                           [ref for refs_of in found.values() for ref in refs_of], errors)
     if errors:
         raise StudyError(path, errors)
 
@@ -503,72 +329,6 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for c in (decl.run.controllers or list(decl.controllers))
                  for seed in decl.run.seeds)
     return Study(path, decl, params, refs, runs, estimator_refs)
-
-
-def _hint(word: str, known: Any) -> str:
-    """" (did you mean 'x'?)" when ``known`` has a close match, else ""."""
-    match = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
-    return f" (did you mean {match[0]!r}?)" if match else ""
-
-
-def _check_case_collisions(decl: StudyDecl, errors: list[tuple[str, str]]) -> None:
-    """Names of one section must differ in more than letter case: their result files would
-    collide on a case-insensitive file system."""
-    for section in ("models", "estimators", "controllers", "scenarios"):
-        seen: dict[str, str] = {}
-        for name in getattr(decl, section):
-            other = seen.setdefault(name.lower(), name)
-            if other != name:
-                errors.append((f"{section}.{name}", f"differs from {other!r} only in letter "
-                               "case (their files would collide on case-insensitive file "
-                               "systems)"))
-
-
-def _check_cycles(refs: dict[str, list[str]], errors: list[tuple[str, str]]) -> None:
-    state: dict[str, int] = {}
-
-    def visit(name: str, chain: list[str]) -> None:
-        if state.get(name) == 2:
-            return
-        if state.get(name) == 1:
-            errors.append((f"models.{name}", "models reference each other in a cycle: "
-                           + " -> ".join(chain + [name])))
-            return
-        state[name] = 1
-        for ref in refs.get(f"models.{name}", []):
-            visit(ref, chain + [name])
-        state[name] = 2
-    for key in refs:
-        if key.startswith("models."):
-            visit(key.split(".", 1)[1], [])
-
-
-def _check_signal_names(decl: StudyDecl, component, plant_params, errors) -> None:
-    try:
-        signals = component.plant_signals(plant_params)
-    except Exception as exc:
-        errors.append(("plant.params", f"the plant could not be built: {exc}"))
-        return
-    outputs, inputs = signals.names("outputs"), signals.names("inputs")
-    for scenario_name, scenario in decl.scenarios.items():
-        for group, allowed, what in (("references", outputs, "output"),
-                                     ("disturbances", signals.names("disturbances"),
-                                      "disturbance"),
-                                     ("inputs", inputs, "input"),
-                                     ("noise", outputs, "output"),
-                                     ("measured", outputs, "output"),
-                                     ("initial", outputs + inputs, "output or input")):
-            for name in (getattr(scenario, group) or {}):
-                if name not in allowed:
-                    errors.append((f"scenarios.{scenario_name}.{group}.{name}",
-                                   f"the plant has no {what} {name!r} "
-                                   f"(it has: {', '.join(allowed)})" + _hint(name, allowed)))
-        try:
-            Measurements(signals, None if scenario.measured is None else
-                         [name for name in scenario.measured if name in outputs],
-                         {name: n.std for name, n in scenario.noise.items() if name in outputs})
-        except MeasurementError as exc:
-            errors.append((f"scenarios.{scenario_name}.noise", str(exc)))
 
 
 def study_schema() -> dict[str, Any]:

@@ -236,7 +236,7 @@ STUDY_CASES = {
     "seed-negative": (at("run.seeds", [-1]), {}, "run.seeds.0", "greater than or equal to 0"),
     "seed-2-32": (at("run.seeds", [2**32]), {}, "run.seeds.0", "less than 4294967296"),
     "seed-2-64": (at("run.seeds", [2**64]), {}, "run.seeds.0", "less than 4294967296"),
-    "seed-fractional": (at("run.seeds", [1.5]), {}, "run.seeds.0", "fractional part"),
+    "seed-fractional": (at("run.seeds", [1.5]), {}, "run.seeds.0", "valid integer (got 1.5)"),
     "study-seed-2-32": (at("seed", 2**32), {}, "seed", "less than 4294967296"),
     "study-seed-negative": (at("seed", -3), {}, "seed", "greater than or equal to 0"),
     # files named by a study: table CSV

@@ -48,7 +48,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
 from acstudy import (EstimatorContext, LpvGridModel, ModelRef, OperatingPoint, Plant,
-                     Signal)
+                     Signal, SignalRef, TrimScaledModel)
 
 
 class DisturbanceSteps(BaseModel):
@@ -59,18 +59,18 @@ class DisturbanceSteps(BaseModel):
 
 class KalmanParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    model: ModelRef | None = Field(None, description="A grid LPV design model (e.g. jacobian-grid) "
-                                                "evaluated at the operating point; none: the "
-                                                "plant's linearization there.")
-    measurements: list[str] | None = Field(
+    model: ModelRef[LpvGridModel] | None = Field(
+        None, description="A grid LPV design model (e.g. jacobian-grid) evaluated at the "
+                          "operating point; none: the plant's linearization there.")
+    measurements: list[SignalRef["output"]] | None = Field(
         None, description="Measured outputs the filter uses (default: every measured output).")
-    outputs: list[str] | None = Field(
+    outputs: list[SignalRef["output"]] | None = Field(
         None, description="Outputs to estimate, e.g. the scheduling signals (default: the "
                           "used measurements).")
     disturbance_model: Literal["output", "input"] = Field(
         "output", description='Integrating disturbances on each used measurement ("output") '
                               'or on each plant input ("input").')
-    measurement_noise: dict[str, PositiveFloat] = Field(
+    measurement_noise: dict[SignalRef["output"], PositiveFloat] = Field(
         default_factory=dict, description="Standard deviation per used measurement, output "
                                           "unit (default: the plant's sensor noise).")
     state_noise: dict[str, PositiveFloat] = Field(
@@ -79,7 +79,7 @@ class KalmanParams(BaseModel):
     state_noise_fraction: PositiveFloat = Field(
         1e-4, description="Intensity of the states not in state_noise: this fraction of the "
                           "state's operating value (1 where that is 0) per sqrt(s).")
-    disturbance_noise: dict[str, PositiveFloat] = Field(
+    disturbance_noise: dict[SignalRef["output"] | SignalRef["input"], PositiveFloat] = Field(
         default_factory=dict, description="Random-walk intensity per disturbance (named by its "
                                           "output or input), unit / sqrt(s).")
     disturbance_bandwidth: PositiveFloat = Field(
@@ -87,7 +87,7 @@ class KalmanParams(BaseModel):
                          "offset at about this bandwidth, rad/s (noise std x sqrt(Ts) x "
                          "bandwidth); an input disturbance gets 1 % of |u0| (1 where 0) x "
                          "bandwidth.")
-    disturbance_steps: dict[str, DisturbanceSteps] = Field(
+    disturbance_steps: dict[SignalRef["disturbance"], DisturbanceSteps] = Field(
         default_factory=dict, description='disturbance_model = "input": plant disturbances '
                                           'whose stated steps the input disturbances follow, '
                                           'e.g. m_ea = { size = 0.03, interval = 50 }: input '
@@ -97,8 +97,9 @@ class KalmanParams(BaseModel):
 
 
 class EkfParams(KalmanParams):
-    model: ModelRef = Field(description="A trimmed grid model (jacobian-grid): its trim points and "
-                                   "Jacobians form the process model.")
+    model: ModelRef[LpvGridModel, TrimScaledModel] = Field(
+        description="A trimmed grid model (jacobian-grid): its trim points and Jacobians form "
+                    "the process model.")
 
 
 class UkfParams(EkfParams):

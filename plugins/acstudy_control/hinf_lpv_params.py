@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
-from acstudy import EstimatorRef, ModelRef
+from acstudy import EstimatorRef, LpvGridModel, ModelRef, PolytopicModel, SignalRef
 
 
 class OutputWeight(BaseModel):
@@ -19,18 +19,19 @@ class OutputWeight(BaseModel):
 
 class HinfLpvParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    model: ModelRef = Field(description="The design model: a tp-polytope model (synthesis "
-                                        "polytopic) or a grid LPV model (synthesis grid).")
+    model: ModelRef[PolytopicModel | LpvGridModel] = Field(
+        description="The design model: a tp-polytope model (synthesis polytopic) or a grid LPV "
+                    "model (synthesis grid).")
     synthesis: Literal["polytopic", "grid"] = Field(
         "polytopic", description='"polytopic": quadratic design on the TP vertices; "grid": '
                                  'gridded LPV design on design points of a grid model.')
-    design_points: dict[str, int] = Field(
+    design_points: dict[SignalRef["output"], int] = Field(
         default_factory=dict, description="grid synthesis: points per scheduling signal of the "
                                           "design grid over the model's box (default 3 each).")
     lyapunov: Literal["constant", "affine"] = Field(
         "constant", description="grid synthesis: X constant (any parameter rate) or affine in "
                                 "p (rates bounded by rate_bounds).")
-    rate_bounds: dict[str, PositiveFloat] = Field(
+    rate_bounds: dict[SignalRef["output"], PositiveFloat] = Field(
         default_factory=dict, description="grid synthesis with an affine X: |dp/dt| bound per "
                                           "scheduling signal, its unit per second.")
     weights: Literal["default", "paper"] = Field(
@@ -48,9 +49,10 @@ class HinfLpvParams(BaseModel):
     noise: list[float] | None = Field(None, description="Noise level per tracked output, "
                                                         "physical units (default 500 Pa, "
                                                         "0.2 K or 1 % of the scale).")
-    disturbances: list[str] = Field(default_factory=lambda: ["m_ea", "m_ca"],
+    disturbances: list[SignalRef["disturbance"]] = Field(default_factory=lambda: ["m_ea", "m_ca"],
                                     description="Disturbance channels in the design.")
-    scales: dict[str, PositiveFloat] = Field(default_factory=dict,
+    scales: dict[SignalRef["output"] | SignalRef["input"] | SignalRef["disturbance"],
+                 PositiveFloat] = Field(default_factory=dict,
                                              description="Physical unit per design unit, by "
                                                          "signal name (defaults: kPa, K, 1000 "
                                                          "rpm, 10 %, 0.01 kg/s ...).")
@@ -78,7 +80,7 @@ class HinfLpvParams(BaseModel):
     estimator: EstimatorRef | None = Field(
         None, description="Schedule on this estimator's estimates of the scheduling signals "
                           "instead of the measurements (schedule_filter still applies).")
-    full_order_model: ModelRef | None = Field(
+    full_order_model: ModelRef[LpvGridModel] | None = Field(
         None, description="A grid LPV model of the plant at full order (e.g. the jacobian-grid "
                           "a reduced-grid design model came from): the a posteriori check also "
                           "closes the implemented controller around its frozen systems at its "

@@ -17,13 +17,15 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from acstudy import ControllerContext, OperatingPoint, Signal
+from acstudy import ControllerContext, OperatingPoint, Signal, SignalRef
 
 
 class LoopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    output: str = Field(description="Controlled output (must have a reference).")
-    input: str = Field(description="Manipulated input.")
+    output: SignalRef["output"] = Field(description="Controlled output (must have a "
+                                                     "reference).")
+    input: SignalRef["input", "driven"] = Field(description="Manipulated input (one loop "
+                                                            "per input).")
     kp: float | None = Field(None, description="Proportional gain, input unit / output unit. "
                                                "Omit to tune by SIMC.")
     ti: float | None = Field(None, gt=0, description="Integral time, s (with kp).")
@@ -44,7 +46,7 @@ class LoopParams(BaseModel):
 class PidParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     loops: list[LoopParams] = Field(min_length=1, description="One loop per pairing.")
-    tuning_point: dict[str, float] | None = Field(
+    tuning_point: dict[SignalRef["output"] | SignalRef["input"], float] | None = Field(
         None, description="Trim targets of the SIMC tuning point (default: each run's "
                           "initial operating point, tuned once per point).")
 

@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat
 
-from acstudy import EstimatorRef, ModelRef
+from acstudy import EstimatorRef, LpvGridModel, ModelRef, SignalRef, TrimScaledModel
 
 
 class SurfaceParams(BaseModel):
@@ -32,27 +32,27 @@ class SurfaceParams(BaseModel):
 
 class SmcParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    model: ModelRef = Field(description="A trimmed grid model (jacobian-grid): the first-order "
-                                        "control-oriented model is identified at its trim "
-                                        "points and scheduled over their grid.")
+    model: ModelRef[LpvGridModel, TrimScaledModel] = Field(
+        description="A trimmed grid model (jacobian-grid): the first-order control-oriented "
+                    "model is identified at its trim points and scheduled over their grid.")
     fit: Literal["residence", "moments"] = Field(
         "residence", description='First-order model at each trim point, exact DC gain B = -A '
                                  'G(0): "residence" A = -diag(1 / T) with the paired '
                                  'channels\' mean residence times; "moments" A = G(0) '
                                  'G\'(0)^-1 (every channel\'s first moment).')
-    surfaces: dict[str, SurfaceParams] = Field(
+    surfaces: dict[SignalRef["output"], SurfaceParams] = Field(
         description="One sliding surface per tracked output (as many as the plant has inputs), "
                     "by output name.")
     switching: Literal["boundary-layer", "super-twisting"] = Field(
         "boundary-layer", description='"boundary-layer": v = -K sat(s / phi), K = bound + '
                                       'margin; "super-twisting": v = -k1 |s|^1/2 sign(s) + nu, '
                                       'dnu/dt = -k2 sign(s), gains from model_error_rate.')
-    disturbance_range: dict[str, NonNegativeFloat] = Field(
+    disturbance_range: dict[SignalRef["disturbance"], NonNegativeFloat] = Field(
         default_factory=dict, description="Largest |d - d_trim| of each plant disturbance the "
                                           "gains must reject, its unit (e.g. m_ea = 0.03 "
                                           "kg/s); its effect on ds/dt through the model is "
                                           "added to the bound.")
-    rate_limits: dict[str, PositiveFloat] = Field(
+    rate_limits: dict[SignalRef["input"], PositiveFloat] = Field(
         default_factory=dict, description="Largest |du/dt| per input, its unit / s (the "
                                           "actuator limits come from the plant).")
     disturbance_filter: NonNegativeFloat = Field(

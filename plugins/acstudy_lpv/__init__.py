@@ -11,10 +11,13 @@ from acstudy import hookimpl
 def acstudy_register_model_builders(register):
     register("jacobian-grid", "acstudy_lpv.jacobian_grid:make_jacobian_grid",
              params="acstudy_lpv.jacobian_grid_params:JacobianGridParams",
+             provides=("LpvGridModel", "TrimScaledModel", "ReportingModel"),
              summary="trim + Jacobian linearization on a scheduling grid, resampled dense")
     register("tp-polytope", "acstudy_lpv.tp_polytope:make_tp_polytope",
              params="acstudy_lpv.tp_polytope_params:TPPolytopeParams",
+             provides=("PolytopicModel", "ReportingModel"),
              summary="TP model transformation of a grid LPV model into a convex polytope")
     register("reduced-grid", "acstudy_lpv.reduced_grid:make_reduced_grid",
              params="acstudy_lpv.reduced_grid_params:ReducedGridParams",
+             provides=("LpvGridModel", "ReportingModel"),
              summary="balanced reduction of a grid LPV model, states = the tracked outputs")

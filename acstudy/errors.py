@@ -1,0 +1,134 @@
+"""Bad input as ``FILE: key.path: message`` lines: the error classes, and pydantic's validation
+errors turned into (key path, message) pairs with did-you-mean hints."""
+
+from __future__ import annotations
+
+import datetime
+import difflib
+import types
+import typing
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ValidationError
+
+from acstudy.params import shorten
+
+
+class InputError(Exception):
+    """Bad input (a study file, a command-line argument); ``errors`` are (key path, message)
+    pairs, printed one per line as ``FILE: key.path: message``."""
+
+    def __init__(self, file: Path | str, errors: list[tuple[str, str]]):
+        self.file = str(file)
+        self.errors = errors
+        super().__init__("\n".join(
+            f"{_one_line(self.file)}: {_one_line(path) or '(top level)'}: {_one_line(message)}"
+            for path, message in errors))
+
+
+class StudyError(InputError):
+    """An invalid study file."""
+
+
+def _one_line(text: str) -> str:
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
+def pydantic_errors(exc: ValidationError, prefix: str = "",
+                    model: type[BaseModel] | None = None,
+                    data: Any = None) -> list[tuple[str, str]]:
+    """(key path, message) per error; ``model`` (the validated class) names the keys an unknown
+    key could have meant; ``data`` (what was validated, as read from TOML) names the value
+    given where the validated input differs (a TOML date sent as text)."""
+    errors = []
+    for err in exc.errors():
+        loc = list(err["loc"])
+        if loc and loc[-1] == "[key]":  # a table key (a name) failed: report it on its table
+            loc = loc[:-2]
+        path = ".".join(p for p in (prefix, ".".join(str(p) for p in loc)) if p)
+        if err["type"] == "extra_forbidden":
+            message = "unknown key" + suggestion(str(loc[-1]), _keys_at(model, loc[:-1]))
+        elif err["type"] == "missing":
+            message = "required key is missing"
+        else:
+            message = err["msg"]
+            if "input" in err and err["type"] not in ("value_error", "assertion_error"):
+                message += f" (got {_given(_at(data, loc, err['input']))})"
+        errors.append((path, message.removeprefix("Value error, ")))
+    return errors
+
+
+def _at(data: Any, loc: list[Any], default: Any) -> Any:
+    """The value at ``loc`` in ``data``, else ``default``."""
+    for part in loc:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data):
+            data = data[part]
+        else:
+            return default
+    return data
+
+
+def _given(value: Any) -> str:
+    """A value as written in the study: TOML dates and times by their TOML kind."""
+    if isinstance(value, datetime.datetime):
+        return f"the TOML date-time {value.isoformat()}"
+    if isinstance(value, datetime.date):
+        return f"the TOML date {value.isoformat()}"
+    if isinstance(value, datetime.time):
+        return f"the TOML time {value.isoformat()}"
+    return shorten(value)
+
+
+def suggestion(word: str, known: list[str]) -> str:
+    """" (did you mean 'x'?)" for a close match in ``known``, else the list when it is short."""
+    match = difflib.get_close_matches(word, known, n=1, cutoff=0.6)
+    if match:
+        return f" (did you mean {match[0]!r}?)"
+    if 0 < len(known) <= 12:
+        return f" (expected one of: {', '.join(known)})"
+    return ""
+
+
+def hint(word: str, known: Any) -> str:
+    """" (did you mean 'x'?)" when ``known`` has a close match, else ""."""
+    match = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {match[0]!r}?)" if match else ""
+
+
+def _keys_at(model: Any, loc: list[Any]) -> list[str]:
+    """The keys the pydantic model class ``model`` accepts at location ``loc``, if known."""
+    node = model
+    for part in loc:
+        node = _strip(node)
+        if isinstance(node, type) and issubclass(node, BaseModel):
+            node = next((info.annotation for name, info in node.model_fields.items()
+                         if part in (name, info.alias)), None)
+        elif typing.get_origin(node) is dict:
+            node = typing.get_args(node)[1]
+        elif typing.get_origin(node) in (list, tuple) and typing.get_args(node):
+            node = typing.get_args(node)[0]
+        else:
+            return []
+    node = _strip(node)
+    if isinstance(node, type) and issubclass(node, BaseModel):
+        return [info.alias if isinstance(info.alias, str) else name
+                for name, info in node.model_fields.items()]
+    return []
+
+
+def _strip(annotation: Any) -> Any:
+    """``X`` from ``Annotated[X, ...]`` and ``X | None``."""
+    while True:
+        origin = typing.get_origin(annotation)
+        if origin is Annotated:
+            annotation = typing.get_args(annotation)[0]
+        elif origin in (typing.Union, types.UnionType):
+            args = [a for a in typing.get_args(annotation) if a is not type(None)]
+            if len(args) != 1:
+                return annotation
+            annotation = args[0]
+        else:
+            return annotation
