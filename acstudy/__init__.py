@@ -19,8 +19,9 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
   functions generated to C, compiled once and cached, called through ctypes buffers).
 - Files: ``atomic_path``, ``atomic_write_bytes``, ``atomic_write_text`` (atomic writes).
 - Params fields: ``ModelRef`` (names a design model; ``ModelRef[LpvGridModel]`` one with that
-  capability), ``EstimatorRef`` (names an estimator), ``SignalRef["output"]`` (names a plant
-  signal of that kind; ``SignalRef["input", "driven"]`` an input the component drives),
+  capability), ``EstimatorRef`` (names an estimator), ``OutputRef``, ``InputRef``,
+  ``DisturbanceRef``, ``StateRef`` (name a plant signal of that kind), ``DrivenInputRef`` (an
+  input the component drives),
   ``StudyPath`` (a file relative to the study, inside its folder), ``Name`` (a name that may
   become a file name or a key).
 """
@@ -30,7 +31,8 @@ from importlib.metadata import PackageNotFoundError, version
 
 from acstudy.hookspecs import hookimpl
 from acstudy.atomic import atomic_path, atomic_write_bytes, atomic_write_text
-from acstudy.params import EstimatorRef, ModelRef, Name, SignalRef, StudyPath
+from acstudy.params import (DisturbanceRef, DrivenInputRef, EstimatorRef, InputRef, ModelRef, Name,
+                            OutputRef, StateRef, StudyPath)
 from acstudy.protocols import (
     BuildContext,
     Controller,
@@ -91,12 +93,13 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "BuildContext", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
-    "DesignSummary", "Estimator", "EstimatorContext", "EstimatorRef", "Linearization",
+    "DesignSummary", "DisturbanceRef", "DrivenInputRef", "Estimator", "EstimatorContext",
+    "EstimatorRef", "InputRef", "Linearization",
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
-    "OperatingPoint", "Parameter", "ParametricPlant", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
+    "OperatingPoint", "OutputRef", "Parameter", "ParametricPlant", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
     "ReportingModel", "RunTrace", "SafetyBound", "Sensor", "Signal", "SignalContext",
-    "SignalRef", "SignalRoles", "SignalSource",
-    "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
+    "SignalRoles", "SignalSource",
+    "StateRef", "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
     "TrimScaledModel", "atomic_path", "atomic_write_bytes",
     "atomic_write_text", "hookimpl", "plateaus", "__version__",
 ]

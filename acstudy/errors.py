@@ -1,10 +1,12 @@
-"""Bad input as ``FILE: key.path: message`` lines: the error classes, and pydantic's validation
-errors turned into (key path, message) pairs with did-you-mean hints."""
+"""Bad input as ``FILE: key.path: message`` lines: the error classes, pydantic's validation
+errors turned into (key path, message) pairs with did-you-mean hints, and the values pydantic's
+lax mode would have coerced silently (a string or a bool for a number)."""
 
 from __future__ import annotations
 
 import datetime
 import difflib
+import json
 import types
 import typing
 from pathlib import Path
@@ -59,6 +61,46 @@ def pydantic_errors(exc: ValidationError, prefix: str = "",
     return errors
 
 
+#: strict-mode errors of a scalar that lax mode converts: "600" or true for a number, "yes"
+#: or 1 for a bool
+_COERCED = ("float_type", "int_type", "bool_type")
+_MISSING = object()
+
+
+def coercion_errors(model: type[BaseModel], data: dict[str, Any], prefix: str,
+                    context: dict[str, Any]) -> list[tuple[str, str]]:
+    """(key path, message) for each value of ``data`` (a params table, as read from TOML) that
+    ``model`` accepted only by lax conversion: a string, a bool or a TOML date or time for a
+    number, anything but a bool for a bool. Checked in pydantic's strict mode on the JSON form,
+    where arrays still fill tuples and strings paths; what else strict mode refuses (e.g. after a
+    plugin's own before-validator) is not reported, as the lax validation accepted it."""
+    try:
+        model.model_validate_json(_json_text(data), strict=True, context=context)
+    except ValidationError as exc:
+        found = []
+        for err in exc.errors():
+            given = _at(data, list(err["loc"]), _MISSING)
+            toml_scalar = isinstance(given, (str, bool, datetime.date, datetime.time))
+            if err["type"] in _COERCED and (toml_scalar or (
+                    err["type"] == "bool_type" and isinstance(given, (int, float)))):
+                found.append((".".join([prefix, *map(str, err["loc"])]),
+                              f"{err['msg']} (got {_given(given)})"))
+        return found
+    except Exception:  # a plugin validator that only copes with the Python form
+        return []
+    return []
+
+
+def _json_text(data: Any) -> str:
+    """``data`` (parsed TOML) as JSON, TOML dates and times as ISO 8601 strings; NaN and
+    infinities as the literals pydantic reads."""
+    def iso(value: Any) -> str:
+        if isinstance(value, (datetime.date, datetime.time)):
+            return value.isoformat()
+        raise TypeError(f"not a TOML value: {value!r}")
+    return json.dumps(data, default=iso)
+
+
 def _at(data: Any, loc: list[Any], default: Any) -> Any:
     """The value at ``loc`` in ``data``, else ``default``."""
     for part in loc:
@@ -84,7 +126,7 @@ def _given(value: Any) -> str:
 
 def suggestion(word: str, known: list[str]) -> str:
     """" (did you mean 'x'?)" for a close match in ``known``, else the list when it is short."""
-    match = difflib.get_close_matches(word, known, n=1, cutoff=0.6)
+    match = _close(word, known)
     if match:
         return f" (did you mean {match[0]!r}?)"
     if 0 < len(known) <= 12:
@@ -94,8 +136,15 @@ def suggestion(word: str, known: list[str]) -> str:
 
 def hint(word: str, known: Any) -> str:
     """" (did you mean 'x'?)" when ``known`` has a close match, else ""."""
-    match = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    match = _close(word, list(known))
     return f" (did you mean {match[0]!r}?)" if match else ""
+
+
+def _close(word: str, known: list[str]) -> list[str]:
+    """The name of ``known`` that differs from ``word`` only in letter case, else the closest
+    (difflib ratio >= 0.6), as a list of at most one."""
+    same = [name for name in known if name.lower() == word.lower()]
+    return same[:1] or difflib.get_close_matches(word, known, n=1, cutoff=0.6)
 
 
 def _keys_at(model: Any, loc: list[Any]) -> list[str]:

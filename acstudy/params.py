@@ -7,9 +7,9 @@
   ``non_finite_errors`` checks a validated params model for the study loader, so every plugin's
   params follow the rule without doing anything.
 - Files named by a study (``StudyPath``) stay inside the study's folder.
-- References (``ModelRef``, ``EstimatorRef``, ``SignalRef``) name what the study or its plant
-  declares; the study validator finds them anywhere in a params model (nested models, lists,
-  table keys and values) and checks them.
+- References (``ModelRef``, ``EstimatorRef``, ``OutputRef`` and the other ``SignalRef`` types)
+  name what the study or its plant declares; the study validator finds them anywhere in a
+  params model (nested models, lists, table keys and values) and checks them.
 """
 
 from __future__ import annotations
@@ -60,8 +60,9 @@ def shorten(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-class Reference:
-    """A params field type whose value (a ``str``) names something the study declares."""
+class Reference(str):
+    """A params field type whose value (a ``str``) names something the study or its plant
+    declares."""
 
     @classmethod
     def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> core_schema.CoreSchema:
@@ -112,39 +113,50 @@ class EstimatorRef(Reference):
     controller's context and feeds it the measurements and applied inputs each sample."""
 
 
-#: SignalRef kind -> the ``PlantSignals`` group its names come from
+#: signal kind -> the ``PlantSignals`` group its names come from
 SIGNAL_KINDS = {"output": "outputs", "input": "inputs", "disturbance": "disturbances",
                 "state": "states"}
 
 
 class SignalRef(Reference):
-    """``SignalRef[KIND]`` (KIND "output", "input", "disturbance" or "state"): a params field
-    (or table key) naming a signal of the plant; the study validator checks it against the
-    plant's signals.
-
-    ``SignalRef["input", "driven"]``: an input the component drives; one component's params
-    may drive each input from one place only (two PID loops on one input are refused).
-    """
+    """Base of the params field types (or table key types) naming a signal of the plant of
+    one ``kind``: ``OutputRef``, ``InputRef``, ``DrivenInputRef``, ``DisturbanceRef``,
+    ``StateRef``. The study validator checks the name against the plant's signals; a union
+    (``OutputRef | InputRef``) accepts either kind."""
 
     kind: str = ""
     driven: bool = False
 
-    def __class_getitem__(cls, spec: Any) -> type[SignalRef]:
-        kind, *flags = spec if isinstance(spec, tuple) else (spec,)
-        if kind not in SIGNAL_KINDS:
-            raise TypeError(f"SignalRef kind must be one of {', '.join(SIGNAL_KINDS)}, "
-                            f"got {kind!r}")
-        if flags not in ([], ["driven"]) or (flags and kind != "input"):
-            raise TypeError(f'SignalRef takes one flag, "driven", for inputs; got {flags!r}')
-        return _signal_ref(kind, bool(flags))
+
+class OutputRef(SignalRef):
+    """Names an output of the plant."""
+
+    kind = "output"
 
 
-@cache
-def _signal_ref(kind: str, driven: bool) -> type[SignalRef]:
-    flag = ', "driven"' if driven else ""
-    name = f'SignalRef["{kind}"{flag}]'
-    return type(name, (SignalRef,), {"kind": kind, "driven": driven, "__qualname__": name,
-                                     "__module__": __name__})
+class InputRef(SignalRef):
+    """Names an input of the plant."""
+
+    kind = "input"
+
+
+class DrivenInputRef(InputRef):
+    """Names an input the component drives: one component's params may name each driven input
+    once (two PID loops on one input are refused)."""
+
+    driven = True
+
+
+class DisturbanceRef(SignalRef):
+    """Names a disturbance of the plant."""
+
+    kind = "disturbance"
+
+
+class StateRef(SignalRef):
+    """Names a state of the plant."""
+
+    kind = "state"
 
 
 def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:

@@ -2,12 +2,13 @@
 
 Validation has three layers, all reported together as ``FILE: key.path: message`` lines:
 the study schema (strict types, unknown keys are errors), each component's ``params``
-validated by its plugin's own params model in pydantic's strict mode on the JSON form of the
-table (a string or a bool is not a number; arrays fill tuples), and the cross-references
-(``acstudy.studyrefs``: models, estimators and plant signals named by params, the run matrix,
-signal names against the plant's signals). The rules of ``acstudy.params`` hold throughout:
-names that become file names or keys are ``Name``s, numbers are finite, files stay inside the
-study's folder. Reading the file: ``acstudy.studyfile``; error formatting: ``acstudy.errors``.
+validated by its plugin's own params model (and refused where only lax conversion accepted a
+value: a string or a bool for a number, see ``acstudy.errors.coercion_errors``), and the
+cross-references (``acstudy.studyrefs``: models, estimators and plant signals named by params,
+the run matrix, signal names against the plant's signals). The rules of ``acstudy.params`` hold
+throughout: names that become file names or keys are ``Name``s, numbers are finite, files stay
+inside the study's folder. Reading the file: ``acstudy.studyfile``; error formatting:
+``acstudy.errors``.
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ from typing import Annotated, Any, Literal
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
-from acstudy.errors import InputError, StudyError, hint, pydantic_errors
+from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
 from acstudy.plugins import Registry, UnknownComponent
-from acstudy.studyfile import MAX_DEPTH, json_text, parse_toml, too_deep
+from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
 from acstudy.studyrefs import (check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 
@@ -217,18 +218,19 @@ def _validate_params(registry: Registry, kind: str, decl_plugin: str, params: di
         if params:
             errors.append((params_key, f"{kind} {decl_plugin!r} takes no params"))
         return component, None
-    try:  # strict, on the JSON form: "600" or true is not a number, arrays still fill tuples
-        validated = component.params.model_validate_json(
-            json_text(params), strict=True, context={"study_dir": study_dir})
+    context = {"study_dir": study_dir}
+    try:
+        validated = component.params.model_validate(params, context=context)
     except ValidationError as exc:
         errors.extend(pydantic_errors(exc, params_key, component.params, params))
         return component, None
     except Exception as exc:  # a plugin validator that raised something else than ValueError
         errors.append((params_key, f"invalid: {type(exc).__name__}: {exc}"))
         return component, None
-    non_finite = non_finite_errors(validated, params_key)
-    errors.extend(non_finite)
-    return component, None if non_finite else validated
+    refused = coercion_errors(component.params, params, params_key, context) + \
+        non_finite_errors(validated, params_key)
+    errors.extend(refused)
+    return component, None if refused else validated
 
 
 def _validate_signal(registry: Registry, decl: dict[str, Any], key: str, study_dir: Path,

@@ -1,10 +1,7 @@
-"""Reading a study file: UTF-8 TOML of bounded size and nesting, and its values as JSON for
-strict validation."""
+"""Reading a study file: UTF-8 TOML of bounded size and nesting."""
 
 from __future__ import annotations
 
-import datetime
-import json
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -63,13 +60,3 @@ def too_deep(data: Any) -> bool:
         elif isinstance(value, list):
             stack.extend((v, depth + 1) for v in value)
     return False
-
-
-def json_text(data: Any) -> str:
-    """``data`` (parsed TOML) as JSON, TOML dates and times as ISO 8601 strings; NaN and
-    infinities as JSON5 literals, which pydantic reads."""
-    def iso(value: Any) -> str:
-        if isinstance(value, (datetime.date, datetime.time)):
-            return value.isoformat()
-        raise TypeError(f"not a TOML value: {value!r}")
-    return json.dumps(data, default=iso)

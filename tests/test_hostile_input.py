@@ -8,6 +8,7 @@ output directory is not even created). The base is studies/lti-demo.toml (fast t
 from __future__ import annotations
 
 import copy
+import datetime
 import math
 import os
 import time
@@ -134,6 +135,20 @@ def table(csv: str | bytes | None, **extra):
     return change, files
 
 
+def design_models(estimator: tuple[str, str, dict]):
+    """A jacobian-grid on y1, its TP polytope and its reduction, and estimator (name, plugin,
+    params)."""
+    def change(study):
+        study["models"] = {
+            "grid": {"plugin": "jacobian-grid",
+                     "params": {"scheduling": ["y1"], "trim": {"y1": [0.0, 1.0, 3]}}},
+            "tp": {"plugin": "tp-polytope", "params": {"source": "grid"}},
+            "reduced": {"plugin": "reduced-grid", "params": {"source": "grid"}}}
+        name, plugin, params = estimator
+        study["estimators"] = {name: {"plugin": plugin, "params": params}}
+    return change
+
+
 def deep(depth: int) -> str:
     return 'schema = 1\nname = "deep"\nx = ' + "[" * depth + "]" * depth + "\n"
 
@@ -238,6 +253,59 @@ STUDY_CASES = {
     "seed-2-64": (at("run.seeds", [2**64]), {}, "run.seeds.0", "less than 4294967296"),
     "seed-fractional": (at("run.seeds", [1.5]), {}, "run.seeds.0", "valid integer (got 1.5)"),
     "study-seed-2-32": (at("seed", 2**32), {}, "seed", "less than 4294967296"),
+    # types are strict: a string, a bool or a TOML date is not a number (an integer is a float)
+    "duration-string": (at("scenarios.steps.duration", "600"), {}, "scenarios.steps.duration",
+                        "Input should be a valid number (got '600')"),
+    "duration-bool": (at("scenarios.steps.duration", True), {}, "scenarios.steps.duration",
+                      "Input should be a valid number (got True)"),
+    "duration-date": (at("scenarios.steps.duration", datetime.date(2026, 12, 24)), {},
+                      "scenarios.steps.duration", "valid number (got the TOML date 2026-12-24)"),
+    "pid-tau-c-string": (at("controllers.pid-simc.params.loops.0.tau_c", "20"), {},
+                         "controllers.pid-simc.params.loops.0.tau_c",
+                         "Input should be a valid number (got '20')"),
+    "pid-kp-bool": (at("controllers.pid-aggressive.params.loops.1.kp", True), {},
+                    "controllers.pid-aggressive.params.loops.1.kp",
+                    "Input should be a valid number (got True)"),
+    "pid-tau-c-time": (at("controllers.pid-simc.params.loops.0.tau_c", datetime.time(0, 0, 20)),
+                       {}, "controllers.pid-simc.params.loops.0.tau_c",
+                       "valid number (got the TOML time 00:00:20)"),
+    "pid-ti-date-time": (at("controllers.pid-aggressive.params.loops.0.ti",
+                            datetime.datetime(2026, 12, 24, 7, 0)), {},
+                         "controllers.pid-aggressive.params.loops.0.ti",
+                         "valid number (got the TOML date-time 2026-12-24T07:00:00)"),
+    "seeds-bool": (at("run.seeds", [True, 0]), {}, "run.seeds.0",
+                   "Input should be a valid integer (got True)"),
+    "study-seed-bool": (at("seed", True), {}, "seed", "Input should be a valid integer (got True)"),
+    "constant-string": (at("scenarios.steps.references.y2", {"kind": "constant", "value": "1"}),
+                        {}, "scenarios.steps.references.y2.value",
+                        "Input should be a valid number (got '1')"),
+    "lti-matrix-bool": (at("plant.params.A.0.0", True), {}, "plant.params.A.0.0",
+                        "Input should be a valid number (got True)"),
+    "baseline-string": (at("controllers.pid-simc.baseline", "yes"), {},
+                        "controllers.pid-simc.baseline", "valid boolean (got 'yes')"),
+    # signals named by params are the plant's; an input is driven from one place
+    "pid-unknown-output": (at("controllers.pid-simc.params.loops.0.output", "yy1"), {},
+                           "controllers.pid-simc.params.loops.0.output",
+                           "the plant has no output 'yy1' (it has: y1, y2) (did you mean 'y1'?)"),
+    "pid-input-is-an-output": (at("controllers.pid-aggressive.params.loops.1.input", "y2"), {},
+                               "controllers.pid-aggressive.params.loops.1.input",
+                               "the plant has no input 'y2' (it has: v1, v2)"),
+    "pid-input-twice": (at("controllers.pid-simc.params.loops.1.input", "v1"), {},
+                        "controllers.pid-simc.params.loops.1.input",
+                        "input 'v1' is already driven by controllers.pid-simc.params.loops.0.input"),
+    "pid-tuning-point-unknown": (at("controllers.pid-simc.params.tuning_point", {"y1": 0.0,
+                                                                                 "q1": 0.0}),
+                                 {}, "controllers.pid-simc.params.tuning_point.q1",
+                                 "the plant has no output or input 'q1' (it has: y1, y2, v1, v2)"),
+    # a model named by a ModelRef[...] field has the capability the field needs
+    "kalman-on-a-polytope": (design_models(("kf", "kalman", {"model": "tp"})), {},
+                             "estimators.kf.params.model",
+                             "names model 'tp' (tp-polytope), which provides PolytopicModel, "
+                             "ReportingModel; this field needs LpvGridModel"),
+    "ekf-on-a-reduced-grid": (design_models(("kf", "ekf", {"model": "reduced"})), {},
+                              "estimators.kf.params.model",
+                              "names model 'reduced' (reduced-grid), which provides "
+                              "LpvGridModel, ReportingModel; this field needs TrimScaledModel"),
     "study-seed-negative": (at("seed", -3), {}, "seed", "greater than or equal to 0"),
     # files named by a study: table CSV
     "table-directory": (*table(None, file="."), "scenarios.steps.references.y1.file",
@@ -356,7 +424,9 @@ def test_bad_study_is_refused_by_validate(case, tmp_path, capsys):
 
 @pytest.mark.parametrize("case", ["controller-absolute-path", "scenario-nul", "study-name-dotdot",
                                   "duration-inf", "seed-2-64", "table-non-monotone",
-                                  "npz-truncated"])
+                                  "npz-truncated", "duration-string", "pid-tau-c-string",
+                                  "pid-unknown-output", "pid-input-twice",
+                                  "kalman-on-a-polytope"])
 def test_bad_study_is_refused_by_run_and_nothing_is_written(case, tmp_path, capsys,
                                                              monkeypatch):
     path = _write_case(tmp_path, case)

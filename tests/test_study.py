@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import small_study, write_study
@@ -10,6 +11,8 @@ from conftest import small_study, write_study
 from acstudy.cli import main
 from acstudy.plugins import default_registry
 from acstudy.study import load_study
+
+STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
 
 
 def _mutate(change):
@@ -34,6 +37,27 @@ MALFORMED = {
                               "unknown key (did you mean 'scenarios'?)"),
     "wrong-type": (_set(["scenarios", "step", "duration"], "long"), "scenarios.step.duration",
                    "valid number"),
+    "number-as-string": (_set(["scenarios", "step", "duration"], "600"),
+                         "scenarios.step.duration", "Input should be a valid number (got '600')"),
+    "bool-as-number": (_set(["scenarios", "step", "sample_time"], True),
+                       "scenarios.step.sample_time", "Input should be a valid number (got True)"),
+    "bool-as-seed": (_set(["run", "seeds"], [True, 0]), "run.seeds.0",
+                     "Input should be a valid integer (got True)"),
+    "string-as-initial": (_set(["scenarios", "step", "initial"], {"y": "0"}),
+                          "scenarios.step.initial.y", "Input should be a valid number (got '0')"),
+    "plugin-number-as-string": (_set(["controllers", "pi", "params", "loops", 0, "tau_c"], "20"),
+                                "controllers.pi.params.loops.0.tau_c",
+                                "Input should be a valid number (got '20')"),
+    "plugin-bool-as-number": (_set(["controllers", "slow", "params", "loops", 0, "kp"], False),
+                              "controllers.slow.params.loops.0.kp",
+                              "Input should be a valid number (got False)"),
+    "pid-unknown-output": (_set(["controllers", "pi", "params", "loops", 0, "output"], "Y"),
+                           "controllers.pi.params.loops.0.output",
+                           "the plant has no output 'Y' (it has: y) (did you mean 'y'?)"),
+    "pid-input-twice": (_set(["controllers", "pi", "params", "loops"],
+                             [{"output": "y", "input": "u", "kp": 1.0, "ti": 1.0}] * 2),
+                        "controllers.pi.params.loops.1.input",
+                        "input 'u' is already driven by controllers.pi.params.loops.0.input"),
     "negative-duration": (_set(["scenarios", "step", "duration"], -5.0),
                           "scenarios.step.duration", "greater than 0"),
     "unknown-plugin": (_set(["controllers", "pi", "plugin"], "pdi"), "controllers.pi.plugin",
@@ -97,6 +121,22 @@ def test_malformed_study_exit_2_with_key_path(case, tmp_path, capsys):
     assert f": {key_path}: " in err, err
     assert expected in err, err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.name)
+def test_every_shipped_study_validates(path):
+    study = load_study(path, default_registry())
+    assert study.runs and study.decl.name == path.stem
+
+
+def test_integers_are_accepted_for_floats(tmp_path):
+    data = small_study()
+    data["scenarios"]["step"].update(duration=20, sample_time=1, initial={"y": 0})
+    data["controllers"]["pi"]["params"]["loops"][0].update(kp=2, ti=2, tau_c=20)
+    study = load_study(write_study(tmp_path / "ints.toml", data), default_registry())
+    loop = study.params["controllers.pi"].loops[0]
+    assert (study.decl.scenarios["step"].duration, loop.kp) == (20.0, 2.0)
+    assert type(study.decl.scenarios["step"].duration) is float and type(loop.tau_c) is float
 
 
 def test_toml_syntax_error(tmp_path, capsys):

@@ -47,8 +47,8 @@ from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from acstudy import (EstimatorContext, LpvGridModel, ModelRef, OperatingPoint, Plant,
-                     Signal, SignalRef, TrimScaledModel)
+from acstudy import (DisturbanceRef, EstimatorContext, InputRef, LpvGridModel, ModelRef,
+                     OperatingPoint, OutputRef, Plant, Signal, TrimScaledModel)
 
 
 class DisturbanceSteps(BaseModel):
@@ -62,15 +62,15 @@ class KalmanParams(BaseModel):
     model: ModelRef[LpvGridModel] | None = Field(
         None, description="A grid LPV design model (e.g. jacobian-grid) evaluated at the "
                           "operating point; none: the plant's linearization there.")
-    measurements: list[SignalRef["output"]] | None = Field(
+    measurements: list[OutputRef] | None = Field(
         None, description="Measured outputs the filter uses (default: every measured output).")
-    outputs: list[SignalRef["output"]] | None = Field(
+    outputs: list[OutputRef] | None = Field(
         None, description="Outputs to estimate, e.g. the scheduling signals (default: the "
                           "used measurements).")
     disturbance_model: Literal["output", "input"] = Field(
         "output", description='Integrating disturbances on each used measurement ("output") '
                               'or on each plant input ("input").')
-    measurement_noise: dict[SignalRef["output"], PositiveFloat] = Field(
+    measurement_noise: dict[OutputRef, PositiveFloat] = Field(
         default_factory=dict, description="Standard deviation per used measurement, output "
                                           "unit (default: the plant's sensor noise).")
     state_noise: dict[str, PositiveFloat] = Field(
@@ -79,7 +79,7 @@ class KalmanParams(BaseModel):
     state_noise_fraction: PositiveFloat = Field(
         1e-4, description="Intensity of the states not in state_noise: this fraction of the "
                           "state's operating value (1 where that is 0) per sqrt(s).")
-    disturbance_noise: dict[SignalRef["output"] | SignalRef["input"], PositiveFloat] = Field(
+    disturbance_noise: dict[OutputRef | InputRef, PositiveFloat] = Field(
         default_factory=dict, description="Random-walk intensity per disturbance (named by its "
                                           "output or input), unit / sqrt(s).")
     disturbance_bandwidth: PositiveFloat = Field(
@@ -87,7 +87,7 @@ class KalmanParams(BaseModel):
                          "offset at about this bandwidth, rad/s (noise std x sqrt(Ts) x "
                          "bandwidth); an input disturbance gets 1 % of |u0| (1 where 0) x "
                          "bandwidth.")
-    disturbance_steps: dict[SignalRef["disturbance"], DisturbanceSteps] = Field(
+    disturbance_steps: dict[DisturbanceRef, DisturbanceSteps] = Field(
         default_factory=dict, description='disturbance_model = "input": plant disturbances '
                                           'whose stated steps the input disturbances follow, '
                                           'e.g. m_ea = { size = 0.03, interval = 50 }: input '

@@ -7,7 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat
 
-from acstudy import EstimatorRef, LpvGridModel, ModelRef, PolytopicModel, SignalRef
+from acstudy import (DisturbanceRef, EstimatorRef, InputRef, LpvGridModel, ModelRef, OutputRef,
+                     PolytopicModel)
 
 
 class OutputWeight(BaseModel):
@@ -25,13 +26,13 @@ class HinfLpvParams(BaseModel):
     synthesis: Literal["polytopic", "grid"] = Field(
         "polytopic", description='"polytopic": quadratic design on the TP vertices; "grid": '
                                  'gridded LPV design on design points of a grid model.')
-    design_points: dict[SignalRef["output"], int] = Field(
+    design_points: dict[OutputRef, int] = Field(
         default_factory=dict, description="grid synthesis: points per scheduling signal of the "
                                           "design grid over the model's box (default 3 each).")
     lyapunov: Literal["constant", "affine"] = Field(
         "constant", description="grid synthesis: X constant (any parameter rate) or affine in "
                                 "p (rates bounded by rate_bounds).")
-    rate_bounds: dict[SignalRef["output"], PositiveFloat] = Field(
+    rate_bounds: dict[OutputRef, PositiveFloat] = Field(
         default_factory=dict, description="grid synthesis with an affine X: |dp/dt| bound per "
                                           "scheduling signal, its unit per second.")
     weights: Literal["default", "paper"] = Field(
@@ -49,9 +50,9 @@ class HinfLpvParams(BaseModel):
     noise: list[float] | None = Field(None, description="Noise level per tracked output, "
                                                         "physical units (default 500 Pa, "
                                                         "0.2 K or 1 % of the scale).")
-    disturbances: list[SignalRef["disturbance"]] = Field(default_factory=lambda: ["m_ea", "m_ca"],
+    disturbances: list[DisturbanceRef] = Field(default_factory=lambda: ["m_ea", "m_ca"],
                                     description="Disturbance channels in the design.")
-    scales: dict[SignalRef["output"] | SignalRef["input"] | SignalRef["disturbance"],
+    scales: dict[OutputRef | InputRef | DisturbanceRef,
                  PositiveFloat] = Field(default_factory=dict,
                                              description="Physical unit per design unit, by "
                                                          "signal name (defaults: kPa, K, 1000 "

@@ -17,15 +17,14 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from acstudy import ControllerContext, OperatingPoint, Signal, SignalRef
+from acstudy import (ControllerContext, DrivenInputRef, InputRef, OperatingPoint, OutputRef,
+                     Signal)
 
 
 class LoopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    output: SignalRef["output"] = Field(description="Controlled output (must have a "
-                                                     "reference).")
-    input: SignalRef["input", "driven"] = Field(description="Manipulated input (one loop "
-                                                            "per input).")
+    output: OutputRef = Field(description="Controlled output (must have a reference).")
+    input: DrivenInputRef = Field(description="Manipulated input (one loop per input).")
     kp: float | None = Field(None, description="Proportional gain, input unit / output unit. "
                                                "Omit to tune by SIMC.")
     ti: float | None = Field(None, gt=0, description="Integral time, s (with kp).")
@@ -46,7 +45,7 @@ class LoopParams(BaseModel):
 class PidParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     loops: list[LoopParams] = Field(min_length=1, description="One loop per pairing.")
-    tuning_point: dict[SignalRef["output"] | SignalRef["input"], float] | None = Field(
+    tuning_point: dict[OutputRef | InputRef, float] | None = Field(
         None, description="Trim targets of the SIMC tuning point (default: each run's "
                           "initial operating point, tuned once per point).")
 

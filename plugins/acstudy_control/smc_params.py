@@ -7,7 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat
 
-from acstudy import EstimatorRef, LpvGridModel, ModelRef, SignalRef, TrimScaledModel
+from acstudy import (DisturbanceRef, EstimatorRef, InputRef, LpvGridModel, ModelRef, OutputRef,
+                     TrimScaledModel)
 
 
 class SurfaceParams(BaseModel):
@@ -40,19 +41,19 @@ class SmcParams(BaseModel):
                                  'G(0): "residence" A = -diag(1 / T) with the paired '
                                  'channels\' mean residence times; "moments" A = G(0) '
                                  'G\'(0)^-1 (every channel\'s first moment).')
-    surfaces: dict[SignalRef["output"], SurfaceParams] = Field(
+    surfaces: dict[OutputRef, SurfaceParams] = Field(
         description="One sliding surface per tracked output (as many as the plant has inputs), "
                     "by output name.")
     switching: Literal["boundary-layer", "super-twisting"] = Field(
         "boundary-layer", description='"boundary-layer": v = -K sat(s / phi), K = bound + '
                                       'margin; "super-twisting": v = -k1 |s|^1/2 sign(s) + nu, '
                                       'dnu/dt = -k2 sign(s), gains from model_error_rate.')
-    disturbance_range: dict[SignalRef["disturbance"], NonNegativeFloat] = Field(
+    disturbance_range: dict[DisturbanceRef, NonNegativeFloat] = Field(
         default_factory=dict, description="Largest |d - d_trim| of each plant disturbance the "
                                           "gains must reject, its unit (e.g. m_ea = 0.03 "
                                           "kg/s); its effect on ds/dt through the model is "
                                           "added to the bound.")
-    rate_limits: dict[SignalRef["input"], PositiveFloat] = Field(
+    rate_limits: dict[InputRef, PositiveFloat] = Field(
         default_factory=dict, description="Largest |du/dt| per input, its unit / s (the "
                                           "actuator limits come from the plant).")
     disturbance_filter: NonNegativeFloat = Field(

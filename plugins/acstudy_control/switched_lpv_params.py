@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import Field, NonNegativeFloat
 
-from acstudy import LpvGridModel, ModelRef, SignalRef
+from acstudy import LpvGridModel, ModelRef, OutputRef
 from acstudy_control.hinf_lpv_params import HinfLpvParams
 
 
@@ -26,7 +26,7 @@ class SwitchedLpvParams(HinfLpvParams):
     backoff: float = Field(
         1.1, gt=1.0, description="gamma = backoff x gamma_opt (default 1.1: at 1.03 the feasible "
                                  "set is too thin for the solver on the A/C model, measured).")
-    subsets: list[dict[SignalRef["output"], tuple[float, float]]] = Field(
+    subsets: list[dict[OutputRef, tuple[float, float]]] = Field(
         min_length=1,
         description="The overlapping subsets of the model's box, in order along one scheduling "
                     "signal: per subset {signal = [lower, upper]}, each overlapping the next, "
