@@ -41,14 +41,15 @@ def pydantic_errors(exc: ValidationError, prefix: str = "",
                     model: type[BaseModel] | None = None,
                     data: Any = None) -> list[tuple[str, str]]:
     """(key path, message) per error; ``model`` (the validated class) names the keys an unknown
-    key could have meant; ``data`` (what was validated, as read from TOML) names the value
-    given where the validated input differs (a TOML date sent as text)."""
-    errors = []
+    key could have meant; ``data`` (what was validated, as read from TOML) locates the value
+    given, so that the errors of a union's members on one scalar are one error at its key."""
+    errors: list[tuple[str, str]] = []
     for err in exc.errors():
         loc = list(err["loc"])
         if loc and loc[-1] == "[key]":  # a table key (a name) failed: report it on its table
             loc = loc[:-2]
-        path = ".".join(p for p in (prefix, ".".join(str(p) for p in loc)) if p)
+        given, depth = _at(data, loc, err.get("input"))
+        path = ".".join(p for p in (prefix, ".".join(str(p) for p in loc[:depth])) if p)
         if err["type"] == "extra_forbidden":
             message = "unknown key" + suggestion(str(loc[-1]), _keys_at(model, loc[:-1]))
         elif err["type"] == "missing":
@@ -56,8 +57,9 @@ def pydantic_errors(exc: ValidationError, prefix: str = "",
         else:
             message = err["msg"]
             if "input" in err and err["type"] not in ("value_error", "assertion_error"):
-                message += f" (got {_given(_at(data, loc, err['input']))})"
-        errors.append((path, message.removeprefix("Value error, ")))
+                message += f" (got {_given(given)})"
+        if depth == len(loc) or all(path != known for known, _ in errors):
+            errors.append((path, message.removeprefix("Value error, ")))
     return errors
 
 
@@ -77,15 +79,15 @@ def coercion_errors(model: type[BaseModel], data: dict[str, Any], prefix: str,
     try:
         model.model_validate_json(_json_text(data), strict=True, context=context)
     except ValidationError as exc:
-        found = []
+        found: dict[str, str] = {}  # key path -> message (the first of a union's members)
         for err in exc.errors():
-            given = _at(data, list(err["loc"]), _MISSING)
+            given, depth = _at(data, list(err["loc"]), _MISSING)
             toml_scalar = isinstance(given, (str, bool, datetime.date, datetime.time))
             if err["type"] in _COERCED and (toml_scalar or (
                     err["type"] == "bool_type" and isinstance(given, (int, float)))):
-                found.append((".".join([prefix, *map(str, err["loc"])]),
-                              f"{err['msg']} (got {_given(given)})"))
-        return found
+                path = ".".join([prefix, *map(str, err["loc"][:depth])])
+                found.setdefault(path, f"{err['msg']} (got {_given(given)})")
+        return list(found.items())
     except Exception:  # a plugin validator that only copes with the Python form
         return []
     return []
@@ -101,16 +103,20 @@ def _json_text(data: Any) -> str:
     return json.dumps(data, default=iso)
 
 
-def _at(data: Any, loc: list[Any], default: Any) -> Any:
-    """The value at ``loc`` in ``data``, else ``default``."""
-    for part in loc:
+def _at(data: Any, loc: list[Any], default: Any) -> tuple[Any, int]:
+    """The value at ``loc`` in ``data`` and how many parts of ``loc`` lead to it: fewer when a
+    scalar is reached first (the rest name a union's members, ``float`` in ``("kp",
+    "float")``); (``default``, ``len(loc)``) when ``loc`` leads nowhere in ``data``."""
+    for depth, part in enumerate(loc):
         if isinstance(data, dict) and part in data:
             data = data[part]
         elif isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data):
             data = data[part]
+        elif isinstance(data, (dict, list)) or data is None:
+            return default, len(loc)
         else:
-            return default
-    return data
+            return data, depth
+    return data, len(loc)
 
 
 def _given(value: Any) -> str:

@@ -23,9 +23,9 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
 from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
-from acstudy.plugins import Registry, UnknownComponent
+from acstudy.plugins import Component, Registry, UnknownComponent
 from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
-from acstudy.studyrefs import (check_case_collisions, check_cycles, check_references,
+from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 
 __all__ = ["InputError", "RunSpec", "Study", "StudyDecl", "StudyError", "load_study",
@@ -269,8 +269,8 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
     params: dict[str, BaseModel | None] = {}
-    found: dict[str, list] = {}  # component key -> the references in its params
-    builders: dict[str, Any] = {}  # model name -> its builder component
+    found: dict[str, list[Found]] = {}  # component key -> the references in its params
+    builders: dict[str, Component | None] = {}  # model name -> its builder
 
     plant_component, params["plant"] = _validate_params(
         registry, "plant", decl.plant.plugin, decl.plant.params, "plant", study_dir, errors)

@@ -1,6 +1,6 @@
 """Cross-references of a study, checked after each component's params validated.
 
-Params fields (and table keys) typed ``ModelRef``, ``EstimatorRef`` or ``SignalRef`` are found
+Params fields (and table keys) typed ``ModelRef``, ``EstimatorRef`` or a ``SignalRef`` type are
 anywhere in a validated params model: nested models, lists, tuples, table keys and values. A
 model reference must name a declared model, not the component itself, without cycles, and one
 whose builder provides the capabilities the field needs; an estimator reference a declared
@@ -12,16 +12,20 @@ from __future__ import annotations
 
 import types
 import typing
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import BaseModel
 
 from acstudy.errors import hint
 from acstudy.measurements import MeasurementError, Measurements
-from acstudy.params import SIGNAL_KINDS, EstimatorRef, ModelRef, SignalRef, Reference
+from acstudy.params import SIGNAL_KINDS, EstimatorRef, ModelRef, Reference, SignalRef
+
+if TYPE_CHECKING:
+    from acstudy.plugins import Component
+    from acstudy.study import StudyDecl
 
 #: (key path, value, the reference types it may be: several for a union such as
-#: ``SignalRef["output"] | SignalRef["input"]``)
+#: ``OutputRef | InputRef``)
 Found = tuple[str, str, tuple[type[Reference], ...]]
 
 
@@ -73,7 +77,8 @@ def _of(kinds: tuple[type[Reference], ...], base: type[Reference]) -> bool:
     return issubclass(kinds[0], base)
 
 
-def check_references(decl: Any, found: dict[str, list[Found]], builders: dict[str, Any],
+def check_references(decl: StudyDecl, found: dict[str, list[Found]],
+                     builders: dict[str, Component | None],
                      errors: list[tuple[str, str]]
                      ) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
     """Check the model, estimator and driven-input references of each component (key
@@ -107,8 +112,8 @@ def check_references(decl: Any, found: dict[str, list[Found]], builders: dict[st
     return model_refs, estimator_refs
 
 
-def _check_model(decl: Any, key: str, path: str, name: str, ref: type[ModelRef], builder: Any,
-                 errors: list[tuple[str, str]]) -> bool:
+def _check_model(decl: StudyDecl, key: str, path: str, name: str, ref: type[ModelRef],
+                 builder: Component | None, errors: list[tuple[str, str]]) -> bool:
     """Whether model reference ``name`` is usable; else its error is appended."""
     if name not in decl.models:
         declared = ", ".join(decl.models) or "none"
@@ -152,7 +157,7 @@ def check_cycles(refs: dict[str, list[str]], errors: list[tuple[str, str]]) -> N
             visit(key.split(".", 1)[1], [])
 
 
-def check_case_collisions(decl: Any, errors: list[tuple[str, str]]) -> None:
+def check_case_collisions(decl: StudyDecl, errors: list[tuple[str, str]]) -> None:
     """Names of one section must differ in more than letter case: their result files would
     collide on a case-insensitive file system."""
     for section in ("models", "estimators", "controllers", "scenarios"):
@@ -165,8 +170,8 @@ def check_case_collisions(decl: Any, errors: list[tuple[str, str]]) -> None:
                                "systems)"))
 
 
-def check_signal_names(decl: Any, component: Any, plant_params: Any, found: list[Found],
-                       errors: list[tuple[str, str]]) -> None:
+def check_signal_names(decl: StudyDecl, component: Component, plant_params: Any,
+                       found: list[Found], errors: list[tuple[str, str]]) -> None:
     """The scenarios' signal names and the params' signal references (``found``) against the
     signals of the plant ``component`` declares for ``plant_params``."""
     try:

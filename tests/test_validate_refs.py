@@ -51,6 +51,7 @@ class TypedParams(BaseModel):
     on: bool = False
     box: tuple[float, float] = (0.0, 1.0)
     file: Path | None = None
+    level: float | list[float] = 0.0  # a union: pydantic's errors name its members
 
 
 class PercentParams(TypedParams):
@@ -239,6 +240,8 @@ def test_arrays_fill_tuples_strings_paths_and_ints_are_floats(registry, plugin):
     ("on", "yes", "Input should be a valid boolean (got 'yes')"),
     ("on", 1, "Input should be a valid boolean (got 1)"),
     ("box", [1, "2"], "Input should be a valid number (got '2')"),
+    ("level", True, "Input should be a valid number (got True)"),
+    ("level", datetime.time(7, 30), "Input should be a valid number (got the TOML time 07:30:00)"),
 ])
 def test_lax_conversions_are_refused_with_the_key(registry, key, value, message):
     path = f"controllers.c.params.{key}" + (".1" if key == "box" else "")
