@@ -2,11 +2,10 @@
 
 Params fields (and table keys) typed ``ModelRef``, ``EstimatorRef`` or a ``SignalRef`` type
 (``OutputRef``, ``InputRef``, ...) are found anywhere in a validated params model: nested
-models, lists, tuples, table keys and values. A
-model reference must name a declared model, not the component itself, without cycles, and one
-whose builder provides the capabilities the field needs; an estimator reference a declared
-estimator; a driven input is driven from one place per component; signal references and the
-scenarios' signal names must be signals of the plant.
+models, lists, tuples, table keys and values. A model reference must name a declared model, not
+the component itself, without cycles, and one whose builder provides the capabilities the field
+needs; an estimator reference a declared estimator; a driven input is driven from one place per
+component; signal references and the scenarios' signal names must be signals of the plant.
 """
 
 from __future__ import annotations
