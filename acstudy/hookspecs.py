@@ -3,14 +3,16 @@
 A plugin is a module registered under the ``acstudy`` entry-point group that implements any of
 these hooks with ``@acstudy.hookimpl``. Each hook receives ``register``, a callable::
 
-    register(name, factory, *, params=None, summary="", signals=None)
+    register(name, factory, *, params=None, summary="", signals=None, provides=None)
 
 name: the component's name in study files (unique per kind across all plugins);
 factory: builds the component (signatures below); params: a pydantic model validating the
 component's ``params`` table in the study file (its fields typed ``acstudy.ModelRef`` name design
 models the component needs, ``acstudy.EstimatorRef`` the estimators a controller uses);
 summary: one line for ``acstudy plugins``; signals (plants only): ``signals(params) ->
-PlantSignals``, so that validating a study does not build the plant.
+PlantSignals``, so that validating a study does not build the plant; provides (model builders
+only): the capability Protocols its models satisfy (classes or names, e.g. ``("LpvGridModel",
+"TrimScaledModel")``), checked against ``ModelRef[...]`` fields without building the model.
 
 factory, params and signals may be ``"package.module:attribute"`` strings, imported when the
 component is first used: the hook module then stays cheap to import, and ``acstudy plugins``
