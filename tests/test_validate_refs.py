@@ -179,6 +179,15 @@ def test_a_model_with_the_capability_or_undeclared_passes(registry, field, build
     assert study.model_refs["controllers.c"] == ["m"]
 
 
+def test_model_ref_takes_capability_classes():
+    assert ModelRef[LpvGridModel, TrimScaledModel].needs == (("LpvGridModel",),
+                                                             ("TrimScaledModel",))
+    assert ModelRef[PolytopicModel | LpvGridModel].needs == (("PolytopicModel", "LpvGridModel"),)
+    assert ModelRef[LpvGridModel] is ModelRef[LpvGridModel]
+    with pytest.raises(TypeError, match="takes capability classes"):
+        ModelRef["LpvGridModel"]
+
+
 @pytest.mark.parametrize("provides, kind, message", [
     (("LpvGrid",), "model_builder", "provides= takes capability classes"),
     ((LpvGridModel,), "controller", "provides= is for model builders"),
