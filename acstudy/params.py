@@ -7,6 +7,9 @@
   ``non_finite_errors`` checks a validated params model for the study loader, so every plugin's
   params follow the rule without doing anything.
 - Files named by a study (``StudyPath``) stay inside the study's folder.
+- References (``ModelRef``, ``EstimatorRef``, ``OutputRef`` and the other ``SignalRef`` types)
+  name what the study or its plant declares; the study validator finds them anywhere in a
+  params model (nested models, lists, table keys and values) and checks them.
 """
 
 from __future__ import annotations
@@ -14,12 +17,16 @@ from __future__ import annotations
 import math
 import os
 import re
+import types
+import typing
+from functools import cache
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ValidationInfo, WithJsonSchema
 from pydantic.fields import FieldInfo
+from pydantic_core import core_schema
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_]*(-[A-Za-z0-9_]+)*$"
 NAME_MAX_LENGTH = 64
@@ -53,33 +60,103 @@ def shorten(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-class _ModelRefMarker:
-    """Marks a params field whose value names a design model declared in the study."""
+class Reference(str):
+    """A params field type whose value (a ``str``) names something the study or its plant
+    declares."""
 
-    def __repr__(self) -> str:
-        return "ModelRef"
-
-
-MODEL_REF = _ModelRefMarker()
-
-ModelRef = Annotated[str, MODEL_REF]
-"""A params field typed ``ModelRef`` names a ``[models.NAME]`` section; the study validator checks
-it and the runner builds that model first and passes it in the component's context."""
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: Any) -> core_schema.CoreSchema:
+        return core_schema.str_schema()
 
 
-class _EstimatorRefMarker:
-    """Marks a params field whose value names an estimator declared in the study."""
+class ModelRef(Reference):
+    """A params field typed ``ModelRef`` names a ``[models.NAME]`` section; the study validator
+    checks it and the runner builds that model first and passes it in the component's context.
 
-    def __repr__(self) -> str:
-        return "EstimatorRef"
+    ``ModelRef[Capability]`` also states what the model must provide (the capability Protocols
+    of ``acstudy.protocols``: ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``):
+    ``ModelRef[A, B]`` needs both, ``ModelRef[A | B]`` either. The validator refuses a model
+    whose builder declares (``register(..., provides=...)``) that it lacks them.
+    """
+
+    #: per entry, the capability names of which the model must provide one
+    needs: tuple[tuple[str, ...], ...] = ()
+
+    def __class_getitem__(cls, capabilities: Any) -> type[ModelRef]:
+        items = capabilities if isinstance(capabilities, tuple) else (capabilities,)
+        return _model_ref(tuple(tuple(_capability_name(c) for c in _members(item))
+                                for item in items))
 
 
-ESTIMATOR_REF = _EstimatorRefMarker()
+def _members(item: Any) -> tuple[Any, ...]:
+    return typing.get_args(item) if typing.get_origin(item) in (
+        typing.Union, types.UnionType) else (item,)
 
-EstimatorRef = Annotated[str, ESTIMATOR_REF]
-"""A controller params field typed ``EstimatorRef`` names an ``[estimators.NAME]`` section; the
-runner designs that estimator at the run's operating point, passes it in the controller's context
-and feeds it the measurements and applied inputs each sample."""
+
+def _capability_name(capability: Any) -> str:
+    if not isinstance(capability, type):
+        raise TypeError(f"ModelRef[...] takes capability classes such as LpvGridModel, got "
+                        f"{capability!r}")
+    return capability.__name__
+
+
+@cache
+def _model_ref(needs: tuple[tuple[str, ...], ...]) -> type[ModelRef]:
+    name = f"ModelRef[{', '.join(' | '.join(alternatives) for alternatives in needs)}]"
+    return type(name, (ModelRef,), {"needs": needs, "__qualname__": name,
+                                    "__module__": __name__})
+
+
+class EstimatorRef(Reference):
+    """A controller params field typed ``EstimatorRef`` names an ``[estimators.NAME]`` section;
+    the runner designs that estimator at the run's operating point, passes it in the
+    controller's context and feeds it the measurements and applied inputs each sample."""
+
+
+#: signal kind -> the ``PlantSignals`` group its names come from
+SIGNAL_KINDS = {"output": "outputs", "input": "inputs", "disturbance": "disturbances",
+                "state": "states"}
+
+
+class SignalRef(Reference):
+    """Base of the params field types (or table key types) naming a signal of the plant of
+    one ``kind``: ``OutputRef``, ``InputRef``, ``DrivenInputRef``, ``DisturbanceRef``,
+    ``StateRef``. The study validator checks the name against the plant's signals; a union
+    (``OutputRef | InputRef``) accepts either kind."""
+
+    kind: str = ""
+    driven: bool = False
+
+
+class OutputRef(SignalRef):
+    """Names an output of the plant."""
+
+    kind = "output"
+
+
+class InputRef(SignalRef):
+    """Names an input of the plant."""
+
+    kind = "input"
+
+
+class DrivenInputRef(InputRef):
+    """Names an input the component drives: one component's params may name each driven input
+    once (two PID loops on one input are refused)."""
+
+    driven = True
+
+
+class DisturbanceRef(SignalRef):
+    """Names a disturbance of the plant."""
+
+    kind = "disturbance"
+
+
+class StateRef(SignalRef):
+    """Names a state of the plant."""
+
+    kind = "state"
 
 
 def _resolve_study_path(value: Path, info: ValidationInfo) -> Path:
