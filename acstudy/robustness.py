@@ -10,13 +10,43 @@ index of a plant is its mean over the seeds run on it. Lower is better for every
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
 import pandas as pd
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import stats
 
+class FailureCriterion(BaseModel):
+    """A run counts as failed when its ``metric`` (of ``signal``) is below ``below`` or above
+    ``above`` (one of the two), or is missing."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    metric: str
+    signal: str = ""
+    below: float | None = None
+    above: float | None = None
+
+    @model_validator(mode="after")
+    def _one_side(self):
+        if (self.below is None) == (self.above is None):
+            raise ValueError("give exactly one of below and above")
+        return self
+
+
+class RobustnessDecl(BaseModel):
+    """``[robustness]``: what counts as a failed run beyond a run that stopped."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    failure: list[FailureCriterion] = Field(
+        default_factory=list, description="Criteria on metrics, e.g. { metric = \"min_SH\", "
+                                          "signal = \"SH\", below = 1.0 }.")
+    bootstrap: Annotated[int, Field(ge=100, le=100_000)] = Field(
+        2000, description="Bootstrap resamples of the paired comparison.")
+
+
 PERCENTILES = (50, 90, 99)
-#: bootstrap resamples of the paired comparison, and its seed (results are reproducible)
-BOOTSTRAP_SAMPLES = 2000
+#: the bootstrap's seed (results are reproducible)
 BOOTSTRAP_SEED = 0
 
 
@@ -65,10 +95,11 @@ def mean_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float
     return mean, float(half)
 
 
-def paired(values: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+def paired(values: pd.DataFrame, level: float = 0.95, samples: int = 2000) -> pd.DataFrame:
     """For each scenario and ordered pair of controllers (a, b): over the plants both ran on,
     ``wins`` = the fraction where a's index is lower than b's (a tie counts one half), with the
-    percentile bootstrap ``level`` interval over plants (``low``, ``high``), and ``plants``."""
+    percentile bootstrap ``level`` interval over plants (``samples`` resamples; ``low``,
+    ``high``), and ``plants``."""
     plants = per_plant(values)
     rows = []
     rng = np.random.default_rng(BOOTSTRAP_SEED)
@@ -83,7 +114,7 @@ def paired(values: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
                 if both.empty:
                     continue
                 score = np.where(both[a] < both[b], 1.0, np.where(both[a] == both[b], 0.5, 0.0))
-                draws = rng.integers(0, len(score), size=(BOOTSTRAP_SAMPLES, len(score)))
+                draws = rng.integers(0, len(score), size=(samples, len(score)))
                 boot = score[draws].mean(axis=1)
                 tail = 50 * (1 - level)
                 rows.append({"scenario": scenario, "a": a, "b": b, "wins": score.mean(),
@@ -132,24 +163,21 @@ def most_influential(values: pd.DataFrame, variants: pd.DataFrame) -> pd.DataFra
 
 
 def failures(runs: pd.DataFrame, metrics: pd.DataFrame,
-             criteria: list[dict]) -> pd.DataFrame:
+             criteria: list[FailureCriterion]) -> pd.DataFrame:
     """Per run: whether it failed and why. ``runs`` has run_id, controller, scenario, variant,
-    seed, status, reason (the manifest's runs); a run fails when its status is not "ok", or
-    when a criterion ``{"metric", "signal", "below" or "above"}`` holds for its value (a
-    missing value fails the criterion: the run did not show it holds). ``why`` names the first
-    reason."""
+    seed, status (the manifest's runs); a run fails when its status is not "ok", or when a
+    criterion holds for its value (a missing value fails the criterion: the run did not show
+    it holds). ``why`` names the first reason."""
     table = runs[["run_id", "controller", "scenario", "variant", "seed", "status"]].copy()
     why = np.where(table["status"] != "ok", "run failed", "")
-    for criterion in criteria:
-        rows = metrics[(metrics["metric"] == criterion["metric"])
-                       & (metrics["signal"] == criterion.get("signal", ""))]
+    for c in criteria:
+        rows = metrics[(metrics["metric"] == c.metric) & (metrics["signal"] == c.signal)]
         value = table["run_id"].map(rows.set_index("run_id")["value"])
-        if "below" in criterion:
-            hit, text = ~(value >= criterion["below"]), f"below {criterion['below']:g}"
+        if c.below is not None:
+            hit, text = ~(value >= c.below), f"below {c.below:g}"
         else:
-            hit, text = ~(value <= criterion["above"]), f"above {criterion['above']:g}"
-        label = f"{criterion['metric']}" + (f" of {criterion['signal']}"
-                                            if criterion.get("signal") else "") + f" {text}"
+            hit, text = ~(value <= c.above), f"above {c.above:g}"
+        label = c.metric + (f" of {c.signal}" if c.signal else "") + f" {text}"
         why = np.where((why == "") & hit.to_numpy(), label, why)
     table["failed"] = why != ""
     table["why"] = why

@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from acstudy.robustness import (failure_rates, failures, index_values, mean_interval,
-                                most_influential, paired, ranking, spread)
+from acstudy.robustness import (FailureCriterion, failure_rates, failures, index_values,
+                                mean_interval, most_influential, paired, ranking, spread)
 
 
 def _table(values: dict[str, list[float]], seeds: int = 1, scenario: str = "s") -> pd.DataFrame:
@@ -78,8 +78,8 @@ def test_failures_by_status_and_declared_criteria():
                             "metric": ["min_SH", "min_SH", "min_SH", "excursion", "excursion"],
                             "signal": ["SH", "SH", "SH", "pe", "pe"],
                             "value": [3.0, 0.5, 2.0, 10.0, 45.0]})
-    criteria = [{"metric": "min_SH", "signal": "SH", "below": 1.0},
-                {"metric": "excursion", "signal": "pe", "above": 30.0}]
+    criteria = [FailureCriterion(metric="min_SH", signal="SH", below=1.0),
+                FailureCriterion(metric="excursion", signal="pe", above=30.0)]
     table = failures(runs, metrics, criteria).set_index("run_id")
     assert table["why"].to_dict() == {"r0": "", "r1": "run failed",
                                       "r2": "min_SH of SH below 1", "r3": "excursion of pe above 30"}
