@@ -10,7 +10,8 @@ problems here are bounded, so "unbounded" is a numerical failure).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 
 import cvxpy as cp
 import numpy as np
@@ -18,13 +19,17 @@ import numpy as np
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 ACCEPT_VIOLATION = 1e-7  # largest relative violation accepted from an "inaccurate" solution
 
-_SOLVER_OPTIONS: dict[str, tuple[dict, ...]] = {  # attempts per solver, in order
-    "CLARABEL": ({"max_iter": 400},
-                 {"max_iter": 400, "static_regularization_constant": 1e-7,
-                  "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}),
-    "SCS": ({"eps": 1e-8, "max_iters": 20_000},),
-}
-_TIME_LIMIT_OPTION = {"CLARABEL": "time_limit", "SCS": "time_limit_secs"}  # seconds
+#: attempts per solver, in order
+_SOLVER_OPTIONS: Mapping[str, tuple[Mapping[str, float], ...]] = MappingProxyType({
+    "CLARABEL": (MappingProxyType({"max_iter": 400}),
+                 MappingProxyType({"max_iter": 400, "static_regularization_constant": 1e-7,
+                                   "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7,
+                                   "tol_feas": 1e-7})),
+    "SCS": (MappingProxyType({"eps": 1e-8, "max_iters": 20_000}),),
+})
+#: the solver option capping an attempt's time, s
+_TIME_LIMIT_OPTION: Mapping[str, str] = MappingProxyType({"CLARABEL": "time_limit",
+                                                          "SCS": "time_limit_secs"})
 
 
 class InfeasibleError(RuntimeError):

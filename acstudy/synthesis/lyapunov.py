@@ -1,0 +1,117 @@
+"""The decision variables of the shared design (:mod:`acstudy.synthesis.design`) and the LMIs
+over them: ``X(p_g) = X_0 + sum_j F[g, j] X_j`` and Y, with the H-inf conditions once per rate
+corner ``Xdot = sum_j rates[g][r, j] X_j``, in projected form (X and Y only,
+:mod:`acstudy.synthesis.projected`) or in change-of-variables form
+(:mod:`acstudy.synthesis.cov`, with the controller variables of every point).
+
+A constraint builder ``build(plants, gamma, tau, margin=None)`` returns the LMIs at gamma with
+coupling factor tau; with a margin t (an expression) every H-inf (and region) matrix must be
+<= -t I and the coupling >= t I.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import cvxpy as cp
+import numpy as np
+
+from acstudy.synthesis.cov import ControllerVariables, coupling_lmi, hinf_lmi, region_lmi
+from acstudy.synthesis.lmi import lmi_ge, lmi_le
+from acstudy.synthesis.projected import (kernels, projectors, r_lmi, r_lmi_fixed, s_lmi,
+                                         s_lmi_fixed)
+from acstudy.synthesis.regions import LMIRegion
+
+Constraints = Callable[..., list[cp.Constraint]]
+
+
+class Lyapunov:
+    """Decision variables X_0, X_j (n x n, J = F's columns, none without F) and Y, and the
+    rate corners of every point."""
+
+    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None) -> None:
+        self.F, self.rates, self.J = F, rates, 0 if F is None else F.shape[1]
+        self.X0 = cp.Variable((n, n), symmetric=True)
+        self.Xj = [cp.Variable((n, n), symmetric=True) for _ in range(self.J)]
+        self.Y = cp.Variable((n, n), symmetric=True)
+
+    def X_at(self, g: int) -> cp.Expression:
+        if self.J == 0:
+            return self.X0
+        return self.X0 + sum(self.F[g, j] * self.Xj[j] for j in range(self.J))
+
+    def Xdots(self, g: int) -> list[cp.Expression | None]:
+        """dX/dt at every rate corner of point g (None: zero)."""
+        if self.J == 0 or self.rates is None:
+            return [None]
+        return [sum(r[j] * self.Xj[j] for j in range(self.J) if r[j] != 0) if np.any(r) else None
+                for r in self.rates[g]]
+
+    def Xdot_values(self, g: int) -> list[np.ndarray | None]:
+        return [None if e is None else np.asarray(e.value, dtype=float) for e in self.Xdots(g)]
+
+    def trace(self, G: int) -> cp.Expression:
+        return cp.trace(self.Y) + sum(cp.trace(self.X_at(g)) for g in range(G)) / G
+
+
+def projected_constraints(lyap: Lyapunov) -> Constraints:
+    """Projected LMIs; at a fixed (float) gamma the variables stand for gamma X and gamma Y."""
+    def build(plants, gamma, tau, margin=None):
+        out = []
+        for g, p in enumerate(plants):
+            Xg = lyap.X_at(g)
+            if isinstance(gamma, float):
+                N_R, N_S = kernels(p)
+                out.append(_le(r_lmi_fixed(p, N_R, lyap.Y, gamma), margin))
+                out += [_le(s_lmi_fixed(p, N_S, Xg, gamma, Xdot), margin)
+                        for Xdot in lyap.Xdots(g)]
+            else:
+                W_R, W_S = projectors(p)
+                out.append(_le(r_lmi(p, W_R, lyap.Y, gamma), margin))
+                out += [_le(s_lmi(p, W_S, Xg, gamma, Xdot), margin) for Xdot in lyap.Xdots(g)]
+            if lyap.J or g == 0:   # X(p_g) differs between points only with a basis
+                out.append(_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
+                                            else tau), margin))
+        return out
+    return build
+
+
+def cov_constraints(lyap: Lyapunov, variables: Sequence[ControllerVariables],
+                    region: LMIRegion | None, shift: float) -> Constraints:
+    """Full LMIs; ``shift`` is the decay the plants passed to ``build`` are shifted by."""
+    def build(plants, gamma, tau, margin=None):
+        out = []
+        for g, (p, v) in enumerate(zip(plants, variables)):
+            Xg = lyap.X_at(g)
+            out += [_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot), margin)
+                    for Xdot in lyap.Xdots(g)]
+            if lyap.J or g == 0:
+                out.append(_ge(coupling_lmi(Xg, lyap.Y, tau), margin))
+            if region is not None:
+                out.append(_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift)), margin))
+        return out
+    return build
+
+
+def ordered(build: Constraints, lyap: Lyapunov, orderings: Sequence[np.ndarray]) -> Constraints:
+    """``build`` plus ``sum_j c_j X_j >= 0`` for every row c of ``orderings``."""
+    if not len(orderings):
+        return build
+
+    def with_orderings(plants, gamma, tau, margin=None):
+        extra = [lmi_ge(sum(float(c[j]) * lyap.Xj[j] for j in range(lyap.J) if c[j] != 0))
+                 for c in orderings if np.any(c)]
+        return build(plants, gamma, tau, margin) + extra
+    return with_orderings
+
+
+def _le(matrix: cp.Expression, margin: cp.Expression | None) -> cp.Constraint:
+    """``matrix <= 0``, or ``matrix <= -margin I``."""
+    if margin is None:
+        return lmi_le(matrix)
+    return lmi_le(matrix + margin * np.eye(matrix.shape[0]))
+
+
+def _ge(matrix: cp.Expression, margin: cp.Expression | None) -> cp.Constraint:
+    """``matrix >= 0``, or ``matrix >= margin I``."""
+    return _le(-matrix, margin)
