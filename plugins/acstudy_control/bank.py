@@ -1,12 +1,6 @@
-"""A bank of scheduled discrete controllers: the runtime of a gain-scheduled (LPV) design.
+"""The run-time controller of a gain-scheduled (LPV) design, over a bank of scheduled discrete
+controllers (:class:`acstudy_control.bank_step.ControllerBank`, exported here too).
 
-- ``ControllerBank``: controllers K_i = (A_i, B_i, C_i, D_i) in continuous time (the w-plane of a
-  sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h
-  (the exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked
-  matrices: one matrix product per step, no solve. ``step(w, e)`` returns
-  y_k = Cd(w) x_k + Dd(w) e_k and advances x_{k+1} = Ad(w) x_k + Bd(w) e_k (numpy: the
-  reference of the compiled step); ``continuous_state`` / ``set_continuous_state`` map the
-  state to and from the w-plane (a switched controller's reset map).
 - ``ScheduledController``: the acstudy Controller over a bank: error
   e = (low-passed reference - measurement) / output scale, scheduling weights from the
   box-clipped, low-passed (first order, a = exp(-h / tau) per channel, ``low_pass_pole``)
@@ -20,63 +14,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+
 import numpy as np
 
 from acstudy import OperatingPoint, Signal
-from acstudy_control.bank_step import ScheduledBank, ScheduledStep
-from acstudy_control.weights import tustin
+from acstudy_control.bank_step import ControllerBank, ScheduledBank, ScheduledStep
 
-
-class ControllerBank:
-    """Convex blend of Tustin-discretized controllers with a common state (see module doc)."""
-
-    def __init__(self, controllers: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                   np.ndarray]], sample_time: float):
-        blocks = [np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
-                  (tustin(np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C),
-                          np.atleast_2d(D), sample_time) for A, B, C, D in controllers)]
-        shapes = {block.shape for block in blocks}
-        if len(shapes) != 1:
-            raise ValueError(f"the bank's controllers differ in size: {sorted(shapes)}")
-        self.n_states = np.atleast_2d(controllers[0][0]).shape[0]
-        self._shape = blocks[0].shape
-        self.n_outputs = self._shape[0] - self.n_states
-        self.n_inputs = self._shape[1] - self.n_states
-        self.size = len(blocks)
-        self.blocks = np.stack(blocks)
-        self._flat = self.blocks.reshape(len(blocks), -1)
-        self.state = np.zeros(self.n_states)
-
-    def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
-        K, n = w.dot(self._flat).reshape(self._shape), self.n_states
-        return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
-
-    def reset(self, state: np.ndarray | None = None) -> None:
-        """Zero state, or ``state`` (a switched controller's reset map); in place."""
-        self.state[:] = 0.0 if state is None else state
-
-    def continuous_state(self, w: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """The state x_c of the continuous (w-plane) controller whose Tustin image is the blend
-        at ``w``, before the step with input ``e``: x_c = ((I + Ad) x + Bd e) / 2 (then the
-        output Cd x + Dd e equals C x_c + D e of that w-plane controller)."""
-        Ad, Bd, _, _ = self.blend(w)
-        return ((self.state + Ad @ self.state) + Bd @ e) / 2
-
-    def set_continuous_state(self, w: np.ndarray, e: np.ndarray, xc: np.ndarray) -> None:
-        """Set the state so that ``continuous_state(w, e)`` is ``xc`` (a switched controller's
-        reset map in the w-plane state coordinates)."""
-        Ad, Bd, _, _ = self.blend(w)
-        self.state[:] = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
-
-    def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
-        """y_k at weights ``w`` and error ``e``; advances the state (numpy: the reference of
-        the compiled run-time step, :class:`acstudy_control.bank_step.ScheduledStep`)."""
-        Ad, Bd, Cd, Dd = self.blend(w)
-        e, x = np.array(e, dtype=float), self.state
-        y = Cd.dot(x) + Dd.dot(e)
-        self.state[:] = Ad.dot(x) + Bd.dot(e)
-        return y
+__all__ = ["ControllerBank", "ScheduledController", "low_pass_pole"]
 
 
 def low_pass_pole(tau: Sequence[float] | float, sample_time: float, size: int) -> np.ndarray:

@@ -1,6 +1,15 @@
-"""One sample of a scheduled controller, compiled to C (:mod:`acstudy.codegen`).
+"""A bank of scheduled discrete controllers and one sample of a scheduled controller over it,
+compiled to C (:mod:`acstudy.codegen`).
 
-``ScheduledBank(bank, tables)``: a :class:`~acstudy_control.bank.ControllerBank` with its weight
+``ControllerBank``: controllers K_i = (A_i, B_i, C_i, D_i) in continuous time (the w-plane of a
+sampled-data design) sharing one state basis, each Tustin-discretized at the sample time h (the
+exact inverse of the w-plane map). K(w) = sum_i w_i K_i is blended from the stacked matrices: one
+matrix product per step, no solve. ``step(w, e)`` returns y_k = Cd(w) x_k + Dd(w) e_k and
+advances x_{k+1} = Ad(w) x_k + Bd(w) e_k (numpy: the reference of the compiled step);
+``continuous_state`` / ``set_continuous_state`` map the state to and from the w-plane (a switched
+controller's reset map).
+
+``ScheduledBank(bank, tables)``: a ``ControllerBank`` with its weight
 tables (one (axis, W) pair per scheduling signal, as :func:`acstudy.lpv.product_weights`). A
 grid schedule's tables have W = I (multilinear weights of the design points), a TP model's its
 weighting functions.
@@ -32,16 +41,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from acstudy.codegen import bind, compile_library
 from acstudy.lpv import product_weights
-
-if TYPE_CHECKING:
-    from acstudy_control.bank import ControllerBank
+from acstudy_control.weights import tustin
 
 Tables = Sequence[tuple[Sequence[float], Sequence[Sequence[float]]]]
 
@@ -139,6 +145,58 @@ def _step_function(counts: tuple[int, ...], ranks: tuple[int, ...], n: int, n_me
     return ca.Function("acstudy_scheduled_step", [symbols[k] for k in _INPUTS],
                        [u, ca.vertcat(out[:n], filters_next, z, u, v), w, e],
                        list(_INPUTS), ["u", "state_next", "w", "e"]).expand()
+
+
+class ControllerBank:
+    """Convex blend of Tustin-discretized controllers with a common state (see module doc)."""
+
+    def __init__(self, controllers: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]], sample_time: float):
+        blocks = [np.block([[Ad, Bd], [Cd, Dd]]) for Ad, Bd, Cd, Dd in
+                  (tustin(np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C),
+                          np.atleast_2d(D), sample_time) for A, B, C, D in controllers)]
+        shapes = {block.shape for block in blocks}
+        if len(shapes) != 1:
+            raise ValueError(f"the bank's controllers differ in size: {sorted(shapes)}")
+        self.n_states = np.atleast_2d(controllers[0][0]).shape[0]
+        self._shape = blocks[0].shape
+        self.n_outputs = self._shape[0] - self.n_states
+        self.n_inputs = self._shape[1] - self.n_states
+        self.size = len(blocks)
+        self.blocks = np.stack(blocks)
+        self._flat = self.blocks.reshape(len(blocks), -1)
+        self.state = np.zeros(self.n_states)
+
+    def blend(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Ad, Bd, Cd, Dd) of sum_i w_i K_i."""
+        K, n = w.dot(self._flat).reshape(self._shape), self.n_states
+        return K[:n, :n], K[:n, n:], K[n:, :n], K[n:, n:]
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        """Zero state, or ``state`` (a switched controller's reset map); in place."""
+        self.state[:] = 0.0 if state is None else state
+
+    def continuous_state(self, w: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """The state x_c of the continuous (w-plane) controller whose Tustin image is the blend
+        at ``w``, before the step with input ``e``: x_c = ((I + Ad) x + Bd e) / 2 (then the
+        output Cd x + Dd e equals C x_c + D e of that w-plane controller)."""
+        Ad, Bd, _, _ = self.blend(w)
+        return ((self.state + Ad @ self.state) + Bd @ e) / 2
+
+    def set_continuous_state(self, w: np.ndarray, e: np.ndarray, xc: np.ndarray) -> None:
+        """Set the state so that ``continuous_state(w, e)`` is ``xc`` (a switched controller's
+        reset map in the w-plane state coordinates)."""
+        Ad, Bd, _, _ = self.blend(w)
+        self.state[:] = np.linalg.solve(np.eye(self.n_states) + Ad, 2 * xc - Bd @ e)
+
+    def step(self, w: np.ndarray, e: Sequence[float]) -> np.ndarray:
+        """y_k at weights ``w`` and error ``e``; advances the state (numpy: the reference of
+        the compiled run-time step, :class:`ScheduledStep`)."""
+        Ad, Bd, Cd, Dd = self.blend(w)
+        e, x = np.array(e, dtype=float), self.state
+        y = Cd.dot(x) + Dd.dot(e)
+        self.state[:] = Ad.dot(x) + Bd.dot(e)
+        return y
 
 
 class ScheduledBank:
