@@ -25,6 +25,7 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from types import MappingProxyType
 
 from acstudy.hookspecs import hookimpl
 from acstudy.atomic import atomic_path, atomic_write_bytes, atomic_write_text
@@ -65,14 +66,14 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
 #: exported name -> defining module, imported on first use (keeps ``import acstudy`` light)
-_LAZY = {
+_LAZY = MappingProxyType({
     "SignalContext": "acstudy.signals",
     "SignalSource": "acstudy.signals",
     "RunTrace": "acstudy.simulate",
     "MetricValue": "acstudy.metrics",
     "Metric": "acstudy.metrics",
     "plateaus": "acstudy.metrics",
-}
+})
 
 
 def __getattr__(name: str):

@@ -22,7 +22,7 @@ import importlib
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from importlib.metadata import entry_points, version
-from types import ModuleType
+from types import MappingProxyType, ModuleType
 from typing import Any
 
 import pluggy
@@ -34,17 +34,17 @@ from acstudy.provenance import CORE, fingerprint
 GROUP = "acstudy"
 
 #: component kind -> hook that registers it
-KINDS = {
+KINDS = MappingProxyType({
     "plant": "acstudy_register_plants",
     "model_builder": "acstudy_register_model_builders",
     "controller": "acstudy_register_controllers",
     "estimator": "acstudy_register_estimators",
     "signal": "acstudy_register_signals",
     "metric": "acstudy_register_metrics",
-}
+})
 
 #: component kind -> entry-point group declaring the names a plugin registers
-DECLARATION_GROUPS = {kind: f"{GROUP}.{kind}s" for kind in KINDS}
+DECLARATION_GROUPS = MappingProxyType({kind: f"{GROUP}.{kind}s" for kind in KINDS})
 
 #: core modules that register built-in components
 CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics")

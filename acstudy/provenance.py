@@ -20,9 +20,9 @@ from pathlib import Path
 CORE = "acstudy"
 
 
-@cache
 def package_dir(package: str) -> Path | None:
-    """The folder of top-level package ``package``, found without importing it."""
+    """The folder of top-level package ``package``, found without importing it (looked up on
+    every call: it follows ``sys.path``)."""
     try:
         spec = importlib.util.find_spec(package)
     except (ImportError, ValueError):
@@ -47,7 +47,11 @@ def module_file(module: str) -> Path | None:
 
 @cache
 def _imports(module: str, path: Path, mtime_ns: int) -> tuple[str, ...]:
-    """Absolute names of the modules (or module.attribute) ``module``'s source imports."""
+    """Absolute names of the modules (or module.attribute) ``module``'s source imports.
+
+    Memoized: the tuple is a function of the file's content, which its path and modification
+    time ``mtime_ns`` stand for in the key (an edited file gets a new key), and never changes
+    once made."""
     tree = ast.parse(path.read_bytes(), filename=str(path))
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: list[str] = []
@@ -93,8 +97,9 @@ def module_closure(roots: Iterable[str], packages: Iterable[str]) -> list[str]:
     return sorted(seen)
 
 
-@cache
 def _data_digest(package: str) -> str:
+    """Hash of the data files (not Python source) under ``package``'s folder, read on every
+    call."""
     root = package_dir(package)
     digest = hashlib.sha256()
     if root is not None:
