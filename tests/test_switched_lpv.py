@@ -4,19 +4,18 @@ when the two subsets' controllers agree), and the partition it publishes as the 
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
-from acstudy_control.bank import ControllerBank, ScheduledController
-from acstudy_control.bank_step import ScheduledBank
-from acstudy_control.scheduling import GridSchedule
-from acstudy_control.switched_lpv import SwitchedLpv
+from acstudy_control.bank import ControllerBank
 from acstudy_control.switching import HysteresisSelector, SubsetChain
 from acstudy_control.weights import w_plane
 
+from acstudy import BuildContext, ControllerContext
+from acstudy.plugins import default_registry
+
 BOX = {"pe": (180e3, 220e3), "SH": (2.0, 15.0)}
 H = 0.1  # s
+REGISTRY = default_registry()
 
 
 def chain(hysteresis=1.0, subsets=({"SH": (2.0, 9.0)}, {"SH": (8.0, 15.0)})):
@@ -91,43 +90,75 @@ def test_bank_continuous_state_gives_the_continuous_controller_output():
     assert other.continuous_state(w, e) == pytest.approx(xc, rel=1e-10, abs=1e-12)
 
 
-def _switched(controllers, chain_):
-    """A SwitchedLpv run-time core without a design: one scheduled bank per subset, on its
-    2 x 2 grid; measurements [y0, y1, pe, SH], references = the errors (y = 0), unit scales, no
-    filters and no integral action (u is the active bank's output)."""
-    ctl = SwitchedLpv.__new__(SwitchedLpv)
-    ctl.banks = [ScheduledBank(ControllerBank(ks, H), GridSchedule(box, {"pe": 2, "SH": 2}).tables)
-                 for ks, box in zip(controllers, chain_.boxes)]
-    ctl.chain, ctl.selector = chain_, HysteresisSelector(chain_, 0)
-    ScheduledController.__init__(
-        ctl, ctl.banks[0], n_measured=4, tracked_index=[0, 1], schedule_index=[2, 3],
-        point_tracked=[0, 1], point_schedule=[2, 3], lower=np.array([180e3, 2.0]),
-        upper=np.array([220e3, 15.0]), output_scale=np.ones(2), input_scale=np.ones(2),
-        integral=False, sample_time=H)
-    for bank in ctl.banks:
-        bank.bank.state = ctl._sampled.x
-    return ctl
+def _component(kind, name, values):
+    c = REGISTRY.get(kind, name)
+    return c, c.params.model_validate(values)
+
+
+def _plant():
+    """dx/dt = -x + v (x in K, 2 states); outputs y0 = x0, y1 = x1 (tracked), pe = 1e5 x0 and
+    SH = x1 (scheduling): an equilibrium at every point of the box."""
+    state = [{"name": "x0", "unit": "K"}, {"name": "x1", "unit": "K"}]
+    c, params = _component("plant", "lti", {
+        "A": [[-1.0, 0.0], [0.0, -1.0]], "B": [[1.0, 0.0], [0.0, 1.0]],
+        "C": [[1.0, 0.0], [0.0, 1.0], [1e5, 0.0], [0.0, 1.0]], "D": [[0.0, 0.0]] * 4,
+        "states": state, "inputs": [{"name": "v0", "unit": "K"}, {"name": "v1", "unit": "K"}],
+        "outputs": [{"name": "y0", "unit": "K"}, {"name": "y1", "unit": "K"},
+                    {"name": "pe", "unit": "Pa"}, {"name": "SH", "unit": "K"}]})
+    return c.factory(params)
+
+
+def _switched(controllers, subsets=({"SH": (2.0, 9.0)}, {"SH": (8.0, 15.0)}), hysteresis=1.0):
+    """switched-lpv from its registered factory on a 2 x 2 design grid per subset, the
+    design's w-plane controllers ``controllers`` (per subset, in the grid's point order)
+    standing for the synthesis' through the design cache; measurements [y0, y1, pe, SH], unit
+    scales, no filters, no integral action and no dwell time (u - u0 is the active bank's
+    output). Returns the controller and the trimmed point at pe = 200 kPa, SH = 8.5 K."""
+    plant = _plant()
+    builder, grid_params = _component("model_builder", "jacobian-grid", {
+        "scheduling": ["pe", "SH"], "trim": {"pe": [180e3, 220e3, 2], "SH": [2.0, 15.0, 2]},
+        "dense": {"pe": 2, "SH": 2}})
+    grid = builder.factory(grid_params).build(BuildContext(plant, {}))
+    flat = [K for ks in controllers for K in ks]
+    matrices = {"sizes": np.array([len(ks) for ks in controllers]),
+                **{name: np.stack([K[k] for K in flat]) for k, name in enumerate(
+                    ("AK", "BK", "CK", "DK"))},
+                "gamma": np.array(1.0), "gamma_opt": np.array(1.0),
+                "worst_norm": np.array(1.0), "subset_norms": np.ones(len(controllers)),
+                "surface_margin": np.array(0.0)}
+    c, params = _component("controller", "switched-lpv", {
+        "model": "grid", "subsets": [dict(s) for s in subsets], "hysteresis": hysteresis,
+        "design_points": {"pe": 2, "SH": 2}, "lyapunov": "constant", "disturbances": [],
+        "integral_action": False, "dwell_time": 0.0})
+    point = plant.trim({"pe": 200e3, "SH": 8.5})
+    context = ControllerContext(plant=plant, signals=plant.signals, tracked=("y0", "y1"),
+                                models={"grid": grid}, sample_time=H, point=point,
+                                design_cache=lambda build: matrices)
+    return c.factory(params, context), point
+
+
+def _random_subsets(rng, count):
+    return [[_controller(rng) for _ in range(4)] for _ in range(count)]
 
 
 @pytest.mark.parametrize("identical", [True, False])
 def test_reset_map_at_a_switch(identical):
     rng = np.random.default_rng(1)
-    c = chain(1.0)
     if identical:   # one controller everywhere: both subsets' blends agree at every point
         K = _controller(rng)
         lower, upper = [K] * 4, [K] * 4
     else:
         lower, upper = [_controller(rng) for _ in range(4)], [_controller(rng) for _ in range(4)]
-    ctl = _switched([lower, upper], c)
+    ctl, point = _switched([lower, upper])
     banks = ctl.banks
     reference = ControllerBank(lower, H)         # the lower subset's bank, never switched
-    ctl.reset(SimpleNamespace(inputs=np.zeros(2), outputs=np.array([0.0, 0.0, 200e3, 8.5])))
+    ctl.reset(point)
     outputs, unswitched, modes = [], [], []
     for sh in [8.5, 8.8, 9.2, 9.5]:
         p, e = [200e3, sh], rng.standard_normal(2)
         old = ctl.active
         xc = banks[old].bank.continuous_state(banks[old].weights_at(p), e)
-        outputs.append(ctl.step(0.0, np.array([0.0, 0.0, *p]), e))
+        outputs.append(ctl.step(0.0, np.array([0.0, 0.0, *p]), e) - point.inputs)
         unswitched.append(reference.step(banks[0].weights_at(p), e))
         modes.append(ctl.internals()[:2].tolist())
         if ctl.active != old:
@@ -168,10 +199,11 @@ def test_report_draws_the_mode_sequence_with_the_switches_on_the_outputs():
 
 def test_partition_names_the_subsets_and_the_hysteresis_thresholds():
     from acstudy import SwitchingController
-    from acstudy_control.switched_lpv import SwitchedLpvDesign
-    design = SwitchedLpvDesign.__new__(SwitchedLpvDesign)   # only the partition's inputs
-    design.chain = chain(0.5, ({"SH": (2.0, 7.0)}, {"SH": (6.0, 11.0)}, {"SH": (10.0, 15.0)}))
-    partition = design.partition()
+    subsets = ({"SH": (2.0, 7.0)}, {"SH": (6.0, 11.0)}, {"SH": (10.0, 15.0)})
+    ctl, point = _switched(_random_subsets(np.random.default_rng(2), 3), subsets,
+                           hysteresis=0.5)
+    assert isinstance(ctl, SwitchingController)
+    partition = ctl.switching_partition()
     assert [box["SH"] for box in partition.modes] == [(2.0, 7.0), (6.0, 11.0), (10.0, 15.0)]
     assert all(box["pe"] == BOX["pe"] for box in partition.modes)
     # half of each 1 K overlap between the surfaces: up at 6.75 / 10.75, down at 6.25 / 10.25
@@ -180,9 +212,15 @@ def test_partition_names_the_subsets_and_the_hysteresis_thresholds():
     assert partition.column("SH") == "internal/schedule.SH"
     assert partition.column("pe") == "output/pe"
     assert partition.switching_signals == ("SH",)
-    ctl = SwitchedLpv.__new__(SwitchedLpv)
-    ctl._partition = partition
-    assert isinstance(ctl, SwitchingController) and ctl.switching_partition() is partition
+    # the controller switches where its partition says it does
+    ctl.reset(point)
+    path = [10.7, 10.8, 10.3, 10.2, 6.3, 6.2, 6.7, 6.8]
+    modes = []
+    for sh in path:
+        ctl.step(0.0, np.array([0.0, 0.0, 200e3, sh]), np.zeros(2))
+        modes.append(int(ctl.internals()[0]))
+    assert ctl.internals()[2] == sh   # the scheduling value the partition's column names
+    assert modes == [2, 3, 3, 2, 2, 1, 1, 2]
 
 
 @pytest.mark.parametrize("record, message", [
@@ -206,11 +244,9 @@ def test_report_draws_the_switching_sequence_on_the_partition():
     from acstudy.display import DisplayUnit
     from acstudy.figures import MODE_COLORS, partition_figure
     from acstudy.traces import Trace
-    from acstudy_control.switched_lpv import SwitchedLpvDesign
     from matplotlib.colors import to_rgb
-    d = SwitchedLpvDesign.__new__(SwitchedLpvDesign)
-    d.chain = chain(1.0)                     # up at 9 K, down at 8 K
-    partition = d.partition()
+    ctl, _ = _switched(_random_subsets(np.random.default_rng(3), 2))   # up at 9 K, down at 8 K
+    partition = ctl.switching_partition()
     t = np.arange(8) * 1.0
     sh = np.array([7.0, 8.5, 9.3, 10.0, 8.6, 7.9, 7.5, 7.0])   # the selector's view
     mode = np.array([1, 1, 2, 2, 2, 1, 1, 1.0])
