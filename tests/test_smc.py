@@ -64,14 +64,38 @@ def sliding_variable(t, y, reference, pole):
     return e + pole * H * np.concatenate([[0.0], np.cumsum(e)[:-1]])
 
 
-def test_first_order_model_is_exact_for_a_first_order_plant():
-    plant = first_order()
-    model = smc(plant, plant.trim({"y": 0.0}), surfaces={"y": {
-        "pole": 0.2, "model_error": 0.0, "margin": 0.3, "layer_time": 1.0}}).model
-    y_star, u_star, d_star, A, B, E = model.evaluate([0.7])
-    assert np.allclose([A[0, 0], B[0, 0], E[0, 0]], [-0.5, 0.5, 1.0], rtol=1e-9)
-    # trim of the plant: 0 = -0.5 y + 0.5 u  ->  u* = y*
-    assert np.allclose([y_star[0], u_star[0], d_star[0]], [0.7, 0.7, 0.0], atol=1e-12)
+def test_law_is_the_closed_form_of_the_exact_first_order_model_at_several_points():
+    """For dy/dt = -0.5 y + 0.5 u + d the identified model is exact: A = -0.5, B = 0.5,
+    E = 1 and the trim y* = u* = p over the grid's box [-1, 2] (p clipped to it), so
+    u = u*(p) + (dr/dt - lambda e - A (y - y*(p)) + v) / B with v = -K sat(s / phi),
+    s = e + lambda sigma, sigma the sum of h e over the past samples, K = D + eta with
+    D = max |E| x 0.3 (disturbance_range) and phi = K tau. Stepped by hand: inside the box,
+    at its ends and outside it (where A shows); limits far away."""
+    plant = first_order(limit=1e3)
+    point = plant.trim({"y": 0.0})
+    pole, margin, tau = 0.2, 0.3, 1.0
+    law = smc(plant, point, surfaces={"y": {
+        "pole": pole, "model_error": 0.0, "margin": margin, "layer_time": tau}})
+    gain = 1.0 * DISTURBANCE + margin
+    layer = gain * tau
+    law.reset(point)
+    ys = [0.0, -0.5, 0.7, -1.0, 2.0, 3.0, -2.0, 0.4]
+    rs = [0.0, 0.2, 0.9, -0.8, 1.9, 2.5, -1.0, 0.4, 0.4]
+    sigma, last_e = 0.0, None
+    for k, y in enumerate(ys):
+        r, r_next = rs[k], rs[k + 1]
+        u = law.step(k * H, np.array([y]), np.array([r]), preview=np.array([[r_next]]))
+        law.applied(u)
+        if last_e is not None:
+            sigma += H * last_e
+        p = min(max(y, -1.0), 2.0)
+        e = y - r
+        s = e + pole * sigma
+        v = -gain * min(max(s / layer, -1.0), 1.0)
+        expected = p + ((r_next - r) / H - pole * e + 0.5 * (y - p) + v) / 0.5
+        assert u[0] == pytest.approx(expected, rel=1e-12, abs=1e-12), (k, y)
+        assert law.internals()[:2] == pytest.approx([s, v], rel=1e-12, abs=1e-12), (k, y)
+        last_e = e
 
 
 @pytest.mark.parametrize("fit", ["residence", "moments"])
@@ -169,29 +193,34 @@ def test_super_twisting_converges_in_finite_time():
     assert band < 0.5 * 2.0 * DISTURBANCE
 
 
-class _NoAntiWindup:
-    """The same law integrating sigma always (a reference for the anti-windup test): the
-    law's state records the applied inputs as its last unlimited command, so that the next
-    sample integrates whatever the limits did."""
+class _PlainBoundaryLayer:
+    """The boundary-layer law of the exact first-order model (u* = y* = y at p = y, so
+    A (y - y*) = 0; B = 0.5) with sigma integrated at every sample whatever the limits did,
+    rate-limited and clipped as smc's command: the reference without anti-windup."""
 
-    def __init__(self, controller):
-        self.c = controller
-        self.internal_signals = controller.internal_signals
-        self.preview = controller.preview
+    internal_signals = ()
+
+    def __init__(self, pole, gain, layer, rate, limit):
+        self.pole, self.gain, self.layer, self.rate, self.limit = pole, gain, layer, rate, limit
 
     def reset(self, point):
-        self.c.reset(point)
+        self.sigma, self.e, self.u = 0.0, None, float(point.inputs[0])
 
-    def step(self, *args, **kwargs):
-        return self.c.step(*args, **kwargs)
+    def step(self, t, measurements, references):
+        y, r = float(measurements[0]), float(references[0])
+        if self.e is not None:
+            self.sigma += H * self.e
+        self.e = e = y - r
+        v = -self.gain * np.clip((e + self.pole * self.sigma) / self.layer, -1.0, 1.0)
+        command = y + (-self.pole * e + v) / 0.5
+        u = np.clip(command, self.u - self.rate, self.u + self.rate)
+        return np.array([np.clip(u, -self.limit, self.limit)])
 
     def applied(self, inputs):
-        self.c.applied(inputs)
-        q = len(inputs)
-        self.c._state[3 * q:4 * q] = inputs        # [sigma, nu, d_f, command, e, s, started]
+        self.u = float(inputs[0])
 
     def internals(self):
-        return self.c.internals()
+        return np.zeros(0)
 
 
 def test_anti_windup_after_a_saturated_transient():
@@ -200,9 +229,10 @@ def test_anti_windup_after_a_saturated_transient():
     values = dict(disturbance_range={}, rate_limits={"u": 1.0}, surfaces={"y": {
         "pole": 1.0, "model_error": 0.0, "margin": 2.0, "layer_time": 0.5}})
     overshoot = {}
-    for name, wrap in (("conditional integration", lambda c: c), ("none", _NoAntiWindup)):
-        t, y, u, _ = run(plant, wrap(smc(plant, point, **values)), point, 1.5, 40.0,
-                         d=0.0)
+    laws = {"conditional integration": smc(plant, point, **values),
+            "none": _PlainBoundaryLayer(pole=1.0, gain=2.0, layer=1.0, rate=1.0 * H, limit=2.0)}
+    for name, law in laws.items():
+        t, y, u, _ = run(plant, law, point, 1.5, 40.0, d=0.0)
         assert np.max(np.abs(np.diff(u))) <= 1.0 * H * (1 + 1e-9)   # rate limit
         assert np.all(np.abs(u) <= 2.0)
         assert np.max(u) == pytest.approx(2.0)                      # the transient saturates
