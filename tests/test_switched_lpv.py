@@ -209,7 +209,7 @@ def test_partition_names_the_subsets_and_the_hysteresis_thresholds():
     # half of each 1 K overlap between the surfaces: up at 6.75 / 10.75, down at 6.25 / 10.25
     assert [(t.source, t.target, t.value) for t in partition.thresholds] == [
         (1, 2, 6.75), (2, 1, 6.25), (2, 3, 10.75), (3, 2, 10.25)]
-    assert partition.column("SH") == "internal/schedule.SH"
+    assert partition.column("SH") == "internal/schedule_SH"
     assert partition.column("pe") == "output/pe"
     assert partition.switching_signals == ("SH",)
     # the controller switches where its partition says it does
@@ -253,9 +253,9 @@ def test_report_draws_the_switching_sequence_on_the_partition():
     pe = np.linspace(200e3, 215e3, 8)
     run = {"run_id": "s", "controller": "switched", "scenario": "x", "seed": 0, "status": "ok",
            "partition": partition.to_record()}
-    trace = Trace(run, t, {"internal/mode": mode, "internal/schedule.SH": sh,
+    trace = Trace(run, t, {"internal/mode": mode, "internal/schedule_SH": sh,
                            "output/pe": pe, "output/SH": sh + 0.1}, {})
-    units = {"internal/schedule.SH": DisplayUnit("K"), "output/pe": DisplayUnit("kPa", 1e-3),
+    units = {"internal/schedule_SH": DisplayUnit("K"), "output/pe": DisplayUnit("kPa", 1e-3),
              "output/SH": DisplayUnit("K")}
     from acstudy.figures import _partitioned_runs
     manifest = {"controllers": {"switched": {}}}

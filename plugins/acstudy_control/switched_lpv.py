@@ -21,7 +21,7 @@ controller state continuous (``ControllerBank.continuous_state`` of the old bank
 new one), which is what the design's Lyapunov argument needs; the output is then continuous
 where the two subsets' controllers agree at the switching point (e.g. identical subsets). The
 active subset (internal signal ``mode``, 1-based), the switch events (``switch``: +1 up, -1
-down) and the value the selector switches on (``schedule.SIGNAL``) are internal signals; the
+down) and the value the selector switches on (``schedule_SIGNAL``) are internal signals; the
 subsets and thresholds are the controller's ``switching_partition()`` (the report draws the
 switching sequence on it).
 """
@@ -61,7 +61,7 @@ class SwitchedLpvDesign(HinfLpvDesign):
         unit = self._units.get(signal, "")
         return (Signal("mode", "-", f"active subset (1-based, along {signal})"),
                 Signal("switch", "-", "switch at this sample: +1 up, -1 down, 0 none"),
-                Signal(f"schedule.{signal}", unit, f"{signal} as the switching logic sees it "
+                Signal(f"schedule_{signal}", unit, f"{signal} as the switching logic sees it "
                        "(filtered, clipped to the box)"))
 
     def partition(self) -> SwitchingPartition:
@@ -72,7 +72,7 @@ class SwitchedLpvDesign(HinfLpvDesign):
             thresholds += [SwitchingThreshold(i + 1, i + 2, signal, float(chain.up[i])),
                            SwitchingThreshold(i + 2, i + 1, signal, float(chain.down[i + 1]))]
         return SwitchingPartition(modes=tuple(chain.boxes), thresholds=tuple(thresholds),
-                                  schedule={signal: f"internal/schedule.{signal}"})
+                                  schedule={signal: f"internal/schedule_{signal}"})
 
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm, surface_margin, sizes (points per subset) and the
@@ -218,7 +218,7 @@ class SwitchedLpv(ScheduledController):
             sampled()
 
     def internals(self) -> np.ndarray:
-        """mode, switch, schedule.SIGNAL (a buffer, valid until the next step)."""
+        """mode, switch, schedule_SIGNAL (a buffer, valid until the next step)."""
         return self._internal
 
     def switching_partition(self) -> SwitchingPartition:
