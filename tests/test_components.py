@@ -72,24 +72,36 @@ def fast(checks):
 
 
 # -- one case per registered component ------------------------------------------------------
+AC_PLANTS = ("vcc-mbm", "vcc-descriptor", "vcc-switched")
+
+
 def plant_cases():
     yield "lti", fast(plant_checks(plant("lti", copy.deepcopy(FIRST_ORDER["params"])),
                                    {"y": 1.0}))
-    for name in ("vcc-mbm", "vcc-descriptor", "vcc-switched"):
-        # lazily built: the A/C plant takes ~10 s to build
-        yield name, slow(plant_checks(_Lazy(lambda n=name: plant(n)), AC_TARGETS, slow=True))
+    for name in AC_PLANTS:
+        lazy = _Lazy(name)
+        # by default every check on a short horizon but the one-sample finite difference of
+        # vcc-descriptor and vcc-switched (about a minute each; vcc-mbm's takes 5 s): about
+        # 20 s in all, most of it building the plants. Everything at full length under -m slow
+        quick = [pytest.param(c, id=f"{name} fast: {c.name}")
+                 for c in plant_checks(lazy, AC_TARGETS, steps=5)
+                 if name == "vcc-mbm" or not {"linearize", "simulator"} <= c.tags]
+        full = [pytest.param(c, marks=pytest.mark.slow, id=f"{name}: {c.name}")
+                for c in plant_checks(lazy, AC_TARGETS, slow=True)]
+        yield name, quick + full
 
 
 class _Lazy:
-    """A plant built on first use (keeps collection fast)."""
+    """A registered plant built on first use and shared by every case (keeps collection fast;
+    an A/C plant takes up to 10 s to build)."""
 
-    def __init__(self, make):
-        self._make, self._plant = make, None
+    def __init__(self, name):
+        self._name = name
 
-    def __getattr__(self, name):
-        if self._plant is None:
-            self._plant = _BUILT.setdefault(id(self._make), self._make())
-        return getattr(self._plant, name)
+    def __getattr__(self, attribute):
+        if self._name not in _BUILT:
+            _BUILT[self._name] = plant(self._name)
+        return getattr(_BUILT[self._name], attribute)
 
 
 _BUILT = {}
@@ -123,25 +135,40 @@ def controller_cases():
     yield "hold", fast(controller_checks(component("controller", "hold").factory, None, tank,
                                          TANK_TARGETS, tracked=(), sample_time=0.5))
 
-    def hinf():
-        for check in controller_checks(component("controller", "hinf-lpv").factory,
-                                       params("controller", "hinf-lpv", HINF), tank,
-                                       TANK_TARGETS, models={"grid": grid_model()},
-                                       sample_time=0.5):
-            check()
-    yield "hinf-lpv", slow([Check("controller hinf-lpv", hinf)])
+    def hinf(steps):
+        def run():
+            for check in controller_checks(component("controller", "hinf-lpv").factory,
+                                           params("controller", "hinf-lpv", HINF), tank,
+                                           TANK_TARGETS, models={"grid": grid_model()},
+                                           sample_time=0.5, steps=steps):
+                check()
+        return run
+    # by default on a short horizon (the design is most of its 3 s); 50 samples under -m slow
+    yield "hinf-lpv", [pytest.param(Check("controller hinf-lpv (10 samples)", hinf(10)),
+                                    id="hinf-lpv-fast"),
+                       pytest.param(Check("controller hinf-lpv", hinf(50)),
+                                    marks=pytest.mark.slow, id="hinf-lpv")]
 
-    def switched():
+    def switched(lyapunov, steps):
         values = {**HINF, "design_points": {"y1": 2, "y2": 2}, "rate_bounds": {"y1": 0.1,
                                                                              "y2": 0.1},
-                  "subsets": [{"y1": [-1.0, 0.2]}, {"y1": [-0.2, 1.0]}]}
+                  "subsets": [{"y1": [-1.0, 0.2]}, {"y1": [-0.2, 1.0]}], "lyapunov": lyapunov}
         values.pop("synthesis")
-        for check in controller_checks(component("controller", "switched-lpv").factory,
-                                       params("controller", "switched-lpv", values), tank,
-                                       TANK_TARGETS, models={"grid": grid_model()},
-                                       sample_time=0.5):
-            check()
-    yield "switched-lpv", slow([Check("controller switched-lpv", switched)])
+
+        def run():
+            for check in controller_checks(component("controller", "switched-lpv").factory,
+                                           params("controller", "switched-lpv", values), tank,
+                                           TANK_TARGETS, models={"grid": grid_model()},
+                                           sample_time=0.5, steps=steps):
+                check()
+        return run
+    # by default with one constant Lyapunov matrix per subset (a 9 s synthesis, against 19 s
+    # for the affine one) on a short horizon; the affine design over 50 samples under -m slow
+    yield "switched-lpv", [
+        pytest.param(Check("controller switched-lpv (constant X, 10 samples)",
+                           switched("constant", 10)), id="switched-lpv-fast"),
+        pytest.param(Check("controller switched-lpv", switched("affine", 50)),
+                     marks=pytest.mark.slow, id="switched-lpv")]
 
     def smc(switching, estimator):
         def run():
