@@ -1,8 +1,9 @@
 """The code's shape, read from the source with ast (nothing is imported): no import cycle among
 the modules of the core or of one plugin package (imports inside functions and under
-``TYPE_CHECKING`` count), no core module over 450 lines, the core never imports a plugin, and no
-module-level name of the core bound to a mutable container: constants are tuples, frozensets
-or read-only mappings (``types.MappingProxyType``) of immutable values."""
+``TYPE_CHECKING`` count; modules imported by name at run time, with importlib, are not seen), no
+core module over 450 lines, the core never imports a plugin, and no module-level name of the
+core bound to a mutable container: constants are tuples, frozensets or read-only mappings
+(``types.MappingProxyType``) of immutable values."""
 
 from __future__ import annotations
 
@@ -121,6 +122,8 @@ def mutable(node: ast.expr) -> bool:
                     inner += arg.elts
                 elif isinstance(arg, (ast.DictComp, ast.ListComp, ast.SetComp)):
                     inner.append(arg.value if isinstance(arg, ast.DictComp) else arg.elt)
+                elif isinstance(arg, ast.Call) and _called(arg) in MUTABLE_CALLS:
+                    inner += [*arg.args, *(k.value for k in arg.keywords)]
                 else:
                     inner.append(arg)
             return any(mutable(e) for e in inner)
@@ -189,6 +192,9 @@ E = types.MappingProxyType({"x": [1, 2]})
 F = frozenset({1, 2})
 G = (1, [2])
 H: dict = {}
+J = types.MappingProxyType(dict(x=1, y=(2,)))
+L = frozenset([1, 2])
+M = types.MappingProxyType({k: [k] for k in "ab"})
 if True:
     I = set()
 __all__ = ["A"]
@@ -198,7 +204,7 @@ class K:
     attribute = {}
 """)
     found = {name for name, _, value in module_bindings(path) if mutable(value)}
-    assert found == {"A", "B", "C", "E", "G", "H", "I", "__all__"}
+    assert found == {"A", "B", "C", "E", "G", "H", "I", "M", "__all__"}
 
 
 # -- the rules -------------------------------------------------------------------------------
