@@ -47,9 +47,13 @@ class Forgetful(Hold):
 
 
 class Drifting(LtiPlant):
+    """Its simulator advances with 1 % more input than it is given: inconsistent with the
+    trimmed equilibrium."""
+
     def simulator(self, sample_time):
         sim = super().simulator(sample_time)
-        sim._Bu = sim._Bu * 1.01  # inconsistent with the trimmed equilibrium
+        advance = sim.advance
+        sim.advance = lambda inputs, disturbances: advance(1.01 * inputs, disturbances)
         return sim
 
 
