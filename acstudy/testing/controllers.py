@@ -12,6 +12,7 @@ from acstudy.protocols import (Controller, ControllerContext, DesignModel, Desig
 from acstudy.testing.check import Check, check_signals, run_all, trim
 from acstudy.testing.runs import closed_loop
 
+
 def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
                       targets: Mapping[str, float], *, tracked: tuple[str, ...] | None = None,
                       models: Mapping[str, DesignModel] | None = None,
@@ -67,7 +68,7 @@ def check_controller(factory: Callable[..., Controller], params, plant: Plant,
                      sample_time: float = 0.1, steps: int = 50) -> None:
     """Run every controller check."""
     run_all(controller_checks(factory, params, plant, targets, tracked=tracked, models=models,
-                               sample_time=sample_time, steps=steps))
+                              sample_time=sample_time, steps=steps))
 
 
 def _context(plant: Plant, point: OperatingPoint, tracked: tuple[str, ...],

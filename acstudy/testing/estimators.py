@@ -10,6 +10,7 @@ from acstudy.measurements import Measurements
 from acstudy.protocols import DesignModel, Estimator, EstimatorContext, Plant
 from acstudy.testing.check import Check, check_signals, run_all, trim
 
+
 def estimator_checks(factory: Callable[..., Estimator], params, plant: Plant,
                      targets: Mapping[str, float], *,
                      models: Mapping[str, DesignModel] | None = None,

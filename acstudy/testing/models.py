@@ -11,6 +11,7 @@ import numpy as np
 from acstudy.protocols import BuildContext, DesignModel, ModelBuilder, Plant
 from acstudy.testing.check import Check
 
+
 def model_builder_checks(builder: ModelBuilder, plant: Plant,
                          models: Mapping[str, DesignModel] | None = None,
                          equal: Callable[[DesignModel, DesignModel], bool] | None = None,

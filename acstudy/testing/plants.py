@@ -12,6 +12,7 @@ from acstudy.measurements import Measurements
 from acstudy.protocols import Linearization, OperatingPoint, Plant, PlantSimulator
 from acstudy.testing.check import Check, check_signals, run_all, trim
 
+
 def plant_checks(plant: Plant, targets: Mapping[str, float], *, sample_time: float = 0.1,
                  steps: int = 20, linearize_tolerance: float = 0.02,
                  slow: bool = False) -> Iterator[Check]:

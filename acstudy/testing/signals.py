@@ -12,6 +12,7 @@ from acstudy.signals import SignalContext, SignalSource
 from acstudy.simulate import RunTrace
 from acstudy.testing.check import Check, run_all
 
+
 def signal_checks(factory: Callable[..., SignalSource], params, *,
                   study_dir: Path | None = None, duration: float = 100.0) -> Iterator[Check]:
     """A signal source maps a float time to a float and an array of times to an array of the
