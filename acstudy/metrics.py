@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -269,10 +270,10 @@ def acstudy_register_metrics(register):
 
 
 #: default weights of the overall index J (relative indices averaged per metric)
-DEFAULT_INDEX_WEIGHTS = {"IAE": 1.0, "ITAE": 1.0, "IAVU": 1.0}
+DEFAULT_INDEX_WEIGHTS = MappingProxyType({"IAE": 1.0, "ITAE": 1.0, "IAVU": 1.0})
 
-COLUMNS = ["run_id", "controller", "scenario", "variant", "seed", "metric", "signal", "unit",
-           "value", "relative"]
+COLUMNS = ("run_id", "controller", "scenario", "variant", "seed", "metric", "signal", "unit",
+           "value", "relative")
 
 
 def relative_table(rows: pd.DataFrame, baseline: str | None,
@@ -287,7 +288,7 @@ def relative_table(rows: pd.DataFrame, baseline: str | None,
         table.insert(table.columns.get_loc("scenario") + 1, "variant", "nominal")
     table["relative"] = np.nan
     if baseline is None or table.empty:
-        return table[COLUMNS]
+        return table[list(COLUMNS)]
     keys = ["scenario", "variant", "seed", "metric", "signal"]
     base = table[table["controller"] == baseline][keys + ["value"]].rename(
         columns={"value": "baseline_value"})
@@ -312,4 +313,4 @@ def relative_table(rows: pd.DataFrame, baseline: str | None,
                            "signal": "", "unit": "-", "value": j, "relative": j})
     if index_rows:
         table = pd.concat([table, pd.DataFrame(index_rows)], ignore_index=True)
-    return table[COLUMNS]
+    return table[list(COLUMNS)]

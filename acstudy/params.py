@@ -21,6 +21,7 @@ import types
 import typing
 from functools import cache
 from pathlib import Path
+from types import MappingProxyType
 from typing import Annotated, Any
 
 import numpy as np
@@ -114,8 +115,8 @@ class EstimatorRef(Reference):
 
 
 #: signal kind -> the ``PlantSignals`` group its names come from
-SIGNAL_KINDS = {"output": "outputs", "input": "inputs", "disturbance": "disturbances",
-                "state": "states"}
+SIGNAL_KINDS = MappingProxyType({"output": "outputs", "input": "inputs",
+                                 "disturbance": "disturbances", "state": "states"})
 
 
 class SignalRef(Reference):

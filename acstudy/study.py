@@ -27,6 +27,7 @@ from acstudy.plugins import Component, Registry, UnknownComponent
 from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
+from acstudy.robustness import RobustnessDecl
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
                               check_variant_names, sample_names)
 
@@ -140,6 +141,9 @@ class StudyDecl(_Strict):
         default_factory=dict, description="Declared plant variants (acstudy.variants).")
     uncertainty: UncertaintyDecl | None = Field(
         None, description="Sampled plant variants mc000 ... (acstudy.variants).")
+    robustness: RobustnessDecl = Field(
+        default_factory=RobustnessDecl, description="What counts as a failed run in the "
+                                                    "report's robustness section.")
     run: RunDecl = Field(default_factory=RunDecl)
 
     @field_validator("index")

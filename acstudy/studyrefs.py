@@ -23,7 +23,6 @@ from acstudy.variants import check_variants
 
 if TYPE_CHECKING:
     from acstudy.plugins import Component
-    from acstudy.study import StudyDecl
 
 #: (key path, value, the reference types it may be: several for a union such as
 #: ``OutputRef | InputRef``)
@@ -78,7 +77,7 @@ def _of(kinds: tuple[type[Reference], ...], base: type[Reference]) -> bool:
     return issubclass(kinds[0], base)
 
 
-def check_references(decl: StudyDecl, found: dict[str, list[Found]],
+def check_references(decl: Any, found: dict[str, list[Found]],
                      builders: dict[str, Component | None],
                      errors: list[tuple[str, str]]
                      ) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
@@ -113,7 +112,7 @@ def check_references(decl: StudyDecl, found: dict[str, list[Found]],
     return model_refs, estimator_refs
 
 
-def _check_model(decl: StudyDecl, key: str, path: str, name: str, ref: type[ModelRef],
+def _check_model(decl: Any, key: str, path: str, name: str, ref: type[ModelRef],
                  builder: Component | None, errors: list[tuple[str, str]]) -> bool:
     """Whether model reference ``name`` is usable; else its error is appended."""
     if name not in decl.models:
@@ -158,7 +157,7 @@ def check_cycles(refs: dict[str, list[str]], errors: list[tuple[str, str]]) -> N
             visit(key.split(".", 1)[1], [])
 
 
-def check_case_collisions(decl: StudyDecl, errors: list[tuple[str, str]]) -> None:
+def check_case_collisions(decl: Any, errors: list[tuple[str, str]]) -> None:
     """Names of one section must differ in more than letter case: their result files would
     collide on a case-insensitive file system."""
     for section in ("models", "estimators", "controllers", "scenarios"):
@@ -171,7 +170,7 @@ def check_case_collisions(decl: StudyDecl, errors: list[tuple[str, str]]) -> Non
                                "systems)"))
 
 
-def check_signal_names(decl: StudyDecl, component: Component, plant_params: Any,
+def check_signal_names(decl: Any, component: Component, plant_params: Any,
                        found: list[Found], errors: list[tuple[str, str]]) -> None:
     """The scenarios' signal names and the params' signal references (``found``) against the
     signals of the plant ``component`` declares for ``plant_params``."""

@@ -36,6 +36,7 @@ import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import pyarrow as pa
@@ -88,7 +89,8 @@ class Trace:
         return [name.split("/", 1)[1] for name in self.columns if name.split("/", 1)[0] == group]
 
 
-_RUN_FIELDS = {"run_id": str, "controller": str, "scenario": str, "seed": int, "status": str}
+_RUN_FIELDS = MappingProxyType({"run_id": str, "controller": str, "scenario": str, "seed": int,
+                                "status": str})
 
 
 def load_manifest(result_dir: Path) -> dict:

@@ -139,7 +139,7 @@ def test_relative_indices_and_overall_index():
     assert hinf[("J", "")] == pytest.approx((0.5 + 0.5 + 2 * 2.0) / 4)
     pid = table[table.controller == "pid"].set_index(["metric", "signal"])["relative"]
     assert pid[("J", "")] == pytest.approx(1.0)
-    assert list(table.columns) == m.COLUMNS
+    assert list(table.columns) == list(m.COLUMNS)
 
 
 def test_relative_index_of_an_unbounded_value_is_undefined():
