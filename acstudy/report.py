@@ -27,6 +27,8 @@ from acstudy.display import NOMINAL, main_variant, variant_names
 from acstudy.figures import save_figure, scenario_figures, variant_figure
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
+from acstudy.robustness import mean_interval
+from acstudy.robustness_report import robustness_section
 from acstudy.traces import (
     Trace,
     layout,
@@ -123,12 +125,23 @@ def _mean(values: pd.Series) -> float:
     return float(values.mean(skipna=False))
 
 
+def _half_width(values: pd.Series) -> float:
+    """Half-width of the 95 % Student-t interval of the mean over seeds (NaN for one seed or
+    an undefined value)."""
+    if values.isna().any() or np.isinf(values.to_numpy(dtype=float)).any():
+        return math.nan
+    return mean_interval(values.to_numpy(dtype=float))[1]
+
+
 def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
     """Absolute and relative controllers x metrics tables of one scenario's metrics."""
     if metrics.empty:
         return ["No metrics for this scenario."]
     groups = metrics.groupby(["controller", "metric", "signal"], sort=False)
-    means = groups.agg(value=("value", _mean), relative=("relative", _mean))
+    means = groups.agg(value=("value", _mean), relative=("relative", _mean),
+                       value_half=("value", _half_width),
+                       relative_half=("relative", _half_width))
+    seeds = metrics["seed"].nunique()
     units = metrics.groupby(["metric", "signal"], sort=False)["unit"].first()
     keys = list(units.index)
     kpis = [key for key in keys if key[0] != OVERALL_INDEX]
@@ -140,15 +153,22 @@ def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
         index = (controller, *key)
         return float(means.loc[index, field]) if index in means.index else math.nan
 
+    def cell(controller: str, key: tuple[str, str], field: str, spec: str) -> str:
+        half = mean(controller, key, f"{field}_half")
+        text = _number(mean(controller, key, field), spec)
+        return text if math.isnan(half) else f"{text} ± {_number(half, spec)}"
+
     def name(key: tuple[str, str]) -> str:
         return f"{key[0]} {key[1]}" if key[1] else key[0]
 
     def table(keys: list[tuple[str, str]], header: list[str], field: str, spec: str) -> str:
-        rows = [[c, *[_number(mean(c, key, field), spec) for key in keys]] for c in controllers]
+        rows = [[c, *[cell(c, key, field, spec) for key in keys]] for c in controllers]
         return markdown_table(["controller", *header], rows, ["l", *["r"] * len(keys)])
 
+    over = "mean over seeds" + (f" ± the 95 % interval of the mean ({seeds} seeds)"
+                                if seeds > 1 else "")
     out = [
-        "Absolute values, mean over seeds:",
+        f"Absolute values, {over}:",
         "",
         table(kpis, [_label(name(key), units[key]) for key in kpis], "value", ".4g"),
     ]
@@ -160,7 +180,7 @@ def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
         return [*out, "", "No baseline controller: no relative indices."]
     out += [
         "",
-        f"Relative to the baseline `{baseline}` (value / baseline value, mean over seeds; "
+        f"Relative to the baseline `{baseline}` (value / baseline value, {over}; "
         f"{OVERALL_INDEX} is the weighted overall index, lower is better):",
         "",
         table(kpis + overall, [name(key) for key in kpis + overall], "relative", ".3f"),
@@ -387,6 +407,7 @@ def build_report(result_dir: Path) -> Path:
     declaration = read_declaration(result_dir)
 
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
+    lines += robustness_section(result_dir, manifest, metrics, declaration)
     for scenario in scenario_names(manifest):
         lines += _scenario_section(
             result_dir, manifest, scenario,

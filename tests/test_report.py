@@ -9,6 +9,7 @@ import struct
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 import pandas as pd
 import pytest
 from test_traces import BASELINE, CONTROLLERS, FAILED, SCENARIOS, make_result_dir, metric_value
@@ -114,13 +115,22 @@ def test_absolute_and_relative_tables_match_metrics(report):
             if scenario == "ramp" and controller == "hinf":  # the failed run
                 assert set(absolute[controller]) == {"—"} and set(relative[controller]) == {"—"}
                 continue
+            seeds = SCENARIOS[scenario]["seeds"]
             for cell, key in zip(absolute[controller], keys, strict=True):
+                mean, _, half = cell.partition(" ± ")
                 want = expected(controller, scenario, *key, relative=False)
-                assert float(cell) == pytest.approx(want, rel=1e-3)
+                assert float(mean) == pytest.approx(want, rel=1e-3)
+                per_seed = [metric_value(controller, scenario, seed, *key) for seed in seeds]
+                if len(seeds) > 1:  # the Student-t interval of the mean over the seeds
+                    width = scipy.stats.t.ppf(0.975, len(seeds) - 1) * np.std(
+                        per_seed, ddof=1) / np.sqrt(len(seeds))
+                    assert float(half) == pytest.approx(width, rel=1e-3)
+                else:
+                    assert half == ""
             for cell, key in zip(relative[controller], [*keys, ("J", "")], strict=True):
                 want = expected(controller, scenario, *key, relative=True)
-                assert float(cell) == pytest.approx(want, abs=1e-3)
-        assert relative[BASELINE] == ["1.000"] * (len(keys) + 1)
+                assert float(cell.partition(" ± ")[0]) == pytest.approx(want, abs=1e-3)
+        assert [c.partition(" ± ")[0] for c in relative[BASELINE]] == ["1.000"] * (len(keys) + 1)
     hinf_j = expected("hinf", "step", "J", "", relative=True)
     assert hinf_j < 1.0
     assert f"Ranking by J: hinf ({hinf_j:.3f}), pid (1.000)." in section(report, "step")
@@ -239,14 +249,14 @@ def test_without_baseline_no_relative_table(variant):
 def test_metric_undefined_for_one_seed_is_undefined_in_the_mean(variant):
     (absolute,) = tables(section(variant, "step"))
     column = absolute["header"].index("settling_time pe [s]")
-    assert absolute["hinf"][column] == "—" and absolute["pid"][column] == "12"
+    assert absolute["hinf"][column] == "—" and absolute["pid"][column].startswith("12 ± ")
 
 
 def test_never_settled_is_flagged(variant):
     text = section(variant, "step")
     (absolute,) = tables(text)
     column = absolute["header"].index("settling_time SH [s]")
-    assert absolute["pid"][column] == "∞" and absolute["hinf"][column] == "6"
+    assert absolute["pid"][column] == "∞" and absolute["hinf"][column].startswith("6 ± ")
     assert "∞: unbounded on some run (settling_time: the error was still outside" in text
     assert "∞" not in section(variant, "ramp")
 

@@ -139,3 +139,33 @@ def test_bad_variants_are_refused(tmp_path, change, key, words):
         load_study(path, default_registry())
     lines = str(info.value).splitlines()
     assert any(f": {key}" in line and words in line for line in lines), lines
+
+
+def test_a_sampled_study_reports_its_robustness(tmp_path):
+    """Eight plants drawn over the sensor bias and the disturbance level: the report ranks the
+    controllers by paired comparison, counts the runs that break the declared criterion and
+    names the quantity each controller's J follows."""
+    data = _variant_study()
+    data.pop("variants")
+    data["uncertainty"] = {"samples": 8, "bias": {"y": {"kind": "uniform", "low": -0.1,
+                                                        "high": 0.1}},
+                           "disturbances": {"d": {"kind": "uniform", "low": -0.1,
+                                                  "high": 0.1}}}
+    data["metrics"] = {"iae": {}, "itae": {}, "iavu": {}, "excursion": {"band": {"y": 0.15}}}
+    data["robustness"] = {"failure": [{"metric": "excursion", "signal": "y", "above": 20.0}]}
+    path = write_study(tmp_path / "u.toml", data)
+    assert run_study(path, tmp_path / "out") == 0
+    d = tmp_path / "out" / "small"
+    metrics = pd.read_parquet(d / "metrics.parquet")
+    assert sorted(set(metrics["variant"]))[:2] == ["mc000", "mc001"]
+    report = (d / "report.md").read_text()
+    section = report.split("## Robustness")[1].split("\n## ")[0]
+    assert "9 plants, 1 noise seed each" in section
+    ranking = [line for line in section.splitlines() if line.startswith("| 1 | `pi`")]
+    assert ranking, section
+    # the slow loop stays more than 0.15 off for longer than 20 s on some plants, the PI never
+    excursion = metrics[metrics.metric == "excursion"].set_index("controller")["value"]
+    failed = int((excursion["slow"] > 20.0).sum())
+    assert 0 < failed < 9 and (excursion["pi"] < 20.0).all()
+    assert f"| `slow` | 9 | {failed} | excursion of y above 20 ({failed}) |" in section
+    assert "Spearman rho" in section and (d / "figures" / "step-robustness-worst.png").is_file()

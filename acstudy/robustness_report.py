@@ -1,0 +1,230 @@
+"""The report's robustness section, for a study run on several plants (variants): which
+controller is most robust, per scenario.
+
+A ranking from paired comparisons over the plants (each plant's J the mean over its seeds; a run
+that failed counts as J = inf on its plant, so a controller loses on every plant where it
+fails), with 95 % bootstrap intervals and ties where an interval holds one half; the spread of
+J and IAE (median, 90th and 99th percentile, worst); failure rates by the study's
+``[robustness]`` criteria; the varied quantity each controller's J depends on most (Spearman);
+figures of J against that quantity and of each controller's worst plant.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from acstudy.display import display_unit
+from acstudy.figures import WIDTH, save_figure
+from acstudy.results import read_run_trace
+from acstudy.robustness import (FailureCriterion, failure_rates, failures, index_values,
+                                most_influential, paired, ranking, spread)
+from acstudy.traces import controller_color
+
+VARIANTS_FILE = "variants.parquet"
+OVERALL_INDEX = "J"
+
+
+def _fmt(value: float, spec: str = ".3f") -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return "∞" if math.isinf(value) else format(value, spec)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |",
+             "| " + " | ".join(["---"] + ["---:"] * (len(header) - 1)) + " |"]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
+
+
+def _criterion(c: FailureCriterion) -> str:
+    side = f"below {c.below:g}" if c.below is not None else f"above {c.above:g}"
+    return f"{c.metric}{' of ' + c.signal if c.signal else ''} {side}"
+
+
+def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
+    return tuple(c / 255 for c in color)
+
+
+def _j_values(manifest: dict, metrics: pd.DataFrame, scenario: str) -> pd.DataFrame:
+    """J of every run of ``scenario``: its value, inf for a run that failed."""
+    values = index_values(metrics[metrics["scenario"] == scenario], OVERALL_INDEX)
+    failed = [{"controller": r["controller"], "scenario": scenario,
+               "variant": r.get("variant", "nominal"), "seed": r["seed"], "value": math.inf}
+              for r in manifest["runs"] if r["scenario"] == scenario and r["status"] != "ok"]
+    return pd.concat([values, pd.DataFrame(failed)], ignore_index=True) if failed else values
+
+
+def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
+                       declaration: dict) -> list[str]:
+    """Markdown lines of the section (figures written under ``figures/``); [] for a study on
+    one plant or without a baseline (no J)."""
+    variants = list(dict.fromkeys(r.get("variant", "nominal") for r in manifest["runs"]))
+    if len(variants) < 2 or metrics[metrics["metric"] == OVERALL_INDEX].empty:
+        return []
+    settings = declaration.get("robustness") or {}
+    criteria = [FailureCriterion(**c) for c in settings.get("failure", [])]
+    table_path = result_dir / VARIANTS_FILE
+    varied = pd.read_parquet(table_path) if table_path.is_file() else pd.DataFrame(
+        {"variant": variants})
+    seeds = len({r["seed"] for r in manifest["runs"]})
+    rule = "; ".join(_criterion(c) for c in criteria) or "none declared"
+    out = ["", "## Robustness", "",
+           f"{len(variants)} plants, {seeds} noise seed{'s' if seeds > 1 else ''} each. A plant's "
+           f"{OVERALL_INDEX} is the mean over its seeds; a failed run counts as {OVERALL_INDEX} = "
+           "∞ on its plant. Failure criteria besides a run that stopped: " + rule + "."]
+    runs = pd.DataFrame([{k: r.get(k, "nominal" if k == "variant" else None)
+                          for k in ("run_id", "controller", "scenario", "variant", "seed",
+                                    "status")} for r in manifest["runs"]])
+    rates = failure_rates(failures(runs, metrics, criteria)).set_index(
+        ["controller", "scenario"])
+    samples = int(settings.get("bootstrap", 2000))
+    for scenario in dict.fromkeys(runs["scenario"]):
+        values = _j_values(manifest, metrics, scenario)
+        if values.empty:
+            continue
+        comparison = paired(values, samples=samples)
+        ranks = ranking(values, comparison)
+        spreads = spread(values).set_index("controller")
+        out += ["", f"### Scenario `{scenario}`", "",
+                f"Ranking by paired comparison over the plants (a shared rank is a tie: the 95 % "
+                f"interval of the fraction of plants on which one is better holds one half); "
+                f"spread of {OVERALL_INDEX} over every run:", ""]
+        rows = []
+        for _, row in ranks.iterrows():
+            c = row["controller"]
+            s = spreads.loc[c] if c in spreads.index else None
+            rate = rates.loc[(c, scenario)] if (c, scenario) in rates.index else None
+            rows.append([str(row["rank"]), f"`{c}`", _fmt(row["median"]),
+                         *([_fmt(s["p90"]), _fmt(s["p99"]), _fmt(s["worst"])] if s is not None
+                           else ["—"] * 3),
+                         _fmt(rate["rate"] * 100, ".1f") + " %" if rate is not None else "—",
+                         row["beaten_by"] or "—"])
+        out += [_table(["rank", "controller", f"median {OVERALL_INDEX} over plants",
+                        "p90", "p99", "worst", "failure rate", "beaten by"], rows)]
+        out += _paired_table(comparison, list(ranks["controller"]))
+        out += _failure_lines(rates, scenario)
+        out += _iae_table(metrics[metrics["scenario"] == scenario], list(ranks["controller"]))
+        influence = most_influential(values[np.isfinite(values["value"])], varied)
+        if not influence.empty:
+            out += ["", "Varied quantity with the largest rank correlation with each "
+                        f"controller's {OVERALL_INDEX}:", "",
+                    _table(["controller", "quantity", "Spearman rho"],
+                           [[f"`{r.controller}`", f"`{r.quantity}`", _fmt(r.spearman, ".2f")]
+                            for r in influence.itertuples()])]
+        out += _figures(result_dir, manifest, scenario, values, varied, influence)
+    return out
+
+
+def _paired_table(comparison: pd.DataFrame, order: list[str]) -> list[str]:
+    cells = {(r.a, r.b): f"{r.wins:.2f} [{r.low:.2f}, {r.high:.2f}]"
+             for r in comparison.itertuples()}
+    rows = [[f"`{a}`", *[cells.get((a, b), "—") for b in order]] for a in order]
+    return ["", "Fraction of plants on which the row's controller has the lower "
+                f"{OVERALL_INDEX} than the column's, [95 % bootstrap interval]:", "",
+            _table(["", *[f"`{b}`" for b in order]], rows)]
+
+
+def _failure_lines(rates: pd.DataFrame, scenario: str) -> list[str]:
+    rows = [[f"`{c}`", str(int(r["runs"])), str(int(r["failed"])), r["reasons"] or "—"]
+            for (c, s), r in rates.iterrows() if s == scenario and r["failed"]]
+    if not rows:
+        return ["", "No run failed."]
+    return ["", "Failed runs by reason:", "", _table(["controller", "runs", "failed", "reasons"],
+                                                     rows)]
+
+
+def _iae_table(metrics: pd.DataFrame, order: list[str]) -> list[str]:
+    rows = []
+    for signal in dict.fromkeys(metrics[metrics["metric"] == "IAE"]["signal"]):
+        table = spread(index_values(metrics, "IAE", signal)).set_index("controller")
+        unit = metrics[(metrics["metric"] == "IAE") & (metrics["signal"] == signal)]["unit"]
+        for c in order:
+            if c in table.index:
+                s = table.loc[c]
+                rows.append([f"IAE {signal} [{unit.iloc[0]}]", f"`{c}`",
+                             *[_fmt(s[k], ".4g") for k in ("median", "p90", "p99", "worst")]])
+    if not rows:
+        return []
+    return ["", "Spread of IAE over the runs that finished:", "",
+            _table(["metric", "controller", "median", "p90", "p99", "worst"], rows)]
+
+
+def _figures(result_dir: Path, manifest: dict, scenario: str, values: pd.DataFrame,
+             varied: pd.DataFrame, influence: pd.DataFrame) -> list[str]:
+    images = []
+    slug = scenario.replace(" ", "-")
+    if not influence.empty:
+        fig = _influence_figure(manifest, scenario, values, varied, influence)
+        path = f"figures/{slug}-robustness-influence.png"
+        save_figure(fig, result_dir / path)
+        images.append(f"![{scenario}: {OVERALL_INDEX} against the most influential varied "
+                      f"quantity]({path})")
+    fig = _worst_figure(result_dir, manifest, scenario, values)
+    if fig is not None:
+        path = f"figures/{slug}-robustness-worst.png"
+        save_figure(fig, result_dir / path)
+        images.append(f"![{scenario}: each controller's worst plant]({path})")
+    return ["", *[line for image in images for line in (image, "")]][:-1] if images else []
+
+
+def _influence_figure(manifest: dict, scenario: str, values: pd.DataFrame,
+                      varied: pd.DataFrame, influence: pd.DataFrame) -> Figure:
+    """Per controller, each plant's J against the quantity its J depends on most."""
+    fig = Figure(figsize=(WIDTH, 2.2 * len(influence)), layout="constrained")
+    axes = fig.subplots(len(influence), 1, squeeze=False)[:, 0]
+    plants = values[np.isfinite(values["value"])].groupby(
+        ["controller", "variant"], as_index=False)["value"].mean().merge(varied, on="variant")
+    for ax, row in zip(axes, influence.itertuples()):
+        mine = plants[plants["controller"] == row.controller].dropna(subset=[row.quantity])
+        ax.plot(mine[row.quantity], mine["value"], "o", ms=4, alpha=0.7,
+                color=_rgb(controller_color(manifest, row.controller)))
+        ax.set_xlabel(row.quantity)
+        ax.set_ylabel(OVERALL_INDEX)
+        ax.set_title(f"{row.controller}: Spearman rho {row.spearman:.2f}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{scenario}: {OVERALL_INDEX} of each plant against its most influential "
+                 "quantity")
+    return fig
+
+
+def _worst_figure(result_dir: Path, manifest: dict, scenario: str,
+                  values: pd.DataFrame) -> Figure | None:
+    """The tracked outputs of each controller's worst finished run (largest J)."""
+    finite = values[np.isfinite(values["value"])]
+    if finite.empty:
+        return None
+    worst = finite.loc[finite.groupby("controller")["value"].idxmax()]
+    by_id = {(r["controller"], r.get("variant", "nominal"), r["seed"]): r
+             for r in manifest["runs"] if r["scenario"] == scenario}
+    traces = []
+    for row in worst.itertuples():
+        run = by_id.get((row.controller, row.variant, row.seed))
+        if run and run.get("trace") and (result_dir / run["trace"]).is_file():
+            traces.append((row, read_run_trace(result_dir / run["trace"])))
+    traces = [(row, trace) for row, trace in traces if trace is not None]
+    if not traces:
+        return None
+    tracked = list(traces[0][1].tracked)
+    fig = Figure(figsize=(WIDTH, 2.4 * max(len(tracked), 1)), layout="constrained")
+    axes = fig.subplots(max(len(tracked), 1), 1, squeeze=False, sharex=True)[:, 0]
+    for ax, signal in zip(axes, tracked):
+        column = f"output/{signal}"
+        sample = traces[0][1]
+        unit = display_unit(sample.units.get(column, ""),
+                            float(np.median(np.abs(sample.columns[column]))))
+        for row, trace in traces:
+            ax.plot(trace.time, unit(trace.columns[column]), lw=1.0,
+                    color=_rgb(controller_color(manifest, row.controller)),
+                    label=f"{row.controller} on {row.variant} (J {row.value:.3f})")
+            ax.plot(trace.time, unit(trace.columns[f"reference/{signal}"]), "k--", lw=0.8)
+        ax.set_ylabel(f"{signal} [{unit.unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"{scenario}: each controller's worst plant (reference dashed)")
+    return fig
