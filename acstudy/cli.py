@@ -249,7 +249,7 @@ def _port(text: str) -> int:
 def cmd_report(args) -> int:
     from acstudy.report import build_report
     from acstudy.results import ResultError, ResultsBusy, lock_results
-    from acstudy.traces import load_manifest
+    from acstudy.stored import load_manifest
     try:
         load_manifest(args.directory)  # before the lock: never create a directory here
         with lock_results(args.directory):

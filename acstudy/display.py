@@ -67,6 +67,29 @@ def variant_names(manifest: dict) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+#: most variants whose runs a recording and the report's trace figures show
+MAX_SHOWN_VARIANTS = 24
+
+
+def shown_variants(manifest: dict, overall=None) -> list[str]:
+    """The variants whose runs are drawn: every one up to ``MAX_SHOWN_VARIANTS``; beyond, the
+    main one, the declared ones and, per scenario and controller, the plant with the largest
+    and the one with the median mean J over its seeds (``overall``: a DataFrame of the J rows,
+    columns controller, scenario, variant, value), in declaration order."""
+    names = variant_names(manifest)
+    if len(names) <= MAX_SHOWN_VARIANTS:
+        return names
+    kinds = manifest.get("variants") or {}
+    keep = {main_variant(manifest)} | {n for n in names
+                                       if (kinds.get(n) or {}).get("kind") == "declared"}
+    if overall is not None and len(overall):
+        plants = overall.groupby(["scenario", "controller", "variant"])["value"].mean()
+        for _, group in plants.groupby(level=["scenario", "controller"]):
+            ordered = group.sort_values(kind="stable")
+            keep |= {ordered.index[-1][2], ordered.index[(len(ordered) - 1) // 2][2]}
+    return [n for n in names if n in keep]
+
+
 def main_variant(manifest: dict) -> str:
     """The variant shown as a study without variants is: nominal, else the first."""
     names = variant_names(manifest)

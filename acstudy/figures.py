@@ -33,7 +33,8 @@ from matplotlib.ticker import ScalarFormatter
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
 from acstudy.partition import SwitchingPartition
-from acstudy.traces import THRESHOLD_COLOR, Trace, controller_color, exogenous_traces
+from acstudy.stored import Trace
+from acstudy.traces import THRESHOLD_COLOR, controller_color, exogenous_traces
 
 DPI = 110
 WIDTH = 7.0  # in

@@ -29,15 +29,8 @@ from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
 from acstudy.robustness_report import robustness_section
-from acstudy.traces import (
-    Trace,
-    layout,
-    load_manifest,
-    read_declaration,
-    read_traces,
-    scenario_names,
-    study_units,
-)
+from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
+from acstudy.traces import layout, scenario_names, study_units
 
 REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from acstudy.display import display_unit
+from acstudy.display import MAX_SHOWN_VARIANTS, display_unit
 from acstudy.figures import WIDTH, save_figure
 from acstudy.results import read_run_trace
 from acstudy.robustness import (FailureCriterion, failure_rates, failures, index_values,
@@ -77,6 +77,10 @@ def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
            f"{len(variants)} plants, {seeds} noise seed{'s' if seeds > 1 else ''} each. A plant's "
            f"{OVERALL_INDEX} is the mean over its seeds; a failed run counts as {OVERALL_INDEX} = "
            "∞ on its plant. Failure criteria besides a run that stopped: " + rule + "."]
+    if len(variants) > MAX_SHOWN_VARIANTS:
+        out += ["", f"The recording and the trace figures show {MAX_SHOWN_VARIANTS} plants at "
+                    "most: the main and the declared ones and, per scenario and controller, the "
+                    "plant of the largest and of the median J."]
     runs = pd.DataFrame([{k: r.get(k, "nominal" if k == "variant" else None)
                           for k in ("run_id", "controller", "scenario", "variant", "seed",
                                     "status")} for r in manifest["runs"]])

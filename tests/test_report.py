@@ -168,7 +168,8 @@ def test_figures_in_display_units(result_dir):
 
     from acstudy import figures
     from acstudy.display import DisplayUnit
-    from acstudy.traces import layout, load_manifest, read_declaration, read_traces, study_units
+    from acstudy.stored import load_manifest, read_declaration, read_traces
+    from acstudy.traces import layout, study_units
 
     manifest = load_manifest(result_dir)
     traces = [t for t in read_traces(result_dir, manifest) if t.run["scenario"] == "step"]

@@ -108,7 +108,8 @@ def test_heat_pump_report_and_recording_use_its_roles(heat_pump_study):
     from acstudy import figures
     from acstudy.blueprint import entity_path
     from acstudy.display import DisplayUnit
-    from acstudy.traces import layout, load_manifest, read_declaration, read_traces, study_units
+    from acstudy.stored import load_manifest, read_declaration, read_traces
+    from acstudy.traces import layout, study_units
 
     report = (heat_pump_study / "report.md").read_text()
     assert "compressor_work W [J]" in report and "time_T_d_above T_d [s]" in report
@@ -204,7 +205,7 @@ def test_roles_round_trip_and_bad_records_are_named():
 def test_damaged_roles_in_a_trace_name_the_file(tmp_path):
     from test_traces import make_result_dir
 
-    from acstudy.traces import load_manifest, read_traces
+    from acstudy.stored import load_manifest, read_traces
     result_dir = make_result_dir(tmp_path)
     path = result_dir / "traces" / "pid__step__0.parquet"
     table = pq.read_table(path)
@@ -265,7 +266,8 @@ def test_no_import_cycle_between_the_display_modules():
 
 def test_a_signal_bounded_on_both_sides_gets_one_threshold_per_side():
     from acstudy.display import DisplayUnit, scenario_layout
-    from acstudy.traces import Trace, scenario_series
+    from acstudy.stored import Trace
+    from acstudy.traces import scenario_series
     bounds = [SafetyBound("T_d", "below", 320.0), SafetyBound("T_d", "above", 290.0),
               SafetyBound("absent", "above", 0.0)]
     plan = scenario_layout(["T_d"], [], ["T_d"], [], [], {}, (), bounds)

@@ -178,7 +178,7 @@ def test_reset_map_at_a_switch(identical):
 def test_report_draws_the_mode_sequence_with_the_switches_on_the_outputs():
     from acstudy.display import DisplayUnit
     from acstudy.figures import mode_figure
-    from acstudy.traces import Trace
+    from acstudy.stored import Trace
     t = np.arange(6) * 1.0
     sh = np.array([8.0, 8.5, 9.2, 9.5, 8.4, 7.9])
     mode = np.array([1, 1, 2, 2, 2, 1.0])
@@ -243,7 +243,7 @@ def test_bad_partitions_are_refused(record, message):
 def test_report_draws_the_switching_sequence_on_the_partition():
     from acstudy.display import DisplayUnit
     from acstudy.figures import MODE_COLORS, partition_figure
-    from acstudy.traces import Trace
+    from acstudy.stored import Trace
     from matplotlib.colors import to_rgb
     ctl, _ = _switched(_random_subsets(np.random.default_rng(3), 2))   # up at 9 K, down at 8 K
     partition = ctl.switching_partition()

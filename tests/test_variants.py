@@ -169,3 +169,20 @@ def test_a_sampled_study_reports_its_robustness(tmp_path):
     assert 0 < failed < 9 and (excursion["pi"] < 20.0).all()
     assert f"| `slow` | 9 | {failed} | excursion of y above 20 ({failed}) |" in section
     assert "Spearman rho" in section and (d / "figures" / "step-robustness-worst.png").is_file()
+
+
+def test_a_large_study_draws_the_worst_and_the_median_plant_of_each_controller():
+    from acstudy.display import MAX_SHOWN_VARIANTS, shown_variants
+    names = ["nominal", "hot"] + [f"mc{i:03d}" for i in range(40)]
+    manifest = {"variants": {n: {"kind": "nominal" if n == "nominal" else
+                                 "declared" if n == "hot" else "sampled"} for n in names},
+                "runs": []}
+    j = {"a": {f"mc{i:03d}": float(i) for i in range(40)},          # worst mc039, median mc019
+         "b": {f"mc{i:03d}": float((i * 7) % 40) for i in range(40)}}  # 39 at i = 17, 19 at 37
+    overall = pd.DataFrame([{"controller": c, "scenario": "s", "variant": v, "value": x}
+                            for c, values in j.items() for v, x in values.items()])
+    assert len(names) > MAX_SHOWN_VARIANTS
+    assert shown_variants(manifest, overall) == ["nominal", "hot", "mc017", "mc019", "mc037",
+                                                 "mc039"]
+    small = {"variants": {n: {} for n in names[:5]}, "runs": []}
+    assert shown_variants(small, overall) == names[:5]
