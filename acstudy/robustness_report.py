@@ -78,9 +78,9 @@ def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
            f"{OVERALL_INDEX} is the mean over its seeds; a failed run counts as {OVERALL_INDEX} = "
            "∞ on its plant. Failure criteria besides a run that stopped: " + rule + "."]
     if len(variants) > MAX_SHOWN_VARIANTS:
-        out += ["", f"The recording and the trace figures show {MAX_SHOWN_VARIANTS} plants at "
-                    "most: the main and the declared ones and, per scenario and controller, the "
-                    "plant of the largest and of the median J."]
+        out += ["", f"With more than {MAX_SHOWN_VARIANTS} plants, the recording and the trace "
+                    "figures show the main and the declared ones and, per scenario and "
+                    "controller, the plant of the largest and of the median J."]
     runs = pd.DataFrame([{k: r.get(k, "nominal" if k == "variant" else None)
                           for k in ("run_id", "controller", "scenario", "variant", "seed",
                                     "status")} for r in manifest["runs"]])
