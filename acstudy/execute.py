@@ -58,6 +58,7 @@ def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, 
     (a full disk): that stops the study. ``memo``: a dict kept across calls in one process."""
     ws = workspace_for(task, {} if memo is None else memo)
     spec = next(r for r in ws.study.runs if r.run_id == task.run_id)
+    ws.release_models(ws.models_needed([spec]))  # a worker holds only the models this run uses
     out_dir = Path(task.out_dir)
     record = base_record(ws, spec) | {"trace": f"traces/{spec.run_id}.parquet"}
     trace = None

@@ -11,6 +11,7 @@ temporaries an interrupted run left there.
 from __future__ import annotations
 
 import errno
+import time
 from collections.abc import Callable
 from contextlib import closing
 from pathlib import Path
@@ -51,6 +52,28 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         return _run_locked(data, study_path, out_dir, registry, jobs, scheduler, force, say)
 
 
+def _parallel(jobs: int, scheduler: str | None) -> int | None:
+    """How many runs go at once (None: a remote cluster's, unknown here)."""
+    if scheduler is None:
+        return max(jobs, 1)
+    return execute.local_workers(scheduler)
+
+
+def progress_line(done: int, failed: int, total: int, parallel: int | None,
+                  started: float) -> str:
+    """``done/total, F failed, R running, about T left`` (the time left extrapolated from the
+    mean wall time per finished run; ``started`` a time.monotonic() reading)."""
+    remaining = total - done
+    parts = [f"{done}/{total}", f"{failed} failed"]
+    if parallel is not None:
+        parts.append(f"{min(parallel, remaining)} running")
+    if remaining:
+        left = (time.monotonic() - started) / done * remaining
+        parts.append(f"about {left / 60:.0f} min left" if left >= 90 else
+                     f"about {left:.0f} s left")
+    return ", ".join(parts)
+
+
 _DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO)
 
 
@@ -71,7 +94,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
 
     complete = {} if force else {spec.run_id: record for spec in ws.study.runs
                                  if (record := complete_record(ws, spec, out_dir)) is not None}
-    needed = _models_needed(ws, [s for s in ws.study.runs if s.run_id not in complete])
+    needed = ws.models_needed([s for s in ws.study.runs if s.run_id not in complete])
     model_errors: dict[str, str] = {}
     for model_name in ws.study.model_order():
         fragment = result_path(out_dir, "models", f"{model_name}.md")
@@ -122,11 +145,14 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
             continue
         pending.append(spec)
 
+    ws.release_models()  # designs are cached: each run loads what it uses
     skipped = len(ws.study.runs) - len(pending)
     say(f"{len(pending)} runs to do ({skipped} already complete or failed before running)",
         done=0, total=len(pending))
     specs = {spec.run_id: spec for spec in pending}
     tasks = [tasks_of[spec.run_id] for spec in pending]
+    parallel = _parallel(jobs, scheduler)
+    failed, started = 0, time.monotonic()
     with closing(execute.execute(tasks, jobs, scheduler, memo, say)) as outcomes:  # closing stops the workers
         for done, (task, ok, value) in enumerate(outcomes, start=1):
             spec = specs[task.run_id]
@@ -138,7 +164,9 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                 record = failed_record(ws, spec, f"worker failed: {type(value).__name__}: "
                                                   f"{value}", out_dir)
             records[spec.run_id] = record
-            say(f"[{done}/{len(pending)}] {spec.run_id}: {record['status']}"
+            failed += record["status"] != "ok"
+            say(f"[{progress_line(done, failed, len(pending), parallel, started)}] "
+                f"{spec.run_id}: {record['status']}"
                 + (f" ({record['reason']})" if record.get("reason") else ""),
                 done=done, total=len(pending))
 
@@ -154,17 +182,3 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         build_report(out_dir)
         atomic_write_text(stamp_path, stamp)
     return 0 if all(r["status"] == "ok" for r in ordered) else 1
-
-
-def _models_needed(ws: Workspace, specs: list[RunSpec]) -> set[str]:
-    """The design models the runs ``specs`` use, directly or through other components."""
-    keys = [f"controllers.{s.controller}" for s in specs]
-    keys += [f"estimators.{e}" for s in specs
-             for e in ws.study.estimator_refs.get(f"controllers.{s.controller}", [])]
-    needed: set[str] = set()
-    while keys:
-        for ref in ws.study.model_refs.get(keys.pop(), []):
-            if ref not in needed:
-                needed.add(ref)
-                keys.append(f"models.{ref}")
-    return needed

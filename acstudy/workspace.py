@@ -93,6 +93,23 @@ class Workspace:
         self._models[name] = model
         return model
 
+    def models_needed(self, specs: list[RunSpec]) -> set[str]:
+        """The design models the runs ``specs`` use, directly or through other components."""
+        keys = [f"controllers.{s.controller}" for s in specs]
+        keys += [f"estimators.{e}" for s in specs
+                 for e in self.study.estimator_refs.get(f"controllers.{s.controller}", [])]
+        needed: set[str] = set()
+        while keys:
+            for ref in self.study.model_refs.get(keys.pop(), []):
+                if ref not in needed:
+                    needed.add(ref)
+                    keys.append(f"models.{ref}")
+        return needed
+
+    def release_models(self, keep: set[str] = frozenset()) -> None:
+        """Forget the built models not in ``keep`` (they load again from the cache if used)."""
+        self._models = {name: m for name, m in self._models.items() if name in keep}
+
     # -- scenarios under a variant ---------------------------------------------------------
     def scenario(self, name: str, variant: str = NOMINAL) -> ScenarioDecl:
         """Scenario ``name`` as ``variant`` changes it: its constant disturbance levels replace
@@ -111,10 +128,25 @@ class Workspace:
                                        else v.initial})
 
     def initial_point(self, scenario: str, variant: str = NOMINAL) -> OperatingPoint:
-        """The run's initial operating point on its plant (trimmed once); RunFailure."""
+        """The run's initial operating point on its plant: trimmed once per study (stored in
+        the results directory's cache, so workers trim each variant once between them);
+        RunFailure when it cannot be trimmed."""
         if (scenario, variant) not in self._points:
-            setup = self.setup(RunSpec(f"initial--{scenario}", "", scenario, 0, variant))
-            self._points[scenario, variant] = initial_point(self.variant_plant(variant), setup)
+            key = digest(self.graph.key("plant"), self.graph.key("variant", variant),
+                         self.graph.key("scenario", scenario))
+            path = result_path(self.out_dir, "cache", "points", f"{scenario}-{key}.npz")
+
+            def trim() -> dict[str, np.ndarray]:
+                setup = self.setup(RunSpec(f"initial--{scenario}", "", scenario, 0, variant))
+                point = initial_point(self.variant_plant(variant), setup)
+                return {"state": point.state, "inputs": point.inputs,
+                        "disturbances": point.disturbances, "outputs": point.outputs,
+                        "mode": np.array("" if point.mode is None else point.mode)}
+            arrays = design_cache(path, trim)
+            mode = str(arrays["mode"])
+            self._points[scenario, variant] = OperatingPoint(
+                self.plant.signals, arrays["state"], arrays["inputs"], arrays["disturbances"],
+                arrays["outputs"], mode or None)
         return self._points[scenario, variant]
 
     def measurements(self, scenario: str, variant: str = NOMINAL) -> Measurements:

@@ -227,3 +227,13 @@ def test_a_malformed_local_cluster_is_refused_before_anything_runs(study_file, t
     assert done.returncode == 2
     assert "--scheduler: 'local:0': expected local:N" in done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_progress_counts_runs_and_extrapolates_the_time_left():
+    from acstudy.runner import progress_line
+    line = progress_line(3, 1, 10, 2, started=time.monotonic() - 30.0)  # 10 s per run
+    assert line == "3/10, 1 failed, 2 running, about 70 s left"
+    assert progress_line(9, 0, 10, 2, time.monotonic() - 900.0) == \
+        "9/10, 0 failed, 1 running, about 2 min left"
+    assert progress_line(2, 0, 40, None, time.monotonic() - 60.0).endswith("about 19 min left")
+    assert progress_line(5, 0, 5, 4, time.monotonic()) == "5/5, 0 failed, 0 running"
