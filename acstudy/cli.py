@@ -167,11 +167,63 @@ def cmd_params(args) -> int:
         for c in found:
             defs: dict = {}
             schema = component_schema(c, defs)
-            schemas[f"{c.kind}.{c.name}"] = {**schema, "$defs": defs} if defs else schema
+            schema = {**schema, "$defs": defs} if defs else schema
+            varying, _ = _varying_parameters(c)
+            if varying:
+                schema = {**schema, "parameters": [_parameter_json(p) for p in varying]}
+            schemas[f"{c.kind}.{c.name}"] = schema
         print(json.dumps(schemas if len(found) > 1 else next(iter(schemas.values())), indent=2))
     else:
-        print("\n\n".join(params_text(c) for c in found))
+        print("\n\n".join(params_text(c) + _varying_text(c) for c in found))
     return EXIT_OK
+
+
+def _varying_parameters(component) -> tuple[tuple, str]:
+    """(the plant's varying parameters at its default params, why they are unknown): empty for
+    another kind of component, a plant without them or one whose params need values."""
+    if component.kind != "plant":
+        return (), ""
+    from pydantic import ValidationError
+    try:
+        model = component.params
+        params = None if model is None else model()
+    except ValidationError:
+        return (), ""  # required params: no default plant to describe
+    except Exception as exc:  # the params model does not import: params_text says so
+        return (), f"{type(exc).__name__}: {exc}"
+    try:
+        return tuple(component.plant_signals(params).parameters), ""
+    except Exception as exc:
+        return (), f"{type(exc).__name__}: {exc}"
+
+
+def _bound_json(value: float) -> float | None:
+    import math
+    return value if math.isfinite(value) else None
+
+
+def _parameter_json(p) -> dict:
+    return {"name": p.name, "unit": p.unit, "nominal": p.nominal, "lower": _bound_json(p.lower),
+            "upper": _bound_json(p.upper), "description": p.description}
+
+
+def _varying_text(component) -> str:
+    """The varying-parameters table of ``acstudy params PLANT`` ('' without any)."""
+    varying, error = _varying_parameters(component)
+    if error:
+        return f"\nvarying parameters unavailable: {error}"
+    if not varying:
+        return ""
+    header = ("parameter", "unit", "nominal", "lower", "upper")
+    rows = [(p.name, p.unit, f"{p.nominal:.6g}", f"{p.lower:.6g}", f"{p.upper:.6g}",
+             p.description) for p in varying]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    lines = ["", "", "varying parameters ([variants], [uncertainty]; nominal at the default "
+             "params):"]
+    for row in [header + ("description",), *rows]:
+        lines.append(("  ".join(cell.ljust(w) for cell, w in zip(row, widths)) + "  "
+                      + row[-1]).rstrip())
+    return "\n".join(lines)
 
 
 def cmd_plugins(args) -> int:
@@ -285,7 +337,8 @@ def parser() -> argparse.ArgumentParser:
     validate.set_defaults(func=cmd_validate)
     sub.add_parser("schema", help="print the study file's JSON schema").set_defaults(
         func=cmd_schema)
-    params = sub.add_parser("params", help="one component's params: types, units, defaults")
+    params = sub.add_parser("params", help="one component's params: types, units, defaults "
+                            "(a plant's varying parameters too)")
     params.add_argument("component", help="component name, as in `acstudy plugins`")
     params.add_argument("--kind", help="plant, model-builder, controller, signal or metric "
                                        "(when several kinds share the name)")

@@ -2,7 +2,9 @@
 
 States x (12): evaporator [zeta_e1, pe, h_eo, Tw_e1, Tw_e2], condenser [zeta_c1, zeta_c2, pc,
 h_co, Tw_c1, Tw_c2, Tw_c3]. Inputs u = [Nc (rpm), alpha (%)]; disturbances d = [m_ea (kg/s),
-T_ea_in (K), m_ca (kg/s), T_ca_in (K)].
+T_ea_in (K), m_ca (kg/s), T_ca_in (K)]. A parametric cycle (``build_cycle(params, names)``)
+takes the named varying parameters (``varying``) as the symbolic vector theta after the
+disturbances: every function's argument d is then [d; theta] (``Cycle.bound`` fixes theta).
 
 Every row of Z is the AD gradient of a symbolic storage (zone mass m_k(x), zone enthalpy H_k(x),
 wall energy C_w zeta_k Tw_k, boundary positions), so d/dt sum_k m_k = 0 holds exactly:
@@ -21,11 +23,14 @@ wall energy C_w zeta_k Tw_k, boundary positions), so d/dt sum_k m_k = 0 holds ex
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 
 import casadi as ca
+import numpy as np
 
 from acstudy import Signal
+from acstudy_vcc import varying
 from acstudy_vcc.flow_devices import compressor, valve_mass_flow
 from acstudy_vcc.heat_exchangers import HeatExchanger, condenser, evaporator
 from acstudy_vcc.parameters import VccParams
@@ -142,6 +147,12 @@ class Cycle:
     xdot (the algebraic z have zero columns in E); implicit residuals for integrators, with
     E v computed by directional derivatives: ``residual(x, v, z, u, d) = Z(x) v - f`` (z empty)
     and ``descriptor_residual(x, v, z, u, d) = E_x(x) v - F``.
+
+    ``parameters``: the varying parameters in theta (``varying.GRAPH`` names), empty for a
+    cycle with every parameter a constant. With parameters, d is [d; theta] and the storages
+    ``charge``, ``mass_storage``, ``descriptor_mass_storage`` take (x, theta) (the isentropic
+    efficiency moves the condenser's superheated-zone mass); ``bound`` fixes theta.
+    ``params``: the values the graph was built with (the varying ones theta's entries).
     """
 
     params: VccParams
@@ -155,6 +166,33 @@ class Cycle:
     descriptor_residual: ca.Function
     mass_storage: ca.Function
     descriptor_mass_storage: ca.Function
+    parameters: tuple[str, ...] = ()
+
+    def bound(self, values: np.ndarray) -> "Cycle":
+        """The same cycle with theta at ``values`` (one per ``parameters``): every function
+        takes the four disturbances alone as d (a call of this cycle's function)."""
+        if not self.parameters:
+            return self
+        values = ca.DM(np.asarray(values, dtype=float))
+        functions = {f.name: _bound(getattr(self, f.name), values) for f in fields(self)
+                     if isinstance(getattr(self, f.name), ca.Function)}
+        return Cycle(params=self.params, **functions)
+
+
+def _bound(fn: ca.Function, theta: ca.DM, d_index: int | None = None) -> ca.Function:
+    """``fn`` with theta fixed: the tail of its argument d (number ``d_index``, by default the
+    one named "d"), or its argument named "theta"."""
+    names = fn.name_in()
+    if d_index is None and "d" in names:
+        d_index = names.index("d")
+    if d_index is None and "theta" not in names:
+        return fn
+    args = {i: ca.MX.sym(n, fn.size1_in(i) - (theta.numel() if i == d_index else 0),
+                         fn.size2_in(i)) for i, n in enumerate(names) if n != "theta"}
+    inner = [theta if n == "theta" else ca.vertcat(args[i], theta) if i == d_index
+             else args[i] for i, n in enumerate(names)]
+    return ca.Function(fn.name(), list(args.values()), fn.call(inner),
+                       [names[i] for i in args], fn.name_out())
 
 
 MASS_ROWS = (1, 7)
@@ -163,16 +201,43 @@ DESCRIPTOR_MASS_ROWS = (0, 2, 6, 8, 10)
 """Rows of the descriptor form that are time derivatives of ``descriptor_mass_storage`` (zones)."""
 
 
-def build_cycle(params: VccParams) -> Cycle:
-    """Build the symbolic cycle model for ``params``."""
+def _storage_function(x: ca.MX, d: ca.MX, nd: int, n_theta: int, x_name: str = "x"):
+    """name, expression, output name -> the storage function of x, or of (x, theta) in a
+    parametric model (theta = d[nd:]; a storage never depends on the disturbances d[:nd])."""
+    theta = ca.MX.sym("theta", n_theta)
+
+    def storage(name: str, expr: ca.MX, out: str) -> ca.Function:
+        if not n_theta:
+            return ca.Function(name, [x], [expr], [x_name], [out])
+        if ca.jacobian(expr, d)[:, :nd].nnz():
+            raise ValueError(f"{name} depends on the disturbances")
+        expr = ca.substitute(expr, d, ca.vertcat(ca.MX(nd, 1), theta))
+        return ca.Function(name, [x, theta], [expr], [x_name, "theta"], [out])
+    return storage
+
+
+def build_cycle(params: VccParams, parameters: Sequence[str] = ()) -> Cycle:
+    """Build the symbolic cycle model for ``params``.
+
+    ``parameters``: varying parameters (``varying.GRAPH`` names) that become the symbolic
+    vector theta, appended to the disturbances (d = [d; theta] in every function); the
+    others, and all of them by default, are constants of the graph. The same equations either
+    way: the fields named are replaced by theta's entries before the model is assembled.
+    """
+    unknown = [n for n in parameters if n not in varying.GRAPH]
+    if unknown:
+        raise ValueError(f"not parameters of the equations: {unknown} (those are "
+                         f"{', '.join(varying.GRAPH)})")
+    nd = len(DISTURBANCE_NAMES)
     props = refrigerant(params.refrigerant)
     x = ca.MX.sym("x", len(STATES))
     u = ca.MX.sym("u", len(INPUTS))
-    d = ca.MX.sym("d", len(DISTURBANCE_NAMES))
+    d = ca.MX.sym("d", nd + len(parameters))
     z = ca.MX.sym("z", len(ALGEBRAIC))
+    params = varying.replaced(params, {n: d[nd + k] for k, n in enumerate(parameters)})
     (ze1, pe, h_eo, Twe1, Twe2, zc1, zc2, pc, h_co, Twc1, Twc2, Twc3) = ca.vertsplit(x)
     Nc, alpha = ca.vertsplit(u)
-    m_ea, T_ea, m_ca, T_ca = ca.vertsplit(d)
+    m_ea, T_ea, m_ca, T_ca = ca.vertsplit(d[:nd])
 
     esat, csat = props.saturation(pe), props.saturation(pc)
     suction = props.vapour(pe, h_eo, esat)
@@ -250,6 +315,7 @@ def build_cycle(params: VccParams) -> Cycle:
     )
     Z = _matrix(rows, x)
     E = _matrix(d_rows, x)
+    storage = _storage_function(x, d, nd, len(parameters))
     v = ca.MX.sym("v", len(STATES))
     no_z = ca.MX.sym("no_z", 0)
 
@@ -269,7 +335,7 @@ def build_cycle(params: VccParams) -> Cycle:
                              ["E", "F"]),
         xdot=ca.Function("xdot", [x, u, d], [ca.solve(Z, f)], ["x", "u", "d"], ["xdot"]),
         outputs=ca.Function("outputs", [x, u, d], [y], ["x", "u", "d"], ["y"]),
-        charge=ca.Function("charge", [x], [charge], ["x"], ["charge"]),
+        charge=storage("charge", charge, "charge"),
         descriptor=ca.Function("descriptor", [x, z, u, d], [E, F], ["x", "z", "u", "d"],
                                ["E", "F"]),
         residual=ca.Function("residual", [x, v, no_z, u, d], [_product(rows, x, v) - f],
@@ -277,8 +343,9 @@ def build_cycle(params: VccParams) -> Cycle:
         descriptor_residual=ca.Function(
             "descriptor_residual", [x, v, z, u, d], [_product(d_rows, x, v) - F],
             ["x", "v", "z", "u", "d"], ["r"]),
-        mass_storage=ca.Function("mass_storage", [x], [ca.vertcat(
-            e1.mass + e2.mass, c1.mass + c2.mass + c3.mass)], ["x"], ["m"]),
-        descriptor_mass_storage=ca.Function("descriptor_mass_storage", [x], [ca.vertcat(
-            e1.mass, e2.mass, c1.mass, c2.mass, c3.mass)], ["x"], ["m"]),
+        mass_storage=storage("mass_storage", ca.vertcat(
+            e1.mass + e2.mass, c1.mass + c2.mass + c3.mass), "m"),
+        descriptor_mass_storage=storage("descriptor_mass_storage", ca.vertcat(
+            e1.mass, e2.mass, c1.mass, c2.mass, c3.mass), "m"),
+        parameters=tuple(parameters),
     )

@@ -19,13 +19,14 @@ class CompressorFlow:
 
 
 def volumetric_efficiency(par: CompressorParams, pressure_ratio, speed_rpm):
-    """eta_v = (a - b PR^(1/n)) (1 - c (Nc - N_ref)), -."""
-    return (par.eta_v_a - par.eta_v_b * pressure_ratio ** (1 / par.eta_v_n)) * \
+    """eta_v = f_v (a - b PR^(1/n)) (1 - c (Nc - N_ref)), -."""
+    return par.volumetric_efficiency_factor * \
+        (par.eta_v_a - par.eta_v_b * pressure_ratio ** (1 / par.eta_v_n)) * \
         (1 - par.eta_v_speed * (speed_rpm - par.eta_v_speed_ref))
 
 
-def isentropic_efficiency(par: CompressorParams, pressure_ratio):
-    """eta_s = s0 + s1 (PR - PR_ref), -."""
+def isentropic_efficiency_map(par: CompressorParams, pressure_ratio):
+    """The map s0 + s1 (PR - PR_ref), -: eta_s = f_s times it."""
     return par.eta_s + par.eta_s_slope * (pressure_ratio - par.pressure_ratio_ref)
 
 
@@ -45,14 +46,21 @@ def compressor(props: Refrigerant, par: CompressorParams, *, suction_pressure, s
     m = volumetric_efficiency(par, pressure_ratio, speed_rpm) * swept_volume_flow * \
         suction_state["rho"]
     h2s = props.vapour_enthalpy_ps(discharge_pressure, suction_state["s"], discharge_sat)
-    h2 = suction_enthalpy + (h2s - suction_enthalpy) / isentropic_efficiency(par, pressure_ratio)
+    # (h2s - h1) / eta_s as ((h2s - h1) / f_s) / map: at f_s = 1 the same operations, and
+    # derivatives, whether f_s is a constant of the graph (dividing by 1 drops out) or a
+    # runtime parameter (dividing by it last, CasADi would fold the map's reciprocal into the
+    # properties' coefficients in one graph and not in the other)
+    h2 = suction_enthalpy + (h2s - suction_enthalpy) / par.isentropic_efficiency_factor / \
+        isentropic_efficiency_map(par, pressure_ratio)
     T2 = props.vapour(discharge_pressure, h2, discharge_sat)["T"]
     return CompressorFlow(m, h2, T2, m * (h2 - suction_enthalpy))
 
 
 def valve_mass_flow(par: ValveParams, *, inlet_density, inlet_pressure, outlet_pressure,
                     opening_percent):
-    """Orifice flow m = C_d (alpha/100) A_max sqrt(2 rho_3 (p_3 - p_4)), kg/s (h_4 = h_3)."""
-    area = opening_percent / 100 * par.max_area
-    return par.discharge_coefficient * area * \
+    """Orifice flow m = C_d (alpha/100) A_max sqrt(2 rho_3 (p_3 - p_4)), kg/s (h_4 = h_3).
+
+    Evaluated as (C_d A_max) (alpha/100) sqrt(...): the same operations whether C_d is a
+    constant of the graph (CasADi folds C_d A_max) or a runtime parameter."""
+    return par.discharge_coefficient * par.max_area * (opening_percent / 100) * \
         ca.sqrt(2 * inlet_density * (inlet_pressure - outlet_pressure))

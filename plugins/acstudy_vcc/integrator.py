@@ -48,6 +48,11 @@ Each returns (x_next, w_next, correction, rate): w = [K; z] of the last stage (t
 start; zero at an equilibrium), correction = largest scaled last Newton correction
 (h gamma |dK| / state scale, |dz| / 1e-2 kg/s), rate = largest ratio of the last two corrections
 (the simulator refreshes the Newton matrix when it grows).
+
+Storages of a parametric model: ``storage(x)``, or ``storage(x, theta)`` where theta (the
+model's varying parameters, e.g. an efficiency that moves a zone's mean enthalpy) is the last
+``storage.size1_in(1)`` entries of the argument d of the residual; ``charge`` and
+``charge_projection`` then take theta as their last argument too.
 """
 
 from __future__ import annotations
@@ -63,6 +68,18 @@ SDIRK3_A = ((GAMMA, 0.0, 0.0), ((1 - GAMMA) / 2, GAMMA, 0.0), (_B1, _B2, GAMMA))
 ALGEBRAIC_SCALE = 1e-2
 
 
+def _stored(storage: ca.Function, x, d):
+    """``storage(x)``, or ``storage(x, theta)`` with theta the last entries of d (module
+    docstring)."""
+    return storage(x) if storage.n_in() == 1 else \
+        storage(x, d[d.shape[0] - storage.size1_in(1):])
+
+
+def _parameter_args(storage: ca.Function) -> list[ca.MX]:
+    """[theta] for a storage of (x, theta), else []."""
+    return [] if storage.n_in() == 1 else [ca.MX.sym("theta", storage.size1_in(1))]
+
+
 class _Scheme:
     def __init__(self, residual: ca.Function, storage: ca.Function, storage_rows: tuple[int, ...],
                  nx: int, nz: int, nu: int, nd: int, h: float, state_scale: np.ndarray):
@@ -76,9 +93,13 @@ class _Scheme:
         r = residual(X, wv[:nx], wv[nx:], u, d)
         # Mass rows in integrated form: (m(X_i) - target_i) / (h gamma) = flow imbalance(X_i).
         xs, vs = ca.MX.sym("xs", nx), ca.MX.sym("vs", nx)
-        storage_rate = ca.Function("storage_rate", [xs, vs], [ca.jtimes(storage(xs), xs, vs)])
+        theta = _parameter_args(storage)
+        storage_rate = ca.Function("storage_rate", [xs, vs] + theta,
+                                   [ca.jtimes(storage(xs, *theta), xs, vs)])
         rows = list(storage_rows)
-        r[rows] = r[rows] - storage_rate(X, wv[:nx]) + (storage(X) - target) / (h * GAMMA)
+        rate_args = [X, wv[:nx]] + ([d[nd - theta[0].shape[0]:]] if theta else [])
+        r[rows] = r[rows] - storage_rate(*rate_args) + \
+            (_stored(storage, X, d) - target) / (h * GAMMA)
         self.stage = ca.Function("stage_residual", [wv, base, target, u, d], [r])
         self.matrix = ca.Function("newton_matrix", [wv, base, target, u, d],
                                   [ca.jacobian(r, wv)])
@@ -86,7 +107,7 @@ class _Scheme:
                                  np.full(nz, ALGEBRAIC_SCALE)])
 
     def inverse(self, x, w, u, d):
-        J = self.matrix(w, x, self.storage(x), u, d)
+        J = self.matrix(w, x, _stored(self.storage, x, d), u, d)
         return ca.densify(ca.solve(J, ca.DM.eye(self.nx + self.nz), "qr"))
 
     def steps(self, x, w, u, d, J_inv, substeps: int, iterations: int):
@@ -94,7 +115,7 @@ class _Scheme:
         correction, rate = ca.MX(0.0), ca.MX(0.0)
         for _ in range(substeps):
             K, G = [], []
-            stored = self.storage(x)
+            stored = _stored(self.storage, x, d)
             for i in range(3):
                 base, target = x, stored
                 for j in range(i):
@@ -111,7 +132,7 @@ class _Scheme:
                     previous = size
                 correction = ca.fmax(correction, previous)
                 K.append(w[:self.nx])
-                G.append((self.storage(base + self.h * GAMMA * K[i]) - target)
+                G.append((_stored(self.storage, base + self.h * GAMMA * K[i], d) - target)
                          / (self.h * GAMMA))
             x = base + self.h * GAMMA * K[2]
         return x, w, correction, rate
@@ -124,7 +145,8 @@ def sdirk_functions(residual: ca.Function, storage: ca.Function, storage_rows: t
                     state_scale: np.ndarray) -> list[ca.Function]:
     """[newton_inverse, fast_step, robust_step] for ``residual(x, xdot, z, u, d)``.
 
-    ``storage(x)``: masses whose time derivatives are the residual rows ``storage_rows``.
+    ``storage(x)`` (or ``storage(x, theta)``, module docstring): masses whose time derivatives
+    are the residual rows ``storage_rows``.
     """
     x, w = ca.MX.sym("x", nx), ca.MX.sym("w", nx + nz)
     u, d = ca.MX.sym("u", nu), ca.MX.sym("d", nd)
@@ -192,17 +214,20 @@ def _rates(residual: ca.Function, system: ca.Function | None, nx: int, nz: int, 
 
 def _projection(name: str, storage: ca.Function, nx: int, state_scale: np.ndarray,
                 iterations: int, merge: bool = False) -> ca.Function:
-    """(x, M_0) -> x on M(x) = M_0 along S^2 dM/dx (``iterations`` Newton steps). ``merge``:
-    the graph inlined with its common subexpressions merged (``MERGED``)."""
+    """(x, M_0[, theta]) -> x on M(x) = M_0 along S^2 dM/dx (``iterations`` Newton steps;
+    theta for a storage of (x, theta)). ``merge``: the graph inlined with its common
+    subexpressions merged (``MERGED``)."""
     x, target = ca.MX.sym("x", nx), ca.MX.sym("M0")
-    total = ca.sum1(storage.call([x], merge, False)[0])
-    value = ca.Function("charge_and_gradient", [x], [total, ca.gradient(total, x)])
+    theta = _parameter_args(storage)
+    total = ca.sum1(storage.call([x] + theta, merge, False)[0])
+    value = ca.Function("charge_and_gradient", [x] + theta, [total, ca.gradient(total, x)])
     metric = ca.DM(np.asarray(state_scale, float) ** 2)
     y = x
     for _ in range(iterations):
-        M, q = value.call([y], merge, False)
+        M, q = value.call([y] + theta, merge, False)
         y = y + metric * q * (target - M) / ca.dot(q, metric * q)
-    return ca.Function(name, [x, target], [y], ["x", "M0"], ["x_next"], _options(merge))
+    return ca.Function(name, [x, target] + theta, [y], ["x", "M0"] + ["theta"] * len(theta),
+                       ["x_next"], _options(merge))
 
 
 def exponential_functions(residual: ca.Function, storage: ca.Function,
@@ -229,7 +254,8 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
     - ``exponential_step(x, u, d, hL, Phi1, Phi2, M0) -> (x_next, w, rate[, guard][, y])``: one
       sample in ``substeps`` ETD2RK steps with Phi_k = phi_k(h L) (``phi_products``), projected
       onto the charge M0; w = [g; z] at the sample's start;
-    - ``charge_projection(x, M0) -> x_next``; ``charge(x) -> M``: the total of ``storage``.
+    - ``charge_projection(x, M0) -> x_next``; ``charge(x) -> M``: the total of ``storage``
+      (with a last argument theta for a storage of (x, theta), module docstring).
     """
     h = sample_time / substeps
     rate, jacobian = _rates(residual, system, nx, nz, nu, nd, h, merge)
@@ -250,14 +276,16 @@ def exponential_functions(residual: ca.Function, storage: ca.Function,
         worst = ca.fmax(worst, h * ca.mmax(ca.fabs(change) / scale)
                         / ca.fmax(ca.mmax(ca.fabs(a - y) / scale), MOTION_FLOOR))
         y = a + h * ca.mtimes(Phi2, change)
-    x_next = step_projection(y, target)
+    theta = _parameter_args(storage)
+    x_next = step_projection(y, target, *([d[nd - theta[0].shape[0]:]] if theta else []))
     results, names = [x_next, w_start, worst], ["x_next", "w", "rate"]
     for extra, name in ((guard, "guard"), (outputs, "y")):
         if extra is not None:
             results, names = results + [extra(x_next, u, d)], names + [name]
     step = ca.Function("exponential_step", [x, u, d, hL, Phi1, Phi2, target], results,
                        ["x", "u", "d", "hL", "Phi1", "Phi2", "M0"], names)
-    charge = ca.Function("charge", [x], [ca.sum1(storage(x))], ["x"], ["M"])
+    charge = ca.Function("charge", [x] + theta, [ca.sum1(storage(x, *theta))],
+                         ["x"] + ["theta"] * len(theta), ["M"])
     sdirk = sdirk_functions(residual, storage, storage_rows, nx, nz, nu, nd,
                             sample_time=sample_time, substeps=substeps,
                             newton_iterations=newton_iterations,

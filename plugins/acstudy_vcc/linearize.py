@@ -14,6 +14,9 @@ Descriptor form: E [dx; dz]' = A [dx; dz] + B du + Bd dd with the five mass flow
 (zero columns of E). In the reduced coordinate the sum of the zone mass rows vanishes
 identically (it is q . dx' = 0 = sum of the boundary flows), so the condenser two-phase mass row
 is dropped too: a square 16 x 16 pencil with singular E.
+
+A parametric cycle's theta is an argument of the Jacobian functions of its own (after d), so
+Bd and Dd are the Jacobians with respect to the four disturbances alone.
 """
 
 from __future__ import annotations
@@ -21,32 +24,40 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from acstudy_vcc.cycle import ALGEBRAIC, STATES, Cycle
+from acstudy_vcc.cycle import ALGEBRAIC, DISTURBANCE_NAMES, INPUTS, STATES, Cycle
 
 DROPPED_STATE = 6            # zeta_c2
 DROPPED_DESCRIPTOR_ROW = 8   # condenser two-phase zone mass row
 KEPT_STATES = tuple(s for i, s in enumerate(STATES) if i != DROPPED_STATE)
 
 
+def _symbols(cycle: Cycle) -> tuple[ca.MX, ...]:
+    """x, u, d, theta and the cycle's argument [d; theta]."""
+    x, u = ca.MX.sym("x", len(STATES)), ca.MX.sym("u", len(INPUTS))
+    d, theta = ca.MX.sym("d", len(DISTURBANCE_NAMES)), ca.MX.sym("theta", len(cycle.parameters))
+    return x, u, d, theta, ca.vertcat(d, theta)
+
+
 def ode_jacobians(cycle: Cycle) -> ca.Function:
-    """(x, u, d) -> A, B, Bd, C, D, Dd, dM/dx of the full 12-state model, by AD."""
-    x, u, d = (ca.MX.sym(n, cycle.xdot.size1_in(i)) for i, n in enumerate("xud"))
-    xdot = cycle.xdot(x, u, d)
-    y = cycle.outputs(x, u, d)
+    """(x, u, d, theta) -> A, B, Bd, C, D, Dd, dM/dx of the full 12-state model, by AD."""
+    x, u, d, theta, d_theta = _symbols(cycle)
+    xdot = cycle.xdot(x, u, d_theta)
+    y = cycle.outputs(x, u, d_theta)
     jac = [ca.jacobian(e, v) for e in (xdot, y) for v in (x, u, d)]
-    return ca.Function("ode_jacobians", [x, u, d], jac + [ca.jacobian(cycle.charge(x), x)])
+    charge = cycle.charge(x, theta) if cycle.parameters else cycle.charge(x)
+    return ca.Function("ode_jacobians", [x, u, d, theta], jac + [ca.jacobian(charge, x)])
 
 
 def descriptor_jacobians(cycle: Cycle) -> ca.Function:
-    """(x, z, u, d) -> E, A, B, Bd, C, D, Dd of the 17-variable descriptor form, by AD."""
-    x = ca.MX.sym("x", len(STATES))
+    """(x, z, u, d, theta) -> E, A, B, Bd, C, D, Dd of the 17-variable descriptor form, by
+    AD."""
+    x, u, d, theta, d_theta = _symbols(cycle)
     z = ca.MX.sym("z", len(ALGEBRAIC))
-    u, d = ca.MX.sym("u", 2), ca.MX.sym("d", 4)
-    Ex, F = cycle.descriptor(x, z, u, d)
+    Ex, F = cycle.descriptor(x, z, u, d_theta)
     w = ca.vertcat(x, z)
     E = ca.horzcat(Ex, ca.MX(Ex.shape[0], len(ALGEBRAIC)))
-    y = cycle.outputs(x, u, d)
-    return ca.Function("descriptor_jacobians", [x, z, u, d],
+    y = cycle.outputs(x, u, d_theta)
+    return ca.Function("descriptor_jacobians", [x, z, u, d, theta],
                        [E, ca.jacobian(F, w), ca.jacobian(F, u), ca.jacobian(F, d),
                         ca.jacobian(y, w), ca.jacobian(y, u), ca.jacobian(y, d)])
 

@@ -48,9 +48,10 @@ class CondenserParams(_Strict):
 class CompressorParams(_Strict):
     """Static compressor with efficiency maps.
 
-    Volumetric: eta_v = (a - b PR^(1/n)) (1 - c (Nc - N_ref)), PR = pc / pe.
-    Isentropic: eta_s = s0 + s1 (PR - PR_ref) (pressure ratio only: the discharge enthalpy, a
-    condenser storage argument, then depends on the state alone).
+    Volumetric: eta_v = f_v (a - b PR^(1/n)) (1 - c (Nc - N_ref)), PR = pc / pe.
+    Isentropic: eta_s = f_s (s0 + s1 (PR - PR_ref)) (pressure ratio only: the discharge
+    enthalpy, a condenser storage argument, then depends on the state alone).
+    The factors f_v, f_s (1: the maps as given) scale a whole map, for "+-10 %" studies.
     """
 
     displacement: float = Field(155e-6, gt=0, description="displacement V_d, m3 per revolution")
@@ -64,6 +65,10 @@ class CompressorParams(_Strict):
     eta_s_slope: float = Field(0.0,
                               description="isentropic efficiency slope s1, 1/(pressure ratio)")
     pressure_ratio_ref: float = Field(7.0, gt=0, description="reference pressure ratio PR_ref, -")
+    volumetric_efficiency_factor: float = Field(
+        1.0, gt=0, description="factor f_v on the volumetric efficiency map, -")
+    isentropic_efficiency_factor: float = Field(
+        1.0, gt=0, description="factor f_s on the isentropic efficiency map, -")
 
 
 class ValveParams(_Strict):

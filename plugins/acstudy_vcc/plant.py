@@ -1,11 +1,20 @@
 """The plants "vcc-mbm" (ODE Z(x) xdot = f) and "vcc-descriptor" (DAE E xdot = F, mass flows
-algebraic): signals, trim, linearization and the compiled simulator."""
+algebraic): signals, trim, linearization and the compiled simulator.
+
+Varying parameters (``varying``): a plant's cycle takes them as the runtime vector theta
+(``cycle.build_cycle``), so every plant of one structure (the params apart from the varying
+parameters and the nominal disturbances, ``varying.structure``) shares one ``_Model``: the
+symbolic cycle, the trim rootfinders, the AD Jacobians and the compiled simulator code per
+sample time. ``VccPlant.with_parameters`` gives a variant: the same ``_Model`` at other values
+of theta and charge (one build, N trims).
+"""
 
 from __future__ import annotations
 
 import math
 from bisect import bisect_right
 from collections.abc import Mapping
+from dataclasses import replace
 from functools import cache
 
 import casadi as ca
@@ -14,12 +23,13 @@ import numpy as np
 from acstudy import (DerivedMeasurement, Linearization, OperatingPoint, PlantError,
                      PlantSignals, Sensor, Signal)
 from acstudy_vcc import linearize as lin
+from acstudy_vcc import varying
 from acstudy.codegen import bind, compile_library
 from acstudy_vcc.cycle import (ALGEBRAIC, DESCRIPTOR_MASS_ROWS, DISTURBANCE_NAMES,
                                DISTURBANCE_TEXT, DISTURBANCE_UNITS, MASS_ROWS,
                                INPUTS, OUTPUTS, STATE_SCALES, STATES, Cycle, build_cycle)
 from acstudy_vcc.integrator import exponential_functions
-from acstudy_vcc.parameters import VccParams
+from acstudy_vcc.parameters import SimulationParams, VccParams
 from acstudy_vcc.properties import refrigerant
 from acstudy_vcc.simulator import ExponentialSimulator
 from acstudy_vcc.trim import Trimmer, anchor_equilibrium
@@ -29,9 +39,59 @@ ROBUST_SUBSTEPS = 10
 ROBUST_ITERATIONS = 6
 
 
+class _Model:
+    """What the plants of one cycle share: the cycle, the trim problems (``Trimmer``'s
+    ``problems``), the AD Jacobians and the simulator functions with their compiled library
+    per (form, sample time), built on first use."""
+
+    def __init__(self, cycle: Cycle):
+        self.cycle = cycle
+        self.problems: dict = {}
+        self.ode_jacobians = lin.ode_jacobians(cycle)
+        self._descriptor_jacobians: ca.Function | None = None
+        self._simulators: dict[tuple[bool, float], tuple] = {}
+
+    def descriptor_jacobians(self) -> ca.Function:
+        if self._descriptor_jacobians is None:
+            self._descriptor_jacobians = lin.descriptor_jacobians(self.cycle)
+        return self._descriptor_jacobians
+
+    def functions(self, descriptor: bool, sample_time: float, sim: SimulationParams) -> tuple:
+        """(functions, library) of the simulator (``sim``: the plants' simulation params, the
+        same for all plants of the model: they are part of its key)."""
+        key = (descriptor, round(float(sample_time), 12))
+        if key not in self._simulators:
+            cycle = self.cycle
+            nz = len(ALGEBRAIC) if descriptor else 0
+            nd = len(DISTURBANCE_NAMES) + len(cycle.parameters)  # d = [d; theta]
+            if descriptor:
+                system, *forms = (cycle.descriptor, cycle.descriptor_residual,
+                                  cycle.descriptor_mass_storage, DESCRIPTOR_MASS_ROWS)
+            else:
+                system, *forms = (cycle.implicit, cycle.residual, cycle.mass_storage,
+                                  MASS_ROWS)
+            x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
+                                                     ("d", nd)))
+            outputs = ca.Function("outputs", [x, u, d], [cycle.outputs(x, u, d)])
+            fns = exponential_functions(*forms, len(STATES), nz, len(INPUTS), nd,
+                                        sample_time=sample_time, substeps=sim.substeps,
+                                        newton_iterations=sim.newton_iterations,
+                                        robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
+                                        robust_iterations=ROBUST_ITERATIONS,
+                                        state_scale=np.array(STATE_SCALES), system=system,
+                                        merge=True, outputs=outputs)
+            stem = f"vcc_{'descriptor' if descriptor else 'mbm'}"
+            fns = fns + [outputs]
+            self._simulators[key] = (fns, compile_library(fns, stem, sim.compile))
+        return self._simulators[key]
+
+
 @cache
-def _cycle(params_json: str) -> Cycle:
-    return build_cycle(VccParams.model_validate_json(params_json))
+def _model(params_json: str, parametric: bool) -> _Model:
+    """The shared model of ``params_json``: its ``varying.GRAPH`` parameters in theta
+    (``parametric``, the key then ``varying.structure``), else all of them constants."""
+    params = VccParams.model_validate_json(params_json)
+    return _Model(build_cycle(params, varying.GRAPH if parametric else ()))
 
 
 #: the sensors of an automotive A/C loop: suction and discharge pressure transducers and the
@@ -84,6 +144,8 @@ class Superheat:
 
 
 def plant_signals(params: VccParams) -> PlantSignals:
+    """The signals of "vcc-mbm" / "vcc-descriptor" at ``params``, with the varying parameters
+    (``varying.declared``)."""
     nominal = params.nominal
     disturbances = tuple(
         Signal(name, unit, text, lo, hi, getattr(nominal, name))
@@ -92,7 +154,8 @@ def plant_signals(params: VccParams) -> PlantSignals:
     return PlantSignals(states=STATES, inputs=INPUTS, disturbances=disturbances,
                         outputs=OUTPUTS, sensors=SENSORS,
                         derived=(DerivedMeasurement("SH", ("pe", "T_eo"),
-                                                    Superheat(params.refrigerant)),))
+                                                    Superheat(params.refrigerant)),),
+                        parameters=varying.declared(params))
 
 
 class VccPlant:
@@ -102,20 +165,58 @@ class VccPlant:
     ``descriptor=True``: "vcc-descriptor"; same physics as a DAE with the five mass flows
     (valve, evaporator boundary, compressor, two condenser boundaries) algebraic; linearize gives
     E, A, B, C, D on [11 reduced states; 5 mass flows].
+
+    Varying parameters (``signals.parameters``, ``varying``): ``with_parameters`` gives the
+    plant at other values of them, sharing this plant's cycle, trim problems, Jacobians and
+    compiled simulator. ``parametric=False``: every parameter a constant of the graph (compiled
+    per parameter set, no varying parameters): the reference the parametric plant is checked
+    against. ``cycle``: the plant's cycle with theta fixed (functions of x, u and the four
+    disturbances).
     """
 
-    def __init__(self, params: VccParams, *, descriptor: bool = False):
-        self.params = params
+    def __init__(self, params: VccParams, *, descriptor: bool = False, parametric: bool = True):
         self.descriptor = descriptor
-        self.cycle = _cycle(params.model_dump_json())
-        self.signals = plant_signals(params)
-        self._trimmer = Trimmer(self.cycle, self.signals)
-        self._trimmer.remember(anchor_equilibrium(
-            self._trimmer, params.refrigerant, self.signals.nominal_disturbances(),
-            params.charge))
-        self._ode_jacobians = lin.ode_jacobians(self.cycle)
-        self._descriptor_jacobians = lin.descriptor_jacobians(self.cycle) if descriptor else None
-        self._simulators: dict[float, tuple] = {}
+        self._model = _model(varying.structure(params) if parametric
+                             else params.model_dump_json(), parametric)
+        signals = plant_signals(params)
+        self._setup(params, signals if parametric else replace(signals, parameters=()), None)
+
+    def _setup(self, params: VccParams, signals: PlantSignals, start) -> None:
+        """The plant at ``params`` on the shared model; ``start``: an equilibrium of another
+        plant of the model to reach this one's anchor from (None: from a guess). Where no anchor
+        is found from ``start`` (e.g. a smaller valve coefficient empties the evaporator's
+        superheated zone at the anchor's fixed inputs), ``start`` itself is the first known
+        equilibrium: trims then continue from it in theta and charge as well."""
+        self.params = params
+        self.signals = signals
+        cycle = self._model.cycle
+        self._theta = varying.theta(params, cycle.parameters)
+        self.cycle = cycle.bound(self._theta)
+        self._trimmer = Trimmer(cycle, signals, self._theta, self._model.problems)
+        args = (self._trimmer, params.refrigerant, signals.nominal_disturbances(), params.charge)
+        if start is None:
+            self._anchor = anchor_equilibrium(*args)
+        else:
+            try:
+                self._anchor = anchor_equilibrium(*args, start)
+            except PlantError:
+                self._anchor = start
+        self._trimmer.remember(self._anchor)
+
+    def with_parameters(self, values: Mapping[str, float]) -> "VccPlant":
+        """This plant with the named varying parameters at ``values`` and the others at their
+        declared nominal values (``signals.parameters``, the same declaration for every variant),
+        sharing this plant's compiled code. PlantError for an undeclared name or a value outside
+        the parameter's bounds."""
+        if not self.signals.parameters:
+            raise PlantError("this plant was built with constant parameters (parametric=False): "
+                             "it has no varying parameters")
+        full = varying.checked(self.signals.parameters, values)
+        variant = object.__new__(type(self))
+        variant.descriptor = self.descriptor
+        variant._model = self._model
+        variant._setup(varying.replaced(self.params, full), self.signals, self._anchor)
+        return variant
 
     # operating points -------------------------------------------------------------------------
     def _disturbances(self, disturbances: Mapping[str, float] | None) -> np.ndarray:
@@ -148,7 +249,8 @@ class VccPlant:
     # linearization ----------------------------------------------------------------------------
     def full_jacobians(self, point: OperatingPoint) -> list[np.ndarray]:
         """A, B, Bd, C, D, Dd, dM/dx of the full 12-state model at ``point`` (AD)."""
-        return lin.evaluate(self._ode_jacobians, point.state, point.inputs, point.disturbances)
+        return lin.evaluate(self._model.ode_jacobians, point.state, point.inputs,
+                            point.disturbances, self._theta)
 
     def linearize(self, point: OperatingPoint) -> Linearization:
         A, B, Bd, C, D, Dd, q = self.full_jacobians(point)
@@ -156,8 +258,8 @@ class VccPlant:
             Ar, Br, Bdr, Cr, Dr, Ddr = lin.reduce_ode(A, B, Bd, C, D, Dd, q)
             return Linearization(point, lin.KEPT_STATES, Ar, Br, Bdr, Cr, Dr, Ddr)
         z = self.algebraic_flows(point)
-        mats = lin.evaluate(self._descriptor_jacobians, point.state, z, point.inputs,
-                            point.disturbances)
+        mats = lin.evaluate(self._model.descriptor_jacobians(), point.state, z, point.inputs,
+                            point.disturbances, self._theta)
         E, Ad, Bdes, Bdd, Cd, Dd_, Ddd = lin.reduce_descriptor(*mats, q)
         return Linearization(point, lin.KEPT_STATES + ALGEBRAIC, Ad, Bdes, Bdd, Cd, Dd_, Ddd,
                              E=E)
@@ -175,32 +277,9 @@ class VccPlant:
         return z
 
     # simulation -------------------------------------------------------------------------------
-    def _functions(self, sample_time: float) -> dict:
-        key = round(float(sample_time), 12)
-        if key not in self._simulators:
-            sim = self.params.simulation
-            nz = len(ALGEBRAIC) if self.descriptor else 0
-            if self.descriptor:
-                system, *forms = (self.cycle.descriptor, self.cycle.descriptor_residual,
-                                  self.cycle.descriptor_mass_storage, DESCRIPTOR_MASS_ROWS)
-            else:
-                system, *forms = (self.cycle.implicit, self.cycle.residual,
-                                  self.cycle.mass_storage, MASS_ROWS)
-            x, u, d = (ca.MX.sym(n, k) for n, k in (("x", len(STATES)), ("u", len(INPUTS)),
-                                                     ("d", len(DISTURBANCE_NAMES))))
-            outputs = ca.Function("outputs", [x, u, d], [self.cycle.outputs(x, u, d)])
-            fns = exponential_functions(*forms, len(STATES), nz, len(INPUTS),
-                                        len(DISTURBANCE_NAMES), sample_time=sample_time,
-                                        substeps=sim.substeps,
-                                        newton_iterations=sim.newton_iterations,
-                                        robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
-                                        robust_iterations=ROBUST_ITERATIONS,
-                                        state_scale=np.array(STATE_SCALES), system=system,
-                                        merge=True, outputs=outputs)
-            stem = f"vcc_{'descriptor' if self.descriptor else 'mbm'}"
-            fns = fns + [outputs]
-            self._simulators[key] = (fns, compile_library(fns, stem, sim.compile))
-        return self._simulators[key]
+    def _functions(self, sample_time: float) -> tuple:
+        """(functions, library) of the simulator, shared by every plant of the model."""
+        return self._model.functions(self.descriptor, sample_time, self.params.simulation)
 
     def simulator(self, sample_time: float) -> ExponentialSimulator:
         if not sample_time > 0:
@@ -208,7 +287,7 @@ class VccPlant:
         fns = bind(*self._functions(sample_time))
         initial = self.algebraic_flows if self.descriptor else (lambda point: np.zeros(0))
         return ExponentialSimulator(fns, sample_time, self.params.simulation, initial,
-                                    outputs_in_step=True)
+                                    outputs_in_step=True, parameters=self._theta)
 
 
 def make_mbm(params: VccParams | None = None) -> VccPlant:

@@ -1,10 +1,18 @@
 """Sampled simulation of the cycle with the compiled fixed-step integrators
 (``acstudy_vcc.integrator``): ``ExponentialSimulator`` (the vcc plants) and
-``FixedStepSimulator`` (SDIRK3 alone)."""
+``FixedStepSimulator`` (SDIRK3 alone).
+
+Parametric plants: the compiled functions' argument d is [d; theta] (``cycle.build_cycle``);
+a simulator given ``parameters`` = theta writes them once into the tail of every d buffer (and
+into the theta argument of ``charge`` and ``charge_projection``, ``integrator`` module
+docstring) and the disturbances of each sample into the head, so a variant's simulator is the
+shared compiled code with its own buffers.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -31,15 +39,39 @@ def accepted(step_outputs) -> bool:
     return step_outputs[2][0] <= FAILED_RATE and finite(step_outputs[0])
 
 
+def disturbance_views(parameters: Sequence[float], functions) -> list[np.ndarray]:
+    """For each (function, index of its argument d): theta = ``parameters`` written into the
+    tail of that input buffer, the view of its head (where the disturbances go)."""
+    theta = np.asarray(parameters, dtype=float).ravel()
+    views = []
+    for f, i in functions:
+        buffer = f.inputs[i]
+        nd = buffer.size - theta.size
+        buffer[nd:] = theta
+        views.append(buffer[:nd])
+    return views
+
+
+def parameter_inputs(parameters: Sequence[float], functions) -> None:
+    """theta (its last entries) into the last argument of each (function, number of its
+    arguments without theta) that has one more (``integrator``: charge, charge_projection)."""
+    theta = np.asarray(parameters, dtype=float).ravel()
+    for f, n in functions:
+        if len(f.inputs) > n:
+            buffer = f.inputs[-1]
+            buffer[:] = theta[theta.size - buffer.size:]
+
+
 class _SampledState:
     """The compiled ``outputs`` function at the simulator's state ``_x``."""
 
     _x: np.ndarray
     _outputs: NumericFunction
+    _d_outputs: np.ndarray
 
     def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
         f = self._outputs
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = self._x, inputs, disturbances
+        f.inputs[0][:], f.inputs[1][:], self._d_outputs[:] = self._x, inputs, disturbances
         f()
         return f.outputs[0].copy()
 
@@ -58,12 +90,16 @@ class FixedStepSimulator(_SampledState):
     """
 
     def __init__(self, functions: dict[str, NumericFunction], sample_time: float,
-                 settings: SimulationParams, initial_algebraic):
+                 settings: SimulationParams, initial_algebraic, *,
+                 parameters: Sequence[float] = ()):
         self.sample_time = float(sample_time)
         self._inverse = functions["newton_inverse"]
         self._fast = functions["fast_step"]
         self._robust = functions["robust_step"]
         self._outputs = functions["outputs"]
+        self._d_inverse, self._d_fast, self._d_robust, self._d_outputs = \
+            disturbance_views(parameters, ((self._inverse, 3), (self._fast, 3),
+                                           (self._robust, 3), (self._outputs, 2)))
         self._tolerance = settings.residual_tolerance
         self._initial_algebraic = initial_algebraic
         self._nx = self._outputs.inputs[0].size
@@ -83,7 +119,7 @@ class FixedStepSimulator(_SampledState):
 
     def _refresh(self, inputs, disturbances) -> None:
         f = self._inverse
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], f.inputs[3][:] = \
+        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], self._d_inverse[:] = \
             self._x, self._w, inputs, disturbances
         f()
         self._fast.inputs[4][:] = f.outputs[0]
@@ -92,7 +128,8 @@ class FixedStepSimulator(_SampledState):
 
     def _try(self, step: NumericFunction, inputs, disturbances) -> bool:
         ins = step.inputs
-        ins[0][:], ins[1][:], ins[2][:], ins[3][:] = self._x, self._w, inputs, disturbances
+        ins[0][:], ins[1][:], ins[2][:] = self._x, self._w, inputs
+        (self._d_fast if step is self._fast else self._d_robust)[:] = disturbances
         step()
         out = step.outputs
         correction, rate = out[2][0], out[3][0]
@@ -134,12 +171,13 @@ class ExponentialSimulator(_SampledState):
     ``outputs_in_step``: the step's last output is
     y = outputs(x_next, u, d), which ``outputs`` returns without a call when asked with the
     step's own inputs and disturbances (the usual case: the disturbances seldom change).
-    Otherwise the same constructor and methods as ``FixedStepSimulator``.
+    Otherwise the same constructor and methods as ``FixedStepSimulator`` (``parameters``: the
+    plant's theta, module docstring).
     """
 
     def __init__(self, functions: dict[str, NumericFunction], sample_time: float,
                  settings: SimulationParams, initial_algebraic, *,
-                 outputs_in_step: bool = False):
+                 outputs_in_step: bool = False, parameters: Sequence[float] = ()):
         self.sample_time = float(sample_time)
         self._jacobian = functions["rate_jacobian"]
         self._step = functions["exponential_step"]
@@ -147,6 +185,10 @@ class ExponentialSimulator(_SampledState):
         self._charge = functions["charge"]
         self._robust = functions["robust_step"]
         self._outputs = functions["outputs"]
+        self._d_jacobian, self._d_step, self._d_robust, self._d_outputs = \
+            disturbance_views(parameters, ((self._jacobian, 2), (self._step, 2),
+                                           (self._robust, 3), (self._outputs, 2)))
+        parameter_inputs(parameters, ((self._charge, 1), (self._project, 2)))
         self._tolerance = settings.residual_tolerance
         self._nx = self._outputs.inputs[0].size
         self._x = self._step.inputs[0]  # the state is the step's input buffer (no copy per try)
@@ -176,14 +218,14 @@ class ExponentialSimulator(_SampledState):
     def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
         if self._y_at_state:
             ins = self._step.inputs
-            if (np.asarray(disturbances).tolist() == ins[2].tolist()
+            if (np.asarray(disturbances).tolist() == self._d_step.tolist()
                     and np.asarray(inputs).tolist() == ins[1].tolist()):
                 return self._y.copy()
         return super().outputs(inputs, disturbances)
 
     def _refresh(self, inputs, disturbances) -> None:
         f = self._jacobian
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = self._x, inputs, disturbances
+        f.inputs[0][:], f.inputs[1][:], self._d_jacobian[:] = self._x, inputs, disturbances
         f()
         step = self._step.inputs
         step[3][:] = f.outputs[0]
@@ -199,8 +241,7 @@ class ExponentialSimulator(_SampledState):
 
     def _try(self, inputs, disturbances) -> bool:
         step = self._step
-        ins = step.inputs
-        ins[1][:], ins[2][:] = inputs, disturbances
+        step.inputs[1][:], self._d_step[:] = inputs, disturbances
         step()
         out = step.outputs
         if not accepted(out):
@@ -216,7 +257,7 @@ class ExponentialSimulator(_SampledState):
     def _try_robust(self, inputs, disturbances) -> bool:
         self._y_at_state = False
         f = self._robust
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], f.inputs[3][:] = \
+        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], self._d_robust[:] = \
             self._x, self._w, inputs, disturbances
         f()
         x_next, correction = f.outputs[0], f.outputs[2][0]

@@ -21,13 +21,10 @@ DP_LINEAR = 1.0e4  # Pa: below this pressure difference the valve flow is a cubi
 def valve_mass_flow(par: ValveParams, *, inlet_density, inlet_pressure, outlet_pressure,
                     opening_percent):
     """Valve mass flow, kg/s (module docstring); positive from the condenser to the evaporator."""
-    area = opening_percent / 100 * par.max_area
+    area = par.discharge_coefficient * par.max_area * (opening_percent / 100)  # C_d A
     dp = inlet_pressure - outlet_pressure
-    forward = par.discharge_coefficient * area * \
-        ca.sqrt(2 * inlet_density * ca.fmax(dp, DP_LINEAR))
-    reverse = -(par.discharge_coefficient * area *
-                ca.sqrt(2 * inlet_density * ca.fmax(-dp, DP_LINEAR)))
+    forward = area * ca.sqrt(2 * inlet_density * ca.fmax(dp, DP_LINEAR))
+    reverse = -(area * ca.sqrt(2 * inlet_density * ca.fmax(-dp, DP_LINEAR)))
     s = dp / DP_LINEAR
-    linear = par.discharge_coefficient * area * ca.sqrt(2 * inlet_density * DP_LINEAR) * \
-        (5 * s - s ** 3) / 4
+    linear = area * ca.sqrt(2 * inlet_density * DP_LINEAR) * (5 * s - s ** 3) / 4
     return ca.if_else(dp >= DP_LINEAR, forward, ca.if_else(dp <= -DP_LINEAR, reverse, linear))

@@ -7,6 +7,11 @@ target. Solved by a CasADi Newton rootfinder; the residuals are checked after ev
 Newton that stops early is a failure, never a result). When a solve from the nearest known
 equilibrium fails, the targets are approached by continuation from there; an unreachable target
 raises PlantError naming it and the range of the target that the inputs' limits allow.
+
+A parametric cycle's theta (``cycle.parameters``) enters each problem as a parameter beside the
+disturbances and the charge, so one problem per choice of targets serves every variant of the
+plant (``Trimmer(problems=...)`` shares them); continuation moves theta too, from the starting
+equilibrium's to the trimmer's.
 """
 
 from __future__ import annotations
@@ -29,10 +34,13 @@ STATE_INDEX = {s.name: i for i, s in enumerate(STATES)}
 
 @dataclass(frozen=True)
 class Equilibrium:
+    """An equilibrium at ``disturbances``, ``charge`` (kg) and theta = ``parameters``."""
+
     state: np.ndarray
     inputs: np.ndarray
     disturbances: np.ndarray
     charge: float
+    parameters: np.ndarray
 
 
 class _Problem:
@@ -47,9 +55,10 @@ class _Problem:
         nx, nf = len(STATES), len(self.free_inputs)
         self.scale = np.r_[STATE_SCALES, np.asarray(INPUT_SCALES)[self.free_inputs]]
         xi = ca.MX.sym("xi", nx + nf)
-        par = ca.MX.sym("par", len(targets) + len(signals.disturbances) + 1)
+        nd = len(signals.disturbances) + len(cycle.parameters)
+        par = ca.MX.sym("par", len(targets) + nd + 1)
         values = par[:len(targets)]
-        d = par[len(targets):-1]
+        d = par[len(targets):-1]  # [d; theta]
         charge = par[-1]
         unknown = xi * self.scale
         x = unknown[:nx]
@@ -61,7 +70,8 @@ class _Problem:
         u = ca.vertcat(*u_parts)
         _, f = cycle.ode(x, u, d)
         rows = f / ROW_SCALES
-        rows = ca.vertcat(rows[:CHARGE_ROW], (cycle.charge(x) - charge) / 1e-2,
+        theta = [d[len(signals.disturbances):]] if cycle.parameters else []
+        rows = ca.vertcat(rows[:CHARGE_ROW], (cycle.charge(x, *theta) - charge) / 1e-2,
                           rows[CHARGE_ROW + 1:])
         y = cycle.outputs(x, u, d)
         for k, name in enumerate(targets):
@@ -75,10 +85,10 @@ class _Problem:
         self.input_of = ca.Function("trim_inputs", [xi, par], [u])
 
     def solve(self, guess: Equilibrium, values: np.ndarray, disturbances: np.ndarray,
-              charge: float) -> Equilibrium | None:
+              charge: float, parameters: np.ndarray) -> Equilibrium | None:
         """Newton from ``guess``; None unless the residuals are below tolerance and valid."""
         start = np.r_[guess.state, guess.inputs[self.free_inputs]] / self.scale
-        par = np.r_[values, disturbances, charge]
+        par = np.r_[values, disturbances, parameters, charge]
         sol = np.asarray(self.solver(start, par)).ravel()
         residual = np.asarray(self.residual(sol, par)).ravel()
         if not np.all(np.isfinite(residual)) or np.max(np.abs(residual)) > RESIDUAL_TOLERANCE:
@@ -87,7 +97,8 @@ class _Problem:
         if not physical(x):
             return None
         u = np.asarray(self.input_of(sol, par)).ravel()
-        return Equilibrium(x, u, np.asarray(disturbances, float), charge)
+        return Equilibrium(x, u, np.asarray(disturbances, float), charge,
+                           np.asarray(parameters, float))
 
 
 def physical(x: np.ndarray, margin: float = 1e-4) -> bool:
@@ -98,12 +109,20 @@ def physical(x: np.ndarray, margin: float = 1e-4) -> bool:
 
 
 class Trimmer:
-    """Finds equilibria; remembers solved points as starting guesses for later ones."""
+    """Finds equilibria at theta = ``parameters`` (one value per ``cycle.parameters``);
+    remembers solved points as starting guesses for later ones. ``problems``: a dict of the
+    rootfinders to share with other trimmers of the same cycle (variants), else its own."""
 
-    def __init__(self, cycle: Cycle, signals: PlantSignals):
+    def __init__(self, cycle: Cycle, signals: PlantSignals,
+                 parameters: np.ndarray | None = None,
+                 problems: dict[tuple[str, ...], _Problem] | None = None):
         self.cycle = cycle
         self.signals = signals
-        self._problems: dict[tuple[str, ...], _Problem] = {}
+        self.parameters = np.zeros(0) if parameters is None else np.asarray(parameters, float)
+        if len(self.parameters) != len(cycle.parameters):
+            raise ValueError(f"the cycle has {len(cycle.parameters)} parameters, got "
+                             f"{len(self.parameters)} values")
+        self._problems = {} if problems is None else problems
         self._known: list[Equilibrium] = []
 
     def remember(self, eq: Equilibrium) -> None:
@@ -124,36 +143,40 @@ class Trimmer:
 
     def values_at(self, eq: Equilibrium, names: Sequence[str]) -> np.ndarray:
         """Values of inputs/outputs ``names`` at ``eq``."""
-        y = np.asarray(self.cycle.outputs(eq.state, eq.inputs, eq.disturbances)).ravel()
+        y = np.asarray(self.cycle.outputs(eq.state, eq.inputs,
+                                          np.r_[eq.disturbances, eq.parameters])).ravel()
         inputs = self.signals.names("inputs")
         return np.array([eq.inputs[inputs.index(n)] if n in inputs
                          else y[self.signals.index("outputs", n)] for n in names])
 
     def _nearest(self, disturbances: np.ndarray, charge: float) -> list[Equilibrium]:
         scale = np.abs(self.signals.nominal_disturbances()) + 1e-9
+        theta_scale = np.abs(self.parameters) + 1e-9
 
         def distance(eq):
             return np.sum(((eq.disturbances - disturbances) / scale) ** 2) + \
-                ((eq.charge - charge) / charge) ** 2
+                ((eq.charge - charge) / charge) ** 2 + \
+                np.sum(((eq.parameters - self.parameters) / theta_scale) ** 2)
         return sorted(self._known, key=distance)[:3]
 
     def continuation(self, start: Equilibrium, targets: tuple[str, ...], values: np.ndarray,
                      disturbances: np.ndarray, charge: float,
                      max_steps: int = 40) -> tuple[Equilibrium, float]:
-        """Move from ``start`` to the targets along a straight parameter path.
+        """Move from ``start`` to the targets along a straight parameter path (targets,
+        disturbances, charge and theta, from ``start``'s to the trimmer's).
 
         Returns the last equilibrium reached and the path fraction (1.0 = arrived).
         """
         problem = self.problem(targets)
-        p0 = np.r_[self.values_at(start, targets), start.disturbances, start.charge]
-        p1 = np.r_[values, disturbances, charge]
+        p0 = np.r_[self.values_at(start, targets), start.disturbances, start.parameters,
+                   start.charge]
+        p1 = np.r_[values, disturbances, self.parameters, charge]
         current, lam, step = start, 0.0, 0.25
+        n, nd = len(targets), len(disturbances)
         for _ in range(max_steps):
             trial = min(1.0, lam + step)
             p = p0 + trial * (p1 - p0)
-            n = len(targets)
-            nd = len(disturbances)
-            found = problem.solve(current, p[:n], p[n:n + nd], p[-1])
+            found = problem.solve(current, p[:n], p[n:n + nd], p[-1], p[n + nd:-1])
             if found is None:
                 step /= 2
                 if step < 1e-3:
@@ -172,7 +195,8 @@ class Trimmer:
         values = np.array([float(targets[n]) for n in names])
         disturbances = np.asarray(disturbances, float)
         problem = self.problem(names)
-        found = next((eq for eq in (problem.solve(guess, values, disturbances, charge)
+        found = next((eq for eq in (problem.solve(guess, values, disturbances, charge,
+                                                  self.parameters)
                                     for guess in self._nearest(disturbances, charge))
                       if eq is not None), None)
         for start in ([] if found else self._nearest(disturbances, charge)[:1]):
@@ -276,14 +300,24 @@ def guess_state(fluid: str, disturbances: np.ndarray) -> np.ndarray:
 
 
 def anchor_equilibrium(trimmer: Trimmer, fluid: str, disturbances: np.ndarray,
-                       charge: float) -> Equilibrium:
-    """Equilibrium at 1500 rpm / 42 % for ``disturbances``: Newton from ``guess_state``, else
-    continuation from the reference conditions (27 C evaporator air, 35 C condenser air)."""
+                       charge: float, start: Equilibrium | None = None) -> Equilibrium:
+    """Equilibrium at 1500 rpm / 42 % for ``disturbances``: from ``start`` (another plant's
+    anchor, e.g. the plant a variant is derived from: Newton, else continuation in charge and
+    theta) when given, else Newton from ``guess_state``, else continuation from the reference
+    conditions (27 C evaporator air, 35 C condenser air)."""
     names = trimmer.signals.names("inputs")
     problem = trimmer.problem(names)
+    theta = trimmer.parameters
+    if start is not None:
+        found = problem.solve(start, ANCHOR_INPUTS, disturbances, charge, theta)
+        if found is None:
+            found, lam = trimmer.continuation(start, names, ANCHOR_INPUTS, disturbances, charge)
+            found = found if lam >= 1.0 else None
+        if found is not None:
+            return found
     for d in (disturbances, REFERENCE_DISTURBANCES):
-        guess = Equilibrium(guess_state(fluid, d), ANCHOR_INPUTS, d, charge)
-        found = problem.solve(guess, ANCHOR_INPUTS, d, charge)
+        guess = Equilibrium(guess_state(fluid, d), ANCHOR_INPUTS, d, charge, theta)
+        found = problem.solve(guess, ANCHOR_INPUTS, d, charge, theta)
         if found is None:
             continue
         if d is disturbances:
