@@ -15,8 +15,9 @@ from acstudy.cli import main
 from acstudy_vcc import VccParams, make_descriptor, make_mbm, varying
 from acstudy_vcc.cycle import DISTURBANCE_NAMES, build_cycle
 from acstudy_vcc.plant import VccPlant, plant_signals
+from acstudy_vcc.switched_modes import RUNNING
 from acstudy_vcc.switched_parameters import SwitchedParams
-from acstudy_vcc.switched_plant import switched_signals
+from acstudy_vcc.switched_plant import make_switched, switched_signals
 
 TARGETS = {"Nc": 1500.0, "SH": 5.0}
 #: the reference plants evaluate their graph in CasADi's virtual machine: no build per
@@ -170,6 +171,53 @@ def test_variants_share_the_compiled_library(plant, monkeypatch):
         variant.simulator(0.1)
         assert variant._functions(0.1) is plant._functions(0.1)
     assert builds == []
+
+
+# vcc-switched ----------------------------------------------------------------------------------
+
+SWITCHED_VARIANT = {"condenser_ua_air": 900.0, "charge": 0.14,
+                    "compressor_isentropic_efficiency_factor": 0.9}
+
+
+@pytest.fixture(scope="module")
+def switched():
+    return make_switched()
+
+
+def test_a_switched_variant_is_the_vcc_mbm_variant_in_its_running_mode(plant, switched):
+    variant = switched.with_parameters(SWITCHED_VARIANT)
+    assert variant.signals is switched.signals and variant.params.charge == 0.14
+    op, mbm = variant.trim(TARGETS), plant.with_parameters(SWITCHED_VARIANT).trim(TARGETS)
+    assert op.mode == RUNNING
+    np.testing.assert_allclose(op.state, mbm.state, rtol=1e-10)
+    d_s = np.r_[op.disturbances, 1.0, 1.0]  # clutch engaged, sigma 1
+    y = np.asarray(variant.models[RUNNING].outputs(op.state, op.inputs, d_s)).ravel()
+    np.testing.assert_allclose(y, op.outputs, rtol=1e-9)
+    assert variant.charge(op.state) == pytest.approx(0.14, rel=1e-12)
+    # the equalized (stopped) start holds the variant's charge too
+    stopped = variant.trim({"Nc": 0.0, "alpha": 40.0}, {"T_ca_in": 303.15})
+    assert variant.charge(stopped.state, stopped.mode) == pytest.approx(0.14, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_a_switched_variant_runs_on_the_shared_code_and_keeps_its_charge(plant, switched):
+    """Slow: the running mode's library takes about a minute to build on a fresh machine."""
+    variant = switched.with_parameters(SWITCHED_VARIANT)
+    mbm = plant.with_parameters(SWITCHED_VARIANT)
+    start = variant.trim(TARGETS)
+    assert variant.compiled(RUNNING) is switched.compiled(RUNNING)
+    sim, reference = variant.simulator(0.1), mbm.simulator(0.1)
+    sim.reset(start)
+    reference.reset(start)
+    for k in range(100):
+        u = start.inputs * np.array([1 + 0.05 * math.sin(0.21 * k), 1.0])
+        sim.advance(u, start.disturbances)
+        reference.advance(u, start.disturbances)
+        np.testing.assert_allclose(sim.outputs(u, start.disturbances),
+                                   reference.outputs(u, start.disturbances), rtol=1e-6,
+                                   atol=1e-12)
+    assert sim.mode == RUNNING and not sim.events
+    assert variant.charge(sim.state) == pytest.approx(0.14, rel=1e-12)
 
 
 # physics --------------------------------------------------------------------------------------

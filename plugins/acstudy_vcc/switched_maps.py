@@ -28,6 +28,8 @@ zone starts at its temperature, the pseudo walls of absent zones are set to it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from acstudy import PlantError
@@ -41,13 +43,25 @@ ZE1, HEO, TWE1, TWE2, ZC1, ZC2, HCO, TWC1, TWC2, TWC3 = 0, 2, 3, 4, 5, 6, 8, 9, 
 
 
 class ResetMaps:
-    """``maps(source, target, x, u, d_s) -> x'`` over the plant's mode models."""
+    """``maps(source, target, x, u, d_s) -> x'`` over the plant's mode models, d_s = [d; clutch;
+    sigma]. ``theta``: the plant's values of the models' varying parameters (``params`` holds
+    them too); ``charges``: the models' ``charge_function`` by mode (built here if None)."""
 
-    def __init__(self, models: dict[str, ModeModel], params: VccParams, saturation):
+    def __init__(self, models: dict[str, ModeModel], params: VccParams, saturation,
+                 theta: Sequence[float] = (),
+                 charges: dict[str, object] | None = None):
         self._models = models
         self._params = params
-        self._charge = {name: charge_function(m) for name, m in models.items()}
+        self._theta = np.asarray(theta, dtype=float)
+        self._theta_args = [self._theta] if self._theta.size else []
+        self._charge = charges if charges is not None else \
+            {name: charge_function(m) for name, m in models.items()}
         self._saturation = saturation  # p (Pa) -> (T_sat K, h_f J/kg, h_g J/kg)
+
+    def _internals(self, mode: str, y, u, ds) -> np.ndarray:
+        """The mode's internals at d_s (theta appended)."""
+        return np.asarray(self._models[mode].internals(y, u, np.r_[ds, self._theta]),
+                          float).ravel()
 
     def _h_f(self, p: float) -> float:
         return float(self._saturation(p)[1])
@@ -56,7 +70,7 @@ class ResetMaps:
         return float(self._saturation(p)[0])
 
     def charge(self, mode: str, x) -> float:
-        return float(self._charge[mode](x)[0])
+        return float(self._charge[mode](x, *self._theta_args)[0])
 
     def __call__(self, source: str, target: str, x, u, ds) -> np.ndarray:
         (e0, c0), (e1, c1) = split(source), split(target)
@@ -76,7 +90,7 @@ class ResetMaps:
             wall = y[ZE1] * y[TWE1] + (1 - y[ZE1]) * y[TWE2]
             y[ZE1], y[TWE1], y[TWE2] = 1.0, wall, wall
             return HEO
-        zeta_eq = float(self._models[source].internals(y, u, ds)[1])
+        zeta_eq = float(self._internals(source, y, u, ds)[1])
         wall = y[TWE1]
         y[ZE1], y[TWE2] = 1.0 - zeta_eq, self._superheated_wall(y[1], ds[0], ds[1])
         y[TWE1] = (wall - zeta_eq * y[TWE2]) / (1.0 - zeta_eq)
@@ -100,7 +114,7 @@ class ResetMaps:
             z2, z1 = z2 + z1 - z1_new, z1_new
             unknown = ZC2 if sc.HAS_SUBCOOLED[c1] else HCO
         elif sc.HAS_SUBCOOLED[c1]:  # the subcooled zone appears, h_co kept
-            z2 -= float(self._models[source].internals(y, u, ds)[3])
+            z2 -= float(self._internals(source, y, u, ds)[3])
             unknown = ZC2
         else:  # the subcooled zone vanishes
             y[HCO] = self._h_f(y[7])
@@ -112,7 +126,8 @@ class ResetMaps:
         mass = self.charge(source, x)
         best, best_error = y[unknown], np.inf
         for _ in range(MAP_ITERATIONS):
-            m, grad = (np.asarray(v, float).ravel() for v in self._charge[target](y))
+            m, grad = (np.asarray(v, float).ravel()
+                       for v in self._charge[target](y, *self._theta_args))
             error = m[0] - mass
             if abs(error) < abs(best_error):
                 best, best_error = y[unknown], error

@@ -12,18 +12,25 @@ in every mode; the reset maps (``switched_maps``) keep it across the switches.
 
 Compressor clutch: the disturbance vector carries ``clutch`` (1 engaged, 0 released) after the
 four air-side disturbances; the compressor turns at clutch * Nc (Nc = 0 is allowed too).
-Every residual is time-scaled by ``sigma`` (last entry): the integrator's fixed step h then covers
-sigma h of time, which is how a partial sample (event location) is integrated with the same
-compiled step. At sigma = 1 the residual is the unscaled one.
+Every residual is time-scaled by ``sigma`` (after the clutch): the integrator's fixed step h then
+covers sigma h of time, which is how a partial sample (event location) is integrated with the
+same compiled step. At sigma = 1 the residual is the unscaled one.
+
+Varying parameters (``varying``): a parametric mode model takes theta after sigma, d_s =
+[d; clutch; sigma; theta], and its storage takes (x, theta), as in ``cycle.build_cycle``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
-from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, OUTPUTS, STATES, _matrix, _product
+from acstudy_vcc import varying
+from acstudy_vcc.cycle import (DISTURBANCE_NAMES, INPUTS, OUTPUTS, STATES, _bound, _matrix,
+                               _product, _storage_function)
 from acstudy_vcc.flow_devices import compressor
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.properties import refrigerant
@@ -37,6 +44,7 @@ GUARDS = ("evaporator", "condenser superheated zone", "condenser subcooled zone"
           "condenser vapour only")
 MODE_INTERNALS = ("x_eo", "zeta_eq", "x_co", "zeta_c3_eq", "T_ea_out")
 CLUTCH, SIGMA = len(DISTURBANCE_NAMES), len(DISTURBANCE_NAMES) + 1  # entries of d_s
+SWITCHED_DISTURBANCES = SIGMA + 1  # [d; clutch; sigma]: the simulator's d_s, theta after it
 
 
 def split(mode: str) -> tuple[str, str]:
@@ -47,7 +55,8 @@ def split(mode: str) -> tuple[str, str]:
 
 @dataclass
 class ModeModel:
-    """One mode's CasADi functions. Arguments (x, u, d_s) with d_s = [d; clutch; sigma].
+    """One mode's CasADi functions. Arguments (x, u, d_s) with d_s = [d; clutch; sigma] (and
+    theta after it in a parametric model, ``parameters``; storage then takes (x, theta)).
 
     residual(x, v, z, u, d_s): time-scaled implicit residual Z(x) v - sigma f; system(x, z, u,
     d_s) -> (Z, sigma f), the same residual's coefficient of v and its right-hand side (the
@@ -65,17 +74,21 @@ class ModeModel:
     outputs: ca.Function
     guard: ca.Function
     internals: ca.Function
+    parameters: tuple[str, ...] = ()
 
 
-def build_mode(params: VccParams, mode: str) -> ModeModel:
-    """The model of ``mode`` ("evaporator/condenser", see ``MODES``)."""
+def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = ()) -> ModeModel:
+    """The model of ``mode`` ("evaporator/condenser", see ``MODES``); ``parameters``: the
+    varying parameters in theta (``cycle.build_cycle``)."""
     if mode not in MODES:
         raise ValueError(f"unknown vcc-switched mode {mode!r}; the modes are {', '.join(MODES)}")
     evaporator_mode, condenser_mode = split(mode)
     props = refrigerant(params.refrigerant)
     x, v = ca.MX.sym("x", len(STATES)), ca.MX.sym("v", len(STATES))
     z, u = ca.MX.sym("z", 0), ca.MX.sym("u", len(INPUTS))
-    ds = ca.MX.sym("d", len(DISTURBANCE_NAMES) + 2)
+    nds = SWITCHED_DISTURBANCES
+    ds = ca.MX.sym("d", nds + len(parameters))
+    params = varying.replaced(params, {n: ds[nds + k] for k, n in enumerate(parameters)})
     m_ea, T_ea, m_ca, T_ca = ca.vertsplit(ds[:CLUTCH])
     clutch, sigma = ds[CLUTCH], ds[SIGMA]
     Nc, alpha = ca.vertsplit(u)
@@ -111,17 +124,32 @@ def build_mode(params: VccParams, mode: str) -> ModeModel:
         ca.Function("residual", [x, v, z, u, ds], [residual]),
         ca.Function("system", [x, z, u, ds], [_matrix(rows, x), sigma * f], ["x", "z", "u", "d"],
                     ["E", "F"]),
-        ca.Function("storage", [x], [ca.vertcat(evap.mass, cond.mass)]),
+        _storage_function(x, ds, nds, len(parameters), "i0")("storage", ca.vertcat(
+            evap.mass, cond.mass), "o0"),
         ca.Function("outputs", args, [y]),
         ca.Function("guard", args, [ca.vertcat(evap.guard, *cond.guards(m_c), T_ea_out)]),
         ca.Function("internals", args, [ca.vertcat(evap.quality, evap.equivalent_length,
                                                    cond.quality, cond.subcooled_length,
-                                                   T_ea_out)]))
+                                                   T_ea_out)]),
+        tuple(parameters))
+
+
+def bound_mode(model: ModeModel, theta) -> ModeModel:
+    """``model`` with theta fixed at ``theta``: its functions of (x, u, [d; clutch; sigma]) and
+    a storage of x alone (a call of the parametric model's functions)."""
+    if not model.parameters:
+        return model
+    theta = ca.DM(np.asarray(theta, dtype=float))
+    return ModeModel(model.name, _bound(model.residual, theta, 4),
+                     _bound(model.system, theta, 3), _bound(model.storage, theta),
+                     *(_bound(getattr(model, f), theta, 2)
+                       for f in ("outputs", "guard", "internals")))
 
 
 def charge_function(model: ModeModel) -> ca.Function:
-    """x -> (refrigerant charge of both heat exchangers, kg; its gradient dM/dx) in
-    ``model``'s mode."""
+    """x (, theta) -> (refrigerant charge of both heat exchangers, kg; its gradient dM/dx) in
+    ``model``'s mode (theta: a parametric model's)."""
     x = ca.MX.sym("x", len(STATES))
-    m = ca.sum1(model.storage(x))
-    return ca.Function("charge", [x], [m, ca.jacobian(m, x)])
+    theta = [ca.MX.sym("theta", len(model.parameters))] if model.parameters else []
+    m = ca.sum1(model.storage(x, *theta))
+    return ca.Function("charge", [x] + theta, [m, ca.jacobian(m, x)])

@@ -1,7 +1,11 @@
 """The plant "vcc-switched": the moving-boundary cycle whose evaporator floods and recovers and
 whose condenser gains and loses its superheated and subcooled zones (``switched_modes``), with a
 compressor clutch (Nc = 0 allowed, optional thermostat), events located inside the sample
-(``switched_simulator``) and the charge kept across every switch (``switched_maps``)."""
+(``switched_simulator``) and the charge kept across every switch (``switched_maps``).
+
+Varying parameters: those of "vcc-mbm" (``varying``), theta after [d; clutch; sigma] in every
+mode's compiled functions; ``with_parameters`` shares the mode models and compiled code.
+"""
 
 from __future__ import annotations
 
@@ -14,13 +18,15 @@ import numpy as np
 
 from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
 from acstudy.codegen import bind, compile_library
-from acstudy_vcc.cycle import DISTURBANCE_NAMES, INPUTS, MASS_ROWS, STATE_SCALES, STATES
+from acstudy_vcc import varying
+from acstudy_vcc.cycle import INPUTS, MASS_ROWS, STATE_SCALES, STATES
 from acstudy_vcc.integrator import MERGED, exponential_functions
 from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.plant import ROBUST_ITERATIONS, ROBUST_SUBSTEPS, VccPlant, plant_signals
 from acstudy_vcc.properties import refrigerant
 from acstudy_vcc.switched_maps import ResetMaps
-from acstudy_vcc.switched_modes import MODES, RUNNING, ModeModel, build_mode
+from acstudy_vcc.switched_modes import (MODES, RUNNING, SWITCHED_DISTURBANCES, ModeModel,
+                                        bound_mode, build_mode, charge_function)
 from acstudy_vcc.switched_parameters import SwitchedParams
 from acstudy_vcc.switched_simulator import (ModeIntegrator, ModeRuntime, PartialSteps,
                                             SwitchedSimulator)
@@ -54,19 +60,35 @@ def switched_signals(params: SwitchedParams) -> PlantSignals:
 
 
 @cache
-def _models(params_json: str) -> dict[str, ModeModel]:
-    """Every mode's model for the "vcc-mbm" parameters ``params_json``."""
-    params = VccParams.model_validate_json(params_json)
-    return {mode: build_mode(params, mode) for mode in MODES}
+def _models(structure: str) -> dict[str, ModeModel]:
+    """Every mode's model for the "vcc-mbm" parameters' ``varying.structure``, the varying
+    parameters in theta."""
+    params = VccParams.model_validate_json(structure)
+    return {mode: build_mode(params, mode, varying.GRAPH) for mode in MODES}
 
 
 @cache
-def _compiled(params_json: str, mode: str) -> tuple:
-    params = VccParams.model_validate_json(params_json)
+def _charges(structure: str) -> dict[str, ca.Function]:
+    """``switched_modes.charge_function`` of every mode of ``_models(structure)``."""
+    return {mode: charge_function(model) for mode, model in _models(structure).items()}
+
+
+@cache
+def _saturation(fluid: str) -> ca.Function:
+    """p (Pa) -> (T_sat K, h_f J/kg, h_g J/kg) of ``fluid``."""
+    p = ca.MX.sym("p")
+    sat = refrigerant(fluid).saturation(p)
+    return ca.Function("sat", [p], [sat["T"], sat["h_f"], sat["h_g"]])
+
+
+@cache
+def _compiled(structure: str, mode: str) -> tuple:
+    params = VccParams.model_validate_json(structure)
     sim = params.simulation
-    model = _models(params_json)[mode]
+    model = _models(structure)[mode]
+    nds = SWITCHED_DISTURBANCES + len(model.parameters)  # [d; clutch; sigma; theta]
     fns = exponential_functions(model.residual, model.storage, MASS_ROWS, len(STATES), 0,
-                                len(INPUTS), len(DISTURBANCE_NAMES) + 2, sample_time=STEP_TIME,
+                                len(INPUTS), nds, sample_time=STEP_TIME,
                                 substeps=sim.substeps, newton_iterations=sim.newton_iterations,
                                 robust_substeps=ROBUST_SUBSTEPS * sim.substeps,
                                 robust_iterations=ROBUST_ITERATIONS,
@@ -82,7 +104,7 @@ def _state_rate(model: ModeModel) -> ca.Function:
     """``state_rate(x, u, d_s) -> xdot``: the mode's state derivative (per unit of time scaled
     by sigma), for the dense output of a step (event location)."""
     x, u = ca.MX.sym("x", len(STATES)), ca.MX.sym("u", len(INPUTS))
-    ds = ca.MX.sym("d", len(DISTURBANCE_NAMES) + 2)
+    ds = ca.MX.sym("d", SWITCHED_DISTURBANCES + len(model.parameters))
     E, F = model.system.call([x, ca.MX(0, 1), u, ds], True, False)
     return ca.Function("state_rate", [x, u, ds], [ca.solve(E, F, "qr")], ["x", "u", "d"],
                        ["xdot"], MERGED)
@@ -92,26 +114,42 @@ class VccSwitchedPlant:
     """Moving-boundary A/C cycle with switching heat exchangers and a clutch (module doc).
 
     Trim and linearization are those of "vcc-mbm" in the mode "superheated/subcooled"; a trim
-    at Nc = 0 gives the equalized stopped system (``equalized``).
+    at Nc = 0 gives the equalized stopped system (``equalized``). ``with_parameters``: as
+    "vcc-mbm"'s (``VccPlant.with_parameters``), sharing the mode models and compiled code.
     """
 
     def __init__(self, params: SwitchedParams):
+        self._structure = varying.structure(params.base())
+        self._setup(params, VccPlant(params.base()), switched_signals(params))
+
+    def _setup(self, params: SwitchedParams, base: VccPlant, signals: PlantSignals) -> None:
         self.params = params
-        base = params.base()
-        self.base = VccPlant(base)
-        self.signals = switched_signals(params)
-        self.models = _models(base.model_dump_json())
-        p = ca.MX.sym("p")
-        sat = refrigerant(base.refrigerant).saturation(p)
-        self._saturation = ca.Function("sat", [p], [sat["T"], sat["h_f"], sat["h_g"]])
-        self.maps = ResetMaps(self.models, base,
-                              lambda p: [float(v) for v in self._saturation(p)])
+        self.base = base
+        self.signals = signals
+        self._theta = varying.theta(params, varying.GRAPH)
+        models = _models(self._structure)
+        self.models = {mode: bound_mode(model, self._theta) for mode, model in models.items()}
+        self._saturation = _saturation(params.refrigerant)
+        self.maps = ResetMaps(models, params.base(),
+                              lambda p: [float(v) for v in self._saturation(p)], self._theta,
+                              _charges(self._structure))
+
+    def with_parameters(self, values: Mapping[str, float]) -> "VccSwitchedPlant":
+        """This plant with the named varying parameters at ``values``, the others nominal
+        (``VccPlant.with_parameters``), sharing this plant's mode models and compiled code."""
+        full = varying.checked(self.signals.parameters, values)
+        variant = object.__new__(type(self))
+        variant._structure = self._structure
+        variant._setup(varying.replaced(self.params, full), self.base.with_parameters(full),
+                       self.signals)
+        return variant
 
     def _point(self, op: OperatingPoint, mode: str) -> OperatingPoint:
         return OperatingPoint(self.signals, op.state, op.inputs, op.disturbances, op.outputs,
                               mode)
 
     def _ds(self, d) -> np.ndarray:
+        """[d; clutch; sigma] of the running clutch at sigma = 1 (the simulator's d_s)."""
         return np.r_[d, 1.0, 1.0]
 
     def trim(self, targets: Mapping[str, float], disturbances: Mapping[str, float] | None = None,
@@ -184,7 +222,7 @@ class VccSwitchedPlant:
     def compiled(self, mode: str) -> tuple:
         """The mode's step compiled once for ``STEP_TIME`` (any sample time runs it
         time-scaled); built on first use, cached on disk and in the process."""
-        return _compiled(self.params.base().model_dump_json(), mode)
+        return _compiled(self._structure, mode)
 
     def simulator(self, sample_time: float) -> SwitchedSimulator:
         if not sample_time > 0:
@@ -194,12 +232,14 @@ class VccSwitchedPlant:
 
         def runtime(mode: str) -> ModeRuntime:
             if mode not in runtimes:
-                compiled = self.compiled(mode)
+                compiled, theta = self.compiled(mode), self._theta
                 main_fns, probe_fns = bind(*compiled), bind(*compiled)
                 runtimes[mode] = ModeRuntime(
-                    mode, ModeIntegrator(main_fns, sample_time, settings, _no_algebraic),
-                    ModeIntegrator(probe_fns, sample_time, settings, _no_algebraic),
-                    PartialSteps(bind(*compiled), STEP_TIME), main_fns)
+                    mode, ModeIntegrator(main_fns, sample_time, settings, _no_algebraic,
+                                         parameters=theta),
+                    ModeIntegrator(probe_fns, sample_time, settings, _no_algebraic,
+                                   parameters=theta),
+                    PartialSteps(bind(*compiled), STEP_TIME, theta), main_fns, theta)
             return runtimes[mode]
 
         thermostat = self.params.thermostat

@@ -26,18 +26,24 @@ the dwell's end, inside the sample.
 
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
+
+Varying parameters: the compiled functions take d_s = [d; clutch; sigma; theta]; the
+integrators, partial steps and mode runtimes are given theta once (``parameters``) and written
+[d; clutch; sigma] per call, as ``simulator.ExponentialSimulator``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import ScaledPhi, phi_products
-from acstudy_vcc.simulator import ExponentialSimulator, accepted
+from acstudy_vcc.simulator import (ExponentialSimulator, accepted, disturbance_views,
+                                   parameter_inputs)
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
@@ -87,11 +93,16 @@ class PartialSteps:
     mode's compiled exponential step time-scaled by sigma = tau / step_time, with h L taken once
     at x0 and its phi products for each sigma from one eigendecomposition (``ScaledPhi``); the
     charge projected onto that of x0. ``step`` returns None where the step fails (its rate above
-    ``simulator.FAILED_RATE``, a non-finite state, or eigenvectors too ill-conditioned)."""
+    ``simulator.FAILED_RATE``, a non-finite state, or eigenvectors too ill-conditioned).
+    ``parameters``: the plant's theta (module docstring)."""
 
-    def __init__(self, functions: dict[str, NumericFunction], step_time: float):
+    def __init__(self, functions: dict[str, NumericFunction], step_time: float,
+                 parameters: Sequence[float] = ()):
         self._jacobian, self._step = functions["rate_jacobian"], functions["exponential_step"]
         self._charge = functions["charge"]
+        self._d_jacobian, self._d_step = disturbance_views(
+            parameters, ((self._jacobian, 2), (self._step, 2)))
+        parameter_inputs(parameters, ((self._charge, 1),))
         self._step_time = step_time
         self._start: tuple | None = None
         self._phi: ScaledPhi | None = None
@@ -105,8 +116,8 @@ class PartialSteps:
         """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here)."""
         if not self._started(x0, u, ds):
             f = self._jacobian
-            f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = x0, u, ds
-            f.inputs[2][-1] = 1.0
+            f.inputs[0][:], f.inputs[1][:], self._d_jacobian[:] = x0, u, ds
+            self._d_jacobian[-1] = 1.0
             f()
             n = len(x0)
             self._hL = f.outputs[0].reshape(n, n, order="F").copy()
@@ -121,8 +132,8 @@ class PartialSteps:
         if phi is None:
             return None
         ins = self._step.inputs
-        ins[0][:], ins[1][:], ins[2][:] = x0, u, ds
-        ins[2][-1] = sigma
+        ins[0][:], ins[1][:], self._d_step[:] = x0, u, ds
+        self._d_step[-1] = sigma
         ins[3][:] = (sigma * self._hL).ravel(order="F")
         ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
         self._step()
@@ -132,16 +143,22 @@ class PartialSteps:
 
 class ModeRuntime:
     """A mode's compiled functions: a main and a probe integrator and partial steps (separate
-    buffers), its guards, state rate and internal signals."""
+    buffers), its guards, state rate and internal signals (``parameters``: the plant's theta,
+    module docstring)."""
 
     def __init__(self, name: str, main: ExponentialSimulator, probe: ExponentialSimulator,
-                 partial: PartialSteps, functions: dict[str, NumericFunction]):
+                 partial: PartialSteps, functions: dict[str, NumericFunction],
+                 parameters: Sequence[float] = ()):
         self.name, self.main, self.probe, self.partial = name, main, probe, partial
         self._guard, self._internals = functions["guard"], functions["internals"]
         self._rate = functions["state_rate"]
+        self._heads = dict(zip(
+            ("guard", "internals", "state_rate"),
+            disturbance_views(parameters, ((self._guard, 2), (self._internals, 2),
+                                           (self._rate, 2)))))
 
     def _eval(self, f: NumericFunction, x, u, ds) -> np.ndarray:
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:] = x, u, ds
+        f.inputs[0][:], f.inputs[1][:], self._heads[f.name][:] = x, u, ds
         f()
         return f.outputs[0]
 
