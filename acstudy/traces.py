@@ -175,9 +175,11 @@ def shade(color: tuple[int, int, int], index: int, count: int) -> tuple[int, int
 def _run_series(
     manifest: dict, scenario: str, trace: Trace, units: dict[str, DisplayUnit],
     internal_colors: dict[str, tuple[int, int, int]], variant: tuple[int, int] | None = None,
+    tracked: Sequence[str] = (),
 ) -> list[Series]:
     """A run's own signals: every group but the exogenous ones. ``variant``: (index, count)
-    of a run of another variant than the main one (its paths, names and shades)."""
+    of a run of another variant than the main one (its paths, names and shades): its
+    ``tracked`` outputs and its inputs only, what the variants tab shows."""
     controller, seed = trace.run["controller"], trace.run["seed"]
     color = controller_color(manifest, controller)
     suffix = "" if variant is None else f" {trace.variant}"
@@ -187,7 +189,8 @@ def _run_series(
     series = []
     for column, values in trace.columns.items():
         group, signal = column.split("/", 1)
-        if group in SCENARIO_GROUPS:
+        if group in SCENARIO_GROUPS or variant is not None and not (
+                group == "input" or group == "output" and signal in tracked):
             continue
         if variant is None:
             path = entity_path(scenario, group, signal, controller, f"seed{seed}")
@@ -263,7 +266,7 @@ def scenario_series(
     for trace in traces:
         place = None if trace.variant == main else (others.index(trace.variant), len(others))
         series += _run_series(manifest, scenario, trace, units,
-                              colors.get(trace.run["controller"], {}), place)
+                              colors.get(trace.run["controller"], {}), place, plan.tracked)
     for variant in [main, *others]:
         own = [trace for trace in traces if trace.variant == variant]
         for seed, trace in exogenous_traces(own).items():
