@@ -10,40 +10,11 @@ index of a plant is its mean over the seeds run on it. Lower is better for every
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import stats
 
-class FailureCriterion(BaseModel):
-    """A run counts as failed when its ``metric`` (of ``signal``) is below ``below`` or above
-    ``above`` (one of the two), or is missing."""
-
-    model_config = ConfigDict(extra="forbid", strict=True)
-    metric: str
-    signal: str = ""
-    below: float | None = None
-    above: float | None = None
-
-    @model_validator(mode="after")
-    def _one_side(self):
-        if (self.below is None) == (self.above is None):
-            raise ValueError("give exactly one of below and above")
-        return self
-
-
-class RobustnessDecl(BaseModel):
-    """``[robustness]``: what counts as a failed run beyond a run that stopped."""
-
-    model_config = ConfigDict(extra="forbid", strict=True)
-    failure: list[FailureCriterion] = Field(
-        default_factory=list, description="Criteria on metrics, e.g. { metric = \"min_SH\", "
-                                          "signal = \"SH\", below = 1.0 }.")
-    bootstrap: Annotated[int, Field(ge=100, le=100_000)] = Field(
-        2000, description="Bootstrap resamples of the paired comparison.")
-
+from acstudy.criteria import FailureCriterion
 
 PERCENTILES = (50, 90, 99)
 #: the bootstrap's seed (results are reproducible)

@@ -21,8 +21,9 @@ from matplotlib.figure import Figure
 from acstudy.display import MAX_SHOWN_VARIANTS, display_unit
 from acstudy.figures import WIDTH, save_figure
 from acstudy.results import read_run_trace
-from acstudy.robustness import (FailureCriterion, failure_rates, failures, index_values,
-                                most_influential, paired, ranking, spread)
+from acstudy.criteria import FailureCriterion
+from acstudy.robustness import (failure_rates, failures, index_values, most_influential, paired,
+                                ranking, spread)
 from acstudy.traces import controller_color
 
 VARIANTS_FILE = "variants.parquet"

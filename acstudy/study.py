@@ -27,7 +27,7 @@ from acstudy.plugins import Component, Registry, UnknownComponent
 from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
-from acstudy.robustness import RobustnessDecl
+from acstudy.criteria import RobustnessDecl
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
                               check_variant_names, sample_names)
 

@@ -5,8 +5,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from acstudy.robustness import (FailureCriterion, failure_rates, failures, index_values,
-                                mean_interval, most_influential, paired, ranking, spread)
+from acstudy.criteria import FailureCriterion
+from acstudy.robustness import (failure_rates, failures, index_values, mean_interval,
+                                most_influential, paired, ranking, spread)
 
 
 def _table(values: dict[str, list[float]], seeds: int = 1, scenario: str = "s") -> pd.DataFrame:
