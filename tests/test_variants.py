@@ -186,3 +186,23 @@ def test_a_large_study_draws_the_worst_and_the_median_plant_of_each_controller()
                                                  "mc039"]
     small = {"variants": {n: {} for n in names[:5]}, "runs": []}
     assert shown_variants(small, overall) == names[:5]
+
+
+def test_design_on_variant_designs_per_plant(tmp_path):
+    """design_on = "variant": one design per (scenario, variant), each at its own plant's
+    initial point; the default designs once on the nominal plant."""
+    data = _variant_study()
+    data["controllers"]["slow"]["design_on"] = "variant"
+    path = write_study(tmp_path / "v.toml", data)
+    messages = []
+    assert run_study(path, tmp_path / "out",
+                     progress=lambda m, done=None, total=None: messages.append(m)) == 0
+    designing = [m for m in messages if m.endswith(": designing")]
+    assert designing == ["controller pi for step: designing",
+                         "controller slow for step: designing",
+                         "controller slow for step on biased: designing",
+                         "controller slow for step on warm: designing"]
+    manifest = json.loads((tmp_path / "out" / "small" / "manifest.json").read_text())
+    assert manifest["design_on"] == {"pi": "nominal", "slow": "variant"}
+    points = list((tmp_path / "out" / "small" / "cache" / "points").glob("step-*.npz"))
+    assert len(points) == 3  # one trim per plant, shared by both controllers
