@@ -77,6 +77,9 @@ def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, 
         summary = getattr(controller, "design_summary", None)
         if summary is not None:  # after the run: the design exists whenever it was made
             record["design"] = {str(k): float(v) for k, v in summary().items()}
+        digest = getattr(controller, "design_digest", None)
+        if digest is not None:  # a hash of the design, equal where the design is reproduced
+            record["design_digest"] = str(digest())
         partition = getattr(controller, "switching_partition", None)
         if partition is not None:
             record["partition"] = partition().to_record()

@@ -24,7 +24,7 @@ from acstudy.variants import GROUPS
 from acstudy.workspace import Workspace
 
 MANIFEST_RUN_KEYS = ("run_id", "controller", "scenario", "variant", "seed", "status", "reason",
-                     "failed_at", "trace", "design", "partition")
+                     "failed_at", "trace", "design", "design_digest", "partition")
 
 
 def complete_record(ws: Workspace, spec: RunSpec, out_dir: Path) -> dict[str, Any] | None:

@@ -360,17 +360,22 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
 
 def _design_table(runs: list[dict]) -> list[str]:
     """Controllers' design figures (``design_summary``), one row per controller (first seed);
-    where two or more report a ``gamma``, a column with each gamma over the largest."""
+    where two or more report a ``gamma``, a column with each gamma over the largest; where a
+    design has a digest (``design_digest``: equal digests, equal designs), a last column."""
     designs: dict[str, dict[str, float]] = {}
+    digests: dict[str, str] = {}
     for run in runs:
         if run.get("design") and run["controller"] not in designs:
             designs[run["controller"]] = run["design"]
+            if run.get("design_digest"):
+                digests[run["controller"]] = run["design_digest"]
     if not designs:
         return []
     keys = list(dict.fromkeys(k for design in designs.values() for k in design))
     rows = [[f"`{c}`"] + [_number(d[k]) if k in d else "—" for k in keys]
+            + ([f"`{digests[c]}`" if c in digests else "—"] if digests else [])
             for c, d in designs.items()]
-    header = ["controller", *keys]
+    header = ["controller", *keys] + (["digest"] if digests else [])
     reference = _gamma_reference(designs)
     if reference is not None:  # each design's gamma against the largest one
         column = keys.index("gamma") + 2

@@ -16,9 +16,11 @@ def mode_product(tensor: np.ndarray, matrix: np.ndarray, mode: int) -> np.ndarra
 
 
 def mode_svd(tensor: np.ndarray, mode: int) -> tuple[np.ndarray, np.ndarray]:
-    """Left singular vectors (I_mode, k) and raw singular values (k,) of the unfolding."""
+    """Left singular vectors (I_mode, k) and raw singular values (k,) of the unfolding; each
+    vector's sign makes its largest-magnitude entry positive (an SVD's signs are arbitrary and
+    differ between LAPACK builds)."""
     U, s, _ = np.linalg.svd(unfold(tensor, mode), full_matrices=False)
-    return U, s
+    return U * np.sign(U[np.abs(U).argmax(axis=0), np.arange(U.shape[1])]), s
 
 
 def truncation_rank(singular_values: np.ndarray, tol: float) -> int:

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import warnings
 
+import cvxpy as cp
 import numpy as np
 from scipy import sparse
-from scipy.linalg import null_space, orth
+from scipy.linalg import null_space, orth, qr
 from scipy.optimize import linprog
 
 HULLS: tuple[str, ...] = ("hosvd", "snnn", "ino", "rno", "cno", "mvs")
@@ -53,11 +54,19 @@ def _barycentric_frame(U: np.ndarray) -> np.ndarray:
 
 
 def sum_normalized(U: np.ndarray) -> np.ndarray:
-    """A SN basis of span(U) (which must contain the ones vector): 1/r + V B^T, with B an
-    orthonormal basis of the zero-sum vectors of R^r."""
-    frame = _barycentric_frame(U)
-    r = frame.shape[1]
-    return 1.0 / r + frame[:, 1:] @ null_space(np.ones((1, r))).T
+    """The SN basis of span(U) (which must contain the ones vector) that is 1 at vertex j and
+    0 at the other vertices in grid point K_j: ``W = Q Q[K]^-1`` (so ``W[K] = I``), Q an
+    orthonormal basis of the span and K the r grid points picked by QR with column pivoting
+    of Q^T (each the point farthest from the span of those before: a greedy largest simplex
+    with vertices at grid points).
+
+    Any basis of the span gives the same W (``Q -> Q T`` cancels, and the pivots depend on
+    Q's row norms only), so W and the hulls made from it depend on the span, not on the signs
+    and rotations an SVD returns on a given machine; the vertices are ordered by K."""
+    Q = orth(U)
+    _, _, pivots = qr(Q.T, mode="economic", pivoting=True)
+    K = np.sort(pivots[:Q.shape[1]])
+    return np.linalg.solve(Q[K].T, Q.T).T
 
 
 def snnn(W: np.ndarray) -> np.ndarray:
@@ -145,7 +154,12 @@ def cno(W: np.ndarray, max_iter: int = 200, step: float = 0.5,
                          b_ub=np.concatenate([W.ravel(order="F"),
                                               current - (first.x[-1] - tol)]),
                          A_eq=normalized, b_eq=np.zeros(r), bounds=bounds, method="highs")
-        Y = (second.x if second.status == 0 else first.x[:-1]).reshape((r, r), order="F")
+        if second.status != 0:
+            break
+        Y = _least_step(W, chosen_rows, first.x[-1] - tol,
+                        float(current.sum() - second.fun) - tol, step / r)
+        if Y is None:
+            break
         candidate = ino(W + W @ Y)
         candidate_score = _maxima(candidate)
         better = (candidate_score[0] > score[0] + tol or
@@ -154,6 +168,29 @@ def cno(W: np.ndarray, max_iter: int = 200, step: float = 0.5,
             break
         W, score = candidate, candidate_score
     return W
+
+
+def _least_step(W: np.ndarray, rows: np.ndarray, floor: float, total: float,
+                bound: float) -> np.ndarray | None:
+    """The smallest (Frobenius norm) step Y with ``W(I + Y) >= 0``, ``Y 1 = 0``,
+    ``|Y_ab| <= bound``, every chosen weight ``W(I + Y)[rows_j, j] >= floor`` and their sum
+    ``>= total``: the unique point of the (near) optimal face of the two linear programs.
+
+    A linear program returns some vertex of a degenerate optimal face, and rounding (another
+    BLAS, another CPU) can make it return another one; the strictly convex step cannot jump.
+    None when the solver fails."""
+    r = W.shape[1]
+    Y = cp.Variable((r, r))
+    chosen = cp.hstack([W[rows[j]] @ (np.eye(r)[:, j] + Y[:, j]) for j in range(r)])
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(Y)),
+                         [W + W @ Y >= 0, Y @ np.ones(r) == 0, cp.abs(Y) <= bound,
+                          chosen >= floor, cp.sum(chosen) >= total])
+    try:
+        problem.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12,
+                      tol_feas=1e-12, max_iter=200, direct_solve_method="qdldl", max_threads=1)
+    except cp.error.SolverError:
+        return None
+    return Y.value if problem.status == cp.OPTIMAL else None
 
 
 def mvs(W: np.ndarray, max_iter: int = 1000, tol: float = 1e-12) -> np.ndarray:

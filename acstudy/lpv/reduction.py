@@ -11,6 +11,12 @@ number of kept outputs and C_r invertible, z = C_r x_r, which gives
 
 That realization is unique for a transfer function, so the coordinates are the same at every
 grid point and interpolating (or TP-transforming) the reduced matrices is meaningful.
+
+The states are first scaled by powers of 2 (LAPACK's balancing of A, exact in floating point):
+states in Pa next to void fractions make the Gramians span 17 decades unscaled, beyond double
+precision, and the Hankel singular values then move by 1e-5 relative for a 1e-9 change of A.
+Scaled, they move by about the change of A (measured on the vcc linearizations), and the result
+does not depend on the scaling (output coordinates).
 """
 
 from __future__ import annotations
@@ -84,6 +90,8 @@ def reduce_system(A, B, C, D, order: int, method: Method = "residualization", *,
     su = np.ones(B.shape[1]) if input_scale is None else np.asarray(input_scale, dtype=float)
     sy = np.ones(C.shape[0]) if output_scale is None else np.asarray(output_scale, dtype=float)
     B, C, D = B * su, C / sy[:, None], D / sy[:, None] * su
+    _, (sx, _) = sla.matrix_balance(A, permute=False, separate=True)  # exact: powers of 2
+    A, B, C = A * sx / sx[:, None], B / sx[:, None], C * sx
     if method not in METHODS:
         raise ValueError(f"unknown reduction method {method!r}; one of {', '.join(METHODS)}")
     if order != C.shape[0]:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 from scipy.linalg import null_space
+from threadpoolctl import threadpool_limits
 
 from acstudy.synthesis.cov import ControllerVariables, reconstruct
 from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le,
@@ -78,6 +79,7 @@ _MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matte
 # stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
 def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
            pole_region: LMIRegion | None = None, strictly_proper: bool = False,

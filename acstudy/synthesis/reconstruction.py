@@ -65,7 +65,7 @@ def common_factor(Xs: Sequence[np.ndarray], Y: np.ndarray) -> tuple[np.ndarray, 
     """Constant M (balanced SVD factor of I - X Y at the mean X) and the worst cond(I - X(p) Y)."""
     n = Y.shape[0]
     _, s, Vt = np.linalg.svd(np.eye(n) - np.mean(Xs, axis=0) @ Y)
-    M = Vt.T * np.sqrt(s)[None, :]
+    M = _signed(Vt.T) * np.sqrt(s)[None, :]
     cond = max(float(np.linalg.cond(np.eye(n) - X @ Y)) for X in Xs)
     return M, cond
 
@@ -79,7 +79,13 @@ def balancing(X: np.ndarray, Y: np.ndarray) -> np.ndarray | None:
     U, s, _ = np.linalg.svd(R @ Y @ R.T)
     if not s[-1] > 0:
         return None
-    return np.linalg.solve(R, U) * s[None, :] ** 0.25
+    return np.linalg.solve(R, _signed(U)) * s[None, :] ** 0.25
+
+
+def _signed(V: np.ndarray) -> np.ndarray:
+    """V with each column's sign making its largest-magnitude entry positive: an SVD's signs
+    are arbitrary and differ between LAPACK builds; this fixes the controller's state basis."""
+    return V * np.sign(V[np.abs(V).argmax(axis=0), np.arange(V.shape[1])])
 
 
 def similar(p: Partition, T: np.ndarray) -> Partition:

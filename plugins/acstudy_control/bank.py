@@ -9,10 +9,12 @@ controllers (:class:`acstudy_control.bank_step.ControllerBank`, exported here to
   sign of v_i) when the design has integral action, u = u0 + s v otherwise; bumpless start at
   the operating point. The whole sample is one compiled call
   (:class:`acstudy_control.bank_step.ScheduledStep`).
+- ``bank_digest``: a short hash of a bank's design, the same on any machine that reproduces it.
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -20,7 +22,12 @@ import numpy as np
 from acstudy import OperatingPoint, Signal
 from acstudy_control.bank_step import ControllerBank, ScheduledBank, ScheduledStep
 
-__all__ = ["ControllerBank", "ScheduledController", "low_pass_pole"]
+__all__ = ["ControllerBank", "ScheduledController", "bank_digest", "low_pass_pole"]
+
+#: w-plane frequencies of the digest, rad/s; and its rounding (decimal places of the
+#: responses relative to each channel's largest magnitude)
+DIGEST_FREQUENCIES = (1e-2, 1e-1, 1.0, 1e1, 1e2)
+DIGEST_DECIMALS = 4
 
 
 def low_pass_pole(tau: Sequence[float] | float, sample_time: float, size: int) -> np.ndarray:
@@ -28,6 +35,29 @@ def low_pass_pole(tau: Sequence[float] | float, sample_time: float, size: int) -
     (tau in s; tau = 0: a = 0, a pass-through)."""
     tau = np.broadcast_to(np.asarray(tau, dtype=float), (size,))
     return np.where(tau > 0, np.exp(-sample_time / np.maximum(tau, 1e-300)), 0.0)
+
+
+def bank_digest(controllers: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+                ) -> str:
+    """12 hex digits of the SHA-256 of the bank's frequency responses, rounded.
+
+    controllers: (A, B, C, D) per bank member in one state basis (w-plane, design units). The
+    responses ``C (j w I - A)^-1 B + D`` at ``DIGEST_FREQUENCIES`` of every member and of the
+    mean of each consecutive pair (the blended controller between them, which depends on the
+    shared state basis) are divided by each channel's largest magnitude over the bank and
+    rounded to ``DIGEST_DECIMALS`` decimal places. Unlike the matrices (their state basis is a
+    factorization's choice), the responses are fixed by the design, and the designs here
+    reproduce them to about 1e-9 relative, far below the rounding (1e-4): a flip needs an
+    entry within 1e-9 of a rounding boundary."""
+    members = [tuple(np.asarray(M, dtype=float) for M in K) for K in controllers]
+    pairs = [tuple((a + b) / 2 for a, b in zip(K, L)) for K, L in zip(members, members[1:])]
+    responses = np.array([[C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+                           for w in DIGEST_FREQUENCIES] for A, B, C, D in members + pairs])
+    scale = np.abs(responses).max(axis=(0, 1))
+    relative = responses / np.where(scale > 0, scale, 1.0)
+    rounded = np.round(np.concatenate([relative.real.ravel(), relative.imag.ravel()])
+                       * 10 ** DIGEST_DECIMALS).astype(np.int64)
+    return hashlib.sha256(rounded.tobytes()).hexdigest()[:12]
 
 
 class ScheduledController:

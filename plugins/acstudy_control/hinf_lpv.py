@@ -32,9 +32,10 @@ u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
 from __future__ import annotations
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from acstudy import ControllerContext, LpvGridModel, PolytopicModel, Signal
-from acstudy_control.bank import ControllerBank, ScheduledController
+from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv_params import HinfLpvParams, OutputWeight
 from acstudy_control.scheduling import GridSchedule, weight_tables
@@ -163,6 +164,7 @@ class HinfLpvDesign:
                              output.eps if output else 0.1, output.omega if output else 1.0,
                              integral)
 
+    @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm and the stacked w-plane controllers AK, BK, CK, DK."""
         weights = self._weights()
@@ -304,6 +306,7 @@ class HinfLpv(ScheduledController):
                          "design points": float(len(matrices["AK"])),
                          "controller states": float(matrices["AK"].shape[1])}
         stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))
+        self._digest = bank_digest(stacked)
         self.controllers = [control.StateSpace(*K) for K in stacked]
         self.schedule = design.schedule
         outputs = context.signals.names("outputs")
@@ -346,6 +349,10 @@ class HinfLpv(ScheduledController):
         the a posteriori check (design points or vertices and interior points), the number of
         design points (vertices) and the controller order."""
         return dict(self._summary)
+
+    def design_digest(self) -> str:
+        """The designed bank's digest (:func:`acstudy_control.bank.bank_digest`)."""
+        return self._digest
 
 
 def make_hinf_lpv(params: HinfLpvParams, context: ControllerContext) -> HinfLpv:

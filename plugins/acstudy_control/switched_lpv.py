@@ -29,9 +29,10 @@ switching sequence on it).
 from __future__ import annotations
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThreshold
-from acstudy_control.bank import ControllerBank, ScheduledController
+from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv import HinfLpvDesign, _scale
 from acstudy_control.scheduling import GridSchedule
@@ -74,6 +75,7 @@ class SwitchedLpvDesign(HinfLpvDesign):
         return SwitchingPartition(modes=tuple(chain.boxes), thresholds=tuple(thresholds),
                                   schedule={signal: f"internal/schedule_{signal}"})
 
+    @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm, surface_margin, sizes (points per subset) and the
         stacked w-plane controllers of every subset, subset after subset."""
@@ -152,6 +154,7 @@ class SwitchedLpv(ScheduledController):
         params = design.params
         sizes = [int(n) for n in matrices["sizes"]]
         stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))
+        self._digest = bank_digest(stacked)
         starts = np.concatenate([[0], np.cumsum(sizes)])
         self.banks = [ScheduledBank(ControllerBank(stacked[a:b], context.sample_time),
                                     schedule.tables)
@@ -230,6 +233,11 @@ class SwitchedLpv(ScheduledController):
         norm overall and per subset, the switching-condition margin, subsets, design points,
         controller order."""
         return dict(self._summary)
+
+    def design_digest(self) -> str:
+        """The digest of every subset's bank, subset after subset
+        (:func:`acstudy_control.bank.bank_digest`)."""
+        return self._digest
 
 
 def make_switched_lpv(params: SwitchedLpvParams, context: ControllerContext) -> SwitchedLpv:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from threadpoolctl import threadpool_limits
+
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +78,7 @@ class JacobianGridBuilder:
     def __init__(self, params: JacobianGridParams):
         self.params = params
 
+    @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def build(self, context: BuildContext) -> JacobianGridModel:
         params, plant = self.params, context.plant
         _check_plant(params, plant)

@@ -10,6 +10,8 @@ those outputs, which are the same at every grid point.
 
 from __future__ import annotations
 
+from threadpoolctl import threadpool_limits
+
 from pathlib import Path
 import numpy as np
 
@@ -92,6 +94,7 @@ class ReducedGridBuilder:
     def __init__(self, params: ReducedGridParams):
         self.params = params
 
+    @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def build(self, context: BuildContext) -> ReducedGridModel:
         params = self.params
         source = context.models[params.source]

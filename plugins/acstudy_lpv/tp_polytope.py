@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from threadpoolctl import threadpool_limits
+
 from pathlib import Path
 from acstudy import BuildContext, TrimScaledModel
 from acstudy.lpv import GridLPV, tp_transform
@@ -15,6 +17,7 @@ class TPPolytopeBuilder:
     def __init__(self, params: TPPolytopeParams):
         self.params = params
 
+    @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def build(self, context: BuildContext) -> TPPolytopeModel:
         params = self.params
         source = context.models[params.source]
