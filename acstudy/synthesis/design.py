@@ -6,8 +6,12 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 (d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
-backoff * gamma_opt. (3) minimize ``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at
-gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
+backoff * gamma_opt. With several points, stage 1 bounds X(p_g), Y <= 1e4 I (the plants are
+scaled, :mod:`acstudy.synthesis.scaling`): a multi-point optimum is often approached only with X
+unbounded, where the solver stops at an X of 1e5 or more at a gamma that another BLAS moves by
+1e-5 (measured on a 9-vertex TP design); bounded, the optimum is attained and reproduced to
+1e-7, at most a few 1e-3 above the infimum. (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
+with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
 (d = 1e-3 x the slowest plant mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
 halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing tau. The trace
 keeps X and Y small; tau > 1 keeps the eigenvalues of X Y away from 1 (X >= tau^2 Y^-1), so
@@ -74,6 +78,7 @@ _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when 
 _REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than this (relative;
 # a tenth of it for the later steps), at most _REBALANCE_STEPS times
 _REBALANCE_STEPS = 3
+_STAGE1_BOUND = 1e4  # multi-point stage 1: X(p_g), Y <= this (scaled plants; module doc)
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
 _MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
 # stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
@@ -181,7 +186,11 @@ class _Stages:
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
     def _gamma_at(self, points: Sequence[Partition]) -> float:
-        self._solve(cp.Problem(cp.Minimize(self._gamma), self.build(points, self._gamma, 1.0)),
+        bounded = [] if self.G == 1 else [
+            lmi_le(M - _STAGE1_BOUND * np.eye(self.n))
+            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
+        self._solve(cp.Problem(cp.Minimize(self._gamma),
+                               self.build(points, self._gamma, 1.0) + bounded),
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
 
