@@ -6,11 +6,13 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 (d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
-backoff * gamma_opt. With several points, stage 1 bounds X(p_g), Y <= 1e4 I (the plants are
-scaled, :mod:`acstudy.synthesis.scaling`): a multi-point optimum is often approached only with X
-unbounded, where the solver stops at an X of 1e5 or more at a gamma that another BLAS moves by
-1e-5 (measured on a 9-vertex TP design); bounded, the optimum is attained and reproduced to
-1e-7, at most a few 1e-3 above the infimum. (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
+backoff * gamma_opt. With several points and centring "trace", stage 1 bounds X(p_g), Y <= 1e4 I
+(the plants are scaled, :mod:`acstudy.synthesis.scaling`): a multi-point optimum is often
+approached only with X unbounded, where the solver stops at an X of 1e5 or more at a gamma that
+another BLAS kernel moves by 1e-5 (measured on a 9-vertex TP design); bounded, the optimum is
+attained and reproduced to 1e-7, a few 1e-3 above the infimum at most. Centring "margin" (the
+switched designs) keeps stage 1 unbounded: bounded, Clarabel failed on an 18-point switched
+design. (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
 with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
 (d = 1e-3 x the slowest plant mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
 halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing tau. The trace
@@ -114,6 +116,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         raise ValueError(f"centring must be 'trace' or 'margin', got {centring!r}")
     stages = _Stages(plants, F, rates, pole_region, strictly_proper, common, orderings,
                      solvers, what, time_limit)
+    stages.bounded = len(plants) > 1 and centring == "trace"
     t0 = time.perf_counter()
     _check_modes(plants, what)
     if len(plants) > 1:
@@ -168,6 +171,7 @@ class _Stages:
         p0 = plants[0]
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
+        self.bounded = False  # stage 1 with X(p_g), Y <= _STAGE1_BOUND I
         self.lyap = lyap = Lyapunov(p0.n, F, rates)
         self.decay = _decay_margin(plants)
         self.projected = pole_region is None and not strictly_proper and not common
@@ -186,7 +190,7 @@ class _Stages:
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
     def _gamma_at(self, points: Sequence[Partition]) -> float:
-        bounded = [] if self.G == 1 else [
+        bounded = [] if not self.bounded else [
             lmi_le(M - _STAGE1_BOUND * np.eye(self.n))
             for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
         self._solve(cp.Problem(cp.Minimize(self._gamma),

@@ -26,8 +26,8 @@ __all__ = ["ControllerBank", "ScheduledController", "bank_digest", "low_pass_pol
 
 #: w-plane frequencies of the digest, rad/s; and its rounding (decimal places of the
 #: responses relative to each channel's largest magnitude)
-DIGEST_FREQUENCIES = (1e-2, 1e-1, 1.0, 1e1, 1e2)
-DIGEST_DECIMALS = 4
+DIGEST_FREQUENCIES = (1e-1, 1.0, 1e1, 1e2)
+DIGEST_DECIMALS = 3
 
 
 def low_pass_pole(tau: Sequence[float] | float, sample_time: float, size: int) -> np.ndarray:
@@ -46,9 +46,10 @@ def bank_digest(controllers: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, 
     mean of each consecutive pair (the blended controller between them, which depends on the
     shared state basis) are divided by each channel's largest magnitude over the bank and
     rounded to ``DIGEST_DECIMALS`` decimal places. Unlike the matrices (their state basis is a
-    factorization's choice), the responses are fixed by the design, and the designs here
-    reproduce them to about 1e-9 relative, far below the rounding (1e-4): a flip needs an
-    entry within 1e-9 of a rounding boundary."""
+    factorization's choice), the responses are fixed by the design. The same BLAS kernel
+    reproduces a design to the bit at any thread count; another kernel moved the paper
+    designs' responses by 1e-7 (hinf-lpv) to 1e-4 (hinf-tp) of the peak, and a digest flips
+    when one of its ~500 rounded numbers lies that close to a rounding boundary."""
     members = [tuple(np.asarray(M, dtype=float) for M in K) for K in controllers]
     pairs = [tuple((a + b) / 2 for a, b in zip(K, L)) for K, L in zip(members, members[1:])]
     responses = np.array([[C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
