@@ -13,8 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.stats import ortho_group
+from test_report import section, tables
+from test_traces import make_result_dir
 
 from acstudy.lpv import reduce_system
+from acstudy.report import build_report
 from acstudy.lpv.hulls import sum_normalized, weighting_matrix
 from acstudy_control.bank import bank_digest
 
@@ -103,6 +106,21 @@ def test_bank_digest_sees_the_design_not_its_state_basis():
     # a different basis per member changes the blended controller between them
     mixed = [similar[0], bank[1], similar[2], bank[3]]
     assert bank_digest(mixed) != bank_digest(bank)
+
+
+def test_design_table_prints_the_design_digest(tmp_path):
+    result_dir = make_result_dir(tmp_path)
+    manifest = json.loads((result_dir / "manifest.json").read_text())
+    for run in manifest["runs"]:
+        if run["controller"] == "hinf":
+            run.update(design={"gamma": 2.5}, design_digest="0123456789ab")
+        elif run["controller"] == "pid":
+            run["design"] = {"gamma": 12.5}
+    (result_dir / "manifest.json").write_text(json.dumps(manifest))
+    report = build_report(result_dir).read_text()
+    design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
+    assert design and design[0]["header"][-1] == "digest"
+    assert design[0]["`hinf`"][-1] == "`0123456789ab`" and design[0]["`pid`"][-1] == "—"
 
 
 #: designs one controller of a study with the given BLAS threads; prints its summary and digest
