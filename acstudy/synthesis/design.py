@@ -6,11 +6,12 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 (d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
-backoff * gamma_opt. With several points and centring "trace", stage 1 bounds X(p_g), Y <= 1e4 I
-(the plants are scaled, :mod:`acstudy.synthesis.scaling`): a multi-point optimum is often
+backoff * gamma_opt. With several points and centring "trace", stage 1 is solved again with
+X(p_g), Y <= B I (the plants are scaled, :mod:`acstudy.synthesis.scaling`) for B = 1e4, 1e5,
+1e6 until gamma_opt costs at most 2e-3 over the unbounded one: a multi-point optimum is often
 approached only with X unbounded, where the solver stops at an X of 1e5 or more at a gamma that
 another BLAS kernel moves by 1e-5 (measured on a 9-vertex TP design); bounded, the optimum is
-attained and reproduced to 1e-7, a few 1e-3 above the infimum at most. Centring "margin" (the
+attained, and reproduced to 1e-7 at B = 1e4. Centring "margin" (the
 switched designs) keeps stage 1 unbounded: bounded, Clarabel failed on an 18-point switched
 design. (3) minimize ``trace(Y) + mean_g trace(X(p_g))``
 with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
@@ -80,7 +81,8 @@ _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when 
 _REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than this (relative;
 # a tenth of it for the later steps), at most _REBALANCE_STEPS times
 _REBALANCE_STEPS = 3
-_STAGE1_BOUND = 1e4  # multi-point stage 1: X(p_g), Y <= this (scaled plants; module doc)
+_STAGE1_BOUNDS = (1e4, 1e5, 1e6)  # multi-point stage 1: X(p_g), Y <= B I (scaled plants), the
+_STAGE1_COST = 2e-3  # first B costing at most this (relative) over the unbounded gamma_opt
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
 _MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
 # stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
@@ -171,7 +173,7 @@ class _Stages:
         p0 = plants[0]
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
-        self.bounded = False  # stage 1 with X(p_g), Y <= _STAGE1_BOUND I
+        self.bounded = False  # stage 1 bounded (_bounded_gamma)
         self.lyap = lyap = Lyapunov(p0.n, F, rates)
         self.decay = _decay_margin(plants)
         self.projected = pole_region is None and not strictly_proper and not common
@@ -189,14 +191,28 @@ class _Stages:
     def _solve(self, problem: cp.Problem, stage: str, gap: float | None = None) -> str:
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
-    def _gamma_at(self, points: Sequence[Partition]) -> float:
-        bounded = [] if not self.bounded else [
-            lmi_le(M - _STAGE1_BOUND * np.eye(self.n))
+    def _gamma_at(self, points: Sequence[Partition], bound: float | None = None) -> float:
+        """Least gamma at ``points``, with X(p_g), Y <= bound I when a bound is given."""
+        limits = [] if bound is None else [
+            lmi_le(M - bound * np.eye(self.n))
             for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
         self._solve(cp.Problem(cp.Minimize(self._gamma),
-                               self.build(points, self._gamma, 1.0) + bounded),
+                               self.build(points, self._gamma, 1.0) + limits),
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
+
+    def _bounded_gamma(self, free: float) -> float:
+        """Stage 1 bounded (module doc): the least gamma with X(p_g), Y <= B I for the first B
+        of ``_STAGE1_BOUNDS`` whose gamma is within ``_STAGE1_COST`` of the unbounded one
+        (``free``); ``free`` when none is or the solver fails."""
+        for bound in _STAGE1_BOUNDS:
+            try:
+                gamma = self._gamma_at(self.plants, bound)
+            except (InfeasibleError, SolverError):
+                break
+            if gamma <= free * (1 + _STAGE1_COST):
+                return gamma
+        return self._gamma_at(self.plants)
 
     def _stage1_size(self) -> float:
         """Largest eigenvalue of Y and of the X(p_g) of the last stage-1 solution."""
@@ -210,6 +226,8 @@ class _Stages:
         bound) by "in rebalanced coordinates"."""
         self._gamma = cp.Variable()
         gamma_opt = self._gamma_at(self.plants)
+        if self.bounded:
+            gamma_opt = self._bounded_gamma(gamma_opt)
         sizes = {False: self._stage1_size()}
         T = np.eye(self.n)
         p0 = self.plants[0]
