@@ -6,9 +6,16 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 (d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
-backoff * gamma_opt. (3) minimize ``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at
-gamma_s = gamma_opt (1 + 0.75 (backoff - 1)) < gamma_b and for the plants shifted to A + d I
-(d = 1e-3 x the slowest plant mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
+backoff * gamma_opt. With several points and centring "trace", stage 1 is solved again with
+X(p_g), Y <= B I (the plants are scaled, :mod:`acstudy.synthesis.scaling`) for B = 1e4, 1e5,
+1e6 until gamma_opt costs at most 2e-3 over the unbounded one: a multi-point optimum is often
+approached only with X unbounded, where the solver stops at an X of 1e5 or more at a gamma that
+another BLAS kernel moves by 1e-5 (measured on a 9-vertex TP design); bounded, the optimum is
+attained, and reproduced to 1e-7 at B = 1e4. Centring "margin" (the switched designs) keeps
+stage 1 unbounded: bounded, Clarabel failed on an 18-point switched design. (3) minimize
+``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75
+(backoff - 1)) < gamma_b and for the plants shifted to A + d I (d = 1e-3 x the slowest plant
+mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
 halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing tau. The trace
 keeps X and Y small; tau > 1 keeps the eigenvalues of X Y away from 1 (X >= tau^2 Y^-1), so
 I - X Y and the controller reconstruction are well conditioned; gamma_s < gamma_b and the shift
@@ -50,6 +57,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 from scipy.linalg import null_space
+from threadpoolctl import threadpool_limits
 
 from acstudy.synthesis.cov import ControllerVariables, reconstruct
 from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le,
@@ -73,11 +81,14 @@ _REBALANCE_COND = 1e3  # LTI: stage 1 is re-solved in balanced coordinates when 
 _REBALANCE_GAIN = 1e-3  # exceeds this, kept when gamma_opt drops by more than this (relative;
 # a tenth of it for the later steps), at most _REBALANCE_STEPS times
 _REBALANCE_STEPS = 3
+_STAGE1_BOUNDS = (1e4, 1e5, 1e6)  # multi-point stage 1: X(p_g), Y <= B I (scaled plants), the
+_STAGE1_COST = 2e-3  # first B costing at most this (relative) over the unbounded gamma_opt
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
 _MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
 # stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
 
 
+@threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
 def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
            rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
            pole_region: LMIRegion | None = None, strictly_proper: bool = False,
@@ -107,6 +118,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
         raise ValueError(f"centring must be 'trace' or 'margin', got {centring!r}")
     stages = _Stages(plants, F, rates, pole_region, strictly_proper, common, orderings,
                      solvers, what, time_limit)
+    stages.bounded = len(plants) > 1 and centring == "trace"
     t0 = time.perf_counter()
     _check_modes(plants, what)
     if len(plants) > 1:
@@ -161,6 +173,7 @@ class _Stages:
         p0 = plants[0]
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
+        self.bounded = False  # stage 1 bounded (_bounded_gamma)
         self.lyap = lyap = Lyapunov(p0.n, F, rates)
         self.decay = _decay_margin(plants)
         self.projected = pole_region is None and not strictly_proper and not common
@@ -178,10 +191,28 @@ class _Stages:
     def _solve(self, problem: cp.Problem, stage: str, gap: float | None = None) -> str:
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
-    def _gamma_at(self, points: Sequence[Partition]) -> float:
-        self._solve(cp.Problem(cp.Minimize(self._gamma), self.build(points, self._gamma, 1.0)),
+    def _gamma_at(self, points: Sequence[Partition], bound: float | None = None) -> float:
+        """Least gamma at ``points``, with X(p_g), Y <= bound I when a bound is given."""
+        limits = [] if bound is None else [
+            lmi_le(M - bound * np.eye(self.n))
+            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
+        self._solve(cp.Problem(cp.Minimize(self._gamma),
+                               self.build(points, self._gamma, 1.0) + limits),
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
+
+    def _bounded_gamma(self, free: float) -> float:
+        """Stage 1 bounded (module doc): the least gamma with X(p_g), Y <= B I for the first B
+        of ``_STAGE1_BOUNDS`` whose gamma is within ``_STAGE1_COST`` of the unbounded one
+        (``free``); ``free`` when none is or the solver fails."""
+        for bound in _STAGE1_BOUNDS:
+            try:
+                gamma = self._gamma_at(self.plants, bound)
+            except (InfeasibleError, SolverError):
+                break
+            if gamma <= free * (1 + _STAGE1_COST):
+                return gamma
+        return self._gamma_at(self.plants)
 
     def _stage1_size(self) -> float:
         """Largest eigenvalue of Y and of the X(p_g) of the last stage-1 solution."""
@@ -195,6 +226,8 @@ class _Stages:
         bound) by "in rebalanced coordinates"."""
         self._gamma = cp.Variable()
         gamma_opt = self._gamma_at(self.plants)
+        if self.bounded:
+            gamma_opt = self._bounded_gamma(gamma_opt)
         sizes = {False: self._stage1_size()}
         T = np.eye(self.n)
         p0 = self.plants[0]
