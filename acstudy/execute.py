@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from acstudy.cache import digest, result_path
 from acstudy.results import write_json, write_trace
 from acstudy.simulate import RunFailure, simulate
@@ -55,7 +57,17 @@ def base_record(ws: Workspace, spec) -> dict[str, Any]:
 def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run one run in this process; returns (and writes) its record. Never raises for a run
     failure: the reason goes into the record. Raises OSError when the results cannot be written
-    (a full disk): that stops the study. ``memo``: a dict kept across calls in one process."""
+    (a full disk): that stops the study. ``memo``: a dict kept across calls in one process.
+
+    BLAS runs on one thread for the whole run (building the controller and estimators from
+    their cached designs, the trim, the loop, the metrics): with several threads a product's
+    sums may be split differently, so a run's last digits would depend on the executor (a pool
+    worker, a Dask worker started with OPENBLAS_NUM_THREADS=1, this process)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _execute_run(task, memo)
+
+
+def _execute_run(task: RunTask, memo: dict[str, Any] | None) -> dict[str, Any]:
     ws = workspace_for(task, {} if memo is None else memo)
     spec = next(r for r in ws.study.runs if r.run_id == task.run_id)
     ws.release_models(ws.models_needed([spec]))  # a worker holds only the models this run uses
