@@ -27,11 +27,13 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from acstudy.synthesis.lmi import InfeasibleError, lmi_le, solve, sym
-
-_DHAT_SLACK = 1e-6  # the least-norm Dhat may exceed the least ||D11 + D12 Dhat D21|| by this
+from acstudy.synthesis.lmi import InfeasibleError, SolverError, lmi_le, solve, sym
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.regions import LMIRegion
+
+#: the least-norm Dhat may exceed the least ||D11 + D12 Dhat D21|| by the first of these
+#: (relative) that the solver reaches
+_DHAT_SLACKS = (1e-6, 1e-4)
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,9 +90,10 @@ def hinf_lmi(p: Partition, X: cp.Expression, Y: cp.Expression, v: ControllerVari
 def feedthrough_dhat(p: Partition, gamma: float, solvers: Sequence[str]) -> np.ndarray:
     """Dhat minimizing ||D11 + D12 Dhat D21||_2 (zero when D11 = 0): of the minimizers (a flat
     optimum, e.g. where D12 or D21 is rank-deficient, or the norm is set by directions Dhat
-    cannot reach) the one of least Frobenius norm, within ``_DHAT_SLACK`` (relative) of the
-    minimum, a strictly convex choice that rounding cannot move along the optimum. Raises
-    InfeasibleError when that minimum is not below gamma."""
+    cannot reach) the one of least Frobenius norm, within ``_DHAT_SLACKS`` (relative) of the
+    minimum, a strictly convex choice that rounding cannot move along the optimum (the
+    minimizer itself where the solver reaches neither). Raises InfeasibleError when that
+    minimum is not below gamma."""
     if not np.any(p.D11) or not np.any(p.D12) or not np.any(p.D21):
         Dhat = np.zeros((p.nu, p.ny))
     else:
@@ -99,9 +102,16 @@ def feedthrough_dhat(p: Partition, gamma: float, solvers: Sequence[str]) -> np.n
         norm = cp.sigma_max(p.D11 + p.D12 @ D @ p.D21)
         least = cp.Problem(cp.Minimize(norm))
         solve(least, what, solvers)
-        level = float(least.value) * (1.0 + _DHAT_SLACK) + _DHAT_SLACK * np.abs(p.D11).max()
-        solve(cp.Problem(cp.Minimize(cp.sum_squares(D)), [norm <= level]), what, solvers)
         Dhat = np.asarray(D.value, dtype=float)
+        for slack in _DHAT_SLACKS:
+            level = float(least.value) * (1.0 + slack) + slack * np.abs(p.D11).max()
+            try:
+                solve(cp.Problem(cp.Minimize(cp.sum_squares(D)), [norm <= level]), what,
+                      solvers)
+            except SolverError:
+                continue
+            Dhat = np.asarray(D.value, dtype=float)
+            break
     if np.linalg.norm(p.D11 + p.D12 @ Dhat @ p.D21, 2) >= gamma:
         raise InfeasibleError("closed-loop feedthrough D11 + D12 DK D21",
                               f"its norm cannot be made smaller than gamma = {gamma:.6g}")
