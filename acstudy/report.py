@@ -30,6 +30,7 @@ from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
+from acstudy.tables import markdown_table
 from acstudy.traces import layout, scenario_names, study_units
 
 REPORT_FILE = "report.md"
@@ -59,17 +60,6 @@ def read_metrics(result_dir: Path) -> pd.DataFrame:
     metrics["signal"] = metrics["signal"].fillna("").astype(str)
     metrics["unit"] = metrics["unit"].fillna("").astype(str)
     return metrics
-
-
-def _cell(text: object) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
-
-
-def markdown_table(header: list[str], rows: list[list[str]], align: list[str]) -> str:
-    """A GitHub-flavoured markdown table; ``align`` holds "l" or "r" per column."""
-    rule = ["---:" if a == "r" else "---" for a in align]
-    lines = [header, rule, *rows]
-    return "\n".join("| " + " | ".join(_cell(c) for c in line) + " |" for line in lines)
 
 
 def _number(value: float, spec: str = ".4g") -> str:

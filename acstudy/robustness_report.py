@@ -24,6 +24,7 @@ from acstudy.results import read_run_trace
 from acstudy.criteria import FailureCriterion
 from acstudy.robustness import (failure_rates, failures, index_values, most_influential, paired,
                                 ranking, spread)
+from acstudy.tables import markdown_table
 from acstudy.traces import controller_color
 
 VARIANTS_FILE = "variants.parquet"
@@ -36,10 +37,9 @@ def _fmt(value: float, spec: str = ".3f") -> str:
     return "∞" if math.isinf(value) else format(value, spec)
 
 
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |",
-             "| " + " | ".join(["---"] + ["---:"] * (len(header) - 1)) + " |"]
-    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
+def _md(header: list[str], rows: list[list[str]]) -> str:
+    """A table whose first column is left-aligned, the others right-aligned."""
+    return markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))
 
 
 def _criterion(c: FailureCriterion) -> str:
@@ -109,7 +109,7 @@ def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
                            else ["—"] * 3),
                          _fmt(rate["rate"] * 100, ".1f") + " %" if rate is not None else "—",
                          row["beaten_by"] or "—"])
-        out += [_table(["rank", "controller", f"median {OVERALL_INDEX} over plants",
+        out += [_md(["rank", "controller", f"median {OVERALL_INDEX} over plants",
                         "p90", "p99", "worst", "failure rate", "beaten by"], rows)]
         out += _paired_table(comparison, list(ranks["controller"]))
         out += _failure_lines(rates, scenario)
@@ -118,7 +118,7 @@ def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
         if not influence.empty:
             out += ["", "Varied quantity with the largest rank correlation with each "
                         f"controller's {OVERALL_INDEX}:", "",
-                    _table(["controller", "quantity", "Spearman rho"],
+                    _md(["controller", "quantity", "Spearman rho"],
                            [[f"`{r.controller}`", f"`{r.quantity}`", _fmt(r.spearman, ".2f")]
                             for r in influence.itertuples()])]
         out += _figures(result_dir, manifest, scenario, values, varied, influence)
@@ -131,7 +131,7 @@ def _paired_table(comparison: pd.DataFrame, order: list[str]) -> list[str]:
     rows = [[f"`{a}`", *[cells.get((a, b), "—") for b in order]] for a in order]
     return ["", "Fraction of plants on which the row's controller has the lower "
                 f"{OVERALL_INDEX} than the column's, [95 % bootstrap interval]:", "",
-            _table(["", *[f"`{b}`" for b in order]], rows)]
+            _md(["", *[f"`{b}`" for b in order]], rows)]
 
 
 def _failure_lines(rates: pd.DataFrame, scenario: str) -> list[str]:
@@ -139,7 +139,7 @@ def _failure_lines(rates: pd.DataFrame, scenario: str) -> list[str]:
             for (c, s), r in rates.iterrows() if s == scenario and r["failed"]]
     if not rows:
         return ["", "No run failed."]
-    return ["", "Failed runs by reason:", "", _table(["controller", "runs", "failed", "reasons"],
+    return ["", "Failed runs by reason:", "", _md(["controller", "runs", "failed", "reasons"],
                                                      rows)]
 
 
@@ -156,7 +156,7 @@ def _iae_table(metrics: pd.DataFrame, order: list[str]) -> list[str]:
     if not rows:
         return []
     return ["", "Spread of IAE over the runs that finished:", "",
-            _table(["metric", "controller", "median", "p90", "p99", "worst"], rows)]
+            _md(["metric", "controller", "median", "p90", "p99", "worst"], rows)]
 
 
 def _figures(result_dir: Path, manifest: dict, scenario: str, values: pd.DataFrame,
