@@ -16,8 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from threadpoolctl import threadpool_limits
-
+from acstudy.blas import one_blas_thread
 from acstudy.cache import digest, result_path
 from acstudy.results import write_json, write_trace
 from acstudy.simulate import RunFailure, simulate
@@ -60,10 +59,10 @@ def execute_run(task: RunTask, memo: dict[str, Any] | None = None) -> dict[str, 
     (a full disk): that stops the study. ``memo``: a dict kept across calls in one process.
 
     BLAS runs on one thread for the whole run (building the controller and estimators from
-    their cached designs, the trim, the loop, the metrics): with several threads a product's
-    sums may be split differently, so a run's last digits would depend on the executor (a pool
-    worker, a Dask worker started with OPENBLAS_NUM_THREADS=1, this process)."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    their cached designs, the trim, the loop, the metrics), libraries the run loads included
+    (``acstudy.blas``): a run's last digits do not depend on the executor (a pool worker, a Dask
+    worker, this process) or on whether it is the first run of its process."""
+    with one_blas_thread():
         return _execute_run(task, memo)
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 from acstudy import execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
+from acstudy.blas import one_blas_thread
 from acstudy.cache import result_path
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import ReportingModel
@@ -37,7 +38,8 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     Raises StudyError (nothing run) when the study file is invalid, ResultsBusy (nothing run)
     when another process holds the results directory, OSError when results cannot be written
     (files already there are left as they were). ``progress(message, done=None, total=None)``
-    is told what happens (done/total count finished runs).
+    is told what happens (done/total count finished runs). Everything runs on one BLAS thread
+    per process (``acstudy.blas``).
     """
     say = progress or (lambda message, done=None, total=None: None)
     registry = default_registry()
@@ -49,7 +51,9 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
         stale = remove_stale_temps(out_dir)
         if stale:
             say(f"removed {len(stale)} temporary files left by an interrupted run")
-        return _run_locked(data, study_path, out_dir, registry, jobs, scheduler, force, say)
+        with one_blas_thread():  # designs, runs and the workers started for them
+            return _run_locked(data, study_path, out_dir, registry, jobs, scheduler, force,
+                               say)
 
 
 def _parallel(jobs: int, scheduler: str | None) -> int | None:
