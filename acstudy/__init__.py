@@ -1,5 +1,10 @@
 """acstudy: comparative studies of automotive air-conditioning control.
 
+Working from Python (see docs/api.md): ``run(study)`` runs a study (a path, TOML text or a
+dict) and returns its ``Results``; ``load(directory)`` reads a results directory back;
+``validate(study)`` checks one, raising ``StudyError``; a results directory in use raises
+``ResultsBusy``, a damaged one ``ResultError``.
+
 The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.md):
 
 - ``hookimpl`` marks hook implementations; the hooks are documented in ``acstudy.hookspecs``.
@@ -77,6 +82,13 @@ _LAZY = MappingProxyType({
     "MetricValue": "acstudy.metrics",
     "Metric": "acstudy.metrics",
     "plateaus": "acstudy.metrics",
+    "run": "acstudy.api",
+    "load": "acstudy.api",
+    "validate": "acstudy.api",
+    "Results": "acstudy.api",
+    "StudyError": "acstudy.errors",
+    "ResultError": "acstudy.results",
+    "ResultsBusy": "acstudy.results",
 })
 
 
@@ -98,9 +110,11 @@ __all__ = [
     "EstimatorRef", "InputRef", "Linearization",
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
     "OperatingPoint", "OutputRef", "Parameter", "ParametricPlant", "Plant", "PlantError", "PlantSignals", "PlantSimulator", "PolytopicModel",
-    "ReportingModel", "RunTrace", "SafetyBound", "Sensor", "Signal", "SignalContext",
+    "ReportingModel", "ResultError", "Results", "ResultsBusy", "RunTrace", "SafetyBound",
+    "Sensor", "Signal", "SignalContext",
     "SignalRoles", "SignalSource",
-    "StateRef", "StudyPath", "SwitchingController", "SwitchingPartition", "SwitchingThreshold",
+    "StateRef", "StudyError", "StudyPath", "SwitchingController", "SwitchingPartition",
+    "SwitchingThreshold",
     "TrimScaledModel", "atomic_path", "atomic_write_bytes",
-    "atomic_write_text", "hookimpl", "plateaus", "__version__",
+    "atomic_write_text", "hookimpl", "load", "plateaus", "run", "validate", "__version__",
 ]

@@ -11,7 +11,6 @@ cache/ (built models, controller designs), recording.rrd, report.md, figures/.
 from __future__ import annotations
 
 import errno
-import fcntl
 import hashlib
 import io
 import json
@@ -123,12 +122,16 @@ def lock_results(directory: Path) -> Iterator[None]:
     handle = open(directory / LOCK_FILE, "a+")
     try:
         try:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _lock(handle)
         except OSError as exc:
-            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES,
+                                 errno.EDEADLK):
                 raise
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
+            try:  # Windows refuses to read the byte another process locked
+                handle.seek(0)
+                holder = handle.read().strip() or "unknown"
+            except OSError:
+                holder = "unknown"
             raise ResultsBusy(f"{directory}: in use by another acstudy process (pid {holder}); "
                               "wait for it to finish, or write elsewhere with -o") from None
         try:  # who holds it, for the message above (best effort: the disk may be full)
@@ -141,6 +144,26 @@ def lock_results(directory: Path) -> Iterator[None]:
         yield
     finally:
         handle.close()
+
+
+def _lock(handle) -> None:
+    """Lock ``handle``'s file exclusively without waiting (OSError EWOULDBLOCK, EAGAIN, EACCES
+    or EDEADLK when another process holds it): ``flock`` on POSIX, ``msvcrt.locking`` of its
+    first byte on Windows; both locks go with the process."""
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    if fcntl is not None:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return
+    try:
+        import msvcrt
+    except ImportError:
+        raise OSError(errno.ENOSYS, "cannot lock the results directory: this platform has "
+                                    "neither fcntl (POSIX) nor msvcrt (Windows)") from None
+    handle.seek(0)
+    msvcrt.locking(handle.fileno(), msvcrt.LK_NBLCK, 1)
 
 
 def package_versions(distributions: set[str]) -> dict[str, str]:

@@ -29,7 +29,8 @@ from acstudy.study import RunSpec, load_study, parse_toml
 from acstudy.workspace import Workspace
 
 
-def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str | None = None,
+def run_study(study_path: Path | str, out_root: Path | str, *, jobs: int = 1,
+              scheduler: str | None = None,
               force: bool = False,
               progress: Callable[..., None] | None = None) -> int:
     """Run a study into ``out_root/<name>/``; returns 0 if every run is ok, else 1.
@@ -40,6 +41,7 @@ def run_study(study_path: Path, out_root: Path, *, jobs: int = 1, scheduler: str
     is told what happens (done/total count finished runs).
     """
     say = progress or (lambda message, done=None, total=None: None)
+    study_path, out_root = Path(study_path), Path(out_root)
     registry = default_registry()
     load_study(study_path, registry)  # full validation, plant signal names included
     data = parse_toml(study_path)
