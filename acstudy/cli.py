@@ -7,8 +7,11 @@ import importlib.util
 import json
 import os
 import sys
+from contextlib import nullcontext
 from pathlib import Path
+from types import MappingProxyType
 
+from acstudy import __version__
 from acstudy.study import InputError
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
@@ -35,8 +38,8 @@ def _progress_printer():
 
 
 def cmd_run(args) -> int:
+    from acstudy.api import run
     from acstudy.results import ResultsBusy
-    from acstudy.runner import run_study
     try:
         _check_run_arguments(args)
     except InputError as exc:
@@ -44,26 +47,17 @@ def cmd_run(args) -> int:
         return EXIT_INVALID
     say, bar = _progress_printer()
     try:
-        if bar is not None:
-            with bar:
-                code = run_study(args.study, args.output, jobs=args.jobs,
-                                 scheduler=args.scheduler, force=args.force, progress=say)
-        else:
-            code = run_study(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                             force=args.force, progress=say)
+        with bar if bar is not None else nullcontext():
+            results = run(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                          force=args.force, progress=say)
     except (InputError, ResultsBusy) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
         print("interrupted: completed runs are kept; run again to resume", file=sys.stderr)
         return 130
-    print(f"results in {(args.output / _study_name(args.study)).resolve()}", file=sys.stderr)
-    return code
-
-
-def _study_name(path: Path) -> str:
-    from acstudy.study import parse_toml
-    return parse_toml(path)["name"]
+    print(f"results in {results.directory}", file=sys.stderr)
+    return EXIT_RUN_FAILED if results.failed else EXIT_OK
 
 
 def _check_run_arguments(args) -> None:
@@ -97,7 +91,8 @@ def _check_output(target: Path) -> None:
         if not existing.is_dir():
             raise refuse(existing, "exists and is not a directory (results go to "
                                    "-o DIR/<study name>/)")
-        protected = os.geteuid() == 0 and not existing.stat().st_mode & 0o222
+        root = getattr(os, "geteuid", lambda: -1)() == 0  # no geteuid on Windows
+        protected = root and not existing.stat().st_mode & 0o222
         if protected or not os.access(existing, os.W_OK | os.X_OK):
             raise refuse(existing, "directory is not writable")
     except OSError as exc:
@@ -135,14 +130,13 @@ def _check_scheduler(address: str) -> None:
 
 
 def cmd_validate(args) -> int:
-    from acstudy.plugins import default_registry
-    from acstudy.study import load_study
+    from acstudy.api import validate
     try:
-        study = load_study(args.study, default_registry())
+        runs = validate(args.study)
     except InputError as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
-    print(f"{args.study}: valid, {len(study.runs)} runs")
+    print(f"{args.study}: valid, {len(runs)} runs")
     return EXIT_OK
 
 
@@ -331,38 +325,99 @@ def _jobs(text: str) -> int:
     return jobs
 
 
+DESCRIPTION = """\
+Comparative studies of automotive air-conditioning control: a study file (TOML) declares a
+plant, design models, controllers and scenarios; acstudy runs every controller x scenario x
+variant x seed in closed loop and writes metrics, a report and a Rerun recording."""
+EPILOG = """\
+examples:
+  acstudy run studies/lti-demo.toml         run a study into results/lti-demo/
+  acstudy validate studies/lti-demo.toml    check a study file without running it
+  acstudy COMMAND --help                    one command's options and examples"""
+STUDY_HELP = "the study file (TOML, see README.md), e.g. studies/lti-demo.toml"
+#: per subcommand: (help line, the end of its --help: examples)
+COMMANDS = MappingProxyType({
+    "run": ("run a study", """\
+examples:
+  acstudy run studies/lti-demo.toml
+      results in results/lti-demo/ (report.md, metrics.parquet, recording.rrd)
+  acstudy run studies/paper-global-tracking.toml -o /tmp/out -j 2
+      two worker processes, results in /tmp/out/paper-global-tracking/
+
+exit codes: 0 every run ok; 1 some run failed (the others finish and are written); 2
+invalid study or argument, or results directory in use (nothing is run); 130 interrupted"""),
+    "validate": ("check a study file (exit 0 or 2)", """\
+example:
+  acstudy validate studies/lti-demo.toml
+      prints "studies/lti-demo.toml: valid, 8 runs", or each error as FILE: key.path: message"""),
+    "schema": ("print the study file's JSON schema", """\
+example:
+  acstudy schema > study-schema.json
+      the schema with every installed component's params, for an editor"""),
+    "params": ("one component's params: types, units, defaults (a plant's varying "
+               "parameters too)", """\
+examples:
+  acstudy params pid
+      the PID controller's params
+  acstudy params vcc-mbm --json
+      the A/C plant's params as JSON schema, with its varying parameters"""),
+    "plugins": ("list every plugin component (exit 1 if a plugin is broken)", """\
+examples:
+  acstudy plugins
+      kind, name, distribution, version and summary of every component
+  acstudy plugins --check --json
+      also import every component's code; machine-readable"""),
+    "view": ("open the Rerun viewer on a result", """\
+examples:
+  acstudy view results/lti-demo
+      the native viewer on the study's recording
+  acstudy view results/lti-demo --web --port 9090
+      the web viewer on localhost:9090 (until Ctrl-C)"""),
+    "report": ("rebuild report.md from stored results", """\
+example:
+  acstudy report results/lti-demo
+      rewrites results/lti-demo/report.md and figures/, prints the report's path"""),
+})
+
+
 def parser() -> argparse.ArgumentParser:
-    top = _Parser(prog="acstudy", description=__doc__)
-    sub = top.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run a study")
-    run.add_argument("study", type=Path)
-    run.add_argument("-o", "--output", type=Path, default=Path("results"),
-                     help="results root (default: results/)")
-    run.add_argument("-j", "--jobs", type=_jobs, default=1, help="worker processes (>= 1)")
-    run.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (runs go to "
-                                         "that cluster), or local:N to start a local cluster "
-                                         "of N worker processes")
+    top = _Parser(prog="acstudy", description=DESCRIPTION, epilog=EPILOG,
+                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    top.add_argument("--version", action="version", version=f"acstudy {__version__}")
+    sub = top.add_subparsers(dest="command", metavar="COMMAND")
+
+    def command(name: str) -> argparse.ArgumentParser:
+        summary, epilog = COMMANDS[name]
+        return sub.add_parser(name, help=summary, description=summary[0].upper() + summary[1:],
+                              epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    run = command("run")
+    run.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
+    run.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
+                     help="results root: the study's results go to DIR/<study name>/ "
+                          "(default: results)")
+    run.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
+                     help="worker processes (>= 1, default 1)")
+    run.add_argument("--scheduler", metavar="ADDRESS",
+                     help="Dask scheduler address tcp://HOST:PORT (runs go to that cluster), "
+                          "or local:N to start a local cluster of N worker processes")
     run.add_argument("--force", action="store_true", help="rerun completed runs")
     run.set_defaults(func=cmd_run)
-    validate = sub.add_parser("validate", help="check a study file (exit 0 or 2)")
-    validate.add_argument("study", type=Path)
+    validate = command("validate")
+    validate.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
     validate.set_defaults(func=cmd_validate)
-    sub.add_parser("schema", help="print the study file's JSON schema").set_defaults(
-        func=cmd_schema)
-    params = sub.add_parser("params", help="one component's params: types, units, defaults "
-                            "(a plant's varying parameters too)")
-    params.add_argument("component", help="component name, as in `acstudy plugins`")
-    params.add_argument("--kind", help="plant, model-builder, controller, signal or metric "
-                                       "(when several kinds share the name)")
+    command("schema").set_defaults(func=cmd_schema)
+    params = command("params")
+    params.add_argument("component", help="component name, as listed by acstudy plugins")
+    params.add_argument("--kind", help="plant, model-builder, estimator, controller, signal or "
+                                       "metric (when several kinds share the name)")
     params.add_argument("--json", action="store_true", help="the params' JSON schema")
     params.set_defaults(func=cmd_params)
-    plugins = sub.add_parser("plugins", help="list every plugin component (exit 1 if a "
-                                             "plugin is broken)")
+    plugins = command("plugins")
     plugins.add_argument("--json", action="store_true", help="machine-readable listing")
     plugins.add_argument("--check", action="store_true",
                          help="also import every component's code (factory, params)")
     plugins.set_defaults(func=cmd_plugins)
-    view = sub.add_parser("view", help="open the Rerun viewer on a result")
+    view = command("view")
     view.add_argument("path", type=Path, help="a results directory or an .rrd file")
     view.add_argument("--web", action="store_true",
                       help="serve the Rerun web viewer on localhost instead (until Ctrl-C)")
@@ -370,14 +425,19 @@ def parser() -> argparse.ArgumentParser:
                       help="with --web: the web viewer's port N; the data goes on N+1 "
                            "(default 9090)")
     view.set_defaults(func=cmd_view)
-    report = sub.add_parser("report", help="rebuild report.md from stored results")
-    report.add_argument("directory", type=Path)
+    report = command("report")
+    report.add_argument("directory", type=Path,
+                        help="a study's results directory, e.g. results/lti-demo")
     report.set_defaults(func=cmd_report)
     return top
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    top = parser()
+    args = top.parse_args(argv)
+    if args.command is None:  # plain `acstudy`: the help, as a success
+        top.print_help()
+        return EXIT_OK
     try:
         return args.func(args)
     except OSError as exc:  # a full disk, a directory we may not write: one line, no traceback
