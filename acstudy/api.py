@@ -177,7 +177,7 @@ class Results:
     @cached_property
     def runs(self) -> pd.DataFrame:
         """One row per run in run order: run_id, controller, scenario, variant, seed, status
-        ("ok" or "failed"), reason (None for an ok run)."""
+        ("ok" or "failed"), reason (missing, NaN, for an ok run)."""
         rows = [{**{k: run.get(k) for k in RUN_COLUMNS}, "variant": run_variant(run)}
                 for run in self._manifest["runs"]]
         return pd.DataFrame(rows, columns=list(RUN_COLUMNS))
