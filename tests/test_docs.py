@@ -1,5 +1,6 @@
 """The documentation is self-contained: links resolve inside the repository, nothing cites a
-document outside it, and every name acstudy exports is documented on the protocols page."""
+document outside it, and every name acstudy exports is documented on the protocols page or on
+the API page."""
 
 import re
 import subprocess
@@ -45,8 +46,8 @@ def test_no_file_refers_to_a_document_outside_the_repository():
     assert offenders == []
 
 
-def test_every_export_is_on_the_protocols_page():
-    text = (ROOT / "docs" / "protocols.md").read_text()
+def test_every_export_is_on_the_protocols_or_the_api_page():
+    text = (ROOT / "docs" / "protocols.md").read_text() + (ROOT / "docs" / "api.md").read_text()
     missing = [name for name in acstudy.__all__
                if name != "__version__" and f"`{name}" not in text and f"{name}(" not in text]
     assert missing == []
