@@ -28,7 +28,7 @@ import pandas as pd
 
 from acstudy.display import NOMINAL, run_variant
 from acstudy.errors import StudyError, suggestion
-from acstudy.results import ResultError
+from acstudy.results import ResultError, lock_results
 from acstudy.stored import load_manifest, read_trace
 
 __all__ = ["Results", "load", "run", "validate"]
@@ -67,8 +67,9 @@ def run(study: StudyInput, out: str | os.PathLike | None = None, jobs: int = 1,
         path = Path(study)
     else:
         _, path, text = _checked(study, out)
-        if not (path.is_file() and path.read_text(encoding="utf-8") == text):
-            atomic_write_text(path, text)
+        with lock_results(path.parent):  # never under a study another process is running
+            if not (path.is_file() and path.read_text(encoding="utf-8") == text):
+                atomic_write_text(path, text)
     run_study(path, out, jobs=jobs, scheduler=scheduler, force=force, progress=progress)
     return Results(out / parse_toml(path)["name"])
 

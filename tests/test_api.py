@@ -104,11 +104,17 @@ def test_the_lti_linearization_as_statespace_has_the_plants_dc_gain():
     point = plant.trim({"y1": 0.4, "y2": -0.2})
     system = plant.linearize(point).to_statespace()
     assert isinstance(system, control.StateSpace)
+    assert system.output_labels == ["y1", "y2"]
+    gain = control.dcgain(system)
+    by_name = dict(zip(system.input_labels, gain.T))
+    G = np.column_stack([by_name["v1"], by_name["v2"]])  # from the pump voltages
+    Gd = np.column_stack([by_name["q1"], by_name["q2"]])  # from the inflows
     declared = tomllib.loads(LTI_DEMO.read_text())["plant"]["params"]
-    A, B, C, D = (np.array(declared[k]) for k in "ABCD")
-    assert control.dcgain(system) == pytest.approx(-C @ np.linalg.solve(A, B) + D, rel=1e-12)
+    A, B, C, D, Bd, Dd = (np.array(declared[k]) for k in ("A", "B", "C", "D", "Bd", "Dd"))
+    assert G == pytest.approx(-C @ np.linalg.solve(A, B) + D, rel=1e-12)
+    assert Gd == pytest.approx(-C @ np.linalg.solve(A, Bd) + Dd, rel=1e-12)
     # the plant's own steady state: its trim inputs give the trim outputs through that gain
-    assert control.dcgain(system) @ point.inputs == pytest.approx([0.4, -0.2], rel=1e-9)
+    assert G @ point.inputs == pytest.approx([0.4, -0.2], rel=1e-9)
 
 
 def test_trace_plot_draws_the_stored_traces_without_a_display(lti_demo):
@@ -194,6 +200,14 @@ def test_failed_runs_are_results_with_their_reasons(tmp_path):
         results.trace("pi--untrimmable--seed0")
     assert results.trace("pi--timed-out--seed0").index.max() < 1.0  # stopped at once
 
+
+
+def test_a_study_in_use_is_neither_overwritten_nor_run(tmp_path):
+    from acstudy.results import lock_results
+    with lock_results(tmp_path / "small"):  # as another acstudy process would hold it
+        with pytest.raises(acstudy.ResultsBusy, match="in use by another acstudy process"):
+            acstudy.run(_small(), out=tmp_path)
+    assert sorted(p.name for p in (tmp_path / "small").iterdir()) == [".lock"]
 
 def test_validate_raises_the_clis_message(tmp_path, capsys):
     data = _small()
