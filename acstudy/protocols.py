@@ -74,6 +74,30 @@ class Linearization:
     E: np.ndarray | None = None
     mode: str | None = None
 
+    def to_statespace(self):
+        """The linearization as a continuous-time python-control ``StateSpace`` in deviations
+        from ``point``: inputs the plant's inputs then its disturbances ([B Bd], [D Dd]),
+        outputs the plant's outputs, states ``states``, each named as the signal (units as
+        declared). A descriptor form is solved for dx/dt (E^-1 A, E^-1 [B Bd]); ValueError
+        when E is singular (an algebraic part python-control cannot hold)."""
+        import control  # python-control: imported when converting only
+        signals = self.point.signals
+        A = np.asarray(self.A, dtype=float)
+        B = np.hstack([np.asarray(self.B, dtype=float).reshape(len(A), -1),
+                       np.asarray(self.Bd, dtype=float).reshape(len(A), -1)])
+        if self.E is not None:
+            E = np.asarray(self.E, dtype=float)
+            if np.linalg.matrix_rank(E) < len(E):
+                raise ValueError("Linearization.to_statespace: the descriptor matrix E is "
+                                 "singular; python-control has no descriptor systems")
+            A, B = np.linalg.solve(E, A), np.linalg.solve(E, B)
+        C = np.asarray(self.C, dtype=float).reshape(-1, len(A))
+        D = np.hstack([np.asarray(self.D, dtype=float).reshape(len(C), -1),
+                       np.asarray(self.Dd, dtype=float).reshape(len(C), -1)])
+        return control.StateSpace(
+            A, B, C, D, inputs=list(signals.names("inputs") + signals.names("disturbances")),
+            outputs=list(signals.names("outputs")), states=[s.name for s in self.states])
+
 
 class PlantError(RuntimeError):
     """A plant cannot do what was asked (unreachable trim target, integrator failure).
