@@ -27,9 +27,14 @@ designed discrete controller and in between its matrices are interpolated (no ma
 step; the grid design's check at the cell centres blends the same discrete matrices). u = u0 + K(p) e in physical units, u0 the input at the starting
 operating point (bumpless start). With integral action (default) K(p) gives the input rate v and
 u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
+``HinfLpv.to_statespace(p)`` gives the controller frozen at a scheduling point p as a named
+discrete python-control StateSpace in physical units.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -289,6 +294,22 @@ class HinfLpvDesign:
                 raise ValueError(f"a posteriori check failed: the scheduled controller does "
                                  f"not stabilize the frozen model at {point}")
 
+@dataclass(frozen=True)
+class _FrozenLayout:
+    """What ``HinfLpv.to_statespace`` needs besides the bank: the scheduling signals and
+    their box, the tracked outputs and the inputs, the scales (physical unit per design unit),
+    integral action and the sample time (s)."""
+
+    scheduling: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]]
+    tracked: tuple[str, ...]
+    inputs: tuple[str, ...]
+    output_scale: np.ndarray
+    input_scale: np.ndarray
+    integral: bool
+    sample_time: float
+
+
 class HinfLpv(ScheduledController):
     """The run-time hinf-lpv controller: the designed bank, scheduled on the measured (or the
     estimator's) scheduling signals. ``controllers``: the w-plane design controllers (python-control
@@ -343,6 +364,46 @@ class HinfLpv(ScheduledController):
             reference_tau=0.0 if params.reference_filter is None else params.reference_filter,
             schedule_tau=params.schedule_filter, internal_signals=design.weight_signals(),
             scheduling=scheduling)
+        self._frozen = _FrozenLayout(design.scheduling, dict(design.bounds), design.tracked,
+                                     context.signals.names("inputs"), design.output_scale,
+                                     design.input_scale, design.integral, context.sample_time)
+
+    def to_statespace(self, p: Mapping[str, float]):
+        """The controller frozen at the scheduling point ``p`` (scheduling signal -> value in
+        its unit, inside the design box) as a discrete python-control ``StateSpace`` (dt the
+        sample time, s), in physical units: inputs ``e_NAME`` = reference - measurement of
+        each tracked output, outputs the deviations of the plant inputs (named as the inputs)
+        from the inputs held at the start. It is the run-time controller while p stays put:
+        K(p) = sum_i w_i(p) K_i of the bank, with integral action followed by the input
+        integrators z_{k+1} = z_k + h v_k, du_k = s_u z_k (states ``k0``... then ``z_INPUT``);
+        the reference and scheduling prefilters are not part of it."""
+        import control
+        f = self._frozen
+        if set(p) != set(f.scheduling):
+            raise ValueError(f"to_statespace: p names {sorted(p)}; the scheduling signals "
+                             f"are {list(f.scheduling)}")
+        for name in f.scheduling:
+            lower, upper = f.bounds[name]
+            if not lower <= float(p[name]) <= upper:
+                raise ValueError(f"to_statespace: {name} = {p[name]:g} is outside the design "
+                                 f"box [{lower:g}, {upper:g}] (the run-time controller "
+                                 "schedules at the box's edge there)")
+        bank = self.bank
+        Ad, Bd, Cd, Dd = bank.bank.blend(bank.weights_at([float(p[n]) for n in f.scheduling]))
+        Bd, Dd = Bd / f.output_scale, Dd / f.output_scale  # errors in physical units
+        n, m = len(Ad), len(f.inputs)
+        states = [f"k{i}" for i in range(n)]
+        if f.integral:
+            A = np.block([[Ad, np.zeros((n, m))], [f.sample_time * Cd, np.eye(m)]])
+            B = np.vstack([Bd, f.sample_time * Dd])
+            C = np.hstack([np.zeros((m, n)), np.diag(f.input_scale)])
+            D = np.zeros((m, len(f.tracked)))
+            states += [f"z_{name}" for name in f.inputs]
+        else:
+            A, B, C, D = Ad, Bd, f.input_scale[:, None] * Cd, f.input_scale[:, None] * Dd
+        return control.StateSpace(A, B, C, D, f.sample_time,
+                                  inputs=[f"e_{name}" for name in f.tracked],
+                                  outputs=list(f.inputs), states=states)
 
     def design_summary(self) -> dict[str, float]:
         """gamma (discrete-time level certified), gamma_opt, the worst closed-loop H-inf norm of
