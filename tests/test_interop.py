@@ -139,7 +139,9 @@ def test_frozen_design_closes_a_stable_loop_within_gamma(hinf):
         assert np.max(np.abs(loop.poles())) < 1.0
         norm = control.norm(weighted_closed_loop(system, K), p="inf")
         assert norm <= gamma * (1 + 1e-6)
-        assert norm >= 0.5 * gamma  # the level is the design's, not a loose bound
+        # the tank is LTI (every grid point is the same system): no controller does better
+        # than the LTI optimum gamma_opt
+        assert norm >= controller.design_summary()["gamma_opt"] * (1 - 1e-3)
 
 
 def test_frozen_design_is_the_run_time_controller_at_a_fixed_point(hinf):
