@@ -61,6 +61,12 @@ class Linearization:
     ``states`` may differ from the plant's full state (e.g. a charge-preserving reduced
     coordinate); it is the same at every operating point of one plant. ``E`` is the descriptor
     matrix (``E dx/dt = A dx + ...``) when the plant is a descriptor system, else None.
+
+    ``horizon``: None for the Jacobians themselves (exact to first order, so the responses
+    agree from the first sample on); for an approximate linearization (a dead time by a Pade
+    approximant, a truncated fast mode) the window (t_start, t_end), s, over which its
+    zero-order-hold step responses are meant to match the plant's (``acstudy.testing``'s
+    linearize check compares there).
     """
 
     point: OperatingPoint
@@ -73,6 +79,7 @@ class Linearization:
     Dd: np.ndarray
     E: np.ndarray | None = None
     mode: str | None = None
+    horizon: tuple[float, float] | None = None
 
     def to_statespace(self):
         """The linearization as a continuous-time python-control ``StateSpace`` in deviations

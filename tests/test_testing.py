@@ -1,6 +1,7 @@
 """acstudy.testing: the contract checks pass on the built-ins and catch broken components."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -207,3 +208,44 @@ def test_linearize_check_covers_index_one_descriptor_forms():
     with pytest.raises(AssertionError, match="over one sample is"):
         _run(plant_checks(WrongDescriptor(LtiParams(**copy.deepcopy(TWO_BY_TWO))),
                           {"y1": 1.0, "u2": 0.5}), name)()
+
+
+def test_a_dead_time_plant_passes_once_it_declares_its_pade_horizon():
+    """tests/deadtime_plant.py: the Pade linearization of an input delay passes every plant
+    check when it declares the window where it holds, and fails the linearize check (naming
+    the declaration) when it claims to be exact."""
+    from deadtime_plant import DEAD_TIME, DeadTimePlant
+    from acstudy.testing import plant_checks
+    check_plant(DeadTimePlant(), {"y": 1.0})
+    name = "plant: linearize matches a one-sample finite difference"
+    undeclared = _run(plant_checks(DeadTimePlant(declare_horizon=False), {"y": 1.0}), name)
+    with pytest.raises(AssertionError, match="over one sample.*Linearization.horizon"):
+        undeclared()
+    # the declared window is what is compared: one that starts inside the dead time fails
+    early = DeadTimePlant()
+    early.linearize = lambda point: dataclasses.replace(
+        DeadTimePlant.linearize(early, point), horizon=(0.0, 4 * DEAD_TIME))
+    with pytest.raises(AssertionError, match="of the declared horizon"):
+        _run(plant_checks(early, {"y": 1.0}), name)()
+
+
+class OffByFraction(Hold):
+    """An LQI-like start: the first command is ``FRACTION`` of each input's range off the
+    trimmed inputs (a rounding of its own trim), and stays there."""
+
+    FRACTION = 2e-5
+
+    def step(self, t, measurements, references):
+        return self._u + self.FRACTION * np.array([10.0, 4.0])
+
+
+def test_bumpless_tolerance_is_a_fraction_of_the_input_range():
+    limited = copy.deepcopy(TWO_BY_TWO)
+    limited["inputs"][1].update(lower=-2.0, upper=2.0)  # ranges 10 and 4
+    tank = LtiPlant(LtiParams(**limited))
+    check_controller(OffByFraction, None, tank, {"y1": 0.1, "y2": -0.1}, tracked=())
+
+    class FarOff(OffByFraction):
+        FRACTION = 1e-3
+    with pytest.raises(AssertionError, match="not bumpless.*0.001 of the input range"):
+        check_controller(FarOff, None, tank, {"y1": 0.1, "y2": -0.1}, tracked=())

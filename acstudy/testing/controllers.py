@@ -12,17 +12,22 @@ from acstudy.protocols import (Controller, ControllerContext, DesignModel, Desig
 from acstudy.testing.check import Check, check_signals, run_all, trim
 from acstudy.testing.runs import closed_loop
 
+#: the bumpless start: first command within this fraction of each input's range of the trim
+BUMPLESS_TOLERANCE = 1e-4
+
 
 def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
                       targets: Mapping[str, float], *, tracked: tuple[str, ...] | None = None,
                       models: Mapping[str, DesignModel] | None = None,
                       estimators: Mapping[str, Callable[[EstimatorContext], Estimator]]
                       | None = None, sample_time: float = 0.1, steps: int = 50,
+                      bumpless_tolerance: float = BUMPLESS_TOLERANCE,
                       slow: bool = False) -> Iterator[Check]:
     """Checks of a controller built for ``plant`` at the trim at ``targets`` (references at the
     trimmed outputs): protocol, internal signals, closed-loop shapes and finiteness, bumpless
-    start, reset reproducibility and the design summary. ``estimators``: name -> a callable
-    building the estimator from its EstimatorContext."""
+    start (each input's first command within ``bumpless_tolerance`` of its range, ``input_span``,
+    of the trimmed input), reset reproducibility and the design summary. ``estimators``:
+    name -> a callable building the estimator from its EstimatorContext."""
     extra = {"slow"} if slow else set()
     s = plant.signals
     tracked = tuple(t for t in targets if t in s.names("outputs")) if tracked is None \
@@ -30,6 +35,7 @@ def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
 
     def run() -> None:
         point = trim(plant, targets)
+        span = input_span(plant, point)
         measured = Measurements(s).names
         built = {name: make(EstimatorContext(plant, s, measured, {}, models or {}, point,
                                              sample_time))
@@ -48,8 +54,10 @@ def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
             assert outcome.status == "ok", f"closed loop failed: {outcome.reason}"
             trace = outcome.trace
             u = np.column_stack([trace.column("command", n) for n in s.names("inputs")])
-            assert np.allclose(u[0], point.inputs, rtol=1e-6, atol=1e-6), \
-                f"not bumpless: first command {u[0]} vs operating inputs {point.inputs}"
+            off = np.abs(u[0] - point.inputs) / span
+            assert np.all(off <= bumpless_tolerance), \
+                f"not bumpless: first command {u[0]} vs operating inputs {point.inputs}, " \
+                f"{np.max(off):.3g} of the input range (tolerance {bumpless_tolerance:g})"
             sequences.append(u)
         assert np.array_equal(sequences[0], sequences[1]), \
             "reset does not restore the controller"
@@ -60,6 +68,14 @@ def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
                 "design_summary values are not numbers"
     yield Check("controller: closed loop at the operating point", run,
                 frozenset({"controller", "simulator", *extra}))
+
+
+def input_span(plant: Plant, point: OperatingPoint) -> np.ndarray:
+    """Each input's range, upper - lower (input unit); max(|trimmed value|, 1) where a limit is
+    infinite."""
+    span = np.array([sig.upper - sig.lower for sig in plant.signals.inputs], dtype=float)
+    return np.where(np.isfinite(span) & (span > 0), span,
+                    np.maximum(np.abs(point.inputs), 1.0))
 
 
 def check_controller(factory: Callable[..., Controller], params, plant: Plant,

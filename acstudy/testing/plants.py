@@ -3,6 +3,7 @@ one-sample finite difference of the simulator), simulator equilibrium and reset,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 
 import numpy as np
@@ -133,10 +134,13 @@ def _explicit_form(lin: Linearization):
 
 def _linearize_vs_simulation(plant: Plant, point: OperatingPoint, h: float,
                              tolerance: float) -> None:
-    """Central finite difference of one sample of the simulator, per input and disturbance,
-    against the ZOH response of the linearization over that sample: dy(h) = C Gamma B du + D du,
+    """Central finite difference of the simulator, per input and disturbance, against the ZOH
+    step response of the linearization, x_(j+1) = e^(A h) x_j + Gamma B du, dy_j = C x_j + D du,
     Gamma = int_0^h exp(A s) ds (coordinate-free: the outputs, not the states, are compared;
-    a descriptor form through its explicit slow subsystem, ``_explicit_form``)."""
+    a descriptor form through its explicit slow subsystem, ``_explicit_form``). Compared at
+    the first sample, or at every sample of ``Linearization.horizon`` when the plant declares
+    one, each output's error relative to its largest predicted response there (floored at
+    1e-3 of the largest over the outputs)."""
     lin = plant.linearize(point)
     explicit = _explicit_form(lin)
     if explicit is None:  # a descriptor form of index above 1: no explicit form to compare
@@ -145,34 +149,59 @@ def _linearize_vs_simulation(plant: Plant, point: OperatingPoint, h: float,
     n = len(A)
     block = np.zeros((2 * n, 2 * n))
     block[:n, :n], block[:n, n:] = A * h, np.eye(n) * h
-    gamma = scipy.linalg.expm(block)[:n, n:]
+    phi = scipy.linalg.expm(block)
+    Ad, gamma = phi[:n, :n], phi[:n, n:]
+    if lin.horizon is None:
+        samples = [1]
+    else:
+        start, end = lin.horizon
+        assert 0 <= start <= end, f"linearize: horizon {lin.horizon} is not 0 <= start <= end"
+        first = max(math.ceil(start / h - 1e-9), 1)
+        samples = list(range(first, math.floor(end / h + 1e-9) + 1))
+        assert samples, f"linearize: horizon {lin.horizon} holds no sample of {h:g} s"
     s = plant.signals
     for kind, names, G, D, base in (("input", s.names("inputs"), B, Du, point.inputs),
                                     ("disturbance", s.names("disturbances"), Bd, Dd,
                                      point.disturbances)):
-        predicted = C @ gamma @ G + D
         for j, name in enumerate(names):
             lo, hi = (getattr(s, kind + "s")[j].lower, getattr(s, kind + "s")[j].upper)
             step = 1e-4 * max(abs(base[j]), 1.0)
             if base[j] + step > hi or base[j] - step < lo:
                 continue
+            x, predicted = np.zeros(n), []
+            for k in range(1, samples[-1] + 1):
+                x = Ad @ x + gamma @ G[:, j]
+                if k >= samples[0]:
+                    predicted.append(C @ x + D[:, j])
+            predicted = np.array(predicted)
             responses = []
             for sign in (1.0, -1.0):
                 u, d = point.inputs.copy(), point.disturbances.copy()
                 (u if kind == "input" else d)[j] += sign * step
                 sim = plant.simulator(h)
                 sim.reset(point)
-                sim.advance(u, d)
-                responses.append(np.asarray(sim.outputs(u, d), dtype=float))
+                outputs = []
+                for k in range(1, samples[-1] + 1):
+                    sim.advance(u, d)
+                    if k >= samples[0]:
+                        outputs.append(np.asarray(sim.outputs(u, d), dtype=float))
+                responses.append(np.array(outputs))
             measured = (responses[0] - responses[1]) / (2 * step)
-            scale = np.maximum(np.abs(predicted[:, j]), 1e-3 * np.max(np.abs(predicted[:, j]))
-                               + 1e-12)
-            error = np.abs(measured - predicted[:, j]) / scale
+            peak = np.max(np.abs(predicted), axis=0)
+            scale = np.maximum(peak, 1e-3 * np.max(peak) + 1e-12)
+            error = np.max(np.abs(measured - predicted), axis=0) / scale
             worst = int(np.argmax(error))
+            k = int(np.argmax(np.abs(measured[:, worst] - predicted[:, worst])))
+            where = "over one sample" if lin.horizon is None else \
+                f"at t = {samples[k] * h:g} s of the declared horizon {lin.horizon}"
+            hint = "" if lin.horizon is not None else \
+                " (an approximate linearization, e.g. a dead time by Pade, declares the " \
+                "window where it holds: Linearization.horizon)"
             assert error[worst] <= tolerance, \
-                f"linearize: d{s.outputs[worst].name}/d{name} over one sample is " \
-                f"{measured[worst]:.6g} by simulation, {predicted[worst, j]:.6g} by the " \
-                f"linearization"
+                f"linearize: d{s.outputs[worst].name}/d{name} {where} is " \
+                f"{measured[k, worst]:.6g} by simulation, {predicted[k, worst]:.6g} by the " \
+                f"linearization: {error[worst]:.3g} of its largest response, tolerance " \
+                f"{tolerance:g}{hint}"
 
 
 def _simulator_equilibrium(plant: Plant, point: OperatingPoint, h: float, steps: int) -> None:
