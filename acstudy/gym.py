@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -34,7 +35,7 @@ from acstudy.study import RunSpec, load_study, parse_toml
 from acstudy.workspace import Workspace
 
 #: the metrics of J that add up sample by sample (the reward's terms)
-STEP_METRICS = {"IAE": iae, "ITAE": itae, "IAVU": iavu}
+STEP_METRICS = MappingProxyType({"IAE": iae, "ITAE": itae, "IAVU": iavu})
 
 
 def make(study: str | Path, scenario: str, controller: str | None = None, *,
