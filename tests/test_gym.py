@@ -142,3 +142,16 @@ def test_held_trim_inputs_keep_pe_at_its_trim(vcc_env):
     deviation = np.array(measured) - pe0
     assert abs(np.mean(deviation)) < 4 * 300.0 / np.sqrt(len(deviation))
     assert np.std(deviation) == pytest.approx(300.0, rel=0.15)
+
+
+def test_bad_requests_are_named(tmp_path):
+    with pytest.raises(ValueError, match="no scenario 'nope'.*steps, inflow-pulse"):
+        gym.make(LTI_DEMO, "nope", out=tmp_path)
+    with pytest.raises(ValueError, match="no controller 'lqr'"):
+        gym.make(LTI_DEMO, "steps", "lqr", out=tmp_path)
+    with pytest.raises(ValueError, match=r"index weights \['settling_time'\]"):
+        first_order_env(tmp_path, index={"IAE": 1.0, "settling_time": 1.0})
+    study = small_study()
+    study["plant"]["params"]["inputs"] = [{"name": "u", "unit": "W"}]  # no limits
+    with pytest.raises(ValueError, match=r"inputs \['u'\] have infinite limits"):
+        first_order_env(tmp_path, plant=study["plant"])
