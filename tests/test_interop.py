@@ -78,24 +78,34 @@ HINF = {"model": "grid", "synthesis": "grid", "design_points": {"y1": 2, "y2": 2
 H = 0.5  # s, the lti-demo scenarios' sample time
 
 
-@pytest.fixture(scope="module")
-def hinf(tmp_path_factory):
+# the TP route on the same plant (one vertex), without integral action: a controller with
+# feedthrough from the error to the input
+POLYTOPIC = {**HINF, "model": "tp", "synthesis": "polytopic", "design_points": {},
+             "integral_action": False, "actuator_bandwidth": 100.0}
+
+
+@pytest.fixture(scope="module", params=[HINF, POLYTOPIC], ids=["grid", "polytopic"])
+def hinf(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("hinf")
     data = tomllib.loads((ROOT / "studies" / "lti-demo.toml").read_text())
-    data["models"] = {"grid": {"plugin": "jacobian-grid", "params": {
-        "scheduling": ["y1", "y2"], "trim": {"y1": [-1.0, 1.0, 2], "y2": [-1.0, 1.0, 2]},
-        "dense": {"y1": 3, "y2": 3}}}}
-    data["controllers"] = {"hinf": {"plugin": "hinf-lpv", "params": HINF}}
+    data["models"] = {
+        "grid": {"plugin": "jacobian-grid", "params": {
+            "scheduling": ["y1", "y2"], "trim": {"y1": [-1.0, 1.0, 2], "y2": [-1.0, 1.0, 2]},
+            "dense": {"y1": 3, "y2": 3}}},
+        "tp": {"plugin": "tp-polytope", "params": {"source": "grid", "ranks": [1, 1],
+                                                   "hull": "snnn"}}}
+    data["controllers"] = {"hinf": {"plugin": "hinf-lpv", "params": request.param}}
     ws = Workspace(data, tmp / "study.toml", tmp / "out")
-    return ws, ws.controller("hinf", "steps")
+    return ws, ws.controller("hinf", "steps"), request.param
 
 
-def weighted_closed_loop(system, K):
+def weighted_closed_loop(system, K, integral):
     """The design's performance loop, built here from docs/controllers.md's generalized plant:
     exogenous w = [d, r, n] and outputs z = [z_e, z_u] in design units (value / scale), the
     plant held over each sample (ZOH) with its error weights W_e = K_e / (s + eps_e) on the
     measured error e_m = r - y - W_n n, and z_u = W_u v on the input rate v = du_(k+1) - du_k
-    over h (integral action). K: the frozen controller in physical units (strictly proper)."""
+    over h with integral action (K then strictly proper), else z_u = W_u du. K: the frozen
+    controller in physical units."""
     sy = np.array([SCALES["y1"], SCALES["y2"]])
     su = np.array([SCALES["v1"], SCALES["v2"]])
     sd = np.array([SCALES["q1"], SCALES["q2"]])
@@ -114,18 +124,23 @@ def weighted_closed_loop(system, K):
     P = control.c2d(control.ss(Ac, Bc, Cc, Dc), H, method="zoh")
     Ap, Bw, Bu = P.A, P.B[:, :2 + 2 * q], P.B[:, 2 + 2 * q:]
     Cz, Ce, Dzw, Dew = P.C[:q], P.C[q:], P.D[:q, :2 + 2 * q], P.D[q:, :2 + 2 * q]
-    assert np.allclose(K.D, 0) and np.allclose(P.D[:, 2 + 2 * q:], 0)
-    Acl = np.block([[Ap, Bu @ K.C], [K.B @ Ce, K.A]])
-    Bcl = np.vstack([Bw, K.B @ Dew])
-    Cu = np.hstack([np.zeros((m, len(Ap))), K.C])
-    Ccl = np.vstack([np.hstack([Cz, np.zeros((q, len(K.A)))]),
-                     wu / (H * su[:, None]) * Cu @ (Acl - np.eye(len(Acl)))])
-    Dcl = np.vstack([Dzw, wu / (H * su[:, None]) * Cu @ Bcl])
+    assert np.allclose(P.D[:, 2 + 2 * q:], 0)  # no feedthrough from du: u = K e is explicit
+    Ak, Bk, Ck, Dk = K.A, K.B, K.C, K.D
+    Acl = np.block([[Ap + Bu @ Dk @ Ce, Bu @ Ck], [Bk @ Ce, Ak]])
+    Bcl = np.vstack([Bw + Bu @ Dk @ Dew, Bk @ Dew])
+    Cu, Du = np.hstack([Dk @ Ce, Ck]), Dk @ Dew  # du = Cu x_cl + Du w
+    if integral:
+        assert np.allclose(Dk, 0)
+        Czu, Dzu = Cu @ (Acl - np.eye(len(Acl))) / H, Cu @ Bcl / H  # du_(k+1) - du_k over h
+    else:
+        Czu, Dzu = Cu, Du
+    Ccl = np.vstack([np.hstack([Cz, np.zeros((q, len(Ak)))]), wu / su[:, None] * Czu])
+    Dcl = np.vstack([Dzw, wu / su[:, None] * Dzu])
     return control.ss(Acl, Bcl, Ccl, Dcl, H)
 
 
 def test_frozen_design_closes_a_stable_loop_within_gamma(hinf):
-    ws, controller = hinf
+    ws, controller, params = hinf
     grid = ws.model("grid")
     gamma = controller.design_summary()["gamma"]
     for p in ({"y1": -1.0, "y2": -1.0}, {"y1": 1.0, "y2": -1.0}):
@@ -137,7 +152,8 @@ def test_frozen_design_closes_a_stable_loop_within_gamma(hinf):
                                    inputs=["v1", "v2"], outputs=["y1", "y2"]), H, "zoh")
         loop = control.feedback(G, K)  # u = -K y: the loop of u = K (r - y) at r = 0
         assert np.max(np.abs(loop.poles())) < 1.0
-        norm = control.norm(weighted_closed_loop(system, K), p="inf")
+        norm = control.norm(weighted_closed_loop(system, K, params["integral_action"]),
+                            p="inf")
         assert norm <= gamma * (1 + 1e-6)
         # the tank is LTI (every grid point is the same system): no controller does better
         # than the LTI optimum gamma_opt
@@ -147,7 +163,7 @@ def test_frozen_design_closes_a_stable_loop_within_gamma(hinf):
 def test_frozen_design_is_the_run_time_controller_at_a_fixed_point(hinf):
     """Measurements held at p (so the schedule stays at p), references moving: the commands
     are u0 + the frozen system's response to e = r - p."""
-    ws, controller = hinf
+    ws, controller, _ = hinf
     p = {"y1": 0.3, "y2": -0.6}
     point = ws.plant.trim(p)
     controller.reset(point)
