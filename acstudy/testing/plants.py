@@ -1,5 +1,6 @@
-"""Contract checks of a plant: signals, measurements, trim, linearization (against a
-one-sample finite difference of the simulator), simulator equilibrium and reset, modes."""
+"""Contract checks of a plant: signals, measurements, trim, linearization (against a finite
+difference of the simulator over one sample, or over the horizon an approximate linearization
+declares), simulator equilibrium and reset, modes."""
 
 from __future__ import annotations
 
