@@ -81,10 +81,12 @@ def input_span(plant: Plant, point: OperatingPoint) -> np.ndarray:
 def check_controller(factory: Callable[..., Controller], params, plant: Plant,
                      targets: Mapping[str, float], *, tracked: tuple[str, ...] | None = None,
                      models: Mapping[str, DesignModel] | None = None,
-                     sample_time: float = 0.1, steps: int = 50) -> None:
+                     sample_time: float = 0.1, steps: int = 50,
+                     bumpless_tolerance: float = BUMPLESS_TOLERANCE) -> None:
     """Run every controller check."""
     run_all(controller_checks(factory, params, plant, targets, tracked=tracked, models=models,
-                              sample_time=sample_time, steps=steps))
+                              sample_time=sample_time, steps=steps,
+                              bumpless_tolerance=bumpless_tolerance))
 
 
 def _context(plant: Plant, point: OperatingPoint, tracked: tuple[str, ...],
