@@ -176,7 +176,8 @@ class StudyEnv(gymnasium.Env):
         self._measure = Measurements(s, setup.measured, setup.noise_std, setup.bias)
         self._tracked = tuple(setup.references)
         self._out_tracked = [s.index("outputs", name) for name in self._tracked]
-        self._references = np.column_stack([setup.references[r](times) for r in self._tracked])
+        self._references = np.column_stack([setup.references[r](times) for r in self._tracked]) \
+            if self._tracked else np.zeros((len(times), 0))
         self._disturbances = np.tile(s.nominal_disturbances(), (len(times), 1))
         for name, source in setup.disturbances.items():
             self._disturbances[:, s.index("disturbances", name)] = source(times)
