@@ -61,6 +61,12 @@ class Linearization:
     ``states`` may differ from the plant's full state (e.g. a charge-preserving reduced
     coordinate); it is the same at every operating point of one plant. ``E`` is the descriptor
     matrix (``E dx/dt = A dx + ...``) when the plant is a descriptor system, else None.
+
+    ``horizon``: None for the Jacobians themselves (exact to first order, so the responses
+    agree from the first sample on); for an approximate linearization (a dead time by a Pade
+    approximant, a truncated fast mode) the window (t_start, t_end), s, over which its
+    zero-order-hold step responses are meant to match the plant's (``acstudy.testing``'s
+    linearize check compares there).
     """
 
     point: OperatingPoint
@@ -73,6 +79,31 @@ class Linearization:
     Dd: np.ndarray
     E: np.ndarray | None = None
     mode: str | None = None
+    horizon: tuple[float, float] | None = None
+
+    def to_statespace(self):
+        """The linearization as a continuous-time python-control ``StateSpace`` in deviations
+        from ``point``: inputs the plant's inputs then its disturbances ([B Bd], [D Dd]),
+        outputs the plant's outputs, states ``states``, each named as the signal (units as
+        declared). A descriptor form is solved for dx/dt (E^-1 A, E^-1 [B Bd]); ValueError
+        when E is singular (an algebraic part python-control cannot hold)."""
+        import control  # python-control: imported when converting only
+        signals = self.point.signals
+        A = np.asarray(self.A, dtype=float)
+        B = np.hstack([np.asarray(self.B, dtype=float).reshape(len(A), -1),
+                       np.asarray(self.Bd, dtype=float).reshape(len(A), -1)])
+        if self.E is not None:
+            E = np.asarray(self.E, dtype=float)
+            if np.linalg.matrix_rank(E) < len(E):
+                raise ValueError("Linearization.to_statespace: the descriptor matrix E is "
+                                 "singular; python-control has no descriptor systems")
+            A, B = np.linalg.solve(E, A), np.linalg.solve(E, B)
+        C = np.asarray(self.C, dtype=float).reshape(-1, len(A))
+        D = np.hstack([np.asarray(self.D, dtype=float).reshape(len(C), -1),
+                       np.asarray(self.Dd, dtype=float).reshape(len(C), -1)])
+        return control.StateSpace(
+            A, B, C, D, inputs=list(signals.names("inputs") + signals.names("disturbances")),
+            outputs=list(signals.names("outputs")), states=[s.name for s in self.states])
 
 
 class PlantError(RuntimeError):
