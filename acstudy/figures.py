@@ -2,9 +2,9 @@
 display units (``acstudy.display``) and controller colours:
 
 1. the comparison summary: each controller's relative indices (value / baseline value, mean
-   over seeds) as bars against the baseline's 1, J first;
+   over seeds; the compute metrics apart) as bars against the baseline's 1, J first;
 2. each tracked output (reference dashed, the safety thresholds dotted on their signals);
-3. each input;
+3. the inputs, one panel each in one figure;
 4. the rest as one small-multiples figure: energy, the other outputs, the declared disturbances;
 5. when a controller logs an internal signal ``mode`` (a switching controller's active mode,
    1-based): the mode sequences, with the switches marked on the tracked outputs;
@@ -14,7 +14,8 @@ display units (``acstudy.display``) and controller colours:
 and, in a study with several variants, the spread of J over the variants and seeds
 (``variant_figure``).
 
-Legends sit outside the axes, right of the curves.
+Legends sit outside the axes, right of the curves. Every figure is written as PNG (``DPI``)
+and SVG beside it.
 """
 
 from __future__ import annotations
@@ -25,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import matplotlib
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import ScalarFormatter
+from matplotlib.lines import Line2D
+from matplotlib.ticker import NullFormatter, NullLocator
 
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
@@ -36,19 +39,26 @@ from acstudy.partition import SwitchingPartition
 from acstudy.stored import Trace
 from acstudy.traces import THRESHOLD_COLOR, controller_color, exogenous_traces
 
-DPI = 110
+DPI = 150
 WIDTH = 7.0  # in
-OVERALL_INDEX = "J"
+OVERALL_INDEX = "J"  # the metric name of the overall relative index
+COMPUTE_METRICS = ("time_ratio",)  # wall-clock figures: the report's compute section
+MAX_TICKS = 7  # labelled ticks on the summary's log axis
 
 
 def save_figure(fig: Figure, path: Path) -> None:
-    """Write ``fig`` as PNG at ``DPI``, atomically."""
+    """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it (same name, .svg),
+    atomically; the SVG is byte-identical for the same figure (fixed hash salt, no date)."""
     FigureCanvasAgg(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
+    with matplotlib.rc_context({"svg.hashsalt": "acstudy"}), \
+            atomic_path(path.with_suffix(".svg")) as tmp:
+        fig.savefig(tmp, format="svg", metadata={"Date": None})
 
 
-def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
+def rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
+    """An 8-bit RGB colour as matplotlib's 0-1 floats."""
     return tuple(c / 255 for c in color)
 
 
@@ -66,7 +76,7 @@ def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str,
         if column not in trace.columns:
             continue
         controller = trace.run["controller"]
-        color = _rgb(controller_color(manifest, controller))
+        color = rgb(controller_color(manifest, controller))
         values = unit(trace.columns[column])
         label = None if controller in seen else controller
         seen.add(controller)
@@ -87,28 +97,35 @@ def _plot_exogenous(ax: Axes, traces: list[Trace], column: str, unit: DisplayUni
                     label=label if index == 0 else None, **style)
 
 
-def _time_figure(title: str, ylabel: str) -> tuple[Figure, Axes]:
-    fig = Figure(figsize=(WIDTH, 3.0), layout="constrained")
-    ax = fig.subplots()
-    ax.set_title(title)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(ylabel)
-    ax.grid(True, alpha=0.3)
-    return fig, ax
-
-
 def _legend_outside(ax: Axes) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small",
                   frameon=False)
 
 
+def log_ticks(low: float, high: float) -> list[float]:
+    """At most ``MAX_TICKS`` tick values of a log axis spanning [low, high] (> 0): 1-2-5 per
+    decade, or 1-3, or the decades, or every n-th decade, whichever first fits."""
+    first, last = math.floor(math.log10(low)), math.ceil(math.log10(high))
+    for subs in ((1, 2, 5), (1, 3), (1,)):
+        ticks = [m * 10.0 ** k for k in range(first, last + 1) for m in subs
+                 if low <= m * 10.0 ** k <= high]
+        if len(ticks) <= MAX_TICKS:
+            return ticks
+    step = math.ceil(len(ticks) / MAX_TICKS)
+    return [10.0 ** k for k in range(first, last + 1) if (k - first) % step == 0
+            and low <= 10.0 ** k <= high]
+
+
 def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figure | None:
-    """Relative indices per controller (horizontal bars, log scale) against the baseline's 1;
-    None without a baseline or relative values."""
+    """Relative indices per controller (horizontal bars from the baseline's 1, log scale when
+    they span more than a factor 4) without the compute metrics; None without a baseline or
+    relative values. A value a bar cannot show is a marker at the axis edge: 0 on a log axis
+    (e.g. a settling time of 0) at the left, infinity at the right."""
     baseline = manifest.get("baseline")
     relative = metrics.dropna(subset=["relative"])
-    relative = relative[relative["controller"] != baseline]
+    relative = relative[(relative["controller"] != baseline)
+                        & ~relative["metric"].isin(COMPUTE_METRICS)]
     if not baseline or relative.empty:
         return None
     means = relative.groupby(["metric", "signal", "controller"], sort=False)["relative"].mean()
@@ -119,19 +136,41 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     fig = Figure(figsize=(WIDTH, 0.9 + 0.28 * len(keys) * max(1, len(controllers)) ** 0.5),
                  layout="constrained")
     ax = fig.subplots()
+    finite = [v for v in means.to_numpy() if np.isfinite(v) and v > 0] + [1.0]
+    log = max(finite) / min(finite) > 4
+    low, high = min(finite) / 1.25, max(finite) * 1.25
+    if log:
+        ax.set_xscale("log")
+        ticks = log_ticks(low, high)
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    else:
+        low = min(low, 0.0)
+    ax.set_xlim(low, high)
     positions = np.arange(len(keys))
+    edges: set[str] = set()
     for index, controller in enumerate(controllers):
-        values = [means.get((m, s, controller), math.nan) for m, s in keys]
-        ax.barh(positions - 0.4 + height * (index + 0.5), np.asarray(values) - 1.0, left=1.0,
-                height=height * 0.9, color=_rgb(controller_color(manifest, controller)),
+        color = rgb(controller_color(manifest, controller))
+        values = np.array([means.get((m, s, controller), math.nan) for m, s in keys])
+        rows = positions - 0.4 + height * (index + 0.5)
+        shown = np.isfinite(values) & ((values > 0) | (not log))
+        ax.barh(rows[shown], values[shown] - 1.0, left=1.0, height=height * 0.9, color=color,
                 label=controller)  # from the baseline's 1: left is less, right more
+        for value, row in zip(values, rows):
+            if value == math.inf or (log and value <= 0):
+                side = "right" if value == math.inf else "left"
+                edges.add(side)
+                ax.plot(high if side == "right" else low, row, ">" if side == "right" else "<",
+                        color=color, ms=7, clip_on=False)
     ax.axvline(1.0, color="black", lw=1.0, label=f"baseline {baseline} = 1")
+    for side, text in (("left", "< at the left edge: 0 (no bar on a log axis)"),
+                       ("right", "> at the right edge: infinite")):
+        if side in edges:
+            ax.add_line(Line2D([], [], color="black", marker="<" if side == "left" else ">",
+                               ls="none", label=text))
     ax.set_yticks(positions, [f"{m} {s}".strip() for m, s in keys])
     ax.invert_yaxis()
-    finite = [v for v in means.to_numpy() if np.isfinite(v) and v > 0]
-    if finite and max(finite) / min(finite) > 4:
-        ax.set_xscale("log")
-        ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.set_xlabel(f"value / value of {baseline} (lower is better for J, errors, effort)")
     ax.set_title(f"{scenario}: relative to the baseline")
     ax.grid(True, axis="x", alpha=0.3)
@@ -150,7 +189,7 @@ def variant_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     ax = fig.subplots()
     for row, controller in enumerate(controllers):
         values = overall[overall["controller"] == controller]["relative"].to_numpy(float)
-        color = _rgb(controller_color(manifest, controller))
+        color = rgb(controller_color(manifest, controller))
         ax.plot(values, np.full(len(values), row), "o", color=color, alpha=0.6, ms=5)
         ax.plot([np.median(values)] * 2, [row - 0.3, row + 0.3], color="black", lw=2)
     ax.axvline(1.0, color="black", lw=1.0, ls="--")
@@ -174,22 +213,21 @@ def scenario_figures(
     for signal in plan.tracked:
         column = f"output/{signal}"
         unit = units[column]
-        fig, ax = _time_figure(f"{scenario}: {signal}", _label(signal, unit))
+        fig = Figure(figsize=(WIDTH, 3.0), layout="constrained")
+        ax = fig.subplots()
+        ax.set(title=f"{scenario}: {signal}", xlabel="time [s]", ylabel=_label(signal, unit))
+        ax.grid(True, alpha=0.3)
         _plot_runs(ax, manifest, traces, column, unit)
         _plot_exogenous(ax, traces, f"reference/{signal}", unit, label="reference",
                         color="black", ls="--", lw=1.0)
         for index, bound in enumerate(b for b in plan.bounds if b.signal == signal):
-            ax.axhline(unit(np.array([bound.threshold]))[0], color=_rgb(THRESHOLD_COLOR),
+            ax.axhline(unit(np.array([bound.threshold]))[0], color=rgb(THRESHOLD_COLOR),
                        ls=":", lw=1.2, label=None if index else "safety threshold")
         _legend_outside(ax)
         emit(fig, f"output-{signal}", f"{scenario}: output {signal}")
-    for signal in plan.inputs:
-        column = f"input/{signal}"
-        unit = units[column]
-        fig, ax = _time_figure(f"{scenario}: {signal}", _label(signal, unit))
-        _plot_runs(ax, manifest, traces, column, unit)
-        _legend_outside(ax)
-        emit(fig, f"input-{signal}", f"{scenario}: input {signal}")
+    if plan.inputs:
+        emit(inputs_figure(manifest, scenario, traces, plan.inputs, units), "inputs",
+             f"{scenario}: inputs")
     panels = [f"output/{s}" for s in plan.energy + plan.others]
     panels += [f"disturbance/{s}" for s in plan.disturbances]
     if panels:
@@ -226,6 +264,22 @@ def scenario_figures(
              f"{scenario}: {controller}'s switching sequence on its partition")
 
 
+def inputs_figure(manifest: dict, scenario: str, traces: list[Trace], inputs: list[str],
+                  units: dict[str, DisplayUnit]) -> Figure:
+    """The applied inputs, one panel each over a shared time axis, one legend."""
+    fig = Figure(figsize=(WIDTH, 0.8 + 2.0 * len(inputs)), layout="constrained")
+    axes = fig.subplots(len(inputs), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, signal in zip(axes, inputs):
+        column = f"input/{signal}"
+        _plot_runs(ax, manifest, traces, column, units[column])
+        ax.set_ylabel(_label(signal, units[column]))
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title(f"{scenario}: inputs")
+    axes[-1].set_xlabel("time [s]")
+    _legend_outside(axes[0])
+    return fig
+
+
 MODE_COLUMN = "internal/mode"  # a switching controller's active mode (1-based), if it logs one
 
 
@@ -240,7 +294,7 @@ def mode_figure(manifest: dict, scenario: str, traces: list[Trace], tracked: lis
     fig = Figure(figsize=(WIDTH, 1.7 * (1 + len(tracked)) + 0.6), layout="constrained")
     axes = fig.subplots(1 + len(tracked), 1, sharex=True, squeeze=False).ravel()
     for trace in runs:
-        color = _rgb(controller_color(manifest, trace.run["controller"]))
+        color = rgb(controller_color(manifest, trace.run["controller"]))
         mode = np.asarray(trace.columns[MODE_COLUMN], dtype=float)
         axes[0].step(trace.time, mode, where="post", color=color, lw=1.3,
                      label=trace.run["controller"])

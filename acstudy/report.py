@@ -1,14 +1,19 @@
-"""The study report (report.md + figures/*.png), rebuilt only from a result directory's files.
+"""The study report (report.md + figures/*.png, with an SVG beside each), rebuilt only from a
+result directory's files.
 
 Figures are drawn on the Agg canvas directly (no pyplot, no global backend switch).
 
-Per scenario: controllers x metrics tables (absolute, mean over seeds, with units; relative to
-the baseline with the overall index J), and the figures of ``acstudy.figures`` (the comparison
-summary first, then tracked outputs, inputs, and the rest as one small-multiples figure). In a
-study with several variants these are the main variant's (``acstudy.display.main_variant``),
-followed by J per variant and controller and the spread over variants and seeds (median and
-worst of J and of the index's metrics). Design-model fragments (models/*.md) are included with
-their relative links rewritten for report.md's location.
+After the study's summary: the verdict across scenarios (J per controller and scenario, mean
+and rank, ``acstudy.report_tables``) and every controller's parameters
+(``acstudy.report_designs``). Per scenario: controllers x metrics tables (absolute, mean over
+seeds ± the 95 % interval, with units; relative to the baseline with the overall index J;
+the compute metrics apart), the design figures the runs recorded, and the figures of
+``acstudy.figures`` (the comparison summary first, then tracked outputs, the inputs, and the
+rest as one small-multiples figure). In a study with several variants these are the main
+variant's (``acstudy.display.main_variant``), followed by J per variant and controller and the
+spread over variants and seeds (median and worst of J and of the index's metrics). Then the
+compute section (wall time and time ratio per controller) and the design-model fragments
+(models/*.md) with their relative links rewritten for report.md's location.
 """
 
 from __future__ import annotations
@@ -24,10 +29,13 @@ import pyarrow as pa
 
 from acstudy.atomic import atomic_path
 from acstudy.display import NOMINAL, main_variant, variant_names
-from acstudy.figures import save_figure, scenario_figures, variant_figure
+from acstudy.figures import (COMPUTE_METRICS, OVERALL_INDEX, save_figure, scenario_figures,
+                              variant_figure)
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
+from acstudy.report_designs import design_table, parameters_section
+from acstudy.report_tables import compute_section, number, verdict_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
 from acstudy.tables import markdown_table
@@ -39,7 +47,6 @@ MODELS_DIR = "models"
 METRIC_COLUMNS = (
     "run_id", "controller", "scenario", "seed", "metric", "signal", "unit", "value", "relative",
 )
-OVERALL_INDEX = "J"
 
 
 def read_metrics(result_dir: Path) -> pd.DataFrame:
@@ -60,12 +67,6 @@ def read_metrics(result_dir: Path) -> pd.DataFrame:
     metrics["signal"] = metrics["signal"].fillna("").astype(str)
     metrics["unit"] = metrics["unit"].fillna("").astype(str)
     return metrics
-
-
-def _number(value: float, spec: str = ".4g") -> str:
-    if value is None or math.isnan(value):
-        return "—"
-    return "∞" if math.isinf(value) else format(value, spec)
 
 
 def _seconds(value: float) -> str:
@@ -118,6 +119,7 @@ def _half_width(values: pd.Series) -> float:
 
 def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
     """Absolute and relative controllers x metrics tables of one scenario's metrics."""
+    metrics = metrics[~metrics["metric"].isin(COMPUTE_METRICS)]
     if metrics.empty:
         return ["No metrics for this scenario."]
     groups = metrics.groupby(["controller", "metric", "signal"], sort=False)
@@ -138,8 +140,8 @@ def _metric_tables(manifest: dict, metrics: pd.DataFrame) -> list[str]:
 
     def cell(controller: str, key: tuple[str, str], field: str, spec: str) -> str:
         half = mean(controller, key, f"{field}_half")
-        text = _number(mean(controller, key, field), spec)
-        return text if math.isnan(half) else f"{text} ± {_number(half, spec)}"
+        text = number(mean(controller, key, field), spec)
+        return text if math.isnan(half) else f"{text} ± {number(half, spec)}"
 
     def name(key: tuple[str, str]) -> str:
         return f"{key[0]} {key[1]}" if key[1] else key[0]
@@ -276,7 +278,7 @@ def _scenario_section(
         metrics = metrics[metrics["variant"] == main]
         traces = [trace for trace in traces if trace.variant == main]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
-    out += _design_table(runs)
+    out += design_table(runs)
     out += spread
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
                                declaration, every)
@@ -311,7 +313,7 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
         out += ["No baseline controller: no overall index J per variant.", ""]
     else:
         means = overall.groupby(["variant", "controller"])["relative"].agg(_mean)
-        rows = [[_variant_label(manifest, v), *[_number(means.get((v, c), math.nan), ".3f")
+        rows = [[_variant_label(manifest, v), *[number(means.get((v, c), math.nan), ".3f")
                                                  for c in controllers]]
                 for v in variants if v in set(overall["variant"])]
         out += [f"{OVERALL_INDEX} per variant (mean over seeds; lower is better):", "",
@@ -332,54 +334,13 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
             values = metrics[(metrics["controller"] == c) & (metrics["metric"] == key[0])
                              & (metrics["signal"] == key[1])][field[key]].astype(float)
             spec = ".3f" if key[0] == OVERALL_INDEX else ".4g"
-            row.append(f"{_number(values.median(), spec)} / "
-                       f"{_number(values.max(skipna=False), spec)}" if len(values) else "—")
+            row.append(f"{number(values.median(), spec)} / "
+                       f"{number(values.max(skipna=False), spec)}" if len(values) else "—")
         rows.append(row)
     out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
             "(largest):", "",
             markdown_table(["metric", *controllers], rows, ["l", *["r"] * len(controllers)])]
     return out
-
-
-def _design_table(runs: list[dict]) -> list[str]:
-    """Controllers' design figures (``design_summary``), one row per controller (first seed);
-    where two or more report a ``gamma``, a column with each gamma over the largest; where a
-    design has a digest (``design_digest``: equal digests, equal designs), a last column."""
-    designs: dict[str, dict[str, float]] = {}
-    digests: dict[str, str] = {}
-    for run in runs:
-        if run.get("design") and run["controller"] not in designs:
-            designs[run["controller"]] = run["design"]
-            if run.get("design_digest"):
-                digests[run["controller"]] = run["design_digest"]
-    if not designs:
-        return []
-    keys = list(dict.fromkeys(k for design in designs.values() for k in design))
-    rows = [[f"`{c}`"] + [_number(d[k]) if k in d else "—" for k in keys]
-            + ([f"`{digests[c]}`" if c in digests else "—"] if digests else [])
-            for c, d in designs.items()]
-    header = ["controller", *keys] + (["digest"] if digests else [])
-    reference = _gamma_reference(designs)
-    if reference is not None:  # each design's gamma against the largest one
-        column = keys.index("gamma") + 2
-        header.insert(column, f"gamma / gamma of `{reference}`")
-        top = designs[reference]["gamma"]
-        for row, design in zip(rows, designs.values()):
-            row.insert(column, _number(design["gamma"] / top, ".3f")
-                       if _positive_number(design.get("gamma")) else "—")
-    return ["", "### Controller designs", "",
-            markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))]
-
-
-def _positive_number(value) -> bool:
-    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
-
-
-def _gamma_reference(designs: dict[str, dict[str, float]]) -> str | None:
-    """The controller with the largest positive finite gamma when two or more report one, else
-    None."""
-    gammas = {c: d["gamma"] for c, d in designs.items() if _positive_number(d.get("gamma"))}
-    return max(gammas, key=gammas.get) if len(gammas) >= 2 else None
 
 
 def build_report(result_dir: Path) -> Path:
@@ -394,7 +355,11 @@ def build_report(result_dir: Path) -> Path:
     units = study_units(traces)
     declaration = read_declaration(result_dir)
 
+    signals = {column.split("/", 1)[1]: unit for trace in traces
+               for column, unit in trace.units.items() if "/" in column}
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
+    lines += verdict_section(manifest, metrics)
+    lines += parameters_section(result_dir, manifest, declaration, signals)
     lines += robustness_section(result_dir, manifest, metrics, declaration)
     for scenario in scenario_names(manifest):
         lines += _scenario_section(
@@ -403,6 +368,7 @@ def build_report(result_dir: Path) -> Path:
             [trace for trace in traces if trace.run["scenario"] == scenario],
             units, declaration,
         )
+    lines += compute_section(result_dir, manifest, metrics)
     fragments = sorted((result_dir / MODELS_DIR).glob("*.md"))
     if fragments:
         lines += ["", "## Design models"]

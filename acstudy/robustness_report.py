@@ -19,7 +19,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from acstudy.display import MAX_SHOWN_VARIANTS, display_unit
-from acstudy.figures import WIDTH, save_figure
+from acstudy.figures import OVERALL_INDEX, WIDTH, rgb, save_figure
 from acstudy.results import read_run_trace
 from acstudy.criteria import FailureCriterion
 from acstudy.robustness import (failure_rates, failures, index_values, most_influential, paired,
@@ -28,7 +28,6 @@ from acstudy.tables import markdown_table
 from acstudy.traces import controller_color
 
 VARIANTS_FILE = "variants.parquet"
-OVERALL_INDEX = "J"
 
 
 def _fmt(value: float, spec: str = ".3f") -> str:
@@ -45,10 +44,6 @@ def _md(header: list[str], rows: list[list[str]]) -> str:
 def _criterion(c: FailureCriterion) -> str:
     side = f"below {c.below:g}" if c.below is not None else f"above {c.above:g}"
     return f"{c.metric}{' of ' + c.signal if c.signal else ''} {side}"
-
-
-def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
-    return tuple(c / 255 for c in color)
 
 
 def _j_values(manifest: dict, metrics: pd.DataFrame, scenario: str) -> pd.DataFrame:
@@ -187,7 +182,7 @@ def _influence_figure(manifest: dict, scenario: str, values: pd.DataFrame,
     for ax, row in zip(axes, influence.itertuples()):
         mine = plants[plants["controller"] == row.controller].dropna(subset=[row.quantity])
         ax.plot(mine[row.quantity], mine["value"], "o", ms=4, alpha=0.7,
-                color=_rgb(controller_color(manifest, row.controller)))
+                color=rgb(controller_color(manifest, row.controller)))
         ax.set_xlabel(row.quantity)
         ax.set_ylabel(OVERALL_INDEX)
         ax.set_title(f"{row.controller}: Spearman rho {row.spearman:.2f}", fontsize=9)
@@ -224,7 +219,7 @@ def _worst_figure(result_dir: Path, manifest: dict, scenario: str,
                             float(np.median(np.abs(sample.columns[column]))))
         for row, trace in traces:
             ax.plot(trace.time, unit(trace.columns[column]), lw=1.0,
-                    color=_rgb(controller_color(manifest, row.controller)),
+                    color=rgb(controller_color(manifest, row.controller)),
                     label=f"{row.controller} on {row.variant} (J {row.value:.3f})")
             ax.plot(trace.time, unit(trace.columns[f"reference/{signal}"]), "k--", lw=0.8)
         ax.set_ylabel(f"{signal} [{unit.unit}]")

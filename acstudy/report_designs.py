@@ -1,0 +1,213 @@
+"""The study report's controller tables: every controller's chosen parameters in their units
+(the study's params, with the units of the controller's params schema, and, for a controller
+without a design summary, the small arrays of its cached design, e.g. a PID's gains per loop),
+and per scenario the design figures the runs recorded (``DesignSummary``)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from acstudy.describe import field_docs
+from acstudy.plugins import default_registry
+from acstudy.report_tables import number
+from acstudy.tables import markdown_table
+
+DESIGN_DIR = "cache/controllers"  # a controller's cached designs: NAME-<16 hex>.npz
+MAX_DESIGN_VALUES = 8  # larger cached arrays (matrices, banks) are not parameters to print
+# a unit written in words in a params description: "input unit / output unit", "its unit / s"
+_WORDED_UNIT = re.compile(r"(input|output|its) unit(?:\s*/\s*(input|output) unit)?"
+                          r"(?:\s*(/\s*s(?:\^\d)?))?")
+
+
+def _schema(plugin: str) -> dict[str, tuple[str, str]]:
+    """Params field path (``loops[].ti``) -> (unit, description) of a controller plugin; {}
+    when the plugin is not installed here (the report is rebuilt from files alone)."""
+    try:
+        params = default_registry().get("controller", plugin).params
+        return {f.path: (f.unit, f.description) for f in field_docs(params)} if params else {}
+    except Exception:  # unknown or broken plugin: the values without units
+        return {}
+
+
+def _unit(field: tuple[str, str] | None, signals: dict[str, str],
+          entry: dict[str, str]) -> str:
+    """A field's unit, or the one its description words through the signals it applies to
+    (``entry``: "output", "input" or "its" -> signal name)."""
+    if field is None:
+        return ""
+    unit, description = field
+    if unit:
+        return unit
+    for part in description.split(",")[1:]:
+        match = _WORDED_UNIT.match(part.strip())
+        if match and match.group(1) in entry:
+            first = signals.get(entry[match.group(1)], "")
+            second = signals.get(entry.get(match.group(2) or "", ""), "")
+            if first and (second or not match.group(2)):
+                per = (match.group(3) or "").replace(" ", "")
+                return first + (f"/{second}" if second else "") + per
+    return ""
+
+
+def _entry_label(entry: dict) -> tuple[str, dict[str, str]]:
+    """A list entry of tables by the signals it pairs (``y1 -> v1``), with those signals."""
+    signals = {k: entry[k] for k in ("output", "input") if isinstance(entry.get(k), str)}
+    label = " -> ".join(signals.values()) or str(entry.get("name", ""))
+    return label, signals
+
+
+def _flatten(value, path: str, field: str, schema: dict, entry: dict[str, str]):
+    """(shown path, schema field path, value, signals) of every scalar or list of scalars
+    under ``value``: a table keyed by signal names (``surfaces.pe``, ``rate_limits.Nc``) names
+    the signal its values apply to ("its"; "output" for a tracked output's entry)."""
+    if isinstance(value, dict):
+        entries = any(k.startswith(f"{field}[*]") for k in schema)
+        for key, item in value.items():
+            child = f"{field}[*]" if entries else (field if field in schema and not any(
+                k.startswith(f"{field}.") for k in schema) else f"{field}.{key}".lstrip("."))
+            signals = {"its": key, "output": key} if child != f"{field}.{key}".lstrip(".") \
+                else {}
+            yield from _flatten(item, f"{path}.{key}" if path else key, child, schema,
+                                {**entry, **signals})
+    elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        for index, item in enumerate(value):  # the entry's signals are in its label
+            label, signals = _entry_label(item)
+            rest = {k: v for k, v in item.items() if k not in signals}
+            yield from _flatten(rest, f"{path}[{label or index}]", f"{field}[]", schema,
+                                {**entry, **signals})
+    else:
+        yield path, field, value, entry
+
+
+def _cell(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower()
+    if isinstance(value, (int, float)):
+        return number(float(value))
+    if isinstance(value, list):
+        return "[" + ", ".join(_cell(v) for v in value) + "]"
+    return str(value)
+
+
+def _numeric(value) -> bool:
+    items = value if isinstance(value, list) else [value]
+    return bool(items) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                               for v in items)
+
+
+def _declared_rows(params: dict, schema: dict, signals: dict[str, str]) -> list[list[str]]:
+    rows = []
+    for path, field, value, entry in _flatten(params, "", "", schema, {}):
+        unit = _unit(schema.get(field), signals, entry) if _numeric(value) else ""
+        rows.append([path, _cell(value), unit or "—", "study"])
+    return rows
+
+
+def _cached_rows(result_dir: Path, controller: str, params: dict, schema: dict,
+                 signals: dict[str, str]) -> list[list[str]]:
+    """The small arrays of the controller's cached designs; a vector as long as a list of
+    tables in the params (e.g. loops) one row per entry, labelled like it."""
+    files = sorted(Path(result_dir, DESIGN_DIR).glob(f"{controller}-*.npz"),
+                   key=lambda p: p.stat().st_mtime, reverse=True)
+    files = [p for p in files if re.fullmatch(rf"{re.escape(controller)}-[0-9a-f]{{16}}",
+                                              p.stem)]
+    lists = {k: v for k, v in params.items()
+             if isinstance(v, list) and v and all(isinstance(e, dict) for e in v)}
+    rows, seen = [], set()
+    for path in files:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files if data[k].dtype.kind in "fiu"
+                      and data[k].ndim <= 1 and data[k].size <= MAX_DESIGN_VALUES}
+        key = tuple((k, tuple(np.ravel(v))) for k, v in arrays.items())
+        if not arrays or key in seen:
+            continue
+        seen.add(key)
+        source = f"design `{path.name}`" if len(files) > 1 else "design"
+        for name, values in arrays.items():
+            entries = [(n, e) for n, e in lists.items() if len(e) == values.size]
+            if values.ndim == 1 and entries:
+                list_name, items = entries[0]
+                for item, value in zip(items, values):
+                    label, pair = _entry_label(item)
+                    unit = _unit(schema.get(f"{list_name}[].{name}"), signals, pair)
+                    rows.append([f"{name} [{label}]", number(float(value)), unit or "—",
+                                 source])
+            else:
+                rows.append([name, _cell(np.ravel(values).tolist() if values.ndim else
+                                         float(values)), "—", source])
+    return rows
+
+
+def parameters_section(result_dir: Path, manifest: dict, declaration: dict,
+                       signals: dict[str, str]) -> list[str]:
+    """Markdown lines: per controller, its params as the study gave them (defaults filled in)
+    with their units and, without a design summary in its runs, its cached designs' small
+    arrays. ``signals``: signal name -> SI unit (the traces')."""
+    declared = declaration.get("controllers") or {}
+    summarized = {r["controller"] for r in manifest["runs"] if r.get("design")}
+    out = []
+    for controller in manifest["controllers"]:
+        spec = declared.get(controller) or {}
+        params = spec.get("params") or {}
+        schema = _schema(spec.get("plugin", ""))
+        rows = _declared_rows(params, schema, signals)
+        if controller not in summarized:
+            rows += _cached_rows(result_dir, controller, params, schema, signals)
+        baseline = " (baseline)" if controller == manifest.get("baseline") else ""
+        out += ["", f"### `{controller}`: plugin `{spec.get('plugin', '?')}`{baseline}", ""]
+        out += [markdown_table(["parameter", "value", "unit", "from"], rows,
+                               ["l", "r", "l", "l"]) if rows else "No params."]
+    if not out:
+        return []
+    return ["", "## Controllers", "",
+            "Each controller's params as the study set them (defaults filled in), with the "
+            "unit of its params schema (— where it has none: a name, a count, a "
+            "dimensionless number or a value the schema gives no unit), and for a controller "
+            "that records no design figures the values of its cached design (a vector as "
+            "long as a list in its params, one row per entry). Design figures recorded by the "
+            "runs are under each scenario.", *out]
+
+
+def design_table(runs: list[dict]) -> list[str]:
+    """Controllers' design figures (``design_summary``), one row per controller (first seed);
+    where two or more report a ``gamma``, a column with each gamma over the largest; where a
+    design has a digest (``design_digest``: equal digests, equal designs), a last column."""
+    designs: dict[str, dict[str, float]] = {}
+    digests: dict[str, str] = {}
+    for run in runs:
+        if run.get("design") and run["controller"] not in designs:
+            designs[run["controller"]] = run["design"]
+            if run.get("design_digest"):
+                digests[run["controller"]] = run["design_digest"]
+    if not designs:
+        return []
+    keys = list(dict.fromkeys(k for design in designs.values() for k in design))
+    rows = [[f"`{c}`"] + [number(d[k]) if k in d else "—" for k in keys]
+            + ([f"`{digests[c]}`" if c in digests else "—"] if digests else [])
+            for c, d in designs.items()]
+    header = ["controller", *keys] + (["digest"] if digests else [])
+    reference = _gamma_reference(designs)
+    if reference is not None:  # each design's gamma against the largest one
+        column = keys.index("gamma") + 2
+        header.insert(column, f"gamma / gamma of `{reference}`")
+        top = designs[reference]["gamma"]
+        for row, design in zip(rows, designs.values()):
+            row.insert(column, number(design["gamma"] / top, ".3f")
+                       if _positive_number(design.get("gamma")) else "—")
+    return ["", "### Controller designs", "",
+            markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))]
+
+
+def _positive_number(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+
+
+def _gamma_reference(designs: dict[str, dict[str, float]]) -> str | None:
+    """The controller with the largest positive finite gamma when two or more report one, else
+    None."""
+    gammas = {c: d["gamma"] for c, d in designs.items() if _positive_number(d.get("gamma"))}
+    return max(gammas, key=gammas.get) if len(gammas) >= 2 else None
