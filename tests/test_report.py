@@ -6,6 +6,7 @@ import json
 import math
 import re
 import struct
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -150,14 +151,16 @@ def test_figures_exist_are_png_and_linked(result_dir, report):
     # tracked outputs, inputs, and one figure for the rest
     assert linked == [
         "figures/step-summary.png", "figures/step-output-pe.png", "figures/step-output-SH.png",
-        "figures/step-input-N_comp.png", "figures/step-input-valve.png",
-        "figures/step-others.png",
-        "figures/ramp-output-SH.png", "figures/ramp-input-N_comp.png",
-        "figures/ramp-input-valve.png", "figures/ramp-others.png",
+        "figures/step-inputs.png", "figures/step-others.png",
+        "figures/ramp-output-SH.png", "figures/ramp-inputs.png", "figures/ramp-others.png",
     ]
     for relative in linked:
         width, height = png_size(result_dir / relative)
-        assert width >= 770 and height > 200  # at least 7 in at 110 dpi
+        assert width >= 1050 and height > 300  # at least 7 in at 150 dpi
+        svg = ET.parse(result_dir / Path(relative).with_suffix(".svg")).getroot()
+        assert svg.tag == "{http://www.w3.org/2000/svg}svg"
+        assert float(svg.get("width").removesuffix("pt")) == pytest.approx(width / 150 * 72,
+                                                                           abs=1.0)
     assert not list(result_dir.rglob("*.tmp"))
 
 
@@ -183,7 +186,7 @@ def test_figures_in_display_units(result_dir):
                              units, pd.DataFrame(columns=["controller", "metric", "signal",
                                                           "relative"]),
                              lambda fig, name, caption: drawn.update({name: fig}))
-    assert list(drawn) == ["output-pe", "output-SH", "input-N_comp", "input-valve", "others"]
+    assert list(drawn) == ["output-pe", "output-SH", "inputs", "others"]
     stored = pq.read_table(result_dir / "traces/pid__step__0.parquet")
     pe_line = [line for line in drawn["output-pe"].axes[0].lines if line.get_label() == "pid"]
     np.testing.assert_allclose(pe_line[0].get_ydata(),
@@ -194,6 +197,10 @@ def test_figures_in_display_units(result_dir):
     t_eo = [line for line in panels["T_eo [degC]"].lines][0].get_ydata()
     hinf = pq.read_table(result_dir / "traces/hinf__step__0.parquet")
     np.testing.assert_allclose(t_eo, hinf.column("output/T_eo").to_numpy() - 273.15)
+    inputs = drawn["inputs"].axes
+    assert [ax.get_ylabel() for ax in inputs] == ["N_comp [rpm]", "valve [%]"]
+    (valve,) = [line for line in inputs[1].lines if line.get_label() == "hinf"][:1]
+    np.testing.assert_allclose(valve.get_ydata(), hinf.column("input/valve").to_numpy())
     threshold = [line for line in drawn["output-SH"].axes[0].lines
                  if line.get_label() == "safety threshold"]
     assert threshold and set(threshold[0].get_ydata()) == {1.0}
@@ -296,3 +303,239 @@ def test_design_table_without_a_second_gamma_has_no_ratio(tmp_path):
     design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
     assert design and design[0]["header"] == ["gamma", "states"]
     assert "gamma of" not in report
+
+
+# -- the verdict across scenarios, from known J values -----------------------------------------
+
+def _t_interval(values: list[float]) -> tuple[float, float]:
+    values = np.asarray(values, dtype=float)
+    half = scipy.stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
+    return float(values.mean()), float(half)
+
+
+# J per controller, scenario and seed: "fast" and "close" overlap (a tie), both lie wholly below
+# the baseline's 1; "slow" lies above it
+KNOWN_J = {
+    "fast": {"a": [0.50, 0.52, 0.54], "b": [0.60, 0.61, 0.62]},
+    "close": {"a": [0.45, 0.60, 0.66], "b": [0.58, 0.70, 0.62]},
+    "base": {"a": [1.0, 1.0, 1.0], "b": [1.0, 1.0, 1.0]},
+    "slow": {"a": [1.30, 1.35, 1.40], "b": [1.20, 1.22, 1.30]},
+}
+
+
+def _known_result(failed: tuple[str, str, int] | None = None) -> tuple[dict, pd.DataFrame]:
+    runs, rows = [], []
+    for c, by_scenario in KNOWN_J.items():
+        for scenario, values in by_scenario.items():
+            for seed, j in enumerate(values):
+                rid = f"{c}--{scenario}--seed{seed}"
+                ok = failed != (c, scenario, seed)
+                runs.append({"run_id": rid, "controller": c, "scenario": scenario, "seed": seed,
+                             "status": "ok" if ok else "failed"})
+                if ok:
+                    rows.append({"run_id": rid, "controller": c, "scenario": scenario,
+                                 "seed": seed, "variant": "nominal", "metric": "J",
+                                 "signal": "", "unit": "", "value": j, "relative": j})
+    manifest = {"study": "known", "controllers": list(KNOWN_J), "baseline": "base",
+                "runs": runs}
+    return manifest, pd.DataFrame(rows)
+
+
+def test_verdict_ranks_by_mean_j_and_ties_overlapping_intervals():
+    from acstudy.report_tables import verdict
+
+    ordered = verdict(*_known_result()).to_dict("records")
+    table = {row["controller"]: row for row in ordered}
+    expected = {}
+    for c, by_scenario in KNOWN_J.items():
+        for scenario, values in by_scenario.items():
+            mean, half = _t_interval(values)
+            assert table[c][(scenario, "mean")] == pytest.approx(mean, rel=1e-12)
+            assert table[c][(scenario, "half")] == pytest.approx(half, rel=1e-12)
+        per_seed = [np.mean([by_scenario[s][seed] for s in by_scenario]) for seed in range(3)]
+        expected[c] = _t_interval(per_seed)
+        assert table[c]["mean"] == pytest.approx(expected[c][0], rel=1e-12)
+        assert table[c]["half"] == pytest.approx(expected[c][1], rel=1e-12)
+    # the premise of the example, from the intervals themselves
+    low = {c: m - h for c, (m, h) in expected.items()}
+    high = {c: m + h for c, (m, h) in expected.items()}
+    assert low["close"] < high["fast"] and high["fast"] < 1.0 and high["close"] < 1.0
+    assert low["slow"] > 1.0
+    assert [row["controller"] for row in ordered] == ["fast", "close", "base", "slow"]
+    assert [row["rank"] for row in ordered] == [1, 1, 3, 4]
+    assert table["fast"]["tied"] == ["close"] and table["close"]["tied"] == ["fast"]
+    assert table["base"]["tied"] == [] and table["slow"]["tied"] == []
+
+
+def test_verdict_section_marks_failed_runs_and_leaves_them_unranked():
+    from acstudy.report_tables import verdict_section
+
+    manifest, metrics = _known_result(failed=("fast", "b", 1))
+    (table,) = tables("\n".join(verdict_section(manifest, metrics)))
+    assert table["header"] == ["controller", "J `a`", "J `b`", "mean J", "tied with"]
+    order = [key for key in table if key != "header"]
+    assert order == ["1", "2", "3", "—"]  # close, base, slow, then fast with a failed run
+    assert table["1"][0] == "`close`" and table["—"][0] == "`fast`"
+    mean, half = _t_interval([0.60, 0.62])
+    assert table["—"][2] == f"{mean:.3f} ± {half:.3f} (1 failed)"
+    assert table["—"][3] == "—"
+
+
+def test_verdict_of_the_fabricated_study(report):
+    verdict = report.split("## Verdict across scenarios", 1)[1].split("\n## ", 1)[0]
+    (table,) = tables(verdict)
+    assert table["header"] == ["controller", "J `step`", "J `ramp`", "mean J", "tied with"]
+    assert table["1"][0] == "`pid`"  # hinf failed its ramp run: no mean, no rank
+    hinf_j = expected("hinf", "step", "J", "", relative=True)
+    assert table["—"][:2] == ["`hinf`", f"{hinf_j:.3f} ± " + table["—"][1].split(" ± ")[1]]
+    assert table["—"][2] == "— (1 failed)"
+
+
+# -- the summary figure's axes ---------------------------------------------------------------
+
+def _relative(values: dict[str, float]) -> pd.DataFrame:
+    return pd.DataFrame([{"controller": "hinf", "scenario": "s", "metric": metric,
+                          "signal": "", "relative": value} for metric, value in values.items()])
+
+
+def _tick_boxes(fig) -> list:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    (ax,) = fig.axes
+    labels = [t for t in ax.get_xticklabels() + ax.get_xticklabels(minor=True)
+              if t.get_visible() and t.get_text()]
+    return [label.get_window_extent(renderer) for label in labels], ax
+
+
+@pytest.mark.parametrize("span", [(0.3, 2.5), (0.02, 3.0), (1e-3, 40.0), (1e-6, 1e4)])
+def test_summary_log_axis_tick_labels_do_not_overlap(span):
+    from acstudy.figures import MAX_TICKS, summary_figure
+
+    low, high = span
+    values = dict(zip(["J", "IAE", "ITAE", "IAVU"], np.geomspace(low, high, 4)))
+    fig = summary_figure({"baseline": "pid", "controllers": ["hinf", "pid"]}, "s",
+                         _relative(values))
+    boxes, ax = _tick_boxes(fig)
+    assert ax.get_xscale() == "log"
+    assert 2 <= len(boxes) <= MAX_TICKS
+    boxes.sort(key=lambda box: box.x0)
+    for left, right in zip(boxes, boxes[1:]):
+        assert left.x1 < right.x0, (left, right)
+    ticks = ax.get_xticks()
+    x0, x1 = ax.get_xlim()
+    assert all(x0 <= t <= x1 for t in ticks) and x0 <= low and high <= x1
+
+
+def test_summary_draws_zero_and_infinity_as_edge_markers():
+    from acstudy.figures import summary_figure
+
+    fig = summary_figure({"baseline": "pid", "controllers": ["hinf", "pid"]}, "s", _relative(
+        {"J": 0.8, "IAE": 0.05, "settling_time": 0.0, "excursion": math.inf, "IAVU": 2.0}))
+    (ax,) = fig.axes
+    assert ax.get_xscale() == "log"
+    widths = sorted(round(patch.get_width(), 9) for patch in ax.patches)
+    assert widths == sorted(round(v - 1.0, 9) for v in (0.8, 0.05, 2.0))  # no bar for 0, inf
+    x0, x1 = ax.get_xlim()
+    markers = {line.get_marker(): line for line in ax.lines if len(line.get_xdata()) == 1}
+    assert markers["<"].get_xdata()[0] == x0 and markers[">"].get_xdata()[0] == x1
+    rows = [t.get_text() for t in ax.get_yticklabels()]
+    assert markers["<"].get_ydata()[0] == pytest.approx(rows.index("settling_time"))
+    assert markers[">"].get_ydata()[0] == pytest.approx(rows.index("excursion"))
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "< at the left edge: 0 (no bar on a log axis)" in legend
+    assert "> at the right edge: infinite" in legend
+
+
+def test_summary_figure_leaves_compute_metrics_out():
+    from acstudy.figures import summary_figure
+
+    fig = summary_figure({"baseline": "pid", "controllers": ["hinf", "pid"]}, "s",
+                         _relative({"J": 0.8, "IAE": 0.5, "time_ratio": 3.0}))
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == ["J", "IAE"]
+
+
+# -- the controllers' parameters and the compute section ------------------------------------
+
+@pytest.fixture(scope="module")
+def designed(tmp_path_factory) -> tuple[Path, str]:
+    """The fabricated study with pid's declared params, a cached design of its gains, a
+    design summary for hinf, and time ratios with the loop's wall times in the traces."""
+    import pyarrow.parquet as pq
+    import tomli_w
+
+    result_dir = make_result_dir(tmp_path_factory.mktemp("designed"))
+    declaration = __import__("tomllib").loads((result_dir / "study.toml").read_text())
+    declaration["controllers"] = {
+        "pid": {"plugin": "pid", "params": {"loops": [
+            {"output": "pe", "input": "N_comp", "kp": -0.004, "ti": 1.1, "td": 0.0},
+            {"output": "SH", "input": "valve", "tau_c": 20.0, "td": 0.0}]}},
+        "hinf": {"plugin": "hinf-lpv", "params": {"model": "design", "noise": [5000.0, 0.5],
+                                                  "schedule_filter": 1.0}}}
+    (result_dir / "study.toml").write_text(tomli_w.dumps(declaration))
+    cache = result_dir / "cache" / "controllers"
+    cache.mkdir(parents=True)
+    np.savez(cache / "pid-0123456789abcdef.npz", kc=np.array([-0.004, -0.11]),
+             ti=np.array([1.1, 2.4]), bank=np.zeros((9, 4, 4)))
+    manifest = json.loads((result_dir / "manifest.json").read_text())
+    seconds = {}
+    for index, run in enumerate(manifest["runs"]):
+        if run["controller"] == "hinf":
+            run["design"] = {"gamma": 2.5}
+        if run["status"] == "ok":
+            path = result_dir / run["trace"]
+            table = pq.read_table(path)
+            meta = json.loads(table.schema.metadata[b"acstudy"])
+            seconds[run["run_id"]] = (0.5 + index, 0.25 * index)
+            meta["run"] = {"controller_seconds": seconds[run["run_id"]][0],
+                           "plant_seconds": seconds[run["run_id"]][1], "controller_steps": 100}
+            pq.write_table(table.replace_schema_metadata(
+                {b"acstudy": json.dumps(meta).encode()}), path)
+    (result_dir / "manifest.json").write_text(json.dumps(manifest))
+    metrics = pd.read_parquet(result_dir / "metrics.parquet")
+    runs = metrics.drop_duplicates("run_id")[["run_id", "controller", "scenario", "seed"]]
+    ratios = runs.assign(metric="time_ratio", signal="", unit="-",
+                         value=[1e-3 * (i + 1) for i in range(len(runs))], relative=1.0)
+    pd.concat([metrics, ratios]).to_parquet(result_dir / "metrics.parquet", index=False)
+    return result_dir, build_report(result_dir).read_text(), seconds, ratios
+
+
+def test_controller_parameters_with_units(designed):
+    _, report, _, _ = designed
+    part = report.split("## Controllers", 1)[1].split("\n## ", 1)[0]
+    pid = {row[0]: row[1:] for row in [r for t in tables(part.split("### `pid`")[1])
+                                       for r in [[k, *v] for k, v in t.items()]]}
+    # units from the pid's params schema: kp in input unit / output unit, times in s
+    assert pid["loops[pe -> N_comp].kp"] == ["-0.004", "rpm/Pa", "study"]
+    assert pid["loops[pe -> N_comp].ti"] == ["1.1", "s", "study"]
+    assert pid["loops[SH -> valve].tau_c"] == ["20", "s", "study"]
+    assert "loops[SH -> valve].output" not in pid  # the loop's signals are its label
+    # the cached design: one row per loop; the 9 x 4 x 4 bank is no parameter to print
+    assert pid["kc [pe -> N_comp]"] == ["-0.004", "—", "design"]
+    assert pid["ti [SH -> valve]"] == ["2.4", "s", "design"]
+    assert not any(key.startswith("bank") for key in pid)
+    (hinf,) = tables(part.split("### `hinf`")[1].split("### `pid`")[0])
+    assert hinf["noise"] == ["[5000, 0.5]", "—", "study"]
+    assert hinf["schedule_filter"] == ["1", "s", "study"]
+    assert not any(key.startswith("kc") for key in hinf)  # it records a design summary
+
+
+def test_compute_section_and_no_time_ratio_among_quality_indices(designed):
+    _, report, seconds, ratios = designed
+    for scenario in SCENARIOS:
+        for table in tables(section(report, scenario)):
+            assert not any("time_ratio" in cell for cell in table["header"])
+    compute = report.split("## Compute", 1)[1].split("\n## ", 1)[0]
+    (table,) = tables(compute)
+    assert table["header"] == ["runs", "controller [s/run]", "plant [s/run]", "time ratio",
+                               "largest time ratio"]
+    for controller in CONTROLLERS:
+        ids = [rid for rid in seconds if rid.startswith(f"{controller}__")]
+        values = ratios[ratios["controller"] == controller]["value"].tolist()
+        mean, half = _t_interval(values)
+        assert table[f"`{controller}`"] == [
+            str(len(ids)), f"{np.mean([seconds[i][0] for i in ids]):.3g}",
+            f"{np.mean([seconds[i][1] for i in ids]):.3g}", f"{mean:.3g} ± {half:.3g}",
+            f"{max(values):.3g}"]
