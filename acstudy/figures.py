@@ -164,8 +164,8 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
                 ax.plot(high if side == "right" else low, row, ">" if side == "right" else "<",
                         color=color, ms=7, clip_on=False)
     ax.axvline(1.0, color="black", lw=1.0, label=f"baseline {baseline} = 1")
-    for side, text in (("left", "< at the left edge: 0 (no bar on a log axis)"),
-                       ("right", "> at the right edge: infinite")):
+    for side, text in (("left", "0, at the left edge (no bar on a log axis)"),
+                       ("right", "infinite, at the right edge")):
         if side in edges:
             ax.add_line(Line2D([], [], color="black", marker="<" if side == "left" else ">",
                                ls="none", label=text))
@@ -174,7 +174,11 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     ax.set_xlabel(f"value / value of {baseline} (lower is better for J, errors, effort)")
     ax.set_title(f"{scenario}: relative to the baseline")
     ax.grid(True, axis="x", alpha=0.3)
-    _legend_outside(ax)
+    handles, labels = ax.get_legend_handles_labels()  # below: the bars keep the width
+    order = sorted(range(len(labels)), key=lambda i: labels[i] not in controllers)
+    fig.legend([handles[i] for i in order], [labels[i] for i in order],
+               loc="outside lower center", ncols=min(3, len(handles)), fontsize="small",
+               frameon=False)
     return fig
 
 

@@ -1,7 +1,7 @@
 """The study report's controller tables: every controller's chosen parameters in their units
-(the study's params, with the units of the controller's params schema, and, for a controller
-without a design summary, the small arrays of its cached design, e.g. a PID's gains per loop),
-and per scenario the design figures the runs recorded (``DesignSummary``)."""
+(the study's params with the units of the controller's params schema; the design figures its
+runs recorded, ``DesignSummary``, or without them the small arrays of its cached design, e.g.
+a PID's gains per loop), and per scenario the designs' gammas side by side."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ DESIGN_DIR = "cache/controllers"  # a controller's cached designs: NAME-<16 hex>
 MAX_DESIGN_VALUES = 8  # larger cached arrays (matrices, banks) are not parameters to print
 # a unit written in words in a params description: "input unit / output unit", "its unit / s"
 _WORDED_UNIT = re.compile(r"(input|output|its) unit(?:\s*/\s*(input|output) unit)?"
-                          r"(?:\s*(/\s*s(?:\^\d)?))?")
+                          r"(?:\s*(/\s*s(?:\^\d)?|per second))?")
 
 
 def _schema(plugin: str) -> dict[str, tuple[str, str]]:
@@ -48,7 +48,7 @@ def _unit(field: tuple[str, str] | None, signals: dict[str, str],
             first = signals.get(entry[match.group(1)], "")
             second = signals.get(entry.get(match.group(2) or "", ""), "")
             if first and (second or not match.group(2)):
-                per = (match.group(3) or "").replace(" ", "")
+                per = (match.group(3) or "").replace(" ", "").replace("persecond", "/s")
                 return first + (f"/{second}" if second else "") + per
     return ""
 
@@ -142,21 +142,44 @@ def _cached_rows(result_dir: Path, controller: str, params: dict, schema: dict,
     return rows
 
 
+_BRACKETED_UNIT = re.compile(r"^(.*) \[([^\]]+)\]$")  # "pe: layer phi [Pa]"
+
+
+def _summary_rows(runs: list[dict], controller: str) -> list[list[str]]:
+    """The design figures the controller's runs recorded (``DesignSummary``; a unit in
+    brackets at a figure's end goes to the unit column): once when every scenario's first
+    run recorded the same, else per scenario."""
+    firsts: dict[str, dict] = {}
+    for run in runs:
+        if run["controller"] == controller and run.get("design"):
+            firsts.setdefault(run["scenario"], run["design"])
+    same = len({tuple(sorted(d.items())) for d in firsts.values()}) == 1
+    rows = []
+    for scenario, design in firsts.items():
+        for key, value in design.items():
+            match = _BRACKETED_UNIT.match(key)
+            name, unit = match.groups() if match else (key, "—")
+            rows.append([name, number(value), unit,
+                         "design figure" + ("" if same else f", `{scenario}`")])
+        if same:
+            break
+    return rows
+
+
 def parameters_section(result_dir: Path, manifest: dict, declaration: dict,
                        signals: dict[str, str]) -> list[str]:
     """Markdown lines: per controller, its params as the study gave them (defaults filled in)
-    with their units and, without a design summary in its runs, its cached designs' small
-    arrays. ``signals``: signal name -> SI unit (the traces')."""
+    with their units, then the design figures its runs recorded or, without any, its cached
+    designs' small arrays. ``signals``: signal name -> SI unit (the traces')."""
     declared = declaration.get("controllers") or {}
-    summarized = {r["controller"] for r in manifest["runs"] if r.get("design")}
     out = []
     for controller in manifest["controllers"]:
         spec = declared.get(controller) or {}
         params = spec.get("params") or {}
         schema = _schema(spec.get("plugin", ""))
         rows = _declared_rows(params, schema, signals)
-        if controller not in summarized:
-            rows += _cached_rows(result_dir, controller, params, schema, signals)
+        designed = _summary_rows(manifest["runs"], controller)
+        rows += designed or _cached_rows(result_dir, controller, params, schema, signals)
         baseline = " (baseline)" if controller == manifest.get("baseline") else ""
         out += ["", f"### `{controller}`: plugin `{spec.get('plugin', '?')}`{baseline}", ""]
         out += [markdown_table(["parameter", "value", "unit", "from"], rows,
@@ -166,16 +189,16 @@ def parameters_section(result_dir: Path, manifest: dict, declaration: dict,
     return ["", "## Controllers", "",
             "Each controller's params as the study set them (defaults filled in), with the "
             "unit of its params schema (— where it has none: a name, a count, a "
-            "dimensionless number or a value the schema gives no unit), and for a controller "
-            "that records no design figures the values of its cached design (a vector as "
-            "long as a list in its params, one row per entry). Design figures recorded by the "
-            "runs are under each scenario.", *out]
+            "dimensionless number or a value the schema gives no unit); then the design "
+            "figures its runs recorded or, for a controller that records none, the values of "
+            "its cached design (a vector as long as a list in its params, one row per entry).",
+            *out]
 
 
 def design_table(runs: list[dict]) -> list[str]:
-    """Controllers' design figures (``design_summary``), one row per controller (first seed);
-    where two or more report a ``gamma``, a column with each gamma over the largest; where a
-    design has a digest (``design_digest``: equal digests, equal designs), a last column."""
+    """Per controller whose runs of a scenario record a ``gamma`` or a design digest
+    (``design_digest``: equal digests, equal designs): its gamma, over the largest where two
+    or more report one, and its digest (first seed)."""
     designs: dict[str, dict[str, float]] = {}
     digests: dict[str, str] = {}
     for run in runs:
@@ -183,22 +206,23 @@ def design_table(runs: list[dict]) -> list[str]:
             designs[run["controller"]] = run["design"]
             if run.get("design_digest"):
                 digests[run["controller"]] = run["design_digest"]
+    designs = {c: d for c, d in designs.items() if "gamma" in d or c in digests}
     if not designs:
         return []
-    keys = list(dict.fromkeys(k for design in designs.values() for k in design))
-    rows = [[f"`{c}`"] + [number(d[k]) if k in d else "—" for k in keys]
-            + ([f"`{digests[c]}`" if c in digests else "—"] if digests else [])
-            for c, d in designs.items()]
-    header = ["controller", *keys] + (["digest"] if digests else [])
     reference = _gamma_reference(designs)
-    if reference is not None:  # each design's gamma against the largest one
-        column = keys.index("gamma") + 2
-        header.insert(column, f"gamma / gamma of `{reference}`")
-        top = designs[reference]["gamma"]
-        for row, design in zip(rows, designs.values()):
-            row.insert(column, number(design["gamma"] / top, ".3f")
-                       if _positive_number(design.get("gamma")) else "—")
+    header = ["controller", "gamma"]
+    if reference is not None:
+        header.append(f"gamma / gamma of `{reference}`")
+    header += ["digest"] if digests else []
+    rows = []
+    for c, d in designs.items():
+        row = [f"`{c}`", number(d["gamma"]) if "gamma" in d else "—"]
+        if reference is not None:
+            row.append(number(d["gamma"] / designs[reference]["gamma"], ".3f")
+                       if _positive_number(d.get("gamma")) else "—")
+        rows.append(row + ([f"`{digests[c]}`" if c in digests else "—"] if digests else []))
     return ["", "### Controller designs", "",
+            "The design figures are under Controllers; the gammas side by side:", "",
             markdown_table(header, rows, ["l"] + ["r"] * (len(header) - 1))]
 
 

@@ -293,16 +293,23 @@ def test_design_table_puts_each_gamma_over_the_largest(tmp_path):
     report = _report_with_designs(tmp_path, {"hinf": {"gamma": 2.5, "gamma_opt": 2.2},
                                              "pid": {"gamma": 12.5, "gamma_opt": 11.0}})
     design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
-    assert design and design[0]["header"] == ["gamma", "gamma / gamma of `pid`", "gamma_opt"]
-    assert design[0]["`hinf`"] == ["2.5", "0.200", "2.2"]
-    assert design[0]["`pid`"] == ["12.5", "1.000", "11"]
+    assert design and design[0]["header"] == ["gamma", "gamma / gamma of `pid`"]
+    assert design[0]["`hinf`"] == ["2.5", "0.200"]
+    assert design[0]["`pid`"] == ["12.5", "1.000"]
 
 
-def test_design_table_without_a_second_gamma_has_no_ratio(tmp_path):
-    report = _report_with_designs(tmp_path, {"hinf": {"gamma": 2.5}, "pid": {"states": 2.0}})
+def test_design_figures_under_controllers_without_a_second_gamma_no_ratio(tmp_path):
+    report = _report_with_designs(tmp_path, {"hinf": {"gamma": 2.5, "b: layer phi [Pa]": 3.0},
+                                             "pid": {"states": 2.0}})
     design = [t for t in tables(section(report, "step")) if t["header"][0] == "gamma"]
-    assert design and design[0]["header"] == ["gamma", "states"]
+    assert design and design[0]["header"] == ["gamma"] and "`pid`" not in design[0]
     assert "gamma of" not in report
+    controllers = report.split("## Controllers", 1)[1].split("\n## ", 1)[0]
+    (hinf,) = tables(controllers.split("### `hinf`")[1].split("### `pid`")[0])
+    assert hinf["gamma"] == ["2.5", "—", "design figure"]
+    assert hinf["b: layer phi"] == ["3", "Pa", "design figure"]  # every scenario the same
+    (pid,) = tables(controllers.split("### `pid`")[1])
+    assert pid["states"] == ["2", "—", "design figure"]
 
 
 # -- the verdict across scenarios, from known J values -----------------------------------------
@@ -444,9 +451,10 @@ def test_summary_draws_zero_and_infinity_as_edge_markers():
     rows = [t.get_text() for t in ax.get_yticklabels()]
     assert markers["<"].get_ydata()[0] == pytest.approx(rows.index("settling_time"))
     assert markers[">"].get_ydata()[0] == pytest.approx(rows.index("excursion"))
-    legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert "< at the left edge: 0 (no bar on a log axis)" in legend
-    assert "> at the right edge: infinite" in legend
+    (legend,) = fig.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert "0, at the left edge (no bar on a log axis)" in texts
+    assert "infinite, at the right edge" in texts
 
 
 def test_summary_figure_leaves_compute_metrics_out():
