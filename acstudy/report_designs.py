@@ -107,38 +107,53 @@ def _declared_rows(params: dict, schema: dict, signals: dict[str, str]) -> list[
     return rows
 
 
+def _cached_designs(result_dir: Path, controller: str) -> list[dict[str, np.ndarray]]:
+    """The distinct small numeric arrays (scalars and vectors of at most ``MAX_DESIGN_VALUES``)
+    of the controller's readable cached designs, those shaped like the first."""
+    designs: list[dict[str, np.ndarray]] = []
+    for path in sorted(Path(result_dir, DESIGN_DIR).glob(f"{controller}-*.npz")):
+        if not re.fullmatch(rf"{re.escape(controller)}-[0-9a-f]{{16}}", path.stem):
+            continue  # another controller's whose name starts with this one's
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files if data[k].dtype.kind in "fiu"
+                          and data[k].ndim <= 1 and data[k].size <= MAX_DESIGN_VALUES}
+        except Exception:  # damaged: the run rebuilds it, the report leaves it out
+            continue
+        shape = {k: v.shape for k, v in arrays.items()}
+        if arrays and (not designs or shape == {k: v.shape for k, v in designs[0].items()}) \
+                and not any(all(np.array_equal(v, d[k]) for k, v in arrays.items())
+                            for d in designs):
+            designs.append(arrays)
+    return designs
+
+
 def _cached_rows(result_dir: Path, controller: str, params: dict, schema: dict,
                  signals: dict[str, str]) -> list[list[str]]:
-    """The small arrays of the controller's cached designs; a vector as long as a list of
-    tables in the params (e.g. loops) one row per entry, labelled like it."""
-    files = sorted(Path(result_dir, DESIGN_DIR).glob(f"{controller}-*.npz"),
-                   key=lambda p: p.stat().st_mtime, reverse=True)
-    files = [p for p in files if re.fullmatch(rf"{re.escape(controller)}-[0-9a-f]{{16}}",
-                                              p.stem)]
+    """The small arrays of the controller's cached designs, a vector as long as a list of
+    tables in the params (e.g. loops) one row per entry, labelled like it; over several
+    designs (e.g. one per operating point or variant) the range of each value."""
+    designs = _cached_designs(result_dir, controller)
+    if not designs:
+        return []
     lists = {k: v for k, v in params.items()
              if isinstance(v, list) and v and all(isinstance(e, dict) for e in v)}
-    rows, seen = [], set()
-    for path in files:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files if data[k].dtype.kind in "fiu"
-                      and data[k].ndim <= 1 and data[k].size <= MAX_DESIGN_VALUES}
-        key = tuple((k, tuple(np.ravel(v))) for k, v in arrays.items())
-        if not arrays or key in seen:
-            continue
-        seen.add(key)
-        source = f"design `{path.name}`" if len(files) > 1 else "design"
-        for name, values in arrays.items():
-            entries = [(n, e) for n, e in lists.items() if len(e) == values.size]
-            if values.ndim == 1 and entries:
-                list_name, items = entries[0]
-                for item, value in zip(items, values):
-                    label, pair = _entry_label(item)
-                    unit = _unit(schema.get(f"{list_name}[].{name}"), signals, pair)
-                    rows.append([f"{name} [{label}]", number(float(value)), unit or "—",
-                                 source])
-            else:
-                rows.append([name, _cell(np.ravel(values).tolist() if values.ndim else
-                                         float(values)), "—", source])
+    source = "design" if len(designs) == 1 else f"{len(designs)} cached designs"
+    rows = []
+    for name, first in designs[0].items():
+        stacked = np.array([np.ravel(d[name]) for d in designs], dtype=float)
+        cells = [number(lo) if lo == hi else f"{number(lo)} to {number(hi)}"
+                 for lo, hi in zip(stacked.min(axis=0), stacked.max(axis=0))]
+        entries = [(n, e) for n, e in lists.items() if len(e) == first.size]
+        if first.ndim == 1 and entries:
+            list_name, items = entries[0]
+            for item, cell in zip(items, cells):
+                label, pair = _entry_label(item)
+                unit = _unit(schema.get(f"{list_name}[].{name}"), signals, pair)
+                rows.append([f"{name} [{label}]", cell, unit or "—", source])
+        else:
+            rows.append([name, cells[0] if first.ndim == 0 else "[" + ", ".join(cells) + "]",
+                         "—", source])
     return rows
 
 

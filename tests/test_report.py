@@ -487,6 +487,15 @@ def designed(tmp_path_factory) -> tuple[Path, str]:
     cache.mkdir(parents=True)
     np.savez(cache / "pid-0123456789abcdef.npz", kc=np.array([-0.004, -0.11]),
              ti=np.array([1.1, 2.4]), bank=np.zeros((9, 4, 4)))
+    # designed at another operating point: its kc on pe differs; the same design twice counts
+    # once, a damaged file and another controller's (pid-fast) are left out
+    np.savez(cache / "pid-fedcba9876543210.npz", kc=np.array([-0.005, -0.11]),
+             ti=np.array([1.1, 2.4]), bank=np.ones((9, 4, 4)))
+    np.savez(cache / "pid-00000000000000aa.npz", kc=np.array([-0.005, -0.11]),
+             ti=np.array([1.1, 2.4]))
+    (cache / "pid-1111111111111111.npz").write_bytes(b"PK\x03\x04 truncated")
+    np.savez(cache / "pid-fast-0123456789abcdef.npz", kc=np.array([9.0, 9.0]),
+             ti=np.array([9.0, 9.0]))
     manifest = json.loads((result_dir / "manifest.json").read_text())
     seconds = {}
     for index, run in enumerate(manifest["runs"]):
@@ -520,9 +529,11 @@ def test_controller_parameters_with_units(designed):
     assert pid["loops[pe -> N_comp].ti"] == ["1.1", "s", "study"]
     assert pid["loops[SH -> valve].tau_c"] == ["20", "s", "study"]
     assert "loops[SH -> valve].output" not in pid  # the loop's signals are its label
-    # the cached design: one row per loop; the 9 x 4 x 4 bank is no parameter to print
-    assert pid["kc [pe -> N_comp]"] == ["-0.004", "—", "design"]
-    assert pid["ti [SH -> valve]"] == ["2.4", "s", "design"]
+    # the cached designs: one row per loop, the range over the two distinct designs; the
+    # 9 x 4 x 4 bank is no parameter to print
+    assert pid["kc [pe -> N_comp]"] == ["-0.005 to -0.004", "—", "2 cached designs"]
+    assert pid["kc [SH -> valve]"] == ["-0.11", "—", "2 cached designs"]
+    assert pid["ti [SH -> valve]"] == ["2.4", "s", "2 cached designs"]
     assert not any(key.startswith("bank") for key in pid)
     (hinf,) = tables(part.split("### `hinf`")[1].split("### `pid`")[0])
     assert hinf["noise"] == ["[5000, 0.5]", "—", "study"]
