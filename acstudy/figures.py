@@ -48,11 +48,12 @@ MAX_TICKS = 7  # labelled ticks on the summary's log axis
 
 def save_figure(fig: Figure, path: Path) -> None:
     """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it (same name, .svg),
-    atomically; the SVG is byte-identical for the same figure (fixed hash salt, no date)."""
+    atomically; the SVG is byte-identical for the same figure (fixed hash salt, no date).
+    SVG curves are simplified within 0.5 px (default 1/9): noisy traces stay small."""
     FigureCanvasAgg(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
-    with matplotlib.rc_context({"svg.hashsalt": "acstudy"}), \
+    with matplotlib.rc_context({"svg.hashsalt": "acstudy", "path.simplify_threshold": 0.5}), \
             atomic_path(path.with_suffix(".svg")) as tmp:
         fig.savefig(tmp, format="svg", metadata={"Date": None})
 
@@ -159,16 +160,14 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
                 label=controller)  # from the baseline's 1: left is less, right more
         for value, row in zip(values, rows):
             if value == math.inf or (log and value <= 0):
-                side = "right" if value == math.inf else "left"
-                edges.add(side)
-                ax.plot(high if side == "right" else low, row, ">" if side == "right" else "<",
-                        color=color, ms=7, clip_on=False)
+                x, marker = (high, ">") if value == math.inf else (low, "<")
+                edges.add(marker)
+                ax.plot(x, row, marker, color=color, ms=7, clip_on=False)
     ax.axvline(1.0, color="black", lw=1.0, label=f"baseline {baseline} = 1")
-    for side, text in (("left", "0, at the left edge (no bar on a log axis)"),
-                       ("right", "infinite, at the right edge")):
-        if side in edges:
-            ax.add_line(Line2D([], [], color="black", marker="<" if side == "left" else ">",
-                               ls="none", label=text))
+    for marker, text in (("<", "0, at the left edge (no bar on a log axis)"),
+                         (">", "infinite, at the right edge")):
+        if marker in edges:
+            ax.add_line(Line2D([], [], color="black", marker=marker, ls="none", label=text))
     ax.set_yticks(positions, [f"{m} {s}".strip() for m, s in keys])
     ax.invert_yaxis()
     ax.set_xlabel(f"value / value of {baseline} (lower is better for J, errors, effort)")
