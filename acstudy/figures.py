@@ -14,8 +14,7 @@ display units (``acstudy.display``) and controller colours:
 and, in a study with several variants, the spread of J over the variants and seeds
 (``variant_figure``).
 
-Legends sit outside the axes, right of the curves. Every figure is written as PNG (``DPI``)
-and SVG beside it.
+Legends sit outside the axes. Every figure is written as PNG (``DPI``) and SVG beside it.
 """
 
 from __future__ import annotations
@@ -47,9 +46,8 @@ MAX_TICKS = 7  # labelled ticks on the summary's log axis
 
 
 def save_figure(fig: Figure, path: Path) -> None:
-    """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it (same name, .svg),
-    atomically; the SVG is byte-identical for the same figure (fixed hash salt, no date).
-    SVG curves are simplified within 0.5 px (default 1/9): noisy traces stay small."""
+    """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it, atomically; the SVG is
+    the same bytes for the same figure (no date), its curves simplified within 0.5 px."""
     FigureCanvasAgg(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
@@ -248,6 +246,9 @@ def scenario_figures(
             ax.set_title(_label(name, units[column]), fontsize="small")
             ax.tick_params(labelsize="x-small")
             ax.grid(True, alpha=0.3)
+            low, high = ax.get_ylim()  # flat within rounding: no offset notation on the noise
+            if 0 < high - low <= 1e-9 * abs(low + high):
+                ax.set_ylim(sorted((low + high) / 2 * np.array([0.99, 1.01])))
         for ax in axes[len(panels):]:
             ax.set_visible(False)
         for ax in axes[max(0, len(panels) - columns):len(panels)]:  # last in each column

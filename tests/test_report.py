@@ -558,3 +558,31 @@ def test_compute_section_and_no_time_ratio_among_quality_indices(designed):
             str(len(ids)), f"{np.mean([seconds[i][0] for i in ids]):.3g}",
             f"{np.mean([seconds[i][1] for i in ids]):.3g}", f"{mean:.3g} ± {half:.3g}",
             f"{max(values):.3g}"]
+
+
+def test_flat_panel_has_no_offset_notation(result_dir):
+    """A signal constant up to rounding (e.g. the refrigerant charge) reads as its value, not
+    as an offset plus 1e-13 ticks."""
+    from dataclasses import replace
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from acstudy import figures
+    from acstudy.stored import load_manifest, read_declaration, read_traces
+    from acstudy.traces import layout, study_units
+
+    manifest = load_manifest(result_dir)
+    traces = [t for t in read_traces(result_dir, manifest) if t.run["scenario"] == "step"]
+    flat = [replace(t, columns={**t.columns, "output/T_eo": 281.0 + 1e-13 * np.sin(t.time)})
+            for t in traces]
+    drawn = {}
+    figures.scenario_figures(manifest, "step", flat,
+                             layout(manifest, read_declaration(result_dir), "step", flat),
+                             study_units(flat), pd.DataFrame(columns=["controller", "metric",
+                                                                      "signal", "relative"]),
+                             lambda fig, name, caption: drawn.update({name: fig}))
+    FigureCanvasAgg(drawn["others"]).draw()
+    (panel,) = [ax for ax in drawn["others"].axes if ax.get_title() == "T_eo [degC]"]
+    assert panel.yaxis.get_offset_text().get_text() == ""
+    low, high = panel.get_ylim()
+    assert low < 281.0 - 273.15 < high and high - low == pytest.approx(0.02 * 7.85, rel=1e-3)
