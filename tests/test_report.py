@@ -586,3 +586,19 @@ def test_flat_panel_has_no_offset_notation(result_dir):
     assert panel.yaxis.get_offset_text().get_text() == ""
     low, high = panel.get_ylim()
     assert low < 281.0 - 273.15 < high and high - low == pytest.approx(0.02 * 7.85, rel=1e-3)
+
+
+def test_verdict_averages_each_seed_over_the_variants():
+    from acstudy.report_tables import verdict
+
+    manifest, metrics = _known_result()
+    hot = metrics.assign(variant="hot", relative=metrics["relative"] * 3.0)
+    hot["run_id"] = hot["run_id"] + "--hot"
+    manifest["runs"] += [{**r, "run_id": r["run_id"] + "--hot", "variant": "hot"}
+                         for r in manifest["runs"]]
+    table = {row["controller"]: row for row in
+             verdict(manifest, pd.concat([metrics, hot])).to_dict("records")}
+    for c, by_scenario in KNOWN_J.items():  # (J + 3 J) / 2 per seed
+        mean, half = _t_interval([2.0 * j for j in by_scenario["a"]])
+        assert table[c][("a", "mean")] == pytest.approx(mean, rel=1e-12)
+        assert table[c][("a", "half")] == pytest.approx(half, rel=1e-12)
