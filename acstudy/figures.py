@@ -30,7 +30,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import NullFormatter, NullLocator
+from matplotlib.ticker import NullLocator
 
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
@@ -135,17 +135,17 @@ def summary_figure(manifest: dict, scenario: str, metrics: pd.DataFrame) -> Figu
     fig = Figure(figsize=(WIDTH, 0.9 + 0.28 * len(keys) * max(1, len(controllers)) ** 0.5),
                  layout="constrained")
     ax = fig.subplots()
-    finite = [v for v in means.to_numpy() if np.isfinite(v) and v > 0] + [1.0]
-    log = max(finite) / min(finite) > 4
+    values = means.to_numpy(dtype=float)
+    finite = [v for v in values if np.isfinite(v) and v > 0] + [1.0]
+    log = max(finite) / min(finite) > 4 and not (values < 0).any()  # a negative ratio: linear
     low, high = min(finite) / 1.25, max(finite) * 1.25
     if log:
         ax.set_xscale("log")
         ticks = log_ticks(low, high)
         ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
         ax.xaxis.set_minor_locator(NullLocator())
-        ax.xaxis.set_minor_formatter(NullFormatter())
     else:
-        low = min(low, 0.0)
+        low = min(0.0, 1.1 * np.min(values[np.isfinite(values)], initial=0.0))
     ax.set_xlim(low, high)
     positions = np.arange(len(keys))
     edges: set[str] = set()

@@ -602,3 +602,15 @@ def test_verdict_averages_each_seed_over_the_variants():
         mean, half = _t_interval([2.0 * j for j in by_scenario["a"]])
         assert table[c][("a", "mean")] == pytest.approx(mean, rel=1e-12)
         assert table[c][("a", "half")] == pytest.approx(half, rel=1e-12)
+
+
+def test_summary_with_a_negative_ratio_is_linear_and_shows_it():
+    from acstudy.figures import summary_figure
+
+    fig = summary_figure({"baseline": "pid", "controllers": ["hinf", "pid"]}, "s",
+                         _relative({"J": 0.8, "min_SH": -0.5, "IAVU": 6.0}))
+    (ax,) = fig.axes
+    assert ax.get_xscale() == "linear"
+    low, high = ax.get_xlim()
+    assert low <= -0.5 and high >= 6.0
+    assert sorted(round(p.get_width(), 9) for p in ax.patches) == [-1.5, -0.2, 5.0]
