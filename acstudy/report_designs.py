@@ -65,12 +65,13 @@ def _flatten(value, path: str, field: str, schema: dict, entry: dict[str, str]):
     under ``value``: a table keyed by signal names (``surfaces.pe``, ``rate_limits.Nc``) names
     the signal its values apply to ("its"; "output" for a tracked output's entry)."""
     if isinstance(value, dict):
-        entries = any(k.startswith(f"{field}[*]") for k in schema)
+        models = any(k.startswith(f"{field}[*]") for k in schema)  # a table of params models
+        numbers = field in schema and not any(k.startswith(f"{field}.") for k in schema)
         for key, item in value.items():
-            child = f"{field}[*]" if entries else (field if field in schema and not any(
-                k.startswith(f"{field}.") for k in schema) else f"{field}.{key}".lstrip("."))
-            signals = {"its": key, "output": key} if child != f"{field}.{key}".lstrip(".") \
-                else {}
+            if models or numbers:  # keyed by signal name
+                child, signals = f"{field}[*]" if models else field, {"its": key, "output": key}
+            else:  # a nested params model
+                child, signals = f"{field}.{key}" if field else key, {}
             yield from _flatten(item, f"{path}.{key}" if path else key, child, schema,
                                 {**entry, **signals})
     elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):

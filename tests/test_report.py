@@ -1,4 +1,6 @@
-"""report.md + figures of a fabricated study result: tables, failures, figures, fragments."""
+"""report.md + figures of a fabricated study result: tables, failures, figures (PNG and SVG),
+fragments; the verdict across scenarios from known J values, the summary figure's axes, the
+controllers' parameters and the compute section."""
 
 from __future__ import annotations
 
