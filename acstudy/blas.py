@@ -20,9 +20,8 @@ from contextlib import contextmanager
 
 from threadpoolctl import threadpool_limits
 
-#: what OpenBLAS, MKL, BLIS and OpenMP read when they load
-ENVIRONMENT = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "BLIS_NUM_THREADS": "1",
-               "OMP_NUM_THREADS": "1"}
+#: what OpenBLAS, MKL, BLIS and OpenMP read when they load (each set to 1)
+ENVIRONMENT = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 @contextmanager
@@ -30,7 +29,7 @@ def one_blas_thread() -> Iterator[None]:
     """Inside: every BLAS loaded (or loaded later, here or in a child process) on one thread;
     the environment is restored on exit (libraries loaded inside keep their one thread)."""
     saved = {name: os.environ.get(name) for name in ENVIRONMENT}
-    os.environ.update(ENVIRONMENT)
+    os.environ.update(dict.fromkeys(ENVIRONMENT, "1"))
     try:
         with threadpool_limits(limits=1):
             yield
