@@ -7,34 +7,16 @@ import importlib.util
 import json
 import os
 import sys
-from contextlib import nullcontext
 from pathlib import Path
-from types import MappingProxyType
 
 from acstudy import __version__
+from acstudy.cli_help import COMMANDS, DESCRIPTION, EPILOG, STUDY_HELP
 from acstudy.study import InputError
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_INVALID = 0, 1, 2
 EXIT_BROKEN_PLUGIN = 1  # `acstudy plugins`: some plugin is broken
 #: s to wait for a Dask scheduler to answer before giving up
 SCHEDULER_TIMEOUT = 3.0
-
-
-def _progress_printer():
-    """Rich progress bar on a terminal, plain log lines otherwise."""
-    if not sys.stderr.isatty():
-        def say(message, done=None, total=None):
-            print(message, file=sys.stderr, flush=True)
-        return say, None
-    from rich.progress import Progress
-    progress = Progress(transient=False)
-    task = progress.add_task("runs", total=None)
-
-    def say(message, done=None, total=None):
-        progress.console.log(message)
-        if total is not None:
-            progress.update(task, completed=done, total=total)
-    return say, progress
 
 
 def cmd_run(args) -> int:
@@ -45,18 +27,19 @@ def cmd_run(args) -> int:
     except InputError as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
-    say, bar = _progress_printer()
+    from acstudy.progress import console_display
+    display = console_display()
     try:
-        with bar if bar is not None else nullcontext():
+        with display:
             results = run(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                          force=args.force, progress=say)
+                          force=args.force, progress=display)
     except (InputError, ResultsBusy) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
         print("interrupted: completed runs are kept; run again to resume", file=sys.stderr)
         return 130
-    print(f"results in {results.directory}", file=sys.stderr)
+    display.finish(results)
     return EXIT_RUN_FAILED if results.failed else EXIT_OK
 
 
@@ -323,61 +306,6 @@ def _jobs(text: str) -> int:
     if jobs < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {jobs}")
     return jobs
-
-
-DESCRIPTION = """\
-Comparative studies of automotive air-conditioning control: a study file (TOML) declares a
-plant, design models, controllers and scenarios; acstudy runs every controller x scenario x
-variant x seed in closed loop and writes metrics, a report and a Rerun recording."""
-EPILOG = """\
-examples:
-  acstudy run studies/lti-demo.toml         run a study into results/lti-demo/
-  acstudy validate studies/lti-demo.toml    check a study file without running it
-  acstudy COMMAND --help                    one command's options and examples"""
-STUDY_HELP = "the study file (TOML, see README.md), e.g. studies/lti-demo.toml"
-#: per subcommand: (help line, the end of its --help: examples)
-COMMANDS = MappingProxyType({
-    "run": ("run a study", """\
-examples:
-  acstudy run studies/lti-demo.toml
-      results in results/lti-demo/ (report.md, metrics.parquet, recording.rrd)
-  acstudy run studies/paper-global-tracking.toml -o /tmp/out -j 2
-      two worker processes, results in /tmp/out/paper-global-tracking/
-
-exit codes: 0 every run ok; 1 some run failed (the others finish and are written); 2
-invalid study or argument, or results directory in use (nothing is run); 130 interrupted"""),
-    "validate": ("check a study file (exit 0 or 2)", """\
-example:
-  acstudy validate studies/lti-demo.toml
-      prints "studies/lti-demo.toml: valid, 8 runs", or each error as FILE: key.path: message"""),
-    "schema": ("print the study file's JSON schema", """\
-example:
-  acstudy schema > study-schema.json
-      the schema with every installed component's params, for an editor"""),
-    "params": ("one component's params: types, units, defaults (a plant's varying "
-               "parameters too)", """\
-examples:
-  acstudy params pid
-      the PID controller's params
-  acstudy params vcc-mbm --json
-      the A/C plant's params as JSON schema, with its varying parameters"""),
-    "plugins": ("list every plugin component (exit 1 if a plugin is broken)", """\
-examples:
-  acstudy plugins
-      kind, name, distribution, version and summary of every component
-  acstudy plugins --check --json
-      also import every component's code; machine-readable"""),
-    "view": ("open the Rerun viewer on a result", """\
-examples:
-  acstudy view results/lti-demo
-      the native viewer on the study's recording
-  acstudy view results/lti-demo --web --port 9090
-      the web viewer on localhost:9090 (until Ctrl-C)"""),
-    "report": ("rebuild report.md from stored results", """\
-example:
-  acstudy report results/lti-demo
-      rewrites results/lti-demo/report.md and figures/, prints the report's path"""),
-})
 
 
 def parser() -> argparse.ArgumentParser:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import errno
 import time
+from collections import deque
 from collections.abc import Callable
 from contextlib import closing
 from pathlib import Path
@@ -21,6 +22,7 @@ from acstudy import execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
 from acstudy.cache import result_path
 from acstudy.plugins import Registry, default_registry
+from acstudy.progress import Event, duration, first_line, run_line
 from acstudy.protocols import ReportingModel
 from acstudy.records import complete_record, failed_record, outputs_stamp, write_summary
 from acstudy.results import lock_results
@@ -38,7 +40,8 @@ def run_study(study_path: Path | str, out_root: Path | str, *, jobs: int = 1,
     Raises StudyError (nothing run) when the study file is invalid, ResultsBusy (nothing run)
     when another process holds the results directory, OSError when results cannot be written
     (files already there are left as they were). ``progress(message, done=None, total=None)``
-    is told what happens (done/total count finished runs).
+    is told what happens (done/total count finished runs; the messages are
+    ``acstudy.progress.Event``s, which also say what happened to a display).
     """
     say = progress or (lambda message, done=None, total=None: None)
     study_path, out_root = Path(study_path), Path(out_root)
@@ -104,7 +107,9 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         current = fragment.is_file() and fragment.read_text().startswith(stamp)
         if current and model_name not in needed:
             continue
-        say(f"model {model_name}: building (or loading from cache)")
+        step = f"model {model_name}"
+        say(Event(f"{step}: building (or loading from cache)", "step-started", name=step))
+        begun = time.monotonic()
         try:
             model = ws.model(model_name)
             if isinstance(model, ReportingModel) and not current:
@@ -114,7 +119,12 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
             _raise_if_disk_error(exc)
             model_errors[model_name] = f"model {model_name!r} could not be built: " \
                                        f"{type(exc).__name__}: {exc}"
-            say(model_errors[model_name])
+            say(Event(model_errors[model_name], "step-failed", name=step,
+                      seconds=time.monotonic() - begun, reason=model_errors[model_name]))
+        else:
+            seconds = time.monotonic() - begun
+            say(Event(f"{step}: ready in {duration(seconds)}", "step-done", name=step,
+                      seconds=seconds))
 
     records: dict[str, dict[str, Any]] = {}
     pending: list[RunSpec] = []
@@ -131,8 +141,10 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         on = ws.design_variant(spec.controller, spec.variant)
         pair = (spec.controller, spec.scenario, on)
         if pair not in designed:  # design once here so workers find it in the cache
-            say(f"controller {spec.controller} for {spec.scenario}"
-                + ("" if on == "nominal" else f" on {on}") + ": designing")
+            step = f"controller {spec.controller} for {spec.scenario}" \
+                   + ("" if on == "nominal" else f" on {on}")
+            say(Event(f"{step}: designing", "step-started", name=step))
+            begun = time.monotonic()
             try:
                 ws.controller(spec.controller, spec.scenario, variant=on)
                 designed[pair] = None
@@ -142,6 +154,14 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                 _raise_if_disk_error(exc)
                 designed[pair] = (f"controller {spec.controller!r} could not be built: "
                                   f"{type(exc).__name__}: {exc}")
+            seconds = time.monotonic() - begun
+            if designed[pair] is None:
+                say(Event(f"{step}: designed in {duration(seconds)}", "step-done", name=step,
+                          seconds=seconds))
+            else:
+                say(Event(f"{step}: failed after {duration(seconds)} "
+                          f"({first_line(designed[pair])})", "step-failed", name=step,
+                          seconds=seconds, reason=designed[pair]))
         if designed[pair] is not None:
             records[spec.run_id] = failed_record(ws, spec, designed[pair], out_dir)
             continue
@@ -149,13 +169,23 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
 
     ws.release_models()  # designs are cached: each run loads what it uses
     skipped = len(ws.study.runs) - len(pending)
-    say(f"{len(pending)} runs to do ({skipped} already complete or failed before running)",
-        done=0, total=len(pending))
+    parallel = _parallel(jobs, scheduler)
+    starts = scheduler is None  # in this process and on the pool, runs start in their order
+    say(Event(f"{len(pending)} runs to do ({skipped} already complete or failed before "
+              "running)", "runs-started", total=len(pending), parallel=parallel,
+              starts=starts), done=0, total=len(pending))
     specs = {spec.run_id: spec for spec in pending}
     tasks = [tasks_of[spec.run_id] for spec in pending]
-    parallel = _parallel(jobs, scheduler)
+    waiting, started_at = deque(pending), {}
+
+    def start_next() -> None:
+        spec = waiting.popleft()
+        started_at[spec.run_id] = time.monotonic()
+        say(Event(f"run {spec.run_id}: started", "run-started", run_id=spec.run_id))
     failed, started = 0, time.monotonic()
     with closing(execute.execute(tasks, jobs, scheduler, memo, say)) as outcomes:  # closing stops the workers
+        for _ in range(min(parallel, len(waiting)) if starts else 0):
+            start_next()
         for done, (task, ok, value) in enumerate(outcomes, start=1):
             spec = specs[task.run_id]
             if ok:
@@ -167,12 +197,17 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                                                   f"{value}", out_dir)
             records[spec.run_id] = record
             failed += record["status"] != "ok"
-            say(f"[{progress_line(done, failed, len(pending), parallel, started)}] "
-                f"{spec.run_id}: {record['status']}"
-                + (f" ({record['reason']})" if record.get("reason") else ""),
-                done=done, total=len(pending))
+            seconds = time.monotonic() - started_at.pop(spec.run_id) if starts else None
+            say(Event(run_line(spec.run_id, record["status"], seconds, record.get("reason"))
+                      + f" [{progress_line(done, failed, len(pending), parallel, started)}]",
+                      "run-done", run_id=spec.run_id, status=record["status"],
+                      reason=record.get("reason"), seconds=seconds, done=done, failed=failed,
+                      total=len(pending)), done=done, total=len(pending))
+            if starts and waiting:
+                start_next()
 
     ordered = [records[spec.run_id] for spec in ws.study.runs]
+    say(Event("writing the summary (metrics, manifest)", "writing"))
     write_summary(ws, ordered, registry, out_dir)
     stamp = outputs_stamp(out_dir, registry)
     stamp_path = out_dir / "cache" / "outputs.stamp"
@@ -180,6 +215,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
             and (out_dir / "recording.rrd").is_file() and (out_dir / "report.md").is_file()):
         from acstudy.report import build_report
         from acstudy.traces import write_recording
+        say(Event("writing the report and the recording", "writing"))
         write_recording(out_dir)
         build_report(out_dir)
         atomic_write_text(stamp_path, stamp)

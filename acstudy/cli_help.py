@@ -1,0 +1,58 @@
+"""The ``acstudy`` command's help: its description, and each subcommand's help line and
+examples."""
+
+from types import MappingProxyType
+
+DESCRIPTION = """\
+Comparative studies of automotive air-conditioning control: a study file (TOML) declares a
+plant, design models, controllers and scenarios; acstudy runs every controller x scenario x
+variant x seed in closed loop and writes metrics, a report and a Rerun recording."""
+EPILOG = """\
+examples:
+  acstudy run studies/lti-demo.toml         run a study into results/lti-demo/
+  acstudy validate studies/lti-demo.toml    check a study file without running it
+  acstudy COMMAND --help                    one command's options and examples"""
+STUDY_HELP = "the study file (TOML, see README.md), e.g. studies/lti-demo.toml"
+#: per subcommand: (help line, the end of its --help: examples)
+COMMANDS = MappingProxyType({
+    "run": ("run a study", """\
+examples:
+  acstudy run studies/lti-demo.toml
+      results in results/lti-demo/ (report.md, metrics.parquet, recording.rrd)
+  acstudy run studies/paper-global-tracking.toml -o /tmp/out -j 2
+      two worker processes, results in /tmp/out/paper-global-tracking/
+
+exit codes: 0 every run ok; 1 some run failed (the others finish and are written); 2
+invalid study or argument, or results directory in use (nothing is run); 130 interrupted"""),
+    "validate": ("check a study file (exit 0 or 2)", """\
+example:
+  acstudy validate studies/lti-demo.toml
+      prints "studies/lti-demo.toml: valid, 8 runs", or each error as FILE: key.path: message"""),
+    "schema": ("print the study file's JSON schema", """\
+example:
+  acstudy schema > study-schema.json
+      the schema with every installed component's params, for an editor"""),
+    "params": ("one component's params: types, units, defaults (a plant's varying "
+               "parameters too)", """\
+examples:
+  acstudy params pid
+      the PID controller's params
+  acstudy params vcc-mbm --json
+      the A/C plant's params as JSON schema, with its varying parameters"""),
+    "plugins": ("list every plugin component (exit 1 if a plugin is broken)", """\
+examples:
+  acstudy plugins
+      kind, name, distribution, version and summary of every component
+  acstudy plugins --check --json
+      also import every component's code; machine-readable"""),
+    "view": ("open the Rerun viewer on a result", """\
+examples:
+  acstudy view results/lti-demo
+      the native viewer on the study's recording
+  acstudy view results/lti-demo --web --port 9090
+      the web viewer on localhost:9090 (until Ctrl-C)"""),
+    "report": ("rebuild report.md from stored results", """\
+example:
+  acstudy report results/lti-demo
+      rewrites results/lti-demo/report.md and figures/, prints the report's path"""),
+})
