@@ -22,6 +22,7 @@ left). The simulated time of a running run is not shown: the per-sample loop rep
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -116,7 +117,8 @@ class LiveDisplay:
         self.runs: dict[str, Any] | None = None  # the runs-started fields, then the counts
         self.writing: str | None = None  # what is being written at the end
         self.live = Live(console=console, get_renderable=self._render, transient=True,
-                         refresh_per_second=self.REFRESH)
+                         refresh_per_second=self.REFRESH,
+                         redirect_stdout=sys.stdout.isatty())  # else stdout stays where it goes
 
     def __enter__(self) -> LiveDisplay:
         self.live.start()
@@ -180,16 +182,17 @@ class LiveDisplay:
         parts: list[Any] = [grid]
         if self.runs is not None:
             done, total, failed = self.runs["done"], self.runs["total"], self.runs["failed"]
-            running = len(self.running)
-            if not self.runs["starts"] and self.runs["parallel"] is not None:
-                running = min(self.runs["parallel"], total - done)
+            running: int | None = len(self.running)
+            if not self.runs["starts"]:  # on a Dask cluster: as many as it runs at once
+                parallel = self.runs["parallel"]
+                running = None if parallel is None else min(parallel, total - done)
             left = time_left(self.runs["since"], done, total, now)
             bar = Table.grid(padding=(0, 1))
             bar.add_row(Text("runs", style="bold"),
                         ProgressBar(total=max(total, 1), completed=done, width=30),
                         Text(f"{done}/{total}"),
                         Text(f"{failed} failed", style="red" if failed else "dim"),
-                        Text(f"{running} running"),
+                        Text("" if running is None else f"{running} running"),
                         Text("" if left is None or done == total
                              else f"about {duration(left)} left", style="cyan"))
             parts.append(bar)
