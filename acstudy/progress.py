@@ -18,6 +18,11 @@ Any other message is a plain ``str``. Two displays: :class:`PlainDisplay` (one l
 with the time since the start, for a pipe, CI or a log file) and :class:`LiveDisplay` (rich, on
 a terminal: the steps and runs in progress with their elapsed times, the runs' bar, the time
 left). The simulated time of a running run is not shown: the per-sample loop reports nothing.
+From Python, as ``acstudy run`` does::
+
+    with console_display() as show:
+        results = acstudy.run("studies/lti-demo.toml", progress=show)
+    show.finish(results)  # every failed run's reason, and the summary line
 """
 
 from __future__ import annotations
@@ -212,9 +217,11 @@ class LiveDisplay:
 
 
 def console_display(file: TextIO | None = None) -> PlainDisplay | LiveDisplay:
-    """The live display when ``file`` (default stderr) is a terminal, else plain lines."""
+    """The live display when ``file`` (default stderr) is a terminal, else plain lines (also
+    with FORCE_COLOR set: a log gets lines, not a redrawn screen)."""
     from rich.console import Console
-    console = Console(file=file, stderr=file is None)
-    if console.is_terminal and not console.is_dumb_terminal:
+    stream = sys.stderr if file is None else file
+    console = Console(file=stream)
+    if getattr(stream, "isatty", lambda: False)() and not console.is_dumb_terminal:
         return LiveDisplay(console)
-    return PlainDisplay(console.file)
+    return PlainDisplay(stream)

@@ -57,9 +57,10 @@ def clock(monkeypatch):
 
 
 def test_plain_lines_on_a_pipe_show_designs_runs_and_failures(failing_study, tmp_path):
+    """FORCE_COLOR (set by some CI) colours a terminal; a pipe still gets plain lines."""
     done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run", str(failing_study),
                            "-o", str(tmp_path / "out")], capture_output=True, text=True,
-                          cwd=tmp_path)
+                          cwd=tmp_path, env=dict(os.environ, FORCE_COLOR="1"))
     assert done.returncode == 1, done.stderr
     err = done.stderr
     assert "\x1b[" not in err and "cli.py:" not in err and "[bold" not in err
