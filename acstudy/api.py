@@ -225,6 +225,56 @@ class Results:
                              f"{', '.join(designs)}: pass scenario=")
         return dict(next(iter(designs.values()), {}))
 
+    def controller(self, name: str, scenario: str):
+        """Controller ``name`` as the runs of ``scenario`` on the nominal plant used it, rebuilt
+        through its plugin from the design cache (``cache/``) of this directory, e.g.
+        ``results.controller("hinf", "steps").to_statespace(p)``. Its design is never made
+        again: ResultError when the cached design, or a design model it needs, is missing (as
+        when the study file, the controller's declaration or the code changed since the runs:
+        a design is cached under a hash of them), or when the rebuilt design is not the one the
+        runs recorded. Its estimators, which every run designs afresh, are designed now."""
+        import dataclasses
+
+        from acstudy.cache import load_model
+        from acstudy.studyfile import parse_toml
+        from acstudy.workspace import Workspace
+        self._check_name("controller", name, self._manifest["controllers"])
+        self._check_name("scenario", scenario, list(self._manifest.get("scenarios", {})))
+        path = self._study_file()
+        ws = Workspace(parse_toml(path), path, self.directory)
+        spec = next((s for s in ws.study.runs if s.controller == name
+                     and s.scenario == scenario), None)
+        if spec is None:
+            raise ResultError(f"{path}: no longer runs controller {name!r} on scenario "
+                              f"{scenario!r} (rerun the study)")
+        for model in sorted(ws.models_needed([spec])):
+            builder = ws.registry.get("model_builder", ws.study.decl.models[model].plugin
+                                      ).factory(ws.study.params[f"models.{model}"])
+            if load_model(builder, ws.model_dir(model)) is None:
+                raise ResultError(f"{ws.model_dir(model)}: design model {model!r} of "
+                                  f"controller {name!r} is not cached (missing or damaged; "
+                                  "rerun the study to build it)")
+
+        def missing():
+            raise ResultError(f"{self.directory / 'cache' / 'controllers'}: no cached design "
+                              f"of controller {name!r} for scenario {scenario!r} (its "
+                              "declaration, design models or code changed since the runs, or "
+                              "the cache was removed; rerun the study to design it)")
+        context = ws.controller_context(name, scenario)
+        cached = dataclasses.replace(context, design_cache=lambda build: context.design_cache(
+            missing))
+        component = ws.registry.get("controller", ws.study.decl.controllers[name].plugin)
+        controller = component.factory(ws.study.params[f"controllers.{name}"], cached)
+        recorded = {r["design_digest"] for r in self._manifest["runs"]
+                    if r["controller"] == name and r["scenario"] == scenario
+                    and run_variant(r) == NOMINAL and r.get("design_digest")}
+        digest = getattr(controller, "design_digest", None)
+        if recorded and digest is not None and digest() not in recorded:
+            raise ResultError(f"{self.directory}: the cached design of controller {name!r} "
+                              f"for scenario {scenario!r} is not the one its runs recorded "
+                              "(rerun the study)")
+        return controller
+
     def plot(self, run_ids: str | Sequence[str] | None = None, *, controller: str | None = None,
              scenario: str | None = None, signals: Sequence[str] | None = None):
         """A matplotlib Figure (no pyplot, safe without a display): one panel per signal, one
@@ -273,6 +323,18 @@ class Results:
         return path.read_text(encoding="utf-8")
 
     # -- helpers ---------------------------------------------------------------------------
+    def _study_file(self) -> Path:
+        """The study file the runs were made from: as the manifest names it, or this
+        directory's source.toml for a study given as TOML text or a dict (which moves with
+        the directory)."""
+        path = Path(self._manifest.get("study_file", ""))
+        if path.is_file():
+            return path
+        if path.name == SOURCE_FILE and (self.directory / SOURCE_FILE).is_file():
+            return self.directory / SOURCE_FILE
+        raise ResultError(f"{path}: the study file of {self.directory} is missing (needed to "
+                          "rebuild its controllers)")
+
     def _run(self, run_id: str) -> dict:
         for run in self._manifest["runs"]:
             if run["run_id"] == run_id:
