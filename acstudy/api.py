@@ -232,7 +232,7 @@ class Results:
         again: ResultError when the cached design, or a design model it needs, is missing (as
         when the study file, the controller's declaration or the code changed since the runs:
         a design is cached under a hash of them), or when the rebuilt design is not the one the
-        runs recorded. Its estimators, which every run designs afresh, are designed now."""
+        runs recorded. Its estimators are built as a run builds them."""
         import dataclasses
 
         from acstudy.cache import load_model

@@ -121,6 +121,14 @@ tank_results
 tank_results.runs
 
 # %% [markdown]
+# A results directory is read back with `acstudy.load`, in this or a later session (a run's
+# failure reason, if one failed, is in `failed`):
+
+# %%
+tank_results = acstudy.load("results/tutorial-tank")
+tank_results.failed
+
+# %% [markdown]
 # `metrics` is a tidy table, one row per run, metric and signal, with its unit and its value
 # relative to the baseline's on the same scenario and seed. J, the overall index, weighs the
 # relative IAE, ITAE and IAVU: below 1 is better than the baseline.

@@ -3,6 +3,7 @@ kernel: every cell runs, its figures render, and its numbers agree with closed f
 here from the plant it declares. And Results.controller: a controller rebuilt from a results
 directory's design cache is the one its runs used, and is never designed again."""
 
+import base64
 import io
 import json
 import shutil
@@ -82,7 +83,6 @@ def test_the_figures_render_with_their_traces_drawn(executed):
     images = [o.data["image/png"] for cell in notebook.cells if cell.cell_type == "code"
               for o in cell.outputs if "image/png" in o.get("data", {})]
     assert len(images) == 3
-    import base64
     for encoded in images:
         pixels = imread(io.BytesIO(base64.b64decode(encoded)), format="png")[..., :3]
         inked = np.mean(np.any(pixels < 0.9, axis=-1))
@@ -194,3 +194,15 @@ def test_a_missing_design_is_an_error_and_is_not_designed_again(corner, tmp_path
     assert list((copy / "cache" / "models").iterdir()) == []
     with pytest.raises(KeyError, match="hinf"):
         copied.controller("hinf-lpv", "inflow-pulse")
+
+
+def test_a_cached_design_other_than_the_runs_is_an_error(corner, tmp_path):
+    copy = tmp_path / "corner"
+    shutil.copytree(corner.directory, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    run = next(r for r in manifest["runs"] if r["controller"] == "hinf")
+    assert run["design_digest"] == corner.controller("hinf", "inflow-pulse").design_digest()
+    run["design_digest"] = "0" * len(run["design_digest"])  # as if another design ran
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(acstudy.ResultError, match="not the one its runs recorded"):
+        acstudy.load(copy).controller("hinf", "inflow-pulse")
