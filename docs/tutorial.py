@@ -33,8 +33,10 @@
 # %matplotlib inline
 import control
 import numpy as np
+import pandas as pd
 
 import acstudy
+from acstudy_lti.plant import LtiParams, LtiPlant  # the tank plant's own classes
 
 # %% [markdown]
 # ## A study declared as a dict
@@ -219,8 +221,6 @@ ac_figure
 # and the worst), best first within each study.
 
 # %%
-import pandas as pd  # noqa: E402
-
 both = pd.concat({"tank": tank_results.metrics, "A/C": ac_results.metrics}, names=["study"])
 (both.query("metric == 'J'").groupby(["study", "controller"])["value"]
  .agg(["mean", "max"]).sort_values(["study", "mean"]).round(3))
@@ -235,8 +235,6 @@ both = pd.concat({"tank": tank_results.metrics, "A/C": ac_results.metrics}, name
 # -C A^-1 B.
 
 # %%
-from acstudy_lti.plant import LtiParams, LtiPlant  # noqa: E402
-
 plant = LtiPlant(LtiParams.model_validate(tank))
 point = plant.trim({"y1": 0.0, "y2": 0.0})
 tank_system = plant.linearize(point).to_statespace()
