@@ -139,8 +139,11 @@ def test_trace_plot_draws_the_stored_traces_without_a_display(lti_demo):
 def test_report_and_design_read_what_the_run_wrote(lti_demo):
     assert lti_demo.report() == (lti_demo.directory / "report.md").read_text()
     records = [json.loads(p.read_text()) for p in (lti_demo.directory / "runs").glob("*.json")]
-    assert all("design" not in r for r in records)  # the PID reports no design summary
-    assert lti_demo.design("pid-simc") == {}
+    hand = [r["design"] for r in records if r["controller"] == "pid-aggressive"]
+    assert hand and all(d == hand[0] for d in hand)
+    assert lti_demo.design("pid-aggressive") == hand[0]
+    for loop in ("y1 -> v1", "y2 -> v2"):  # the declared kp 3 V/V and ti 30 s, as run
+        assert hand[0][f"{loop}: kc [V/V]"] == 3.0 and hand[0][f"{loop}: ti [s]"] == 30.0
     with pytest.raises(KeyError, match="no controller 'pi'"):
         lti_demo.design("pi")
 

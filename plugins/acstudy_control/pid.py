@@ -131,6 +131,17 @@ class Pid:
         self._loops = list(zip(self._inputs, self._measured, self._refs, self.kc.tolist(),
                                (self.kc * self.ts / self.ti).tolist(),
                                (self.ts / self.tt).tolist(), d_pole.tolist(), d_gain.tolist()))
+        self._summary = {}
+        for loop, kc, ti, td, tt in zip(params.loops, self.kc, self.ti, self.td, self.tt):
+            unit = f"{signals.inputs[signals.index('inputs', loop.input)].unit}/" \
+                   f"{signals.outputs[signals.index('outputs', loop.output)].unit}"
+            name = f"{loop.output} -> {loop.input}"
+            self._summary |= {f"{name}: kc [{unit}]": float(kc), f"{name}: ti [s]": float(ti),
+                              f"{name}: td [s]": float(td), f"{name}: tt [s]": float(tt)}
+
+    def design_summary(self) -> dict[str, float]:
+        """Per loop the gains the run uses: kc (input unit per output unit), ti, td, tt (s)."""
+        return dict(self._summary)
 
     def reset(self, point: OperatingPoint) -> None:
         self._u0 = point.inputs[self._inputs].astype(float).tolist()
