@@ -1,101 +1,60 @@
 """Multi-loop PID: one loop per declared (output, input) pair.
 
-Per loop, with error e = r - y, sample time Ts (s):
-    u = u0 + Kc e + I + D,
+Per loop, with the measurement y (optionally low-passed: y_f,k = a y_f,k-1 + (1 - a) y_k,
+a = exp(-Ts/T_f), the exact pole of 1/(T_f s + 1) sampled at Ts), error e = r - y, the
+proportional argument e_p = b (r - y*) - (y - y*) (setpoint weight b, y* the operating point's
+output; e_p = e for b = 1) and sample time Ts (s):
+    v = Kc e_p + I + D,
     D filtered derivative on the measurement (filter time Td / N),
-    I += Kc Ts / Ti e + Ts / Tt (u_applied - u)   (back-calculation anti-windup),
-started bumplessly at the operating point (u0 = its input, I = D = 0).
-Gains are given, or tuned by the SIMC rules (Skogestad 2003) from the plant's linearization: each
-paired channel is approximated as first order plus delay by its moments (gain g = G(0), mean
-residence time T = -G'(0)/G(0)), with delay theta = Ts/2 (zero-order hold):
-    Kc = tau / (g (tau_c + theta)),  Ti = min(tau, 4 (tau_c + theta)),  tau = T - theta.
+    I += Kc Ts / Ti e + Ts / Tt (v_applied - v)   (back-calculation anti-windup),
+and u = u0 + v, or u = u0 + D_s v with a static decoupler D_s (v_applied = D_s^-1 (u_applied -
+u0)); started bumplessly at the operating point (u0 = its input, I = D = 0). Gains are given,
+or SIMC-tuned (:mod:`acstudy_control.pid_design`) at the tuning point, or scheduled: Kc, Ti and
+Tt interpolated linearly in a measured signal between the trim points of a grid model. A gain
+change is bumpless: I absorbs (Kc_old - Kc_new) e_p,k-1, so that
+u_k - u_k-1 = Kc_k (e_p,k - e_p,k-1) + Kc_k-1 Ts / Ti_k-1 e_k-1 (+ derivative, anti-windup).
 """
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from acstudy import (ControllerContext, DrivenInputRef, InputRef, OperatingPoint, OutputRef,
-                     Signal)
+from acstudy import ControllerContext, OperatingPoint, Signal
+from acstudy_control.pid_design import channel_moments, pid_design, simc_gains
+from acstudy_control.pid_params import LoopParams, PidParams, ScheduleParams
 
-
-class LoopParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    output: OutputRef = Field(description="Controlled output (must have a reference).")
-    input: DrivenInputRef = Field(description="Manipulated input (one loop per input).")
-    kp: float | None = Field(None, description="Proportional gain, input unit / output unit. "
-                                               "Omit to tune by SIMC.")
-    ti: float | None = Field(None, gt=0, description="Integral time, s (with kp).")
-    td: float = Field(0.0, ge=0, description="Derivative time, s.")
-    derivative_filter: float = Field(10.0, gt=0, description="N: derivative filter time Td/N.")
-    tt: float | None = Field(None, gt=0, description="Anti-windup tracking time, s "
-                                                     "(default sqrt(Ti Td), or Ti if Td = 0).")
-    tau_c: float | None = Field(None, gt=0, description="SIMC closed-loop time constant, s "
-                                                        "(default: the channel's tau).")
-
-    @model_validator(mode="after")
-    def _gains(self):
-        if (self.kp is None) != (self.ti is None):
-            raise ValueError("give both kp and ti, or neither (SIMC tuning)")
-        return self
+__all__ = ["LoopParams", "Pid", "PidParams", "ScheduleParams", "channel_moments", "make_pid",
+           "pid_design", "simc_gains"]
 
 
-class PidParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    loops: list[LoopParams] = Field(min_length=1, description="One loop per pairing.")
-    tuning_point: dict[OutputRef | InputRef, float] | None = Field(
-        None, description="Trim targets of the SIMC tuning point (default: each run's "
-                          "initial operating point, tuned once per point).")
+class _Schedule:
+    """Gains per loop at a scheduling value: kc, ti and tt linear between the grid values
+    (clamped at its ends), returned as (kc, Kc Ts / Ti, Ts / Tt)."""
 
+    def __init__(self, axis, kc, ti, tt, ts: float):
+        self.axis = [float(v) for v in axis]
+        self.ts = ts
+        self.kc = np.asarray(kc)
+        #: per grid point, per loop (kc, ti, tt)
+        self.rows = [list(zip(*columns)) for columns in zip(np.asarray(kc).T.tolist(),
+                                                             np.asarray(ti).T.tolist(),
+                                                             np.asarray(tt).T.tolist())]
 
-def simc_gains(G0: float, dG0: float, sample_time: float,
-               tau_c: float | None) -> tuple[float, float]:
-    """SIMC PI gains (Kc, Ti s) from G(0) and dG/ds(0) of one channel."""
-    if G0 == 0:
-        raise ValueError("the paired channel has zero steady-state gain")
-    theta = sample_time / 2
-    tau = max(-dG0 / G0 - theta, theta)
-    tau_c = tau if tau_c is None else tau_c
-    return tau / (G0 * (tau_c + theta)), min(tau, 4 * (tau_c + theta))
-
-
-def channel_moments(A, B, C, D, output: int, input: int) -> tuple[float, float]:
-    """G(0) and dG/ds(0) of the (output, input) channel of (A, B, C, D)."""
-    b = np.linalg.solve(A, B[:, input])
-    G0 = -C[output] @ b + D[output, input]
-    dG0 = -C[output] @ np.linalg.solve(A, b)
-    return float(G0), float(dG0)
-
-
-def pid_design(params: PidParams, context: ControllerContext) -> dict[str, np.ndarray]:
-    """Per-loop gains kc, ti (s), td (s), tt (s): given, or SIMC-tuned at the tuning point (its
-    trim) or else at the run's operating point ``context.point``."""
-    signals = context.signals
-    lin = None
-    if any(loop.kp is None for loop in params.loops):
-        if params.tuning_point is not None:
-            point = context.plant.trim(params.tuning_point)
-        elif context.point is not None:
-            point = context.point
+    def gains(self, value: float) -> list[tuple[float, float, float]]:
+        axis = self.axis
+        if value <= axis[0]:
+            rows = self.rows[0]
+        elif value >= axis[-1]:
+            rows = self.rows[-1]
         else:
-            raise ValueError("SIMC tuning at the operating point needs ControllerContext.point "
-                             "(or params.tuning_point)")
-        lin = context.plant.linearize(point)
-    kc, ti, td, tt = [], [], [], []
-    for loop in params.loops:
-        if loop.kp is None:
-            k, t = simc_gains(*channel_moments(
-                lin.A, lin.B, lin.C, lin.D, signals.index("outputs", loop.output),
-                signals.index("inputs", loop.input)), context.sample_time, loop.tau_c)
-        else:
-            k, t = loop.kp, loop.ti
-        kc.append(k)
-        ti.append(t)
-        td.append(loop.td)
-        tt.append(loop.tt or (np.sqrt(t * loop.td) if loop.td > 0 else t))
-    return {"kc": np.array(kc), "ti": np.array(ti), "td": np.array(td), "tt": np.array(tt)}
+            k = bisect_right(axis, value) - 1
+            w = (value - axis[k]) / (axis[k + 1] - axis[k])
+            rows = [tuple((1 - w) * a + w * b for a, b in zip(lo, hi))
+                    for lo, hi in zip(self.rows[k], self.rows[k + 1])]
+        return [(kc, kc * self.ts / ti, self.ts / tt) for kc, ti, tt in rows]
 
 
 class Pid:
@@ -118,29 +77,62 @@ class Pid:
         self._refs = [context.tracked.index(loop.output) for loop in params.loops]
         if len(set(self._inputs)) != len(self._inputs):
             raise ValueError("two loops drive the same input")
-        self.internal_signals = tuple(
-            Signal(f"I_{loop.input}", signals.inputs[i].unit, "integral term")
-            for loop, i in zip(params.loops, self._inputs))
+        schedule = params.schedule
+        if schedule is not None and schedule.signal not in context.measured:
+            raise ValueError(f"params.schedule.signal: {schedule.signal!r} is not measured "
+                             f"(measured: {', '.join(context.measured)})")
         design = context.design_cache(lambda: pid_design(params, context))
         self.kc, self.ti, self.td, self.tt = (design[k] for k in ("kc", "ti", "td", "tt"))
+        #: the static decoupler D_s (loop inputs x loops), or None
+        self.decoupler = design.get("decoupler")
+        self._decoupler = None if self.decoupler is None else (
+            self.decoupler.tolist(), np.linalg.inv(self.decoupler).tolist())
+        self.schedule = None if schedule is None else _Schedule(
+            design["schedule_axis"], design["kc_table"], design["ti_table"],
+            design["tt_table"], self.ts)
+        self._schedule_signal = None if schedule is None else schedule.signal
+        self._schedule_measured = None if schedule is None else \
+            context.measured.index(schedule.signal)
+        internal = [Signal(f"I_{loop.input}", signals.inputs[i].unit, "integral term")
+                    for loop, i in zip(params.loops, self._inputs)]
+        if schedule is not None:
+            internal += [Signal(f"kc_{loop.input}", self._unit(loop, signals),
+                                "scheduled proportional gain") for loop in params.loops]
+        self.internal_signals = tuple(internal)
         n = np.array([loop.derivative_filter for loop in params.loops])
         d_pole = self.td / (self.td + n * self.ts)
+        self._d_factor = (self.td * n / (self.td + n * self.ts)).tolist()
         d_gain = self.kc * self.td * n / (self.td + n * self.ts)
         # per loop, in Python floats (scalar code: it runs at every sample and the loops are few):
         # (input, measurement, reference, Kc, Kc Ts / Ti, Ts / Tt, derivative pole and gain)
         self._loops = list(zip(self._inputs, self._measured, self._refs, self.kc.tolist(),
                                (self.kc * self.ts / self.ti).tolist(),
                                (self.ts / self.tt).tolist(), d_pole.tolist(), d_gain.tolist()))
+        # measurement filter poles a (None: no filter) and setpoint weights b - 1
+        self._filter = [math.exp(-self.ts / loop.measurement_filter)
+                        if loop.measurement_filter > 0 else None for loop in params.loops]
+        self._weight = [loop.setpoint_weight - 1.0 for loop in params.loops]
         self._summary = {}
         for loop, kc, ti, td, tt in zip(params.loops, self.kc, self.ti, self.td, self.tt):
-            unit = f"{signals.inputs[signals.index('inputs', loop.input)].unit}/" \
-                   f"{signals.outputs[signals.index('outputs', loop.output)].unit}"
             name = f"{loop.output} -> {loop.input}"
-            self._summary |= {f"{name}: kc [{unit}]": float(kc), f"{name}: ti [s]": float(ti),
-                              f"{name}: td [s]": float(td), f"{name}: tt [s]": float(tt)}
+            self._summary |= {f"{name}: kc [{self._unit(loop, signals)}]": float(kc),
+                              f"{name}: ti [s]": float(ti), f"{name}: td [s]": float(td),
+                              f"{name}: tt [s]": float(tt)}
+        if self.schedule is not None:
+            for loop, row in zip(params.loops, self.schedule.kc):
+                name = f"{loop.output} -> {loop.input}"
+                unit = self._unit(loop, signals)
+                self._summary |= {f"{name}: kc min [{unit}]": float(row.min()),
+                                  f"{name}: kc max [{unit}]": float(row.max())}
+
+    @staticmethod
+    def _unit(loop: LoopParams, signals) -> str:
+        return f"{signals.inputs[signals.index('inputs', loop.input)].unit}/" \
+               f"{signals.outputs[signals.index('outputs', loop.output)].unit}"
 
     def design_summary(self) -> dict[str, float]:
-        """Per loop the gains the run uses: kc (input unit per output unit), ti, td, tt (s)."""
+        """Per loop the gains at the tuning point: kc (input unit per output unit), ti, td, tt
+        (s); with a schedule also kc's least and largest value over the grid."""
         return dict(self._summary)
 
     def reset(self, point: OperatingPoint) -> None:
@@ -148,29 +140,69 @@ class Pid:
         self._integral = [0.0] * len(self._inputs)
         self._derivative = [0.0] * len(self._inputs)
         self._y_prev = point.outputs[self._outputs].astype(float).tolist()
+        self._y_star = list(self._y_prev)
+        self._filtered = list(self._y_prev)
         self._u = np.array(point.inputs, dtype=float).tolist()
+        self._proportional = [0.0] * len(self._inputs)
+        if self.schedule is not None:
+            self._gains = self.schedule.gains(float(point[self._schedule_signal]))
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         y_all, r_all = measurements.tolist(), references.tolist()
         u = list(self._u)
         self._error, self._command = [], []
+        gains = None
+        if self.schedule is not None:
+            gains = self.schedule.gains(y_all[self._schedule_measured])
         for j, (i, m, r, kc, _, _, pole, gain) in enumerate(self._loops):
             y = y_all[m]
-            error = r_all[r] - y
+            a = self._filter[j]
+            if a is not None:
+                y = self._filtered[j] = a * self._filtered[j] + (1.0 - a) * y
+            reference = r_all[r]
+            error = reference - y
+            proportional = error
+            if self._weight[j]:
+                proportional = error + self._weight[j] * (reference - self._y_star[j])
+            if gains is not None:
+                kc = gains[j][0]
+                gain = kc * self._d_factor[j]
+                self._integral[j] += (self._gains[j][0] - kc) * self._proportional[j]
+            self._proportional[j] = proportional
             self._derivative[j] = pole * self._derivative[j] - gain * (y - self._y_prev[j])
             self._y_prev[j] = y
-            u[i] = self._u0[j] + kc * error + self._integral[j] + self._derivative[j]
+            if self._decoupler is None:
+                u[i] = self._u0[j] + kc * proportional + self._integral[j] + \
+                    self._derivative[j]
+                self._command.append(u[i])
+            else:
+                self._command.append(kc * proportional + self._integral[j] +
+                                     self._derivative[j])
             self._error.append(error)
-            self._command.append(u[i])
+        if gains is not None:
+            self._gains = gains
+        if self._decoupler is not None:
+            decoupler = self._decoupler[0]
+            for j, i in enumerate(self._inputs):
+                u[i] = self._u0[j] + sum(d * v for d, v in zip(decoupler[j], self._command))
         return np.array(u)
 
     def applied(self, inputs: np.ndarray) -> None:
         self._u = np.array(inputs, dtype=float).tolist()
-        for j, (i, _, _, _, ki, kt, _, _) in enumerate(self._loops):
-            self._integral[j] += ki * self._error[j] + kt * (self._u[i] - self._command[j])
+        if self._decoupler is None:
+            applied = [self._u[i] for i in self._inputs]
+        else:
+            deviation = [self._u[i] - u0 for i, u0 in zip(self._inputs, self._u0)]
+            applied = [sum(d * x for d, x in zip(row, deviation)) for row in self._decoupler[1]]
+        for j, (_, _, _, _, ki, kt, _, _) in enumerate(self._loops):
+            if self.schedule is not None:
+                _, ki, kt = self._gains[j]
+            self._integral[j] += ki * self._error[j] + kt * (applied[j] - self._command[j])
 
     def internals(self) -> np.ndarray:
-        return np.array(self._integral)
+        if self.schedule is None:
+            return np.array(self._integral)
+        return np.array(self._integral + [g[0] for g in self._gains])
 
 
 def make_pid(params: PidParams, context: ControllerContext) -> Pid:
