@@ -28,8 +28,9 @@ class LoopParams(BaseModel):
                                "output, s (0: none); every term acts on the filtered "
                                "measurement, and SIMC counts its lag by the half rule.")
     setpoint_weight: float = Field(
-        1.0, ge=0, le=1, description="b, -: the proportional term acts on b r - y (about the "
-                                     "operating point), the integral on r - y.")
+        1.0, ge=0, le=1, description="Setpoint weight b, -: the proportional term acts on "
+                                     "b r - y (about the operating point), the integral on "
+                                     "r - y.")
 
     @model_validator(mode="after")
     def _gains(self):
