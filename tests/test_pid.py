@@ -262,6 +262,30 @@ def test_gain_changes_are_bumpless():
     assert max(kicks) > 10 * max(abs(np.diff(commands)))
 
 
+def test_schedule_on_a_two_signal_grid_takes_the_other_signal_at_the_tuning_point():
+    # trim grid over z (scheduling) x y; along y the lag doubles: at y the systems blend linearly
+    plant = two_outputs()
+    lags = np.array([LAGS, [2 * T for T in LAGS]]).T          # (z, y)
+    A = (-1 / lags)[..., None, None]
+    B = (np.array(GAINS)[:, None] / lags)[..., None, None]
+    grid = GridLPV({"z": AXIS, "y": [0.0, 1.0]}, A, B, np.ones((4, 2, 1, 1)),
+                   np.zeros((4, 2, 1, 1)), input_names=["u"], output_names=["y"])
+    values = {"states": np.zeros((4, 2, 1)), "inputs": np.zeros((4, 2, 1)),
+              "outputs": np.zeros((4, 2, 2)), "disturbances": np.zeros((4, 2, 1))}
+    names = {"states": ("x",), "inputs": ("u",), "outputs": ("y", "z"), "disturbances": ("d",)}
+    model = JacobianGridModel(grid, TrimRecord(grid, values, names,
+                                               {kind: ("-",) * len(n) for kind, n in
+                                                names.items()}))
+    params = PidParams(loops=[LoopParams(output="y", input="u", tau_c=1.0)],
+                       schedule={"model": "m", "signal": "z"})
+    for y, w in ((0.25, 0.25), (3.0, 1.0)):        # inside the grid, and clipped to y = 1
+        controller = Pid(params, context(plant, point=plant.trim({"y": y}), models={"m": model}))
+        for value, g, (lo, hi) in zip(AXIS, GAINS, lags):
+            a, b = -((1 - w) / lo + w / hi), g * ((1 - w) / lo + w / hi)
+            (k, ki, _), = controller.schedule.gains(value)
+            assert (k, TS * k / ki) == pytest.approx(simc(-b / a, -1 / a, 1.0), rel=1e-12)
+
+
 def test_schedule_needs_a_trimmed_model_and_a_model_signal():
     plant = first_order()
     params = PidParams(loops=[LoopParams(output="y", input="u")],
@@ -285,10 +309,14 @@ def test_contract_with_filter_and_setpoint_weight(loop):
                      first_order(), {"y": 0.5})
 
 
-@pytest.mark.parametrize("options", [{"decoupler": "static"}])
+@pytest.mark.parametrize("options", [{}, {"decoupler_model": "m"}])
 def test_contract_with_the_decoupler(options):
-    check_controller(make_pid, tank_params(**options), tank(), {"y1": 0.2, "y2": -0.1},
-                     sample_time=0.5)
+    eye = np.eye(2)
+    model = frozen_grid(("y1", [-1.0, 1.0]), [-eye] * 2, [[[0.1, 0.02], [0.03, 0.1]]] * 2,
+                        [eye] * 2, [np.zeros((2, 2))] * 2,
+                        {"input_names": ["v1", "v2"], "output_names": ["y1", "y2"]})
+    check_controller(make_pid, tank_params(decoupler="static", **options), tank(),
+                     {"y1": 0.2, "y2": -0.1}, models={"m": model}, sample_time=0.5)
 
 
 def test_contract_with_the_schedule():
