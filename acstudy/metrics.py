@@ -10,7 +10,7 @@ is constant, see ``plateaus``); ITAE and settling time restart at each. Relative
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Literal
@@ -271,6 +271,27 @@ def acstudy_register_metrics(register):
 
 #: default weights of the overall index J (relative indices averaged per metric)
 DEFAULT_INDEX_WEIGHTS = MappingProxyType({"IAE": 1.0, "ITAE": 1.0, "IAVU": 1.0})
+#: the energy term J may include: the relative compressor work of the ``energy`` metric,
+#: weighted by ``index.compressor_work`` (absent: 0, energy stays out of J)
+ENERGY_INDEX = "compressor_work"
+#: metrics whose ratio to the baseline grows as a run gets better: refused in J
+HIGHER_IS_BETTER = ("mean_COP",)
+
+
+def index_errors(index: Mapping[str, float], metrics: Iterable[str]) -> list[tuple[str, str]]:
+    """(key, message) of what is wrong with a study's J weights ``index`` given the names of
+    the metric plugins it runs: a higher-is-better metric, or a positive energy weight without
+    the ``energy`` metric."""
+    errors = []
+    for name, weight in index.items():
+        if name in HIGHER_IS_BETTER:
+            errors.append((f"index.{name}", f"{name} grows as a run gets better, but J "
+                           f"averages ratios where lower is better: weight {ENERGY_INDEX} to "
+                           "put energy in J"))
+        elif name == ENERGY_INDEX and weight > 0 and "energy" not in metrics:
+            errors.append((f"index.{name}", "energy in J needs the energy metric: add "
+                           "`energy = {}` to [metrics]"))
+    return errors
 
 COLUMNS = ("run_id", "controller", "scenario", "variant", "seed", "metric", "signal", "unit",
            "value", "relative")

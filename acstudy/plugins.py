@@ -47,7 +47,7 @@ KINDS = MappingProxyType({
 DECLARATION_GROUPS = MappingProxyType({kind: f"{GROUP}.{kind}s" for kind in KINDS})
 
 #: core modules that register built-in components
-CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics")
+CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics", "acstudy.metrics_wear")
 
 
 def _resolve(reference: Any) -> Any:

@@ -35,6 +35,7 @@ from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
+from acstudy.report_energy import energy_section
 from acstudy.report_tables import compute_section, number, verdict_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
@@ -359,6 +360,7 @@ def build_report(result_dir: Path) -> Path:
                for column, unit in trace.units.items() if "/" in column}
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     lines += verdict_section(manifest, metrics)
+    lines += energy_section(manifest, metrics, declaration)
     lines += parameters_section(result_dir, manifest, declaration, signals)
     lines += robustness_section(result_dir, manifest, metrics, declaration)
     for scenario in scenario_names(manifest):

@@ -21,7 +21,7 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
                       model_validator)
 
 from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
-from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
+from acstudy.metrics import DEFAULT_INDEX_WEIGHTS, index_errors
 from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
 from acstudy.plugins import Component, Registry, UnknownComponent
 from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
@@ -136,7 +136,8 @@ class StudyDecl(_Strict):
         None, description="Metric -> its params (default: every registered metric).")
     index: dict[str, Annotated[float, Field(ge=0)]] = Field(
         default_factory=lambda: dict(DEFAULT_INDEX_WEIGHTS),
-        description="Weights (>= 0, not all 0) of the overall relative index J.")
+        description="Metric -> weight (>= 0, not all 0) in the overall relative "
+                    "index J; compressor_work puts energy in J (docs/metrics.md).")
     variants: dict[Name, VariantDecl] = Field(
         default_factory=dict, description="Declared plant variants (acstudy.variants).")
     uncertainty: UncertaintyDecl | None = Field(
@@ -321,6 +322,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
         key = f"metrics.{name}"
         _, params[key] = _validate_params(registry, "metric", name, metric_params, key,
                                           study_dir, errors, plugin_key=key, params_key=key)
+    errors.extend(index_errors(decl.index, metric_decls))
 
     for scenario_name, scenario in decl.scenarios.items():
         for group in ("references", "disturbances", "inputs"):
