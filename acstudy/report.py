@@ -4,7 +4,8 @@ result directory's files.
 Figures are drawn on the Agg canvas directly (no pyplot, no global backend switch).
 
 After the study's summary: the verdict across scenarios (J per controller and scenario, mean
-and rank, ``acstudy.report_tables``) and every controller's parameters
+and rank, ``acstudy.report_tables``), the energy beside J (``acstudy.report_energy``) and
+every controller's parameters
 (``acstudy.report_designs``). Per scenario: controllers x metrics tables (absolute, mean over
 seeds ± the 95 % interval, with units; relative to the baseline with the overall index J;
 the compute metrics apart), the design figures the runs recorded, and the figures of

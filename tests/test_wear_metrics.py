@@ -77,8 +77,13 @@ def test_constant_ramp_and_holds():
     assert ramp[("rate_reversals", "u")] == 0.0
     assert ramp[("input_tv_hf", "u")] == pytest.approx(
         slope * tau * (1 - np.exp(-duration / tau)) / duration, rel=1e-4)
-    # up, hold, up: no reversal; up, hold, down, hold, up: 2 in 60 s; noise within the band
+    # a step of D: the jump D / (1 + a) and the return to 0, a = tan(pi f_c Ts)
     t = np.arange(0.0, 60.0 + 0.05, 0.1)
+    step = wear(input_trace(np.where(t >= 10.0, 5.0, 0.0), t), corner=corner)
+    assert step[("input_tv_hf", "u")] * t[-1] == pytest.approx(
+        2 * 5.0 / (1 + np.tan(np.pi * corner * 0.1)), rel=1e-6)
+    assert step[("rate_reversals", "u")] == 0.0
+    # up, hold, up: no reversal; up, hold, down, hold, up: 2 in 60 s; noise within the band
     up_hold_up = np.interp(t, [0, 20, 40, 60], [0, 10, 10, 20])
     assert wear(input_trace(up_hold_up, t))[("rate_reversals", "u")] == 0.0
     shape = np.interp(t, [0, 10, 20, 30, 40, 50, 60], [0, 10, 10, 0, 0, 10, 10])
