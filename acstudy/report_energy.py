@@ -36,8 +36,8 @@ def _weights(declaration: dict) -> str:
     listed = ", ".join(f"{name} {weight:g}" for name, weight in weights.items())
     if weights.get(ENERGY_INDEX, 0) > 0:
         return f"J's weights: {listed}; the relative compressor work is in J."
-    return (f"J's weights: {listed}; energy is not in J (`index.{ENERGY_INDEX}` = a weight "
-            "puts the relative compressor work in it).")
+    return (f"J's weights: {listed}; energy is not in J (a weight `index.{ENERGY_INDEX}` "
+            "would put the relative compressor work in it).")
 
 
 def energy_section(manifest: dict, metrics: pd.DataFrame, declaration: dict) -> list[str]:

@@ -51,7 +51,7 @@ def test_sine_total_variation_below_a_high_corner_is_the_filter_gain():
     # pole (1 - a) / (1 + a) > 0) and at most A |H| high: at most 1 / (4 PERIODS) of the total
     corner = 100 * F
     gain = tustin_gain(F, corner)
-    # the continuous gain, up to the warping of f away from the corner (tan(pi f_c Ts) / (pi f_c Ts))
+    # the continuous gain, up to the frequency warping at the corner, tan(pi f_c Ts) / (pi f_c Ts)
     assert gain == pytest.approx((F / corner) / np.hypot(1, F / corner), rel=1e-2)
     got = wear(input_trace(SINE), corner=corner)[("input_tv_hf", "u")]
     assert got == pytest.approx(4 * A * F * gain, rel=1 / (4 * PERIODS))
