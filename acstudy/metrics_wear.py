@@ -17,21 +17,23 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from acstudy.hookspecs import hookimpl
 from acstudy.metrics import MetricValue
+from acstudy.params import InputRef
 from acstudy.simulate import RunTrace
 
 
 class HighFrequencyParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     corner_frequency: float = Field(
-        0.2, gt=0, description="Corner of the high-pass (Hz); below the Nyquist frequency "
-        "1 / (2 sample time), else the index is undefined (NaN).")
+        0.2, gt=0, json_schema_extra={"unit": "Hz"}, description="Corner of the high-pass; "
+        "below the Nyquist frequency 1 / (2 sample time), else the index is undefined (NaN).")
 
 
 class ReversalParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    dead_band: dict[str, Annotated[float, Field(ge=0)]] = Field(
-        default_factory=dict, description="Input -> |rate| (its unit / s) at or below which "
-        "the input counts as held (no sign); 0 for inputs not named.")
+    dead_band: dict[InputRef, Annotated[float, Field(ge=0)]] = Field(
+        default_factory=dict, json_schema_extra={"unit": "its unit / s"},
+        description="Input -> |rate| at or below which the input counts as held (no sign); 0 "
+        "for inputs not named.")
 
 
 def high_pass(time: np.ndarray, values: np.ndarray, corner_frequency: float) -> np.ndarray:

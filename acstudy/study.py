@@ -322,6 +322,8 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
         key = f"metrics.{name}"
         _, params[key] = _validate_params(registry, "metric", name, metric_params, key,
                                           study_dir, errors, plugin_key=key, params_key=key)
+        if params[key] is not None:  # signals named by metric params, checked with the rest
+            found[key] = references(params[key], key)
     errors.extend(index_errors(decl.index, metric_decls))
 
     for scenario_name, scenario in decl.scenarios.items():

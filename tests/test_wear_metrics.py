@@ -161,6 +161,16 @@ def test_energy_index_errors_name_the_key(tmp_path, index, metrics, key, message
     assert any(k == key and message in text for k, text in caught.value.errors)
 
 
+def test_a_dead_band_on_an_unknown_input_names_the_key(tmp_path):
+    data = small_study(metrics={"rate_reversals": {"dead_band": {"v": 1.0}}})
+    with pytest.raises(StudyError) as caught:
+        validate_study(data, tmp_path / "s.toml", default_registry())
+    assert ("metrics.rate_reversals.dead_band.v", "the plant has no input 'v' (it has: u)") \
+        in caught.value.errors
+    data["metrics"]["rate_reversals"]["dead_band"] = {"u": 1.0}
+    validate_study(data, tmp_path / "s.toml", default_registry())
+
+
 def test_energy_weight_validates_with_the_energy_metric(tmp_path):
     data = small_study()
     data["index"] = {"IAE": 1.0, "compressor_work": 0.5}
