@@ -4,7 +4,8 @@ result directory's files.
 Figures are drawn on the Agg canvas directly (no pyplot, no global backend switch).
 
 After the study's summary: the verdict across scenarios (J per controller and scenario, mean
-and rank, ``acstudy.report_tables``) and every controller's parameters
+and rank, ``acstudy.report_tables``), the energy beside J (``acstudy.report_energy``) and
+every controller's parameters
 (``acstudy.report_designs``). Per scenario: controllers x metrics tables (absolute, mean over
 seeds ± the 95 % interval, with units; relative to the baseline with the overall index J;
 the compute metrics apart), the design figures the runs recorded, and the figures of
@@ -35,6 +36,7 @@ from acstudy.metrics import DEFAULT_INDEX_WEIGHTS
 from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
+from acstudy.report_energy import energy_section
 from acstudy.report_tables import compute_section, number, verdict_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
@@ -359,6 +361,7 @@ def build_report(result_dir: Path) -> Path:
                for column, unit in trace.units.items() if "/" in column}
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     lines += verdict_section(manifest, metrics)
+    lines += energy_section(manifest, metrics, declaration)
     lines += parameters_section(result_dir, manifest, declaration, signals)
     lines += robustness_section(result_dir, manifest, metrics, declaration)
     for scenario in scenario_names(manifest):
