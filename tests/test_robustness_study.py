@@ -23,9 +23,6 @@ def _metrics(directory: Path) -> pd.DataFrame:
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore")
-@pytest.mark.xfail(strict=True, reason="open: after single-threaded BLAS in every run, -j 2 and "
-                   "a local Dask cluster still differ in 1.1 % of the metric values (50 % "
-                   "before); the runs concerned are not yet identified")
 def test_ten_plants_every_executor_the_same_metrics(tmp_path):
     data = tomllib.loads((ROOT / "studies" / "robustness.toml").read_text())
     data["uncertainty"]["samples"] = 10
