@@ -7,6 +7,7 @@ import importlib.util
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 
 from acstudy import __version__
@@ -366,12 +367,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # plain `acstudy`: the help, as a success
         top.print_help()
         return EXIT_OK
-    try:
-        return args.func(args)
-    except OSError as exc:  # a full disk, a directory we may not write: one line, no traceback
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"acstudy {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
-        return EXIT_RUN_FAILED
+    with warnings.catch_warnings():  # a user-facing warning is one line, no source location
+        warnings.simplefilter("always", FutureWarning)
+        warnings.showwarning = _show_warning
+        try:
+            return args.func(args)
+        except OSError as exc:  # a full disk, a directory we may not write: one line, no traceback
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"acstudy {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+            return EXIT_RUN_FAILED
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"warning: {message}", file=sys.stderr)
 
 
 if __name__ == "__main__":

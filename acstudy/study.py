@@ -13,6 +13,7 @@ inside the study's folder. Reading the file: ``acstudy.studyfile``; error format
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field as dataclass_field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -24,7 +25,7 @@ from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydant
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS, index_errors
 from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
 from acstudy.plugins import Component, Registry, UnknownComponent
-from acstudy.studyfile import MAX_DEPTH, parse_toml, too_deep
+from acstudy.studyfile import MAX_DEPTH, parse_toml, schema_change, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 from acstudy.criteria import RobustnessDecl
@@ -120,7 +121,8 @@ class RunDecl(_Strict):
 
 
 class StudyDecl(_Strict):
-    schema_: Literal[1] = Field(alias="schema", description="Study file schema version.")
+    schema_: Literal[1, 2] = Field(alias="schema", description="Study file schema version: 2 "
+                                   "(1 is still read, with a warning naming what changed).")
     name: Name = Field(description="Results go to DIR/<name>/.")
     description: str = ""
     seed: Seed = Field(0, description="Study seed in [0, 2**32), combined with each run's seed "
@@ -285,10 +287,14 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     """Validate a parsed study (``path`` locates relative files and names the file in errors)."""
     if too_deep(data):
         raise StudyError(path, [("", f"tables or arrays nested more than {MAX_DEPTH} deep")])
+    version = data.get("schema")
+    change = schema_change(version) if type(version) is int else None
+    old_schema = [("schema", change)] if change else []  # told with any error
     try:
         decl = StudyDecl.model_validate(data)
     except ValidationError as exc:
-        raise StudyError(path, pydantic_errors(exc, model=StudyDecl, data=data)) from None
+        raise StudyError(path, pydantic_errors(exc, model=StudyDecl, data=data)
+                         + old_schema) from None
     errors: list[tuple[str, str]] = []
     check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
@@ -352,7 +358,10 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
         check_signal_names(decl, plant_component, params["plant"],
                            [ref for refs_of in found.values() for ref in refs_of], errors)
     if errors:
-        raise StudyError(path, errors)
+        raise StudyError(path, errors + old_schema)
+    if change:
+        warnings.warn(f"{path}: schema {decl.schema_} is read for one more release; {change}",
+                      FutureWarning, stacklevel=2)
 
     variants: list[str] = []
     for name in decl.run.variants or [NOMINAL, *decl.variants] + (

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from acstudy.errors import StudyError
@@ -60,3 +61,18 @@ def too_deep(data: Any) -> bool:
         elif isinstance(value, list):
             stack.extend((v, depth + 1) for v in value)
     return False
+
+
+#: the study file schema this code writes and reads; older ones it still reads (one release,
+#: with a FutureWarning) map to what changed since, and the replacement
+SCHEMA = 2
+SCHEMA_CHANGES = MappingProxyType({
+    1: "schema 2 declares measurement noise and bias on sensed outputs only: on the A/C plants "
+       "SH is computed from pe and T_eo, so give noise on pe and T_eo instead of SH; then write "
+       "schema = 2",
+})
+
+
+def schema_change(version: int) -> str | None:
+    """What changed since study file schema ``version`` (None for the current one)."""
+    return SCHEMA_CHANGES.get(version)

@@ -63,7 +63,7 @@ tank = {
 pairs = [("y1", "v1"), ("y2", "v2")]
 noise = {"y1": {"std": 0.01}, "y2": {"std": 0.01}}
 tank_study = {
-    "schema": 1,
+    "schema": 2,
     "name": "tutorial-tank",
     "seed": 0,
     "plant": {"plugin": "lti", "params": tank},
@@ -182,7 +182,7 @@ inputs_figure
 
 # %%
 ac_study = """
-schema = 1
+schema = 2
 name = "tutorial-ac"
 seed = 0
 

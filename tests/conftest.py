@@ -21,7 +21,7 @@ FIRST_ORDER = {
 def small_study(**overrides):
     """A valid one-loop study on a first-order LTI plant (tau 2 s, gain 1)."""
     study = {
-        "schema": 1, "name": "small", "seed": 3,
+        "schema": 2, "name": "small", "seed": 3,
         "plant": copy.deepcopy(FIRST_ORDER),
         "controllers": {
             "pi": {"plugin": "pid", "baseline": True,

@@ -369,7 +369,7 @@ def test_switched_plant_runs_in_a_study(tmp_path, monkeypatch):
     registry = load_registry(extra=(("switched-tank", switched_plant),))
     monkeypatch.setattr(runner, "default_registry", lambda: registry)
     study = {
-        "schema": 1, "name": "switched", "plant": {"plugin": "switched-tank"},
+        "schema": 2, "name": "switched", "plant": {"plugin": "switched-tank"},
         "controllers": {"pi": {"plugin": "pid", "baseline": True, "params": {"loops": [
             {"output": "x", "input": "u", "kp": 2.0, "ti": 1.0}]}}},
         "scenarios": {"up-down": {"duration": 40.0, "sample_time": 0.1, "references": {

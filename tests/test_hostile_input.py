@@ -460,7 +460,7 @@ READ_CASES = {
     "nul-byte": (_raw(b'schema = 1\nname = "a\x00"\n'), "TOML syntax error"),
     "huge-integer": (_raw(b"schema = 1\nseed = " + b"9" * 5000 + b"\n"), "TOML value error"),
     "syntax": (_raw(b"schema = 1\n[plant\n"), "TOML syntax error"),
-    "top-level-array": (_raw(b"schema = [1, 2]\n"), "schema: Input should be 1"),
+    "top-level-array": (_raw(b"schema = [1, 2]\n"), "schema: Input should be 1 or 2"),
 }
 
 

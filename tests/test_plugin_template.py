@@ -14,7 +14,7 @@ from conftest import write_study
 TEMPLATE = Path(__file__).resolve().parents[1] / "examples" / "plugin-template"
 
 STUDY = {
-    "schema": 1, "name": "tanks", "seed": 0,
+    "schema": 2, "name": "tanks", "seed": 0,
     "plant": {"plugin": "quadruple-tank"},
     "controllers": {
         "pi": {"plugin": "pid", "baseline": True,

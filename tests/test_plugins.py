@@ -205,7 +205,7 @@ def test_unknown_component_of_a_broken_plugin_says_so(tmp_path, monkeypatch):
     assert "installed but broken, and may provide it: badimport (bad-import 1.2.3): import " \
            "failed: ModuleNotFoundError" in message
 
-    data = {"schema": 1, "name": "s", "plant": {"plugin": "lti"},
+    data = {"schema": 2, "name": "s", "plant": {"plugin": "lti"},
             "controllers": {"c": {"plugin": "lqr"}},
             "scenarios": {"x": {"duration": 1.0, "sample_time": 0.1}}}
     with pytest.raises(StudyError) as error:

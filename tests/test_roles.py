@@ -54,7 +54,7 @@ def heat_pump_study(tmp_path_factory):
     registry = load_registry(extra=(("heat-pump", hp),))
     root = tmp_path_factory.mktemp("heat-pump")
     study = {
-        "schema": 1, "name": "heat-pump", "plant": {"plugin": "heat-pump"},
+        "schema": 2, "name": "heat-pump", "plant": {"plugin": "heat-pump"},
         "controllers": {"pi": {"plugin": "pid", "baseline": True, "params": {"loops": [
             {"output": "T_d", "input": "N", "kp": 50.0, "ti": 100.0}]}}},
         "scenarios": {"warm-up": {

@@ -1,5 +1,6 @@
 """Study file validation: a corpus of malformed files, each exit 2 with the key path named."""
 
+import copy
 import json
 import subprocess
 import sys
@@ -10,7 +11,11 @@ from conftest import small_study, write_study
 
 from acstudy.cli import main
 from acstudy.plugins import default_registry
+from acstudy.errors import StudyError
 from acstudy.study import load_study
+from acstudy.studyfile import parse_toml
+
+ROOT = Path(__file__).resolve().parents[1]
 
 STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
 
@@ -98,7 +103,7 @@ MALFORMED = {
                          "A has shape (1, 2), expected (1, 1)"),
     "two-baselines": (_set(["controllers", "slow", "baseline"], True), "controllers",
                       "only one baseline"),
-    "schema-version": (_set(["schema"], 2), "schema", "Input should be 1"),
+    "schema-version": (_set(["schema"], 3), "schema", "Input should be 1 or 2"),
     "unknown-metric": (_set(["metrics"], {"iea": {}}), "metrics.iea",
                        "no metric plugin named 'iea'"),
     "metric-param-key-path": (_set(["metrics"], {"settling_time": {"band_fracton": 0.02}}),
@@ -206,3 +211,29 @@ def test_schema_command(capsys):
     schema = json.loads(capsys.readouterr().out)
     assert schema["additionalProperties"] is False
     assert {"schema", "name", "plant", "controllers", "scenarios"} <= set(schema["required"])
+
+
+def test_every_shipped_study_is_at_the_current_schema():
+    from acstudy.studyfile import SCHEMA
+    for path in sorted((ROOT / "studies").glob("*.toml")):
+        assert parse_toml(path)["schema"] == SCHEMA, path.name
+
+
+def test_a_schema_1_file_is_read_with_a_warning_naming_the_change(tmp_path):
+    data = copy.deepcopy(small_study())
+    data["schema"] = 1
+    path = write_study(tmp_path / "old.toml", data)
+    with pytest.warns(FutureWarning, match="schema 1 is read for one more release; schema 2 "
+                                           "declares measurement noise"):
+        load_study(path, default_registry())
+
+
+def test_a_failing_schema_1_file_is_told_what_changed_since(tmp_path):
+    data = copy.deepcopy(small_study())
+    data["schema"] = 1
+    data["name"] = "not a name"
+    path = write_study(tmp_path / "old.toml", data)
+    with pytest.raises(StudyError) as error:
+        load_study(path, default_registry())
+    assert "name:" in str(error.value)
+    assert f"{path}: schema: schema 2 declares measurement noise" in str(error.value)

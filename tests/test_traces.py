@@ -142,7 +142,7 @@ def make_result_dir(root: Path) -> Path:
     }
     (result_dir / "manifest.json").write_text(json.dumps(manifest, indent=2))
     declaration = {
-        "schema": 1, "name": STUDY,
+        "schema": 2, "name": STUDY,
         "scenarios": {name: {"disturbances": {d: {"kind": "constant", "value": 0.12}
                                               for d in spec["disturbances"]}}
                       for name, spec in SCENARIOS.items()},
