@@ -1,5 +1,5 @@
-"""Executing runs: one run in this process, and a list of runs in this process, on a pool of
-worker processes or on a Dask cluster.
+"""Executing runs and designs: one in this process, and a list of them in this process, on a
+pool of worker processes or on a Dask cluster.
 
 Workers receive declarations (the parsed study file and a run id), never built objects; each
 builds its own ``Workspace`` (kept in its worker-local memo across the runs it is given, one at
@@ -25,20 +25,35 @@ from acstudy.workspace import Workspace
 
 
 @dataclass(frozen=True)
-class RunTask:
-    """What a worker receives: the parsed study, where it came from, which run, where to write."""
+class StudyTask:
+    """What a worker receives: the parsed study, where it came from, where to write."""
 
     data: dict[str, Any]
     study_path: str
     out_dir: str
-    run_id: str
 
     @property
     def workspace_key(self) -> str:
         return digest(self.data, self.study_path, self.out_dir)
 
 
-def workspace_for(task: RunTask, memo: dict[str, Any]) -> Workspace:
+@dataclass(frozen=True)
+class RunTask(StudyTask):
+    """One run of the study."""
+
+    run_id: str
+
+
+@dataclass(frozen=True)
+class DesignTask(StudyTask):
+    """One controller's design for a scenario, on the variant it is designed on."""
+
+    controller: str
+    scenario: str
+    variant: str
+
+
+def workspace_for(task: StudyTask, memo: dict[str, Any]) -> Workspace:
     """The task's workspace from ``memo`` (one kept: the last study's), built when missing."""
     key = task.workspace_key
     if key not in memo:
@@ -121,14 +136,33 @@ def _execute_run(task: RunTask, memo: dict[str, Any] | None) -> dict[str, Any]:
     return record
 
 
+def execute_design(task: DesignTask, memo: dict[str, Any] | None = None) -> str | None:
+    """Make (or load) the task's design into the results directory's design cache, on one BLAS
+    thread as a run; None, or why the controller cannot be built (its initial point cannot be
+    trimmed, the design fails). Raises OSError (a full disk is not the controller's failure)."""
+    with one_blas_thread():
+        ws = workspace_for(task, {} if memo is None else memo)
+        try:
+            ws.controller(task.controller, task.scenario, variant=task.variant)
+        except RunFailure as exc:
+            return str(exc)
+        except OSError:
+            raise
+        except Exception as exc:
+            return (f"controller {task.controller!r} could not be built: "
+                    f"{type(exc).__name__}: {exc}")
+    return None
+
+
 class WorkerSetupError(RuntimeError):
     """A Dask worker that cannot run a task: it does not see the study or its results."""
 
 
-def _dask_run(task: RunTask) -> dict[str, Any]:
-    """``execute_run`` on a Dask worker, with a memo kept on that worker. The worker reads the
-    study's folder and the results directory (the cached designs and models) at the paths the
-    client gave, and writes its trace and record there: a shared file system."""
+def _on_dask_worker(fn: Callable[[Any, dict], Any], task: StudyTask) -> Any:
+    """``fn(task, memo)`` (``execute_run``, ``execute_design``) on a Dask worker, with a memo
+    kept on that worker. The worker reads the study's folder and the results directory (the
+    cached designs and models) at the paths the client gave, and writes there: a shared file
+    system."""
     from distributed import get_worker
     worker = get_worker()
     for path, what in ((Path(task.study_path).parent, "the study's folder"),
@@ -140,7 +174,7 @@ def _dask_run(task: RunTask) -> dict[str, Any]:
                 "client (a shared file system), and the same package versions")
     if not hasattr(worker, "acstudy_memo"):
         worker.acstudy_memo = {}
-    return execute_run(task, worker.acstudy_memo)
+    return fn(task, worker.acstudy_memo)
 
 
 LOCAL_PREFIX = "local:"
@@ -157,8 +191,8 @@ def local_workers(scheduler: str) -> int | None:
     return int(count)
 
 
-def _on_dask(tasks: list[RunTask], scheduler: str, say: Callable[[str], None]
-             ) -> Iterator[tuple[RunTask, bool, Any]]:
+def _on_dask(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], scheduler: str,
+             say: Callable[[str], None]) -> Iterator[tuple[StudyTask, bool, Any]]:
     from distributed import Client, LocalCluster, as_completed
     workers = local_workers(scheduler)
     with ExitStack() as stack:
@@ -170,26 +204,28 @@ def _on_dask(tasks: list[RunTask], scheduler: str, say: Callable[[str], None]
             client = stack.enter_context(Client(cluster))
         else:
             client = stack.enter_context(Client(scheduler))
-        futures = {client.submit(_dask_run, task, pure=False): task for task in tasks}
+        futures = {client.submit(_on_dask_worker, fn, task, pure=False): task
+                   for task in tasks}
         for future in as_completed(futures):
             error = future.exception()
             yield futures[future], error is None, error or future.result()
 
 
-def execute(tasks: list[RunTask], jobs: int, scheduler: str | None, memo: dict[str, Any],
+def execute(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], jobs: int,
+            scheduler: str | None, memo: dict[str, Any],
             say: Callable[[str], None] = lambda message: None
-            ) -> Iterator[tuple[RunTask, bool, Any]]:
-    """Every task through ``execute_run``: in this process (``jobs`` 1, reusing ``memo``), on a
-    pool of worker processes, or on a Dask cluster (``scheduler`` an address, or ``local:N`` for
-    a LocalCluster started here); yields ``(task, True, record)`` or ``(task, False,
-    exception)`` as each finishes."""
+            ) -> Iterator[tuple[StudyTask, bool, Any]]:
+    """``fn(task, memo)`` (``execute_run`` or ``execute_design``) for every task: in this
+    process (``jobs`` 1, reusing ``memo``), on a pool of worker processes, or on a Dask cluster
+    (``scheduler`` an address, or ``local:N`` for a LocalCluster started here); yields
+    ``(task, True, result)`` or ``(task, False, exception)`` as each finishes."""
     if scheduler is not None:
-        yield from _on_dask(tasks, scheduler, say)
+        yield from _on_dask(fn, tasks, scheduler, say)
     elif jobs <= 1:
         for task in tasks:
             try:
-                yield task, True, execute_run(task, memo)
+                yield task, True, fn(task, memo)
             except Exception as exc:  # KeyboardInterrupt stops the study at once
                 yield task, False, exc
     else:
-        yield from run_unordered(execute_run, tasks, jobs)
+        yield from run_unordered(fn, tasks, jobs)

@@ -22,12 +22,12 @@ from acstudy import execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
 from acstudy.blas import one_blas_thread
 from acstudy.cache import result_path
+from acstudy.designs import Design, design_all
 from acstudy.plugins import Registry, default_registry
-from acstudy.progress import Event, duration, first_line, run_line
+from acstudy.progress import Event, duration, run_line
 from acstudy.protocols import ReportingModel
 from acstudy.records import complete_record, failed_record, outputs_stamp, write_summary
 from acstudy.results import lock_results
-from acstudy.simulate import RunFailure
 from acstudy.study import RunSpec, load_study, parse_toml
 from acstudy.workspace import Workspace
 
@@ -131,8 +131,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                       seconds=seconds))
 
     records: dict[str, dict[str, Any]] = {}
-    pending: list[RunSpec] = []
-    designed: dict[tuple[str, str, str], str | None] = {}
+    to_run: list[tuple[RunSpec, Design]] = []
     for spec in ws.study.runs:
         if spec.run_id in complete:
             records[spec.run_id] = complete[spec.run_id]
@@ -142,38 +141,21 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         if broken:
             records[spec.run_id] = failed_record(ws, spec, "; ".join(broken), out_dir)
             continue
-        on = ws.design_variant(spec.controller, spec.variant)
-        pair = (spec.controller, spec.scenario, on)
-        if pair not in designed:  # design once here so workers find it in the cache
-            step = f"controller {spec.controller} for {spec.scenario}" \
-                   + ("" if on == "nominal" else f" on {on}")
-            say(Event(f"{step}: designing", "step-started", name=step))
-            begun = time.monotonic()
-            try:
-                ws.controller(spec.controller, spec.scenario, variant=on)
-                designed[pair] = None
-            except RunFailure as exc:  # the initial point cannot be trimmed
-                designed[pair] = str(exc)
-            except Exception as exc:
-                _raise_if_disk_error(exc)
-                designed[pair] = (f"controller {spec.controller!r} could not be built: "
-                                  f"{type(exc).__name__}: {exc}")
-            seconds = time.monotonic() - begun
-            if designed[pair] is None:
-                say(Event(f"{step}: designed in {duration(seconds)}", "step-done", name=step,
-                          seconds=seconds))
-            else:
-                say(Event(f"{step}: failed after {duration(seconds)} "
-                          f"({first_line(designed[pair])})", "step-failed", name=step,
-                          seconds=seconds, reason=designed[pair]))
-        if designed[pair] is not None:
-            records[spec.run_id] = failed_record(ws, spec, designed[pair], out_dir)
-            continue
-        pending.append(spec)
+        to_run.append((spec, (spec.controller, spec.scenario,
+                              ws.design_variant(spec.controller, spec.variant))))
+    parallel = _parallel(jobs, scheduler)
+    reasons = design_all(ws, list(dict.fromkeys(design for _, design in to_run)), jobs,
+                         scheduler, memo, parallel if scheduler is None else None, say,
+                         _raise_if_disk_error)
+    pending: list[RunSpec] = []
+    for spec, design in to_run:
+        if reasons[design] is None:
+            pending.append(spec)
+        else:
+            records[spec.run_id] = failed_record(ws, spec, reasons[design], out_dir)
 
     ws.release_models()  # designs are cached: each run loads what it uses
     skipped = len(ws.study.runs) - len(pending)
-    parallel = _parallel(jobs, scheduler)
     starts = scheduler is None  # in this process and on the pool, runs start in their order
     say(Event(f"{len(pending)} runs to do ({skipped} already complete or failed before "
               "running)", "runs-started", total=len(pending), parallel=parallel,
@@ -187,7 +169,8 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         started_at[spec.run_id] = time.monotonic()
         say(Event(f"run {spec.run_id}: started", "run-started", run_id=spec.run_id))
     failed, started = 0, time.monotonic()
-    with closing(execute.execute(tasks, jobs, scheduler, memo, say)) as outcomes:  # closing stops the workers
+    with closing(execute.execute(execute.execute_run, tasks, jobs, scheduler, memo,
+                                 say)) as outcomes:  # closing stops the workers
         for _ in range(min(parallel, len(waiting)) if starts else 0):
             start_next()
         for done, (task, ok, value) in enumerate(outcomes, start=1):

@@ -162,16 +162,16 @@ def test_same_metrics_for_j1_j2_and_dask(study_file, tmp_path):
 
 
 def test_a_dask_worker_without_the_results_directory_is_told_why(study_file, tmp_path):
-    """_dask_run on a worker that does not see the results directory (no shared file
+    """A run on a Dask worker that does not see the results directory (no shared file
     system) refuses with the reason instead of failing somewhere inside the run."""
     from distributed import Client, LocalCluster
 
-    from acstudy.execute import RunTask, WorkerSetupError, _dask_run
+    from acstudy.execute import RunTask, WorkerSetupError, _on_dask_worker, execute_run
     task = RunTask({}, str(study_file), str(tmp_path / "elsewhere" / "small"), "pi--step--seed0")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         with pytest.raises(WorkerSetupError, match="same absolute paths"):
-            client.submit(_dask_run, task, pure=False).result()
+            client.submit(_on_dask_worker, execute_run, task, pure=False).result()
 
 
 def test_rerun_skips_completed_runs_unless_forced(study_file, tmp_path):
