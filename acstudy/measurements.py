@@ -5,10 +5,19 @@ The measurement vector that controllers and estimators receive is the sensed out
 its sensor's constant bias and white Gaussian noise of its standard deviation) followed by every
 derived measurement whose sources are all sensed (computed from the noisy readings). Metrics and
 traces see every true output regardless.
+
+Sensor lag: a sensor with a time constant T > 0 (``Sensor.time_constant``) reads the state s of
+a first-order lag T ds/dt = y - s of the true output y, bias and noise added after it. Over the
+sample interval (t_{k-1}, t_k] y is taken as its sampled value y_k, the loop's convention for the
+outputs logged at t_k (they carry the inputs held over that interval), so the lag is
+discretized exactly for it: s_k = y_k + exp(-Ts/T) (s_{k-1} - y_k). A step of the true output
+then reads 1 - exp(-t/T) at the samples, t from the step; T -> 0 gives s_k = y_k. The sensor
+starts in equilibrium with the first true output it reads (a run starts at a trimmed point).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -25,13 +34,15 @@ class Measurements:
 
     sensed: the outputs read directly (default: the plant's declared sensors, or every output
     when it declares none); noise_std: output -> standard deviation (output unit) overriding the
-    sensor's default; bias: sensed output -> constant additive bias (output unit). ``names``: the
-    measurement vector's names; ``noise_std``: per sensed output.
+    sensor's default; bias: sensed output -> constant additive bias (output unit); sample_time:
+    s, the interval between two calls of ``values``, for the declared sensor lags (None: the
+    readings do not lag, e.g. for the noise tables alone). ``names``: the measurement vector's
+    names; ``noise_std``: per sensed output; ``time_constants``: per sensed output, s (0: none).
     """
 
     def __init__(self, signals: PlantSignals, sensed: Sequence[str] | None = None,
                  noise_std: Mapping[str, float] | None = None,
-                 bias: Mapping[str, float] | None = None):
+                 bias: Mapping[str, float] | None = None, sample_time: float | None = None):
         outputs = signals.names("outputs")
         defaults = {s.output: s.noise_std for s in signals.sensors}
         if sensed is None:
@@ -64,6 +75,17 @@ class Measurements:
         self._positions = self._index.tolist()
         self._derived = [(d.compute, [self.sensed.index(s) for s in d.sources])
                          for d in derived]
+        lags = signals.sensor_time_constants()
+        self.time_constants = tuple(lags.get(name, 0.0) for name in self.sensed)
+        # (position in the sensed vector, position in the outputs, exp(-Ts/T)) of each lag
+        self._lags = [] if sample_time is None else [
+            (j, i, math.exp(-sample_time / T))
+            for j, (i, T) in enumerate(zip(self._positions, self.time_constants)) if T > 0]
+        self._lag_state: list[float] | None = None
+
+    def reset(self) -> None:
+        """Forget the sensor lags' state: the next reading starts in equilibrium."""
+        self._lag_state = None
 
     def __call__(self, outputs: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """The measurement vector from the true outputs and this sample's sensor noise."""
@@ -75,11 +97,28 @@ class Measurements:
 
     def values(self, outputs: list[float], noise: list[float]) -> list[float]:
         """``__call__`` on lists (every output; one noise value per sensed output, unchecked):
-        the simulation loop's per-sample path, scalar code since the vectors are short."""
-        measured = [outputs[i] + b + e for i, b, e in zip(self._positions, self._bias, noise)]
+        the simulation loop's per-sample path, scalar code since the vectors are short. With
+        sensor lags, one call per sample advances them."""
+        if self._lags:
+            measured = [y + b + e for y, b, e in zip(self._lagged(outputs), self._bias, noise)]
+        else:
+            measured = [outputs[i] + b + e for i, b, e in zip(self._positions, self._bias,
+                                                               noise)]
         for compute, sources in self._derived:
             measured.append(compute(*[measured[i] for i in sources]))
         return measured
+
+    def _lagged(self, outputs: list[float]) -> list[float]:
+        """The sensed outputs with each lagged sensor's state in place of its true output,
+        advanced by one sample."""
+        sensed = [outputs[i] for i in self._positions]
+        state = self._lag_state
+        if state is None:
+            state = self._lag_state = [outputs[i] for _, i, _ in self._lags]
+        for n, (j, i, decay) in enumerate(self._lags):
+            y = outputs[i]
+            sensed[j] = state[n] = y + decay * (state[n] - y)
+        return sensed
 
     def noise_at(self, outputs: np.ndarray) -> dict[str, float]:
         """Standard deviation of each measurement at the true ``outputs``: the sensor's, or for

@@ -20,7 +20,9 @@ class Signal:
 
     name: identifier used in study files (``pe``, ``Nc``); unit: SI or conventional unit string;
     lower/upper: hard limits (for inputs: actuator limits the runner enforces);
-    nominal: a typical value (default disturbance level, scaling hint).
+    nominal: a typical value (default disturbance level, scaling hint); slew: for an input, the
+    actuator's largest rate of change, unit/s (inf: none), which the runner enforces per sample
+    after the limits (``acstudy.simulate``).
     """
 
     name: str
@@ -29,15 +31,28 @@ class Signal:
     lower: float = -math.inf
     upper: float = math.inf
     nominal: float = 0.0
+    slew: float = math.inf
+
+    def __post_init__(self):
+        if not self.slew > 0:
+            raise ValueError(f"signal {self.name}: slew must be positive ({self.unit}/s) or "
+                             f"inf (no limit), got {self.slew!r}")
 
 
 @dataclass(frozen=True)
 class Sensor:
     """An output a real installation measures, with its default white-noise standard deviation
-    (output unit; a scenario's ``noise`` table overrides it)."""
+    (output unit; a scenario's ``noise`` table overrides it) and its time constant, s (0: none):
+    the reading lags the true output as a first-order sensor (``acstudy.measurements``)."""
 
     output: str
     noise_std: float = 0.0
+    time_constant: float = 0.0
+
+    def __post_init__(self):
+        if not self.time_constant >= 0:
+            raise ValueError(f"sensor {self.output}: time_constant must be >= 0 s, got "
+                             f"{self.time_constant!r}")
 
 
 @dataclass(frozen=True)
@@ -132,3 +147,12 @@ class PlantSignals:
 
     def nominal_disturbances(self) -> np.ndarray:
         return np.array([s.nominal for s in self.disturbances], dtype=float)
+
+    def slew_limits(self) -> dict[str, float]:
+        """Input name -> its declared slew (unit/s), for the inputs that have one: what no
+        controller's applied input exceeds (e.g. a default for a controller's own rate limits)."""
+        return {s.name: s.slew for s in self.inputs if math.isfinite(s.slew)}
+
+    def sensor_time_constants(self) -> dict[str, float]:
+        """Sensed output -> its sensor's time constant (s), for the sensors that lag."""
+        return {s.output: s.time_constant for s in self.sensors if s.time_constant > 0}

@@ -5,9 +5,12 @@ outputs and what is derived from them, ``acstudy.measurements``) and the inputs 
 last sample and return their estimates; the controller gets the measurements, the references
 (and the estimates, and a preview of the references if it asks for one), returns the commanded
 inputs; the runner
-saturates them to the plant's input limits, replaces any inputs the scenario forces, tells the
-controller what was applied, and the plant advances one sample with those inputs and the
-disturbances held (zero-order hold).
+saturates them to the plant's input limits, replaces any inputs the scenario forces, limits each
+input's change from the last sample to its declared slew (``Signal.slew``: |u_k - u_{k-1}| <=
+slew Ts, u_{-1} the operating point's inputs; the actuator's rate holds whatever drives it, so
+every controller and forced input alike), tells the controller what was applied, and the plant
+advances one sample with those inputs and the disturbances held (zero-order hold). Sensors with
+a time constant lag the true outputs (``acstudy.measurements``).
 
 Estimator E's estimate X is logged as ``internal/E.X``; when X is a plant state, its true value
 is logged as ``state/X`` (plant outputs and disturbances are logged anyway). The plant's own
@@ -72,12 +75,13 @@ class RunTrace:
 
     time: sample times t_k = k * sample_time (s), one row per logged sample (a failed run stops
     early). columns: "GROUP/NAME" -> array like ``time``, GROUP one of
-    ``output`` (true plant output, every output), ``measurement`` (output + noise, what the
-    controller saw; the scenario's measured outputs only), ``reference`` (tracked outputs only),
-    ``input`` (applied, after saturation and forcing), ``command`` (what the controller asked),
-    ``disturbance``, ``internal`` (the controller's ``internal_signals``, and estimator E's
-    estimate X as ``internal/E.X``), ``state`` (true plant states that an estimator
-    estimates); NAME is the plant's (or controller's) signal name.
+    ``output`` (true plant output, every output), ``measurement`` (output through its sensor's
+    lag, plus bias and noise: what the controller saw; the scenario's measured outputs only),
+    ``reference`` (tracked outputs only), ``input`` (applied, after saturation, forcing and slew
+    limit), ``command`` (what the controller asked), ``disturbance``, ``internal`` (the
+    controller's ``internal_signals``, and estimator E's estimate X as ``internal/E.X``),
+    ``state`` (true plant states that an estimator estimates); NAME is the plant's (or
+    controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
     a reference, in the order the controller got them; inputs, outputs: the plant's names.
     sample_time: s; controller_seconds: wall time (s) in the estimators' updates and the
@@ -202,7 +206,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     n = len(times)
     outputs, inputs = signals.names("outputs"), signals.names("inputs")
     measure = Measurements(signals, setup.measured, setup.noise_std,  # MeasurementError
-                           setup.bias)
+                           setup.bias, setup.sample_time)
     measured_names = measure.names
     preview = int(getattr(controller, "preview", 0) or 0)
     estimators = dict(estimators or {})
@@ -228,6 +232,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     noise_rows = gaussian_noise(measure.noise_std, n, setup.noise_seed).tolist()
     lower = np.array([s.lower for s in signals.inputs], dtype=float)
     upper = np.array([s.upper for s in signals.inputs], dtype=float)
+    slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
+    slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
     plant_internal = tuple(signals.internal)
     internal_signals = tuple(controller.internal_signals) + tuple(
         s for _, s in estimate_signals) + plant_internal
@@ -303,9 +309,11 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 if not math.isfinite(sum(command.tolist())):
                     _check_finite(command, inputs, "controller command", t)
-                u = command.clip(lower, upper)
+                previous, u = u, command.clip(lower, upper)
                 for index, series in forced:
                     u[index] = series[k]
+                if slewed:  # between the previous input and this one
+                    u = u.clip(previous - slew, previous + slew)
                 controller.applied(u.copy())
                 internal = np.asarray(controller.internals(), dtype=float)
                 if internal.shape != internal_shape:

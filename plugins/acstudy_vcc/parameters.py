@@ -87,6 +87,24 @@ class DisturbanceParams(_Strict):
     T_ca_in: float = Field(308.15, gt=0, description="condenser air inlet temperature, K")
 
 
+class ActuatorParams(_Strict):
+    """Actuator rate limits, which the runner enforces on every controller and forced input
+    alike (docs/model.md, "Actuators and sensors"); none by default."""
+
+    compressor_slew: float | None = Field(None, gt=0, description=(
+        "largest rate of change of the compressor speed Nc, rpm/s (none: no limit)"))
+    valve_slew: float | None = Field(None, gt=0, description=(
+        "largest rate of change of the expansion valve opening alpha, %/s (none: no limit)"))
+
+
+class SensorParams(_Strict):
+    """Sensor dynamics (docs/model.md, "Actuators and sensors"); none by default."""
+
+    T_eo_time_constant: float = Field(0.0, ge=0, description=(
+        "time constant of the evaporator outlet temperature probe, a first-order lag of T_eo "
+        "(and so of the SH computed from it), s (0: none)"))
+
+
 class SimulationParams(_Strict):
     """Fixed-step stiff integrator used by ``plant.simulator`` (docs/model.md, Simulation)."""
 
@@ -123,6 +141,8 @@ class VccParams(_Strict):
     compressor: CompressorParams = CompressorParams()
     valve: ValveParams = ValveParams()
     nominal: DisturbanceParams = DisturbanceParams()
+    actuators: ActuatorParams = ActuatorParams()
+    sensors: SensorParams = SensorParams()
     simulation: SimulationParams = SimulationParams()
 
     @model_validator(mode="before")

@@ -95,9 +95,18 @@ def _model(params_json: str, parametric: bool) -> _Model:
     return _Model(build_cycle(params, varying.GRAPH if parametric else ()))
 
 
-#: the sensors of an automotive A/C loop: suction and discharge pressure transducers and the
-#: evaporator outlet temperature probe; default noise (std, output unit) of each
-SENSORS = (Sensor("pe", 300.0), Sensor("pc", 2000.0), Sensor("T_eo", 0.05))
+def declared_sensors(params: VccParams) -> tuple[Sensor, ...]:
+    """The sensors of an automotive A/C loop: suction and discharge pressure transducers and the
+    evaporator outlet temperature probe, with default noise (std, output unit) and the probe's
+    time constant (``params.sensors``)."""
+    return (Sensor("pe", 300.0), Sensor("pc", 2000.0),
+            Sensor("T_eo", 0.05, params.sensors.T_eo_time_constant))
+
+
+def input_signals(params: VccParams) -> tuple[Signal, ...]:
+    """Nc and alpha with the declared slews (``params.actuators``)."""
+    slews = (params.actuators.compressor_slew, params.actuators.valve_slew)
+    return tuple(s if slew is None else replace(s, slew=slew) for s, slew in zip(INPUTS, slews))
 
 
 class Superheat:
@@ -145,15 +154,15 @@ class Superheat:
 
 
 def plant_signals(params: VccParams) -> PlantSignals:
-    """The signals of "vcc-mbm" / "vcc-descriptor" at ``params``, with the varying parameters
-    (``varying.declared``)."""
+    """The signals of "vcc-mbm" / "vcc-descriptor" at ``params``: the actuators' slews and the
+    sensors' lags it declares, and the varying parameters (``varying.declared``)."""
     nominal = params.nominal
     disturbances = tuple(
         Signal(name, unit, text, lo, hi, getattr(nominal, name))
         for name, unit, text, (lo, hi) in zip(DISTURBANCE_NAMES, DISTURBANCE_UNITS,
                                               DISTURBANCE_TEXT, DISTURBANCE_LIMITS))
-    return PlantSignals(states=STATES, inputs=INPUTS, disturbances=disturbances,
-                        outputs=OUTPUTS, sensors=SENSORS,
+    return PlantSignals(states=STATES, inputs=input_signals(params), disturbances=disturbances,
+                        outputs=OUTPUTS, sensors=declared_sensors(params),
                         derived=(DerivedMeasurement("SH", ("pe", "T_eo"),
                                                     Superheat(params.refrigerant)),),
                         parameters=varying.declared(params), roles=ROLES)

@@ -54,9 +54,11 @@ NC_CLUTCH = Signal("Nc", "rpm", "compressor speed (0: stopped)", 0.0, INPUTS[0].
 
 
 def switched_signals(params: SwitchedParams) -> PlantSignals:
-    """The "vcc-mbm" signals with Nc down to 0, the modes and the switching internals."""
+    """The "vcc-mbm" signals with Nc down to 0 (at its declared slew), the modes and the
+    switching internals."""
     base = plant_signals(params)
-    return replace(base, inputs=(NC_CLUTCH,) + base.inputs[1:], modes=MODES, internal=INTERNALS)
+    nc = replace(NC_CLUTCH, slew=base.inputs[0].slew)
+    return replace(base, inputs=(nc,) + base.inputs[1:], modes=MODES, internal=INTERNALS)
 
 
 @cache

@@ -144,10 +144,12 @@ def theta(params: VccParams, names: Sequence[str] = GRAPH) -> np.ndarray:
 
 def structure(params: VccParams) -> str:
     """A key of what fixes a parametric plant's graph and compiled code: ``params`` (JSON) with
-    every varying parameter and the nominal disturbances at their defaults."""
+    every varying parameter, the nominal disturbances, the actuators and the sensors (which the
+    runner applies, outside the graph) at their defaults."""
     reference = type(params)()
     neutral = replaced(params, {v.name: v.value(reference) for v in VARYING})
-    return neutral.model_copy(update={"nominal": reference.nominal}).model_dump_json()
+    return neutral.model_copy(update={key: getattr(reference, key) for key in (
+        "nominal", "actuators", "sensors")}).model_dump_json()
 
 
 def checked(parameters: Sequence[Parameter], values: Mapping[str, float]) -> dict[str, float]:
