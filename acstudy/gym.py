@@ -136,9 +136,10 @@ class StudyEnv(gymnasium.Env):
     correction added to its command, within +- half each input's range. ``normalize``: a Box
     [-1, 1], u = (lower + upper) / 2 + a (upper - lower) / 2, or command + a (upper - lower) / 2
     with a controller (inputs with infinite limits cannot be normalized: ValueError). Applied
-    inputs are clipped to the limits; inputs the scenario forces ignore the action.
-    observation_space: an unbounded Box of the measurements (noisy, as a study's controller
-    gets them: the sensed outputs, then those derived from them) and the references of the
+    inputs are clipped to the limits, then to the inputs' slews as in a study's run; inputs the
+    scenario forces ignore the action. observation_space: an unbounded Box of the measurements
+    (noisy and through the sensors' lags, as a study's controller gets them: the sensed
+    outputs, then those derived from them) and the references of the
     tracked outputs (``observation_names``: ``measurement/NAME``, ``reference/NAME``).
     info: ``t`` (s), ``outputs`` (true output name -> value), and ``failure`` (the reason) on
     the step that terminates. ``reset(seed=s)`` draws the noise of a study's run of seed s.
@@ -173,7 +174,8 @@ class StudyEnv(gymnasium.Env):
         s = self._signals = plant.signals
         self.point = self._point = ws.initial_point(scenario)
         self._times = times = setup.times
-        self._measure = Measurements(s, setup.measured, setup.noise_std, setup.bias)
+        self._measure = Measurements(s, setup.measured, setup.noise_std, setup.bias,
+                                     setup.sample_time)
         self._tracked = tuple(setup.references)
         self._out_tracked = [s.index("outputs", name) for name in self._tracked]
         self._references = np.column_stack([setup.references[r](times) for r in self._tracked]) \
@@ -184,6 +186,7 @@ class StudyEnv(gymnasium.Env):
         self._forced = [(s.index("inputs", name), source(times))
                         for name, source in setup.forced_inputs.items()]
         self._lower = np.array([x.lower for x in s.inputs], dtype=float)
+        self._slew = np.array([x.slew for x in s.inputs], dtype=float) * setup.sample_time
         self._upper = np.array([x.upper for x in s.inputs], dtype=float)
         self._out_lower = np.array([x.lower for x in s.outputs], dtype=float)
         self._out_upper = np.array([x.upper for x in s.outputs], dtype=float)
@@ -249,6 +252,7 @@ class StudyEnv(gymnasium.Env):
         self._k, self._u = 0, np.array(point.inputs, dtype=float)
         self._y = np.asarray(self._simulator.outputs(point.inputs, self._disturbances[0]),
                              dtype=float)
+        self._measure.reset()
         self._measured = self._measure(self._y, self._noise[0])
         return self._observation(), self._info()
 
@@ -282,6 +286,7 @@ class StudyEnv(gymnasium.Env):
         u = u.clip(self._lower, self._upper)
         for index, series in self._forced:
             u[index] = series[k]
+        u = u.clip(self._u - self._slew, self._u + self._slew)  # as acstudy.simulate
         if self._controller is not None:
             self._controller.applied(u.copy())
         try:

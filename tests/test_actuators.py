@@ -256,3 +256,39 @@ def test_vcc_T_eo_sensor_is_the_zoh_first_order_lag_of_the_true_T_eo(vcc_traces)
     assert np.allclose(reading, expected, rtol=0, atol=1e-9)
     assert np.max(np.abs(reading - true)) > 0.05  # the lag shows (K)
     assert np.array_equal(trace.column("measurement", "pe"), trace.column("output", "pe"))
+
+
+def test_gym_episode_meets_the_same_actuators_and_sensors(tmp_path, vcc_traces):
+    """A residual-policy episode with zero action is the study's pid run, slews and lag
+    included; a bang-bang action is held to the slews as well."""
+    import tomli_w
+    from acstudy.gym import make
+    study = vcc_study()
+    study["controllers"] = {"pid": study["controllers"]["pid"]}
+    del study["models"], study["estimators"]
+    path = tmp_path / "actuators.toml"
+    path.write_text(tomli_w.dumps(study))
+    trace, _ = vcc_traces["pid", True]
+    env = make(path, "steps", "pid", duration=20.0, out=tmp_path / "out")
+    observation, info = env.reset(seed=0)
+    names = env.observation_names
+    readings, outputs = [observation], [info["outputs"]]
+    for _ in range(200):
+        observation, _, _, _, info = env.step(np.zeros(2))
+        readings.append(observation)
+        outputs.append(info["outputs"])
+    n = len(outputs)
+    for name in ("pe", "T_eo", "SH"):
+        assert np.allclose([o[name] for o in outputs], trace.column("output", name)[:n],
+                           rtol=1e-12, atol=0), name
+        j = names.index(f"measurement/{name}")
+        assert np.allclose(np.array(readings)[:, j], trace.column("measurement", name)[:n],
+                           rtol=1e-12, atol=0), name
+    env.reset(seed=0)
+    previous = env.point.inputs.copy()
+    for k in range(100):
+        env.step(np.full(2, 1e6 if k % 20 < 10 else -1e6))  # clipped to +- half the range
+        applied = env._u
+        assert np.all(np.abs(applied - previous) <= np.array(list(SLEWS.values())) * TS + 1e-9)
+        previous = applied.copy()
+    env.close()
