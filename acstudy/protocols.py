@@ -148,7 +148,8 @@ class PlantSimulator(Protocol):
 
 @runtime_checkable
 class Plant(Protocol):
-    """A controlled process. ``signals.inputs`` carry the actuator limits."""
+    """A controlled process. ``signals.inputs`` carry the actuator limits and slews,
+    ``signals.sensors`` the sensors' noise and lags."""
 
     signals: PlantSignals
 
@@ -346,7 +347,9 @@ class EstimatorContext:
 class ControllerContext:
     """What a controller factory gets.
 
-    plant: the plant (for trim/linearize during design); signals: its signal names and limits;
+    plant: the plant (for trim/linearize during design); signals: its signal names and limits
+    (with the inputs' slews and the sensors' lags: ``slew_limits()``,
+    ``sensor_time_constants()``, which the runner applies whatever the controller does);
     tracked: the output names that have references, in the order of ``references`` in ``step``;
     models: the design models referenced by ModelRef fields of the controller's params;
     sample_time: s; design_cache: see ``DesignCache``;
@@ -398,7 +401,8 @@ class Controller(Protocol):
         """
 
     def applied(self, inputs: np.ndarray) -> None:
-        """Told the inputs actually applied after the runner's saturation (anti-windup)."""
+        """Told the inputs actually applied after the runner's saturation, forcing and slew
+        limit (anti-windup)."""
 
     def internals(self) -> np.ndarray:
         """Current values of ``internal_signals``."""
