@@ -14,6 +14,8 @@ from acstudy_control.pid import LoopParams, Pid, PidParams
 from acstudy_lti.plant import LtiParams, LtiPlant
 from acstudy_vcc import VccParams, varying
 from acstudy_vcc.plant import plant_signals
+from acstudy_vcc.switched_parameters import SwitchedParams
+from acstudy_vcc.switched_plant import switched_signals
 from conftest import FIRST_ORDER
 
 from acstudy import ControllerContext, Sensor, Signal
@@ -209,6 +211,8 @@ def test_vcc_declares_slews_and_lags_from_its_params_none_by_default():
     assert signals.sensor_time_constants() == {"T_eo": 6.0}
     assert [s.noise_std for s in signals.sensors] == [s.noise_std for s in default.sensors]
     assert varying.structure(params) == varying.structure(VccParams())  # one compiled model
+    switched = switched_signals(SwitchedParams(actuators={"compressor_slew": 300.0}))
+    assert switched.inputs[0].lower == 0.0 and switched.slew_limits() == {"Nc": 300.0}
     with pytest.raises(ValueError, match="compressor_slew"):
         VccParams(actuators={"compressor_slew": -1.0})
 
