@@ -174,7 +174,7 @@ def vcc_study(actuators: bool = True) -> dict:
     grid = {"scheduling": ["pe", "SH"], "trim": {"pe": [190e3, 215e3, 2], "SH": [5.0, 9.0, 2]},
             "dense": {"pe": 2, "SH": 2}}
     return {
-        "schema": 1, "name": "actuators", "seed": 0,
+        "schema": 2, "name": "actuators", "seed": 0,
         "plant": {"plugin": "vcc-mbm", "params": params},
         "models": {"grid": {"plugin": "jacobian-grid", "params": grid}},
         "estimators": {"ekf": {"plugin": "ekf", "params": {
