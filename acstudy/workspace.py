@@ -9,6 +9,7 @@ reset there (a bumpless start from the inputs that hold the plant).
 
 from __future__ import annotations
 
+import warnings
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,10 @@ class Workspace:
                  registry: Registry | None = None):
         self.registry = registry or default_registry()
         self.data = data
-        self.study: Study = validate_study(data, study_path, self.registry, check_plant=False)
+        with warnings.catch_warnings():  # an old schema was told once, when the study was loaded
+            warnings.simplefilter("ignore", FutureWarning)
+            self.study: Study = validate_study(data, study_path, self.registry,
+                                               check_plant=False)
         self.out_dir = out_dir
         self.resolved = self.study.resolved()
         decl = self.study.decl
