@@ -85,6 +85,8 @@ _LAZY = MappingProxyType({
     "run": "acstudy.api",
     "load": "acstudy.api",
     "validate": "acstudy.api",
+    "tune": "acstudy.tuner",
+    "Tuning": "acstudy.tuner",
     "Results": "acstudy.api",
     "StudyError": "acstudy.errors",
     "ResultError": "acstudy.results",
@@ -115,6 +117,6 @@ __all__ = [
     "SignalRoles", "SignalSource",
     "StateRef", "StudyError", "StudyPath", "SwitchingController", "SwitchingPartition",
     "SwitchingThreshold",
-    "TrimScaledModel", "atomic_path", "atomic_write_bytes",
-    "atomic_write_text", "hookimpl", "load", "plateaus", "run", "validate", "__version__",
+    "TrimScaledModel", "Tuning", "atomic_path", "atomic_write_bytes",
+    "atomic_write_text", "hookimpl", "load", "plateaus", "run", "tune", "validate", "__version__",
 ]

@@ -29,6 +29,7 @@ from acstudy.studyfile import MAX_DEPTH, parse_toml, schema_change, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 from acstudy.criteria import RobustnessDecl
+from acstudy.tuning import TuneDecl, include_params_files, tune_errors
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
                               check_variant_names, sample_names)
 
@@ -61,6 +62,10 @@ class ControllerDecl(ComponentDecl):
     design_on: Literal["nominal", "variant"] = Field(
         "nominal", description="Design on the nominal plant and scenario (a controller does "
                                "not know the true plant), or on each run's variant.")
+    params_file: str | None = Field(
+        None, description="A params file (acstudy tune writes them) relative to the study "
+                          "file, inside its folder: its dotted paths and values are set over "
+                          "params.")
 
 
 class NoiseDecl(_Strict):
@@ -147,6 +152,8 @@ class StudyDecl(_Strict):
     robustness: RobustnessDecl = Field(
         default_factory=RobustnessDecl, description="What counts as a failed run in the "
                                                     "report's robustness section.")
+    tune: TuneDecl | None = Field(None, description="Free parameters, training scenarios, "
+                                  "constraints and budget of `acstudy tune` (acstudy.tuning).")
     run: RunDecl = Field(default_factory=RunDecl)
 
     @field_validator("index")
@@ -298,6 +305,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     errors: list[tuple[str, str]] = []
     check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
+    include_params_files(decl, study_dir, errors)
     params: dict[str, BaseModel | None] = {}
     found: dict[str, list[Found]] = {}  # component key -> the references in its params
     builders: dict[str, Component | None] = {}  # model name -> its builder
@@ -316,6 +324,13 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
             if validated is not None:
                 found[key] = references(validated, f"{key}.params")
     refs, estimator_refs = check_references(decl, found, builders, errors)
+
+    def candidate_errors(name: str, candidate: dict[str, Any]) -> list[tuple[str, str]]:
+        refused: list[tuple[str, str]] = []
+        _validate_params(registry, "controller", decl.controllers[name].plugin, candidate,
+                         f"controllers.{name}", study_dir, refused)
+        return refused
+    errors.extend(tune_errors(decl, candidate_errors))
     check_cycles(refs, errors)
 
     baselines = [n for n, c in decl.controllers.items() if c.baseline]
