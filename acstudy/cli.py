@@ -1,4 +1,4 @@
-"""The ``acstudy`` command: run, validate, schema, params, plugins, view, report."""
+"""The ``acstudy`` command: run, tune, validate, schema, params, plugins, view, report."""
 
 from __future__ import annotations
 
@@ -111,6 +111,23 @@ def _check_scheduler(address: str) -> None:
         raise refuse(f"cannot reach a Dask scheduler: {exc}") from None
     if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
         raise refuse("the server that answered is not a Dask scheduler")
+
+
+def cmd_tune(args) -> int:
+    from acstudy.results import ResultsBusy
+    from acstudy.tuner import tune
+    try:
+        _check_run_arguments(args)
+        tuning = tune(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                      progress=lambda message: print(message, flush=True))
+    except (InputError, ResultsBusy) as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("interrupted: nothing written to the tuning folder", file=sys.stderr)
+        return 130
+    print(f"history and params files in {tuning.directory}")
+    return EXIT_OK if all(t.feasible for t in tuning.tuned.values()) else EXIT_RUN_FAILED
 
 
 def cmd_validate(args) -> int:
@@ -331,6 +348,16 @@ def parser() -> argparse.ArgumentParser:
                           "or local:N to start a local cluster of N worker processes")
     run.add_argument("--force", action="store_true", help="rerun completed runs")
     run.set_defaults(func=cmd_run)
+    tune = command("tune")
+    tune.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
+    tune.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
+                      help="results root: the tuning goes to DIR/<study name>/tuning/ "
+                           "(default: results)")
+    tune.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
+                      help="worker processes (>= 1, default 1)")
+    tune.add_argument("--scheduler", metavar="ADDRESS",
+                      help="Dask scheduler address tcp://HOST:PORT, or local:N")
+    tune.set_defaults(func=cmd_tune)
     validate = command("validate")
     validate.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
     validate.set_defaults(func=cmd_validate)

@@ -44,10 +44,12 @@ TUNING_DIR = "tuning"
 @dataclass(frozen=True)
 class Evaluation:
     """One candidate's training runs: J (mean over runs, NaN when undefined), each
-    constraint's violation (>= 0), its failed runs and the first reason."""
+    constraint's worst compared number and its violation (>= 0), its failed runs and the
+    first reason."""
 
     params: dict[str, float]
     J: float
+    constraints: tuple[float, ...]
     violations: tuple[float, ...]
     failed: int
     reason: str
@@ -203,15 +205,15 @@ class Evaluator:
         failed = [r for r in records if r["status"] != "ok"]
         J = table.loc[table["metric"] == "J", "value"]
         j = float(J.mean()) if len(J) == len(records) and not failed else math.nan
-        violations = []
+        worst = []
         for c in self.tune.constraints:
             rows = table[(table["metric"] == c.metric)
                          & ((table["signal"] == c.signal) if c.signal is not None else True)]
-            violations.append(max((c.violation(v, r) for v, r in
-                                   zip(rows["value"], rows["relative"])), default=0.0))
+            worst.append(c.worst(rows["value"], rows["relative"]))
         reason = (f"{failed[0]['run_id']}: {failed[0].get('reason')}" if failed else
                   "" if math.isfinite(j) else "J undefined")
-        return Evaluation(dict(values), j, tuple(violations), len(failed), reason)
+        return Evaluation(dict(values), j, tuple(w for w, _ in worst),
+                          tuple(v for _, v in worst), len(failed), reason)
 
 
 class Search:
@@ -303,7 +305,8 @@ class Search:
 
 def history_rows(controller: str, search: Search, constraints) -> list[dict[str, Any]]:
     """One row per evaluation: controller, evaluation, generation, param.PATH, J, feasible,
-    failed_runs, reason, violation.K (constraint K's), best_J (best feasible so far)."""
+    failed_runs, reason, per constraint its worst number (``constraint.LABEL``) and violation
+    (``violation.LABEL``), best_J (the least feasible J so far)."""
     rows, best = [], math.inf
     for n, (generation, e) in enumerate(search.order, start=1):
         if e.feasible:
@@ -311,7 +314,8 @@ def history_rows(controller: str, search: Search, constraints) -> list[dict[str,
         row = {"controller": controller, "evaluation": n, "generation": generation,
                **{f"param.{k}": v for k, v in e.params.items()}, "J": e.J,
                "feasible": e.feasible, "failed_runs": e.failed, "reason": e.reason}
-        row.update({f"violation.{i}": v for i, v in enumerate(e.violations)})
+        for c, worst, violation in zip(constraints, e.constraints, e.violations):
+            row.update({f"constraint.{c.label}": worst, f"violation.{c.label}": violation})
         rows.append(row | {"best_J": best if math.isfinite(best) else math.nan})
     return rows
 

@@ -20,6 +20,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from acstudy.errors import hint
@@ -86,14 +87,26 @@ class ConstraintDecl(_Strict):
         return next((k, v) for k in ("min", "max", "min_relative", "max_relative")
                     if (v := getattr(self, k)) is not None)
 
-    def violation(self, value: float, relative: float) -> float:
-        """How far one run's ``value`` (or its ``relative`` to the baseline's) is beyond the
-        bound, >= 0 (1 when the compared number is undefined)."""
+    @property
+    def label(self) -> str:
+        """``metric[.signal].bound``: its column in the tuning history."""
+        return ".".join([self.metric] + ([self.signal] if self.signal else []) + [self.bound[0]])
+
+    def worst(self, values, relatives) -> tuple[float, float]:
+        """(the worst compared number over one candidate's runs and signals, its violation
+        >= 0): the value, or its ratio to the baseline's for a relative bound; an undefined
+        number (NaN) is the worst and violates by 1."""
         key, bound = self.bound
-        x = relative if key.endswith("_relative") else value
-        if not math.isfinite(x):
-            return 1.0
-        return max(0.0, bound - x) if key.startswith("min") else max(0.0, x - bound)
+        compared = np.asarray(relatives if key.endswith("_relative") else values, float)
+        if not len(compared):
+            return math.nan, 1.0
+        if not np.isfinite(compared).all():
+            return math.nan, 1.0
+        if key.startswith("min"):
+            worst = float(compared.min())
+            return worst, max(0.0, bound - worst)
+        worst = float(compared.max())
+        return worst, max(0.0, worst - bound)
 
 
 class TuneDecl(_Strict):

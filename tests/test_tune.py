@@ -1,0 +1,165 @@
+"""acstudy tune: the [tune] section, the optimizer over closed-loop runs, params files.
+
+The plant is tests/conftest.py's first-order lag (gain 1, tau 2 s) under a PI with its zero on
+the plant's pole (ti = tau): the loop is first order with time constant tau / kp, so a unit
+step gives IAE = tau / kp and an input moving from 0 to kp then down to 1, a total variation
+IAVU = 2 kp - 1 (kp >= 1, inside the input limits). IAE falls with kp; IAVU <= c caps kp at
+(c + 1) / 2: the constrained optimum in closed form.
+"""
+
+import copy
+import math
+
+import pandas as pd
+import pytest
+
+import acstudy
+from acstudy.cli import main
+from conftest import small_study, write_study
+
+TAU = 2.0
+IAVU_MAX = 2.0
+KP_STAR = (IAVU_MAX + 1) / 2
+
+
+def tuned_study(**tune):
+    """The small study with a noise-free training step beside the scored one; only IAE in J;
+    the baseline a PI with kp 1 (IAE tau), "fast" the PI to tune."""
+    study = small_study(index={"IAE": 1.0})
+    step = study["scenarios"]["step"]
+    del step["noise"]
+    study["scenarios"]["train"] = copy.deepcopy(step)
+    study["controllers"] = {
+        "pi": {"plugin": "pid", "baseline": True,
+               "params": {"loops": [{"output": "y", "input": "u", "kp": 1.0, "ti": TAU}]}},
+        "fast": {"plugin": "pid",
+                 "params": {"loops": [{"output": "y", "input": "u", "kp": 0.6, "ti": TAU}]}}}
+    study["run"] = {"scenarios": ["step"], "seeds": [0]}
+    study["tune"] = {"parameters": {"fast": {"loops.0.kp": [0.5, 1.9]}},
+                     "scenarios": ["train"], "budget": 30,
+                     "constraints": [{"metric": "IAVU", "signal": "u", "max": IAVU_MAX}]
+                     } | tune
+    return study
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tune")
+    path = write_study(folder / "tuned.toml", tuned_study())
+    return path, acstudy.tune(path, out=folder / "out")
+
+
+def test_constrained_optimum_in_closed_form(tuned):
+    _, tuning = tuned
+    best = tuning.tuned["fast"]
+    assert best.feasible and best.evaluations <= 30
+    kp = best.params["loops.0.kp"]
+    assert kp == pytest.approx(KP_STAR, rel=0.03)
+    assert kp <= KP_STAR * 1.01  # from the feasible side
+    assert best.J == pytest.approx((TAU / kp) / TAU, rel=0.03)  # IAE / the baseline's IAE
+
+
+def test_history_constraint_values_and_feasibility(tuned):
+    _, tuning = tuned
+    history = tuning.history
+    # at most the budget: a vector the solver proposes again is not run again
+    assert 20 <= len(history) <= 30
+    assert list(history["evaluation"]) == list(range(1, len(history) + 1))
+    kp = history["param.loops.0.kp"]
+    iavu = history["constraint.IAVU.u.max"]
+    upper = kp >= 1.0
+    assert iavu[upper].to_numpy() == pytest.approx((2 * kp[upper] - 1).to_numpy(), rel=0.03)
+    clear = (iavu - IAVU_MAX).abs() > 0.05  # away from the bound, where the check is exact
+    assert (history["feasible"][clear] == (iavu[clear] <= IAVU_MAX)).all()
+    assert (~history["feasible"]).sum() >= 3  # candidates above the cap were excluded
+    violating = history[iavu > IAVU_MAX]
+    assert (violating["violation.IAVU.u.max"] == violating["constraint.IAVU.u.max"]
+            - IAVU_MAX).all()
+    assert history.loc[0, "param.loops.0.kp"] == 0.6  # the declared value is the first
+    stored = pd.read_parquet(tuning.directory / "history.parquet")
+    pd.testing.assert_frame_equal(stored, history)
+
+
+def test_params_file_reproduces_the_tuned_controller(tuned, tmp_path):
+    path, tuning = tuned
+    study = tuned_study()
+    (tmp_path / "tuned").mkdir()
+    (tmp_path / "tuned" / "fast.toml").write_bytes(tuning.tuned["fast"].file.read_bytes())
+    study["controllers"]["fast"]["params_file"] = "tuned/fast.toml"
+    included = write_study(tmp_path / "included.toml", study)
+    results = acstudy.run(included, out=tmp_path / "out")
+    J = results.metrics.query("metric == 'J' and controller == 'fast'")["value"]
+    # the scored step is the training step under another name, both noise-free
+    assert J.to_numpy() == pytest.approx([tuning.tuned["fast"].J], rel=1e-12)
+
+
+def test_seeded_tuning_repeats_exactly_on_workers(tmp_path):
+    study = tuned_study(budget=10, parameters={"fast": {"loops.0.kp": {
+        "low": 0.5, "high": 1.9, "log": True}}})
+    path = write_study(tmp_path / "s.toml", study)
+    first = acstudy.tune(path, out=tmp_path / "one")
+    second = acstudy.tune(path, out=tmp_path / "two", jobs=2)
+    pd.testing.assert_frame_equal(first.history, second.history)
+    assert (first.tuned["fast"].file.read_text()
+            == second.tuned["fast"].file.read_text())
+
+
+def test_tuning_the_baseline_starts_at_J_one(tmp_path):
+    study = tuned_study(budget=5, constraints=[],
+                        parameters={"pi": {"loops.0.kp": [0.5, 1.9]}})
+    tuning = acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
+    first = tuning.history.iloc[0]
+    assert first["param.loops.0.kp"] == 1.0 and first["J"] == 1.0
+    assert tuning.tuned["pi"].J <= 1.0
+
+
+@pytest.mark.parametrize("tune, key, message", [
+    ({"parameters": {"fats": {"loops.0.kp": [0.5, 2.0]}}}, "tune.parameters.fats",
+     "did you mean 'fast'"),
+    ({"parameters": {"fast": {"loops.1.kp": [0.5, 2.0]}}}, 'tune.parameters.fast."loops.1.kp"',
+     "no item 1"),
+    ({"parameters": {"fast": {"loops.0.gain": [0.5, 2.0]}}},
+     'tune.parameters.fast."loops.0.gain"', "unknown key"),
+    ({"parameters": {"fast": {"loops.0.ti": [-1.0, 2.0]}}},
+     'tune.parameters.fast."loops.0.ti"', "refuses -1"),
+    ({"parameters": {"fast": {"loops.0.kp": [2.0, 2.0]}}}, "tune.parameters.fast.loops.0.kp",
+     "empty range"),
+    ({"parameters": {"fast": {"loops.0.kp": {"low": 0.0, "high": 2.0, "log": True}}}},
+     "tune.parameters.fast.loops.0.kp", "log = true needs low > 0"),
+    ({"scenarios": ["step"]}, "tune.scenarios.0", "held out"),
+    ({"budget": 4}, "tune.budget", "fewer than one generation"),
+    ({"constraints": [{"metric": "IAVU"}]}, "tune.constraints.0", "exactly one of"),
+])
+def test_bad_tune_section_names_the_key(tmp_path, tune, key, message):
+    path = write_study(tmp_path / "bad.toml", tuned_study(**tune))
+    with pytest.raises(acstudy.StudyError) as error:
+        acstudy.validate(path)
+    line = next(line for line in str(error.value).splitlines() if f": {key}: " in line)
+    assert message in line
+
+
+def test_constraint_on_a_metric_the_runs_lack(tmp_path):
+    study = tuned_study(constraints=[{"metric": "min_SH", "min": 2.0}])
+    with pytest.raises(acstudy.StudyError, match=r"tune\.constraints\.0\.metric: no metric "
+                                                 r"'min_SH'.*IAVU"):
+        acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
+
+
+def test_bad_params_file_names_the_key(tmp_path):
+    study = tuned_study()
+    (tmp_path / "fast.toml").write_text('[params]\n"loops.2.kp" = 1.0\n')
+    study["controllers"]["fast"]["params_file"] = "fast.toml"
+    with pytest.raises(acstudy.StudyError, match=r"controllers\.fast\.params_file: .*"
+                                                 r"'loops\.2\.kp'"):
+        acstudy.validate(write_study(tmp_path / "s.toml", study))
+    study["controllers"]["fast"]["params_file"] = "../fast.toml"
+    with pytest.raises(acstudy.StudyError, match=r"params_file: .*outside the study's folder"):
+        acstudy.validate(write_study(tmp_path / "s.toml", study))
+
+
+def test_cli_without_a_tune_section(tmp_path, capsys):
+    study = tuned_study()
+    del study["tune"]
+    assert main(["tune", str(write_study(tmp_path / "s.toml", study)), "-o",
+                 str(tmp_path / "out")]) == 2
+    assert "tune: no [tune] section" in capsys.readouterr().err
