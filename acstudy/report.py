@@ -38,6 +38,7 @@ from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
 from acstudy.report_energy import energy_section
 from acstudy.report_tables import compute_section, number, verdict_section
+from acstudy.report_tuning import tuning_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
 from acstudy.tables import markdown_table
@@ -360,6 +361,7 @@ def build_report(result_dir: Path) -> Path:
     signals = {column.split("/", 1)[1]: unit for trace in traces
                for column, unit in trace.units.items() if "/" in column}
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
+    lines += tuning_section(result_dir, manifest, declaration)
     lines += verdict_section(manifest, metrics)
     lines += energy_section(manifest, metrics, declaration)
     lines += parameters_section(result_dir, manifest, declaration, signals)

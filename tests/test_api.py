@@ -243,19 +243,19 @@ def test_version_and_bare_command(capsys):
     assert main([]) == 0
     help_text = capsys.readouterr().out
     assert help_text.startswith("usage: acstudy")
-    for command in ("run", "validate", "schema", "params", "plugins", "view", "report"):
+    for command in ("run", "tune", "validate", "schema", "params", "plugins", "view", "report"):
         assert f"    {command} " in help_text
 
 
-@pytest.mark.parametrize("command", ["run", "validate", "schema", "params", "plugins", "view",
-                                     "report"])
+@pytest.mark.parametrize("command", ["run", "tune", "validate", "schema", "params", "plugins",
+                                     "view", "report"])
 def test_every_command_help_is_plain_text_with_examples(command, capsys):
     with pytest.raises(SystemExit):
         main([command, "--help"])
     text = capsys.readouterr().out
     assert "`" not in text and "example" in text
     assert f"\n  acstudy {command}" in text  # an example of the command itself
-    if command in ("run", "validate"):
+    if command in ("run", "tune", "validate"):
         assert text.splitlines()[0].endswith(" STUDY") and "STUDY  " in text
         assert "the study file (TOML" in text
 

@@ -80,17 +80,23 @@ def test_history_constraint_values_and_feasibility(tuned):
     pd.testing.assert_frame_equal(stored, history)
 
 
-def test_params_file_reproduces_the_tuned_controller(tuned, tmp_path):
+def test_params_file_reproduces_the_tuned_controller(tuned):
     path, tuning = tuned
     study = tuned_study()
-    (tmp_path / "tuned").mkdir()
-    (tmp_path / "tuned" / "fast.toml").write_bytes(tuning.tuned["fast"].file.read_bytes())
+    (path.parent / "tuned").mkdir()
+    (path.parent / "tuned" / "fast.toml").write_bytes(tuning.tuned["fast"].file.read_bytes())
     study["controllers"]["fast"]["params_file"] = "tuned/fast.toml"
-    included = write_study(tmp_path / "included.toml", study)
-    results = acstudy.run(included, out=tmp_path / "out")
+    included = write_study(path.parent / "included.toml", study)
+    results = acstudy.run(included, out=path.parent / "out")  # beside the tuning
     J = results.metrics.query("metric == 'J' and controller == 'fast'")["value"]
     # the scored step is the training step under another name, both noise-free
     assert J.to_numpy() == pytest.approx([tuning.tuned["fast"].J], rel=1e-12)
+    report = results.report()
+    assert "training scenarios `train` (seeds 0), held out from the scenarios ranked here " \
+           "(`step`)" in report
+    assert "IAVU of u <= 2" in report
+    row = next(line for line in report.splitlines() if line.startswith("| `fast` |"))
+    assert f"{tuning.tuned['fast'].J:.3f}" in row and "`tuned/fast.toml`" in row
 
 
 def test_seeded_tuning_repeats_exactly_on_workers(tmp_path):
