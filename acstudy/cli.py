@@ -115,7 +115,7 @@ def _check_scheduler(address: str) -> None:
 
 def cmd_tune(args) -> int:
     from acstudy.results import ResultsBusy
-    from acstudy.tuner import tune
+    from acstudy.tuner import TuningError, tune
     try:
         _check_run_arguments(args)
         tuning = tune(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
@@ -123,6 +123,9 @@ def cmd_tune(args) -> int:
     except (InputError, ResultsBusy) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
+    except TuningError as exc:
+        print(f"acstudy tune: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     except KeyboardInterrupt:
         print("interrupted: nothing written to the tuning folder", file=sys.stderr)
         return 130

@@ -52,4 +52,4 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
     return lines + ["", markdown_table(
         ["controller", "J (training)", "evaluations", "chosen", "params file"], rows,
         ["l", "r", "r", "l", "l"]),
-        "", f"Every evaluation: `tuning/history.parquet` (and `.csv`)."]
+        "", "Every evaluation: `tuning/history.parquet` (and `.csv`)."]

@@ -33,12 +33,18 @@ from acstudy.atomic import atomic_write_text
 from acstudy.cache import result_path
 from acstudy.errors import StudyError
 from acstudy.metrics import relative_table
+from acstudy.plugins import default_registry
+from acstudy.simulate import RunFailure
 from acstudy.study import Study
 from acstudy.tuning import TuneDecl, params_file_text, set_path
 from acstudy.workspace import Workspace
 
 #: the folder of a results directory that ``acstudy tune`` writes
 TUNING_DIR = "tuning"
+
+
+class TuningError(RuntimeError):
+    """Tuning cannot go on: the baseline fails on a training run (nothing to be relative to)."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +101,7 @@ class Evaluator:
         self.reference_params = study.decl.controllers[self.reference].params
         self.reference_rows: list[dict[str, Any]] = []
         self.count = 0
+        self.study_registry = default_registry()
 
     def _declaration(self, name: str, params: dict[str, Any]) -> dict[str, Any]:
         decl = self.study.decl.controllers[name]
@@ -121,6 +128,12 @@ class Evaluator:
             if model in ws.models_needed(specs):
                 ws.model(model)
         ws.release_models()
+        for scenario in tune.scenarios:  # trimmed once here, not by every worker
+            try:
+                ws.initial_point(scenario)
+            except RunFailure:
+                pass  # each run records it
+        (self.out_dir / "cache").mkdir(parents=True, exist_ok=True)  # what Dask workers check
         tasks = [execute.RunTask(data, str(self.study.path), str(self.out_dir), s.run_id)
                  for s in specs]
         memo = {tasks[0].workspace_key: ws}
@@ -146,13 +159,14 @@ class Evaluator:
         return records
 
     def set_reference(self, params: dict[str, Any]) -> None:
-        """Run the reference with ``params`` on the training runs; ValueError when one fails."""
+        """Run the reference with ``params`` on the training runs; TuningError when one
+        fails."""
         self.reference_params = params
         name = f"{self.reference.rstrip('-')[:50]}-reference"
         records = self._runs(self.reference, {name: params})[name]
         bad = [r for r in records if r["status"] != "ok"]
         if bad:
-            raise ValueError(f"the baseline {self.reference!r} fails on training run "
+            raise TuningError(f"the baseline {self.reference!r} fails on training run "
                              f"{bad[0]['run_id']}: {bad[0].get('reason')}")
         self.reference_rows = [self._row(r, m) | {"controller": self.reference}
                                for r in records for m in r["metrics"]]
@@ -174,6 +188,17 @@ class Evaluator:
         if errors:
             raise StudyError(self.study.path, errors)
 
+    def _refused(self, controller: str, params: dict[str, Any]) -> str:
+        """Why the controller's plugin refuses ``params`` ('' when it accepts them)."""
+        from pydantic import ValidationError
+        model = self.study_registry.get("controller",
+                                        self.study.decl.controllers[controller].plugin).params
+        try:
+            model.model_validate(params, context={"study_dir": self.study.study_dir})
+        except (ValidationError, ValueError) as exc:
+            return f"params refused: {exc}".replace("\n", " ")
+        return ""
+
     @staticmethod
     def _row(record: dict[str, Any], metric: dict[str, Any]) -> dict[str, Any]:
         return {"run_id": record["run_id"], "scenario": record["scenario"],
@@ -187,12 +212,17 @@ class Evaluator:
         for _ in candidates:
             self.count += 1
             names.append(f"{controller.rstrip('-')[:50]}-e{self.count:05d}")
-        params = {}
+        params, refused = {}, {}
         for name, values in zip(names, candidates):
             params[name] = base
             for dotted, value in values.items():
                 params[name] = set_path(params[name], dotted, value)
-        records = self._runs(controller, params)
+            reason = self._refused(controller, params[name])
+            if reason:  # a combination of values the plugin's own validators refuse
+                refused[name] = [{"run_id": name, "status": "failed", "metrics": [],
+                                  "reason": reason}]
+                del params[name]
+        records = (self._runs(controller, params) if params else {}) | refused
         rows = [self._row(r, m) | {"controller": n} for n in names for r in records[n]
                 for m in r["metrics"]]
         table = relative_table(pd.DataFrame(self.reference_rows + rows, columns=[
@@ -392,11 +422,11 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
     cached models and designs are shared with ``acstudy run``). ``jobs``, ``scheduler``: as
     ``acstudy.run``; ``progress(message)`` is told each generation. Raises StudyError when the
     study is invalid or declares no ``[tune]`` (nothing run), ``acstudy.ResultsBusy`` when
-    another process holds the results directory."""
+    another process holds the results directory, TuningError when the baseline fails on a
+    training run."""
     from acstudy.api import DEFAULT_OUT
     from acstudy.atomic import remove_stale_temps
     from acstudy.blas import one_blas_thread
-    from acstudy.plugins import default_registry
     from acstudy.results import lock_results
     from acstudy.study import load_study, parse_toml
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:

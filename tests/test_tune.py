@@ -8,7 +8,6 @@ IAVU = 2 kp - 1 (kp >= 1, inside the input limits). IAE falls with kp; IAVU <= c
 """
 
 import copy
-import math
 
 import pandas as pd
 import pytest
@@ -99,24 +98,43 @@ def test_params_file_reproduces_the_tuned_controller(tuned):
     assert f"{tuning.tuned['fast'].J:.3f}" in row and "`tuned/fast.toml`" in row
 
 
-def test_seeded_tuning_repeats_exactly_on_workers(tmp_path):
-    study = tuned_study(budget=10, parameters={"fast": {"loops.0.kp": {
+def test_seeded_tuning_repeats_exactly_on_dask_workers(tmp_path):
+    """Runs come back from the workers in any order; the history does not depend on it."""
+    from distributed import LocalCluster
+    study = tuned_study(budget=5, parameters={"fast": {"loops.0.kp": {
         "low": 0.5, "high": 1.9, "log": True}}})
     path = write_study(tmp_path / "s.toml", study)
     first = acstudy.tune(path, out=tmp_path / "one")
-    second = acstudy.tune(path, out=tmp_path / "two", jobs=2)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        second = acstudy.tune(path, out=tmp_path / "two", scheduler=cluster.scheduler_address)
     pd.testing.assert_frame_equal(first.history, second.history)
-    assert (first.tuned["fast"].file.read_text()
-            == second.tuned["fast"].file.read_text())
+    assert first.tuned["fast"].file.read_text() == second.tuned["fast"].file.read_text()
+    kp = first.history["param.loops.0.kp"]
+    assert ((kp >= 0.5) & (kp <= 1.9)).all() and kp.nunique() == 5
 
 
-def test_tuning_the_baseline_starts_at_J_one(tmp_path):
-    study = tuned_study(budget=5, constraints=[],
-                        parameters={"pi": {"loops.0.kp": [0.5, 1.9]}})
+def test_others_are_measured_against_the_tuned_baseline(tuned, tmp_path):
+    _, declared = tuned  # "fast" against the declared baseline
+    study = tuned_study(budget=5, parameters={"pi": {"loops.0.kp": [0.5, 1.9]},
+                                              "fast": {"loops.0.kp": [0.5, 1.9]}})
     tuning = acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
-    first = tuning.history.iloc[0]
-    assert first["param.loops.0.kp"] == 1.0 and first["J"] == 1.0
+    history = tuning.history.set_index(["controller", "evaluation"])
+    assert history.loc[("pi", 1), "J"] == 1.0  # the declared baseline against itself
     assert tuning.tuned["pi"].J <= 1.0
+    first = history.loc[("fast", 1)]  # kp 0.6, as the declared "fast"
+    # J holds only IAE: IAE_fast / IAE_pi,tuned = (IAE_fast / IAE_pi) / (IAE_pi,tuned / IAE_pi)
+    assert first["J"] == pytest.approx(declared.history.loc[0, "J"] / tuning.tuned["pi"].J,
+                                       rel=1e-12)
+
+
+def test_a_failing_baseline_stops_the_tuning(tmp_path, capsys):
+    study = tuned_study()
+    study["scenarios"]["train"]["duration"] = 2.0
+    study["scenarios"]["train"]["wall_time_limit"] = 1e-6
+    path = write_study(tmp_path / "s.toml", study)
+    assert main(["tune", str(path), "-o", str(tmp_path / "out")]) == 1
+    assert "the baseline 'pi' fails on training run" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("tune, key, message", [
