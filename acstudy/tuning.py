@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
 from acstudy.errors import hint
 from acstudy.params import Name, shorten
@@ -58,7 +58,12 @@ class RangeDecl(_Strict):
         return self
 
 
-Range = Annotated[RangeDecl, Field(description='[low, high], or { low, high, log = true }.')]
+_NUMBER = {"type": "number"}
+Range = Annotated[RangeDecl, WithJsonSchema({
+    "description": "[low, high], or { low, high, log = true }.",
+    "anyOf": [{"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
+              {"type": "object", "required": ["low", "high"], "additionalProperties": False,
+               "properties": {"low": _NUMBER, "high": _NUMBER, "log": {"type": "boolean"}}}]})]
 
 
 class ConstraintDecl(_Strict):
