@@ -21,6 +21,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from acstudy.metrics import relative_table
 from acstudy.plugins import default_registry
 from acstudy.simulate import RunFailure
 from acstudy.study import Study
-from acstudy.tuning import TuneDecl, params_file_text, set_path
+from acstudy.tuning import TuneDecl, get_path, params_file_text, set_path
 from acstudy.workspace import Workspace
 
 #: the folder of a results directory that ``acstudy tune`` writes
@@ -137,25 +138,23 @@ class Evaluator:
         tasks = [execute.RunTask(data, str(self.study.path), str(self.out_dir), s.run_id)
                  for s in specs]
         memo = {tasks[0].workspace_key: ws}
-        records: dict[str, list[dict[str, Any]]] = {n: [] for n in candidates}
-        outcomes = execute.execute(tasks, self.jobs, self.scheduler, memo, self.say)
-        try:
+        done: dict[str, dict[str, Any]] = {}
+        with closing(execute.execute(tasks, self.jobs, self.scheduler, memo, self.say)
+                     ) as outcomes:  # closing stops the workers
             for task, ok, value in outcomes:
-                spec = next(s for s in specs if s.run_id == task.run_id)
                 if not ok:
                     if isinstance(value, OSError):
                         raise value
-                    value = {"run_id": spec.run_id, "status": "failed", "metrics": [],
+                    value = {"run_id": task.run_id, "status": "failed", "metrics": [],
                              "reason": f"worker failed: {type(value).__name__}: {value}"}
-                records[spec.controller].append({**value, "scenario": spec.scenario,
-                                                 "seed": spec.seed})
-                for part in ("runs", f"{spec.run_id}.json"), ("traces",
-                                                             f"{spec.run_id}.parquet"):
+                done[task.run_id] = value
+                for part in ("runs", f"{task.run_id}.json"), ("traces",
+                                                             f"{task.run_id}.parquet"):
                     result_path(self.out_dir, *part).unlink(missing_ok=True)
-        finally:
-            close = getattr(outcomes, "close", None)
-            if close is not None:
-                close()
+        records: dict[str, list[dict[str, Any]]] = {n: [] for n in candidates}
+        for spec in specs:  # in run order, whatever order the workers finished in
+            records[spec.controller].append(done[spec.run_id] | {"scenario": spec.scenario,
+                                                                 "seed": spec.seed})
         return records
 
     def set_reference(self, params: dict[str, Any]) -> None:
@@ -267,7 +266,6 @@ class Search:
 
     def start(self) -> np.ndarray | None:
         """The declared values as the first candidate, when each is given and in range."""
-        from acstudy.tuning import get_path
         params = self.evaluator.study.decl.controllers[self.controller].params
         x = []
         for dotted, r in self.free.items():
