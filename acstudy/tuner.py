@@ -161,7 +161,7 @@ class Evaluator:
         """Run the reference with ``params`` on the training runs; TuningError when one
         fails."""
         self.reference_params = params
-        name = f"{self.reference.rstrip('-')[:50]}-reference"
+        name = f"{self.reference[:50].rstrip('-')}-reference"
         records = self._runs(self.reference, {name: params})[name]
         bad = [r for r in records if r["status"] != "ok"]
         if bad:
@@ -210,7 +210,7 @@ class Evaluator:
         names = []
         for _ in candidates:
             self.count += 1
-            names.append(f"{controller.rstrip('-')[:50]}-e{self.count:05d}")
+            names.append(f"{controller[:50].rstrip('-')}-e{self.count:05d}")
         params, refused = {}, {}
         for name, values in zip(names, candidates):
             params[name] = base

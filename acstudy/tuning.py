@@ -103,9 +103,7 @@ class ConstraintDecl(_Strict):
         number (NaN) is the worst and violates by 1."""
         key, bound = self.bound
         compared = np.asarray(relatives if key.endswith("_relative") else values, float)
-        if not len(compared):
-            return math.nan, 1.0
-        if not np.isfinite(compared).all():
+        if not len(compared) or not np.isfinite(compared).all():
             return math.nan, 1.0
         if key.startswith("min"):
             worst = float(compared.min())
@@ -246,6 +244,9 @@ def tune_errors(decl, validate_params) -> list[tuple[str, str]]:
     if not any(c.baseline for c in decl.controllers.values()):
         errors.append(("tune", "needs a baseline controller: J is relative to it"))
     scored = decl.run.scenarios or list(decl.scenarios)
+    for key, listed in (("tune.scenarios", tune.scenarios), ("tune.seeds", tune.seeds)):
+        if len(set(listed)) != len(listed):
+            errors.append((key, "listed twice: each must be unique"))
     for i, name in enumerate(tune.scenarios):
         key = f"tune.scenarios.{i}"
         if name not in decl.scenarios:

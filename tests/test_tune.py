@@ -151,6 +151,7 @@ def test_a_failing_baseline_stops_the_tuning(tmp_path, capsys):
     ({"parameters": {"fast": {"loops.0.kp": {"low": 0.0, "high": 2.0, "log": True}}}},
      "tune.parameters.fast.loops.0.kp", "log = true needs low > 0"),
     ({"scenarios": ["step"]}, "tune.scenarios.0", "held out"),
+    ({"seeds": [0, 0]}, "tune.seeds", "listed twice"),
     ({"budget": 4}, "tune.budget", "fewer than one generation"),
     ({"constraints": [{"metric": "IAVU"}]}, "tune.constraints.0", "exactly one of"),
 ])
