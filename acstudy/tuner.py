@@ -307,8 +307,9 @@ class Search:
 
     @staticmethod
     def _violation(e: Evaluation) -> np.ndarray:
-        undefined = e.failed or not math.isfinite(e.J)
-        return np.array([float(e.failed or undefined), *e.violations])
+        """The failed runs' count (1 for an undefined J), then each constraint's violation."""
+        runs = e.failed if e.failed else float(not math.isfinite(e.J))
+        return np.array([float(runs), *e.violations])
 
     def objective(self, columns: np.ndarray) -> np.ndarray:
         self._batch(columns)
