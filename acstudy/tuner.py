@@ -139,8 +139,9 @@ class Evaluator:
                  for s in specs]
         memo = {tasks[0].workspace_key: ws}
         done: dict[str, dict[str, Any]] = {}
-        with closing(execute.execute(tasks, self.jobs, self.scheduler, memo, self.say)
-                     ) as outcomes:  # closing stops the workers
+        outcomes = execute.execute(execute.execute_run, tasks, self.jobs, self.scheduler, memo,
+                                   self.say)
+        with closing(outcomes):  # closing stops the workers
             for task, ok, value in outcomes:
                 if not ok:
                     if isinstance(value, OSError):
