@@ -127,7 +127,8 @@ def cmd_tune(args) -> int:
         print(f"acstudy tune: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except KeyboardInterrupt:
-        print("interrupted: nothing written to the tuning folder", file=sys.stderr)
+        print("interrupted: the controllers tuned so far are in the tuning folder",
+              file=sys.stderr)
         return 130
     print(f"history and params files in {tuning.directory}")
     return EXIT_OK if all(t.feasible for t in tuning.tuned.values()) else EXIT_RUN_FAILED

@@ -353,7 +353,7 @@ def history_rows(controller: str, search: Search, constraints) -> list[dict[str,
 def tune_study(study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
                scheduler: str | None, say: Callable[[str], None]) -> Tuning:
     """Tune every controller of ``study.decl.tune`` (the baseline first: the others are then
-    measured against it as tuned) and write ``out_dir/tuning/``."""
+    measured against it as tuned) and write ``out_dir/tuning/`` after each."""
     tune = study.decl.tune
     evaluator = Evaluator(study, data, out_dir, jobs, scheduler, say)
     order = sorted(tune.parameters, key=lambda n: n != study.baseline)
@@ -388,9 +388,8 @@ def tune_study(study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
         say(f"{name}: " + (f"J {best.J:.4g} after {len(search.order)} evaluations, "
                            f"params in {file}" if best else
                            f"no feasible candidate in {len(search.order)} evaluations"))
-    history = pd.DataFrame(rows)
-    _write(folder, history, tuned, study, scored)
-    return Tuning(folder, history, tuned)
+        _write(folder, pd.DataFrame(rows), tuned, study, scored)  # kept if interrupted later
+    return Tuning(folder, pd.DataFrame(rows), tuned)
 
 
 def _write(folder: Path, history: pd.DataFrame, tuned: dict[str, Tuned], study: Study,
