@@ -360,7 +360,9 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
                       help="worker processes (>= 1, default 1)")
     tune.add_argument("--scheduler", metavar="ADDRESS",
-                      help="Dask scheduler address tcp://HOST:PORT, or local:N")
+                      help="Dask scheduler address tcp://HOST:PORT, or local:N: one local "
+                           "cluster of N workers for every generation (-j N starts its "
+                           "workers for each)")
     tune.set_defaults(func=cmd_tune)
     validate = command("validate")
     validate.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)

@@ -26,10 +26,10 @@ exit codes: 0 every run ok; 1 some run failed (the others finish and are written
 invalid study or argument, or results directory in use (nothing is run); 130 interrupted"""),
     "tune": ("tune the controllers a study's [tune] section declares", """\
 examples:
-  acstudy tune studies/lti-demo.toml
-      params files and history in results/lti-demo/tuning/
-  acstudy tune studies/comparison.toml -j 2
-      each generation's candidates on two worker processes
+  acstudy tune studies/lti-tune.toml
+      params files and history in results/lti-tune/tuning/
+  acstudy tune studies/lti-tune.toml --scheduler local:2
+      each generation's candidates on a local Dask cluster of two workers
 
 exit codes: 0 every controller tuned; 1 some controller has no candidate meeting the
 constraints; 2 invalid study or argument, or results directory in use; 130 interrupted"""),

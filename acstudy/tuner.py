@@ -21,7 +21,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from contextlib import closing
+from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -435,8 +435,16 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
     if validated.decl.tune is None:
         raise StudyError(path, [("tune", "no [tune] section: nothing to tune")])
     out_dir = (Path(DEFAULT_OUT if out is None else out) / validated.decl.name).resolve()
-    with lock_results(out_dir):
+    say = progress or (lambda message: None)
+    with lock_results(out_dir), ExitStack() as stack:
         remove_stale_temps(out_dir)
-        with one_blas_thread():
-            return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler,
-                              progress or (lambda message: None))
+        stack.enter_context(one_blas_thread())
+        workers = None if scheduler is None else execute.local_workers(scheduler)
+        if workers is not None:  # one cluster for every generation: its workers stay warm
+            from distributed import LocalCluster
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True,
+                dashboard_address=":0"))
+            say(f"local Dask cluster of {workers} workers, dashboard {cluster.dashboard_link}")
+            scheduler = cluster.scheduler_address
+        return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler, say)

@@ -1,7 +1,8 @@
 """`acstudy tune` wall time (printed, not asserted): per evaluation and for a whole family.
 
 1. studies/lti-tune.toml: the PI's four gains, 40 evaluations of one 600 s run each (the
-   quadruple tank), in this process and with -j 2 (worker processes started per generation).
+   quadruple tank), in this process, with -j 2 (worker processes started per generation) and
+   with --scheduler local:2 (one cluster for the whole tuning).
 2. With --vcc: the PI of studies/paper-global-tracking.toml on the A/C plant, its two loops'
    tau_c free, on a 300 s training step of pe (5 + 5 evaluations: two generations), in this
    process (the first use on a machine also compiles the plant's C library: run it twice to see
@@ -33,10 +34,11 @@ def report(label: str, tuning, wall: float, cpu: float) -> None:
 
 
 def bench_lti(out: Path) -> None:
-    for jobs in (1, 2):
-        tuning, wall, cpu = timed(lambda: acstudy.tune(ROOT / "studies" / "lti-tune.toml",
-                                                       out=out / f"lti-j{jobs}", jobs=jobs))
-        report(f"lti-tune -j {jobs}", tuning, wall, cpu)
+    for label, how in (("-j 1", {}), ("-j 2", {"jobs": 2}),
+                       ("--scheduler local:2", {"scheduler": "local:2"})):
+        tuning, wall, cpu = timed(lambda: acstudy.tune(
+            ROOT / "studies" / "lti-tune.toml", out=out / f"lti{len(how)}{label[-1]}", **how))
+        report(f"lti-tune {label}", tuning, wall, cpu)
 
 
 def bench_vcc(out: Path) -> None:

@@ -99,15 +99,16 @@ def test_params_file_reproduces_the_tuned_controller(tuned):
 
 
 def test_seeded_tuning_repeats_exactly_on_dask_workers(tmp_path):
-    """Runs come back from the workers in any order; the history does not depend on it."""
-    from distributed import LocalCluster
+    """Runs come back from the workers in any order; the history does not depend on it.
+    local:2 starts one cluster for the whole tuning and gives its address to every batch."""
     study = tuned_study(budget=5, parameters={"fast": {"loops.0.kp": {
         "low": 0.5, "high": 1.9, "log": True}}})
     path = write_study(tmp_path / "s.toml", study)
     first = acstudy.tune(path, out=tmp_path / "one")
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        second = acstudy.tune(path, out=tmp_path / "two", scheduler=cluster.scheduler_address)
+    messages = []
+    second = acstudy.tune(path, out=tmp_path / "two", scheduler="local:2",
+                          progress=messages.append)
+    assert sum(m.startswith("local Dask cluster of 2 workers") for m in messages) == 1
     pd.testing.assert_frame_equal(first.history, second.history)
     assert first.tuned["fast"].file.read_text() == second.tuned["fast"].file.read_text()
     kp = first.history["param.loops.0.kp"]
