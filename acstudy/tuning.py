@@ -58,12 +58,12 @@ class RangeDecl(_Strict):
         return self
 
 
-_NUMBER = {"type": "number"}
 Range = Annotated[RangeDecl, WithJsonSchema({
     "description": "[low, high], or { low, high, log = true }.",
-    "anyOf": [{"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
+    "anyOf": [{"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
               {"type": "object", "required": ["low", "high"], "additionalProperties": False,
-               "properties": {"low": _NUMBER, "high": _NUMBER, "log": {"type": "boolean"}}}]})]
+               "properties": {"low": {"type": "number"}, "high": {"type": "number"},
+                              "log": {"type": "boolean"}}}]})]
 
 
 class ConstraintDecl(_Strict):
