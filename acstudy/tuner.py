@@ -37,7 +37,7 @@ from acstudy.metrics import relative_table
 from acstudy.plugins import default_registry
 from acstudy.simulate import RunFailure
 from acstudy.study import Study
-from acstudy.tuning import TuneDecl, get_path, params_file_text, set_path
+from acstudy.tuning import TuneDecl, get_path, params_file_text, set_path, write_tuning
 from acstudy.workspace import Workspace
 
 #: the folder of a results directory that ``acstudy tune`` writes
@@ -388,29 +388,8 @@ def tune_study(study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
         say(f"{name}: " + (f"J {best.J:.4g} after {len(search.order)} evaluations, "
                            f"params in {file}" if best else
                            f"no feasible candidate in {len(search.order)} evaluations"))
-        _write(folder, pd.DataFrame(rows), tuned, study, scored)  # kept if interrupted later
+        write_tuning(folder, pd.DataFrame(rows), tuned, study, scored)  # kept if interrupted
     return Tuning(folder, pd.DataFrame(rows), tuned)
-
-
-def _write(folder: Path, history: pd.DataFrame, tuned: dict[str, Tuned], study: Study,
-           scored: list[str]) -> None:
-    import pyarrow as pa
-
-    from acstudy.results import write_json, write_parquet
-    tune = study.decl.tune
-    write_parquet(folder / "history.parquet", pa.Table.from_pandas(history,
-                                                                   preserve_index=False))
-    atomic_write_text(folder / "history.csv", history.to_csv(index=False))
-    write_json(folder / "summary.json", {
-        "study": study.decl.name, "baseline": study.baseline,
-        "training_scenarios": list(tune.scenarios), "scored_scenarios": scored,
-        "seeds": list(tune.seeds), "budget": tune.budget, "optimizer": tune.optimizer,
-        "seed": study.decl.seed,
-        "constraints": [c.model_dump(exclude_none=True) for c in tune.constraints],
-        "controllers": {n: {"params": t.params, "J": t.J if t.feasible else None,
-                            "feasible": t.feasible, "evaluations": t.evaluations,
-                            "file": None if t.file is None else t.file.name}
-                        for n, t in tuned.items()}})
 
 
 def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: int = 1,

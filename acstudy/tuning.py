@@ -9,7 +9,8 @@ of closed-loop evaluations per controller. ``acstudy.tune`` runs the optimizer.
 A params file (``[controllers.NAME] params_file = "tuned/pid.toml"``, relative to the study
 file, inside its folder) holds a ``[params]`` table of dotted paths and values, set over the
 controller's declared ``params`` before its plugin validates them; a ``[tuning]`` table beside
-it records where the values came from and is not read.
+it records where the values came from and is not read. ``write_tuning`` writes the tuning
+folder's history and summary.
 """
 
 from __future__ import annotations
@@ -306,3 +307,25 @@ def _creatable(params: dict[str, Any], dotted: str) -> bool:
     except KeyError:
         return False
 
+
+def write_tuning(folder: Path, history, tuned: dict, study, scored: list[str]) -> None:
+    """history.parquet, history.csv (``history`` a DataFrame) and summary.json of the tuning
+    folder; ``tuned``: controller -> its ``acstudy.tuner.Tuned``."""
+    import pyarrow as pa
+
+    from acstudy.atomic import atomic_write_text
+    from acstudy.results import write_json, write_parquet
+    tune = study.decl.tune
+    write_parquet(folder / "history.parquet", pa.Table.from_pandas(history,
+                                                                   preserve_index=False))
+    atomic_write_text(folder / "history.csv", history.to_csv(index=False))
+    write_json(folder / "summary.json", {
+        "study": study.decl.name, "baseline": study.baseline,
+        "training_scenarios": list(tune.scenarios), "scored_scenarios": scored,
+        "seeds": list(tune.seeds), "budget": tune.budget, "optimizer": tune.optimizer,
+        "seed": study.decl.seed,
+        "constraints": [c.model_dump(exclude_none=True) for c in tune.constraints],
+        "controllers": {n: {"params": t.params, "J": t.J if t.feasible else None,
+                            "feasible": t.feasible, "evaluations": t.evaluations,
+                            "file": None if t.file is None else t.file.name}
+                        for n, t in tuned.items()}})
