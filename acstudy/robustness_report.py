@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
 from acstudy.display import MAX_SHOWN_VARIANTS, display_unit
 from acstudy.figures import OVERALL_INDEX, WIDTH, rgb, save_figure
@@ -116,7 +117,8 @@ def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
                     _md(["controller", "quantity", "Spearman rho"],
                            [[f"`{r.controller}`", f"`{r.quantity}`", _fmt(r.spearman, ".2f")]
                             for r in influence.itertuples()])]
-        out += _figures(result_dir, manifest, scenario, values, varied, influence)
+        out += _figures(result_dir, manifest, scenario, values, varied, influence,
+                        list(ranks["controller"]))
     return out
 
 
@@ -155,9 +157,12 @@ def _iae_table(metrics: pd.DataFrame, order: list[str]) -> list[str]:
 
 
 def _figures(result_dir: Path, manifest: dict, scenario: str, values: pd.DataFrame,
-             varied: pd.DataFrame, influence: pd.DataFrame) -> list[str]:
+             varied: pd.DataFrame, influence: pd.DataFrame, order: list[str]) -> list[str]:
     images = []
     slug = scenario.replace(" ", "-")
+    path = f"figures/{slug}-robustness-spread.png"
+    save_figure(_spread_figure(manifest, scenario, values, order), result_dir / path)
+    images.append(f"![{scenario}: {OVERALL_INDEX} per plant and controller]({path})")
     if not influence.empty:
         fig = _influence_figure(manifest, scenario, values, varied, influence)
         path = f"figures/{slug}-robustness-influence.png"
@@ -170,6 +175,43 @@ def _figures(result_dir: Path, manifest: dict, scenario: str, values: pd.DataFra
         save_figure(fig, result_dir / path)
         images.append(f"![{scenario}: each controller's worst plant]({path})")
     return ["", *[line for image in images for line in (image, "")]][:-1] if images else []
+
+
+def _spread_figure(manifest: dict, scenario: str, values: pd.DataFrame,
+                   order: list[str]) -> Figure:
+    """A box per controller (in ``order``, the ranking's) of its plants' J (mean over seeds;
+    box: quartiles of the plants that finished, whiskers: 5th and 95th percentiles, every
+    plant a dot); the plants where a run failed are counted under a cross above them."""
+    plants = values.groupby(["controller", "variant"], as_index=False)["value"].mean()
+    fig = Figure(figsize=(WIDTH, 3.6), layout="constrained")
+    ax = fig.subplots()
+    finite = [plants[(plants["controller"] == c) & np.isfinite(plants["value"])]["value"]
+              for c in order]
+    ax.boxplot([f.to_numpy() for f in finite], whis=(5, 95), showfliers=False,
+               tick_labels=order, medianprops={"color": "black"})
+    rng = np.random.default_rng(0)  # a fixed jitter: the figure is the same on every rebuild
+    top = max((f.max() for f in finite if len(f)), default=1.0)
+    for i, (c, f) in enumerate(zip(order, finite), start=1):
+        colour = rgb(controller_color(manifest, c))
+        ax.plot(i + rng.uniform(-0.18, 0.18, len(f)), f, "o", ms=2.5, alpha=0.5, color=colour)
+        failed = int((~np.isfinite(plants[plants["controller"] == c]["value"])).sum())
+        if failed:
+            ax.plot([i], [top * 1.15], "x", ms=8, color=colour)
+            ax.annotate(f"{failed} failed", (i, top * 1.15), textcoords="offset points",
+                        xytext=(0, 7), ha="center", fontsize=8)
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    low = min((f.min() for f in finite if len(f)), default=1.0)
+    if top < 10 * low:  # within a decade the minor ticks carry the only labels
+        ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
+        ax.tick_params(axis="y", which="minor", labelsize=7)
+    else:
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.axhline(1.0, color="black", lw=0.8, ls="--")
+    ax.set_ylabel(f"{OVERALL_INDEX} per plant (baseline = 1)")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.set_title(f"{scenario}: {OVERALL_INDEX} over the plants (lower is better)")
+    return fig
 
 
 def _influence_figure(manifest: dict, scenario: str, values: pd.DataFrame,

@@ -169,6 +169,10 @@ def test_a_sampled_study_reports_its_robustness(tmp_path):
     assert 0 < failed < 9 and (excursion["pi"] < 20.0).all()
     assert f"| `slow` | 9 | {failed} | excursion of y above 20 ({failed}) |" in section
     assert "Spearman rho" in section and (d / "figures" / "step-robustness-worst.png").is_file()
+    assert "figures/step-robustness-spread.png" in section
+    from matplotlib.image import imread  # the box plot: a drawn image, not a blank canvas
+    pixels = imread(d / "figures" / "step-robustness-spread.png")
+    assert pixels.shape[0] > 200 and pixels[..., :3].std() > 0.05
 
 
 def test_a_large_study_draws_the_worst_and_the_median_plant_of_each_controller():
