@@ -340,29 +340,25 @@ def parser() -> argparse.ArgumentParser:
         summary, epilog = COMMANDS[name]
         return sub.add_parser(name, help=summary, description=summary[0].upper() + summary[1:],
                               epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
-    run = command("run")
-    run.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
-    run.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
-                     help="results root: the study's results go to DIR/<study name>/ "
-                          "(default: results)")
-    run.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
-                     help="worker processes (>= 1, default 1)")
-    run.add_argument("--scheduler", metavar="ADDRESS",
-                     help="Dask scheduler address tcp://HOST:PORT (runs go to that cluster), "
-                          "or local:N to start a local cluster of N worker processes")
+    def executed(name: str, output: str, scheduler: str) -> argparse.ArgumentParser:
+        """A command that runs a study's runs: STUDY, -o, -j, --scheduler."""
+        parser = command(name)
+        parser.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
+        parser.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
+                            help=f"results root: {output} (default: results)")
+        parser.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
+                            help="worker processes (>= 1, default 1)")
+        parser.add_argument("--scheduler", metavar="ADDRESS",
+                            help=f"Dask scheduler address tcp://HOST:PORT{scheduler}")
+        return parser
+    run = executed("run", "the study's results go to DIR/<study name>/",
+                   " (runs go to that cluster), or local:N to start a local cluster of N "
+                   "worker processes")
     run.add_argument("--force", action="store_true", help="rerun completed runs")
     run.set_defaults(func=cmd_run)
-    tune = command("tune")
-    tune.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
-    tune.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
-                      help="results root: the tuning goes to DIR/<study name>/tuning/ "
-                           "(default: results)")
-    tune.add_argument("-j", "--jobs", type=_jobs, default=1, metavar="N",
-                      help="worker processes (>= 1, default 1)")
-    tune.add_argument("--scheduler", metavar="ADDRESS",
-                      help="Dask scheduler address tcp://HOST:PORT, or local:N: one local "
-                           "cluster of N workers for every generation (-j N starts its "
-                           "workers for each)")
+    tune = executed("tune", "the tuning goes to DIR/<study name>/tuning/",
+                    ", or local:N: one local cluster of N workers for every generation (-j N "
+                    "starts its workers for each)")
     tune.set_defaults(func=cmd_tune)
     validate = command("validate")
     validate.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
