@@ -29,6 +29,7 @@ from acstudy.studyfile import MAX_DEPTH, parse_toml, schema_change, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 from acstudy.criteria import RobustnessDecl
+from acstudy.sweeps import expand_sweeps
 from acstudy.tuning import TuneDecl, include_params_files, tune_errors
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
                               check_variant_names, sample_names)
@@ -66,6 +67,9 @@ class ControllerDecl(ComponentDecl):
         None, description="A params file (acstudy tune writes them) relative to the study "
                           "file, inside its folder: its dotted paths and values are set over "
                           "params.")
+    sweep: dict[str, list[Any]] | None = Field(
+        None, description="Dotted path into params -> values (lists of one length, zipped): "
+                          "one controller NAME-sK per point k (acstudy.sweeps).")
 
 
 class NoiseDecl(_Strict):
@@ -191,6 +195,8 @@ class Study:
     runs: tuple[RunSpec, ...]
     estimator_refs: dict[str, list[str]] = dataclass_field(default_factory=dict)
     # "controllers.X" -> estimator names it references
+    sweeps: dict[str, dict[str, Any]] = dataclass_field(default_factory=dict)
+    # swept controller -> {"paths": [...], "points": {point: {path: value}}} (acstudy.sweeps)
 
     @property
     def study_dir(self) -> Path:
@@ -230,6 +236,8 @@ class Study:
         data["metrics"] = {key.split(".", 1)[1]: p.model_dump(mode="json", exclude_none=True)
                            for key, p in self.params.items()
                            if key.startswith("metrics.") and p is not None}
+        if self.sweeps:
+            data["sweeps"] = self.sweeps
         return data
 
 
@@ -306,6 +314,13 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
     include_params_files(decl, study_dir, errors)
+
+    def candidate_errors(name: str, candidate: dict[str, Any]) -> list[tuple[str, str]]:
+        refused: list[tuple[str, str]] = []
+        _validate_params(registry, "controller", decl.controllers[name].plugin, candidate,
+                         f"controllers.{name}", study_dir, refused)
+        return refused
+    decl, sweeps = expand_sweeps(decl, candidate_errors, errors)
     params: dict[str, BaseModel | None] = {}
     found: dict[str, list[Found]] = {}  # component key -> the references in its params
     builders: dict[str, Component | None] = {}  # model name -> its builder
@@ -324,12 +339,6 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
             if validated is not None:
                 found[key] = references(validated, f"{key}.params")
     refs, estimator_refs = check_references(decl, found, builders, errors)
-
-    def candidate_errors(name: str, candidate: dict[str, Any]) -> list[tuple[str, str]]:
-        refused: list[tuple[str, str]] = []
-        _validate_params(registry, "controller", decl.controllers[name].plugin, candidate,
-                         f"controllers.{name}", study_dir, refused)
-        return refused
     errors.extend(tune_errors(decl, candidate_errors))
     check_cycles(refs, errors)
 
@@ -387,7 +396,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for c in (decl.run.controllers or list(decl.controllers))
                  for v in variants
                  for seed in decl.run.seeds)
-    return Study(path, decl, params, refs, runs, estimator_refs)
+    return Study(path, decl, params, refs, runs, estimator_refs, sweeps)
 
 
 def study_schema() -> dict[str, Any]:
