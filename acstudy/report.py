@@ -37,6 +37,7 @@ from acstudy.results import ResultError
 from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
 from acstudy.report_energy import energy_section
+from acstudy.report_pareto import pareto_section
 from acstudy.report_tables import compute_section, number, verdict_section
 from acstudy.report_tuning import tuning_section
 from acstudy.robustness_report import robustness_section
@@ -363,6 +364,7 @@ def build_report(result_dir: Path) -> Path:
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     lines += tuning_section(result_dir, manifest, declaration)
     lines += verdict_section(manifest, metrics)
+    lines += pareto_section(result_dir, manifest, metrics, declaration, FIGURES_DIR)
     lines += energy_section(manifest, metrics, declaration)
     lines += parameters_section(result_dir, manifest, declaration, signals)
     lines += robustness_section(result_dir, manifest, metrics, declaration)

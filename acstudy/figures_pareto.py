@@ -1,0 +1,78 @@
+"""The report's Pareto figure of one scenario, on the Agg canvas (no pyplot): tracking against
+effort on log axes (``acstudy.report_pareto`` defines both), each swept family a line through
+its points in sweep order, its non-dominated points filled and the others hollow, each point
+labelled with its first swept parameter's value; the baseline a black star, other controllers
+a diamond each; dotted verticals at the efforts the report's table compares at."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import NullLocator
+
+from acstudy.figures import WIDTH, log_ticks, rgb
+from acstudy.traces import PALETTE
+
+
+def _log_axis(axis, values: np.ndarray) -> tuple[float, float]:
+    """Log limits padded around ``values`` (> 0), ticks labelled plainly: 1-2-5 per decade,
+    or 1-1.5-2-3-5-7 when that gives fewer than 3 (a span of less than a decade)."""
+    low, high = values.min() / 1.3, values.max() * 1.3
+    ticks = log_ticks(low, high)
+    if len(ticks) < 3:
+        ticks = [m * 10.0 ** k for k in range(math.floor(math.log10(low)),
+                                               math.ceil(math.log10(high)) + 1)
+                 for m in (1, 1.5, 2, 3, 5, 7) if low <= m * 10.0 ** k <= high]
+    axis.set_ticks(ticks, [f"{t:g}" for t in ticks])
+    axis.set_minor_locator(NullLocator())
+    return low, high
+
+
+def pareto_figure(scenario: str, points: pd.DataFrame, fronts: dict, baseline: str,
+                  efforts: list[float]) -> Figure:
+    """``points``: ``report_pareto.scenario_points``; ``fronts``: family -> its front;
+    ``efforts``: where the report interpolates (vertical dotted lines)."""
+    shown = points[(points["effort"] > 0) & (points["tracking"] > 0)]
+    fig = Figure(figsize=(WIDTH, 4.8), layout="constrained")
+    ax = fig.subplots()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    families = list(dict.fromkeys(shown["family"]))
+    for index, family in enumerate(families):
+        group = shown[shown["family"] == family]
+        if family == baseline:
+            ax.plot(group["effort"], group["tracking"], "*", color="black", ms=14, zorder=4,
+                    label=f"{baseline} (baseline)")
+            continue
+        color = rgb(PALETTE[index % len(PALETTE)])
+        if family not in fronts:  # a controller not swept
+            ax.plot(group["effort"], group["tracking"], "D", color=color, ms=7, zorder=3,
+                    label=family)
+            continue
+        group = group.sort_values("point")
+        ax.plot(group["effort"], group["tracking"], "-", color=color, lw=1.4,
+                label=f"{family}, labels {group['parameter'].iloc[0]} "
+                      f"({len(fronts[family][0])} on its front)")
+        for row in group.itertuples():
+            ax.plot(row.effort, row.tracking, "o", ms=7, mew=1.5, color=color, zorder=3,
+                    markerfacecolor=color if row.non_dominated else "white")
+            ax.annotate(row.label, (row.effort, row.tracking), xytext=(4, 4),
+                        textcoords="offset points", fontsize="x-small", color=color)
+    for i, effort in enumerate(efforts):
+        ax.axvline(effort, color="gray", ls=":", lw=1.0,
+                   label=None if i else "efforts the table compares at")
+    ax.add_line(Line2D([], [], color="gray", marker="o", ls="none", markerfacecolor="white",
+                       label="dominated point"))
+    if len(shown):
+        ax.set_xlim(*_log_axis(ax.xaxis, np.append(shown["effort"].to_numpy(float), efforts)))
+        ax.set_ylim(*_log_axis(ax.yaxis, shown["tracking"].to_numpy(float)))
+    ax.set_xlabel(f"effort: IAVU / {baseline}'s, mean over the inputs")
+    ax.set_ylabel(f"tracking: IAE / {baseline}'s,\nmean over the tracked outputs")
+    ax.set_title(f"{scenario}: tracking against effort (lower left is better)")
+    ax.grid(True, which="major", alpha=0.3)
+    fig.legend(loc="outside lower center", ncols=2, fontsize="small", frameon=False)
+    return fig
