@@ -9,8 +9,10 @@ IAVU = 2 kp - 1 (1 <= kp <= 2, inside the input limits). Against a baseline kp_b
 kp is tracking kp_b / kp and effort (2 kp - 1) / (2 kp_b - 1).
 """
 
-import itertools
+import copy
+import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +94,21 @@ def test_sweep_errors_name_the_key(sweep, controller, expected):
     assert any(line.startswith(f"swept.toml: {expected}") for line in lines), lines
 
 
+def test_a_swept_param_left_at_its_default_is_set():
+    result = validated(swept_study({"loops.0.td": [0.0, 0.5]}))
+    assert [result.params[f"controllers.fast-s{k}"].loops[0].td for k in (1, 2)] == [0.0, 0.5]
+
+
+def test_a_swept_controller_is_not_tuned():
+    study = swept_study()
+    study["scenarios"]["train"] = copy.deepcopy(study["scenarios"]["step"])
+    study["run"]["scenarios"] = ["step"]
+    study["tune"] = {"parameters": {"fast": {"loops.0.kp": [0.5, 2.0]}}, "scenarios": ["train"],
+                     "budget": 10}
+    assert "swept.toml: tune.parameters.fast: controller 'fast' is swept: tune one " \
+           "controller, sweep another" in errors_of(study)
+
+
 def test_sweep_point_names_must_be_free():
     study = swept_study({"loops.0.kp": [1.0, 2.0]})
     study["controllers"]["fast-s2"] = study["controllers"]["pi"] | {"baseline": False}
@@ -140,8 +157,8 @@ def swept_run(tmp_path_factory):
 
 def test_swept_pi_points_against_closed_form(swept_run):
     result_dir = Path(swept_run.directory)
-    manifest = __import__("json").loads((result_dir / "manifest.json").read_text())
-    declaration = __import__("tomllib").loads((result_dir / "study.toml").read_text())
+    manifest = json.loads((result_dir / "manifest.json").read_text())
+    declaration = tomllib.loads((result_dir / "study.toml").read_text())
     points = scenario_points(manifest, declaration, swept_run.metrics)
     swept = points[points["family"] == "fast"].reset_index(drop=True)
     kp = np.array(KPS)
