@@ -8,9 +8,10 @@ report's main variant). A swept controller (``acstudy.sweeps``) is a family of p
 front is its non-dominated points (no other point of the family has less or equal effort and
 tracking, one of them less), sorted by effort. Its tracking at a given effort is interpolated
 on the front linearly in log(effort) -> log(tracking) (exact for a power law, the shape of a
-weight sweep), and undefined outside the front's effort range (no extrapolation): at the
+weight sweep), and undefined outside the swept effort range (no extrapolation): at the
 baseline's effort (1) and at a common effort, the geometric mean of the range every family's
-front covers. docs/pareto.md.
+front covers. Past the front's end, up to the family's largest swept effort, it is the front's
+last point (the designs that spend more track no better). docs/pareto.md.
 """
 
 from __future__ import annotations
@@ -52,12 +53,17 @@ def front(effort, tracking) -> tuple[np.ndarray, np.ndarray]:
     return np.array([p[0] for p in points]), np.array([p[1] for p in points])
 
 
-def tracking_at(front_effort, front_tracking, effort: float) -> float:
+def tracking_at(front_effort, front_tracking, effort: float, reach: float = math.nan
+                ) -> float:
     """Tracking on the front at ``effort``: linear in log-log between the neighbouring front
-    points; NaN outside the front's effort range or for non-positive values."""
+    points; the last point's from the front's end up to ``reach`` (the family's largest swept
+    effort: its points there track no better, so that much effort buys the front's last
+    design); NaN outside, or for non-positive values."""
     x, y = np.asarray(front_effort, float), np.asarray(front_tracking, float)
     if not len(x) or not (effort > 0) or (x <= 0).any() or (y <= 0).any():
         return math.nan
+    if x[-1] < effort <= reach:
+        return float(y[-1])
     if not x[0] <= effort <= x[-1]:
         return math.nan
     return float(np.exp(np.interp(math.log(effort), np.log(x), np.log(y))))
@@ -122,24 +128,34 @@ def family_fronts(points: pd.DataFrame) -> dict[str, tuple[np.ndarray, np.ndarra
             for family, group in swept.groupby("family", sort=False)}
 
 
-def _equal_effort_table(fronts, efforts: list[tuple[str, float]]) -> list[str]:
+def _equal_effort_table(fronts, reach: dict[str, float], efforts: list[tuple[str, float]]
+                        ) -> list[str]:
     """Rows: per family its front's effort range and its tracking at each effort, with its
-    ratio to the least tracking of any family there."""
-    at = {e: {f: tracking_at(x, y, e) for f, (x, y) in fronts.items()} for _, e in efforts}
+    ratio to the least tracking of any family there; a note when a value is a front's last
+    point (an effort past the front's end)."""
+    at = {e: {f: tracking_at(x, y, e, reach[f]) for f, (x, y) in fronts.items()}
+          for _, e in efforts}
     best = {e: min((v for v in values.values() if math.isfinite(v)), default=math.nan)
             for e, values in at.items()}
-    header = ["family", "front points", "front's effort range"]
+    header = ["family", "front points", "front's effort range", "largest swept effort"]
     for name, effort in efforts:
         header += [f"tracking at effort {effort:.3g} ({name})", "x the least"]
-    rows = []
+    rows, past = [], False
     for family, (x, _) in fronts.items():
-        row = [f"`{family}`", str(len(x)), f"{x[0]:.3g} – {x[-1]:.3g}" if len(x) else "—"]
+        row = [f"`{family}`", str(len(x)), f"{x[0]:.3g} – {x[-1]:.3g}" if len(x) else "—",
+               f"{reach[family]:.3g}"]
         for _, effort in efforts:
             value = at[effort][family]
-            row += [number(value, ".3f"), number(value / best[effort], ".2f")
+            mark = "†" if math.isfinite(value) and effort > x[-1] else ""
+            past = past or bool(mark)
+            row += [number(value, ".3f") + mark, number(value / best[effort], ".2f")
                     if math.isfinite(value) else "outside its front"]
         rows.append(row)
-    return [markdown_table(header, rows, ["l", "r", "r"] + ["r", "r"] * len(efforts))]
+    out = [markdown_table(header, rows, ["l", "r", "r", "r"] + ["r", "r"] * len(efforts))]
+    if past:
+        out += ["", "†: past the front's end, the front's last point: the family's designs "
+                    "with more effort track no better."]
+    return out
 
 
 def pareto_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
@@ -173,7 +189,8 @@ def pareto_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
         save_figure(pareto_figure(scenario, points, fronts, baseline,
                                   [e for _, e in efforts]), Path(result_dir) / relative)
         singles = points[(points["point"] == 0) & (points["controller"] != baseline)]
-        lines += ["", f"### `{scenario}`", "", *_equal_effort_table(fronts, efforts)]
+        reach = points[points["point"] > 0].groupby("family")["effort"].max().to_dict()
+        lines += ["", f"### `{scenario}`", "", *_equal_effort_table(fronts, reach, efforts)]
         if not math.isfinite(common):
             lines += ["", "The fronts' effort ranges share no interval: no common effort."]
         if not singles.empty:

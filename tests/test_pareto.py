@@ -143,6 +143,9 @@ def test_equal_effort_interpolation_is_exact_on_a_power_law():
                                                                       rel=1e-12)
     assert math.isnan(tracking_at(effort, tracking, 0.29))  # never extrapolated
     assert math.isnan(tracking_at(effort, tracking, 4.01))
+    # past the front's end, up to the largest swept effort: the front's last point
+    assert tracking_at(effort, tracking, 5.0, reach=6.0) == tracking[-1]
+    assert math.isnan(tracking_at(effort, tracking, 6.5, reach=6.0))
     fronts = {"a": (effort, tracking), "b": (np.array([0.5, 9.0]), np.array([2.0, 1.0]))}
     assert common_effort(fronts) == pytest.approx(math.sqrt(0.5 * 4.0))
     fronts["c"] = (np.array([5.0, 6.0]), np.array([1.0, 0.5]))
@@ -187,8 +190,8 @@ def test_report_has_the_pareto_section_and_figure(swept_run):
     row = next(line for line in section.splitlines() if line.startswith("| `fast`"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == str(len(KPS))  # front points
-    assert float(cells[3]) == pytest.approx(1.0, rel=1e-3)  # tracking at the baseline's effort
-    assert cells[4] == "1.00"  # the only family: the least there
+    assert float(cells[4]) == pytest.approx(1.0, rel=1e-3)  # tracking at the baseline's effort
+    assert cells[5] == "1.00"  # the only family: the least there
     assert (result_dir / "figures" / "step-pareto.png").stat().st_size > 10_000
     assert (result_dir / "figures" / "step-pareto.svg").is_file()
     designs = sorted(p.name.split("-")[1] for p in (result_dir / "cache" / "controllers")
