@@ -11,7 +11,7 @@ The public API for plugin authors (see docs/protocols.md and docs/plugin-guide.m
 - Plants: ``Plant``, ``PlantSimulator``, ``PlantSignals``, ``Signal``, ``Sensor``,
   ``DerivedMeasurement``, ``OperatingPoint``,
   ``Linearization``, ``PlantError``; varying parameters: ``Parameter``, ``ParametricPlant``;
-  signal roles: ``SignalRoles``, ``SafetyBound``.
+  signal roles: ``SignalRoles``, ``SafetyBound``, ``Clutch``.
 - Design models: ``ModelBuilder``, ``BuildContext``, ``DesignModel``, ``ReportingModel``, and
   the model kinds ``LpvGridModel``, ``PolytopicModel``, ``TrimScaledModel``.
 - Estimators and controllers: ``Estimator``, ``EstimatorContext``, ``Controller``,
@@ -41,6 +41,7 @@ from acstudy.params import (DisturbanceRef, DrivenInputRef, EstimatorRef, InputR
                             OutputRef, StateRef, StudyPath)
 from acstudy.protocols import (
     BuildContext,
+    Clutch,
     Controller,
     ControllerContext,
     DerivedMeasurement,
@@ -107,7 +108,7 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "BuildContext", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
+    "BuildContext", "Clutch", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
     "DesignSummary", "DisturbanceRef", "DrivenInputRef", "Estimator", "EstimatorContext",
     "EstimatorRef", "InputRef", "Linearization",
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",

@@ -93,6 +93,22 @@ class SafetyBound:
 
 
 @dataclass(frozen=True)
+class Clutch:
+    """A clutch between an actuator and the plant (a compressor's): the plant is driven by
+    ``input`` only while the clutch is engaged, and the controller controls only then.
+
+    input: the input the clutch couples (the compressor speed; a scenario's schedule releases
+    the clutch by applying 0 to it, so its range must hold 0); signal:
+    the plant's internal signal reporting its own clutch (1 engaged, 0 released, e.g. a
+    thermostat's), or None when only a scenario's ``clutch`` schedule releases it. The loop's
+    rules: docs/protocols.md, "Clutch: control off and restart".
+    """
+
+    input: str
+    signal: str | None = None
+
+
+@dataclass(frozen=True)
 class SignalRoles:
     """What the core's metrics and displays read of a plant by role, not by signal name.
 
@@ -100,8 +116,8 @@ class SignalRoles:
     heat pump's condenser duty); input_power: the output that is the power drawn, W;
     efficiency: an output that is their ratio (COP), shown beside them; safety: the bounds the
     safety metric watches and displays draw; display: signal name -> (display unit, scale),
-    displayed value = stored value * scale (overrides the display's own choice of unit).
-    None: the plant has no such signal.
+    displayed value = stored value * scale (overrides the display's own choice of unit);
+    clutch: the plant's ``Clutch``. None: the plant has no such signal.
     """
 
     useful_heat: str | None = None
@@ -109,6 +125,7 @@ class SignalRoles:
     efficiency: str | None = None
     safety: tuple[SafetyBound, ...] = ()
     display: Mapping[str, tuple[str, float]] = field(default_factory=dict)
+    clutch: Clutch | None = None
 
 
 @dataclass(frozen=True)

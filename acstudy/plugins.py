@@ -47,7 +47,8 @@ KINDS = MappingProxyType({
 DECLARATION_GROUPS = MappingProxyType({kind: f"{GROUP}.{kind}s" for kind in KINDS})
 
 #: core modules that register built-in components
-CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics", "acstudy.metrics_wear")
+CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics", "acstudy.metrics_wear",
+                "acstudy.metrics_startup")
 
 
 def _resolve(reference: Any) -> Any:

@@ -18,7 +18,8 @@ import numpy as np
 
 from acstudy.partition import SwitchingPartition
 from acstudy.plantsignals import (  # noqa: F401  (the plant's declarations, re-exported here)
-    DerivedMeasurement, Parameter, PlantSignals, SafetyBound, Sensor, Signal, SignalRoles)
+    Clutch, DerivedMeasurement, Parameter, PlantSignals, SafetyBound, Sensor, Signal,
+    SignalRoles)
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,7 +10,9 @@ input's change from the last sample to its declared slew (``Signal.slew``: |u_k 
 slew Ts, u_{-1} the operating point's inputs; the actuator's rate holds whatever drives it, so
 every controller and forced input alike), tells the controller what was applied, and the plant
 advances one sample with those inputs and the disturbances held (zero-order hold). Sensors with
-a time constant lag the true outputs (``acstudy.measurements``).
+a time constant lag the true outputs (``acstudy.measurements``). A plant with a clutch
+(``SignalRoles.clutch``) is not controlled while the clutch is released: the estimators and the
+controller are frozen, then reset at the restart point (``acstudy.clutch``).
 
 Estimator E's estimate X is logged as ``internal/E.X``; when X is a plant state, its true value
 is logged as ``state/X`` (plant outputs and disturbances are logged anyway). The plant's own
@@ -33,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from acstudy.clutch import ENGAGED, Engagement
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
                                SafetyBound, SignalRoles)
@@ -49,7 +52,8 @@ class RunSetup:
     plant's sensor default; initial: trim targets for the starting point (default: the
     references and forced inputs at t = 0); wall_time_limit: s of wall time for the whole run,
     or None; measured: the outputs sensed (default: the plant's sensors; see
-    ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit).
+    ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit);
+    clutch: the clutch's schedule (engaged where >= 0.5; ``acstudy.clutch``), or None.
     """
 
     duration: float
@@ -63,6 +67,7 @@ class RunSetup:
     wall_time_limit: float | None = None
     measured: tuple[str, ...] | None = None
     bias: Mapping[str, float] = field(default_factory=dict)
+    clutch: SignalSource | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -235,11 +240,15 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
     slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
     plant_internal = tuple(signals.internal)
+    clutch = None if signals.roles.clutch is None and setup.clutch is None else \
+        Engagement(signals, setup.clutch, times)  # ClutchError
+    engaged = True
     internal_signals = tuple(controller.internal_signals) + tuple(
-        s for _, s in estimate_signals) + plant_internal
+        s for _, s in estimate_signals) + plant_internal + (() if clutch is None else (ENGAGED,))
     internal_names = tuple(s.name for s in controller.internal_signals) + \
         tuple(name for name, _ in estimate_signals) + \
-        tuple(f"plant.{s.name}" for s in plant_internal)
+        tuple(f"plant.{s.name}" for s in plant_internal) + \
+        (() if clutch is None else (ENGAGED.name,))
     n_internal = len(controller.internal_signals)
     # where each estimator's estimates and the plant's internals go in the internal row
     slots, start = [], n_internal
@@ -284,8 +293,15 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
             log_output[k] = y
             log_measurement[k] = measured
             tick = clock()
+            if clutch is not None:
+                if clutch.update(k, plant_values):
+                    _restart(clutch.restart_point(simulator.state, u, disturbance_rows[k], y,
+                                                  measured_names, measured),
+                             controller, estimators, t)
+                engaged = clutch.engaged
+                log_internal[k, -1] = engaged
             estimates = {}
-            for name, estimator, size, names, slot in slots:
+            for name, estimator, size, names, slot in slots if engaged else ():
                 try:
                     values = np.asarray(estimator.update(t, measured.copy(), u.copy()),
                                         dtype=float)
@@ -304,7 +320,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     extra["estimates"] = estimates
                 if preview:
                     extra["preview"] = padded[k + 1:k + 1 + preview]
-                command = np.asarray(step(t, measured, reference_rows[k], **extra), dtype=float)
+                command = np.asarray(step(t, measured, reference_rows[k], **extra),
+                                     dtype=float) if engaged else u.copy()  # released: held
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 if not math.isfinite(sum(command.tolist())):
@@ -314,7 +331,12 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     u[index] = series[k]
                 if slewed:  # between the previous input and this one
                     u = u.clip(previous - slew, previous + slew)
-                controller.applied(u.copy())
+                if engaged:
+                    controller.applied(u.copy())
+                else:
+                    command = np.full(len(inputs), np.nan)
+                    if clutch.stopped:
+                        u[clutch.input] = 0.0
                 internal = np.asarray(controller.internals(), dtype=float)
                 if internal.shape != internal_shape:
                     _check_shape(internal, n_internal, "controller internals()", t)
@@ -368,6 +390,22 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
                      setup.sample_time, controller_seconds, logged, plant_seconds, signals.roles)
     return RunOutcome(trace, status, reason, failed_at)
+
+
+def _restart(point: OperatingPoint, controller: Controller,
+             estimators: Mapping[str, Estimator], t: float) -> None:
+    """The estimators and the controller reset at the restart point (``acstudy.clutch``)."""
+    for name, estimator in estimators.items():
+        try:
+            estimator.reset(point)
+        except Exception as exc:
+            raise RunFailure(f"estimator {name!r} raised {type(exc).__name__} at the restart: "
+                             f"{exc}", t) from exc
+    try:
+        controller.reset(point)
+    except Exception as exc:
+        raise RunFailure(f"controller raised {type(exc).__name__} at the restart: {exc}",
+                         t) from exc
 
 
 def _plant_internals(simulator, size: int, t: float) -> np.ndarray:

@@ -91,6 +91,9 @@ class ScenarioDecl(_Strict):
                                           "controller (e.g. engine-driven compressor speed).")
     noise: dict[Name, NoiseDecl] = Field(default_factory=dict,
                                         description="Output -> measurement noise.")
+    clutch: SignalDecl | None = Field(
+        None, description="The plant clutch's schedule: engaged where >= 0.5, released below "
+                          "(a plant declaring a clutch only; docs/protocols.md).")
     initial: dict[Name, float] | None = Field(
         None, description="Trim targets of the initial point (default: references and forced "
                           "inputs at t = 0).")
@@ -353,6 +356,9 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                 _validate_signal(registry, signal,
                                  f"scenarios.{scenario_name}.{group}.{signal_name}",
                                  study_dir, errors)
+        if scenario.clutch is not None:
+            _validate_signal(registry, scenario.clutch, f"scenarios.{scenario_name}.clutch",
+                             study_dir, errors)
 
     for section, chosen in (("controllers", decl.run.controllers),
                             ("scenarios", decl.run.scenarios)):

@@ -200,6 +200,9 @@ def check_signal_names(decl: Any, component: Component, plant_params: Any,
                     errors.append((f"scenarios.{scenario_name}.{group}.{name}",
                                    f"the plant has no {what} {name!r} "
                                    f"(it has: {', '.join(allowed)})" + hint(name, allowed)))
+        if scenario.clutch is not None and signals.roles.clutch is None:
+            errors.append((f"scenarios.{scenario_name}.clutch", "the plant declares no clutch "
+                           "(SignalRoles.clutch): only a plant with a clutch takes a schedule"))
         try:
             Measurements(signals, None if scenario.measured is None else
                          [name for name in scenario.measured if name in outputs],

@@ -9,7 +9,9 @@ import numpy as np
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, ControllerContext, DesignModel, DesignSummary,
                                Estimator, EstimatorContext, OperatingPoint, Plant)
+from acstudy.clutch import ENGAGED
 from acstudy.testing.check import Check, check_signals, run_all, trim
+from acstudy.testing.clutch import ClutchedPlant
 from acstudy.testing.runs import closed_loop
 
 #: the bumpless start: first command within this fraction of each input's range of the trim
@@ -26,24 +28,36 @@ def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
     """Checks of a controller built for ``plant`` at the trim at ``targets`` (references at the
     trimmed outputs): protocol, internal signals, closed-loop shapes and finiteness, bumpless
     start (each input's first command within ``bumpless_tolerance`` of its range, ``input_span``,
-    of the trimmed input), reset reproducibility and the design summary. ``estimators``:
-    name -> a callable building the estimator from its EstimatorContext."""
+    of the trimmed input), reset reproducibility and the design summary; then the clutch
+    contract (``acstudy.clutch``) on the plant with a clutch on its first input that releases
+    after ``steps`` samples for ``steps`` samples, the plant standing still
+    (``ClutchedPlant``): no command and frozen internals while released, a bumpless restart
+    (the first command after it within ``bumpless_tolerance`` of the inputs held). The
+    controller is built once for both checks. ``estimators``: name -> a callable building the
+    estimator from its EstimatorContext."""
     extra = {"slow"} if slow else set()
     s = plant.signals
     tracked = tuple(t for t in targets if t in s.names("outputs")) if tracked is None \
         else tracked
 
+    made: dict = {}
+
+    def make() -> tuple[OperatingPoint, np.ndarray, Controller, dict]:
+        if not made:
+            point = trim(plant, targets)
+            measured = Measurements(s).names
+            built = {name: build(EstimatorContext(plant, s, measured, {}, models or {}, point,
+                                                  sample_time))
+                     for name, build in (estimators or {}).items()}
+            controller = factory(params, _context(plant, point, tracked, models, sample_time,
+                                                  built))
+            assert isinstance(controller, Controller), \
+                "controller lacks internal_signals/reset/step/applied/internals"
+            made.update(value=(point, input_span(plant, point), controller, built))
+        return made["value"]
+
     def run() -> None:
-        point = trim(plant, targets)
-        span = input_span(plant, point)
-        measured = Measurements(s).names
-        built = {name: make(EstimatorContext(plant, s, measured, {}, models or {}, point,
-                                             sample_time))
-                 for name, make in (estimators or {}).items()}
-        controller = factory(params, _context(plant, point, tracked, models, sample_time,
-                                              built))
-        assert isinstance(controller, Controller), \
-            "controller lacks internal_signals/reset/step/applied/internals"
+        point, span, controller, built = make()
         check_signals("internal signal", tuple(controller.internal_signals))
         sequences = []
         for _ in range(2):
@@ -68,6 +82,44 @@ def controller_checks(factory: Callable[..., Controller], params, plant: Plant,
                 "design_summary values are not numbers"
     yield Check("controller: closed loop at the operating point", run,
                 frozenset({"controller", "simulator", *extra}))
+
+    def restart() -> None:
+        point, span, controller, built = make()
+        off, on = steps, 2 * steps
+        clutched = ClutchedPlant(plant, s.inputs[0].name, off * sample_time, on * sample_time)
+        references = {n: point[n] for n in tracked}
+        for _ in range(2):  # again with the references at the restart's outputs
+            outcome = closed_loop(clutched, controller, duration=(3 * steps - 1) * sample_time,
+                                  sample_time=sample_time, references=references,
+                                  estimators=built, point=point)
+            assert outcome.status == "ok", f"closed loop with a clutch release failed: " \
+                                           f"{outcome.reason}"
+            references = {n: _switch_to(point[n], outcome.trace.column("output", n)[off],
+                                        (off + 0.5) * sample_time) for n in tracked}
+        trace = outcome.trace
+        engaged = trace.column("internal", ENGAGED.name) >= 0.5
+        assert not engaged[off:on].any() and engaged[:off].all() and engaged[on:].all(), \
+            "the loop's engagement does not follow the plant's clutch"
+        names = s.names("inputs")
+        command = np.column_stack([trace.column("command", n) for n in names])
+        applied = np.column_stack([trace.column("input", n) for n in names])
+        assert np.isnan(command[off:on]).all(), "a command was logged while released"
+        for signal in controller.internal_signals:
+            values = trace.column("internal", signal.name)[off - 1:on]
+            assert np.array_equal(values, values[:1].repeat(len(values)), equal_nan=True), \
+                f"internal signal {signal.name} moved while the clutch was released"
+        jump = np.abs(command[on] - applied[on - 1]) / span
+        assert np.all(jump <= bumpless_tolerance), \
+            f"not a bumpless restart: first command {command[on]} vs the inputs held " \
+            f"{applied[on - 1]}, {np.max(jump):.3g} of the input range (tolerance " \
+            f"{bumpless_tolerance:g})"
+    yield Check("controller: clutch release and bumpless restart", restart,
+                frozenset({"controller", "simulator", "clutch", *extra}))
+
+
+def _switch_to(before: float, after: float, at: float):
+    """A reference at ``before`` until ``at`` (s), ``after`` from then on."""
+    return lambda t: np.where(np.asarray(t, dtype=float) < at, before, after)
 
 
 def input_span(plant: Plant, point: OperatingPoint) -> np.ndarray:

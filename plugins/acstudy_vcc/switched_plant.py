@@ -16,7 +16,8 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
-from acstudy import Linearization, OperatingPoint, PlantError, PlantSignals, Signal
+from acstudy import (Clutch, Linearization, OperatingPoint, PlantError, PlantSignals,
+                     Signal)
 from acstudy.codegen import bind, compile_library
 from acstudy_vcc import varying
 from acstudy_vcc.cycle import INPUTS, MASS_ROWS, STATE_SCALES, STATES
@@ -54,11 +55,12 @@ NC_CLUTCH = Signal("Nc", "rpm", "compressor speed (0: stopped)", 0.0, INPUTS[0].
 
 
 def switched_signals(params: SwitchedParams) -> PlantSignals:
-    """The "vcc-mbm" signals with Nc down to 0 (at its declared slew), the modes and the
-    switching internals."""
+    """The "vcc-mbm" signals with Nc down to 0 (at its declared slew), the modes, the
+    switching internals and the clutch (on Nc, reported as ``clutch``)."""
     base = plant_signals(params)
     nc = replace(NC_CLUTCH, slew=base.inputs[0].slew)
-    return replace(base, inputs=(nc,) + base.inputs[1:], modes=MODES, internal=INTERNALS)
+    return replace(base, inputs=(nc,) + base.inputs[1:], modes=MODES, internal=INTERNALS,
+                   roles=replace(base.roles, clutch=Clutch("Nc", "clutch")))
 
 
 @cache
