@@ -1,0 +1,182 @@
+"""The clutch contract (acstudy.clutch) on the quadruple tank with a scheduled clutch on v1:
+while released the clutch's input is 0, the other input held, nothing commanded and the
+controllers' integrators frozen; at the restart each built-in controller's integrator starts
+from its reset value (within its limits); the start-up metric against closed forms; and, slow,
+the closed-loop start-up study on vcc-switched (SH within 1 K after each start-up)."""
+
+import copy
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_components import HINF, SMC_SURFACES, TANK_STUDY, grid_model, params, plant
+
+from acstudy import Clutch, ControllerContext, StudyError, validate
+from acstudy.clutch import ENGAGED
+from acstudy.metrics_startup import StartupParams, startup
+from acstudy.plugins import default_registry
+from acstudy.simulate import RunSetup, RunTrace, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+REGISTRY = default_registry()
+H = 0.5
+OFF, ON, END = 20.0, 40.0, 60.0  # s: released from OFF to ON
+
+
+class ScheduledTank:
+    """The quadruple tank with a clutch on v1 that only a scenario's schedule releases."""
+
+    def __init__(self):
+        self._plant = plant("lti", copy.deepcopy(TANK_STUDY["params"]))
+        s = self._plant.signals
+        self.signals = replace(s, roles=replace(s.roles, clutch=Clutch("v1")))
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+
+def controller(name, values, tank, point):
+    c = REGISTRY.get("controller", name)
+    context = ControllerContext(plant=tank, signals=tank.signals, tracked=("y1", "y2"),
+                                models={"grid": grid_model()}, sample_time=H, point=point)
+    return c.factory(c.params.model_validate(values), context)
+
+
+def run(name, values):
+    """The loop with a reference step at 2 s and the clutch released over [OFF, ON)."""
+    tank = ScheduledTank()
+    point = tank.trim({"y1": 0.2, "y2": -0.1})
+    setup = RunSetup(END, H, {"y1": lambda t: np.where(np.asarray(t) < 2.0, 0.2, 0.5),
+                              "y2": lambda t: np.full(np.shape(t), -0.1)},
+                     clutch=lambda t: np.where((np.asarray(t) >= OFF) & (np.asarray(t) < ON),
+                                               0.0, 1.0))
+    built = controller(name, values, tank, point)
+    outcome = simulate(tank, built, setup, point)
+    assert outcome.status == "ok", outcome.reason
+    return outcome.trace, built
+
+
+def samples(trace):
+    t = trace.time
+    return np.flatnonzero((t >= OFF) & (t < ON)), int(np.flatnonzero(t >= ON)[0])
+
+
+def test_released_inputs_and_a_frozen_pid_that_restarts_from_zero():
+    trace, pid = run("pid", {"loops": [{"output": "y1", "input": "v1"},
+                                       {"output": "y2", "input": "v2"}]})
+    released, restart = samples(trace)
+    engaged = trace.column("internal", ENGAGED.name)
+    assert np.all(engaged[released] == 0) and engaged[restart] == 1
+    assert np.all(trace.column("input", "v1")[released] == 0.0)
+    v2 = trace.column("input", "v2")
+    assert np.all(v2[released] == v2[released[0] - 1])
+    assert np.isnan(trace.column("command", "v1")[released]).all()
+    for loop, (i, y) in enumerate((("v1", "y1"), ("v2", "y2"))):
+        integral = trace.column("internal", f"I_{i}")
+        assert np.all(integral[released] == integral[released[0] - 1])  # frozen
+        # restarted from I = 0: one back-calculation step, I = Kc Ts/Ti e + Ts/Tt (u - v)
+        e = trace.column("reference", y)[restart] - trace.column("measurement", y)[restart]
+        v = trace.column("command", i)[restart] - trace.column("input", i)[restart - 1]
+        u = trace.column("input", i)[restart] - trace.column("input", i)[restart - 1]
+        kc, ti, tt = pid.kc[loop], pid.ti[loop], pid.tt[loop]
+        assert integral[restart] == pytest.approx(kc * H / ti * e + H / tt * (u - v),
+                                                  rel=1e-9, abs=1e-12)
+    # not the state held since the release: the v1 loop had integrated the step to 0.029 V
+    held = trace.column("internal", "I_v1")[restart - 1]
+    assert held > 0.02 and trace.column("internal", "I_v1")[restart] < 0.1 * held
+
+
+def test_hinf_lpv_integrators_restart_at_the_held_input():
+    """u = u0 + s z: at the restart z = 0, so the command is the input held (v1 = 0)."""
+    trace, _ = run("hinf-lpv", HINF)
+    released, restart = samples(trace)
+    for name in ("v1", "v2"):
+        assert trace.column("command", name)[restart] == pytest.approx(
+            trace.column("input", name)[restart - 1], abs=1e-12)
+
+
+def test_smc_integral_restarts_inside_its_boundary_layer():
+    """The integral of the surface s = e + lambda sigma restarts at its bumpless value, inside
+    the layer: |lambda sigma| = |s - e| <= phi (e = y - r, measured)."""
+    trace, smc = run("smc", {"model": "grid", "surfaces": SMC_SURFACES,
+                             "disturbance_range": {"q1": 0.1}})
+    released, restart = samples(trace)
+    for k, name in enumerate(("y1", "y2")):
+        s = trace.column("internal", f"s_{name}")
+        assert np.all(s[released] == s[released[0] - 1])
+        e = trace.column("measurement", name) - trace.column("reference", name)
+        assert abs(s[restart] - e[restart]) <= smc.gains.layer[k]
+
+
+def test_a_scenario_clutch_needs_a_plant_clutch(tmp_path):
+    from conftest import small_study
+    study = small_study()
+    study["scenarios"]["step"]["clutch"] = {"kind": "constant", "value": 1.0}
+    with pytest.raises(StudyError, match="scenarios.step.clutch.*declares no clutch"):
+        validate(study)
+
+
+def trace_of(time, y, reference, engaged, quality=None, peak=None):
+    columns = {"output/SH": y, "reference/SH": reference, f"internal/{ENGAGED.name}": engaged}
+    outputs = ("SH",)
+    if quality is not None:
+        columns["internal/plant.x_eo"] = quality
+    if peak is not None:
+        columns["output/T_dis"] = peak
+        outputs += ("T_dis",)
+    return RunTrace(time, columns, {"output/SH": "K", "output/T_dis": "K"}, ("SH",), (),
+                    outputs, float(time[1] - time[0]))
+
+
+def values(trace, **options):
+    out = startup(StartupParams(output="SH", quality="plant.x_eo", peak="T_dis",
+                                per_startup=True, **options))(trace)
+    return {v.metric: v.value for v in out}
+
+
+def test_startup_metric_closed_forms():
+    """Two start-ups over 0-20 s and 30-60 s (h = 0.1 s): SH rises at 1 K/s from 5 K to its
+    reference 8 K and holds (within 1 K from 2 s on); the second ends outside the band."""
+    h = 0.1
+    t = np.arange(601) * h
+    engaged = ((t < 20) | (t >= 30)).astype(float)
+    y = np.where(t < 20, np.minimum(5.0 + t, 8.0), 0.0)
+    y = np.where(t >= 30, np.minimum(0.5 + (t - 30), 8.0), y)
+    y[t >= 59] = 5.0  # the second start-up ends 3 K off
+    quality = np.where((t >= 30) & (t < 31.5), 0.9, 1.05)
+    peak = 350.0 + np.where(t < 20, 10.0, 20.0) * np.exp(-((t % 30) - 1.0) ** 2)
+    v = values(trace_of(t, y, np.full(len(t), 8.0), engaged, quality, peak))
+    assert v["startups"] == 2
+    assert v["settle_start1"] == pytest.approx(2.0, abs=h / 2)
+    assert v["settle_start2"] == np.inf and v["startup_settle"] == np.inf
+    assert v["wet_start1"] == 0.0 and v["wet_start2"] == pytest.approx(1.5, abs=h / 2)
+    assert v["startup_wet"] == pytest.approx(1.5, abs=h / 2)
+    assert v["peak_start1"] == pytest.approx(360.0) and v["peak_start2"] == pytest.approx(370.0)
+    # below 1 K while engaged after 30 s: the second start-up's first 0.5 s, then from 59 s?
+    # (5 K: not low) -> 0.5 s; the first start-up is inside the 30 s grace
+    assert v["longest_low"] == pytest.approx(0.5, abs=h / 2)
+    assert values(trace_of(t, y, np.full(len(t), 8.0), engaged), grace=0.0)["longest_low"] \
+        == pytest.approx(0.5, abs=h / 2)
+
+
+def test_startup_metric_needs_the_engagement_column():
+    t = np.arange(10) * 0.1
+    trace = RunTrace(t, {"output/SH": t, "reference/SH": t}, {}, ("SH",), (), ("SH",), 0.1)
+    assert startup(StartupParams())(trace) == []
+
+
+@pytest.mark.slow
+def test_startup_closed_loop_pid(tmp_path):
+    """The PI on startup-closed-loop: SH within 1 K of 8 K after each of the two start-ups,
+    never below 1 K for more than 5 s after the first 30 s."""
+    import tomllib
+
+    from acstudy import run as run_study
+    data = tomllib.loads((ROOT / "studies" / "startup-closed-loop.toml").read_text())
+    data["run"]["controllers"] = ["pid"]
+    results = run_study(data, out=tmp_path)
+    m = results.metrics.set_index("metric")["value"]
+    assert m["startups"] == 2
+    assert np.isfinite(m["settle_start1"]) and np.isfinite(m["settle_start2"])
+    assert m["longest_low"] <= 5.0
