@@ -180,3 +180,25 @@ def test_startup_closed_loop_pid(tmp_path):
     assert m["startups"] == 2
     assert np.isfinite(m["settle_start1"]) and np.isfinite(m["settle_start2"])
     assert m["longest_low"] <= 5.0
+
+
+def test_smc_on_surface_start_takes_up_the_error():
+    """start = "on-surface": the first command is the held input even with a tracking error
+    (s starts at its bumpless value), and the error then decays with the surface pole while
+    the law holds it on the surface; the default start sees the error as a step."""
+    tank = ScheduledTank()
+    point = tank.trim({"y1": 0.2, "y2": -0.1})
+    setup = RunSetup(30.0, H, {"y1": lambda t: np.full(np.shape(t), 0.3),
+                               "y2": lambda t: np.full(np.shape(t), -0.1)})
+    first = {}
+    for start in ("bumpless", "on-surface"):
+        built = controller("smc", {"model": "grid", "surfaces": SMC_SURFACES,
+                                   "disturbance_range": {"q1": 0.1}, "start": start},
+                           tank, point)
+        trace = simulate(tank, built, setup, point).trace
+        first[start] = np.array([trace.column("command", n)[0] for n in ("v1", "v2")])
+        if start == "on-surface":
+            s = trace.column("internal", "s_y1")
+            assert abs(s[0]) <= built.gains.layer[0]
+    assert first["on-surface"] == pytest.approx(point.inputs, abs=1e-9)
+    assert np.max(np.abs(first["bumpless"] - point.inputs)) > 1e-3

@@ -27,7 +27,14 @@ the grid): K = D + eta, layer phi = K tau.
 Limits: the command is rate-limited (``rate_limits``) and clipped to the actuator limits.
 Anti-windup: conditional integration, sigma (and the super-twisting integrator nu) held during
 a sample in which an input was limited. Bumpless start: sigma (boundary layer) or nu
-(super-twisting) set so that the first command is the operating point's input.
+(super-twisting) set so that the first command is the operating point's input when the
+references equal the outputs; with ``start = "on-surface"`` the first sample's sigma (and
+nu) also take up the tracking error and its term -Lambda e of the equivalent control, so that
+the first command is the input held whatever the error (``smc_law``, ``on_surface``):
+integral sliding mode without a reaching phase (Utkin, Guldner & Shi,
+docs/references.md), in which the error decays as e(0) exp(-lambda t) and sigma returns to its
+start as it does, instead of integrating a start-up's whole error (a restart after a clutch
+release, ``acstudy.clutch``).
 Internal signals: the sliding variables s_<output>, switching terms v_<output> and, with an
 estimator, the estimated outputs y_hat_<output> and disturbances d_hat_<input> the law uses.
 
@@ -58,13 +65,14 @@ _INPUTS = ("source", "r", "r_next", "applied", "state", "axes", "model", "pole",
 @lru_cache(maxsize=16)
 def _law_function(n_source: int, y_index: tuple[int, ...], p_index: tuple[int, ...],
                   d_index: tuple[int, ...] | None, counts: tuple[int, ...], switching: str,
-                  log_y: bool) -> ca.Function:
+                  log_y: bool, on_surface: bool = False) -> ca.Function:
     """One sample of the law (module docstring) as a CasADi function of ``_INPUTS`` to the
     command u, the next state and the internal signals. source: the estimates (or
     measurements) the law reads y (y_index), p (p_index) and d_u (d_index) from; state:
     [sigma, nu, d_f, unlimited command, e, s, started] of the last sample. First the
     conditional integration of the last sample (when its command was applied unlimited),
-    then the new command."""
+    then the new command; ``on_surface``: at the first sample sigma takes up the error (s at
+    its bumpless value)."""
     q, G = len(y_index), int(np.prod(counts))
     term = BoundaryLayer if switching == "boundary-layer" else SuperTwisting
     sym = ca.SX.sym
@@ -91,6 +99,9 @@ def _law_function(n_source: int, y_index: tuple[int, ...], p_index: tuple[int, .
     A = ca.reshape(row[2 * q:2 * q + q * q], q, q)
     B = ca.reshape(row[2 * q + q * q:], q, q)
     e = y - r
+    if on_surface:  # the first sample: sigma (and nu) take up e and its term -Lambda e
+        sigma, nu = (ca.if_else(state[6 * q] > 0.5, old, new) for old, new in
+                     zip((sigma, nu), term.on_surface(sigma, nu, e, pole, gains)))
     s = e + pole * sigma
     v = term.term(s, nu, gains)
     w = (r_next - r) / h - pole * e - A @ (y - y_star)
@@ -241,7 +252,7 @@ class Smc:
         d_index = None if self._d_index is None else tuple(self._d_index)
         fn = _law_function(n_source, tuple(self._y_index), tuple(self._p_index), d_index,
                            tuple(len(a) for a in self.model.axes), params.switching,
-                           self._estimator is not None)
+                           self._estimator is not None, params.start == "on-surface")
         self._law_fn = f = bind([fn], compile_library([fn], "acstudy_smc"))[fn.name()]
         design = dict(axes=np.concatenate(self.model.axes),
                       model=self.model.table().ravel(order="F"), pole=self.gains.pole,

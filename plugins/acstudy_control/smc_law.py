@@ -77,6 +77,16 @@ class BoundaryLayer:
         """Memoryless: nothing to integrate."""
         return nu
 
+    @staticmethod
+    def on_surface(sigma: ca.SX, nu: ca.SX, e: ca.SX, pole: ca.SX,
+                   constants: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(sigma, nu) after a bumpless start that also takes up the error e: v must grow by
+        lambda e, so s moves by -lambda e phi / K (inside the layer) and sigma by that less e,
+        over lambda."""
+        q = e.numel()
+        gain, layer = constants[:q], constants[q:]
+        return sigma - e / pole - e * layer / gain, nu
+
 
 class SuperTwisting:
     """v = -k1 |s|^1/2 sign(s) + nu, nu_{k+1} = nu_k - h k2 sign(s_k)."""
@@ -103,3 +113,10 @@ class SuperTwisting:
     def advance(nu: ca.SX, s: ca.SX, h: ca.SX, constants: ca.SX) -> ca.SX:
         k2 = constants[s.numel():]
         return nu - h * k2 * ca.sign(s)
+
+    @staticmethod
+    def on_surface(sigma: ca.SX, nu: ca.SX, e: ca.SX, pole: ca.SX,
+                   constants: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(sigma, nu) after a bumpless start that also takes up the error e: s stays 0
+        (sigma less e / lambda) and nu grows by lambda e."""
+        return sigma - e / pole, nu + pole * e

@@ -60,6 +60,13 @@ class SmcParams(BaseModel):
         0.0, description="Time constant of a first-order low-pass on the estimator's input-"
                          "disturbance estimates in the equivalent control, s (0: none): keeps "
                          "their sample-to-sample noise out of the inputs.")
+    start: Literal["bumpless", "on-surface"] = Field(
+        "bumpless", description='"bumpless": the integral starts so that the first command is '
+                                'the input held when the references equal the outputs, a '
+                                'tracking error entering s as a step (a reaching phase); '
+                                '"on-surface": the first sample\'s integral also takes up the '
+                                'error, so s starts inside the layer (integral sliding mode '
+                                'without reaching phase; start-ups, restarts).')
     estimator: EstimatorRef | None = Field(
         None, description="Estimator whose estimates of the tracked outputs the law uses "
                           "instead of the measurements, and whose input-disturbance estimates "
