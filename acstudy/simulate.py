@@ -83,8 +83,9 @@ class RunTrace:
     ``output`` (true plant output, every output), ``measurement`` (output through its sensor's
     lag, plus bias and noise: what the controller saw; the scenario's measured outputs only),
     ``reference`` (tracked outputs only), ``input`` (applied, after saturation, forcing and slew
-    limit), ``command`` (what the controller asked), ``disturbance``, ``internal`` (the
-    controller's ``internal_signals``, and estimator E's estimate X as ``internal/E.X``),
+    limit), ``command`` (what the controller asked; NaN while a clutch is released),
+    ``disturbance``, ``internal`` (the controller's ``internal_signals``, estimator E's
+    estimate X as ``internal/E.X``, with a clutch the loop's ``internal/clutch.engaged``),
     ``state`` (true plant states that an estimator estimates); NAME is the plant's (or
     controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
