@@ -108,7 +108,8 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "BuildContext", "Clutch", "Controller", "ControllerContext", "DerivedMeasurement", "DesignModel",
+    "BuildContext", "Clutch", "Controller", "ControllerContext", "DerivedMeasurement",
+    "DesignModel",
     "DesignSummary", "DisturbanceRef", "DrivenInputRef", "Estimator", "EstimatorContext",
     "EstimatorRef", "InputRef", "Linearization",
     "LpvGridModel", "Metric", "MetricValue", "ModelBuilder", "ModelRef", "Name",
