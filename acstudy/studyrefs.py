@@ -14,8 +14,10 @@ import types
 import typing
 from typing import TYPE_CHECKING, Annotated, Any
 
+import numpy as np
 from pydantic import BaseModel
 
+from acstudy.clutch import ClutchError, Engagement
 from acstudy.errors import hint
 from acstudy.measurements import MeasurementError, Measurements
 from acstudy.params import SIGNAL_KINDS, EstimatorRef, ModelRef, Reference, SignalRef
@@ -200,9 +202,11 @@ def check_signal_names(decl: Any, component: Component, plant_params: Any,
                     errors.append((f"scenarios.{scenario_name}.{group}.{name}",
                                    f"the plant has no {what} {name!r} "
                                    f"(it has: {', '.join(allowed)})" + hint(name, allowed)))
-        if scenario.clutch is not None and signals.roles.clutch is None:
-            errors.append((f"scenarios.{scenario_name}.clutch", "the plant declares no clutch "
-                           "(SignalRoles.clutch): only a plant with a clutch takes a schedule"))
+        if scenario.clutch is not None:
+            try:
+                Engagement(signals, lambda t: t, np.zeros(1))
+            except ClutchError as exc:
+                errors.append((f"scenarios.{scenario_name}.clutch", str(exc)))
         try:
             Measurements(signals, None if scenario.measured is None else
                          [name for name in scenario.measured if name in outputs],

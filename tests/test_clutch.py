@@ -113,7 +113,7 @@ def test_a_scenario_clutch_needs_a_plant_clutch(tmp_path):
     from conftest import small_study
     study = small_study()
     study["scenarios"]["step"]["clutch"] = {"kind": "constant", "value": 1.0}
-    with pytest.raises(StudyError, match="scenarios.step.clutch.*declares no clutch"):
+    with pytest.raises(StudyError, match="scenarios.step.clutch.*the plant declares none"):
         validate(study)
 
 
