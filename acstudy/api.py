@@ -241,7 +241,7 @@ class Results:
         self._check_name("controller", name, self._manifest["controllers"])
         self._check_name("scenario", scenario, list(self._manifest.get("scenarios", {})))
         path = self._study_file()
-        ws = Workspace(parse_toml(path), path, self.directory)
+        ws = Workspace(parse_toml(path), path, self.directory, shared_cache=False)
         spec = next((s for s in ws.study.runs if s.controller == name
                      and s.scenario == scenario), None)
         if spec is None:

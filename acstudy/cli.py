@@ -1,4 +1,4 @@
-"""The ``acstudy`` command: run, tune, validate, schema, params, plugins, view, report."""
+"""The ``acstudy`` command: run, tune, validate, schema, params, plugins, view, report, cache."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import warnings
 from pathlib import Path
 
 from acstudy import __version__
+from acstudy.cli_cache import add_cache_command, add_design_cache_options, design_cache_option
 from acstudy.cli_help import COMMANDS, DESCRIPTION, EPILOG, STUDY_HELP
 from acstudy.study import InputError
 
@@ -31,7 +32,7 @@ def cmd_run(args) -> int:
     from acstudy.progress import console_display
     display = console_display()
     try:
-        with display:
+        with display, design_cache_option(args):
             results = run(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
                           force=args.force, progress=display)
     except (InputError, ResultsBusy) as exc:
@@ -118,8 +119,9 @@ def cmd_tune(args) -> int:
     from acstudy.tuner import TuningError, tune
     try:
         _check_run_arguments(args)
-        tuning = tune(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                      progress=lambda message: print(message, flush=True))
+        with design_cache_option(args):
+            tuning = tune(args.study, args.output, jobs=args.jobs, scheduler=args.scheduler,
+                          progress=lambda message: print(message, flush=True))
     except (InputError, ResultsBusy) as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
@@ -341,8 +343,9 @@ def parser() -> argparse.ArgumentParser:
         return sub.add_parser(name, help=summary, description=summary[0].upper() + summary[1:],
                               epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
     def executed(name: str, output: str, scheduler: str) -> argparse.ArgumentParser:
-        """A command that runs a study's runs: STUDY, -o, -j, --scheduler."""
+        """A command that runs a study's runs: STUDY, -o, -j, --scheduler, the design cache."""
         parser = command(name)
+        parser.usage = "%(prog)s [options] STUDY"
         parser.add_argument("study", type=Path, metavar="STUDY", help=STUDY_HELP)
         parser.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
                             help=f"results root: {output} (default: results)")
@@ -350,6 +353,7 @@ def parser() -> argparse.ArgumentParser:
                             help="worker processes (>= 1, default 1)")
         parser.add_argument("--scheduler", metavar="ADDRESS",
                             help=f"Dask scheduler address tcp://HOST:PORT{scheduler}")
+        add_design_cache_options(parser)
         return parser
     run = executed("run", "the study's results go to DIR/<study name>/",
                    " (runs go to that cluster), or local:N to start a local cluster of N "
@@ -387,6 +391,7 @@ def parser() -> argparse.ArgumentParser:
     report.add_argument("directory", type=Path,
                         help="a study's results directory, e.g. results/lti-demo")
     report.set_defaults(func=cmd_report)
+    add_cache_command(command("cache"))
     return top
 
 

@@ -64,4 +64,36 @@ examples:
 example:
   acstudy report results/lti-demo
       rewrites results/lti-demo/report.md and figures/, prints the report's path"""),
+
+    "cache": ("list or prune the designs every study shares and the compiled libraries", """\
+The shared design cache (the user cache's designs/, or $ACSTUDY_DESIGN_CACHE) holds the design
+models and controller and estimator designs of every study run by this user, keyed by their
+declaration, the designs they need and the code: a study declaring a design another one made
+loads it. Each results directory keeps its own copy of the designs it used, so pruning never
+breaks a result. Compiled libraries (compiled/) are built once per machine and version.
+
+examples:
+  acstudy cache list
+      kind, name, study, key, size, created and last use of every entry
+  acstudy cache prune --older-than 30 --dry-run
+      what removing the entries unused for 30 days would remove"""),
+})
+#: per ``acstudy cache`` subcommand: (help line, the end of its --help: examples)
+CACHE_COMMANDS = MappingProxyType({
+    "list": ("list the shared designs and the compiled libraries", """\
+examples:
+  acstudy cache list
+      one line per entry: kind (model, controller, estimator, compiled), name, study, key,
+      size, created, last used (oldest first)
+  acstudy cache list --json
+      machine-readable, with each entry's path"""),
+    "prune": ("remove shared designs and compiled libraries", """\
+examples:
+  acstudy cache prune --older-than 30
+      remove the entries not used for 30 days (a study that needs one makes it again)
+  acstudy cache prune --all --dry-run
+      print what removing every entry would remove, remove nothing
+
+An entry another process is making or waiting for is kept. Results directories keep their own
+copies of their designs: pruning never breaks acstudy.load or Results.controller."""),
 })

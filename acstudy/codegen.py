@@ -1,7 +1,9 @@
 """CasADi functions code-generated to C, compiled once with the system compiler, called by ctypes.
 
 The shared library is cached under ``user_cache_dir()/compiled``, named by a hash of the
-generated source (so a changed model or parameter set compiles anew). Calls go straight through
+generated source (so a changed model or parameter set compiles anew), and built once per machine:
+a process that needs a library another one is compiling waits for it (the library's lock file,
+whose modification time is its last use), and each build's time goes to stderr. Calls go straight through
 ctypes into preallocated numpy buffers (about 1 us of overhead instead of about 30 us for a
 CasADi Function call from Python). Without a compiler (or with ``compile=False``) the same
 interface evaluates the CasADi functions in CasADi's virtual machine, with a warning.
@@ -14,7 +16,9 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
@@ -22,7 +26,8 @@ import casadi as ca
 import numpy as np
 
 from acstudy import atomic_path
-from acstudy.paths import user_cache_dir
+from acstudy.cache import LOCK_SUFFIX, file_lock, mark_used
+from acstudy.paths import compiled_dir
 
 COMPILER_FLAGS = ("-O3", "-fPIC", "-shared")  # -O3: model evaluations ~2x faster than -O1
 
@@ -102,23 +107,41 @@ def _library(functions: list[ca.Function], stem: str) -> Path | None:
         cg.generate(tmp + os.sep)
         source = Path(tmp, f"{stem}.c")
         digest = hashlib.sha256(source.read_bytes() + " ".join(COMPILER_FLAGS).encode())
-        target = user_cache_dir() / "compiled" / f"{stem}-{digest.hexdigest()[:20]}.so"
+        target = compiled_dir() / f"{stem}-{digest.hexdigest()[:20]}.so"
+        lock = target.with_suffix(LOCK_SUFFIX)
         if target.exists():
+            mark_used(lock)
             return target
-        try:
-            with atomic_path(target, mode=0o777) as partial:
+        with file_lock(lock, on_wait=lambda: _say(f"waiting for another process compiling "
+                                                  f"{target.name}")):
+            if not target.exists():
                 try:
-                    result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o",
-                                             str(partial), "-lm"], capture_output=True, text=True)
-                except OSError as exc:  # e.g. CC names a program that does not exist
-                    raise _CompileError(str(exc)) from exc
-                if result.returncode != 0:
-                    raise _CompileError(result.stderr[-2000:])
-        except _CompileError as exc:
-            warnings.warn(f"compiling {stem} failed ({compiler}): {exc}", RuntimeWarning,
-                          stacklevel=3)
-            return None
+                    _compile(compiler, source, target)
+                except _CompileError as exc:
+                    warnings.warn(f"compiling {stem} failed ({compiler}): {exc}",
+                                  RuntimeWarning, stacklevel=3)
+                    return None
+        mark_used(lock)
         return target
+
+
+def _say(message: str) -> None:
+    print(f"acstudy: {message}", file=sys.stderr, flush=True)
+
+
+def _compile(compiler: str, source: Path, target: Path) -> None:
+    """Compile ``source`` into the library ``target`` atomically; _CompileError if refused."""
+    _say(f"compiling {target.name} ({compiler} {' '.join(COMPILER_FLAGS)}, once per machine)")
+    begun = time.monotonic()
+    with atomic_path(target, mode=0o777) as partial:
+        try:
+            result = subprocess.run([compiler, *COMPILER_FLAGS, str(source), "-o",
+                                     str(partial), "-lm"], capture_output=True, text=True)
+        except OSError as exc:  # e.g. CC names a program that does not exist
+            raise _CompileError(str(exc)) from exc
+        if result.returncode != 0:
+            raise _CompileError(result.stderr[-2000:])
+    _say(f"compiled {target.name} in {time.monotonic() - begun:.1f} s")
 
 
 def compile_library(functions: list[ca.Function], stem: str, compile: bool = True) -> Path | None:

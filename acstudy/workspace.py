@@ -1,6 +1,10 @@
 """A study declaration made concrete: the plant and its variants, cached design models,
 estimators and controllers, and the setup of each run.
 
+Design models and controller and estimator designs are cached in the results directory and in
+the design cache every study of the user shares (``acstudy.cache``), under their provenance key
+(``acstudy.graph``): a second study declaring the same design loads it.
+
 Controllers and estimators are designed on the nominal plant and scenario (a controller does not
 know the true plant) unless the controller declares ``design_on = "variant"``. Every run starts
 from its own plant's trim at its scenario's initial targets; the controller and estimators are
@@ -16,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from acstudy.cache import design_cache, digest, load_model, result_path, store_model
+from acstudy.cache import SharedEntry, cached_model, design_cache, digest, result_path
 from acstudy.graph import StudyGraph
 from acstudy.measurements import Measurements
+from acstudy.paths import design_cache_dir
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
                                EstimatorContext, OperatingPoint, Plant, PlantError)
@@ -29,11 +34,13 @@ from acstudy.variants import NOMINAL, Variant, study_variants
 
 
 class Workspace:
-    """Builds what the runs of a study need, each once, on first use."""
+    """Builds what the runs of a study need, each once, on first use. ``shared_cache``: also
+    look designs up in (and add them to) the shared design cache, if there is one."""
 
     def __init__(self, data: dict[str, Any], study_path: Path, out_dir: Path,
-                 registry: Registry | None = None):
+                 registry: Registry | None = None, shared_cache: bool = True):
         self.registry = registry or default_registry()
+        self.shared_root = design_cache_dir() if shared_cache else None
         self.data = data
         with warnings.catch_warnings():  # an old schema was told once, when the study was loaded
             warnings.simplefilter("ignore", FutureWarning)
@@ -88,14 +95,21 @@ class Workspace:
         decl = self.study.decl.models[name]
         builder = self.registry.get("model_builder", decl.plugin).factory(
             self.study.params[f"models.{name}"])
-        directory = self.model_dir(name)
-        model = load_model(builder, directory)
-        if model is None:
+        key = self.model_keys[name]
+
+        def build() -> DesignModel:
             refs = {r: self.model(r) for r in self.study.model_refs.get(f"models.{name}", [])}
-            model = builder.build(BuildContext(self.plant, refs))
-            store_model(model, directory, self.model_keys[name])
-        self._models[name] = model
-        return model
+            return builder.build(BuildContext(self.plant, refs))
+        self._models[name] = cached_model(builder, self.model_dir(name), key, build,
+                                          self.shared_entry("models", name, key))
+        return self._models[name]
+
+    def shared_entry(self, kind: str, name: str, key: str) -> SharedEntry | None:
+        """Where the shared design cache keeps design ``key`` of ``kind`` ("models",
+        "controllers", "estimators"); None without a shared cache."""
+        if self.shared_root is None:
+            return None
+        return SharedEntry(self.shared_root, kind, key, name, self.study.decl.name)
 
     def models_needed(self, specs: list[RunSpec]) -> set[str]:
         """The design models the runs ``specs`` use, directly or through other components."""
@@ -180,13 +194,14 @@ class Workspace:
                                     None if variant == NOMINAL else variant,
                                     sorted(noise.items()))
         path = result_path(self.out_dir, "cache", "estimators", f"{name}-{key}.npz")
+        shared = self.shared_entry("estimators", name, key)
         refs = self.study.model_refs.get(f"estimators.{name}", [])
         plant = self.variant_plant(variant)
         context = EstimatorContext(
             plant=plant, signals=plant.signals, measured=measurements.names, noise_std=noise,
             models={r: self.model(r) for r in refs}, point=point,
             sample_time=self.study.decl.scenarios[scenario].sample_time,
-            design_cache=lambda build: design_cache(path, build))
+            design_cache=lambda build: design_cache(path, build, shared))
         component = self.registry.get("estimator", decl.plugin)
         return component.factory(self.study.params[f"estimators.{name}"], context)
 
@@ -211,11 +226,12 @@ class Workspace:
         key = self.graph.design_key("controller", name, scenario, measured, point,
                                     None if variant == NOMINAL else variant)
         path = result_path(self.out_dir, "cache", "controllers", f"{name}-{key}.npz")
+        shared = self.shared_entry("controllers", name, key)
         plant = self.variant_plant(variant)
         return ControllerContext(
             plant=plant, signals=plant.signals, tracked=tuple(scenario_decl.references),
             models={r: self.model(r) for r in refs}, sample_time=scenario_decl.sample_time,
-            design_cache=lambda build: design_cache(path, build),
+            design_cache=lambda build: design_cache(path, build, shared),
             measured=measured, point=point, estimators=estimators)
 
     def controller(self, name: str, scenario: str, point: OperatingPoint | None = None,

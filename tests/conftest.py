@@ -1,10 +1,15 @@
-"""Shared fixtures: small LTI studies written to tmp files."""
+"""Shared fixtures: small LTI studies written to tmp files; the shared design cache in a
+temporary folder of the test session (never the user's), inherited by the CLI subprocesses.
+Compiled libraries stay in the user cache, so a test run does not compile them again."""
 
 import copy
+import os
 from pathlib import Path
 
 import pytest
 import tomli_w
+
+from acstudy.paths import DESIGN_CACHE_ENV
 
 FIRST_ORDER = {
     "plugin": "lti",
@@ -50,3 +55,11 @@ def write_study(path: Path, data: dict) -> Path:
 @pytest.fixture
 def study_file(tmp_path):
     return write_study(tmp_path / "small.toml", small_study())
+
+
+@pytest.fixture(autouse=True, scope="session")
+def session_design_cache(tmp_path_factory):
+    """The shared design cache of this test session: a temporary folder."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(DESIGN_CACHE_ENV, str(tmp_path_factory.mktemp("designs")))
+        yield Path(os.environ[DESIGN_CACHE_ENV])

@@ -1,0 +1,315 @@
+"""The design cache every study of a user shares: a second study declaring the same design loads
+it, a changed declaration or a damaged entry makes it again, the results directory keeps its own
+copy (readable when the shared cache is pruned), ``acstudy cache list``/``prune``, and two
+processes that need one design or one compiled library at once make it once."""
+
+import argparse
+import os
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import small_study, write_study
+
+import acstudy
+from acstudy import cli
+from acstudy.cache import file_lock
+from acstudy.cli_cache import cache_entries, design_cache_option
+from acstudy.paths import DESIGN_CACHE_ENV
+from acstudy.plugins import load_registry
+from acstudy.workspace import Workspace
+
+#: a model builder and a controller that record each build and design in ``CALLS``
+COUNTED = """
+    from pathlib import Path
+
+    import numpy as np
+    from pydantic import BaseModel
+
+    from acstudy import ModelRef, hookimpl
+    from acstudy_control.hold import Hold
+
+    CALLS = []
+
+    class Table:
+        def __init__(self, values):
+            self.values = values
+
+        def save(self, directory):
+            np.save(Path(directory) / "table.npy", self.values)
+
+    class Builder:
+        def __init__(self, params):
+            pass
+
+        def build(self, context):
+            CALLS.append("model")
+            return Table(np.linspace(0.0, 1.0, 11))
+
+        def load(self, directory):
+            return Table(np.load(Path(directory) / "table.npy"))
+
+    class Params(BaseModel):
+        model: ModelRef
+        gain: float = 1.0
+
+    class Designed(Hold):
+        def __init__(self, params, context):
+            super().__init__(None, context)
+            def design():
+                CALLS.append("design")
+                return {"K": params.gain * context.models[params.model].values}
+            self.gain = context.design_cache(design)["K"]
+
+    @hookimpl
+    def acstudy_register_model_builders(register):
+        register("table", Builder)
+
+    @hookimpl
+    def acstudy_register_controllers(register):
+        register("designed", Designed, params=Params)
+"""
+
+
+@pytest.fixture
+def counted(tmp_path, monkeypatch):
+    """(the plugin's CALLS, a registry with it installed); a fresh shared design cache and
+    user cache (``acstudy cache prune`` never sees the real compiled libraries)."""
+    (tmp_path / "counted_plugin.py").write_text(textwrap.dedent(COUNTED))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import counted_plugin
+    monkeypatch.setenv(DESIGN_CACHE_ENV, str(tmp_path / "designs"))
+    monkeypatch.setenv("ACSTUDY_CACHE_DIR", str(tmp_path / "user"))
+    counted_plugin.CALLS.clear()
+    return counted_plugin.CALLS, load_registry(extra=(("counted", counted_plugin),))
+
+
+def _workspace(tmp_path: Path, registry, name: str, out: str, gain: float = 1.0) -> Workspace:
+    """A study ``name`` (its results in ``tmp_path/out``) with the counted model and design."""
+    data = small_study(name=name, run={"seeds": [0]})
+    data["models"] = {"table": {"plugin": "table"}}
+    data["controllers"]["designed"] = {"plugin": "designed",
+                                       "params": {"model": "table", "gain": gain}}
+    path = write_study(tmp_path / f"{name}-{gain}.toml", data)
+    return Workspace(data, path, tmp_path / out / name, registry)
+
+
+def _designed(ws: Workspace) -> np.ndarray:
+    """The gains of the counted controller and the PIs (made or loaded)."""
+    return np.concatenate([ws.controller("designed", "step").gain,
+                           ws.controller("pi", "step").kc, ws.controller("slow", "step").kc])
+
+
+def _cached(results: Path, kind: str, name: str) -> Path:
+    (path,) = (results / "cache" / kind).glob(f"{name}-*")
+    return path
+
+
+def test_a_second_study_declaring_the_same_design_loads_it(tmp_path, counted):
+    calls, registry = counted
+    first = _workspace(tmp_path, registry, "first", "out")
+    table = np.linspace(0.0, 1.0, 11)
+    assert np.array_equal(_designed(first), np.concatenate([table, [2.0], [0.5]]))  # the kp
+    assert calls == ["model", "design"]
+    second = _workspace(tmp_path, registry, "second", "elsewhere")
+    assert np.array_equal(_designed(second), _designed(first))
+    assert calls == ["model", "design"]  # neither built nor designed again
+    results = tmp_path / "elsewhere" / "second"  # with its own copies
+    assert np.array_equal(np.load(_cached(results, "models", "table") / "table.npy"), table)
+    with np.load(_cached(results, "controllers", "designed")) as data:
+        assert np.array_equal(data["K"], table)
+    entries = {(e.kind, e.name): e for e in cache_entries(tmp_path / "designs",
+                                                          tmp_path / "no-compiled")}
+    assert set(entries) == {("model", "table"), ("controller", "designed"),
+                            ("controller", "pi"), ("controller", "slow")}
+    assert {e.study for e in entries.values()} == {"first"}  # the study that made them
+    assert _cached(results, "controllers", "pi").stem.endswith(entries["controller", "pi"].key)
+
+
+def test_a_changed_declaration_makes_only_what_depends_on_it(tmp_path, counted):
+    calls, registry = counted
+    _designed(_workspace(tmp_path, registry, "first", "out"))
+    changed = _workspace(tmp_path, registry, "first", "other", gain=2.0)
+    assert np.array_equal(changed.controller("designed", "step").gain,
+                          2.0 * np.linspace(0.0, 1.0, 11))
+    assert calls == ["model", "design", "design"]  # the model is the same one
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def test_a_damaged_shared_entry_is_made_again(tmp_path, counted):
+    calls, registry = counted
+    _designed(_workspace(tmp_path, registry, "first", "out"))
+    shared = tmp_path / "designs"
+    (model,) = (shared / "models").glob("*/table.npy")
+    _truncate(model)  # damaged after it was written: its checksum no longer holds
+    design = next(e for e in cache_entries(shared, tmp_path)
+                  if e.name == "designed").path / ".complete"
+    design.write_text("{")  # an unreadable record of the design's files
+    _designed(_workspace(tmp_path, registry, "second", "fresh"))
+    assert calls == ["model", "design", "model", "design"]
+    assert np.array_equal(np.load(model), np.linspace(0.0, 1.0, 11))  # made good again
+    _designed(_workspace(tmp_path, registry, "third", "third"))
+    assert calls == ["model", "design", "model", "design"]
+
+
+def test_a_run_keeps_its_designs_when_the_shared_cache_is_pruned(tmp_path, monkeypatch,
+                                                                  capsys):
+    monkeypatch.setenv("ACSTUDY_CACHE_DIR", str(tmp_path / "user"))  # not the real libraries
+    path = write_study(tmp_path / "small.toml", small_study(run={"seeds": [0]}))
+    assert cli.main(["run", str(path), "-o", str(tmp_path / "out"), "--design-cache",
+                     str(tmp_path / "mine")]) == 0
+    assert os.environ[DESIGN_CACHE_ENV] != str(tmp_path / "mine")  # restored after
+    assert {e.name for e in cache_entries(tmp_path / "mine", tmp_path)} == {"pi", "slow"}
+    assert cli.main(["cache", "prune", "--all", "--design-cache", str(tmp_path / "mine")]) == 0
+    assert "removed 2 entries" in capsys.readouterr().out
+    assert cache_entries(tmp_path / "mine", tmp_path) == []
+    results = acstudy.load(tmp_path / "out" / "small")
+    assert results.controller("pi", "step").kc == pytest.approx([2.0])  # the declared kp
+    assert results.controller("slow", "step").kc == pytest.approx([0.5])
+
+
+def test_no_shared_cache_keeps_designs_in_the_results_directory(tmp_path, counted):
+    calls, registry = counted
+    off = argparse.Namespace(no_shared_cache=True, design_cache=None)
+    with design_cache_option(off):
+        ws = _workspace(tmp_path, registry, "first", "out")
+        assert ws.shared_root is None
+        _designed(ws)
+    assert os.environ[DESIGN_CACHE_ENV] == str(tmp_path / "designs")  # restored after
+    assert not (tmp_path / "designs").exists()
+    _designed(_workspace(tmp_path, registry, "first", "again"))
+    assert calls == ["model", "design"] * 2  # nothing was shared
+
+
+def _age(entry, days: float) -> None:
+    then = time.time() - days * 86400
+    os.utime(entry.path, (then, then))
+    if entry.lock.exists():
+        os.utime(entry.lock, (then, then))
+
+
+def test_prune_removes_what_it_says(tmp_path, counted, capsys):
+    calls, registry = counted
+    compiled = tmp_path / "user" / "compiled"
+    compiled.mkdir(parents=True)
+    (compiled / "vcc_mbm-0123456789abcdef0123.so").write_bytes(b"\0" * 2000)
+    _designed(_workspace(tmp_path, registry, "first", "out"))
+    entries = cache_entries(tmp_path / "designs", compiled)
+    assert [(e.kind, e.name) for e in entries][-1] == ("compiled", "vcc_mbm")
+    old = {e.path for e in entries if e.name in ("designed", "vcc_mbm")}
+    for entry in entries:
+        if entry.path in old:
+            _age(entry, 40)
+    assert cli.main(["cache", "list"]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    assert listing[0].split() == ["kind", "name", "study", "key", "size", "created", "last",
+                                  "used"]
+    assert len(listing) == 1 + 5 + 1 and listing[-1].startswith("5 entries")
+
+    assert cli.main(["cache", "prune", "--older-than", "30", "--dry-run"]) == 0
+    said = capsys.readouterr().out
+    assert said.count("would remove") == 3 and "would remove 2 entries" in said
+    assert {e.path for e in cache_entries(tmp_path / "designs", compiled)} == {
+        e.path for e in entries}  # a dry run removes nothing
+    assert cli.main(["cache", "prune", "--older-than", "30"]) == 0
+    said = capsys.readouterr().out
+    assert "removed controller designed of first" in said
+    assert "removed compiled vcc_mbm" in said
+    left = cache_entries(tmp_path / "designs", compiled)
+    assert {e.path for e in left} == {e.path for e in entries} - old
+    assert not any(p.exists() for p in old)
+
+    held = next(e for e in left if e.name == "pi")
+    with file_lock(held.lock):  # being made (or waited for) by another process
+        assert cli.main(["cache", "prune", "--all"]) == 0
+    said = capsys.readouterr().out
+    assert "kept controller pi" in said and said.splitlines()[-1].endswith("1 in use kept")
+    assert [e.path for e in cache_entries(tmp_path / "designs", compiled)] == [held.path]
+    assert cli.main(["cache", "prune"]) == 2  # neither --older-than nor --all
+    assert "--older-than DAYS or --all" in capsys.readouterr().err
+
+
+DESIGNER = """
+import sys, time
+from pathlib import Path
+import numpy as np
+from acstudy.cache import SharedEntry, design_cache
+
+root, log, out = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+def build():
+    with open(log, "a") as handle:
+        handle.write("designing\\n")
+    time.sleep(float(sys.argv[4]))
+    return {"K": np.arange(4.0)}
+entry = SharedEntry(root, "controllers", "0123456789abcdef", "k", "race")
+design = design_cache(out / "cache" / "k-0123456789abcdef.npz", build, entry)
+print(design["K"].tolist())
+"""
+
+
+def test_two_processes_that_need_one_design_make_it_once(tmp_path):
+    script = tmp_path / "designer.py"
+    script.write_text(DESIGNER)
+    log = tmp_path / "log"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+
+    def start(name: str, seconds: float) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, script, tmp_path / "designs", log,
+                                 tmp_path / name, str(seconds)], stdout=subprocess.PIPE,
+                                text=True, env=env)
+    first = start("a", 3.0)
+    deadline = time.monotonic() + 60
+    while not log.exists() and time.monotonic() < deadline:  # the first one is designing
+        time.sleep(0.05)
+    second = start("b", 0.0)
+    outputs = [p.communicate(timeout=120)[0] for p in (first, second)]
+    assert [p.returncode for p in (first, second)] == [0, 0]
+    assert log.read_text() == "designing\n"  # the second waited, then loaded the first's
+    assert outputs == ["[0.0, 1.0, 2.0, 3.0]\n"] * 2
+    for name in ("a", "b"):
+        with np.load(tmp_path / name / "cache" / "k-0123456789abcdef.npz") as data:
+            assert np.array_equal(data["K"], np.arange(4.0))
+
+
+COMPILER = """
+import casadi as ca
+from acstudy.codegen import bind, compile_library
+x = ca.SX.sym("x")
+fn = ca.Function("cube", [x], [x ** 3])
+library = compile_library([fn], "acstudy_cube")
+f = bind([fn], library)["cube"]
+f.inputs[0][:] = 2.0
+f()
+print(library, f.outputs[0][0])
+"""
+
+
+def test_two_processes_that_need_one_library_compile_it_once(tmp_path):
+    slow_cc = tmp_path / "slow-cc"  # a compiler that takes 3 s: the processes overlap
+    slow_cc.write_text('#!/bin/sh\nsleep 3\nexec gcc "$@"\n')
+    slow_cc.chmod(0o755)
+    script = tmp_path / "compiler.py"
+    script.write_text(COMPILER)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), CC=str(slow_cc),
+               ACSTUDY_CACHE_DIR=str(tmp_path / "user"))
+
+    def start() -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, script], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env=env)
+    first = start()
+    assert first.stderr.readline().startswith("acstudy: compiling acstudy_cube-")
+    second = start()
+    (out_1, err_1), (out_2, err_2) = (p.communicate(timeout=120) for p in (first, second))
+    assert out_1 == out_2 and out_1.endswith(" 8.0\n")  # 2 cubed, from one library
+    assert err_2.startswith("acstudy: waiting for another process compiling acstudy_cube-")
+    assert "compiling" not in err_2.replace("process compiling", "")  # it did not compile
+    seconds = float(err_1.split(" in ")[-1].split(" s")[0])
+    assert 3.0 <= seconds < 60.0  # the build's time, the compiler's 3 s included
+    assert len(list((tmp_path / "user" / "compiled").glob("acstudy_cube-*.so"))) == 1
