@@ -18,6 +18,7 @@ import io
 import json
 import os
 import shutil
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -135,6 +136,11 @@ class SharedEntry:
     def lock(self) -> Path:
         return self.root / self.kind / f"{self.key}{LOCK_SUFFIX}"
 
+    def tell_waiting(self) -> None:
+        """Say on stderr that another process is making this entry (this one waits for it)."""
+        print(f"acstudy: waiting for another process making {self.kind[:-1]} {self.name} "
+              f"({self.key}) in {self.root}", file=sys.stderr, flush=True)
+
     def write_checksums(self, directory: Path) -> None:
         _write_checksums(directory, self.key, kind=self.kind, name=self.name, study=self.study)
 
@@ -169,7 +175,7 @@ def cached_model(builder, directory: Path, key: str, build: Callable[[], DesignM
         model = build()
         store_model(model, directory, key)
         return model
-    with file_lock(shared.lock):
+    with file_lock(shared.lock, on_wait=shared.tell_waiting):
         model = load_model(builder, shared.directory)
         if model is None:
             model = build()
@@ -217,7 +223,7 @@ def design_cache(path: Path, build: Callable[[], dict[str, np.ndarray]],
         _write_design(path, design)
         return design
     stored = shared.directory / DESIGN_FILE
-    with file_lock(shared.lock):
+    with file_lock(shared.lock, on_wait=shared.tell_waiting):
         design = _read_design(stored) if _checksums_hold(shared.directory) else None
         if design is None:
             design = {k: np.asarray(v) for k, v in build().items()}

@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from types import MappingProxyType
 
 from acstudy.atomic import is_temp_name
 from acstudy.cache import CHECKSUMS, LOCK_SUFFIX, file_lock
@@ -23,7 +24,8 @@ from acstudy.paths import DESIGN_CACHE_ENV, compiled_dir, design_cache_dir
 
 EXIT_OK, EXIT_INVALID = 0, 2
 #: the shared cache's folders and the kind of entry each holds
-DESIGN_KINDS = {"models": "model", "controllers": "controller", "estimators": "estimator"}
+DESIGN_KINDS = MappingProxyType({"models": "model", "controllers": "controller",
+                                 "estimators": "estimator"})
 DAY = 86400.0  # s
 
 

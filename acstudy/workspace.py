@@ -13,6 +13,7 @@ reset there (a bumpless start from the inputs that hold the plant).
 
 from __future__ import annotations
 
+import os
 import warnings
 from functools import cached_property
 from pathlib import Path
@@ -23,7 +24,7 @@ import numpy as np
 from acstudy.cache import SharedEntry, cached_model, design_cache, digest, result_path
 from acstudy.graph import StudyGraph
 from acstudy.measurements import Measurements
-from acstudy.paths import design_cache_dir
+from acstudy.paths import DESIGN_CACHE_ENV, design_cache_dir
 from acstudy.plugins import Registry, default_registry
 from acstudy.protocols import (BuildContext, ControllerContext, DesignModel, Estimator,
                                EstimatorContext, OperatingPoint, Plant, PlantError)
@@ -33,6 +34,22 @@ from acstudy.study import NoiseDecl, RunSpec, ScenarioDecl, Study, validate_stud
 from acstudy.variants import NOMINAL, Variant, study_variants
 
 
+def _writable(root: Path | None) -> Path | None:
+    """``root``, or None (with a warning) when it cannot be created or written."""
+    if root is None:
+        return None
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        if os.access(root, os.W_OK | os.X_OK):
+            return root
+    except OSError:
+        pass
+    warnings.warn(f"{root}: the shared design cache cannot be written; designs stay in the "
+                  f"results directory (set ${DESIGN_CACHE_ENV} to another folder, or to off)",
+                  RuntimeWarning, stacklevel=3)
+    return None
+
+
 class Workspace:
     """Builds what the runs of a study need, each once, on first use. ``shared_cache``: also
     look designs up in (and add them to) the shared design cache, if there is one."""
@@ -40,7 +57,7 @@ class Workspace:
     def __init__(self, data: dict[str, Any], study_path: Path, out_dir: Path,
                  registry: Registry | None = None, shared_cache: bool = True):
         self.registry = registry or default_registry()
-        self.shared_root = design_cache_dir() if shared_cache else None
+        self.shared_root = _writable(design_cache_dir()) if shared_cache else None
         self.data = data
         with warnings.catch_warnings():  # an old schema was told once, when the study was loaded
             warnings.simplefilter("ignore", FutureWarning)

@@ -188,6 +188,17 @@ def test_no_shared_cache_keeps_designs_in_the_results_directory(tmp_path, counte
     assert calls == ["model", "design"] * 2  # nothing was shared
 
 
+def test_an_unwritable_shared_cache_is_told_and_skipped(tmp_path, counted, monkeypatch):
+    calls, registry = counted
+    (tmp_path / "a-file").write_text("")
+    monkeypatch.setenv(DESIGN_CACHE_ENV, str(tmp_path / "a-file" / "designs"))
+    with pytest.warns(RuntimeWarning, match="shared design cache cannot be written"):
+        ws = _workspace(tmp_path, registry, "first", "out")
+    assert ws.shared_root is None
+    assert np.array_equal(ws.controller("designed", "step").gain, np.linspace(0.0, 1.0, 11))
+    assert calls == ["model", "design"]
+
+
 def _age(entry, days: float) -> None:
     then = time.time() - days * 86400
     os.utime(entry.path, (then, then))
@@ -242,11 +253,12 @@ from pathlib import Path
 import numpy as np
 from acstudy.cache import SharedEntry, design_cache
 
-root, log, out = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+root, log, out, release = (Path(a) for a in sys.argv[1:5])
 def build():
     with open(log, "a") as handle:
         handle.write("designing\\n")
-    time.sleep(float(sys.argv[4]))
+    while not release.exists():  # a long design
+        time.sleep(0.05)
     return {"K": np.arange(4.0)}
 entry = SharedEntry(root, "controllers", "0123456789abcdef", "k", "race")
 design = design_cache(out / "cache" / "k-0123456789abcdef.npz", build, entry)
@@ -254,25 +266,33 @@ print(design["K"].tolist())
 """
 
 
+def _wait_for(path: Path) -> None:
+    deadline = time.monotonic() + 120
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.05)
+
+
 def test_two_processes_that_need_one_design_make_it_once(tmp_path):
     script = tmp_path / "designer.py"
     script.write_text(DESIGNER)
-    log = tmp_path / "log"
+    log, release = tmp_path / "log", tmp_path / "release"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
 
-    def start(name: str, seconds: float) -> subprocess.Popen:
+    def start(name: str) -> subprocess.Popen:
         return subprocess.Popen([sys.executable, script, tmp_path / "designs", log,
-                                 tmp_path / name, str(seconds)], stdout=subprocess.PIPE,
-                                text=True, env=env)
-    first = start("a", 3.0)
-    deadline = time.monotonic() + 60
-    while not log.exists() and time.monotonic() < deadline:  # the first one is designing
-        time.sleep(0.05)
-    second = start("b", 0.0)
-    outputs = [p.communicate(timeout=120)[0] for p in (first, second)]
-    assert [p.returncode for p in (first, second)] == [0, 0]
+                                 tmp_path / name, release], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env=env)
+    first = start("a")
+    _wait_for(log)  # the first one is designing
+    second = start("b")
+    told = second.stderr.readline()  # it finds the design being made
+    release.touch()  # the first one's design ends
+    (out_1, err_1), (out_2, err_2) = (p.communicate(timeout=120) for p in (first, second))
+    assert [p.returncode for p in (first, second)] == [0, 0], err_1 + err_2
+    assert told.startswith("acstudy: waiting for another process making controller k ")
     assert log.read_text() == "designing\n"  # the second waited, then loaded the first's
-    assert outputs == ["[0.0, 1.0, 2.0, 3.0]\n"] * 2
+    assert out_1 == out_2 == "[0.0, 1.0, 2.0, 3.0]\n"
     for name in ("a", "b"):
         with np.load(tmp_path / name / "cache" / "k-0123456789abcdef.npz") as data:
             assert np.array_equal(data["K"], np.arange(4.0))
@@ -292,8 +312,10 @@ print(library, f.outputs[0][0])
 
 
 def test_two_processes_that_need_one_library_compile_it_once(tmp_path):
-    slow_cc = tmp_path / "slow-cc"  # a compiler that takes 3 s: the processes overlap
-    slow_cc.write_text('#!/bin/sh\nsleep 3\nexec gcc "$@"\n')
+    release = tmp_path / "release"
+    slow_cc = tmp_path / "slow-cc"  # a compiler that runs until released, at least 1 s
+    slow_cc.write_text(f'#!/bin/sh\nsleep 1\nwhile [ ! -e {release} ]; do sleep 0.05; done\n'
+                       'exec gcc "$@"\n')
     slow_cc.chmod(0o755)
     script = tmp_path / "compiler.py"
     script.write_text(COMPILER)
@@ -306,10 +328,12 @@ def test_two_processes_that_need_one_library_compile_it_once(tmp_path):
     first = start()
     assert first.stderr.readline().startswith("acstudy: compiling acstudy_cube-")
     second = start()
+    told = second.stderr.readline()
+    release.touch()
     (out_1, err_1), (out_2, err_2) = (p.communicate(timeout=120) for p in (first, second))
     assert out_1 == out_2 and out_1.endswith(" 8.0\n")  # 2 cubed, from one library
-    assert err_2.startswith("acstudy: waiting for another process compiling acstudy_cube-")
-    assert "compiling" not in err_2.replace("process compiling", "")  # it did not compile
+    assert told.startswith("acstudy: waiting for another process compiling acstudy_cube-")
+    assert err_2 == ""  # and it did not compile
     seconds = float(err_1.split(" in ")[-1].split(" s")[0])
-    assert 3.0 <= seconds < 60.0  # the build's time, the compiler's 3 s included
+    assert 1.0 <= seconds < 120.0  # the build's time, the compiler's wait included
     assert len(list((tmp_path / "user" / "compiled").glob("acstudy_cube-*.so"))) == 1
