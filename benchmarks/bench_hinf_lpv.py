@@ -76,7 +76,7 @@ def main() -> None:
     print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as out_dir:
-        ws = Workspace(data, STUDY, Path(out_dir))
+        ws = Workspace(data, STUDY, Path(out_dir), shared_cache=False)  # designs timed
         bench_design(ws)
         print(f"\nscenario {SCENARIO!r} (target RTF >= 500x for {CONTROLLER})")
         build_simulator(ws)

@@ -32,7 +32,7 @@ def main() -> None:
     print_load()
     data = tomllib.loads(STUDY.read_text())
     with tempfile.TemporaryDirectory() as tmp:
-        ws = Workspace(data, STUDY, Path(tmp))
+        ws = Workspace(data, STUDY, Path(tmp), shared_cache=False)  # models and design timed
         route = route_cpu = 0.0
         for label, run in (("Jacobian grid (18 trims + linearizations)", lambda: ws.model("grid")),
                            ("reduction to 2 states", lambda: ws.model("reduced")),

@@ -182,6 +182,7 @@ def test_truncated_model_and_design_caches_are_rebuilt(tmp_path):
     path = write_study(tmp_path / "study.toml", data)
     log = tmp_path / "log"
     env = dict(os.environ, ACSTUDY_TEST_LOG=str(log),
+               ACSTUDY_DESIGN_CACHE="off",  # the results directory's caches alone
                PYTHONPATH=os.pathsep.join([str(tmp_path / "site"),
                                            os.environ.get("PYTHONPATH", "")]))
     out = tmp_path / "out"
