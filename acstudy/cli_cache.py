@@ -99,7 +99,10 @@ def remove_entry(entry: CacheEntry) -> bool:
             shutil.rmtree(entry.path, ignore_errors=True)
         else:
             entry.path.unlink(missing_ok=True)
-        entry.lock.unlink(missing_ok=True)
+        try:
+            entry.lock.unlink(missing_ok=True)
+        except OSError:  # Windows keeps an open file: the empty lock file stays
+            pass
     return True
 
 
@@ -182,7 +185,10 @@ def cmd_prune(args) -> int:
         for lock in _orphan_locks(designs, compiled):
             with file_lock(lock, wait=False) as held:
                 if held:
-                    lock.unlink(missing_ok=True)
+                    try:
+                        lock.unlink(missing_ok=True)
+                    except OSError:  # Windows keeps an open file
+                        pass
     done = chosen if args.dry_run else removed
     print(f"{'would remove' if args.dry_run else 'removed'} {len(done)} entries, "
           f"{_size(sum(e.size for e in done))}" + (f"; {len(busy)} in use kept" if busy else ""))
