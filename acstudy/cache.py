@@ -168,7 +168,7 @@ def cached_model(builder, directory: Path, key: str, build: Callable[[], DesignM
     entry (copied into ``directory``), else ``build()`` (stored in both)."""
     model = load_model(builder, directory)
     if model is not None:
-        if shared is not None:
+        if shared is not None and shared.lock.exists():  # (none: never shared)
             mark_used(shared.lock)
         return model
     if shared is None:
@@ -215,7 +215,7 @@ def design_cache(path: Path, build: Callable[[], dict[str, np.ndarray]],
     entry (copied to ``path``), else built and stored in both."""
     cached = _read_design(path)
     if cached is not None:
-        if shared is not None:
+        if shared is not None and shared.lock.exists():  # (none: never shared)
             mark_used(shared.lock)
         return cached
     if shared is None:

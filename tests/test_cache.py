@@ -216,8 +216,10 @@ def test_prune_removes_what_it_says(tmp_path, counted, capsys):
     assert [(e.kind, e.name) for e in entries][-1] == ("compiled", "vcc_mbm")
     old = {e.path for e in entries if e.name in ("designed", "vcc_mbm")}
     for entry in entries:
-        if entry.path in old:
+        if entry.path in old or entry.name == "pi":
             _age(entry, 40)
+    ws = _workspace(tmp_path, registry, "first", "out")
+    assert ws.controller("pi", "step").kc == pytest.approx([2.0])  # pi used again (its copy)
     assert cli.main(["cache", "list"]) == 0
     listing = capsys.readouterr().out.splitlines()
     assert listing[0].split() == ["kind", "name", "study", "key", "size", "created", "last",
