@@ -17,15 +17,15 @@ from acstudy_vcc.switched_valve import DP_LINEAR, valve_mass_flow
 RHO, ALPHA, PC = 1150.0, 40.0, 12e5
 
 
-def _flow(law):
+def _flow(law, **reverse):
     pe = ca.MX.sym("pe")
     m = law(ValveParams(), inlet_density=RHO, inlet_pressure=PC, outlet_pressure=pe,
-            opening_percent=ALPHA)
+            opening_percent=ALPHA, **reverse)
     return ca.Function("m", [pe], [m, ca.jacobian(m, pe)])
 
 
 def test_valve_is_the_orifice_above_the_linear_band_and_smooth_through_zero():
-    smooth, plain = _flow(valve_mass_flow), _flow(orifice)
+    smooth, plain = _flow(valve_mass_flow, reverse_density=RHO), _flow(orifice)
     for dp in (DP_LINEAR, 2 * DP_LINEAR, 1e5, 11e5):
         assert float(smooth(PC - dp)[0]) == float(plain(PC - dp)[0])  # bit-identical
     gain = 0.8 * ALPHA / 100 * 1.6e-6 * np.sqrt(2 * RHO)  # C_d A sqrt(2 rho), kg/s/sqrt(Pa)
@@ -43,6 +43,32 @@ def test_valve_is_the_orifice_above_the_linear_band_and_smooth_through_zero():
         assert float(inside[0]) == pytest.approx(float(outside[0]), rel=1e-8)
         assert float(inside[1]) == pytest.approx(float(outside[1]), rel=1e-6)
     assert -float(smooth(PC)[1]) == pytest.approx(1.25 * gain / np.sqrt(DP_LINEAR), rel=1e-12)
+
+
+def test_a_reverse_valve_flow_takes_the_evaporator_sides_density():
+    """pe > pc: the orifice law with the evaporator side's (upstream) density, the condenser
+    outlet's unused; forward flow does not depend on the evaporator side's."""
+    rho_evaporator = 300.0
+    smooth = _flow(valve_mass_flow, reverse_density=rho_evaporator)
+    area = 0.8 * ALPHA / 100 * 1.6e-6
+    for dp in (-3e4, -DP_LINEAR):
+        assert float(smooth(PC - dp)[0]) == pytest.approx(
+            -area * np.sqrt(2 * rho_evaporator * -dp), rel=1e-12)
+    forward = _flow(valve_mass_flow, reverse_density=1.0)
+    for dp in (5e3, 3e4):
+        assert float(smooth(PC - dp)[0]) == float(forward(PC - dp)[0]) > 0
+    # inside the band the cubic takes the upstream density on each side (continuous at 0)
+    assert float(smooth(PC + 5e3)[0]) == pytest.approx(
+        -area * np.sqrt(2 * rho_evaporator * DP_LINEAR) * (5 * 0.5 - 0.5 ** 3) / 4, rel=1e-12)
+
+
+def test_valve_at_stop_parameter():
+    assert SwitchedParams().stopped_opening(40.0) == 40.0  # hold
+    assert SwitchedParams(valve_at_stop="close").stopped_opening(40.0) == 0.0
+    assert SwitchedParams(valve_at_stop=12.5).stopped_opening(40.0) == 12.5
+    for bad in ("shut", 120.0):
+        with pytest.raises(ValidationError, match="valve_at_stop"):
+            SwitchedParams(valve_at_stop=bad)
 
 
 @pytest.mark.parametrize("x_in, dx", [(0.3, 0.0), (0.3, 1e-7), (0.95, -1e-5), (0.02, 4e-4),

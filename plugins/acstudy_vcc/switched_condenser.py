@@ -17,11 +17,16 @@ the condenser outlet (valve inlet) enthalpy in every mode.
 
 Guards (crossing 0 upward = the zone must appear or vanish), with hysteresis:
 
-- superheated zone: vanishes when zeta_c1 falls through ``ZETA_OFF`` or the discharge enthalpy
-  h_dis falls through h_g (a wet compression saturates the discharge: a superheated zone fed
-  below saturation has no meaning, and its vapour properties would leave their table);
-  appears when the desuperheating load m_comp (h_dis - h_g) rises through ``DESUPERHEAT_ON``
-  (W), zero with the compressor stopped;
+- superheated zone: vanishes when zeta_c1 falls through ``ZETA_OFF``, when the discharge
+  enthalpy h_dis falls through h_g (a wet compression saturates the discharge: a superheated
+  zone fed below saturation has no meaning, and its vapour properties would leave their table)
+  or when the desuperheating load m_comp (h_dis - h_g) falls through ``DESUPERHEAT_OFF`` (W):
+  the compressor stops. The zone's mean enthalpy (h_dis + h_g) / 2 is that of a zone fed by
+  the discharge; without inflow its vapour desuperheats on the wall within its time constant
+  m_1 c_p / (alpha_1 A_i zeta_c1), about 0.1 s, and the zone is lumped into the two-phase
+  zone (its energy kept by the reset map), which carries its own enthalpy state (pc and
+  h_co); appears when the desuperheating load rises through ``DESUPERHEAT_ON`` (W), zero with
+  the compressor stopped;
 - subcooled zone: vanishes when zeta_c3 falls through ``ZETA_OFF``; appears when the subcooled
   length holding the same mass, zeta_c3_eq = L_tp (rho_tp(1->x_co) - rho_tp(1->0)) /
   (rho_3 - rho_tp(1->0)), rises through ``ZETA_ON`` (L_tp the two-phase length, rho_3 the
@@ -51,6 +56,7 @@ HAS_SUBCOOLED = {"subcooled": True, "two-phase-outlet": False, "saturated-inlet"
                  "two-phase": False, "vapour": False}
 VAPOUR_BAND = 0.002    # half-width of the hysteresis in x_co about 1 (two-phase <-> vapour), -
 DESUPERHEAT_ON = 300.0  # W: desuperheating load above which the superheated zone appears
+DESUPERHEAT_OFF = 100.0  # W: desuperheating load below which it vanishes (compressor stopped)
 NEW_ZONE = 0.03        # length of a superheated zone when it appears, -
 DISCHARGE_SCALE = 1e3  # J/kg: the superheated zone's guard on a saturated discharge, per unit
 
@@ -81,7 +87,9 @@ def lengths(mode: str, zc1, zc2):
 class CondenserPart:
     """One condenser mode's expressions (heat into the refrigerant positive).
 
-    ``rows`` and ``rhs(m_c, m_v)``: the rows of slots 5-11 (row 7 - 5 = 2 is d/dt of ``mass``);
+    ``rows`` and ``rhs(m_c, m_v, h_v)``: the rows of slots 5-11 (row 7 - 5 = 2 is d/dt of
+    ``mass``), h_v the enthalpy the valve flow m_v carries (h_co forward); ``enthalpy`` H (J),
+    ``wall_energy`` C_w sum zeta_k Tw_k (J);
     ``valve_inlet`` {rho, T}; ``heat_from_air`` (W, negative: heat to the air); ``lengths``;
     ``guards(m_c)`` [superheated zone, subcooled zone]; ``quality`` x_co;
     ``subcooled_length`` zeta_c3 (its mass equivalent where the zone is absent).
@@ -90,6 +98,8 @@ class CondenserPart:
     rows: list
     rhs: object
     mass: ca.MX
+    enthalpy: ca.MX
+    wall_energy: ca.MX
     valve_inlet: dict
     heat_from_air: ca.MX
     lengths: tuple
@@ -192,41 +202,45 @@ def condenser_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, inl
         rows[5] = walls[0]
         rows[6], rhs_fixed[6] = pseudo(Tw3)
 
-    def rhs(m_c, m_v):
+    def rhs(m_c, m_v, h_v):
         h_dis = inlet_enthalpy
         f = list(rhs_fixed)
         f[2] = m_c - m_v
         if mode == "subcooled":
             f[0] = m_c * (h_dis - hg) + zones[0].heat_to_refrigerant
             f[1] = m_c * hg - m_v * hf + zones[1].heat_to_refrigerant
-            f[3] = m_v * (hf - h_co) + zones[2].heat_to_refrigerant
+            f[3] = m_v * (hf - h_v) + zones[2].heat_to_refrigerant
             f[4:] = wall_rhs
         elif mode == "two-phase-outlet":
             f[0] = m_c * (h_dis - hg) + zones[0].heat_to_refrigerant
             f[1] = 0.0
-            f[3] = m_c * hg - m_v * h_co + zones[1].heat_to_refrigerant
+            f[3] = m_c * hg - m_v * h_v + zones[1].heat_to_refrigerant
             f[4:6] = wall_rhs
         elif mode == "saturated-inlet":
             f[0] = 0.0
             f[1] = m_c * h_dis - m_v * hf + zones[0].heat_to_refrigerant
-            f[3] = m_v * (hf - h_co) + zones[1].heat_to_refrigerant
+            f[3] = m_v * (hf - h_v) + zones[1].heat_to_refrigerant
             f[5:] = wall_rhs
         else:
             f[0] = f[1] = 0.0
-            f[3] = m_c * (h_dis - hg) - m_v * (h_co - hg) + zones[0].heat_to_refrigerant
+            f[3] = m_c * (h_dis - hg) - m_v * (h_v - hg) + zones[0].heat_to_refrigerant
             f[5] = wall_rhs[0]
         return f
 
     def guards(m_c):
-        sh = ca.fmax(ZETA_OFF - z1, (hg - inlet_enthalpy) / DISCHARGE_SCALE) \
-            if HAS_SUPERHEATED[mode] else m_c * (inlet_enthalpy - hg) / DESUPERHEAT_ON - 1
+        load = m_c * (inlet_enthalpy - hg)
+        sh = ca.fmax(ca.fmax(ZETA_OFF - z1, (hg - inlet_enthalpy) / DISCHARGE_SCALE),
+                     1 - load / DESUPERHEAT_OFF) \
+            if HAS_SUPERHEATED[mode] else load / DESUPERHEAT_ON - 1
         sc = ZETA_OFF - z3 if HAS_SUBCOOLED[mode] else subcooled_length - ZETA_ON
         vapour = x_co - 1 - VAPOUR_BAND if mode == "two-phase" else ca.MX(-1.0)
         return [sh, sc, vapour]
 
     heat_from_air = sum((z.heat_from_air for z in zones), ca.MX(0.0))
-    return CondenserPart(rows, rhs, mass, valve_inlet, heat_from_air, (z1, z2, z3), guards,
-                         x_co, subcooled_length)
+    enthalpy = sum((z.enthalpy for z in zones), ca.MX(0.0))
+    wall = par.wall_heat_capacity * (z1 * Tw1 + z2 * Tw2 + z3 * Tw3)
+    return CondenserPart(rows, rhs, mass, enthalpy, wall, valve_inlet, heat_from_air,
+                         (z1, z2, z3), guards, x_co, subcooled_length)
 
 
 def _vapour_part(props, par, x, sat, inlet_enthalpy, air) -> CondenserPart:
@@ -242,11 +256,12 @@ def _vapour_part(props, par, x, sat, inlet_enthalpy, air) -> CondenserPart:
     rows = [[(1.0, zc1)], [(1.0, zc2)], [(1.0, m)], [(1.0, m * h_co), (-V, pc), (-hg, m)],
             [(1.0, Tw1)], [(par.wall_heat_capacity, Tw2)], [(1.0, Tw3)]]
 
-    def rhs(m_c, m_v):
-        return [0.0, 0.0, m_c - m_v, m_c * (inlet_enthalpy - hg) - m_v * (h_co - hg) + Q,
+    def rhs(m_c, m_v, h_v):
+        return [0.0, 0.0, m_c - m_v, m_c * (inlet_enthalpy - hg) - m_v * (h_v - hg) + Q,
                 (Tw2 - Tw1) / PSEUDO_TIME, Qa - Q, (Tw2 - Tw3) / PSEUDO_TIME]
 
     def guards(m_c):
         return [ca.MX(-1.0), ca.MX(-1.0), 1 - VAPOUR_BAND - x_co]
-    return CondenserPart(rows, rhs, m, {"rho": vap["rho"], "T": vap["T"]}, Qa, (1.0, 0.0, 0.0),
-                         guards, x_co, ca.MX(0.0))
+    return CondenserPart(rows, rhs, m, m * h_co, par.wall_heat_capacity * Tw2,
+                         {"rho": vap["rho"], "T": vap["T"]}, Qa, (1.0, 0.0, 0.0), guards, x_co,
+                         ca.MX(0.0))

@@ -43,15 +43,20 @@ NEAR_UNIFORM = 1e-3  # quality change below which a two-phase zone's void fracti
 class EvaporatorPart:
     """One evaporator mode's expressions (heat into the refrigerant positive).
 
-    ``rows`` and ``rhs(m_v, m_c)``: the rows of slots 0-4 (row 1 is d/dt of ``mass``);
-    ``suction``: compressor suction state {rho, s, T}; ``heat_from_air``, W; ``lengths``
-    (zeta_e1, zeta_e2); ``guard``; ``quality`` x_eo; ``equivalent_length`` zeta_e2 (its mass
-    equivalent in the flooded mode).
+    ``rows`` and ``rhs(m_v, m_c, h_v)``: the rows of slots 0-4 (row 1 is d/dt of ``mass``),
+    h_v the enthalpy the valve flow m_v carries; ``enthalpy`` H (J) and ``wall_energy``
+    C_w sum zeta_k Tw_k (J); ``valve_side`` {rho, h}: the mean state of the two-phase zone at
+    the valve, which a reverse valve flow (pe > pc) carries; ``suction``: compressor suction
+    state {rho, s, T}; ``heat_from_air``, W; ``lengths`` (zeta_e1, zeta_e2); ``guard``;
+    ``quality`` x_eo; ``equivalent_length`` zeta_e2 (its mass equivalent in the flooded mode).
     """
 
     rows: list
     rhs: object
     mass: ca.MX
+    enthalpy: ca.MX
+    wall_energy: ca.MX
+    valve_side: dict
     suction: dict
     heat_from_air: ca.MX
     lengths: tuple
@@ -75,6 +80,14 @@ def two_phase_density(sat, x_in, x_out):
     gamma = ca.if_else(near, taylor, zivi_mean_void_fraction(
         x_in, ca.if_else(near, x_in + 1.0, x_out), ratio))
     return sat["rho_f"] * (1 - gamma) + sat["rho_g"] * gamma, gamma
+
+
+def mixture_state(sat, gamma) -> dict:
+    """Mean density (kg/m3) and enthalpy (J/kg) of a two-phase zone of mean void fraction
+    gamma."""
+    liquid, vapour = sat["rho_f"] * (1 - gamma), sat["rho_g"] * gamma
+    rho = liquid + vapour
+    return {"rho": rho, "h": (liquid * sat["h_f"] + vapour * sat["h_g"]) / rho}
 
 
 def _wet_suction(props, sat, pe, h_out, x_out):
@@ -107,10 +120,13 @@ def evaporator_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, in
                 [(1.0, e2.enthalpy), (-e2.volume, pe), (-he12, e2.mass)],
                 *walls]
 
-        def rhs(m_v, m_c):
-            return [m_v * (inlet_enthalpy - he12) + e1.heat_to_refrigerant, m_v - m_c,
+        def rhs(m_v, m_c, h_v):
+            return [m_v * (h_v - he12) + e1.heat_to_refrigerant, m_v - m_c,
                     m_c * (he12 - h_eo) + e2.heat_to_refrigerant, *wall_rhs]
-        return EvaporatorPart(rows, rhs, e1.mass + e2.mass, props.vapour(pe, h_eo, sat),
+        gamma1 = zivi_mean_void_fraction(x_in, 1.0, sat["rho_g"] / sat["rho_f"])
+        wall = par.wall_heat_capacity * (ze1 * Tw1 + (1 - ze1) * Tw2)
+        return EvaporatorPart(rows, rhs, e1.mass + e2.mass, e1.enthalpy + e2.enthalpy, wall,
+                              mixture_state(sat, gamma1), props.vapour(pe, h_eo, sat),
                               e1.heat_from_air + e2.heat_from_air, (ze1, 1 - ze1),
                               ZETA_OFF - (1 - ze1), x_out, 1 - ze1)
     if mode != "flooded":
@@ -125,14 +141,15 @@ def evaporator_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, in
     rows = [[(1.0, ze1)], [(1.0, m_e)], [(1.0, H_e), (-V, pe), (-sat["h_g"], m_e)],
             [(par.wall_heat_capacity, Tw1)], [(1.0, Tw2)]]
 
-    def rhs(m_v, m_c):
+    def rhs(m_v, m_c, h_v):
         return [0.0, m_v - m_c,
-                m_v * (inlet_enthalpy - sat["h_g"]) - m_c * (h_eo - sat["h_g"]) + Q,
+                m_v * (h_v - sat["h_g"]) - m_c * (h_eo - sat["h_g"]) + Q,
                 Qa - Q, (Tw1 - Tw2) / PSEUDO_TIME]
     saturated, _ = two_phase_density(sat, x_in, 1.0)
     rho2 = props.vapour(pe, (sat["h_g"] + ca.fmax(h_eo, sat["h_g"])) / 2, sat)["rho"]
     zeta_eq = (saturated - rho_mean) / (saturated - rho2)
     # zeta_eq - ZETA_ON times its positive denominator, which vanishes as the inlet dries
     guard = (saturated - rho_mean - ZETA_ON * (saturated - rho2)) / sat["rho_f"]
-    return EvaporatorPart(rows, rhs, m_e, _wet_suction(props, sat, pe, h_eo, x_out), Qa,
+    return EvaporatorPart(rows, rhs, m_e, H_e, par.wall_heat_capacity * Tw1,
+                          mixture_state(sat, gamma), _wet_suction(props, sat, pe, h_eo, x_out), Qa,
                           (1.0, 0.0), guard, x_out, zeta_eq)

@@ -1,11 +1,15 @@
 """Reset maps of "vcc-switched": the state of the new mode at a switch, with the same total
-refrigerant charge and the same wall energy of the heat exchanger that switched.
+refrigerant charge, the same refrigerant internal energy U = H - p V and the same wall energy
+of the heat exchanger that switched.
 
-One heat exchanger switches at a time; the other one's slots and both pressures are kept.
-The new mode's geometry is set in closed form and one slot is polished by Newton until the
-charge of the new mode equals the old one to round-off (the total, not the exchanger's mass:
-the condenser's superheated-zone mass moves with the discharge enthalpy, which depends on the
-evaporator outlet):
+One heat exchanger switches at a time; the other one's slots and pressure are kept. The new
+mode's geometry is set in closed form, then one slot (below) and the switching exchanger's
+pressure are polished by Newton until the charge and the refrigerant energy of the new mode
+equal the old ones to round-off (the totals, not the exchanger's: the condenser's
+superheated-zone storages move with the discharge enthalpy, which depends on the evaporator
+outlet). A zone lumped into its neighbour at the same volume, mass and energy (a rigid,
+adiabatic rearrangement) changes the pressure slightly, as it would physically (about 10 Pa
+when a 1 % superheated fringe is lumped):
 
 - evaporator floods: zeta_e1 = 1, both walls at the mean wall temperature; unknown h_eo;
 - evaporator recovers: zeta_e2 = zeta_eq (mass-equivalent length), h_eo kept (the lumped fringe's
@@ -38,8 +42,9 @@ from acstudy_vcc.parameters import VccParams
 from acstudy_vcc.switched_modes import ModeModel, charge_function, split
 
 MAP_ITERATIONS = 30
-MAP_TOLERANCE = 1e-13  # relative charge error a map may leave (round-off of the mass sums)
-ZE1, HEO, TWE1, TWE2, ZC1, ZC2, HCO, TWC1, TWC2, TWC3 = 0, 2, 3, 4, 5, 6, 8, 9, 10, 11
+MAP_TOLERANCE = 1e-13  # relative charge and energy error a map may leave (round-off of the sums)
+ZE1, PE, HEO, TWE1, TWE2, ZC1, ZC2, PC, HCO, TWC1, TWC2, TWC3 = range(12)
+EVAPORATOR_SLOTS = range(5)
 
 
 class ResetMaps:
@@ -69,8 +74,12 @@ class ResetMaps:
     def _T_sat(self, p: float) -> float:
         return float(self._saturation(p)[0])
 
+    def storages(self, mode: str, x) -> np.ndarray:
+        """[charge kg, refrigerant internal energy J] of the state x in ``mode``."""
+        return np.asarray(self._charge[mode](x, *self._theta_args)[0], float).ravel()
+
     def charge(self, mode: str, x) -> float:
-        return float(self._charge[mode](x, *self._theta_args)[0])
+        return float(self.storages(mode, x)[0])
 
     def __call__(self, source: str, target: str, x, u, ds) -> np.ndarray:
         (e0, c0), (e1, c1) = split(source), split(target)
@@ -92,7 +101,7 @@ class ResetMaps:
             return HEO
         zeta_eq = float(self._internals(source, y, u, ds)[1])
         wall = y[TWE1]
-        y[ZE1], y[TWE2] = 1.0 - zeta_eq, self._superheated_wall(y[1], ds[0], ds[1])
+        y[ZE1], y[TWE2] = 1.0 - zeta_eq, self._superheated_wall(y[PE], ds[0], ds[1])
         y[TWE1] = (wall - zeta_eq * y[TWE2]) / (1.0 - zeta_eq)
         return ZE1
 
@@ -117,27 +126,33 @@ class ResetMaps:
             z2 -= float(self._internals(source, y, u, ds)[3])
             unknown = ZC2
         else:  # the subcooled zone vanishes
-            y[HCO] = self._h_f(y[7])
+            y[HCO] = self._h_f(y[PC])
             unknown = HCO
         y[ZC1], y[ZC2] = z1, z2
         return unknown
 
     def _polish(self, source: str, target: str, x, y, unknown: int) -> None:
-        mass = self.charge(source, x)
-        best, best_error = y[unknown], np.inf
+        """Newton on (``unknown``, the switching exchanger's pressure) until the charge and
+        the refrigerant energy of ``target`` at y are those of ``source`` at x."""
+        pressure = PE if unknown in EVAPORATOR_SLOTS else PC
+        goal = self.storages(source, x)
+        scale = np.array([goal[0], abs(goal[1])])
+        slots = [unknown, pressure]
+        best, best_error = y[slots].copy(), np.full(2, np.inf)
         for _ in range(MAP_ITERATIONS):
-            m, grad = (np.asarray(v, float).ravel()
-                       for v in self._charge[target](y, *self._theta_args))
-            error = m[0] - mass
-            if abs(error) < abs(best_error):
-                best, best_error = y[unknown], error
-            if abs(error) <= 4 * np.finfo(float).eps * mass:
+            m, grad = (np.asarray(v, float) for v in self._charge[target](y, *self._theta_args))
+            error = m.ravel() - goal
+            if np.max(np.abs(error) / scale) < np.max(np.abs(best_error) / scale):
+                best, best_error = y[slots].copy(), error
+            if np.all(np.abs(error) <= 4 * np.finfo(float).eps * scale):
                 break
-            y[unknown] -= error / grad[unknown]
-        y[unknown] = best
-        if not abs(best_error) <= MAP_TOLERANCE * mass:
-            raise PlantError(f"the {source} -> {target} reset map did not keep the charge "
-                             f"({best_error:.3g} kg off)", state=np.array(x, float))
+            y[slots] -= np.linalg.solve(grad.reshape(2, -1, order="F")[:, slots], error)
+        y[slots] = best
+        if not abs(best_error[0]) <= MAP_TOLERANCE * scale[0] or \
+                not abs(best_error[1]) <= MAP_TOLERANCE * scale[1]:
+            raise PlantError(f"the {source} -> {target} reset map did not keep the charge and "
+                             f"the refrigerant energy ({best_error[0]:.3g} kg, "
+                             f"{best_error[1]:.3g} J off)", state=np.array(x, float))
 
 
 CONDENSER_WALLS = (TWC1, TWC2, TWC3)

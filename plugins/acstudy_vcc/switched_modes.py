@@ -10,6 +10,14 @@ Every row is the AD gradient of a storage (``cycle`` module docstring) and rows 
 time derivatives of the two heat exchangers' masses, so the charge is the integrator's invariant
 in every mode; the reset maps (``switched_maps``) keep it across the switches.
 
+Energy: the refrigerant's internal energy U = H_e + H_c - pe V_e - pc V_c and the walls'
+C_w sum zeta_k Tw_k (J, both exchangers) change by the heat from the air (both exchangers,
+the condenser's negative) and the compressor work m_c (h_dis - h_eo) alone: the sum of each
+exchanger's energy rows is d(H - p V)/dt = inflow h_in - outflow h_out + Q, the valve is
+isenthalpic and carries the same enthalpy h_v out of one exchanger and into the other (h_co
+forward; the evaporator's valve-side mean enthalpy in a reverse flow), and the wall rows sum to
+C_w d(sum zeta_k Tw_k)/dt = Q_air - Q. ``audit`` gives these terms for the first-law check.
+
 Compressor clutch: the disturbance vector carries ``clutch`` (1 engaged, 0 released) after the
 four air-side disturbances; the compressor turns at clutch * Nc (Nc = 0 is allowed too).
 Every residual is time-scaled by ``sigma`` (after the clutch): the integrator's fixed step h then
@@ -43,6 +51,7 @@ RUNNING = "superheated/subcooled"  # the mode of vcc-mbm
 GUARDS = ("evaporator", "condenser superheated zone", "condenser subcooled zone",
           "condenser vapour only")
 MODE_INTERNALS = ("x_eo", "zeta_eq", "x_co", "zeta_c3_eq", "T_ea_out")
+AUDIT = ("E_refrigerant", "E_wall", "Q_e_air", "Q_c_air", "W_c")  # J, J, W, W, W
 CLUTCH, SIGMA = len(DISTURBANCE_NAMES), len(DISTURBANCE_NAMES) + 1  # entries of d_s
 SWITCHED_DISTURBANCES = SIGMA + 1  # [d; clutch; sigma]: the simulator's d_s, theta after it
 
@@ -64,7 +73,8 @@ class ModeModel:
     exchangers' masses (rows 1 and 7 are their time derivatives); outputs(x, u, d_s): the
     plant outputs; guard(x, u, d_s): ``GUARDS`` (each crosses 0 upward when its zone must
     appear or vanish) and the evaporator air outlet temperature (K, for a thermostat);
-    internals(x, u, d_s): ``MODE_INTERNALS``.
+    internals(x, u, d_s): ``MODE_INTERNALS``; audit(x, u, d_s): ``AUDIT`` (module docstring);
+    energy(x): the refrigerant's internal energy U, J.
     """
 
     name: str
@@ -74,6 +84,8 @@ class ModeModel:
     outputs: ca.Function
     guard: ca.Function
     internals: ca.Function
+    audit: ca.Function
+    energy: ca.Function
     parameters: tuple[str, ...] = ()
 
 
@@ -102,10 +114,12 @@ def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = ()) -> 
     cond = condenser_part(condenser_mode, props, params, x, csat, comp.discharge_enthalpy,
                           m_ca, T_ca)
     m_v = valve_mass_flow(params.valve, inlet_density=cond.valve_inlet["rho"],
-                          inlet_pressure=pc, outlet_pressure=pe, opening_percent=alpha)
+                          reverse_density=evap.valve_side["rho"], inlet_pressure=pc,
+                          outlet_pressure=pe, opening_percent=alpha)
+    h_v = ca.if_else(pc >= pe, h_co, evap.valve_side["h"])  # the upstream side's enthalpy
     m_c = comp.mass_flow
     rows = evap.rows + cond.rows
-    f = ca.vertcat(*evap.rhs(m_v, m_c), *cond.rhs(m_c, m_v))
+    f = ca.vertcat(*evap.rhs(m_v, m_c, h_v), *cond.rhs(m_c, m_v, h_v))
     residual = sigma * (_product(rows, x, v / sigma) - f)
 
     Q_e, Q_c = evap.heat_from_air, -cond.heat_from_air
@@ -118,19 +132,25 @@ def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = ()) -> 
                    comp.discharge_temperature, T_co, esat["T"], csat["T"])
     assert y.shape[0] == len(OUTPUTS)
     T_ea_out = T_ea - Q_e / (m_ea * params.air_cp)
+    energy = evap.enthalpy + cond.enthalpy - pe * params.evaporator.volume \
+        - pc * params.condenser.volume
+    audit = ca.vertcat(energy, evap.wall_energy + cond.wall_energy, evap.heat_from_air,
+                       cond.heat_from_air, comp.power)
+    storage = _storage_function(x, ds, nds, len(parameters), "i0")
     args = [x, u, ds]
     return ModeModel(
         mode,
         ca.Function("residual", [x, v, z, u, ds], [residual]),
         ca.Function("system", [x, z, u, ds], [_matrix(rows, x), sigma * f], ["x", "z", "u", "d"],
                     ["E", "F"]),
-        _storage_function(x, ds, nds, len(parameters), "i0")("storage", ca.vertcat(
-            evap.mass, cond.mass), "o0"),
+        storage("storage", ca.vertcat(evap.mass, cond.mass), "o0"),
         ca.Function("outputs", args, [y]),
         ca.Function("guard", args, [ca.vertcat(evap.guard, *cond.guards(m_c), T_ea_out)]),
         ca.Function("internals", args, [ca.vertcat(evap.quality, evap.equivalent_length,
                                                    cond.quality, cond.subcooled_length,
                                                    T_ea_out)]),
+        ca.Function("audit", args, [audit]),
+        storage("energy", energy, "o0"),
         tuple(parameters))
 
 
@@ -143,13 +163,15 @@ def bound_mode(model: ModeModel, theta) -> ModeModel:
     return ModeModel(model.name, _bound(model.residual, theta, 4),
                      _bound(model.system, theta, 3), _bound(model.storage, theta),
                      *(_bound(getattr(model, f), theta, 2)
-                       for f in ("outputs", "guard", "internals")))
+                       for f in ("outputs", "guard", "internals", "audit")),
+                     _bound(model.energy, theta))
 
 
 def charge_function(model: ModeModel) -> ca.Function:
-    """x (, theta) -> (refrigerant charge of both heat exchangers, kg; its gradient dM/dx) in
-    ``model``'s mode (theta: a parametric model's)."""
+    """x (, theta) -> (refrigerant charge of both heat exchangers, kg, and the refrigerant's
+    internal energy, J; their gradients, 2 x 12) in ``model``'s mode (theta: a parametric
+    model's)."""
     x = ca.MX.sym("x", len(STATES))
     theta = [ca.MX.sym("theta", len(model.parameters))] if model.parameters else []
-    m = ca.sum1(model.storage(x, *theta))
+    m = ca.vertcat(ca.sum1(model.storage(x, *theta)), model.energy(x, *theta))
     return ca.Function("charge", [x] + theta, [m, ca.jacobian(m, x)])

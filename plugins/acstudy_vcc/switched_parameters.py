@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from acstudy_vcc.parameters import VccParams
@@ -26,12 +28,31 @@ class ThermostatParams(BaseModel):
 
 
 class SwitchedParams(VccParams):
-    """"vcc-switched": the "vcc-mbm" parameters; ``thermostat`` (optional) cycles the clutch."""
+    """"vcc-switched": the "vcc-mbm" parameters; ``thermostat`` (optional) cycles the clutch,
+    ``valve_at_stop`` is the valve while the compressor is stopped, ``soak_evaporator_charge``
+    the liquid split of the equalized soak."""
 
     thermostat: ThermostatParams | None = Field(
         None, description="clutch thermostat on the evaporator air outlet temperature; none: "
                           "the clutch stays engaged (the compressor stops only with Nc = 0)")
+    valve_at_stop: Literal["hold", "close"] | Annotated[float, Field(ge=0, le=100)] = Field(
+        "hold", description="expansion valve while the compressor is stopped (clutch released "
+                            "or Nc = 0): 'hold' its commanded opening (an orifice or a "
+                            "thermostatic valve), 'close' shut (an electronic valve closing at "
+                            "shut-down), or a declared opening, %")
+    soak_evaporator_charge: float | None = Field(
+        None, gt=0, lt=1, description="fraction of the charge in the evaporator at the "
+                                      "equalized soak (trim at Nc = 0); none: the level "
+                                      "equilibrium, both heat exchangers at the same mean "
+                                      "density (the evaporator holds V_e / (V_e + V_c))")
 
     def base(self) -> VccParams:
-        """The "vcc-mbm" parameters (without the thermostat)."""
-        return VccParams.model_validate(self.model_dump(exclude={"thermostat"}))
+        """The "vcc-mbm" parameters (without the switched plant's own)."""
+        return VccParams.model_validate(self.model_dump(
+            exclude={"thermostat", "valve_at_stop", "soak_evaporator_charge"}))
+
+    def stopped_opening(self, commanded: float) -> float:
+        """The valve opening (%) while the compressor is stopped, given the commanded one."""
+        if self.valve_at_stop == "hold":
+            return commanded
+        return 0.0 if self.valve_at_stop == "close" else float(self.valve_at_stop)

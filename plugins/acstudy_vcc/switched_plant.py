@@ -48,6 +48,17 @@ INTERNALS = (
     Signal("x_co", "-", "condenser outlet quality (h_co - h_f) / h_fg; below 0 subcooled"),
     Signal("zeta_c3_eq", "-", "subcooled length (equivalent length without subcooled zone)"),
     Signal("T_ea_out", "K", "evaporator air outlet temperature (the thermostat's input)"),
+    Signal("alpha_valve", "%", "expansion valve opening applied (params.valve_at_stop while "
+           "the compressor is stopped)"),
+    Signal("E_refrigerant", "J", "refrigerant internal energy H - p V in the heat exchangers"),
+    Signal("E_wall", "J", "heat exchanger walls' energy C_w sum zeta_k Tw_k"),
+    Signal("Q_e_air_int", "J", "heat from the evaporator air since the start"),
+    Signal("Q_c_air_int", "J", "heat from the condenser air since the start (negative: to the "
+           "air)"),
+    Signal("W_c_int", "J", "compressor work since the start"),
+    Signal("energy_throughput", "J", "integral of |Q_e_air| + |Q_c_air| + W_c since the start"),
+    Signal("first_law_residual", "J", "change of E_refrigerant + E_wall since the start minus "
+           "Q_e_air_int + Q_c_air_int + W_c_int"),
 )
 NC_CLUTCH = Signal("Nc", "rpm", "compressor speed (0: stopped)", 0.0, INPUTS[0].upper,
                    INPUTS[0].nominal)
@@ -97,7 +108,7 @@ def _compiled(structure: str, mode: str) -> tuple:
                                 state_scale=np.array(STATE_SCALES), system=model.system,
                                 projection_iterations=PROJECTION_ITERATIONS, merge=True,
                                 guard=model.guard)
-    fns = fns + [model.outputs, model.guard, model.internals, _state_rate(model)]
+    fns = fns + [model.outputs, model.guard, model.internals, _state_rate(model), model.audit]
     stem = "vcc_switched_" + mode.replace("/", "_").replace("-", "_")
     return fns, compile_library(fns, stem, sim.compile)
 
@@ -122,11 +133,12 @@ class VccSwitchedPlant:
 
     def __init__(self, params: SwitchedParams):
         self._structure = varying.structure(params.base())
-        self._setup(params, VccPlant(params.base()), switched_signals(params))
+        self._setup(params, None, switched_signals(params))
 
-    def _setup(self, params: SwitchedParams, base: VccPlant, signals: PlantSignals) -> None:
+    def _setup(self, params: SwitchedParams, base: VccPlant | None,
+               signals: PlantSignals) -> None:
         self.params = params
-        self.base = base
+        self._base = base
         self.signals = signals
         self._theta = varying.theta(params, varying.GRAPH)
         models = _models(self._structure)
@@ -135,6 +147,20 @@ class VccSwitchedPlant:
         self.maps = ResetMaps(models, params.base(),
                               lambda p: [float(v) for v in self._saturation(p)], self._theta,
                               _charges(self._structure))
+
+    @property
+    def base(self) -> VccPlant:
+        """The "vcc-mbm" plant of the running mode (trim, linearization), built on first use:
+        a charge too small for a subcooled zone at its anchor point has none (PlantError), and
+        the switched plant then starts from the equalized soak (Nc = 0)."""
+        if self._base is None:
+            try:
+                self._base = VccPlant(self.params.base())
+            except PlantError as exc:
+                raise PlantError(f"vcc-switched at charge {self.params.charge:g} kg has no "
+                                 f"running-mode ({RUNNING}) equilibrium to trim: {exc}; start "
+                                 f"from the equalized soak (initial Nc = 0)") from exc
+        return self._base
 
     def with_parameters(self, values: Mapping[str, float]) -> "VccSwitchedPlant":
         """This plant with the named varying parameters at ``values``, the others nominal
@@ -168,9 +194,11 @@ class VccSwitchedPlant:
     def equalized(self, targets: Mapping[str, float],
                   disturbances: Mapping[str, float] | None = None) -> OperatingPoint:
         """The stopped system in equilibrium with air at one temperature T: both pressures at
-        Psat(T), walls at T, both heat exchangers two-phase with the same mean density (the
-        condenser from quality 1 to x, the evaporator fed at x up to quality 1)."""
-        d = self.base._disturbances(disturbances)
+        Psat(T), walls at T, both heat exchangers two-phase. At equal pressure and temperature
+        any split of the liquid is an equilibrium; ``params.soak_evaporator_charge`` declares
+        the evaporator's share, by default the level equilibrium: the same mean density in both
+        (the condenser from quality 1 to x, the evaporator fed at x up to quality 1)."""
+        d = VccPlant._disturbances(self, disturbances)
         T = float(d[1])
         if abs(d[3] - T) > 1e-9:
             raise PlantError(f"an equalized (Nc = 0) initial point needs the air at one "
@@ -189,21 +217,36 @@ class VccSwitchedPlant:
                 break
         _, h_f, h_g = (float(v) for v in self._saturation(p))
         x = np.array([1.0, p, h_g, T, T, 0.0, 1.0, p, h_f + 0.3 * (h_g - h_f), T, T, T])
-        for _ in range(50):
-            m = self.charge(x, EQUALIZED)
-            x[8] += 1.0
-            slope = self.charge(x, EQUALIZED) - m
-            x[8] -= 1.0
-            step = (self.params.charge - m) / slope
-            x[8] += step
-            if abs(step) < 1e-9:
-                break
-        if not h_f < x[8] < h_g:
+        share = self.params.soak_evaporator_charge
+        if share is None:
+            self._solve_slot(x, 8, lambda y: self.charge(y, EQUALIZED), self.params.charge)
+        else:  # the condenser's mass sets h_co, then the evaporator's its outlet quality
+            storage = self.models[EQUALIZED].storage
+            self._solve_slot(x, 8, lambda y: float(storage(y)[1]),
+                             (1 - share) * self.params.charge)
+            self._solve_slot(x, 2, lambda y: float(storage(y)[0]), share * self.params.charge)
+        evaporator_quality = (x[2] - h_f) / (h_g - h_f)
+        if not (h_f < x[8] < h_g and 0 < evaporator_quality <= 1 + 1e-12):
             raise PlantError(f"the charge {self.params.charge:g} kg cannot be two-phase in both "
-                             f"heat exchangers at {T:g} K")
+                             f"heat exchangers at {T:g} K"
+                             + ("" if share is None else f" with {share:g} of it in the "
+                                f"evaporator (params.soak_evaporator_charge)"))
         u = np.array([0.0, float(targets.get("alpha", self.signals.inputs[1].nominal))])
         y = np.asarray(self.models[EQUALIZED].outputs(x, u, self._ds(d)), float).ravel()
         return OperatingPoint(self.signals, x, u, d, y, EQUALIZED)
+
+    @staticmethod
+    def _solve_slot(x: np.ndarray, slot: int, mass, target: float) -> None:
+        """x[slot] (an enthalpy, J/kg) such that mass(x) = target (kg), by secant-Newton."""
+        for _ in range(50):
+            m = mass(x)
+            x[slot] += 1.0
+            slope = mass(x) - m
+            x[slot] -= 1.0
+            step = (target - m) / slope
+            x[slot] += step
+            if abs(step) < 1e-9:
+                break
 
     def linearize(self, point: OperatingPoint) -> Linearization:
         if point.mode not in (None, RUNNING):
@@ -247,7 +290,8 @@ class VccSwitchedPlant:
         thermostat = self.params.thermostat
         return SwitchedSimulator(self.signals, runtime, sample_time, STEP_TIME, self.maps,
                                  None if thermostat is None else
-                                 (thermostat.off_below, thermostat.on_above))
+                                 (thermostat.off_below, thermostat.on_above),
+                                 self.params.stopped_opening)
 
 
 def _no_algebraic(point: OperatingPoint) -> np.ndarray:

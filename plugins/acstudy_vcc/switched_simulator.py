@@ -27,6 +27,15 @@ the dwell's end, inside the sample.
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
 
+Valve at a stop: while the compressor is stopped (clutch released or Nc = 0) the valve takes
+``stopped_opening(commanded)`` (the plant's ``valve_at_stop``), from the instant of the stop.
+
+First law: every integrated piece of the run (a sample, a partial step up to an event) adds the
+trapezoidal integral of the heat from the air and the compressor work (the mode's ``audit`` at
+its two ends); the first-law residual is the change of the stored energy (refrigerant and
+walls) minus those integrals. The integrator and the charge projection leave a small residual
+in fast transients; a reset map that did not keep the energy would leave its jump.
+
 Varying parameters: the compiled functions take d_s = [d; clutch; sigma; theta]; the
 integrators, partial steps and mode runtimes are given theta once (``parameters``) and written
 [d; clutch; sigma] per call, as ``simulator.ExponentialSimulator``.
@@ -151,11 +160,11 @@ class ModeRuntime:
                  parameters: Sequence[float] = ()):
         self.name, self.main, self.probe, self.partial = name, main, probe, partial
         self._guard, self._internals = functions["guard"], functions["internals"]
-        self._rate = functions["state_rate"]
+        self._rate, self._audit = functions["state_rate"], functions["audit"]
         self._heads = dict(zip(
-            ("guard", "internals", "state_rate"),
+            ("guard", "internals", "state_rate", "audit"),
             disturbance_views(parameters, ((self._guard, 2), (self._internals, 2),
-                                           (self._rate, 2)))))
+                                           (self._rate, 2), (self._audit, 2)))))
 
     def _eval(self, f: NumericFunction, x, u, ds) -> np.ndarray:
         f.inputs[0][:], f.inputs[1][:], self._heads[f.name][:] = x, u, ds
@@ -172,6 +181,10 @@ class ModeRuntime:
 
     def internals(self, x, u, ds) -> np.ndarray:
         return self._eval(self._internals, x, u, ds).copy()
+
+    def audit(self, x, u, ds) -> np.ndarray:
+        """[E_refrigerant J, E_wall J, Q_e_air W, Q_c_air W, W_c W] (``switched_modes.AUDIT``)."""
+        return self._eval(self._audit, x, u, ds).copy()
 
 
 def _advance(integrator: ExponentialSimulator, u, ds) -> None:
@@ -229,19 +242,23 @@ class SwitchedSimulator:
 
     ``runtime(mode)`` gives a mode's ``ModeRuntime`` (built on first use); ``switch_map(from,
     to, x, u, d_s) -> x'`` is the plant's reset map; ``thermostat`` None or (off_below,
-    on_above) in K. ``events`` lists every switch of the run as (time s, from, to), modes or
+    on_above) in K; ``stopped_opening(alpha) -> %`` the valve while the compressor is stopped. ``events`` lists every switch of the run as (time s, from, to), modes or
     "clutch engaged" / "clutch released". ``dense_hits`` / ``dense_misses`` count the
     crossings located on the dense output alone / refined by further steps.
     """
 
     def __init__(self, signals: PlantSignals, runtime, sample_time: float, step_time: float,
-                 switch_map, thermostat: tuple[float, float] | None = None):
+                 switch_map, thermostat: tuple[float, float] | None = None,
+                 stopped_opening=lambda alpha: alpha):
         self.signals = signals
         self.sample_time = float(sample_time)
         self._step_time = float(step_time)
         self._runtime = runtime
         self._map = switch_map
         self._thermostat = thermostat
+        self._stopped_opening = stopped_opening
+        self._stored0 = 0.0
+        self._flows = np.zeros(4)  # J: Q_e_air, Q_c_air, W_c, throughput
         self.mode = MODES[0]
         self.clutch = 1.0
         self.time = 0.0
@@ -268,6 +285,26 @@ class SwitchedSimulator:
         self._vanished[:] = -math.inf
         self.events = []
         self.dense_hits = self.dense_misses = 0
+        audit = self._runtime(self.mode).audit(self._x, self._applied(self._u),
+                                               self._ds(self._d, 1.0))
+        self._stored0 = float(audit[0] + audit[1])
+        self._flows[:] = 0.0
+
+    def _applied(self, u) -> np.ndarray:
+        """The inputs the plant sees: the valve at ``stopped_opening`` while the compressor is
+        stopped."""
+        if self.clutch and u[0] > 0:
+            return u
+        applied = np.array(u, float)
+        applied[1] = self._stopped_opening(float(u[1]))
+        return applied
+
+    def _integrated(self, runtime: ModeRuntime, xa, xb, u, d, dt: float) -> None:
+        """Add the trapezoidal integrals of the heat and work flows over x_a -> x_b (dt s)."""
+        ds = self._ds(d, 1.0)
+        fa, fb = runtime.audit(xa, u, ds)[2:], runtime.audit(xb, u, ds)[2:]
+        self._flows[:3] += 0.5 * dt * (fa + fb)
+        self._flows[3] += 0.5 * dt * float(np.abs(fa).sum() + np.abs(fb).sum())
 
     def _ds(self, d, sigma: float) -> np.ndarray:
         """[d; clutch; sigma] (a reused buffer: the compiled functions copy their inputs)."""
@@ -360,8 +397,9 @@ class SwitchedSimulator:
         return tau, states[tau] if tau in states else self._partial(runtime, x0, u, d, tau)
 
     def advance(self, inputs: np.ndarray, disturbances: np.ndarray) -> None:
-        u, d = np.asarray(inputs, float), np.asarray(disturbances, float)
-        self._u, self._d = u, d
+        given, d = np.asarray(inputs, float), np.asarray(disturbances, float)
+        self._u, self._d = given, d
+        u = self._applied(given)
         runtime = self._runtime(self.mode)
         x0 = self._x
         self._switches = 0
@@ -376,13 +414,14 @@ class SwitchedSimulator:
                 g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
                                   else g, self.time + 0.5 * self.sample_time)
                 if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
+                    self._integrated(runtime, x0, x1, u, d, self.sample_time)
                     self._x = x1
                     self.time += self.sample_time
                     return
                 first = (x1, np.array(g1))
             except PlantError:
                 pass
-        self._x = self._located(x0.copy(), u, d, first)
+        self._x = self._located(x0.copy(), given, d, first)
         self.time += self.sample_time
 
     def _integrable(self, runtime: ModeRuntime, x, u, d, left: float):
@@ -421,14 +460,16 @@ class SwitchedSimulator:
         self.events.append((self._last_switch, source, target))
         return x
 
-    def _located(self, x: np.ndarray, u, d, first) -> np.ndarray:
+    def _located(self, x: np.ndarray, given_inputs, d, first) -> np.ndarray:
         """The sample from x with its switches located (module docstring); ``first``: None or
         (x, guards) at the end of the whole sample in the current mode, already integrated.
         Steps end where a dwell ends, so a held-back zone reappears at the later of its guard
-        crossing and the dwell's end, inside the sample."""
+        crossing and the dwell's end, inside the sample. ``given_inputs``: as commanded (the
+        valve follows ``valve_at_stop`` from a clutch release inside the sample on)."""
         left, elapsed = self.sample_time, 0.0
         while left > MIN_FRACTION * self.sample_time:
             runtime = self._runtime(self.mode)
+            u = self._applied(given_inputs)
             now = self.time + elapsed
             given, first = first, None
             g = self._guards(runtime, x, u, d, now)
@@ -443,15 +484,18 @@ class SwitchedSimulator:
                     chunk, end = self._integrable(runtime, x, u, d, limit)
                     end_guards = self._guards(runtime, end, u, d, now + 0.5 * chunk)
                 if end_guards.max() <= 0:
+                    self._integrated(runtime, x, end, u, d, chunk)
                     x, left, elapsed = end, left - chunk, elapsed + chunk
                     continue
                 try:
                     tau, x_tau = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
                                                 now + 0.5 * chunk)
                 except PlantError:  # no step reaches the crossing: advance half the chunk
-                    half, x = self._integrable(runtime, x, u, d, chunk / 2)
-                    left, elapsed = left - half, elapsed + half
+                    half, end = self._integrable(runtime, x, u, d, chunk / 2)
+                    self._integrated(runtime, x, end, u, d, half)
+                    x, left, elapsed = end, left - half, elapsed + half
                     continue
+                self._integrated(runtime, x, x_tau, u, d, tau)
                 x = x_tau
                 end_guards = self._guards(runtime, x, u, d, now + 0.5 * tau)
             self._last_switch = float(now + tau)
@@ -467,18 +511,25 @@ class SwitchedSimulator:
 
     def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
         main = self._runtime(self.mode).main
-        return main.outputs(inputs, self._ds(disturbances, 1.0))
+        return main.outputs(self._applied(np.asarray(inputs, float)),
+                            self._ds(disturbances, 1.0))
 
     def internals(self) -> np.ndarray:
-        """[evaporator mode (1 superheated, 2 flooded), condenser mode (1-4, ``CONDENSER_MODES``
+        """[evaporator mode (1 superheated, 2 flooded), condenser mode (1-5, ``CONDENSER_MODES``
         order), clutch (1 engaged), switches in the last sample, time of the last switch (s, -1
-        before any), x_eo, zeta_eq, x_co, zeta_c3_eq, evaporator air outlet temperature (K)]."""
+        before any), x_eo, zeta_eq, x_co, zeta_c3_eq, evaporator air outlet temperature (K),
+        the valve opening applied (%), E_refrigerant, E_wall, the integrated Q_e_air, Q_c_air,
+        W_c, the energy throughput and the first-law residual (J)]."""
         runtime = self._runtime(self.mode)
-        extra = runtime.internals(self._x, self._u, self._ds(self._d, 1.0))
+        u, ds = self._applied(self._u), self._ds(self._d, 1.0)
+        extra = runtime.internals(self._x, u, ds)
+        stored = runtime.audit(self._x, u, ds)[:2]
+        residual = float(stored.sum()) - self._stored0 - float(self._flows[:3].sum())
         evaporator, condenser = split(self.mode)
         return np.r_[float(EVAPORATOR_MODES.index(evaporator) + 1),
                      float(CONDENSER_MODES.index(condenser) + 1), self.clutch,
-                     float(self._switches), self._last_switch, extra]
+                     float(self._switches), self._last_switch, extra, u[1], stored,
+                     self._flows, residual]
 
     @property
     def state(self) -> np.ndarray:
