@@ -65,15 +65,22 @@ MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample ti
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
+STALE_RATE = 0.01             # refresh L when the step's rate exceeds this (simulator's: 0.2)
 
 
 class ModeIntegrator(ExponentialSimulator):
     """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
     eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
     the block exponential where the eigenvectors are ill-conditioned), and whose compiled step
-    also gives the mode's guards at its end state (``guards``: no further call per sample)."""
+    also gives the mode's guards at its end state (``guards``: no further call per sample).
+    L is refreshed when the step's rate exceeds ``STALE_RATE`` (tighter than the simulator's:
+    the stale L of a stopped system's slow transients left about 1e-3 of the step's change in
+    its pressures, and a first-law residual of tens of J per 100 s); ``robust``: the SDIRK3
+    fallback (off for the main integrator, whose failed samples are split into exponential
+    steps instead: the SDIRK3 step over a whole sample of a restart left ~500 J)."""
 
     _guarded = False
+    robust = True  # the SDIRK3 fallback (the main integrator's failed samples are split instead)
 
     @staticmethod
     def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,11 +92,13 @@ class ModeIntegrator(ExponentialSimulator):
 
     def _try(self, inputs, disturbances) -> bool:
         self._guarded = super()._try(inputs, disturbances)
+        if self._guarded and self._step.outputs[2][0] > STALE_RATE:
+            self._stale = True
         return self._guarded
 
     def _try_robust(self, inputs, disturbances) -> bool:
         self._guarded = False
-        return super()._try_robust(inputs, disturbances)
+        return self.robust and super()._try_robust(inputs, disturbances)
 
     def guards(self) -> list[float] | None:
         """The mode's guards at the state (``ModeRuntime.guard``) where the last sample ended
@@ -159,6 +168,7 @@ class ModeRuntime:
                  partial: PartialSteps, functions: dict[str, NumericFunction],
                  parameters: Sequence[float] = ()):
         self.name, self.main, self.probe, self.partial = name, main, probe, partial
+        main.robust = False  # a failed sample is split into exponential steps (``_located``)
         self._guard, self._internals = functions["guard"], functions["internals"]
         self._rate, self._audit = functions["state_rate"], functions["audit"]
         self._heads = dict(zip(
@@ -338,15 +348,19 @@ class SwitchedSimulator:
         """The mode's guards at x at time t (``_masked``)."""
         return np.array(self._masked(runtime.guard(x, u, self._ds(d, 1.0)).tolist(), t))
 
-    def _partial(self, runtime: ModeRuntime, x, u, d, tau: float) -> np.ndarray:
+    def _partial(self, runtime: ModeRuntime, x, u, d, tau: float,
+                 fallback: bool = True) -> np.ndarray:
         """x(tau) from x by one time-scaled step of the mode's integrator (``PartialSteps``;
-        where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError)."""
+        where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError; without
+        ``fallback`` PlantError at once)."""
         try:
             y = runtime.partial.step(x, u, self._ds(d, 1.0), tau)
         except RuntimeError:
             y = None
         if y is not None:
             return y
+        if not fallback:
+            raise PlantError("the exponential partial step failed", state=np.array(x, float))
         runtime.probe.reset(_state_point(self.signals, x))
         _advance(runtime.probe, u, self._ds(d, tau / self._step_time))
         return runtime.probe.state
@@ -425,12 +439,15 @@ class SwitchedSimulator:
         self.time += self.sample_time
 
     def _integrable(self, runtime: ModeRuntime, x, u, d, left: float):
-        """(chunk, x(chunk)): the longest of left, left/2, left/4, ... the mode's step takes
-        from x (a fast transient right after a switch may need a shorter step)."""
+        """(chunk, x(chunk)): the longest of left, left/2, left/4, ... the mode's exponential
+        step takes from x (a fast transient right after a switch may need a shorter step; the
+        rest of the sample follows in further chunks, each with its own L: more accurate than
+        the SDIRK3 fallback over the whole chunk, which only the shortest chunk uses)."""
         chunk = left
-        for _ in range(MAX_HALVINGS):
-            try:
-                return chunk, self._partial(runtime, x, u, d, chunk)
+        for k in range(MAX_HALVINGS):
+            try:  # exponential steps first (accurate), the fallbacks in the shortest only
+                return chunk, self._partial(runtime, x, u, d, chunk,
+                                            fallback=k == MAX_HALVINGS - 1)
             except PlantError:
                 chunk /= 2
         raise PlantError(f"integration failed at t = {self.time:g} s in mode {runtime.name!r} "
