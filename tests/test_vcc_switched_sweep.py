@@ -59,7 +59,7 @@ def check(charge, T_ca, run, stop, restart):
     assert y[-1, PE] == pytest.approx(y[k_run, PE], rel=0.02)
     releases = [t for t, a, b in sim.events if "/" in a and HAS_SUPERHEATED[split(a)[1]]
                 and not HAS_SUPERHEATED[split(b)[1]]]
-    assert any(run <= t < run + 1.0 for t in releases), sim.events  # at the release
+    assert any(abs(t - run) < 1e-6 for t in releases), sim.events  # at the release
     assert np.abs(y[:, CHARGE] / y[0, CHARGE] - 1).max() < 1e-9
 
 

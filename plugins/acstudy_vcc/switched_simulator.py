@@ -51,8 +51,7 @@ import numpy as np
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import ScaledPhi, phi_products
-from acstudy_vcc.simulator import (ExponentialSimulator, accepted, disturbance_views,
-                                   parameter_inputs)
+from acstudy_vcc.simulator import ExponentialSimulator, accepted, disturbance_views
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
@@ -86,8 +85,12 @@ class ModeIntegrator(ExponentialSimulator):
     def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ScaledPhi(hL)(1.0) or phi_products(hL)
 
-    def reset(self, point: OperatingPoint) -> None:
+    def reset(self, point: OperatingPoint, charge: float | None = None) -> None:
+        """``ExponentialSimulator.reset``; ``charge`` (kg): the charge its samples are projected
+        onto (the run's, so that no drift accumulates over switches), else the point's."""
         super().reset(point)
+        if charge is not None:
+            self._step.inputs[6][0] = self._project.inputs[1][0] = charge
         self._guarded = False
 
     def _try(self, inputs, disturbances) -> bool:
@@ -110,17 +113,15 @@ class PartialSteps:
     """Steps of any length tau from one state x0 (event location, the rest of a sample): the
     mode's compiled exponential step time-scaled by sigma = tau / step_time, with h L taken once
     at x0 and its phi products for each sigma from one eigendecomposition (``ScaledPhi``); the
-    charge projected onto that of x0. ``step`` returns None where the step fails (its rate above
+    charge projected onto the given one (the run's). ``step`` returns None where the step fails (its rate above
     ``simulator.FAILED_RATE``, a non-finite state, or eigenvectors too ill-conditioned).
     ``parameters``: the plant's theta (module docstring)."""
 
     def __init__(self, functions: dict[str, NumericFunction], step_time: float,
                  parameters: Sequence[float] = ()):
         self._jacobian, self._step = functions["rate_jacobian"], functions["exponential_step"]
-        self._charge = functions["charge"]
         self._d_jacobian, self._d_step = disturbance_views(
             parameters, ((self._jacobian, 2), (self._step, 2)))
-        parameter_inputs(parameters, ((self._charge, 1),))
         self._step_time = step_time
         self._start: tuple | None = None
         self._phi: ScaledPhi | None = None
@@ -130,8 +131,9 @@ class PartialSteps:
         return self._start is not None and all(np.array_equal(a, b) for a, b in
                                                zip(self._start, (x0, u, ds[:-1])))
 
-    def step(self, x0, u, ds, tau: float) -> np.ndarray | None:
-        """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here)."""
+    def step(self, x0, u, ds, tau: float, charge: float) -> np.ndarray | None:
+        """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here), projected
+        onto ``charge`` (kg)."""
         if not self._started(x0, u, ds):
             f = self._jacobian
             f.inputs[0][:], f.inputs[1][:], self._d_jacobian[:] = x0, u, ds
@@ -140,10 +142,6 @@ class PartialSteps:
             n = len(x0)
             self._hL = f.outputs[0].reshape(n, n, order="F").copy()
             self._phi = ScaledPhi(self._hL)
-            c = self._charge
-            c.inputs[0][:] = x0
-            c()
-            self._step.inputs[6][0] = c.outputs[0][0]
             self._start = (np.array(x0, float), np.array(u, float), np.array(ds[:-1], float))
         sigma = tau / self._step_time
         phi = self._phi(sigma)
@@ -151,6 +149,7 @@ class PartialSteps:
             return None
         ins = self._step.inputs
         ins[0][:], ins[1][:], self._d_step[:] = x0, u, ds
+        ins[6][0] = charge
         self._d_step[-1] = sigma
         ins[3][:] = (sigma * self._hL).ravel(order="F")
         ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
@@ -268,6 +267,7 @@ class SwitchedSimulator:
         self._thermostat = thermostat
         self._stopped_opening = stopped_opening
         self._stored0 = 0.0
+        self._charge = 0.0
         self._flows = np.zeros(4)  # J: Q_e_air, Q_c_air, W_c, throughput
         self.mode = MODES[0]
         self.clutch = 1.0
@@ -290,7 +290,9 @@ class SwitchedSimulator:
         self.clutch = 1.0
         self._x = np.array(point.state, float)
         self._u, self._d = np.array(point.inputs, float), np.array(point.disturbances, float)
-        self._runtime(self.mode).main.reset(point)
+        main = self._runtime(self.mode).main
+        main.reset(point)
+        self._charge = main.charge  # kg: every step of the run is projected onto it
         self.time, self._switches, self._last_switch = 0.0, 0, -1.0
         self._vanished[:] = -math.inf
         self.events = []
@@ -354,14 +356,14 @@ class SwitchedSimulator:
         where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError; without
         ``fallback`` PlantError at once)."""
         try:
-            y = runtime.partial.step(x, u, self._ds(d, 1.0), tau)
+            y = runtime.partial.step(x, u, self._ds(d, 1.0), tau, self._charge)
         except RuntimeError:
             y = None
         if y is not None:
             return y
         if not fallback:
             raise PlantError("the exponential partial step failed", state=np.array(x, float))
-        runtime.probe.reset(_state_point(self.signals, x))
+        runtime.probe.reset(_state_point(self.signals, x), self._charge)
         _advance(runtime.probe, u, self._ds(d, tau / self._step_time))
         return runtime.probe.state
 
@@ -523,7 +525,7 @@ class SwitchedSimulator:
                 raise PlantError(f"more than {MAX_SWITCHES_PER_SAMPLE} mode switches within the "
                                  f"sample at t = {self.time:g} s (chattering)", time=self.time,
                                  state=x.copy())
-        self._runtime(self.mode).main.reset(_state_point(self.signals, x))
+        self._runtime(self.mode).main.reset(_state_point(self.signals, x), self._charge)
         return x
 
     def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
