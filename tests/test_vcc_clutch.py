@@ -140,8 +140,8 @@ CONDENSER_TARGETS = {"subcooled": ("saturated-inlet", "two-phase-outlet"),
 def test_every_condenser_map_keeps_charge_and_wall_energy(plant, shutdown, startup, condenser):
     """Every condenser switch out of ``condenser`` from the last state of a run in that mode
     (the shut-down run; the start-up run for the two-phase outlet), i.e. near the switching
-    surfaces: the charge kept to 1e-12, the pressures and the evaporator unchanged, the condenser
-    wall energy sum zeta_k Tw_k kept."""
+    surfaces: the charge and the refrigerant's energy kept to 1e-12, the evaporator unchanged,
+    the condenser wall energy sum zeta_k Tw_k kept."""
     _, (_, _, modes, sim) = startup if condenser == "two-phase-outlet" else shutdown
     source, x = [(m, x) for m, x in zip(modes, sim.history) if split(m)[1] == condenser][-1]
     evaporator = split(source)[0]
@@ -149,7 +149,9 @@ def test_every_condenser_map_keeps_charge_and_wall_energy(plant, shutdown, start
         target = f"{evaporator}/{target_condenser}"
         y = plant.switch_map(source, target, x)
         assert plant.charge(y, target) == pytest.approx(plant.charge(x, source), rel=1e-12)
-        assert y[1] == x[1] and y[7] == x[7] and np.array_equal(y[:5], x[:5])
+        energy = [plant.maps.storages(m, s)[1] for m, s in ((source, x), (target, y))]
+        assert energy[1] == pytest.approx(energy[0], rel=1e-12)  # the refrigerant's energy
+        assert np.array_equal(y[:5], x[:5]) and abs(y[7] - x[7]) < 1e3  # pc: a rearrangement
         assert _wall(y, target_condenser) == pytest.approx(_wall(x, condenser), rel=1e-12)
 
 

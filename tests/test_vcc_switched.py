@@ -83,7 +83,7 @@ def test_floods_and_recovers_both_ways(flooding):
     assert y[-1, SH] > 1.0 and 1 - states[-1, 0] > ZETA_ON
 
 
-def test_reset_maps_keep_charge_pressure_and_wall_energy(plant, flooding):
+def test_reset_maps_keep_charge_energy_and_wall_energy(plant, flooding):
     states, _, _, modes, sim = flooding
     k_sh = modes.index(FL_SC) - 1          # last superheated sample before flooding
     k_fl = len(modes) - 1 - modes[::-1].index(FL_SC)  # last flooded sample
@@ -91,7 +91,10 @@ def test_reset_maps_keep_charge_pressure_and_wall_energy(plant, flooding):
         y = plant.switch_map(source, target, x)
         m_before, m_after = plant.charge(x, source), plant.charge(y, target)
         assert abs(m_after - m_before) / m_before < 1e-12
-        assert y[1] == x[1] and np.array_equal(y[5:], x[5:])  # pe and the condenser
+        u_before, u_after = plant.maps.storages(source, x)[1], plant.maps.storages(target, y)[1]
+        assert abs(u_after - u_before) < 1e-12 * abs(u_before)  # the refrigerant's energy
+        assert np.array_equal(y[5:], x[5:])  # the condenser; pe moves by a few Pa at most
+        assert abs(y[1] - x[1]) < 100.0
         wall = (lambda s: s[0] * s[3] + (1 - s[0]) * s[4])
         assert wall(y) == pytest.approx(wall(x), rel=1e-12)
 
