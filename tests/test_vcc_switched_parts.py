@@ -112,3 +112,16 @@ def test_scaled_phi_products_match_the_block_exponential():
         got, want = phi(s), phi_products(s * A)
         for g, w in zip(got, want):
             np.testing.assert_allclose(g, w, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
+
+
+def test_first_law_metric_reads_the_residual_and_the_throughput():
+    from acstudy import RunTrace
+    from acstudy_vcc.switched_audit import FirstLawParams, first_law
+    t = np.arange(4) * 0.1
+    columns = {"internal/plant.first_law_residual": np.array([0.0, -2.0, 1.0, 0.5]),
+               "internal/plant.energy_throughput": np.array([0.0, 1e3, 2e3, 4e3])}
+    trace = RunTrace(t, columns, {}, (), (), (), 0.1)
+    residual, relative = first_law(FirstLawParams())(trace)
+    assert (residual.metric, residual.value) == ("first_law_residual", 0.5)
+    assert (relative.metric, relative.value) == ("first_law_relative", 2.0 / 4e3)
+    assert first_law(FirstLawParams())(RunTrace(t, {}, {}, (), (), (), 0.1)) == []

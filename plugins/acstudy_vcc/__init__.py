@@ -42,6 +42,14 @@ def acstudy_register_plants(register):
 
 
 @hookimpl
+def acstudy_register_metrics(register):
+    register("first_law", "acstudy_vcc.switched_audit:first_law",
+             params="acstudy_vcc.switched_audit:FirstLawParams",
+             summary="vcc-switched: first-law residual (stored energy change minus the "
+                     "integrated heat and work), J and relative to the energy throughput")
+
+
+@hookimpl
 def acstudy_register_signals(register):
     register("sc03-compressor-speed", "acstudy_vcc.sc03:compressor_speed_source",
              params="acstudy_vcc.sc03:CompressorSpeedParams",
