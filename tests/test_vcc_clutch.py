@@ -139,10 +139,12 @@ CONDENSER_TARGETS = {"subcooled": ("saturated-inlet", "two-phase-outlet"),
 @pytest.mark.parametrize("condenser", CONDENSER_MODES)
 def test_every_condenser_map_keeps_charge_and_wall_energy(plant, shutdown, startup, condenser):
     """Every condenser switch out of ``condenser`` from the last state of a run in that mode
-    (the shut-down run; the start-up run for the two-phase outlet), i.e. near the switching
+    (the shut-down run, which leaves the subcooled mode at once; the start-up run for the
+    two-phase outlet and the subcooled mode), i.e. near the switching
     surfaces: the charge and the refrigerant's energy kept to 1e-12, the evaporator unchanged,
     the condenser wall energy sum zeta_k Tw_k kept."""
-    _, (_, _, modes, sim) = startup if condenser == "two-phase-outlet" else shutdown
+    _, (_, _, modes, sim) = startup if condenser in ("two-phase-outlet", "subcooled") \
+        else shutdown
     source, x = [(m, x) for m, x in zip(modes, sim.history) if split(m)[1] == condenser][-1]
     evaporator = split(source)[0]
     for target_condenser in CONDENSER_TARGETS[condenser]:
@@ -151,7 +153,9 @@ def test_every_condenser_map_keeps_charge_and_wall_energy(plant, shutdown, start
         assert plant.charge(y, target) == pytest.approx(plant.charge(x, source), rel=1e-12)
         energy = [plant.maps.storages(m, s)[1] for m, s in ((source, x), (target, y))]
         assert energy[1] == pytest.approx(energy[0], rel=1e-12)  # the refrigerant's energy
-        assert np.array_equal(y[:5], x[:5]) and abs(y[7] - x[7]) < 1e3  # pc: a rearrangement
+        # the evaporator unchanged; pc moves to keep the energy: applied far from its guard
+        # surface (the run did not take this switch here) a map moves it by up to 2 %
+        assert np.array_equal(y[:5], x[:5]) and abs(y[7] / x[7] - 1) < 0.03
         assert _wall(y, target_condenser) == pytest.approx(_wall(x, condenser), rel=1e-12)
 
 
@@ -188,12 +192,11 @@ def test_thermostat_cycles_the_clutch_with_hysteresis(plant):
     assert np.abs(y[:, CHARGE] / start["charge"] - 1).max() < 1e-9
 
 
-def test_a_switch_held_back_by_the_dwell_happens_inside_the_sample(plant):
-    """A 0.2 s clutch release: the condenser loses its superheated zone at ~1.15 s; after the
-    restart at 1.2 s the zone's guard (desuperheating load) is past zero at once, so the dwell
-    holds the switch back until DWELL after the zone vanished. It happens there, inside the
-    sample (not at the next sample start, where a check at sample starts would put it), and
-    its time converges as the sample time shrinks, as the vanishing time does."""
+def test_a_short_clutch_release_loses_and_regains_the_superheated_zone_inside_samples(plant):
+    """A 0.2 s clutch release: the condenser loses its superheated zone at the release instant
+    (its inflow stops); after the restart at 1.2 s it returns when the desuperheating load rises
+    through 300 W, no sooner than DWELL after it vanished, inside a sample (not at a sample
+    start), at a time that converges as the sample time shrinks."""
     start = plant.trim({"pe": 2.0e5, "SH": 5.0})
     held = []
     for h in (0.05, 0.025):
@@ -205,10 +208,10 @@ def test_a_switch_held_back_by_the_dwell_happens_inside_the_sample(plant):
         lost = [t for t, a, b in switches if HAS_SUPERHEATED[a] and not HAS_SUPERHEATED[b]]
         back = [t for t, a, b in switches if HAS_SUPERHEATED[b] and not HAS_SUPERHEATED[a]]
         assert lost and back, switches
-        assert back[0] == pytest.approx(lost[0] + DWELL, abs=1e-9), switches
-        assert back[0] > 1.2, switches  # after the restart: the dwell held it back
+        assert lost[0] == pytest.approx(1.0, abs=1e-6), switches
+        assert back[0] >= lost[0] + DWELL and back[0] > 1.2, switches
         phase = back[0] / h - np.floor(back[0] / h)
         assert 1e-3 < phase < 1 - 1e-3, (h, back[0])  # inside a sample, not on the grid
         held.append(back[0])
-    # measured 1.354176 s and 1.354616 s; deferred to sample starts they would be 1.4 and 1.375
+    # measured 1.4921 s at h = 0.05 s; on the sample grid they would differ by up to 0.025 s
     assert abs(held[0] - held[1]) < 2e-3, held

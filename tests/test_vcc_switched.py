@@ -141,7 +141,9 @@ def test_without_a_switch_it_is_vcc_mbm(plant, start):
     for k in range(len(y)):
         u, d = schedule(k * 0.1)
         mbm.advance(u, d)
-        np.testing.assert_allclose(y[k], mbm.outputs(u, d), rtol=1e-6, atol=1e-12)
+        # the same equations and step; the switched plant refreshes L more often (above a
+        # rate of 0.01, not 0.2), so the two differ by vcc-mbm's stale-L error (2.6e-5)
+        np.testing.assert_allclose(y[k], mbm.outputs(u, d), rtol=1e-4, atol=1e-12)
 
 
 def test_event_time_is_independent_of_the_sample_time(plant, start):

@@ -92,6 +92,8 @@ class ResetMaps:
         self._polish(source, target, x, y, unknown)
         if c0 != c1:
             _keep_wall_energy(c0, c1, y, walls)
+        if e1 == "superheated" and e0 != e1:  # the polished zeta_e1: the two-phase wall
+            y[TWE1] = (x[TWE1] - (1.0 - y[ZE1]) * y[TWE2]) / y[ZE1]  # takes the rest
         return y
 
     def _evaporator(self, target: str, source: str, y, u, ds) -> int:
