@@ -5,8 +5,9 @@ The scenario is ``studies/startup-shutdown.toml`` shortened: soaked at 30 C (bot
 the clutch engages at 0 s (1500 rpm, valve 45 %), releases at 120 s, engages again at 300 s; 420
 s at 0.1 s samples. Each variant scales one threshold by 2 or 0.5 (the hysteresis lengths
 ``ZETA_OFF``/``ZETA_ON`` 0.01/0.03 together, the superheated zone's ``DESUPERHEAT_ON`` 300 W, the
-``DWELL`` 0.2 s) in its own process (the guards are compiled into the mode libraries: a variant
-compiles its own, about 10 min on a fresh machine). Outcomes:
+``DWELL`` 0.2 s) in its own process. The guards are compiled into the mode libraries, so the
+variants that scale a guard's threshold run uncompiled (CasADi's virtual machine: the same
+values, a few minutes each) rather than compile ten libraries each. Outcomes:
 
 - the switch times: the evaporator's first flooding after the release and its recovery after
   each engagement, the condenser's subcooled zone back after each engagement (s after the
@@ -52,8 +53,10 @@ def outcomes(factors: dict[str, float]) -> dict[str, float]:
     """The outcomes (module docstring) of one variant, in this process."""
     _scaled(factors)
     from acstudy_vcc.switched_modes import split
+    from acstudy_vcc.switched_parameters import SwitchedParams
     from acstudy_vcc.switched_plant import make_switched
-    plant = make_switched()
+    compiled = set(factors) <= {"DWELL"}  # the other thresholds are in the compiled guards
+    plant = make_switched(SwitchedParams(simulation={"compile": compiled}))
     soak = plant.trim({"Nc": 0.0, "alpha": 45.0}, {"T_ea_in": 303.15, "T_ca_in": 303.15})
     sim = plant.simulator(0.1)
     sim.reset(soak)

@@ -213,8 +213,10 @@ def test_a_switched_variant_runs_on_the_shared_code_and_keeps_its_charge(plant, 
         u = start.inputs * np.array([1 + 0.05 * math.sin(0.21 * k), 1.0])
         sim.advance(u, start.disturbances)
         reference.advance(u, start.disturbances)
+        # vcc-switched refreshes L above a rate of 0.01 (vcc-mbm: 0.2): vcc-mbm's stale-L
+        # error apart (1.3e-5), the same
         np.testing.assert_allclose(sim.outputs(u, start.disturbances),
-                                   reference.outputs(u, start.disturbances), rtol=1e-6,
+                                   reference.outputs(u, start.disturbances), rtol=1e-4,
                                    atol=1e-12)
     assert sim.mode == RUNNING and not sim.events
     assert variant.charge(sim.state) == pytest.approx(0.14, rel=1e-12)
