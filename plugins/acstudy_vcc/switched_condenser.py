@@ -27,10 +27,7 @@ Guards (crossing 0 upward = the zone must appear or vanish), with hysteresis:
   zone (its energy kept by the reset map), which carries its own enthalpy state (pc and
   h_co); appears when the desuperheating load rises through ``DESUPERHEAT_ON`` (W), zero with
   the compressor stopped;
-- subcooled zone: vanishes when zeta_c3 falls through ``ZETA_OFF`` or the outlet enthalpy h_co
-  rises through h_f (a closed valve holds the liquid while the stopped condenser's pressure
-  falls below its saturation pressure: liquid above saturation would leave its table and
-  flash); appears when the subcooled
+- subcooled zone: vanishes when zeta_c3 falls through ``ZETA_OFF``; appears when the subcooled
   length holding the same mass, zeta_c3_eq = L_tp (rho_tp(1->x_co) - rho_tp(1->0)) /
   (rho_3 - rho_tp(1->0)), rises through ``ZETA_ON`` (L_tp the two-phase length, rho_3 the
   liquid density at (h_f + h_co)/2). As in the evaporator, x_co is then slightly below 0: the
@@ -61,7 +58,7 @@ VAPOUR_BAND = 0.002    # half-width of the hysteresis in x_co about 1 (two-phase
 DESUPERHEAT_ON = 300.0  # W: desuperheating load above which the superheated zone appears
 DESUPERHEAT_OFF = 100.0  # W: desuperheating load below which it vanishes (compressor stopped)
 NEW_ZONE = 0.03        # length of a superheated zone when it appears, -
-DISCHARGE_SCALE = 1e3  # J/kg: the guards on a saturated discharge or outlet, per unit
+DISCHARGE_SCALE = 1e3  # J/kg: the superheated zone's guard on a saturated discharge, per unit
 
 
 def condenser_mode(superheated: bool, subcooled: bool) -> str:
@@ -235,8 +232,7 @@ def condenser_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, inl
         sh = ca.fmax(ca.fmax(ZETA_OFF - z1, (hg - inlet_enthalpy) / DISCHARGE_SCALE),
                      1 - load / DESUPERHEAT_OFF) \
             if HAS_SUPERHEATED[mode] else load / DESUPERHEAT_ON - 1
-        sc = ca.fmax(ZETA_OFF - z3, (h_co - hf) / DISCHARGE_SCALE) if HAS_SUBCOOLED[mode] \
-            else subcooled_length - ZETA_ON
+        sc = ZETA_OFF - z3 if HAS_SUBCOOLED[mode] else subcooled_length - ZETA_ON
         vapour = x_co - 1 - VAPOUR_BAND if mode == "two-phase" else ca.MX(-1.0)
         return [sh, sc, vapour]
 
