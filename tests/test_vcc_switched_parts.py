@@ -17,15 +17,15 @@ from acstudy_vcc.switched_valve import DP_LINEAR, valve_mass_flow
 RHO, ALPHA, PC = 1150.0, 40.0, 12e5
 
 
-def _flow(law):
+def _flow(law, **reverse):
     pe = ca.MX.sym("pe")
     m = law(ValveParams(), inlet_density=RHO, inlet_pressure=PC, outlet_pressure=pe,
-            opening_percent=ALPHA)
+            opening_percent=ALPHA, **reverse)
     return ca.Function("m", [pe], [m, ca.jacobian(m, pe)])
 
 
 def test_valve_is_the_orifice_above_the_linear_band_and_smooth_through_zero():
-    smooth, plain = _flow(valve_mass_flow), _flow(orifice)
+    smooth, plain = _flow(valve_mass_flow, reverse_density=RHO), _flow(orifice)
     for dp in (DP_LINEAR, 2 * DP_LINEAR, 1e5, 11e5):
         assert float(smooth(PC - dp)[0]) == float(plain(PC - dp)[0])  # bit-identical
     gain = 0.8 * ALPHA / 100 * 1.6e-6 * np.sqrt(2 * RHO)  # C_d A sqrt(2 rho), kg/s/sqrt(Pa)
@@ -43,6 +43,32 @@ def test_valve_is_the_orifice_above_the_linear_band_and_smooth_through_zero():
         assert float(inside[0]) == pytest.approx(float(outside[0]), rel=1e-8)
         assert float(inside[1]) == pytest.approx(float(outside[1]), rel=1e-6)
     assert -float(smooth(PC)[1]) == pytest.approx(1.25 * gain / np.sqrt(DP_LINEAR), rel=1e-12)
+
+
+def test_a_reverse_valve_flow_takes_the_evaporator_sides_density():
+    """pe > pc: the orifice law with the evaporator side's (upstream) density, the condenser
+    outlet's unused; forward flow does not depend on the evaporator side's."""
+    rho_evaporator = 300.0
+    smooth = _flow(valve_mass_flow, reverse_density=rho_evaporator)
+    area = 0.8 * ALPHA / 100 * 1.6e-6
+    for dp in (-3e4, -DP_LINEAR):
+        assert float(smooth(PC - dp)[0]) == pytest.approx(
+            -area * np.sqrt(2 * rho_evaporator * -dp), rel=1e-12)
+    forward = _flow(valve_mass_flow, reverse_density=1.0)
+    for dp in (5e3, 3e4):
+        assert float(smooth(PC - dp)[0]) == float(forward(PC - dp)[0]) > 0
+    # inside the band the cubic takes the upstream density on each side (continuous at 0)
+    assert float(smooth(PC + 5e3)[0]) == pytest.approx(
+        -area * np.sqrt(2 * rho_evaporator * DP_LINEAR) * (5 * 0.5 - 0.5 ** 3) / 4, rel=1e-12)
+
+
+def test_valve_at_stop_parameter():
+    assert SwitchedParams().stopped_opening(40.0) == 40.0  # hold
+    assert SwitchedParams(valve_at_stop="close").stopped_opening(40.0) == 0.0
+    assert SwitchedParams(valve_at_stop=12.5).stopped_opening(40.0) == 12.5
+    for bad in ("shut", 120.0):
+        with pytest.raises(ValidationError, match="valve_at_stop"):
+            SwitchedParams(valve_at_stop=bad)
 
 
 @pytest.mark.parametrize("x_in, dx", [(0.3, 0.0), (0.3, 1e-7), (0.95, -1e-5), (0.02, 4e-4),
@@ -86,3 +112,16 @@ def test_scaled_phi_products_match_the_block_exponential():
         got, want = phi(s), phi_products(s * A)
         for g, w in zip(got, want):
             np.testing.assert_allclose(g, w, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
+
+
+def test_first_law_metric_reads_the_residual_and_the_throughput():
+    from acstudy import RunTrace
+    from acstudy_vcc.switched_audit import FirstLawParams, first_law
+    t = np.arange(4) * 0.1
+    columns = {"internal/plant.first_law_residual": np.array([0.0, -2.0, 1.0, 0.5]),
+               "internal/plant.energy_throughput": np.array([0.0, 1e3, 2e3, 4e3])}
+    trace = RunTrace(t, columns, {}, (), (), (), 0.1)
+    residual, relative = first_law(FirstLawParams())(trace)
+    assert (residual.metric, residual.value) == ("first_law_residual", 0.5)
+    assert (relative.metric, relative.value) == ("first_law_relative", 2.0 / 4e3)
+    assert first_law(FirstLawParams())(RunTrace(t, {}, {}, (), (), (), 0.1)) == []

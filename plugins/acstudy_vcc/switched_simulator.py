@@ -27,6 +27,15 @@ the dwell's end, inside the sample.
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
 
+Valve at a stop: while the compressor is stopped (clutch released or Nc = 0) the valve takes
+``stopped_opening(commanded)`` (the plant's ``valve_at_stop``), from the instant of the stop.
+
+First law: every integrated piece of the run (a sample, a partial step up to an event) adds the
+trapezoidal integral of the heat from the air and the compressor work (the mode's ``audit`` at
+its two ends); the first-law residual is the change of the stored energy (refrigerant and
+walls) minus those integrals. The integrator and the charge projection leave a small residual
+in fast transients; a reset map that did not keep the energy would leave its jump.
+
 Varying parameters: the compiled functions take d_s = [d; clutch; sigma; theta]; the
 integrators, partial steps and mode runtimes are given theta once (``parameters``) and written
 [d; clutch; sigma] per call, as ``simulator.ExponentialSimulator``.
@@ -42,8 +51,7 @@ import numpy as np
 from acstudy import OperatingPoint, PlantError, PlantSignals
 from acstudy.codegen import NumericFunction
 from acstudy_vcc.integrator import ScaledPhi, phi_products
-from acstudy_vcc.simulator import (ExponentialSimulator, accepted, disturbance_views,
-                                   parameter_inputs)
+from acstudy_vcc.simulator import ExponentialSimulator, accepted, disturbance_views
 from acstudy_vcc.switched_condenser import (CONDENSER_MODES, HAS_SUBCOOLED, HAS_SUPERHEATED,
                                             condenser_mode)
 from acstudy_vcc.switched_evaporator import EVAPORATOR_MODES
@@ -56,31 +64,44 @@ MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample ti
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
+STALE_RATE = 0.01             # refresh L when the step's rate exceeds this (simulator's: 0.2)
 
 
 class ModeIntegrator(ExponentialSimulator):
     """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
     eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
     the block exponential where the eigenvectors are ill-conditioned), and whose compiled step
-    also gives the mode's guards at its end state (``guards``: no further call per sample)."""
+    also gives the mode's guards at its end state (``guards``: no further call per sample).
+    L is refreshed when the step's rate exceeds ``STALE_RATE`` (tighter than the simulator's:
+    the stale L of a stopped system's slow transients left about 1e-3 of the step's change in
+    its pressures, and a first-law residual of tens of J per 100 s); ``robust``: the SDIRK3
+    fallback (off for the main integrator, whose failed samples are split into exponential
+    steps instead: the SDIRK3 step over a whole sample of a restart left ~500 J)."""
 
     _guarded = False
+    robust = True  # the SDIRK3 fallback (the main integrator's failed samples are split instead)
 
     @staticmethod
     def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ScaledPhi(hL)(1.0) or phi_products(hL)
 
-    def reset(self, point: OperatingPoint) -> None:
+    def reset(self, point: OperatingPoint, charge: float | None = None) -> None:
+        """``ExponentialSimulator.reset``; ``charge`` (kg): the charge its samples are projected
+        onto (the run's, so that no drift accumulates over switches), else the point's."""
         super().reset(point)
+        if charge is not None:
+            self._step.inputs[6][0] = self._project.inputs[1][0] = charge
         self._guarded = False
 
     def _try(self, inputs, disturbances) -> bool:
         self._guarded = super()._try(inputs, disturbances)
+        if self._guarded and self._step.outputs[2][0] > STALE_RATE:
+            self._stale = True
         return self._guarded
 
     def _try_robust(self, inputs, disturbances) -> bool:
         self._guarded = False
-        return super()._try_robust(inputs, disturbances)
+        return self.robust and super()._try_robust(inputs, disturbances)
 
     def guards(self) -> list[float] | None:
         """The mode's guards at the state (``ModeRuntime.guard``) where the last sample ended
@@ -92,17 +113,15 @@ class PartialSteps:
     """Steps of any length tau from one state x0 (event location, the rest of a sample): the
     mode's compiled exponential step time-scaled by sigma = tau / step_time, with h L taken once
     at x0 and its phi products for each sigma from one eigendecomposition (``ScaledPhi``); the
-    charge projected onto that of x0. ``step`` returns None where the step fails (its rate above
+    charge projected onto the given one (the run's). ``step`` returns None where the step fails (its rate above
     ``simulator.FAILED_RATE``, a non-finite state, or eigenvectors too ill-conditioned).
     ``parameters``: the plant's theta (module docstring)."""
 
     def __init__(self, functions: dict[str, NumericFunction], step_time: float,
                  parameters: Sequence[float] = ()):
         self._jacobian, self._step = functions["rate_jacobian"], functions["exponential_step"]
-        self._charge = functions["charge"]
         self._d_jacobian, self._d_step = disturbance_views(
             parameters, ((self._jacobian, 2), (self._step, 2)))
-        parameter_inputs(parameters, ((self._charge, 1),))
         self._step_time = step_time
         self._start: tuple | None = None
         self._phi: ScaledPhi | None = None
@@ -112,8 +131,9 @@ class PartialSteps:
         return self._start is not None and all(np.array_equal(a, b) for a, b in
                                                zip(self._start, (x0, u, ds[:-1])))
 
-    def step(self, x0, u, ds, tau: float) -> np.ndarray | None:
-        """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here)."""
+    def step(self, x0, u, ds, tau: float, charge: float) -> np.ndarray | None:
+        """x(tau) from x0 (``ds`` = [d; clutch; sigma], its sigma replaced here), projected
+        onto ``charge`` (kg)."""
         if not self._started(x0, u, ds):
             f = self._jacobian
             f.inputs[0][:], f.inputs[1][:], self._d_jacobian[:] = x0, u, ds
@@ -122,10 +142,6 @@ class PartialSteps:
             n = len(x0)
             self._hL = f.outputs[0].reshape(n, n, order="F").copy()
             self._phi = ScaledPhi(self._hL)
-            c = self._charge
-            c.inputs[0][:] = x0
-            c()
-            self._step.inputs[6][0] = c.outputs[0][0]
             self._start = (np.array(x0, float), np.array(u, float), np.array(ds[:-1], float))
         sigma = tau / self._step_time
         phi = self._phi(sigma)
@@ -133,6 +149,7 @@ class PartialSteps:
             return None
         ins = self._step.inputs
         ins[0][:], ins[1][:], self._d_step[:] = x0, u, ds
+        ins[6][0] = charge
         self._d_step[-1] = sigma
         ins[3][:] = (sigma * self._hL).ravel(order="F")
         ins[4][:], ins[5][:] = phi[0].ravel(order="F"), phi[1].ravel(order="F")
@@ -150,12 +167,13 @@ class ModeRuntime:
                  partial: PartialSteps, functions: dict[str, NumericFunction],
                  parameters: Sequence[float] = ()):
         self.name, self.main, self.probe, self.partial = name, main, probe, partial
+        main.robust = False  # a failed sample is split into exponential steps (``_located``)
         self._guard, self._internals = functions["guard"], functions["internals"]
-        self._rate = functions["state_rate"]
+        self._rate, self._audit = functions["state_rate"], functions["audit"]
         self._heads = dict(zip(
-            ("guard", "internals", "state_rate"),
+            ("guard", "internals", "state_rate", "audit"),
             disturbance_views(parameters, ((self._guard, 2), (self._internals, 2),
-                                           (self._rate, 2)))))
+                                           (self._rate, 2), (self._audit, 2)))))
 
     def _eval(self, f: NumericFunction, x, u, ds) -> np.ndarray:
         f.inputs[0][:], f.inputs[1][:], self._heads[f.name][:] = x, u, ds
@@ -172,6 +190,10 @@ class ModeRuntime:
 
     def internals(self, x, u, ds) -> np.ndarray:
         return self._eval(self._internals, x, u, ds).copy()
+
+    def audit(self, x, u, ds) -> np.ndarray:
+        """[E_refrigerant J, E_wall J, Q_e_air W, Q_c_air W, W_c W] (``switched_modes.AUDIT``)."""
+        return self._eval(self._audit, x, u, ds).copy()
 
 
 def _advance(integrator: ExponentialSimulator, u, ds) -> None:
@@ -229,19 +251,24 @@ class SwitchedSimulator:
 
     ``runtime(mode)`` gives a mode's ``ModeRuntime`` (built on first use); ``switch_map(from,
     to, x, u, d_s) -> x'`` is the plant's reset map; ``thermostat`` None or (off_below,
-    on_above) in K. ``events`` lists every switch of the run as (time s, from, to), modes or
+    on_above) in K; ``stopped_opening(alpha) -> %`` the valve while the compressor is stopped. ``events`` lists every switch of the run as (time s, from, to), modes or
     "clutch engaged" / "clutch released". ``dense_hits`` / ``dense_misses`` count the
     crossings located on the dense output alone / refined by further steps.
     """
 
     def __init__(self, signals: PlantSignals, runtime, sample_time: float, step_time: float,
-                 switch_map, thermostat: tuple[float, float] | None = None):
+                 switch_map, thermostat: tuple[float, float] | None = None,
+                 stopped_opening=lambda alpha: alpha):
         self.signals = signals
         self.sample_time = float(sample_time)
         self._step_time = float(step_time)
         self._runtime = runtime
         self._map = switch_map
         self._thermostat = thermostat
+        self._stopped_opening = stopped_opening
+        self._stored0 = 0.0
+        self._charge = 0.0
+        self._flows = np.zeros(4)  # J: Q_e_air, Q_c_air, W_c, throughput
         self.mode = MODES[0]
         self.clutch = 1.0
         self.time = 0.0
@@ -263,11 +290,33 @@ class SwitchedSimulator:
         self.clutch = 1.0
         self._x = np.array(point.state, float)
         self._u, self._d = np.array(point.inputs, float), np.array(point.disturbances, float)
-        self._runtime(self.mode).main.reset(point)
+        main = self._runtime(self.mode).main
+        main.reset(point)
+        self._charge = main.charge  # kg: every step of the run is projected onto it
         self.time, self._switches, self._last_switch = 0.0, 0, -1.0
         self._vanished[:] = -math.inf
         self.events = []
         self.dense_hits = self.dense_misses = 0
+        audit = self._runtime(self.mode).audit(self._x, self._applied(self._u),
+                                               self._ds(self._d, 1.0))
+        self._stored0 = float(audit[0] + audit[1])
+        self._flows[:] = 0.0
+
+    def _applied(self, u) -> np.ndarray:
+        """The inputs the plant sees: the valve at ``stopped_opening`` while the compressor is
+        stopped."""
+        if self.clutch and u[0] > 0:
+            return u
+        applied = np.array(u, float)
+        applied[1] = self._stopped_opening(float(u[1]))
+        return applied
+
+    def _integrated(self, runtime: ModeRuntime, xa, xb, u, d, dt: float) -> None:
+        """Add the trapezoidal integrals of the heat and work flows over x_a -> x_b (dt s)."""
+        ds = self._ds(d, 1.0)
+        fa, fb = runtime.audit(xa, u, ds)[2:], runtime.audit(xb, u, ds)[2:]
+        self._flows[:3] += 0.5 * dt * (fa + fb)
+        self._flows[3] += 0.5 * dt * float(np.abs(fa).sum() + np.abs(fb).sum())
 
     def _ds(self, d, sigma: float) -> np.ndarray:
         """[d; clutch; sigma] (a reused buffer: the compiled functions copy their inputs)."""
@@ -301,16 +350,20 @@ class SwitchedSimulator:
         """The mode's guards at x at time t (``_masked``)."""
         return np.array(self._masked(runtime.guard(x, u, self._ds(d, 1.0)).tolist(), t))
 
-    def _partial(self, runtime: ModeRuntime, x, u, d, tau: float) -> np.ndarray:
+    def _partial(self, runtime: ModeRuntime, x, u, d, tau: float,
+                 fallback: bool = True) -> np.ndarray:
         """x(tau) from x by one time-scaled step of the mode's integrator (``PartialSteps``;
-        where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError)."""
+        where that fails, the integrator's own fallbacks: fresh L, SDIRK3, PlantError; without
+        ``fallback`` PlantError at once)."""
         try:
-            y = runtime.partial.step(x, u, self._ds(d, 1.0), tau)
+            y = runtime.partial.step(x, u, self._ds(d, 1.0), tau, self._charge)
         except RuntimeError:
             y = None
         if y is not None:
             return y
-        runtime.probe.reset(_state_point(self.signals, x))
+        if not fallback:
+            raise PlantError("the exponential partial step failed", state=np.array(x, float))
+        runtime.probe.reset(_state_point(self.signals, x), self._charge)
         _advance(runtime.probe, u, self._ds(d, tau / self._step_time))
         return runtime.probe.state
 
@@ -360,8 +413,9 @@ class SwitchedSimulator:
         return tau, states[tau] if tau in states else self._partial(runtime, x0, u, d, tau)
 
     def advance(self, inputs: np.ndarray, disturbances: np.ndarray) -> None:
-        u, d = np.asarray(inputs, float), np.asarray(disturbances, float)
-        self._u, self._d = u, d
+        given, d = np.asarray(inputs, float), np.asarray(disturbances, float)
+        self._u, self._d = given, d
+        u = self._applied(given)
         runtime = self._runtime(self.mode)
         x0 = self._x
         self._switches = 0
@@ -376,22 +430,26 @@ class SwitchedSimulator:
                 g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
                                   else g, self.time + 0.5 * self.sample_time)
                 if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
+                    self._integrated(runtime, x0, x1, u, d, self.sample_time)
                     self._x = x1
                     self.time += self.sample_time
                     return
                 first = (x1, np.array(g1))
             except PlantError:
                 pass
-        self._x = self._located(x0.copy(), u, d, first)
+        self._x = self._located(x0.copy(), given, d, first)
         self.time += self.sample_time
 
     def _integrable(self, runtime: ModeRuntime, x, u, d, left: float):
-        """(chunk, x(chunk)): the longest of left, left/2, left/4, ... the mode's step takes
-        from x (a fast transient right after a switch may need a shorter step)."""
+        """(chunk, x(chunk)): the longest of left, left/2, left/4, ... the mode's exponential
+        step takes from x (a fast transient right after a switch may need a shorter step; the
+        rest of the sample follows in further chunks, each with its own L: more accurate than
+        the SDIRK3 fallback over the whole chunk, which only the shortest chunk uses)."""
         chunk = left
-        for _ in range(MAX_HALVINGS):
-            try:
-                return chunk, self._partial(runtime, x, u, d, chunk)
+        for k in range(MAX_HALVINGS):
+            try:  # exponential steps first (accurate), the fallbacks in the shortest only
+                return chunk, self._partial(runtime, x, u, d, chunk,
+                                            fallback=k == MAX_HALVINGS - 1)
             except PlantError:
                 chunk /= 2
         raise PlantError(f"integration failed at t = {self.time:g} s in mode {runtime.name!r} "
@@ -421,14 +479,16 @@ class SwitchedSimulator:
         self.events.append((self._last_switch, source, target))
         return x
 
-    def _located(self, x: np.ndarray, u, d, first) -> np.ndarray:
+    def _located(self, x: np.ndarray, given_inputs, d, first) -> np.ndarray:
         """The sample from x with its switches located (module docstring); ``first``: None or
         (x, guards) at the end of the whole sample in the current mode, already integrated.
         Steps end where a dwell ends, so a held-back zone reappears at the later of its guard
-        crossing and the dwell's end, inside the sample."""
+        crossing and the dwell's end, inside the sample. ``given_inputs``: as commanded (the
+        valve follows ``valve_at_stop`` from a clutch release inside the sample on)."""
         left, elapsed = self.sample_time, 0.0
         while left > MIN_FRACTION * self.sample_time:
             runtime = self._runtime(self.mode)
+            u = self._applied(given_inputs)
             now = self.time + elapsed
             given, first = first, None
             g = self._guards(runtime, x, u, d, now)
@@ -443,15 +503,18 @@ class SwitchedSimulator:
                     chunk, end = self._integrable(runtime, x, u, d, limit)
                     end_guards = self._guards(runtime, end, u, d, now + 0.5 * chunk)
                 if end_guards.max() <= 0:
+                    self._integrated(runtime, x, end, u, d, chunk)
                     x, left, elapsed = end, left - chunk, elapsed + chunk
                     continue
                 try:
                     tau, x_tau = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
                                                 now + 0.5 * chunk)
                 except PlantError:  # no step reaches the crossing: advance half the chunk
-                    half, x = self._integrable(runtime, x, u, d, chunk / 2)
-                    left, elapsed = left - half, elapsed + half
+                    half, end = self._integrable(runtime, x, u, d, chunk / 2)
+                    self._integrated(runtime, x, end, u, d, half)
+                    x, left, elapsed = end, left - half, elapsed + half
                     continue
+                self._integrated(runtime, x, x_tau, u, d, tau)
                 x = x_tau
                 end_guards = self._guards(runtime, x, u, d, now + 0.5 * tau)
             self._last_switch = float(now + tau)
@@ -462,23 +525,30 @@ class SwitchedSimulator:
                 raise PlantError(f"more than {MAX_SWITCHES_PER_SAMPLE} mode switches within the "
                                  f"sample at t = {self.time:g} s (chattering)", time=self.time,
                                  state=x.copy())
-        self._runtime(self.mode).main.reset(_state_point(self.signals, x))
+        self._runtime(self.mode).main.reset(_state_point(self.signals, x), self._charge)
         return x
 
     def outputs(self, inputs: np.ndarray, disturbances: np.ndarray) -> np.ndarray:
         main = self._runtime(self.mode).main
-        return main.outputs(inputs, self._ds(disturbances, 1.0))
+        return main.outputs(self._applied(np.asarray(inputs, float)),
+                            self._ds(disturbances, 1.0))
 
     def internals(self) -> np.ndarray:
-        """[evaporator mode (1 superheated, 2 flooded), condenser mode (1-4, ``CONDENSER_MODES``
+        """[evaporator mode (1 superheated, 2 flooded), condenser mode (1-5, ``CONDENSER_MODES``
         order), clutch (1 engaged), switches in the last sample, time of the last switch (s, -1
-        before any), x_eo, zeta_eq, x_co, zeta_c3_eq, evaporator air outlet temperature (K)]."""
+        before any), x_eo, zeta_eq, x_co, zeta_c3_eq, evaporator air outlet temperature (K),
+        the valve opening applied (%), E_refrigerant, E_wall, the integrated Q_e_air, Q_c_air,
+        W_c, the energy throughput and the first-law residual (J)]."""
         runtime = self._runtime(self.mode)
-        extra = runtime.internals(self._x, self._u, self._ds(self._d, 1.0))
+        u, ds = self._applied(self._u), self._ds(self._d, 1.0)
+        extra = runtime.internals(self._x, u, ds)
+        stored = runtime.audit(self._x, u, ds)[:2]
+        residual = float(stored.sum()) - self._stored0 - float(self._flows[:3].sum())
         evaporator, condenser = split(self.mode)
         return np.r_[float(EVAPORATOR_MODES.index(evaporator) + 1),
                      float(CONDENSER_MODES.index(condenser) + 1), self.clutch,
-                     float(self._switches), self._last_switch, extra]
+                     float(self._switches), self._last_switch, extra, u[1], stored,
+                     self._flows, residual]
 
     @property
     def state(self) -> np.ndarray:
