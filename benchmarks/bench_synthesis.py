@@ -1,111 +1,152 @@
-"""Timings of the LMI syntheses on a problem the size of the A/C design (printed, not asserted).
+"""Where the LPV H-inf syntheses of studies/paper-global-tracking.toml spend their time (printed,
+not asserted).
 
-Design-model stand-in: a stiff stable 11-state plant (eigenvalues -0.12 ... -190 1/s), inputs
-[Nc, alpha] through a first-order actuator filter (2 states), outputs [pe, SH], two integral-type
-error weights 0.3/(s + 1e-3), 0.1/(s + 1e-3) (2 states): 15 states. w = [dm_ea, dm_ca, pe_r, SH_r,
-n_pe, n_SH] (6), z = [We e_pe, We e_SH, Wu Nc, Wu alpha, Wy pe, Wy SH] (6), y = measured tracking
-errors (2), u = actuator commands (2). Nine vertices perturb A and the plant input matrix (which
-sits behind the actuator filter, so B2, C2, D12, D21 stay vertex-independent).
+Per design (hinf-lpv, hinf-lpv-rate, hinf-tp, switched-lpv, or those named on the command line):
+the uncached design function (generalized plants, LMI problems, solves, reconstruction, a
+posteriori checks) run once, its wall and cpu time split into
 
-Run: python benchmarks/bench_synthesis.py [--region]   (--region adds the polytopic design with a
-pole region, which solves the full change-of-variables LMIs and takes minutes)
+- canonicalization: cvxpy's compilation of every LMI problem (``Problem.compilation_time``);
+- solver: Clarabel's (or SCS's) own time and its interior-point iterations, summed over solves;
+- reconstruction: the controllers from X(p_g), Y (``acstudy.synthesis.reconstruction``);
+- checks: closed-loop H-inf norms (``acstudy.synthesis.hinf_norm``) of the a posteriori checks;
+- build and rest: the remainder (the LMI expressions, generalized plants, scaling, Python);
+
+and its certified gamma, gamma_opt and worst checked norm. The design models are built first
+(trim and linearization, not timed). The load average is printed before and after: wall times
+above the cpu times mean the process waited for a core.
+
+Run: python benchmarks/bench_synthesis.py [DESIGN ...] [--json FILE] [--save DIR]
+(``--json``: the table as JSON; ``--save``: each design's matrices as DIR/DESIGN.npz, the
+design cache's format)
 """
 
 from __future__ import annotations
 
-import os
+import json
 import sys
+import tempfile
 import time
+import tomllib
+from pathlib import Path
 
-import control
+import cvxpy as cp
 import numpy as np
 
-from acstudy.synthesis import hinf_lti, hinf_norm, hinf_polytopic, pole_region
-from acstudy.synthesis.plant import Partition, closed_loop
+from acstudy.workspace import Workspace
+from timing import print_load, timed
+
+STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
+SCENARIO = "global-tracking"
+DESIGNS = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp", "switched-lpv")
 
 
-def ac_sized_vertices(n_vertices: int = 9, seed: int = 0) -> list[control.StateSpace]:
-    rng = np.random.default_rng(seed)
-    n, nd = 11, 2
-    eig = -np.geomspace(0.12, 190.0, n)
-    V = np.eye(n) + 0.3 * rng.standard_normal((n, n))
-    Bp = rng.standard_normal((n, 2))
-    Bd = rng.standard_normal((n, nd))
-    Cp = rng.standard_normal((2, n))
-    vertices = []
-    for _ in range(n_vertices):
-        lam = eig * (1 + 0.3 * rng.uniform(-1, 1, n))
-        Ap = V @ np.diag(lam) @ np.linalg.inv(V)
-        Bv = Bp * (1 + 0.5 * rng.uniform(-1, 1, (n, 2)))
-        vertices.append(_augment(Ap, Bv, Bd, Cp))
-    return vertices
+class Phases:
+    """Time spent in wrapped callables (s), by phase, and the solver statistics."""
+
+    def __init__(self) -> None:
+        self.seconds = {"canonicalization": 0.0, "solver": 0.0, "reconstruction": 0.0,
+                        "checks": 0.0}
+        self.solves = self.iterations = 0
+        self._depth = {"reconstruction": 0, "checks": 0}
+
+    def wrap(self, owner, name: str, phase: str) -> None:
+        """Count the time of ``owner.name`` calls (not nested in another of the same phase)."""
+        inner = getattr(owner, name)
+
+        def timed_call(*args, **kwargs):
+            self._depth[phase] += 1
+            t = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self._depth[phase] -= 1
+                if self._depth[phase] == 0:
+                    self.seconds[phase] += time.perf_counter() - t
+        setattr(owner, name, timed_call)
+
+    def wrap_solve(self) -> None:
+        inner = cp.Problem.solve
+        phases = self
+
+        def solve(problem, *args, **kwargs):
+            try:
+                return inner(problem, *args, **kwargs)
+            finally:
+                phases.solves += 1
+                phases.seconds["canonicalization"] += problem.compilation_time or 0.0
+                stats = problem.solver_stats
+                if stats is not None:
+                    phases.seconds["solver"] += stats.solve_time or 0.0
+                    phases.iterations += stats.num_iters or 0
+        cp.Problem.solve = solve
 
 
-def _augment(Ap, Bp, Bd, Cp) -> control.StateSpace:
-    """States [x (11), actuator (2), error weights (2)]; inputs [w (6), u (2)]; outputs
-    [z (6), y (2)]."""
-    n = Ap.shape[0]
-    wa, eps = 20.0, 1e-3
-    ke, wu, noise = np.array([0.3, 0.1]), 2.0, np.array([0.5, 0.2])
-    A = np.zeros((n + 4, n + 4))
-    A[:n, :n], A[:n, n:n + 2] = Ap, Bp
-    A[n:n + 2, n:n + 2] = -wa * np.eye(2)
-    A[n + 2:, :n], A[n + 2:, n + 2:] = -Cp, -eps * np.eye(2)     # weight states integrate r - y
-    B1 = np.zeros((n + 4, 6))
-    B1[:n, :2] = Bd
-    B1[n + 2:, 2:4] = np.eye(2)
-    B2 = np.zeros((n + 4, 2))
-    B2[n:n + 2] = wa * np.eye(2)
-    C1 = np.zeros((6, n + 4))
-    C1[0:2, n + 2:] = np.diag(ke)
-    C1[4:6, :n] = 0.1 * Cp
-    D12 = np.zeros((6, 2))
-    D12[2:4] = wu * np.eye(2)
-    C2 = np.hstack([-Cp, np.zeros((2, 2)), np.zeros((2, 2))])
-    D21 = np.hstack([np.zeros((2, 2)), np.eye(2), np.diag(noise)])
-    return control.StateSpace(A, np.hstack([B1, B2]), np.vstack([C1, C2]),
-                              np.block([[np.zeros((6, 6)), D12], [D21, np.zeros((2, 2))]]))
+def instrument() -> Phases:
+    import acstudy.synthesis as synthesis
+    from acstudy.synthesis import design, norm, rate_bounded, reconstruction, switched
+    from acstudy.synthesis import verification
+    phases = Phases()
+    phases.wrap_solve()
+    for module in (synthesis, norm, rate_bounded, switched, verification):
+        phases.wrap(module, "hinf_norm", "checks")
+    for owner, name in ((design, "controller_variables"), (design, "reconstruct"),
+                        (reconstruction, "controller_variables")):
+        if hasattr(owner, name):
+            phases.wrap(owner, name, "reconstruction")
+    return phases
 
 
-def _timed(label: str, run):
-    t, cpu = time.perf_counter(), time.process_time()
-    result = run()
-    print(f"{label:<42s}{time.perf_counter() - t:7.2f} s (cpu {time.process_time() - cpu:6.2f} s)  "
-          f"gamma_opt {result.gamma_opt:.5g}, "
-          f"certified {result.gamma:.5g}, " + (
-              f"achieved {result.achieved:.5g}" if hasattr(result, "achieved")
-              else f"worst verified {result.verification.worst_norm:.5g} "
-                   f"({'passed' if result.verification.passed else 'FAILED'})"))
-    return result
-
-
-def _norm_timings(P: control.StateSpace, K: control.StateSpace, repeats: int = 20) -> None:
-    """acstudy.synthesis.hinf_norm against python-control's SLICOT norm on one closed loop."""
-    cl = closed_loop(Partition.from_statespace(P, 2, 2), K)
-    for label, norm in (("hinf_norm (acstudy)", hinf_norm),
-                        ("control.norm (SLICOT AB13DD)",
-                         lambda sys: float(control.norm(sys, "inf", tol=1e-9)))):
-        t = time.perf_counter()
-        for _ in range(repeats):
-            value = norm(cl)
-        print(f"{label + f' ({cl.nstates}-state closed loop)':<42s}"
-              f"{(time.perf_counter() - t) / repeats * 1e3:7.2f} ms per call, norm {value:.10g}")
+def design_function(ws: Workspace, name: str):
+    from acstudy_control.hinf_lpv import HinfLpvDesign
+    from acstudy_control.switched_lpv import SwitchedLpvDesign
+    decl = ws.study.decl.controllers[name]
+    cls = SwitchedLpvDesign if decl.plugin == "switched-lpv" else HinfLpvDesign
+    return cls(ws.study.params[f"controllers.{name}"], ws.controller_context(name, SCENARIO))
 
 
 def main() -> None:
-    vertices = ac_sized_vertices()
-    print(f"plant: {vertices[0].nstates} states, 6 w, 6 z, 2 y, 2 u; {len(vertices)} vertices; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    region = pole_region(rmax=500.0)
-    lti = _timed("hinf_lti (vertex 0)", lambda: hinf_lti(vertices[0], 2, 2))
-    _norm_timings(vertices[0], lti.controller)
-    _timed("hinf_lti (vertex 0, Re(s) > -500)",
-           lambda: hinf_lti(vertices[0], 2, 2, pole_region=region))
-    _timed("hinf_polytopic (9 vertices, 20 checks)", lambda: hinf_polytopic(vertices, 2, 2))
-    if "--region" in sys.argv:   # full change-of-variables LMIs at 9 vertices: minutes
-        _timed("hinf_polytopic (9 vertices, Re(s) > -500)",
-               lambda: hinf_polytopic(vertices, 2, 2, pole_region=region))
+    args = sys.argv[1:]
+    options = {}
+    for flag in ("--json", "--save"):
+        if flag in args:
+            i = args.index(flag)
+            options[flag], args = Path(args[i + 1]), args[:i] + args[i + 2:]
+    names = args or list(DESIGNS)
+    print_load()
+    phases = instrument()
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        ws = Workspace(tomllib.loads(STUDY.read_text()), STUDY, Path(tmp))
+        for name in names:
+            ws.model(ws.study.decl.controllers[name].params.get("model"))
+            if ws.study.decl.controllers[name].params.get("full_order_model"):
+                ws.model(ws.study.decl.controllers[name].params["full_order_model"])
+        for name in names:
+            design = design_function(ws, name)
+            before = dict(phases.seconds), phases.solves, phases.iterations
+            matrices, wall, cpu = timed(design.design)
+            spent = {k: v - before[0][k] for k, v in phases.seconds.items()}
+            solves, iterations = phases.solves - before[1], phases.iterations - before[2]
+            rest = wall - sum(spent.values())
+            gammas = {k: float(matrices[k]) for k in ("gamma", "gamma_opt", "worst_norm")}
+            results[name] = {"wall": wall, "cpu": cpu, **spent, "build and rest": rest,
+                             "solves": solves, "iterations": iterations, **gammas}
+            print(f"\n{name}: {wall:7.2f} s wall (cpu {cpu:7.2f} s); gamma {gammas['gamma']:.6g}"
+                  f", gamma_opt {gammas['gamma_opt']:.6g}, worst checked norm "
+                  f"{gammas['worst_norm']:.6g}")
+            print(f"  {solves} solves, {iterations} solver iterations")
+            for phase in ("canonicalization", "solver", "reconstruction", "checks"):
+                print(f"  {phase:<18s}{spent[phase]:8.2f} s")
+            print(f"  {'build and rest':<18s}{rest:8.2f} s")
+            sys.stdout.flush()
+            if "--save" in options:
+                options["--save"].mkdir(parents=True, exist_ok=True)
+                np.savez(options["--save"] / f"{name}.npz", **matrices)
+    print_load()
+    if "--json" in options:
+        options["--json"].write_text(json.dumps(results, indent=1, default=float))
 
 
 if __name__ == "__main__":
+    np.set_printoptions(precision=4)
     main()

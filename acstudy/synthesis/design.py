@@ -204,8 +204,12 @@ class _Stages:
     def _bounded_gamma(self, free: float) -> float:
         """Stage 1 bounded (module doc): the least gamma with X(p_g), Y <= B I for the first B
         of ``_STAGE1_BOUNDS`` whose gamma is within ``_STAGE1_COST`` of the unbounded one
-        (``free``); ``free`` when none is or the solver fails."""
+        (``free``); ``free`` when none is or the solver fails, and at once when the unbounded
+        solution already meets a bound (it is then the bounded optimum too)."""
+        size = self._stage1_size()
         for bound in _STAGE1_BOUNDS:
+            if size <= bound:
+                return free
             try:
                 gamma = self._gamma_at(self.plants, bound)
             except (InfeasibleError, SolverError):

@@ -20,11 +20,13 @@ DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 ACCEPT_VIOLATION = 1e-7  # largest relative violation accepted from an "inaccurate" solution
 
 #: Clarabel's settings pinned (its defaults may change between versions; "auto" could pick
-#: another linear solver, and more threads another summation order, on another machine)
+#: another linear solver, and more threads another summation order, on another machine). The
+#: KKT systems of the LMIs are dense per cone: faer's supernodal factorization takes a fifth to
+#: a third of qdldl's time on them (the A/C designs, same iterates to 1e-9, measured)
 _CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8,
                               "tol_feas": 1e-8, "tol_ktratio": 1e-6,
                               "static_regularization_constant": 1e-8,
-                              "direct_solve_method": "qdldl", "max_threads": 1})
+                              "direct_solve_method": "faer", "max_threads": 1})
 #: attempts per solver, in order
 _SOLVER_OPTIONS: Mapping[str, tuple[Mapping[str, float | str], ...]] = MappingProxyType({
     "CLARABEL": (_CLARABEL,

@@ -42,31 +42,19 @@ from threadpoolctl import threadpool_limits
 from acstudy import ControllerContext, LpvGridModel, PolytopicModel, Signal
 from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
-from acstudy_control.hinf_lpv_params import HinfLpvParams, OutputWeight
-from acstudy_control.scheduling import GridSchedule, weight_tables
-from acstudy_control.weights import DesignWeights, sampled_generalized_plant, w_plane
-
-#: default signal scales (physical unit per design unit)
-DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
-                  "m_ca": 0.1, "T_ea_in": 1.0, "T_ca_in": 1.0}
-
-#: the paper's weights (as printed: W_e low-pass of DC gain 0.5 and 0.125), a named variant
-PAPER = {"error_gain": [200.0, 100.0], "error_pole": [400.0, 800.0],
-         "output_weight": {"gain": 1.0, "eps": 0.1, "omega": 1.0}}
-
-
-def _scale(name: str, params: HinfLpvParams) -> float:
-    return params.scales.get(name, DEFAULT_SCALES.get(name, 1.0))
-
+from acstudy_control.hinf_lpv_params import HinfLpvParams
+from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
+                                        lyapunov_basis, verify_schedule)
+from acstudy_control.scheduling import GridSchedule, cell_centres, weight_tables
 
 class HinfLpvDesign:
-    """The design of hinf-lpv: the model checks, the design grid or polytope, the weights and
-    the synthesis (``design()``, run once per design key through the runner's cache)."""
+    """The design of hinf-lpv: the model checks, the design grid or polytope, and the steps of
+    :mod:`acstudy_control.lpv_design` (``design()``, run once per design key through the
+    runner's cache)."""
 
     def __init__(self, params: HinfLpvParams, context: ControllerContext):
         self.params = params
         self.ts = context.sample_time
-        signals = context.signals
         model = context.models[params.model]
         polytope = isinstance(model, PolytopicModel)
         if params.synthesis == "polytopic" and not polytope:
@@ -76,29 +64,15 @@ class HinfLpvDesign:
             raise ValueError(f"model {params.model!r} is not a grid LPV model (e.g. "
                              "jacobian-grid), which synthesis 'grid' needs")
         grid = model.source if polytope else model
-        if grid.E is not None:
-            raise ValueError(f"model {params.model!r} is a descriptor model (E(p)); hinf-lpv "
-                             "designs on explicit state-space vertices: build the grid from "
-                             "vcc-mbm")
+        self.plants = plants = WeightedPlants(params, context, grid)
         self._grid = grid
         self.polytope = polytope
-        self.schedule = model if polytope else self._design_grid(grid)
-        self.tracked = context.tracked
-        missing = [name for name in self.tracked if name not in grid.output_names]
-        if missing:
-            raise ValueError(f"tracked outputs {missing} are not outputs of model "
-                             f"{params.model!r} (it has {', '.join(grid.output_names)})")
-        if tuple(grid.input_names) != signals.names("inputs"):
-            raise ValueError(f"model inputs {grid.input_names} differ from the plant inputs "
-                             f"{signals.names('inputs')}")
-        self.scheduling = tuple(grid.names)
-        self.bounds = grid.bounds
-        self._y_rows = [grid.output_names.index(name) for name in self.tracked]
-        self._d_cols = [grid.disturbance_names.index(name) for name in params.disturbances]
-        self._su = np.array([_scale(name, params) for name in signals.names("inputs")])
-        self._sy = np.array([_scale(name, params) for name in self.tracked])
-        self.input_scale, self.output_scale = self._su, self._sy
-        self.integral = self._weights().integral_action
+        self.schedule = model if polytope else GridSchedule(grid.bounds,
+                                                            grid_counts(params, grid))
+        self.tracked, self.scheduling, self.bounds = (plants.tracked, plants.scheduling,
+                                                      plants.bounds)
+        self.input_scale, self.output_scale = plants.input_scale, plants.output_scale
+        self.integral = plants.integral
         self._full = None
         if params.full_order_model is not None:
             full = context.models[params.full_order_model]
@@ -121,20 +95,6 @@ class HinfLpvDesign:
                        f"{name} {value:g}" for name, value in zip(grid.names, point)) + ")")
             for r, point in enumerate(self._points()))
 
-    def _design_grid(self, grid) -> GridSchedule:
-        p = self.params
-        unknown = set(p.design_points) - set(grid.names)
-        if unknown:
-            raise ValueError(f"design_points names {sorted(unknown)} are not scheduling "
-                             f"signals of model {p.model!r} ({', '.join(grid.names)})")
-        counts = {name: p.design_points.get(name, 3) for name in grid.names}
-        if min(counts.values()) < 2:
-            raise ValueError(f"design_points needs at least 2 points per signal, got {counts}")
-        if p.lyapunov == "affine" and set(p.rate_bounds) != set(grid.names):
-            raise ValueError(f"lyapunov 'affine' needs rate_bounds for exactly the scheduling "
-                             f"signals {list(grid.names)}, got {sorted(p.rate_bounds)}")
-        return GridSchedule(grid.bounds, counts)
-
     def _points(self) -> np.ndarray:
         """Design points (grid synthesis) or vertex indices (polytopic), one row each."""
         if isinstance(self.schedule, GridSchedule):
@@ -142,47 +102,22 @@ class HinfLpvDesign:
         return np.array([self.schedule.vertex_index(r)
                          for r in range(self.schedule.n_vertices)])
 
-    def _weights(self) -> DesignWeights:
-        p = self.params
-        base = PAPER if p.weights == "paper" else {
-            "error_gain": [0.3, 0.1], "error_pole": [1e-3, 1e-3], "output_weight": None}
-        q, m = len(self.tracked), len(self._su)
-
-        def per(values, count, what):
-            values = list(values)
-            if len(values) == 1:
-                values *= count
-            if len(values) != count:
-                raise ValueError(f"{what} needs {count} values, got {len(values)}")
-            return np.asarray(values, dtype=float)
-        gain = per(p.error_gain or base["error_gain"][:q], q, "error_gain")
-        pole = per(p.error_pole or base["error_pole"][:q], q, "error_pole")
-        noise_default = [{"pe": 500.0, "SH": 0.2}.get(n, 0.01 * s)
-                         for n, s in zip(self.tracked, self._sy)]
-        noise = per(p.noise or noise_default, q, "noise") / self._sy
-        output = p.output_weight or (OutputWeight(**base["output_weight"])
-                                     if base["output_weight"] else None)
-        integral = p.integral_action if p.integral_action is not None else \
-            p.weights == "default"
-        return DesignWeights(gain, pole, per(p.control_weight or [2.0], m, "control_weight"),
-                             noise, None if output is None else output.gain,
-                             output.eps if output else 0.1, output.omega if output else 1.0,
-                             integral)
-
     @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def design(self) -> dict[str, np.ndarray]:
         """gamma, gamma_opt, worst_norm and the stacked w-plane controllers AK, BK, CK, DK."""
-        weights = self._weights()
-        sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
         if isinstance(self.schedule, GridSchedule):
-            plants = [self._generalized(self._grid.evaluate(point), weights, sd)
-                      for point in self.schedule.points]
-            gamma, gamma_opt, controllers, worst = self._grid_synthesis(plants, weights, sd)
+            gamma, gamma_opt, controllers, worst = self._grid_synthesis()
         else:
-            plants = [self._generalized(vertex, weights, sd) for vertex in self.schedule.vertices]
-            gamma, gamma_opt, controllers, worst = self._polytopic_synthesis(plants)
-        full_norm = (self._check_full_order(controllers, weights, sd)
-                      if self._full is not None else float("nan"))
+            gamma, gamma_opt, controllers, worst = self._polytopic_synthesis()
+        full_norm = float("nan")
+        if self._full is not None:
+            full = self._full
+            full_norm = verify_schedule(
+                controllers, self.schedule.weights, lambda p: self.plants.at(full.evaluate(p),
+                                                                             full),
+                np.vstack([full.grid_points(), cell_centres(list(full.axes.values()))]),
+                self.plants.sizes, self.ts,
+                f"the full-order model {self.params.full_order_model!r}")
         return {"gamma": np.array(gamma), "gamma_opt": np.array(gamma_opt),
                 "worst_norm": np.array(worst), "full_order_norm": np.array(full_norm),
                 "AK": np.stack([np.asarray(K.A) for K in controllers]),
@@ -190,31 +125,15 @@ class HinfLpvDesign:
                 "CK": np.stack([np.asarray(K.C) for K in controllers]),
                 "DK": np.stack([np.asarray(K.D) for K in controllers])}
 
-    def _generalized(self, system, weights: DesignWeights, sd: np.ndarray, rows=None,
-                     cols=None):
-        """The scaled, weighted generalized plant of one design system (SystemMatrices);
-        rows/cols: the tracked outputs' rows and the disturbances' columns in ``system``
-        (default: the design model's)."""
-        rows = self._y_rows if rows is None else rows
-        cols = self._d_cols if cols is None else cols
-        A = system.A
-        B = system.B * self._su
-        Bd = (system.Bd[:, cols] if system.Bd is not None else
-              np.zeros((A.shape[0], 0))) * sd
-        C = system.C[rows] / self._sy[:, None]
-        D = system.D[rows] * self._su / self._sy[:, None]
-        Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
-              else np.zeros((len(rows), 0))) * sd / self._sy[:, None]
-        return sampled_generalized_plant(A, B, Bd, C, D, Dd, weights, self.ts)
-
     def _region(self):
         from acstudy.synthesis import pole_region
         return pole_region(rmax=self.params.pole_limit) if self.params.pole_limit > 0 else None
 
-    def _polytopic_synthesis(self, plants):
+    def _polytopic_synthesis(self):
         from acstudy.synthesis import hinf_polytopic  # cvxpy: import when designing
-        result = hinf_polytopic(plants, nmeas=len(self.tracked), ncon=len(self._su),
-                                backoff=self.params.backoff, pole_region=self._region(),
+        result = hinf_polytopic([self.plants.at(v) for v in self.schedule.vertices],
+                                *self.plants.sizes, backoff=self.params.backoff,
+                                pole_region=self._region(),
                                 filter_bandwidth=self.params.actuator_bandwidth,
                                 vertex_io=self.params.vertex_io)
         check = result.verification
@@ -225,74 +144,22 @@ class HinfLpvDesign:
         worst = check.worst_norm if check is not None else float("nan")
         return result.gamma, result.gamma_opt, result.controllers, worst
 
-    def _grid_synthesis(self, plants, weights: DesignWeights, sd: np.ndarray):
-        from acstudy.synthesis import BasisFunction, hinf_rate_bounded
-        schedule, p = self.schedule, self.params
-        centre = np.array([(a[0] + a[-1]) / 2 for a in schedule.axes])
-        half = np.array([(a[-1] - a[0]) / 2 for a in schedule.axes])
-        basis, rates = [], [0.0] * len(schedule.names)
-        if p.lyapunov == "affine":  # f_k = (p_k - centre_k) / half-range_k
-            basis = [BasisFunction(value=lambda q, k=k: float((q[k] - centre[k]) / half[k]),
-                                   gradient=lambda q, k=k: np.eye(len(half))[k] / half[k])
-                     for k in range(len(half))]
-            rates = [p.rate_bounds[name] for name in schedule.names]
-        result = hinf_rate_bounded(list(zip(schedule.points, plants)), nmeas=len(self.tracked),
-                                   ncon=len(self._su), basis=basis, rate_bounds=rates,
-                                   backoff=p.backoff, pole_region=self._region())
-        self._check_grid(result, weights, sd)
+    def _grid_synthesis(self):
+        """Gridded synthesis, the design points' norms and the cell centres checked."""
+        from acstudy.synthesis import hinf_rate_bounded
+        schedule, grid = self.schedule, self._grid
+        basis, rates = lyapunov_basis(self.params, schedule.names, grid.bounds)
+        result = hinf_rate_bounded(
+            [(point, self.plants.at(grid.evaluate(point))) for point in schedule.points],
+            *self.plants.sizes, basis=basis, rate_bounds=rates, backoff=self.params.backoff,
+            pole_region=self._region())
+        check_frozen_norms(result.frozen_norms, result.points, result.gamma)
+        verify_schedule(result.controllers, schedule.weights,
+                        lambda p: self.plants.at(grid.evaluate(p)), schedule.cell_centres(),
+                        self.plants.sizes, self.ts, "the frozen model")
         return (result.gamma, result.gamma_opt, result.controllers,
                 float(np.max(result.frozen_norms)))
 
-    def _check_full_order(self, controllers, weights: DesignWeights, sd: np.ndarray) -> float:
-        """The implemented K(p) around the full-order frozen systems at the full model's grid
-        points and cell centres: every loop stable; returns the worst closed-loop H-inf norm."""
-        import control
-        from acstudy.synthesis import hinf_norm
-        from acstudy.synthesis.plant import Partition, closed_loop
-        full = self._full
-        axes = [np.asarray(axis) for axis in full.axes.values()]
-        mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
-        points = np.vstack([full.grid_points(), np.stack([m.ravel() for m in mids], axis=1)])
-        bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in controllers], self.ts)
-        rows = [full.output_names.index(name) for name in self.tracked]
-        cols = [full.disturbance_names.index(name) for name in self.params.disturbances]
-        worst = 0.0
-        for point in points:
-            P = self._generalized(full.evaluate(point), weights, sd, rows, cols)
-            K = control.StateSpace(*w_plane(*bank.blend(self.schedule.weights(point)),
-                                            self.ts))
-            norm = hinf_norm(closed_loop(Partition.from_statespace(
-                P, len(self.tracked), len(self._su)), K))
-            if not np.isfinite(norm):
-                raise ValueError(f"a posteriori check failed: the scheduled controller does "
-                                 f"not stabilize the full-order model "
-                                 f"{self.params.full_order_model!r} at " + ", ".join(
-                                     f"{n} = {v:g}" for n, v in zip(full.names, point)))
-            worst = max(worst, float(norm))
-        return worst
-
-    def _check_grid(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
-        """Frozen loops: norm <= gamma at the design points; stable at the cell centres."""
-        import control
-        from acstudy.synthesis import hinf_norm
-        from acstudy.synthesis.plant import Partition, closed_loop
-        bound = result.gamma * (1 + 1e-3)
-        if not np.all(result.frozen_norms <= bound):
-            worst = int(np.argmax(result.frozen_norms))
-            raise ValueError(f"a posteriori check failed: closed-loop H-inf norm "
-                             f"{result.frozen_norms[worst]:.4g} > gamma {result.gamma:.4g} at "
-                             f"design point {result.points[worst]}")
-        axes = self.schedule.axes
-        mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in axes], indexing="ij")
-        bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in result.controllers], self.ts)
-        for point in np.stack([m.ravel() for m in mids], axis=1):
-            P = self._generalized(self._grid.evaluate(point), weights, sd)
-            blended = bank.blend(self.schedule.weights(point))  # the implemented K(p)
-            K = control.StateSpace(*w_plane(*blended, self.ts))
-            part = Partition.from_statespace(P, len(self.tracked), len(self._su))
-            if not np.isfinite(hinf_norm(closed_loop(part, K))):
-                raise ValueError(f"a posteriori check failed: the scheduled controller does "
-                                 f"not stabilize the frozen model at {point}")
 
 @dataclass(frozen=True)
 class _FrozenLayout:

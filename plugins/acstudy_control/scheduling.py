@@ -33,10 +33,21 @@ class GridSchedule:
     def n_points(self) -> int:
         return len(self.points)
 
+    def cell_centres(self) -> np.ndarray:
+        """The centres of the grid's cells, one row each (C order)."""
+        return cell_centres(self.axes)
+
     def weights(self, p: Sequence[float]) -> np.ndarray:
         """Convex weights of the design points at ``p`` (clipped to the grid's box)."""
         return product_weights(self.tables, [min(max(float(v), axis[0]), axis[-1])
                                              for v, (axis, _) in zip(p, self.tables)])
+
+
+def cell_centres(axes: Sequence[Sequence[float]]) -> np.ndarray:
+    """The centres of the cells of the rectangular grid on ``axes``, one row each (C order)."""
+    mids = np.meshgrid(*[(np.asarray(a)[1:] + np.asarray(a)[:-1]) / 2 for a in axes],
+                       indexing="ij")
+    return np.stack([m.ravel() for m in mids], axis=1)
 
 
 def weight_tables(schedule: GridSchedule | TPModel

@@ -1,8 +1,8 @@
 """Controller "switched-lpv": switched LPV H-inf control with hysteresis over overlapping
 subsets of a grid LPV model's box (Lu & Wu 2004; :func:`acstudy.synthesis.hinf_switched`).
 
-Design (once, cached): hinf-lpv's scaled, weighted, sampled-data generalized plants
-(:class:`acstudy_control.hinf_lpv.HinfLpvDesign`) at a rectangular design grid over each subset
+Design (once, cached): the scaled, weighted, sampled-data generalized plants of hinf-lpv
+(:class:`acstudy_control.lpv_design.WeightedPlants`) at a rectangular design grid over each subset
 (``design_points`` per signal and subset), one X_i(p) per subset (affine in p, normalized over
 the whole box, for the declared rate bounds), a common Y, and the switching conditions at the
 hysteresis surfaces of :class:`acstudy_control.switching.SubsetChain`; X, Y are centred by the
@@ -34,27 +34,34 @@ from threadpoolctl import threadpool_limits
 from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThreshold
 from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
-from acstudy_control.hinf_lpv import HinfLpvDesign, _scale
+from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
+                                        lyapunov_basis, verify_schedule)
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv_params import SwitchedLpvParams
 from acstudy_control.switching import HysteresisSelector, SubsetChain
-from acstudy_control.weights import DesignWeights, w_plane
 
 _SURFACE_TOL = 1e-6  # relative eigenvalue tolerance of the switching condition check
 _TIME_LIMIT = 600.0  # s per LMI solver attempt: a stuck solve fails instead of running on
 _SOLVERS = ("CLARABEL",)  # SCS at its default accuracy took tens of minutes per failing solve
 
 
-class SwitchedLpvDesign(HinfLpvDesign):
-    """hinf-lpv's model checks and generalized plants, designed by the switched synthesis."""
+class SwitchedLpvDesign:
+    """The design of switched-lpv: the steps of :mod:`acstudy_control.lpv_design` on the
+    subsets' design grids, with the switched synthesis."""
 
     def __init__(self, params: SwitchedLpvParams, context: ControllerContext):
         if params.full_order_model is not None:
             raise ValueError("switched-lpv has no full_order_model check; leave it out")
-        super().__init__(params, context)
+        self.params, self.ts = params, context.sample_time
+        self._grid = grid = context.models[params.model]
+        self.plants = plants = WeightedPlants(params, context, grid)
+        self.tracked, self.scheduling, self.bounds = (plants.tracked, plants.scheduling,
+                                                      plants.bounds)
+        self.input_scale, self.output_scale = plants.input_scale, plants.output_scale
+        self.integral = plants.integral
+        counts = grid_counts(params, grid)
         self.chain = SubsetChain(self.bounds, params.subsets, params.hysteresis)
         self._units = {s.name: s.unit for s in context.signals.outputs}
-        counts = {name: params.design_points.get(name, 3) for name in self.scheduling}
         self.schedules = [GridSchedule(box, counts) for box in self.chain.boxes]
 
     def weight_signals(self) -> tuple[Signal, ...]:
@@ -80,19 +87,25 @@ class SwitchedLpvDesign(HinfLpvDesign):
         """gamma, gamma_opt, worst_norm, surface_margin, sizes (points per subset) and the
         stacked w-plane controllers of every subset, subset after subset."""
         from acstudy.synthesis import SwitchingSurface, hinf_switched
-        weights = self._weights()
-        sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
-        subsets = [[(point, self._generalized(self._grid.evaluate(point), weights, sd))
-                    for point in schedule.points] for schedule in self.schedules]
-        basis, rates = self._basis()
+        grid, plants = self._grid, self.plants
+        subsets = [[(point, plants.at(grid.evaluate(point))) for point in schedule.points]
+                   for schedule in self.schedules]
+        basis, rates = lyapunov_basis(self.params, self.scheduling, self.bounds)
         surfaces = [SwitchingSurface(s, t, lo, hi) for s, t, lo, hi in self.chain.surfaces()]
         # centring "margin": on the A/C model the trace minimization failed numerically at
         # every back-off (about 45 min); the margin maximization takes about a minute there
-        result = hinf_switched(subsets, nmeas=len(self.tracked), ncon=len(self._su),
-                               basis=basis, rate_bounds=rates, surfaces=surfaces,
-                               backoff=self.params.backoff, centring="margin",
-                               solvers=_SOLVERS, time_limit=_TIME_LIMIT)
-        self._check(result, weights, sd)
+        result = hinf_switched(subsets, *plants.sizes, basis=basis, rate_bounds=rates,
+                               surfaces=surfaces, backoff=self.params.backoff,
+                               centring="margin", solvers=_SOLVERS, time_limit=_TIME_LIMIT)
+        for i, (schedule, norms, ks) in enumerate(zip(self.schedules, result.frozen_norms,
+                                                      result.controllers)):
+            check_frozen_norms(norms, result.points[i], result.gamma, f" of subset {i + 1}")
+            verify_schedule(ks, schedule.weights, lambda p: plants.at(grid.evaluate(p)),
+                            schedule.cell_centres(), plants.sizes, self.ts,
+                            f"the frozen model (subset {i + 1})")
+        if not result.surface_margin >= -_SURFACE_TOL:
+            raise ValueError(f"a posteriori check failed: the Lyapunov function increases at a "
+                             f"switch (relative margin {result.surface_margin:.3g})")
         controllers = [K for ks in result.controllers for K in ks]
         return {"gamma": np.array(result.gamma), "gamma_opt": np.array(result.gamma_opt),
                 "worst_norm": np.array(max(float(np.max(f)) for f in result.frozen_norms)),
@@ -103,47 +116,6 @@ class SwitchedLpvDesign(HinfLpvDesign):
                 "BK": np.stack([np.asarray(K.B) for K in controllers]),
                 "CK": np.stack([np.asarray(K.C) for K in controllers]),
                 "DK": np.stack([np.asarray(K.D) for K in controllers])}
-
-    def _basis(self):
-        """f_k = (p_k - centre_k) / half-range_k over the whole box (affine), or none."""
-        from acstudy.synthesis import BasisFunction
-        if self.params.lyapunov == "constant":
-            return [], [0.0] * len(self.scheduling)
-        lo = np.array([self.bounds[n][0] for n in self.scheduling], dtype=float)
-        hi = np.array([self.bounds[n][1] for n in self.scheduling], dtype=float)
-        centre, half = (lo + hi) / 2, (hi - lo) / 2
-        basis = [BasisFunction(value=lambda q, k=k: float((q[k] - centre[k]) / half[k]),
-                               gradient=lambda q, k=k: np.eye(len(half))[k] / half[k])
-                 for k in range(len(half))]
-        return basis, [self.params.rate_bounds[n] for n in self.scheduling]
-
-    def _check(self, result, weights: DesignWeights, sd: np.ndarray) -> None:
-        """Frozen norms <= gamma at every subset's design points, the switching condition at
-        the sampled surfaces, the implemented bank stable at every subset's cell centres."""
-        import control
-        from acstudy.synthesis import hinf_norm
-        from acstudy.synthesis.plant import Partition, closed_loop
-        bound = result.gamma * (1 + 1e-3)
-        for i, norms in enumerate(result.frozen_norms):
-            if not np.all(norms <= bound):
-                g = int(np.argmax(norms))
-                raise ValueError(f"a posteriori check failed: closed-loop H-inf norm "
-                                 f"{norms[g]:.4g} > gamma {result.gamma:.4g} at design point "
-                                 f"{result.points[i][g]} of subset {i + 1}")
-        if not result.surface_margin >= -_SURFACE_TOL:
-            raise ValueError(f"a posteriori check failed: the Lyapunov function increases at a "
-                             f"switch (relative margin {result.surface_margin:.3g})")
-        for i, (schedule, ks) in enumerate(zip(self.schedules, result.controllers)):
-            bank = ControllerBank([(K.A, K.B, K.C, K.D) for K in ks], self.ts)
-            mids = np.meshgrid(*[(a[1:] + a[:-1]) / 2 for a in schedule.axes], indexing="ij")
-            for point in np.stack([m.ravel() for m in mids], axis=1):
-                P = self._generalized(self._grid.evaluate(point), weights, sd)
-                K = control.StateSpace(*w_plane(*bank.blend(schedule.weights(point)), self.ts))
-                part = Partition.from_statespace(P, len(self.tracked), len(self._su))
-                if not np.isfinite(hinf_norm(closed_loop(part, K))):
-                    raise ValueError(f"a posteriori check failed: subset {i + 1}'s scheduled "
-                                     f"controller does not stabilize the frozen model at "
-                                     f"{point}")
 
 
 class SwitchedLpv(ScheduledController):
