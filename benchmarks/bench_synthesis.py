@@ -15,6 +15,23 @@ and its certified gamma, gamma_opt and worst checked norm. The design models are
 (trim and linearization, not timed). The load average is printed before and after: wall times
 above the cpu times mean the process waited for a core.
 
+Measured (2 cores, load average 10-14, so cpu times; gammas certified):
+
+==============  ================================  ==================================
+design          Clarabel on qdldl                 Clarabel on faer, bounded re-solve
+                                                  skipped where redundant
+==============  ================================  ==================================
+hinf-lpv        27.7 s cpu, 23 solves, 10.474357  6.2 s cpu, 22 solves, 10.474365
+hinf-lpv-rate   > 400 s cpu (6.2 min wall at       41.7 s cpu, 21 solves, 3.180583
+                load 2-5), 3.180599
+hinf-tp         3.8 s cpu, 5 solves, 1.940130     3.5 s cpu, 5 solves, 1.940130
+switched-lpv    9.8 min wall at load 2-5,          131.5 s cpu, 39 solves, 3.736962
+                3.736823
+==============  ================================  ==================================
+
+What is left is the solver (two thirds; the factorization of a KKT system dense per cone) and
+cvxpy's canonicalization (a third on switched-lpv).
+
 Run: python benchmarks/bench_synthesis.py [DESIGN ...] [--json FILE] [--save DIR]
 (``--json``: the table as JSON; ``--save``: each design's matrices as DIR/DESIGN.npz, the
 design cache's format)

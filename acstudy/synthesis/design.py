@@ -8,12 +8,13 @@ H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j ra
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
 backoff * gamma_opt. With several points and centring "trace", stage 1 is solved again with
 X(p_g), Y <= B I (the plants are scaled, :mod:`acstudy.synthesis.scaling`) for B = 1e4, 1e5,
-1e6 until gamma_opt costs at most 2e-3 over the unbounded one: a multi-point optimum is often
-approached only with X unbounded, where the solver stops at an X of 1e5 or more at a gamma that
-another BLAS kernel moves by 1e-5 (measured on a 9-vertex TP design); bounded, the optimum is
-attained, and reproduced to 1e-7 at B = 1e4. Centring "margin" (the switched designs) keeps
-stage 1 unbounded: bounded, Clarabel failed on an 18-point switched design. (3) minimize
-``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75
+1e6 until gamma_opt costs at most 2e-3 over the unbounded one (at once, without a solve, when
+the unbounded solution already meets the bound: it is then the bounded optimum); a multi-point
+optimum is often approached only with X unbounded, where the solver stops at an X of 1e5 or more
+at a gamma that another BLAS kernel moves by 1e-5 (measured on a 9-vertex TP design); bounded,
+the optimum is attained, and reproduced to 1e-7 at B = 1e4. Centring "margin" (the switched
+designs) keeps stage 1 unbounded: bounded, Clarabel failed on an 18-point switched design. (3)
+minimize ``trace(Y) + mean_g trace(X(p_g))`` with a fixed tau > 1, at gamma_s = gamma_opt (1 + 0.75
 (backoff - 1)) < gamma_b and for the plants shifted to A + d I (d = 1e-3 x the slowest plant
 mode). tau is 1 + 0.3 (backoff - 1) or, when that is infeasible,
 halfway between 1 and the largest feasible tau (<= 2), found by (2) maximizing tau. The trace
