@@ -219,3 +219,23 @@ def test_bank_is_python_controls_tustin_at_a_vertex_and_blends_linearly():
     mixed = bank.blend(np.array([0.25, 0.75]))
     for part, a, b in zip(mixed, bank.blend(np.eye(2)[0]), bank.blend(np.eye(2)[1])):
         assert np.allclose(part, 0.25 * a + 0.75 * b)
+
+
+@pytest.mark.parametrize("gain", [0.5, -5.0])
+def test_the_schedule_verification_closes_the_tustin_bank_around_the_plant(gain):
+    # x' = -x + w1 + u, z = [x, u], y = x + w2; K = -gain 10/(s + 10): the bank's blend mapped
+    # back to the w-plane is K itself, so the norm is that of the continuous loop (SLICOT).
+    # Characteristic polynomial (s + 1)(s + 10) + 10 gain: stable iff gain > -1
+    from acstudy.synthesis.plant import Partition, closed_loop
+    from acstudy_control.lpv_design import verify_schedule
+    P = control.ss([[-1.0]], [[1.0, 0.0, 1.0]], [[1.0], [0.0], [1.0]],
+                   [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    K = control.ss([[-10.0]], [[10.0]], [[-gain]], [[0.0]])
+    check = lambda: verify_schedule([K], lambda p: np.array([1.0]), lambda p: P,  # noqa: E731
+                                    np.zeros((2, 1)), (1, 1), 0.1, "the test plant")
+    if gain > -1:
+        loop = closed_loop(Partition.from_statespace(P, 1, 1), K)
+        assert check() == pytest.approx(float(control.norm(loop, "inf", tol=1e-10)), rel=1e-6)
+    else:
+        with pytest.raises(ValueError, match="does not stabilize the test plant at"):
+            check()
