@@ -29,8 +29,9 @@ switched-lpv    9.8 min wall at load 2-5,          131.5 s cpu, 39 solves, 3.736
                 3.736823
 ==============  ================================  ==================================
 
-What is left is the solver (two thirds; the factorization of a KKT system dense per cone) and
-cvxpy's canonicalization (a third on switched-lpv).
+At load 4-7: hinf-lpv 13.4 s wall (26.9 s before, at load 1), switched-lpv 265 s wall (cpu
+125 s), of it 191 s in the solver (503 iterations) and 68 s in cvxpy's canonicalization: what
+is left is the factorization of KKT systems dense per cone, and the canonicalization.
 
 Run: python benchmarks/bench_synthesis.py [DESIGN ...] [--json FILE] [--save DIR]
 (``--json``: the table as JSON; ``--save``: each design's matrices as DIR/DESIGN.npz, the
