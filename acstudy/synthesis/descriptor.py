@@ -1,0 +1,479 @@
+"""H-inf synthesis for descriptor systems ``E x' = A x + B1 w + B2 u`` (E may be singular).
+
+Generalized plant (:class:`DescriptorPlant`, D22 = 0)::
+
+    E x' = A x  + B1 w  + B2 u,     z = C1 x + D11 w + D12 u,     y = C2 x + D21 w
+
+Bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997): the system is admissible (regular,
+impulse-free, stable) with ||G||_inf < gamma iff some X has ``E^T X = X^T E >= 0`` and::
+
+    [A^T X + X^T A, X^T B, C^T; *, -gamma I, D^T; *, *, -gamma I] < 0.
+
+X is parametrized without equality constraints as ``X = P E + U Q`` (P symmetric, Q free, U a
+basis of ker E^T): then ``E^T X = E^T P E`` (Uezato & Ikeda 1999; Xu & Lam 2006). The dual form
+(the transposed system) uses ``Y = R E^T + V S`` with V a basis of ker E, ``E Y = E R E^T``.
+
+Output feedback: a controller ``E_K xk' = A_K xk + B_K y, u = C_K xk + D_K y`` of order n. With
+``Pi1 = [Y I; M^T 0]``, ``Pi2 = [I X; 0 N^T]`` and the closed-loop multiplier ``X_c = Pi2 Pi1^-1``
+the congruence of the closed-loop lemma by diag(Pi1, I, I) is the change-of-variables LMI of
+Scherer, Gahinet & Chilali (1997) with X^T in place of X::
+
+    [He(A Y + B2 Ch), A + B2 Dh C2 + Ah^T, B1 + B2 Dh D21,  (C1 Y + D12 Ch)^T;
+     *,  He(X^T A + Bh C2) + E^T Pdot E,   X^T B1 + Bh D21, (C1 + D12 Dh C2)^T;
+     *,  *,  -gamma I, (D11 + D12 Dh D21)^T;  *, *, *, -gamma I] < 0,
+    [E R E^T, E; E^T, E^T P E] >= 0          (= Pi1^T E_c^T X_c Pi1, symmetric)
+
+and the symmetry of E_c^T X_c fixes ``N E_K M^T = E^T - X^T E Y = E^T (I - P E R E^T)``. Its
+range is the row space of E (dimension r): with N constant, ``E_K = diag(I_r, 0)`` and M per
+point, the controller has r differential and n - r algebraic states; the algebraic ones are
+eliminated (their block of A_K must be nonsingular), leaving an r-state controller. Gridded LPV
+form (after Rehm & Allgower 2000; Masubuchi & Shimemura 1997): the LMIs at every grid point with
+one R and ``P(p) = P_0 + sum_j f_j(p) P_j`` (constant without a basis), Q, S and the controller
+variables per point; an affine P adds ``E^T Pdot E`` at every corner of the rate box (the rate of
+E(p) itself is not in the LMIs: the certificate is for frozen parameters and, with a constant E,
+for any rate). The points' E must share one row space (algebraic variables in the same
+coordinates), which keeps N, and so the controllers' state basis, common.
+
+State feedback ``u = K x``: ``[He(A Y + B2 W), B1, (C1 Y + D12 W)^T; *, -gamma I, D11^T; *, *,
+-gamma I] < 0`` with ``E Y = E R E^T >= 0``, ``K = W Y^-1``.
+
+Stages as the explicit designs: minimize gamma, then re-solve at gamma_opt (1 + 0.75 (backoff -
+1)) minimizing the traces with the coupling factor tau = 1 + 0.3 (backoff - 1) and certify
+backoff * gamma_opt. Every closed loop is verified (:func:`verify_closed_loop`): regular
+(det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
+generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
+:func:`acstudy.synthesis.hinf_norm`) at most gamma.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import control
+import cvxpy as cp
+import numpy as np
+from scipy.linalg import eig, null_space, orth
+
+from acstudy.synthesis.lmi import InfeasibleError, SolverError
+from acstudy.synthesis.norm import hinf_norm
+
+_CLARABEL = {"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
+             "tol_ktratio": 1e-6, "static_regularization_constant": 1e-8,
+             "direct_solve_method": "qdldl", "max_threads": 1}
+_RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
+_STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 1)), tau
+_BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
+_CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
+
+
+@dataclass(frozen=True, eq=False)
+class DescriptorPlant:
+    """The blocks of a descriptor generalized plant (float arrays), D22 = 0."""
+
+    E: np.ndarray
+    A: np.ndarray
+    B1: np.ndarray
+    B2: np.ndarray
+    C1: np.ndarray
+    C2: np.ndarray
+    D11: np.ndarray
+    D12: np.ndarray
+    D21: np.ndarray
+
+    @classmethod
+    def from_statespace(cls, E: np.ndarray, P: control.StateSpace, nmeas: int,
+                        ncon: int) -> DescriptorPlant:
+        """E with the (A, B, C, D) of ``P`` (last ``nmeas`` outputs measured, last ``ncon``
+        inputs controlled; D22 must be zero)."""
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
+        nw, nz = B.shape[1] - ncon, C.shape[0] - nmeas
+        if np.any(D[nz:, nw:]):
+            raise ValueError("descriptor synthesis needs D22 = 0 (no feedthrough u -> y)")
+        return cls(np.asarray(E, dtype=float), A, B[:, :nw], B[:, nw:], C[:nz], C[nz:],
+                   D[:nz, :nw], D[:nz, nw:], D[nz:, :nw])
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    def scaled(self, rows: np.ndarray, cols: np.ndarray) -> DescriptorPlant:
+        """Equations times diag(rows), states x = diag(cols) xs (w, z, u, y unchanged)."""
+        r, c = rows[:, None], cols[None, :]
+        return replace(self, E=r * self.E * c, A=r * self.A * c, B1=r * self.B1,
+                       B2=r * self.B2, C1=self.C1 * c, C2=self.C2 * c)
+
+
+@dataclass(frozen=True)
+class Admissibility:
+    """regular: det(s E - A) not identically zero; impulse_free: rank [E 0; A E] = n + rank E;
+    stable: every finite generalized eigenvalue in Re < 0 (``max_real``, 1/s); n: the order;
+    index: 0 for a
+    nonsingular E, 1 for a singular E without impulsive modes, None otherwise."""
+
+    regular: bool
+    impulse_free: bool
+    stable: bool
+    max_real: float
+    rank_E: int
+    n: int
+
+    @property
+    def admissible(self) -> bool:
+        return self.regular and self.impulse_free and self.stable
+
+    @property
+    def index(self) -> int | None:
+        if not (self.regular and self.impulse_free):
+            return None
+        return 0 if self.rank_E == self.n else 1
+
+
+def _rank(M: np.ndarray) -> int:
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > _RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
+
+
+def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
+    """Regularity, impulse-freeness and stability of the pencil (A, E)."""
+    n = A.shape[0]
+    rank_E = _rank(E)
+    impulse_free = _rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
+    s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
+    regular = _rank(s0 * E - A) == n or _rank((-1.3 + 0.7j) * E - A) == n
+    alpha, beta = eig(A, E, right=False, homogeneous_eigvals=True)
+    finite = np.abs(beta) > _RANK_TOL * np.abs(alpha)
+    poles = alpha[finite] / beta[finite]
+    max_real = float(poles.real.max()) if poles.size else -np.inf
+    return Admissibility(regular, impulse_free, regular and max_real < 0, max_real, rank_E, n)
+
+
+def slow_subsystem(E, A, B, C, D) -> control.StateSpace:
+    """The explicit system of an impulse-free descriptor system (regular, index <= 1): in the
+    SVD coordinates of E, the algebraic equations solved for the algebraic variables."""
+    U, s, Vt = np.linalg.svd(E)
+    r = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
+    At, Bt, Ct = U.T @ A @ Vt.T, U.T @ B, C @ Vt.T  # E -> diag(s_1..s_r, 0)
+    if r == len(s):
+        return control.StateSpace(At / s[:, None], Bt / s[:, None], Ct, D)
+    A22 = At[r:, r:]
+    if _rank(A22) < A22.shape[0]:
+        raise ValueError("the descriptor system has impulsive modes (index > 1)")
+    K, L = np.linalg.solve(A22, At[r:, :r]), np.linalg.solve(A22, Bt[r:])
+    Si = 1.0 / s[:r, None]
+    return control.StateSpace(Si * (At[:r, :r] - At[:r, r:] @ K), Si * (Bt[:r] - At[:r, r:] @ L),
+                              Ct[:, :r] - Ct[:, r:] @ K, D - Ct[:, r:] @ L)
+
+
+@dataclass(frozen=True)
+class ClosedLoopCheck:
+    """One closed loop: its admissibility and H-inf norm (inf when not admissible)."""
+
+    admissibility: Admissibility
+    norm: float
+
+
+def verify_closed_loop(E, A, B, C, D) -> ClosedLoopCheck:
+    """Admissibility (generalized eigenvalues, rank test) then the H-inf norm of the loop."""
+    adm = admissibility(E, A)
+    norm = hinf_norm(slow_subsystem(E, A, B, C, D)) if adm.admissible else float("inf")
+    return ClosedLoopCheck(adm, norm)
+
+
+def check_plant(p: DescriptorPlant, what: str) -> None:
+    """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
+    (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
+    adm = admissibility(p.E, p.A)
+    if not adm.regular:
+        raise ValueError(f"{what}: the descriptor plant is not regular (det(s E - A) = 0 for "
+                         "every s)")
+    if not adm.impulse_free:
+        raise ValueError(f"{what}: the descriptor plant has impulsive modes: rank [E 0; A E] < "
+                         f"n + rank E = {p.n + adm.rank_E} (index > 1; reduce it to index 1 "
+                         "first)")
+
+
+# -- cvxpy plumbing ---------------------------------------------------------------------------
+def _sym(M):
+    return (M + M.T) / 2
+
+
+def _neg(M) -> cp.Constraint:
+    return _sym(M) << 0
+
+
+def _solve(problem: cp.Problem, what: str) -> None:
+    for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
+                                "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                problem.solve(solver="CLARABEL", **options)
+        except cp.error.SolverError:
+            continue
+        if problem.status == cp.OPTIMAL:
+            return
+        if problem.status == cp.INFEASIBLE:
+            raise InfeasibleError(what, f"Clarabel status {problem.status}")
+    raise SolverError(f"{what}: Clarabel returned status {problem.status}")
+
+
+def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Column (state) scaling shared by the plants and row (equation) scaling per plant, powers
+    of two, balancing the magnitudes of [E A B] rows and [E; A; C] columns."""
+    n = plants[0].n
+    cols, rows = np.ones(n), [np.ones(n) for _ in plants]
+
+    def pow2(v):
+        return 2.0 ** np.round(np.log2(np.where(v > 0, v, 1.0)))
+    for _ in range(8):
+        for g, p in enumerate(plants):
+            q = p.scaled(rows[g], cols)
+            size = np.abs(np.hstack([q.E, q.A, q.B1, q.B2])).max(axis=1)
+            rows[g] = rows[g] / pow2(size)
+        size = np.mean([np.abs(np.vstack([q.E, q.A, q.C1, q.C2])).max(axis=0) for q in
+                        (p.scaled(rows[g], cols) for g, p in enumerate(plants))], axis=0)
+        cols = cols / pow2(size)
+    return cols, rows
+
+
+# -- analysis ---------------------------------------------------------------------------------
+def brl_gamma(E, A, B, C, D) -> float:
+    """The least gamma of the descriptor bounded real lemma (an analysis of one system)."""
+    n, m, q = A.shape[0], B.shape[1], C.shape[0]
+    U = null_space(E.T)
+    P = cp.Variable((n, n), symmetric=True)
+    X = P @ E + (U @ cp.Variable((U.shape[1], n)) if U.shape[1] else 0)
+    g = cp.Variable()
+    L = cp.bmat([[A.T @ X + X.T @ A, X.T @ B, C.T],
+                 [B.T @ X, -g * np.eye(m), D.T],
+                 [C, D, -g * np.eye(q)]])
+    _solve(cp.Problem(cp.Minimize(g), [_neg(L), _sym(E.T @ P @ E) >> 0]), "descriptor BRL")
+    return float(g.value)
+
+
+# -- state feedback ---------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class StateFeedbackResult:
+    """gamma (certified, checked a posteriori), gamma_opt, gains K (u = K x, one per point in
+    the given order) and the closed-loop checks."""
+
+    gamma: float
+    gamma_opt: float
+    gains: list[np.ndarray]
+    checks: list[ClosedLoopCheck]
+
+
+def hinf_descriptor_state_feedback(plants: Sequence[DescriptorPlant], *, backoff: float = 1.03
+                                   ) -> StateFeedbackResult:
+    """Gridded state-feedback synthesis with one R (module doc) at every point."""
+    what = f"descriptor state-feedback H-inf synthesis ({len(plants)} points)"
+    for p in plants:
+        check_plant(p, what)
+    cols, rows = equilibrate(plants)
+    sc = [p.scaled(r, cols) for p, r in zip(plants, rows)]
+    n = sc[0].n
+    R = cp.Variable((n, n), symmetric=True)
+    Ys, Ws = [], []
+    for p in sc:
+        V = null_space(p.E)
+        Ys.append(R @ p.E.T + (V @ cp.Variable((V.shape[1], n)) if V.shape[1] else 0))
+        Ws.append(cp.Variable((p.B2.shape[1], n)))
+
+    def lmis(gamma, tau=1.0):
+        out = []
+        for p, Y, W in zip(sc, Ys, Ws):
+            a = p.A @ Y + p.B2 @ W
+            c = p.C1 @ Y + p.D12 @ W
+            out.append(_neg(cp.bmat([[a + a.T, p.B1, c.T],
+                                     [p.B1.T, -gamma * np.eye(p.B1.shape[1]), p.D11.T],
+                                     [c, p.D11, -gamma * np.eye(p.C1.shape[0])]])))
+            out.append(_sym(p.E @ R @ p.E.T) - (tau - 1) * _sym(p.E @ p.E.T) >> 0)
+        return out
+    g = cp.Variable()
+    _solve(cp.Problem(cp.Minimize(g), lmis(g)), what + " (gamma minimization)")
+    gamma_opt = float(g.value)
+    for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
+        gamma_s = gamma_opt * (1 + _STRICT * (b - 1))
+        _solve(cp.Problem(cp.Minimize(sum(cp.trace(p.E @ R @ p.E.T) for p in sc)),
+                          lmis(gamma_s, 1 + _TAU_GUESS * (b - 1))), what + " (trace)")
+        gains = [np.asarray(W.value) @ np.linalg.inv(np.asarray(Y.value)) / cols[None, :]
+                 for W, Y in zip(Ws, Ys)]
+        checks = [verify_closed_loop(p.E, p.A + p.B2 @ K, p.B1, p.C1 + p.D12 @ K, p.D11)
+                  for p, K in zip(plants, gains)]
+        if all(c.norm <= b * gamma_opt * (1 + _CHECK_TOL) for c in checks):
+            return StateFeedbackResult(b * gamma_opt, gamma_opt, gains, checks)
+    raise InfeasibleError(what, "no back-off gave gains achieving gamma a posteriori")
+
+
+# -- output feedback --------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class DescriptorResult:
+    """Result of :func:`hinf_descriptor`.
+
+    gamma: level certified at every point (backoff * gamma_opt) and checked a posteriori;
+    gamma_opt: optimal level; controllers: explicit controllers (r states, y -> u, u = K y), one
+    per point in the given order, in one state basis; checks: the closed loops' admissibility
+    and norms; order: r, the rank of E; solve_seconds: the LMI solves.
+    """
+
+    gamma: float
+    gamma_opt: float
+    controllers: list[control.StateSpace]
+    checks: list[ClosedLoopCheck]
+    order: int
+    backoff: float
+    solve_seconds: float
+
+
+def _row_space(plants: Sequence[DescriptorPlant], what: str) -> np.ndarray:
+    """Orthonormal basis (n x r) of the row space of E shared by every point."""
+    W = orth(plants[0].E.T, rcond=_RANK_TOL)
+    for g, p in enumerate(plants[1:], start=1):
+        Et = p.E.T
+        if _rank(p.E) != W.shape[1] or np.linalg.norm(Et - W @ (W.T @ Et)) > \
+                1e-8 * max(1.0, np.linalg.norm(Et)):
+            raise ValueError(f"{what}: the row space of E at point {g} differs from point 0's: "
+                             "the algebraic variables must be the same coordinates at every "
+                             "point")
+    return W
+
+
+class _Variables:
+    """R, P(p) = P_0 + sum_j F[g, j] P_j and, per point, Q, S and the controller variables."""
+
+    def __init__(self, plants: Sequence[DescriptorPlant], F: np.ndarray | None):
+        n = plants[0].n
+        self.F, self.J = F, 0 if F is None else F.shape[1]
+        self.R = cp.Variable((n, n), symmetric=True)
+        self.P = [cp.Variable((n, n), symmetric=True) for _ in range(1 + self.J)]
+        self.X, self.Y, self.hats = [], [], []
+        for g, p in enumerate(plants):
+            U, V = null_space(p.E.T), null_space(p.E)
+            self.X.append(self.P_at(g) @ p.E + (U @ cp.Variable((U.shape[1], n))
+                                                 if U.shape[1] else 0))
+            self.Y.append(self.R @ p.E.T + (V @ cp.Variable((V.shape[1], n))
+                                             if V.shape[1] else 0))
+            nu, ny = p.B2.shape[1], p.C2.shape[0]
+            self.hats.append((cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)),
+                              cp.Variable((nu, ny))))
+
+    def P_at(self, g: int) -> cp.Expression:
+        return self.P[0] + sum(self.F[g, j] * self.P[1 + j] for j in range(self.J))
+
+    def Pdots(self, g: int, rates: Sequence[np.ndarray] | None) -> list[cp.Expression | None]:
+        if self.J == 0 or rates is None:
+            return [None]
+        return [sum(r[j] * self.P[1 + j] for j in range(self.J)) for r in rates[g]]
+
+
+def _output_feedback_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constraint]:
+    out = []
+    for g, p in enumerate(plants):
+        X, Y = v.X[g], v.Y[g]
+        Ah, Bh, Ch, Dh = v.hats[g]
+        nw, nz = p.B1.shape[1], p.C1.shape[0]
+        a11 = p.A @ Y + p.B2 @ Ch
+        a22 = X.T @ p.A + Bh @ p.C2
+        for Pdot in v.Pdots(g, rates):
+            b22 = a22 + a22.T + (0 if Pdot is None else p.E.T @ Pdot @ p.E)
+            L = cp.bmat([
+                [a11 + a11.T, p.A + p.B2 @ Dh @ p.C2 + Ah.T, p.B1 + p.B2 @ Dh @ p.D21,
+                 (p.C1 @ Y + p.D12 @ Ch).T],
+                [(p.A + p.B2 @ Dh @ p.C2 + Ah.T).T, b22, X.T @ p.B1 + Bh @ p.D21,
+                 (p.C1 + p.D12 @ Dh @ p.C2).T],
+                [(p.B1 + p.B2 @ Dh @ p.D21).T, (X.T @ p.B1 + Bh @ p.D21).T, -gamma * np.eye(nw),
+                 (p.D11 + p.D12 @ Dh @ p.D21).T],
+                [p.C1 @ Y + p.D12 @ Ch, p.C1 + p.D12 @ Dh @ p.C2, p.D11 + p.D12 @ Dh @ p.D21,
+                 -gamma * np.eye(nz)]])
+            out.append(_neg(L))
+        ERE, EPE = _sym(p.E @ v.R @ p.E.T), _sym(p.E.T @ v.P_at(g) @ p.E)
+        out.append(cp.bmat([[ERE, tau * p.E], [tau * p.E.T, EPE]]) >> 0)
+    return out
+
+
+def _controller(p: DescriptorPlant, X, Y, hats, W, N1) -> control.StateSpace:
+    """The reconstruction of the module doc at one point, algebraic states eliminated."""
+    n, r = p.n, W.shape[1]
+    Ah, Bh, Ch, Dh = hats
+    Ztop = W.T @ (p.E.T - X.T @ p.E @ Y)
+    N = np.hstack([W @ N1, null_space(W.T)]) if r < n else W @ N1
+    Mt = np.linalg.solve(N1, Ztop)
+    if r < n:
+        Mt = np.vstack([Mt, null_space(Ztop).T])
+    DK = Dh
+    CK = np.linalg.solve(Mt, (Ch - DK @ p.C2 @ Y).T).T
+    BK = np.linalg.solve(N, Bh - X.T @ p.B2 @ DK)
+    inner = Ah - X.T @ (p.A + p.B2 @ DK @ p.C2) @ Y - X.T @ p.B2 @ CK @ Mt - N @ BK @ p.C2 @ Y
+    AK = np.linalg.solve(N, np.linalg.solve(Mt.T, inner.T).T)
+    if r == n:
+        return control.StateSpace(AK, BK, CK, DK)
+    A22 = AK[r:, r:]
+    if _rank(A22) < n - r:
+        raise InfeasibleError("controller reconstruction", "the controller's algebraic "
+                              "equations are singular")
+    K, L = np.linalg.solve(A22, AK[r:, :r]), np.linalg.solve(A22, BK[r:])
+    return control.StateSpace(AK[:r, :r] - AK[:r, r:] @ K, BK[:r] - AK[:r, r:] @ L,
+                              CK[:, :r] - CK[:, r:] @ K, DK - CK[:, r:] @ L)
+
+
+def closed_loop(p: DescriptorPlant, K: control.StateSpace) -> tuple[np.ndarray, ...]:
+    """(E, A, B, C, D) of the loop w -> z with u = K y, states [x; xk] (K explicit)."""
+    AK, BK, CK, DK = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))
+    k = AK.shape[0]
+    E = np.block([[p.E, np.zeros((p.n, k))], [np.zeros((k, p.n)), np.eye(k)]])
+    A = np.block([[p.A + p.B2 @ DK @ p.C2, p.B2 @ CK], [BK @ p.C2, AK]])
+    B = np.vstack([p.B1 + p.B2 @ DK @ p.D21, BK @ p.D21])
+    C = np.hstack([p.C1 + p.D12 @ DK @ p.C2, p.D12 @ CK])
+    return E, A, B, C, p.D11 + p.D12 @ DK @ p.D21
+
+
+def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None = None,
+                    rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
+                    what: str = "descriptor H-inf synthesis") -> DescriptorResult:
+    """Gridded output-feedback synthesis (module doc). ``F`` (G x J): the basis values
+    f_j(p_g) of P(p) (None: constant P); ``rates[g]``: rows d f_j / dt at the corners of the
+    rate box at point g. Raises ValueError for a plant with impulsive modes (or points whose E
+    differ in row space), InfeasibleError when no controller certifies a finite gamma."""
+    if not backoff > 1:
+        raise ValueError(f"backoff must be > 1, got {backoff}")
+    what = f"{what} ({len(plants)} point{'s' if len(plants) > 1 else ''})"
+    for g, p in enumerate(plants):
+        check_plant(p, what if len(plants) == 1 else f"{what}, point {g}")
+    t0 = time.perf_counter()
+    cols, rows = equilibrate(plants)
+    sc = [p.scaled(r, cols) for p, r in zip(plants, rows)]
+    W = _row_space(sc, what)
+    v = _Variables(sc, F)
+    g = cp.Variable()
+    _solve(cp.Problem(cp.Minimize(g), _output_feedback_lmis(sc, v, rates, g, 1.0)),
+           what + " (gamma minimization)")
+    gamma_opt = float(g.value)
+    trace = cp.sum([cp.trace(_sym(p.E @ v.R @ p.E.T)) + cp.trace(_sym(p.E.T @ v.P_at(k) @ p.E))
+                    for k, p in enumerate(sc)])
+    failure = None
+    for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
+        try:
+            _solve(cp.Problem(cp.Minimize(trace), _output_feedback_lmis(
+                sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), 1 + _TAU_GUESS * (b - 1))),
+                what + f" (trace minimization at the back-off {b})")
+            Xs = [np.asarray(X.value) for X in v.X]
+            Ys = [np.asarray(Y.value) for Y in v.Y]
+            hats = [tuple(np.asarray(h.value) for h in hs) for hs in v.hats]
+            Ztops = [W.T @ (p.E.T - X.T @ p.E @ Y) for p, X, Y in zip(sc, Xs, Ys)]
+            U, s, _ = np.linalg.svd(np.mean(Ztops, axis=0))
+            N1 = (U * np.sign(U[np.abs(U).argmax(axis=0), np.arange(len(s))])) * np.sqrt(s)
+            Ks = [_controller(p, X, Y, h, W, N1) for p, X, Y, h in zip(sc, Xs, Ys, hats)]
+        except (InfeasibleError, SolverError, np.linalg.LinAlgError) as exc:
+            failure = exc
+            continue
+        checks = [verify_closed_loop(*closed_loop(p, K)) for p, K in zip(plants, Ks)]
+        if all(c.norm <= b * gamma_opt * (1 + _CHECK_TOL) for c in checks):
+            return DescriptorResult(b * gamma_opt, gamma_opt, Ks, checks, W.shape[1], b,
+                                    time.perf_counter() - t0)
+        failure = InfeasibleError(what, f"at the back-off {b} a closed loop has norm "
+                                  f"{max(c.norm for c in checks):.6g} > gamma "
+                                  f"{b * gamma_opt:.6g} (numerical trouble)")
+    raise failure
