@@ -131,14 +131,24 @@ class Admissibility:
         return 0 if self.rank_E == self.n else 1
 
 
+def _pow2(v: np.ndarray) -> np.ndarray:
+    return 2.0 ** np.round(np.log2(np.where(v > 0, v, 1.0)))
+
+
 def _rank(M: np.ndarray) -> int:
     s = np.linalg.svd(M, compute_uv=False)
     return int(np.sum(s > _RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
 
 
 def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
-    """Regularity, impulse-freeness and stability of the pencil (A, E)."""
+    """Regularity, impulse-freeness and stability of the pencil (A, E), on the pencil with
+    rows and columns equilibrated (powers of two) first."""
     n = A.shape[0]
+    for _ in range(8):
+        rows = _pow2(np.abs(np.hstack([E, A])).max(axis=1))
+        E, A = E / rows[:, None], A / rows[:, None]
+        cols = _pow2(np.abs(np.vstack([E, A])).max(axis=0))
+        E, A = E / cols[None, :], A / cols[None, :]
     rank_E = _rank(E)
     impulse_free = _rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
     s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
@@ -217,6 +227,8 @@ def _solve(problem: cp.Problem, what: str) -> None:
             return
         if problem.status == cp.INFEASIBLE:
             raise InfeasibleError(what, f"Clarabel status {problem.status}")
+    if problem.status == cp.OPTIMAL_INACCURATE:  # the a posteriori checks decide
+        return
     raise SolverError(f"{what}: Clarabel returned status {problem.status}")
 
 
@@ -225,17 +237,14 @@ def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.
     of two, balancing the magnitudes of [E A B] rows and [E; A; C] columns."""
     n = plants[0].n
     cols, rows = np.ones(n), [np.ones(n) for _ in plants]
-
-    def pow2(v):
-        return 2.0 ** np.round(np.log2(np.where(v > 0, v, 1.0)))
     for _ in range(8):
         for g, p in enumerate(plants):
             q = p.scaled(rows[g], cols)
             size = np.abs(np.hstack([q.E, q.A, q.B1, q.B2])).max(axis=1)
-            rows[g] = rows[g] / pow2(size)
+            rows[g] = rows[g] / _pow2(size)
         size = np.mean([np.abs(np.vstack([q.E, q.A, q.C1, q.C2])).max(axis=0) for q in
                         (p.scaled(rows[g], cols) for g, p in enumerate(plants))], axis=0)
-        cols = cols / pow2(size)
+        cols = cols / _pow2(size)
     return cols, rows
 
 

@@ -1,5 +1,6 @@
 """Controllers: "pid" (multi-loop PID, the industrial baseline), "hinf-lpv" (self-scheduled,
-sampled-data H-inf LPV on a TP polytope or a grid LPV model), "switched-lpv" (switched LPV
+sampled-data H-inf LPV on a TP polytope or a grid LPV model), "hinf-descriptor" (the same
+scheduling, designed on a descriptor grid model), "switched-lpv" (switched LPV
 with hysteresis over overlapping subsets), "smc" (sliding-mode control with a scheduled
 first-order model), "hold" (open loop); estimators
 "kalman" (linear Kalman filter at the operating point), "ukf" (unscented Kalman filter on a
@@ -19,6 +20,10 @@ def acstudy_register_controllers(register):
              params="acstudy_control.hinf_lpv_params:HinfLpvParams",
              summary="self-scheduled sampled-data H-inf LPV: polytopic on a TP model "
                      "or gridded (constant / rate-bounded Lyapunov) on a grid model")
+    register("hinf-descriptor", "acstudy_control.hinf_descriptor:make_hinf_descriptor",
+             params="acstudy_control.hinf_descriptor_params:HinfDescriptorParams",
+             summary="gridded LPV H-inf designed on a descriptor model E(p) x' = A(p) x + "
+                     "B(p) u (descriptor bounded real lemma), scheduled as hinf-lpv")
     register("switched-lpv", "acstudy_control.switched_lpv:make_switched_lpv",
              params="acstudy_control.switched_lpv_params:SwitchedLpvParams",
              summary="switched LPV H-inf with hysteresis over overlapping subsets of a grid "

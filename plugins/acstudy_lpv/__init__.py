@@ -1,4 +1,5 @@
-"""Model builders "jacobian-grid" (trimmed Jacobian linearizations on a scheduling grid) and
+"""Model builders "jacobian-grid" (trimmed Jacobian linearizations on a scheduling grid), "descriptor-grid"
+(the same in descriptor form E(p) dx/dt = A(p) x + ...),
 "tp-polytope" (TP model transformation into a convex polytope) and "reduced-grid" (pointwise
 balanced reduction into output coordinates)."""
 
@@ -13,6 +14,10 @@ def acstudy_register_model_builders(register):
              params="acstudy_lpv.jacobian_grid_params:JacobianGridParams",
              provides=("LpvGridModel", "TrimScaledModel", "ReportingModel"),
              summary="trim + Jacobian linearization on a scheduling grid, resampled dense")
+    register("descriptor-grid", "acstudy_lpv.descriptor_grid:make_descriptor_grid",
+             params="acstudy_lpv.descriptor_grid_params:DescriptorGridParams",
+             provides=("LpvGridModel", "TrimScaledModel", "ReportingModel"),
+             summary="jacobian-grid in descriptor form E(p), A(p), B(p), C(p) (E not inverted)")
     register("tp-polytope", "acstudy_lpv.tp_polytope:make_tp_polytope",
              params="acstudy_lpv.tp_polytope_params:TPPolytopeParams",
              provides=("PolytopicModel", "ReportingModel"),
