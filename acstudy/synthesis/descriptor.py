@@ -48,22 +48,25 @@ generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import control
 import cvxpy as cp
 import numpy as np
-from scipy.linalg import eig, null_space, orth
+from scipy.linalg import null_space, orth
 
+from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, ClosedLoopCheck,
+                                                   admissibility, brl_gamma, neg, pow2, rank,
+                                                   slow_subsystem, solve, sym,
+                                                   verify_closed_loop)
 from acstudy.synthesis.lmi import InfeasibleError, SolverError
-from acstudy.synthesis.norm import hinf_norm
 
-_CLARABEL = {"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
-             "tol_ktratio": 1e-6, "static_regularization_constant": 1e-8,
-             "direct_solve_method": "qdldl", "max_threads": 1}
-_RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
+__all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorResult",
+           "StateFeedbackResult", "admissibility", "brl_gamma", "closed_loop", "equilibrate",
+           "hinf_descriptor", "hinf_descriptor_state_feedback", "slow_subsystem",
+           "verify_closed_loop"]
+
 _STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 1)), tau
 _BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
 _CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
@@ -106,92 +109,6 @@ class DescriptorPlant:
                        B2=r * self.B2, C1=self.C1 * c, C2=self.C2 * c)
 
 
-@dataclass(frozen=True)
-class Admissibility:
-    """regular: det(s E - A) not identically zero; impulse_free: rank [E 0; A E] = n + rank E;
-    stable: every finite generalized eigenvalue in Re < 0 (``max_real``, 1/s); n: the order;
-    index: 0 for a
-    nonsingular E, 1 for a singular E without impulsive modes, None otherwise."""
-
-    regular: bool
-    impulse_free: bool
-    stable: bool
-    max_real: float
-    rank_E: int
-    n: int
-
-    @property
-    def admissible(self) -> bool:
-        return self.regular and self.impulse_free and self.stable
-
-    @property
-    def index(self) -> int | None:
-        if not (self.regular and self.impulse_free):
-            return None
-        return 0 if self.rank_E == self.n else 1
-
-
-def _pow2(v: np.ndarray) -> np.ndarray:
-    return 2.0 ** np.round(np.log2(np.where(v > 0, v, 1.0)))
-
-
-def _rank(M: np.ndarray) -> int:
-    s = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(s > _RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
-
-
-def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
-    """Regularity, impulse-freeness and stability of the pencil (A, E), on the pencil with
-    rows and columns equilibrated (powers of two) first."""
-    n = A.shape[0]
-    for _ in range(8):
-        rows = _pow2(np.abs(np.hstack([E, A])).max(axis=1))
-        E, A = E / rows[:, None], A / rows[:, None]
-        cols = _pow2(np.abs(np.vstack([E, A])).max(axis=0))
-        E, A = E / cols[None, :], A / cols[None, :]
-    rank_E = _rank(E)
-    impulse_free = _rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
-    s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
-    regular = _rank(s0 * E - A) == n or _rank((-1.3 + 0.7j) * E - A) == n
-    alpha, beta = eig(A, E, right=False, homogeneous_eigvals=True)
-    finite = np.abs(beta) > _RANK_TOL * np.abs(alpha)
-    poles = alpha[finite] / beta[finite]
-    max_real = float(poles.real.max()) if poles.size else -np.inf
-    return Admissibility(regular, impulse_free, regular and max_real < 0, max_real, rank_E, n)
-
-
-def slow_subsystem(E, A, B, C, D) -> control.StateSpace:
-    """The explicit system of an impulse-free descriptor system (regular, index <= 1): in the
-    SVD coordinates of E, the algebraic equations solved for the algebraic variables."""
-    U, s, Vt = np.linalg.svd(E)
-    r = int(np.sum(s > _RANK_TOL * max(1.0, float(s[0]))))
-    At, Bt, Ct = U.T @ A @ Vt.T, U.T @ B, C @ Vt.T  # E -> diag(s_1..s_r, 0)
-    if r == len(s):
-        return control.StateSpace(At / s[:, None], Bt / s[:, None], Ct, D)
-    A22 = At[r:, r:]
-    if _rank(A22) < A22.shape[0]:
-        raise ValueError("the descriptor system has impulsive modes (index > 1)")
-    K, L = np.linalg.solve(A22, At[r:, :r]), np.linalg.solve(A22, Bt[r:])
-    Si = 1.0 / s[:r, None]
-    return control.StateSpace(Si * (At[:r, :r] - At[:r, r:] @ K), Si * (Bt[:r] - At[:r, r:] @ L),
-                              Ct[:, :r] - Ct[:, r:] @ K, D - Ct[:, r:] @ L)
-
-
-@dataclass(frozen=True)
-class ClosedLoopCheck:
-    """One closed loop: its admissibility and H-inf norm (inf when not admissible)."""
-
-    admissibility: Admissibility
-    norm: float
-
-
-def verify_closed_loop(E, A, B, C, D) -> ClosedLoopCheck:
-    """Admissibility (generalized eigenvalues, rank test) then the H-inf norm of the loop."""
-    adm = admissibility(E, A)
-    norm = hinf_norm(slow_subsystem(E, A, B, C, D)) if adm.admissible else float("inf")
-    return ClosedLoopCheck(adm, norm)
-
-
 def check_plant(p: DescriptorPlant, what: str) -> None:
     """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
     (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
@@ -205,33 +122,6 @@ def check_plant(p: DescriptorPlant, what: str) -> None:
                          "first)")
 
 
-# -- cvxpy plumbing ---------------------------------------------------------------------------
-def _sym(M):
-    return (M + M.T) / 2
-
-
-def _neg(M) -> cp.Constraint:
-    return _sym(M) << 0
-
-
-def _solve(problem: cp.Problem, what: str) -> None:
-    for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
-                                "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
-        try:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                problem.solve(solver="CLARABEL", **options)
-        except cp.error.SolverError:
-            continue
-        if problem.status == cp.OPTIMAL:
-            return
-        if problem.status == cp.INFEASIBLE:
-            raise InfeasibleError(what, f"Clarabel status {problem.status}")
-    if problem.status == cp.OPTIMAL_INACCURATE:  # the a posteriori checks decide
-        return
-    raise SolverError(f"{what}: Clarabel returned status {problem.status}")
-
-
 def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.ndarray]]:
     """Column (state) scaling shared by the plants and row (equation) scaling per plant, powers
     of two, balancing the magnitudes of [E A B] rows and [E; A; C] columns."""
@@ -241,26 +131,11 @@ def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.
         for g, p in enumerate(plants):
             q = p.scaled(rows[g], cols)
             size = np.abs(np.hstack([q.E, q.A, q.B1, q.B2])).max(axis=1)
-            rows[g] = rows[g] / _pow2(size)
+            rows[g] = rows[g] / pow2(size)
         size = np.mean([np.abs(np.vstack([q.E, q.A, q.C1, q.C2])).max(axis=0) for q in
                         (p.scaled(rows[g], cols) for g, p in enumerate(plants))], axis=0)
-        cols = cols / _pow2(size)
+        cols = cols / pow2(size)
     return cols, rows
-
-
-# -- analysis ---------------------------------------------------------------------------------
-def brl_gamma(E, A, B, C, D) -> float:
-    """The least gamma of the descriptor bounded real lemma (an analysis of one system)."""
-    n, m, q = A.shape[0], B.shape[1], C.shape[0]
-    U = null_space(E.T)
-    P = cp.Variable((n, n), symmetric=True)
-    X = P @ E + (U @ cp.Variable((U.shape[1], n)) if U.shape[1] else 0)
-    g = cp.Variable()
-    L = cp.bmat([[A.T @ X + X.T @ A, X.T @ B, C.T],
-                 [B.T @ X, -g * np.eye(m), D.T],
-                 [C, D, -g * np.eye(q)]])
-    _solve(cp.Problem(cp.Minimize(g), [_neg(L), _sym(E.T @ P @ E) >> 0]), "descriptor BRL")
-    return float(g.value)
 
 
 # -- state feedback ---------------------------------------------------------------------------
@@ -296,17 +171,17 @@ def hinf_descriptor_state_feedback(plants: Sequence[DescriptorPlant], *, backoff
         for p, Y, W in zip(sc, Ys, Ws):
             a = p.A @ Y + p.B2 @ W
             c = p.C1 @ Y + p.D12 @ W
-            out.append(_neg(cp.bmat([[a + a.T, p.B1, c.T],
+            out.append(neg(cp.bmat([[a + a.T, p.B1, c.T],
                                      [p.B1.T, -gamma * np.eye(p.B1.shape[1]), p.D11.T],
                                      [c, p.D11, -gamma * np.eye(p.C1.shape[0])]])))
-            out.append(_sym(p.E @ R @ p.E.T) - (tau - 1) * _sym(p.E @ p.E.T) >> 0)
+            out.append(sym(p.E @ R @ p.E.T) - (tau - 1) * sym(p.E @ p.E.T) >> 0)
         return out
     g = cp.Variable()
-    _solve(cp.Problem(cp.Minimize(g), lmis(g)), what + " (gamma minimization)")
+    solve(cp.Problem(cp.Minimize(g), lmis(g)), what + " (gamma minimization)")
     gamma_opt = float(g.value)
     for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
         gamma_s = gamma_opt * (1 + _STRICT * (b - 1))
-        _solve(cp.Problem(cp.Minimize(sum(cp.trace(p.E @ R @ p.E.T) for p in sc)),
+        solve(cp.Problem(cp.Minimize(sum(cp.trace(p.E @ R @ p.E.T) for p in sc)),
                           lmis(gamma_s, 1 + _TAU_GUESS * (b - 1))), what + " (trace)")
         gains = [np.asarray(W.value) @ np.linalg.inv(np.asarray(Y.value)) / cols[None, :]
                  for W, Y in zip(Ws, Ys)]
@@ -339,10 +214,10 @@ class DescriptorResult:
 
 def _row_space(plants: Sequence[DescriptorPlant], what: str) -> np.ndarray:
     """Orthonormal basis (n x r) of the row space of E shared by every point."""
-    W = orth(plants[0].E.T, rcond=_RANK_TOL)
+    W = orth(plants[0].E.T, rcond=RANK_TOL)
     for g, p in enumerate(plants[1:], start=1):
         Et = p.E.T
-        if _rank(p.E) != W.shape[1] or np.linalg.norm(Et - W @ (W.T @ Et)) > \
+        if rank(p.E) != W.shape[1] or np.linalg.norm(Et - W @ (W.T @ Et)) > \
                 1e-8 * max(1.0, np.linalg.norm(Et)):
             raise ValueError(f"{what}: the row space of E at point {g} differs from point 0's: "
                              "the algebraic variables must be the same coordinates at every "
@@ -397,8 +272,8 @@ def _output_feedback_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.C
                  (p.D11 + p.D12 @ Dh @ p.D21).T],
                 [p.C1 @ Y + p.D12 @ Ch, p.C1 + p.D12 @ Dh @ p.C2, p.D11 + p.D12 @ Dh @ p.D21,
                  -gamma * np.eye(nz)]])
-            out.append(_neg(L))
-        ERE, EPE = _sym(p.E @ v.R @ p.E.T), _sym(p.E.T @ v.P_at(g) @ p.E)
+            out.append(neg(L))
+        ERE, EPE = sym(p.E @ v.R @ p.E.T), sym(p.E.T @ v.P_at(g) @ p.E)
         out.append(cp.bmat([[ERE, tau * p.E], [tau * p.E.T, EPE]]) >> 0)
     return out
 
@@ -420,7 +295,7 @@ def _controller(p: DescriptorPlant, X, Y, hats, W, N1) -> control.StateSpace:
     if r == n:
         return control.StateSpace(AK, BK, CK, DK)
     A22 = AK[r:, r:]
-    if _rank(A22) < n - r:
+    if rank(A22) < n - r:
         raise InfeasibleError("controller reconstruction", "the controller's algebraic "
                               "equations are singular")
     K, L = np.linalg.solve(A22, AK[r:, :r]), np.linalg.solve(A22, BK[r:])
@@ -457,15 +332,15 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     W = _row_space(sc, what)
     v = _Variables(sc, F)
     g = cp.Variable()
-    _solve(cp.Problem(cp.Minimize(g), _output_feedback_lmis(sc, v, rates, g, 1.0)),
+    solve(cp.Problem(cp.Minimize(g), _output_feedback_lmis(sc, v, rates, g, 1.0)),
            what + " (gamma minimization)")
     gamma_opt = float(g.value)
-    trace = cp.sum([cp.trace(_sym(p.E @ v.R @ p.E.T)) + cp.trace(_sym(p.E.T @ v.P_at(k) @ p.E))
+    trace = cp.sum([cp.trace(sym(p.E @ v.R @ p.E.T)) + cp.trace(sym(p.E.T @ v.P_at(k) @ p.E))
                     for k, p in enumerate(sc)])
     failure = None
     for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
         try:
-            _solve(cp.Problem(cp.Minimize(trace), _output_feedback_lmis(
+            solve(cp.Problem(cp.Minimize(trace), _output_feedback_lmis(
                 sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), 1 + _TAU_GUESS * (b - 1))),
                 what + f" (trace minimization at the back-off {b})")
             Xs = [np.asarray(X.value) for X in v.X]

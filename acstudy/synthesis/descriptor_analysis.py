@@ -1,0 +1,150 @@
+"""Analysis of descriptor systems ``E x' = A x + B w, z = C x + D w``: admissibility
+(regular, impulse-free, stable), the slow subsystem and H-inf norm of an impulse-free system, and
+the least gamma of the descriptor bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997),
+used by :mod:`acstudy.synthesis.descriptor`."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import control
+import cvxpy as cp
+import numpy as np
+from scipy.linalg import eig, null_space
+
+from acstudy.synthesis.lmi import InfeasibleError, SolverError
+from acstudy.synthesis.norm import hinf_norm
+
+RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
+_CLARABEL = {"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
+             "tol_ktratio": 1e-6, "static_regularization_constant": 1e-8,
+             "direct_solve_method": "qdldl", "max_threads": 1}
+
+
+# -- cvxpy plumbing (Clarabel, settings pinned) -----------------------------------------------------------------------
+def sym(M):
+    return (M + M.T) / 2
+
+
+def neg(M) -> cp.Constraint:
+    return sym(M) << 0
+
+
+def solve(problem: cp.Problem, what: str) -> None:
+    for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
+                                "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                problem.solve(solver="CLARABEL", **options)
+        except cp.error.SolverError:
+            continue
+        if problem.status == cp.OPTIMAL:
+            return
+        if problem.status == cp.INFEASIBLE:
+            raise InfeasibleError(what, f"Clarabel status {problem.status}")
+    if problem.status == cp.OPTIMAL_INACCURATE:  # the a posteriori checks decide
+        return
+    raise SolverError(f"{what}: Clarabel returned status {problem.status}")
+
+
+@dataclass(frozen=True)
+class Admissibility:
+    """regular: det(s E - A) not identically zero; impulse_free: rank [E 0; A E] = n + rank E;
+    stable: every finite generalized eigenvalue in Re < 0 (``max_real``, 1/s); n: the order;
+    index: 0 for a
+    nonsingular E, 1 for a singular E without impulsive modes, None otherwise."""
+
+    regular: bool
+    impulse_free: bool
+    stable: bool
+    max_real: float
+    rank_E: int
+    n: int
+
+    @property
+    def admissible(self) -> bool:
+        return self.regular and self.impulse_free and self.stable
+
+    @property
+    def index(self) -> int | None:
+        if not (self.regular and self.impulse_free):
+            return None
+        return 0 if self.rank_E == self.n else 1
+
+
+def pow2(v: np.ndarray) -> np.ndarray:
+    return 2.0 ** np.round(np.log2(np.where(v > 0, v, 1.0)))
+
+
+def rank(M: np.ndarray) -> int:
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
+
+
+def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
+    """Regularity, impulse-freeness and stability of the pencil (A, E), on the pencil with
+    rows and columns equilibrated (powers of two) first."""
+    n = A.shape[0]
+    for _ in range(8):
+        rows = pow2(np.abs(np.hstack([E, A])).max(axis=1))
+        E, A = E / rows[:, None], A / rows[:, None]
+        cols = pow2(np.abs(np.vstack([E, A])).max(axis=0))
+        E, A = E / cols[None, :], A / cols[None, :]
+    rank_E = rank(E)
+    impulse_free = rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
+    s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
+    regular = rank(s0 * E - A) == n or rank((-1.3 + 0.7j) * E - A) == n
+    alpha, beta = eig(A, E, right=False, homogeneous_eigvals=True)
+    finite = np.abs(beta) > RANK_TOL * np.abs(alpha)
+    poles = alpha[finite] / beta[finite]
+    max_real = float(poles.real.max()) if poles.size else -np.inf
+    return Admissibility(regular, impulse_free, regular and max_real < 0, max_real, rank_E, n)
+
+
+def slow_subsystem(E, A, B, C, D) -> control.StateSpace:
+    """The explicit system of an impulse-free descriptor system (regular, index <= 1): in the
+    SVD coordinates of E, the algebraic equations solved for the algebraic variables."""
+    U, s, Vt = np.linalg.svd(E)
+    r = int(np.sum(s > RANK_TOL * max(1.0, float(s[0]))))
+    At, Bt, Ct = U.T @ A @ Vt.T, U.T @ B, C @ Vt.T  # E -> diag(s_1..s_r, 0)
+    if r == len(s):
+        return control.StateSpace(At / s[:, None], Bt / s[:, None], Ct, D)
+    A22 = At[r:, r:]
+    if rank(A22) < A22.shape[0]:
+        raise ValueError("the descriptor system has impulsive modes (index > 1)")
+    K, L = np.linalg.solve(A22, At[r:, :r]), np.linalg.solve(A22, Bt[r:])
+    Si = 1.0 / s[:r, None]
+    return control.StateSpace(Si * (At[:r, :r] - At[:r, r:] @ K), Si * (Bt[:r] - At[:r, r:] @ L),
+                              Ct[:, :r] - Ct[:, r:] @ K, D - Ct[:, r:] @ L)
+
+
+@dataclass(frozen=True)
+class ClosedLoopCheck:
+    """One closed loop: its admissibility and H-inf norm (inf when not admissible)."""
+
+    admissibility: Admissibility
+    norm: float
+
+
+def verify_closed_loop(E, A, B, C, D) -> ClosedLoopCheck:
+    """Admissibility (generalized eigenvalues, rank test) then the H-inf norm of the loop."""
+    adm = admissibility(E, A)
+    norm = hinf_norm(slow_subsystem(E, A, B, C, D)) if adm.admissible else float("inf")
+    return ClosedLoopCheck(adm, norm)
+
+
+# -- analysis ---------------------------------------------------------------------------------
+def brl_gamma(E, A, B, C, D) -> float:
+    """The least gamma of the descriptor bounded real lemma (an analysis of one system)."""
+    n, m, q = A.shape[0], B.shape[1], C.shape[0]
+    U = null_space(E.T)
+    P = cp.Variable((n, n), symmetric=True)
+    X = P @ E + (U @ cp.Variable((U.shape[1], n)) if U.shape[1] else 0)
+    g = cp.Variable()
+    L = cp.bmat([[A.T @ X + X.T @ A, X.T @ B, C.T],
+                 [B.T @ X, -g * np.eye(m), D.T],
+                 [C, D, -g * np.eye(q)]])
+    solve(cp.Problem(cp.Minimize(g), [neg(L), sym(E.T @ P @ E) >> 0]), "descriptor BRL")
+    return float(g.value)
