@@ -37,9 +37,11 @@ coordinates), which keeps N, and so the controllers' state basis, common.
 State feedback ``u = K x``: ``[He(A Y + B2 W), B1, (C1 Y + D12 W)^T; *, -gamma I, D11^T; *, *,
 -gamma I] < 0`` with ``E Y = E R E^T >= 0``, ``K = W Y^-1``.
 
-Stages as the explicit designs: minimize gamma, then re-solve at gamma_opt (1 + 0.75 (backoff -
-1)) minimizing the traces with the coupling factor tau = 1 + 0.3 (backoff - 1) and certify
-backoff * gamma_opt. Every closed loop is verified (:func:`verify_closed_loop`): regular
+Stages as the explicit designs: minimize gamma on the projected LMIs (the controller variables
+eliminated: the Y side on ker [B2^T D12^T], the X side on ker [C2 D21]; Gahinet & Apkarian
+1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces with the
+coupling factor tau = 1 + 0.3 (backoff - 1); with X, Y fixed the controller variables of each
+point follow from the change-of-variables LMI at backoff * gamma_opt, the level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
 (det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
 generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
 :func:`acstudy.synthesis.hinf_norm`) at most gamma.
@@ -54,7 +56,7 @@ from dataclasses import dataclass, replace
 import control
 import cvxpy as cp
 import numpy as np
-from scipy.linalg import null_space, orth
+from scipy.linalg import block_diag, null_space, orth
 
 from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, ClosedLoopCheck,
                                                    admissibility, brl_gamma, neg, pow2, rank,
@@ -200,7 +202,7 @@ class DescriptorResult:
     gamma: level certified at every point (backoff * gamma_opt) and checked a posteriori;
     gamma_opt: optimal level; controllers: explicit controllers (r states, y -> u, u = K y), one
     per point in the given order, in one state basis; checks: the closed loops' admissibility
-    and norms; order: r, the rank of E; solve_seconds: the LMI solves.
+    and norms; order: r, the rank of E; solve_seconds: cpu time of the LMI solves and checks.
     """
 
     gamma: float
@@ -226,23 +228,20 @@ def _row_space(plants: Sequence[DescriptorPlant], what: str) -> np.ndarray:
 
 
 class _Variables:
-    """R, P(p) = P_0 + sum_j F[g, j] P_j and, per point, Q, S and the controller variables."""
+    """R, P(p) = P_0 + sum_j F[g, j] P_j and, per point, Q and S (in X and Y)."""
 
     def __init__(self, plants: Sequence[DescriptorPlant], F: np.ndarray | None):
         n = plants[0].n
         self.F, self.J = F, 0 if F is None else F.shape[1]
         self.R = cp.Variable((n, n), symmetric=True)
         self.P = [cp.Variable((n, n), symmetric=True) for _ in range(1 + self.J)]
-        self.X, self.Y, self.hats = [], [], []
+        self.X, self.Y = [], []
         for g, p in enumerate(plants):
             U, V = null_space(p.E.T), null_space(p.E)
             self.X.append(self.P_at(g) @ p.E + (U @ cp.Variable((U.shape[1], n))
                                                  if U.shape[1] else 0))
             self.Y.append(self.R @ p.E.T + (V @ cp.Variable((V.shape[1], n))
                                              if V.shape[1] else 0))
-            nu, ny = p.B2.shape[1], p.C2.shape[0]
-            self.hats.append((cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)),
-                              cp.Variable((nu, ny))))
 
     def P_at(self, g: int) -> cp.Expression:
         return self.P[0] + sum(self.F[g, j] * self.P[1 + j] for j in range(self.J))
@@ -253,29 +252,59 @@ class _Variables:
         return [sum(r[j] * self.P[1 + j] for j in range(self.J)) for r in rates[g]]
 
 
-def _output_feedback_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constraint]:
+def _cov(p: DescriptorPlant, X, Y, hats, gamma, Pdot=None) -> cp.Expression:
+    """The change-of-variables matrix of the module doc at one point (must be < 0)."""
+    Ah, Bh, Ch, Dh = hats
+    nw, nz = p.B1.shape[1], p.C1.shape[0]
+    a11 = p.A @ Y + p.B2 @ Ch
+    a12 = p.A + p.B2 @ Dh @ p.C2 + Ah.T
+    a22 = X.T @ p.A + Bh @ p.C2
+    b22 = a22 + a22.T + (0 if Pdot is None else p.E.T @ Pdot @ p.E)
+    a13, a23 = p.B1 + p.B2 @ Dh @ p.D21, X.T @ p.B1 + Bh @ p.D21
+    c1, c2, d = p.C1 @ Y + p.D12 @ Ch, p.C1 + p.D12 @ Dh @ p.C2, p.D11 + p.D12 @ Dh @ p.D21
+    return cp.bmat([[a11 + a11.T, a12, a13, c1.T], [a12.T, b22, a23, c2.T],
+                    [a13.T, a23.T, -gamma * np.eye(nw), d.T], [c1, c2, d, -gamma * np.eye(nz)]])
+
+
+def _projected_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constraint]:
+    """The LMIs with the controller variables eliminated (Gahinet & Apkarian 1994): the
+    Y side on ker [B2^T D12^T], the X side on ker [C2 D21], and the coupling."""
     out = []
     for g, p in enumerate(plants):
         X, Y = v.X[g], v.Y[g]
-        Ah, Bh, Ch, Dh = v.hats[g]
         nw, nz = p.B1.shape[1], p.C1.shape[0]
-        a11 = p.A @ Y + p.B2 @ Ch
-        a22 = X.T @ p.A + Bh @ p.C2
+        WR = block_diag(null_space(np.hstack([p.B2.T, p.D12.T])), np.eye(nw))
+        AY = p.A @ Y
+        MR = cp.bmat([[AY + AY.T, (p.C1 @ Y).T, p.B1], [p.C1 @ Y, -gamma * np.eye(nz), p.D11],
+                      [p.B1.T, p.D11.T, -gamma * np.eye(nw)]])
+        out.append(neg(WR.T @ MR @ WR))
+        WS = block_diag(null_space(np.hstack([p.C2, p.D21])), np.eye(nz))
+        XA = X.T @ p.A
         for Pdot in v.Pdots(g, rates):
-            b22 = a22 + a22.T + (0 if Pdot is None else p.E.T @ Pdot @ p.E)
-            L = cp.bmat([
-                [a11 + a11.T, p.A + p.B2 @ Dh @ p.C2 + Ah.T, p.B1 + p.B2 @ Dh @ p.D21,
-                 (p.C1 @ Y + p.D12 @ Ch).T],
-                [(p.A + p.B2 @ Dh @ p.C2 + Ah.T).T, b22, X.T @ p.B1 + Bh @ p.D21,
-                 (p.C1 + p.D12 @ Dh @ p.C2).T],
-                [(p.B1 + p.B2 @ Dh @ p.D21).T, (X.T @ p.B1 + Bh @ p.D21).T, -gamma * np.eye(nw),
-                 (p.D11 + p.D12 @ Dh @ p.D21).T],
-                [p.C1 @ Y + p.D12 @ Ch, p.C1 + p.D12 @ Dh @ p.C2, p.D11 + p.D12 @ Dh @ p.D21,
-                 -gamma * np.eye(nz)]])
-            out.append(neg(L))
+            lyap = XA + XA.T + (0 if Pdot is None else p.E.T @ Pdot @ p.E)
+            MS = cp.bmat([[lyap, X.T @ p.B1, p.C1.T], [(X.T @ p.B1).T, -gamma * np.eye(nw),
+                                                      p.D11.T],
+                          [p.C1, p.D11, -gamma * np.eye(nz)]])
+            out.append(neg(WS.T @ MS @ WS))
         ERE, EPE = sym(p.E @ v.R @ p.E.T), sym(p.E.T @ v.P_at(g) @ p.E)
         out.append(cp.bmat([[ERE, tau * p.E], [tau * p.E.T, EPE]]) >> 0)
     return out
+
+
+def _controller_variables(p: DescriptorPlant, X, Y, Pdots, gamma, what) -> tuple:
+    """Ah, Bh, Ch, Dh with X, Y fixed: minimize the largest eigenvalue t of :func:`_cov`
+    (relative to gamma) at every Pdot; InfeasibleError when t >= 0."""
+    n, nu, ny = p.n, p.B2.shape[1], p.C2.shape[0]
+    hats = (cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)),
+            cp.Variable((nu, ny)))
+    t = cp.Variable()
+    size = 2 * n + p.B1.shape[1] + p.C1.shape[0]
+    cons = [neg(_cov(p, X, Y, hats, gamma, Pdot) - t * gamma * np.eye(size))
+            for Pdot in Pdots] + [t >= -1.0]
+    solve(cp.Problem(cp.Minimize(t), cons), what + " (controller variables)")
+    if not float(t.value) < 0:
+        raise InfeasibleError(what, f"X, Y do not certify gamma = {gamma:.6g}")
+    return tuple(np.asarray(h.value) for h in hats)
 
 
 def _controller(p: DescriptorPlant, X, Y, hats, W, N1) -> control.StateSpace:
@@ -326,26 +355,29 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     what = f"{what} ({len(plants)} point{'s' if len(plants) > 1 else ''})"
     for g, p in enumerate(plants):
         check_plant(p, what if len(plants) == 1 else f"{what}, point {g}")
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     cols, rows = equilibrate(plants)
     sc = [p.scaled(r, cols) for p, r in zip(plants, rows)]
     W = _row_space(sc, what)
     v = _Variables(sc, F)
     g = cp.Variable()
-    solve(cp.Problem(cp.Minimize(g), _output_feedback_lmis(sc, v, rates, g, 1.0)),
-           what + " (gamma minimization)")
+    solve(cp.Problem(cp.Minimize(g), _projected_lmis(sc, v, rates, g, 1.0)),
+          what + " (gamma minimization)")
     gamma_opt = float(g.value)
     trace = cp.sum([cp.trace(sym(p.E @ v.R @ p.E.T)) + cp.trace(sym(p.E.T @ v.P_at(k) @ p.E))
                     for k, p in enumerate(sc)])
     failure = None
     for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
         try:
-            solve(cp.Problem(cp.Minimize(trace), _output_feedback_lmis(
+            solve(cp.Problem(cp.Minimize(trace), _projected_lmis(
                 sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), 1 + _TAU_GUESS * (b - 1))),
                 what + f" (trace minimization at the back-off {b})")
             Xs = [np.asarray(X.value) for X in v.X]
             Ys = [np.asarray(Y.value) for Y in v.Y]
-            hats = [tuple(np.asarray(h.value) for h in hs) for hs in v.hats]
+            hats = [_controller_variables(p, X, Y, [None if D is None else np.asarray(D.value)
+                                                    for D in v.Pdots(k, rates)],
+                                          b * gamma_opt, what)
+                    for k, (p, X, Y) in enumerate(zip(sc, Xs, Ys))]
             Ztops = [W.T @ (p.E.T - X.T @ p.E @ Y) for p, X, Y in zip(sc, Xs, Ys)]
             U, s, _ = np.linalg.svd(np.mean(Ztops, axis=0))
             N1 = (U * np.sign(U[np.abs(U).argmax(axis=0), np.arange(len(s))])) * np.sqrt(s)
@@ -356,7 +388,7 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
         checks = [verify_closed_loop(*closed_loop(p, K)) for p, K in zip(plants, Ks)]
         if all(c.norm <= b * gamma_opt * (1 + _CHECK_TOL) for c in checks):
             return DescriptorResult(b * gamma_opt, gamma_opt, Ks, checks, W.shape[1], b,
-                                    time.perf_counter() - t0)
+                                    time.process_time() - t0)
         failure = InfeasibleError(what, f"at the back-off {b} a closed loop has norm "
                                   f"{max(c.norm for c in checks):.6g} > gamma "
                                   f"{b * gamma_opt:.6g} (numerical trouble)")

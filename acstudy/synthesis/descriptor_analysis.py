@@ -22,7 +22,7 @@ _CLARABEL = {"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_fea
              "direct_solve_method": "qdldl", "max_threads": 1}
 
 
-# -- cvxpy plumbing (Clarabel, settings pinned) -----------------------------------------------------------------------
+# -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
 def sym(M):
     return (M + M.T) / 2
 
@@ -32,6 +32,8 @@ def neg(M) -> cp.Constraint:
 
 
 def solve(problem: cp.Problem, what: str) -> None:
+    """Clarabel, then with looser tolerances; an inaccurate last answer is kept (every design
+    is checked a posteriori). InfeasibleError on an infeasible status, else SolverError."""
     for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
                                 "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
         try:
@@ -53,8 +55,8 @@ def solve(problem: cp.Problem, what: str) -> None:
 class Admissibility:
     """regular: det(s E - A) not identically zero; impulse_free: rank [E 0; A E] = n + rank E;
     stable: every finite generalized eigenvalue in Re < 0 (``max_real``, 1/s); n: the order;
-    index: 0 for a
-    nonsingular E, 1 for a singular E without impulsive modes, None otherwise."""
+    cond_E: sigma_1 / sigma_r of E with the pencil equilibrated (its conditioning on its range);
+    index: 0 for a nonsingular E, 1 for a singular E without impulsive modes, None otherwise."""
 
     regular: bool
     impulse_free: bool
@@ -62,6 +64,7 @@ class Admissibility:
     max_real: float
     rank_E: int
     n: int
+    cond_E: float
 
     @property
     def admissible(self) -> bool:
@@ -100,7 +103,9 @@ def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
     finite = np.abs(beta) > RANK_TOL * np.abs(alpha)
     poles = alpha[finite] / beta[finite]
     max_real = float(poles.real.max()) if poles.size else -np.inf
-    return Admissibility(regular, impulse_free, regular and max_real < 0, max_real, rank_E, n)
+    s = np.linalg.svd(E, compute_uv=False)
+    return Admissibility(regular, impulse_free, regular and max_real < 0, max_real, rank_E, n,
+                         float(s[0] / s[rank_E - 1]) if rank_E else float("inf"))
 
 
 def slow_subsystem(E, A, B, C, D) -> control.StateSpace:

@@ -41,22 +41,20 @@ class DescriptorGridModel(JacobianGridModel):
         return cls(base, base.trim, meta["equivalence"])
 
     def report(self, directory: Path) -> str:
-        """The jacobian-grid report plus E(p) per trim point (rank, conditioning on its range,
-        index) and the stability of interpolated frozen systems off the grid, descriptor form
+        """The jacobian-grid report plus E(p) per trim point (rank, conditioning on its range
+        with the pencil equilibrated, index) and the stability of interpolated frozen systems off the grid, descriptor form
         (E, A interpolated) against explicit form (E^-1 A interpolated)."""
         from acstudy.synthesis.descriptor import admissibility
         trim = self.trim.model
         rows = []
         for k, index in enumerate(np.ndindex(trim.grid_shape)):
-            E, A = trim.E[index], trim.A[index]
-            s = np.linalg.svd(E, compute_uv=False)
-            adm = admissibility(E, A)
+            adm = admissibility(trim.E[index], trim.A[index])
             rows.append([str(k + 1)] + [number(axis[i]) for axis, i in
                                         zip(trim.axes.values(), index)]
-                        + [f"{adm.rank_E} of {adm.n}", number(s[0] / s[adm.rank_E - 1]),
+                        + [f"{adm.rank_E} of {adm.n}", number(adm.cond_E),
                            "-" if adm.index is None else str(adm.index),
                            number(adm.max_real)])
-        header = ["#", *self.names, "rank E", "cond E (range)", "index", "slowest pole [1/s]"]
+        header = ["#", *self.names, "rank E", "cond E (range, equilibrated)", "index", "slowest pole [1/s]"]
         explicit, descriptor = self._off_grid_unstable()
         lines = [super().report(directory), "Descriptor form E(p) dx/dt = A(p) x + B(p) u at "
                  "the trim points (E not inverted; index 1: impulse-free with algebraic "
