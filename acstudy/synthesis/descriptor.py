@@ -39,8 +39,9 @@ State feedback ``u = K x``: ``[He(A Y + B2 W), B1, (C1 Y + D12 W)^T; *, -gamma I
 
 Stages as the explicit designs: minimize gamma on the projected LMIs (the controller variables
 eliminated: the Y side on ker [B2^T D12^T], the X side on ker [C2 D21]; Gahinet & Apkarian
-1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces with the
-coupling factor tau = 1 + 0.3 (backoff - 1); with X, Y fixed the controller variables of each
+1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces of E R E^T
+and E^T P E with the coupling factor tau = 1 + 0.3 (backoff - 1) and every LMI <= -1e-3 gamma I
+(then 1e-5; on the scaled plants: a strictly feasible point); with X, Y fixed the controller variables of each
 point follow from the change-of-variables LMI at backoff * gamma_opt, the level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
 (det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
 generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
@@ -59,7 +60,7 @@ import numpy as np
 from scipy.linalg import block_diag, null_space, orth
 
 from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, ClosedLoopCheck,
-                                                   admissibility, brl_gamma, neg, pow2, rank,
+                                                   admissibility, brl_gamma, neg, rank,
                                                    slow_subsystem, solve, sym,
                                                    verify_closed_loop)
 from acstudy.synthesis.lmi import InfeasibleError, SolverError
@@ -72,6 +73,7 @@ __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorRes
 _STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 1)), tau
 _BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
 _CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
+_MARGINS = (1e-3, 1e-5)  # stage 2 keeps every LMI <= -margin gamma I, these tried in turn
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,19 +127,25 @@ def check_plant(p: DescriptorPlant, what: str) -> None:
 
 
 def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Column (state) scaling shared by the plants and row (equation) scaling per plant, powers
-    of two, balancing the magnitudes of [E A B] rows and [E; A; C] columns."""
+    """Column (state) scaling and row (equation) scaling shared by the plants, powers of two:
+    the least-squares fit of log2 |entries| to zero (Curtis & Reid 1972) over the mean |E| +
+    |A| and the couplings of rows to the inputs (|B|) and of columns to the outputs (|C|)."""
     n = plants[0].n
-    cols, rows = np.ones(n), [np.ones(n) for _ in plants]
-    for _ in range(8):
-        for g, p in enumerate(plants):
-            q = p.scaled(rows[g], cols)
-            size = np.abs(np.hstack([q.E, q.A, q.B1, q.B2])).max(axis=1)
-            rows[g] = rows[g] / pow2(size)
-        size = np.mean([np.abs(np.vstack([q.E, q.A, q.C1, q.C2])).max(axis=0) for q in
-                        (p.scaled(rows[g], cols) for g, p in enumerate(plants))], axis=0)
-        cols = cols / pow2(size)
-    return cols, rows
+    blocks = [(np.mean([np.abs(p.E) + np.abs(p.A) for p in plants], axis=0), True, True),
+              (np.mean([np.abs(np.hstack([p.B1, p.B2])) for p in plants], axis=0), True, False),
+              (np.mean([np.abs(np.vstack([p.C1, p.C2])) for p in plants], axis=0).T, False,
+               True)]
+    lhs, rhs = [], []
+    for M, by_row, by_col in blocks:
+        for i, j in zip(*np.nonzero(M > 1e-12 * M.max())):
+            e = np.zeros(2 * n)
+            e[i if by_row else n + i] = 1.0
+            if by_row and by_col:
+                e[n + j] = 1.0
+            lhs.append(e)
+            rhs.append(-np.log2(M[i, j]))
+    x = np.round(np.linalg.lstsq(np.array(lhs), np.array(rhs), rcond=None)[0])
+    return 2.0 ** x[n:], [2.0 ** x[:n] for _ in plants]
 
 
 # -- state feedback ---------------------------------------------------------------------------
@@ -176,7 +184,9 @@ def hinf_descriptor_state_feedback(plants: Sequence[DescriptorPlant], *, backoff
             out.append(neg(cp.bmat([[a + a.T, p.B1, c.T],
                                      [p.B1.T, -gamma * np.eye(p.B1.shape[1]), p.D11.T],
                                      [c, p.D11, -gamma * np.eye(p.C1.shape[0])]])))
-            out.append(sym(p.E @ R @ p.E.T) - (tau - 1) * sym(p.E @ p.E.T) >> 0)
+            U = orth(p.E, rcond=RANK_TOL)
+            out.append(sym(U.T @ p.E @ R @ p.E.T @ U) - (tau - 1) * sym(U.T @ p.E @ p.E.T @ U)
+                       >> 0)
         return out
     g = cp.Variable()
     solve(cp.Problem(cp.Minimize(g), lmis(g)), what + " (gamma minimization)")
@@ -228,13 +238,20 @@ def _row_space(plants: Sequence[DescriptorPlant], what: str) -> np.ndarray:
 
 
 class _Variables:
-    """R, P(p) = P_0 + sum_j F[g, j] P_j and, per point, Q and S (in X and Y)."""
+    """R, P(p) = P_0 + sum_j F[g, j] P_j and, per point, Q and S (in X and Y). P lives on the
+    span of the ranges of the E_g and R on their row spaces: their other components do not
+    enter the LMIs (free directions an interior-point solver stalls on)."""
 
     def __init__(self, plants: Sequence[DescriptorPlant], F: np.ndarray | None):
         n = plants[0].n
         self.F, self.J = F, 0 if F is None else F.shape[1]
-        self.R = cp.Variable((n, n), symmetric=True)
-        self.P = [cp.Variable((n, n), symmetric=True) for _ in range(1 + self.J)]
+        TP = orth(np.hstack([p.E for p in plants]), rcond=RANK_TOL)
+        TR = orth(np.hstack([p.E.T for p in plants]), rcond=RANK_TOL)
+
+        def on(T):
+            return T @ cp.Variable((T.shape[1], T.shape[1]), symmetric=True) @ T.T
+        self.R = on(TR)
+        self.P = [on(TP) for _ in range(1 + self.J)]
         self.X, self.Y = [], []
         for g, p in enumerate(plants):
             U, V = null_space(p.E.T), null_space(p.E)
@@ -266,9 +283,13 @@ def _cov(p: DescriptorPlant, X, Y, hats, gamma, Pdot=None) -> cp.Expression:
                     [a13.T, a23.T, -gamma * np.eye(nw), d.T], [c1, c2, d, -gamma * np.eye(nz)]])
 
 
-def _projected_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constraint]:
+def _projected_lmis(plants, v: _Variables, rates, gamma, tau,
+                    margin=None) -> list[cp.Constraint]:
     """The LMIs with the controller variables eliminated (Gahinet & Apkarian 1994): the
-    Y side on ker [B2^T D12^T], the X side on ker [C2 D21], and the coupling."""
+    Y side on ker [B2^T D12^T], the X side on ker [C2 D21], and the coupling; with a
+    ``margin`` t the first two are <= -t I and the coupling >= t I."""
+    def le(M):
+        return neg(M if margin is None else M + margin * np.eye(M.shape[0]))
     out = []
     for g, p in enumerate(plants):
         X, Y = v.X[g], v.Y[g]
@@ -277,7 +298,7 @@ def _projected_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constra
         AY = p.A @ Y
         MR = cp.bmat([[AY + AY.T, (p.C1 @ Y).T, p.B1], [p.C1 @ Y, -gamma * np.eye(nz), p.D11],
                       [p.B1.T, p.D11.T, -gamma * np.eye(nw)]])
-        out.append(neg(WR.T @ MR @ WR))
+        out.append(le(WR.T @ MR @ WR))
         WS = block_diag(null_space(np.hstack([p.C2, p.D21])), np.eye(nz))
         XA = X.T @ p.A
         for Pdot in v.Pdots(g, rates):
@@ -285,15 +306,28 @@ def _projected_lmis(plants, v: _Variables, rates, gamma, tau) -> list[cp.Constra
             MS = cp.bmat([[lyap, X.T @ p.B1, p.C1.T], [(X.T @ p.B1).T, -gamma * np.eye(nw),
                                                       p.D11.T],
                           [p.C1, p.D11, -gamma * np.eye(nz)]])
-            out.append(neg(WS.T @ MS @ WS))
-        ERE, EPE = sym(p.E @ v.R @ p.E.T), sym(p.E.T @ v.P_at(g) @ p.E)
-        out.append(cp.bmat([[ERE, tau * p.E], [tau * p.E.T, EPE]]) >> 0)
+            out.append(le(WS.T @ MS @ WS))
+        out.append(le(-_coupling(p, v.R, v.P_at(g), tau)))
     return out
+
+
+def _support(M: np.ndarray) -> np.ndarray:
+    return orth(M, rcond=RANK_TOL)
+
+
+def _coupling(p: DescriptorPlant, R, P, tau) -> cp.Expression:
+    """[E R E^T, tau E; tau E^T, E^T P E] on its support (range E, row space of E): the
+    full matrix is singular for a singular E, the compressed one can be definite."""
+    U, V = _support(p.E), _support(p.E.T)
+    F = U.T @ p.E @ V
+    return cp.bmat([[sym(U.T @ p.E @ R @ p.E.T @ U), tau * F],
+                    [tau * F.T, sym(V.T @ p.E.T @ P @ p.E @ V)]])
 
 
 def _controller_variables(p: DescriptorPlant, X, Y, Pdots, gamma, what) -> tuple:
     """Ah, Bh, Ch, Dh with X, Y fixed: minimize the largest eigenvalue t of :func:`_cov`
-    (relative to gamma) at every Pdot; InfeasibleError when t >= 0."""
+    (relative to gamma) at every Pdot. A t >= 0 (the solver's rounding at a thin feasible
+    set) is left to the a posteriori check of the closed loop."""
     n, nu, ny = p.n, p.B2.shape[1], p.C2.shape[0]
     hats = (cp.Variable((n, n)), cp.Variable((n, ny)), cp.Variable((nu, n)),
             cp.Variable((nu, ny)))
@@ -302,8 +336,6 @@ def _controller_variables(p: DescriptorPlant, X, Y, Pdots, gamma, what) -> tuple
     cons = [neg(_cov(p, X, Y, hats, gamma, Pdot) - t * gamma * np.eye(size))
             for Pdot in Pdots] + [t >= -1.0]
     solve(cp.Problem(cp.Minimize(t), cons), what + " (controller variables)")
-    if not float(t.value) < 0:
-        raise InfeasibleError(what, f"X, Y do not certify gamma = {gamma:.6g}")
     return tuple(np.asarray(h.value) for h in hats)
 
 
@@ -367,10 +399,12 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     trace = cp.sum([cp.trace(sym(p.E @ v.R @ p.E.T)) + cp.trace(sym(p.E.T @ v.P_at(k) @ p.E))
                     for k, p in enumerate(sc)])
     failure = None
-    for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
+    for b, eps in ((b, eps) for b in (backoff, *[b for b in _BACKOFFS if b > backoff])
+                   for eps in _MARGINS):
         try:
+            gamma_s = gamma_opt * (1 + _STRICT * (b - 1))
             solve(cp.Problem(cp.Minimize(trace), _projected_lmis(
-                sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), 1 + _TAU_GUESS * (b - 1))),
+                sc, v, rates, gamma_s, 1 + _TAU_GUESS * (b - 1), eps * gamma_s)),
                 what + f" (trace minimization at the back-off {b})")
             Xs = [np.asarray(X.value) for X in v.X]
             Ys = [np.asarray(Y.value) for Y in v.Y]
