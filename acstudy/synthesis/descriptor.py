@@ -349,7 +349,7 @@ def _controller(p: DescriptorPlant, X, Y, hats, W, N1) -> control.StateSpace:
     if r < n:
         Mt = np.vstack([Mt, null_space(Ztop).T])
     DK = Dh
-    CK = np.linalg.solve(Mt, (Ch - DK @ p.C2 @ Y).T).T
+    CK = np.linalg.solve(Mt.T, (Ch - DK @ p.C2 @ Y).T).T
     BK = np.linalg.solve(N, Bh - X.T @ p.B2 @ DK)
     inner = Ah - X.T @ (p.A + p.B2 @ DK @ p.C2) @ Y - X.T @ p.B2 @ CK @ Mt - N @ BK @ p.C2 @ Y
     AK = np.linalg.solve(N, np.linalg.solve(Mt.T, inner.T).T)
