@@ -41,8 +41,9 @@ Stages as the explicit designs: minimize gamma on the projected LMIs (the contro
 eliminated: the Y side on ker [B2^T D12^T], the X side on ker [C2 D21]; Gahinet & Apkarian
 1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces of E R E^T
 and E^T P E with the coupling factor tau = 1 + 0.3 (backoff - 1) and every LMI <= -1e-3 gamma I
-(then 1e-5; on the scaled plants: a strictly feasible point); with X, Y fixed the controller variables of each
-point follow from the change-of-variables LMI at backoff * gamma_opt, the level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
+(then 1e-5; on the scaled plants: a strictly feasible point); with X, Y fixed the controller
+variables of each point follow from the change-of-variables LMI at backoff * gamma_opt, the
+level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
 (det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
 generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
 :func:`acstudy.synthesis.hinf_norm`) at most gamma.

@@ -1,7 +1,7 @@
-"""Model builders "jacobian-grid" (trimmed Jacobian linearizations on a scheduling grid), "descriptor-grid"
-(the same in descriptor form E(p) dx/dt = A(p) x + ...),
-"tp-polytope" (TP model transformation into a convex polytope) and "reduced-grid" (pointwise
-balanced reduction into output coordinates)."""
+"""Model builders "jacobian-grid" (trimmed Jacobian linearizations on a scheduling grid),
+"descriptor-grid" (the same in descriptor form E(p) dx/dt = A(p) x + ...), "tp-polytope" (TP
+model transformation into a convex polytope) and "reduced-grid" (pointwise balanced reduction
+into output coordinates)."""
 
 from acstudy import hookimpl
 

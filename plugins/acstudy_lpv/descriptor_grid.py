@@ -42,8 +42,9 @@ class DescriptorGridModel(JacobianGridModel):
 
     def report(self, directory: Path) -> str:
         """The jacobian-grid report plus E(p) per trim point (rank, conditioning on its range
-        with the pencil equilibrated, index) and the stability of interpolated frozen systems off the grid, descriptor form
-        (E, A interpolated) against explicit form (E^-1 A interpolated)."""
+        with the pencil equilibrated, index) and the stability of interpolated frozen systems
+        off the grid, descriptor form (E, A interpolated) against explicit form (E^-1 A
+        interpolated)."""
         from acstudy.synthesis.descriptor import admissibility
         trim = self.trim.model
         rows = []
@@ -54,7 +55,8 @@ class DescriptorGridModel(JacobianGridModel):
                         + [f"{adm.rank_E} of {adm.n}", number(adm.cond_E),
                            "-" if adm.index is None else str(adm.index),
                            number(adm.max_real)])
-        header = ["#", *self.names, "rank E", "cond E (range, equilibrated)", "index", "slowest pole [1/s]"]
+        header = ["#", *self.names, "rank E", "cond E (range, equilibrated)", "index",
+                  "slowest pole [1/s]"]
         explicit, descriptor = self._off_grid_unstable()
         lines = [super().report(directory), "Descriptor form E(p) dx/dt = A(p) x + B(p) u at "
                  "the trim points (E not inverted; index 1: impulse-free with algebraic "
