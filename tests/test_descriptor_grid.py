@@ -32,10 +32,12 @@ def test_descriptor_grid_of_vcc_descriptor_in_a_vcc_mbm_study(tmp_path):
         adm = admissibility(frozen.E, frozen.A)
         assert (adm.rank_E, adm.index, adm.stable) == (11, 1, True)
         lin = mbm.linearize(mbm.trim(dict(zip(model.names, map(float, point)))))
-        explicit = np.sort_complex(np.linalg.eigvals(lin.A))
+        explicit = np.linalg.eigvals(lin.A)
         pencil = eigvals(frozen.A, frozen.E)
-        pencil = np.sort_complex(pencil[np.isfinite(pencil)])
-        assert np.allclose(pencil, explicit, rtol=1e-3, atol=1e-6)
+        pencil = pencil[np.isfinite(pencil)]
+        for part in (np.real, lambda z: np.abs(np.imag(z))):  # conjugates may swap order
+            assert np.allclose(np.sort(part(pencil)), np.sort(part(explicit)), rtol=1e-3,
+                               atol=1e-6)
     loaded = builder.load(_saved(model, tmp_path))
     assert loaded.equivalence == model.equivalence
     assert "index" in loaded.report(tmp_path)
