@@ -60,6 +60,8 @@ class StudyGraph:
         for name, scenario in decl.scenarios.items():
             used = sorted({s["kind"] for group in (scenario.references, scenario.disturbances,
                                                    scenario.inputs) for s in group.values()}
+                          | {s["kind"] for limit in scenario.limits.values()
+                             for s in limit.signals().values()}
                           | ({"constant"} if any(v.disturbances for v in variants.values())
                              else set()))
             kinds.update(used)

@@ -5,7 +5,8 @@ outputs and what is derived from them, ``acstudy.measurements``) and the inputs 
 last sample and return their estimates; the controller gets the measurements, the references
 (and the estimates, and a preview of the references if it asks for one), returns the commanded
 inputs; the runner
-saturates them to the plant's input limits, replaces any inputs the scenario forces, limits each
+saturates them to the plant's input limits (narrowed by the scenario's time-varying bounds,
+``acstudy.limits``), replaces any inputs the scenario forces, limits each
 input's change from the last sample to its declared slew (``Signal.slew``: |u_k - u_{k-1}| <=
 slew Ts, u_{-1} the operating point's inputs; the actuator's rate holds whatever drives it, so
 every controller and forced input alike), tells the controller what was applied, and the plant
@@ -33,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from acstudy.limits import input_bounds
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
                                SafetyBound, SignalRoles)
@@ -49,7 +51,9 @@ class RunSetup:
     plant's sensor default; initial: trim targets for the starting point (default: the
     references and forced inputs at t = 0); wall_time_limit: s of wall time for the whole run,
     or None; measured: the outputs sensed (default: the plant's sensors; see
-    ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit).
+    ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit);
+    limits: input -> {"min" and/or "max": source}, time-varying bounds in the input's unit
+    inside its static range (``acstudy.limits``).
     """
 
     duration: float
@@ -63,6 +67,7 @@ class RunSetup:
     wall_time_limit: float | None = None
     measured: tuple[str, ...] | None = None
     bias: Mapping[str, float] = field(default_factory=dict)
+    limits: Mapping[str, Mapping[str, SignalSource]] = field(default_factory=dict)
 
     @property
     def times(self) -> np.ndarray:
@@ -78,7 +83,8 @@ class RunTrace:
     ``output`` (true plant output, every output), ``measurement`` (output through its sensor's
     lag, plus bias and noise: what the controller saw; the scenario's measured outputs only),
     ``reference`` (tracked outputs only), ``input`` (applied, after saturation, forcing and slew
-    limit), ``command`` (what the controller asked), ``disturbance``, ``internal`` (the
+    limit), ``command`` (what the controller asked), ``input_max`` and ``input_min`` (the
+    scenario's time-varying bounds, the sides it declares), ``disturbance``, ``internal`` (the
     controller's ``internal_signals``, and estimator E's estimate X as ``internal/E.X``),
     ``state`` (true plant states that an estimator estimates); NAME is the plant's (or
     controller's) signal name.
@@ -230,8 +236,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     forced = [(signals.index("inputs", name), source(times).tolist())
               for name, source in setup.forced_inputs.items()]
     noise_rows = gaussian_noise(measure.noise_std, n, setup.noise_seed).tolist()
-    lower = np.array([s.lower for s in signals.inputs], dtype=float)
-    upper = np.array([s.upper for s in signals.inputs], dtype=float)
+    lower_rows, upper_rows, bound_columns = input_bounds(signals, setup.limits, times)
+    lower_rows, upper_rows = list(lower_rows), list(upper_rows)  # row views, one per sample
     slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
     slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
     plant_internal = tuple(signals.internal)
@@ -264,6 +270,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     started = clock()
     output_shape, command_shape, internal_shape = (len(outputs),), (len(inputs),), (n_internal,)
     try:
+        _check_initial_inputs(point, signals, setup.limits, lower_rows[0], upper_rows[0])
         simulator = plant.simulator(setup.sample_time)
         simulator.reset(point)
         controller.reset(point)
@@ -309,7 +316,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 if not math.isfinite(sum(command.tolist())):
                     _check_finite(command, inputs, "controller command", t)
-                previous, u = u, command.clip(lower, upper)
+                previous, u = u, command.clip(lower_rows[k], upper_rows[k])
                 for index, series in forced:
                     u[index] = series[k]
                 if slewed:  # between the previous input and this one
@@ -365,9 +372,24 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     for j, name in enumerate(tracked):
         columns[f"reference/{name}"] = references[:logged, j]
         units[f"reference/{name}"] = units[f"output/{name}"]
+    for column, values in bound_columns.items():
+        columns[column] = values[:logged]
+        units[column] = units[f"input/{column.split('/', 1)[1]}"]
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
                      setup.sample_time, controller_seconds, logged, plant_seconds, signals.roles)
     return RunOutcome(trace, status, reason, failed_at)
+
+
+def _check_initial_inputs(point: OperatingPoint, signals, limits: Mapping[str, object],
+                          lower: np.ndarray, upper: np.ndarray) -> None:
+    """RunFailure when the initial point's input lies outside the scenario's bounds at t = 0
+    (the run would start with a step of the saturated input)."""
+    for name in limits:
+        j = signals.index("inputs", name)
+        u, lo, hi = float(point.inputs[j]), float(lower[j]), float(upper[j])
+        if not lo <= u <= hi:
+            raise RunFailure(f"the initial point's {name} = {u:g} lies outside the bounds "
+                             f"{lo:g}-{hi:g} at t = 0 (trim at other initial targets)", 0.0)
 
 
 def _plant_internals(simulator, size: int, t: float) -> np.ndarray:

@@ -22,6 +22,7 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_valid
                       model_validator)
 
 from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
+from acstudy.limits import LimitDecl, build_signal, limit_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS, index_errors
 from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
 from acstudy.plugins import Component, Registry, UnknownComponent
@@ -89,6 +90,10 @@ class ScenarioDecl(_Strict):
     inputs: dict[Name, SignalDecl] = Field(
         default_factory=dict, description="Inputs forced by the scenario, overriding the "
                                           "controller (e.g. engine-driven compressor speed).")
+    limits: dict[Name, LimitDecl] = Field(
+        default_factory=dict, description="Input -> time-varying bounds narrowing its static "
+                                          "range (e.g. compressor speed below the engine's; "
+                                          "acstudy.limits).")
     noise: dict[Name, NoiseDecl] = Field(default_factory=dict,
                                         description="Output -> measurement noise.")
     initial: dict[Name, float] | None = Field(
@@ -353,6 +358,11 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                 _validate_signal(registry, signal,
                                  f"scenarios.{scenario_name}.{group}.{signal_name}",
                                  study_dir, errors)
+        for input_name, limit in scenario.limits.items():
+            for side, signal in limit.signals().items():
+                _validate_signal(registry, signal,
+                                 f"scenarios.{scenario_name}.limits.{input_name}.{side}",
+                                 study_dir, errors)
 
     for section, chosen in (("controllers", decl.run.controllers),
                             ("scenarios", decl.run.scenarios)):
@@ -372,6 +382,11 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
             and not errors:
         check_signal_names(decl, plant_component, params["plant"],
                            [ref for refs_of in found.values() for ref in refs_of], errors)
+        if not errors:
+            signals = plant_component.plant_signals(params["plant"])
+            for scenario_name, scenario in decl.scenarios.items():
+                errors.extend(limit_errors(f"scenarios.{scenario_name}", scenario, signals,
+                                           lambda d: build_signal(registry, d, study_dir)))
     if errors:
         raise StudyError(path, errors + old_schema)
     if change:

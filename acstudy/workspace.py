@@ -250,7 +250,8 @@ class Workspace:
             forced_inputs=sources(decl.inputs),
             noise_std={name: n.std for name, n in decl.noise.items()}, noise_seed=seed,
             initial=decl.initial, wall_time_limit=decl.wall_time_limit,
-            measured=decl.measured, bias=dict(self.variants[spec.variant].bias))
+            measured=decl.measured, bias=dict(self.variants[spec.variant].bias),
+            limits={name: sources(limit.signals()) for name, limit in decl.limits.items()})
 
     def run_hash(self, spec: RunSpec) -> str:
         return self.graph.run_hash(spec)
