@@ -25,6 +25,7 @@ try:
 except ImportError as exc:  # the optional extra
     raise ImportError("acstudy.gym needs gymnasium: pip install 'acstudy[gym]'") from exc
 
+from acstudy.limits import input_bounds
 from acstudy.measurements import Measurements
 from acstudy.metrics import NoParams, iae, iavu, itae, plateaus
 from acstudy.plugins import default_registry
@@ -136,11 +137,12 @@ class StudyEnv(gymnasium.Env):
     correction added to its command, within +- half each input's range. ``normalize``: a Box
     [-1, 1], u = (lower + upper) / 2 + a (upper - lower) / 2, or command + a (upper - lower) / 2
     with a controller (inputs with infinite limits cannot be normalized: ValueError). Applied
-    inputs are clipped to the limits, then to the inputs' slews as in a study's run; inputs the
-    scenario forces ignore the action. observation_space: an unbounded Box of the measurements
-    (noisy and through the sensors' lags, as a study's controller gets them: the sensed
-    outputs, then those derived from them) and the references of the
-    tracked outputs (``observation_names``: ``measurement/NAME``, ``reference/NAME``).
+    inputs are clipped to the limits (narrowed by the scenario's ``limits``), then to the
+    inputs' slews as in a study's run; inputs the scenario forces ignore the action.
+    observation_space: an unbounded Box of the measurements (noisy and through the sensors'
+    lags, as a study's controller gets them: the sensed outputs, then those derived from them)
+    and the references of the tracked outputs (``observation_names``: ``measurement/NAME``,
+    ``reference/NAME``).
     info: ``t`` (s), ``outputs`` (true output name -> value), and ``failure`` (the reason) on
     the step that terminates. ``reset(seed=s)`` draws the noise of a study's run of seed s.
     ``point``: the operating point every episode starts from (the scenario's initial trim).
@@ -188,6 +190,7 @@ class StudyEnv(gymnasium.Env):
         self._lower = np.array([x.lower for x in s.inputs], dtype=float)
         self._slew = np.array([x.slew for x in s.inputs], dtype=float) * setup.sample_time
         self._upper = np.array([x.upper for x in s.inputs], dtype=float)
+        self._bounds = input_bounds(s, setup.limits, times)[:2]  # the scenario's limits
         self._out_lower = np.array([x.lower for x in s.outputs], dtype=float)
         self._out_upper = np.array([x.upper for x in s.outputs], dtype=float)
         self._controller = self._estimators = None
@@ -283,7 +286,7 @@ class StudyEnv(gymnasium.Env):
             u = self._command() + a
         else:
             u = (self._lower + self._upper) / 2 + a if self.normalize else a
-        u = u.clip(self._lower, self._upper)
+        u = u.clip(self._bounds[0][k], self._bounds[1][k])
         for index, series in self._forced:
             u[index] = series[k]
         u = u.clip(self._u - self._slew, self._u + self._slew)  # as acstudy.simulate

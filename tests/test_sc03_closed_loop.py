@@ -149,17 +149,22 @@ def test_validation_names_the_key_and_what_is_wrong():
 @pytest.mark.slow
 def test_sc03_study_pi_keeps_superheat_and_the_engine_bound(tmp_path):
     """The PI baseline of studies/sc03-closed-loop.toml through the whole cycle: Nc never above
-    pulley x engine speed (the cycle's speed map evaluated here), SH above 1 K."""
+    pulley x engine speed (the cycle's speed map evaluated here), SH above 1 K; on
+    sc03-engine-bound the bound binds."""
     from acstudy_vcc.sc03 import CompressorSpeedParams, engine_speed, sc03_cycle
     text = (ROOT / "studies" / "sc03-closed-loop.toml").read_text()
     text = text.replace("seeds = [0]", 'seeds = [0]\ncontrollers = ["pid"]')
     results = acstudy.run(text, out=tmp_path)
     assert not results.failed
-    trace = results.trace("pid--sc03--seed0")
-    t = trace.index.to_numpy()
     p = CompressorSpeedParams()
     cycle_t, cycle_v = sc03_cycle()
-    belt = np.clip(p.pulley_ratio * engine_speed(np.interp(t, cycle_t, cycle_v), p), 800, 4000)
-    np.testing.assert_allclose(trace["input_max/Nc"], belt, rtol=1e-12)
-    assert np.all(trace["input/Nc"].to_numpy() <= belt * (1 + 1e-12))
-    assert trace["output/SH"].min() > 1.0
+    for scenario, binding in (("sc03", False), ("sc03-engine-bound", True)):
+        trace = results.trace(f"pid--{scenario}--seed0")
+        t = trace.index.to_numpy()
+        belt = np.clip(p.pulley_ratio * engine_speed(np.interp(t, cycle_t, cycle_v), p),
+                       800.0, 4000.0)
+        np.testing.assert_allclose(trace["input_max/Nc"], belt, rtol=1e-12)
+        nc, command = trace["input/Nc"].to_numpy(), trace["command/Nc"].to_numpy()
+        assert np.all(nc <= belt * (1 + 1e-12))
+        assert (command > belt).any() == binding
+        assert trace["output/SH"].min() > 1.0
