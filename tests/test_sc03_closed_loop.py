@@ -3,6 +3,7 @@ at every sample, seen by the controller's anti-windup, validated; the SC03 close
 
 import copy
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -153,7 +154,7 @@ def test_sc03_study_pi_keeps_superheat_and_the_engine_bound(tmp_path):
     sc03-engine-bound the bound binds."""
     from acstudy_vcc.sc03 import CompressorSpeedParams, engine_speed, sc03_cycle
     text = (ROOT / "studies" / "sc03-closed-loop.toml").read_text()
-    text = text.replace("seeds = [0]", 'seeds = [0]\ncontrollers = ["pid"]')
+    text = re.sub(r"(?m)^controllers = .*$", 'controllers = ["pid"]', text)
     results = acstudy.run(text, out=tmp_path)
     assert not results.failed
     p = CompressorSpeedParams()
