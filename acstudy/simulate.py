@@ -5,7 +5,8 @@ outputs and what is derived from them, ``acstudy.measurements``) and the inputs 
 last sample and return their estimates; the controller gets the measurements, the references
 (and the estimates, and a preview of the references if it asks for one), returns the commanded
 inputs; the runner
-saturates them to the plant's input limits, replaces any inputs the scenario forces, limits each
+saturates them to the plant's input limits (narrowed by the scenario's time-varying bounds,
+``acstudy.limits``), replaces any inputs the scenario forces, limits each
 input's change from the last sample to its declared slew (``Signal.slew``: |u_k - u_{k-1}| <=
 slew Ts, u_{-1} the operating point's inputs; the actuator's rate holds whatever drives it, so
 every controller and forced input alike), tells the controller what was applied, and the plant
@@ -36,6 +37,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from acstudy.clutch import ENGAGED, Engagement
+from acstudy.limits import initial_outside, input_bounds
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
                                SafetyBound, SignalRoles)
@@ -54,6 +56,8 @@ class RunSetup:
     or None; measured: the outputs sensed (default: the plant's sensors; see
     ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit);
     clutch: the clutch's schedule (engaged where >= 0.5; ``acstudy.clutch``), or None.
+    limits: input -> {"min" and/or "max": source}, time-varying bounds in the input's unit
+    inside its static range (``acstudy.limits``).
     """
 
     duration: float
@@ -68,6 +72,7 @@ class RunSetup:
     measured: tuple[str, ...] | None = None
     bias: Mapping[str, float] = field(default_factory=dict)
     clutch: SignalSource | None = None
+    limits: Mapping[str, Mapping[str, SignalSource]] = field(default_factory=dict)
 
     @property
     def times(self) -> np.ndarray:
@@ -84,8 +89,9 @@ class RunTrace:
     lag, plus bias and noise: what the controller saw; the scenario's measured outputs only),
     ``reference`` (tracked outputs only), ``input`` (applied, after saturation, forcing and slew
     limit), ``command`` (what the controller asked; NaN while a clutch is released),
-    ``disturbance``, ``internal`` (the controller's ``internal_signals``, estimator E's
-    estimate X as ``internal/E.X``, with a clutch the loop's ``internal/clutch.engaged``),
+    ``input_max`` and ``input_min`` (the scenario's time-varying bounds, the sides it
+    declares), ``disturbance``, ``internal`` (the controller's ``internal_signals``, estimator
+    E's estimate X as ``internal/E.X``, with a clutch the loop's ``internal/clutch.engaged``),
     ``state`` (true plant states that an estimator estimates); NAME is the plant's (or
     controller's) signal name.
     units: the same keys -> unit string (``units["output/pe"] == "Pa"``). tracked: outputs with
@@ -236,8 +242,8 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     forced = [(signals.index("inputs", name), source(times).tolist())
               for name, source in setup.forced_inputs.items()]
     noise_rows = gaussian_noise(measure.noise_std, n, setup.noise_seed).tolist()
-    lower = np.array([s.lower for s in signals.inputs], dtype=float)
-    upper = np.array([s.upper for s in signals.inputs], dtype=float)
+    lower_rows, upper_rows, bound_columns = input_bounds(signals, setup.limits, times)
+    lower_rows, upper_rows = list(lower_rows), list(upper_rows)  # row views, one per sample
     slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
     slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
     plant_internal = tuple(signals.internal)
@@ -274,6 +280,9 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     started = clock()
     output_shape, command_shape, internal_shape = (len(outputs),), (len(inputs),), (n_internal,)
     try:
+        outside = initial_outside(point, signals, setup.limits, lower_rows[0], upper_rows[0])
+        if outside:
+            raise RunFailure(outside, 0.0)
         simulator = plant.simulator(setup.sample_time)
         simulator.reset(point)
         controller.reset(point)
@@ -327,7 +336,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 if not math.isfinite(sum(command.tolist())):
                     _check_finite(command, inputs, "controller command", t)
-                previous, u = u, command.clip(lower, upper)
+                previous, u = u, command.clip(lower_rows[k], upper_rows[k])
                 for index, series in forced:
                     u[index] = series[k]
                 if slewed:  # between the previous input and this one
@@ -388,6 +397,9 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     for j, name in enumerate(tracked):
         columns[f"reference/{name}"] = references[:logged, j]
         units[f"reference/{name}"] = units[f"output/{name}"]
+    for column, values in bound_columns.items():
+        columns[column] = values[:logged]
+        units[column] = units[f"input/{column.split('/', 1)[1]}"]
     trace = RunTrace(times[:logged], columns, units, tracked, inputs, outputs,
                      setup.sample_time, controller_seconds, logged, plant_seconds, signals.roles)
     return RunOutcome(trace, status, reason, failed_at)
@@ -407,8 +419,6 @@ def _restart(point: OperatingPoint, controller: Controller,
     except Exception as exc:
         raise RunFailure(f"controller raised {type(exc).__name__} at the restart: {exc}",
                          t) from exc
-
-
 def _plant_internals(simulator, size: int, t: float) -> np.ndarray:
     """The simulator's internal signals (mode, events) over the last sample."""
     if not size:

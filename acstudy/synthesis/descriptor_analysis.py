@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import control
 import cvxpy as cp
@@ -17,9 +18,10 @@ from acstudy.synthesis.lmi import InfeasibleError, SolverError
 from acstudy.synthesis.norm import hinf_norm
 
 RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
-_CLARABEL = {"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
-             "tol_ktratio": 1e-6, "static_regularization_constant": 1e-8,
-             "direct_solve_method": "qdldl", "max_threads": 1}
+_CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8,
+                              "tol_feas": 1e-8, "tol_ktratio": 1e-6,
+                              "static_regularization_constant": 1e-8,
+                              "direct_solve_method": "qdldl", "max_threads": 1})
 
 
 # -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
