@@ -29,6 +29,8 @@ HINF = {"model": "grid", "synthesis": "grid", "design_points": {"y1": 2, "y2": 2
 SMC_SURFACES = {name: {"pole": 0.05, "model_error": 0.01, "margin": 0.01, "layer_time": 5.0,
                        "model_error_rate": 0.001} for name in ("y1", "y2")}
 AC_TARGETS = {"pe": 2.0e5, "SH": 8.0}
+AC_GRID = {"scheduling": ["pe", "SH"], "trim": {"pe": [180e3, 220e3, 2], "SH": [4.0, 12.0, 2]},
+           "dense": {"pe": 2, "SH": 2}}
 
 
 def component(kind, name):
@@ -125,6 +127,14 @@ def model_builder_cases():
                 check()
         yield name, [pytest.param(Check(f"model builder {name}", run), id=name)]
 
+    def descriptor():  # builds vcc-mbm and vcc-descriptor: about a minute
+        builder = component("model_builder", "descriptor-grid").factory(
+            params("model_builder", "descriptor-grid", {**AC_GRID, "plant": "vcc-descriptor"}))
+        for check in model_builder_checks(builder, _Lazy("vcc-mbm"), {}):
+            check()
+    yield "descriptor-grid", [pytest.param(Check("model builder descriptor-grid", descriptor),
+                                           marks=pytest.mark.slow, id="descriptor-grid")]
+
 
 def controller_cases():
     tank = quadruple_tank()
@@ -169,6 +179,21 @@ def controller_cases():
                            switched("constant", 10)), id="switched-lpv-fast"),
         pytest.param(Check("controller switched-lpv", switched("affine", 50)),
                      marks=pytest.mark.slow, id="switched-lpv")]
+
+    def descriptor():  # the descriptor-grid of vcc-descriptor on 2 x 2 points: minutes
+        from acstudy import BuildContext
+        builder = component("model_builder", "descriptor-grid").factory(
+            params("model_builder", "descriptor-grid", {**AC_GRID, "plant": "vcc-descriptor"}))
+        ac = _Lazy("vcc-mbm")
+        model = builder.build(BuildContext(ac, {}))
+        values = {"model": "desc", "control_weight": [10.0], "noise": [5000.0, 0.5],
+                  "design_points": {"pe": 2, "SH": 2}}
+        for check in controller_checks(component("controller", "hinf-descriptor").factory,
+                                       params("controller", "hinf-descriptor", values), ac,
+                                       AC_TARGETS, models={"desc": model}, steps=10):
+            check()
+    yield "hinf-descriptor", [pytest.param(Check("controller hinf-descriptor", descriptor),
+                                           marks=pytest.mark.slow, id="hinf-descriptor")]
 
     def smc(switching, estimator):
         def run():

@@ -80,7 +80,7 @@ def build_grid(plant=None, **changes):
 
 def test_the_builders_are_registered_with_params_and_summaries():
     builders = registered()
-    assert set(builders) == {"jacobian-grid", "tp-polytope", "reduced-grid"}
+    assert set(builders) == {"jacobian-grid", "tp-polytope", "reduced-grid", "descriptor-grid"}
     assert builders["jacobian-grid"][1] is JacobianGridParams
     assert builders["tp-polytope"][1] is TPPolytopeParams
     assert all(summary for _, _, summary in builders.values())

@@ -149,7 +149,10 @@ def test_vcc_roles_keep_the_metrics_and_names_of_the_ac_cycle():
     from acstudy_vcc.switched_parameters import SwitchedParams
     from acstudy_vcc.switched_plant import switched_signals
     assert plant_signals(VccParams()).roles == ROLES
-    assert switched_signals(SwitchedParams()).roles == ROLES
+    from dataclasses import replace
+
+    from acstudy import Clutch
+    assert switched_signals(SwitchedParams()).roles == replace(ROLES, clutch=Clutch("Nc", "clutch"))
     t = np.arange(0.0, 50.0, 0.5)
     sh = 3.0 + 2.5 * np.cos(0.2 * t)  # below 1 K where cos < -0.8
     columns = {"output/SH": sh, "output/W_c": 1500.0 + 10.0 * t, "output/Q_e": 3000.0 + 0 * t}

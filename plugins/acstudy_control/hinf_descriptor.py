@@ -26,8 +26,11 @@ from acstudy import ControllerContext, LpvGridModel
 from acstudy.lpv import SystemMatrices
 from acstudy_control.bank import ControllerBank
 from acstudy_control.hinf_descriptor_params import HinfDescriptorParams
-from acstudy_control.hinf_lpv import HinfLpv, HinfLpvDesign, _scale
-from acstudy_control.weights import DesignWeights, generalized_plant, w_plane
+from acstudy_control.hinf_lpv import HinfLpv, HinfLpvDesign
+from acstudy_control.lpv_design import design_weights, grid_counts, signal_scale
+from acstudy_control.scheduling import GridSchedule
+from acstudy_control.weights import (DesignWeights, generalized_plant,
+                                     sampled_generalized_plant, w_plane)
 
 
 def _explicit(system: SystemMatrices) -> SystemMatrices:
@@ -49,7 +52,7 @@ class HinfDescriptorDesign(HinfLpvDesign):
             raise ValueError(f"model {params.model!r} is not a grid LPV model in descriptor "
                              "form (E(p)), which hinf-descriptor needs: use descriptor-grid")
         self._grid, self.polytope, self._full = model, False, None
-        self.schedule = self._design_grid(model)
+        self.schedule = GridSchedule(model.bounds, grid_counts(params, model))
         self.tracked = context.tracked
         missing = [name for name in self.tracked if name not in model.output_names]
         if missing:
@@ -62,10 +65,25 @@ class HinfDescriptorDesign(HinfLpvDesign):
         self.scheduling, self.bounds = tuple(model.names), model.bounds
         self._y_rows = [model.output_names.index(name) for name in self.tracked]
         self._d_cols = [model.disturbance_names.index(name) for name in params.disturbances]
-        self._su = np.array([_scale(name, params) for name in inputs])
-        self._sy = np.array([_scale(name, params) for name in self.tracked])
+        self._su = np.array([signal_scale(name, params) for name in inputs])
+        self._sy = np.array([signal_scale(name, params) for name in self.tracked])
         self.input_scale, self.output_scale = self._su, self._sy
         self.integral = self._weights().integral_action
+
+    def _weights(self) -> DesignWeights:
+        return design_weights(self.params, self.tracked, self._su, self._sy)
+
+    def _generalized(self, system: SystemMatrices, weights: DesignWeights, sd: np.ndarray):
+        """The scaled, weighted, sampled generalized plant of one explicit design system."""
+        rows, cols = self._y_rows, self._d_cols
+        n = system.A.shape[0]
+        Bd = (system.Bd[:, cols] if system.Bd is not None else np.zeros((n, 0))) * sd
+        Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
+              else np.zeros((len(rows), 0))) * sd / self._sy[:, None]
+        return sampled_generalized_plant(system.A, system.B * self._su, Bd,
+                                         system.C[rows] / self._sy[:, None],
+                                         system.D[rows] * self._su / self._sy[:, None], Dd,
+                                         weights, self.ts)
 
     def _descriptor(self, system: SystemMatrices, weights: DesignWeights, sd: np.ndarray):
         """The scaled, weighted descriptor generalized plant of one frozen system."""
@@ -89,7 +107,7 @@ class HinfDescriptorDesign(HinfLpvDesign):
         stacked controllers AK, BK, CK, DK."""
         from acstudy.synthesis.descriptor import hinf_descriptor
         weights = self._weights()
-        sd = np.array([_scale(name, self.params) for name in self.params.disturbances])
+        sd = np.array([signal_scale(name, self.params) for name in self.params.disturbances])
         schedule, p = self.schedule, self.params
         plants = [self._descriptor(self._grid.evaluate(point), weights, sd)
                   for point in schedule.points]

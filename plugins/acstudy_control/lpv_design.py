@@ -27,6 +27,13 @@ from acstudy_control.weights import DesignWeights, sampled_generalized_plant, w_
 DEFAULT_SCALES = {"pe": 1e3, "pc": 1e4, "SH": 1.0, "Nc": 1e3, "alpha": 10.0, "m_ea": 0.01,
                   "m_ca": 0.1, "T_ea_in": 1.0, "T_ca_in": 1.0}
 
+
+def signal_scale(name: str, params) -> float:
+    """Physical unit per design unit of signal ``name``: ``params.scales`` over
+    :data:`DEFAULT_SCALES`, else 1."""
+    return params.scales.get(name, DEFAULT_SCALES.get(name, 1.0))
+
+
 #: the paper's weights (as printed: W_e low-pass of DC gain 0.5 and 0.125), a named variant
 PAPER = {"error_gain": [200.0, 100.0], "error_pole": [400.0, 800.0],
          "output_weight": {"gain": 1.0, "eps": 0.1, "omega": 1.0}}
@@ -63,7 +70,7 @@ class WeightedPlants:
 
     def scale(self, name: str) -> float:
         """Physical unit per design unit of signal ``name``."""
-        return self.params.scales.get(name, DEFAULT_SCALES.get(name, 1.0))
+        return signal_scale(name, self.params)
 
     @property
     def sizes(self) -> tuple[int, int]:
@@ -71,31 +78,7 @@ class WeightedPlants:
         return len(self.tracked), len(self.input_scale)
 
     def _weights(self) -> DesignWeights:
-        p = self.params
-        base = PAPER if p.weights == "paper" else {
-            "error_gain": [0.3, 0.1], "error_pole": [1e-3, 1e-3], "output_weight": None}
-        q, m = len(self.tracked), len(self.input_scale)
-
-        def per(values, count, what):
-            values = list(values)
-            if len(values) == 1:
-                values *= count
-            if len(values) != count:
-                raise ValueError(f"{what} needs {count} values, got {len(values)}")
-            return np.asarray(values, dtype=float)
-        gain = per(p.error_gain or base["error_gain"][:q], q, "error_gain")
-        pole = per(p.error_pole or base["error_pole"][:q], q, "error_pole")
-        noise_default = [{"pe": 500.0, "SH": 0.2}.get(n, 0.01 * s)
-                         for n, s in zip(self.tracked, self.output_scale)]
-        noise = per(p.noise or noise_default, q, "noise") / self.output_scale
-        output = p.output_weight or (OutputWeight(**base["output_weight"])
-                                     if base["output_weight"] else None)
-        integral = p.integral_action if p.integral_action is not None else \
-            p.weights == "default"
-        return DesignWeights(gain, pole, per(p.control_weight or [2.0], m, "control_weight"),
-                             noise, None if output is None else output.gain,
-                             output.eps if output else 0.1, output.omega if output else 1.0,
-                             integral)
+        return design_weights(self.params, self.tracked, self.input_scale, self.output_scale)
 
     def at(self, system, model=None):
         """The scaled, weighted, sampled generalized plant (python-control StateSpace) of one
@@ -114,6 +97,37 @@ class WeightedPlants:
         Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
               else np.zeros((len(rows), 0))) * sd / sy[:, None]
         return sampled_generalized_plant(A, B, Bd, C, D, Dd, self.weights, self.ts)
+
+
+def design_weights(params: HinfLpvParams, tracked: Sequence[str], input_scale: np.ndarray,
+                   output_scale: np.ndarray) -> DesignWeights:
+    """The weights ``params`` declare for the ``tracked`` outputs, in design units (the
+    noise weights divided by ``output_scale``)."""
+    p = params
+    base = PAPER if p.weights == "paper" else {
+        "error_gain": [0.3, 0.1], "error_pole": [1e-3, 1e-3], "output_weight": None}
+    q, m = len(tracked), len(input_scale)
+
+    def per(values, count, what):
+        values = list(values)
+        if len(values) == 1:
+            values *= count
+        if len(values) != count:
+            raise ValueError(f"{what} needs {count} values, got {len(values)}")
+        return np.asarray(values, dtype=float)
+    gain = per(p.error_gain or base["error_gain"][:q], q, "error_gain")
+    pole = per(p.error_pole or base["error_pole"][:q], q, "error_pole")
+    noise_default = [{"pe": 500.0, "SH": 0.2}.get(n, 0.01 * s)
+                     for n, s in zip(tracked, output_scale)]
+    noise = per(p.noise or noise_default, q, "noise") / output_scale
+    output = p.output_weight or (OutputWeight(**base["output_weight"])
+                                 if base["output_weight"] else None)
+    integral = p.integral_action if p.integral_action is not None else \
+        p.weights == "default"
+    return DesignWeights(gain, pole, per(p.control_weight or [2.0], m, "control_weight"),
+                         noise, None if output is None else output.gain,
+                         output.eps if output else 0.1, output.omega if output else 1.0,
+                         integral)
 
 
 def grid_counts(params: HinfLpvParams, grid) -> dict[str, int]:
