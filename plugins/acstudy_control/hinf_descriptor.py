@@ -73,29 +73,26 @@ class HinfDescriptorDesign(HinfLpvDesign):
     def _weights(self) -> DesignWeights:
         return design_weights(self.params, self.tracked, self._su, self._sy)
 
-    def _generalized(self, system: SystemMatrices, weights: DesignWeights, sd: np.ndarray):
-        """The scaled, weighted, sampled generalized plant of one explicit design system."""
+    def _scaled(self, system: SystemMatrices, sd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(A, B, Bd, C, D, Dd) of one frozen system in design units: the tracked outputs'
+        rows, the disturbances' columns, inputs x su, outputs / sy, disturbances x sd."""
         rows, cols = self._y_rows, self._d_cols
-        n = system.A.shape[0]
+        n, sy = system.A.shape[0], self._sy[:, None]
         Bd = (system.Bd[:, cols] if system.Bd is not None else np.zeros((n, 0))) * sd
         Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
-              else np.zeros((len(rows), 0))) * sd / self._sy[:, None]
-        return sampled_generalized_plant(system.A, system.B * self._su, Bd,
-                                         system.C[rows] / self._sy[:, None],
-                                         system.D[rows] * self._su / self._sy[:, None], Dd,
-                                         weights, self.ts)
+              else np.zeros((len(rows), 0))) * sd / sy
+        return (system.A, system.B * self._su, Bd, system.C[rows] / sy,
+                system.D[rows] * self._su / sy, Dd)
+
+    def _generalized(self, system: SystemMatrices, weights: DesignWeights, sd: np.ndarray):
+        """The scaled, weighted, sampled generalized plant of one explicit design system."""
+        return sampled_generalized_plant(*self._scaled(system, sd), weights, self.ts)
 
     def _descriptor(self, system: SystemMatrices, weights: DesignWeights, sd: np.ndarray):
         """The scaled, weighted descriptor generalized plant of one frozen system."""
         from acstudy.synthesis.descriptor import DescriptorPlant
-        rows, cols = self._y_rows, self._d_cols
         n = system.A.shape[0]
-        Bd = (system.Bd[:, cols] if system.Bd is not None else np.zeros((n, 0))) * sd
-        Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
-              else np.zeros((len(rows), 0))) * sd / self._sy[:, None]
-        P = generalized_plant(system.A, system.B * self._su, Bd,
-                              system.C[rows] / self._sy[:, None],
-                              system.D[rows] * self._su / self._sy[:, None], Dd, weights)
+        P = generalized_plant(*self._scaled(system, sd), weights)
         E = np.eye(P.nstates)
         E[:n, :n] = system.E
         return DescriptorPlant.from_statespace(E, P, nmeas=len(self.tracked), ncon=len(self._su))
