@@ -18,6 +18,7 @@ from typing import Any
 from acstudy import execute
 from acstudy.progress import Event, duration, first_line
 from acstudy.simulate import RunFailure
+from acstudy.workers import WorkerPool
 from acstudy.workspace import Workspace
 
 #: (controller, scenario, variant designed on)
@@ -35,9 +36,11 @@ def _design(task: execute.DesignTask) -> Design:
 
 def design_all(ws: Workspace, designs: list[Design], jobs: int, scheduler: str | None,
                memo: dict[str, Any], parallel: int | None, say: Callable[..., None],
-               raise_if_disk_error: Callable[[Exception], None]) -> dict[Design, str | None]:
+               raise_if_disk_error: Callable[[Exception], None],
+               pool: WorkerPool | None = None) -> dict[Design, str | None]:
     """Every design in ``designs`` made (or loaded from the cache); design -> None, or why the
-    controller cannot be built. ``parallel``: designs at once (None: a remote cluster's)."""
+    controller cannot be built. ``parallel``: designs at once (None: a remote cluster's);
+    ``pool``: the worker processes to design on (as ``execute.execute``)."""
     reasons: dict[Design, str | None] = {}
     tasks: list[execute.DesignTask] = []
     for design in designs:
@@ -63,7 +66,7 @@ def design_all(ws: Workspace, designs: list[Design], jobs: int, scheduler: str |
     for _ in range(len(waiting) if parallel is None else min(parallel, len(waiting))):
         start_next()
     with closing(execute.execute(execute.execute_design, tasks, jobs, scheduler, memo,
-                                 say)) as outcomes:
+                                 say, pool)) as outcomes:
         for task, ok, value in outcomes:
             design = _design(task)
             if not ok:

@@ -20,7 +20,7 @@ from acstudy.blas import one_blas_thread
 from acstudy.cache import digest, result_path
 from acstudy.results import write_json, write_trace
 from acstudy.simulate import RunFailure, simulate
-from acstudy.workers import run_unordered
+from acstudy.workers import WorkerPool, run_unordered
 from acstudy.workspace import Workspace
 
 
@@ -211,12 +211,26 @@ def _on_dask(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], scheduler: 
             yield futures[future], error is None, error or future.result()
 
 
+def warm_up(_: None, memo: dict[str, Any]) -> None:
+    """What every worker of a pool does first, while the main process goes on: import the
+    core and every installed plugin."""
+    from acstudy.plugins import default_registry
+    default_registry().load_all()
+
+
+def worker_pool(jobs: int, scheduler: str | None) -> WorkerPool | None:
+    """The pool of worker processes ``execute`` uses for ``jobs`` > 1 without a scheduler
+    (started now, warming up), else None; close it after the last ``execute``."""
+    return WorkerPool(jobs, warm_up) if scheduler is None and jobs > 1 else None
+
+
 def execute(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], jobs: int,
             scheduler: str | None, memo: dict[str, Any],
-            say: Callable[[str], None] = lambda message: None
-            ) -> Iterator[tuple[StudyTask, bool, Any]]:
+            say: Callable[[str], None] = lambda message: None,
+            pool: WorkerPool | None = None) -> Iterator[tuple[StudyTask, bool, Any]]:
     """``fn(task, memo)`` (``execute_run`` or ``execute_design``) for every task: in this
-    process (``jobs`` 1, reusing ``memo``), on a pool of worker processes, or on a Dask cluster
+    process (``jobs`` 1, reusing ``memo``), on a pool of worker processes (``pool``, kept by
+    the caller across calls, or one started for this call), or on a Dask cluster
     (``scheduler`` an address, or ``local:N`` for a LocalCluster started here); yields
     ``(task, True, result)`` or ``(task, False, exception)`` as each finishes."""
     if scheduler is not None:
@@ -227,5 +241,7 @@ def execute(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], jobs: int,
                 yield task, True, fn(task, memo)
             except Exception as exc:  # KeyboardInterrupt stops the study at once
                 yield task, False, exc
+    elif pool is not None:
+        yield from pool.run_unordered(fn, tasks)
     else:
         yield from run_unordered(fn, tasks, jobs)

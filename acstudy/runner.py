@@ -29,6 +29,7 @@ from acstudy.protocols import ReportingModel
 from acstudy.records import complete_record, failed_record, outputs_stamp, write_summary
 from acstudy.results import lock_results
 from acstudy.study import RunSpec, load_study, parse_toml
+from acstudy.workers import WorkerPool
 from acstudy.workspace import Workspace
 
 
@@ -103,6 +104,20 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
 
     complete = {} if force else {spec.run_id: record for spec in ws.study.runs
                                  if (record := complete_record(ws, spec, out_dir)) is not None}
+    pool = execute.worker_pool(jobs, scheduler) if len(complete) < len(ws.study.runs) \
+        else None  # started now: its workers import while the models are built here
+    try:
+        return _run_rest(ws, data, out_dir, registry, jobs, scheduler, say, tasks_of, memo,
+                         complete, pool)
+    finally:
+        if pool is not None:
+            pool.close()
+
+
+def _run_rest(ws: Workspace, data: dict[str, Any], out_dir: Path, registry: Registry,
+              jobs: int, scheduler: str | None, say: Callable[..., None],
+              tasks_of: dict[str, execute.RunTask], memo: dict[str, Any],
+              complete: dict[str, dict[str, Any]], pool: WorkerPool | None) -> int:
     needed = ws.models_needed([s for s in ws.study.runs if s.run_id not in complete])
     model_errors: dict[str, str] = {}
     for model_name in ws.study.model_order():
@@ -146,7 +161,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
     parallel = _parallel(jobs, scheduler)
     reasons = design_all(ws, list(dict.fromkeys(design for _, design in to_run)), jobs,
                          scheduler, memo, parallel if scheduler is None else None, say,
-                         _raise_if_disk_error)
+                         _raise_if_disk_error, pool)
     pending: list[RunSpec] = []
     for spec, design in to_run:
         if reasons[design] is None:
@@ -169,8 +184,8 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
         started_at[spec.run_id] = time.monotonic()
         say(Event(f"run {spec.run_id}: started", "run-started", run_id=spec.run_id))
     failed, started = 0, time.monotonic()
-    with closing(execute.execute(execute.execute_run, tasks, jobs, scheduler, memo,
-                                 say)) as outcomes:  # closing stops the workers
+    with closing(execute.execute(execute.execute_run, tasks, jobs, scheduler, memo, say,
+                                 pool)) as outcomes:  # closing stops busy workers
         for _ in range(min(parallel, len(waiting)) if starts else 0):
             start_next()
         for done, (task, ok, value) in enumerate(outcomes, start=1):
@@ -192,6 +207,8 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
                       total=len(pending)), done=done, total=len(pending))
             if starts and waiting:
                 start_next()
+    if pool is not None:
+        pool.close()  # the workers' memory is free for the report
 
     ordered = [records[spec.run_id] for spec in ws.study.runs]
     say(Event("writing the summary (metrics, manifest)", "writing"))

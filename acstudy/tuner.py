@@ -38,6 +38,7 @@ from acstudy.plugins import default_registry
 from acstudy.simulate import RunFailure
 from acstudy.study import Study
 from acstudy.tuning import TuneDecl, get_path, params_file_text, set_path, write_tuning
+from acstudy.workers import WorkerPool
 from acstudy.workspace import Workspace
 
 #: the folder of a results directory that ``acstudy tune`` writes
@@ -94,8 +95,9 @@ class Evaluator:
     (the baseline, as declared or as tuned)."""
 
     def __init__(self, study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
-                 scheduler: str | None, say: Callable[[str], None]):
-        self.study, self.data, self.out_dir = study, data, out_dir
+                 scheduler: str | None, say: Callable[[str], None],
+                 pool: WorkerPool | None = None):
+        self.study, self.data, self.out_dir, self.pool = study, data, out_dir, pool
         self.tune: TuneDecl = study.decl.tune
         self.jobs, self.scheduler, self.say = jobs, scheduler, say
         self.reference = study.baseline
@@ -140,8 +142,8 @@ class Evaluator:
         memo = {tasks[0].workspace_key: ws}
         done: dict[str, dict[str, Any]] = {}
         outcomes = execute.execute(execute.execute_run, tasks, self.jobs, self.scheduler, memo,
-                                   self.say)
-        with closing(outcomes):  # closing stops the workers
+                                   self.say, self.pool)
+        with closing(outcomes):  # closing stops busy workers
             for task, ok, value in outcomes:
                 if not ok:
                     if isinstance(value, OSError):
@@ -351,11 +353,13 @@ def history_rows(controller: str, search: Search, constraints) -> list[dict[str,
 
 
 def tune_study(study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
-               scheduler: str | None, say: Callable[[str], None]) -> Tuning:
+               scheduler: str | None, say: Callable[[str], None],
+               pool: WorkerPool | None = None) -> Tuning:
     """Tune every controller of ``study.decl.tune`` (the baseline first: the others are then
-    measured against it as tuned) and write ``out_dir/tuning/`` after each."""
+    measured against it as tuned) and write ``out_dir/tuning/`` after each; ``pool``: the
+    worker processes every generation runs on (as ``execute.execute``)."""
     tune = study.decl.tune
-    evaluator = Evaluator(study, data, out_dir, jobs, scheduler, say)
+    evaluator = Evaluator(study, data, out_dir, jobs, scheduler, say, pool)
     order = sorted(tune.parameters, key=lambda n: n != study.baseline)
     say(f"baseline {study.baseline} on the training runs")
     evaluator.set_reference(evaluator.reference_params)
@@ -426,4 +430,7 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
                 dashboard_address=":0"))
             say(f"local Dask cluster of {workers} workers, dashboard {cluster.dashboard_link}")
             scheduler = cluster.scheduler_address
-        return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler, say)
+        pool = execute.worker_pool(jobs, scheduler)  # one pool for every generation
+        if pool is not None:
+            stack.enter_context(pool)
+        return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler, say, pool)

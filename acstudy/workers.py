@@ -78,54 +78,99 @@ class _Worker:
     busy: bool = False
 
 
+_WARMING = object()  # the task of a worker still running the pool's warm-up call
+
+
+class WorkerPool:
+    """``jobs`` worker processes (spawned at once) kept across calls of
+    :meth:`run_unordered`, each with the ``memo`` it keeps across its calls; a context
+    manager: leaving it stops the workers. ``warm_up(None, memo)``, when given, runs on every
+    worker as soon as it starts (imports, plugin discovery), while the caller goes on."""
+
+    def __init__(self, jobs: int, warm_up: Callable[[Any, dict], Any] | None = None):
+        self.jobs, self.warm_up = jobs, warm_up
+        self._context = get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._fill(warm=True)
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop every worker (a busy one is terminated)."""
+        _stop(self._workers)
+        self._workers.clear()
+
+    def _fill(self, warm: bool = False) -> None:
+        """Start workers up to ``jobs`` (a replacement is not warmed up: a warm-up that kills
+        its worker fails the tasks instead of restarting forever)."""
+        while len(self._workers) < self.jobs:
+            ours, theirs = self._context.Pipe()
+            process = self._context.Process(target=_serve, args=(theirs, os.getpid()),
+                                            daemon=True, name="acstudy-worker")
+            process.start()
+            theirs.close()
+            worker = _Worker(process, ours)
+            if warm and self.warm_up is not None:
+                ours.send((self.warm_up, None))
+                worker.task, worker.busy = _WARMING, True
+            self._workers.append(worker)
+
+    def run_unordered(self, fn: Callable[[Any, dict], Any], tasks: Iterable[Any]
+                      ) -> Iterator[tuple[Any, bool, Any]]:
+        """Run ``fn(task, memo)`` for every task on the workers; yields
+        ``(task, True, result)`` or ``(task, False, exception)`` as each finishes. A dead
+        worker's task yields a :class:`WorkerDied` and the worker is replaced. Closing the
+        iterator early terminates the workers still running its tasks (they are replaced)."""
+        queue = deque(tasks)
+        workers = self._workers
+        try:
+            while queue or any(w.busy and w.task is not _WARMING for w in workers):
+                self._fill()
+                for worker in workers:
+                    if queue and not worker.busy:
+                        worker.task = queue.popleft()
+                        worker.connection.send((fn, worker.task))
+                        worker.busy = True
+                busy = [w for w in workers if w.busy]
+                ready = set(wait([w.connection for w in busy]
+                                 + [w.process.sentinel for w in busy]))
+                for worker in busy:
+                    if worker.connection in ready:
+                        try:
+                            ok, value = worker.connection.recv()
+                        except (EOFError, OSError):
+                            pass  # died while replying: handled as a dead worker below
+                        else:
+                            task, worker.task, worker.busy = worker.task, None, False
+                            if task is not _WARMING:  # a failed warm-up shows in the tasks
+                                yield task, ok, value
+                            continue
+                    if worker.process.sentinel in ready or not worker.process.is_alive():
+                        worker.process.join()
+                        code = worker.process.exitcode
+                        how = f"signal {-code}" if code is not None and code < 0 \
+                            else f"code {code}"
+                        workers.remove(worker)
+                        worker.connection.close()
+                        if worker.task is not _WARMING:
+                            yield worker.task, False, WorkerDied(
+                                f"worker process exited ({how})")
+        finally:
+            stale = [w for w in workers if w.busy and w.task is not _WARMING]
+            _stop(stale)
+            for worker in stale:
+                workers.remove(worker)
+
+
 def run_unordered(fn: Callable[[Any, dict], Any], tasks: Iterable[Any], jobs: int
                   ) -> Iterator[tuple[Any, bool, Any]]:
-    """Run ``fn(task, memo)`` for every task on ``jobs`` worker processes (spawned; ``memo`` a
-    dict each worker keeps across its calls, for what they share); yields
-    ``(task, True, result)`` or ``(task, False, exception)`` as each finishes. A dead worker's
-    task yields a :class:`WorkerDied`. Closing the iterator stops the workers."""
-    context = get_context("spawn")
-    queue = deque(tasks)
-    workers: list[_Worker] = []
-
-    def start() -> _Worker:
-        ours, theirs = context.Pipe()
-        process = context.Process(target=_serve, args=(theirs, os.getpid()), daemon=True,
-                                  name="acstudy-worker")
-        process.start()
-        theirs.close()
-        return _Worker(process, ours)
-
-    try:
-        while queue or any(w.busy for w in workers):
-            while queue and len(workers) < jobs:
-                workers.append(start())
-            for worker in workers:
-                if queue and not worker.busy:
-                    worker.task = queue.popleft()
-                    worker.connection.send((fn, worker.task))
-                    worker.busy = True
-            busy = [w for w in workers if w.busy]
-            ready = set(wait([w.connection for w in busy] + [w.process.sentinel for w in busy]))
-            for worker in busy:
-                if worker.connection in ready:
-                    try:
-                        ok, value = worker.connection.recv()
-                    except (EOFError, OSError):
-                        pass  # died while replying: handled as a dead worker below
-                    else:
-                        worker.busy = False
-                        yield worker.task, ok, value
-                        continue
-                if worker.process.sentinel in ready or not worker.process.is_alive():
-                    worker.process.join()
-                    code = worker.process.exitcode
-                    how = f"signal {-code}" if code is not None and code < 0 else f"code {code}"
-                    workers.remove(worker)
-                    worker.connection.close()
-                    yield worker.task, False, WorkerDied(f"worker process exited ({how})")
-    finally:
-        _stop(workers)
+    """``WorkerPool(jobs).run_unordered(fn, tasks)`` on a pool of its own, stopped after."""
+    with WorkerPool(jobs) as pool:
+        yield from pool.run_unordered(fn, tasks)
 
 
 def _stop(workers: list[_Worker]) -> None:
