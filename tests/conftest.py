@@ -59,7 +59,12 @@ def study_file(tmp_path):
 
 @pytest.fixture(autouse=True, scope="session")
 def session_design_cache(tmp_path_factory):
-    """The shared design cache of this test session: a temporary folder."""
+    """The shared design cache of this test session: a temporary folder, one for all the
+    session's worker processes (pytest-xdist: the parent of each worker's base folder)."""
+    base = tmp_path_factory.getbasetemp()
+    folder = base.parent / "designs" if "PYTEST_XDIST_WORKER" in os.environ \
+        else tmp_path_factory.mktemp("designs")
+    folder.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(DESIGN_CACHE_ENV, str(tmp_path_factory.mktemp("designs")))
+        patch.setenv(DESIGN_CACHE_ENV, str(folder))
         yield Path(os.environ[DESIGN_CACHE_ENV])

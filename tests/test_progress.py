@@ -23,6 +23,7 @@ from acstudy.runner import run_study
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 TIME = r"\[\s*(\d+\.\d) s\] "
+DURATION = r"(\d\.\d s|\d+ s|\d+\.\d min)"  # acstudy.progress.duration: 8.1 s, 12 s, 3.5 min
 UNTRIMMABLE = "cannot trim the initial point"
 TIMED_OUT = "wall-time limit of 1e-09 s exceeded"
 
@@ -81,7 +82,7 @@ def test_plain_lines_on_a_pipe_show_designs_runs_and_failures(failing_study, tmp
     assert "4 runs to do (2 already complete or failed before running)" in text
     for run_id in ("pi--step--seed0", "slow--step--seed0"):
         assert text[f"run {run_id}: started"] <= next(
-            t for m, t in text.items() if re.match(rf"run {run_id}: ok in \d+\.\d s \[\d/4, ", m))
+            t for m, t in text.items() if re.match(rf"run {run_id}: ok in {DURATION} \[\d/4, ", m))
     assert any(m.startswith("run pi--timed-out--seed0: failed after ") and f"({TIMED_OUT})" in m
                for m in text)
     # the end: one line per failed run (design failures too), then the summary
@@ -111,7 +112,7 @@ def test_live_display_on_a_terminal_shows_designs_and_runs(failing_study, tmp_pa
     assert re.search(spinner + r"pi--step--seed0 +\d+\.\d s", screen)  # while running
     assert re.search(r"✓ controller pi for step: designed in \d+\.\d s", screen)
     assert re.search(r"✗ controller pi for untrimmable: failed after \d+\.\d s", screen)
-    assert re.search(r"✓ run pi--step--seed0: ok in \d+\.\d s\n", screen)
+    assert re.search(rf"✓ run pi--step--seed0: ok in {DURATION}\n", screen)
     assert re.search(rf"✗ run slow--timed-out--seed0: failed after \d+\.\d s \({TIMED_OUT}\)",
                      screen)
     assert re.search(r"runs ━+ 4/4 2 failed 0 running", screen)
