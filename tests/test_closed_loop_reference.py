@@ -2,7 +2,8 @@
 before the loop, the plant's integrator and the controllers' per-sample code were made
 faster): hinf-lpv, switched-lpv (switching subsets at 17.1 s) and smc on its ekf on
 "vcc-mbm", every logged output, measurement, input, command, internal signal and estimated
-state within 1e-9 of each column's largest magnitude."""
+state within 1e-9 of each column's largest magnitude. switched-lpv's case is slow (its
+design model has 42 trim points)."""
 
 import numpy as np
 import pytest
@@ -24,7 +25,8 @@ def workspace(tmp_path_factory):
     return Workspace(study_data(), STUDY, tmp_path_factory.mktemp("out"))
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", [pytest.param(name, marks=pytest.mark.slow)
+                                  if name == "switched-lpv" else name for name in CONTROLLERS])
 def test_the_loop_reproduces_the_reference_traces(workspace, reference, name):
     design = {k.split("|")[2]: v for k, v in reference.items()
               if k.startswith(f"{name}|design|")}
