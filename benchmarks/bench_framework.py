@@ -13,7 +13,10 @@
    measures them, in the same run) and the load average: "hold" (the inputs held: plant and
    loop alone), "pid", "hinf-lpv" and "smc" (with its ekf) on the scenario "global-tracking"
    of studies/paper-global-tracking.toml, "switched-lpv-2" on "full-envelope" of
-   studies/paper-full-envelope.toml. The designs are cached under --cache (default
+   studies/paper-full-envelope.toml; then per controller the cpu time of each part of a sample
+   called alone at the initial point (best of 5 x 2000 calls: the figures the machine's load
+   moves least): the plant's advance and outputs, each estimator's update, the controller's
+   step, applied and internals. The designs are cached under --cache (default
    /tmp/acstudy-bench-cache): the first run designs switched-lpv-2 (about 5-9 min), later runs
    of the same code reuse it.
 
@@ -47,6 +50,9 @@ from acstudy.runner import run_study  # noqa: E402
 from acstudy.workspace import Workspace  # noqa: E402
 from acstudy.simulate import RunSetup, initial_point, simulate  # noqa: E402
 from timing import TARGET_RTF, closed_loop, print_load  # noqa: E402
+
+import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 #: (study, scenario, controllers) of the closed-loop real-time factors
 CLOSED_LOOPS = (("paper-global-tracking", "global-tracking", ("hold", "pid", "hinf-lpv", "smc")),
@@ -107,6 +113,51 @@ def bench_commands(paper_results: Path | None, paper: bool) -> None:
         _best("paper-global-tracking rerun, every run complete", "run", study, "-o", str(out))
 
 
+def _cpu_per_call(call, calls: int = 2000, repeats: int = 5) -> float:
+    """Best cpu time (s) per ``call()`` over ``repeats`` rounds of ``calls``."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.process_time()
+        for _ in range(calls):
+            call()
+        best = min(best, (time.process_time() - start) / calls)
+    return best
+
+
+@threadpool_limits.wrap(limits=1, user_api="blas")  # as in simulate
+def sample_parts(ws: Workspace, name: str, scenario: str) -> None:
+    """Print the cpu time of each part of a sample of controller ``name`` at the initial point
+    (module docstring, item 4)."""
+    spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == scenario)
+    setup, point = ws.setup(spec), ws.initial_point(scenario)
+    estimators = ws.estimators(name, scenario, point)
+    controller = ws.controller(name, scenario, point, estimators)
+    simulator = ws.plant.simulator(setup.sample_time)
+    simulator.reset(point)
+    controller.reset(point)
+    for estimator in estimators.values():
+        estimator.reset(point)
+    u, d = np.array(point.inputs, dtype=float), np.array(point.disturbances, dtype=float)
+    measured = ws.measurements(scenario)(point.outputs, np.zeros(len(ws.measurements(
+        scenario).sensed)))
+    references = np.array([point.outputs[ws.plant.signals.index("outputs", r)]
+                           for r in setup.references])
+    extra = {"estimates": {e: est.update(0.0, measured.copy(), u.copy())
+                           for e, est in estimators.items()}} if estimators else {}
+    if getattr(controller, "preview", 0):
+        extra["preview"] = references[None, :]
+    parts = {"plant advance + outputs": lambda: (simulator.advance(u, d),
+                                                 simulator.outputs(u, d)),
+             **{f"estimator {e} update": (lambda est=est: est.update(0.0, measured.copy(),
+                                                                     u.copy()))
+                for e, est in estimators.items()},
+             "controller step + applied + internals": lambda: (
+                 controller.step(0.0, measured, references, **extra),
+                 controller.applied(u.copy()), controller.internals())}
+    print(f"{name}: cpu per sample, each part alone: " + ", ".join(
+        f"{part} {_cpu_per_call(call) * 1e6:.1f} us" for part, call in parts.items()))
+
+
 def bench_closed_loops(cache: Path, repeats: int) -> None:
     print(f"closed loop on vcc-mbm (target RTF >= {TARGET_RTF:.0f}x; designs cached under "
           f"{cache})")
@@ -118,6 +169,8 @@ def bench_closed_loops(cache: Path, repeats: int) -> None:
         print(f"{study}, scenario {scenario!r}")
         for name in names:
             closed_loop(ws, name, scenario, repeats)
+        for name in names:
+            sample_parts(ws, name, scenario)
 
 
 if __name__ == "__main__":

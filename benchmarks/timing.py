@@ -27,7 +27,8 @@ def print_load() -> None:
 def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14):
     """Simulate controller ``name`` on ``scenario`` ``repeats`` times as the runner does (its
     estimators, its design from the workspace's cache; the one-off builds not timed) and print
-    per repeat the real-time factor on wall and cpu time and per sample the run's wall time as
+    per repeat the real-time factor on wall and cpu time (and the cpu time per sample, which
+    the machine's load moves least) and per sample the run's wall time as
     ``simulate`` splits it: the controller's (estimators and the command's checks included),
     the plant simulator's and the remainder (the loop: measurements, checks, logging), with the
     load average; then the best and median RTF and whether the median meets ``TARGET_RTF``.
@@ -49,8 +50,9 @@ def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14)
         us = 1e6 / trace.controller_steps
         loop = wall - trace.controller_seconds - trace.plant_seconds
         print(f"{name:<{width}s} {outcome.status:<6s} {simulated:5.0f} s in {wall:6.2f} s (cpu "
-              f"{cpu:6.2f} s): RTF {simulated / wall:5.0f}x (cpu {simulated / cpu:5.0f}x); per "
-              f"sample {us * wall:6.1f} us = controller {us * trace.controller_seconds:6.1f} + "
+              f"{cpu:6.2f} s, {us * cpu:5.1f} us per sample): RTF {simulated / wall:5.0f}x (cpu "
+              f"{simulated / cpu:5.0f}x); per sample {us * wall:6.1f} us = controller "
+              f"{us * trace.controller_seconds:6.1f} + "
               f"plant {us * trace.plant_seconds:6.1f} + loop {us * loop:5.1f} us; load "
               f"{os.getloadavg()[0]:.2f}")
     median = statistics.median(rtfs)
