@@ -243,6 +243,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
               for name, source in setup.forced_inputs.items()]
     noise_rows = gaussian_noise(measure.noise_std, n, setup.noise_seed).tolist()
     lower_rows, upper_rows, bound_columns = input_bounds(signals, setup.limits, times)
+    lower_lists, upper_lists = lower_rows.tolist(), upper_rows.tolist()  # one list per sample
     lower_rows, upper_rows = list(lower_rows), list(upper_rows)  # row views, one per sample
     slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
     slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
@@ -334,9 +335,13 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                                      dtype=float) if engaged else u.copy()  # released: held
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
-                if not math.isfinite(sum(command.tolist())):
+                command_values = command.tolist()
+                if not math.isfinite(sum(command_values)):
                     _check_finite(command, inputs, "controller command", t)
-                previous, u = u, command.clip(lower_rows[k], upper_rows[k])
+                previous = u  # saturated (a command inside its bounds as it is: cheaper)
+                u = command.copy() if all(lo <= c <= hi for c, lo, hi in zip(
+                    command_values, lower_lists[k], upper_lists[k])) else \
+                    command.clip(lower_rows[k], upper_rows[k])
                 for index, series in forced:
                     u[index] = series[k]
                 if slewed:  # between the previous input and this one
