@@ -1,9 +1,9 @@
-"""The closed loop reproduces its reference traces (tests/closed_loop_reference.py, written
-before the loop, the plant's integrator and the controllers' per-sample code were made
-faster): hinf-lpv, switched-lpv (switching subsets at 17.1 s) and smc on its ekf on
-"vcc-mbm", every logged output, measurement, input, command, internal signal and estimated
-state within 1e-9 of each column's largest magnitude. switched-lpv's case is slow (its
-design model has 42 trim points)."""
+"""The closed loop reproduces its stored reference traces (written by
+tests/closed_loop_reference.py; a change meant to be exact, such as a faster loop, must leave
+them): hinf-lpv, switched-lpv (switching subsets at 17.1 s) and smc on its ekf on "vcc-mbm",
+every logged output, measurement, input, command, internal signal and estimated state within
+1e-9 of each column's largest magnitude. switched-lpv's case is slow (its design model has 42
+trim points)."""
 
 import numpy as np
 import pytest
