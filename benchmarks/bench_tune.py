@@ -1,7 +1,7 @@
 """`acstudy tune` wall time (printed, not asserted): per evaluation and for a whole family.
 
 1. studies/lti-tune.toml: the PI's four gains, 40 evaluations of one 600 s run each (the
-   quadruple tank), in this process, with -j 2 (worker processes started per generation) and
+   quadruple tank), in this process, with -j 2 (one pool of workers for the whole tuning) and
    with --scheduler local:2 (one cluster for the whole tuning).
 2. With --vcc: the PI of studies/paper-global-tracking.toml on the A/C plant, its two loops'
    tau_c free, on a 300 s training step of pe (5 + 5 evaluations: two generations), in this
