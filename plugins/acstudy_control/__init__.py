@@ -2,8 +2,8 @@
 sampled-data H-inf LPV on a TP polytope or a grid LPV model), "hinf-descriptor" (the same
 scheduling, designed on a descriptor grid model), "switched-lpv" (switched LPV
 with hysteresis over overlapping subsets), "smc" (sliding-mode control with a scheduled
-first-order model), "hold" (open loop); estimators
-"kalman" (linear Kalman filter at the operating point), "ukf" (unscented Kalman filter on a
+first-order model), "nmpc" (nonlinear MPC on the plant's symbolic model), "hold" (open
+loop); estimators "kalman" (linear Kalman filter at the operating point), "ukf" (unscented Kalman filter on a
 local-model network) and "ekf" (extended Kalman filter on the same network), all with
 offset-free disturbance states."""
 
@@ -32,6 +32,10 @@ def acstudy_register_controllers(register):
              summary="multivariable sliding-mode control: integral surfaces, equivalent "
                      "control from a scheduled first-order model, boundary layer or "
                      "super-twisting")
+    register("nmpc", "acstudy_control.nmpc:make_nmpc",
+             params="acstudy_control.nmpc_params:NmpcParams",
+             summary="nonlinear MPC on the plant's symbolic model: Radau collocation, soft "
+                     "output bounds, real-time iteration (qpOASES/OSQP) or IPOPT")
     register("hold", "acstudy_control.hold:Hold",
              summary="holds the inputs of the initial operating point")
 

@@ -252,6 +252,12 @@ class VccPlant:
         eq = self._trimmer.trim(targets, self._disturbances(disturbances), self.params.charge)
         return self.point(eq.state, eq.inputs, eq.disturbances)
 
+    def symbolic_model(self):
+        """The cycle as CasADi functions with theta (``acstudy.symbolic``; "vcc-mbm" and
+        "vcc-descriptor" share the ODE form)."""
+        from acstudy_vcc.symbolic import symbolic_model
+        return symbolic_model(self._model.cycle, self.signals, self._theta)
+
     def charge(self, state: np.ndarray) -> float:
         """Refrigerant mass in the heat exchangers at ``state``, kg."""
         return float(self.cycle.charge(state))

@@ -1,0 +1,191 @@
+"""The NMPC's prediction model: a plant's symbolic model (``acstudy.symbolic``) discretized by
+Radau IIA collocation, with its derivatives compiled to C once per model structure.
+
+Per shooting interval of length h with the input held, the s stage derivatives V_j solve the
+collocation equations G_j = r(X_j, V_j, u, d, theta) = 0 with X_j = x + h sum_l a_jl V_l
+(r = M(x) xdot - f, the model's residual); the interval ends at x+ = X_s (Radau IIA: the last
+stage is the end point). This is orthogonal collocation on the right Radau points written as
+the equivalent implicit Runge-Kutta method: L-stable, order 2 s - 1, so the model's fast
+modes (time constants of about 10 ms on the A/C cycle) are damped on intervals of seconds.
+
+``Discretization.linearize`` gives per interval the affine map of (x, u) deviations to the
+end state deviation through one Newton step on the stages (the lifted collocation of a
+real-time iteration); ``Discretization.simulate`` solves the stages by Newton to convergence
+(the observer's one-sample prediction).
+
+Compiled (``acstudy.codegen``, cached per machine by a hash of the source): the residual with
+its Jacobian in (x, xdot, u) and the outputs with their Jacobian in (x, u), dense, for the
+real-time iteration; and the residual and outputs with their ``jac_`` functions for CasADi's
+``external``, so that IPOPT evaluates them compiled. theta is an input, so every variant of a
+plant shares the library.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import casadi as ca
+import numpy as np
+
+from acstudy.codegen import bind, compile_library
+from acstudy.symbolic import SymbolicModel
+
+STEM = "acstudy_nmpc"
+
+
+def radau_tableau(stages: int) -> np.ndarray:
+    """The Radau IIA matrix A (stages x stages) from the right Radau points c:
+    a_jl = int_0^c_j of the Lagrange polynomial l_l on c."""
+    c = np.array(ca.collocation_points(stages, "radau"))
+    A = np.zeros((stages, stages))
+    for l in range(stages):
+        others = np.delete(c, l)
+        poly = np.poly1d(np.poly(others) / np.prod(c[l] - others))
+        integral = np.polyint(poly)
+        A[:, l] = integral(c) - integral(0.0)
+    return A
+
+
+def library_functions(model: SymbolicModel) -> list[ca.Function]:
+    """The compiled functions: ``acstudy_nmpc_residual`` and ``acstudy_nmpc_outputs`` with
+    their ``jac_`` functions (for ``ca.external``), and the dense evaluators
+    ``acstudy_nmpc_stage`` (r, dr/d[x, xdot, u]) and ``acstudy_nmpc_output_jac`` (y,
+    dy/d[x, u])."""
+    nx, nu, nd, nt = (len(model.states), len(model.inputs), len(model.disturbances),
+                      len(model.parameters))
+    x, v, u = ca.MX.sym("x", nx), ca.MX.sym("xdot", nx), ca.MX.sym("u", nu)
+    d, th = ca.MX.sym("d", nd), ca.MX.sym("theta", nt)
+    res = ca.Function(f"{STEM}_residual", [x, v, u, d, th], [model.residual(x, v, u, d, th)],
+                      ["x", "xdot", "u", "d", "theta"], ["r"])
+    out = ca.Function(f"{STEM}_outputs", [x, u, d, th],
+                      [model.output_function(x, u, d, th)], ["x", "u", "d", "theta"], ["y"])
+    jres, jout = res.jacobian(), out.jacobian()
+    r = res(x, v, u, d, th)
+    Jx, Jv, Ju, _, _ = jres(x, v, u, d, th, r)
+    stage = ca.Function(f"{STEM}_stage", [x, v, u, d, th],
+                        [r, ca.densify(ca.horzcat(Jx, Jv, Ju))])
+    y = out(x, u, d, th)
+    Yx, Yu, _, _ = jout(x, u, d, th, y)
+    output_jac = ca.Function(f"{STEM}_output_jac", [x, u, d, th],
+                             [y, ca.densify(ca.horzcat(Yx, Yu))])
+    return [res, jres, out, jout, stage, output_jac]
+
+
+@dataclass
+class CompiledModel:
+    """The compiled evaluators (``bind``) and the CasADi functions for IPOPT (``external``
+    on the library, or the symbolic functions where no compiler is found)."""
+
+    stage: object
+    output_jac: object
+    residual: ca.Function
+    outputs: ca.Function
+
+
+_LIBRARIES: dict[str, tuple] = {}
+
+
+def _library(key: str, model: SymbolicModel) -> tuple:
+    """(functions, library path) of a model structure, once per process."""
+    if key not in _LIBRARIES:
+        functions = library_functions(model)
+        _LIBRARIES[key] = functions, compile_library(functions, STEM)
+    return _LIBRARIES[key]
+
+
+def compiled_model(model: SymbolicModel) -> CompiledModel:
+    """The model's compiled library (built on first use, ~5 min on 2 cores; cached)."""
+    key = model.residual.serialize() + model.output_function.serialize()
+    functions, path = _library(key, model)
+    fns = bind(functions[4:], path)
+    if path is None:
+        residual, outputs = functions[0], functions[2]
+    else:
+        residual = ca.external(f"{STEM}_residual", str(path))
+        outputs = ca.external(f"{STEM}_outputs", str(path))
+    return CompiledModel(fns[f"{STEM}_stage"], fns[f"{STEM}_output_jac"], residual, outputs)
+
+
+@dataclass
+class IntervalLinearization:
+    """x+ = x_end + Ax (x - x_ref) + Bu (u - u_ref) to first order; ``V`` the stage
+    derivatives after the Newton step for the guess, ``dV`` their sensitivities
+    (dV = V - V_guess + SVx dx + SVu du)."""
+
+    x_end: np.ndarray
+    Ax: np.ndarray
+    Bu: np.ndarray
+    V: np.ndarray
+    SVx: np.ndarray
+    SVu: np.ndarray
+
+
+class Discretization:
+    """Radau IIA collocation of a symbolic model on intervals of ``interval`` s with
+    ``stages`` stages, evaluated by the compiled functions (module docstring)."""
+
+    def __init__(self, model: SymbolicModel, compiled: CompiledModel, *, stages: int):
+        self.model, self.compiled = model, compiled
+        self.stages = stages
+        self.A = radau_tableau(stages)
+        self.nx, self.nu = len(model.states), len(model.inputs)
+        self.theta = np.asarray(model.theta, dtype=float)
+
+    def _stage_system(self, x, V, u, d, h):
+        """G (s nx) and its Jacobians G_V, G_x, G_u at the stages V (s x nx)."""
+        nx, s, fn = self.nx, self.stages, self.compiled.stage
+        G = np.empty(s * nx)
+        GV = np.zeros((s * nx, s * nx))
+        Gx = np.empty((s * nx, nx))
+        Gu = np.empty((s * nx, self.nu))
+        X = x + h * (self.A @ V)
+        fn.inputs[2][:], fn.inputs[3][:], fn.inputs[4][:] = u, d, self.theta
+        for j in range(s):
+            fn.inputs[0][:], fn.inputs[1][:] = X[j], V[j]
+            fn()
+            rows = slice(j * nx, (j + 1) * nx)
+            G[rows] = fn.outputs[0]
+            J = fn.outputs[1].reshape(nx, 2 * nx + self.nu, order="F")
+            Jx, Jv = J[:, :nx], J[:, nx:2 * nx]
+            Gx[rows], Gu[rows] = Jx, J[:, 2 * nx:]
+            for l in range(s):
+                GV[rows, l * nx:(l + 1) * nx] = h * self.A[j, l] * Jx
+            GV[rows, j * nx:(j + 1) * nx] += Jv
+        return G, GV, Gx, Gu
+
+    def linearize(self, x, V, u, d, h) -> IntervalLinearization:
+        """One Newton step on the stages at the guess (x, V, u) and the sensitivities of the
+        end state to x and u (implicit function theorem on the linearized stages)."""
+        G, GV, Gx, Gu = self._stage_system(x, V, u, d, h)
+        lu = np.linalg.solve(GV, np.column_stack([G, Gx, Gu]))
+        nx, s = self.nx, self.stages
+        step, SVx, SVu = -lu[:, 0], -lu[:, 1:1 + nx], -lu[:, 1 + nx:]
+        V_new = V + step.reshape(s, nx)
+        hA = h * self.A[-1]
+        x_end = x + hA @ V_new
+        Ax = np.eye(nx) + sum(hA[l] * SVx[l * nx:(l + 1) * nx] for l in range(s))
+        Bu = sum(hA[l] * SVu[l * nx:(l + 1) * nx] for l in range(s))
+        return IntervalLinearization(x_end, Ax, Bu, V_new, SVx, SVu)
+
+    def simulate(self, x, u, d, h, V=None, *, iterations: int = 8,
+                 tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+        """The end state of one interval and its stages, by Newton (from ``V``, default the
+        model's derivative at x in every stage); ValueError if it does not converge."""
+        if V is None:
+            V = np.zeros((self.stages, self.nx))
+        scales = np.asarray(self.model.state_scales, dtype=float)
+        for _ in range(iterations):
+            G, GV, _, _ = self._stage_system(x, V, u, d, h)
+            step = -np.linalg.solve(GV, G).reshape(self.stages, self.nx)
+            V = V + step
+            if np.max(np.abs(h * step) / scales) < tolerance:
+                return x + h * (self.A[-1] @ V), V
+        raise ValueError(f"collocation Newton did not converge in {iterations} iterations "
+                         f"(last step {np.max(np.abs(h * step) / scales):.3g} of the scales)")
+
+    def outputs(self, x, u, d) -> tuple[np.ndarray, np.ndarray]:
+        """y and dy/d[x, u] (outputs x (nx + nu))."""
+        fn = self.compiled.output_jac
+        fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:], fn.inputs[3][:] = x, u, d, self.theta
+        fn()
+        ny = len(self.model.outputs)
+        return fn.outputs[0].copy(), fn.outputs[1].reshape(ny, self.nx + self.nu, order="F")
