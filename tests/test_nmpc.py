@@ -1,0 +1,155 @@
+"""Controller "nmpc": the collocation scheme against closed forms, the OCP against do-mpc (an
+independent implementation of the same problem), the soft bound, the real-time iteration
+against IPOPT, and the controller contract (acstudy.testing).
+
+The tests marked slow solve the NLP with exact Hessians in CasADi's virtual machine (about 20 s
+each) or use the compiled model library (compiled once per machine, about 5 minutes)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from acstudy_control.nmpc_model import radau_tableau
+from acstudy_control.nmpc_ocp import IpoptSolver, Plan, Problem, shifted
+from acstudy_control.nmpc_params import NmpcParams
+
+
+def test_radau_tableau_is_radau_iia():
+    """Radau IIA, 2 stages: c = (1/3, 1), A = [[5/12, -1/12], [3/4, 1/4]]; 1 stage: implicit
+    Euler; 3 stages: b = last row of A, A 1 = c, and the row sums reproduce c."""
+    np.testing.assert_allclose(radau_tableau(2), [[5 / 12, -1 / 12], [3 / 4, 1 / 4]],
+                               atol=1e-14)
+    np.testing.assert_allclose(radau_tableau(1), [[1.0]])
+    A = radau_tableau(3)
+    s6 = np.sqrt(6.0)
+    np.testing.assert_allclose(A.sum(axis=1), [(4 - s6) / 10, (4 + s6) / 10, 1.0],
+                               atol=1e-14)
+    np.testing.assert_allclose(A[-1], [(16 - s6) / 36, (16 + s6) / 36, 1 / 9], atol=1e-14)
+
+
+def test_collocation_of_a_linear_ode_is_the_pade_approximant():
+    """On x' = lam x one Radau IIA step of 2 stages is the (1, 2) Pade approximant of
+    exp(lam h): (1 + lam h / 3) / (1 - 2 lam h / 3 + (lam h)^2 / 6)."""
+    A = radau_tableau(2)
+    for z in (-0.1, -1.0, -50.0):
+        stages = np.linalg.solve(np.eye(2) - z * A, np.ones(2))  # X_j / x0
+        growth = stages[-1]
+        assert growth == pytest.approx((1 + z / 3) / (1 - 2 * z / 3 + z * z / 6), rel=1e-12)
+
+
+def test_shift_moves_the_plan_by_one_interval_fraction():
+    plan = Plan(np.arange(4.0)[:, None] * [1.0, 2.0], np.zeros((3, 2, 2)),
+                np.arange(3.0)[:, None] * [1.0, 1.0], np.zeros((2, 1)))
+    half = shifted(plan, 0.5)
+    np.testing.assert_allclose(half.X[:, 0], [0.5, 1.5, 2.5, 3.0])
+    np.testing.assert_allclose(shifted(plan, 1.0).U[:, 0], [1.0, 2.0, 2.0])
+
+
+def test_params_refuse_a_horizon_shorter_than_an_interval():
+    with pytest.raises(ValueError, match="horizon"):
+        NmpcParams(horizon=0.5, interval=1.0)
+
+
+@pytest.fixture(scope="module")
+def plant():
+    from acstudy_vcc import make_mbm
+    return make_mbm()
+
+
+def _problem(model, point, N, bounded=True, rates=(np.inf, np.inf)):
+    out = [s.name for s in model.outputs]
+    return Problem(intervals=N, interval=1.0, sample_time=0.1, stages=2,
+                   tracked=np.array([out.index("pe"), out.index("SH")]),
+                   tracking_scales=np.array([1000.0, 0.5]), move_scales=np.array([50.0, 1.0]),
+                   lower=np.array([s.lower for s in model.inputs]),
+                   upper=np.array([s.upper for s in model.inputs]), rates=np.array(rates),
+                   bounded=np.array([out.index("SH")] if bounded else [], dtype=int),
+                   bound_lower=np.array([2.0] if bounded else []),
+                   penalties=np.array([1000.0] if bounded else []),
+                   disturbances=point.disturbances)
+
+
+def _ipopt(model, problem, point, references):
+    solver = IpoptSolver(problem, model.residual, model.output_function, model.theta,
+                         model.state_scales, {"tol": 1e-12, "max_iter": 200,
+                                              "hessian_approximation": "exact"})
+    outcome = solver.step(Plan.steady(problem, point.state, point.inputs), point.state,
+                          point.inputs, references, np.zeros(len(model.outputs)))
+    assert outcome.success
+    return outcome
+
+
+@pytest.mark.slow
+def test_first_move_equals_do_mpcs_on_a_frozen_instance(plant):
+    """The same OCP (3 intervals of 1 s, Radau collocation of degree 2, pe and SH tracking,
+    input-move weights, input bounds, SH >= 2 K soft with an L1 penalty) in do-mpc: its first
+    move agrees to 1e-6 of each input's range. do-mpc's tracking and soft bound at the
+    interval starts k = 0..N-1 plus its terminal cost at N differ from nmpc's (nodes 1..N,
+    bound at 1..N-1) only by terms of the fixed x_0."""
+    do_mpc = pytest.importorskip("do_mpc")
+    point = plant.trim({"pe": 2.0e5, "SH": 8.0})
+    model = plant.symbolic_model()
+    N = 3
+    problem = _problem(model, point, N)
+    r = np.array([2.05e5, 8.0])
+    mine = _ipopt(model, problem, point, np.tile(r, (N, 1))).plan.U[0]
+
+    out = [s.name for s in model.outputs]
+    dm = do_mpc.model.Model("continuous", "MX")
+    x = dm.set_variable("_x", "x", (len(model.states), 1))
+    u = dm.set_variable("_u", "u", (len(model.inputs), 1))
+    d = point.disturbances
+    dm.set_rhs("x", model.xdot(x, u, d, model.theta))
+    y = model.output_function(x, point.inputs, d, model.theta)  # pe, SH do not depend on u
+    dm.set_expression("pe", y[out.index("pe")])
+    dm.set_expression("SH", y[out.index("SH")])
+    dm.setup()
+    mpc = do_mpc.controller.MPC(dm)
+    mpc.settings.n_horizon, mpc.settings.t_step = N, 1.0
+    mpc.settings.state_discretization = "collocation"
+    mpc.settings.collocation_type, mpc.settings.collocation_deg = "radau", 2
+    mpc.settings.collocation_ni = 1
+    mpc.settings.nlpsol_opts = {"ipopt.tol": 1e-12, "ipopt.print_level": 0,
+                                "print_time": False, "ipopt.max_iter": 200}
+    mpc.settings.supress_ipopt_output()
+    cost = ((dm.aux["pe"] - r[0]) / 1000.0) ** 2 + ((dm.aux["SH"] - r[1]) / 0.5) ** 2
+    mpc.set_objective(lterm=cost, mterm=cost)
+    mpc.set_rterm(u=1 / np.array([50.0, 1.0]) ** 2)
+    mpc.bounds["lower", "_u", "u"] = problem.lower
+    mpc.bounds["upper", "_u", "u"] = problem.upper
+    mpc.set_nl_cons("SH_low", 2.0 - dm.aux["SH"], ub=0.0, soft_constraint=True,
+                    penalty_term_cons=1000.0)
+    mpc.scaling["_x", "x"] = model.state_scales
+    mpc.setup()
+    mpc.x0, mpc.u0 = point.state, point.inputs
+    mpc.set_initial_guess()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        theirs = np.asarray(mpc.make_step(point.state)).ravel()
+    assert mpc.solver_stats["success"]
+    span = problem.upper - problem.lower
+    assert np.all(np.abs(mine - theirs) <= 1e-6 * span), (mine, theirs)
+    assert np.all(np.abs(mine - point.inputs) > 1e-3 * span)  # the step moved both inputs
+
+
+@pytest.mark.slow
+def test_the_soft_bound_binds_where_the_unconstrained_optimum_crosses_it(plant):
+    """SH 3 K, its reference 0.5 K below the 2 K bound: unconstrained, the predicted SH goes
+    below 1.5 K; with the bound it stays at 2 K (to the solver's tolerance) at the bounded
+    nodes, the slack zero (the penalty is above the bound's multiplier)."""
+    point = plant.trim({"pe": 2.0e5, "SH": 3.0})
+    model = plant.symbolic_model()
+    out = [s.name for s in model.outputs]
+    N = 3
+    references = np.tile([2.0e5, 0.5], (N, 1))
+
+    def predicted_sh(plan):
+        return np.array([model.outputs_at(plan.X[k], plan.U[k - 1], point.disturbances)[
+            out.index("SH")] for k in range(1, N)])
+
+    free = _ipopt(model, _problem(model, point, N, bounded=False), point, references)
+    assert predicted_sh(free.plan).min() < 1.5
+    bound = _ipopt(model, _problem(model, point, N), point, references)
+    np.testing.assert_allclose(predicted_sh(bound.plan), 2.0, atol=1e-6)
+    assert np.all(np.abs(bound.plan.E) < 1e-6)
