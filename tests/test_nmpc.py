@@ -153,3 +153,42 @@ def test_the_soft_bound_binds_where_the_unconstrained_optimum_crosses_it(plant):
     bound = _ipopt(model, _problem(model, point, N), point, references)
     np.testing.assert_allclose(predicted_sh(bound.plan), 2.0, atol=1e-6)
     assert np.all(np.abs(bound.plan.E) < 1e-6)
+
+
+@pytest.mark.slow
+def test_real_time_iterations_converge_to_ipopts_optimum(plant):
+    """Repeated real-time iterations at a fixed state (each QP from the last plan) reach the
+    NLP's optimum as IPOPT finds it on the compiled model (5 intervals, the rate limit of Nc
+    and the SH bound in play): Gauss-Newton's fixed point is the NLP's KKT point."""
+    from acstudy_control.nmpc_model import Discretization, compiled_model
+    from acstudy_control.nmpc_ocp import RtiSolver
+    point = plant.trim({"pe": 2.0e5, "SH": 3.0})
+    model = plant.symbolic_model()
+    compiled = compiled_model(model)
+    N = 5
+    problem = _problem(model, point, N, rates=(300.0, 5.0))
+    references, d_hat = np.tile([2.05e5, 1.0], (N, 1)), np.zeros(len(model.outputs))
+    ipopt = IpoptSolver(problem, compiled.residual, compiled.outputs, model.theta,
+                        model.state_scales, {"tol": 1e-10, "max_iter": 500,
+                                             "hessian_approximation": "limited-memory"})
+    steady = Plan.steady(problem, point.state, point.inputs)
+    optimum = ipopt.step(steady, point.state, point.inputs, references, d_hat)
+    assert optimum.success
+    rti = RtiSolver(problem, Discretization(model, compiled, stages=2), "qpoases")
+    plan = steady
+    for _ in range(6):
+        outcome = rti.step(plan, point.state, point.inputs, references, d_hat)
+        assert outcome.success
+        plan = outcome.plan
+    span = problem.upper - problem.lower
+    assert np.all(np.abs(plan.U - optimum.plan.U) <= 1e-6 * span)
+    assert abs(plan.U[0, 0] - point.inputs[0]) == pytest.approx(300.0 * 0.1)  # the rate limit
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_conformance(plant, solver):
+    from acstudy.testing import check_controller
+    from acstudy_control.nmpc import make_nmpc
+    check_controller(make_nmpc, NmpcParams(solver=solver, horizon=10.0), plant,
+                     {"pe": 2.0e5, "SH": 8.0}, steps=20)

@@ -15,10 +15,10 @@ measured tracked or bounded output an integrating output disturbance d = y_meas 
 estimated by a first-order filter (``disturbance_filter`` time constants) and added to the
 predictions over the horizon: at steady state the measured outputs meet their references.
 
-Internal signals: ``solve_time`` (s, wall time of the solve), ``iterations`` (QP or IPOPT
-iterations), ``status`` (0 solved, 1 failed: the shifted plan applied), ``failures`` (count
-since reset), ``slack`` (largest soft-bound violation in the plan, output unit) and the
-disturbance estimates ``d_<output>``.
+Internal signals: ``solve_time`` and ``solve_cpu`` (s, wall and CPU time of the solve),
+``iterations`` (QP or IPOPT iterations), ``status`` (0 solved, 1 failed: the shifted plan
+applied), ``failures`` (count since reset), ``slack`` (largest soft-bound violation in the
+plan, output unit) and the disturbance estimates ``d_<output>``.
 """
 
 from __future__ import annotations
@@ -87,8 +87,9 @@ class Nmpc:
         else:
             self.solver = IpoptSolver(self.problem, compiled.residual, compiled.outputs,
                                       model.theta, model.state_scales,
-                                      params.ipopt.model_dump() | {
-                                          "hessian_approximation": params.ipopt.hessian})
+                                      {"max_iter": params.ipopt.max_iter,
+                                       "tol": params.ipopt.tol,
+                                       "hessian_approximation": params.ipopt.hessian})
         names = [s.name for s in model.outputs]
         self._estimated = [n for n in params.disturbance_filter if n in context.measured]
         self._out_index = np.array([names.index(n) for n in self._estimated], dtype=int)
@@ -101,6 +102,7 @@ class Nmpc:
                                 for k in range(self.problem.intervals)])
         self.internal_signals = (
             Signal("solve_time", "s", "wall time of the sample's solve"),
+            Signal("solve_cpu", "s", "CPU time of the sample's solve (this process)"),
             Signal("iterations", "-", "QP or IPOPT iterations of the sample's solve"),
             Signal("status", "-", "0 solved, 1 failed (shifted previous plan applied)"),
             Signal("failures", "-", "failed solves since reset"),
@@ -117,7 +119,8 @@ class Nmpc:
         self._plan = Plan.steady(self.problem, self._x, self._u)
         self._started = self._planned = False
         self._failures = 0
-        self._last = (0.0, 0.0, 0.0, 0.0)
+        self.solver.reset()
+        self._last = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def _estimate(self, measurements: np.ndarray) -> None:
         """Predict the model one sample with the applied inputs (not at the first sample),
@@ -139,13 +142,13 @@ class Nmpc:
             rows = np.tile(references, (self.problem.intervals, 1))
         guess = shifted(self._plan, self.ts / self.params.interval) if self._planned \
             else self._plan
-        begun = time.perf_counter()
+        begun, begun_cpu = time.perf_counter(), time.process_time()
         try:
             outcome = self.solver.step(guess, self._x, self._u, rows, self._d_hat)
             ok = outcome.success
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             outcome, ok = None, False
-        elapsed = time.perf_counter() - begun
+        elapsed, cpu = time.perf_counter() - begun, time.process_time() - begun_cpu
         if ok:
             self._plan = outcome.plan
         else:
@@ -153,16 +156,16 @@ class Nmpc:
             self._plan = guess
         self._planned = True
         slack = float(self._plan.E.max()) if self._plan.E.size else 0.0
-        self._last = (elapsed, float(outcome.iterations if outcome else 0), 0.0 if ok else 1.0,
-                      slack)
+        self._last = (elapsed, cpu, float(outcome.iterations if outcome else 0),
+                      0.0 if ok else 1.0, slack)
         return np.clip(self._plan.U[0], self.problem.lower, self.problem.upper).copy()
 
     def applied(self, inputs: np.ndarray) -> None:
         self._u = np.array(inputs, dtype=float)
 
     def internals(self) -> np.ndarray:
-        elapsed, iterations, status, slack = self._last
-        return np.array([elapsed, iterations, status, float(self._failures), slack,
+        elapsed, cpu, iterations, status, slack = self._last
+        return np.array([elapsed, cpu, iterations, status, float(self._failures), slack,
                          *self._d_hat[self._out_index]])
 
 

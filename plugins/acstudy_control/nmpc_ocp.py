@@ -102,9 +102,13 @@ class RtiSolver:
         else:
             options.update(osqp={"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7,
                                  "polishing": True, "max_iter": 4000})
-        self.solver = ca.conic("nmpc_qp", qp_solver, {"h": ca.Sparsity.dense(n, n),
-                                                      "a": ca.Sparsity.dense(n_con, n)},
-                               options)
+        self._conic = (qp_solver, {"h": ca.Sparsity.dense(n, n),
+                                   "a": ca.Sparsity.dense(n_con, n)}, options)
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh QP solver (qpOASES hot-starts from its last active set)."""
+        self.solver = ca.conic("nmpc_qp", *self._conic)
 
     def step(self, guess: Plan, x0, u_prev, references, d_hat) -> Outcome:
         """The plan after one QP from ``guess`` (its first node replaced by x0). references:
@@ -256,6 +260,10 @@ class IpoptSolver:
         opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", **options}}
         self.solver = ca.nlpsol("nmpc_nlp", "ipopt", {"x": w, "p": p, "f": J, "g": ca.vertcat(*g)},
                                 opts)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last multipliers (the next solve starts without a dual warm start)."""
         self._lam = None
 
     def _pack(self, plan: Plan) -> np.ndarray:
