@@ -218,6 +218,14 @@ def controller_cases():
     yield "smc", [pytest.param(smc("boundary-layer", False), id="smc-boundary-layer"),
                   pytest.param(smc("super-twisting", True), id="smc-super-twisting-kalman")]
 
+    def nmpc():  # the model library's first build takes minutes; RTI on a 10 s horizon
+        for check in controller_checks(component("controller", "nmpc").factory,
+                                       params("controller", "nmpc", {"horizon": 10.0}),
+                                       _Lazy("vcc-mbm"), AC_TARGETS, steps=20):
+            check()
+    yield "nmpc", [pytest.param(Check("controller nmpc", nmpc), id="nmpc",
+                                marks=pytest.mark.slow)]
+
 
 def estimator_cases():
     tank = quadruple_tank()

@@ -15,7 +15,8 @@ class SoftBound(BaseModel):
     bound whenever it can)."""
 
     model_config = ConfigDict(extra="forbid")
-    lower: float = Field(description="Lower bound on the predicted output, output unit.")
+    lower: float = Field(description="Lower bound on the predicted output, output unit.",
+                         json_schema_extra={"unit": "output unit"})
     penalty: float = Field(1000.0, gt=0, description=(
         "Cost of one output unit of violation at one node, relative to one tracking scale "
         "squared, -."))
