@@ -74,7 +74,8 @@ __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorRes
 _STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 1)), tau
 _BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
 _CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
-_MARGINS = (1e-3, 1e-5)  # stage 2 keeps every LMI <= -margin gamma I, these tried in turn
+_MARGIN_BOUND = 10.0  # centring: E^T P(p_g) E, E_g R E_g^T <= this x their stage-1 size
+_MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only its sign matters)
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,6 +313,31 @@ def _projected_lmis(plants, v: _Variables, rates, gamma, tau,
     return out
 
 
+def _bounded(plants, v: _Variables, bound) -> list[cp.Constraint]:
+    """E^T P(p_g) E <= bound I and E_g R E_g^T <= bound I at every point."""
+    return [neg(M - bound * np.eye(p.n)) for g, p in enumerate(plants)
+            for M in (p.E.T @ v.P_at(g) @ p.E, p.E @ v.R @ p.E.T)]
+
+
+def _size(plants, v: _Variables) -> float:
+    """Largest eigenvalue of the E^T P(p_g) E and E_g R E_g^T of the current solution."""
+    R = np.asarray(v.R.value)
+    return max(float(np.linalg.eigvalsh(sym(M))[-1]) for g, p in enumerate(plants)
+               for M in (p.E.T @ np.asarray(v.P_at(g).value) @ p.E, p.E @ R @ p.E.T))
+
+
+def _centre(plants, v: _Variables, rates, gamma: float, bound: float, what: str) -> None:
+    """The centring stage: maximize t with every projected LMI at ``gamma`` <= -t I, the
+    coupling (tau = 1) >= t I and the Lyapunov variables bounded (:func:`_bounded`); a t > 0
+    is a well-centred, strictly feasible point. InfeasibleError when the best t is <= 0."""
+    t = cp.Variable()
+    solve(cp.Problem(cp.Maximize(t), _projected_lmis(plants, v, rates, gamma, 1.0, t)
+                     + _bounded(plants, v, bound)), what, gap=_MARGIN_GAP)
+    if not float(t.value) > 0:
+        raise InfeasibleError(what, f"no strictly feasible point (best margin "
+                              f"{float(t.value):.3g})")
+
+
 def _support(M: np.ndarray) -> np.ndarray:
     return orth(M, rcond=RANK_TOL)
 
@@ -397,16 +423,12 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     solve(cp.Problem(cp.Minimize(g), _projected_lmis(sc, v, rates, g, 1.0)),
           what + " (gamma minimization)")
     gamma_opt = float(g.value)
-    trace = cp.sum([cp.trace(sym(p.E @ v.R @ p.E.T)) + cp.trace(sym(p.E.T @ v.P_at(k) @ p.E))
-                    for k, p in enumerate(sc)])
+    bound = _MARGIN_BOUND * _size(sc, v)
     failure = None
-    for b, eps in ((b, eps) for b in (backoff, *[b for b in _BACKOFFS if b > backoff])
-                   for eps in _MARGINS):
+    for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
         try:
-            gamma_s = gamma_opt * (1 + _STRICT * (b - 1))
-            solve(cp.Problem(cp.Minimize(trace), _projected_lmis(
-                sc, v, rates, gamma_s, 1 + _TAU_GUESS * (b - 1), eps * gamma_s)),
-                what + f" (trace minimization at the back-off {b})")
+            _centre(sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), bound,
+                    what + f" (margin maximization at the back-off {b})")
             Xs = [np.asarray(X.value) for X in v.X]
             Ys = [np.asarray(Y.value) for Y in v.Y]
             hats = [_controller_variables(p, X, Y, [None if D is None else np.asarray(D.value)

@@ -21,7 +21,7 @@ RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
 _CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8,
                               "tol_feas": 1e-8, "tol_ktratio": 1e-6,
                               "static_regularization_constant": 1e-8,
-                              "direct_solve_method": "qdldl", "max_threads": 1})
+                              "direct_solve_method": "faer", "max_threads": 1})
 
 
 # -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
@@ -33,11 +33,15 @@ def neg(M) -> cp.Constraint:
     return sym(M) << 0
 
 
-def solve(problem: cp.Problem, what: str) -> None:
+def solve(problem: cp.Problem, what: str, gap: float | None = None) -> None:
     """Clarabel, then with looser tolerances; an inaccurate last answer is kept (every design
-    is checked a posteriori). InfeasibleError on an infeasible status, else SolverError."""
-    for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
-                                "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
+    is checked a posteriori). ``gap``: the duality-gap tolerances (absolute and relative), for
+    problems that need a strictly feasible point more than an accurate optimum. InfeasibleError
+    on an infeasible status, else SolverError."""
+    gaps = {} if gap is None else {"tol_gap_abs": gap, "tol_gap_rel": gap}
+    for options in ({**_CLARABEL, **gaps},
+                    {**_CLARABEL, "static_regularization_constant": 1e-7, "tol_gap_abs": 1e-7,
+                     "tol_gap_rel": 1e-7, "tol_feas": 1e-7, **gaps}):
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
