@@ -29,20 +29,28 @@ point, the controller has r differential and n - r algebraic states; the algebra
 eliminated (their block of A_K must be nonsingular), leaving an r-state controller. Gridded LPV
 form (after Rehm & Allgower 2000; Masubuchi & Shimemura 1997): the LMIs at every grid point with
 one R and ``P(p) = P_0 + sum_j f_j(p) P_j`` (constant without a basis), Q, S and the controller
-variables per point; an affine P adds ``E^T Pdot E`` at every corner of the rate box (the rate of
-E(p) itself is not in the LMIs: the certificate is for frozen parameters and, with a constant E,
-for any rate). The points' E must share one row space (algebraic variables in the same
-coordinates), which keeps N, and so the controllers' state basis, common.
+variables per point; an affine P adds ``E^T Pdot E`` at every corner of the rate box. The points'
+E must share one row space (algebraic variables in the same coordinates), which keeps N, and so
+the controllers' state basis, common. What is certified: the closed-loop storage is
+``V = xc^T E_c^T X_c xc = xi^T [E R E^T, E; E^T, E^T P E] xi`` with ``xc = Pi1 xi``, which
+depends on p through E(p) and M(p) (M follows from ``E^T (I - P E R E^T)``; S drops out as
+``E Y = E R E^T``). With E and P constant, V is one storage for every point (any rate, as the
+explicit designs' constant X, Y); otherwise the LMIs bound no term of dV/dt in the rate of E(p)
+or M(p), and the certificate is for frozen parameters: every frozen loop at a design point
+admissible with norm < gamma (the affine P's ``E^T Pdot E`` is one term of that derivative,
+not all of it).
 
 State feedback ``u = K x``: ``[He(A Y + B2 W), B1, (C1 Y + D12 W)^T; *, -gamma I, D11^T; *, *,
 -gamma I] < 0`` with ``E Y = E R E^T >= 0``, ``K = W Y^-1``.
 
 Stages as the explicit designs: minimize gamma on the projected LMIs (the controller variables
 eliminated: the Y side on ker [B2^T D12^T], the X side on ker [C2 D21]; Gahinet & Apkarian
-1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces of E R E^T
-and E^T P E with the coupling factor tau = 1 + 0.3 (backoff - 1) and every LMI <= -1e-3 gamma I
-(then 1e-5; on the scaled plants: a strictly feasible point); with X, Y fixed the controller
-variables of each point follow from the change-of-variables LMI at backoff * gamma_opt, the
+1994); then, at gamma_s = gamma_opt (1 + 0.75 (backoff - 1)), the margin stage: maximize t with
+every projected LMI <= -t I, the coupling (tau = 1) >= t I and every E^T P(p_g) E and E_g R
+E_g^T <= 10 x their largest stage-1 eigenvalue; a t > 0 is a well-centred, strictly feasible
+point (a trace minimization there, as the explicit designs' default, ends in a numerical
+failure of the solver on the A/C grid); with X, Y fixed the controller variables of each point
+follow from the change-of-variables LMI at backoff * gamma_opt, the
 level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
 (det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
 generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
@@ -75,7 +83,7 @@ _STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 
 _BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
 _CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
 _MARGIN_BOUND = 10.0  # centring: E^T P(p_g) E, E_g R E_g^T <= this x their stage-1 size
-_MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only its sign matters)
+_MARGIN_GAP = 1e-3  # the margin stage's duality gap (tighter: Clarabel fails numerically)
 
 
 @dataclass(frozen=True, eq=False)

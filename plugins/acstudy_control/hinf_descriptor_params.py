@@ -20,8 +20,9 @@ class HinfDescriptorParams(BaseModel):
         description="A grid LPV model in descriptor form (descriptor-grid).")
     design_points: dict[OutputRef, int] = _SAME["design_points"]
     lyapunov: Literal["constant", "affine"] = Field(
-        "constant", description="P of X = P E + U Q constant, or affine in p (rates bounded by "
-                                "rate_bounds; the rate of E(p) itself is not in the LMIs).")
+        "constant", description="P of X = P E + U Q constant, or affine in p (its rate bounded "
+                                "by rate_bounds). Either way the certificate is for frozen "
+                                "parameters: the rate of E(p) is not in the LMIs.")
     rate_bounds: dict[OutputRef, PositiveFloat] = _SAME["rate_bounds"]
     weights: Literal["default", "paper"] = _SAME["weights"]
     error_gain: list[float] | None = _SAME["error_gain"]
