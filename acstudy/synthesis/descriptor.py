@@ -69,9 +69,9 @@ import numpy as np
 from scipy.linalg import block_diag, null_space, orth
 
 from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, ClosedLoopCheck,
-                                                   admissibility, brl_gamma, neg, rank,
-                                                   slow_subsystem, solve, sym,
-                                                   verify_closed_loop)
+                                                   admissibility, brl_gamma, check_plant,
+                                                   equilibrate, neg, rank, slow_subsystem,
+                                                   solve, sym, verify_closed_loop)
 from acstudy.synthesis.lmi import InfeasibleError, SolverError
 
 __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorResult",
@@ -121,41 +121,6 @@ class DescriptorPlant:
         r, c = rows[:, None], cols[None, :]
         return replace(self, E=r * self.E * c, A=r * self.A * c, B1=r * self.B1,
                        B2=r * self.B2, C1=self.C1 * c, C2=self.C2 * c)
-
-
-def check_plant(p: DescriptorPlant, what: str) -> None:
-    """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
-    (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
-    adm = admissibility(p.E, p.A)
-    if not adm.regular:
-        raise ValueError(f"{what}: the descriptor plant is not regular (det(s E - A) = 0 for "
-                         "every s)")
-    if not adm.impulse_free:
-        raise ValueError(f"{what}: the descriptor plant has impulsive modes: rank [E 0; A E] < "
-                         f"n + rank E = {p.n + adm.rank_E} (index > 1; reduce it to index 1 "
-                         "first)")
-
-
-def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Column (state) scaling and row (equation) scaling shared by the plants, powers of two:
-    the least-squares fit of log2 |entries| to zero (Curtis & Reid 1972) over the mean |E| +
-    |A| and the couplings of rows to the inputs (|B|) and of columns to the outputs (|C|)."""
-    n = plants[0].n
-    blocks = [(np.mean([np.abs(p.E) + np.abs(p.A) for p in plants], axis=0), True, True),
-              (np.mean([np.abs(np.hstack([p.B1, p.B2])) for p in plants], axis=0), True, False),
-              (np.mean([np.abs(np.vstack([p.C1, p.C2])) for p in plants], axis=0).T, False,
-               True)]
-    lhs, rhs = [], []
-    for M, by_row, by_col in blocks:
-        for i, j in zip(*np.nonzero(M > 1e-12 * M.max())):
-            e = np.zeros(2 * n)
-            e[i if by_row else n + i] = 1.0
-            if by_row and by_col:
-                e[n + j] = 1.0
-            lhs.append(e)
-            rhs.append(-np.log2(M[i, j]))
-    x = np.round(np.linalg.lstsq(np.array(lhs), np.array(rhs), rcond=None)[0])
-    return 2.0 ** x[n:], [2.0 ** x[:n] for _ in plants]
 
 
 # -- state feedback ---------------------------------------------------------------------------

@@ -1,11 +1,12 @@
 """Analysis of descriptor systems ``E x' = A x + B w, z = C x + D w``: admissibility
-(regular, impulse-free, stable), the slow subsystem and H-inf norm of an impulse-free system, and
-the least gamma of the descriptor bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997),
-used by :mod:`acstudy.synthesis.descriptor`."""
+(regular, impulse-free, stable), the slow subsystem and H-inf norm of an impulse-free system, the
+least gamma of the descriptor bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997), and
+the plant check and scaling used by :mod:`acstudy.synthesis.descriptor`."""
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -144,6 +145,42 @@ def verify_closed_loop(E, A, B, C, D) -> ClosedLoopCheck:
     adm = admissibility(E, A)
     norm = hinf_norm(slow_subsystem(E, A, B, C, D)) if adm.admissible else float("inf")
     return ClosedLoopCheck(adm, norm)
+
+
+# -- plant checks and scaling (of DescriptorPlant) ---------------------------------------
+def check_plant(p, what: str) -> None:
+    """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
+    (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
+    adm = admissibility(p.E, p.A)
+    if not adm.regular:
+        raise ValueError(f"{what}: the descriptor plant is not regular (det(s E - A) = 0 for "
+                         "every s)")
+    if not adm.impulse_free:
+        raise ValueError(f"{what}: the descriptor plant has impulsive modes: rank [E 0; A E] < "
+                         f"n + rank E = {p.n + adm.rank_E} (index > 1; reduce it to index 1 "
+                         "first)")
+
+
+def equilibrate(plants: Sequence) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Column (state) scaling and row (equation) scaling shared by the plants, powers of two:
+    the least-squares fit of log2 |entries| to zero (Curtis & Reid 1972) over the mean |E| +
+    |A| and the couplings of rows to the inputs (|B|) and of columns to the outputs (|C|)."""
+    n = plants[0].n
+    blocks = [(np.mean([np.abs(p.E) + np.abs(p.A) for p in plants], axis=0), True, True),
+              (np.mean([np.abs(np.hstack([p.B1, p.B2])) for p in plants], axis=0), True, False),
+              (np.mean([np.abs(np.vstack([p.C1, p.C2])) for p in plants], axis=0).T, False,
+               True)]
+    lhs, rhs = [], []
+    for M, by_row, by_col in blocks:
+        for i, j in zip(*np.nonzero(M > 1e-12 * M.max())):
+            e = np.zeros(2 * n)
+            e[i if by_row else n + i] = 1.0
+            if by_row and by_col:
+                e[n + j] = 1.0
+            lhs.append(e)
+            rhs.append(-np.log2(M[i, j]))
+    x = np.round(np.linalg.lstsq(np.array(lhs), np.array(rhs), rcond=None)[0])
+    return 2.0 ** x[n:], [2.0 ** x[:n] for _ in plants]
 
 
 # -- analysis ---------------------------------------------------------------------------------
