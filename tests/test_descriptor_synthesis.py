@@ -7,7 +7,7 @@ import pytest
 from acstudy.synthesis import hinf_lti
 from acstudy.synthesis.descriptor import (DescriptorPlant, admissibility, brl_gamma,
                                           closed_loop, hinf_descriptor,
-                                          hinf_descriptor_state_feedback)
+                                          hinf_descriptor_state_feedback, slow_subsystem)
 
 # Scherer, Gahinet & Chilali 1997, Example 7: optimal gamma 9.5081 (SLICOT SB10AD 9.5080855)
 A = np.array([[0.0, 10.0, 2.0], [-1.0, 1.0, 0.0], [0.0, 2.0, -5.0]])
@@ -118,3 +118,20 @@ def test_gridded_constant_and_affine_lyapunov():
     assert affine.gamma_opt <= const.gamma_opt * (1 + 1e-6)
     assert all(c.admissibility.admissible for c in const.checks + affine.checks)
 
+
+
+def test_slow_subsystem_of_a_badly_scaled_pencil():
+    """States scaled by 1e-12 .. 1e2 (E's singular values spread over 1e14, as the A/C
+    plant's unscaled E): the slow subsystem keeps every differential state, and its response
+    is C (jw E - A)^-1 B computed directly."""
+    p = index_one()
+    scale = np.array([1e-12, 1.0, 1e2, 1e-3])
+    E, A, B, C = p.E * scale, p.A * scale, np.hstack([p.B1, p.B2]), np.vstack([p.C1, p.C2]) * scale
+    assert np.linalg.svd(E, compute_uv=False)[2] < 1e-9 * np.linalg.norm(E, 2)
+    D = np.zeros((C.shape[0], B.shape[1]))
+    slow = slow_subsystem(E, A, B, C, D)
+    assert slow.nstates == 3
+    for w in (1e-2, 1.0, 1e2):
+        G = C @ np.linalg.solve(1j * w * E - A, B)
+        assert np.allclose(control.frequency_response(slow, [w]).frdata[..., 0], G, rtol=1e-8,
+                           atol=1e-10 * np.abs(G).max())

@@ -93,15 +93,25 @@ def rank(M: np.ndarray) -> int:
     return int(np.sum(s > RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
 
 
+def equilibration(E: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column divisors (powers of two) making the largest entry of every row and
+    column of [E A] (rows) and [E; A] (columns) about 1; the rank tests need them: the A/C
+    pencil's singular values of E span 1e-13 unscaled."""
+    rows, cols = np.ones(A.shape[0]), np.ones(A.shape[0])
+    for _ in range(8):
+        Es, As = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+        rows = rows * pow2(np.abs(np.hstack([Es, As])).max(axis=1))
+        Es, As = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+        cols = cols * pow2(np.abs(np.vstack([Es, As])).max(axis=0))
+    return rows, cols
+
+
 def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
     """Regularity, impulse-freeness and stability of the pencil (A, E), on the pencil with
-    rows and columns equilibrated (powers of two) first."""
+    rows and columns equilibrated (:func:`equilibration`) first."""
     n = A.shape[0]
-    for _ in range(8):
-        rows = pow2(np.abs(np.hstack([E, A])).max(axis=1))
-        E, A = E / rows[:, None], A / rows[:, None]
-        cols = pow2(np.abs(np.vstack([E, A])).max(axis=0))
-        E, A = E / cols[None, :], A / cols[None, :]
+    rows, cols = equilibration(E, A)
+    E, A = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
     rank_E = rank(E)
     impulse_free = rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
     s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
@@ -117,7 +127,11 @@ def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
 
 def slow_subsystem(E, A, B, C, D) -> control.StateSpace:
     """The explicit system of an impulse-free descriptor system (regular, index <= 1): in the
-    SVD coordinates of E, the algebraic equations solved for the algebraic variables."""
+    SVD coordinates of E (rows and columns equilibrated first), the algebraic equations solved
+    for the algebraic variables."""
+    rows, cols = equilibration(E, A)
+    E, A = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+    B, C = B / rows[:, None], C / cols[None, :]
     U, s, Vt = np.linalg.svd(E)
     r = int(np.sum(s > RANK_TOL * max(1.0, float(s[0]))))
     At, Bt, Ct = U.T @ A @ Vt.T, U.T @ B, C @ Vt.T  # E -> diag(s_1..s_r, 0)
