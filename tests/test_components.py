@@ -180,24 +180,26 @@ def controller_cases():
         pytest.param(Check("controller switched-lpv", switched("affine", 50)),
                      marks=pytest.mark.slow, id="switched-lpv")]
 
-    def descriptor():  # the descriptor-grid of vcc-descriptor on 2 x 2 points: minutes
+    # on 3 x 3 points: on 2 x 2 the blended controller at the cell centre (200 kPa, 8 K) does
+    # not stabilize the sampled-data model; minutes
+    def descriptor():
         from acstudy import BuildContext
+        grid = {"scheduling": ["pe", "SH"], "trim": {"pe": [180e3, 220e3, 3],
+                                                     "SH": [4.0, 12.0, 3]},
+                "dense": {"pe": 3, "SH": 3}, "plant": "vcc-descriptor"}
         builder = component("model_builder", "descriptor-grid").factory(
-            params("model_builder", "descriptor-grid", {**AC_GRID, "plant": "vcc-descriptor"}))
+            params("model_builder", "descriptor-grid", grid))
         ac = _Lazy("vcc-mbm")
         model = builder.build(BuildContext(ac, {}))
         values = {"model": "desc", "control_weight": [10.0], "noise": [5000.0, 0.5],
-                  "design_points": {"pe": 2, "SH": 2}}
+                  "design_points": {"pe": 3, "SH": 3}}
         for check in controller_checks(component("controller", "hinf-descriptor").factory,
                                        params("controller", "hinf-descriptor", values), ac,
                                        AC_TARGETS, models={"desc": model}, steps=10):
             check()
-    # the design's centring stage (trace minimization) ends in a Clarabel numerical failure on
-    # the A/C grid (2 x 2 and 3 x 3 points) at every back-off: stage 1 alone is feasible
     yield "hinf-descriptor", [pytest.param(
         Check("controller hinf-descriptor", descriptor), id="hinf-descriptor",
-        marks=[pytest.mark.slow, pytest.mark.xfail(strict=True, reason=(
-            "the descriptor synthesis' centring stage fails numerically on the A/C grid"))])]
+        marks=pytest.mark.slow)]
 
     def smc(switching, estimator):
         def run():

@@ -1,12 +1,17 @@
-"""The "descriptor-grid" model builder on the A/C plant (slow: builds two vcc plants)."""
+"""The "descriptor-grid" model builder on the A/C plant and the hinf-descriptor design on it
+(slow: builds two vcc plants, then a 4-point descriptor synthesis)."""
 
+import control
 import numpy as np
 import pytest
 from scipy.linalg import eigvals
 
 from acstudy import BuildContext
 from acstudy.plugins import default_registry
-from acstudy.synthesis.descriptor import admissibility
+from acstudy.synthesis import hinf_lti
+from acstudy.synthesis.descriptor import (admissibility, closed_loop, hinf_descriptor,
+                                          slow_subsystem)
+from acstudy.testing.controllers import _context, trim
 
 pytestmark = pytest.mark.slow
 
@@ -53,3 +58,51 @@ def test_descriptor_grid_refuses_an_explicit_plant():
 def _saved(model, directory):
     model.save(directory / "model")
     return directory / "model"
+
+
+def _frequency_peak(loop) -> float:
+    """Peak singular value of a descriptor loop's response on a dense frequency grid
+    (python-control on the slow subsystem): a lower bound of its H-inf norm."""
+    G = control.frequency_response(slow_subsystem(*loop), np.logspace(-4, 3, 8001)).frdata
+    return float(np.max(np.linalg.svd(np.moveaxis(G, -1, 0), compute_uv=False)))
+
+
+def test_hinf_descriptor_synthesis_on_the_ac_grid():
+    """2 x 2 points of pe 180-220 kPa x SH 4-12 K, hinf-lpv's weights of paper-global-tracking:
+    gamma_opt of the common-P design is no better than the worst point's own explicit optimum
+    (hinf_lti on the slow subsystem, a frozen lower bound); every frozen loop of the
+    reconstructed controllers is index 1 (impulse-free: the algebraic block nonsingular in the
+    SVD coordinates of E), stable by the generalized eigenvalues of its pencil (as many finite
+    ones as differential states), and its frequency-response peak within the certified
+    gamma."""
+    from acstudy_control.hinf_descriptor import HinfDescriptorDesign
+    from acstudy_control.lpv_design import signal_scale
+    mbm = _make("plant", "vcc-mbm", {})
+    model = _make("model_builder", "descriptor-grid", {**GRID, "plant": "vcc-descriptor"}
+                  ).build(BuildContext(mbm, {}))
+    component = default_registry().get("controller", "hinf-descriptor", code=True)
+    params = component.params.model_validate({
+        "model": "desc", "control_weight": [10.0], "noise": [5000.0, 0.5],
+        "design_points": {"pe": 2, "SH": 2}})
+    context = _context(mbm, trim(mbm, {"pe": 2e5, "SH": 8.0}), ("pe", "SH"), {"desc": model},
+                       0.1)
+    design = HinfDescriptorDesign(params, context)
+    weights = design._weights()
+    sd = np.array([signal_scale(name, params) for name in params.disturbances])
+    plants = [design._descriptor(model.evaluate(point), weights, sd)
+              for point in design.schedule.points]
+    result = hinf_descriptor(plants)
+    pointwise = [hinf_lti(slow_subsystem(p.E, p.A, np.hstack([p.B1, p.B2]),
+                                         np.vstack([p.C1, p.C2]),
+                                         np.block([[p.D11, p.D12], [p.D21, np.zeros((2, 2))]])),
+                          2, 2).gamma_opt for p in plants]
+    assert result.gamma_opt >= max(pointwise) * (1 - 1e-4)
+    for p, K in zip(plants, result.controllers):
+        loop = closed_loop(p, K)
+        E, A = loop[0], loop[1]
+        r = np.count_nonzero(np.abs(E).sum(axis=0))  # the algebraic variables: zero columns
+        U, s, Vt = np.linalg.svd(E)
+        assert np.linalg.matrix_rank((U.T @ A @ Vt.T)[r:, r:]) == len(s) - r  # index 1
+        poles = eigvals(A, E)
+        assert np.sum(np.isfinite(poles)) == r and np.all(poles[np.isfinite(poles)].real < 0)
+        assert _frequency_peak(loop) <= result.gamma * (1 + 1e-6)
