@@ -29,20 +29,28 @@ point, the controller has r differential and n - r algebraic states; the algebra
 eliminated (their block of A_K must be nonsingular), leaving an r-state controller. Gridded LPV
 form (after Rehm & Allgower 2000; Masubuchi & Shimemura 1997): the LMIs at every grid point with
 one R and ``P(p) = P_0 + sum_j f_j(p) P_j`` (constant without a basis), Q, S and the controller
-variables per point; an affine P adds ``E^T Pdot E`` at every corner of the rate box (the rate of
-E(p) itself is not in the LMIs: the certificate is for frozen parameters and, with a constant E,
-for any rate). The points' E must share one row space (algebraic variables in the same
-coordinates), which keeps N, and so the controllers' state basis, common.
+variables per point; an affine P adds ``E^T Pdot E`` at every corner of the rate box. The points'
+E must share one row space (algebraic variables in the same coordinates), which keeps N, and so
+the controllers' state basis, common. What is certified: the closed-loop storage is
+``V = xc^T E_c^T X_c xc = xi^T [E R E^T, E; E^T, E^T P E] xi`` with ``xc = Pi1 xi``, which
+depends on p through E(p) and M(p) (M follows from ``E^T (I - P E R E^T)``; S drops out as
+``E Y = E R E^T``). With E and P constant, V is one storage for every point (any rate, as the
+explicit designs' constant X, Y); otherwise the LMIs bound no term of dV/dt in the rate of E(p)
+or M(p), and the certificate is for frozen parameters: every frozen loop at a design point
+admissible with norm < gamma (the affine P's ``E^T Pdot E`` is one term of that derivative,
+not all of it).
 
 State feedback ``u = K x``: ``[He(A Y + B2 W), B1, (C1 Y + D12 W)^T; *, -gamma I, D11^T; *, *,
 -gamma I] < 0`` with ``E Y = E R E^T >= 0``, ``K = W Y^-1``.
 
 Stages as the explicit designs: minimize gamma on the projected LMIs (the controller variables
 eliminated: the Y side on ker [B2^T D12^T], the X side on ker [C2 D21]; Gahinet & Apkarian
-1994), then re-solve at gamma_opt (1 + 0.75 (backoff - 1)) minimizing the traces of E R E^T
-and E^T P E with the coupling factor tau = 1 + 0.3 (backoff - 1) and every LMI <= -1e-3 gamma I
-(then 1e-5; on the scaled plants: a strictly feasible point); with X, Y fixed the controller
-variables of each point follow from the change-of-variables LMI at backoff * gamma_opt, the
+1994); then, at gamma_s = gamma_opt (1 + 0.75 (backoff - 1)), the margin stage: maximize t with
+every projected LMI <= -t I, the coupling (tau = 1) >= t I and every E^T P(p_g) E and E_g R
+E_g^T <= 10 x their largest stage-1 eigenvalue; a t > 0 is a well-centred, strictly feasible
+point (a trace minimization there, as the explicit designs' default, ends in a numerical
+failure of the solver on the A/C grid); with X, Y fixed the controller variables of each point
+follow from the change-of-variables LMI at backoff * gamma_opt, the
 level certified. Every closed loop is verified (:func:`verify_closed_loop`): regular
 (det(s E - A) not identically zero), impulse-free (rank [E 0; A E] = n + rank E), stable (finite
 generalized eigenvalues of (A, E) in Re < 0), and its H-inf norm (slow subsystem,
@@ -61,9 +69,9 @@ import numpy as np
 from scipy.linalg import block_diag, null_space, orth
 
 from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, ClosedLoopCheck,
-                                                   admissibility, brl_gamma, neg, rank,
-                                                   slow_subsystem, solve, sym,
-                                                   verify_closed_loop)
+                                                   admissibility, brl_gamma, check_plant,
+                                                   equilibrate, neg, rank, slow_subsystem,
+                                                   solve, sym, verify_closed_loop)
 from acstudy.synthesis.lmi import InfeasibleError, SolverError
 
 __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorResult",
@@ -74,7 +82,8 @@ __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorRes
 _STRICT, _TAU_GUESS = 0.75, 0.3  # stage 2 at gamma_opt (1 + _STRICT (backoff - 1)), tau
 _BACKOFFS = (1.1, 1.3, 2.0)  # tried in turn when the requested back-off fails a posteriori
 _CHECK_TOL = 1e-3  # the verified norm may exceed gamma by this (relative)
-_MARGINS = (1e-3, 1e-5)  # stage 2 keeps every LMI <= -margin gamma I, these tried in turn
+_MARGIN_BOUND = 10.0  # centring: E^T P(p_g) E, E_g R E_g^T <= this x their stage-1 size
+_MARGIN_GAP = 1e-3  # the margin stage's duality gap (tighter: Clarabel fails numerically)
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,41 +121,6 @@ class DescriptorPlant:
         r, c = rows[:, None], cols[None, :]
         return replace(self, E=r * self.E * c, A=r * self.A * c, B1=r * self.B1,
                        B2=r * self.B2, C1=self.C1 * c, C2=self.C2 * c)
-
-
-def check_plant(p: DescriptorPlant, what: str) -> None:
-    """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
-    (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
-    adm = admissibility(p.E, p.A)
-    if not adm.regular:
-        raise ValueError(f"{what}: the descriptor plant is not regular (det(s E - A) = 0 for "
-                         "every s)")
-    if not adm.impulse_free:
-        raise ValueError(f"{what}: the descriptor plant has impulsive modes: rank [E 0; A E] < "
-                         f"n + rank E = {p.n + adm.rank_E} (index > 1; reduce it to index 1 "
-                         "first)")
-
-
-def equilibrate(plants: Sequence[DescriptorPlant]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Column (state) scaling and row (equation) scaling shared by the plants, powers of two:
-    the least-squares fit of log2 |entries| to zero (Curtis & Reid 1972) over the mean |E| +
-    |A| and the couplings of rows to the inputs (|B|) and of columns to the outputs (|C|)."""
-    n = plants[0].n
-    blocks = [(np.mean([np.abs(p.E) + np.abs(p.A) for p in plants], axis=0), True, True),
-              (np.mean([np.abs(np.hstack([p.B1, p.B2])) for p in plants], axis=0), True, False),
-              (np.mean([np.abs(np.vstack([p.C1, p.C2])) for p in plants], axis=0).T, False,
-               True)]
-    lhs, rhs = [], []
-    for M, by_row, by_col in blocks:
-        for i, j in zip(*np.nonzero(M > 1e-12 * M.max())):
-            e = np.zeros(2 * n)
-            e[i if by_row else n + i] = 1.0
-            if by_row and by_col:
-                e[n + j] = 1.0
-            lhs.append(e)
-            rhs.append(-np.log2(M[i, j]))
-    x = np.round(np.linalg.lstsq(np.array(lhs), np.array(rhs), rcond=None)[0])
-    return 2.0 ** x[n:], [2.0 ** x[:n] for _ in plants]
 
 
 # -- state feedback ---------------------------------------------------------------------------
@@ -312,6 +286,31 @@ def _projected_lmis(plants, v: _Variables, rates, gamma, tau,
     return out
 
 
+def _bounded(plants, v: _Variables, bound) -> list[cp.Constraint]:
+    """E^T P(p_g) E <= bound I and E_g R E_g^T <= bound I at every point."""
+    return [neg(M - bound * np.eye(p.n)) for g, p in enumerate(plants)
+            for M in (p.E.T @ v.P_at(g) @ p.E, p.E @ v.R @ p.E.T)]
+
+
+def _size(plants, v: _Variables) -> float:
+    """Largest eigenvalue of the E^T P(p_g) E and E_g R E_g^T of the current solution."""
+    R = np.asarray(v.R.value)
+    return max(float(np.linalg.eigvalsh(sym(M))[-1]) for g, p in enumerate(plants)
+               for M in (p.E.T @ np.asarray(v.P_at(g).value) @ p.E, p.E @ R @ p.E.T))
+
+
+def _centre(plants, v: _Variables, rates, gamma: float, bound: float, what: str) -> None:
+    """The centring stage: maximize t with every projected LMI at ``gamma`` <= -t I, the
+    coupling (tau = 1) >= t I and the Lyapunov variables bounded (:func:`_bounded`); a t > 0
+    is a well-centred, strictly feasible point. InfeasibleError when the best t is <= 0."""
+    t = cp.Variable()
+    solve(cp.Problem(cp.Maximize(t), _projected_lmis(plants, v, rates, gamma, 1.0, t)
+                     + _bounded(plants, v, bound)), what, gap=_MARGIN_GAP)
+    if not float(t.value) > 0:
+        raise InfeasibleError(what, f"no strictly feasible point (best margin "
+                              f"{float(t.value):.3g})")
+
+
 def _support(M: np.ndarray) -> np.ndarray:
     return orth(M, rcond=RANK_TOL)
 
@@ -397,16 +396,12 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     solve(cp.Problem(cp.Minimize(g), _projected_lmis(sc, v, rates, g, 1.0)),
           what + " (gamma minimization)")
     gamma_opt = float(g.value)
-    trace = cp.sum([cp.trace(sym(p.E @ v.R @ p.E.T)) + cp.trace(sym(p.E.T @ v.P_at(k) @ p.E))
-                    for k, p in enumerate(sc)])
+    bound = _MARGIN_BOUND * _size(sc, v)
     failure = None
-    for b, eps in ((b, eps) for b in (backoff, *[b for b in _BACKOFFS if b > backoff])
-                   for eps in _MARGINS):
+    for b in (backoff, *[b for b in _BACKOFFS if b > backoff]):
         try:
-            gamma_s = gamma_opt * (1 + _STRICT * (b - 1))
-            solve(cp.Problem(cp.Minimize(trace), _projected_lmis(
-                sc, v, rates, gamma_s, 1 + _TAU_GUESS * (b - 1), eps * gamma_s)),
-                what + f" (trace minimization at the back-off {b})")
+            _centre(sc, v, rates, gamma_opt * (1 + _STRICT * (b - 1)), bound,
+                    what + f" (margin maximization at the back-off {b})")
             Xs = [np.asarray(X.value) for X in v.X]
             Ys = [np.asarray(Y.value) for Y in v.Y]
             hats = [_controller_variables(p, X, Y, [None if D is None else np.asarray(D.value)

@@ -1,11 +1,12 @@
 """Analysis of descriptor systems ``E x' = A x + B w, z = C x + D w``: admissibility
-(regular, impulse-free, stable), the slow subsystem and H-inf norm of an impulse-free system, and
-the least gamma of the descriptor bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997),
-used by :mod:`acstudy.synthesis.descriptor`."""
+(regular, impulse-free, stable), the slow subsystem and H-inf norm of an impulse-free system, the
+least gamma of the descriptor bounded real lemma (Masubuchi, Kamitane, Ohara & Suda 1997), and
+the plant check and scaling used by :mod:`acstudy.synthesis.descriptor`."""
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -21,7 +22,7 @@ RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
 _CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8,
                               "tol_feas": 1e-8, "tol_ktratio": 1e-6,
                               "static_regularization_constant": 1e-8,
-                              "direct_solve_method": "qdldl", "max_threads": 1})
+                              "direct_solve_method": "faer", "max_threads": 1})
 
 
 # -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
@@ -33,11 +34,15 @@ def neg(M) -> cp.Constraint:
     return sym(M) << 0
 
 
-def solve(problem: cp.Problem, what: str) -> None:
+def solve(problem: cp.Problem, what: str, gap: float | None = None) -> None:
     """Clarabel, then with looser tolerances; an inaccurate last answer is kept (every design
-    is checked a posteriori). InfeasibleError on an infeasible status, else SolverError."""
-    for options in (_CLARABEL, {**_CLARABEL, "static_regularization_constant": 1e-7,
-                                "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}):
+    is checked a posteriori). ``gap``: the duality-gap tolerances (absolute and relative), for
+    problems that need a strictly feasible point more than an accurate optimum. InfeasibleError
+    on an infeasible status, else SolverError."""
+    gaps = {} if gap is None else {"tol_gap_abs": gap, "tol_gap_rel": gap}
+    for options in ({**_CLARABEL, **gaps},
+                    {**_CLARABEL, "static_regularization_constant": 1e-7, "tol_gap_abs": 1e-7,
+                     "tol_gap_rel": 1e-7, "tol_feas": 1e-7, **gaps}):
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -88,15 +93,25 @@ def rank(M: np.ndarray) -> int:
     return int(np.sum(s > RANK_TOL * max(1.0, float(s[0])))) if s.size else 0
 
 
+def equilibration(E: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column divisors (powers of two) making the largest entry of every row and
+    column of [E A] (rows) and [E; A] (columns) about 1; the rank tests need them: the A/C
+    pencil's singular values of E span 1e-13 unscaled."""
+    rows, cols = np.ones(A.shape[0]), np.ones(A.shape[0])
+    for _ in range(8):
+        Es, As = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+        rows = rows * pow2(np.abs(np.hstack([Es, As])).max(axis=1))
+        Es, As = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+        cols = cols * pow2(np.abs(np.vstack([Es, As])).max(axis=0))
+    return rows, cols
+
+
 def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
     """Regularity, impulse-freeness and stability of the pencil (A, E), on the pencil with
-    rows and columns equilibrated (powers of two) first."""
+    rows and columns equilibrated (:func:`equilibration`) first."""
     n = A.shape[0]
-    for _ in range(8):
-        rows = pow2(np.abs(np.hstack([E, A])).max(axis=1))
-        E, A = E / rows[:, None], A / rows[:, None]
-        cols = pow2(np.abs(np.vstack([E, A])).max(axis=0))
-        E, A = E / cols[None, :], A / cols[None, :]
+    rows, cols = equilibration(E, A)
+    E, A = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
     rank_E = rank(E)
     impulse_free = rank(np.block([[E, np.zeros((n, n))], [A, E]])) == n + rank_E
     s0 = complex(np.pi, np.e)  # a regular pencil is singular at finitely many points only
@@ -112,7 +127,11 @@ def admissibility(E: np.ndarray, A: np.ndarray) -> Admissibility:
 
 def slow_subsystem(E, A, B, C, D) -> control.StateSpace:
     """The explicit system of an impulse-free descriptor system (regular, index <= 1): in the
-    SVD coordinates of E, the algebraic equations solved for the algebraic variables."""
+    SVD coordinates of E (rows and columns equilibrated first), the algebraic equations solved
+    for the algebraic variables."""
+    rows, cols = equilibration(E, A)
+    E, A = E / rows[:, None] / cols[None, :], A / rows[:, None] / cols[None, :]
+    B, C = B / rows[:, None], C / cols[None, :]
     U, s, Vt = np.linalg.svd(E)
     r = int(np.sum(s > RANK_TOL * max(1.0, float(s[0]))))
     At, Bt, Ct = U.T @ A @ Vt.T, U.T @ B, C @ Vt.T  # E -> diag(s_1..s_r, 0)
@@ -140,6 +159,42 @@ def verify_closed_loop(E, A, B, C, D) -> ClosedLoopCheck:
     adm = admissibility(E, A)
     norm = hinf_norm(slow_subsystem(E, A, B, C, D)) if adm.admissible else float("inf")
     return ClosedLoopCheck(adm, norm)
+
+
+# -- plant checks and scaling (of DescriptorPlant) ---------------------------------------
+def check_plant(p, what: str) -> None:
+    """ValueError when the plant's pencil is not regular or has impulsive modes: the synthesis
+    (a controller of the plant's order with these LMIs) needs an impulse-free plant."""
+    adm = admissibility(p.E, p.A)
+    if not adm.regular:
+        raise ValueError(f"{what}: the descriptor plant is not regular (det(s E - A) = 0 for "
+                         "every s)")
+    if not adm.impulse_free:
+        raise ValueError(f"{what}: the descriptor plant has impulsive modes: rank [E 0; A E] < "
+                         f"n + rank E = {p.n + adm.rank_E} (index > 1; reduce it to index 1 "
+                         "first)")
+
+
+def equilibrate(plants: Sequence) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Column (state) scaling and row (equation) scaling shared by the plants, powers of two:
+    the least-squares fit of log2 |entries| to zero (Curtis & Reid 1972) over the mean |E| +
+    |A| and the couplings of rows to the inputs (|B|) and of columns to the outputs (|C|)."""
+    n = plants[0].n
+    blocks = [(np.mean([np.abs(p.E) + np.abs(p.A) for p in plants], axis=0), True, True),
+              (np.mean([np.abs(np.hstack([p.B1, p.B2])) for p in plants], axis=0), True, False),
+              (np.mean([np.abs(np.vstack([p.C1, p.C2])) for p in plants], axis=0).T, False,
+               True)]
+    lhs, rhs = [], []
+    for M, by_row, by_col in blocks:
+        for i, j in zip(*np.nonzero(M > 1e-12 * M.max())):
+            e = np.zeros(2 * n)
+            e[i if by_row else n + i] = 1.0
+            if by_row and by_col:
+                e[n + j] = 1.0
+            lhs.append(e)
+            rhs.append(-np.log2(M[i, j]))
+    x = np.round(np.linalg.lstsq(np.array(lhs), np.array(rhs), rcond=None)[0])
+    return 2.0 ** x[n:], [2.0 ** x[:n] for _ in plants]
 
 
 # -- analysis ---------------------------------------------------------------------------------
