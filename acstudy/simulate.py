@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from acstudy.clutch import ENGAGED, Engagement
+from acstudy.clutch import ENGAGED, Engagement, StartupDecl
 from acstudy.limits import initial_outside, input_bounds
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
@@ -55,7 +55,8 @@ class RunSetup:
     references and forced inputs at t = 0); wall_time_limit: s of wall time for the whole run,
     or None; measured: the outputs sensed (default: the plant's sensors; see
     ``acstudy.measurements``); bias: sensed output -> additive sensor bias (output unit);
-    clutch: the clutch's schedule (engaged where >= 0.5; ``acstudy.clutch``), or None.
+    clutch: the clutch's schedule (engaged where >= 0.5; ``acstudy.clutch``), or None;
+    startup: the start-up strategy (``acstudy.clutch.StartupDecl``), or None.
     limits: input -> {"min" and/or "max": source}, time-varying bounds in the input's unit
     inside its static range (``acstudy.limits``).
     """
@@ -72,6 +73,7 @@ class RunSetup:
     measured: tuple[str, ...] | None = None
     bias: Mapping[str, float] = field(default_factory=dict)
     clutch: SignalSource | None = None
+    startup: StartupDecl | None = None
     limits: Mapping[str, Mapping[str, SignalSource]] = field(default_factory=dict)
 
     @property
@@ -247,8 +249,9 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     slew = np.array([s.slew for s in signals.inputs], dtype=float) * setup.sample_time
     slewed = bool(np.isfinite(slew).any())  # else the step is skipped: no cost, same traces
     plant_internal = tuple(signals.internal)
-    clutch = None if signals.roles.clutch is None and setup.clutch is None else \
-        Engagement(signals, setup.clutch, times)  # ClutchError
+    clutch = None if signals.roles.clutch is None and setup.clutch is None and \
+        setup.startup is None else Engagement(signals, setup.clutch, times, setup.startup,
+                                              tracked)  # ClutchError
     engaged = True
     internal_signals = tuple(controller.internal_signals) + tuple(
         s for _, s in estimate_signals) + plant_internal + (() if clutch is None else (ENGAGED,))
@@ -308,6 +311,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                     _restart(clutch.restart_point(simulator.state, u, disturbance_rows[k], y,
                                                   measured_names, measured),
                              controller, estimators, t)
+                clutch.ramp(padded, k, y, measured_names, measured)
                 engaged = clutch.engaged
                 log_internal[k, -1] = engaged
             estimates = {}
@@ -331,7 +335,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                 if preview:
                     extra["preview"] = padded[k + 1:k + 1 + preview]
                 command = np.asarray(step(t, measured, reference_rows[k], **extra),
-                                     dtype=float) if engaged else u.copy()  # released: held
+                                     dtype=float) if engaged else clutch.held(u)
                 if command.shape != command_shape:
                     _check_shape(command, len(inputs), "controller command", t, inputs)
                 if not math.isfinite(sum(command.tolist())):
@@ -395,7 +399,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
             columns[f"{group}/{name}"] = values[:logged, j]
             units[f"{group}/{name}"] = sig.unit
     for j, name in enumerate(tracked):
-        columns[f"reference/{name}"] = references[:logged, j]
+        columns[f"reference/{name}"] = padded[:logged, j]  # as the controller got them
         units[f"reference/{name}"] = units[f"output/{name}"]
     for column, values in bound_columns.items():
         columns[column] = values[:logged]

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
                       model_validator)
 
+from acstudy.clutch import StartupDecl
 from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
 from acstudy.limits import LimitDecl, build_signal, limit_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS, index_errors
@@ -103,6 +104,8 @@ class ScenarioDecl(_Strict):
     clutch: SignalDecl | None = Field(
         None, description="The plant clutch's schedule: engaged where >= 0.5, released below "
                           "(a plant declaring a clutch only; docs/protocols.md).")
+    startup: StartupDecl | None = Field(None, description="Start-up strategy of a plant with "
+                                        "a clutch (docs/protocols.md, acstudy.clutch).")
     initial: dict[Name, float] | None = Field(
         None, description="Trim targets of the initial point (default: references and forced "
                           "inputs at t = 0).")

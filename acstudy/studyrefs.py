@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import numpy as np
 from pydantic import BaseModel
 
-from acstudy.clutch import ClutchError, Engagement
+from acstudy.clutch import ClutchError, Engagement, StartupError
 from acstudy.errors import hint
 from acstudy.measurements import MeasurementError, Measurements
 from acstudy.params import SIGNAL_KINDS, EstimatorRef, ModelRef, Reference, SignalRef
@@ -202,11 +202,14 @@ def check_signal_names(decl: Any, component: Component, plant_params: Any,
                     errors.append((f"scenarios.{scenario_name}.{group}.{name}",
                                    f"the plant has no {what} {name!r} "
                                    f"(it has: {', '.join(allowed)})" + hint(name, allowed)))
-        if scenario.clutch is not None:
+        if scenario.clutch is not None or scenario.startup is not None:
             try:
-                Engagement(signals, lambda t: t, np.zeros(1))
+                Engagement(signals, None if scenario.clutch is None else lambda t: t,
+                           np.zeros(1), scenario.startup, list(scenario.references))
             except ClutchError as exc:
-                errors.append((f"scenarios.{scenario_name}.clutch", str(exc)))
+                key = "startup" if isinstance(exc, StartupError) or scenario.clutch is None \
+                    else "clutch"
+                errors.append((f"scenarios.{scenario_name}.{key}", str(exc)))
         try:
             Measurements(signals, None if scenario.measured is None else
                          [name for name in scenario.measured if name in outputs],

@@ -285,6 +285,7 @@ class Workspace:
             initial=decl.initial, wall_time_limit=decl.wall_time_limit,
             measured=decl.measured, bias=dict(self.variants[spec.variant].bias),
             clutch=None if decl.clutch is None else sources({"clutch": decl.clutch})["clutch"],
+            startup=decl.startup,
             limits={name: sources(limit.signals()) for name, limit in decl.limits.items()})
 
     def run_hash(self, spec: RunSpec) -> str:

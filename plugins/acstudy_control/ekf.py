@@ -22,6 +22,16 @@ network evaluation blends the local models of the corners of p's grid cell, foun
 :func:`~acstudy_control.scheduling.cell_function`), compiled to C once per filter structure by
 :mod:`acstudy.codegen` (the network and noise are its inputs, so a new design reuses the
 library).
+
+Restart and validity: ``reset(point)`` starts from the point's states with the stationary
+covariance. With ``validity`` (scheduling output -> [low, high]) the filter runs only while its
+measured scheduling outputs lie inside (the box where its model holds: a start from equalized
+pressures, or a flooded evaporator, lies outside the superheated trim grid). Outside, it is
+off: its estimates are the measured outputs as read, the other estimated outputs and kept
+states those of the trim at the point clipped to the grid, its disturbances 0; when every
+measured scheduling output is back inside, it restarts from the trim at that point (its states,
+no disturbance, the stationary covariance), so its estimates never leave the grid by
+extrapolating the local models far outside it.
 """
 
 from __future__ import annotations
@@ -175,6 +185,10 @@ class EkfEstimator(UkfEstimator):
     """Extended Kalman filter on the local-model network of a trimmed grid model (the model,
     layout and estimates of :class:`~acstudy_control.ukf.UkfEstimator`)."""
 
+    def __init__(self, params: EkfParams, context: EstimatorContext):
+        self._trim = getattr(context.models.get(params.model), "trim", None)
+        super().__init__(params, context)
+
     def _declare(self, plant) -> None:
         """The estimates (as the UKF's), the network rows the filter blends and its compiled
         update with the design written into its inputs."""
@@ -219,6 +233,33 @@ class EkfEstimator(UkfEstimator):
         N = n + len(model.disturbances)
         self._z, self._P = self._filter[:N], self._filter[N:N + N * N]
         self._S = self._filter[N + N * N:-1]
+        self._validity_tables()
+
+    def _validity_tables(self) -> None:
+        """The trim states and outputs per grid point and where the measured scheduling
+        outputs are among the measurements (for ``validity``)."""
+        net, trim, lay = self.network, self._trim, self.layout
+        names = trim.names
+        self._trim_x = trim.values["states"].reshape(-1, len(names["states"]))[
+            :, [names["states"].index(s) for s in net.state_names]]
+        self._trim_y = trim.values["outputs"].reshape(-1, len(names["outputs"]))[
+            :, [names["outputs"].index(o) for o in net.output_names]]
+        validity = self.params.validity or {}
+        unknown = sorted(set(validity) - set(net.names))
+        if unknown:
+            raise ValueError(f"validity: {unknown} are not scheduling outputs of model "
+                             f"{self.params.model!r} ({', '.join(net.names)})")
+        unmeasured = sorted(set(validity) - set(lay.measured))
+        if unmeasured:
+            raise ValueError(f"validity: {unmeasured} are not measured (measured: "
+                             f"{', '.join(lay.measured)})")
+        self._checks = [(j, lay.measured.index(name), *validity[name])
+                        for j, name in enumerate(net.names) if name in validity]
+        self._passed = [(k, lay.measured.index(name)) for k, name in enumerate(lay.estimated)
+                        if name in lay.measured]
+        self._scheduled = [(j, lay.measured.index(name)) for j, name in enumerate(net.names)
+                           if name in lay.measured]
+        self._off = False
 
     def _noise_at(self, p) -> np.ndarray:
         """The discrete process-noise covariance of the filter model at trim point p."""
@@ -229,18 +270,59 @@ class EkfEstimator(UkfEstimator):
                                self._noise_std, (net.disturbance_names, Bd, Dd)).Q
 
     def reset(self, point: OperatingPoint) -> None:
-        """The prior of ``point`` with the stationary covariance, scheduled at its p."""
-        index, w, _ = cell_weights(self.network.axis_lists,
-                                   [point[name] for name in self.network.names])
+        """The prior of ``point`` with the stationary covariance, scheduled at its p; off
+        when a measured scheduling output of ``point`` is outside ``validity``."""
+        self._p = np.array([point[name] for name in self.network.names], dtype=float)
+        self._off = not self._valid([point[self.layout.measured[i]]
+                                     for _, i, _, _ in self._checks])
+        self._begin(self._prior(point))
+
+    def _valid(self, values) -> bool:
+        return all(low <= v <= high for (_, _, low, high), v in zip(self._checks, values))
+
+    def _begin(self, prior: np.ndarray) -> None:
+        index, w, _ = cell_weights(self.network.axis_lists, self._p)
         S = (w @ self._sched_rows[index]).reshape(len(self._srows), -1)
-        self._z[:] = self._prior(point)
+        self._z[:] = prior
         self._P[:] = self.model.P0.ravel(order="F")
         self._S[:] = S.ravel(order="F")
         self._filter[-1] = 0.0
 
+    def _trim_at(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States and outputs of the trim at p clipped to the grid (multilinear)."""
+        w = self.network.weights(p[None])[0]
+        return w @ self._trim_x, w @ self._trim_y
+
+    def _while_off(self, measurements: np.ndarray) -> np.ndarray | None:
+        """None when the filter runs (restarted from the trim at the measured point if it
+        was off); else the estimates while off."""
+        if not self._checks:
+            return None
+        for j, i in self._scheduled:
+            self._p[j] = measurements[i]
+        valid = self._valid(measurements[i] for _, i, _, _ in self._checks)
+        if valid and not self._off:
+            return None
+        x, y = self._trim_at(self._p)
+        if valid:
+            self._off = False
+            m = self.model
+            self._begin(np.concatenate([(x - m.x0) / m.scale, np.zeros(len(m.disturbances))]))
+            return None
+        self._off = True
+        outputs = y[[e - self.network.n for e in self._erows]]
+        for k, i in self._passed:
+            outputs[k] = measurements[i]
+        return np.concatenate([x[self._keep], np.zeros(len(self.model.disturbances)),
+                               outputs])
+
     def update(self, t: float, measurements: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Predict with ``inputs`` (applied over the last sample; not at the first call),
-        update with ``measurements``; the estimates at ``t``."""
+        update with ``measurements``; the estimates at ``t`` (``validity``: the module
+        docstring)."""
+        off = self._while_off(measurements)
+        if off is not None:
+            return off
         self._in_u[:] = inputs
         self._in_y[:] = measurements
         self._update_fn()

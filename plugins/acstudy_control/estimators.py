@@ -96,16 +96,25 @@ class KalmanParams(BaseModel):
                                           'steady-state effect of a unit step.')
 
 
+class UkfParams(KalmanParams):
+    model: ModelRef[LpvGridModel, TrimScaledModel] = Field(
+        description="A trimmed grid model (jacobian-grid): its trim points and Jacobians form "
+                    "the process model.")
+    alpha: PositiveFloat = Field(0.5, description="Sigma-point spread (Merwe).")
+    beta: float = Field(2.0, description="Prior-distribution parameter (2: Gaussian).")
+    kappa: float = Field(0.0, description="Secondary scaling parameter.")
+
+
 class EkfParams(KalmanParams):
     model: ModelRef[LpvGridModel, TrimScaledModel] = Field(
         description="A trimmed grid model (jacobian-grid): its trim points and Jacobians form "
                     "the process model.")
-
-
-class UkfParams(EkfParams):
-    alpha: PositiveFloat = Field(0.5, description="Sigma-point spread (Merwe).")
-    beta: float = Field(2.0, description="Prior-distribution parameter (2: Gaussian).")
-    kappa: float = Field(0.0, description="Secondary scaling parameter.")
+    validity: dict[OutputRef, tuple[float, float]] | None = Field(
+        None, description="Scheduling output -> [low, high], output unit: where the model "
+        "holds. While a measured one is outside, the filter is off (estimates: measured "
+        "outputs as read, the rest at the trim clipped to the grid) and it restarts from the "
+        "trim at the measured point when they are all back (acstudy_control.ekf). None: it "
+        "runs everywhere.")
 
 
 @dataclass(frozen=True)
