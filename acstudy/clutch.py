@@ -16,9 +16,12 @@ from the inputs applied while released. The trace logs the engagement as
 ``internal/clutch.engaged`` (1 engaged, 0 released) and the command as NaN while released.
 
 A scenario's ``startup`` (``StartupDecl``) declares the start-up strategy every controller
-meets alike: references ramped from the restart point to the set-points at declared rates,
-start values of inputs taken while released, and a thermostat with minimum on and off times
-that releases the clutch by the schedule's stop.
+meets alike: start values the inputs take while released; a hand-over, the open-loop start
+phase after each engagement (the inputs at their start values, control off as while released)
+until the measured outputs it names read inside their ranges (the controllers' design region)
+or a declared time has passed; references ramped from the restart point (the hand-over) to the
+set-points at declared rates; and a thermostat with minimum on and off times that releases the
+clutch by the schedule's stop.
 """
 
 from __future__ import annotations
@@ -75,9 +78,14 @@ class StartupDecl(BaseModel):
         "each start-up the reference starts at the output read at the restart point and "
         "ramps to the set-point at this rate.")
     inputs: dict[str, float] = Field(
-        default_factory=dict, description="Input -> its start value, input unit: held at it "
-        "while released (slew-limited), so each restart starts there (e.g. a valve's start "
-        "opening); not the clutch's input.")
+        default_factory=dict, description="Input -> its start value, input unit: taken while "
+        "released and through the hand-over (slew-limited), so each restart starts there "
+        "(a valve's start opening; the clutch's input: the start speed, 0 while stopped).")
+    handover: dict[str, tuple[float, float]] = Field(
+        default_factory=dict, description="Measured output -> [low, high], output unit: after "
+        "each engagement control stays off, the inputs at their start values, until every "
+        "one reads inside (or handover_time has passed); then the controllers restart there.")
+    handover_time: float = Field(60.0, gt=0, description="Longest open-loop start phase, s.")
     thermostat: ThermostatDecl | None = Field(
         None, description="Releases and engages the clutch by the schedule's stop (the "
         "clutch's input at 0), with minimum on and off times.")
@@ -87,6 +95,9 @@ class StartupDecl(BaseModel):
         bad = {name: rate for name, rate in self.ramps.items() if not rate > 0}
         if bad:
             raise ValueError(f"ramps: rates must be positive, found {bad}")
+        empty = {name: band for name, band in self.handover.items() if not band[0] < band[1]}
+        if empty:
+            raise ValueError(f"handover: each range needs low < high, found {empty}")
         return self
 
 
@@ -95,14 +106,15 @@ class Engagement:
 
     signals: the plant's; schedule: the scenario's ``clutch`` signal or None; times: the
     run's sample times (s); startup: the scenario's start-up strategy or None; tracked: the
-    outputs with a reference, in the order of the references' columns. ClutchError when the
+    outputs with a reference, in the order of the references' columns; measured: the names of
+    the measurements ``update`` gets (None: every output, for validation). ClutchError when the
     scenario schedules a clutch the plant does not declare, or names an input, output or
     signal that is not the plant's.
     """
 
     def __init__(self, signals: PlantSignals, schedule: SignalSource | None,
                  times: np.ndarray, startup: StartupDecl | None = None,
-                 tracked: Sequence[str] = ()):
+                 tracked: Sequence[str] = (), measured: Sequence[str] | None = None):
         role = signals.roles.clutch
         if role is None:
             raise ClutchError("the scenario schedules a clutch or its start-up, but the plant "
@@ -132,9 +144,11 @@ class Engagement:
                         outputs.index(name), rate) for name, rate in startup.ramps.items()]
         self._start = [(_index(inputs, name, "inputs", "input"), value)
                        for name, value in startup.inputs.items()]
-        if role.input in startup.inputs:
-            raise StartupError(f"inputs.{role.input}: the clutch's input starts at the value "
-                               "the restart finds (0 after a stop)")
+        measured = outputs if measured is None else list(measured)
+        self._handover = [(_index(measured, name, "handover", "measured output"), low, high)
+                          for name, (low, high) in startup.handover.items()]
+        self._handover_time = startup.handover_time
+        self._waiting, self._coupled, self._coupled_at = False, False, 0.0
         self._thermostat = startup.thermostat
         if self._thermostat is not None:
             self._sensor = _index(internal, self._thermostat.signal, "thermostat.signal",
@@ -145,13 +159,23 @@ class Engagement:
         self.stopped = False  # released by the schedule or the thermostat: the input at 0
         self.starting = False  # this sample starts a start-up (the first, or a restart)
 
-    def update(self, k: int, plant_values: Sequence[float]) -> bool:
-        """Whether sample k is engaged (``plant_values``: the plant's internals over the
-        sample that ends at t_k); sets ``engaged``, ``stopped`` and ``starting``, and returns
-        True at a restart (the first engaged sample after a release)."""
+    def update(self, k: int, plant_values: Sequence[float],
+               measurements: Sequence[float] = ()) -> bool:
+        """Whether sample k is engaged, the controller controlling (``plant_values``: the
+        plant's internals over the sample that ends at t_k; ``measurements``: as read at t_k);
+        sets ``engaged``, ``stopped`` and ``starting``, and returns True at a restart (the
+        first engaged sample after a release or a hand-over)."""
         self.stopped = not self._schedule[k] or not self._thermostat_on(k, plant_values)
-        engaged = not self.stopped and (self._signal is None
+        coupled = not self.stopped and (self._signal is None
                                         or plant_values[self._signal] >= 0.5)
+        t = float(self._times[k])
+        if coupled and not self._coupled:  # the clutch engages: the hand-over begins
+            self._waiting, self._coupled_at = bool(self._handover), t
+        self._coupled = coupled
+        if self._waiting and (t - self._coupled_at >= self._handover_time or all(
+                low <= measurements[i] <= high for i, low, high in self._handover)):
+            self._waiting = False
+        engaged = coupled and not self._waiting
         restart = engaged and not self.engaged
         self.starting = engaged and (restart or k == 0)
         self.engaged = engaged

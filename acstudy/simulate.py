@@ -251,7 +251,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
     plant_internal = tuple(signals.internal)
     clutch = None if signals.roles.clutch is None and setup.clutch is None and \
         setup.startup is None else Engagement(signals, setup.clutch, times, setup.startup,
-                                              tracked)  # ClutchError
+                                              tracked, measured_names)  # ClutchError
     engaged = True
     internal_signals = tuple(controller.internal_signals) + tuple(
         s for _, s in estimate_signals) + plant_internal + (() if clutch is None else (ENGAGED,))
@@ -307,7 +307,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
             log_measurement[k] = measured
             tick = clock()
             if clutch is not None:
-                if clutch.update(k, plant_values):
+                if clutch.update(k, plant_values, measured_values):
                     _restart(clutch.restart_point(simulator.state, u, disturbance_rows[k], y,
                                                   measured_names, measured),
                              controller, estimators, t)

@@ -109,6 +109,71 @@ def test_smc_integral_restarts_inside_its_boundary_layer():
         assert abs(s[restart] - e[restart]) <= smc.gains.layer[k]
 
 
+class Recorder:
+    """A controller that records the points it is reset at and the arguments of its steps."""
+
+    def __init__(self, controller):
+        self._controller, self.points, self.steps = controller, [], []
+
+    def reset(self, point):
+        self.points.append(point)
+        self._controller.reset(point)
+
+    def step(self, t, measurements, references, **extra):
+        self.steps.append((t, measurements.copy(), np.array(references),
+                           {k: np.array(v) for k, v in extra.items()}))
+        return self._controller.step(t, measurements, references, **extra)
+
+    def __getattr__(self, name):
+        return getattr(self._controller, name)
+
+
+WINDUP = {"pid": {"loops": [{"output": "y1", "input": "v1"}, {"output": "y2", "input": "v2"}]},
+          "hinf-lpv": HINF,
+          "smc": {"model": "grid", "surfaces": SMC_SURFACES, "disturbance_range": {"q1": 0.1}}}
+
+
+@pytest.mark.parametrize("name", sorted(WINDUP))
+def test_no_integrator_winds_up_while_released(name):
+    """The y1 reference steps from 0.2 to 0.6 while the clutch is released (a controller
+    stepped on would integrate 15 s of that error, and the v1 loop with its input at 0): at
+    the restart every built-in controller with an integrator commands what the same design
+    reset at the restart point commands (nothing carried over from before the release), within
+    the input limits; the PI's integrals and smc's surface integrals lie within their
+    limits there (PI: one back-calculation step from 0, inside the inputs' range; smc: its
+    integral term inside the boundary layer)."""
+    tank = ScheduledTank()
+    point = tank.trim({"y1": 0.2, "y2": -0.1})
+    setup = RunSetup(END, H, {"y1": lambda t: np.where(np.asarray(t) < OFF + 5.0, 0.2, 0.6),
+                              "y2": lambda t: np.full(np.shape(t), -0.1)},
+                     clutch=lambda t: np.where((np.asarray(t) >= OFF) & (np.asarray(t) < ON),
+                                               0.0, 1.0))
+    built = Recorder(controller(name, WINDUP[name], tank, point))
+    outcome = simulate(tank, built, setup, point)
+    assert outcome.status == "ok", outcome.reason
+    trace = outcome.trace
+    released, restart = samples(trace)
+    assert len(built.points) == 2  # the start and the restart
+    t, measured, references, extra = next(s for s in built.steps
+                                          if s[0] == trace.time[restart])
+    fresh = controller(name, WINDUP[name], tank, point)
+    fresh.reset(built.points[-1])
+    command = np.array([trace.column("command", i)[restart] for i in ("v1", "v2")])
+    np.testing.assert_allclose(command, fresh.step(t, measured, references, **extra),
+                               rtol=1e-12, atol=1e-12)
+    inputs = tank.signals.inputs
+    held = built.points[-1].inputs
+    if name == "pid":
+        for k, i in enumerate(("v1", "v2")):
+            integral = trace.column("internal", f"I_{i}")[restart]
+            assert inputs[k].lower - held[k] <= integral <= inputs[k].upper - held[k]
+    if name == "smc":
+        for k, y in enumerate(("y1", "y2")):
+            e = trace.column("measurement", y)[restart] - trace.column("reference", y)[restart]
+            s = trace.column("internal", f"s_{y}")[restart]
+            assert abs(s - e) <= built.gains.layer[k]
+
+
 def test_a_scenario_clutch_needs_a_plant_clutch(tmp_path):
     from conftest import small_study
     study = small_study()
