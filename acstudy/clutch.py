@@ -13,7 +13,8 @@ stop, no slew), so the restart after it is a start-up from standstill. At the fi
 sample after a release the estimators and the controller are ``reset`` at the restart point
 (``restart_point``), then run as at t = 0: the protocol's bumpless start is a bumpless restart
 from the inputs applied while released. The trace logs the engagement as
-``internal/clutch.engaged`` (1 engaged, 0 released) and the command as NaN while released.
+``internal/clutch.engaged`` (1 engaged, 0.5 through a hand-over, 0 released) and the command
+as NaN while control is off.
 
 A scenario's ``startup`` (``StartupDecl``) declares the start-up strategy every controller
 meets alike: start values the inputs take while released; a hand-over, the open-loop start
@@ -35,8 +36,8 @@ from acstudy.protocols import OperatingPoint, PlantSignals, Signal
 from acstudy.signals import SignalSource
 
 #: the trace's internal signal of the engagement (``internal/clutch.engaged``)
-ENGAGED = Signal("clutch.engaged", "-", "1 while the controller controls, 0 while the clutch "
-                 "is released")
+ENGAGED = Signal("clutch.engaged", "-", "1 while the controller controls, 0.5 through a "
+                 "hand-over (clutch engaged, control off), 0 while the clutch is released")
 
 
 class ClutchError(ValueError):
@@ -158,6 +159,7 @@ class Engagement:
         self.engaged = True  # the initial reset counts as the first start
         self.stopped = False  # released by the schedule or the thermostat: the input at 0
         self.starting = False  # this sample starts a start-up (the first, or a restart)
+        self.level = 1.0  # logged as ENGAGED
 
     def update(self, k: int, plant_values: Sequence[float],
                measurements: Sequence[float] = ()) -> bool:
@@ -176,6 +178,7 @@ class Engagement:
                 low <= measurements[i] <= high for i, low, high in self._handover)):
             self._waiting = False
         engaged = coupled and not self._waiting
+        self.level = 1.0 if engaged else 0.5 if coupled else 0.0
         restart = engaged and not self.engaged
         self.starting = engaged and (restart or k == 0)
         self.engaged = engaged

@@ -1,5 +1,6 @@
 """Start-up indices of a run on a plant with a clutch (``acstudy.clutch``): one start-up per
-engagement, from its first engaged sample to the last before the next release (or the end).
+engagement of the clutch, from its first engaged sample (``clutch.engaged`` >= 0.5: a
+hand-over's open-loop start included) to the last before the next release (or the end).
 
 ``startup`` gives, over the start-ups (and per start-up i = 1, 2, ... with ``per_startup``):
 

@@ -313,7 +313,7 @@ def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Oper
                              controller, estimators, t)
                 clutch.ramp(padded, k, y, measured_names, measured)
                 engaged = clutch.engaged
-                log_internal[k, -1] = engaged
+                log_internal[k, -1] = clutch.level
             estimates = {}
             for name, estimator, size, names, slot in slots if engaged else ():
                 try:

@@ -63,7 +63,7 @@ def test_handover_waits_for_the_measured_output_in_its_range():
     y1 = trace.column("measurement", "y1")
     inside = (y1 >= 0.3) & (y1 <= 1.0)
     first = int(np.argmax(inside))
-    assert first * H > 2.0 and np.all(engaged[:first] == 0) and engaged[first] == 1
+    assert first * H > 2.0 and np.all(engaged[:first] == 0.5) and engaged[first] == 1
     assert np.all(trace.column("input", "v1")[:first] == 1.0)
     assert np.isnan(trace.column("command", "v1")[:first]).all()
     # the y1 reference ramps from the hand-over's y1; y2 starts at its own reading
@@ -73,7 +73,8 @@ def test_handover_waits_for_the_measured_output_in_its_range():
 def test_handover_time_bounds_the_open_loop_start():
     trace = run({"handover": {"y1": (5.0, 6.0)}, "handover_time": 3.0})
     engaged = trace.column("internal", ENGAGED.name)
-    assert np.flatnonzero(engaged)[0] == round(3.0 / H)
+    assert np.flatnonzero(engaged == 1.0)[0] == round(3.0 / H)
+    assert np.all(engaged[:round(3.0 / H)] == 0.5)
 
 
 class ThermostatTank(ScheduledTank):
