@@ -2,7 +2,8 @@
 while released the clutch's input is 0, the other input held, nothing commanded and the
 controllers' integrators frozen; at the restart each built-in controller's integrator starts
 from its reset value (within its limits); the start-up metric against closed forms; and, slow,
-the closed-loop start-up study on vcc-switched (SH within 1 K after each start-up)."""
+the closed-loop start-up and clutch-cycling studies on vcc-switched (every controller: SH
+within 1 K after each start-up, never below 1 K for more than 5 s after the first 30 s)."""
 
 import copy
 from dataclasses import replace
@@ -231,34 +232,54 @@ def test_startup_metric_needs_the_engagement_column():
     assert startup(StartupParams())(trace) == []
 
 
-@pytest.fixture(scope="module")
-def startup_pid(tmp_path_factory):
-    """The PI's metrics on startup-closed-loop (about 4 min of CPU)."""
-    import tomllib
+CONTROLLERS = ("pid", "hinf-lpv", "hinf-tp", "smc")
 
+
+def study_metrics(name, tmp_path_factory):
+    """Per controller, the metrics of studies/NAME.toml (metric -> value)."""
     from acstudy import run as run_study
-    data = tomllib.loads((ROOT / "studies" / "startup-closed-loop.toml").read_text())
-    data["run"]["controllers"] = ["pid"]
-    results = run_study(data, out=tmp_path_factory.mktemp("startup"))
-    return results.metrics.set_index("metric")["value"]
+    results = run_study(ROOT / "studies" / f"{name}.toml", out=tmp_path_factory.mktemp(name),
+                        jobs=2)
+    runs = results.runs
+    assert (runs.status == "ok").all(), runs[runs.status != "ok"][["run_id", "reason"]]
+    m = results.metrics
+    return {c: m[m.controller == c].set_index("metric")["value"] for c in CONTROLLERS}
+
+
+@pytest.fixture(scope="module")
+def startup_study(tmp_path_factory):
+    """startup-closed-loop's metrics (about 20 min of CPU)."""
+    return study_metrics("startup-closed-loop", tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def cycling_study(tmp_path_factory):
+    """clutch-cycling-closed-loop's metrics (about 20 min of CPU)."""
+    return study_metrics("clutch-cycling-closed-loop", tmp_path_factory)
 
 
 @pytest.mark.slow
-def test_startup_closed_loop_pid_settles_after_each_start(startup_pid):
-    """The PI on startup-closed-loop: SH within 1 K of 8 K after each of the two start-ups
-    (from the equalized soak and after the 400 s stop), liquid at the compressor for less
-    than 30 s of each."""
-    m = startup_pid
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_startup_closed_loop_settles_after_each_start(startup_study, name):
+    """Every controller on startup-closed-loop: SH within 1 K of its reference after each of
+    the two start-ups (from the equalized soak at t = 0 and after the 400 s stop) within
+    2 min, SH never below 1 K for more than 5 s after the first 30 s."""
+    m = startup_study[name]
     assert m["startups"] == 2
     assert 0 < m["settle_start1"] < 120 and 0 < m["settle_start2"] < 120
-    assert 0 < m["wet_start1"] < 30 and 0 < m["wet_start2"] < 30
+    assert m["longest_low"] <= 5.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the evaporator floods 20-50 s after each start as pe "
-                   "is pulled below its reference: SH < 1 K for 16.2 s (measured)")
-def test_startup_closed_loop_pid_keeps_superheat_after_30_s(startup_pid):
-    assert startup_pid["longest_low"] <= 5.0
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_clutch_cycling_closed_loop_settles_after_each_start(cycling_study, name):
+    """Every controller on clutch-cycling-closed-loop: the thermostat cycles the clutch
+    (at least 8 start-ups in 600 s, each at least 30 s on), SH within 1 K of its reference
+    after every start-up, never below 1 K for more than 5 s after the first 30 s."""
+    m = cycling_study[name]
+    assert m["startups"] >= 8
+    assert m["startup_settle"] < 30.0
+    assert m["longest_low"] <= 5.0
 
 
 def test_smc_on_surface_start_takes_up_the_error():
