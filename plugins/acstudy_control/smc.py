@@ -264,11 +264,15 @@ class Smc:
             f.inputs[_INPUTS.index(k)] for k in ("source", "r", "r_next", "applied", "state"))
 
     def reset(self, point: OperatingPoint) -> None:
-        """Bumpless start: sigma (or nu) such that the first command is the point's input."""
+        """Bumpless start: sigma (or nu) such that the first command is the point's input,
+        the surface's integral term inside the boundary layer (|s| <= phi): a point the
+        models cannot hold inside the layer (a restart far from the trim grid) starts at the
+        layer's edge, its integral never beyond it."""
         u = np.array(point.inputs, dtype=float)
         y = point.outputs[self._outputs].astype(float)
         y_star, u_star, _, A, B, _ = self.model.evaluate(point.outputs[self._sched_outputs])
         s0, nu0 = self.switching.start(B @ (u - u_star) + A @ (y - y_star))
+        s0 = np.clip(s0, -self.gains.layer, self.gains.layer)
         self._state[:] = 0.0
         q = len(y)
         self._state[:q], self._state[q:2 * q] = s0 / self.gains.pole, nu0
