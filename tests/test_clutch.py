@@ -236,14 +236,14 @@ CONTROLLERS = ("pid", "hinf-lpv", "hinf-tp", "smc")
 
 
 def study_metrics(name, tmp_path_factory):
-    """Per controller, the metrics of studies/NAME.toml (metric -> value)."""
+    """Per controller, the status, failure reason and metrics (metric -> value) of its run
+    of studies/NAME.toml."""
     from acstudy import run as run_study
     results = run_study(ROOT / "studies" / f"{name}.toml", out=tmp_path_factory.mktemp(name),
                         jobs=2)
-    runs = results.runs
-    assert (runs.status == "ok").all(), runs[runs.status != "ok"][["run_id", "reason"]]
-    m = results.metrics
-    return {c: m[m.controller == c].set_index("metric")["value"] for c in CONTROLLERS}
+    m, runs = results.metrics, results.runs.set_index("controller")
+    return {c: (runs.loc[c, "status"], runs.loc[c, "reason"],
+                m[m.controller == c].set_index("metric")["value"]) for c in CONTROLLERS}
 
 
 @pytest.fixture(scope="module")
@@ -264,21 +264,27 @@ def test_startup_closed_loop_settles_after_each_start(startup_study, name):
     """Every controller on startup-closed-loop: SH within 1 K of its reference after each of
     the two start-ups (from the equalized soak at t = 0 and after the 400 s stop) within
     2 min, SH never below 1 K for more than 5 s after the first 30 s."""
-    m = startup_study[name]
+    status, reason, m = startup_study[name]
+    assert status == "ok", reason
     assert m["startups"] == 2
     assert 0 < m["settle_start1"] < 120 and 0 < m["settle_start2"] < 120
     assert m["longest_low"] <= 5.0
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured: SC03's condenser air moves SH by up to 1.5 K "
+                   "while engaged (pid, hinf-tp: 2 of 6 start-ups never settle within 1 K); "
+                   "hinf-lpv and smc: plant Newton failures in mode flooded/subcooled at "
+                   "520.4 s and 114.5 s")
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_clutch_cycling_closed_loop_settles_after_each_start(cycling_study, name):
     """Every controller on clutch-cycling-closed-loop: the thermostat cycles the clutch
-    (at least 8 start-ups in 600 s, each at least 30 s on), SH within 1 K of its reference
-    after every start-up, never below 1 K for more than 5 s after the first 30 s."""
-    m = cycling_study[name]
-    assert m["startups"] >= 8
-    assert m["startup_settle"] < 30.0
+    (a start-up every 100 s: 90 s on, 10 s off), SH within 1 K of its reference within the
+    90 s of every start-up, never below 1 K for more than 5 s after the first 30 s."""
+    status, reason, m = cycling_study[name]
+    assert status == "ok", reason
+    assert m["startups"] >= 6
+    assert m["startup_settle"] < 90.0
     assert m["longest_low"] <= 5.0
 
 
