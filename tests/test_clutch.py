@@ -272,10 +272,10 @@ def test_startup_closed_loop_settles_after_each_start(startup_study, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: SC03's condenser air moves SH by up to 1.5 K "
-                   "while engaged (pid, hinf-tp: 2 of 6 start-ups never settle within 1 K); "
-                   "hinf-lpv and smc: plant Newton failures in mode flooded/subcooled at "
-                   "520.4 s and 114.5 s")
+@pytest.mark.xfail(strict=True, reason="measured: the thermostat engages at the run's last "
+                   "sample (600 s), a start-up that cannot settle; SC03's condenser air moves SH "
+                   "out of the band in 2 of 6 start-ups (pid, hinf-lpv, hinf-tp); smc: SH < 1 K "
+                   "for 7.7 s")
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_clutch_cycling_closed_loop_settles_after_each_start(cycling_study, name):
     """Every controller on clutch-cycling-closed-loop: the thermostat cycles the clutch
