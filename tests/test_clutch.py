@@ -2,7 +2,8 @@
 while released the clutch's input is 0, the other input held, nothing commanded and the
 controllers' integrators frozen; at the restart each built-in controller's integrator starts
 from its reset value (within its limits); the start-up metric against closed forms; and, slow,
-the closed-loop start-up study on vcc-switched (SH within 1 K after each start-up)."""
+the closed-loop start-up and clutch-cycling studies on vcc-switched (every controller: SH
+within 1 K after each start-up, never below 1 K for more than 5 s after the first 30 s)."""
 
 import copy
 from dataclasses import replace
@@ -109,6 +110,71 @@ def test_smc_integral_restarts_inside_its_boundary_layer():
         assert abs(s[restart] - e[restart]) <= smc.gains.layer[k]
 
 
+class Recorder:
+    """A controller that records the points it is reset at and the arguments of its steps."""
+
+    def __init__(self, controller):
+        self._controller, self.points, self.steps = controller, [], []
+
+    def reset(self, point):
+        self.points.append(point)
+        self._controller.reset(point)
+
+    def step(self, t, measurements, references, **extra):
+        self.steps.append((t, measurements.copy(), np.array(references),
+                           {k: np.array(v) for k, v in extra.items()}))
+        return self._controller.step(t, measurements, references, **extra)
+
+    def __getattr__(self, name):
+        return getattr(self._controller, name)
+
+
+WINDUP = {"pid": {"loops": [{"output": "y1", "input": "v1"}, {"output": "y2", "input": "v2"}]},
+          "hinf-lpv": HINF,
+          "smc": {"model": "grid", "surfaces": SMC_SURFACES, "disturbance_range": {"q1": 0.1}}}
+
+
+@pytest.mark.parametrize("name", sorted(WINDUP))
+def test_no_integrator_winds_up_while_released(name):
+    """The y1 reference steps from 0.2 to 0.6 while the clutch is released (a controller
+    stepped on would integrate 15 s of that error, and the v1 loop with its input at 0): at
+    the restart every built-in controller with an integrator commands what the same design
+    reset at the restart point commands (nothing carried over from before the release), within
+    the input limits; the PI's integrals and smc's surface integrals lie within their
+    limits there (PI: one back-calculation step from 0, inside the inputs' range; smc: its
+    integral term inside the boundary layer)."""
+    tank = ScheduledTank()
+    point = tank.trim({"y1": 0.2, "y2": -0.1})
+    setup = RunSetup(END, H, {"y1": lambda t: np.where(np.asarray(t) < OFF + 5.0, 0.2, 0.6),
+                              "y2": lambda t: np.full(np.shape(t), -0.1)},
+                     clutch=lambda t: np.where((np.asarray(t) >= OFF) & (np.asarray(t) < ON),
+                                               0.0, 1.0))
+    built = Recorder(controller(name, WINDUP[name], tank, point))
+    outcome = simulate(tank, built, setup, point)
+    assert outcome.status == "ok", outcome.reason
+    trace = outcome.trace
+    released, restart = samples(trace)
+    assert len(built.points) == 2  # the start and the restart
+    t, measured, references, extra = next(s for s in built.steps
+                                          if s[0] == trace.time[restart])
+    fresh = controller(name, WINDUP[name], tank, point)
+    fresh.reset(built.points[-1])
+    command = np.array([trace.column("command", i)[restart] for i in ("v1", "v2")])
+    np.testing.assert_allclose(command, fresh.step(t, measured, references, **extra),
+                               rtol=1e-12, atol=1e-12)
+    inputs = tank.signals.inputs
+    held = built.points[-1].inputs
+    if name == "pid":
+        for k, i in enumerate(("v1", "v2")):
+            integral = trace.column("internal", f"I_{i}")[restart]
+            assert inputs[k].lower - held[k] <= integral <= inputs[k].upper - held[k]
+    if name == "smc":
+        for k, y in enumerate(("y1", "y2")):
+            e = trace.column("measurement", y)[restart] - trace.column("reference", y)[restart]
+            s = trace.column("internal", f"s_{y}")[restart]
+            assert abs(s - e) <= built.gains.layer[k]
+
+
 def test_a_scenario_clutch_needs_a_plant_clutch(tmp_path):
     from conftest import small_study
     study = small_study()
@@ -166,34 +232,60 @@ def test_startup_metric_needs_the_engagement_column():
     assert startup(StartupParams())(trace) == []
 
 
-@pytest.fixture(scope="module")
-def startup_pid(tmp_path_factory):
-    """The PI's metrics on startup-closed-loop (about 4 min of CPU)."""
-    import tomllib
+CONTROLLERS = ("pid", "hinf-lpv", "hinf-tp", "smc")
 
+
+def study_metrics(name, tmp_path_factory):
+    """Per controller, the status, failure reason and metrics (metric -> value) of its run
+    of studies/NAME.toml."""
     from acstudy import run as run_study
-    data = tomllib.loads((ROOT / "studies" / "startup-closed-loop.toml").read_text())
-    data["run"]["controllers"] = ["pid"]
-    results = run_study(data, out=tmp_path_factory.mktemp("startup"))
-    return results.metrics.set_index("metric")["value"]
+    results = run_study(ROOT / "studies" / f"{name}.toml", out=tmp_path_factory.mktemp(name),
+                        jobs=2)
+    m, runs = results.metrics, results.runs.set_index("controller")
+    return {c: (runs.loc[c, "status"], runs.loc[c, "reason"],
+                m[m.controller == c].set_index("metric")["value"]) for c in CONTROLLERS}
+
+
+@pytest.fixture(scope="module")
+def startup_study(tmp_path_factory):
+    """startup-closed-loop's metrics (about 20 min of CPU)."""
+    return study_metrics("startup-closed-loop", tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def cycling_study(tmp_path_factory):
+    """clutch-cycling-closed-loop's metrics (about 20 min of CPU)."""
+    return study_metrics("clutch-cycling-closed-loop", tmp_path_factory)
 
 
 @pytest.mark.slow
-def test_startup_closed_loop_pid_settles_after_each_start(startup_pid):
-    """The PI on startup-closed-loop: SH within 1 K of 8 K after each of the two start-ups
-    (from the equalized soak and after the 400 s stop), liquid at the compressor for less
-    than 30 s of each."""
-    m = startup_pid
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_startup_closed_loop_settles_after_each_start(startup_study, name):
+    """Every controller on startup-closed-loop: SH within 1 K of its reference after each of
+    the two start-ups (from the equalized soak at t = 0 and after the 400 s stop) within
+    2 min, SH never below 1 K for more than 5 s after the first 30 s."""
+    status, reason, m = startup_study[name]
+    assert status == "ok", reason
     assert m["startups"] == 2
     assert 0 < m["settle_start1"] < 120 and 0 < m["settle_start2"] < 120
-    assert 0 < m["wet_start1"] < 30 and 0 < m["wet_start2"] < 30
+    assert m["longest_low"] <= 5.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the evaporator floods 20-50 s after each start as pe "
-                   "is pulled below its reference: SH < 1 K for 16.2 s (measured)")
-def test_startup_closed_loop_pid_keeps_superheat_after_30_s(startup_pid):
-    assert startup_pid["longest_low"] <= 5.0
+@pytest.mark.xfail(strict=True, reason="measured: the thermostat engages at the run's last "
+                   "sample (600 s), a start-up that cannot settle; SC03's condenser air moves SH "
+                   "out of the band in 2 of 6 start-ups (pid, hinf-lpv, hinf-tp); smc: SH < 1 K "
+                   "for 7.7 s")
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_clutch_cycling_closed_loop_settles_after_each_start(cycling_study, name):
+    """Every controller on clutch-cycling-closed-loop: the thermostat cycles the clutch
+    (a start-up every 100 s: 90 s on, 10 s off), SH within 1 K of its reference within the
+    90 s of every start-up, never below 1 K for more than 5 s after the first 30 s."""
+    status, reason, m = cycling_study[name]
+    assert status == "ok", reason
+    assert m["startups"] >= 6
+    assert m["startup_settle"] < 90.0
+    assert m["longest_low"] <= 5.0
 
 
 def test_smc_on_surface_start_takes_up_the_error():
