@@ -28,7 +28,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from acstudy.atomic import atomic_write_bytes, atomic_write_text
-from acstudy.simulate import RunTrace, roles_from_record, roles_record
+from acstudy.plantsignals import roles_from_record, roles_record
+from acstudy.simulate import RunTrace
 
 KEY_PACKAGES = ("numpy", "scipy", "casadi", "cvxpy", "clarabel", "control", "slycot", "pandas",
                 "pyarrow", "rerun-sdk", "pluggy", "pydantic", "CoolProp", "matplotlib")

@@ -40,7 +40,7 @@ from acstudy.clutch import ENGAGED, Engagement, StartupDecl
 from acstudy.limits import initial_outside, input_bounds
 from acstudy.measurements import Measurements
 from acstudy.protocols import (Controller, Estimator, OperatingPoint, Plant, PlantError,
-                               SafetyBound, SignalRoles)
+                               SignalRoles)
 from acstudy.signals import SignalSource, gaussian_noise
 
 
@@ -120,51 +120,6 @@ class RunTrace:
 
     def column(self, group: str, name: str) -> np.ndarray:
         return self.columns[f"{group}/{name}"]
-
-
-SIDES = ("above", "below")
-
-
-def roles_record(roles: SignalRoles) -> dict:
-    """``roles`` as JSON-ready data (the ``roles`` of a trace file's metadata)."""
-    return {"useful_heat": roles.useful_heat, "input_power": roles.input_power,
-            "efficiency": roles.efficiency,
-            "safety": [{"signal": b.signal, "side": b.side, "threshold": b.threshold}
-                       for b in roles.safety],
-            "display": {name: [unit, scale] for name, (unit, scale) in roles.display.items()}}
-
-
-def roles_from_record(record: object) -> SignalRoles:
-    """The ``SignalRoles`` of ``roles_record`` data (None: no roles, ``SignalRoles()``);
-    ValueError naming the key that is not what ``roles_record`` writes."""
-    if record is None:
-        return SignalRoles()
-    if not isinstance(record, dict):
-        raise ValueError(f"roles: expected an object, found {type(record).__name__}")
-    names = {}
-    for key in ("useful_heat", "input_power", "efficiency"):
-        value = record.get(key)
-        if value is not None and not isinstance(value, str):
-            raise ValueError(f"roles.{key}: expected a signal name or null, found {value!r}")
-        names[key] = value
-    bounds = []
-    for index, bound in enumerate(record.get("safety") or []):
-        where = f"roles.safety[{index}]"
-        if not isinstance(bound, dict) or not isinstance(bound.get("signal"), str) or \
-                bound.get("side") not in SIDES or \
-                not isinstance(bound.get("threshold"), (int, float)) or \
-                isinstance(bound.get("threshold"), bool):
-            raise ValueError(f"{where}: expected {{signal: name, side: 'above' or 'below', "
-                             f"threshold: number}}, found {bound!r}")
-        bounds.append(SafetyBound(bound["signal"], bound["side"], float(bound["threshold"])))
-    display = {}
-    for name, entry in (record.get("display") or {}).items():
-        if not (isinstance(entry, (list, tuple)) and len(entry) == 2
-                and isinstance(entry[0], str) and isinstance(entry[1], (int, float))
-                and not isinstance(entry[1], bool)):
-            raise ValueError(f"roles.display.{name}: expected [unit, scale], found {entry!r}")
-        display[name] = (entry[0], float(entry[1]))
-    return SignalRoles(**names, safety=tuple(bounds), display=display)
 
 
 @dataclass

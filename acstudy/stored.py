@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 from acstudy.display import MAX_SHOWN_VARIANTS, run_variant, shown_variants, variant_names
 from acstudy.plantsignals import SignalRoles
 from acstudy.results import ResultError
-from acstudy.simulate import roles_from_record
+from acstudy.plantsignals import roles_from_record
 
 
 @dataclass(frozen=True)

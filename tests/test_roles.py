@@ -23,7 +23,8 @@ import tomli_w
 from acstudy import SafetyBound, SignalRoles
 from acstudy import metrics as m
 from acstudy.results import ResultError, read_run_trace
-from acstudy.simulate import RunTrace, roles_from_record, roles_record
+from acstudy.plantsignals import roles_from_record, roles_record
+from acstudy.simulate import RunTrace
 
 N0, N1 = 1000.0, 3000.0   # rpm: the initial equilibrium, the forced speed from t = 0
 DURATION, SAMPLE = 300.0, 0.1  # s
