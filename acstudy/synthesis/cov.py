@@ -237,7 +237,7 @@ def region_lmi(p: Partition, X: cp.Expression, Y: cp.Expression, v: ControllerVa
 def coupling_lmi(X: cp.Expression, Y: cp.Expression, tau: float | cp.Expression) -> cp.Expression:
     """``[Y tau I; tau I X]`` (must be > 0; tau > 1 keeps I - X Y away from singular)."""
     I = np.eye(X.shape[0])
-    return cp.bmat([[Y, tau * I], [tau * I, X]])
+    return sym([[Y, tau * I], [None, X]])
 
 
 def reconstruct(p: Partition, X: np.ndarray, Y: np.ndarray, M: np.ndarray,

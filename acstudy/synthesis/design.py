@@ -60,9 +60,10 @@ import numpy as np
 from scipy.linalg import null_space
 from threadpoolctl import threadpool_limits
 
+from acstudy.synthesis.conic import Affine, Problem, Space
 from acstudy.synthesis.cov import ControllerVariables, reconstruct
-from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le,
-                                   solve)
+from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_ge,
+                                   lmi_le, solve)
 from acstudy.synthesis.lyapunov import Lyapunov, cov_constraints, ordered, projected_constraints
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.reconstruction import (Matrices, balancing, common_factor,
@@ -175,9 +176,11 @@ class _Stages:
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
         self.bounded = False  # stage 1 bounded (_bounded_gamma)
-        self.lyap = lyap = Lyapunov(p0.n, F, rates)
-        self.decay = _decay_margin(plants)
         self.projected = pole_region is None and not strictly_proper and not common
+        # the projected stages' problems are built directly, the others by cvxpy
+        self.space = Space() if self.projected else None
+        self.lyap = lyap = Lyapunov(p0.n, F, rates, self.space)
+        self.decay = _decay_margin(plants)
         if len(orderings) and lyap.J == 0:
             raise ValueError("orderings need a parameter-dependent X (F)")
         self._region, self._orderings = pole_region, orderings
@@ -189,7 +192,17 @@ class _Stages:
             self.build = ordered(cov_constraints(lyap, self.variables, pole_region, 0.0), lyap,
                                  orderings)
 
-    def _solve(self, problem: cp.Problem, stage: str, gap: float | None = None) -> str:
+    def _scalar(self) -> cp.Variable | Affine:
+        return cp.Variable() if self.space is None else self.space.scalar()
+
+    def _solve(self, objective, constraints: list, stage: str, maximize: bool = False,
+               gap: float | None = None) -> str:
+        """Minimize (``maximize``: maximize) ``objective``; the solver's name."""
+        if self.space is None:
+            problem = cp.Problem(cp.Maximize(objective) if maximize else cp.Minimize(objective),
+                                 constraints)
+        else:
+            problem = Problem(objective, constraints, maximize)
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
     def _gamma_at(self, points: Sequence[Partition], bound: float | None = None) -> float:
@@ -197,8 +210,7 @@ class _Stages:
         limits = [] if bound is None else [
             lmi_le(M - bound * np.eye(self.n))
             for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
-        self._solve(cp.Problem(cp.Minimize(self._gamma),
-                               self.build(points, self._gamma, 1.0) + limits),
+        self._solve(self._gamma, self.build(points, self._gamma, 1.0) + limits,
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
 
@@ -229,7 +241,7 @@ class _Stages:
         """Stage 1 and, for one plant, its re-solution in balanced coordinates: gamma_opt, T
         (plant state x = T xi of the stages after) and the stage-1 size (the margin stage's
         bound) by "in rebalanced coordinates"."""
-        self._gamma = cp.Variable()
+        self._gamma = self._scalar()
         gamma_opt = self._gamma_at(self.plants)
         if self.bounded:
             gamma_opt = self._bounded_gamma(gamma_opt)
@@ -265,8 +277,7 @@ class _Stages:
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
 
         def minimize_trace(tau: float) -> str:
-            return self._solve(cp.Problem(cp.Minimize(self.lyap.trace(self.G)),
-                                          self.build(shifted, gamma_s, tau)),
+            return self._solve(self.lyap.trace(self.G), self.build(shifted, gamma_s, tau),
                                f"trace minimization {where}")
 
         tau = 1.0 + _TAU_GUESS * (backoff - 1)
@@ -274,10 +285,9 @@ class _Stages:
             return gamma_s, tau, minimize_trace(tau)
         except InfeasibleError:
             try:
-                t = cp.Variable()
-                self._solve(cp.Problem(cp.Maximize(t), [t <= _TAU_MAX,
-                                                        *self.build(shifted, gamma_s, t)]),
-                            f"coupling maximization {where}")
+                t = self._scalar()
+                self._solve(t, [t <= _TAU_MAX, *self.build(shifted, gamma_s, t)],
+                            f"coupling maximization {where}", maximize=True)
                 tau = 1.0 + 0.5 * max(float(t.value) - 1.0, 0.0)
                 return gamma_s, tau, minimize_trace(tau)
             except InfeasibleError as exc:
@@ -292,15 +302,14 @@ class _Stages:
         InfeasibleError when the best margin is <= 0."""
         gamma_s = level * (1 + _STRICT * (backoff - 1))
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
-        lyap, t = self.lyap, cp.Variable()
+        lyap, t = self.lyap, self._scalar()
         bound = _MARGIN_BOUND * size * (gamma_s if self.projected else 1.0)  # the projected
         # stage solves for gamma_s X, gamma_s Y
         I = np.eye(self.n)
         limits = [lmi_le(M - bound * I)
                   for M in [lyap.Y, *(lyap.X_at(g) for g in range(self.G))]]
-        name = self._solve(cp.Problem(cp.Maximize(t),
-                                      [*limits, *self.build(shifted, gamma_s, 1.0, t)]),
-                           f"margin maximization {where}", gap=_MARGIN_GAP)
+        name = self._solve(t, [*limits, *self.build(shifted, gamma_s, 1.0, t)],
+                           f"margin maximization {where}", maximize=True, gap=_MARGIN_GAP)
         if not float(t.value) > 0:
             raise InfeasibleError(self.what, f"no strictly feasible solution {where} (best "
                                   f"margin {float(t.value):.3g})")
@@ -413,8 +422,9 @@ def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
         if side not in sides:
             out.append(float("nan"))
             continue
-        P, t = cp.Variable((n, n), symmetric=True), cp.Variable()
-        cons = [P >> np.eye(n), t >= -1.0]
+        space = Space()
+        P, t = space.symmetric(n), space.scalar()
+        cons = [lmi_ge(P - np.eye(n)), t >= -1.0]
         for p in plants:
             A = p.A + decay * np.eye(n)
             if side == "R":
@@ -424,7 +434,7 @@ def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
             if N.shape[1]:
                 cons.append(lmi_le(N.T @ M @ N - t * np.eye(N.shape[1])))
         try:
-            solve(cp.Problem(cp.Minimize(t), cons), "quadratic margin", solvers)
+            solve(Problem(t, cons), "quadratic margin", solvers)
             out.append(float(t.value))
         except (InfeasibleError, SolverError):
             out.append(float("nan"))

@@ -1,4 +1,5 @@
-"""cvxpy plumbing for the LMI problems: errors, symmetric block matrices, solver calls.
+"""Plumbing for the LMI problems: errors, symmetric block matrices, solver calls, for cvxpy
+problems and for those built directly (:mod:`acstudy.synthesis.conic`).
 
 Every problem is solved by Clarabel first; when it fails numerically (solver error, or an
 inaccurate status whose solution violates a constraint by more than ``ACCEPT_VIOLATION``) it is
@@ -15,6 +16,8 @@ from types import MappingProxyType
 
 import cvxpy as cp
 import numpy as np
+
+from acstudy.synthesis.conic import PSD, Affine, Problem, bmat
 
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 ACCEPT_VIOLATION = 1e-7  # largest relative violation accepted from an "inaccurate" solution
@@ -66,20 +69,26 @@ def sym(blocks: Sequence[Sequence[cp.Expression | np.ndarray | None]]) -> cp.Exp
             b = blocks[i][j] if j >= i else blocks[j][i]
             row.append(b if j >= i else b.T)
         rows.append(row)
+    if any(isinstance(b, Affine) for row in rows for b in row):
+        return bmat(rows)
     return cp.bmat(rows)
 
 
-def lmi_le(expr: cp.Expression) -> cp.Constraint:
+def lmi_le(expr: cp.Expression | Affine) -> cp.Constraint | PSD:
     """``expr <= 0`` (negative semidefinite) for a symmetric expression."""
+    if isinstance(expr, Affine):
+        return PSD(-expr)
     return -(expr + expr.T) / 2 >> 0
 
 
-def lmi_ge(expr: cp.Expression) -> cp.Constraint:
+def lmi_ge(expr: cp.Expression | Affine) -> cp.Constraint | PSD:
     """``expr >= 0`` (positive semidefinite) for a symmetric expression."""
+    if isinstance(expr, Affine):
+        return PSD(expr)
     return (expr + expr.T) / 2 >> 0
 
 
-def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS,
+def solve(problem: cp.Problem | Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVERS,
           time_limit: float | None = None, gap: float | None = None) -> str:
     """Solve ``problem``; return the name of the solver that succeeded.
 
@@ -119,6 +128,8 @@ def solve(problem: cp.Problem, what: str, solvers: Sequence[str] = DEFAULT_SOLVE
 def _violation(problem: cp.Problem) -> float:
     """Largest constraint violation of the current solution, relative to the size of the
     constrained expression (inf when there is no solution)."""
+    if isinstance(problem, Problem):
+        return problem.violation()
     try:
         return max(float(np.max(c.violation())) / max(1.0, float(np.max(np.abs(c.args[0].value))))
                    for c in problem.constraints)

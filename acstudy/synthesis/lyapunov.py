@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
+from acstudy.synthesis.conic import Affine, Space
 from acstudy.synthesis.cov import ControllerVariables, coupling_lmi, hinf_lmi, region_lmi
 from acstudy.synthesis.lmi import lmi_ge, lmi_le
 from acstudy.synthesis.projected import (kernels, projectors, r_lmi, r_lmi_fixed, s_lmi,
@@ -27,13 +28,17 @@ Constraints = Callable[..., list[cp.Constraint]]
 
 class Lyapunov:
     """Decision variables X_0, X_j (n x n, J = F's columns, none without F) and Y, and the
-    rate corners of every point."""
+    rate corners of every point; cvxpy variables, or those of ``space`` (problems built
+    directly, :mod:`acstudy.synthesis.conic`)."""
 
-    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None) -> None:
+    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None,
+                 space: Space | None = None) -> None:
         self.F, self.rates, self.J = F, rates, 0 if F is None else F.shape[1]
-        self.X0 = cp.Variable((n, n), symmetric=True)
-        self.Xj = [cp.Variable((n, n), symmetric=True) for _ in range(self.J)]
-        self.Y = cp.Variable((n, n), symmetric=True)
+        new = (lambda: cp.Variable((n, n), symmetric=True)) if space is None else \
+            (lambda: space.symmetric(n))
+        self.X0 = new()
+        self.Xj = [new() for _ in range(self.J)]
+        self.Y = new()
 
     def X_at(self, g: int) -> cp.Expression:
         if self.J == 0:
@@ -50,8 +55,9 @@ class Lyapunov:
     def Xdot_values(self, g: int) -> list[np.ndarray | None]:
         return [None if e is None else np.asarray(e.value, dtype=float) for e in self.Xdots(g)]
 
-    def trace(self, G: int) -> cp.Expression:
-        return cp.trace(self.Y) + sum(cp.trace(self.X_at(g)) for g in range(G)) / G
+    def trace(self, G: int) -> cp.Expression | Affine:
+        trace = cp.trace if isinstance(self.Y, cp.Expression) else Space.trace
+        return trace(self.Y) + sum(trace(self.X_at(g)) for g in range(G)) / G
 
 
 def projected_constraints(lyap: Lyapunov) -> Constraints:
