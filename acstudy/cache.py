@@ -192,6 +192,33 @@ def cached_model(builder, directory: Path, key: str, build: Callable[[], DesignM
     return model
 
 
+REPORT_FILE = "report.md"  # a shared model report's markdown, next to its figures
+REPORT_SUFFIX = "-report"  # a model report's shared entry: the model's key with this suffix
+
+
+def cached_report(directory: Path, make: Callable[[Path], str],
+                  shared: SharedEntry | None) -> str:
+    """The markdown of a model's report, its figures written into ``directory``: copied from
+    the ``shared`` entry when it has them, else ``make(folder)`` (the model's ``report``,
+    drawing its figures into ``folder``), stored there first. The figures of an unchanged
+    model are drawn once per user, not once per results directory."""
+    directory.mkdir(parents=True, exist_ok=True)
+    if shared is None:
+        return make(directory)
+    with file_lock(shared.lock, on_wait=shared.tell_waiting):
+        if not _checksums_hold(shared.directory):
+            with atomic_directory(shared.directory) as tmp:
+                atomic_write_text(tmp / REPORT_FILE, make(tmp))
+                shared.write_checksums(tmp)
+        for file in shared.directory.iterdir():
+            if file.is_file() and file.name not in (REPORT_FILE, CHECKSUMS):
+                with atomic_path(directory / file.name) as copy:
+                    shutil.copyfile(file, copy)
+        text = (shared.directory / REPORT_FILE).read_text()
+        mark_used(shared.lock)
+    return text
+
+
 def _read_design(path: Path) -> dict[str, np.ndarray] | None:
     """A cached controller design; None if missing or damaged (zip CRCs are checked on read)."""
     try:

@@ -21,7 +21,7 @@ from typing import Any
 from acstudy import execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
 from acstudy.blas import one_blas_thread
-from acstudy.cache import result_path
+from acstudy.cache import REPORT_SUFFIX, cached_report, result_path
 from acstudy.designs import Design, design_all
 from acstudy.plugins import Registry, default_registry
 from acstudy.progress import Event, duration, run_line
@@ -118,7 +118,10 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
             model = ws.model(model_name)
             if isinstance(model, ReportingModel) and not current:
                 (out_dir / "models").mkdir(parents=True, exist_ok=True)
-                atomic_write_text(fragment, stamp + model.report(out_dir / "models"))
+                shared = ws.shared_entry("models", model_name,
+                                         ws.model_keys[model_name] + REPORT_SUFFIX)
+                report = cached_report(out_dir / "models", model.report, shared)
+                atomic_write_text(fragment, stamp + report)
         except Exception as exc:
             _raise_if_disk_error(exc)
             model_errors[model_name] = f"model {model_name!r} could not be built: " \

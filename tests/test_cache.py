@@ -339,3 +339,22 @@ def test_two_processes_that_need_one_library_compile_it_once(tmp_path):
     seconds = float(err_1.split(" in ")[-1].split(" s")[0])
     assert 1.0 <= seconds < 120.0  # the build's time, the compiler's wait included
     assert len(list((tmp_path / "user" / "compiled").glob("acstudy_cube-*.so"))) == 1
+
+
+def test_a_model_report_is_drawn_once_and_copied_to_each_results_directory(tmp_path):
+    from acstudy.cache import SharedEntry, cached_report
+    drawn = []
+
+    def report(folder: Path) -> str:
+        drawn.append(folder)
+        (folder / "envelope-1234.png").write_bytes(b"figure")
+        return "![envelope](envelope-1234.png)\n"
+    shared = SharedEntry(tmp_path / "shared", "models", "abc-report", "grid", "study")
+    texts = [cached_report(tmp_path / name / "models", report, shared) for name in ("a", "b")]
+    assert len(drawn) == 1 and texts[0] == texts[1] == "![envelope](envelope-1234.png)\n"
+    for name in ("a", "b"):
+        assert (tmp_path / name / "models" / "envelope-1234.png").read_bytes() == b"figure"
+    (shared.directory / "envelope-1234.png").write_bytes(b"damaged")
+    assert cached_report(tmp_path / "c" / "models", report, shared) == texts[0]
+    assert len(drawn) == 2  # a damaged entry is drawn again
+    assert (tmp_path / "c" / "models" / "envelope-1234.png").read_bytes() == b"figure"
