@@ -2,8 +2,7 @@
 (or SCS) directly, without cvxpy's canonicalization.
 
 An :class:`Affine` is ``C + sum_b sum_k x_bk G_bk``: a constant matrix C and, per variable block
-b (a symmetric n x n matrix, parametrized by its upper triangle in an orthonormal basis, or a
-scalar), the coefficient matrices G_bk of its scalars. Sums, products with constant matrices,
+b (a symmetric n x n matrix, parametrized by its upper triangle as cvxpy does, or a scalar), the coefficient matrices G_bk of its scalars. Sums, products with constant matrices,
 transposes and block matrices act on C and every G_bk at once (numpy broadcasting), so the
 coefficients of an LMI are its problem data: a PSD constraint ``M(x) >= 0`` is the rows
 ``svec(M(x)) = svec(C) + sum x_k svec(G_k)`` of a PSD-triangle cone (upper triangle, column by
@@ -44,9 +43,8 @@ class Space:
         rows, cols = np.triu_indices(n)
         basis = np.zeros((len(rows), n, n))
         k = np.arange(len(rows))
-        scale = np.where(rows == cols, 1.0, 1.0 / _SQRT2)
-        basis[k, rows, cols] = scale
-        basis[k, cols, rows] = scale
+        basis[k, rows, cols] = 1.0
+        basis[k, cols, rows] = 1.0
         return Affine(self, np.zeros((n, n)), {self._block(len(rows)): basis})
 
     def scalar(self) -> Affine:

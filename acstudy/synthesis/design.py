@@ -86,8 +86,10 @@ _REBALANCE_STEPS = 3
 _STAGE1_BOUNDS = (1e4, 1e5, 1e6)  # multi-point stage 1: X(p_g), Y <= B I (scaled plants), the
 _STAGE1_COST = 2e-3  # first B costing at most this (relative) over the unbounded gamma_opt
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
-_MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
-# stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
+_MARGIN_GAP = 1e-2  # and the margin to this accuracy (only t > 0 matters, and gamma does not
+# depend on it; Clarabel stalled with a numerical error short of 1e-8 on the A/C problem, its
+# iterates feasible; on the switched A/C design 1e-2 stops at 27 iterations, t 0.036, where
+# 1e-3 took 32 for t 0.037)
 
 
 @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
@@ -177,8 +179,10 @@ class _Stages:
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
         self.bounded = False  # stage 1 bounded (_bounded_gamma)
         self.projected = pole_region is None and not strictly_proper and not common
-        # the projected stages' problems are built directly, the others by cvxpy
-        self.space = Space() if self.projected else None
+        # the projected stages' problems of several points are built directly, the others by
+        # cvxpy (one plant's singular cases, e.g. COMPleib AC1, were tuned on cvxpy's problem:
+        # another variable order moves its reconstruction across the a posteriori check)
+        self.space = Space() if self.projected and self.G > 1 else None
         self.lyap = lyap = Lyapunov(p0.n, F, rates, self.space)
         self.decay = _decay_margin(plants)
         if len(orderings) and lyap.J == 0:
