@@ -5,7 +5,8 @@ Per design (hinf-lpv, hinf-lpv-rate, hinf-tp, switched-lpv, or those named on th
 the uncached design function (generalized plants, LMI problems, solves, reconstruction, a
 posteriori checks) run once, its wall and cpu time split into
 
-- canonicalization: cvxpy's compilation of every LMI problem (``Problem.compilation_time``);
+- canonicalization: cvxpy's compilation of every LMI problem (``Problem.compilation_time``), or
+  the direct build of its data (:mod:`acstudy.synthesis.conic`);
 - solver: Clarabel's (or SCS's) own time and its interior-point iterations, summed over solves;
 - reconstruction: the controllers from X(p_g), Y (``acstudy.synthesis.reconstruction``);
 - checks: closed-loop H-inf norms (``acstudy.synthesis.hinf_norm``) of the a posteriori checks;
@@ -97,6 +98,25 @@ class Phases:
                     phases.seconds["solver"] += stats.solve_time or 0.0
                     phases.iterations += stats.num_iters or 0
         cp.Problem.solve = solve
+
+        from acstudy.synthesis import conic
+        direct_data, direct_solve = conic.Problem._data, conic.Problem.solve
+
+        def data(problem):
+            t = time.perf_counter()
+            try:
+                return direct_data(problem)
+            finally:
+                phases.seconds["canonicalization"] += time.perf_counter() - t
+
+        def solve_direct(problem, *args, **kwargs):
+            try:
+                return direct_solve(problem, *args, **kwargs)
+            finally:
+                phases.solves += 1
+                phases.seconds["solver"] += problem.solve_seconds
+                phases.iterations += problem.iterations
+        conic.Problem._data, conic.Problem.solve = data, solve_direct
 
 
 def instrument() -> Phases:

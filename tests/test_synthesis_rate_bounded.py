@@ -92,3 +92,17 @@ def test_frozen_pole_region_with_rate_bounds():
         poles = np.linalg.eigvals(closed_loop(Partition.from_statespace(P, 1, 1), K).A)
         assert all(region.contains(s) for s in poles)
     assert np.all(result.frozen_norms <= result.gamma * (1 + 1e-3))
+
+
+def test_the_coupling_is_imposed_at_the_hull_vertices_of_the_basis_values():
+    """On a 3 x 3 grid with X(p) affine in p the coupling LMI is needed at the 4 box corners
+    only (the other points' X are convex combinations of theirs); with a basis value off the
+    chord (p^2) the middle point is a vertex too; an equal row counts once."""
+    from acstudy.synthesis.lyapunov import hull_vertices
+    axis = np.array([-1.0, 0.0, 1.0])
+    grid = np.array([[a, b] for a in axis for b in axis])
+    assert hull_vertices(grid) == [0, 2, 6, 8]
+    curved = np.column_stack([axis, axis ** 2])
+    assert hull_vertices(curved) == [0, 1, 2]
+    assert hull_vertices(np.vstack([grid, grid[4]])) == [0, 2, 6, 8]
+    assert hull_vertices(np.array([[0.5], [0.5]])) == [0]

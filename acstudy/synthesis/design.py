@@ -3,7 +3,10 @@
 Points g = 0..G-1 (an LTI plant, polytope vertices or grid points) share Y and the coefficients of
 ``X(p_g) = X_0 + sum_j F[g, j] X_j``; each point has its own controller variables. At point g the
 H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j rates[g][r, j] X_j``
-(d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
+(d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``
+(imposed, like the bounds on X(p_g) below, at the points whose F rows are the vertices of their
+convex hull, :func:`acstudy.synthesis.lyapunov.hull_vertices`: it then holds at every point;
+the corners of a grid, 8 of the switched design's 18 points).
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
 backoff * gamma_opt. With several points and centring "trace", stage 1 is solved again with
@@ -213,7 +216,7 @@ class _Stages:
         """Least gamma at ``points``, with X(p_g), Y <= bound I when a bound is given."""
         limits = [] if bound is None else [
             lmi_le(M - bound * np.eye(self.n))
-            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
+            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in self.lyap.vertices)]]
         self._solve(self._gamma, self.build(points, self._gamma, 1.0) + limits,
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
@@ -311,7 +314,7 @@ class _Stages:
         # stage solves for gamma_s X, gamma_s Y
         I = np.eye(self.n)
         limits = [lmi_le(M - bound * I)
-                  for M in [lyap.Y, *(lyap.X_at(g) for g in range(self.G))]]
+                  for M in [lyap.Y, *(lyap.X_at(g) for g in lyap.vertices)]]
         name = self._solve(t, [*limits, *self.build(shifted, gamma_s, 1.0, t)],
                            f"margin maximization {where}", maximize=True, gap=_MARGIN_GAP)
         if not float(t.value) > 0:

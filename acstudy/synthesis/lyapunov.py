@@ -39,6 +39,7 @@ class Lyapunov:
         self.X0 = new()
         self.Xj = [new() for _ in range(self.J)]
         self.Y = new()
+        self.vertices = [0] if F is None else hull_vertices(F)
 
     def X_at(self, g: int) -> cp.Expression:
         if self.J == 0:
@@ -60,6 +61,28 @@ class Lyapunov:
         return trace(self.Y) + sum(trace(self.X_at(g)) for g in range(G)) / G
 
 
+def hull_vertices(F: np.ndarray) -> list[int]:
+    """The points g whose rows F[g] are vertices of the convex hull of F's rows (the first of
+    equal rows). An LMI affine in X(p_g) alone (the coupling with Y, a bound) holds at every
+    point when it holds at these: X(p_g) is then the same convex combination of their X; on a
+    rectangular grid with an affine X(p) they are the box corners (4 of 9 points in 2-D)."""
+    from scipy.optimize import linprog
+    rows = [g for g in range(len(F)) if not any(np.array_equal(F[g], F[h]) for h in range(g))]
+    vertices = []
+    for g in rows:
+        others = [h for h in rows if h != g]
+        if not others:
+            vertices.append(g)
+            continue
+        A_eq = np.vstack([F[others].T, np.ones(len(others))])
+        b_eq = np.concatenate([F[g], [1.0]])
+        lp = linprog(np.zeros(len(others)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None),
+                     method="highs")
+        if lp.status != 0 or np.abs(A_eq @ lp.x - b_eq).max() > 1e-12 * max(1.0, np.abs(F).max()):
+            vertices.append(g)
+    return vertices
+
+
 def projected_constraints(lyap: Lyapunov) -> Constraints:
     """Projected LMIs; at a fixed (float) gamma the variables stand for gamma X and gamma Y."""
     def build(plants, gamma, tau, margin=None):
@@ -75,7 +98,7 @@ def projected_constraints(lyap: Lyapunov) -> Constraints:
                 W_R, W_S = projectors(p)
                 out.append(_le(r_lmi(p, W_R, lyap.Y, gamma), margin))
                 out += [_le(s_lmi(p, W_S, Xg, gamma, Xdot), margin) for Xdot in lyap.Xdots(g)]
-            if lyap.J or g == 0:   # X(p_g) differs between points only with a basis
+            if g in lyap.vertices:  # (see hull_vertices)
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
                                             else tau), margin))
         return out
@@ -91,7 +114,7 @@ def cov_constraints(lyap: Lyapunov, variables: Sequence[ControllerVariables],
             Xg = lyap.X_at(g)
             out += [_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot), margin)
                     for Xdot in lyap.Xdots(g)]
-            if lyap.J or g == 0:
+            if g in lyap.vertices:
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, tau), margin))
             if region is not None:
                 out.append(_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift)), margin))
