@@ -12,9 +12,8 @@ display units (``acstudy.display``) and controller colours:
    sequence over the scheduling trajectory, on the partition;
 
 and, in a study with several variants, the spread of J over the variants and seeds
-(``variant_figure``).
-
-Legends sit outside the axes. Every figure is written as PNG (``DPI``) and SVG beside it.
+(``variant_figure``). Legends sit outside the axes. Every figure is written as PNG (``DPI``)
+and SVG beside it.
 """
 
 from __future__ import annotations
@@ -46,11 +45,12 @@ MAX_TICKS = 7  # labelled ticks on the summary's log axis
 
 
 def save_figure(fig: Figure, path: Path) -> None:
-    """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it, atomically; the SVG is
-    the same bytes for the same figure (no date), its curves simplified within 0.5 px."""
+    """Write ``fig`` as PNG at ``DPI`` to ``path`` and as SVG beside it (same bytes for the same
+    figure: no date; curves simplified within 0.5 px; the PNG's layout, computed once)."""
     FigureCanvasAgg(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
+    fig.set_layout_engine("none")
     with matplotlib.rc_context({"svg.hashsalt": "acstudy", "path.simplify_threshold": 0.5}), \
             atomic_path(path.with_suffix(".svg")) as tmp:
         fig.savefig(tmp, format="svg", metadata={"Date": None})
