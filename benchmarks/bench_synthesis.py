@@ -34,6 +34,24 @@ At load 4-7: hinf-lpv 13.4 s wall (26.9 s before, at load 1), switched-lpv 265 s
 125 s), of it 191 s in the solver (503 iterations) and 68 s in cvxpy's canonicalization: what
 is left is the factorization of KKT systems dense per cone, and the canonicalization.
 
+Then the projected problems of several points built directly (:mod:`acstudy.synthesis.conic`,
+no cvxpy compilation), the coupling and bounds at the hull vertices only (8 of 18 points), the
+margin stage to a gap of 1e-2 (load 18-22, cpu times; the wall times are 5-8x these):
+
+==============  ========================================
+design          direct problems, hull vertices
+==============  ========================================
+hinf-lpv        7.5 s cpu, 22 solves, 10.474365
+hinf-lpv-rate   38.8 s cpu, 21 solves, 3.180697
+hinf-tp         4.4 s cpu, 5 solves, 1.940132 (cvxpy)
+switched-lpv    88.3 s cpu, 39 solves, 3.737524 (126.7 s cpu
+                before, measured at load 8)
+==============  ========================================
+
+switched-lpv's problem data took 1.8 s cpu to build (cvxpy: about 30 s); what remains is the
+solver: stage 1 (41 iterations, approaching an optimum attained only with X unbounded) and the
+margin stage (27 iterations), each about 1 s cpu per iteration.
+
 Run: python benchmarks/bench_synthesis.py [DESIGN ...] [--json FILE] [--save DIR]
 (``--json``: the table as JSON; ``--save``: each design's matrices as DIR/DESIGN.npz, the
 design cache's format)
