@@ -236,8 +236,8 @@ class Problem:
                 r, q = np.nonzero(block)
                 pieces.append((r + offset, q + columns[blk], block[r, q]))
             offset += k.size
-        rows, cols, vals = (np.concatenate(p) if p else np.zeros(0)
-                            for p in zip(*pieces)) if pieces else (np.zeros(0),) * 3
+        rows, cols, vals = (np.concatenate(parts) for parts in zip(*pieces)) if pieces else \
+            (np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0))
         A = sparse.csc_matrix((vals, (rows, cols)), shape=(offset, start))
         cones = ([k.size for k in order if isinstance(k, NonNegative)],
                  [k.expr.shape[0] for k in order if isinstance(k, PSD)])
