@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from acstudy.synthesis import InfeasibleError, hinf_lti, hinf_polytopic
-from acstudy.synthesis.design import quadratic_margins
+from acstudy.synthesis.margins import quadratic_margins
 from acstudy.synthesis.plant import Partition
 
 

@@ -2,13 +2,14 @@
 (or SCS) directly, without cvxpy's canonicalization.
 
 An :class:`Affine` is ``C + sum_b sum_k x_bk G_bk``: a constant matrix C and, per variable block
-b (a symmetric n x n matrix, parametrized by its upper triangle as cvxpy does, or a scalar), the coefficient matrices G_bk of its scalars. Sums, products with constant matrices,
+b (a symmetric n x n matrix, parametrized by its upper triangle as cvxpy does, or a scalar),
+the coefficient matrices G_bk of its scalars. Sums, products with constant matrices,
 transposes and block matrices act on C and every G_bk at once (numpy broadcasting), so the
 coefficients of an LMI are its problem data: a PSD constraint ``M(x) >= 0`` is the rows
 ``svec(M(x)) = svec(C) + sum x_k svec(G_k)`` of a PSD-triangle cone (upper triangle, column by
 column, off-diagonal entries times sqrt(2), Clarabel's convention). On the LMIs of the LPV
 designs this takes a fraction of a second where cvxpy's compilation took tens of seconds, and
-gives the solver the same problem up to the order and scaling of its variables.
+gives the solver the same problem up to the order of its variables and rows.
 
 :class:`Problem` has the part of ``cvxpy.Problem``'s interface that
 :func:`acstudy.synthesis.lmi.solve` uses (``solve(solver=..., **options)``, ``status`` with

@@ -60,14 +60,13 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-from scipy.linalg import null_space
 from threadpoolctl import threadpool_limits
 
 from acstudy.synthesis.conic import Affine, Problem, Space
 from acstudy.synthesis.cov import ControllerVariables, reconstruct
-from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_ge,
-                                   lmi_le, solve)
+from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le, solve
 from acstudy.synthesis.lyapunov import Lyapunov, cov_constraints, ordered, projected_constraints
+from acstudy.synthesis.margins import check_quadratic
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.reconstruction import (Matrices, balancing, common_factor,
                                               controller_variables, shift, similar, symmetric)
@@ -78,7 +77,6 @@ _TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
 _STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamma_b
 _DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
 _BACKOFF_STEPS = (1.1, 1.3, 2.0)  # larger back-offs tried when stages 2-3 fail at the requested one
-_MARGIN_TOL = 1e-6  # a quadratic stabilizability / detectability margin above this fails at once
 _ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt is below them,
 # relative to the plant scale (_plant_scale), tried in turn
 _PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
@@ -129,7 +127,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     t0 = time.perf_counter()
     _check_modes(plants, what)
     if len(plants) > 1:
-        _check_quadratic(plants, stages.decay, F is None, what, solvers)
+        check_quadratic(plants, stages.decay, F is None, what, solvers)
 
     scale = _plant_scale(plants)  # an optimum "about 0" is backed off from floors instead
     gamma_opt, T, sizes = stages.minimize_gamma()
@@ -408,58 +406,3 @@ def _decay_margin(plants: Sequence[Partition]) -> float:
     mags = np.concatenate([np.abs(np.linalg.eigvals(p.A)) for p in plants])
     nonzero = mags[mags > 1e-9 * max(1.0, float(mags.max()))]
     return _DECAY * float(nonzero.min()) if nonzero.size else 0.0
-
-
-def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
-                      solvers: Sequence[str] = DEFAULT_SOLVERS,
-                      sides: str = "RS") -> tuple[float, float]:
-    """Margins t_R, t_S of the gamma-free necessary conditions for a common Y, X.
-
-    ``t_R = min max_g lambda_max(N_g^T (A_g Y + Y A_g^T) N_g)`` over ``Y >= I`` (and t >= -1),
-    N_g an orthonormal basis of ker B2_g^T: the Y-side LMIs restricted to z = 0, w = 0, i.e.
-    quadratic stabilizability from u. t_S likewise for X with ker C2_g and A_g^T (quadratic
-    detectability from y); both for the plants shifted to A + decay I. The conditions are
-    homogeneous, so a common Y (X) satisfying the strict LMIs exists iff t_R < 0 (t_S < 0): a
-    positive margin proves that the synthesis LMIs are infeasible for every gamma. NaN when the
-    solver gives no accurate answer or the side is not in ``sides``.
-    """
-    n = plants[0].n
-    out = []
-    for side in ("R", "S"):
-        if side not in sides:
-            out.append(float("nan"))
-            continue
-        space = Space()
-        P, t = space.symmetric(n), space.scalar()
-        cons = [lmi_ge(P - np.eye(n)), t >= -1.0]
-        for p in plants:
-            A = p.A + decay * np.eye(n)
-            if side == "R":
-                N, M = null_space(p.B2.T), A @ P + P @ A.T
-            else:
-                N, M = null_space(p.C2), P @ A + A.T @ P
-            if N.shape[1]:
-                cons.append(lmi_le(N.T @ M @ N - t * np.eye(N.shape[1])))
-        try:
-            solve(Problem(t, cons), "quadratic margin", solvers)
-            out.append(float(t.value))
-        except (InfeasibleError, SolverError):
-            out.append(float("nan"))
-    return out[0], out[1]
-
-
-def _check_quadratic(plants: Sequence[Partition], decay: float, constant_x: bool, what: str,
-                     solvers: Sequence[str]) -> None:
-    """Raise InfeasibleError when no common Y (or, for ``constant_x``, X) exists."""
-    t_r, t_s = quadratic_margins(plants, decay, solvers, "RS" if constant_x else "R")
-    failed = []
-    if t_r > _MARGIN_TOL:
-        failed.append(f"stabilizable from u (margin {t_r:.3g} > 0)")
-    if constant_x and t_s > _MARGIN_TOL:
-        failed.append(f"detectable from y (margin {t_s:.3g} > 0)")
-    if failed:
-        raise InfeasibleError(
-            what, f"the {len(plants)} plants are not quadratically {' nor '.join(failed)}: no "
-            f"common Lyapunov matrix, hence no controller with constant X, Y, exists for any "
-            f"gamma (each plant alone may be fine); use fewer or tighter vertices, or a "
-            f"parameter-dependent X (rate-bounded synthesis)")
