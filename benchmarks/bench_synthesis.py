@@ -5,7 +5,8 @@ Per design (hinf-lpv, hinf-lpv-rate, hinf-tp, switched-lpv, or those named on th
 the uncached design function (generalized plants, LMI problems, solves, reconstruction, a
 posteriori checks) run once, its wall and cpu time split into
 
-- canonicalization: cvxpy's compilation of every LMI problem (``Problem.compilation_time``);
+- canonicalization: cvxpy's compilation of every LMI problem (``Problem.compilation_time``), or
+  the direct build of its data (:mod:`acstudy.synthesis.conic`);
 - solver: Clarabel's (or SCS's) own time and its interior-point iterations, summed over solves;
 - reconstruction: the controllers from X(p_g), Y (``acstudy.synthesis.reconstruction``);
 - checks: closed-loop H-inf norms (``acstudy.synthesis.hinf_norm``) of the a posteriori checks;
@@ -32,6 +33,24 @@ switched-lpv    9.8 min wall at load 2-5,          131.5 s cpu, 39 solves, 3.736
 At load 4-7: hinf-lpv 13.4 s wall (26.9 s before, at load 1), switched-lpv 265 s wall (cpu
 125 s), of it 191 s in the solver (503 iterations) and 68 s in cvxpy's canonicalization: what
 is left is the factorization of KKT systems dense per cone, and the canonicalization.
+
+Then the projected problems of several points built directly (:mod:`acstudy.synthesis.conic`,
+no cvxpy compilation), the coupling and bounds at the hull vertices only (8 of 18 points), the
+margin stage to a gap of 1e-2 (load 18-22, cpu times; the wall times are 5-8x these):
+
+==============  ========================================
+design          direct problems, hull vertices
+==============  ========================================
+hinf-lpv        7.5 s cpu, 22 solves, 10.474365
+hinf-lpv-rate   38.8 s cpu, 21 solves, 3.180697
+hinf-tp         4.4 s cpu, 5 solves, 1.940132 (cvxpy)
+switched-lpv    88.3 s cpu, 39 solves, 3.737524 (126.7 s cpu
+                before, measured at load 8)
+==============  ========================================
+
+switched-lpv's problem data took 1.8 s cpu to build (cvxpy: about 30 s); what remains is the
+solver: stage 1 (41 iterations, approaching an optimum attained only with X unbounded) and the
+margin stage (27 iterations), each about 1 s cpu per iteration.
 
 Run: python benchmarks/bench_synthesis.py [DESIGN ...] [--json FILE] [--save DIR]
 (``--json``: the table as JSON; ``--save``: each design's matrices as DIR/DESIGN.npz, the
@@ -97,6 +116,25 @@ class Phases:
                     phases.seconds["solver"] += stats.solve_time or 0.0
                     phases.iterations += stats.num_iters or 0
         cp.Problem.solve = solve
+
+        from acstudy.synthesis import conic
+        direct_data, direct_solve = conic.Problem._data, conic.Problem.solve
+
+        def data(problem):
+            t = time.perf_counter()
+            try:
+                return direct_data(problem)
+            finally:
+                phases.seconds["canonicalization"] += time.perf_counter() - t
+
+        def solve_direct(problem, *args, **kwargs):
+            try:
+                return direct_solve(problem, *args, **kwargs)
+            finally:
+                phases.solves += 1
+                phases.seconds["solver"] += problem.solve_seconds
+                phases.iterations += problem.iterations
+        conic.Problem._data, conic.Problem.solve = data, solve_direct
 
 
 def instrument() -> Phases:

@@ -3,7 +3,10 @@
 Points g = 0..G-1 (an LTI plant, polytope vertices or grid points) share Y and the coefficients of
 ``X(p_g) = X_0 + sum_j F[g, j] X_j``; each point has its own controller variables. At point g the
 H-inf conditions are imposed once per row of ``rates[g]`` with ``Xdot = sum_j rates[g][r, j] X_j``
-(d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``.
+(d f_j / dt at a corner of the rate box), with the coupling ``[Y tau I; tau I X(p_g)] >= 0``
+(imposed, like the bounds on X(p_g) below, at the points whose F rows are the vertices of their
+convex hull, :func:`acstudy.synthesis.lyapunov.hull_vertices`: it then holds at every point;
+the corners of a grid, 8 of the switched design's 18 points).
 
 Stages: (1) minimize gamma (tau = 1) -> gamma_opt; the result is certified at gamma_b =
 backoff * gamma_opt. With several points and centring "trace", stage 1 is solved again with
@@ -57,13 +60,13 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-from scipy.linalg import null_space
 from threadpoolctl import threadpool_limits
 
+from acstudy.synthesis.conic import Affine, Problem, Space
 from acstudy.synthesis.cov import ControllerVariables, reconstruct
-from acstudy.synthesis.lmi import (DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le,
-                                   solve)
+from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le, solve
 from acstudy.synthesis.lyapunov import Lyapunov, cov_constraints, ordered, projected_constraints
+from acstudy.synthesis.margins import check_quadratic
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.reconstruction import (Matrices, balancing, common_factor,
                                               controller_variables, shift, similar, symmetric)
@@ -74,7 +77,6 @@ _TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
 _STRICT = 0.75  # stages 2-3 run at gamma_opt (1 + _STRICT (backoff - 1)) < gamma_b
 _DECAY = 1e-3  # certified decay rate of stages 2-3, relative to the slowest plant mode
 _BACKOFF_STEPS = (1.1, 1.3, 2.0)  # larger back-offs tried when stages 2-3 fail at the requested one
-_MARGIN_TOL = 1e-6  # a quadratic stabilizability / detectability margin above this fails at once
 _ZERO_LEVELS = (1e-5, 1e-4, 1e-3, 1e-2)  # floors backed off from when gamma_opt is below them,
 # relative to the plant scale (_plant_scale), tried in turn
 _PBH_TOL = 1e-10  # relative singular-value threshold of the PBH rank test
@@ -85,8 +87,10 @@ _REBALANCE_STEPS = 3
 _STAGE1_BOUNDS = (1e4, 1e5, 1e6)  # multi-point stage 1: X(p_g), Y <= B I (scaled plants), the
 _STAGE1_COST = 2e-3  # first B costing at most this (relative) over the unbounded gamma_opt
 _MARGIN_BOUND = 10.0  # centring "margin": X(p_g), Y <= this x their largest stage-1 eigenvalue
-_MARGIN_GAP = 1e-3  # and the margin to this relative accuracy (only t > 0 matters; Clarabel
-# stalled with a numerical error short of 1e-8 on the A/C problem, its iterates feasible)
+_MARGIN_GAP = 1e-2  # and the margin to this accuracy (only t > 0 matters, and gamma does not
+# depend on it; Clarabel stalled with a numerical error short of 1e-8 on the A/C problem, its
+# iterates feasible; on the switched A/C design 1e-2 stops at 27 iterations, t 0.036, where
+# 1e-3 took 32 for t 0.037)
 
 
 @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
@@ -123,7 +127,7 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     t0 = time.perf_counter()
     _check_modes(plants, what)
     if len(plants) > 1:
-        _check_quadratic(plants, stages.decay, F is None, what, solvers)
+        check_quadratic(plants, stages.decay, F is None, what, solvers)
 
     scale = _plant_scale(plants)  # an optimum "about 0" is backed off from floors instead
     gamma_opt, T, sizes = stages.minimize_gamma()
@@ -175,9 +179,13 @@ class _Stages:
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
         self.bounded = False  # stage 1 bounded (_bounded_gamma)
-        self.lyap = lyap = Lyapunov(p0.n, F, rates)
-        self.decay = _decay_margin(plants)
         self.projected = pole_region is None and not strictly_proper and not common
+        # the projected stages' problems of several points are built directly, the others by
+        # cvxpy (one plant's singular cases, e.g. COMPleib AC1, were tuned on cvxpy's problem:
+        # another variable order moves its reconstruction across the a posteriori check)
+        self.space = Space() if self.projected and self.G > 1 else None
+        self.lyap = lyap = Lyapunov(p0.n, F, rates, self.space)
+        self.decay = _decay_margin(plants)
         if len(orderings) and lyap.J == 0:
             raise ValueError("orderings need a parameter-dependent X (F)")
         self._region, self._orderings = pole_region, orderings
@@ -189,16 +197,25 @@ class _Stages:
             self.build = ordered(cov_constraints(lyap, self.variables, pole_region, 0.0), lyap,
                                  orderings)
 
-    def _solve(self, problem: cp.Problem, stage: str, gap: float | None = None) -> str:
+    def _scalar(self) -> cp.Variable | Affine:
+        return cp.Variable() if self.space is None else self.space.scalar()
+
+    def _solve(self, objective, constraints: list, stage: str, maximize: bool = False,
+               gap: float | None = None) -> str:
+        """Minimize (``maximize``: maximize) ``objective``; the solver's name."""
+        if self.space is None:
+            problem = cp.Problem(cp.Maximize(objective) if maximize else cp.Minimize(objective),
+                                 constraints)
+        else:
+            problem = Problem(objective, constraints, maximize)
         return solve(problem, f"{self.what} ({stage})", self.solvers, self.time_limit, gap=gap)
 
     def _gamma_at(self, points: Sequence[Partition], bound: float | None = None) -> float:
         """Least gamma at ``points``, with X(p_g), Y <= bound I when a bound is given."""
         limits = [] if bound is None else [
             lmi_le(M - bound * np.eye(self.n))
-            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in range(self.G))]]
-        self._solve(cp.Problem(cp.Minimize(self._gamma),
-                               self.build(points, self._gamma, 1.0) + limits),
+            for M in [self.lyap.Y, *(self.lyap.X_at(g) for g in self.lyap.vertices)]]
+        self._solve(self._gamma, self.build(points, self._gamma, 1.0) + limits,
                     "gamma minimization")
         return max(float(self._gamma.value), 0.0)
 
@@ -229,7 +246,7 @@ class _Stages:
         """Stage 1 and, for one plant, its re-solution in balanced coordinates: gamma_opt, T
         (plant state x = T xi of the stages after) and the stage-1 size (the margin stage's
         bound) by "in rebalanced coordinates"."""
-        self._gamma = cp.Variable()
+        self._gamma = self._scalar()
         gamma_opt = self._gamma_at(self.plants)
         if self.bounded:
             gamma_opt = self._bounded_gamma(gamma_opt)
@@ -265,8 +282,7 @@ class _Stages:
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
 
         def minimize_trace(tau: float) -> str:
-            return self._solve(cp.Problem(cp.Minimize(self.lyap.trace(self.G)),
-                                          self.build(shifted, gamma_s, tau)),
+            return self._solve(self.lyap.trace(self.G), self.build(shifted, gamma_s, tau),
                                f"trace minimization {where}")
 
         tau = 1.0 + _TAU_GUESS * (backoff - 1)
@@ -274,10 +290,9 @@ class _Stages:
             return gamma_s, tau, minimize_trace(tau)
         except InfeasibleError:
             try:
-                t = cp.Variable()
-                self._solve(cp.Problem(cp.Maximize(t), [t <= _TAU_MAX,
-                                                        *self.build(shifted, gamma_s, t)]),
-                            f"coupling maximization {where}")
+                t = self._scalar()
+                self._solve(t, [t <= _TAU_MAX, *self.build(shifted, gamma_s, t)],
+                            f"coupling maximization {where}", maximize=True)
                 tau = 1.0 + 0.5 * max(float(t.value) - 1.0, 0.0)
                 return gamma_s, tau, minimize_trace(tau)
             except InfeasibleError as exc:
@@ -292,15 +307,14 @@ class _Stages:
         InfeasibleError when the best margin is <= 0."""
         gamma_s = level * (1 + _STRICT * (backoff - 1))
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
-        lyap, t = self.lyap, cp.Variable()
+        lyap, t = self.lyap, self._scalar()
         bound = _MARGIN_BOUND * size * (gamma_s if self.projected else 1.0)  # the projected
         # stage solves for gamma_s X, gamma_s Y
         I = np.eye(self.n)
         limits = [lmi_le(M - bound * I)
-                  for M in [lyap.Y, *(lyap.X_at(g) for g in range(self.G))]]
-        name = self._solve(cp.Problem(cp.Maximize(t),
-                                      [*limits, *self.build(shifted, gamma_s, 1.0, t)]),
-                           f"margin maximization {where}", gap=_MARGIN_GAP)
+                  for M in [lyap.Y, *(lyap.X_at(g) for g in lyap.vertices)]]
+        name = self._solve(t, [*limits, *self.build(shifted, gamma_s, 1.0, t)],
+                           f"margin maximization {where}", maximize=True, gap=_MARGIN_GAP)
         if not float(t.value) > 0:
             raise InfeasibleError(self.what, f"no strictly feasible solution {where} (best "
                                   f"margin {float(t.value):.3g})")
@@ -392,57 +406,3 @@ def _decay_margin(plants: Sequence[Partition]) -> float:
     mags = np.concatenate([np.abs(np.linalg.eigvals(p.A)) for p in plants])
     nonzero = mags[mags > 1e-9 * max(1.0, float(mags.max()))]
     return _DECAY * float(nonzero.min()) if nonzero.size else 0.0
-
-
-def quadratic_margins(plants: Sequence[Partition], decay: float = 0.0,
-                      solvers: Sequence[str] = DEFAULT_SOLVERS,
-                      sides: str = "RS") -> tuple[float, float]:
-    """Margins t_R, t_S of the gamma-free necessary conditions for a common Y, X.
-
-    ``t_R = min max_g lambda_max(N_g^T (A_g Y + Y A_g^T) N_g)`` over ``Y >= I`` (and t >= -1),
-    N_g an orthonormal basis of ker B2_g^T: the Y-side LMIs restricted to z = 0, w = 0, i.e.
-    quadratic stabilizability from u. t_S likewise for X with ker C2_g and A_g^T (quadratic
-    detectability from y); both for the plants shifted to A + decay I. The conditions are
-    homogeneous, so a common Y (X) satisfying the strict LMIs exists iff t_R < 0 (t_S < 0): a
-    positive margin proves that the synthesis LMIs are infeasible for every gamma. NaN when the
-    solver gives no accurate answer or the side is not in ``sides``.
-    """
-    n = plants[0].n
-    out = []
-    for side in ("R", "S"):
-        if side not in sides:
-            out.append(float("nan"))
-            continue
-        P, t = cp.Variable((n, n), symmetric=True), cp.Variable()
-        cons = [P >> np.eye(n), t >= -1.0]
-        for p in plants:
-            A = p.A + decay * np.eye(n)
-            if side == "R":
-                N, M = null_space(p.B2.T), A @ P + P @ A.T
-            else:
-                N, M = null_space(p.C2), P @ A + A.T @ P
-            if N.shape[1]:
-                cons.append(lmi_le(N.T @ M @ N - t * np.eye(N.shape[1])))
-        try:
-            solve(cp.Problem(cp.Minimize(t), cons), "quadratic margin", solvers)
-            out.append(float(t.value))
-        except (InfeasibleError, SolverError):
-            out.append(float("nan"))
-    return out[0], out[1]
-
-
-def _check_quadratic(plants: Sequence[Partition], decay: float, constant_x: bool, what: str,
-                     solvers: Sequence[str]) -> None:
-    """Raise InfeasibleError when no common Y (or, for ``constant_x``, X) exists."""
-    t_r, t_s = quadratic_margins(plants, decay, solvers, "RS" if constant_x else "R")
-    failed = []
-    if t_r > _MARGIN_TOL:
-        failed.append(f"stabilizable from u (margin {t_r:.3g} > 0)")
-    if constant_x and t_s > _MARGIN_TOL:
-        failed.append(f"detectable from y (margin {t_s:.3g} > 0)")
-    if failed:
-        raise InfeasibleError(
-            what, f"the {len(plants)} plants are not quadratically {' nor '.join(failed)}: no "
-            f"common Lyapunov matrix, hence no controller with constant X, Y, exists for any "
-            f"gamma (each plant alone may be fine); use fewer or tighter vertices, or a "
-            f"parameter-dependent X (rate-bounded synthesis)")

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
+from acstudy.synthesis.conic import Affine, Space
 from acstudy.synthesis.cov import ControllerVariables, coupling_lmi, hinf_lmi, region_lmi
 from acstudy.synthesis.lmi import lmi_ge, lmi_le
 from acstudy.synthesis.projected import (kernels, projectors, r_lmi, r_lmi_fixed, s_lmi,
@@ -27,13 +28,18 @@ Constraints = Callable[..., list[cp.Constraint]]
 
 class Lyapunov:
     """Decision variables X_0, X_j (n x n, J = F's columns, none without F) and Y, and the
-    rate corners of every point."""
+    rate corners of every point; cvxpy variables, or those of ``space`` (problems built
+    directly, :mod:`acstudy.synthesis.conic`)."""
 
-    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None) -> None:
+    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None,
+                 space: Space | None = None) -> None:
         self.F, self.rates, self.J = F, rates, 0 if F is None else F.shape[1]
-        self.X0 = cp.Variable((n, n), symmetric=True)
-        self.Xj = [cp.Variable((n, n), symmetric=True) for _ in range(self.J)]
-        self.Y = cp.Variable((n, n), symmetric=True)
+        new = (lambda: cp.Variable((n, n), symmetric=True)) if space is None else \
+            (lambda: space.symmetric(n))
+        self.X0 = new()
+        self.Xj = [new() for _ in range(self.J)]
+        self.Y = new()
+        self.vertices = [0] if F is None else hull_vertices(F)
 
     def X_at(self, g: int) -> cp.Expression:
         if self.J == 0:
@@ -50,8 +56,31 @@ class Lyapunov:
     def Xdot_values(self, g: int) -> list[np.ndarray | None]:
         return [None if e is None else np.asarray(e.value, dtype=float) for e in self.Xdots(g)]
 
-    def trace(self, G: int) -> cp.Expression:
-        return cp.trace(self.Y) + sum(cp.trace(self.X_at(g)) for g in range(G)) / G
+    def trace(self, G: int) -> cp.Expression | Affine:
+        trace = cp.trace if isinstance(self.Y, cp.Expression) else Space.trace
+        return trace(self.Y) + sum(trace(self.X_at(g)) for g in range(G)) / G
+
+
+def hull_vertices(F: np.ndarray) -> list[int]:
+    """The points g whose rows F[g] are vertices of the convex hull of F's rows (the first of
+    equal rows). An LMI affine in X(p_g) alone (the coupling with Y, a bound) holds at every
+    point when it holds at these: X(p_g) is then the same convex combination of their X; on a
+    rectangular grid with an affine X(p) they are the box corners (4 of 9 points in 2-D)."""
+    from scipy.optimize import linprog
+    rows = [g for g in range(len(F)) if not any(np.array_equal(F[g], F[h]) for h in range(g))]
+    vertices = []
+    for g in rows:
+        others = [h for h in rows if h != g]
+        if not others:
+            vertices.append(g)
+            continue
+        A_eq = np.vstack([F[others].T, np.ones(len(others))])
+        b_eq = np.concatenate([F[g], [1.0]])
+        lp = linprog(np.zeros(len(others)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None),
+                     method="highs")
+        if lp.status != 0 or np.abs(A_eq @ lp.x - b_eq).max() > 1e-12 * max(1.0, np.abs(F).max()):
+            vertices.append(g)
+    return vertices
 
 
 def projected_constraints(lyap: Lyapunov) -> Constraints:
@@ -69,7 +98,7 @@ def projected_constraints(lyap: Lyapunov) -> Constraints:
                 W_R, W_S = projectors(p)
                 out.append(_le(r_lmi(p, W_R, lyap.Y, gamma), margin))
                 out += [_le(s_lmi(p, W_S, Xg, gamma, Xdot), margin) for Xdot in lyap.Xdots(g)]
-            if lyap.J or g == 0:   # X(p_g) differs between points only with a basis
+            if g in lyap.vertices:  # (see hull_vertices)
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
                                             else tau), margin))
         return out
@@ -85,7 +114,7 @@ def cov_constraints(lyap: Lyapunov, variables: Sequence[ControllerVariables],
             Xg = lyap.X_at(g)
             out += [_le(hinf_lmi(p, Xg, lyap.Y, v, gamma, Xdot), margin)
                     for Xdot in lyap.Xdots(g)]
-            if lyap.J or g == 0:
+            if g in lyap.vertices:
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, tau), margin))
             if region is not None:
                 out.append(_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift)), margin))
