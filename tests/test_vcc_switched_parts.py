@@ -125,3 +125,43 @@ def test_first_law_metric_reads_the_residual_and_the_throughput():
     assert (residual.metric, residual.value) == ("first_law_residual", 0.5)
     assert (relative.metric, relative.value) == ("first_law_relative", 2.0 / 4e3)
     assert first_law(FirstLawParams())(RunTrace(t, {}, {}, (), (), (), 0.1)) == []
+
+
+def test_compressor_leakage_option_lowers_the_volumetric_efficiency_at_low_speed():
+    """compressor_leakage_speed N_l: eta_v = m / (V_d rho Nc / 60) is the map's times
+    (1 - N_l / Nc) / (1 - N_l / N_ref) (closed form), equal to it at N_ref, increasing with the
+    speed below ~1300 rpm (the map's alone decreases), zero flow at rest; without the option
+    the same expression graph as vcc-mbm's."""
+    from acstudy_vcc.flow_devices import compressor
+    from acstudy_vcc.parameters import CompressorParams
+    from acstudy_vcc.properties import refrigerant
+
+    props, par = refrigerant("R134a"), CompressorParams()
+    pe, pc, N = 3.0e5, 12e5, ca.MX.sym("N")
+    sat_e, sat_c = props.saturation(pe), props.saturation(pc)
+    h1 = sat_e["h_g"] + 10e3  # 10 kJ/kg superheat
+    suction = props.vapour(pe, h1, sat_e)
+
+    def eta_v(leakage):
+        flow = compressor(props, par, suction_pressure=pe, suction_enthalpy=h1,
+                          suction_state=suction, discharge_pressure=pc, discharge_sat=sat_c,
+                          speed_rpm=N, leakage_speed=leakage)
+        f = ca.Function("f", [N], [flow.mass_flow, suction["rho"]])
+        return lambda n: float(f(n)[0]) / (par.displacement * float(f(n)[1]) * n / 60), \
+            lambda n: float(f(n)[0])
+
+    plain, f_plain = eta_v(None)
+    leaky, f_leaky = eta_v(150.0)
+    ref = par.eta_v_speed_ref
+    assert leaky(ref) == pytest.approx(plain(ref), rel=1e-14)
+    for n in (800.0, 1200.0, 2000.0, 4000.0):
+        assert leaky(n) == pytest.approx(plain(n) * (1 - 150.0 / n) / (1 - 150.0 / ref),
+                                         rel=1e-13)
+    speeds = np.array([300.0, 500.0, 800.0, 1000.0, 1200.0])
+    assert np.all(np.diff([leaky(n) for n in speeds]) > 0)   # falls as the speed falls
+    assert np.all(np.diff([plain(n) for n in speeds]) < 0)   # vcc-mbm's rises
+    assert f_leaky(0.0) == 0.0 and f_leaky(100.0) == 0.0 and f_plain(0.0) == 0.0
+    with pytest.raises(ValidationError, match="compressor_leakage_speed"):
+        SwitchedParams(compressor_leakage_speed=900.0)
+    assert SwitchedParams(compressor_leakage_speed=150.0).base().model_dump() == \
+        SwitchedParams().base().model_dump()

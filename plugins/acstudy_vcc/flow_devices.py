@@ -25,6 +25,17 @@ def volumetric_efficiency(par: CompressorParams, pressure_ratio, speed_rpm):
         (1 - par.eta_v_speed * (speed_rpm - par.eta_v_speed_ref))
 
 
+def leakage_factor(par: CompressorParams, speed_rpm, leakage_speed: float):
+    """Nc (1 - N_l / Nc) / (1 - N_l / N_ref) = max(Nc - N_l, 0) / (1 - N_l / N_ref), rpm: the
+    speed times the low-speed factor of the volumetric efficiency. Internal leakage through an
+    equivalent orifice of fixed area (Winandy, Saavedra & Lebrun 2002) returns a mass flow that
+    does not scale with the speed, so the fraction of the swept flow it costs grows as 1 / Nc; N_l
+    (``leakage_speed``) is the speed at which it would take the whole swept flow. Normalized at
+    N_ref, so the map keeps its value there; zero below N_l (no flow back through a stopped
+    compressor)."""
+    return ca.fmax(speed_rpm - leakage_speed, 0.0) / (1 - leakage_speed / par.eta_v_speed_ref)
+
+
 def isentropic_efficiency_map(par: CompressorParams, pressure_ratio):
     """The map s0 + s1 (PR - PR_ref), -: eta_s = f_s times it."""
     return par.eta_s + par.eta_s_slope * (pressure_ratio - par.pressure_ratio_ref)
@@ -32,8 +43,11 @@ def isentropic_efficiency_map(par: CompressorParams, pressure_ratio):
 
 def compressor(props: Refrigerant, par: CompressorParams, *, suction_pressure, suction_enthalpy,
                suction_state: dict, discharge_pressure, discharge_sat: dict,
-               speed_rpm) -> CompressorFlow:
+               speed_rpm, leakage_speed: float | None = None) -> CompressorFlow:
     """m = eta_v V_d rho_1 Nc/60 (V_d per revolution), discharge state and shaft power.
+
+    ``leakage_speed`` N_l (rpm, "vcc-switched"'s option): eta_v also times the low-speed factor
+    (1 - N_l / Nc) / (1 - N_l / N_ref) (``leakage_factor``); None: the map alone.
 
     ``suction_state``: props.vapour at the suction (rho, s); h2 = h1 + (h2s - h1)/eta_s with
     h2s = h(pc, s1) depends on the state only. The paper writes eta_v V_d rho_1 omega with omega
@@ -43,6 +57,8 @@ def compressor(props: Refrigerant, par: CompressorParams, *, suction_pressure, s
     """
     pressure_ratio = discharge_pressure / suction_pressure
     swept_volume_flow = par.displacement * speed_rpm / 60
+    if leakage_speed is not None:
+        swept_volume_flow = par.displacement * leakage_factor(par, speed_rpm, leakage_speed) / 60
     m = volumetric_efficiency(par, pressure_ratio, speed_rpm) * swept_volume_flow * \
         suction_state["rho"]
     h2s = props.vapour_enthalpy_ps(discharge_pressure, suction_state["s"], discharge_sat)

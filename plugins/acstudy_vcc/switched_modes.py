@@ -89,9 +89,11 @@ class ModeModel:
     parameters: tuple[str, ...] = ()
 
 
-def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = ()) -> ModeModel:
+def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = (),
+               leakage_speed: float | None = None) -> ModeModel:
     """The model of ``mode`` ("evaporator/condenser", see ``MODES``); ``parameters``: the
-    varying parameters in theta (``cycle.build_cycle``)."""
+    varying parameters in theta (``cycle.build_cycle``); ``leakage_speed``: the compressor's
+    low-speed option (``flow_devices.compressor``)."""
     if mode not in MODES:
         raise ValueError(f"unknown vcc-switched mode {mode!r}; the modes are {', '.join(MODES)}")
     evaporator_mode, condenser_mode = split(mode)
@@ -110,7 +112,7 @@ def build_mode(params: VccParams, mode: str, parameters: Sequence[str] = ()) -> 
     evap = evaporator_part(evaporator_mode, props, params, x, esat, h_co, m_ea, T_ea)
     comp = compressor(props, params.compressor, suction_pressure=pe, suction_enthalpy=h_eo,
                       suction_state=evap.suction, discharge_pressure=pc, discharge_sat=csat,
-                      speed_rpm=clutch * Nc)
+                      speed_rpm=clutch * Nc, leakage_speed=leakage_speed)
     cond = condenser_part(condenser_mode, props, params, x, csat, comp.discharge_enthalpy,
                           m_ca, T_ca)
     m_v = valve_mass_flow(params.valve, inlet_density=cond.valve_inlet["rho"],

@@ -1,4 +1,5 @@
-"""Parameters of "vcc-switched": those of "vcc-mbm" plus an optional clutch thermostat."""
+"""Parameters of "vcc-switched": those of "vcc-mbm" plus the clutch, valve, soak and
+low-speed compressor options."""
 
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ class ThermostatParams(BaseModel):
 class SwitchedParams(VccParams):
     """"vcc-switched": the "vcc-mbm" parameters; ``thermostat`` (optional) cycles the clutch,
     ``valve_at_stop`` is the valve while the compressor is stopped, ``soak_evaporator_charge``
-    the liquid split of the equalized soak."""
+    the liquid split of the equalized soak, ``compressor_leakage_speed`` (optional) a
+    volumetric efficiency that falls at low speed."""
 
     thermostat: ThermostatParams | None = Field(
         None, description="clutch thermostat on the evaporator air outlet temperature; none: "
@@ -46,10 +48,17 @@ class SwitchedParams(VccParams):
                                       "equilibrium, both heat exchangers at the same mean "
                                       "density (the evaporator holds V_e / (V_e + V_c))")
 
+    compressor_leakage_speed: float | None = Field(
+        None, gt=0, lt=800, description="speed N_l at which the compressor's internal leakage "
+        "would take its whole swept flow, rpm: the volumetric efficiency is multiplied by (1 - "
+        "N_l / Nc) / (1 - N_l / N_ref) and falls at low speed (docs/model.md); none: vcc-mbm's "
+        "map, whose efficiency rises as the speed falls")
+
     def base(self) -> VccParams:
         """The "vcc-mbm" parameters (without the switched plant's own)."""
         return VccParams.model_validate(self.model_dump(
-            exclude={"thermostat", "valve_at_stop", "soak_evaporator_charge"}))
+            exclude={"thermostat", "valve_at_stop", "soak_evaporator_charge",
+                     "compressor_leakage_speed"}))
 
     def stopped_opening(self, commanded: float) -> float:
         """The valve opening (%) while the compressor is stopped, given the commanded one."""
