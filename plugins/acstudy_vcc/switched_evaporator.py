@@ -2,23 +2,38 @@
 
 Slots (``cycle.STATES``): zeta_e1, pe, h_eo, Tw_e1, Tw_e2.
 
-- "superheated" (mode 1): two-phase + superheated zones, the rows of ``cycle.build_cycle``.
+- "superheated" (mode 1): two-phase + superheated zones, the rows of ``cycle.build_cycle``; the
+  two-phase zone's inlet quality is the valve's, (h_co - h_f) / h_fg at pe.
 - "flooded" (mode 2): one two-phase zone over the whole evaporator; the ``h_eo`` slot holds the
   outlet enthalpy h_f + x_out h_fg (outlet quality x_out a state; x_out < 1 is a wet outlet, the
-  compressor then draws the homogeneous mixture). zeta_e1 is frozen at 1 and Tw_e2 is a
-  pseudo-state relaxing to Tw_e1 (time constant ``PSEUDO_TIME``), so the superheated zone's
-  variables stay meaningful while it does not exist.
+  compressor then draws the homogeneous mixture) and the ``zeta_e1`` slot (its length is 1)
+  the zone's inlet quality x_in, a state of its own. x_in is carried in by the valve flow: it
+  relaxes to the inflow's quality at the through-flow rate of the zone's inlet part,
+  dx_in/dt = (x_target - x_in) max(m_v, 0) / (``INLET_SHARE`` m_e) (about 10 ms running, so
+  the running mode is practically the tied one; frozen without inflow), x_target the valve
+  flow's quality clipped to [0, min(x_out, 1)]: vapour entering a zone of lower quality (a
+  stopped evaporator colder than the condenser, fed the drained condenser's vapour) condenses
+  into it, and the profile flattens instead of rising above the outlet's. (Tied to the
+  condenser outlet as in the superheated mode, x_in followed a drained condenser's vapour,
+  1.12, and the zone could hold its mass only with an outlet quality below 0; running, the
+  algebraic tie made the mode unstable after a flooding at 1600 rpm, an eigenvalue of +630 1/s
+  where the run failed.) Tw_e2 is a pseudo-state relaxing to Tw_e1
+  (time constant ``PSEUDO_TIME``), so the superheated zone's variables stay meaningful while it
+  does not exist.
 
 Guard (crosses 0 upward when the mode must be left), with hysteresis:
 
 - superheated -> flooded when zeta_e2 = 1 - zeta_e1 falls through ``ZETA_OFF``;
-- flooded -> superheated when the superheated length that holds the same evaporator mass,
-  zeta_eq = (rho_tp(x_in->1) - rho_tp(x_in->x_out)) / (rho_tp(x_in->1) - rho_2), rises through
-  ``ZETA_ON`` > ``ZETA_OFF`` (rho_tp: two-phase mean density, rho_2 the superheated-zone density
-  at h_eo, or at h_g where the outlet is wet). That needs x_out slightly above 1 (a thin
-  superheated fringe the flooded mode lumps into its two-phase zone): at fixed pressure a
-  two-zone evaporator always holds less refrigerant than a saturated-outlet one, so no
-  mass-preserving map could start it from x_out <= 1. (The guard is zeta_eq - ZETA_ON times the
+- flooded -> superheated when the outlet is superheated (x_out > 1) and the superheated length
+  that holds the same evaporator mass in the superheated mode (its two-phase zone fed at the
+  valve's quality x_v), zeta_eq = (rho_tp(x_v->1) - rho_e) / (rho_tp(x_v->1) - rho_2), rises
+  through ``ZETA_ON`` > ``ZETA_OFF`` (rho_tp: two-phase mean density, rho_e the evaporator's
+  mean density, rho_2 the superheated-zone density at h_eo, or at h_g where the outlet is wet).
+  That needs x_out slightly above 1 (a thin superheated fringe the flooded mode lumps into its
+  two-phase zone): at fixed pressure a two-zone evaporator always holds less refrigerant than a
+  saturated-outlet one, so no mass-preserving map could start it from x_out <= 1; the map
+  starts the superheated zone at zeta_eq, so the mode it enters is inside its region even
+  where x_in has not caught up with x_v. (The guard is zeta_eq - ZETA_ON times the
   denominator, which vanishes as the inlet dries after a stop.)
 """
 
@@ -37,6 +52,7 @@ ZETA_OFF = 0.01   # superheated length below which the evaporator floods, -
 ZETA_ON = 0.03    # equivalent superheated length above which it recovers, -
 PSEUDO_TIME = 2.0  # time constant of the pseudo-states of absent zones, s
 NEAR_UNIFORM = 1e-3  # quality change below which a two-phase zone's void fraction is a series
+INLET_SHARE = 0.003  # share of the flooded zone's mass whose through-flow sets x_in, -
 
 
 @dataclass
@@ -102,11 +118,13 @@ def _wet_suction(props, sat, pe, h_out, x_out):
 
 def evaporator_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, inlet_enthalpy,
                     air_flow, air_temperature) -> EvaporatorPart:
-    """The evaporator in ``mode`` at state x (12 slots), ``sat`` = saturation at pe."""
+    """The evaporator in ``mode`` at state x (12 slots), ``sat`` = saturation at pe;
+    ``inlet_enthalpy`` the valve's (the condenser outlet's)."""
     ze1, pe, h_eo, Tw1, Tw2 = ca.vertsplit(x[:5])
     par = params.evaporator
     h_fg = sat["h_g"] - sat["h_f"]
-    x_in, x_out = (inlet_enthalpy - sat["h_f"]) / h_fg, (h_eo - sat["h_f"]) / h_fg
+    x_valve, x_out = (inlet_enthalpy - sat["h_f"]) / h_fg, (h_eo - sat["h_f"]) / h_fg
+    x_in = x_valve if mode == "superheated" else ze1
     if mode == "superheated":
         hx = evaporator(props, par, length_two_phase=ze1, pressure=pe, sat=sat,
                         outlet_enthalpy=h_eo, wall_temperatures=(Tw1, Tw2),
@@ -142,14 +160,17 @@ def evaporator_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, in
             [(par.wall_heat_capacity, Tw1)], [(1.0, Tw2)]]
 
     def rhs(m_v, m_c, h_v):
-        return [0.0, m_v - m_c,
+        target = ca.fmin(ca.fmax((h_v - sat["h_f"]) / h_fg, 0.0),
+                         ca.fmax(ca.fmin(x_out, 1.0), 0.0))
+        return [(target - x_in) * ca.fmax(m_v, 0.0) / (INLET_SHARE * m_e), m_v - m_c,
                 m_v * (h_v - sat["h_g"]) - m_c * (h_eo - sat["h_g"]) + Q,
                 Qa - Q, (Tw1 - Tw2) / PSEUDO_TIME]
-    saturated, _ = two_phase_density(sat, x_in, 1.0)
+    saturated, _ = two_phase_density(sat, x_valve, 1.0)
     rho2 = props.vapour(pe, (sat["h_g"] + ca.fmax(h_eo, sat["h_g"])) / 2, sat)["rho"]
     zeta_eq = (saturated - rho_mean) / (saturated - rho2)
     # zeta_eq - ZETA_ON times its positive denominator, which vanishes as the inlet dries
-    guard = (saturated - rho_mean - ZETA_ON * (saturated - rho2)) / sat["rho_f"]
+    guard = ca.fmin((saturated - rho_mean - ZETA_ON * (saturated - rho2)) / sat["rho_f"],
+                    x_out - 1)
     return EvaporatorPart(rows, rhs, m_e, H_e, par.wall_heat_capacity * Tw1,
                           mixture_state(sat, gamma), _wet_suction(props, sat, pe, h_eo, x_out), Qa,
                           (1.0, 0.0), guard, x_out, zeta_eq)

@@ -11,7 +11,9 @@ outlet). A zone lumped into its neighbour at the same volume, mass and energy (a
 adiabatic rearrangement) changes the pressure slightly, as it would physically (about 10 Pa
 when a 1 % superheated fringe is lumped):
 
-- evaporator floods: zeta_e1 = 1, both walls at the mean wall temperature; unknown h_eo;
+- evaporator floods: the zeta_e1 slot takes the flooded zone's inlet quality, the valve's
+  (h_co - h_f) / h_fg at pe clipped to [0, 1] (the superheated mode's two-phase inlet), both
+  walls at the mean wall temperature; unknown h_eo;
 - evaporator recovers: zeta_e2 = zeta_eq (mass-equivalent length), h_eo kept (the lumped fringe's
   slight superheat); the new zone's wall starts at its balance between the air and the
   refrigerant (``_superheated_wall``: with the two-phase wall's temperature it would get no
@@ -99,7 +101,9 @@ class ResetMaps:
     def _evaporator(self, target: str, source: str, y, u, ds) -> int:
         if target == "flooded":
             wall = y[ZE1] * y[TWE1] + (1 - y[ZE1]) * y[TWE2]
-            y[ZE1], y[TWE1], y[TWE2] = 1.0, wall, wall
+            _, h_f, h_g = self._saturation(y[PE])
+            y[ZE1] = min(max((y[HCO] - h_f) / (h_g - h_f), 0.0), 1.0)
+            y[TWE1], y[TWE2] = wall, wall
             return HEO
         zeta_eq = float(self._internals(source, y, u, ds)[1])
         wall = y[TWE1]

@@ -75,17 +75,18 @@ def switched_signals(params: SwitchedParams) -> PlantSignals:
 
 
 @cache
-def _models(structure: str) -> dict[str, ModeModel]:
-    """Every mode's model for the "vcc-mbm" parameters' ``varying.structure``, the varying
-    parameters in theta."""
+def _models(structure: str, leakage_speed: float | None) -> dict[str, ModeModel]:
+    """Every mode's model for the "vcc-mbm" parameters' ``varying.structure`` and the
+    compressor's ``leakage_speed`` (rpm or None), the varying parameters in theta."""
     params = VccParams.model_validate_json(structure)
-    return {mode: build_mode(params, mode, varying.GRAPH) for mode in MODES}
+    return {mode: build_mode(params, mode, varying.GRAPH, leakage_speed) for mode in MODES}
 
 
 @cache
-def _charges(structure: str) -> dict[str, ca.Function]:
-    """``switched_modes.charge_function`` of every mode of ``_models(structure)``."""
-    return {mode: charge_function(model) for mode, model in _models(structure).items()}
+def _charges(structure: str, leakage_speed: float | None) -> dict[str, ca.Function]:
+    """``switched_modes.charge_function`` of every mode of ``_models``."""
+    return {mode: charge_function(model)
+            for mode, model in _models(structure, leakage_speed).items()}
 
 
 @cache
@@ -97,10 +98,10 @@ def _saturation(fluid: str) -> ca.Function:
 
 
 @cache
-def _compiled(structure: str, mode: str) -> tuple:
+def _compiled(structure: str, leakage_speed: float | None, mode: str) -> tuple:
     params = VccParams.model_validate_json(structure)
     sim = params.simulation
-    model = _models(structure)[mode]
+    model = _models(structure, leakage_speed)[mode]
     nds = SWITCHED_DISTURBANCES + len(model.parameters)  # [d; clutch; sigma; theta]
     fns = exponential_functions(model.residual, model.storage, MASS_ROWS, len(STATES), 0,
                                 len(INPUTS), nds, sample_time=STEP_TIME,
@@ -143,12 +144,12 @@ class VccSwitchedPlant:
         self._base = base
         self.signals = signals
         self._theta = varying.theta(params, varying.GRAPH)
-        models = _models(self._structure)
+        models = _models(self._structure, params.compressor_leakage_speed)
         self.models = {mode: bound_mode(model, self._theta) for mode, model in models.items()}
         self._saturation = _saturation(params.refrigerant)
         self.maps = ResetMaps(models, params.base(),
                               lambda p: [float(v) for v in self._saturation(p)], self._theta,
-                              _charges(self._structure))
+                              _charges(self._structure, params.compressor_leakage_speed))
 
     @property
     def base(self) -> VccPlant:
@@ -191,6 +192,10 @@ class VccSwitchedPlant:
         if mode not in (None, RUNNING):
             raise PlantError(f"trim in mode {mode!r} is not available: vcc-switched trims the "
                              f"running mode {RUNNING!r} (or Nc = 0, the equalized system)")
+        if self.params.compressor_leakage_speed is not None:
+            raise PlantError("vcc-switched with params.compressor_leakage_speed has no running "
+                             "trim (the running trim is vcc-mbm's, whose compressor map has no "
+                             "low-speed leakage): start from the equalized soak (initial Nc = 0)")
         return self._point(self.base.trim(targets, disturbances), RUNNING)
 
     def equalized(self, targets: Mapping[str, float],
@@ -218,15 +223,21 @@ class VccSwitchedPlant:
             if abs(step) < 1e-10 * p:
                 break
         _, h_f, h_g = (float(v) for v in self._saturation(p))
-        x = np.array([1.0, p, h_g, T, T, 0.0, 1.0, p, h_f + 0.3 * (h_g - h_f), T, T, T])
+        x = np.array([0.3, p, h_g, T, T, 0.0, 1.0, p, h_f + 0.3 * (h_g - h_f), T, T, T])
         share = self.params.soak_evaporator_charge
+        storage = self.models[EQUALIZED].storage
+
+        def fed(y):  # the flooded evaporator's inlet quality (slot 0): the condenser's x_co
+            y[0] = (y[8] - h_f) / (h_g - h_f)
+            return y
         if share is None:
-            self._solve_slot(x, 8, lambda y: self.charge(y, EQUALIZED), self.params.charge)
+            self._solve_slot(x, 8, lambda y: self.charge(fed(y), EQUALIZED), self.params.charge)
         else:  # the condenser's mass sets h_co, then the evaporator's its outlet quality
-            storage = self.models[EQUALIZED].storage
-            self._solve_slot(x, 8, lambda y: float(storage(y)[1]),
+            self._solve_slot(x, 8, lambda y: float(storage(fed(y))[1]),
                              (1 - share) * self.params.charge)
-            self._solve_slot(x, 2, lambda y: float(storage(y)[0]), share * self.params.charge)
+            self._solve_slot(x, 2, lambda y: float(storage(fed(y))[0]),
+                             share * self.params.charge)
+        fed(x)
         evaporator_quality = (x[2] - h_f) / (h_g - h_f)
         if not (h_f < x[8] < h_g and 0 < evaporator_quality <= 1 + 1e-12):
             raise PlantError(f"the charge {self.params.charge:g} kg cannot be two-phase in both "
@@ -254,6 +265,10 @@ class VccSwitchedPlant:
         if point.mode not in (None, RUNNING):
             raise PlantError(f"linearize in mode {point.mode!r} is not available: vcc-switched "
                              f"linearizes the running mode {RUNNING!r} only")
+        if self.params.compressor_leakage_speed is not None:
+            raise PlantError("vcc-switched with params.compressor_leakage_speed has no "
+                             "linearization (vcc-mbm's, whose compressor map has no low-speed "
+                             "leakage)")
         return replace(self.base.linearize(point), mode=RUNNING)
 
     def charge(self, state: np.ndarray, mode: str = RUNNING) -> float:
@@ -269,7 +284,7 @@ class VccSwitchedPlant:
     def compiled(self, mode: str) -> tuple:
         """The mode's step compiled once for ``STEP_TIME`` (any sample time runs it
         time-scaled); built on first use, cached on disk and in the process."""
-        return _compiled(self._structure, mode)
+        return _compiled(self._structure, self.params.compressor_leakage_speed, mode)
 
     def simulator(self, sample_time: float) -> SwitchedSimulator:
         if not sample_time > 0:
