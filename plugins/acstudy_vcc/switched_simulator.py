@@ -33,8 +33,16 @@ Valve at a stop: while the compressor is stopped (clutch released or Nc = 0) the
 First law: every integrated piece of the run (a sample, a partial step up to an event) adds the
 trapezoidal integral of the heat from the air and the compressor work (the mode's ``audit`` at
 its two ends); the first-law residual is the change of the stored energy (refrigerant and
-walls) minus those integrals. The integrator and the charge projection leave a small residual
-in fast transients; a reset map that did not keep the energy would leave its jump.
+walls) minus those integrals. A reset map that did not keep the energy would leave its jump.
+
+Error control: a piece's own first-law defect (the change of its stored energy minus its
+integrated flows: the integrator's and the quadrature's local error, in J) is its error
+estimate. A piece is accepted where the defect is within ``DEFECT_TOLERANCE`` of the energy
+that flowed through the cycle in it plus ``DEFECT_FLOOR`` times its duration; otherwise it is
+redone in halved exponential steps, each with its own L, down to 2^-``MAX_HALVINGS`` of the
+sample (the first seconds of a start or a stop, where W_c and Q_c_air change within 0.3 s).
+Summed over a run, the residual is then bounded by DEFECT_TOLERANCE times the throughput plus
+DEFECT_FLOOR times the duration (and the maps' jumps, 1e-13 of the stored energy).
 
 Varying parameters: the compiled functions take d_s = [d; clutch; sigma; theta]; the
 integrators, partial steps and mode runtimes are given theta once (``parameters``) and written
@@ -65,6 +73,8 @@ MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
 STALE_RATE = 0.01             # refresh L when the step's rate exceeds this (simulator's: 0.2)
+DEFECT_TOLERANCE = 2e-7       # a piece's first-law defect, relative to its energy throughput
+DEFECT_FLOOR = 5e-3           # W: ... plus this times its duration (the slow stopped transients)
 
 
 class ModeIntegrator(ExponentialSimulator):
@@ -198,10 +208,11 @@ class ModeRuntime:
 
 def _advance(integrator: ExponentialSimulator, u, ds) -> None:
     """One step; a failed evaluation of the compiled functions (RuntimeError, e.g. a state far
-    outside the property tables) is a failed step like a diverged one (PlantError)."""
+    outside the property tables, or a Jacobian that is not finite) is a failed step like a
+    diverged one (PlantError)."""
     try:
         integrator.advance(u, ds)
-    except RuntimeError as exc:
+    except (RuntimeError, np.linalg.LinAlgError) as exc:  # (a Jacobian that is not finite)
         raise PlantError(f"the step failed: {exc}", state=integrator.state) from exc
 
 
@@ -283,6 +294,8 @@ class SwitchedSimulator:
         nd = len(self._d)
         self._ds_buffer = np.zeros(nd + 2)
         self._eps = MIN_FRACTION * self.sample_time
+        self._shortest = self.sample_time * 2.0 ** (1 - MAX_HALVINGS)  # the shortest chunk, s
+        self._hint = self.sample_time  # s: the first chunk ``_integrable`` tries
         self._sigma = self.sample_time / self._step_time  # of a whole sample
 
     def reset(self, point: OperatingPoint) -> None:
@@ -311,12 +324,17 @@ class SwitchedSimulator:
         applied[1] = self._stopped_opening(float(u[1]))
         return applied
 
-    def _integrated(self, runtime: ModeRuntime, xa, xb, u, d, dt: float) -> None:
-        """Add the trapezoidal integrals of the heat and work flows over x_a -> x_b (dt s)."""
+    def _piece(self, runtime: ModeRuntime, xa, xb, u, d, dt: float) -> tuple[np.ndarray, bool]:
+        """The trapezoidal integrals (J) of Q_e_air, Q_c_air, W_c and the throughput over the
+        piece x_a -> x_b (dt s), and whether its first-law defect is within the error control's
+        tolerance (module docstring)."""
         ds = self._ds(d, 1.0)
-        fa, fb = runtime.audit(xa, u, ds)[2:], runtime.audit(xb, u, ds)[2:]
-        self._flows[:3] += 0.5 * dt * (fa + fb)
-        self._flows[3] += 0.5 * dt * float(np.abs(fa).sum() + np.abs(fb).sum())
+        a, b = runtime.audit(xa, u, ds), runtime.audit(xb, u, ds)
+        flows = np.empty(4)
+        flows[:3] = 0.5 * dt * (a[2:] + b[2:])
+        flows[3] = 0.5 * dt * float(np.abs(a[2:]).sum() + np.abs(b[2:]).sum())
+        defect = float(b[0] + b[1] - a[0] - a[1] - flows[:3].sum())
+        return flows, abs(defect) <= DEFECT_TOLERANCE * flows[3] + DEFECT_FLOOR * dt
 
     def _ds(self, d, sigma: float) -> np.ndarray:
         """[d; clutch; sigma] (a reused buffer: the compiled functions copy their inputs)."""
@@ -357,7 +375,7 @@ class SwitchedSimulator:
         ``fallback`` PlantError at once)."""
         try:
             y = runtime.partial.step(x, u, self._ds(d, 1.0), tau, self._charge)
-        except RuntimeError:
+        except (RuntimeError, np.linalg.LinAlgError):
             y = None
         if y is not None:
             return y
@@ -430,28 +448,41 @@ class SwitchedSimulator:
                 g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
                                   else g, self.time + 0.5 * self.sample_time)
                 if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
-                    self._integrated(runtime, x0, x1, u, d, self.sample_time)
-                    self._x = x1
-                    self.time += self.sample_time
-                    return
-                first = (x1, np.array(g1))
+                    flows, accurate = self._piece(runtime, x0, x1, u, d, self.sample_time)
+                    if accurate:
+                        self._flows += flows
+                        self._x = x1
+                        self.time += self.sample_time
+                        return
+                else:
+                    first = (x1, np.array(g1))
             except PlantError:
                 pass
         self._x = self._located(x0.copy(), given, d, first)
         self.time += self.sample_time
 
     def _integrable(self, runtime: ModeRuntime, x, u, d, left: float):
-        """(chunk, x(chunk)): the longest of left, left/2, left/4, ... the mode's exponential
-        step takes from x (a fast transient right after a switch may need a shorter step; the
-        rest of the sample follows in further chunks, each with its own L: more accurate than
-        the SDIRK3 fallback over the whole chunk, which only the shortest chunk uses)."""
-        chunk = left
+        """(chunk, x(chunk), its flows): the longest of left, left/2, left/4, ... that the mode's
+        exponential step takes from x within the error control's tolerance (a fast transient
+        right after a switch needs shorter steps; the rest of the sample follows in further
+        chunks, each with its own L: more accurate than the SDIRK3 fallback over the whole
+        chunk, which only the shortest chunk uses, accepted whatever its defect). The first try
+        is at most twice the last accepted chunk of the sample."""
+        chunk = min(left, self._hint)
         for k in range(MAX_HALVINGS):
+            last = k == MAX_HALVINGS - 1 or chunk <= self._shortest
             try:  # exponential steps first (accurate), the fallbacks in the shortest only
-                return chunk, self._partial(runtime, x, u, d, chunk,
-                                            fallback=k == MAX_HALVINGS - 1)
+                end = self._partial(runtime, x, u, d, chunk, fallback=last)
             except PlantError:
+                if last:
+                    break
                 chunk /= 2
+                continue
+            flows, accurate = self._piece(runtime, x, end, u, d, chunk)
+            if accurate or last:
+                self._hint = 2 * chunk
+                return chunk, end, flows
+            chunk /= 2
         raise PlantError(f"integration failed at t = {self.time:g} s in mode {runtime.name!r} "
                          f"even with steps of {chunk:.3g} s (Newton did not converge)",
                          time=self.time, state=np.array(x, float))
@@ -486,6 +517,7 @@ class SwitchedSimulator:
         crossing and the dwell's end, inside the sample. ``given_inputs``: as commanded (the
         valve follows ``valve_at_stop`` from a clutch release inside the sample on)."""
         left, elapsed = self.sample_time, 0.0
+        self._hint = self.sample_time
         while left > MIN_FRACTION * self.sample_time:
             runtime = self._runtime(self.mode)
             u = self._applied(given_inputs)
@@ -500,21 +532,25 @@ class SwitchedSimulator:
                 if given is not None and limit == left:
                     chunk, (end, end_guards) = left, given
                 else:
-                    chunk, end = self._integrable(runtime, x, u, d, limit)
+                    chunk, end, flows = self._integrable(runtime, x, u, d, limit)
                     end_guards = self._guards(runtime, end, u, d, now + 0.5 * chunk)
-                if end_guards.max() <= 0:
-                    self._integrated(runtime, x, end, u, d, chunk)
-                    x, left, elapsed = end, left - chunk, elapsed + chunk
-                    continue
+                    if end_guards.max() <= 0:
+                        self._flows += flows
+                        x, left, elapsed = end, left - chunk, elapsed + chunk
+                        continue
                 try:
                     tau, x_tau = self._crossing(runtime, x, end, u, d, chunk, g, end_guards,
                                                 now + 0.5 * chunk)
+                    flows, accurate = self._piece(runtime, x, x_tau, u, d, tau)
+                    approach = not accurate and tau > self._shortest
                 except PlantError:  # no step reaches the crossing: advance half the chunk
-                    half, end = self._integrable(runtime, x, u, d, chunk / 2)
-                    self._integrated(runtime, x, end, u, d, half)
+                    tau, approach = chunk, True
+                if approach:  # (or towards the crossing in accurate pieces, then locate again)
+                    half, end, flows = self._integrable(runtime, x, u, d, tau / 2)
+                    self._flows += flows
                     x, left, elapsed = end, left - half, elapsed + half
                     continue
-                self._integrated(runtime, x, x_tau, u, d, tau)
+                self._flows += flows
                 x = x_tau
                 end_guards = self._guards(runtime, x, u, d, now + 0.5 * tau)
             self._last_switch = float(now + tau)
