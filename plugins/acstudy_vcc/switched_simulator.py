@@ -22,7 +22,10 @@ across the boundary (a hard compressor start boils the evaporator up to its outl
 flooded outlet dries), hysteresis alone would switch back and forth at once; the reappearing
 guard is therefore masked from the switch time to DWELL after it. A sample in which a dwell ends
 is split there, so a switch the dwell held back happens at the later of the guard's crossing and
-the dwell's end, inside the sample.
+the dwell's end, inside the sample. A flooded evaporator is held only while its mass-equivalent
+superheated length stays below ``DWELL_RELEASE``: in the hard starts the pressure falls by tens
+of bar/s and, held for 0.2 s, the flooded zone dried to an outlet quality of 1.9 (its
+superheated fringe 77 % of the evaporator) and the recovered cycle failed.
 
 Thermostat (optional): the clutch releases when the evaporator air outlet temperature falls
 through ``off_below`` and engages when it rises through ``on_above`` (K).
@@ -72,6 +75,7 @@ MIN_FRACTION = 1e-9           # shortest partial step, relative to the sample ti
 MAX_HALVINGS = 12             # of a partial step that does not converge
 THERMOSTAT = 4                # index of the thermostat guard (after switched_modes.GUARDS)
 DWELL = 0.2                   # s: a vanished zone may not reappear sooner (no chattering)
+DWELL_RELEASE = 0.1           # ... unless the flooded evaporator's zeta_eq exceeds this, -
 STALE_RATE = 0.01             # refresh L when the step's rate exceeds this (simulator's: 0.2)
 DEFECT_TOLERANCE = 2e-7       # a piece's first-law defect, relative to its energy throughput
 DEFECT_FLOOR = 5e-3           # W: ... plus this times its duration (the slow stopped transients)
@@ -350,11 +354,14 @@ class SwitchedSimulator:
                 if start + self._eps < self._vanished[i] + DWELL < end - self._eps]
         return min(ends) if ends else None
 
-    def _masked(self, g: list[float], t: float) -> list[float]:
-        """``ModeRuntime.guard`` values g at time t with the reappearing zones masked during
-        their dwell and the thermostat's guard (-1 without a thermostat), in place."""
+    def _masked(self, g: list[float], t: float, runtime: ModeRuntime, x, u, d) -> list[float]:
+        """``ModeRuntime.guard`` values g at state x, time t with the reappearing zones masked
+        during their dwell (the flooded evaporator's only while its mass-equivalent superheated
+        length is below ``DWELL_RELEASE``) and the thermostat's guard (-1 without a
+        thermostat), in place."""
         for i in _ABSENT[self.mode]:
-            if t < self._vanished[i] + DWELL - self._eps:
+            if t < self._vanished[i] + DWELL - self._eps and not (
+                    i == 0 and runtime.internals(x, u, self._ds(d, 1.0))[1] > DWELL_RELEASE):
                 g[i] = -1.0
         if self._thermostat is None:
             g[THERMOSTAT] = -1.0
@@ -366,7 +373,8 @@ class SwitchedSimulator:
 
     def _guards(self, runtime: ModeRuntime, x, u, d, t: float) -> np.ndarray:
         """The mode's guards at x at time t (``_masked``)."""
-        return np.array(self._masked(runtime.guard(x, u, self._ds(d, 1.0)).tolist(), t))
+        return np.array(self._masked(runtime.guard(x, u, self._ds(d, 1.0)).tolist(), t,
+                                     runtime, x, u, d))
 
     def _partial(self, runtime: ModeRuntime, x, u, d, tau: float,
                  fallback: bool = True) -> np.ndarray:
@@ -446,7 +454,7 @@ class SwitchedSimulator:
                 x1 = main.state
                 g = main.guards()
                 g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
-                                  else g, self.time + 0.5 * self.sample_time)
+                                  else g, self.time + 0.5 * self.sample_time, runtime, x1, u, d)
                 if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
                     flows, accurate = self._piece(runtime, x0, x1, u, d, self.sample_time)
                     if accurate:
