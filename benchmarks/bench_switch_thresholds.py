@@ -5,7 +5,8 @@ The scenario is ``studies/startup-shutdown.toml`` shortened: soaked at 30 C (bot
 the clutch engages at 0 s (1500 rpm, valve 45 %), releases at 120 s, engages again at 300 s; 420
 s at 0.1 s samples. Each variant scales one threshold by 2 or 0.5 (the hysteresis lengths
 ``ZETA_OFF``/``ZETA_ON`` 0.01/0.03 together, the superheated zone's ``DESUPERHEAT_ON`` 300 W, the
-``DWELL`` 0.2 s) in its own process. The guards are compiled into the mode libraries, so the
+``DWELL`` 0.2 s and its ``DWELL_RELEASE`` 0.1, the flooded inlet's ``INLET_SHARE`` 0.003) in its
+own process. The guards are compiled into the mode libraries, so the
 variants that scale a guard's threshold run uncompiled (CasADi's virtual machine: the same
 values, a few minutes each) rather than compile ten libraries each. Outcomes:
 
@@ -35,6 +36,10 @@ VARIANTS = {
     "desuperheat x0.5": {"DESUPERHEAT_ON": 0.5},
     "dwell x2": {"DWELL": 2.0},
     "dwell x0.5": {"DWELL": 0.5},
+    "dwell release x2": {"DWELL_RELEASE": 2.0},
+    "dwell release x0.5": {"DWELL_RELEASE": 0.5},
+    "inlet share x2": {"INLET_SHARE": 2.0},
+    "inlet share x0.5": {"INLET_SHARE": 0.5},
 }
 ON, OFF, AGAIN, END = 0.0, 120.0, 300.0, 420.0
 FLAG = 0.10
@@ -55,7 +60,8 @@ def outcomes(factors: dict[str, float]) -> dict[str, float]:
     from acstudy_vcc.switched_modes import split
     from acstudy_vcc.switched_parameters import SwitchedParams
     from acstudy_vcc.switched_plant import make_switched
-    compiled = set(factors) <= {"DWELL"}  # the other thresholds are in the compiled guards
+    # the other thresholds are in the compiled guards and rates
+    compiled = set(factors) <= {"DWELL", "DWELL_RELEASE"}
     plant = make_switched(SwitchedParams(simulation={"compile": compiled}))
     soak = plant.trim({"Nc": 0.0, "alpha": 45.0}, {"T_ea_in": 303.15, "T_ca_in": 303.15})
     sim = plant.simulator(0.1)

@@ -66,10 +66,9 @@ def test_startup_shutdown(tmp_path):
     for name in ("output/pe", "output/pc", "output/SH"):
         at = (trace.loc[trace["time"].sub(t).abs().idxmin(), name] for t in (299.9, 999.9))
         assert next(at) == pytest.approx(next(at), rel=1e-6)
-    # the first law: the integrator's error in the starts' first second (measured 1.5e-5 and
-    # 1.6e-5 of the 6.8 MJ throughput; the issue's 1e-6 is not reached at 0.1 s samples)
+    # the first law within 1e-6 of the energy that flowed (the simulator's error control)
     end, worst = first_law(trace)
-    assert end < 3e-5 and worst < 3e-5
+    assert end < 1e-6 and worst < 1e-6
 
 
 def test_startup_shutdown_with_the_valve_closed_at_the_stop(tmp_path):
@@ -91,8 +90,8 @@ def test_startup_shutdown_with_the_valve_closed_at_the_stop(tmp_path):
     for name in ("output/pe", "output/pc", "output/SH"):
         at = (trace.loc[trace["time"].sub(t).abs().idxmin(), name] for t in (299.9, 999.9))
         assert next(at) == pytest.approx(next(at), rel=1e-6)
-    end, worst = first_law(trace)  # measured 2.9e-5 and 4.5e-5
-    assert end < 6e-5 and worst < 6e-5
+    end, worst = first_law(trace)
+    assert end < 1e-6 and worst < 1e-6
 
 
 def test_sc03_clutch_cycling(tmp_path):
@@ -108,8 +107,8 @@ def test_sc03_clutch_cycling(tmp_path):
     # holds at every sample, to the lag of the wall)
     T = trace["internal/plant.T_ea_out"].to_numpy()
     assert T[clutch == 1.0].min() > 274.15 - 0.05 and T[clutch == 0.0].max() < 281.15 + 0.05
-    end, worst = first_law(trace)  # measured 1.4e-6 and 2.1e-5 of the 5.9 MJ throughput
-    assert end < 1e-5 and worst < 3e-5
+    end, worst = first_law(trace)
+    assert end < 1e-6 and worst < 1e-6
 
 
 def test_condenser_zones(tmp_path):
@@ -159,5 +158,5 @@ def test_evaporator_flooding(tmp_path):
     assert np.abs(trace["output/SH"].to_numpy()[wet]).max() < 1e-9
     end = trace.iloc[-1]  # recovered: every zone back, superheated again
     assert end["internal/plant.condenser_mode"] == SUBCOOLED and end["output/SH"] > 1.0
-    end, worst = first_law(trace)  # measured 3.6e-7 and 5.5e-7 of the 3.7 MJ throughput
+    end, worst = first_law(trace)
     assert end < 1e-6 and worst < 1e-6

@@ -83,6 +83,12 @@ def test_floods_and_recovers_both_ways(flooding):
     assert y[-1, SH] > 1.0 and 1 - states[-1, 0] > ZETA_ON
 
 
+def wall(x, mode):
+    """sum zeta_k Tw_k of the evaporator (K): the flooded zone's wall alone (its zeta_e1 slot
+    holds the inlet quality)."""
+    return x[3] if mode == FL_SC else x[0] * x[3] + (1 - x[0]) * x[4]
+
+
 def test_reset_maps_keep_charge_energy_and_wall_energy(plant, flooding):
     states, _, _, modes, sim = flooding
     k_sh = modes.index(FL_SC) - 1          # last superheated sample before flooding
@@ -95,8 +101,7 @@ def test_reset_maps_keep_charge_energy_and_wall_energy(plant, flooding):
         assert abs(u_after - u_before) < 1e-12 * abs(u_before)  # the refrigerant's energy
         assert np.array_equal(y[5:], x[5:])  # the condenser; pe moves by a few Pa at most
         assert abs(y[1] - x[1]) < 100.0
-        wall = (lambda s: s[0] * s[3] + (1 - s[0]) * s[4])
-        assert wall(y) == pytest.approx(wall(x), rel=1e-12)
+        assert wall(y, target) == pytest.approx(wall(x, source), rel=1e-12)
 
 
 def test_hysteresis_leaves_the_new_mode_inside_its_region(plant, flooding):

@@ -45,8 +45,8 @@ def test_every_modes_rates_conserve_energy(plant, mode):
     balance = ca.Function("balance", [x, u, ds], [ca.jtimes(a[0] + a[1], x, ca.solve(E, F)),
                                                   a[2] + a[3] + a[4], ca.sum1(ca.fabs(a[2:]))])
     state = point.state.copy()
-    if split(mode)[0] == "flooded":  # a wet outlet, the superheated zone frozen out
-        state[0], state[2] = 1.0, state[2] - 40e3
+    if split(mode)[0] == "flooded":  # a wet outlet (slot 0: the zone's inlet quality)
+        state[0], state[2] = 0.3, state[2] - 40e3
     for inputs in (point.inputs, np.array([0.0, point.inputs[1]])):
         rate, flows, scale = (float(v) for v in balance(state, inputs,
                                                         np.r_[point.disturbances, 1.0, 1.0]))
@@ -100,9 +100,9 @@ def test_reset_maps_keep_the_energy_and_a_charge_only_map_fails(plant):
     assert max(jumps) < 1e-9, jumps
     for a, b, x, y in applied:  # and the charge
         assert plant.charge(y, b) == pytest.approx(plant.charge(x, a), rel=1e-12)
-    # the run's residual: the integrator's error alone, in the stop's first second (measured
-    # 2.0 J, 3.5e-5 of the 57 kJ throughput; a map keeping only the charge leaves kJ)
-    assert abs(internals[RESIDUAL]) < 5e-5 * internals[THROUGHPUT]
+    # the run's residual: the integrator's error alone, held by the error control within 1e-6
+    # of the throughput (a map keeping only the charge leaves kJ)
+    assert abs(internals[RESIDUAL]) < 1e-6 * internals[THROUGHPUT]
 
     broken = ChargeOnlyMaps(plant.maps._models, plant.params.base(), plant.maps._saturation,
                             plant.maps._theta, plant.maps._charge)
@@ -110,4 +110,4 @@ def test_reset_maps_keep_the_energy_and_a_charge_only_map_fails(plant):
     jumps = [map_energy_jump(plant, a, b, x, y, start.disturbances) for a, b, x, y in applied]
     assert max(jumps) > 1e-9, jumps  # the check catches a map that keeps only the charge
     assert all(y[PC] == x[PC] for _, _, x, y in applied)
-    assert abs(internals[RESIDUAL]) > 5e-5 * internals[THROUGHPUT]
+    assert abs(internals[RESIDUAL]) > 1e-6 * internals[THROUGHPUT]

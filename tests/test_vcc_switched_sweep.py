@@ -67,17 +67,8 @@ def test_clutch_release_at_low_charge_and_hot_condenser_air():
     check(0.10, 323.15, run=60.0, stop=40.0, restart=60.0)
 
 
-OVERFILLED = pytest.mark.xfail(strict=True, reason=(
-    "the 2 min stop at 50 C condenser air drives the charge into the 30 C evaporator; the "
-    "flooded mode's inlet quality follows the drained condenser's vapour outlet (x_co 1.12), "
-    "so its outlet quality falls to -0.03 and the restarted compressor would draw liquid "
-    "(98 kg/s): the flooded evaporator needs an inlet enthalpy of its own"))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("T_ca", [298.15, 310.65, 323.15])
 @pytest.mark.parametrize("charge", [0.10, 0.13, 0.16])
-def test_clutch_release_and_restart_over_charge_and_condenser_air(charge, T_ca, request):
-    if (charge, T_ca) == (0.16, 323.15):
-        request.applymarker(OVERFILLED)
+def test_clutch_release_and_restart_over_charge_and_condenser_air(charge, T_ca):
     check(charge, T_ca, run=150.0, stop=120.0, restart=150.0)
