@@ -192,26 +192,23 @@ def test_thermostat_cycles_the_clutch_with_hysteresis(plant):
     assert np.abs(y[:, CHARGE] / start["charge"] - 1).max() < 1e-9
 
 
-def test_a_short_clutch_release_loses_and_regains_the_superheated_zone_inside_samples(plant):
+def test_a_short_clutch_release_loses_and_regains_the_superheated_zone(plant):
     """A 0.2 s clutch release: the condenser loses its superheated zone at the release instant
-    (its inflow stops); after the restart at 1.2 s it returns when the desuperheating load rises
-    through 300 W, no sooner than DWELL after it vanished, inside a sample (not at a sample
-    start), at a time that converges as the sample time shrinks."""
+    (its inflow stops) and the evaporator floods; at the restart (1.2 s, DWELL after the loss)
+    the flooded evaporator's suction (outlet quality about 0.94, its inlet quality its own
+    state) compresses to a superheated discharge at once, so the zone returns at the restart
+    instant, whatever the sample time, and the evaporator is still flooded then."""
     start = plant.trim({"pe": 2.0e5, "SH": 5.0})
-    held = []
     for h in (0.05, 0.025):
         *_, sim = run(plant, start, clutch_schedule(start, [(0.0, start.inputs[0]),
                                                             (1.0 - 1e-9, 0.0),
                                                             (1.2 - 1e-9, start.inputs[0])]),
                       1.6, sample_time=h)
-        switches = [(t, split(a)[1], split(b)[1]) for t, a, b in sim.events]
-        lost = [t for t, a, b in switches if HAS_SUPERHEATED[a] and not HAS_SUPERHEATED[b]]
-        back = [t for t, a, b in switches if HAS_SUPERHEATED[b] and not HAS_SUPERHEATED[a]]
+        switches = [(t, split(a), split(b)) for t, a, b in sim.events]
+        lost = [t for t, a, b in switches if HAS_SUPERHEATED[a[1]] and not HAS_SUPERHEATED[b[1]]]
+        back = [(t, b[0]) for t, a, b in switches
+                if HAS_SUPERHEATED[b[1]] and not HAS_SUPERHEATED[a[1]]]
         assert lost and back, switches
         assert lost[0] == pytest.approx(1.0, abs=1e-6), switches
-        assert back[0] >= lost[0] + DWELL and back[0] > 1.2, switches
-        phase = back[0] / h - np.floor(back[0] / h)
-        assert 1e-3 < phase < 1 - 1e-3, (h, back[0])  # inside a sample, not on the grid
-        held.append(back[0])
-    # measured 1.4921 s at h = 0.05 s; on the sample grid they would differ by up to 0.025 s
-    assert abs(held[0] - held[1]) < 2e-3, held
+        assert back[0][0] >= lost[0] + DWELL - 1e-9, switches
+        assert back[0] == (pytest.approx(1.2, abs=1e-9), "flooded"), switches
