@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from types import MappingProxyType
 
 import cvxpy as cp
 import numpy as np
@@ -263,11 +264,11 @@ class Problem:
         return max((k.violation() for k in self.constraints), default=0.0)
 
 
-_CLARABEL_STATUS = {"Solved": cp.OPTIMAL, "AlmostSolved": cp.OPTIMAL_INACCURATE,
-                    "PrimalInfeasible": cp.INFEASIBLE,
-                    "AlmostPrimalInfeasible": cp.INFEASIBLE_INACCURATE,
-                    "DualInfeasible": cp.UNBOUNDED, "AlmostDualInfeasible": cp.UNBOUNDED_INACCURATE,
-                    "MaxIterations": cp.USER_LIMIT, "MaxTime": cp.USER_LIMIT}
+_CLARABEL_STATUS = MappingProxyType({
+    "Solved": cp.OPTIMAL, "AlmostSolved": cp.OPTIMAL_INACCURATE,
+    "PrimalInfeasible": cp.INFEASIBLE, "AlmostPrimalInfeasible": cp.INFEASIBLE_INACCURATE,
+    "DualInfeasible": cp.UNBOUNDED, "AlmostDualInfeasible": cp.UNBOUNDED_INACCURATE,
+    "MaxIterations": cp.USER_LIMIT, "MaxTime": cp.USER_LIMIT})
 
 
 def _clarabel(c, A, b, nonneg, psd, options):
