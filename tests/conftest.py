@@ -57,6 +57,19 @@ def study_file(tmp_path):
     return write_study(tmp_path / "small.toml", small_study())
 
 
+#: test files started first (longest first: the switched plant's mode libraries compile in the
+#: sweep, the fault and runner tests run whole studies); with pytest-xdist's file-by-file
+#: distribution they no longer end the run on one worker while the other is idle
+FIRST = ("test_vcc_switched_sweep.py", "test_faults.py", "test_runner.py", "test_tutorial.py",
+         "test_hinf_lpv.py", "test_vcc_simulation.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: index for index, name in enumerate(FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(FIRST)))  # stable: files keep
+    # their tests' order, the other files pytest's
+
+
 @pytest.fixture(autouse=True, scope="session")
 def session_design_cache(tmp_path_factory):
     """The shared design cache of this test session: a temporary folder, one for all the
