@@ -20,6 +20,11 @@ shifted by one sample (``shifted``):
 
 from __future__ import annotations
 
+import ctypes
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -85,6 +90,25 @@ class Outcome:
     success: bool
 
 
+@contextmanager
+def _no_c_stdout() -> Iterator[None]:
+    """The C library's standard output discarded inside (qpOASES prints its licence banner there
+    whenever a solver is made, into a study's progress output)."""
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            try:
+                yield
+            finally:
+                libc.fflush(None)  # what was buffered goes to /dev/null too
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class RtiSolver:
     """One Gauss-Newton QP per call (module docstring), on ``qp_solver``'s conic."""
 
@@ -108,7 +132,8 @@ class RtiSolver:
 
     def reset(self) -> None:
         """A fresh QP solver (qpOASES hot-starts from its last active set)."""
-        self.solver = ca.conic("nmpc_qp", *self._conic)
+        with _no_c_stdout():
+            self.solver = ca.conic("nmpc_qp", *self._conic)
 
     def step(self, guess: Plan, x0, u_prev, references, d_hat) -> Outcome:
         """The plan after one QP from ``guess`` (its first node replaced by x0). references:
