@@ -73,6 +73,7 @@ from acstudy.synthesis.descriptor_analysis import (RANK_TOL, Admissibility, Clos
                                                    equilibrate, neg, rank, slow_subsystem,
                                                    solve, sym, verify_closed_loop)
 from acstudy.synthesis.lmi import InfeasibleError, SolverError
+from acstudy.synthesis.plant import Partition
 
 __all__ = ["Admissibility", "ClosedLoopCheck", "DescriptorPlant", "DescriptorResult",
            "StateFeedbackResult", "admissibility", "brl_gamma", "closed_loop", "equilibrate",
@@ -105,12 +106,10 @@ class DescriptorPlant:
                         ncon: int) -> DescriptorPlant:
         """E with the (A, B, C, D) of ``P`` (last ``nmeas`` outputs measured, last ``ncon``
         inputs controlled; D22 must be zero)."""
-        A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
-        nw, nz = B.shape[1] - ncon, C.shape[0] - nmeas
-        if np.any(D[nz:, nw:]):
+        p = Partition.from_statespace(P, nmeas, ncon)  # its checks and split
+        if np.any(p.D22):
             raise ValueError("descriptor synthesis needs D22 = 0 (no feedthrough u -> y)")
-        return cls(np.asarray(E, dtype=float), A, B[:, :nw], B[:, nw:], C[:nz], C[nz:],
-                   D[:nz, :nw], D[:nz, nw:], D[nz:, :nw])
+        return cls(np.asarray(E, dtype=float), p.A, p.B1, p.B2, p.C1, p.C2, p.D11, p.D12, p.D21)
 
     @property
     def n(self) -> int:
