@@ -66,10 +66,15 @@ def _label(signal: str, unit: DisplayUnit | None) -> str:
         else signal
 
 
+VARIANT_STYLES = ("-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
+
+
 def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str,
                unit: DisplayUnit) -> None:
-    """Every run's ``column`` on ``ax``, coloured by controller, failures marked with x; one
-    legend entry per controller."""
+    """Every run's ``column`` on ``ax``, coloured by controller (traces of several variants:
+    one line style per variant), failures marked with x; one legend entry per controller (and
+    variant)."""
+    variants = list(dict.fromkeys(trace.variant for trace in traces))
     seen: set[str] = set()
     for trace in traces:
         if column not in trace.columns:
@@ -77,11 +82,13 @@ def _plot_runs(ax: Axes, manifest: dict, traces: list[Trace], column: str,
         controller = trace.run["controller"]
         color = rgb(controller_color(manifest, controller))
         values = unit(trace.columns[column])
-        label = None if controller in seen else controller
-        seen.add(controller)
-        ax.plot(trace.time, values, color=color, lw=1.3, label=label)
+        name = controller if len(variants) < 2 else f"{controller} ({trace.variant})"
+        style = VARIANT_STYLES[variants.index(trace.variant) % len(VARIANT_STYLES)]
+        ax.plot(trace.time, values, color=color, lw=1.3, ls=style,
+                label=None if name in seen else name)
+        seen.add(name)
         if trace.run["status"] == "failed" and len(trace.time):
-            failed = f"{controller} failed"
+            failed = f"{name} failed"
             ax.plot(trace.time[-1], values[-1], "x", color=color, ms=8, mew=2,
                     label=None if failed in seen else failed)
             seen.add(failed)

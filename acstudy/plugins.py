@@ -48,7 +48,7 @@ DECLARATION_GROUPS = MappingProxyType({kind: f"{GROUP}.{kind}s" for kind in KIND
 
 #: core modules that register built-in components
 CORE_PLUGINS = ("acstudy.signals", "acstudy.metrics", "acstudy.metrics_wear",
-                "acstudy.metrics_startup")
+                "acstudy.metrics_startup", "acstudy.metrics_stop")
 
 
 def _resolve(reference: Any) -> Any:

@@ -5,6 +5,7 @@ variants table, manifest and the resolved declaration."""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +65,9 @@ def failed_record(ws: Workspace, spec: RunSpec, reason: str, out_dir: Path) -> d
 
 def variants_table(ws: Workspace) -> pd.DataFrame:
     """One row per variant the study runs: name, kind, and one column per varied quantity
-    (``plant.NAME``, ``disturbances.NAME``, ``bias.NAME``; NaN where a variant keeps it)."""
+    (``plant.NAME``, ``disturbances.NAME``, ``bias.NAME``; NaN where a variant keeps it), and
+    one text column ``plant_params.KEY`` per plant param a variant sets (JSON; None where
+    a variant keeps the study's)."""
     names = list(dict.fromkeys(spec.variant for spec in ws.study.runs))
     rows = []
     for name in names:
@@ -72,6 +75,8 @@ def variants_table(ws: Workspace) -> pd.DataFrame:
         row: dict[str, Any] = {"variant": name, "kind": variant.kind}
         for group in GROUPS:
             row.update({f"{group}.{k}": v for k, v in getattr(variant, group).items()})
+        row.update({f"plant_params.{k}": json.dumps(v)
+                    for k, v in variant.plant_params.items()})
         rows.append(row)
     return pd.DataFrame(rows)
 

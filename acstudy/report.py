@@ -38,7 +38,8 @@ from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
 from acstudy.report_energy import energy_section
 from acstudy.report_pareto import pareto_section
-from acstudy.report_tables import compute_section, number, verdict_section
+from acstudy.report_tables import (MAX_COMPARED_VARIANTS, compute_section, number,
+                                   variant_comparison, verdict_section)
 from acstudy.report_tuning import tuning_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
@@ -277,10 +278,14 @@ def _scenario_section(
         every = metrics
         main = main_variant(manifest)
         spread = _variant_tables(manifest, metrics, variants, declaration)
-        out += [f"Metrics and figures of variant `{main}`"
-                + ("; every variant under Variants." if spread else "."), ""]
+        every_trace = len(variants) <= MAX_COMPARED_VARIANTS
+        out += [f"Metrics {'' if every_trace else 'and figures '}of variant `{main}`"
+                + ("; every variant under Variants" if spread else "")
+                + ("; the figures draw every variant, a line style each." if every_trace
+                   else "."), ""]
         metrics = metrics[metrics["variant"] == main]
-        traces = [trace for trace in traces if trace.variant == main]
+        if not every_trace:
+            traces = [trace for trace in traces if trace.variant == main]
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += design_table(runs)
     out += spread
@@ -298,7 +303,7 @@ def _variant_label(manifest: dict, variant: str) -> str:
     spec = (manifest.get("variants") or {}).get(variant) or {}
     varied = [f"{group}.{name} {value:.4g}" if isinstance(value, (int, float)) else
               f"{group}.{name} {value}"
-              for group in ("plant", "disturbances", "bias")
+              for group in ("plant", "disturbances", "bias", "plant_params")
               for name, value in (spec.get(group) or {}).items()]
     return f"`{variant}` ({', '.join(varied)})" if varied else f"`{variant}`"
 
@@ -313,9 +318,7 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
     controllers += [c for c in dict.fromkeys(metrics["controller"]) if c not in controllers]
     out = ["", "### Variants", ""]
     overall = metrics[metrics["metric"] == OVERALL_INDEX]
-    if overall.empty:
-        out += ["No baseline controller: no overall index J per variant.", ""]
-    else:
+    if not overall.empty:
         means = overall.groupby(["variant", "controller"])["relative"].agg(_mean)
         rows = [[_variant_label(manifest, v), *[number(means.get((v, c), math.nan), ".3f")
                                                  for c in controllers]]
@@ -341,10 +344,16 @@ def _variant_tables(manifest: dict, metrics: pd.DataFrame, variants: list[str],
             row.append(f"{number(values.median(), spec)} / "
                        f"{number(values.max(skipna=False), spec)}" if len(values) else "—")
         rows.append(row)
-    out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
-            "(largest):", "",
-            markdown_table(["metric", *controllers], rows, ["l", *["r"] * len(controllers)])]
-    return out
+    if rows:
+        out += [f"Spread over the {len(variants)} variants and the seeds, median / worst "
+                "(largest):", "",
+                markdown_table(["metric", *controllers], rows,
+                               ["l", *["r"] * len(controllers)])]
+    else:
+        out += [f"No overall index {OVERALL_INDEX} (no baseline, or none of the index's "
+                "metrics): no spread over the variants."]
+    return out + variant_comparison(manifest, metrics, variants,
+                                    lambda v: _variant_label(manifest, v))
 
 
 def build_report(result_dir: Path) -> Path:

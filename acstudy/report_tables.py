@@ -173,3 +173,32 @@ def compute_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame) -> 
             markdown_table(["controller", "runs", "controller [s/run]", "plant [s/run]",
                             "time ratio", "largest time ratio"], rows,
                            ["l", "r", "r", "r", "r", "r"])]
+
+
+MAX_COMPARED_VARIANTS = 6  # up to this many variants, every metric is given per variant
+
+
+def variant_comparison(manifest: dict, metrics: pd.DataFrame, variants: list[str],
+                       label) -> list[str]:
+    """Per controller, every metric of the scenario (``metrics``) per variant, the mean over
+    seeds, for a study on at most ``MAX_COMPARED_VARIANTS`` plants ([] beyond); ``label``
+    names a variant with what it changes."""
+    if not 1 < len(variants) <= MAX_COMPARED_VARIANTS or metrics.empty:
+        return []
+    values = metrics[metrics["metric"] != OVERALL_INDEX]
+    means = values.groupby(["controller", "metric", "signal", "variant"], sort=False)[
+        "value"].agg(lambda v: float(np.mean(v.astype(float))))
+    units = values.groupby(["metric", "signal"], sort=False)["unit"].first()
+    out = []
+    for controller in controller_order(manifest, values):
+        if controller not in set(values["controller"]):
+            continue
+        keys = list(dict.fromkeys(zip(*[values.loc[values["controller"] == controller, c]
+                                        for c in ("metric", "signal")])))
+        rows = [[" ".join(filter(None, (m, s))) + (f" [{units[m, s]}]" if units[m, s] else ""),
+                 *[number(means.get((controller, m, s, v), math.nan)) for v in variants]]
+                for m, s in keys]
+        out += ["", f"Every metric of `{controller}` per variant (mean over seeds):", "",
+                markdown_table(["metric", *[label(v) for v in variants]], rows,
+                               ["l", *["r"] * len(variants)])]
+    return out

@@ -115,7 +115,8 @@ def most_influential(values: pd.DataFrame, variants: pd.DataFrame) -> pd.DataFra
     """Per controller and scenario, the varied quantity whose Spearman rank correlation with
     the plants' index is largest in magnitude (columns ``plant.*``, ``disturbances.*``,
     ``bias.*`` of variants.parquet; variants that keep a quantity nominal are left out)."""
-    quantities = [c for c in variants.columns if c not in ("variant", "kind")]
+    quantities = [c for c in variants.columns if c not in ("variant", "kind")
+                  and pd.api.types.is_numeric_dtype(variants[c])]
     plants = per_plant(values).merge(variants, on="variant", how="left")
     rows = []
     for (controller, scenario), group in plants.groupby(["controller", "scenario"], sort=False):

@@ -59,9 +59,11 @@ def _j_values(manifest: dict, metrics: pd.DataFrame, scenario: str) -> pd.DataFr
 def robustness_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
                        declaration: dict) -> list[str]:
     """Markdown lines of the section (figures written under ``figures/``); [] for a study on
-    one plant or without a baseline (no J)."""
+    one plant, of one controller (nothing to rank) or without a baseline (no J)."""
     variants = list(dict.fromkeys(r.get("variant", "nominal") for r in manifest["runs"]))
-    if len(variants) < 2 or metrics[metrics["metric"] == OVERALL_INDEX].empty:
+    controllers = {r["controller"] for r in manifest["runs"]}
+    if len(variants) < 2 or len(controllers) < 2 \
+            or metrics[metrics["metric"] == OVERALL_INDEX].empty:
         return []
     settings = declaration.get("robustness") or {}
     criteria = [FailureCriterion(**c) for c in settings.get("failure", [])]

@@ -34,7 +34,7 @@ from acstudy.criteria import RobustnessDecl
 from acstudy.sweeps import expand_sweeps
 from acstudy.tuning import TuneDecl, include_params_files, tune_errors
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
-                              check_variant_names, sample_names)
+                              check_variant_names, merged_params, sample_names)
 
 __all__ = ["InputError", "RunSpec", "Study", "StudyDecl", "StudyError", "load_study",
            "parse_toml", "study_schema", "validate_study"]
@@ -208,6 +208,8 @@ class Study:
     # "controllers.X" -> estimator names it references
     sweeps: dict[str, dict[str, Any]] = dataclass_field(default_factory=dict)
     # swept controller -> {"paths": [...], "points": {point: {path: value}}} (acstudy.sweeps)
+    variant_params: dict[str, BaseModel] = dataclass_field(default_factory=dict)
+    # variant -> its plant's params (the study's with its plant_params), for those declaring any
 
     @property
     def study_dir(self) -> Path:
@@ -338,6 +340,15 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
 
     plant_component, params["plant"] = _validate_params(
         registry, "plant", decl.plant.plugin, decl.plant.params, "plant", study_dir, errors)
+    variant_params: dict[str, BaseModel] = {}
+    for name, variant in decl.variants.items():
+        if variant.plant_params and params["plant"] is not None:
+            _, validated = _validate_params(
+                registry, "plant", decl.plant.plugin,
+                merged_params(decl.plant.params, variant.plant_params), f"variants.{name}",
+                study_dir, errors, params_key=f"variants.{name}.plant_params")
+            if validated is not None:
+                variant_params[name] = validated
     for section, kind in (("models", "model_builder"), ("estimators", "estimator"),
                           ("controllers", "controller")):
         for name, comp in getattr(decl, section).items():
@@ -420,7 +431,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for c in (decl.run.controllers or list(decl.controllers))
                  for v in variants
                  for seed in decl.run.seeds)
-    return Study(path, decl, params, refs, runs, estimator_refs, sweeps)
+    return Study(path, decl, params, refs, runs, estimator_refs, sweeps, variant_params)
 
 
 def study_schema() -> dict[str, Any]:

@@ -1,7 +1,9 @@
 """The variant axis of a study: declared variants and sampled ones.
 
 A variant is one plant a study's runs are simulated on: plant-parameter values (the plant's
-``signals.parameters``), constant disturbance levels that replace the scenarios' own
+``signals.parameters``, sharing the nominal plant's compiled code), plant params (any key of
+``[plant.params]``, e.g. a structural option: the variant builds its own plant), constant
+disturbance levels that replace the scenarios' own
 (ambient and air-side conditions), measurement noise and initial targets, and an additive bias
 per sensed output. ``nominal`` (nothing changed) always exists. ``[uncertainty]`` draws
 ``samples`` variants named ``mc000``, ``mc001``, ... from declared distributions by a seeded
@@ -43,6 +45,13 @@ class VariantDecl(_Strict):
     plant: dict[Name, float] = Field(
         default_factory=dict, description="Declared plant parameter -> value (its unit; see "
                                           "`acstudy params PLANT`).")
+    plant_params: dict[Name, Any] = Field(
+        default_factory=dict, description="Plant params (keys of [plant.params], see `acstudy "
+                                          "params PLANT`) over the study's: a table merges "
+                                          "key by key, any other value replaces. The variant "
+                                          "builds its own plant (its own compiled code if "
+                                          "they change it); its signals must be the nominal "
+                                          "plant's.")
     disturbances: dict[Name, float] = Field(
         default_factory=dict, description="Disturbance -> constant level replacing the "
                                           "scenario's signal for it (ambient, air flows).")
@@ -118,11 +127,14 @@ class Variant:
     bias: dict[str, float] = field(default_factory=dict)
     noise: dict[str, float] = field(default_factory=dict)
     initial: dict[str, float] | None = None
+    plant_params: dict[str, Any] = field(default_factory=dict)
 
     def record(self) -> dict[str, Any]:
         """The variant as the manifest stores it."""
         data = {"kind": self.kind, "plant": self.plant, "disturbances": self.disturbances,
                 "bias": self.bias}
+        if self.plant_params:
+            data["plant_params"] = self.plant_params
         if self.noise:
             data["noise"] = self.noise
         if self.initial is not None:
@@ -256,8 +268,20 @@ def sample_variants(uncertainty: UncertaintyDecl, signals: PlantSignals,
 def declared_variants(variants: dict[str, VariantDecl]) -> list[Variant]:
     return [Variant(name, "declared", dict(d.plant), dict(d.disturbances), dict(d.bias),
                     {k: n.std for k, n in d.noise.items()},
-                    None if d.initial is None else dict(d.initial))
+                    None if d.initial is None else dict(d.initial), dict(d.plant_params))
             for name, d in variants.items()]
+
+
+def merged_params(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``override``'s values: tables in both merge key by key (recursively),
+    any other value replaces."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merged_params(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def check_variant_names(variants: dict[str, VariantDecl], uncertainty: UncertaintyDecl | None,

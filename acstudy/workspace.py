@@ -86,20 +86,42 @@ class Workspace:
         return self._plant_component.factory(self.study.params["plant"])
 
     def variant_plant(self, variant: str) -> Plant:
-        """The plant of ``variant``: the nominal one with its parameters (no new build)."""
-        values = self.variants[variant].plant
-        if not values:
+        """The plant of ``variant``: built from its plant params if it declares any (else the
+        nominal plant), with its parameter values (``with_parameters``, no new build)."""
+        spec = self.variants[variant]
+        if not (spec.plant or spec.plant_params):
             return self.plant
         if variant not in self._plants:
-            vary = getattr(self.plant, "with_parameters", None)
-            if vary is None:
-                raise RunFailure(f"variant {variant!r} sets plant parameters, but plant "
-                                 f"{self.study.decl.plant.plugin!r} has no with_parameters", 0.0)
-            try:
-                self._plants[variant] = vary(values)
-            except PlantError as exc:
-                raise RunFailure(f"variant {variant!r}: {exc}", 0.0) from exc
+            plant = self.plant
+            if spec.plant_params:
+                plant = self._built_variant(variant)
+            if spec.plant:
+                vary = getattr(plant, "with_parameters", None)
+                if vary is None:
+                    raise RunFailure(f"variant {variant!r} sets plant parameters, but plant "
+                                     f"{self.study.decl.plant.plugin!r} has no "
+                                     f"with_parameters", 0.0)
+                try:
+                    plant = vary(spec.plant)
+                except PlantError as exc:
+                    raise RunFailure(f"variant {variant!r}: {exc}", 0.0) from exc
+            self._plants[variant] = plant
         return self._plants[variant]
+
+    def _built_variant(self, variant: str) -> Plant:
+        """The plant built from ``variant``'s plant params; RunFailure when it cannot be built
+        or its signals differ from the nominal plant's."""
+        try:
+            plant = self._plant_component.factory(self.study.variant_params[variant])
+        except PlantError as exc:
+            raise RunFailure(f"variant {variant!r}: {exc}", 0.0) from exc
+        for group in ("states", "inputs", "outputs", "disturbances"):
+            mine, nominal = plant.signals.names(group), self.plant.signals.names(group)
+            if mine != nominal:
+                raise RunFailure(f"variant {variant!r}: its plant_params change the plant's "
+                                 f"{group} ({', '.join(mine)} instead of "
+                                 f"{', '.join(nominal)}); a variant must keep the signals", 0.0)
+        return plant
 
     # -- design models -------------------------------------------------------------------
     def model_dir(self, name: str) -> Path:

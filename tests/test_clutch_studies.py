@@ -21,14 +21,30 @@ TWO_PHASE_OUTLET = 2
 
 
 def run_study(name, tmp_path):
+    """Run studies/NAME.toml into ``tmp_path``; the trace of its nominal run."""
+    return run_variants(name, tmp_path)["nominal"]
+
+
+def run_variants(name, tmp_path):
+    """Run studies/NAME.toml into ``tmp_path``; the trace of each variant's run (one run per
+    variant), by variant."""
     done = subprocess.run([sys.executable, "-m", "acstudy.cli", "run",
                            str(ROOT / "studies" / f"{name}.toml"), "-o", str(tmp_path)],
                           capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stdout + done.stderr
     manifest = json.loads((tmp_path / name / "manifest.json").read_text())
     assert {r["status"] for r in manifest["runs"]} == {"ok"}
-    (run,) = manifest["runs"]
-    return pd.read_parquet(tmp_path / name / run["trace"])
+    assert len({r["variant"] for r in manifest["runs"]}) == len(manifest["runs"])
+    return {r["variant"]: pd.read_parquet(tmp_path / name / r["trace"])
+            for r in manifest["runs"]}
+
+
+@pytest.fixture(scope="module")
+def startup_shutdown(tmp_path_factory):
+    """studies/startup-shutdown.toml run once: its directory and the trace of each valve
+    behaviour (nominal: held; valve-closed)."""
+    out = tmp_path_factory.mktemp("startup-shutdown")
+    return out / "startup-shutdown", run_variants("startup-shutdown", out)
 
 
 def transitions(trace, column):
@@ -49,8 +65,8 @@ def first_law(trace):
     return abs(residual[-1]) / throughput, np.abs(residual).max() / throughput
 
 
-def test_startup_shutdown(tmp_path):
-    trace = run_study("startup-shutdown", tmp_path)
+def test_startup_shutdown(startup_shutdown):
+    trace = startup_shutdown[1]["nominal"]
     assert trace["time"].iloc[-1] == 1000.0
     assert charge_drift(trace) < 1e-9
     psat = PropsSI("P", "T", 303.15, "Q", 0, "R134a")
@@ -71,11 +87,12 @@ def test_startup_shutdown(tmp_path):
     assert end < 1e-6 and worst < 1e-6
 
 
-def test_startup_shutdown_with_the_valve_closed_at_the_stop(tmp_path):
-    """valve_at_stop = "close": no valve flow while stopped, so the pressures do not equalize
-    through it; the condenser keeps its liquid (a subcooled zone) and the evaporator dries to a
-    superheated outlet; the restart reaches the same running equilibrium as the first start."""
-    trace = run_study("startup-shutdown-valve-closed", tmp_path)
+def test_startup_shutdown_with_the_valve_closed_at_the_stop(startup_shutdown):
+    """Variant valve-closed (valve_at_stop = "close"): no valve flow while stopped, so the
+    pressures do not equalize through it; the condenser keeps its liquid (a subcooled zone) and
+    the evaporator dries to a superheated outlet; the restart reaches the same running
+    equilibrium as the first start."""
+    trace = startup_shutdown[1]["valve-closed"]
     assert trace["time"].iloc[-1] == 1000.0 and charge_drift(trace) < 1e-9
     time = trace["time"].to_numpy()
     stopped = (time > 300.05) & (time < 700.0)
@@ -92,6 +109,26 @@ def test_startup_shutdown_with_the_valve_closed_at_the_stop(tmp_path):
         assert next(at) == pytest.approx(next(at), rel=1e-6)
     end, worst = first_law(trace)
     assert end < 1e-6 and worst < 1e-6
+
+
+def test_the_report_compares_the_two_valve_behaviours(startup_shutdown):
+    """The stop metric per variant, against the traces: held, pc - pe falls within 0.1 bar
+    in about 15 s; closed, never before the restart (more than 0.1 bar left)."""
+    directory, traces = startup_shutdown
+    metrics = pd.read_parquet(directory / "metrics.parquet").set_index(["variant", "metric"])
+    for variant, trace in traces.items():
+        time, diff = trace["time"].to_numpy(), (trace["output/pc"] - trace["output/pe"]).to_numpy()
+        stopped = (time >= 300.0 - 1e-9) & (time < 700.0 - 1e-9)
+        inside = np.flatnonzero(diff[stopped] <= 1e4)
+        expected = 0.1 * inside[0] if len(inside) else np.inf
+        assert metrics.loc[(variant, "equalize_time"), "value"] == pytest.approx(expected)
+        assert metrics.loc[(variant, "restart_difference"), "value"] == pytest.approx(
+            diff[stopped][-1])
+    assert 5.0 < metrics.loc[("nominal", "equalize_time"), "value"] < 60.0
+    assert metrics.loc[("valve-closed", "equalize_time"), "value"] == np.inf
+    report = (directory / "report.md").read_text()
+    assert "Every metric of `clutch` per variant" in report
+    assert "`valve-closed` (plant_params.valve_at_stop close)" in report
 
 
 def test_sc03_clutch_cycling(tmp_path):

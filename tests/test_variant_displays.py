@@ -100,7 +100,8 @@ def test_main_tables_are_the_nominal_runs_and_no_variant_section_without_variant
     for scenario in SCENARIOS:
         ours, theirs = section(varied_report, scenario), section(plain_report, scenario)
         assert tables(ours)[:2] == tables(theirs)  # absolute and relative tables
-        assert "Metrics and figures of variant `nominal`" in ours
+        assert "Metrics of variant `nominal`; every variant under Variants; the figures draw " \
+            "every variant, a line style each." in ours
     assert "- Variants (1 nominal, 2 sampled): `nominal`, `mc000`, `mc001`\n" in varied_report
 
 
