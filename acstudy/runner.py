@@ -175,8 +175,8 @@ def _run_rest(ws: Workspace, data: dict[str, Any], out_dir: Path, registry: Regi
     ws.release_models()  # designs are cached: each run loads what it uses
     skipped = len(ws.study.runs) - len(pending)
     starts = scheduler is None  # in this process and on the pool, runs start in their order
-    say(Event(f"{len(pending)} runs to do ({skipped} already complete or failed before "
-              "running)", "runs-started", total=len(pending), parallel=parallel,
+    say(Event(f"{len(pending)} run{'' if len(pending) == 1 else 's'} to do ({skipped} already "
+              "complete or failed before running)", "runs-started", total=len(pending), parallel=parallel,
               starts=starts), done=0, total=len(pending))
     specs = {spec.run_id: spec for spec in pending}
     tasks = [tasks_of[spec.run_id] for spec in pending]

@@ -334,7 +334,7 @@ def test_killed_worker_fails_only_its_run(tmp_path):
           f"{time.monotonic() - killed:.1f} s after the kill")
     result = run_cli("run", study, "-o", out, "-j", "2")  # a rerun repairs it
     assert result.returncode == 0, result.stderr
-    assert "1 runs to do" in result.stderr
+    assert "1 run to do" in result.stderr
 
 
 MARKING = """
