@@ -143,7 +143,11 @@ def condenser_part(mode: str, props, params: VccParams, x: ca.MX, sat: dict, inl
     zones.append(tp)
     liq = props.liquid(pc, ca.fmin((hf + h_co) / 2, hf), sat)
     if HAS_SUBCOOLED[mode]:
+        # the zone's own mean state, also above h_f: a held liquid whose pressure falls under
+        # it (a stopped condenser behind a closed valve) gives its heat to the wall and cools
+        # to saturation instead of keeping its running enthalpy
         h3 = (hf + h_co) / 2
+        liq = props.liquid(pc, h3, sat)
         m3 = V * z3 * liq["rho"]
         zones.append(Zone(z3, m3, m3 * h3, V * z3, Tw3,
                           par.alpha_subcooled * a * z3 * (Tw3 - liq["T"]), air(z3, Tw3)))
