@@ -168,6 +168,10 @@ class StudyEnv(gymnasium.Env):
         self._ws, self.scenario, self.controller_name = ws, scenario, controller
         self._spec = RunSpec("gym", controller or baseline, scenario, 0)
         setup = ws.setup(self._spec)
+        if setup.clutch is not None or setup.startup is not None:
+            raise ValueError(f"{file}: scenario {scenario!r} declares a clutch or a start-up "
+                             "strategy, which the environment's loop does not run (the "
+                             "controller is not frozen while released): use acstudy run")
         if duration is not None:
             if not duration > 0:
                 raise ValueError(f"duration must be positive, got {duration}")

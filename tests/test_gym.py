@@ -155,3 +155,12 @@ def test_bad_requests_are_named(tmp_path):
     study["plant"]["params"]["inputs"] = [{"name": "u", "unit": "W"}]  # no limits
     with pytest.raises(ValueError, match=r"inputs \['u'\] have infinite limits"):
         first_order_env(tmp_path, plant=study["plant"])
+
+
+def test_a_clutch_scenario_is_refused(tmp_path):
+    """The environment's loop does not freeze a controller while a clutch is released, so a
+    scenario with a clutch is refused (before any plant is built) rather than run differently
+    from acstudy run."""
+    study = Path(__file__).resolve().parents[1] / "studies" / "startup-closed-loop.toml"
+    with pytest.raises(ValueError, match="declares a clutch or a start-up strategy"):
+        gym.make(study, "on-off-on", out=tmp_path)
