@@ -163,7 +163,8 @@ def controller_cases():
         values = {**HINF, "design_points": {"y1": 2, "y2": 2}, "rate_bounds": {"y1": 0.1,
                                                                              "y2": 0.1},
                   "subsets": [{"y1": [-1.0, 0.2]}, {"y1": [-0.2, 1.0]}], "lyapunov": lyapunov}
-        values.pop("synthesis")
+        for name in ("synthesis", "pole_limit"):  # hinf-lpv's own params
+            values.pop(name)
 
         def run():
             for check in controller_checks(component("controller", "switched-lpv").factory,

@@ -76,7 +76,6 @@ def test_hinf_descriptor_synthesis_on_the_ac_grid():
     ones as differential states), and its frequency-response peak within the certified
     gamma."""
     from acstudy_control.hinf_descriptor import HinfDescriptorDesign
-    from acstudy_control.lpv_design import signal_scale
     mbm = _make("plant", "vcc-mbm", {})
     model = _make("model_builder", "descriptor-grid", {**GRID, "plant": "vcc-descriptor"}
                   ).build(BuildContext(mbm, {}))
@@ -87,10 +86,7 @@ def test_hinf_descriptor_synthesis_on_the_ac_grid():
     context = _context(mbm, trim(mbm, {"pe": 2e5, "SH": 8.0}), ("pe", "SH"), {"desc": model},
                        0.1)
     design = HinfDescriptorDesign(params, context)
-    weights = design._weights()
-    sd = np.array([signal_scale(name, params) for name in params.disturbances])
-    plants = [design._descriptor(model.evaluate(point), weights, sd)
-              for point in design.schedule.points]
+    plants = [design.descriptor_plant(model.evaluate(point)) for point in design.schedule.points]
     result = hinf_descriptor(plants)
     pointwise = [hinf_lti(slow_subsystem(p.E, p.A, np.hstack([p.B1, p.B2]),
                                          np.vstack([p.C1, p.C2]),

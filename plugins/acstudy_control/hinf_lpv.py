@@ -20,13 +20,13 @@ sample time, mapped to the w-plane (:func:`acstudy_control.weights.sampled_gener
 so gamma is the discrete-time closed-loop level.
 
 Run: p = measured scheduling signals (clipped to the model's box; optionally low-pass filtered,
-``schedule_filter``), K(p) = sum_i w_i(p) K_i with
-K_i the Tustin discretization (the exact inverse of the w-plane map) of design controller i;
-they share one state coordinate system, so at a design point or vertex K(p) is exactly the
-designed discrete controller and in between its matrices are interpolated (no matrix solve per
-step; the grid design's check at the cell centres blends the same discrete matrices). u = u0 + K(p) e in physical units, u0 the input at the starting
-operating point (bumpless start). With integral action (default) K(p) gives the input rate v and
-u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
+``schedule_filter``), K(p) = sum_i w_i(p) K_i with K_i the Tustin discretization (the exact
+inverse of the w-plane map) of design controller i; they share one state coordinate system, so
+at a design point or vertex K(p) is exactly the designed discrete controller and in between its
+matrices are interpolated (no matrix solve per step; the grid design's check at the cell
+centres blends the same discrete matrices). u = u0 + K(p) e in physical units, u0 the input at
+the starting operating point (bumpless start). With integral action (default) K(p) gives the
+input rate v and u_{k+1} = u_k + h v_k, held while an input saturates against v (anti-windup).
 ``HinfLpv.to_statespace(p)`` gives the controller frozen at a scheduling point p as a named
 discrete python-control StateSpace in physical units.
 """
@@ -44,8 +44,21 @@ from acstudy_control.bank import ControllerBank, ScheduledController, bank_diges
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv_params import HinfLpvParams
 from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
-                                        lyapunov_basis, verify_schedule)
+                                        lyapunov_basis, require_explicit, verify_schedule)
 from acstudy_control.scheduling import GridSchedule, cell_centres, weight_tables
+
+
+def point_signals(schedule: GridSchedule | PolytopicModel) -> tuple[Signal, ...]:
+    """One internal signal per design point (a grid schedule) or TP vertex (a polytope model):
+    the weights w_i(p) of the scheduled controller."""
+    if isinstance(schedule, GridSchedule):
+        return tuple(Signal(f"w{r}", "-", "design point weight (" + ", ".join(
+            f"{name} {value:g}" for name, value in zip(schedule.names, point)) + ")")
+            for r, point in enumerate(schedule.points))
+    return tuple(Signal(f"w{r}", "-", "TP vertex weight "
+                        f"{tuple(int(i) for i in schedule.vertex_index(r))}")
+                 for r in range(schedule.n_vertices))
+
 
 class HinfLpvDesign:
     """The design of hinf-lpv: the model checks, the design grid or polytope, and the steps of
@@ -64,9 +77,9 @@ class HinfLpvDesign:
             raise ValueError(f"model {params.model!r} is not a grid LPV model (e.g. "
                              "jacobian-grid), which synthesis 'grid' needs")
         grid = model.source if polytope else model
+        require_explicit(grid, params.model)
         self.plants = plants = WeightedPlants(params, context, grid)
         self._grid = grid
-        self.polytope = polytope
         self.schedule = model if polytope else GridSchedule(grid.bounds,
                                                             grid_counts(params, grid))
         self.tracked, self.scheduling, self.bounds = (plants.tracked, plants.scheduling,
@@ -88,19 +101,7 @@ class HinfLpvDesign:
 
     def weight_signals(self) -> tuple[Signal, ...]:
         """One internal signal per design point (grid) or TP vertex (polytopic)."""
-        grid = self._grid
-        return tuple(
-            Signal(f"w{r}", "-", f"TP vertex weight {tuple(int(i) for i in point)}"
-                   if self.polytope else "design point weight (" + ", ".join(
-                       f"{name} {value:g}" for name, value in zip(grid.names, point)) + ")")
-            for r, point in enumerate(self._points()))
-
-    def _points(self) -> np.ndarray:
-        """Design points (grid synthesis) or vertex indices (polytopic), one row each."""
-        if isinstance(self.schedule, GridSchedule):
-            return self.schedule.points
-        return np.array([self.schedule.vertex_index(r)
-                         for r in range(self.schedule.n_vertices)])
+        return point_signals(self.schedule)
 
     @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
     def design(self) -> dict[str, np.ndarray]:
@@ -124,6 +125,19 @@ class HinfLpvDesign:
                 "BK": np.stack([np.asarray(K.B) for K in controllers]),
                 "CK": np.stack([np.asarray(K.C) for K in controllers]),
                 "DK": np.stack([np.asarray(K.D) for K in controllers])}
+
+    @staticmethod
+    def summary(matrices: dict[str, np.ndarray]) -> dict[str, float]:
+        """gamma (discrete-time level certified), gamma_opt, the worst closed-loop H-inf norm of
+        the a posteriori check (design points or vertices and interior points), the worst norm
+        on the full-order model (when checked), the number of design points (vertices) and the
+        controller order."""
+        return {"gamma": float(matrices["gamma"]), "gamma_opt": float(matrices["gamma_opt"]),
+                "worst checked norm": float(matrices["worst_norm"]),
+                **({"worst full-order norm": float(matrices["full_order_norm"])}
+                   if np.isfinite(matrices.get("full_order_norm", np.nan)) else {}),
+                "design points": float(len(matrices["AK"])),
+                "controller states": float(matrices["AK"].shape[1])}
 
     def _region(self):
         from acstudy.synthesis import pole_region
@@ -178,21 +192,19 @@ class _FrozenLayout:
 
 
 class HinfLpv(ScheduledController):
-    """The run-time hinf-lpv controller: the designed bank, scheduled on the measured (or the
-    estimator's) scheduling signals. ``controllers``: the w-plane design controllers (python-control
-    StateSpace, error -> input rate or input, design units); ``schedule``: the weights' source."""
+    """The run-time hinf-lpv (and hinf-descriptor) controller: the designed bank, scheduled on
+    the measured (or the estimator's) scheduling signals. ``design``: a ``HinfLpvDesign`` or
+    any design with its attributes (params, schedule, scheduling, bounds, tracked, scales,
+    integral, ``weight_signals()``, ``summary(matrices)``); ``controllers``: the w-plane design
+    controllers (python-control StateSpace, error -> input rate or input, design units);
+    ``schedule``: the weights' source."""
 
     def __init__(self, design: HinfLpvDesign, matrices: dict[str, np.ndarray],
                  context: ControllerContext):
         import control  # python-control: the design's controllers as StateSpace objects
         params = design.params
         self.gamma = float(matrices["gamma"])
-        self._summary = {"gamma": self.gamma, "gamma_opt": float(matrices["gamma_opt"]),
-                         "worst checked norm": float(matrices["worst_norm"]),
-                         **({"worst full-order norm": float(matrices["full_order_norm"])}
-                            if np.isfinite(matrices.get("full_order_norm", np.nan)) else {}),
-                         "design points": float(len(matrices["AK"])),
-                         "controller states": float(matrices["AK"].shape[1])}
+        self._summary = design.summary(matrices)
         stacked = list(zip(*(matrices[k] for k in ("AK", "BK", "CK", "DK"))))
         self._digest = bank_digest(stacked)
         self.controllers = [control.StateSpace(*K) for K in stacked]
@@ -273,9 +285,8 @@ class HinfLpv(ScheduledController):
                                   outputs=list(f.inputs), states=states)
 
     def design_summary(self) -> dict[str, float]:
-        """gamma (discrete-time level certified), gamma_opt, the worst closed-loop H-inf norm of
-        the a posteriori check (design points or vertices and interior points), the number of
-        design points (vertices) and the controller order."""
+        """The design's ``summary`` of its matrices (:meth:`HinfLpvDesign.summary`, or the
+        descriptor design's)."""
         return dict(self._summary)
 
     def design_digest(self) -> str:

@@ -1,5 +1,5 @@
-"""The params of controller "hinf-lpv" (apart from its design code, so that validating a
-study does not import the synthesis)."""
+"""The params of controller "hinf-lpv" and those every LPV H-inf design shares (apart from the
+design code, so that validating a study does not import the synthesis)."""
 
 from __future__ import annotations
 
@@ -18,14 +18,11 @@ class OutputWeight(BaseModel):
     omega: PositiveFloat = Field(description="w_y, rad/s.")
 
 
-class HinfLpvParams(BaseModel):
+class LpvDesignParams(BaseModel):
+    """What the LPV H-inf designs share (hinf-lpv, switched-lpv, hinf-descriptor): the design
+    grid and Lyapunov matrix, the weights and scales, the back-off and the run-time filters."""
+
     model_config = ConfigDict(extra="forbid")
-    model: ModelRef[PolytopicModel | LpvGridModel] = Field(
-        description="The design model: a tp-polytope model (synthesis polytopic) or a grid LPV "
-                    "model (synthesis grid).")
-    synthesis: Literal["polytopic", "grid"] = Field(
-        "polytopic", description='"polytopic": quadratic design on the TP vertices; "grid": '
-                                 'gridded LPV design on design points of a grid model.')
     design_points: dict[OutputRef, int] = Field(
         default_factory=dict, description="grid synthesis: points per scheduling signal of the "
                                           "design grid over the model's box (default 3 each).")
@@ -57,6 +54,26 @@ class HinfLpvParams(BaseModel):
                                              description="Physical unit per design unit, by "
                                                          "signal name (defaults: kPa, K, 1000 "
                                                          "rpm, 10 %, 0.01 kg/s ...).")
+    backoff: float = Field(1.03, gt=1.0, description="gamma = backoff x gamma_opt.")
+    schedule_filter: float = Field(
+        0.0, ge=0, description="Time constant of a first-order filter on the measured "
+                               "scheduling signals, s (0: none). It keeps measurement noise out "
+                               "of the scheduling weights and the parameter rate.")
+    reference_filter: list[float] | None = Field(
+        None, description="Time constant per tracked output of a first-order reference "
+                          "prefilter, s (0: none).")
+
+
+class HinfLpvParams(LpvDesignParams):
+    """The shared params plus the design model, the synthesis and its checks, and the
+    scheduling source."""
+
+    model: ModelRef[PolytopicModel | LpvGridModel] = Field(
+        description="The design model: a tp-polytope model (synthesis polytopic) or a grid LPV "
+                    "model (synthesis grid).")
+    synthesis: Literal["polytopic", "grid"] = Field(
+        "polytopic", description='"polytopic": quadratic design on the TP vertices; "grid": '
+                                 'gridded LPV design on design points of a grid model.')
     actuator_bandwidth: PositiveFloat = Field(10.0, description="Input filter bandwidth, rad/s, "
                                                                 "where B2 varies.")
     vertex_io: Literal["filter", "common"] = Field(
@@ -70,14 +87,6 @@ class HinfLpvParams(BaseModel):
                                                        "design kept at Re(s) > -pole_limit, 1/s "
                                                        "(0: no pole region; a region makes the "
                                                        "design much slower).")
-    backoff: float = Field(1.03, gt=1.0, description="gamma = backoff x gamma_opt.")
-    schedule_filter: float = Field(
-        0.0, ge=0, description="Time constant of a first-order filter on the measured "
-                               "scheduling signals, s (0: none). It keeps measurement noise out "
-                               "of the scheduling weights and the parameter rate.")
-    reference_filter: list[float] | None = Field(
-        None, description="Time constant per tracked output of a first-order reference "
-                          "prefilter, s (0: none).")
     estimator: EstimatorRef | None = Field(
         None, description="Schedule on this estimator's estimates of the scheduling signals "
                           "instead of the measurements (schedule_filter still applies).")

@@ -1,4 +1,4 @@
-"""The design steps the LPV H-inf controllers (hinf-lpv, switched-lpv) share.
+"""The design steps the LPV H-inf controllers (hinf-lpv, switched-lpv, hinf-descriptor) share.
 
 1. :class:`WeightedPlants`: the model checks and the generalized plant of a design system: the
    tracked outputs' rows and the disturbances' columns, scaled (physical unit per design unit,
@@ -9,7 +9,8 @@
 3. :func:`check_frozen_norms` and :func:`verify_schedule`: the a posteriori checks, the same
    for every LPV controller: the frozen loops at the design points within gamma, and the
    implemented discrete controller (the Tustin bank's blend at the schedule's weights) around
-   the frozen plants at other points (cell centres, a full-order model's points), stable.
+   the sampled-data plants at other points (cell centres, a full-order model's points, the
+   descriptor design's points), stable, and its worst norm there.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 from acstudy import ControllerContext
 from acstudy_control.bank import ControllerBank
-from acstudy_control.hinf_lpv_params import HinfLpvParams, OutputWeight
+from acstudy_control.hinf_lpv_params import LpvDesignParams, OutputWeight
 from acstudy_control.weights import DesignWeights, sampled_generalized_plant, w_plane
 
 #: default signal scales (physical unit per design unit)
@@ -42,14 +43,11 @@ _NORM_TOL = 1e-3  # a frozen design-point norm may exceed gamma by this (relativ
 
 
 class WeightedPlants:
-    """Step 1 for the design model ``grid`` (an explicit grid LPV model, or a polytope's
-    source): its checks against the context, the scales, the weights and ``at(system)``."""
+    """Step 1 for the design model ``grid`` (a grid LPV model, or a polytope's source): its
+    checks against the context, the scales, the weights, ``scaled(system)`` and
+    ``at(system)``."""
 
-    def __init__(self, params: HinfLpvParams, context: ControllerContext, grid) -> None:
-        if grid.E is not None:
-            raise ValueError(f"model {params.model!r} is a descriptor model (E(p)); the LPV "
-                             "designs work on explicit state-space systems: build the grid "
-                             "from vcc-mbm")
+    def __init__(self, params: LpvDesignParams, context: ControllerContext, grid) -> None:
         signals = context.signals
         self.params, self.grid, self.ts = params, grid, context.sample_time
         self.tracked = context.tracked
@@ -65,7 +63,7 @@ class WeightedPlants:
         self.input_scale = np.array([self.scale(name) for name in signals.names("inputs")])
         self.output_scale = np.array([self.scale(name) for name in self.tracked])
         self.disturbance_scale = np.array([self.scale(name) for name in params.disturbances])
-        self.weights = self._weights()
+        self.weights = design_weights(params, self.tracked, self.input_scale, self.output_scale)
         self.integral = self.weights.integral_action
 
     def scale(self, name: str) -> float:
@@ -77,13 +75,11 @@ class WeightedPlants:
         """(measurements, controls) of the generalized plants: (nmeas, ncon)."""
         return len(self.tracked), len(self.input_scale)
 
-    def _weights(self) -> DesignWeights:
-        return design_weights(self.params, self.tracked, self.input_scale, self.output_scale)
-
-    def at(self, system, model=None):
-        """The scaled, weighted, sampled generalized plant (python-control StateSpace) of one
-        design system of ``model`` (default: the design model; another one, e.g. a full-order
-        grid, must have the tracked outputs and the disturbances)."""
+    def scaled(self, system, model=None) -> tuple[np.ndarray, ...]:
+        """(A, B, Bd, C, D, Dd) of one frozen system of ``model`` (default: the design model;
+        another one, e.g. a full-order grid, must have the tracked outputs and the
+        disturbances) in design units: the tracked outputs' rows, the disturbances' columns,
+        inputs x input_scale, outputs / output_scale, disturbances x disturbance_scale."""
         model = self.grid if model is None else model
         rows = [model.output_names.index(name) for name in self.tracked]
         cols = [model.disturbance_names.index(name) for name in self.params.disturbances]
@@ -96,10 +92,23 @@ class WeightedPlants:
         D = system.D[rows] * su / sy[:, None]
         Dd = (system.Dd[np.ix_(rows, cols)] if system.Dd is not None
               else np.zeros((len(rows), 0))) * sd / sy[:, None]
-        return sampled_generalized_plant(A, B, Bd, C, D, Dd, self.weights, self.ts)
+        return A, B, Bd, C, D, Dd
+
+    def at(self, system, model=None):
+        """The scaled, weighted, sampled generalized plant (python-control StateSpace) of one
+        explicit frozen system of ``model`` (as :meth:`scaled`)."""
+        return sampled_generalized_plant(*self.scaled(system, model), self.weights, self.ts)
 
 
-def design_weights(params: HinfLpvParams, tracked: Sequence[str], input_scale: np.ndarray,
+def require_explicit(model, name: str) -> None:
+    """Raise ValueError when ``model`` (named ``name``) is a descriptor model: hinf-lpv and
+    switched-lpv design on explicit state-space systems."""
+    if model.E is not None:
+        raise ValueError(f"model {name!r} is a descriptor model (E(p)); the LPV designs work on "
+                         "explicit state-space systems: build the grid from vcc-mbm")
+
+
+def design_weights(params: LpvDesignParams, tracked: Sequence[str], input_scale: np.ndarray,
                    output_scale: np.ndarray) -> DesignWeights:
     """The weights ``params`` declare for the ``tracked`` outputs, in design units (the
     noise weights divided by ``output_scale``)."""
@@ -130,7 +139,7 @@ def design_weights(params: HinfLpvParams, tracked: Sequence[str], input_scale: n
                          integral)
 
 
-def grid_counts(params: HinfLpvParams, grid) -> dict[str, int]:
+def grid_counts(params: LpvDesignParams, grid) -> dict[str, int]:
     """Design points per scheduling signal of ``grid`` (``design_points``, default 3), checked
     with the rate bounds an affine Lyapunov matrix needs."""
     unknown = set(params.design_points) - set(grid.names)
@@ -146,7 +155,7 @@ def grid_counts(params: HinfLpvParams, grid) -> dict[str, int]:
     return counts
 
 
-def lyapunov_basis(params: HinfLpvParams, names: Sequence[str],
+def lyapunov_basis(params: LpvDesignParams, names: Sequence[str],
                    bounds: dict[str, tuple[float, float]]):
     """With ``lyapunov = "affine"``: the basis f_k = (p_k - centre_k) / half-range_k over
     ``bounds`` of the scheduling signals ``names`` and their rate bounds; else no basis (a

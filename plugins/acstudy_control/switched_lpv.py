@@ -35,7 +35,7 @@ from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThre
 from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
-                                        lyapunov_basis, verify_schedule)
+                                        lyapunov_basis, require_explicit, verify_schedule)
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv_params import SwitchedLpvParams
 from acstudy_control.switching import HysteresisSelector, SubsetChain
@@ -50,10 +50,9 @@ class SwitchedLpvDesign:
     subsets' design grids, with the switched synthesis."""
 
     def __init__(self, params: SwitchedLpvParams, context: ControllerContext):
-        if params.full_order_model is not None:
-            raise ValueError("switched-lpv has no full_order_model check; leave it out")
         self.params, self.ts = params, context.sample_time
         self._grid = grid = context.models[params.model]
+        require_explicit(grid, params.model)
         self.plants = plants = WeightedPlants(params, context, grid)
         self.tracked, self.scheduling, self.bounds = (plants.tracked, plants.scheduling,
                                                       plants.bounds)
@@ -146,8 +145,6 @@ class SwitchedLpv(ScheduledController):
                          "controller states": float(matrices["AK"].shape[1])}
         outputs = context.signals.names("outputs")
         unmeasured = [n for n in design.tracked + design.scheduling if n not in context.measured]
-        if params.estimator is not None:
-            raise ValueError("switched-lpv schedules on measurements; leave estimator out")
         if unmeasured:
             raise ValueError(f"outputs {unmeasured} are not measured (measured: "
                              f"{', '.join(context.measured)})")

@@ -8,21 +8,19 @@ from typing import Literal
 from pydantic import Field, NonNegativeFloat
 
 from acstudy import LpvGridModel, ModelRef, OutputRef
-from acstudy_control.hinf_lpv_params import HinfLpvParams
+from acstudy_control.hinf_lpv_params import LpvDesignParams
 
 
-class SwitchedLpvParams(HinfLpvParams):
-    """hinf-lpv's params (weights, scales, design_points per subset, rate bounds, filters)
-    plus the partition and the switching logic."""
+class SwitchedLpvParams(LpvDesignParams):
+    """The LPV designs' shared params (weights, scales, design_points per subset, rate bounds,
+    filters) plus the design model, the partition and the switching logic."""
 
     model: ModelRef[LpvGridModel] = Field(description="The grid LPV design model whose box the "
                                                      "subsets partition.")
-    synthesis: Literal["grid"] = Field("grid", description="Always the gridded design.")
     lyapunov: Literal["constant", "affine"] = Field(
         "affine", description="Per subset X_i(p) affine in p (rates bounded by rate_bounds), or "
                               "constant (then switching both ways forces one common X: the "
                               "single quadratic design).")
-    pole_limit: float = Field(0.0, ge=0, description="As hinf-lpv (default 0: no pole region).")
     backoff: float = Field(
         1.1, gt=1.0, description="gamma = backoff x gamma_opt (default 1.1: at 1.03 the feasible "
                                  "set is too thin for the solver on the A/C model, measured).")
