@@ -163,11 +163,13 @@ class ExponentialSimulator(_SampledState):
     """Advances the plant by ``sample_time`` per call (zero-order-hold inputs/disturbances) with
     the charge-projected exponential scheme (``exponential_functions``).
 
-    L = dg/dx is reused across samples and refreshed (with its phi products) when the step's
-    ``rate`` exceeds ``STALE_RATE``; a sample whose rate exceeds ``FAILED_RATE`` or whose state
-    is not finite is redone with a fresh L, then by the SDIRK3 ``robust_step`` (projected onto
-    the charge too); if that fails, PlantError with time and state. The charge M0 is the one of
-    the state given to ``reset``, so it is kept over the whole run, not from sample to sample.
+    L = dg/dx is reused across samples and refreshed (with its phi products, ``phi(h L)`` ->
+    (phi_1, phi_2)) when the step's ``rate`` exceeds ``stale_rate``; a sample whose rate exceeds
+    ``FAILED_RATE`` or whose state is not finite is redone with a fresh L, then (while
+    ``robust``) by the SDIRK3 ``robust_step`` (projected onto the charge too); if that fails,
+    PlantError with time and state. The charge M0 is the one of the state given to ``reset``
+    (or the charge given there), so it is kept over the whole run, not from sample to sample.
+    ``step_outputs()``: the compiled step's outputs where the last sample ended with it.
     ``outputs_in_step``: the step's last output is
     y = outputs(x_next, u, d), which ``outputs`` returns without a call when asked with the
     step's own inputs and disturbances (the usual case: the disturbances seldom change).
@@ -177,8 +179,10 @@ class ExponentialSimulator(_SampledState):
 
     def __init__(self, functions: dict[str, NumericFunction], sample_time: float,
                  settings: SimulationParams, initial_algebraic, *,
-                 outputs_in_step: bool = False, parameters: Sequence[float] = ()):
+                 outputs_in_step: bool = False, parameters: Sequence[float] = (),
+                 phi=phi_products, stale_rate: float = STALE_RATE, robust: bool = True):
         self.sample_time = float(sample_time)
+        self._phi, self._stale_rate, self.robust = phi, stale_rate, robust
         self._jacobian = functions["rate_jacobian"]
         self._step = functions["exponential_step"]
         self._project = functions["charge_projection"]
@@ -195,18 +199,23 @@ class ExponentialSimulator(_SampledState):
         self._w = np.zeros(self._robust.inputs[1].size)
         self._y = self._step.outputs[-1] if outputs_in_step else None
         self._y_at_state = False  # _y holds the outputs at the state (the last step's end)
+        self._exponential = False  # the last sample ended with the exponential step
         self._stale = True
         self.time = 0.0
         self.newton_refreshes = 0  # refreshes of L (the name FixedStepSimulator reports)
         self.robust_steps = 0
 
-    def reset(self, point: OperatingPoint) -> None:
+    def reset(self, point: OperatingPoint, charge: float | None = None) -> None:
+        """Start from ``point``; ``charge`` (kg): the one every sample is projected onto (e.g. a
+        run's across switches), else the point's."""
         self._x[:] = point.state
-        f = self._charge
-        f.inputs[0][:] = self._x
-        f()
-        self._step.inputs[6][0] = self._project.inputs[1][0] = f.outputs[0][0]
-        self._y_at_state = False
+        if charge is None:
+            f = self._charge
+            f.inputs[0][:] = self._x
+            f()
+            charge = f.outputs[0][0]
+        self._step.inputs[6][0] = self._project.inputs[1][0] = charge
+        self._y_at_state = self._exponential = False
         self._stale = True
         self.time = 0.0
 
@@ -234,10 +243,10 @@ class ExponentialSimulator(_SampledState):
         self._stale = False
         self.newton_refreshes += 1
 
-    @staticmethod
-    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(phi_1(hL), phi_2(hL)) at a refresh of L."""
-        return phi_products(hL)
+    def step_outputs(self) -> list[np.ndarray] | None:
+        """The compiled exponential step's outputs (buffers) where the last sample ended with
+        that step (not after ``reset`` nor the SDIRK3 fallback), else None."""
+        return self._step.outputs if self._exponential else None
 
     def _try(self, inputs, disturbances) -> bool:
         step = self._step
@@ -245,17 +254,19 @@ class ExponentialSimulator(_SampledState):
         step()
         out = step.outputs
         if not accepted(out):
-            self._y_at_state = False  # the step's y is not the state's
+            self._y_at_state = self._exponential = False  # the step's y is not the state's
             return False
         self._x[:] = out[0]
         self._w[:] = out[1]
-        self._y_at_state = self._y is not None
-        if out[2][0] > STALE_RATE:
+        self._y_at_state, self._exponential = self._y is not None, True
+        if out[2][0] > self._stale_rate:
             self._stale = True
         return True
 
     def _try_robust(self, inputs, disturbances) -> bool:
-        self._y_at_state = False
+        self._y_at_state = self._exponential = False
+        if not self.robust:
+            return False
         f = self._robust
         f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], self._d_robust[:] = \
             self._x, self._w, inputs, disturbances

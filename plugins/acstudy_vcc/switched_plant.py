@@ -29,8 +29,8 @@ from acstudy_vcc.switched_maps import ResetMaps
 from acstudy_vcc.switched_modes import (MODES, RUNNING, SWITCHED_DISTURBANCES, ModeModel,
                                         bound_mode, build_mode, charge_function)
 from acstudy_vcc.switched_parameters import SwitchedParams
-from acstudy_vcc.switched_simulator import (ModeIntegrator, ModeRuntime, PartialSteps,
-                                            SwitchedSimulator)
+from acstudy_vcc.switched_simulator import (ModeRuntime, PartialSteps, SwitchedSimulator,
+                                            mode_integrator)
 
 STEP_TIME = 0.1  # s, the compiled integrator step (the usual sample time of the studies)
 EQUALIZED = "flooded/two-phase"  # the mode of a stopped, equalized system
@@ -297,10 +297,10 @@ class VccSwitchedPlant:
                 compiled, theta = self.compiled(mode), self._theta
                 main_fns, probe_fns = bind(*compiled), bind(*compiled)
                 runtimes[mode] = ModeRuntime(
-                    mode, ModeIntegrator(main_fns, sample_time, settings, _no_algebraic,
-                                         parameters=theta),
-                    ModeIntegrator(probe_fns, sample_time, settings, _no_algebraic,
-                                   parameters=theta),
+                    mode, mode_integrator(main_fns, sample_time, settings, _no_algebraic,
+                                          parameters=theta),
+                    mode_integrator(probe_fns, sample_time, settings, _no_algebraic,
+                                    parameters=theta),
                     PartialSteps(bind(*compiled), STEP_TIME, theta), main_fns, theta)
             return runtimes[mode]
 

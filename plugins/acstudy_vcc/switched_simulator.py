@@ -81,46 +81,25 @@ DEFECT_TOLERANCE = 2e-7       # a piece's first-law defect, relative to its ener
 DEFECT_FLOOR = 5e-3           # W: ... plus this times its duration (the slow stopped transients)
 
 
-class ModeIntegrator(ExponentialSimulator):
-    """``ExponentialSimulator`` whose refresh of L takes phi_1(h L), phi_2(h L) from one
-    eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block exponential;
-    the block exponential where the eigenvectors are ill-conditioned), and whose compiled step
-    also gives the mode's guards at its end state (``guards``: no further call per sample).
-    L is refreshed when the step's rate exceeds ``STALE_RATE`` (tighter than the simulator's:
-    the stale L of a stopped system's slow transients left about 1e-3 of the step's change in
-    its pressures, and a first-law residual of tens of J per 100 s); ``robust``: the SDIRK3
-    fallback (off for the main integrator, whose failed samples are split into exponential
-    steps instead: the SDIRK3 step over a whole sample of a restart left ~500 J)."""
+def mode_integrator(functions: dict[str, NumericFunction], sample_time: float, settings,
+                    initial_algebraic, *, parameters: Sequence[float] = ()
+                    ) -> ExponentialSimulator:
+    """The ``ExponentialSimulator`` of a mode: its refresh of L takes phi_1(h L), phi_2(h L)
+    from one eigendecomposition of h L (``ScaledPhi``: ~0.1 ms against ~1 ms for the block
+    exponential; the block exponential where the eigenvectors are ill-conditioned), and its
+    compiled step also gives the mode's guards at its end state (``ModeRuntime.step_guards``:
+    no further call per sample). L is refreshed when the step's rate exceeds ``STALE_RATE``
+    (tighter than the simulator's: the stale L of a stopped system's slow transients left about
+    1e-3 of the step's change in its pressures, and a first-law residual of tens of J per 100
+    s). Its ``robust`` SDIRK3 fallback is turned off for a mode's main integrator, whose failed
+    samples are split into exponential steps instead (the SDIRK3 step over a whole sample of a
+    restart left ~500 J)."""
+    return ExponentialSimulator(functions, sample_time, settings, initial_algebraic,
+                                parameters=parameters, phi=_phi, stale_rate=STALE_RATE)
 
-    _guarded = False
-    robust = True  # the SDIRK3 fallback (the main integrator's failed samples are split instead)
 
-    @staticmethod
-    def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return ScaledPhi(hL)(1.0) or phi_products(hL)
-
-    def reset(self, point: OperatingPoint, charge: float | None = None) -> None:
-        """``ExponentialSimulator.reset``; ``charge`` (kg): the charge its samples are projected
-        onto (the run's, so that no drift accumulates over switches), else the point's."""
-        super().reset(point)
-        if charge is not None:
-            self._step.inputs[6][0] = self._project.inputs[1][0] = charge
-        self._guarded = False
-
-    def _try(self, inputs, disturbances) -> bool:
-        self._guarded = super()._try(inputs, disturbances)
-        if self._guarded and self._step.outputs[2][0] > STALE_RATE:
-            self._stale = True
-        return self._guarded
-
-    def _try_robust(self, inputs, disturbances) -> bool:
-        self._guarded = False
-        return self.robust and super()._try_robust(inputs, disturbances)
-
-    def guards(self) -> list[float] | None:
-        """The mode's guards at the state (``ModeRuntime.guard``) where the last sample ended
-        with the exponential step, else None."""
-        return self._step.outputs[3].tolist() if self._guarded else None
+def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return ScaledPhi(hL)(1.0) or phi_products(hL)
 
 
 class PartialSteps:
@@ -208,6 +187,12 @@ class ModeRuntime:
     def audit(self, x, u, ds) -> np.ndarray:
         """[E_refrigerant J, E_wall J, Q_e_air W, Q_c_air W, W_c W] (``switched_modes.AUDIT``)."""
         return self._eval(self._audit, x, u, ds).copy()
+
+    def step_guards(self) -> list[float] | None:
+        """The mode's guards at the state where the main integrator's last sample ended with
+        its exponential step (an output of that step), else None."""
+        out = self.main.step_outputs()
+        return None if out is None else out[3].tolist()
 
 
 def _advance(integrator: ExponentialSimulator, u, ds) -> None:
@@ -452,7 +437,7 @@ class SwitchedSimulator:
                 main = runtime.main
                 _advance(main, u, self._ds(d, self._sigma))
                 x1 = main.state
-                g = main.guards()
+                g = runtime.step_guards()
                 g1 = self._masked(runtime.guard(x1, u, self._ds(d, 1.0)).tolist() if g is None
                                   else g, self.time + 0.5 * self.sample_time, runtime, x1, u, d)
                 if max(g1) <= 0 and not math.isnan(sum(g1)):  # Python floats: cheaper
