@@ -1,7 +1,8 @@
 """Where the LPV H-inf syntheses of studies/paper-global-tracking.toml spend their time (printed,
 not asserted).
 
-Per design (hinf-lpv, hinf-lpv-rate, hinf-tp, switched-lpv, or those named on the command line):
+Per design (hinf-lpv, hinf-lpv-rate, hinf-tp, switched-lpv, hinf-descriptor, or those named on
+the command line):
 the uncached design function (generalized plants, LMI problems, solves, reconstruction, a
 posteriori checks) run once, its wall and cpu time split into
 
@@ -74,7 +75,7 @@ from timing import print_load, timed
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "paper-global-tracking.toml"
 SCENARIO = "global-tracking"
-DESIGNS = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp", "switched-lpv")
+DESIGNS = ("hinf-lpv", "hinf-lpv-rate", "hinf-tp", "switched-lpv", "hinf-descriptor")
 
 
 class Phases:
@@ -139,11 +140,10 @@ class Phases:
 
 def instrument() -> Phases:
     import acstudy.synthesis as synthesis
-    from acstudy.synthesis import design, norm, rate_bounded, reconstruction, switched
-    from acstudy.synthesis import verification
+    from acstudy.synthesis import design, norm, reconstruction, verification
     phases = Phases()
     phases.wrap_solve()
-    for module in (synthesis, norm, rate_bounded, switched, verification):
+    for module in (synthesis, norm, verification):
         phases.wrap(module, "hinf_norm", "checks")
     for owner, name in ((design, "controller_variables"), (design, "reconstruct"),
                         (reconstruction, "controller_variables")):
@@ -153,10 +153,11 @@ def instrument() -> Phases:
 
 
 def design_function(ws: Workspace, name: str):
+    from acstudy_control.hinf_descriptor import HinfDescriptorDesign
     from acstudy_control.hinf_lpv import HinfLpvDesign
     from acstudy_control.switched_lpv import SwitchedLpvDesign
-    decl = ws.study.decl.controllers[name]
-    cls = SwitchedLpvDesign if decl.plugin == "switched-lpv" else HinfLpvDesign
+    cls = {"switched-lpv": SwitchedLpvDesign, "hinf-descriptor": HinfDescriptorDesign}.get(
+        ws.study.decl.controllers[name].plugin, HinfLpvDesign)
     return cls(ws.study.params[f"controllers.{name}"], ws.controller_context(name, SCENARIO))
 
 

@@ -36,6 +36,23 @@ from acstudy.synthesis.regions import LMIRegion
 _DHAT_SLACKS = (1e-6, 1e-4)
 
 
+@dataclass(frozen=True)
+class ControllerConstraints:
+    """What a design asks of its controllers beyond gamma: closed-loop poles in
+    ``pole_region``, DK = 0 (``strictly_proper``), and the change-of-variables unknowns named in
+    ``common`` ("Bhat", "Chat") shared by every point. Any of them couples the controller
+    variables to X and Y (the change-of-variables stages of :mod:`acstudy.synthesis.design`)."""
+
+    pole_region: LMIRegion | None = None
+    strictly_proper: bool = False
+    common: frozenset[str] = frozenset()
+
+    @property
+    def projected(self) -> bool:
+        """None of them: the projected LMIs (X and Y only) apply."""
+        return self.pole_region is None and not self.strictly_proper and not self.common
+
+
 @dataclass(frozen=True, eq=False)
 class ControllerVariables:
     """cvxpy variables Ahat (n x n), Bhat (n x ny), Chat (nu x n), Dhat (nu x ny) of one point."""

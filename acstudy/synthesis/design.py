@@ -1,4 +1,4 @@
-"""The shared LMI design behind the LTI, polytopic and rate-bounded syntheses.
+"""The shared LMI design behind the LTI, polytopic, rate-bounded and switched syntheses.
 
 Points g = 0..G-1 (an LTI plant, polytope vertices or grid points) share Y and the coefficients of
 ``X(p_g) = X_0 + sum_j F[g, j] X_j``; each point has its own controller variables. At point g the
@@ -35,9 +35,14 @@ strictly feasible point, and the reconstruction below is the same.
 The variables and LMIs are those of :mod:`acstudy.synthesis.lyapunov`. Without a pole region the
 stages use the projected LMIs (:mod:`acstudy.synthesis.projected`, X and Y only); then, point by
 point with X and Y fixed, Dhat, Bhat, Chat and Ahat follow in closed form at gamma_b for the plant
-shifted by d / 2 (:mod:`acstudy.synthesis.reconstruction`). A pole
-region (or DK = 0) couples the controller variables to X and Y, so then every stage solves the
-full change-of-variables LMIs (much slower) and the controller comes from stage 3.
+shifted by d / 2 (:mod:`acstudy.synthesis.reconstruction`). A pole region, DK = 0 or unknowns
+common to the points (:class:`acstudy.synthesis.cov.ControllerConstraints`) couple the
+controller variables to X and Y, so then every stage solves the full change-of-variables LMIs
+(much slower) and the controller comes from stage 3.
+
+Verification: every reconstruction is checked a posteriori, the frozen closed loop at each
+point stable with H-inf norm (:func:`acstudy.synthesis.hinf_norm`) <= gamma_b (1 + 1e-3)
+(:func:`acstudy.synthesis.verification.frozen_norms`); the solution carries these norms.
 
 Singular and degenerate problems (rank-deficient D12 or D21, an optimum of 0). Every plant mode
 with Re >= 0 must pass the PBH rank tests for u and y (else InfeasibleError at once). For one plant
@@ -48,14 +53,14 @@ gamma_opt drops by over 1e-3, then 1e-4; stages 2-3 fall back to the given coord
 fail in these). A gamma_opt below 1e-5 x the plant scale (:func:`_plant_scale`) is backed off
 from that floor, then from 1e-4, 1e-3, 1e-2 x the scale. Where the closed-form gains fail, the
 controller variables come from the change-of-variables LMI with X, Y fixed
-(:func:`acstudy.synthesis.reconstruction.controller_variables`), and ``accept`` can reject a
-reconstruction a posteriori: each failure moves on to the next floor or back-off.
+(:func:`acstudy.synthesis.reconstruction.controller_variables`), and the verification can
+reject a reconstruction: each failure moves on to the next floor or back-off.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -63,14 +68,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from acstudy.synthesis.conic import Affine, Problem, Space
-from acstudy.synthesis.cov import ControllerVariables, reconstruct
+from acstudy.synthesis.cov import ControllerConstraints, ControllerVariables, reconstruct
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS, InfeasibleError, SolverError, lmi_le, solve
-from acstudy.synthesis.lyapunov import Lyapunov, cov_constraints, ordered, projected_constraints
+from acstudy.synthesis.lyapunov import (Lyapunov, LyapunovFamily, cov_constraints,
+                                        projected_constraints)
 from acstudy.synthesis.margins import check_quadratic
 from acstudy.synthesis.plant import Partition
 from acstudy.synthesis.reconstruction import (Matrices, balancing, common_factor,
                                               controller_variables, shift, similar, symmetric)
-from acstudy.synthesis.regions import LMIRegion
+from acstudy.synthesis.verification import frozen_norms
 
 _TAU_GUESS = 0.3  # stage 3 first tries tau = 1 + _TAU_GUESS (backoff - 1)
 _TAU_MAX = 2.0  # upper bound on the coupling factor tau in stage 2
@@ -94,40 +100,32 @@ _MARGIN_GAP = 1e-2  # and the margin to this accuracy (only t > 0 matters, and g
 
 
 @threadpool_limits.wrap(limits=1, user_api="blas")  # the same rounding on any thread count
-def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
-           rates: Sequence[np.ndarray] | None = None, backoff: float = 1.03,
-           pole_region: LMIRegion | None = None, strictly_proper: bool = False,
-           solvers: Sequence[str] = DEFAULT_SOLVERS, what: str = "H-inf synthesis",
-           accept: Callable[[list[Matrices], float], bool] | None = None,
-           orderings: Sequence[np.ndarray] = (),
-           common: frozenset[str] = frozenset(), centring: str = "trace",
-           time_limit: float | None = None) -> DesignSolution:
-    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after).
+def design(plants: Sequence[Partition], *, lyapunov: LyapunovFamily = LyapunovFamily(),
+           controller: ControllerConstraints = ControllerConstraints(), backoff: float = 1.03,
+           centring: str = "trace", solvers: Sequence[str] = DEFAULT_SOLVERS,
+           time_limit: float | None = None, what: str = "H-inf synthesis") -> DesignSolution:
+    """Run the stages on ``plants`` (their D22 is ignored: shift it before/after) for X(p) of
+    the ``lyapunov`` family and the ``controller`` constraints; verify every reconstruction
+    (:func:`acstudy.synthesis.verification.frozen_norms`; a failure tries the next floor or
+    back-off).
 
-    ``accept(controllers, gamma)``, when given, checks the reconstructed controllers a
-    posteriori; a rejected reconstruction is retried at the next back-off. ``orderings``: rows
-    c (length J, needs F) each adding ``sum_j c_j X_j >= 0`` to every stage (homogeneous, so
-    the scaled variables of the projected stages keep it), e.g. X(p_a) >= X(p_b) for
-    ``c = F(p_a) - F(p_b)``. ``common`` ("Bhat", "Chat"): change-of-variables unknowns shared
-    by every point (forces the change-of-variables stages).
-    ``centring``: how stage 3 picks X, Y inside the feasible set at
-    gamma_s: "trace" (minimize the trace, the default) or "margin" (maximize t with every H-inf
-    matrix <= -t I, the coupling [Y I; I X(p_g)] >= t I and X(p_g), Y <= ``_MARGIN_BOUND`` x
-    their stage-1 size: a well-centred point, for problems where the trace minimization fails
-    numerically). ``time_limit`` (s)
-    caps every solver attempt of stages 1-3 (a capped attempt counts as failed).
+    ``centring``: how stage 3 picks X, Y inside the feasible set at gamma_s: "trace" (minimize
+    the trace, the default) or "margin" (maximize t with every H-inf matrix <= -t I, the
+    coupling [Y I; I X(p_g)] >= t I and X(p_g), Y <= ``_MARGIN_BOUND`` x their stage-1 size: a
+    well-centred point, for problems where the trace minimization fails numerically).
+    ``time_limit`` (s) caps every solver attempt of stages 1-3 (a capped attempt counts as
+    failed).
     """
     if not backoff > 1:
         raise ValueError(f"backoff must be > 1 (e.g. 1.03), got {backoff}")
     if centring not in ("trace", "margin"):
         raise ValueError(f"centring must be 'trace' or 'margin', got {centring!r}")
-    stages = _Stages(plants, F, rates, pole_region, strictly_proper, common, orderings,
-                     solvers, what, time_limit)
+    stages = _Stages(plants, lyapunov, controller, solvers, what, time_limit)
     stages.bounded = len(plants) > 1 and centring == "trace"
     t0 = time.perf_counter()
     _check_modes(plants, what)
     if len(plants) > 1:
-        check_quadratic(plants, stages.decay, F is None, what, solvers)
+        check_quadratic(plants, stages.decay, lyapunov.F is None, what, solvers)
 
     scale = _plant_scale(plants)  # an optimum "about 0" is backed off from floors instead
     gamma_opt, T, sizes = stages.minimize_gamma()
@@ -147,9 +145,10 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
                     shifted, level, attempt, gamma_opt, size)
             else:
                 gamma_s, tau_used, solver = stages.trace_minimization(
-                    shifted, level, attempt, gamma_opt, pole_region is not None)
+                    shifted, level, attempt, gamma_opt, controller.pole_region is not None)
             controllers, Xs, Y, cond = stages.controllers(points, shifted, attempt * level,
-                                                          gamma_s, accept)
+                                                          gamma_s)
+            norms = frozen_norms(points, controllers, attempt * level)
             break
         except (InfeasibleError, SolverError) as exc:
             failure = exc
@@ -159,7 +158,8 @@ def design(plants: Sequence[Partition], *, F: np.ndarray | None = None,
     Ti = np.linalg.inv(T)
     Xs, Y = [Ti.T @ X @ Ti for X in Xs], T @ Y @ T.T
     return DesignSolution(gamma_opt=gamma_opt, gamma=attempt * level, X=Xs, Y=Y,
-                          controllers=controllers, coupling=tau_used, solver=solver,
+                          controllers=controllers, frozen_norms=norms, coupling=tau_used,
+                          solver=solver,
                           solve_seconds=seconds, coupling_condition=cond,
                           method="projected" if stages.projected else "change of variables",
                           backoff=attempt)
@@ -171,31 +171,28 @@ class _Stages:
     :meth:`minimize_gamma` on, those of the change-of-variables stages hold for the plants
     shifted by ``decay`` (the pole region moves with them)."""
 
-    def __init__(self, plants: Sequence[Partition], F: np.ndarray | None,
-                 rates: Sequence[np.ndarray] | None, pole_region: LMIRegion | None,
-                 strictly_proper: bool, common: frozenset[str], orderings: Sequence[np.ndarray],
-                 solvers: Sequence[str], what: str, time_limit: float | None) -> None:
+    def __init__(self, plants: Sequence[Partition], lyapunov: LyapunovFamily,
+                 controller: ControllerConstraints, solvers: Sequence[str], what: str,
+                 time_limit: float | None) -> None:
         p0 = plants[0]
         self.plants, self.G, self.n = plants, len(plants), p0.n
         self.solvers, self.what, self.time_limit = solvers, what, time_limit
         self.bounded = False  # stage 1 bounded (_bounded_gamma)
-        self.projected = pole_region is None and not strictly_proper and not common
+        self.projected = controller.projected
         # the projected stages' problems of several points are built directly, the others by
         # cvxpy (one plant's singular cases, e.g. COMPleib AC1, were tuned on cvxpy's problem:
         # another variable order moves its reconstruction across the a posteriori check)
         self.space = Space() if self.projected and self.G > 1 else None
-        self.lyap = lyap = Lyapunov(p0.n, F, rates, self.space)
+        self.lyap = lyap = Lyapunov(p0.n, lyapunov, self.space)
         self.decay = _decay_margin(plants)
-        if len(orderings) and lyap.J == 0:
-            raise ValueError("orderings need a parameter-dependent X (F)")
-        self._region, self._orderings = pole_region, orderings
+        self._region = controller.pole_region
         if self.projected:
-            self.build = ordered(projected_constraints(lyap), lyap, orderings)
+            self.build = projected_constraints(lyap)
         else:
             self.variables = ControllerVariables.family(self.G, p0.n, p0.nu, p0.ny,
-                                                        strictly_proper, common)
-            self.build = ordered(cov_constraints(lyap, self.variables, pole_region, 0.0), lyap,
-                                 orderings)
+                                                        controller.strictly_proper,
+                                                        controller.common)
+            self.build = cov_constraints(lyap, self.variables, self._region, 0.0)
 
     def _scalar(self) -> cp.Variable | Affine:
         return cp.Variable() if self.space is None else self.space.scalar()
@@ -271,8 +268,7 @@ class _Stages:
             gamma_opt, T = candidate, T @ step
             sizes[True] = self._stage1_size()
         if not self.projected:
-            self.build = ordered(cov_constraints(self.lyap, self.variables, self._region,
-                                                 self.decay), self.lyap, self._orderings)
+            self.build = cov_constraints(self.lyap, self.variables, self._region, self.decay)
         return gamma_opt, T, sizes
 
     def trace_minimization(self, shifted: list[Partition], level: float, backoff: float,
@@ -280,26 +276,27 @@ class _Stages:
         """Stages 2-3 at ``backoff`` x ``level`` (centring "trace"): (gamma_s, tau, solver)."""
         gamma_s = level * (1 + _STRICT * (backoff - 1))
         where = f"at the back-off gamma = {backoff * level:.6g} (gamma_opt = {gamma_opt:.6g})"
-
-        def minimize_trace(tau: float) -> str:
-            return self._solve(self.lyap.trace(self.G), self.build(shifted, gamma_s, tau),
-                               f"trace minimization {where}")
-
         tau = 1.0 + _TAU_GUESS * (backoff - 1)
         try:
-            return gamma_s, tau, minimize_trace(tau)
+            return gamma_s, tau, self._minimize_trace(shifted, gamma_s, tau, where)
         except InfeasibleError:
             try:
                 t = self._scalar()
                 self._solve(t, [t <= _TAU_MAX, *self.build(shifted, gamma_s, t)],
                             f"coupling maximization {where}", maximize=True)
                 tau = 1.0 + 0.5 * max(float(t.value) - 1.0, 0.0)
-                return gamma_s, tau, minimize_trace(tau)
+                return gamma_s, tau, self._minimize_trace(shifted, gamma_s, tau, where)
             except InfeasibleError as exc:
                 raise InfeasibleError(
                     self.what, f"no strictly feasible solution {where}: the plant may not be "
                     f"stabilizable from u or detectable from y"
                     f"{' within the pole region' if region else ''}") from exc
+
+    def _minimize_trace(self, shifted: list[Partition], gamma_s: float, tau: float,
+                        where: str) -> str:
+        """Stage 3 (centring "trace") at coupling factor tau: the solver's name."""
+        return self._solve(self.lyap.trace(self.G), self.build(shifted, gamma_s, tau),
+                           f"trace minimization {where}")
 
     def margin_maximization(self, shifted: list[Partition], level: float, backoff: float,
                             gamma_opt: float, size: float) -> tuple[float, float, str]:
@@ -321,8 +318,7 @@ class _Stages:
         return gamma_s, 1.0, name
 
     def controllers(self, plants: list[Partition], shifted: list[Partition], gamma_b: float,
-                    gamma_s: float, accept: Callable[[list[Matrices], float], bool] | None
-                    ) -> tuple[list[Matrices], list[np.ndarray], np.ndarray, float]:
+                    gamma_s: float) -> tuple[list[Matrices], list[np.ndarray], np.ndarray, float]:
         """Reconstruction after stages 2-3: (controllers, Xs, Y, cond(I - X Y))."""
         lyap = self.lyap
         unit = gamma_s if self.projected else 1.0  # the projected stages 2-3 solve for gamma_s X
@@ -343,10 +339,6 @@ class _Stages:
         for p, X, v in zip(points, Xs, values):
             AK, BK, CK, DK = reconstruct(p, X, Y, M, *v)
             controllers.append((AK - used * np.eye(AK.shape[0]), BK, CK, DK))
-        if accept is not None and not accept(controllers, gamma_b):
-            raise InfeasibleError("controller reconstruction",
-                                  f"the controller does not achieve gamma = {gamma_b:.6g} a "
-                                  f"posteriori (numerical trouble)")
         return controllers, Xs, Y, cond
 
 
@@ -355,8 +347,9 @@ class DesignSolution:
     """Solution of the design; matrices in the coordinates of the given plants.
 
     ``X[g]`` is X(p_g); ``controllers[g]`` = (AK, BK, CK, DK) for the plant of point g with D22 = 0,
-    all in one controller-state coordinate system (constant M); method: "projected" or "change of
-    variables" (with a pole region or DK = 0).
+    all in one controller-state coordinate system (constant M); ``frozen_norms[g]``: the
+    closed-loop H-inf norm at point g (:func:`acstudy.synthesis.verification.frozen_norms`);
+    method: "projected" or "change of variables" (with controller constraints).
     """
 
     gamma_opt: float
@@ -364,6 +357,7 @@ class DesignSolution:
     X: list[np.ndarray]
     Y: np.ndarray
     controllers: list[Matrices]
+    frozen_norms: np.ndarray
     coupling: float
     solver: str
     solve_seconds: float

@@ -13,14 +13,12 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from acstudy.synthesis.norm import hinf_norm
+from acstudy.synthesis.cov import ControllerConstraints
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
 from acstudy.synthesis.plant import Partition, closed_loop, shift_d22
 from acstudy.synthesis.regions import LMIRegion
 from acstudy.synthesis.scaling import Scaling
-
-ACHIEVE_TOL = 1e-3  # relative tolerance of the a posteriori check ``achieved <= gamma``
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,7 +30,8 @@ class HinfResult:
     gamma_opt: optimal level (infimum over full-order controllers, within the pole region);
     controller: full-order controller (n states), u = K y;
     achieved: closed-loop H-inf norm with ``controller`` (:func:`acstudy.synthesis.hinf_norm`,
-    ``inf`` when the closed loop is unstable); closed_loop_poles: eigenvalues of the closed loop;
+    verified <= gamma (1 + 1e-3) by the design); closed_loop_poles: eigenvalues of the closed
+    loop;
     diagnostics: solver, solve_seconds, coupling (tau of ``[Y tau I; tau I X] >= 0`` in the
     back-off stage), coupling_condition (cond(I - X Y), scaled coordinates), method ("projected"
     or "change of variables"), backoff (the one used).
@@ -64,7 +63,7 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     the plant scale is backed off from that floor (then 1e-4, 1e-3, 1e-2); where the closed-form
     reconstruction fails, the controller variables come from an LMI with X, Y fixed; and every
     controller is checked a posteriori (closed-loop :func:`acstudy.synthesis.hinf_norm` <=
-    gamma (1 + ACHIEVE_TOL)), a failed check retrying at the next back-off (details in
+    gamma (1 + 1e-3)), a failed check retrying at the next back-off (details in
     :mod:`acstudy.synthesis.design`).
 
     Raises InfeasibleError when no stabilizing controller (in the region) exists (a mode with
@@ -73,19 +72,11 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     """
     plant = Partition.from_statespace(P, nmeas, ncon)
     scaling = Scaling.fit([plant])
-
-    def controller(matrices) -> control.StateSpace:
-        return control.StateSpace(*shift_d22(*scaling.controller(*matrices), plant.D22))
-
-    def achieves(controllers, gamma: float) -> bool:
-        return hinf_norm(closed_loop(plant, controller(controllers[0]))) <= \
-            gamma * (1 + ACHIEVE_TOL)
-
-    sol = design([scaling.apply(plant.without_d22())], backoff=backoff,
-                 pole_region=pole_region, strictly_proper=strictly_proper, solvers=solvers,
-                 what="LTI H-inf synthesis", accept=achieves)
-    K = controller(sol.controllers[0])
+    sol = design([scaling.apply(plant.without_d22())],
+                 controller=ControllerConstraints(pole_region, strictly_proper),
+                 backoff=backoff, solvers=solvers, what="LTI H-inf synthesis")
+    K = control.StateSpace(*shift_d22(*scaling.controller(*sol.controllers[0]), plant.D22))
     cl = closed_loop(plant, K)
     return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K,
-                      achieved=hinf_norm(cl), closed_loop_poles=np.linalg.eigvals(cl.A),
-                      diagnostics=sol.diagnostics())
+                      achieved=float(sol.frozen_norms[0]),
+                      closed_loop_poles=np.linalg.eigvals(cl.A), diagnostics=sol.diagnostics())

@@ -5,13 +5,14 @@ corner ``Xdot = sum_j rates[g][r, j] X_j``, in projected form (X and Y only,
 (:mod:`acstudy.synthesis.cov`, with the controller variables of every point).
 
 A constraint builder ``build(plants, gamma, tau, margin=None)`` returns the LMIs at gamma with
-coupling factor tau; with a margin t (an expression) every H-inf (and region) matrix must be
-<= -t I and the coupling >= t I.
+coupling factor tau (and the family's orderings); with a margin t (an expression) every H-inf
+(and region) matrix must be <= -t I and the coupling >= t I.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
@@ -26,14 +27,31 @@ from acstudy.synthesis.regions import LMIRegion
 Constraints = Callable[..., list[cp.Constraint]]
 
 
-class Lyapunov:
-    """Decision variables X_0, X_j (n x n, J = F's columns, none without F) and Y, and the
-    rate corners of every point; cvxpy variables, or those of ``space`` (problems built
-    directly, :mod:`acstudy.synthesis.conic`)."""
+@dataclass(frozen=True, eq=False)
+class LyapunovFamily:
+    """How X depends on the points g: ``X(p_g) = X_0 + sum_j F[g, j] X_j`` (F None: one
+    constant X), the H-inf conditions imposed once per row r of ``rates[g]`` with ``Xdot =
+    sum_j rates[g][r, j] X_j``, and ``sum_j c_j X_j >= 0`` for every row c of ``orderings``
+    (e.g. X(p_a) >= X(p_b) for c = F[a] - F[b]; needs F)."""
 
-    def __init__(self, n: int, F: np.ndarray | None, rates: Sequence[np.ndarray] | None,
-                 space: Space | None = None) -> None:
-        self.F, self.rates, self.J = F, rates, 0 if F is None else F.shape[1]
+    F: np.ndarray | None = None
+    rates: Sequence[np.ndarray] | None = None
+    orderings: Sequence[np.ndarray] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.orderings) and self.F is None:
+            raise ValueError("orderings need a parameter-dependent X (F)")
+
+
+class Lyapunov:
+    """Decision variables X_0, X_j (n x n, J = F's columns, none without F) and Y of a
+    ``family``, and the rate corners of every point; cvxpy variables, or those of ``space``
+    (problems built directly, :mod:`acstudy.synthesis.conic`)."""
+
+    def __init__(self, n: int, family: LyapunovFamily, space: Space | None = None) -> None:
+        F = family.F
+        self.F, self.rates, self.J = F, family.rates, 0 if F is None else F.shape[1]
+        self._orderings = family.orderings
         new = (lambda: cp.Variable((n, n), symmetric=True)) if space is None else \
             (lambda: space.symmetric(n))
         self.X0 = new()
@@ -55,6 +73,11 @@ class Lyapunov:
 
     def Xdot_values(self, g: int) -> list[np.ndarray | None]:
         return [None if e is None else np.asarray(e.value, dtype=float) for e in self.Xdots(g)]
+
+    def orderings(self) -> list[cp.Constraint]:
+        """``sum_j c_j X_j >= 0`` for every nonzero row c of the family's orderings."""
+        return [lmi_ge(sum(float(c[j]) * self.Xj[j] for j in range(self.J) if c[j] != 0))
+                for c in self._orderings if np.any(c)]
 
     def trace(self, G: int) -> cp.Expression | Affine:
         trace = cp.trace if isinstance(self.Y, cp.Expression) else Space.trace
@@ -101,7 +124,7 @@ def projected_constraints(lyap: Lyapunov) -> Constraints:
             if g in lyap.vertices:  # (see hull_vertices)
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, gamma * tau if isinstance(gamma, float)
                                             else tau), margin))
-        return out
+        return out + lyap.orderings()
     return build
 
 
@@ -118,20 +141,8 @@ def cov_constraints(lyap: Lyapunov, variables: Sequence[ControllerVariables],
                 out.append(_ge(coupling_lmi(Xg, lyap.Y, tau), margin))
             if region is not None:
                 out.append(_le(region_lmi(p, Xg, lyap.Y, v, region.shifted(shift)), margin))
-        return out
+        return out + lyap.orderings()
     return build
-
-
-def ordered(build: Constraints, lyap: Lyapunov, orderings: Sequence[np.ndarray]) -> Constraints:
-    """``build`` plus ``sum_j c_j X_j >= 0`` for every row c of ``orderings``."""
-    if not len(orderings):
-        return build
-
-    def with_orderings(plants, gamma, tau, margin=None):
-        extra = [lmi_ge(sum(float(c[j]) * lyap.Xj[j] for j in range(lyap.J) if c[j] != 0))
-                 for c in orderings if np.any(c)]
-        return build(plants, gamma, tau, margin) + extra
-    return with_orderings
 
 
 def _le(matrix: cp.Expression, margin: cp.Expression | None) -> cp.Constraint:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 import control
 import numpy as np
 
+from acstudy.synthesis.cov import ControllerConstraints
 from acstudy.synthesis.design import design
 from acstudy.synthesis.filters import IOFilter
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
@@ -108,9 +109,10 @@ def hinf_polytopic(vertices: Sequence[control.StateSpace], nmeas: int, ncon: int
         strictly_proper = strictly_proper or not proper
     design_parts = parts if io_filter is None else [io_filter.augment(p) for p in parts]
     scaling = Scaling.fit(design_parts)
-    sol = design([scaling.apply(p) for p in design_parts], backoff=backoff,
-                 pole_region=pole_region, strictly_proper=strictly_proper, solvers=solvers,
-                 what=f"polytopic H-inf synthesis ({len(parts)} vertices)", common=common)
+    sol = design([scaling.apply(p) for p in design_parts],
+                 controller=ControllerConstraints(pole_region, strictly_proper, common),
+                 backoff=backoff, solvers=solvers,
+                 what=f"polytopic H-inf synthesis ({len(parts)} vertices)")
     core = [control.StateSpace(*scaling.controller(*K)) for K in sol.controllers]
     if vertex_io == "common":  # act on y - D22_i u (DK = 0, BK and CK common when D22 != 0)
         core = [control.StateSpace(K.A - K.B @ p.D22 @ K.C, K.B, K.C, K.D)

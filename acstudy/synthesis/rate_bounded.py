@@ -26,10 +26,11 @@ import control
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from acstudy.synthesis.norm import hinf_norm
+from acstudy.synthesis.cov import ControllerConstraints
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
-from acstudy.synthesis.plant import closed_loop, partitions, shift_d22
+from acstudy.synthesis.lyapunov import LyapunovFamily
+from acstudy.synthesis.plant import partitions, shift_d22
 from acstudy.synthesis.regions import LMIRegion
 from acstudy.synthesis.scaling import Scaling
 
@@ -116,18 +117,16 @@ def hinf_rate_bounded(grid_plants: Sequence[tuple[Sequence[float], control.State
     corners = np.array(list(itertools.product(*[(-v, v) if v > 0 else (0.0,) for v in nu])))
     rates = [np.array([[float(np.dot(f.gradient(p), c)) for f in basis] for c in corners])
              .reshape(len(corners), len(basis)) for p in points]
-    sol = design([scaling.apply(p.without_d22()) for p in parts], F=F if len(basis) else None,
-                 rates=rates if len(basis) else None, backoff=backoff, pole_region=pole_region,
-                 strictly_proper=strictly_proper, solvers=solvers,
+    family = LyapunovFamily(F, rates) if len(basis) else LyapunovFamily()
+    sol = design([scaling.apply(p.without_d22()) for p in parts], lyapunov=family,
+                 controller=ControllerConstraints(pole_region, strictly_proper),
+                 backoff=backoff, solvers=solvers,
                  what=f"rate-bounded LPV H-inf synthesis ({len(points)} grid points)")
-    controllers, frozen = [], []
-    for part, K in zip(parts, sol.controllers):
-        Kp = control.StateSpace(*shift_d22(*scaling.controller(*K), part.D22))
-        controllers.append(Kp)
-        frozen.append(hinf_norm(closed_loop(part, Kp)))
+    controllers = [control.StateSpace(*shift_d22(*scaling.controller(*K), part.D22))
+                   for part, K in zip(parts, sol.controllers)]
     t_inv = 1.0 / scaling.t
     return RateBoundedResult(
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, points=points, controllers=controllers,
         X=[X * t_inv[:, None] * t_inv[None, :] for X in sol.X],
-        Y=sol.Y * scaling.t[:, None] * scaling.t[None, :], frozen_norms=np.array(frozen),
+        Y=sol.Y * scaling.t[:, None] * scaling.t[None, :], frozen_norms=sol.frozen_norms,
         diagnostics=sol.diagnostics())

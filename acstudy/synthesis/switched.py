@@ -30,8 +30,9 @@ and it keeps those signs further out. One surface used both ways only asks X_i =
 with a constant X (no basis) switching both ways makes every X_i equal: the single quadratic
 design.
 
-Verification (returned, not raised): closed-loop H-inf norms of the frozen loops at every
-subset's points, and min eig(X_i - X_j) on the sampled surface points, relative to ||X_i||.
+Verification: closed-loop H-inf norms of the frozen loops at every subset's points (within
+gamma, by the design), and min eig(X_i - X_j) on the sampled surface points, relative to
+||X_i|| (returned, not raised).
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ import numpy as np
 
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
-from acstudy.synthesis.norm import hinf_norm
-from acstudy.synthesis.plant import closed_loop, partitions, shift_d22
+from acstudy.synthesis.lyapunov import LyapunovFamily
+from acstudy.synthesis.plant import partitions, shift_d22
 from acstudy.synthesis.rate_bounded import BasisFunction
 from acstudy.synthesis.scaling import Scaling
 
@@ -156,24 +157,22 @@ def hinf_switched(subsets: Sequence[Sequence[tuple[Sequence[float], control.Stat
     plants = [P for s in subsets for _, P in s]
     parts = partitions(plants, nmeas, ncon, what="grid point")
     scaling = Scaling.fit(parts)
-    sol = design([scaling.apply(p.without_d22()) for p in parts],
-                 F=np.array(F) if width else None, rates=rates if width else None,
-                 orderings=orderings if width else (), backoff=backoff, solvers=solvers,
-                 centring=centring, time_limit=time_limit,
+    family = LyapunovFamily(np.array(F), rates, orderings) if width else LyapunovFamily()
+    sol = design([scaling.apply(p.without_d22()) for p in parts], lyapunov=family,
+                 backoff=backoff, centring=centring, solvers=solvers, time_limit=time_limit,
                  what=f"switched LPV H-inf synthesis ({S} subsets, {len(plants)} grid points)")
     t_inv = 1.0 / scaling.t
     Xs = [X * t_inv[:, None] * t_inv[None, :] for X in sol.X]
-    controllers, frozen, X_by = [[] for _ in range(S)], [[] for _ in range(S)], [[] for _ in range(S)]
+    controllers, X_by = [[] for _ in range(S)], [[] for _ in range(S)]
     for part, K, X, i in zip(parts, sol.controllers, Xs, labels):
-        Kp = control.StateSpace(*shift_d22(*scaling.controller(*K), part.D22))
-        controllers[i].append(Kp)
-        frozen[i].append(hinf_norm(closed_loop(part, Kp)))
+        controllers[i].append(control.StateSpace(*shift_d22(*scaling.controller(*K), part.D22)))
         X_by[i].append(X)
+    frozen = [sol.frozen_norms[np.array(labels) == i] for i in range(S)]
     coefficients = _coefficients(X_by, points, basis)
     result = SwitchedResult(
         gamma=sol.gamma, gamma_opt=sol.gamma_opt, points=points, controllers=controllers,
         X=X_by, Y=sol.Y * scaling.t[:, None] * scaling.t[None, :],
-        frozen_norms=[np.array(f) for f in frozen], surface_margin=float("nan"),
+        frozen_norms=frozen, surface_margin=float("nan"),
         diagnostics={**sol.diagnostics(), "basis": list(basis), "coefficients": coefficients})
     margin = _surface_margin(result, surfaces)
     return SwitchedResult(**{**result.__dict__, "surface_margin": margin})

@@ -1,4 +1,5 @@
-"""Blending of vertex systems and a posteriori checks of polytopic (self-scheduled) designs.
+"""A posteriori checks: the frozen loops of every design (:func:`frozen_norms`), and the
+blending of vertex systems and checks inside the polytope of polytopic (self-scheduled) designs.
 
 The scheduled controller at convex weights alpha (alpha_i >= 0, sum 1) is
 ``K(alpha) = sum_i alpha_i K_i`` matrix-wise (all K_i share one state coordinate system), run on
@@ -15,8 +16,30 @@ from typing import Protocol
 import control
 import numpy as np
 
+from acstudy.synthesis.lmi import InfeasibleError
 from acstudy.synthesis.norm import hinf_norm
 from acstudy.synthesis.plant import Partition, closed_loop
+from acstudy.synthesis.reconstruction import Matrices
+
+
+VERIFY_TOL = 1e-3  # a frozen closed-loop norm may exceed gamma by this (relative)
+
+
+def frozen_norms(plants: Sequence[Partition], controllers: Sequence[Matrices],
+                 gamma: float) -> np.ndarray:
+    """The closed-loop H-inf norms of ``controllers[g]`` = (AK, BK, CK, DK) on ``plants[g]``
+    (D22 ignored, as the design's); InfeasibleError when a loop is unstable or its norm exceeds
+    gamma (1 + ``VERIFY_TOL``)."""
+    norms = np.array([hinf_norm(closed_loop(p.without_d22(), control.StateSpace(*K)))
+                      for p, K in zip(plants, controllers)])
+    if not np.all(norms <= gamma * (1 + VERIFY_TOL)):
+        g = int(np.argmax(norms))
+        where = f" at point {g}" if len(plants) > 1 else ""
+        raise InfeasibleError("controller reconstruction",
+                              f"the controller does not achieve gamma = {gamma:.6g} a "
+                              f"posteriori{where} (closed-loop norm {norms[g]:.6g}; numerical "
+                              f"trouble)")
+    return norms
 
 
 def blend(systems: Sequence[control.StateSpace], weights: Sequence[float]) -> control.StateSpace:
