@@ -200,3 +200,18 @@ def test_dimension_errors():
         hinf_lti(scalar_plant(1.0), 1, 3)
     with pytest.raises(ValueError, match="backoff"):
         hinf_lti(scalar_plant(1.0), 1, 1, backoff=1.0)
+
+
+def test_the_designs_verification_is_the_closed_loop_norm_against_gamma():
+    # the scalar plant x' = x + w1 + u, z = [x, u], y = x + w2 under u = -k x (static, DK = -k):
+    # stable iff k > 1; frozen_norms gives python-control's norm, and refuses a level below it
+    # or an unstable loop
+    from acstudy.synthesis.verification import frozen_norms
+    P = Partition.from_statespace(scalar_plant(1.0), 1, 1)
+    K = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-3.0]]))
+    norm = float(control.norm(closed_loop(P, control.ss([], [], [], K[3])), "inf", tol=1e-10))
+    assert frozen_norms([P, P], [K, K], norm) == pytest.approx([norm, norm], rel=1e-6)
+    with pytest.raises(InfeasibleError, match="does not achieve gamma"):
+        frozen_norms([P], [K], norm / 1.01)
+    with pytest.raises(InfeasibleError, match="at point 1"):
+        frozen_norms([P, P], [K, (*K[:3], np.array([[-0.5]]))], 10 * norm)

@@ -43,8 +43,8 @@ from acstudy import ControllerContext, LpvGridModel, PolytopicModel, Signal
 from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
 from acstudy_control.hinf_lpv_params import HinfLpvParams
-from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
-                                        lyapunov_basis, require_explicit, verify_schedule)
+from acstudy_control.lpv_design import (WeightedPlants, grid_counts, lyapunov_basis,
+                                        require_explicit, verify_schedule)
 from acstudy_control.scheduling import GridSchedule, cell_centres, weight_tables
 
 
@@ -167,7 +167,6 @@ class HinfLpvDesign:
             [(point, self.plants.at(grid.evaluate(point))) for point in schedule.points],
             *self.plants.sizes, basis=basis, rate_bounds=rates, backoff=self.params.backoff,
             pole_region=self._region())
-        check_frozen_norms(result.frozen_norms, result.points, result.gamma)
         verify_schedule(result.controllers, schedule.weights,
                         lambda p: self.plants.at(grid.evaluate(p)), schedule.cell_centres(),
                         self.plants.sizes, self.ts, "the frozen model")

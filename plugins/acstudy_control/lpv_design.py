@@ -6,11 +6,11 @@
    :mod:`acstudy_control.weights` and mapped to the w-plane at the sample time (sampled-data
    design).
 2. The synthesis (:mod:`acstudy.synthesis`), called by each controller.
-3. :func:`check_frozen_norms` and :func:`verify_schedule`: the a posteriori checks, the same
-   for every LPV controller: the frozen loops at the design points within gamma, and the
-   implemented discrete controller (the Tustin bank's blend at the schedule's weights) around
-   the sampled-data plants at other points (cell centres, a full-order model's points, the
-   descriptor design's points), stable, and its worst norm there.
+3. The a posteriori checks, the same for every LPV controller: the frozen loops at the design
+   points within gamma (verified by the synthesis, :mod:`acstudy.synthesis.design`), and
+   :func:`verify_schedule`: the implemented discrete controller (the Tustin bank's blend at
+   the schedule's weights) around the sampled-data plants at other points (cell centres, a
+   full-order model's points, the descriptor design's points), stable, and its worst norm.
 """
 
 from __future__ import annotations
@@ -38,8 +38,6 @@ def signal_scale(name: str, params) -> float:
 #: the paper's weights (as printed: W_e low-pass of DC gain 0.5 and 0.125), a named variant
 PAPER = {"error_gain": [200.0, 100.0], "error_pole": [400.0, 800.0],
          "output_weight": {"gain": 1.0, "eps": 0.1, "omega": 1.0}}
-
-_NORM_TOL = 1e-3  # a frozen design-point norm may exceed gamma by this (relative)
 
 
 class WeightedPlants:
@@ -170,16 +168,6 @@ def lyapunov_basis(params: LpvDesignParams, names: Sequence[str],
                            gradient=lambda q, k=k: np.eye(len(half))[k] / half[k])
              for k in range(len(half))]
     return basis, [params.rate_bounds[n] for n in names]
-
-
-def check_frozen_norms(norms: np.ndarray, points: np.ndarray, gamma: float,
-                       where: str = "") -> None:
-    """Raise ValueError when a frozen closed-loop norm at a design point exceeds gamma."""
-    if not np.all(norms <= gamma * (1 + _NORM_TOL)):
-        worst = int(np.argmax(norms))
-        raise ValueError(f"a posteriori check failed: closed-loop H-inf norm "
-                         f"{norms[worst]:.4g} > gamma {gamma:.4g} at design point "
-                         f"{points[worst]}{where}")
 
 
 def verify_schedule(controllers: Sequence, weights_at: Callable[[np.ndarray], np.ndarray],

@@ -8,9 +8,9 @@ the whole box, for the declared rate bounds), a common Y, and the switching cond
 hysteresis surfaces of :class:`acstudy_control.switching.SubsetChain`; X, Y are centred by the
 margin maximization (``centring="margin"`` of :func:`acstudy.synthesis.design.design`), with
 Clarabel only and every solver attempt capped at 10 min. Checked afterwards: the
-frozen loops at every subset's design points (norm <= gamma), the switching condition at
-sampled surface points, and the implemented discrete controller (Tustin bank blend) at every
-subset's cell centres (stable).
+frozen loops at every subset's design points (norm <= gamma, by the synthesis), the switching
+condition at sampled surface points, and the implemented discrete controller (Tustin bank
+blend) at every subset's cell centres (stable).
 
 Run: one :class:`acstudy_control.bank.ControllerBank` per subset, all in one controller-state
 basis, each stepped by its compiled :class:`acstudy_control.bank_step.ScheduledBank`. The
@@ -34,8 +34,8 @@ from threadpoolctl import threadpool_limits
 from acstudy import ControllerContext, Signal, SwitchingPartition, SwitchingThreshold
 from acstudy_control.bank import ControllerBank, ScheduledController, bank_digest
 from acstudy_control.bank_step import ScheduledBank
-from acstudy_control.lpv_design import (WeightedPlants, check_frozen_norms, grid_counts,
-                                        lyapunov_basis, require_explicit, verify_schedule)
+from acstudy_control.lpv_design import (WeightedPlants, grid_counts, lyapunov_basis,
+                                        require_explicit, verify_schedule)
 from acstudy_control.scheduling import GridSchedule
 from acstudy_control.switched_lpv_params import SwitchedLpvParams
 from acstudy_control.switching import HysteresisSelector, SubsetChain
@@ -96,9 +96,7 @@ class SwitchedLpvDesign:
         result = hinf_switched(subsets, *plants.sizes, basis=basis, rate_bounds=rates,
                                surfaces=surfaces, backoff=self.params.backoff,
                                centring="margin", solvers=_SOLVERS, time_limit=_TIME_LIMIT)
-        for i, (schedule, norms, ks) in enumerate(zip(self.schedules, result.frozen_norms,
-                                                      result.controllers)):
-            check_frozen_norms(norms, result.points[i], result.gamma, f" of subset {i + 1}")
+        for i, (schedule, ks) in enumerate(zip(self.schedules, result.controllers)):
             verify_schedule(ks, schedule.weights, lambda p: plants.at(grid.evaluate(p)),
                             schedule.cell_centres(), plants.sizes, self.ts,
                             f"the frozen model (subset {i + 1})")
