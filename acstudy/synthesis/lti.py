@@ -16,6 +16,7 @@ import numpy as np
 from acstudy.synthesis.cov import ControllerConstraints
 from acstudy.synthesis.design import design
 from acstudy.synthesis.lmi import DEFAULT_SOLVERS
+from acstudy.synthesis.norm import hinf_norm
 from acstudy.synthesis.plant import Partition, closed_loop, shift_d22
 from acstudy.synthesis.regions import LMIRegion
 from acstudy.synthesis.scaling import Scaling
@@ -29,9 +30,9 @@ class HinfResult:
     floor when gamma_opt is about 0), checked a posteriori;
     gamma_opt: optimal level (infimum over full-order controllers, within the pole region);
     controller: full-order controller (n states), u = K y;
-    achieved: closed-loop H-inf norm with ``controller`` (:func:`acstudy.synthesis.hinf_norm`,
-    verified <= gamma (1 + 1e-3) by the design); closed_loop_poles: eigenvalues of the closed
-    loop;
+    achieved: closed-loop H-inf norm with ``controller`` on the given plant
+    (:func:`acstudy.synthesis.hinf_norm`; the design verified it <= gamma (1 + 1e-3) on the
+    scaled plant); closed_loop_poles: eigenvalues of the closed loop;
     diagnostics: solver, solve_seconds, coupling (tau of ``[Y tau I; tau I X] >= 0`` in the
     back-off stage), coupling_condition (cond(I - X Y), scaled coordinates), method ("projected"
     or "change of variables"), backoff (the one used).
@@ -78,5 +79,5 @@ def hinf_lti(P: control.StateSpace, nmeas: int, ncon: int, *, backoff: float = 1
     K = control.StateSpace(*shift_d22(*scaling.controller(*sol.controllers[0]), plant.D22))
     cl = closed_loop(plant, K)
     return HinfResult(gamma=sol.gamma, gamma_opt=sol.gamma_opt, controller=K,
-                      achieved=float(sol.frozen_norms[0]),
-                      closed_loop_poles=np.linalg.eigvals(cl.A), diagnostics=sol.diagnostics())
+                      achieved=hinf_norm(cl), closed_loop_poles=np.linalg.eigvals(cl.A),
+                      diagnostics=sol.diagnostics())
