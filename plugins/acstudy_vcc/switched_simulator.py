@@ -99,6 +99,7 @@ def mode_integrator(functions: dict[str, NumericFunction], sample_time: float, s
 
 
 def _phi(hL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(phi_1(h L), phi_2(h L)) from one eigendecomposition, else the block exponential."""
     return ScaledPhi(hL)(1.0) or phi_products(hL)
 
 
