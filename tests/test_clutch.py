@@ -203,7 +203,8 @@ def values(trace, **options):
 
 def test_startup_metric_closed_forms():
     """Two start-ups over 0-20 s and 30-60 s (h = 0.1 s): SH rises at 1 K/s from 5 K to its
-    reference 8 K and holds (within 1 K from 2 s on); the second ends outside the band."""
+    reference 8 K and holds (within 1 K from 2 s on); the second, judged although the run's
+    end cuts it (shortest_judged 0), ends outside the band."""
     h = 0.1
     t = np.arange(601) * h
     engaged = ((t < 20) | (t >= 30)).astype(float)
@@ -212,7 +213,8 @@ def test_startup_metric_closed_forms():
     y[t >= 59] = 5.0  # the second start-up ends 3 K off
     quality = np.where((t >= 30) & (t < 31.5), 0.9, 1.05)
     peak = 350.0 + np.where(t < 20, 10.0, 20.0) * np.exp(-((t % 30) - 1.0) ** 2)
-    v = values(trace_of(t, y, np.full(len(t), 8.0), engaged, quality, peak))
+    v = values(trace_of(t, y, np.full(len(t), 8.0), engaged, quality, peak),
+               shortest_judged=0.0)
     assert v["startups"] == 2
     assert v["settle_start1"] == pytest.approx(2.0, abs=h / 2)
     assert v["settle_start2"] == np.inf and v["startup_settle"] == np.inf
@@ -224,6 +226,37 @@ def test_startup_metric_closed_forms():
     assert v["longest_low"] == pytest.approx(0.5, abs=h / 2)
     assert values(trace_of(t, y, np.full(len(t), 8.0), engaged), grace=0.0)["longest_low"] \
         == pytest.approx(0.5, abs=h / 2)
+
+
+def test_startup_reach_excursion_and_a_start_up_cut_by_the_run_end():
+    """One start-up over 0-60 s (h = 0.1 s), reference 8 K: SH rises at 1 K/s from 5 K (in
+    the 1 K band from 2 s), leaves it over 5-7 s (6 K) and over 40-45 s (10.5 K: 2.5 K off),
+    else holds 8 K. Strictly settled at 45 s; entering the band for 10 s first at 7 s (the
+    stretch from 2 s lasts 3 s), for 2 s at 2 s; 2.5 K the largest error after either. The
+    clutch engages again for the run's last 0.6 s (SH 0): too short to be judged, so it is
+    counted apart and not read as never settling, unless shortest_judged is 0."""
+    h = 0.1
+    t = np.arange(1001) * h
+    engaged = ((t < 60) | (t > 99.45)).astype(float)
+    y = np.minimum(5.0 + t, 8.0)
+    y[(t > 4.95) & (t < 6.95)] = 6.0
+    y[(t > 39.95) & (t < 44.95)] = 10.5
+    y[t > 59.95] = 0.0
+    trace = trace_of(t, y, np.full(len(t), 8.0), engaged)
+    v = values(trace, hold=10.0)
+    assert v["startups"] == 2 and v["startups_cut"] == 1
+    assert v["settle_start1"] == pytest.approx(45.0, abs=h / 2)
+    assert v["reach_start1"] == pytest.approx(7.0, abs=h / 2)
+    assert v["excursion_start1"] == pytest.approx(2.5)
+    assert np.isnan(v["settle_start2"]) and np.isnan(v["reach_start2"])
+    assert v["startup_settle"] == pytest.approx(45.0, abs=h / 2)
+    assert v["startup_reach"] == pytest.approx(7.0, abs=h / 2)
+    assert v["startup_excursion"] == pytest.approx(2.5)
+    assert values(trace, hold=2.0)["startup_reach"] == pytest.approx(2.0, abs=h / 2)
+    strict = values(trace, hold=10.0, shortest_judged=0.0)
+    assert strict["startups_cut"] == 0 and strict["startup_settle"] == np.inf
+    assert strict["startup_reach"] == np.inf
+    assert "startup_reach" not in values(trace)  # no hold, no reach
 
 
 def test_startup_metric_needs_the_engagement_column():
