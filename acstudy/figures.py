@@ -4,7 +4,7 @@ display units (``acstudy.display``) and controller colours:
 1. the comparison summary: each controller's relative indices (value / baseline value, mean
    over seeds; the compute metrics apart) as bars against the baseline's 1, J first;
 2. each tracked output (reference dashed, the safety thresholds dotted on their signals);
-3. the inputs, one panel each in one figure;
+3. the inputs, one panel each in one figure (a scenario's input bounds dashed);
 4. the rest as one small-multiples figure: energy, the other outputs, the declared disturbances;
 5. when a controller logs an internal signal ``mode`` (a switching controller's active mode,
    1-based): the mode sequences, with the switches marked on the tracked outputs;
@@ -98,8 +98,7 @@ def _plot_exogenous(ax: Axes, traces: list[Trace], column: str, unit: DisplayUni
 
 def _legend_outside(ax: Axes) -> None:
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small",
-                  frameon=False)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
 
 
 def log_ticks(low: float, high: float) -> list[float]:
@@ -270,12 +269,16 @@ def scenario_figures(
 
 def inputs_figure(manifest: dict, scenario: str, traces: list[Trace], inputs: list[str],
                   units: dict[str, DisplayUnit]) -> Figure:
-    """The applied inputs, one panel each over a shared time axis, one legend."""
+    """The applied inputs, one panel each over a shared time axis, one legend; bounds dashed."""
     fig = Figure(figsize=(WIDTH, 0.8 + 2.0 * len(inputs)), layout="constrained")
     axes = fig.subplots(len(inputs), 1, sharex=True, squeeze=False)[:, 0]
     for ax, signal in zip(axes, inputs):
         column = f"input/{signal}"
         _plot_runs(ax, manifest, traces, column, units[column])
+        ax.set_ylim(ax.get_ylim())  # the scenario's bounds drawn within the inputs' range
+        for side, ls in (("max", "--"), ("min", "-.")):
+            _plot_exogenous(ax, traces, f"input_{side}/{signal}", units[column],
+                            label=f"{side} bound", color="black", ls=ls, lw=1.0)
         ax.set_ylabel(_label(signal, units[column]))
         ax.grid(True, alpha=0.3)
     axes[0].set_title(f"{scenario}: inputs")
@@ -308,13 +311,11 @@ def mode_figure(manifest: dict, scenario: str, traces: list[Trace], tracked: lis
             values = units[column](trace.columns[column])
             ax.plot(trace.time, values, color=color, lw=1.1)
             ax.plot(trace.time[switches], values[switches], "o", color=color, ms=4)
-    axes[0].set_ylabel("mode")
     axes[0].yaxis.get_major_locator().set_params(integer=True)
     axes[0].set_title(f"{scenario}: mode sequence, switches marked on the tracked outputs",
                       fontsize="medium")
-    for ax, signal in zip(axes[1:], tracked):
-        ax.set_ylabel(_label(signal, units[f"output/{signal}"]))
-    for ax in axes:
+    for ax, name in zip(axes, ["mode", *(_label(s, units[f"output/{s}"]) for s in tracked)]):
+        ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     _legend_outside(axes[0])
@@ -420,11 +421,10 @@ def _draw_bands(ax: Axes, partition: SwitchingPartition, signal: str,
 def _draw_thresholds(ax: Axes, partition: SwitchingPartition, signal: str,
                      unit: DisplayUnit, labels: bool = True) -> None:
     """The thresholds on ``signal`` as dashed horizontal lines (up grey, down black)."""
-    for t in partition.thresholds:
-        if t.signal == signal:
-            value = unit(np.array([t.value]))[0]
-            ax.axhline(value, color="tab:gray" if t.target > t.source else "black", ls="--", lw=1.0,
-                       label=f"switch {t.source} -> {t.target} at {value:g}" if labels else None)
+    for t in (t for t in partition.thresholds if t.signal == signal):
+        value = unit(np.array([t.value]))[0]
+        ax.axhline(value, color="tab:gray" if t.target > t.source else "black", ls="--", lw=1.0,
+                   label=f"switch {t.source} -> {t.target} at {value:g}" if labels else None)
 
 
 def _draw_by_mode(ax: Axes, x: np.ndarray, y: np.ndarray, mode: np.ndarray,
@@ -437,8 +437,7 @@ def _draw_by_mode(ax: Axes, x: np.ndarray, y: np.ndarray, mode: np.ndarray,
         color = MODE_COLORS[(m - 1) % len(MODE_COLORS)]
         label = f"active mode {m}" if legend and m not in seen else None
         seen.add(m)
-        ax.plot(x[a:min(b + 1, len(x))], y[a:min(b + 1, len(y))], color=color, lw=1.4,
-                label=label)
+        ax.plot(x[a:b + 1], y[a:b + 1], color=color, lw=1.4, label=label)
 
 
 def _draw_switches(ax: Axes, x: np.ndarray, y: np.ndarray, mode: np.ndarray,

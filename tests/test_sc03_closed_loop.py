@@ -65,6 +65,33 @@ def test_bound_is_respected_at_every_sample(tmp_path):
     np.testing.assert_array_equal(u[free], command[free])
 
 
+def test_inputs_figure_draws_the_bounds_within_the_inputs_range(tmp_path):
+    """The report's inputs figure of a run with both bounds: the max bound dashed and the min
+    bound dash-dotted, their data the sines evaluated here, the y range the input's own."""
+    from acstudy.display import DisplayUnit
+    from acstudy.figures import inputs_figure
+    from acstudy.stored import load_manifest, read_traces
+
+    limits = {"u": {"max": {"kind": "sine", "offset": 0.6, "amplitude": 0.5, "period": 8.0},
+                    "min": {"kind": "sine", "offset": -1.0, "amplitude": 0.5, "period": 5.0,
+                            "phase": 1.0}}}
+    acstudy.run(limited_study(limits), out=tmp_path)
+    result_dir = tmp_path / "small"
+    manifest = load_manifest(result_dir)
+    traces = read_traces(result_dir, manifest)
+    (ax,) = inputs_figure(manifest, "step", traces, ["u"], {"input/u": DisplayUnit("W")}).axes
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    t = lines["max bound"].get_xdata()
+    assert len(t) == 201 and lines["max bound"].get_linestyle() == "--"
+    np.testing.assert_allclose(lines["max bound"].get_ydata(),
+                               0.6 + 0.5 * np.sin(2 * math.pi * t / 8.0), atol=1e-12)
+    np.testing.assert_allclose(lines["min bound"].get_ydata(),
+                               -1.0 + 0.5 * np.sin(2 * math.pi * t / 5.0 + 1.0), atol=1e-12)
+    u = traces[0].columns["input/u"]
+    low, high = ax.get_ylim()
+    assert low <= u.min() and u.max() <= high and high - low < 1.2 * (u.max() - u.min())
+
+
 def first_order():
     return LtiPlant(LtiParams(**copy.deepcopy(FIRST_ORDER["params"])))
 
