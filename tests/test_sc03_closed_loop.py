@@ -174,20 +174,42 @@ def test_validation_names_the_key_and_what_is_wrong():
         "s.toml: scenarios.step.limits.u.max.period: required key is missing"]
 
 
+SC03_CONTROLLERS = ("pid", "pid-all", "hinf-lpv", "hinf-lpv-rate", "hinf-tp", "smc")
+
+
+@pytest.fixture(scope="module")
+def sc03_study(tmp_path_factory):
+    """studies/sc03-closed-loop.toml run whole (about 5 min on 2 cores with its designs cached,
+    hinf-lpv-rate's synthesis another 2-3 min without)."""
+    return acstudy.run(ROOT / "studies" / "sc03-closed-loop.toml",
+                       out=tmp_path_factory.mktemp("sc03"), jobs=2)
+
+
 @pytest.mark.slow
-def test_sc03_study_pi_keeps_superheat_and_the_engine_bound(tmp_path):
-    """The PI baseline of studies/sc03-closed-loop.toml through the whole cycle: Nc never above
-    pulley x engine speed (the cycle's speed map evaluated here), SH above 1 K; on
-    sc03-engine-bound the bound binds."""
+def test_sc03_study_runs_every_controller_and_reports_j_and_cop(sc03_study):
+    """Every run of the study ok, and the report's energy table gives J and the mean COP of
+    every controller on both scenarios."""
+    assert not sc03_study.failed
+    assert set(sc03_study.runs["controller"]) == set(SC03_CONTROLLERS)
+    report = (sc03_study.directory / "report.md").read_text()
+    energy = report[report.index("## Energy beside J"):].split("\n## ")[0]
+    assert "| scenario | controller | J | mean COP |" in energy
+    for scenario in ("sc03", "sc03-engine-bound"):
+        for controller in SC03_CONTROLLERS:
+            assert f"| `{scenario}` | `{controller}` | " in energy
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", SC03_CONTROLLERS)
+def test_sc03_study_keeps_superheat_and_the_engine_bound(sc03_study, controller):
+    """Every controller of studies/sc03-closed-loop.toml through the whole cycle, from the
+    stored traces: SH above 1 K, Nc never above pulley x engine speed (the cycle's speed map
+    evaluated here); on sc03-engine-bound the bound binds (the command asks for more)."""
     from acstudy_vcc.sc03 import CompressorSpeedParams, engine_speed, sc03_cycle
-    text = (ROOT / "studies" / "sc03-closed-loop.toml").read_text()
-    text = re.sub(r"(?m)^controllers = .*$", 'controllers = ["pid"]', text)
-    results = acstudy.run(text, out=tmp_path)
-    assert not results.failed
     p = CompressorSpeedParams()
     cycle_t, cycle_v = sc03_cycle()
     for scenario, binding in (("sc03", False), ("sc03-engine-bound", True)):
-        trace = results.trace(f"pid--{scenario}--seed0")
+        trace = sc03_study.trace(f"{controller}--{scenario}--seed0")
         t = trace.index.to_numpy()
         belt = np.clip(p.pulley_ratio * engine_speed(np.interp(t, cycle_t, cycle_v), p),
                        800.0, 4000.0)
