@@ -19,8 +19,8 @@ as NaN while control is off.
 A scenario's ``startup`` (``StartupDecl``) declares the start-up strategy every controller
 meets alike: start values the inputs take while released; a hand-over, the open-loop start
 phase after each engagement (the inputs at their start values, control off as while released)
-until the measured outputs it names read inside their ranges (the controllers' design region)
-or a declared time has passed; references ramped from the restart point (the hand-over) to the
+until the measured outputs it names read inside their ranges (the controllers' design region),
+for a declared hold time, or a declared time has passed; references ramped from the restart point (the hand-over) to the
 set-points at declared rates; and a thermostat with minimum on and off times that releases the
 clutch by the schedule's stop.
 """
@@ -86,6 +86,9 @@ class StartupDecl(BaseModel):
         default_factory=dict, description="Measured output -> [low, high], output unit: after "
         "each engagement control stays off, the inputs at their start values, until every "
         "one reads inside (or handover_time has passed); then the controllers restart there.")
+    handover_hold: float = Field(
+        0.0, ge=0, description="The handover ranges must hold this long before the restart "
+        "(every one inside at every sample), s: the start's transient over, not passing by.")
     handover_time: float = Field(60.0, gt=0, description="Longest open-loop start phase, s.")
     thermostat: ThermostatDecl | None = Field(
         None, description="Releases and engages the clutch by the schedule's stop (the "
@@ -148,8 +151,9 @@ class Engagement:
         measured = outputs if measured is None else list(measured)
         self._handover = [(_index(measured, name, "handover", "measured output"), low, high)
                           for name, (low, high) in startup.handover.items()]
-        self._handover_time = startup.handover_time
+        self._handover_time, self._handover_hold = startup.handover_time, startup.handover_hold
         self._waiting, self._coupled, self._coupled_at = False, False, 0.0
+        self._inside_at: float | None = None  # since when every handover range holds
         self._thermostat = startup.thermostat
         if self._thermostat is not None:
             self._sensor = _index(internal, self._thermostat.signal, "thermostat.signal",
@@ -172,11 +176,15 @@ class Engagement:
                                         or plant_values[self._signal] >= 0.5)
         t = float(self._times[k])
         if coupled and not self._coupled:  # the clutch engages: the hand-over begins
-            self._waiting, self._coupled_at = bool(self._handover), t
+            self._waiting, self._coupled_at, self._inside_at = bool(self._handover), t, None
         self._coupled = coupled
-        if self._waiting and (t - self._coupled_at >= self._handover_time or all(
-                low <= measurements[i] <= high for i, low, high in self._handover)):
-            self._waiting = False
+        if self._waiting:
+            inside = all(low <= measurements[i] <= high for i, low, high in self._handover)
+            self._inside_at = (t if self._inside_at is None else self._inside_at) \
+                if inside else None
+            if t - self._coupled_at >= self._handover_time or \
+                    inside and t - self._inside_at >= self._handover_hold - 1e-9:
+                self._waiting = False
         engaged = coupled and not self._waiting
         self.level = 1.0 if engaged else 0.5 if coupled else 0.0
         restart = engaged and not self.engaged

@@ -70,6 +70,24 @@ def test_handover_waits_for_the_measured_output_in_its_range():
     assert trace.column("reference", "y1")[first] == pytest.approx(y1[first], abs=1e-12)
 
 
+def test_handover_hold_keeps_control_off_until_the_ranges_held_that_long():
+    """handover_hold 1.5 s (3 samples): the controller restarts 1.5 s after the measured y1
+    reads in [0.3, 1.0] (at the first start from 0.2 outside, at the restart from the
+    engagement, y1 inside then), having stayed inside since."""
+    trace = run({"inputs": {"v1": 1.0, "v2": 0.0}, "handover": {"y1": (0.3, 1.0)},
+                 "handover_hold": 1.5, "ramps": {"y1": 1.0, "y2": 1.0}})
+    engaged = trace.column("internal", ENGAGED.name)
+    y1 = trace.column("measurement", "y1")
+    inside = (y1 >= 0.3) & (y1 <= 1.0)
+    _, restart = samples(trace)
+    hold = round(1.5 / H)
+    for start in (0, restart):
+        first = start + int(np.argmax(inside[start:]))
+        assert np.all(inside[first:first + hold + 1])
+        assert np.all(engaged[start:first + hold] == 0.5) and engaged[first + hold] == 1
+    assert not inside[0] and inside[restart]
+
+
 def test_handover_time_bounds_the_open_loop_start():
     trace = run({"handover": {"y1": (5.0, 6.0)}, "handover_time": 3.0})
     engaged = trace.column("internal", ENGAGED.name)
