@@ -88,7 +88,8 @@ class StartupDecl(BaseModel):
         "one reads inside (or handover_time has passed); then the controllers restart there.")
     handover_hold: float = Field(
         0.0, ge=0, description="The handover ranges must hold this long before the restart "
-        "(every one inside at every sample), s: the start's transient over, not passing by.")
+        "(every one inside at every sample), s: the start's transient over, not passing by; "
+        "a run whose initial point reads inside them (a running trim) starts controlled.")
     handover_time: float = Field(60.0, gt=0, description="Longest open-loop start phase, s.")
     thermostat: ThermostatDecl | None = Field(
         None, description="Releases and engages the clutch by the schedule's stop (the "
@@ -182,8 +183,8 @@ class Engagement:
             inside = all(low <= measurements[i] <= high for i, low, high in self._handover)
             self._inside_at = (t if self._inside_at is None else self._inside_at) \
                 if inside else None
-            if t - self._coupled_at >= self._handover_time or \
-                    inside and t - self._inside_at >= self._handover_hold - 1e-9:
+            if t - self._coupled_at >= self._handover_time or inside and (
+                    k == 0 or t - self._inside_at >= self._handover_hold - 1e-9):
                 self._waiting = False
         engaged = coupled and not self._waiting
         self.level = 1.0 if engaged else 0.5 if coupled else 0.0

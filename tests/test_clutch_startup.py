@@ -88,6 +88,16 @@ def test_handover_hold_keeps_control_off_until_the_ranges_held_that_long():
     assert not inside[0] and inside[restart]
 
 
+def test_a_run_starting_inside_the_handover_ranges_starts_controlled():
+    """From the trim (y1 0.2 inside [0.1, 1.0]) the hold is waived at t = 0, not after the
+    restart (y1 inside at the engagement, controlled 1.5 s later)."""
+    trace = run({"handover": {"y1": (0.1, 1.0)}, "handover_hold": 1.5})
+    engaged = trace.column("internal", ENGAGED.name)
+    _, restart = samples(trace)
+    assert engaged[0] == 1
+    assert np.all(engaged[restart:restart + 3] == 0.5) and engaged[restart + 3] == 1
+
+
 def test_handover_time_bounds_the_open_loop_start():
     trace = run({"handover": {"y1": (5.0, 6.0)}, "handover_time": 3.0})
     engaged = trace.column("internal", ENGAGED.name)
