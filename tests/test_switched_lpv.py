@@ -177,7 +177,7 @@ def test_reset_map_at_a_switch(identical):
 
 def test_report_draws_the_mode_sequence_with_the_switches_on_the_outputs():
     from acstudy.display import DisplayUnit
-    from acstudy.figures import mode_figure
+    from acstudy.figures_modes import mode_figure
     from acstudy.stored import Trace
     t = np.arange(6) * 1.0
     sh = np.array([8.0, 8.5, 9.2, 9.5, 8.4, 7.9])
@@ -242,7 +242,7 @@ def test_bad_partitions_are_refused(record, message):
 
 def test_report_draws_the_switching_sequence_on_the_partition():
     from acstudy.display import DisplayUnit
-    from acstudy.figures import MODE_COLORS, partition_figure
+    from acstudy.figures_modes import MODE_COLORS, partition_figure
     from acstudy.stored import Trace
     from matplotlib.colors import to_rgb
     ctl, _ = _switched(_random_subsets(np.random.default_rng(3), 2))   # up at 9 K, down at 8 K
@@ -257,13 +257,13 @@ def test_report_draws_the_switching_sequence_on_the_partition():
                            "output/pe": pe, "output/SH": sh + 0.1}, {})
     units = {"internal/schedule_SH": DisplayUnit("K"), "output/pe": DisplayUnit("kPa", 1e-3),
              "output/SH": DisplayUnit("K")}
-    from acstudy.figures import _partitioned_runs
+    from acstudy.figures_modes import partitioned_runs
     manifest = {"controllers": {"switched": {}}}
     # drawn only for runs that record a partition and log its scheduling column
     bare = Trace(run, t, {"internal/mode": mode, "output/pe": pe, "output/SH": sh}, {})
     plain = Trace({**run, "partition": None}, t, trace.columns, {})
-    assert _partitioned_runs(manifest, [bare, plain]) == {}
-    assert _partitioned_runs(manifest, [bare, trace]) == {"switched": trace}
+    assert partitioned_runs(manifest, [bare, plain]) == {}
+    assert partitioned_runs(manifest, [bare, trace]) == {"switched": trace}
     fig = partition_figure(manifest, "x", trace, units)
     top, band, plane = fig.axes
     np.testing.assert_array_equal(top.lines[0].get_ydata(), mode)
