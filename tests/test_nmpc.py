@@ -192,3 +192,37 @@ def test_conformance(plant, solver):
     from acstudy_control.nmpc import make_nmpc
     check_controller(make_nmpc, NmpcParams(solver=solver, horizon=10.0), plant,
                      {"pe": 2.0e5, "SH": 8.0}, steps=20)
+
+
+@pytest.mark.slow
+def test_solve_every_holds_the_plans_first_input_between_solves(plant):
+    """solve_every = 5: a solve at samples 0, 5, 10 only (its CPU time logged there, 0 in
+    between), the command held in between at the last solve's first input; a rate longer than
+    one interval is refused."""
+    from acstudy import ControllerContext
+    from acstudy.measurements import Measurements
+    from acstudy_control.nmpc import make_nmpc
+    point = plant.trim({"pe": 2.0e5, "SH": 8.0})
+
+    def context(sample_time):
+        return ControllerContext(plant=plant, signals=plant.signals, tracked=("pe", "SH"),
+                                 models={}, sample_time=sample_time, point=point,
+                                 measured=Measurements(plant.signals).names, estimators={})
+    params = NmpcParams(horizon=5.0, solve_every=5)
+    controller = make_nmpc(params, context(0.1))
+    y = np.array(point.outputs)[[plant.signals.index("outputs", n)
+                                 for n in Measurements(plant.signals).names]]
+    commands, cpu = [], []
+    for k in range(12):
+        u = controller.step(0.1 * k, y, np.array([2.1e5, 8.0]))
+        controller.applied(u)
+        commands.append(u)
+        cpu.append(controller.internals()[1])
+    solved = [k for k, c in enumerate(cpu) if c > 0]
+    assert solved == [0, 5, 10]
+    for k in range(12):
+        last = max(s for s in solved if s <= k)
+        np.testing.assert_array_equal(commands[k], commands[last])
+    assert not np.array_equal(commands[0], commands[5])  # the reference step is being taken
+    with pytest.raises(ValueError, match="solve_every .* longer than one interval"):
+        make_nmpc(NmpcParams(horizon=5.0, solve_every=11), context(0.1))

@@ -4,10 +4,11 @@ The plant must offer ``acstudy.symbolic.SymbolicPlant`` ("vcc-mbm" does). The pr
 (:mod:`acstudy_control.nmpc_ocp`): tracking of the referenced outputs with input-move
 weights over a horizon of Radau IIA collocation intervals (:mod:`acstudy_control.nmpc_model`),
 actuator bounds and rate limits (default: the plant's slews), soft lower bounds on outputs
-(SH >= 2 K) with an exact L1 penalty. Solved every sample, from the previous plan shifted by
-one sample, by a real-time iteration (one Gauss-Newton QP: qpOASES or OSQP) or by IPOPT. A
-failed solve (solver status, non-finite values) applies the shifted previous plan and is
-counted.
+(SH >= 2 K) with an exact L1 penalty. Solved every ``solve_every`` samples (default every
+sample; in between the plan's first input is held, as the plan itself holds it over its first
+interval), from the previous plan shifted by the samples since, by a real-time iteration (one
+Gauss-Newton QP: qpOASES or OSQP) or by IPOPT. A failed solve (solver status, non-finite
+values) applies the shifted previous plan and is counted.
 
 Offset-free: the model's state is predicted one sample with the inputs applied (the
 collocation integrator at the sample time, disturbances at the operating point's), and per
@@ -15,8 +16,8 @@ measured tracked or bounded output an integrating output disturbance d = y_meas 
 estimated by a first-order filter (``disturbance_filter`` time constants) and added to the
 predictions over the horizon: at steady state the measured outputs meet their references.
 
-Internal signals: ``solve_time`` and ``solve_cpu`` (s, wall and CPU time of the solve),
-``iterations`` (QP or IPOPT iterations), ``status`` (0 solved, 1 failed: the shifted plan
+Internal signals: ``solve_time`` and ``solve_cpu`` (s, wall and CPU time of the solve; 0 at a
+sample without one), ``iterations`` (QP or IPOPT iterations), ``status`` (0 solved, 1 failed: the shifted plan
 applied), ``failures`` (count since reset), ``slack`` (largest soft-bound violation in the
 plan, output unit) and the disturbance estimates ``d_<output>``.
 """
@@ -73,6 +74,11 @@ class Nmpc:
         if params.interval < context.sample_time - 1e-12:
             raise ValueError(f"nmpc: params.interval ({params.interval} s) is shorter than "
                              f"the sample time ({context.sample_time} s)")
+        if params.solve_every * context.sample_time > params.interval + 1e-12:
+            raise ValueError(f"nmpc: params.solve_every ({params.solve_every} samples of "
+                             f"{context.sample_time} s) is longer than one interval "
+                             f"({params.interval} s): the plan's first input would be held "
+                             "past its interval")
         self.params, self.ts = params, context.sample_time
         model = plant.symbolic_model()
         point = context.point
@@ -118,6 +124,7 @@ class Nmpc:
         self._d_hat = np.zeros(len(self.disc.model.outputs))
         self._plan = Plan.steady(self.problem, self._x, self._u)
         self._started = self._planned = False
+        self._since = 0  # samples since the last solve
         self._failures = 0
         self.solver.reset()
         self._last = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -136,12 +143,16 @@ class Nmpc:
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray, *,
              preview: np.ndarray | None = None) -> np.ndarray:
         self._estimate(np.asarray(measurements, dtype=float))
+        if self._planned and self._since < self.params.solve_every:
+            self._since += 1
+            self._last = (0.0, 0.0, 0.0, 0.0, self._last[4])
+            return np.clip(self._plan.U[0], self.problem.lower, self.problem.upper).copy()
         if preview is not None and len(preview):
             rows = np.asarray(preview)[np.clip(self._nodes, 0, len(preview) - 1)]
         else:
             rows = np.tile(references, (self.problem.intervals, 1))
-        guess = shifted(self._plan, self.ts / self.params.interval) if self._planned \
-            else self._plan
+        guess = shifted(self._plan, self._since * self.ts / self.params.interval) \
+            if self._planned else self._plan
         begun, begun_cpu = time.perf_counter(), time.process_time()
         try:
             outcome = self.solver.step(guess, self._x, self._u, rows, self._d_hat)
@@ -154,7 +165,7 @@ class Nmpc:
         else:
             self._failures += 1
             self._plan = guess
-        self._planned = True
+        self._planned, self._since = True, 1
         slack = float(self._plan.E.max()) if self._plan.E.size else 0.0
         self._last = (elapsed, cpu, float(outcome.iterations if outcome else 0),
                       0.0 if ok else 1.0, slack)

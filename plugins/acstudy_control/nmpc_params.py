@@ -61,6 +61,9 @@ class NmpcParams(BaseModel):
     preview: bool = Field(True, description=(
         "Use the references over the horizon (the scenario's schedule); false: the current "
         "reference held, -."))
+    solve_every: int = Field(1, ge=1, description=(
+        "Samples from one solve to the next (the controller's rate: sample time x this, at "
+        "most one interval); in between the plan's first input is held, -."))
     solver: Literal["rti", "ipopt"] = Field("rti", description=(
         "rti: one Gauss-Newton QP per sample (real-time iteration) from the shifted plan; "
         "ipopt: the full NLP solved by IPOPT warm-started from the shifted plan, -."))
