@@ -73,3 +73,16 @@ def test_sizes_are_checked(plant):
         SymbolicModel(model.states[:-1], model.inputs, model.disturbances, model.outputs,
                       model.residual, model.xdot, model.output_function,
                       model.state_scales[:-1], model.parameters, model.theta)
+
+
+def test_the_switched_plant_offers_its_running_mode():
+    """vcc-switched's symbolic model is its running mode's: it predicts the switched plant's
+    simulator in that mode as vcc-mbm's predicts vcc-mbm."""
+    from acstudy_vcc.switched_plant import make_switched
+    from acstudy_vcc.switched_parameters import SwitchedParams
+    switched = make_switched(SwitchedParams())
+    assert isinstance(switched, SymbolicPlant)
+    point = switched.trim({"pe": 2.0e5, "SH": 8.0})
+    worst = check_prediction(switched, point, point.inputs * np.array([1.1, 0.95]),
+                             sample_time=0.1, steps=1)
+    assert worst < 2e-3

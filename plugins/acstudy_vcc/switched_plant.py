@@ -271,6 +271,16 @@ class VccSwitchedPlant:
                              "leakage)")
         return replace(self.base.linearize(point), mode=RUNNING)
 
+    def symbolic_model(self):
+        """The running mode's symbolic model ("vcc-mbm"'s, ``acstudy.symbolic``): what a
+        model-based controller predicts with while the compressor runs with both zones; the
+        other modes are not in it."""
+        if self.params.compressor_leakage_speed is not None:
+            raise PlantError("vcc-switched with params.compressor_leakage_speed has no "
+                             "symbolic model (vcc-mbm's, whose compressor map has no "
+                             "low-speed leakage)")
+        return self.base.symbolic_model()
+
     def charge(self, state: np.ndarray, mode: str = RUNNING) -> float:
         """Refrigerant mass in the heat exchangers at ``state`` in ``mode``, kg."""
         return float(np.sum(np.asarray(self.models[mode].storage(state), float)))
