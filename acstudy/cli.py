@@ -148,9 +148,8 @@ def cmd_validate(args) -> int:
 
 
 def cmd_schema(args) -> int:
-    from acstudy.describe import embed_components
+    from acstudy.describe import embed_components, study_schema
     from acstudy.plugins import default_registry
-    from acstudy.study import study_schema
     print(json.dumps(embed_components(study_schema(), default_registry()), indent=2))
     return EXIT_OK
 

@@ -22,7 +22,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticUndefined
 
-from acstudy.params import StudyPath
+from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, StudyPath
 from acstudy.plugins import KINDS, Component, Registry
 
 _ATOM = r"(?:[kmcM]?(?:Pa|g|m|W|J|s|K|L|Hz|N|rad|V)|rpm|bar|%|1|h|min)(?:\d|\^-?\d)?"
@@ -242,3 +242,26 @@ def _with_values(mapping: dict[str, Any], value: dict[str, Any]) -> dict[str, An
     else:
         mapping["additionalProperties"] = value
     return mapping
+
+
+def study_schema() -> dict[str, Any]:
+    """JSON schema of the study file (component params are plugin-defined objects)."""
+    from acstudy.study import StudyDecl
+    schema = StudyDecl.model_json_schema(by_alias=True)
+    _name_keys(schema)
+    return schema
+
+
+def _name_keys(node: Any) -> None:
+    """Tables keyed by ``Name``: pydantic's ``patternProperties`` become ``propertyNames`` plus
+    ``additionalProperties`` (the value schema), so every key gets the value schema."""
+    if isinstance(node, dict):
+        patterns = node.get("patternProperties")
+        if patterns is not None and list(patterns) == [NAME_PATTERN]:
+            node["additionalProperties"] = node.pop("patternProperties")[NAME_PATTERN]
+            node["propertyNames"] = {"pattern": NAME_PATTERN, "maxLength": NAME_MAX_LENGTH}
+        for value in node.values():
+            _name_keys(value)
+    elif isinstance(node, list):
+        for value in node:
+            _name_keys(value)

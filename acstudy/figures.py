@@ -35,10 +35,11 @@ from matplotlib.ticker import NullLocator
 from acstudy.atomic import atomic_path
 from acstudy.display import DisplayUnit, ScenarioLayout
 from acstudy.stored import Trace
+from acstudy.figure_style import WIDTH, axis_label, legend_outside, rgb
+from acstudy.figures_modes import mode_figure, partition_figure, partitioned_runs
 from acstudy.traces import THRESHOLD_COLOR, controller_color, exogenous_traces
 
 DPI = 150
-WIDTH = 7.0  # in
 OVERALL_INDEX = "J"  # the metric name of the overall relative index
 COMPUTE_METRICS = ("time_ratio",)  # wall-clock figures: the report's compute section
 MAX_TICKS = 7  # labelled ticks on the summary's log axis
@@ -54,16 +55,6 @@ def save_figure(fig: Figure, path: Path) -> None:
     with matplotlib.rc_context({"svg.hashsalt": "acstudy", "path.simplify_threshold": 0.5}), \
             atomic_path(path.with_suffix(".svg")) as tmp:
         fig.savefig(tmp, format="svg", metadata={"Date": None})
-
-
-def rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
-    """An 8-bit RGB colour as matplotlib's 0-1 floats."""
-    return tuple(c / 255 for c in color)
-
-
-def _label(signal: str, unit: DisplayUnit | None) -> str:
-    return f"{signal} [{unit.unit}]" if unit is not None and unit.unit not in ("", "-") \
-        else signal
 
 
 VARIANT_STYLES = ("-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
@@ -101,11 +92,6 @@ def _plot_exogenous(ax: Axes, traces: list[Trace], column: str, unit: DisplayUni
         if column in trace.columns:
             ax.plot(trace.time, unit(trace.columns[column]),
                     label=label if index == 0 else None, **style)
-
-
-def _legend_outside(ax: Axes) -> None:
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
 
 
 def log_ticks(low: float, high: float) -> list[float]:
@@ -222,7 +208,7 @@ def scenario_figures(
         unit = units[column]
         fig = Figure(figsize=(WIDTH, 3.0), layout="constrained")
         ax = fig.subplots()
-        ax.set(title=f"{scenario}: {signal}", xlabel="time [s]", ylabel=_label(signal, unit))
+        ax.set(title=f"{scenario}: {signal}", xlabel="time [s]", ylabel=axis_label(signal, unit))
         ax.grid(True, alpha=0.3)
         _plot_runs(ax, manifest, traces, column, unit)
         _plot_exogenous(ax, traces, f"reference/{signal}", unit, label="reference",
@@ -230,7 +216,7 @@ def scenario_figures(
         for index, bound in enumerate(b for b in plan.bounds if b.signal == signal):
             ax.axhline(unit(np.array([bound.threshold]))[0], color=rgb(THRESHOLD_COLOR),
                        ls=":", lw=1.2, label=None if index else "safety threshold")
-        _legend_outside(ax)
+        legend_outside(ax)
         emit(fig, f"output-{signal}", f"{scenario}: output {signal}")
     if plan.inputs:
         emit(inputs_figure(manifest, scenario, traces, plan.inputs, units), "inputs",
@@ -249,7 +235,7 @@ def scenario_figures(
             else:
                 _plot_runs(ax, manifest, traces, column, units[column])
             name = f"disturbance {signal}" if group == "disturbance" else signal
-            ax.set_title(_label(name, units[column]), fontsize="small")
+            ax.set_title(axis_label(name, units[column]), fontsize="small")
             ax.tick_params(labelsize="x-small")
             ax.grid(True, alpha=0.3)
             low, high = ax.get_ylim()  # flat within rounding: no offset notation on the noise
@@ -265,7 +251,6 @@ def scenario_figures(
             fig.legend(handles, labels, loc="outside upper center", ncols=len(handles),
                        fontsize="small", frameon=False)
         emit(fig, "others", f"{scenario}: energy, other outputs and disturbances")
-    from acstudy.figures_modes import mode_figure, partition_figure, partitioned_runs
     modes = mode_figure(manifest, scenario, traces, plan.tracked, units)
     if modes is not None:
         emit(modes, "modes", f"{scenario}: switching controllers' mode sequences")
@@ -287,9 +272,9 @@ def inputs_figure(manifest: dict, scenario: str, traces: list[Trace], inputs: li
         for side, ls in (("max", "--"), ("min", "-.")):
             _plot_exogenous(ax, traces, f"input_{side}/{signal}", units[column],
                             label=f"{side} bound", color="black", ls=ls, lw=1.0)
-        ax.set_ylabel(_label(signal, units[column]))
+        ax.set_ylabel(axis_label(signal, units[column]))
         ax.grid(True, alpha=0.3)
     axes[0].set_title(f"{scenario}: inputs")
     axes[-1].set_xlabel("time [s]")
-    _legend_outside(axes[0])
+    legend_outside(axes[0])
     return fig

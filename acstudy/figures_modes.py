@@ -10,7 +10,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from acstudy.display import DisplayUnit
-from acstudy.figures import WIDTH, _label, _legend_outside, rgb
+from acstudy.figure_style import WIDTH, axis_label, legend_outside, rgb
 from acstudy.partition import SwitchingPartition
 from acstudy.stored import Trace
 from acstudy.traces import controller_color
@@ -43,11 +43,11 @@ def mode_figure(manifest: dict, scenario: str, traces: list[Trace], tracked: lis
     axes[0].yaxis.get_major_locator().set_params(integer=True)
     axes[0].set_title(f"{scenario}: mode sequence, switches marked on the tracked outputs",
                       fontsize="medium")
-    for ax, name in zip(axes, ["mode", *(_label(s, units[f"output/{s}"]) for s in tracked)]):
+    for ax, name in zip(axes, ["mode", *(axis_label(s, units[f"output/{s}"]) for s in tracked)]):
         ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    _legend_outside(axes[0])
+    legend_outside(axes[0])
     return fig
 
 
@@ -100,12 +100,12 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
         values = unit(trace.columns[partition.column(signal)])
         _draw_by_mode(ax, trace.time, values, mode)
         _draw_switches(ax, trace.time[switches], values[switches], mode, switches)
-        ax.set_ylabel(_label(f"{signal} (scheduling)", unit))
+        ax.set_ylabel(axis_label(f"{signal} (scheduling)", unit))
         ax.grid(True, alpha=0.3)
         if row == rows - 1:
             ax.set_xlabel("time [s]")
     if not others:
-        _legend_outside(fig.axes[1])
+        legend_outside(fig.axes[1])
     else:
         ax = fig.add_subplot(grid[:, 1])
         y, x = signals[0], others[0]
@@ -120,8 +120,8 @@ def partition_figure(manifest: dict, scenario: str, trace: Trace,
         ys = uy(trace.columns[partition.column(y)])
         _draw_by_mode(ax, xs, ys, mode, legend=False)
         _draw_switches(ax, xs[switches], ys[switches], mode, switches, legend=False)
-        ax.set_xlabel(_label(x, ux))
-        ax.set_ylabel(_label(y, uy))
+        ax.set_xlabel(axis_label(x, ux))
+        ax.set_ylabel(axis_label(y, uy))
         ax.set_title("scheduling plane", fontsize="small")
         ax.grid(True, alpha=0.3)
         handles, labels = fig.axes[1].get_legend_handles_labels()

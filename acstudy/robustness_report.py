@@ -20,7 +20,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
 from acstudy.display import MAX_SHOWN_VARIANTS, display_unit
-from acstudy.figures import OVERALL_INDEX, WIDTH, rgb, save_figure
+from acstudy.figure_style import WIDTH, rgb
+from acstudy.figures import OVERALL_INDEX, save_figure
 from acstudy.results import read_run_trace
 from acstudy.criteria import FailureCriterion
 from acstudy.robustness import (failure_rates, failures, index_values, most_influential, paired,

@@ -25,7 +25,7 @@ from acstudy.clutch import StartupDecl
 from acstudy.errors import InputError, StudyError, coercion_errors, hint, pydantic_errors
 from acstudy.limits import LimitDecl, build_signal, limit_errors
 from acstudy.metrics import DEFAULT_INDEX_WEIGHTS, index_errors
-from acstudy.params import NAME_MAX_LENGTH, NAME_PATTERN, Name, non_finite_errors, shorten
+from acstudy.params import Name, non_finite_errors, shorten
 from acstudy.plugins import Component, Registry, UnknownComponent
 from acstudy.studyfile import MAX_DEPTH, parse_toml, schema_change, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
@@ -37,7 +37,7 @@ from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl
                               check_variant_names, merged_params, sample_names)
 
 __all__ = ["InputError", "RunSpec", "Study", "StudyDecl", "StudyError", "load_study",
-           "parse_toml", "study_schema", "validate_study"]
+           "parse_toml", "validate_study"]
 
 #: most samples (duration / sample_time + 1) one run may have
 MAX_SAMPLES = 1_000_000
@@ -432,25 +432,3 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for v in variants
                  for seed in decl.run.seeds)
     return Study(path, decl, params, refs, runs, estimator_refs, sweeps, variant_params)
-
-
-def study_schema() -> dict[str, Any]:
-    """JSON schema of the study file (component params are plugin-defined objects)."""
-    schema = StudyDecl.model_json_schema(by_alias=True)
-    _name_keys(schema)
-    return schema
-
-
-def _name_keys(node: Any) -> None:
-    """Tables keyed by ``Name``: pydantic's ``patternProperties`` become ``propertyNames`` plus
-    ``additionalProperties`` (the value schema), so every key gets the value schema."""
-    if isinstance(node, dict):
-        patterns = node.get("patternProperties")
-        if patterns is not None and list(patterns) == [NAME_PATTERN]:
-            node["additionalProperties"] = node.pop("patternProperties")[NAME_PATTERN]
-            node["propertyNames"] = {"pattern": NAME_PATTERN, "maxLength": NAME_MAX_LENGTH}
-        for value in node.values():
-            _name_keys(value)
-    elif isinstance(node, list):
-        for value in node:
-            _name_keys(value)

@@ -12,9 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from acstudy import ModelRef, hookimpl
 from acstudy.cli import main
-from acstudy.describe import component_schema, embed_components, field_docs, params_text
+from acstudy.describe import (component_schema, embed_components, field_docs, params_text,
+                              study_schema)
 from acstudy.plugins import load_registry
-from acstudy.study import study_schema
 
 STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
 
