@@ -1,0 +1,120 @@
+"""studies/comparison.toml, the flagship comparison: it declares every controller family, the
+five scored scenarios and a training scenario held out from them (fast); its runs keep the
+plant's declared actuator slews and every run succeeds or fails with a stated reason that the
+report lists (slow: the whole study, or the results named by $ACSTUDY_COMPARISON_RESULTS).
+"""
+
+import json
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import acstudy
+from acstudy.clutch import ENGAGED
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = ROOT / "studies" / "comparison.toml"
+SCORED = {"global-tracking", "air-flow-pulse", "full-envelope", "sc03", "clutch-cycling"}
+
+
+@pytest.fixture(scope="module")
+def declared():
+    return tomllib.loads(STUDY.read_text(encoding="utf-8"))
+
+
+def family(decl: dict) -> str:
+    """The controller family a declaration belongs to, from its plugin and params."""
+    params = decl.get("params", {})
+    if decl["plugin"] == "pid":
+        options = params.get("decoupler") == "static" and "schedule" in params and all(
+            loop.get("measurement_filter") and loop.get("setpoint_weight")
+            for loop in params["loops"])
+        return "pid-all" if options else "pid"
+    if decl["plugin"] == "hinf-lpv":
+        if params.get("synthesis") == "polytopic":
+            return "hinf-tp"
+        return "hinf-lpv-rate" if params.get("lyapunov") == "affine" else "hinf-lpv"
+    return decl["plugin"]
+
+
+def test_study_validates_with_every_family_and_a_held_out_training_split(declared):
+    run_ids = acstudy.validate(STUDY)
+    controllers = declared["controllers"]
+    families = {family(decl) for decl in controllers.values()}
+    assert families == {"pid", "pid-all", "hinf-lpv", "hinf-lpv-rate", "hinf-tp",
+                        "switched-lpv", "smc", "nmpc", "hinf-descriptor"}
+    assert [n for n, c in controllers.items() if c.get("baseline")] == ["pid"]
+    assert declared["plant"]["plugin"] == "vcc-switched"  # clutch cycling needs its clutch
+    scored, training = set(declared["run"]["scenarios"]), set(declared["tune"]["scenarios"])
+    assert scored == SCORED and training and not scored & training
+    assert training <= set(declared["scenarios"])
+    seeds = declared["run"]["seeds"]
+    assert len(seeds) == 5
+    assert len(run_ids) == len(controllers) * len(scored) * len(seeds)
+    assert not any(f"--{s}--" in r for s in training for r in run_ids)
+    # every tuned controller includes a params file whose paths are the ones [tune] frees
+    for name, free in declared["tune"]["parameters"].items():
+        values = tomllib.loads((STUDY.parent / controllers[name]["params_file"]).read_text())
+        assert set(values["params"]) == set(free), name
+        record = values.get("tuning")
+        if record is not None:  # written by acstudy tune: trained on the split declared here
+            assert set(record["training_scenarios"]) == training
+            assert set(record["scored_scenarios"]) == scored
+
+
+def slew_violations(trace: pd.DataFrame, slews: dict[str, float], clutch_input: str,
+                    sample_time: float) -> dict[str, float]:
+    """Per slewed input, the largest |du/dt| over the run in excess of its slew (rpm/s, %/s),
+    leaving out the samples where a released clutch sets its input to 0 (a stop, applied at
+    once by the loop)."""
+    stopped = trace[f"internal/{ENGAGED.name}"].to_numpy() == 0.0 \
+        if f"internal/{ENGAGED.name}" in trace else np.zeros(len(trace), bool)
+    excess = {}
+    for name, slew in slews.items():
+        u = trace[f"input/{name}"].to_numpy()
+        rate = np.abs(np.diff(u)) / sample_time
+        if name == clutch_input:
+            rate = rate[~(stopped[1:] & (u[1:] == 0.0))]
+        excess[name] = float(rate.max(initial=0.0) - slew)
+    return excess
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    """The study's results: $ACSTUDY_COMPARISON_RESULTS, or a run of the whole study with two
+    workers (about 2 hours of CPU)."""
+    given = os.environ.get("ACSTUDY_COMPARISON_RESULTS")
+    if given:
+        return Path(given)
+    out = tmp_path_factory.mktemp("comparison")
+    acstudy.run(STUDY, out=out, jobs=2)
+    return out / "comparison"
+
+
+@pytest.mark.slow
+def test_every_run_keeps_the_slews_or_fails_with_a_stated_reason(results, declared):
+    from acstudy_vcc.switched_parameters import SwitchedParams
+    from acstudy_vcc.switched_plant import switched_signals
+
+    signals = switched_signals(SwitchedParams.model_validate(declared["plant"]["params"]))
+    slews = signals.slew_limits()
+    assert slews == {"Nc": 500.0, "alpha": 10.0}
+    manifest = json.loads((results / "manifest.json").read_text())
+    report = (results / "report.md").read_text(encoding="utf-8")
+    assert len(manifest["runs"]) == len(acstudy.validate(STUDY))
+    for run in manifest["runs"]:
+        if run["status"] != "ok":
+            assert run.get("reason"), run["run_id"]
+            assert run["run_id"] in report  # the report's table of failed runs
+            continue
+        sample_time = declared["scenarios"][run["scenario"]]["sample_time"]
+        trace = pd.read_parquet(results / run["trace"])
+        excess = slew_violations(trace, slews, signals.roles.clutch.input, sample_time)
+        assert all(e <= 1e-6 * slews[n] for n, e in excess.items()), (run["run_id"], excess)
+    # nmpc needs a symbolic model, which the switched plant does not offer
+    nmpc = [r for r in manifest["runs"] if r["controller"] == "nmpc"]
+    assert nmpc and all("symbolic model" in r["reason"] for r in nmpc)
