@@ -1,12 +1,16 @@
 """The study report's tuning section: which scenarios trained the tuned controllers and which
-are ranked, and what ``acstudy tune`` chose (from ``tuning/summary.json``)."""
+are ranked, and what ``acstudy tune`` chose (from ``tuning/summary.json``, or, where the results
+directory holds no tuning, from the ``[tuning]`` records of the params files the study includes,
+with the history a tuning folder copied beside them left as ``history.csv``)."""
 
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 from acstudy.tables import markdown_table
+from acstudy.tuning import PARAMS_TABLE, RECORD_TABLE
 
 SUMMARY = Path("tuning") / "summary.json"
 
@@ -37,13 +41,19 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
              + f"at most {tune['budget']} evaluations each ({tune['optimizer']}, seeded by "
              "the study seed; docs/tuning.md)."]
     path = Path(result_dir) / SUMMARY
-    if not path.is_file():
-        return lines + ["", f"No tuning in this results directory (`{SUMMARY}` missing): the "
-                            "controllers run with their declared params."]
-    summary = json.loads(path.read_text(encoding="utf-8"))
     controllers = declaration.get("controllers", {})
+    if path.is_file():
+        tuned = json.loads(path.read_text(encoding="utf-8"))["controllers"]
+        history = "`tuning/history.parquet` (and `.csv`)"
+    else:
+        tuned, history = _included(manifest, controllers, tune["parameters"])
+        if not tuned:
+            return lines + ["", f"No tuning in this results directory (`{SUMMARY}` missing): "
+                                "the controllers run with their declared params."]
+        lines += ["", f"No tuning in this results directory (`{SUMMARY}` missing): the "
+                      "chosen values are the included params files' records."]
     rows = []
-    for name, t in summary["controllers"].items():
+    for name, t in tuned.items():
         values = ", ".join(f"{k} = {v:.4g}" for k, v in t["params"].items()) or "—"
         used = controllers.get(name, {}).get("params_file")
         rows.append([f"`{name}`", "—" if t["J"] is None else f"{t['J']:.3f}",
@@ -51,5 +61,25 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
                      f"`{used}`" if used else "not included"])
     return lines + ["", markdown_table(
         ["controller", "J (training)", "evaluations", "chosen", "params file"], rows,
-        ["l", "r", "r", "l", "l"]),
-        "", "Every evaluation: `tuning/history.parquet` (and `.csv`)."]
+        ["l", "r", "r", "l", "l"])] + (["", f"Every evaluation: {history}."] if history else [])
+
+
+def _included(manifest: dict, controllers: dict, parameters: dict) -> tuple[dict, str]:
+    """Per tuned controller whose params file holds a ``[tuning]`` record: its J, evaluations
+    and values; and the history beside those files (``history.csv``), as a sentence part or
+    ""."""
+    study_dir = Path(manifest.get("study_file", "")).parent
+    tuned, folders = {}, set()
+    for name in parameters:
+        file = controllers.get(name, {}).get("params_file")
+        try:
+            data = tomllib.loads((study_dir / file).read_text(encoding="utf-8")) if file else {}
+        except (OSError, tomllib.TOMLDecodeError):
+            continue
+        record = data.get(RECORD_TABLE)
+        if isinstance(record, dict) and record.get("controller") == name:
+            tuned[name] = {"J": record.get("J"), "evaluations": record.get("evaluations", 0),
+                           "params": data.get(PARAMS_TABLE, {})}
+            folders.add(Path(file).parent)
+    found = [f for f in sorted(folders) if (study_dir / f / "history.csv").is_file()]
+    return tuned, ", ".join(f"`{f / 'history.csv'}` beside the study file" for f in found)

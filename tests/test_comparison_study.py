@@ -118,3 +118,27 @@ def test_every_run_keeps_the_slews_or_fails_with_a_stated_reason(results, declar
     # nmpc needs a symbolic model, which the switched plant does not offer
     nmpc = [r for r in manifest["runs"] if r["controller"] == "nmpc"]
     assert nmpc and all("symbolic model" in r["reason"] for r in nmpc)
+
+
+def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning(tmp_path):
+    """A results directory that `acstudy tune` did not write (a fresh install's run): the tuning
+    section takes J, evaluations and values from the params files' [tuning] records."""
+    from acstudy.report_tuning import tuning_section
+    study_dir = tmp_path / "studies"
+    (study_dir / "tuned").mkdir(parents=True)
+    (study_dir / "tuned" / "pid.toml").write_text(
+        '[params]\n"loops.0.tau_c" = 3.25\n\n[tuning]\ncontroller = "pid"\nJ = 0.875\n'
+        'evaluations = 10\n')
+    (study_dir / "tuned" / "history.csv").write_text("controller,evaluation,J\npid,1,1.0\n")
+    (study_dir / "tuned" / "smc.toml").write_text('[params]\n"surfaces.SH.pole" = 0.1\n')
+    manifest = {"study_file": str(study_dir / "s.toml"), "scenarios": {"steps": {}}}
+    declaration = {
+        "tune": {"parameters": {"pid": {}, "smc": {}}, "scenarios": ["train"], "seeds": [0],
+                 "budget": 10, "optimizer": "differential-evolution", "constraints": []},
+        "controllers": {"pid": {"params_file": "tuned/pid.toml"},
+                        "smc": {"params_file": "tuned/smc.toml"}}}
+    text = "\n".join(tuning_section(tmp_path / "results", manifest, declaration))
+    assert "| `pid` | 0.875 | 10 | loops.0.tau_c = 3.25 | `tuned/pid.toml` |" in text
+    assert "| `smc` |" not in text  # its file has no [tuning] record: no row
+    assert "`tuned/history.csv` beside the study file" in text
+    assert "held out from the scenarios ranked here (`steps`)" in text
