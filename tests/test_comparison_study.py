@@ -118,9 +118,9 @@ def test_every_run_keeps_the_slews_or_fails_with_a_stated_reason(results, declar
         trace = pd.read_parquet(results / run["trace"])
         excess = slew_violations(trace, slews, signals.roles.clutch.input, sample_time)
         assert all(e <= 1e-6 * slews[n] for n, e in excess.items()), (run["run_id"], excess)
-    # nmpc needs a symbolic model, which the switched plant does not offer
+    # nmpc predicts with the switched plant's running mode and runs every scenario
     nmpc = [r for r in manifest["runs"] if r["controller"] == "nmpc"]
-    assert nmpc and all("symbolic model" in r["reason"] for r in nmpc)
+    assert nmpc and all(r["status"] == "ok" for r in nmpc)
 
 
 def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning(tmp_path):
