@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ import pandas as pd
 import pyarrow as pa
 import tomli_w
 
-from acstudy.atomic import atomic_write_text, file_digest
+from acstudy.atomic import atomic_path, atomic_write_text, file_digest
 from acstudy.cache import result_path
 from acstudy.execute import base_record
 from acstudy.metrics import COLUMNS, relative_table
@@ -21,6 +22,7 @@ from acstudy.plugins import Registry
 from acstudy.results import (package_versions, read_json, read_run_trace, write_json,
                              write_metrics, write_parquet)
 from acstudy.study import RunSpec
+from acstudy.tuning import INCLUDED_DIR
 from acstudy.variants import GROUPS
 from acstudy.workspace import Workspace
 
@@ -115,7 +117,28 @@ def write_summary(ws: Workspace, records: list[dict[str, Any]], registry: Regist
                    "runs": {r["run_id"]: r["hash"] for r in records}},
     }
     atomic_write_text(out_dir / "study.toml", tomli_w.dumps(_toml_safe(ws.resolved)))
+    copy_included(ws, out_dir)
     write_json(out_dir / "manifest.json", manifest)
+
+
+def copy_included(ws: Workspace, out_dir: Path) -> None:
+    """Copy each controller's ``params_file`` and a ``history.csv`` beside it (what ``acstudy
+    tune`` left) into ``out_dir/included/``, at its path relative to the study file, so the
+    results hold the chosen params and their tuning history."""
+    study_dir = ws.study.path.resolve().parent
+    for comp in ws.study.decl.controllers.values():
+        if comp.params_file is None:
+            continue
+        source = (study_dir / comp.params_file).resolve()
+        try:
+            relative = source.relative_to(study_dir)
+        except ValueError:  # outside the study's folder: kept by name
+            relative = Path(source.name)
+        for path, target in ((source, relative), (source.parent / "history.csv",
+                                                  relative.parent / "history.csv")):
+            if path.is_file():
+                with atomic_path(out_dir / INCLUDED_DIR / target) as tmp:
+                    shutil.copyfile(path, tmp)
 
 
 def outputs_stamp(out_dir: Path, registry: Registry) -> str:

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 from acstudy.tables import markdown_table
-from acstudy.tuning import PARAMS_TABLE, RECORD_TABLE
+from acstudy.tuning import INCLUDED_DIR, PARAMS_TABLE, RECORD_TABLE
 
 SUMMARY = Path("tuning") / "summary.json"
 
@@ -46,7 +46,8 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
         tuned = json.loads(path.read_text(encoding="utf-8"))["controllers"]
         history = "`tuning/history.parquet` (and `.csv`)"
     else:
-        tuned, history = _included(manifest, controllers, tune["parameters"])
+        tuned, history = _included(Path(result_dir), manifest, controllers,
+                                   tune["parameters"])
         if not tuned:
             return lines + ["", f"No tuning in this results directory (`{SUMMARY}` missing): "
                                 "the controllers run with their declared params."]
@@ -64,10 +65,12 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
         ["l", "r", "r", "l", "l"])] + (["", f"Every evaluation: {history}."] if history else [])
 
 
-def _included(manifest: dict, controllers: dict, parameters: dict) -> tuple[dict, str]:
+def _included(result_dir: Path, manifest: dict, controllers: dict,
+              parameters: dict) -> tuple[dict, str]:
     """Per tuned controller whose params file holds a ``[tuning]`` record: its J, evaluations
     and values; and the history beside those files (``history.csv``), as a sentence part or
-    ""."""
+    "": the copy the results hold (``INCLUDED_DIR``, ``acstudy.records.copy_included``), else the
+    file beside the study file."""
     study_dir = Path(manifest.get("study_file", "")).parent
     tuned, folders = {}, set()
     for name in parameters:
@@ -81,5 +84,10 @@ def _included(manifest: dict, controllers: dict, parameters: dict) -> tuple[dict
             tuned[name] = {"J": record.get("J"), "evaluations": record.get("evaluations", 0),
                            "params": data.get(PARAMS_TABLE, {})}
             folders.add(Path(file).parent)
-    found = [f for f in sorted(folders) if (study_dir / f / "history.csv").is_file()]
-    return tuned, ", ".join(f"`{f / 'history.csv'}` beside the study file" for f in found)
+    found = []
+    for folder in sorted(folders):
+        if (result_dir / INCLUDED_DIR / folder / "history.csv").is_file():
+            found.append(f"`{Path(INCLUDED_DIR) / folder / 'history.csv'}` in these results")
+        elif (study_dir / folder / "history.csv").is_file():
+            found.append(f"`{folder / 'history.csv'}` beside the study file")
+    return tuned, ", ".join(found)

@@ -29,6 +29,7 @@ from acstudy.params import Name, shorten
 
 #: where a params file keeps its values, and its record of where they came from
 PARAMS_TABLE, RECORD_TABLE = "params", "tuning"
+INCLUDED_DIR = "included"  # results folder of the included params files (and their history)
 
 
 class _Strict(BaseModel):

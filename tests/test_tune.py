@@ -189,3 +189,28 @@ def test_cli_without_a_tune_section(tmp_path, capsys):
     assert main(["tune", str(write_study(tmp_path / "s.toml", study)), "-o",
                  str(tmp_path / "out")]) == 2
     assert "tune: no [tune] section" in capsys.readouterr().err
+
+
+def test_the_results_hold_the_included_params_files_and_their_history(tmp_path):
+    """A run (no tuning in its results) copies each included params file and the history.csv
+    beside it into results/included/, and the report's tuning section names that copy."""
+    from conftest import small_study, write_study
+    from acstudy.runner import run_study
+    tuned = tmp_path / "tuned"
+    tuned.mkdir()
+    record = ('[params]\n"loops.0.kp" = 2.5\n\n[tuning]\ncontroller = "slow"\nJ = 0.9\n'
+              'evaluations = 4\n')
+    (tuned / "slow.toml").write_text(record)
+    (tuned / "history.csv").write_text("controller,evaluation,J\nslow,1,0.9\n")
+    data = small_study(run={"seeds": [0], "scenarios": ["step"]})
+    data["controllers"]["slow"]["params_file"] = "tuned/slow.toml"
+    data["scenarios"]["train"] = dict(data["scenarios"]["step"])
+    data["tune"] = {"scenarios": ["train"], "budget": 10,
+                    "parameters": {"slow": {"loops.0.kp": {"low": 0.5, "high": 4.0}}}}
+    path = write_study(tmp_path / "s.toml", data)
+    run_study(path, tmp_path / "out")
+    results = tmp_path / "out" / "small"
+    assert (results / "included" / "tuned" / "slow.toml").read_text() == record
+    assert (results / "included" / "tuned" / "history.csv").read_text().startswith("controller")
+    report = (results / "report.md").read_text()
+    assert "`included/tuned/history.csv` in these results" in report
