@@ -186,18 +186,15 @@ def variant_comparison(manifest: dict, metrics: pd.DataFrame, variants: list[str
     if not 1 < len(variants) <= MAX_COMPARED_VARIANTS or metrics.empty:
         return []
     values = metrics[metrics["metric"] != OVERALL_INDEX]
-    means = values.groupby(["controller", "metric", "signal", "variant"], sort=False)[
-        "value"].agg(lambda v: float(np.mean(v.astype(float))))
-    units = values.groupby(["metric", "signal"], sort=False)["unit"].first()
+    means = values.groupby(["controller", "metric", "signal", "unit", "variant"], sort=False)[
+        "value"].agg(lambda v: v.astype(float).mean(skipna=False)).unstack("variant")
     out = []
     for controller in controller_order(manifest, values):
-        if controller not in set(values["controller"]):
+        if controller not in means.index.get_level_values("controller"):
             continue
-        keys = list(dict.fromkeys(zip(*[values.loc[values["controller"] == controller, c]
-                                        for c in ("metric", "signal")])))
-        rows = [[" ".join(filter(None, (m, s))) + (f" [{units[m, s]}]" if units[m, s] else ""),
-                 *[number(means.get((controller, m, s, v), math.nan)) for v in variants]]
-                for m, s in keys]
+        rows = [[" ".join(filter(None, (m, s))) + (f" [{u}]" if u else ""),
+                 *[number(row.get(v, math.nan)) for v in variants]]
+                for (m, s, u), row in means.loc[controller].iterrows()]
         out += ["", f"Every metric of `{controller}` per variant (mean over seeds):", "",
                 markdown_table(["metric", *[label(v) for v in variants]], rows,
                                ["l", *["r"] * len(variants)])]
