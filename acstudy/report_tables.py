@@ -46,8 +46,19 @@ def _interval(values: np.ndarray) -> tuple[float, float]:
     return mean_interval(values)
 
 
+def partial_controllers(manifest: dict) -> list[str]:
+    """The controllers declared to run only some of the study's scenarios and seeds
+    (``acstudy.run_on``), in the manifest's order."""
+    pairs = {(r["scenario"], r["seed"]) for r in manifest["runs"]}
+    ran: dict[str, set] = {}
+    for r in manifest["runs"]:
+        ran.setdefault(r["controller"], set()).add((r["scenario"], r["seed"]))
+    return [c for c in ran if ran[c] != pairs]
+
+
 def verdict(manifest: dict, metrics: pd.DataFrame) -> pd.DataFrame:
-    """Per controller: per scenario the mean of J over its seeds (each seed's J the mean over
+    """Per controller that runs every scenario and seed (not the
+    :func:`partial_controllers`): per scenario the mean of J over its seeds (each seed's J the mean over
     the variants) with the half-width of its 95 % interval, the count of failed runs, and over
     the scenarios the mean of those means with the interval over the seeds that every scenario
     ran; ``rank`` = 1 + the number of controllers whose interval lies wholly below (one seed:
@@ -63,7 +74,10 @@ def verdict(manifest: dict, metrics: pd.DataFrame) -> pd.DataFrame:
     by_seed = {key: group.droplevel([0, 1])
                for key, group in per_seed.groupby(level=[0, 1], sort=False)}
     rows = []
+    partial = set(partial_controllers(manifest))
     for c in controller_order(manifest, overall):
+        if c in partial:
+            continue
         row: dict = {"controller": c}
         seeds = None
         for s in scenarios:
@@ -123,10 +137,19 @@ def verdict_section(manifest: dict, metrics: pd.DataFrame) -> list[str]:
             f"{OVERALL_INDEX} (lower is better, the baseline's is 1) per controller and "
             f"scenario, mean over {over} ± the 95 % interval of the mean, and its mean over "
             f"the scenarios (interval over the seeds every scenario ran); {rule}. A "
-            "controller with failed runs has no mean over the scenarios and no rank.", "",
+            "controller with failed runs has no mean over the scenarios and no rank."
+            + _partial_note(manifest), "",
             markdown_table(["rank", "controller", *[f"{OVERALL_INDEX} `{s}`" for s in scenarios],
                             f"mean {OVERALL_INDEX}", "tied with"], rows,
                            ["r", "l", *["r"] * (len(scenarios) + 1), "l"])]
+
+
+def _partial_note(manifest: dict) -> str:
+    partial = partial_controllers(manifest)
+    if not partial:
+        return ""
+    return (f" Not ranked, as they run only part of the scenarios and seeds (`run_on`; their "
+            f"scenarios' sections give them): {', '.join(f'`{c}`' for c in partial)}.")
 
 
 def _loop_seconds(result_dir: Path, run: dict) -> dict:

@@ -31,6 +31,7 @@ from acstudy.studyfile import MAX_DEPTH, parse_toml, schema_change, too_deep
 from acstudy.studyrefs import (Found, check_case_collisions, check_cycles, check_references,
                                check_signal_names, references)
 from acstudy.criteria import RobustnessDecl
+from acstudy.run_on import RunOnDecl, run_on_errors, runs_here
 from acstudy.sweeps import expand_sweeps
 from acstudy.tuning import TuneDecl, include_params_files, tune_errors
 from acstudy.variants import (NOMINAL, UNCERTAINTY, UncertaintyDecl, VariantDecl,
@@ -72,6 +73,9 @@ class ControllerDecl(ComponentDecl):
     sweep: dict[str, list[Any]] | None = Field(
         None, description="Dotted path into params -> values (lists of one length, zipped): "
                           "one controller NAME-sK per point k (acstudy.sweeps).")
+    run_on: RunOnDecl | None = Field(
+        None, description="Only these of the study's scenarios and seeds (acstudy.run_on); "
+                          "the controller is then not ranked across scenarios.")
 
 
 class NoiseDecl(_Strict):
@@ -327,6 +331,7 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
     check_case_collisions(decl, errors)
     study_dir = path.resolve().parent
     include_params_files(decl, study_dir, errors)
+    errors.extend(run_on_errors(decl))
 
     def candidate_errors(name: str, candidate: dict[str, Any]) -> list[tuple[str, str]]:
         refused: list[tuple[str, str]] = []
@@ -430,5 +435,6 @@ def validate_study(data: dict[str, Any], path: Path, registry: Registry, *,
                  for s in (decl.run.scenarios or list(decl.scenarios))
                  for c in (decl.run.controllers or list(decl.controllers))
                  for v in variants
-                 for seed in decl.run.seeds)
+                 for seed in decl.run.seeds
+                 if runs_here(decl.controllers[c], s, seed))
     return Study(path, decl, params, refs, runs, estimator_refs, sweeps, variant_params)

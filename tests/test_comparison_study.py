@@ -54,7 +54,15 @@ def test_study_validates_with_every_family_and_a_held_out_training_split(declare
     assert training <= set(declared["scenarios"])
     seeds = declared["run"]["seeds"]
     assert len(seeds) == 5
-    assert len(run_ids) == len(controllers) * len(scored) * len(seeds)
+    ranked = [n for n, c in controllers.items() if "run_on" not in c]
+    swept = {n: c for n, c in controllers.items() if "sweep" in c}
+    assert set(ranked) | set(swept) == set(controllers)
+    points = sum(len(next(iter(c["sweep"].values()))) for c in swept.values())
+    assert len(run_ids) == len(ranked) * len(scored) * len(seeds) + points
+    # the sweeps run on one scenario and seed, each through its ranked controller's params
+    for name, decl in swept.items():
+        assert decl["run_on"] == {"scenarios": ["global-tracking"], "seeds": [0]}, name
+        assert family(decl) in {family(controllers[r]) for r in ranked}, name
     assert not any(f"--{s}--" in r for s in training for r in run_ids)
     # every tuned controller includes a params file whose paths are the ones [tune] frees
     for name, free in declared["tune"]["parameters"].items():
@@ -107,8 +115,9 @@ def test_every_run_keeps_the_slews_or_fails_with_a_stated_reason(results, declar
     report = (results / "report.md").read_text(encoding="utf-8")
     # every controller on every scored scenario (results of fewer seeds are read as they are)
     assert {r["run_id"] for r in manifest["runs"]} <= set(acstudy.validate(STUDY))
-    assert {(r["controller"], r["scenario"]) for r in manifest["runs"]} == \
-        {(c, s) for c in declared["controllers"] for s in SCORED}
+    ranked = [n for n, c in declared["controllers"].items() if "run_on" not in c]
+    assert {(r["controller"], r["scenario"]) for r in manifest["runs"]
+            if r["controller"] in ranked} == {(c, s) for c in ranked for s in SCORED}
     for run in manifest["runs"]:
         if run["status"] != "ok":
             assert run.get("reason"), run["run_id"]
