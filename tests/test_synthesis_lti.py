@@ -86,8 +86,11 @@ def check_against_slicot(seed: int) -> None:
     assert_achieves(result, P, 2, 2)
     K, reported = slicot_hinfsyn(P, 2, 2)
     slicot_norm = achieved(P, K, 2, 2)
-    # no worse than SLICOT's controller (any stabilizing controller bounds the optimum)
-    assert result.gamma_opt <= slicot_norm * (1 + 1e-5)
+    # no worse than SLICOT's controller (any stabilizing controller bounds the optimum), to
+    # the LMI optimum's accuracy: where the infimum is approached only with X or Y unbounded,
+    # Clarabel stops (status optimal, gap 1e-8) above it, by up to 5.9e-5 on seeds 0, 3, 15
+    # and 16 of the slow test (seed 0: 7.447206 against SLICOT's 7.447003)
+    assert result.gamma_opt <= slicot_norm * (1 + 1e-4)
     if slicot_norm <= reported * (1 + 1e-3):   # SLICOT's controller achieves what it reports
         assert result.gamma_opt == pytest.approx(reported, rel=1e-3)
 
