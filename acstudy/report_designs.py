@@ -188,7 +188,10 @@ def parameters_section(result_dir: Path, manifest: dict, declaration: dict,
     with their units, then the design figures its runs recorded or, without any, its cached
     designs' small arrays. ``signals``: signal name -> SI unit (the traces')."""
     declared = declaration.get("controllers") or {}
-    out = []
+    first_point = {point: next(iter(sweep["points"]))
+                   for sweep in (declaration.get("sweeps") or {}).values()
+                   for point in sweep["points"]}
+    out, rows_of = [], {}
     for controller in manifest["controllers"]:
         spec = declared.get(controller) or {}
         params = spec.get("params") or {}
@@ -196,8 +199,14 @@ def parameters_section(result_dir: Path, manifest: dict, declaration: dict,
         rows = _declared_rows(params, schema, signals)
         designed = _summary_rows(manifest["runs"], controller)
         rows += designed or _cached_rows(result_dir, controller, params, schema, signals)
+        rows_of[controller] = rows
         baseline = " (baseline)" if controller == manifest.get("baseline") else ""
         out += ["", f"### `{controller}`: plugin `{spec.get('plugin', '?')}`{baseline}", ""]
+        first = first_point.get(controller, controller)
+        if first != controller and first in rows_of:  # a later point of a sweep
+            shared = {tuple(row) for row in rows_of[first]}
+            rows = [row for row in rows if tuple(row) not in shared]
+            out += [f"As `{first}` but for these rows:", ""]
         out += [markdown_table(["parameter", "value", "unit", "from"], rows,
                                ["l", "r", "l", "l"]) if rows else "No params."]
     if not out:

@@ -83,3 +83,7 @@ def test_partial_controller_is_run_and_not_ranked(tmp_path):
     pareto = report.split("## Pareto fronts")[1].split("\n## ")[0]
     assert "### `step`" in pareto and "### `half-step`" not in pareto
     assert "| `slow`" in pareto
+    # a later sweep point's params table keeps only the rows that differ from the first's
+    second = report.split("### `slow-s2`")[1].split("\n### ")[0].split("\n## ")[0]
+    assert "As `slow-s1` but for these rows" in second
+    assert "loops[y -> u].kp | 1 |" in second and "loops[y -> u].ti" not in second
