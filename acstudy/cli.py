@@ -53,7 +53,7 @@ def _check_run_arguments(args) -> None:
     name = parse_toml(args.study).get("name")
     _check_output(args.output / name if is_name(name) else args.output)
     if args.scheduler is not None:
-        from acstudy.execute import local_workers
+        from acstudy.dispatch import local_workers
         try:
             local = local_workers(args.scheduler)
         except ValueError as exc:

@@ -1,17 +1,16 @@
-"""Executing runs and designs: one in this process, and a list of them in this process, on a
-pool of worker processes or on a Dask cluster.
+"""Executing one run or one design, wherever it is sent (``acstudy.dispatch`` sends lists of
+them to this process, a pool of worker processes or a Dask cluster).
 
 Workers receive declarations (the parsed study file and a run id), never built objects; each
 builds its own ``Workspace`` (kept in its worker-local memo across the runs it is given, one at
 a time), loads the cached models and designs, and writes its own trace and run record atomically.
-A run that fails is recorded with its reason; the others go on.
+A run that fails is recorded with its reason; the others go on. This module's source is part of
+every run's hash (``acstudy.graph``); where the tasks go is not.
 """
 
 from __future__ import annotations
 
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,6 @@ from acstudy.blas import one_blas_thread
 from acstudy.cache import digest, result_path
 from acstudy.results import write_json, write_trace
 from acstudy.simulate import RunFailure, simulate
-from acstudy.workers import WorkerPool, run_unordered
 from acstudy.workspace import Workspace
 
 
@@ -152,96 +150,3 @@ def execute_design(task: DesignTask, memo: dict[str, Any] | None = None) -> str 
             return (f"controller {task.controller!r} could not be built: "
                     f"{type(exc).__name__}: {exc}")
     return None
-
-
-class WorkerSetupError(RuntimeError):
-    """A Dask worker that cannot run a task: it does not see the study or its results."""
-
-
-def _on_dask_worker(fn: Callable[[Any, dict], Any], task: StudyTask) -> Any:
-    """``fn(task, memo)`` (``execute_run``, ``execute_design``) on a Dask worker, with a memo
-    kept on that worker. The worker reads the study's folder and the results directory (the
-    cached designs and models) at the paths the client gave, and writes there: a shared file
-    system."""
-    from distributed import get_worker
-    worker = get_worker()
-    for path, what in ((Path(task.study_path).parent, "the study's folder"),
-                       (Path(task.out_dir) / "cache", "the results directory's cache")):
-        if not path.is_dir():
-            raise WorkerSetupError(
-                f"Dask worker {worker.address} does not see {what} {path}: workers need the "
-                "study's folder and the results directory at the same absolute paths as the "
-                "client (a shared file system), and the same package versions")
-    if not hasattr(worker, "acstudy_memo"):
-        worker.acstudy_memo = {}
-    return fn(task, worker.acstudy_memo)
-
-
-LOCAL_PREFIX = "local:"
-
-
-def local_workers(scheduler: str) -> int | None:
-    """N of ``local:N`` (a LocalCluster of N worker processes), else None; ValueError for a
-    malformed one."""
-    if not scheduler.startswith(LOCAL_PREFIX):
-        return None
-    count = scheduler[len(LOCAL_PREFIX):]
-    if not (count.isdigit() and 1 <= int(count) <= 256):
-        raise ValueError(f"{scheduler!r}: expected local:N with N a number of workers, 1-256")
-    return int(count)
-
-
-def _on_dask(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], scheduler: str,
-             say: Callable[[str], None]) -> Iterator[tuple[StudyTask, bool, Any]]:
-    from distributed import Client, LocalCluster, as_completed
-    workers = local_workers(scheduler)
-    with ExitStack() as stack:
-        if workers is not None:
-            cluster = stack.enter_context(LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True,
-                dashboard_address=":0"))
-            say(f"local Dask cluster of {workers} workers, dashboard {cluster.dashboard_link}")
-            client = stack.enter_context(Client(cluster))
-        else:
-            client = stack.enter_context(Client(scheduler))
-        futures = {client.submit(_on_dask_worker, fn, task, pure=False): task
-                   for task in tasks}
-        for future in as_completed(futures):
-            error = future.exception()
-            yield futures[future], error is None, error or future.result()
-
-
-def warm_up(_: None, memo: dict[str, Any]) -> None:
-    """What every worker of a pool does first, while the main process goes on: import the
-    core and every installed plugin."""
-    from acstudy.plugins import default_registry
-    default_registry().load_all()
-
-
-def worker_pool(jobs: int, scheduler: str | None) -> WorkerPool | None:
-    """The pool of worker processes ``execute`` uses for ``jobs`` > 1 without a scheduler
-    (started now, warming up), else None; close it after the last ``execute``."""
-    return WorkerPool(jobs, warm_up) if scheduler is None and jobs > 1 else None
-
-
-def execute(fn: Callable[[Any, dict], Any], tasks: list[StudyTask], jobs: int,
-            scheduler: str | None, memo: dict[str, Any],
-            say: Callable[[str], None] = lambda message: None,
-            pool: WorkerPool | None = None) -> Iterator[tuple[StudyTask, bool, Any]]:
-    """``fn(task, memo)`` (``execute_run`` or ``execute_design``) for every task: in this
-    process (``jobs`` 1, reusing ``memo``), on a pool of worker processes (``pool``, kept by
-    the caller across calls, or one started for this call), or on a Dask cluster
-    (``scheduler`` an address, or ``local:N`` for a LocalCluster started here); yields
-    ``(task, True, result)`` or ``(task, False, exception)`` as each finishes."""
-    if scheduler is not None:
-        yield from _on_dask(fn, tasks, scheduler, say)
-    elif jobs <= 1:
-        for task in tasks:
-            try:
-                yield task, True, fn(task, memo)
-            except Exception as exc:  # KeyboardInterrupt stops the study at once
-                yield task, False, exc
-    elif pool is not None:
-        yield from pool.run_unordered(fn, tasks)
-    else:
-        yield from run_unordered(fn, tasks, jobs)

@@ -1,5 +1,5 @@
 """Run a whole study: build and cache design models, design each controller once, run every
-(controller x scenario x variant x seed) through ``acstudy.execute``, write the summary, the
+(controller x scenario x variant x seed) through ``acstudy.dispatch``, write the summary, the
 report and the recording.
 
 A run whose record matches its declaration hash, and whose trace is the one written (SHA-256),
@@ -18,11 +18,11 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any
 
-from acstudy import execute
+from acstudy import dispatch, execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
 from acstudy.blas import one_blas_thread
 from acstudy.cache import REPORT_SUFFIX, cached_report, result_path
-from acstudy.designs import Design, design_all
+from acstudy.designs import Design, design_done, design_of, design_started, design_tasks
 from acstudy.plugins import Registry, default_registry
 from acstudy.progress import Event, duration, run_line
 from acstudy.protocols import ReportingModel
@@ -66,7 +66,7 @@ def _parallel(jobs: int, scheduler: str | None) -> int | None:
     """How many runs go at once (None: a remote cluster's, unknown here)."""
     if scheduler is None:
         return max(jobs, 1)
-    return execute.local_workers(scheduler)
+    return dispatch.local_workers(scheduler)
 
 
 def progress_line(done: int, failed: int, total: int, parallel: int | None,
@@ -104,7 +104,7 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
 
     complete = {} if force else {spec.run_id: record for spec in ws.study.runs
                                  if (record := complete_record(ws, spec, out_dir)) is not None}
-    pool = execute.worker_pool(jobs, scheduler) if len(complete) < len(ws.study.runs) \
+    pool = dispatch.worker_pool(jobs, scheduler) if len(complete) < len(ws.study.runs) \
         else None  # started now: its workers import while the models are built here
     try:
         return _run_rest(ws, data, out_dir, registry, jobs, scheduler, say, tasks_of, memo,
@@ -161,55 +161,7 @@ def _run_rest(ws: Workspace, data: dict[str, Any], out_dir: Path, registry: Regi
             continue
         to_run.append((spec, (spec.controller, spec.scenario,
                               ws.design_variant(spec.controller, spec.variant))))
-    parallel = _parallel(jobs, scheduler)
-    reasons = design_all(ws, list(dict.fromkeys(design for _, design in to_run)), jobs,
-                         scheduler, memo, parallel if scheduler is None else None, say,
-                         _raise_if_disk_error, pool)
-    pending: list[RunSpec] = []
-    for spec, design in to_run:
-        if reasons[design] is None:
-            pending.append(spec)
-        else:
-            records[spec.run_id] = failed_record(ws, spec, reasons[design], out_dir)
-
-    ws.release_models()  # designs are cached: each run loads what it uses
-    skipped = len(ws.study.runs) - len(pending)
-    starts = scheduler is None  # in this process and on the pool, runs start in their order
-    say(Event(f"{len(pending)} run{'' if len(pending) == 1 else 's'} to do ({skipped} already "
-              "complete or failed before running)", "runs-started", total=len(pending), parallel=parallel,
-              starts=starts), done=0, total=len(pending))
-    specs = {spec.run_id: spec for spec in pending}
-    tasks = [tasks_of[spec.run_id] for spec in pending]
-    waiting, started_at = deque(pending), {}
-
-    def start_next() -> None:
-        spec = waiting.popleft()
-        started_at[spec.run_id] = time.monotonic()
-        say(Event(f"run {spec.run_id}: started", "run-started", run_id=spec.run_id))
-    failed, started = 0, time.monotonic()
-    with closing(execute.execute(execute.execute_run, tasks, jobs, scheduler, memo, say,
-                                 pool)) as outcomes:  # closing stops busy workers
-        for _ in range(min(parallel, len(waiting)) if starts else 0):
-            start_next()
-        for done, (task, ok, value) in enumerate(outcomes, start=1):
-            spec = specs[task.run_id]
-            if ok:
-                record = value
-            elif isinstance(value, OSError):  # results cannot be written: stop the study
-                raise value
-            else:  # the worker died, or the run could not even be set up
-                record = failed_record(ws, spec, f"worker failed: {type(value).__name__}: "
-                                                  f"{value}", out_dir)
-            records[spec.run_id] = record
-            failed += record["status"] != "ok"
-            seconds = time.monotonic() - started_at.pop(spec.run_id) if starts else None
-            say(Event(run_line(spec.run_id, record["status"], seconds, record.get("reason"))
-                      + f" [{progress_line(done, failed, len(pending), parallel, started)}]",
-                      "run-done", run_id=spec.run_id, status=record["status"],
-                      reason=record.get("reason"), seconds=seconds, done=done, failed=failed,
-                      total=len(pending)), done=done, total=len(pending))
-            if starts and waiting:
-                start_next()
+    _design_and_run(ws, to_run, records, jobs, scheduler, say, tasks_of, memo, pool, out_dir)
     if pool is not None:
         pool.close()  # the workers' memory is free for the report
 
@@ -227,3 +179,81 @@ def _run_rest(ws: Workspace, data: dict[str, Any], out_dir: Path, registry: Regi
         build_report(out_dir)
         atomic_write_text(stamp_path, stamp)
     return 0 if all(r["status"] == "ok" for r in ordered) else 1
+
+
+def _design_and_run(ws: Workspace, to_run: list[tuple[RunSpec, Design]],
+                    records: dict[str, dict[str, Any]], jobs: int, scheduler: str | None,
+                    say: Callable[..., None], tasks_of: dict[str, execute.RunTask],
+                    memo: dict[str, Any], pool: WorkerPool | None, out_dir: Path) -> None:
+    """Every design ``to_run`` needs, then each design's runs as soon as it is made, in one
+    list of tasks (``acstudy.designs``); the records into ``records``."""
+    parallel = _parallel(jobs, scheduler)
+    tasks, reasons = design_tasks(ws, list(dict.fromkeys(design for _, design in to_run)), say)
+    runs_of: dict[Design, list[RunSpec]] = {}
+    for spec, design in to_run:
+        if design in reasons:
+            records[spec.run_id] = failed_record(ws, spec, reasons[design], out_dir)
+        else:
+            runs_of.setdefault(design, []).append(spec)
+    total = sum(len(specs) for specs in runs_of.values())
+    skipped = len(ws.study.runs) - total
+    starts = scheduler is None  # in this process and on the pool: started events
+    say(Event(f"{total} run{'' if total == 1 else 's'} to do ({skipped} already complete or "
+              "failed before running)", "runs-started", total=total, parallel=parallel,
+              starts=starts), done=0, total=total)
+    started_at: dict[Any, float] = {}
+
+    def on_start(task: execute.StudyTask) -> None:
+        if isinstance(task, execute.DesignTask):
+            started_at[design_of(task)] = time.monotonic()
+            design_started(design_of(task), say)
+        else:
+            started_at[task.run_id] = time.monotonic()
+            say(Event(f"run {task.run_id}: started", "run-started", run_id=task.run_id))
+    if not starts:  # a cluster starts them as it can: each is timed from its submission
+        for task in tasks:
+            on_start(task)
+    queue, designing = deque(tasks), len(tasks)
+    if not tasks:
+        ws.release_models()  # designs are cached: each run loads what it uses
+    done = failed = 0
+    begun = time.monotonic()
+
+    def finished(spec: RunSpec, record: dict[str, Any]) -> None:
+        nonlocal done, failed
+        records[spec.run_id] = record
+        done, failed = done + 1, failed + (record["status"] != "ok")
+        since = started_at.pop(spec.run_id, None)
+        seconds = None if since is None or not starts else time.monotonic() - since
+        say(Event(run_line(spec.run_id, record["status"], seconds, record.get("reason"))
+                  + f" [{progress_line(done, failed, total, parallel, begun)}]",
+                  "run-done", run_id=spec.run_id, status=record["status"],
+                  reason=record.get("reason"), seconds=seconds, done=done, failed=failed,
+                  total=total), done=done, total=total)
+    specs = {spec.run_id: spec for design_runs in runs_of.values() for spec in design_runs}
+    with closing(dispatch.execute(dispatch.execute_task, queue, jobs, scheduler, memo, say,
+                                  pool, on_start)) as outcomes:  # closing stops busy workers
+        for task, ok, value in outcomes:
+            if isinstance(task, execute.DesignTask):
+                design = design_of(task)
+                reason = design_done(design, ok, value,
+                                     time.monotonic() - started_at.pop(design), say,
+                                     _raise_if_disk_error)
+                designing -= 1
+                if designing == 0:
+                    ws.release_models()  # designs are cached: each run loads what it uses
+                for spec in runs_of[design]:
+                    if reason is None:
+                        queue.append(tasks_of[spec.run_id])
+                    else:
+                        finished(spec, failed_record(ws, spec, reason, out_dir))
+                continue
+            spec = specs[task.run_id]
+            if ok:
+                record = value
+            elif isinstance(value, OSError):  # results cannot be written: stop the study
+                raise value
+            else:  # the worker died, or the run could not even be set up
+                record = failed_record(ws, spec, f"worker failed: {type(value).__name__}: "
+                                                  f"{value}", out_dir)
+            finished(spec, record)

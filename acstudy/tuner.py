@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from acstudy import execute
+from acstudy import dispatch, execute
 from acstudy.atomic import atomic_write_text
 from acstudy.cache import result_path
 from acstudy.errors import StudyError
@@ -141,8 +141,8 @@ class Evaluator:
                  for s in specs]
         memo = {tasks[0].workspace_key: ws}
         done: dict[str, dict[str, Any]] = {}
-        outcomes = execute.execute(execute.execute_run, tasks, self.jobs, self.scheduler, memo,
-                                   self.say, self.pool)
+        outcomes = dispatch.execute(execute.execute_run, tasks, self.jobs, self.scheduler, memo,
+                                    self.say, self.pool)
         with closing(outcomes):  # closing stops busy workers
             for task, ok, value in outcomes:
                 if not ok:
@@ -357,7 +357,7 @@ def tune_study(study: Study, data: dict[str, Any], out_dir: Path, jobs: int,
                pool: WorkerPool | None = None) -> Tuning:
     """Tune every controller of ``study.decl.tune`` (the baseline first: the others are then
     measured against it as tuned) and write ``out_dir/tuning/`` after each; ``pool``: the
-    worker processes every generation runs on (as ``execute.execute``)."""
+    worker processes every generation runs on (as ``dispatch.execute``)."""
     tune = study.decl.tune
     evaluator = Evaluator(study, data, out_dir, jobs, scheduler, say, pool)
     order = sorted(tune.parameters, key=lambda n: n != study.baseline)
@@ -422,7 +422,7 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
     with lock_results(out_dir), ExitStack() as stack:
         remove_stale_temps(out_dir)
         stack.enter_context(one_blas_thread())
-        workers = None if scheduler is None else execute.local_workers(scheduler)
+        workers = None if scheduler is None else dispatch.local_workers(scheduler)
         if workers is not None:  # one cluster for every generation: its workers stay warm
             from distributed import LocalCluster
             cluster = stack.enter_context(LocalCluster(
@@ -430,7 +430,7 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
                 dashboard_address=":0"))
             say(f"local Dask cluster of {workers} workers, dashboard {cluster.dashboard_link}")
             scheduler = cluster.scheduler_address
-        pool = execute.worker_pool(jobs, scheduler)  # one pool for every generation
+        pool = dispatch.worker_pool(jobs, scheduler)  # one pool for every generation
         if pool is not None:
             stack.enter_context(pool)
         return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler, say, pool)

@@ -119,13 +119,16 @@ class WorkerPool:
                 worker.task, worker.busy = _WARMING, True
             self._workers.append(worker)
 
-    def run_unordered(self, fn: Callable[[Any, dict], Any], tasks: Iterable[Any]
+    def run_unordered(self, fn: Callable[[Any, dict], Any], tasks: Iterable[Any],
+                      on_start: Callable[[Any], None] = lambda task: None
                       ) -> Iterator[tuple[Any, bool, Any]]:
-        """Run ``fn(task, memo)`` for every task on the workers; yields
-        ``(task, True, result)`` or ``(task, False, exception)`` as each finishes. A dead
-        worker's task yields a :class:`WorkerDied` and the worker is replaced. Closing the
+        """Run ``fn(task, memo)`` for every task on the workers, in their order; yields
+        ``(task, True, result)`` or ``(task, False, exception)`` as each finishes.
+        ``on_start(task)`` is called as a task goes to a worker. ``tasks`` given as a deque may
+        grow while the results are read (a task appended is run after those before it). A
+        dead worker's task yields a :class:`WorkerDied` and the worker is replaced. Closing the
         iterator early terminates the workers still running its tasks (they are replaced)."""
-        queue = deque(tasks)
+        queue = tasks if isinstance(tasks, deque) else deque(tasks)
         workers = self._workers
         try:
             while queue or any(w.busy and w.task is not _WARMING for w in workers):
@@ -133,6 +136,7 @@ class WorkerPool:
                 for worker in workers:
                     if queue and not worker.busy:
                         worker.task = queue.popleft()
+                        on_start(worker.task)
                         worker.connection.send((fn, worker.task))
                         worker.busy = True
                 busy = [w for w in workers if w.busy]
@@ -166,11 +170,13 @@ class WorkerPool:
                 workers.remove(worker)
 
 
-def run_unordered(fn: Callable[[Any, dict], Any], tasks: Iterable[Any], jobs: int
+def run_unordered(fn: Callable[[Any, dict], Any], tasks: Iterable[Any], jobs: int,
+                  on_start: Callable[[Any], None] = lambda task: None
                   ) -> Iterator[tuple[Any, bool, Any]]:
-    """``WorkerPool(jobs).run_unordered(fn, tasks)`` on a pool of its own, stopped after."""
+    """``WorkerPool(jobs).run_unordered(fn, tasks, on_start)`` on a pool of its own, stopped
+    after."""
     with WorkerPool(jobs) as pool:
-        yield from pool.run_unordered(fn, tasks)
+        yield from pool.run_unordered(fn, tasks, on_start)
 
 
 def _stop(workers: list[_Worker]) -> None:

@@ -166,7 +166,8 @@ def test_a_dask_worker_without_the_results_directory_is_told_why(study_file, tmp
     system) refuses with the reason instead of failing somewhere inside the run."""
     from distributed import Client, LocalCluster
 
-    from acstudy.execute import RunTask, WorkerSetupError, _on_dask_worker, execute_run
+    from acstudy.dispatch import WorkerSetupError, _on_dask_worker
+    from acstudy.execute import RunTask, execute_run
     task = RunTask({}, str(study_file), str(tmp_path / "elsewhere" / "small"), "pi--step--seed0")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster, Client(cluster) as client:
