@@ -38,8 +38,9 @@ from acstudy.robustness import mean_interval
 from acstudy.report_designs import design_table, parameters_section
 from acstudy.report_energy import energy_section
 from acstudy.report_pareto import pareto_section
-from acstudy.report_tables import (MAX_COMPARED_VARIANTS, compute_section, number,
-                                   variant_comparison, verdict_section)
+from acstudy.report_tables import (MAX_COMPARED_VARIANTS, compute_section, named_controllers,
+                                   number, partial_controllers, variant_comparison,
+                                   verdict_section)
 from acstudy.report_tuning import tuning_section
 from acstudy.robustness_report import robustness_section
 from acstudy.stored import Trace, load_manifest, read_declaration, read_traces
@@ -289,6 +290,15 @@ def _scenario_section(
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += design_table(runs)
     out += spread
+    partial = set(partial_controllers(manifest)) & {run["controller"] for run in runs}
+    if partial and any(run["controller"] not in partial for run in runs):
+        traces = [trace for trace in traces if trace.run["controller"] not in partial]
+        metrics = metrics[~metrics["controller"].isin(partial)]
+        every = None if every is None else every[~every["controller"].isin(partial)]
+        listed = named_controllers([c for c in partial_controllers(manifest) if c in partial],
+                                   declaration)
+        out += ["", "The figures leave out the controllers that run only part of the study "
+                f"(`run_on`; in the tables above): {listed}."]
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
                                declaration, every)
     if images:
@@ -372,7 +382,7 @@ def build_report(result_dir: Path) -> Path:
                for column, unit in trace.units.items() if "/" in column}
     lines = [f"# Study `{manifest['study']}`", "", *_summary(manifest)]
     lines += tuning_section(result_dir, manifest, declaration)
-    lines += verdict_section(manifest, metrics)
+    lines += verdict_section(manifest, metrics, declaration)
     lines += pareto_section(result_dir, manifest, metrics, declaration, FIGURES_DIR)
     lines += energy_section(manifest, metrics, declaration)
     lines += parameters_section(result_dir, manifest, declaration, signals)

@@ -111,7 +111,8 @@ def verdict(manifest: dict, metrics: pd.DataFrame) -> pd.DataFrame:
         .reset_index(drop=True)
 
 
-def verdict_section(manifest: dict, metrics: pd.DataFrame) -> list[str]:
+def verdict_section(manifest: dict, metrics: pd.DataFrame, declaration: dict | None = None
+                    ) -> list[str]:
     """Markdown lines of the cross-scenario summary; [] without a J (no baseline)."""
     if metrics[metrics["metric"] == OVERALL_INDEX].empty:
         return []
@@ -138,18 +139,34 @@ def verdict_section(manifest: dict, metrics: pd.DataFrame) -> list[str]:
             f"scenario, mean over {over} ± the 95 % interval of the mean, and its mean over "
             f"the scenarios (interval over the seeds every scenario ran); {rule}. A "
             "controller with failed runs has no mean over the scenarios and no rank."
-            + _partial_note(manifest), "",
+            + _partial_note(manifest, declaration or {}), "",
             markdown_table(["rank", "controller", *[f"{OVERALL_INDEX} `{s}`" for s in scenarios],
                             f"mean {OVERALL_INDEX}", "tied with"], rows,
                            ["r", "l", *["r"] * (len(scenarios) + 1), "l"])]
 
 
-def _partial_note(manifest: dict) -> str:
+def named_controllers(controllers: list[str], declaration: dict) -> str:
+    """The controllers as a list for the text, a sweep's points (``acstudy.sweeps``) all
+    there as "`NAME`'s N points"."""
+    names, sweeps = [], (declaration.get("sweeps") or {}).items()
+    for c in controllers:
+        family = next((f for f, sweep in sweeps if c in sweep["points"]), None)
+        if family is None:
+            names.append(f"`{c}`")
+            continue
+        points = [p for p in declaration["sweeps"][family]["points"] if p in controllers]
+        label = (f"`{family}`'s {len(points)} points" if len(points) > 1 else f"`{c}`")
+        if label not in names:
+            names.append(label)
+    return ", ".join(names)
+
+
+def _partial_note(manifest: dict, declaration: dict) -> str:
     partial = partial_controllers(manifest)
     if not partial:
         return ""
-    return (f" Not ranked, as they run only part of the scenarios and seeds (`run_on`; their "
-            f"scenarios' sections give them): {', '.join(f'`{c}`' for c in partial)}.")
+    return (" Not ranked, as they run only part of the scenarios and seeds (`run_on`; their "
+            f"scenarios' sections give them): {named_controllers(partial, declaration)}.")
 
 
 def _loop_seconds(result_dir: Path, run: dict) -> dict:

@@ -78,7 +78,7 @@ def test_partial_controller_is_run_and_not_ranked(tmp_path):
     assert table["controller"].tolist() == ["pi"]
     report = Path(result.directory, "report.md").read_text()
     verdict_text = report.split("## Verdict across scenarios")[1].split("\n## ")[0]
-    assert "Not ranked" in verdict_text and "`slow-s1`, `slow-s2`" in verdict_text
+    assert "Not ranked" in verdict_text and "`slow`'s 2 points" in verdict_text
     assert "| `slow-s1`" not in verdict_text
     pareto = report.split("## Pareto fronts")[1].split("\n## ")[0]
     assert "### `step`" in pareto and "### `half-step`" not in pareto
@@ -87,3 +87,7 @@ def test_partial_controller_is_run_and_not_ranked(tmp_path):
     second = report.split("### `slow-s2`")[1].split("\n### ")[0].split("\n## ")[0]
     assert "As `slow-s1` but for these rows" in second
     assert "loops[y -> u].kp | 1 |" in second and "loops[y -> u].ti" not in second
+    # the step scenario's figures draw the ranked controller alone
+    step = report.split("## Scenario `step`")[1].split("\n## ")[0]
+    assert "The figures leave out" in step and "`slow`'s 2 points" in step
+    assert "The figures leave out" not in report.split("## Scenario `half-step`")[1]
