@@ -2,7 +2,7 @@
 effort on log axes (``acstudy.report_pareto`` defines both), each swept family a line through
 its points in sweep order, its non-dominated points filled and the others hollow, each point
 labelled with its first swept parameter's value; the baseline a black star, other controllers
-a diamond each; dotted verticals at the efforts the report's table compares at."""
+gray, a marker shape each; dotted verticals at the efforts the report's table compares at."""
 
 from __future__ import annotations
 
@@ -16,6 +16,9 @@ from matplotlib.ticker import NullLocator
 
 from acstudy.figures import WIDTH, log_ticks, rgb
 from acstudy.traces import PALETTE
+
+#: the marker shapes of the controllers not swept (gray: the colours are the sweeps')
+SINGLE_MARKERS = ("D", "s", "^", "v", "P", "X", "p", "h", "<", ">")
 
 
 def _log_axis(axis, values: np.ndarray) -> tuple[float, float]:
@@ -42,17 +45,20 @@ def pareto_figure(scenario: str, points: pd.DataFrame, fronts: dict, baseline: s
     ax.set_xscale("log")
     ax.set_yscale("log")
     families = list(dict.fromkeys(shown["family"]))
-    for index, family in enumerate(families):
+    swept = [f for f in families if f in fronts]
+    singles = [f for f in families if f not in fronts and f != baseline]
+    for family in families:
         group = shown[shown["family"] == family]
         if family == baseline:
             ax.plot(group["effort"], group["tracking"], "*", color="black", ms=14, zorder=4,
                     label=f"{baseline} (baseline)")
             continue
-        color = rgb(PALETTE[index % len(PALETTE)])
-        if family not in fronts:  # a controller not swept
-            ax.plot(group["effort"], group["tracking"], "D", color=color, ms=7, zorder=3,
-                    label=family)
+        if family not in fronts:  # a controller not swept: gray, a marker shape each
+            shape = SINGLE_MARKERS[singles.index(family) % len(SINGLE_MARKERS)]
+            ax.plot(group["effort"], group["tracking"], shape, color="0.2", ms=7, zorder=3,
+                    markerfacecolor="0.75", label=family)
             continue
+        color = rgb(PALETTE[swept.index(family) % len(PALETTE)])
         group = group.sort_values("point")
         ax.plot(group["effort"], group["tracking"], "-", color=color, lw=1.4,
                 label=f"{family}, labels {group['parameter'].iloc[0]} "

@@ -10,8 +10,9 @@ tracking, one of them less), sorted by effort. Its tracking at a given effort is
 on the front linearly in log(effort) -> log(tracking) (exact for a power law, the shape of a
 weight sweep), and undefined outside the swept effort range (no extrapolation): at the
 baseline's effort (1) and at a common effort, the geometric mean of the range every family's
-front covers. Past the front's end, up to the family's largest swept effort, it is the front's
-last point (the designs that spend more track no better). docs/pareto.md.
+front covers (when they share none, the range the most fronts share). Past the front's end, up
+to the family's largest swept effort, it is the front's last point (the designs that spend more
+track no better). docs/pareto.md.
 """
 
 from __future__ import annotations
@@ -69,13 +70,28 @@ def tracking_at(front_effort, front_tracking, effort: float, reach: float = math
     return float(np.exp(np.interp(math.log(effort), np.log(x), np.log(y))))
 
 
-def common_effort(fronts: dict[str, tuple[np.ndarray, np.ndarray]]) -> float:
-    """The geometric mean of the effort range every front covers; NaN when they share none."""
-    spans = [(x[0], x[-1]) for x, _ in fronts.values() if len(x) >= 2]
-    if not spans:
-        return math.nan
-    low, high = max(s[0] for s in spans), min(s[1] for s in spans)
-    return math.sqrt(low * high) if 0 < low < high else math.nan
+def common_effort(fronts: dict[str, tuple[np.ndarray, np.ndarray]],
+                  reach: dict[str, float] | None = None) -> tuple[float, list[str]]:
+    """The geometric mean of the effort range shared by the most fronts (every front's when
+    they share one), with those fronts' families in ``fronts``' order; (NaN, []) when no two
+    share a range. A front's range runs from its first point to its family's largest swept
+    effort (``reach``, default its last point), as :func:`tracking_at`'s; of two sets as
+    large, the wider range (in log effort)."""
+    spans = {f: (x[0], max(x[-1], (reach or {}).get(f, x[-1])))
+             for f, (x, _) in fronts.items() if len(x) >= 2}
+    edges = sorted({e for span in spans.values() for e in span})
+    best: tuple[int, float, float, float] | None = None  # (count, log width, low, high)
+    for a, b in zip(edges, edges[1:]):
+        inside = [f for f, (low, high) in spans.items() if low <= a and b <= high]
+        low = max(spans[f][0] for f in inside) if inside else a
+        high = min(spans[f][1] for f in inside) if inside else b
+        candidate = (len(inside), math.log(high / low) if low > 0 else -math.inf, low, high)
+        if len(inside) >= 2 and low > 0 and (best is None or candidate[:2] > best[:2]):
+            best = candidate
+    if best is None:
+        return math.nan, []
+    _, _, low, high = best
+    return math.sqrt(low * high), [f for f, (l, h) in spans.items() if l <= low and high <= h]
 
 
 def run_points(metrics: pd.DataFrame) -> pd.DataFrame:
@@ -172,7 +188,8 @@ def pareto_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
              "Each swept controller is a line through its points in sweep order, labelled by "
              "its first swept parameter's value; filled markers are its non-dominated points "
              "(its front). The table interpolates each front (log-log, never extrapolated) at "
-             f"`{baseline}`'s effort and at a common effort inside every front's range, so "
+             f"`{baseline}`'s effort and at a common effort inside every front's range (or the "
+             "most fronts'), so "
              "routes compare at equal effort: \"x the least\" is a family's tracking over the "
              "least there (1.00: the best at that effort). docs/pareto.md."]
     for scenario in scenario_names(manifest):
@@ -181,18 +198,22 @@ def pareto_section(result_dir: Path, manifest: dict, metrics: pd.DataFrame,
         fronts = family_fronts(points)
         if not fronts:
             continue
-        common = common_effort(fronts)
+        reach = points[points["point"] > 0].groupby("family")["effort"].max().to_dict()
+        common, sharing = common_effort(fronts, reach)
         efforts = [("the baseline's", 1.0)]
         if math.isfinite(common) and not math.isclose(common, 1.0, rel_tol=1e-3):
-            efforts.append(("common", common))
+            efforts.append(("common" if len(sharing) == len(fronts)
+                            else f"common to {len(sharing)} of {len(fronts)}", common))
         relative = f"{figures_dir}/{scenario}-pareto.png"  # scenario: a Name, file-safe
         save_figure(pareto_figure(scenario, points, fronts, baseline,
                                   [e for _, e in efforts]), Path(result_dir) / relative)
         singles = points[(points["point"] == 0) & (points["controller"] != baseline)]
-        reach = points[points["point"] > 0].groupby("family")["effort"].max().to_dict()
         lines += ["", f"### `{scenario}`", "", *_equal_effort_table(fronts, reach, efforts)]
         if not math.isfinite(common):
-            lines += ["", "The fronts' effort ranges share no interval: no common effort."]
+            lines += ["", "No two fronts' effort ranges share an interval: no common effort."]
+        elif len(sharing) < len(fronts):
+            lines += ["", f"No effort range is every front's; {common:.3g} is inside the most "
+                      f"(their ranges' shared part): {', '.join(f'`{f}`' for f in sharing)}."]
         if not singles.empty:
             lines += ["", "Controllers not swept: " + ", ".join(
                 f"`{r.controller}` (effort {r.effort:.3g}, tracking {r.tracking:.3f})"

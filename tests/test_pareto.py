@@ -147,9 +147,14 @@ def test_equal_effort_interpolation_is_exact_on_a_power_law():
     assert tracking_at(effort, tracking, 5.0, reach=6.0) == tracking[-1]
     assert math.isnan(tracking_at(effort, tracking, 6.5, reach=6.0))
     fronts = {"a": (effort, tracking), "b": (np.array([0.5, 9.0]), np.array([2.0, 1.0]))}
-    assert common_effort(fronts) == pytest.approx(math.sqrt(0.5 * 4.0))
+    assert common_effort(fronts) == (pytest.approx(math.sqrt(0.5 * 4.0)), ["a", "b"])
+    # c shares 5-6 with b alone: the range of the most fronts, the wider of two pairs
     fronts["c"] = (np.array([5.0, 6.0]), np.array([1.0, 0.5]))
-    assert math.isnan(common_effort(fronts))
+    assert common_effort(fronts) == (pytest.approx(math.sqrt(0.5 * 4.0)), ["a", "b"])
+    # a's largest swept effort 5.5 (reach) brings a into 5-5.5: a, b and c share it
+    assert common_effort(fronts, {"a": 5.5}) == (pytest.approx(math.sqrt(5.0 * 5.5)),
+                                                 ["a", "b", "c"])
+    assert math.isnan(common_effort({"a": fronts["a"], "c": fronts["c"]})[0])
 
 
 @pytest.fixture(scope="module")
