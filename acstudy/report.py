@@ -290,15 +290,14 @@ def _scenario_section(
     out += ["### Metrics", "", *_metric_tables(manifest, metrics)]
     out += design_table(runs)
     out += spread
-    partial = set(partial_controllers(manifest)) & {run["controller"] for run in runs}
-    if partial and any(run["controller"] not in partial for run in runs):
+    here = {run["controller"] for run in runs}
+    partial = [c for c in partial_controllers(manifest) if c in here]
+    if partial and len(partial) < len(here):
         traces = [trace for trace in traces if trace.run["controller"] not in partial]
         metrics = metrics[~metrics["controller"].isin(partial)]
         every = None if every is None else every[~every["controller"].isin(partial)]
-        listed = named_controllers([c for c in partial_controllers(manifest) if c in partial],
-                                   declaration)
         out += ["", "The figures leave out the controllers that run only part of the study "
-                f"(`run_on`; in the tables above): {listed}."]
+                f"(`run_on`; in the tables above): {named_controllers(partial, declaration)}."]
     images = _scenario_figures(result_dir, manifest, scenario, traces, metrics, units,
                                declaration, every)
     if images:

@@ -83,10 +83,11 @@ def common_effort(fronts: dict[str, tuple[np.ndarray, np.ndarray]],
     best: tuple[int, float, float, float] | None = None  # (count, log width, low, high)
     for a, b in zip(edges, edges[1:]):
         inside = [f for f, (low, high) in spans.items() if low <= a and b <= high]
-        low = max(spans[f][0] for f in inside) if inside else a
-        high = min(spans[f][1] for f in inside) if inside else b
-        candidate = (len(inside), math.log(high / low) if low > 0 else -math.inf, low, high)
-        if len(inside) >= 2 and low > 0 and (best is None or candidate[:2] > best[:2]):
+        if len(inside) < 2 or a <= 0:
+            continue
+        low, high = max(spans[f][0] for f in inside), min(spans[f][1] for f in inside)
+        candidate = (len(inside), math.log(high / low), low, high)
+        if best is None or candidate[:2] > best[:2]:
             best = candidate
     if best is None:
         return math.nan, []

@@ -57,12 +57,12 @@ def partial_controllers(manifest: dict) -> list[str]:
 
 
 def verdict(manifest: dict, metrics: pd.DataFrame) -> pd.DataFrame:
-    """Per controller that runs every scenario and seed (not the
-    :func:`partial_controllers`): per scenario the mean of J over its seeds (each seed's J the mean over
-    the variants) with the half-width of its 95 % interval, the count of failed runs, and over
-    the scenarios the mean of those means with the interval over the seeds that every scenario
-    ran; ``rank`` = 1 + the number of controllers whose interval lies wholly below (one seed:
-    whose mean is lower), ``tied`` the controllers whose interval overlaps. Sorted by rank."""
+    """Per controller that runs every scenario and seed (not the :func:`partial_controllers`): per
+    scenario the mean of J over its seeds (each seed's J the mean over the variants) with the
+    half-width of its 95 % interval, the count of failed runs, and over the scenarios the mean
+    of those means with the interval over the seeds that every scenario ran; ``rank`` = 1 + the
+    number of controllers whose interval lies wholly below (one seed: whose mean is lower),
+    ``tied`` the controllers whose interval overlaps. Sorted by rank."""
     scenarios = list(dict.fromkeys(r["scenario"] for r in manifest["runs"]))
     overall = metrics[metrics["metric"] == OVERALL_INDEX]
     per_seed = overall.groupby(["controller", "scenario", "seed"])["relative"].mean()

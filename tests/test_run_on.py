@@ -43,7 +43,8 @@ def test_run_on_selects_scenarios_and_seeds():
 @pytest.mark.parametrize("run_on, key, expected", [
     ({"scenarios": ["ramp"]}, "controllers.slow.run_on.scenarios.0", "'ramp' is not a scenario"),
     ({"seeds": [0, 7]}, "controllers.slow.run_on.seeds.1", "7 is not in run.seeds (0, 1)"),
-    ({"scenario": ["step"]}, "controllers.slow.run_on.scenario", ""),
+    ({"scenario": ["step"]}, "controllers.slow.run_on.scenario",
+     "unknown key (did you mean 'scenarios'?)"),
 ])
 def test_run_on_errors_name_the_key(run_on, key, expected):
     with pytest.raises(StudyError) as info:
