@@ -178,11 +178,13 @@ class Evaluator:
         table = pd.DataFrame(self.reference_rows)
         errors = []
         for i, c in enumerate(self.tune.constraints):
-            rows = table[table["metric"] == c.metric]
+            bounded = table if c.scenarios is None else table[table["scenario"].isin(
+                c.scenarios)]
+            rows = bounded[bounded["metric"] == c.metric]
             if rows.empty:
                 errors.append((f"tune.constraints.{i}.metric", f"no metric {c.metric!r} in "
-                               f"the training runs (they have: "
-                               f"{', '.join(sorted(set(table['metric'])))})"))
+                               f"the training runs it bounds (they have: "
+                               f"{', '.join(sorted(set(bounded['metric'])))})"))
             elif c.signal is not None and not (rows["signal"] == c.signal).any():
                 errors.append((f"tune.constraints.{i}.signal", f"metric {c.metric!r} has no "
                                f"signal {c.signal!r} (it has: "
@@ -239,8 +241,7 @@ class Evaluator:
         j = float(J.mean()) if len(J) == len(records) and not failed else math.nan
         worst = []
         for c in self.tune.constraints:
-            rows = table[(table["metric"] == c.metric)
-                         & ((table["signal"] == c.signal) if c.signal is not None else True)]
+            rows = c.rows(table)
             worst.append(c.worst(rows["value"], rows["relative"]))
         reason = (f"{failed[0]['run_id']}: {failed[0].get('reason')}" if failed else
                   "" if math.isfinite(j) else "J undefined")

@@ -78,6 +78,8 @@ class ConstraintDecl(_Strict):
                                                          "the same run must be >= this, -.")
     max_relative: float | None = Field(None, description="value / the baseline's value on "
                                                          "the same run must be <= this, -.")
+    scenarios: list[Name] | None = Field(None, description="The training scenarios it bounds "
+                                         "(default: every one).")
 
     @model_validator(mode="after")
     def _one_bound(self):
@@ -98,6 +100,15 @@ class ConstraintDecl(_Strict):
     def label(self) -> str:
         """``metric[.signal].bound``: its column in the tuning history."""
         return ".".join([self.metric] + ([self.signal] if self.signal else []) + [self.bound[0]])
+
+    def rows(self, table):
+        """The rows of a metrics table (metric, signal, scenario columns) it bounds."""
+        keep = table["metric"] == self.metric
+        if self.signal is not None:
+            keep &= table["signal"] == self.signal
+        if self.scenarios is not None:
+            keep &= table["scenario"].isin(self.scenarios)
+        return table[keep]
 
     def worst(self, values, relatives) -> tuple[float, float]:
         """(the worst compared number over one candidate's runs and signals, its violation
@@ -257,6 +268,12 @@ def tune_errors(decl, validate_params) -> list[tuple[str, str]]:
         elif name in scored:
             errors.append((key, f"{name!r} is also scored (run.scenarios): training scenarios "
                                 "must be held out; list the scored ones in run.scenarios"))
+    for i, c in enumerate(tune.constraints):
+        for j, name in enumerate(c.scenarios or []):
+            if name not in tune.scenarios:
+                errors.append((f"tune.constraints.{i}.scenarios.{j}", f"{name!r} is not a "
+                               "training scenario (tune.scenarios)"
+                               + hint(name, list(tune.scenarios))))
     for name, free in tune.parameters.items():
         key = f"tune.parameters.{name}"
         if name not in decl.controllers:

@@ -155,6 +155,8 @@ def test_a_failing_baseline_stops_the_tuning(tmp_path, capsys):
     ({"seeds": [0, 0]}, "tune.seeds", "listed twice"),
     ({"budget": 4}, "tune.budget", "fewer than one generation"),
     ({"constraints": [{"metric": "IAVU"}]}, "tune.constraints.0", "exactly one of"),
+    ({"constraints": [{"metric": "IAVU", "max": 2.0, "scenarios": ["trian"]}]},
+     "tune.constraints.0.scenarios.0", "did you mean 'train'"),
 ])
 def test_bad_tune_section_names_the_key(tmp_path, tune, key, message):
     path = write_study(tmp_path / "bad.toml", tuned_study(**tune))
@@ -162,6 +164,22 @@ def test_bad_tune_section_names_the_key(tmp_path, tune, key, message):
         acstudy.validate(path)
     line = next(line for line in str(error.value).splitlines() if f": {key}: " in line)
     assert message in line
+
+
+def test_a_constraint_bounds_only_the_scenarios_it_names(tmp_path):
+    """A second training step 1.25 times as large (inside the input limits for kp <= 1.6):
+    IAVU there is 1.25 (2 kp - 1). Bounding IAVU <= 2 on "train" only leaves the optimum at
+    kp* = 1.5 (the large step's IAVU 2.5 then); on both it would be kp 1.3. J is IAE / the
+    baseline's on each, 1 / kp for either step size."""
+    study = tuned_study(scenarios=["train", "large"], constraints=[
+        {"metric": "IAVU", "signal": "u", "max": IAVU_MAX, "scenarios": ["train"]}])
+    study["scenarios"]["large"] = copy.deepcopy(study["scenarios"]["train"])
+    study["scenarios"]["large"]["references"]["y"]["steps"] = [[1.0, 1.25]]
+    tuning = acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
+    best = tuning.tuned["fast"]
+    assert best.feasible
+    assert best.params["loops.0.kp"] == pytest.approx(KP_STAR, rel=0.03)
+    assert best.J == pytest.approx(1 / best.params["loops.0.kp"], rel=0.03)
 
 
 def test_constraint_on_a_metric_the_runs_lack(tmp_path):
