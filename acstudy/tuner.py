@@ -411,13 +411,17 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
     from acstudy.atomic import remove_stale_temps
     from acstudy.blas import one_blas_thread
     from acstudy.results import lock_results
-    from acstudy.study import load_study, parse_toml
+    from acstudy.study import load_study, parse_toml, validate_study
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs: expected a number of worker processes >= 1, got {jobs!r}")
     path = Path(study).resolve()
     validated = load_study(path, default_registry())
     if validated.decl.tune is None:
         raise StudyError(path, [("tune", "no [tune] section: nothing to tune")])
+    data = parse_toml(path)
+    for name in validated.decl.tune.parameters:  # a tuning starts from the declared params:
+        data["controllers"][name].pop("params_file", None)  # their files are its output
+    validated = validate_study(data, path, default_registry())
     out_dir = (Path(DEFAULT_OUT if out is None else out) / validated.decl.name).resolve()
     say = progress or (lambda message: None)
     with lock_results(out_dir), ExitStack() as stack:
@@ -434,4 +438,4 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
         pool = dispatch.worker_pool(jobs, scheduler)  # one pool for every generation
         if pool is not None:
             stack.enter_context(pool)
-        return tune_study(validated, parse_toml(path), out_dir, jobs, scheduler, say, pool)
+        return tune_study(validated, data, out_dir, jobs, scheduler, say, pool)

@@ -98,6 +98,18 @@ def test_params_file_reproduces_the_tuned_controller(tuned):
     assert f"{tuning.tuned['fast'].J:.3f}" in row and "`tuned/fast.toml`" in row
 
 
+def test_a_tuning_starts_from_the_declared_params_not_their_file(tuned, tmp_path):
+    """The params file of a tuned controller is the tuning's output: tuning the study again
+    starts from the declared kp 0.6 and gives the same history."""
+    path, tuning = tuned
+    (tmp_path / "tuned").mkdir()
+    (tmp_path / "tuned" / "fast.toml").write_text('[params]\n"loops.0.kp" = 1.2\n')
+    study = tuned_study()
+    study["controllers"]["fast"]["params_file"] = "tuned/fast.toml"
+    again = acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
+    pd.testing.assert_frame_equal(again.history, tuning.history)
+
+
 def test_seeded_tuning_repeats_exactly_on_dask_workers(tmp_path):
     """Runs come back from the workers in any order; the history does not depend on it.
     local:2 starts one cluster for the whole tuning and gives its address to every batch."""
