@@ -31,13 +31,15 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
         what = c["metric"] + (f" of {c['signal']}" if c.get("signal") else "")
         op = ">=" if key.startswith("min") else "<="
         bounds.append(f"{what} {op} {c[key]:g}" + (" x the baseline's" if key.endswith(
-            "_relative") else ""))
+            "_relative") else "") + (f" on {_names(c['scenarios'])}" if c.get("scenarios")
+                                     else ""))
     lines = ["", "## Tuning", "",
              f"{_names(tune['parameters'])} tuned by `acstudy tune` on the training scenarios "
              f"{_names(tune['scenarios'])} (seeds {', '.join(map(str, tune['seeds']))}), "
              f"held out from the scenarios ranked here ({_names(ranked)}): objective J on the "
              "training runs (relative to the baseline), "
-             + (f"constraints on every training run: {'; '.join(bounds)}; " if bounds else "")
+             + (f"constraints on every training run (or on those named): {'; '.join(bounds)}; "
+                if bounds else "")
              + f"at most {tune['budget']} evaluations each ({tune['optimizer']}, seeded by "
              "the study seed; docs/tuning.md)."]
     path = Path(result_dir) / SUMMARY

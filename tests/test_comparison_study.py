@@ -64,6 +64,8 @@ def test_study_validates_with_every_family_and_a_held_out_training_split(declare
         assert decl["run_on"] == {"scenarios": ["global-tracking"], "seeds": [0]}, name
         assert family(decl) in {family(controllers[r]) for r in ranked}, name
     assert not any(f"--{s}--" in r for s in training for r in run_ids)
+    # one protocol for every family: each ranked controller is tuned but the untuned nmpc
+    assert set(declared["tune"]["parameters"]) == set(ranked) - {"nmpc"}
     # every tuned controller includes a params file whose paths are the ones [tune] frees
     for name, free in declared["tune"]["parameters"].items():
         values = tomllib.loads((STUDY.parent / controllers[name]["params_file"]).read_text())
@@ -132,6 +134,23 @@ def test_every_run_keeps_the_slews_or_fails_with_a_stated_reason(results, declar
     assert nmpc and all(r["status"] == "ok" for r in nmpc)
 
 
+@pytest.mark.slow
+def test_start_ups_and_sc03_keep_superheat(results):
+    """Clutch cycling: after every start-up SH comes within 1 K of its reference and holds there
+    10 s (startup_reach finite), and after the first 30 s no engaged stretch has SH below 1 K
+    for more than 5 s; SC03 closed loop: SH stays above 1 K. Every ok run of every controller."""
+    metrics = pd.read_parquet(results / "metrics.parquet")
+    clutch = metrics[metrics["scenario"] == "clutch-cycling"].set_index(["run_id", "metric"])
+    runs = clutch.index.get_level_values("run_id").unique()
+    assert len(runs) >= 9  # every ranked controller
+    for run_id in runs:
+        assert clutch.loc[(run_id, "startups"), "value"] >= 6, run_id
+        assert np.isfinite(clutch.loc[(run_id, "startup_reach"), "value"]), run_id
+        assert clutch.loc[(run_id, "longest_low"), "value"] <= 5.0, run_id
+    sc03 = metrics[(metrics["scenario"] == "sc03") & (metrics["metric"] == "min_SH")]
+    assert len(sc03) >= 9 and (sc03["value"] > 1.0).all(), sc03.nsmallest(3, "value")
+
+
 def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning(tmp_path):
     """A results directory that `acstudy tune` did not write (a fresh install's run): the tuning
     section takes J, evaluations and values from the params files' [tuning] records."""
@@ -146,7 +165,8 @@ def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning
     manifest = {"study_file": str(study_dir / "s.toml"), "scenarios": {"steps": {}}}
     declaration = {
         "tune": {"parameters": {"pid": {}, "smc": {}}, "scenarios": ["train"], "seeds": [0],
-                 "budget": 10, "optimizer": "differential-evolution", "constraints": []},
+                 "budget": 10, "optimizer": "differential-evolution", "constraints": [
+                     {"metric": "min_SH", "signal": "SH", "min": 2.0, "scenarios": ["train"]}]},
         "controllers": {"pid": {"params_file": "tuned/pid.toml"},
                         "smc": {"params_file": "tuned/smc.toml"}}}
     text = "\n".join(tuning_section(tmp_path / "results", manifest, declaration))
@@ -154,3 +174,4 @@ def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning
     assert "| `smc` |" not in text  # its file has no [tuning] record: no row
     assert "`tuned/history.csv` beside the study file" in text
     assert "held out from the scenarios ranked here (`steps`)" in text
+    assert "min_SH of SH >= 2 on `train`; at most 10 evaluations" in text
