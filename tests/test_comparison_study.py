@@ -66,8 +66,16 @@ def test_study_validates_with_every_family_and_a_held_out_training_split(declare
     assert not any(f"--{s}--" in r for s in training for r in run_ids)
     # one protocol for every family: each ranked controller is tuned but the untuned nmpc
     assert set(declared["tune"]["parameters"]) == set(ranked) - {"nmpc"}
-    # every tuned controller includes a params file whose paths are the ones [tune] frees
+    # every tuned controller includes a params file whose paths are the ones [tune] frees, or
+    # none when no candidate of its tuning met the constraints (the tuning's history)
+    history = pd.read_csv(STUDY.parent / "tuned" / "comparison" / "history.csv")
     for name, free in declared["tune"]["parameters"].items():
+        feasible = history.loc[history["controller"] == name, "feasible"]
+        assert len(feasible), name
+        if "params_file" not in controllers[name]:
+            assert not feasible.any(), name
+            continue
+        assert feasible.any(), name
         values = tomllib.loads((STUDY.parent / controllers[name]["params_file"]).read_text())
         assert set(values["params"]) == set(free), name
         record = values.get("tuning")
@@ -171,7 +179,8 @@ def test_report_reads_the_included_params_files_where_the_results_hold_no_tuning
                         "smc": {"params_file": "tuned/smc.toml"}}}
     text = "\n".join(tuning_section(tmp_path / "results", manifest, declaration))
     assert "| `pid` | 0.875 | 10 | loops.0.tau_c = 3.25 | `tuned/pid.toml` |" in text
-    assert "| `smc` |" not in text  # its file has no [tuning] record: no row
+    assert "| `smc` | — | — | none recorded (e.g. no candidate met the constraints): its declared " \
+        "params |" in text  # its file has no [tuning] record
     assert "`tuned/history.csv` beside the study file" in text
     assert "held out from the scenarios ranked here (`steps`)" in text
     assert "min_SH of SH >= 2 on `train`; at most 10 evaluations" in text
