@@ -62,8 +62,9 @@ def tuning_section(result_dir: Path, manifest: dict, declaration: dict) -> list[
         rows.append([f"`{name}`", "—" if t["J"] is None else f"{t['J']:.3f}",
                      str(t["evaluations"]), values,
                      f"`{used}`" if used else "not included"])
-    rows += [[f"`{name}`", "—", "—", "none recorded (e.g. no candidate met the constraints): its "
-              "declared params", "not included"] for name in tune["parameters"] if name not in tuned]
+    none = "none recorded (e.g. no candidate met the constraints): its declared params"
+    rows += [[f"`{name}`", "—", "—", none, "not included"]
+             for name in tune["parameters"] if name not in tuned]
     return lines + ["", markdown_table(
         ["controller", "J (training)", "evaluations", "chosen", "params file"], rows,
         ["l", "r", "r", "l", "l"])] + (["", f"Every evaluation: {history}."] if history else [])
