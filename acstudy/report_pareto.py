@@ -80,19 +80,18 @@ def common_effort(fronts: dict[str, tuple[np.ndarray, np.ndarray]],
     spans = {f: (x[0], max(x[-1], (reach or {}).get(f, x[-1])))
              for f, (x, _) in fronts.items() if len(x) >= 2}
     edges = sorted({e for span in spans.values() for e in span})
-    best: tuple[int, float, float, float] | None = None  # (count, log width, low, high)
+    best = None  # (count, log width, low, high, the fronts sharing it)
     for a, b in zip(edges, edges[1:]):
         inside = [f for f, (low, high) in spans.items() if low <= a and b <= high]
         if len(inside) < 2 or a <= 0:
             continue
         low, high = max(spans[f][0] for f in inside), min(spans[f][1] for f in inside)
-        candidate = (len(inside), math.log(high / low), low, high)
+        candidate = (len(inside), math.log(high / low), low, high, inside)
         if best is None or candidate[:2] > best[:2]:
             best = candidate
     if best is None:
         return math.nan, []
-    _, _, low, high = best
-    return math.sqrt(low * high), [f for f, (l, h) in spans.items() if l <= low and high <= h]
+    return math.sqrt(best[2] * best[3]), best[4]
 
 
 def run_points(metrics: pd.DataFrame) -> pd.DataFrame:

@@ -178,8 +178,7 @@ class Evaluator:
         table = pd.DataFrame(self.reference_rows)
         errors = []
         for i, c in enumerate(self.tune.constraints):
-            bounded = table if c.scenarios is None else table[table["scenario"].isin(
-                c.scenarios)]
+            bounded = c.runs(table)
             rows = bounded[bounded["metric"] == c.metric]
             if rows.empty:
                 errors.append((f"tune.constraints.{i}.metric", f"no metric {c.metric!r} in "
@@ -411,17 +410,22 @@ def tune(study: str | os.PathLike, out: str | os.PathLike | None = None, jobs: i
     from acstudy.atomic import remove_stale_temps
     from acstudy.blas import one_blas_thread
     from acstudy.results import lock_results
-    from acstudy.study import load_study, parse_toml, validate_study
+    from acstudy.study import parse_toml, validate_study
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs: expected a number of worker processes >= 1, got {jobs!r}")
     path = Path(study).resolve()
-    validated = load_study(path, default_registry())
+    data = parse_toml(path)
+    # a tuning starts from the declared params: the tuned controllers' files are its output
+    # (a malformed section is left for the validation to report)
+    tune_table, controllers = data.get("tune"), data.get("controllers")
+    freed = tune_table.get("parameters") if isinstance(tune_table, dict) else None
+    if isinstance(freed, dict) and isinstance(controllers, dict):
+        for name in freed:
+            if isinstance(controllers.get(name), dict):
+                controllers[name].pop("params_file", None)
+    validated = validate_study(data, path, default_registry())
     if validated.decl.tune is None:
         raise StudyError(path, [("tune", "no [tune] section: nothing to tune")])
-    data = parse_toml(path)
-    for name in validated.decl.tune.parameters:  # a tuning starts from the declared params:
-        data["controllers"][name].pop("params_file", None)  # their files are its output
-    validated = validate_study(data, path, default_registry())
     out_dir = (Path(DEFAULT_OUT if out is None else out) / validated.decl.name).resolve()
     say = progress or (lambda message: None)
     with lock_results(out_dir), ExitStack() as stack:

@@ -101,13 +101,17 @@ class ConstraintDecl(_Strict):
         """``metric[.signal].bound``: its column in the tuning history."""
         return ".".join([self.metric] + ([self.signal] if self.signal else []) + [self.bound[0]])
 
+    def runs(self, table):
+        """The rows of a metrics table (a scenario column) of the training runs it bounds."""
+        return table if self.scenarios is None else table[table["scenario"].isin(
+            self.scenarios)]
+
     def rows(self, table):
         """The rows of a metrics table (metric, signal, scenario columns) it bounds."""
+        table = self.runs(table)
         keep = table["metric"] == self.metric
         if self.signal is not None:
             keep &= table["signal"] == self.signal
-        if self.scenarios is not None:
-            keep &= table["scenario"].isin(self.scenarios)
         return table[keep]
 
     def worst(self, values, relatives) -> tuple[float, float]:

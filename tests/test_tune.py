@@ -107,6 +107,7 @@ def test_a_tuning_starts_from_the_declared_params_not_their_file(tuned, tmp_path
     study = tuned_study()
     study["controllers"]["fast"]["params_file"] = "tuned/fast.toml"
     again = acstudy.tune(write_study(tmp_path / "s.toml", study), out=tmp_path / "out")
+    assert again.history.loc[0, "param.loops.0.kp"] == 0.6  # the declared value, not 1.2
     pd.testing.assert_frame_equal(again.history, tuning.history)
 
 
