@@ -45,6 +45,8 @@ def run(label: str, out: Path, env: dict[str, str]) -> None:
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     summary = (done.stdout.strip().splitlines() or ["(no output)"])[-1]
     print(f"{label}: {wall:7.1f} s wall, {cpu:7.1f} s cpu (exit {done.returncode}): {summary}")
+    if done.returncode not in (0, 1):
+        sys.exit(f"acstudy run failed:\n{done.stderr.strip()}")
     print_load()
 
 

@@ -10,16 +10,19 @@ kp is tracking kp_b / kp and effort (2 kp - 1) / (2 kp_b - 1).
 """
 
 import copy
+import itertools
 import json
 import math
 import tomllib
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import acstudy
 from acstudy.errors import StudyError
+from acstudy.figures_pareto import pareto_figure
 from acstudy.plugins import default_registry
 from acstudy.report_pareto import (common_effort, front, non_dominated, scenario_points,
                                    tracking_at)
@@ -202,3 +205,31 @@ def test_report_has_the_pareto_section_and_figure(swept_run):
     designs = sorted(p.name.split("-")[1] for p in (result_dir / "cache" / "controllers")
                      .glob("fast-s*.npz"))
     assert designs == [f"s{k}" for k in range(1, len(KPS) + 1)]  # a design per value
+
+
+def test_point_labels_cover_no_other_label_and_no_other_point():
+    """Two fronts whose points nearly coincide (3 % apart), the baseline on one of them: at the
+    default place (up right) their labels overlap; placed, no two label boxes intersect and no
+    label box holds another point's centre."""
+    rows = [{"controller": f"{family}{k}", "family": family, "point": k, "label": f"{10 * e:g}",
+             "parameter": "w", "tracking": shift / e, "effort": shift * e, "non_dominated": True}
+            for family, shift in (("a", 1.0), ("b", 1.03))
+            for k, e in enumerate((0.5, 1.0, 2.0), start=1)]
+    rows.append({"controller": "pid", "family": "pid", "point": 0, "label": "", "parameter": "",
+                 "tracking": 1.0, "effort": 1.0, "non_dominated": True})
+    points = pd.DataFrame(rows)
+    fronts = {family: front(group["effort"], group["tracking"])
+              for family, group in points[points["family"] != "pid"].groupby("family")}
+    fig = pareto_figure("step", points, fronts, "pid", [1.0])
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    labels = [text for text in ax.texts if text.get_text()]
+    assert len(labels) == 6
+    boxes = [text.get_window_extent(renderer) for text in labels]
+    for i, j in itertools.combinations(range(len(boxes)), 2):
+        assert not boxes[i].overlaps(boxes[j]), (labels[i].get_text(), labels[j].get_text())
+    centres = ax.transData.transform(points[["effort", "tracking"]].to_numpy(float))
+    for text, box in zip(labels, boxes):
+        own = ax.transData.transform(text.xy)
+        assert not any(box.contains(*c) for c in centres if not np.allclose(c, own))
