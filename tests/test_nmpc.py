@@ -156,6 +156,41 @@ def test_the_soft_bound_binds_where_the_unconstrained_optimum_crosses_it(plant):
 
 
 @pytest.mark.slow
+def test_simplified_newton_reaches_the_collocation_root(plant):
+    """One 0.1 s interval of the observer's prediction, by simplified Newton from no Jacobian, a
+    stale one (factored at another input and state), the one it returned and a useless one (the
+    identity: it fails, and the iteration starts again with a Jacobian of its own), against
+    CasADi's Newton rootfinder on the symbolic collocation equations (exact Jacobian every
+    step): the same end state to 1e-9 of the state scales."""
+    import casadi as ca
+    from scipy.linalg import lu_factor
+    from acstudy_control.nmpc_model import Discretization, compiled_model
+    point = plant.trim({"pe": 2.0e5, "SH": 8.0})
+    model = plant.symbolic_model()
+    disc = Discretization(model, compiled_model(model), stages=2)
+    x, d, h = np.asarray(point.state), np.asarray(point.disturbances), 0.1
+    u = np.asarray(point.inputs) * [1.1, 0.9]
+    nx, A = len(x), radau_tableau(2)
+    V = ca.MX.sym("V", 2 * nx)
+    stages = [V[j * nx:(j + 1) * nx] for j in range(2)]
+    G = ca.vertcat(*[model.residual(x + h * sum(A[j, l] * stages[l] for l in range(2)),
+                                    stages[j], u, d, model.theta) for j in range(2)])
+    root = ca.rootfinder("root", "newton", ca.Function("G", [V], [G]),
+                         {"abstol": 1e-9, "abstolStep": 1e-13, "max_iter": 50})
+    exact = np.asarray(root(np.zeros(2 * nx))).ravel().reshape(2, nx)
+    x_exact = x + h * (A[-1] @ exact)
+    scales = np.asarray(model.state_scales)
+    _, _, stale = disc.simulate(x * 1.01, np.asarray(point.inputs), d, h)
+    ends = []
+    for jacobian in (None, stale, lu_factor(np.eye(2 * nx))):
+        x_end, V_end, used = disc.simulate(x, u, d, h, None, jacobian)
+        ends.append(x_end)
+    ends.append(disc.simulate(x, u, d, h, None, used)[0])
+    for x_end in ends:
+        assert np.max(np.abs(x_end - x_exact) / scales) < 1e-9
+
+
+@pytest.mark.slow
 def test_real_time_iterations_converge_to_ipopts_optimum(plant):
     """Repeated real-time iterations at a fixed state (each QP from the last plan) reach the
     NLP's optimum as IPOPT finds it on the compiled model (5 intervals, the rate limit of Nc

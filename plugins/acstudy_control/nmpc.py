@@ -119,7 +119,7 @@ class Nmpc:
 
     def reset(self, point: OperatingPoint) -> None:
         self._x = np.array(point.state, dtype=float)
-        self._V = None
+        self._V = self._jacobian = None
         self._u = np.array(point.inputs, dtype=float)
         self._d_hat = np.zeros(len(self.disc.model.outputs))
         self._plan = Plan.steady(self.problem, self._x, self._u)
@@ -134,7 +134,8 @@ class Nmpc:
         then filter the output disturbances."""
         d = self.problem.disturbances
         if self._started:
-            self._x, self._V = self.disc.simulate(self._x, self._u, d, self.ts, self._V)
+            self._x, self._V, self._jacobian = self.disc.simulate(
+                self._x, self._u, d, self.ts, self._V, self._jacobian)
         y, _ = self.disc.outputs(self._x, self._u, d)
         i, m = self._out_index, self._meas_index
         self._d_hat[i] += self._gain * (measurements[m] - y[i] - self._d_hat[i])

@@ -10,26 +10,32 @@ modes (time constants of about 10 ms on the A/C cycle) are damped on intervals o
 
 ``Discretization.linearize`` gives per interval the affine map of (x, u) deviations to the
 end state deviation through one Newton step on the stages (the lifted collocation of a
-real-time iteration); ``Discretization.simulate`` solves the stages by Newton to convergence
-(the observer's one-sample prediction).
+real-time iteration); ``Discretization.simulate`` solves the stages to convergence (the
+observer's one-sample prediction) by a simplified Newton iteration: the stage Jacobian is
+factored once and reused, over iterations and over calls, while the steps contract (the
+residual alone costs about a sixteenth of the residual with its Jacobian on the A/C model).
 
 Compiled (``acstudy.codegen``, cached per machine by a hash of the source): the residual with
 its Jacobian in (x, xdot, u) and the outputs with their Jacobian in (x, u), dense, for the
-real-time iteration; and the residual and outputs with their ``jac_`` functions for CasADi's
-``external``, so that IPOPT evaluates them compiled. theta is an input, so every variant of a
+real-time iteration, and the residual alone for the simplified Newton iteration; and the
+residual and outputs with their ``jac_`` functions for CasADi's ``external``, so that IPOPT
+evaluates them compiled. theta is an input, so every variant of a
 plant shares the library.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
+from scipy.linalg import lu_factor, lu_solve
 
 from acstudy.codegen import bind, compile_library
 from acstudy.symbolic import SymbolicModel
 
 STEM = "acstudy_nmpc"
+CONTRACTION = 0.25  # the least shrink per simplified Newton step that keeps the Jacobian
 
 
 def radau_tableau(stages: int) -> np.ndarray:
@@ -77,6 +83,7 @@ class CompiledModel:
 
     stage: object
     output_jac: object
+    stage_residual: object
     residual: ca.Function
     outputs: ca.Function
 
@@ -96,13 +103,14 @@ def compiled_model(model: SymbolicModel) -> CompiledModel:
     """The model's compiled library (built on first use, ~5 min on 2 cores; cached)."""
     key = model.residual.serialize() + model.output_function.serialize()
     functions, path = _library(key, model)
-    fns = bind(functions[4:], path)
+    fns = bind([functions[0], *functions[4:]], path)
     if path is None:
         residual, outputs = functions[0], functions[2]
     else:
         residual = ca.external(f"{STEM}_residual", str(path))
         outputs = ca.external(f"{STEM}_outputs", str(path))
-    return CompiledModel(fns[f"{STEM}_stage"], fns[f"{STEM}_output_jac"], residual, outputs)
+    return CompiledModel(fns[f"{STEM}_stage"], fns[f"{STEM}_output_jac"],
+                         fns[f"{STEM}_residual"], residual, outputs)
 
 
 @dataclass
@@ -166,21 +174,55 @@ class Discretization:
         Bu = sum(hA[l] * SVu[l * nx:(l + 1) * nx] for l in range(s))
         return IntervalLinearization(x_end, Ax, Bu, V_new, SVx, SVu)
 
-    def simulate(self, x, u, d, h, V=None, *, iterations: int = 8,
-                 tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-        """The end state of one interval and its stages, by Newton (from ``V``, default the
-        model's derivative at x in every stage); ValueError if it does not converge."""
-        if V is None:
-            V = np.zeros((self.stages, self.nx))
+    def _stage_residuals(self, x, V, u, d, h) -> np.ndarray:
+        """G (s nx) at the stages V (s x nx), without its Jacobians."""
+        nx, fn = self.nx, self.compiled.stage_residual
+        G = np.empty(self.stages * nx)
+        X = x + h * (self.A @ V)
+        fn.inputs[2][:], fn.inputs[3][:], fn.inputs[4][:] = u, d, self.theta
+        for j in range(self.stages):
+            fn.inputs[0][:], fn.inputs[1][:] = X[j], V[j]
+            fn()
+            G[j * nx:(j + 1) * nx] = fn.outputs[0]
+        return G
+
+    def simulate(self, x, u, d, h, V=None, jacobian=None, *, iterations: int = 12,
+                 tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """The end state of one interval, its stages and the factored stage Jacobian last
+        used, by simplified Newton from ``V`` (default zero) with ``jacobian`` (a previous
+        call's, for the same ``h``; default: factored at ``V``), factored afresh at the current
+        stages whenever a step shrinks by less than ``CONTRACTION``, and from ``V`` again if
+        the given one fails. Converged when a step is below ``tolerance`` of the state scales;
+        ValueError if not in ``iterations``."""
+        V = np.zeros((self.stages, self.nx)) if V is None else V
+        try:
+            return self._newton(x, u, d, h, V, jacobian, iterations, tolerance)
+        except ValueError:
+            if jacobian is None:
+                raise
+            return self._newton(x, u, d, h, V, None, iterations, tolerance)
+
+    def _newton(self, x, u, d, h, V, jacobian, iterations, tolerance):
         scales = np.asarray(self.model.state_scales, dtype=float)
+        previous = np.inf
         for _ in range(iterations):
-            G, GV, _, _ = self._stage_system(x, V, u, d, h)
-            step = -np.linalg.solve(GV, G).reshape(self.stages, self.nx)
+            if jacobian is None:
+                G, GV, _, _ = self._stage_system(x, V, u, d, h)
+                jacobian = lu_factor(GV)
+            else:
+                G = self._stage_residuals(x, V, u, d, h)
+            step = -lu_solve(jacobian, G).reshape(self.stages, self.nx)
             V = V + step
-            if np.max(np.abs(h * step) / scales) < tolerance:
-                return x + h * (self.A[-1] @ V), V
+            size = np.max(np.abs(h * step) / scales)
+            if size < tolerance:
+                return x + h * (self.A[-1] @ V), V, jacobian
+            if not np.isfinite(size):
+                break
+            if size > CONTRACTION * previous:
+                jacobian = None
+            previous = size
         raise ValueError(f"collocation Newton did not converge in {iterations} iterations "
-                         f"(last step {np.max(np.abs(h * step) / scales):.3g} of the scales)")
+                         f"(last step {size:.3g} of the scales)")
 
     def outputs(self, x, u, d) -> tuple[np.ndarray, np.ndarray]:
         """y and dy/d[x, u] (outputs x (nx + nu))."""
