@@ -61,7 +61,7 @@ def _place_labels(fig: Figure, ax, labels: list[Annotation], markers: np.ndarray
         own = ax.transData.transform(label.xy)
         others = placed + [box for box, centre in zip(boxes, centres)
                            if not np.allclose(centre, own)]
-        for dx, dy, ha, va in (*LABEL_PLACES, LABEL_PLACES[0]):
+        for dx, dy, ha, va in (*LABEL_PLACES, LABEL_PLACES[0]):  # none free: the first
             label.xyann = (dx, dy)
             label.set_horizontalalignment(ha)
             label.set_verticalalignment(va)

@@ -43,7 +43,7 @@ def run(label: str, out: Path, env: dict[str, str]) -> None:
     wall = time.perf_counter() - wall
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    summary = (done.stdout.strip().splitlines() or ["(no output)"])[-1]
+    summary = (done.stderr.strip().splitlines() or ["(no output)"])[-1]  # acstudy's last line
     print(f"{label}: {wall:7.1f} s wall, {cpu:7.1f} s cpu (exit {done.returncode}): {summary}")
     if done.returncode not in (0, 1):
         sys.exit(f"acstudy run failed:\n{done.stderr.strip()}")

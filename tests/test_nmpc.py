@@ -183,7 +183,7 @@ def test_simplified_newton_reaches_the_collocation_root(plant):
     _, _, stale = disc.simulate(x * 1.01, np.asarray(point.inputs), d, h)
     ends = []
     for jacobian in (None, stale, lu_factor(np.eye(2 * nx))):
-        x_end, V_end, used = disc.simulate(x, u, d, h, None, jacobian)
+        x_end, _, used = disc.simulate(x, u, d, h, None, jacobian)
         ends.append(x_end)
     ends.append(disc.simulate(x, u, d, h, None, used)[0])
     for x_end in ends:

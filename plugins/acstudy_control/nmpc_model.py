@@ -19,8 +19,7 @@ Compiled (``acstudy.codegen``, cached per machine by a hash of the source): the 
 its Jacobian in (x, xdot, u) and the outputs with their Jacobian in (x, u), dense, for the
 real-time iteration, and the residual alone for the simplified Newton iteration; and the
 residual and outputs with their ``jac_`` functions for CasADi's ``external``, so that IPOPT
-evaluates them compiled. theta is an input, so every variant of a
-plant shares the library.
+evaluates them compiled. theta is an input, so every variant of a plant shares the library.
 """
 
 from __future__ import annotations
@@ -137,6 +136,17 @@ class Discretization:
         self.A = radau_tableau(stages)
         self.nx, self.nu = len(model.states), len(model.inputs)
         self.theta = np.asarray(model.theta, dtype=float)
+        self.scales = np.asarray(model.state_scales, dtype=float)
+
+    def _at_stages(self, fn, x, V, u, d, h):
+        """Call ``fn`` (a compiled stage function of (X_j, V_j, u, d, theta)) at each stage
+        of V (s x nx), yielding the stage's rows of G after each call."""
+        X = x + h * (self.A @ V)
+        fn.inputs[2][:], fn.inputs[3][:], fn.inputs[4][:] = u, d, self.theta
+        for j in range(self.stages):
+            fn.inputs[0][:], fn.inputs[1][:] = X[j], V[j]
+            fn()
+            yield j, slice(j * self.nx, (j + 1) * self.nx)
 
     def _stage_system(self, x, V, u, d, h):
         """G (s nx) and its Jacobians G_V, G_x, G_u at the stages V (s x nx)."""
@@ -145,12 +155,7 @@ class Discretization:
         GV = np.zeros((s * nx, s * nx))
         Gx = np.empty((s * nx, nx))
         Gu = np.empty((s * nx, self.nu))
-        X = x + h * (self.A @ V)
-        fn.inputs[2][:], fn.inputs[3][:], fn.inputs[4][:] = u, d, self.theta
-        for j in range(s):
-            fn.inputs[0][:], fn.inputs[1][:] = X[j], V[j]
-            fn()
-            rows = slice(j * nx, (j + 1) * nx)
+        for j, rows in self._at_stages(fn, x, V, u, d, h):
             G[rows] = fn.outputs[0]
             J = fn.outputs[1].reshape(nx, 2 * nx + self.nu, order="F")
             Jx, Jv = J[:, :nx], J[:, nx:2 * nx]
@@ -176,14 +181,10 @@ class Discretization:
 
     def _stage_residuals(self, x, V, u, d, h) -> np.ndarray:
         """G (s nx) at the stages V (s x nx), without its Jacobians."""
-        nx, fn = self.nx, self.compiled.stage_residual
-        G = np.empty(self.stages * nx)
-        X = x + h * (self.A @ V)
-        fn.inputs[2][:], fn.inputs[3][:], fn.inputs[4][:] = u, d, self.theta
-        for j in range(self.stages):
-            fn.inputs[0][:], fn.inputs[1][:] = X[j], V[j]
-            fn()
-            G[j * nx:(j + 1) * nx] = fn.outputs[0]
+        fn = self.compiled.stage_residual
+        G = np.empty(self.stages * self.nx)
+        for _, rows in self._at_stages(fn, x, V, u, d, h):
+            G[rows] = fn.outputs[0]
         return G
 
     def simulate(self, x, u, d, h, V=None, jacobian=None, *, iterations: int = 12,
@@ -203,7 +204,6 @@ class Discretization:
             return self._newton(x, u, d, h, V, None, iterations, tolerance)
 
     def _newton(self, x, u, d, h, V, jacobian, iterations, tolerance):
-        scales = np.asarray(self.model.state_scales, dtype=float)
         previous = np.inf
         for _ in range(iterations):
             if jacobian is None:
@@ -213,7 +213,7 @@ class Discretization:
                 G = self._stage_residuals(x, V, u, d, h)
             step = -lu_solve(jacobian, G).reshape(self.stages, self.nx)
             V = V + step
-            size = np.max(np.abs(h * step) / scales)
+            size = np.max(np.abs(h * step) / self.scales)
             if size < tolerance:
                 return x + h * (self.A[-1] @ V), V, jacobian
             if not np.isfinite(size):
