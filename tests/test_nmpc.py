@@ -10,7 +10,9 @@ import warnings
 import numpy as np
 import pytest
 
-from acstudy_control.nmpc_model import radau_tableau
+from scipy.linalg import lu_factor, lu_solve
+
+from acstudy_control.nmpc_model import _lu_solved, radau_tableau
 from acstudy_control.nmpc_ocp import IpoptSolver, Plan, Problem, shifted
 from acstudy_control.nmpc_params import NmpcParams
 
@@ -36,6 +38,20 @@ def test_collocation_of_a_linear_ode_is_the_pade_approximant():
         stages = np.linalg.solve(np.eye(2) - z * A, np.ones(2))  # X_j / x0
         growth = stages[-1]
         assert growth == pytest.approx((1 + z / 3) / (1 - 2 * z / 3 + z * z / 6), rel=1e-12)
+
+
+def test_the_newton_steps_solve_as_scipys_lu_solve():
+    """The simplified Newton's solve with a factored Jacobian: A x = b to round-off on a random
+    36 x 36 system, the same values as scipy.linalg.lu_solve (one LAPACK routine), and a
+    non-finite right-hand side gives a non-finite step (where the iteration stops)."""
+    rng = np.random.default_rng(3)
+    A, b = rng.standard_normal((36, 36)), rng.standard_normal(36)
+    factored = lu_factor(A)
+    x = _lu_solved(factored, b)
+    np.testing.assert_allclose(A @ x, b, atol=1e-10)
+    assert np.array_equal(x, lu_solve(factored, b))
+    b[5] = np.nan
+    assert not np.isfinite(_lu_solved(factored, b)).all()
 
 
 def test_shift_moves_the_plan_by_one_interval_fraction():
