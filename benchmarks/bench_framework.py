@@ -6,8 +6,8 @@
 3. The everyday commands, each a fresh process: `acstudy plugins`, `acstudy validate` of the
    paper study, and a rerun of studies/paper-global-tracking.toml with every run complete
    (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
-4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 500x, i.e.
-   at most 200 us of wall time per sample for plant, loop, controller and estimator), wall and
+4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 2000x, i.e.
+   at most 50 us of wall time per sample for plant, loop, controller and estimator), wall and
    cpu, --repeats times per controller (default 3; best and median, the target judged on the
    median), with per sample the controller's, the plant's and the loop's time (as ``simulate``
    measures them, in the same run) and the load average: "hold" (the inputs held: plant and
@@ -49,11 +49,13 @@ from acstudy import ControllerContext  # noqa: E402
 from acstudy.runner import run_study  # noqa: E402
 from acstudy.workspace import Workspace  # noqa: E402
 from acstudy.simulate import RunSetup, initial_point, simulate  # noqa: E402
-from timing import TARGET_RTF, closed_loop, print_load  # noqa: E402
+from timing import closed_loop, print_load  # noqa: E402
 
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
+#: the closed loop's real-time factor aimed at (simulated s per wall s, median of the repeats)
+CLOSED_LOOP_RTF = 2000.0
 #: (study, scenario, controllers) of the closed-loop real-time factors
 CLOSED_LOOPS = (("paper-global-tracking", "global-tracking", ("hold", "pid", "hinf-lpv", "smc")),
                 ("paper-full-envelope", "full-envelope", ("switched-lpv-2",)))
@@ -159,7 +161,7 @@ def sample_parts(ws: Workspace, name: str, scenario: str) -> None:
 
 
 def bench_closed_loops(cache: Path, repeats: int) -> None:
-    print(f"closed loop on vcc-mbm (target RTF >= {TARGET_RTF:.0f}x; designs cached under "
+    print(f"closed loop on vcc-mbm (target RTF >= {CLOSED_LOOP_RTF:.0f}x; designs cached under "
           f"{cache})")
     for study, scenario, names in CLOSED_LOOPS:
         path = ROOT / "studies" / f"{study}.toml"
@@ -168,7 +170,7 @@ def bench_closed_loops(cache: Path, repeats: int) -> None:
         ws = Workspace(data, path, cache / study)
         print(f"{study}, scenario {scenario!r}")
         for name in names:
-            closed_loop(ws, name, scenario, repeats)
+            closed_loop(ws, name, scenario, repeats, target=CLOSED_LOOP_RTF)
         for name in names:
             sample_parts(ws, name, scenario)
 

@@ -24,14 +24,15 @@ def print_load() -> None:
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
 
 
-def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14):
+def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14,
+                target: float = TARGET_RTF):
     """Simulate controller ``name`` on ``scenario`` ``repeats`` times as the runner does (its
     estimators, its design from the workspace's cache; the one-off builds not timed) and print
     per repeat the real-time factor on wall and cpu time (and the cpu time per sample, which
     the machine's load moves least) and per sample the run's wall time as
     ``simulate`` splits it: the controller's (estimators and the command's checks included),
     the plant simulator's and the remainder (the loop: measurements, checks, logging), with the
-    load average; then the best and median RTF and whether the median meets ``TARGET_RTF``.
+    load average; then the best and median RTF and whether the median meets ``target``.
     Returns the last outcome and the RTFs (wall)."""
     from acstudy.simulate import simulate
     spec = next(r for r in ws.study.runs if r.controller == name and r.scenario == scenario)
@@ -57,5 +58,5 @@ def closed_loop(ws, name: str, scenario: str, repeats: int = 3, width: int = 14)
               f"{os.getloadavg()[0]:.2f}")
     median = statistics.median(rtfs)
     print(f"{name:<{width}s} RTF best {max(rtfs):5.0f}x, median {median:5.0f}x of {repeats} "
-          f"(wall): target >= {TARGET_RTF:.0f}x {'met' if median >= TARGET_RTF else 'NOT met'}")
+          f"(wall): target >= {target:.0f}x {'met' if median >= target else 'NOT met'}")
     return outcome, rtfs

@@ -1,5 +1,10 @@
 """R134a / R1234yf B-spline property tables against CoolProp (HEOS) at random points."""
 
+import json
+import os
+import subprocess
+import sys
+
 import casadi as ca
 import CoolProp.CoolProp as CP
 import numpy as np
@@ -121,3 +126,21 @@ def test_cache_file_keyed_by_definition():
 def test_unknown_refrigerant_is_a_clear_error():
     with pytest.raises(ValueError, match="R9999"):
         refrigerant("R9999")
+
+
+def test_the_trim_guess_is_coolprops_and_a_cached_one_imports_no_coolprop(tmp_path):
+    """saturation_guess in two fresh processes sharing a cache: both give CoolProp's values
+    exactly (computed here), the second without importing CoolProp (it costs seconds)."""
+    script = ("import json, sys; from acstudy_vcc.properties import saturation_guess; "
+              "print(json.dumps([saturation_guess('R134a', 263.15, 326.15), "
+              "'CoolProp' in sys.modules]))")
+    env = {**os.environ, "ACSTUDY_CACHE_DIR": str(tmp_path)}
+    runs = [json.loads(subprocess.run([sys.executable, "-c", script], env=env, check=True,
+                                      capture_output=True, text=True).stdout)
+            for _ in range(2)]
+    p_e = CP.PropsSI("P", "T", 263.15, "Q", 1, "R134a")
+    p_c = CP.PropsSI("P", "T", 326.15, "Q", 0, "R134a")
+    expected = [p_e, p_c, CP.PropsSI("H", "P", p_e, "T", 268.15, "R134a"),
+                CP.PropsSI("H", "P", p_c, "T", 321.15, "R134a")]
+    assert [values for values, _ in runs] == [expected, expected]
+    assert [imported for _, imported in runs] == [True, False]

@@ -25,6 +25,7 @@ import numpy as np
 from acstudy import PlantError, PlantSignals
 from acstudy_vcc.cycle import (INPUT_SCALES, OUTPUT_SCALES, OUTPUTS, STATE_SCALES, STATES,
                                Cycle)
+from acstudy_vcc.properties import saturation_guess
 
 ROW_SCALES = np.array([1e3, 1e-2, 1e3, 1e2, 1e2, 1e3, 1e3, 1e-2, 1e3, 1e2, 1e2, 1e2])
 CHARGE_ROW = 7          # condenser total-mass row, replaced by the charge equation
@@ -281,20 +282,16 @@ ANCHOR_INPUTS = np.array([1500.0, 42.0])
 
 
 def guess_state(fluid: str, disturbances: np.ndarray) -> np.ndarray:
-    """A rough equilibrium state from the air inlet temperatures (CoolProp, a few calls).
+    """A rough equilibrium state from the air inlet temperatures (four CoolProp values,
+    ``properties.saturation_guess``).
 
     Saturation temperatures about 37 K below the evaporator air and 18 K above the condenser
     air, 5 K superheat and subcooling, zone lengths and wall temperatures typical of the default
     system at 1500 rpm.
     """
-    import CoolProp.CoolProp as CP
-
     _, T_ea, _, T_ca = disturbances
     Te, Tc = max(T_ea - 37.0, 235.0), T_ca + 18.0
-    pe = CP.PropsSI("P", "T", Te, "Q", 1, fluid)
-    pc = CP.PropsSI("P", "T", Tc, "Q", 0, fluid)
-    h_eo = CP.PropsSI("H", "P", pe, "T", Te + 5.0, fluid)
-    h_co = CP.PropsSI("H", "P", pc, "T", Tc - 5.0, fluid)
+    pe, pc, h_eo, h_co = saturation_guess(fluid, float(Te), float(Tc))
     return np.array([0.94, pe, h_eo, Te + 1.5, T_ea - 20.0, 0.19, 0.73, pc, h_co,
                      Tc - 4.0, Tc - 3.3, T_ca + 7.6])
 
