@@ -13,7 +13,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from functools import cache
 from pathlib import Path
 
@@ -55,7 +55,7 @@ def _imports(module: str, path: Path, mtime_ns: int) -> tuple[str, ...]:
     tree = ast.parse(path.read_bytes(), filename=str(path))
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: list[str] = []
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             found.extend(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -70,6 +70,19 @@ def _imports(module: str, path: Path, mtime_ns: int) -> tuple[str, ...]:
     return tuple(found)
 
 
+def _statements(nodes: list[ast.AST]) -> Iterator[ast.AST]:
+    """Every statement of ``nodes`` and, depth first, of the blocks they hold (function and
+    class bodies, branches, loops, handlers, match cases): where an import can stand, without
+    visiting the expressions (ast.walk visits each node, about five times as many)."""
+    for node in nodes:
+        yield node
+        for block in _BLOCKS:
+            yield from _statements(getattr(node, block, ()))
+
+
+_BLOCKS = ("body", "orelse", "finalbody", "handlers", "cases")
+
+
 def module_closure(roots: Iterable[str], packages: Iterable[str]) -> list[str]:
     """``roots`` and every module they import, transitively, within ``packages`` (sorted).
 
@@ -79,6 +92,7 @@ def module_closure(roots: Iterable[str], packages: Iterable[str]) -> list[str]:
     followed = set(packages)
     seen: set[str] = set()
     expanded: set[str] = set()
+    files: dict[str, Path | None] = {}  # module_file of each name met, looked up once
     todo = list(roots)
     while todo:
         name = todo.pop()
@@ -87,7 +101,9 @@ def module_closure(roots: Iterable[str], packages: Iterable[str]) -> list[str]:
             continue
         for depth in range(1, len(parts) + 1):
             prefix = ".".join(parts[:depth])
-            path = module_file(prefix)
+            if prefix not in files:
+                files[prefix] = module_file(prefix)
+            path = files[prefix]
             if path is None:  # an attribute (``from x import name``), not a module
                 break
             seen.add(prefix)

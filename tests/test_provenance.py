@@ -119,6 +119,53 @@ def _changed(keys, label, group):
     return {name for name in before if before[name] != after[name]}
 
 
+NESTED_IMPORTS = """
+import a
+if x:
+    from . import b
+else:
+    import c.d as e
+try:
+    import f
+except ImportError:
+    from g import h
+else:
+    import i
+finally:
+    import j
+class K:
+    def m(self):
+        with open(p) as handle:
+            for q in r:
+                while s:
+                    import t
+        match u:
+            case 1:
+                from v import w
+        return lambda: __import__("not_a_statement")
+async def n():
+    async with z:
+        import y
+"""
+
+
+def test_the_import_scan_finds_each_import_statement_as_ast_walk_does():
+    """The fingerprint's scan visits statements only: on a module with imports in every kind
+    of block, and on every module of the core, the plugins and the tests, it finds the import
+    statements ast.walk finds (the reference: every node of the tree)."""
+    from acstudy.provenance import _statements
+
+    def imports(nodes):
+        return sorted(ast.dump(n) for n in nodes if isinstance(n, (ast.Import, ast.ImportFrom)))
+    tree = ast.parse(NESTED_IMPORTS)
+    assert len(imports(ast.walk(tree))) == 10
+    assert imports(_statements(tree.body)) == imports(ast.walk(tree))
+    for path in [*ROOT.joinpath("acstudy").rglob("*.py"), *PLUGIN_ROOT.rglob("*.py"),
+                 *Path(__file__).parent.glob("*.py")]:
+        tree = ast.parse(path.read_bytes())
+        assert imports(_statements(tree.body)) == imports(ast.walk(tree)), path
+
+
 def test_edit_in_synthesis_invalidates_the_synthesized_design_only(keys):
     assert _changed(keys, "synthesis", "fingerprints") == {"controller:hinf-lpv"}
     assert _changed(keys, "synthesis", "models") == set()
