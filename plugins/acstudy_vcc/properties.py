@@ -82,7 +82,8 @@ def _saturation(state, p: float) -> tuple[float, ...]:
 def compute_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
     """Evaluate CoolProp (HEOS) on the table grids. Arrays are (n_p, n_second, n_outputs).
 
-    CoolProp is imported here only: importing it takes seconds, and cached tables need none."""
+    CoolProp is imported here (and by ``saturation_guess``) only: importing it takes seconds,
+    and cached tables need none."""
     import CoolProp.CoolProp as CP
     try:
         state = CP.AbstractState("HEOS", definition.fluid)
