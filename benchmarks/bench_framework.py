@@ -5,7 +5,11 @@
    controller, minus the time ``simulate`` measures in the controller and the plant.
 3. The everyday commands, each a fresh process: `acstudy plugins`, `acstudy validate` of the
    paper study, and a rerun of studies/paper-global-tracking.toml with every run complete
-   (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min).
+   (wall and CPU time; the cold run that completes the runs is timed too, 1-2 min); then what a
+   fresh process (the main one, each worker) pays before its first design or run, by phase:
+   the workers' warm-up (every plugin imported), the study's Workspace (the rest of the
+   imports, the code fingerprints), the vcc plant (its anchor equilibrium) and its simulator
+   (the compiled library, found by its source's hash), best of 3.
 4. Closed-loop real-time factor on the A/C plant (vcc-mbm, 0.1 s samples; target >= 2000x, i.e.
    at most 50 us of wall time per sample for plant, loop, controller and estimator), wall and
    cpu, --repeats times per controller (default 3; best and median, the target judged on the
@@ -101,10 +105,44 @@ def _best(label: str, *args: str, repeat: int = 3) -> None:
     print(f"{label}: {wall:.2f} s wall, {cpu:.2f} s CPU (best of {repeat})")
 
 
+STARTUP = """
+import sys, time, tomllib
+from pathlib import Path
+begun = time.perf_counter()
+from acstudy.plugins import default_registry
+default_registry().load_all()
+from acstudy.workspace import Workspace
+phases = {"warm-up": time.perf_counter() - begun}
+path = Path(sys.argv[1])
+start = time.perf_counter()
+ws = Workspace(tomllib.loads(path.read_text()), path, Path(sys.argv[2]))
+phases["workspace"], start = time.perf_counter() - start, time.perf_counter()
+plant = ws.plant
+phases["plant"], start = time.perf_counter() - start, time.perf_counter()
+plant.simulator(0.1)
+phases["simulator"] = time.perf_counter() - start
+print(" ".join(f"{k}={v:.3f}" for k, v in phases.items()))
+"""
+
+
+def bench_startup(study: str) -> None:
+    """A fresh process's set-up before its first task, by phase (module docstring, item 3)."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(3):
+            out = subprocess.run([sys.executable, "-c", STARTUP, str(ROOT / study), tmp],
+                                 check=True, capture_output=True, text=True).stdout.split()
+            runs.append({k: float(v) for k, v in (item.split("=") for item in out)})
+    best = {k: min(r[k] for r in runs) for k in runs[0]}
+    print("a fresh process before its first task (best of 3): " + ", ".join(
+        f"{k} {v:.2f} s" for k, v in best.items()) + f"; {sum(best.values()):.2f} s in all")
+
+
 def bench_commands(paper_results: Path | None, paper: bool) -> None:
     study = "studies/paper-global-tracking.toml"
     _best("acstudy plugins", "plugins")
     _best("acstudy validate paper-global-tracking", "validate", study)
+    bench_startup(study)
     if not paper:
         return
     with tempfile.TemporaryDirectory() as tmp:
