@@ -166,6 +166,40 @@ def test_the_import_scan_finds_each_import_statement_as_ast_walk_does():
         assert imports(_statements(tree.body)) == imports(ast.walk(tree)), path
 
 
+FINGERPRINT_SCRIPT = """
+import json, sys
+from acstudy.plugins import load_registry
+from acstudy.provenance import fingerprint, module_closure
+packages = sorted(load_registry().packages())
+roots = ["acstudy.runner", "acstudy_control.hinf_lpv", "acstudy_vcc.plant"]
+print(json.dumps([module_closure(roots, packages), fingerprint(roots, packages)]))
+"""
+
+
+def test_the_stored_import_scans_give_the_parsed_fingerprints(tmp_path):
+    """The import scans kept in the user cache: fresh processes give the same closure and
+    fingerprint with an empty cache (parsed, then stored), a filled one (read), damaged entries
+    (parsed again) and a cache that cannot be written (a file where its folder goes)."""
+    def run(cache: Path):
+        env = {**os.environ, "ACSTUDY_CACHE_DIR": str(cache)}
+        out = subprocess.run([sys.executable, "-c", FINGERPRINT_SCRIPT], env=env, check=True,
+                             capture_output=True, text=True).stdout
+        return json.loads(out)
+    cache = tmp_path / "cache"
+    parsed = run(cache)
+    stored = sorted((cache / "imports").glob("*.json"))
+    assert stored and "acstudy.runner" in parsed[0] and "acstudy_vcc.trim" in parsed[0]
+    assert run(cache) == parsed
+    for entry, damage in zip(stored, ["{not json", '{"a": 1}', "[1, 2]"] * len(stored)):
+        entry.write_text(damage)
+    assert run(cache) == parsed
+    assert all(isinstance(json.loads(entry.read_text()), list) for entry in stored)  # again
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "imports").write_text("a file, not a folder")
+    assert run(blocked) == parsed
+
+
 def test_edit_in_synthesis_invalidates_the_synthesized_design_only(keys):
     assert _changed(keys, "synthesis", "fingerprints") == {"controller:hinf-lpv"}
     assert _changed(keys, "synthesis", "models") == set()
