@@ -91,17 +91,23 @@ def _on_dask(fn: Callable[[Any, dict], Any], tasks: deque[StudyTask], scheduler:
             submit_queued()
 
 
-def warm_up(_: None, memo: dict[str, Any]) -> None:
+def warm_up(task: StudyTask | None, memo: dict[str, Any]) -> None:
     """What every worker of a pool does first, while the main process goes on: import the
-    core and every installed plugin."""
+    core and every installed plugin; given one of a study's tasks, also build that study's
+    workspace and nominal plant (the imports of its components, its code fingerprints, the
+    plant's anchor), kept in ``memo`` for the study's tasks."""
     from acstudy.plugins import default_registry
     default_registry().load_all()
+    if task is not None:
+        execution.workspace_for(task, memo).plant
 
 
-def worker_pool(jobs: int, scheduler: str | None) -> WorkerPool | None:
+def worker_pool(jobs: int, scheduler: str | None,
+                study_task: StudyTask | None = None) -> WorkerPool | None:
     """The pool of worker processes ``execute`` uses for ``jobs`` > 1 without a scheduler
-    (started now, warming up), else None; close it after the last ``execute``."""
-    return WorkerPool(jobs, warm_up) if scheduler is None and jobs > 1 else None
+    (started now, warming up for ``study_task``'s study when given), else None; close it after
+    the last ``execute``."""
+    return WorkerPool(jobs, warm_up, study_task) if scheduler is None and jobs > 1 else None
 
 
 def execute(fn: Callable[[Any, dict], Any], tasks: Iterable[StudyTask], jobs: int,

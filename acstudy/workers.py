@@ -84,11 +84,13 @@ _WARMING = object()  # the task of a worker still running the pool's warm-up cal
 class WorkerPool:
     """``jobs`` worker processes (spawned at once) kept across calls of
     :meth:`run_unordered`, each with the ``memo`` it keeps across its calls; a context
-    manager: leaving it stops the workers. ``warm_up(None, memo)``, when given, runs on every
-    worker as soon as it starts (imports, plugin discovery), while the caller goes on."""
+    manager: leaving it stops the workers. ``warm_up(warm_task, memo)``, when given, runs on
+    every worker as soon as it starts (imports, plugin discovery, what the tasks to come share),
+    while the caller goes on; what it raises is dropped (the tasks meet it again)."""
 
-    def __init__(self, jobs: int, warm_up: Callable[[Any, dict], Any] | None = None):
-        self.jobs, self.warm_up = jobs, warm_up
+    def __init__(self, jobs: int, warm_up: Callable[[Any, dict], Any] | None = None,
+                 warm_task: Any = None):
+        self.jobs, self.warm_up, self.warm_task = jobs, warm_up, warm_task
         self._context = get_context("spawn")
         self._workers: list[_Worker] = []
         self._fill(warm=True)
@@ -115,7 +117,7 @@ class WorkerPool:
             theirs.close()
             worker = _Worker(process, ours)
             if warm and self.warm_up is not None:
-                ours.send((self.warm_up, None))
+                ours.send((self.warm_up, self.warm_task))
                 worker.task, worker.busy = _WARMING, True
             self._workers.append(worker)
 

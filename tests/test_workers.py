@@ -1,10 +1,16 @@
 """The worker pool kept across calls: the same processes and memos serve every call, the
-warm-up runs first on each, a call closed early leaves no stale result behind."""
+warm-up runs first on each (with the study's workspace built when given one of its tasks), a
+call closed early leaves no stale result behind."""
 
 import os
 import time
 
+from conftest import small_study, write_study
+
+from acstudy.dispatch import warm_up
+from acstudy.execute import RunTask
 from acstudy.workers import WorkerDied, WorkerPool
+from acstudy.workspace import Workspace
 
 
 def _pid(task, memo):
@@ -13,8 +19,12 @@ def _pid(task, memo):
     return os.getpid(), memo["calls"], memo.get("warm")
 
 
-def _warm(_, memo):
-    memo["warm"] = os.getpid()
+def _warm(task, memo):
+    memo["warm"] = os.getpid() if task is None else task
+
+
+def _warmed(task, memo):
+    return memo.get("warm")
 
 
 def _sleep(seconds, memo):
@@ -36,6 +46,25 @@ def test_the_same_workers_and_memos_serve_every_call():
     assert all(warm == pid for pid, _, warm in first + second)  # warmed up, memo kept
     calls = {pid: max(c for p, c, _ in first + second if p == pid) for pid in pids}
     assert sum(calls.values()) == 12  # every call counted once, in its worker's memo
+
+
+def test_the_warm_up_gets_the_pools_warm_task():
+    with WorkerPool(2, _warm, "the study") as pool:
+        warmed = [value for _, ok, value in pool.run_unordered(_warmed, range(4)) if ok]
+    assert warmed == ["the study"] * 4
+
+
+def test_a_study_task_warms_up_its_workspace_and_plant(tmp_path):
+    """dispatch.warm_up with one of a study's tasks leaves that study's workspace, plant
+    built, in the memo under the key every task of the study looks it up by."""
+    data = small_study()
+    path = write_study(tmp_path / "small.toml", data)
+    run_id = Workspace(data, path, tmp_path / "out").study.runs[0].run_id
+    task = RunTask(data, str(path), str(tmp_path / "out"), run_id)
+    memo = {}
+    warm_up(task, memo)
+    ws = memo[task.workspace_key]
+    assert isinstance(ws, Workspace) and "plant" in vars(ws)
 
 
 def test_a_call_closed_early_replaces_its_busy_workers():
