@@ -1,7 +1,12 @@
 """Where acstudy keeps files outside a study's results."""
 
+import json
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+from acstudy.atomic import atomic_write_text
 
 #: the environment variable naming the shared design cache (``off``: none)
 DESIGN_CACHE_ENV = "ACSTUDY_DESIGN_CACHE"
@@ -18,6 +23,29 @@ def user_cache_dir() -> Path:
         path = Path(base) / "acstudy"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def cached_json(folder: str, key: str, compute: Callable[[], Any],
+                valid: Callable[[Any], bool]) -> Any:
+    """A JSON value kept as ``user_cache_dir()/folder/key.json``: read when it is there and
+    ``valid(value)``, else ``compute()``, stored atomically and returned. A cache that cannot be
+    made, read or written costs the computation only, never an error."""
+    try:
+        path = user_cache_dir() / folder / f"{key}.json"
+    except OSError:
+        return compute()
+    try:
+        value = json.loads(path.read_text())
+        if valid(value):
+            return value
+    except (OSError, ValueError):
+        pass
+    value = compute()
+    try:
+        atomic_write_text(path, json.dumps(value))
+    except OSError:
+        pass
+    return value
 
 
 def compiled_dir() -> Path:

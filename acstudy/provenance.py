@@ -13,13 +13,11 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
-import json
 from collections.abc import Iterable, Iterator
 from functools import cache
 from pathlib import Path
 
-from acstudy.atomic import atomic_path
-from acstudy.paths import user_cache_dir
+from acstudy.paths import cached_json
 
 CORE = "acstudy"
 
@@ -59,24 +57,10 @@ def _imports(module: str, path: Path, mtime_ns: int) -> tuple[str, ...]:
     name and source (parsing is most of a fingerprint's cost: 0.5 s for a paper study's
     110 modules); a file there that cannot be read or written is parsed again, not reported."""
     source = path.read_bytes()
-    key = hashlib.sha256(f"{module}\0{path.name}\0".encode() + source).hexdigest()
-    try:
-        stored = user_cache_dir() / "imports" / f"{key[:32]}.json"
-    except OSError:  # no cache directory can be made
-        return _parsed_imports(module, path, source)
-    try:
-        names = json.loads(stored.read_text())
-        if isinstance(names, list) and all(isinstance(name, str) for name in names):
-            return tuple(names)
-    except (OSError, ValueError):
-        pass
-    found = _parsed_imports(module, path, source)
-    try:
-        with atomic_path(stored) as tmp:
-            tmp.write_text(json.dumps(found))
-    except OSError:
-        pass
-    return found
+    key = hashlib.sha256(f"{module}\0{path.name}\0".encode() + source).hexdigest()[:32]
+    return tuple(cached_json("imports", key, lambda: _parsed_imports(module, path, source),
+                             lambda names: isinstance(names, list)
+                             and all(isinstance(name, str) for name in names)))
 
 
 def _parsed_imports(module: str, path: Path, source: bytes) -> tuple[str, ...]:

@@ -104,8 +104,10 @@ def _run_locked(data: dict[str, Any], study_path: Path, out_dir: Path, registry:
 
     complete = {} if force else {spec.run_id: record for spec in ws.study.runs
                                  if (record := complete_record(ws, spec, out_dir)) is not None}
-    pool = None  # started now: its workers import, and build the study's workspace and plant,
-    if len(complete) < len(ws.study.runs):  # while the models are built here
+    # started now: its workers import, and build the study's workspace and plant, while the
+    # models are built here
+    pool = None
+    if len(complete) < len(ws.study.runs):
         pool = dispatch.worker_pool(jobs, scheduler, tasks_of[ws.study.runs[0].run_id])
     try:
         return _run_rest(ws, data, out_dir, registry, jobs, scheduler, say, tasks_of, memo,

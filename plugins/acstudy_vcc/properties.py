@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from acstudy import atomic_path
-from acstudy.paths import user_cache_dir
+from acstudy.paths import cached_json, user_cache_dir
 
 TABLE_FORMAT = 1
 
@@ -254,25 +254,20 @@ def table_path(definition: TableDefinition) -> Path:
 def saturation_guess(fluid: str, T_e: float, T_c: float) -> tuple[float, float, float, float]:
     """CoolProp's (p_sat(T_e), p_sat(T_c), h(p_sat(T_e), T_e + 5 K), h(p_sat(T_c), T_c - 5 K))
     (Pa, Pa, J/kg, J/kg): a trim's first guess (``trim.guess_state``). Computed on first use
-    and cached on disk beside the tables, keyed by the arguments and the CoolProp version (the
-    floats exactly, as JSON holds them), so a process that finds them imports no CoolProp
-    (about 4 s)."""
+    and cached on disk beside the tables (``acstudy.paths.cached_json``), keyed by the arguments
+    and the CoolProp version (the floats exactly, as JSON holds them), so a process that finds
+    them imports no CoolProp (about 4 s)."""
     text = json.dumps({"fluid": fluid, "T_e": T_e, "T_c": T_c, "coolprop": version("CoolProp")},
                       sort_keys=True)
-    path = user_cache_dir() / "properties" / \
-        f"guess-{fluid}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.json"
-    try:
-        values = json.loads(path.read_text())
-        if len(values) == 4 and all(isinstance(v, float) for v in values):
-            return tuple(values)
-    except (OSError, ValueError):
-        pass  # not cached yet, or damaged: computed again
+    key = f"guess-{fluid}-{hashlib.sha256(text.encode()).hexdigest()[:16]}"
+    return tuple(cached_json("properties", key, lambda: _coolprop_guess(fluid, T_e, T_c),
+                             lambda values: isinstance(values, list) and len(values) == 4
+                             and all(isinstance(v, float) for v in values)))
+
+
+def _coolprop_guess(fluid: str, T_e: float, T_c: float) -> tuple[float, float, float, float]:
     import CoolProp.CoolProp as CP
     p_e = CP.PropsSI("P", "T", T_e, "Q", 1, fluid)
     p_c = CP.PropsSI("P", "T", T_c, "Q", 0, fluid)
-    values = (p_e, p_c, CP.PropsSI("H", "P", p_e, "T", T_e + 5.0, fluid),
-              CP.PropsSI("H", "P", p_c, "T", T_c - 5.0, fluid))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(values))
-    return values
+    return (p_e, p_c, CP.PropsSI("H", "P", p_e, "T", T_e + 5.0, fluid),
+            CP.PropsSI("H", "P", p_c, "T", T_c - 5.0, fluid))
