@@ -115,6 +115,7 @@ def execute(fn: Callable[[Any, dict], Any], tasks: Iterable[StudyTask], jobs: in
             say: Callable[[str], None] = lambda message: None,
             pool: WorkerPool | None = None,
             on_start: Callable[[StudyTask], None] = lambda task: None,
+            idle: Callable[[], bool] = lambda: False,
             ) -> Iterator[tuple[StudyTask, bool, Any]]:
     """``fn(task, memo)`` (``execute_run``, ``execute_design`` or ``execute_task``) for every
     task, in their order: in this process (``jobs`` 1, reusing ``memo``), on a pool of worker
@@ -123,8 +124,13 @@ def execute(fn: Callable[[Any, dict], Any], tasks: Iterable[StudyTask], jobs: in
     yields ``(task, True, result)`` or ``(task, False, exception)`` as each finishes. ``tasks``
     given as a deque may grow while the results are read (a design's runs, once it is made).
     ``on_start(task)`` is called as a task starts, in this process and on the pool (a Dask
-    cluster picks the order itself)."""
+    cluster picks the order itself). ``idle()`` is this process's own work in steps, which may
+    add tasks: called until it returns False, on a pool while no result is waiting, else
+    before any task starts."""
     queue = tasks if isinstance(tasks, deque) else deque(tasks)
+    if scheduler is not None or jobs <= 1:
+        while idle():
+            pass
     if scheduler is not None:
         yield from _on_dask(fn, queue, scheduler, say)
     elif jobs <= 1:
@@ -138,6 +144,6 @@ def execute(fn: Callable[[Any, dict], Any], tasks: Iterable[StudyTask], jobs: in
             else:
                 yield task, True, result
     elif pool is not None:
-        yield from pool.run_unordered(fn, queue, on_start)
+        yield from pool.run_unordered(fn, queue, on_start, idle)
     else:
-        yield from run_unordered(fn, queue, jobs, on_start)
+        yield from run_unordered(fn, queue, jobs, on_start, idle)

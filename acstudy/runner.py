@@ -21,11 +21,10 @@ from typing import Any
 from acstudy import dispatch, execute
 from acstudy.atomic import atomic_write_text, remove_stale_temps
 from acstudy.blas import one_blas_thread
-from acstudy.cache import REPORT_SUFFIX, cached_report, result_path
 from acstudy.designs import Design, design_done, design_of, design_started, design_tasks
+from acstudy.model_steps import ModelSteps
 from acstudy.plugins import Registry, default_registry
 from acstudy.progress import Event, duration, run_line
-from acstudy.protocols import ReportingModel
 from acstudy.records import complete_record, failed_record, outputs_stamp, write_summary
 from acstudy.results import lock_results
 from acstudy.study import RunSpec, load_study, parse_toml
@@ -121,49 +120,14 @@ def _run_rest(ws: Workspace, data: dict[str, Any], out_dir: Path, registry: Regi
               jobs: int, scheduler: str | None, say: Callable[..., None],
               tasks_of: dict[str, execute.RunTask], memo: dict[str, Any],
               complete: dict[str, dict[str, Any]], pool: WorkerPool | None) -> int:
-    needed = ws.models_needed([s for s in ws.study.runs if s.run_id not in complete])
-    model_errors: dict[str, str] = {}
-    for model_name in ws.study.model_order():
-        fragment = result_path(out_dir, "models", f"{model_name}.md")
-        stamp = f"<!-- model {model_name} {ws.model_keys[model_name]} -->\n"
-        current = fragment.is_file() and fragment.read_text().startswith(stamp)
-        if current and model_name not in needed:
-            continue
-        step = f"model {model_name}"
-        say(Event(f"{step}: building (or loading from cache)", "step-started", name=step))
-        begun = time.monotonic()
-        try:
-            model = ws.model(model_name)
-            if isinstance(model, ReportingModel) and not current:
-                (out_dir / "models").mkdir(parents=True, exist_ok=True)
-                shared = ws.shared_entry("models", model_name,
-                                         ws.model_keys[model_name] + REPORT_SUFFIX)
-                report = cached_report(out_dir / "models", model.report, shared)
-                atomic_write_text(fragment, stamp + report)
-        except Exception as exc:
-            _raise_if_disk_error(exc)
-            model_errors[model_name] = f"model {model_name!r} could not be built: " \
-                                       f"{type(exc).__name__}: {exc}"
-            say(Event(model_errors[model_name], "step-failed", name=step,
-                      seconds=time.monotonic() - begun, reason=model_errors[model_name]))
-        else:
-            seconds = time.monotonic() - begun
-            say(Event(f"{step}: ready in {duration(seconds)}", "step-done", name=step,
-                      seconds=seconds))
-
     records: dict[str, dict[str, Any]] = {}
     to_run: list[tuple[RunSpec, Design]] = []
     for spec in ws.study.runs:
         if spec.run_id in complete:
             records[spec.run_id] = complete[spec.run_id]
-            continue
-        needs = ws.study.model_refs.get(f"controllers.{spec.controller}", [])
-        broken = [model_errors[m] for m in needs if m in model_errors]
-        if broken:
-            records[spec.run_id] = failed_record(ws, spec, "; ".join(broken), out_dir)
-            continue
-        to_run.append((spec, (spec.controller, spec.scenario,
-                              ws.design_variant(spec.controller, spec.variant))))
+        else:
+            to_run.append((spec, (spec.controller, spec.scenario,
+                                  ws.design_variant(spec.controller, spec.variant))))
     _design_and_run(ws, to_run, records, jobs, scheduler, say, tasks_of, memo, pool, out_dir)
     if pool is not None:
         pool.close()  # the workers' memory is free for the report
@@ -188,8 +152,10 @@ def _design_and_run(ws: Workspace, to_run: list[tuple[RunSpec, Design]],
                     records: dict[str, dict[str, Any]], jobs: int, scheduler: str | None,
                     say: Callable[..., None], tasks_of: dict[str, execute.RunTask],
                     memo: dict[str, Any], pool: WorkerPool | None, out_dir: Path) -> None:
-    """Every design ``to_run`` needs, then each design's runs as soon as it is made, in one
-    list of tasks (``acstudy.designs``); the records into ``records``."""
+    """Every design ``to_run`` needs, each queued once its models are built here
+    (``acstudy.model_steps``, while the workers compute) ahead of the runs queued, then each
+    design's runs as soon as it is made, in one list of tasks (``acstudy.designs``); the
+    records into ``records``."""
     parallel = _parallel(jobs, scheduler)
     tasks, reasons = design_tasks(ws, list(dict.fromkeys(design for _, design in to_run)), say)
     runs_of: dict[Design, list[RunSpec]] = {}
@@ -198,6 +164,22 @@ def _design_and_run(ws: Workspace, to_run: list[tuple[RunSpec, Design]],
             records[spec.run_id] = failed_record(ws, spec, reasons[design], out_dir)
         else:
             runs_of.setdefault(design, []).append(spec)
+    queue: deque[execute.StudyTask] = deque()
+    designing = len(tasks)
+
+    def ready(task: execute.DesignTask) -> None:
+        """Queued before every run (the designs hold up the rest of the study)."""
+        queue.insert(sum(isinstance(t, execute.DesignTask) for t in queue), task)
+        if not starts:  # a cluster starts them as it can: each is timed from its submission
+            on_start(task)
+
+    def broken(task: execute.DesignTask, reason: str) -> None:
+        nonlocal designing
+        designing -= 1
+        for spec in runs_of[design_of(task)]:
+            finished(spec, failed_record(ws, spec, reason, out_dir))
+    models = ModelSteps(ws, [(task, ws.models_needed(runs_of[design_of(task)]))
+                             for task in tasks], ready, broken, say, _raise_if_disk_error)
     total = sum(len(specs) for specs in runs_of.values())
     skipped = len(ws.study.runs) - total
     starts = scheduler is None  # in this process and on the pool: started events
@@ -213,12 +195,6 @@ def _design_and_run(ws: Workspace, to_run: list[tuple[RunSpec, Design]],
         else:
             started_at[task.run_id] = time.monotonic()
             say(Event(f"run {task.run_id}: started", "run-started", run_id=task.run_id))
-    if not starts:  # a cluster starts them as it can: each is timed from its submission
-        for task in tasks:
-            on_start(task)
-    queue, designing = deque(tasks), len(tasks)
-    if not tasks:
-        ws.release_models()  # designs are cached: each run loads what it uses
     done = failed = 0
     begun = time.monotonic()
 
@@ -235,8 +211,8 @@ def _design_and_run(ws: Workspace, to_run: list[tuple[RunSpec, Design]],
                   total=total), done=done, total=total)
     specs = {spec.run_id: spec for design_runs in runs_of.values() for spec in design_runs}
     with closing(dispatch.execute(dispatch.execute_task, queue, jobs, scheduler, memo, say,
-                                  pool, on_start)) as outcomes:  # closing stops busy workers
-        for task, ok, value in outcomes:
+                                  pool, on_start, models.step)) as outcomes:  # closing stops
+        for task, ok, value in outcomes:  # busy workers
             if isinstance(task, execute.DesignTask):
                 design = design_of(task)
                 reason = design_done(design, ok, value,

@@ -122,18 +122,22 @@ class WorkerPool:
             self._workers.append(worker)
 
     def run_unordered(self, fn: Callable[[Any, dict], Any], tasks: Iterable[Any],
-                      on_start: Callable[[Any], None] = lambda task: None
+                      on_start: Callable[[Any], None] = lambda task: None,
+                      idle: Callable[[], bool] | None = None
                       ) -> Iterator[tuple[Any, bool, Any]]:
         """Run ``fn(task, memo)`` for every task on the workers, in their order; yields
         ``(task, True, result)`` or ``(task, False, exception)`` as each finishes.
         ``on_start(task)`` is called as a task goes to a worker. ``tasks`` given as a deque may
         grow while the results are read (a task appended is run after those before it). A
         dead worker's task yields a :class:`WorkerDied` and the worker is replaced. Closing the
-        iterator early terminates the workers still running its tasks (they are replaced)."""
+        iterator early terminates the workers still running its tasks (they are replaced).
+        ``idle()``, this process's own work in steps (it may add tasks), is called whenever no
+        result is waiting, until it returns False."""
         queue = tasks if isinstance(tasks, deque) else deque(tasks)
         workers = self._workers
+        pending = idle is not None
         try:
-            while queue or any(w.busy and w.task is not _WARMING for w in workers):
+            while queue or pending or any(w.busy and w.task is not _WARMING for w in workers):
                 self._fill()
                 for worker in workers:
                     if queue and not worker.busy:
@@ -143,7 +147,11 @@ class WorkerPool:
                         worker.busy = True
                 busy = [w for w in workers if w.busy]
                 ready = set(wait([w.connection for w in busy]
-                                 + [w.process.sentinel for w in busy]))
+                                 + [w.process.sentinel for w in busy],
+                                 timeout=0 if pending else None))
+                if pending and not ready:
+                    pending = idle()
+                    continue
                 for worker in busy:
                     if worker.connection in ready:
                         try:
@@ -173,12 +181,13 @@ class WorkerPool:
 
 
 def run_unordered(fn: Callable[[Any, dict], Any], tasks: Iterable[Any], jobs: int,
-                  on_start: Callable[[Any], None] = lambda task: None
+                  on_start: Callable[[Any], None] = lambda task: None,
+                  idle: Callable[[], bool] | None = None
                   ) -> Iterator[tuple[Any, bool, Any]]:
-    """``WorkerPool(jobs).run_unordered(fn, tasks, on_start)`` on a pool of its own, stopped
-    after."""
+    """``WorkerPool(jobs).run_unordered(fn, tasks, on_start, idle)`` on a pool of its own,
+    stopped after."""
     with WorkerPool(jobs) as pool:
-        yield from pool.run_unordered(fn, tasks, on_start)
+        yield from pool.run_unordered(fn, tasks, on_start, idle)
 
 
 def _stop(workers: list[_Worker]) -> None:

@@ -1,9 +1,11 @@
 """The worker pool kept across calls: the same processes and memos serve every call, the
 warm-up runs first on each (with the study's workspace built when given one of its tasks), a
-call closed early leaves no stale result behind."""
+call closed early leaves no stale result behind, this process's own work goes on while the
+workers compute."""
 
 import os
 import time
+from collections import deque
 
 from conftest import small_study, write_study
 
@@ -85,3 +87,21 @@ def test_a_dead_worker_fails_its_task_and_is_replaced():
         assert not ok and isinstance(error, WorkerDied) and "code 3" in str(error)
         (_, ok, value), = pool.run_unordered(_pid, ["y"])
     assert ok and value[1] == 1  # a fresh worker, with a fresh memo
+
+
+def test_idle_work_goes_on_while_the_workers_compute_and_may_queue_tasks():
+    """idle() runs while both workers sleep (before any result), and the tasks it queues run;
+    it is not called again once it returned False."""
+    queue, calls, results = deque([1.0, 1.0]), [], []
+
+    def idle():
+        calls.append(len(results))
+        queue.append(0.0)
+        return len(calls) < 3
+
+    with WorkerPool(2) as pool:
+        for task, ok, _ in pool.run_unordered(_sleep, queue, idle=idle):
+            assert ok
+            results.append(task)
+    assert calls == [0, 0, 0]  # all three before the first result
+    assert sorted(results) == [0.0, 0.0, 0.0, 1.0, 1.0]
