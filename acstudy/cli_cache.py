@@ -1,5 +1,6 @@
 """``acstudy cache``: list and prune the user's shared design cache (design models, controller
-and estimator designs) and compiled libraries; and the ``--design-cache``/``--no-shared-cache``
+and estimator designs), compiled libraries and computed values (``acstudy.paths.COMPUTED_FOLDERS``:
+import scans, property tables, trim guesses); and the ``--design-cache``/``--no-shared-cache``
 options of ``acstudy run`` and ``acstudy tune``."""
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from types import MappingProxyType
 from acstudy.atomic import is_temp_name
 from acstudy.cache import CHECKSUMS, LOCK_SUFFIX, file_lock
 from acstudy.cli_help import CACHE_COMMANDS
-from acstudy.paths import DESIGN_CACHE_ENV, compiled_dir, design_cache_dir
+from acstudy.paths import (COMPUTED_FOLDERS, DESIGN_CACHE_ENV, compiled_dir,
+                           design_cache_dir, user_cache_dir)
 
 EXIT_OK, EXIT_INVALID = 0, 2
 #: the shared cache's folders and the kind of entry each holds
@@ -31,9 +33,10 @@ DAY = 86400.0  # s
 
 @dataclass(frozen=True)
 class CacheEntry:
-    """One entry: kind "model", "controller", "estimator" or "compiled"; the component (or
-    library) name and the study that made it ("" for a compiled library or when unreadable);
-    its key; size in bytes; created and last used as POSIX times (s)."""
+    """One entry: kind "model", "controller", "estimator", "compiled" or "computed"; the
+    component or library name (a computed value's: its folder) and the study that made it (""
+    for a compiled library, a computed value or when unreadable); its key (a computed value's:
+    its file name); size in bytes; created and last used as POSIX times (s)."""
 
     kind: str
     name: str
@@ -69,9 +72,11 @@ def _design_entry(kind: str, directory: Path) -> CacheEntry:
                       directory)
 
 
-def cache_entries(designs: Path | None, compiled: Path) -> list[CacheEntry]:
-    """The entries of the shared design cache ``designs`` (None: none) and of the compiled
-    libraries in ``compiled``, by kind and then last use (oldest first)."""
+def cache_entries(designs: Path | None, compiled: Path,
+                  computed: Path | None = None) -> list[CacheEntry]:
+    """The entries of the shared design cache ``designs`` (None: none), of the compiled
+    libraries in ``compiled`` and of the computed values in the ``COMPUTED_FOLDERS`` of
+    ``computed`` (None: none), by kind and then last use (oldest first)."""
     found = []
     for folder, kind in DESIGN_KINDS.items():
         root = designs / folder if designs is not None else None
@@ -85,7 +90,14 @@ def cache_entries(designs: Path | None, compiled: Path) -> list[CacheEntry]:
             found.append(CacheEntry("compiled", name, "", key, stat.st_size, stat.st_mtime,
                                     _last_used(library.with_suffix(LOCK_SUFFIX),
                                                stat.st_mtime), library))
-    order = [*DESIGN_KINDS.values(), "compiled"]
+    for folder in COMPUTED_FOLDERS if computed is not None else ():
+        root = computed / folder
+        for file in sorted(root.iterdir()) if root.is_dir() else ():
+            if file.is_file() and not is_temp_name(file.name) and file.suffix != LOCK_SUFFIX:
+                stat = file.stat()
+                found.append(CacheEntry("computed", folder, "", file.name, stat.st_size,
+                                        stat.st_mtime, stat.st_mtime, file))
+    order = [*DESIGN_KINDS.values(), "compiled", "computed"]
     return sorted(found, key=lambda e: (order.index(e.kind), e.last_used, e.name))
 
 
@@ -103,6 +115,16 @@ def remove_entry(entry: CacheEntry) -> bool:
             entry.lock.unlink(missing_ok=True)
         except OSError:  # Windows keeps an open file: the empty lock file stays
             pass
+    return True
+
+
+def _remove_file(path: Path) -> bool:
+    """Remove a computed value's file (written atomically, read without a lock: a process
+    reading it meanwhile computes it again); False when it cannot be removed."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        return False
     return True
 
 
@@ -134,14 +156,28 @@ def _describe(e: CacheEntry) -> str:
     return f"{e.kind} {e.name or '(unreadable)'}{study} {e.key} ({_size(e.size)})"
 
 
-def _roots(args) -> tuple[Path | None, Path]:
+def _entries(args) -> tuple[list[CacheEntry], Path | None, Path]:
+    """The entries, the shared design cache (None: none) and the compiled libraries' folder."""
     with design_cache_option(args):
-        return design_cache_dir(), compiled_dir()
+        designs, compiled = design_cache_dir(), compiled_dir()
+    return cache_entries(designs, compiled, user_cache_dir()), designs, compiled
+
+
+def _grouped(entries: list[CacheEntry]) -> list[tuple[str, ...]]:
+    """Listing rows: one per entry, one per folder of computed values (its file count)."""
+    rows = [(e.kind, e.name or "(unreadable)", e.study or "-", e.key, _size(e.size),
+             _when(e.created), _when(e.last_used)) for e in entries if e.kind != "computed"]
+    for folder in COMPUTED_FOLDERS:
+        files = [e for e in entries if e.kind == "computed" and e.name == folder]
+        if files:
+            rows.append(("computed", folder, "-", f"{len(files)} files",
+                         _size(sum(e.size for e in files)), _when(min(e.created for e in files)),
+                         _when(max(e.last_used for e in files))))
+    return rows
 
 
 def cmd_list(args) -> int:
-    designs, compiled = _roots(args)
-    entries = cache_entries(designs, compiled)
+    entries, designs, compiled = _entries(args)
     if args.json:
         print(json.dumps([{
             "kind": e.kind, "name": e.name, "study": e.study, "key": e.key, "size": e.size,
@@ -150,8 +186,7 @@ def cmd_list(args) -> int:
             "path": str(e.path)} for e in entries], indent=2))
         return EXIT_OK
     header = ("kind", "name", "study", "key", "size", "created", "last used")
-    rows = [(e.kind, e.name or "(unreadable)", e.study or "-", e.key, _size(e.size),
-             _when(e.created), _when(e.last_used)) for e in entries]
+    rows = _grouped(entries)
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     for row in [header, *rows]:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
@@ -167,20 +202,30 @@ def cmd_prune(args) -> int:
         print("acstudy cache prune: give --older-than DAYS or --all (see acstudy cache prune "
               "--help)", file=sys.stderr)
         return EXIT_INVALID
-    designs, compiled = _roots(args)
+    entries, designs, compiled = _entries(args)
     limit = None if args.all else time.time() - args.older_than * DAY
-    chosen = [e for e in cache_entries(designs, compiled)
-              if limit is None or e.last_used < limit]
+    chosen = [e for e in entries if limit is None or e.last_used < limit]
     removed, busy = [], []
     for entry in chosen:
+        computed = entry.kind == "computed"  # told in one line per folder, below
         if args.dry_run:
-            print(f"would remove {_describe(entry)}")
-        elif remove_entry(entry):
+            if not computed:
+                print(f"would remove {_describe(entry)}")
+        elif _remove_file(entry.path) if computed else remove_entry(entry):
             removed.append(entry)
-            print(f"removed {_describe(entry)}")
+            if not computed:
+                print(f"removed {_describe(entry)}")
         else:
             busy.append(entry)
-            print(f"kept {_describe(entry)}: in use by another process")
+            print(f"kept {_describe(entry)}: "
+                  + ("cannot be removed" if computed else "in use by another process"))
+    for folder in COMPUTED_FOLDERS:
+        files = [e for e in (chosen if args.dry_run else removed)
+                 if e.kind == "computed" and e.name == folder]
+        if files:
+            print(f"{'would remove' if args.dry_run else 'removed'} computed {folder}: "
+                  f"{len(files)} files ({_size(sum(e.size for e in files))}), remade when "
+                  "needed")
     if not args.dry_run:
         for lock in _orphan_locks(designs, compiled):
             with file_lock(lock, wait=False) as held:

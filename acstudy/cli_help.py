@@ -80,14 +80,16 @@ examples:
 })
 #: per ``acstudy cache`` subcommand: (help line, the end of its --help: examples)
 CACHE_COMMANDS = MappingProxyType({
-    "list": ("list the shared designs and the compiled libraries", """\
+    "list": ("list the shared designs, the compiled libraries and the computed values",
+             """\
 examples:
   acstudy cache list
       one line per entry: kind (model, controller, estimator, compiled), name, study, key,
-      size, created, last used (oldest first)
+      size, created, last used (oldest first); then one line per folder of computed values
+      (import scans, property tables, trim guesses: kind computed, the file count as key)
   acstudy cache list --json
       machine-readable, with each entry's path"""),
-    "prune": ("remove shared designs and compiled libraries", """\
+    "prune": ("remove shared designs, compiled libraries and computed values", """\
 examples:
   acstudy cache prune --older-than 30
       remove the entries not used for 30 days (a study that needs one makes it again)

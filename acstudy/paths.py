@@ -2,6 +2,7 @@
 
 import json
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,11 @@ from acstudy.atomic import atomic_write_text
 
 #: the environment variable naming the shared design cache (``off``: none)
 DESIGN_CACHE_ENV = "ACSTUDY_DESIGN_CACHE"
+#: the folders of ``user_cache_dir()`` holding values computed from code and data alone (the
+#: modules' import scans, fluid property tables, trim guesses): listed and pruned by
+#: ``acstudy cache``, remade when missing
+COMPUTED_FOLDERS = ("imports", "properties")
+_DAY = 86400.0  # s
 
 
 def user_cache_dir() -> Path:
@@ -37,6 +43,7 @@ def cached_json(folder: str, key: str, compute: Callable[[], Any],
     try:
         value = json.loads(path.read_text())
         if valid(value):
+            mark_used(path)
             return value
     except (OSError, ValueError):
         pass
@@ -46,6 +53,16 @@ def cached_json(folder: str, key: str, compute: Callable[[], Any],
     except OSError:
         pass
     return value
+
+
+def mark_used(path: Path) -> None:
+    """Record now as the last use of the cached file ``path`` (its modification time), at most
+    once a day; best effort."""
+    try:
+        if time.time() - path.stat().st_mtime > _DAY:
+            os.utime(path)
+    except OSError:
+        pass
 
 
 def compiled_dir() -> Path:

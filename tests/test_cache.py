@@ -19,7 +19,7 @@ import acstudy
 from acstudy import cli
 from acstudy.cache import file_lock
 from acstudy.cli_cache import cache_entries, design_cache_option
-from acstudy.paths import DESIGN_CACHE_ENV
+from acstudy.paths import DESIGN_CACHE_ENV, cached_json
 from acstudy.plugins import load_registry
 from acstudy.workspace import Workspace
 
@@ -168,7 +168,8 @@ def test_a_run_keeps_its_designs_when_the_shared_cache_is_pruned(tmp_path, monke
     assert os.environ[DESIGN_CACHE_ENV] != str(tmp_path / "mine")  # restored after
     assert {e.name for e in cache_entries(tmp_path / "mine", tmp_path)} == {"pi", "slow"}
     assert cli.main(["cache", "prune", "--all", "--design-cache", str(tmp_path / "mine")]) == 0
-    assert "removed 2 entries" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "removed controller pi of small" in said and "removed controller slow of small" in said
     assert cache_entries(tmp_path / "mine", tmp_path) == []
     results = acstudy.load(tmp_path / "out" / "small")
     assert results.controller("pi", "step").kc == pytest.approx([2.0])  # the declared kp
@@ -224,7 +225,10 @@ def test_prune_removes_what_it_says(tmp_path, counted, capsys):
     listing = capsys.readouterr().out.splitlines()
     assert listing[0].split() == ["kind", "name", "study", "key", "size", "created", "last",
                                   "used"]
-    assert len(listing) == 1 + 5 + 1 and listing[-1].startswith("5 entries")
+    computed = [e for e in cache_entries(None, compiled, tmp_path / "user")
+                if e.kind == "computed"]  # import scans (the test below)
+    assert len(listing) == 1 + 5 + bool(computed) + 1
+    assert listing[-1].startswith(f"{5 + len(computed)} entries")
 
     assert cli.main(["cache", "prune", "--older-than", "30", "--dry-run"]) == 0
     said = capsys.readouterr().out
@@ -358,3 +362,31 @@ def test_a_model_report_is_drawn_once_and_copied_to_each_results_directory(tmp_p
     assert cached_report(tmp_path / "c" / "models", report, shared) == texts[0]
     assert len(drawn) == 2  # a damaged entry is drawn again
     assert (tmp_path / "c" / "models" / "envelope-1234.png").read_bytes() == b"figure"
+
+
+def test_computed_values_are_listed_by_folder_and_pruned_unless_used(tmp_path, monkeypatch,
+                                                                     capsys):
+    """Import scans and property tables: one listing line per folder; a value read within the
+    limit (paths.cached_json marks its use) is kept, an unused one removed, then remade."""
+    monkeypatch.setenv("ACSTUDY_CACHE_DIR", str(tmp_path / "user"))
+    monkeypatch.setenv(DESIGN_CACHE_ENV, "off")
+    assert cached_json("imports", "read", lambda: ["a"], lambda v: True) == ["a"]
+    assert cached_json("imports", "unused", lambda: ["b"], lambda v: True) == ["b"]
+    table = tmp_path / "user" / "properties" / "R134a-0123.npz"
+    table.parent.mkdir()
+    table.write_bytes(b"\0" * 3000)
+    for path in (tmp_path / "user").rglob("*.*"):
+        then = time.time() - 40 * 86400
+        os.utime(path, (then, then))
+    assert cached_json("imports", "read", lambda: ["other"], lambda v: True) == ["a"]  # used
+    assert cli.main(["cache", "list"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()]
+    assert [row[:5] for row in rows[1:-1]] == [["computed", "imports", "-", "2", "files"],
+                                               ["computed", "properties", "-", "1", "files"]]
+    assert rows[-1][:2] == ["3", "entries,"]
+    assert cli.main(["cache", "prune", "--older-than", "30"]) == 0
+    said = capsys.readouterr().out
+    assert "removed computed imports: 1 files" in said
+    assert "removed computed properties: 1 files (3.0 kB)" in said
+    assert sorted(p.name for p in (tmp_path / "user").rglob("*.*")) == ["read.json"]
+    assert cached_json("imports", "unused", lambda: ["again"], lambda v: True) == ["again"]

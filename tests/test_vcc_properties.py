@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from acstudy.paths import user_cache_dir
-from acstudy_vcc.properties import TableDefinition, refrigerant, table_path
+from acstudy_vcc.properties import TableDefinition, load_tables, refrigerant, table_path
 
 rng = np.random.default_rng(1)
 P_RANGE = (0.8e5, 30e5)  # operating range of the cycle, Pa
@@ -144,3 +144,17 @@ def test_the_trim_guess_is_coolprops_and_a_cached_one_imports_no_coolprop(tmp_pa
                 CP.PropsSI("H", "P", p_c, "T", 321.15, "R134a")]
     assert [values for values, _ in runs] == [expected, expected]
     assert [imported for _, imported in runs] == [True, False]
+
+
+def test_a_damaged_table_file_is_computed_again(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACSTUDY_CACHE_DIR", str(tmp_path))
+    small = TableDefinition(n_sat=20, n_vapour_p=8, n_vapour_h=8, n_liquid_p=6, n_liquid_h=6,
+                            n_isentropic_p=8, n_isentropic_s=6)
+    fresh = load_tables(small)
+    path = table_path(small)
+    path.write_bytes(path.read_bytes()[:100])  # truncated: not a readable archive
+    again = load_tables(small)
+    assert again.keys() == fresh.keys()
+    assert all(np.array_equal(again[k], fresh[k]) for k in fresh)
+    with np.load(path) as stored:  # and stored whole again
+        assert all(np.array_equal(stored[k], fresh[k]) for k in fresh)

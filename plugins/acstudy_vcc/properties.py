@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zipfile
 from dataclasses import asdict, dataclass
 from functools import cache
 from importlib.metadata import version
@@ -26,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from acstudy import atomic_path
-from acstudy.paths import cached_json, user_cache_dir
+from acstudy.paths import cached_json, mark_used, user_cache_dir
 
 TABLE_FORMAT = 1
 
@@ -119,12 +120,17 @@ def compute_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
 
 
 def load_tables(definition: TableDefinition) -> dict[str, np.ndarray]:
-    """Tabulated data for ``definition``, computed on first use and cached on disk."""
+    """Tabulated data for ``definition``, computed on first use and cached on disk (computed
+    again when the file is missing or cannot be read)."""
     path = table_path(definition)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
+    try:
         with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+            tables = {k: data[k] for k in data.files}
+        mark_used(path)
+        return tables
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        pass
     tables = compute_tables(definition)
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
         np.savez(handle, **tables)
