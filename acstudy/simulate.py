@@ -28,9 +28,11 @@ the disturbance logged next to it.
 
 from __future__ import annotations
 
+import gc
 import math
 import time as wallclock
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -163,9 +165,29 @@ def simulate(plant: Plant, controller: Controller, setup: RunSetup, point: Opera
     views. BLAS runs on one thread during the run: a sample's matrices are small, and waking
     OpenBLAS's threads for them costs more than they save (paper-global-tracking's smc run:
     384x real time with the default threads, 665x with one; measured in benchmarks/bench_smc.py).
+    The objects alive before the run are left out of the garbage collector's scans during it
+    (:func:`_older_objects_frozen`).
     """
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1, user_api="blas"), _older_objects_frozen():
         return _simulate(plant, controller, setup, point, estimators)
+
+
+@contextmanager
+def _older_objects_frozen() -> Iterator[None]:
+    """The block with the objects alive at its start in the collector's permanent generation
+    (``gc.freeze``), not scanned by its collections; those of the objects made inside run as
+    usual. A full collection over the objects a study's process holds (about 165 000) took
+    100 ms and fell in one closed-loop run of three: 11 us per sample of a 900 s run at 0.1 s,
+    2200x real time instead of 2950x (smc on paper-global-tracking, measured). Nothing is
+    frozen when the caller froze objects itself (its freeze is left as it is)."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _simulate(plant: Plant, controller: Controller, setup: RunSetup, point: OperatingPoint,

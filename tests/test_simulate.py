@@ -1,6 +1,7 @@
 """Closed-loop simulation of one run, against python-control's discrete-time closed loop."""
 
 import copy
+import gc
 import time
 
 import control
@@ -226,3 +227,35 @@ def test_the_run_times_the_plant_and_the_controller_apart():
     wall = time.perf_counter() - start
     assert len(trace.time) == 11  # 10 advances: at least 0.2 s in the plant
     assert 0.2 <= trace.plant_seconds < wall and trace.controller_seconds < 0.1 * 0.2
+
+
+class FreezeProbe(Hold):
+    """Hold, noting at each step whether an object made before the run is frozen."""
+
+    def __init__(self, params, context, older):
+        super().__init__(params, context)
+        self.older, self.seen = older, []
+
+    def step(self, t, measurements, references, **kwargs):
+        self.seen.append(any(o is self.older for o in gc.get_objects()))
+        return super().step(t, measurements, references, **kwargs)
+
+
+def test_the_objects_alive_before_a_run_are_frozen_during_it_and_thawed_after():
+    """Frozen: out of gc.get_objects() and of every collection (a full one over a study's
+    process costs about 100 ms); the objects the run makes are still collected; a caller's own
+    freeze is kept."""
+    setup = RunSetup(duration=1.0, sample_time=TS, references={"y": step_reference(0.5)})
+    p = plant()
+    older = [object()]  # a tracked container made before the run
+    probe = FreezeProbe(None, context(p), older)
+    assert gc.get_freeze_count() == 0
+    assert simulate(p, probe, setup, initial_point(p, setup)).status == "ok"
+    assert probe.seen and not any(probe.seen)  # frozen throughout the run
+    assert gc.get_freeze_count() == 0 and any(o is older for o in gc.get_objects())
+    gc.freeze()  # the caller's own freeze
+    try:
+        assert simulate(p, probe, setup, initial_point(p, setup)).status == "ok"
+        assert gc.get_freeze_count() > 0 and not any(o is older for o in gc.get_objects())
+    finally:
+        gc.unfreeze()
