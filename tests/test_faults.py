@@ -73,9 +73,14 @@ CACHING = """
             assert self.gain.shape == (5000,)
             assert context.models[params.model].values.shape == (5000,)
 
+    class Broken(Builder):
+        def build(self, context):
+            raise ValueError("no table here")
+
     @hookimpl
     def acstudy_register_model_builders(register):
         register("table", Builder)
+        register("broken-table", Broken)
 
     @hookimpl
     def acstudy_register_controllers(register):
@@ -204,6 +209,33 @@ def test_truncated_model_and_design_caches_are_rebuilt(tmp_path):
     assert log.read_text().split() == ["model", "design", "model", "design"]  # both good again
     manifest = json.loads((out / "small" / "manifest.json").read_text())
     assert [r["status"] for r in manifest["runs"]] == ["ok"] * 3
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_model_that_cannot_be_built_fails_only_the_runs_that_use_it(tmp_path, jobs):
+    """Built while the workers design (-j 2) or before (-j 1): the designs on the other model
+    and on none go on."""
+    make_distribution(tmp_path / "site", "caching-plugin", {"caching_plugin": CACHING},
+                      {"caching": "caching_plugin"})
+    data = small_study()
+    data["models"] = {"broken": {"plugin": "broken-table"}, "table": {"plugin": "table"}}
+    data["controllers"]["designed"] = {"plugin": "designed", "params": {"model": "broken"}}
+    data["controllers"]["fine"] = {"plugin": "designed", "params": {"model": "table"}}
+    data["run"] = {"seeds": [0]}
+    path = write_study(tmp_path / "study.toml", data)
+    log = tmp_path / "log"
+    env = dict(os.environ, ACSTUDY_TEST_LOG=str(log), ACSTUDY_DESIGN_CACHE="off",
+               PYTHONPATH=os.pathsep.join([str(tmp_path / "site"),
+                                           os.environ.get("PYTHONPATH", "")]))
+    result = run_cli("run", path, "-o", tmp_path / "out", "-j", str(jobs), env=env)
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    manifest = json.loads((tmp_path / "out" / "small" / "manifest.json").read_text())
+    status = {r["run_id"].split("--")[0]: r["status"] for r in manifest["runs"]}
+    assert status == {"pi": "ok", "slow": "ok", "designed": "failed", "fine": "ok"}
+    (reason,) = [r["reason"] for r in manifest["runs"] if r["status"] == "failed"]
+    assert "model 'broken' could not be built: ValueError: no table here" in reason
+    assert log.read_text().split() == ["model", "design"]  # fine's, once each
+    assert "model broken" in result.stderr or "model broken" in result.stdout
 
 
 def test_truncated_trace_or_record_reruns_that_run(results_copy, tmp_path):
