@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib.util
 import json
 import os
@@ -411,9 +412,18 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_RUN_FAILED
 
 
+def console() -> int:
+    """The ``acstudy`` command: :func:`main`, then every object left frozen (``gc.freeze``) for
+    the process's exit, whose collections would otherwise scan them all (a study's report
+    figures and designs: 0.8 s measured after a report)."""
+    code = main()
+    gc.freeze()
+    return code
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

@@ -10,6 +10,7 @@ leaves no orphan computing on.
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import signal
 import sys
@@ -58,7 +59,8 @@ def _serve(connection: Connection, parent: int) -> None:
     while True:
         try:
             fn, arg = connection.recv()
-        except (EOFError, OSError):
+        except (EOFError, OSError):  # the pool is closed: its close waits for this exit,
+            gc.freeze()  # left unscanned by the exit's collections (0.7 s for a study's two)
             return
         try:
             reply = (True, fn(arg, memo))

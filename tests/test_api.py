@@ -3,6 +3,7 @@ checked against the files the runner wrote read independently (json, pyarrow), t
 declared signals, closed forms and python-control; and the results lock without fcntl."""
 
 import copy
+import gc
 import io
 import json
 import subprocess
@@ -247,6 +248,23 @@ def test_version_and_bare_command(capsys):
         assert f"    {command} " in help_text
 
 
+
+
+def test_the_command_is_console_which_returns_mains_code_with_the_heap_frozen(monkeypatch,
+                                                                               capsys):
+    from importlib.metadata import entry_points
+
+    from acstudy import cli
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "acstudy"]
+    assert script.value == "acstudy.cli:console"
+    monkeypatch.setattr(sys, "argv", ["acstudy", "validate", "no-such-study.toml"])
+    assert gc.get_freeze_count() == 0
+    try:
+        assert cli.console() == cli.main(["validate", "no-such-study.toml"]) == 2
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+    assert "no-such-study.toml" in capsys.readouterr().err
 @pytest.mark.parametrize("command", ["run", "tune", "validate", "schema", "params", "plugins",
                                      "view", "report"])
 def test_every_command_help_is_plain_text_with_examples(command, capsys):
