@@ -1,7 +1,9 @@
 """CasADi functions code-generated to C, compiled once with the system compiler, called by ctypes.
 
 The shared library is cached under ``user_cache_dir()/compiled``, named by a hash of the
-generated source (so a changed model or parameter set compiles anew), and built once per machine:
+functions' serialized graphs (``Function.serialize``: every node and constant, so a changed model
+or parameter set compiles anew), CasADi's version, the code generator's options and the compiler
+flags, and built once per machine (the C source is generated only to compile it):
 a process that needs a library another one is compiling waits for it (the library's lock file,
 whose modification time is its last use), and each build's time goes to stderr. Calls go straight through
 ctypes into preallocated numpy buffers (about 1 us of overhead instead of about 30 us for a
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -21,6 +24,7 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+from types import MappingProxyType
 
 import casadi as ca
 import numpy as np
@@ -30,6 +34,7 @@ from acstudy.cache import LOCK_SUFFIX, file_lock, mark_used
 from acstudy.paths import compiled_dir
 
 COMPILER_FLAGS = ("-O3", "-fPIC", "-shared")  # -O3: model evaluations ~2x faster than -O1
+_GENERATOR_OPTIONS = MappingProxyType({"with_header": False, "casadi_int": "long long int"})
 
 
 class NumericFunction:
@@ -100,29 +105,40 @@ def _library(functions: list[ca.Function], stem: str) -> Path | None:
     compiler = _compiler()
     if compiler is None:
         return None
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False, "casadi_int": "long long int"})
-        for fn in functions:
-            cg.add(fn)
-        cg.generate(tmp + os.sep)
-        source = Path(tmp, f"{stem}.c")
-        digest = hashlib.sha256(source.read_bytes() + " ".join(COMPILER_FLAGS).encode())
-        target = compiled_dir() / f"{stem}-{digest.hexdigest()[:20]}.so"
-        lock = target.with_suffix(LOCK_SUFFIX)
-        if target.exists():
-            mark_used(lock)
-            return target
-        with file_lock(lock, on_wait=lambda: _say(f"waiting for another process compiling "
-                                                  f"{target.name}")):
-            if not target.exists():
+    target = compiled_dir() / f"{stem}-{_key(functions)}.so"
+    lock = target.with_suffix(LOCK_SUFFIX)
+    if target.exists():
+        mark_used(lock)
+        return target
+    with file_lock(lock, on_wait=lambda: _say(f"waiting for another process compiling "
+                                              f"{target.name}")):
+        if not target.exists():
+            with tempfile.TemporaryDirectory() as tmp:
+                cg = ca.CodeGenerator(f"{stem}.c", dict(_GENERATOR_OPTIONS))
+                for fn in functions:
+                    cg.add(fn)
+                cg.generate(tmp + os.sep)
                 try:
-                    _compile(compiler, source, target)
+                    _compile(compiler, Path(tmp, f"{stem}.c"), target)
                 except _CompileError as exc:
                     warnings.warn(f"compiling {stem} failed ({compiler}): {exc}",
                                   RuntimeWarning, stacklevel=3)
                     return None
-        mark_used(lock)
-        return target
+    mark_used(lock)
+    return target
+
+
+def _key(functions: list[ca.Function]) -> str:
+    """The library's name suffix: a hash of what its C source is generated from (module doc).
+    Serializing the A/C plant's functions takes a third of the time generating their source
+    (0.22-0.30 s against 0.69-0.70 s, 23 MB, measured): each process that loads the library
+    pays it."""
+    digest = hashlib.sha256()
+    for part in (ca.__version__, json.dumps(dict(_GENERATOR_OPTIONS), sort_keys=True),
+                 " ".join(COMPILER_FLAGS), *(fn.serialize() for fn in functions)):
+        digest.update(part.encode())
+        digest.update(b"\0")
+    return digest.hexdigest()[:20]
 
 
 def _say(message: str) -> None:

@@ -41,3 +41,20 @@ def test_missing_compiler_falls_back_to_the_virtual_machine(tmp_path, monkeypatc
     assert any("virtual machine" in m for m in messages)  # what that means for the run
     assert library is None
     np.testing.assert_allclose(evaluate(bind(functions(), library)), EXPECTED, rtol=1e-15)
+
+
+def test_a_library_is_found_by_its_functions_and_a_changed_constant_compiles_anew(tmp_path,
+                                                                                  monkeypatch):
+    monkeypatch.setenv("ACSTUDY_CACHE_DIR", str(tmp_path))
+    first = compile_library(functions(), "acstudy_test")
+    generated = []
+    generate = ca.CodeGenerator.generate
+    monkeypatch.setattr(ca.CodeGenerator, "generate",
+                        lambda self, *args: generated.append(args) or generate(self, *args))
+    assert compile_library(functions(), "acstudy_test") == first  # built apart, same graph
+    assert generated == []  # found without generating its source
+    x, A = ca.SX.sym("x", 2), ca.SX.sym("A", 2, 2)
+    changed = [ca.Function("acstudy_test_affine", [x, A], [ca.mtimes(A, x) + ca.sin(x) + 1e-9])]
+    library = compile_library(changed, "acstudy_test")
+    assert library != first and len(generated) == 1
+    np.testing.assert_allclose(evaluate(bind(changed, library)) - EXPECTED, 1e-9, rtol=1e-6)
