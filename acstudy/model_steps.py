@@ -41,11 +41,6 @@ class ModelSteps:
         """Do the next step; False when none is left."""
         return next(self._steps, None) is not None
 
-    def finish(self) -> None:
-        """Every step left, one after another."""
-        while self.step():
-            pass
-
     def _all(self, designs: list[tuple[Any, set[str]]]) -> Iterator[bool]:
         order = self.ws.study.model_order()
         for task, models in designs:
@@ -102,7 +97,6 @@ class ModelSteps:
             model = ws.model(name)
             if not isinstance(model, ReportingModel):
                 return
-            (ws.out_dir / "models").mkdir(parents=True, exist_ok=True)
             shared = ws.shared_entry("models", name, ws.model_keys[name] + REPORT_SUFFIX)
             text = cached_report(ws.out_dir / "models", model.report, shared)
             atomic_write_text(self._fragment(name), self._stamp(name) + text)

@@ -53,7 +53,8 @@ def test_designs_are_queued_as_their_models_are_built_then_the_fragments_written
                        say=said.append, raise_if_disk_error=lambda exc: None)
     assert steps.step()  # one model per step
     assert log == ["queue free", "build a"]
-    steps.finish()
+    while steps.step():
+        pass
     assert not steps.step()
     assert log == ["queue free", "build a", "build b", "queue uses b",
                    "fail uses bad: model 'bad' could not be built: ValueError: no trim",
@@ -73,8 +74,10 @@ def test_a_current_fragment_is_kept_and_its_model_built_only_when_a_design_uses_
     (tmp_path / "models").mkdir()
     (tmp_path / "models" / "b.md").write_text("<!-- model b kb -->\nold\n")
     (tmp_path / "models" / "c.md").write_text("<!-- model c kc -->\nold\n")
-    ModelSteps(ws, [("uses a", {"a"})], ready=lambda task: log.append(f"queue {task}"),
-               broken=lambda task, reason: None, say=lambda m: None,
-               raise_if_disk_error=lambda exc: None).finish()
+    steps = ModelSteps(ws, [("uses a", {"a"})], ready=lambda task: log.append(f"queue {task}"),
+                       broken=lambda task, reason: None, say=lambda m: None,
+                       raise_if_disk_error=lambda exc: None)
+    while steps.step():
+        pass
     assert log == ["build a", "queue uses a"]  # b and c: fragments current, no design uses them
     assert (tmp_path / "models" / "b.md").read_text() == "<!-- model b kb -->\nold\n"
