@@ -4,6 +4,10 @@ design and run (``acstudy.runner``): each pending design is queued as soon as th
 model first, the others in study order; then every model's report fragment is written
 (``models/<name>.md``, the report's model section, with its figures).
 
+Each model is built, and each fragment written, in a background thread: a step waits for it at
+most ``POLL`` seconds, so that the caller hands out the workers' results and tasks meanwhile (a
+model takes up to a few seconds to build; the workers would wait for it).
+
 A model that cannot be built fails the designs that use it (their runs are recorded as failed,
 the others go on); a report fragment that cannot be written is told and left out of the report.
 """
@@ -11,7 +15,8 @@ the others go on); a report fragment that cannot be written is told and left out
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 from acstudy.atomic import atomic_write_text
@@ -20,11 +25,16 @@ from acstudy.progress import Event, duration
 from acstudy.protocols import ReportingModel
 from acstudy.workspace import Workspace
 
+POLL = 0.05  # s: the longest a step waits for the background thread
+
 
 class ModelSteps:
-    """``step()`` does the next step (one model built, or one report fragment written) and says
-    whether steps are left; ``ready(task)`` is called with each design task whose models are
-    built, ``broken(task, reason)`` with each one a model of which failed."""
+    """``step()`` advances the steps (models built and report fragments written in the
+    background) until a design is queued or failed, a fragment is written, or ``POLL`` s
+    have passed, and says whether steps are left;
+    ``ready(task)`` is called with each design task whose models are built, ``broken(task,
+    reason)`` with each one a model of which failed. Every callback, and ``say``, is called
+    in the thread that calls ``step``."""
 
     def __init__(self, ws: Workspace, designs: Sequence[tuple[Any, set[str]]],
                  ready: Callable[[Any], None], broken: Callable[[Any, str], None],
@@ -36,31 +46,42 @@ class ModelSteps:
         self.errors: dict[str, str] = {}
         self._built: set[str] = set()
         self._steps = self._all(sorted(designs, key=lambda d: bool(d[1])))
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="acstudy-models")
 
     def step(self) -> bool:
-        """Do the next step; False when none is left."""
-        return next(self._steps, None) is not None
+        """Advance the steps (see the class doc); False when none is left."""
+        if next(self._steps, None) is not None:
+            return True
+        self._thread.shutdown()
+        return False
+
+    def _in_background(self, fn: Callable[..., Any], *args: Any) -> Generator[bool, None, Any]:
+        """``fn(*args)`` in the background thread, yielding every ``POLL`` s until it returns;
+        its value (or its exception, raised here)."""
+        future = self._thread.submit(fn, *args)
+        while not wait([future], timeout=POLL).done:
+            yield True
+        return future.result()
 
     def _all(self, designs: list[tuple[Any, set[str]]]) -> Iterator[bool]:
         order = self.ws.study.model_order()
         for task, models in designs:
             for name in (m for m in order if m in models):
                 if name not in self._built and name not in self.errors:
-                    self._build(name)
-                    yield True
+                    yield from self._build(name)
             failed = [self.errors[m] for m in order if m in models and m in self.errors]
             if failed:
                 self._broken(task, "; ".join(failed))
             else:
                 self._ready(task)
+            yield True
         for name in order:
             if name in self.errors or self._fragment_current(name):
                 continue
             if name not in self._built:
-                self._build(name)
-                yield True
+                yield from self._build(name)
             if name not in self.errors:
-                self._write_fragment(name)
+                yield from self._write_fragment(name)
                 yield True
 
     def _stamp(self, name: str) -> str:
@@ -73,12 +94,12 @@ class ModelSteps:
         fragment = self._fragment(name)
         return fragment.is_file() and fragment.read_text().startswith(self._stamp(name))
 
-    def _build(self, name: str) -> None:
+    def _build(self, name: str) -> Generator[bool, None, None]:
         step = f"model {name}"
         self.say(Event(f"{step}: building (or loading from cache)", "step-started", name=step))
         begun = time.monotonic()
         try:
-            self.ws.model(name)
+            yield from self._in_background(self.ws.model, name)
         except Exception as exc:
             self._raise(exc)
             self.errors[name] = f"model {name!r} could not be built: {type(exc).__name__}: {exc}"
@@ -90,19 +111,21 @@ class ModelSteps:
         self.say(Event(f"{step}: ready in {duration(seconds)}", "step-done", name=step,
                        seconds=seconds))
 
-    def _write_fragment(self, name: str) -> None:
+    def _write_fragment(self, name: str) -> Generator[bool, None, None]:
         """The report fragment of a ReportingModel (none for another model)."""
-        ws = self.ws
         try:
-            model = ws.model(name)
-            if not isinstance(model, ReportingModel):
-                return
-            shared = ws.shared_entry("models", name, ws.model_keys[name] + REPORT_SUFFIX)
-            text = cached_report(ws.out_dir / "models", model.report, shared)
-            atomic_write_text(self._fragment(name), self._stamp(name) + text)
+            yield from self._in_background(self._fragment_text, name)
         except Exception as exc:
             self._raise(exc)
             reason = f"model {name!r}: its report could not be written: " \
                      f"{type(exc).__name__}: {exc}"
             self.say(Event(reason, "step-failed", name=f"model {name} report", seconds=0.0,
                            reason=reason))
+
+    def _fragment_text(self, name: str) -> None:
+        ws = self.ws
+        model = ws.model(name)
+        if isinstance(model, ReportingModel):
+            shared = ws.shared_entry("models", name, ws.model_keys[name] + REPORT_SUFFIX)
+            text = cached_report(ws.out_dir / "models", model.report, shared)
+            atomic_write_text(self._fragment(name), self._stamp(name) + text)

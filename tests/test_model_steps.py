@@ -1,11 +1,14 @@
 """The design models built step by step while the workers compute (acstudy.model_steps): a design
 that uses no model is queued before any model is built, every other one as soon as its models
 are, in study order; a model that fails fails only the designs that use it; the report
-fragments come last, and one that fails is told and fails no design."""
+fragments come last, and one that fails is told and fails no design; a model builds in the
+background, so that a step returns while it builds."""
 
+import threading
+import time
 from types import SimpleNamespace
 
-from acstudy.model_steps import ModelSteps
+from acstudy.model_steps import POLL, ModelSteps
 
 
 class Reporting:
@@ -51,8 +54,8 @@ def test_designs_are_queued_as_their_models_are_built_then_the_fragments_written
                        ready=lambda task: log.append(f"queue {task}"),
                        broken=lambda task, reason: log.append(f"fail {task}: {reason}"),
                        say=said.append, raise_if_disk_error=lambda exc: None)
-    assert steps.step()  # one model per step
-    assert log == ["queue free", "build a"]
+    assert steps.step()  # a design queued per step
+    assert log == ["queue free"]
     while steps.step():
         pass
     assert not steps.step()
@@ -81,3 +84,31 @@ def test_a_current_fragment_is_kept_and_its_model_built_only_when_a_design_uses_
         pass
     assert log == ["build a", "queue uses a"]  # b and c: fragments current, no design uses them
     assert (tmp_path / "models" / "b.md").read_text() == "<!-- model b kb -->\nold\n"
+
+
+def test_a_step_returns_while_a_model_builds_and_the_design_is_queued_when_it_is_built(tmp_path):
+    log, building, release = [], threading.Event(), threading.Event()
+
+    class SlowWorkspace(FakeWorkspace):
+        def model(self, name):
+            if name == "a" and not release.is_set():
+                building.set()
+                release.wait(30.0)
+            return super().model(name)
+
+    callers = []
+    steps = ModelSteps(SlowWorkspace(tmp_path, log), [("uses a", {"a"})],
+                       ready=lambda task: (log.append(f"queue {task}"),
+                                           callers.append(threading.current_thread())),
+                       broken=lambda task, reason: None, say=lambda m: None,
+                       raise_if_disk_error=lambda exc: None)
+    for _ in range(3):  # each step gives way after POLL s while the build waits
+        begun = time.monotonic()
+        assert steps.step()
+        assert time.monotonic() - begun < POLL + 1.0
+    assert building.is_set() and log == []
+    release.set()
+    while steps.step():
+        pass
+    assert log[:2] == ["build a", "queue uses a"]
+    assert callers == [threading.main_thread()]  # the callbacks run in the caller's thread
