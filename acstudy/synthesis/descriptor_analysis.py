@@ -23,6 +23,8 @@ _CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel
                               "tol_feas": 1e-8, "tol_ktratio": 1e-6,
                               "static_regularization_constant": 1e-8,
                               "direct_solve_method": "faer", "max_threads": 1})
+_LOOSE = MappingProxyType({**_CLARABEL, "static_regularization_constant": 1e-7,
+                           "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7})
 
 
 # -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
@@ -34,15 +36,17 @@ def neg(M) -> cp.Constraint:
     return sym(M) << 0
 
 
-def solve(problem: cp.Problem, what: str, gap: float | None = None) -> None:
-    """Clarabel, then with looser tolerances; an inaccurate last answer is kept (every design
-    is checked a posteriori). ``gap``: the duality-gap tolerances (absolute and relative), for
-    problems that need a strictly feasible point more than an accurate optimum. InfeasibleError
-    on an infeasible status, else SolverError."""
+def solve(problem: cp.Problem, what: str, gap: float | None = None,
+          loose: bool = False) -> None:
+    """Clarabel, then with looser tolerances (1e-7 and stronger regularization); an inaccurate
+    last answer is kept (every design is checked a posteriori). ``gap``: the duality-gap
+    tolerances (absolute and relative), for problems that need a strictly feasible point more
+    than an accurate optimum. ``loose``: the looser attempt only, for problems on which the
+    first one stalls (the gridded gamma minimization: its answer then is the looser one's).
+    InfeasibleError on an infeasible status, else SolverError."""
     gaps = {} if gap is None else {"tol_gap_abs": gap, "tol_gap_rel": gap}
-    for options in ({**_CLARABEL, **gaps},
-                    {**_CLARABEL, "static_regularization_constant": 1e-7, "tol_gap_abs": 1e-7,
-                     "tol_gap_rel": 1e-7, "tol_feas": 1e-7, **gaps}):
+    attempts = ({**_CLARABEL, **gaps}, {**_LOOSE, **gaps})
+    for options in attempts[1:] if loose else attempts:
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
