@@ -135,3 +135,24 @@ def test_slow_subsystem_of_a_badly_scaled_pencil():
         G = C @ np.linalg.solve(1j * w * E - A, B)
         assert np.allclose(control.frequency_response(slow, [w]).frdata[..., 0], G, rtol=1e-8,
                            atol=1e-10 * np.abs(G).max())
+
+
+class _InaccurateProblem:
+    """Records the options of every solve; Clarabel's answer is always inaccurate."""
+
+    status = "optimal_inaccurate"
+
+    def __init__(self):
+        self.calls = []
+
+    def solve(self, solver, **options):
+        self.calls.append(options)
+
+
+def test_an_inaccurate_answer_is_solved_again_looser_and_loose_starts_there():
+    from acstudy.synthesis.descriptor_analysis import solve
+    both, loose = _InaccurateProblem(), _InaccurateProblem()
+    solve(both, "p")  # the last inaccurate answer is kept: no error
+    solve(loose, "p", loose=True)
+    assert [c["tol_feas"] for c in both.calls] == [1e-8, 1e-7]
+    assert loose.calls == both.calls[1:]
