@@ -139,9 +139,10 @@ class Workspace:
         def build() -> DesignModel:
             refs = {r: self.model(r) for r in self.study.model_refs.get(f"models.{name}", [])}
             return builder.build(BuildContext(self.plant, refs))
-        self._models[name] = cached_model(builder, self.model_dir(name), key, build,
-                                          self.shared_entry("models", name, key))
-        return self._models[name]
+        model = cached_model(builder, self.model_dir(name), key, build,
+                             self.shared_entry("models", name, key))
+        self._models[name] = model
+        return model
 
     def shared_entry(self, kind: str, name: str, key: str) -> SharedEntry | None:
         """Where the shared design cache keeps design ``key`` of ``kind`` ("models",
@@ -165,7 +166,8 @@ class Workspace:
 
     def release_models(self, keep: set[str] = frozenset()) -> None:
         """Forget the built models not in ``keep`` (they load again from the cache if used)."""
-        self._models = {name: m for name, m in self._models.items() if name in keep}
+        built = list(self._models.items())  # acstudy.model_steps' thread may add one meanwhile
+        self._models = {name: m for name, m in built if name in keep}
 
     # -- scenarios under a variant ---------------------------------------------------------
     def scenario(self, name: str, variant: str = NOMINAL) -> ScenarioDecl:
