@@ -6,7 +6,8 @@ model first, the others in study order; then every model's report fragment is wr
 
 Each model is built, and each fragment written, in a background thread: a step waits for it at
 most ``POLL`` seconds, so that the caller hands out the workers' results and tasks meanwhile (a
-model takes up to a few seconds to build; the workers would wait for it).
+model takes up to a few seconds to build; the workers would wait for it). An interrupted study
+exits once the model being built is built and cached (the thread cannot be stopped halfway).
 
 A model that cannot be built fails the designs that use it (their runs are recorded as failed,
 the others go on); a report fragment that cannot be written is told and left out of the report.
