@@ -248,8 +248,6 @@ def test_version_and_bare_command(capsys):
         assert f"    {command} " in help_text
 
 
-
-
 def test_the_command_is_console_which_returns_mains_code_with_the_heap_frozen(monkeypatch,
                                                                                capsys):
     from importlib.metadata import entry_points
@@ -265,6 +263,8 @@ def test_the_command_is_console_which_returns_mains_code_with_the_heap_frozen(mo
     finally:
         gc.unfreeze()
     assert "no-such-study.toml" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("command", ["run", "tune", "validate", "schema", "params", "plugins",
                                      "view", "report"])
 def test_every_command_help_is_plain_text_with_examples(command, capsys):

@@ -391,8 +391,9 @@ def hinf_descriptor(plants: Sequence[DescriptorPlant], *, F: np.ndarray | None =
     sc = [p.scaled(r, cols) for p, r in zip(plants, rows)]
     W = _row_space(sc, what)
     v = _Variables(sc, F)
-    g = cp.Variable()  # several points: an optimum approached with P unbounded, where
-    # Clarabel stalls short of 1e-8 (both A/C grids of the studies; 30 iterations lost)
+    g = cp.Variable()
+    # several points: Clarabel stalls short of 1e-8 (both A/C grids of the studies, 27-30
+    # iterations) and the looser attempt's answer was kept: that attempt only
     solve(cp.Problem(cp.Minimize(g), _projected_lmis(sc, v, rates, g, 1.0)),
           what + " (gamma minimization)", loose=len(sc) > 1)
     gamma_opt = float(g.value)

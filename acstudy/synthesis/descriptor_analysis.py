@@ -8,26 +8,19 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 
 import control
 import cvxpy as cp
 import numpy as np
 from scipy.linalg import eig, null_space
 
-from acstudy.synthesis.lmi import InfeasibleError, SolverError
+from acstudy.synthesis.lmi import CLARABEL_ATTEMPTS, InfeasibleError, SolverError
 from acstudy.synthesis.norm import hinf_norm
 
 RANK_TOL = 1e-9  # relative singular-value threshold of the rank tests
-_CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8,
-                              "tol_feas": 1e-8, "tol_ktratio": 1e-6,
-                              "static_regularization_constant": 1e-8,
-                              "direct_solve_method": "faer", "max_threads": 1})
-_LOOSE = MappingProxyType({**_CLARABEL, "static_regularization_constant": 1e-7,
-                           "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7})
 
 
-# -- cvxpy plumbing (Clarabel, settings pinned) --------------------------------------------
+# -- cvxpy plumbing (Clarabel's attempts: acstudy.synthesis.lmi) -----------------------------
 def sym(M):
     return (M + M.T) / 2
 
@@ -45,12 +38,11 @@ def solve(problem: cp.Problem, what: str, gap: float | None = None,
     first one stalls (the gridded gamma minimization: its answer then is the looser one's).
     InfeasibleError on an infeasible status, else SolverError."""
     gaps = {} if gap is None else {"tol_gap_abs": gap, "tol_gap_rel": gap}
-    attempts = ({**_CLARABEL, **gaps}, {**_LOOSE, **gaps})
-    for options in attempts[1:] if loose else attempts:
+    for options in CLARABEL_ATTEMPTS[1:] if loose else CLARABEL_ATTEMPTS:
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                problem.solve(solver="CLARABEL", **options)
+                problem.solve(solver="CLARABEL", **{**options, **gaps})
         except cp.error.SolverError:
             continue
         if problem.status == cp.OPTIMAL:

@@ -30,12 +30,14 @@ _CLARABEL = MappingProxyType({"max_iter": 400, "tol_gap_abs": 1e-8, "tol_gap_rel
                               "tol_feas": 1e-8, "tol_ktratio": 1e-6,
                               "static_regularization_constant": 1e-8,
                               "direct_solve_method": "faer", "max_threads": 1})
+#: Clarabel's attempts in order: the pinned settings, then looser tolerances and stronger
+#: regularization (also those of acstudy.synthesis.descriptor_analysis.solve)
+CLARABEL_ATTEMPTS: tuple[Mapping[str, float | str], ...] = (
+    _CLARABEL, MappingProxyType({**_CLARABEL, "static_regularization_constant": 1e-7,
+                                 "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}))
 #: attempts per solver, in order
 _SOLVER_OPTIONS: Mapping[str, tuple[Mapping[str, float | str], ...]] = MappingProxyType({
-    "CLARABEL": (_CLARABEL,
-                 MappingProxyType({**_CLARABEL, "static_regularization_constant": 1e-7,
-                                   "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7,
-                                   "tol_feas": 1e-7})),
+    "CLARABEL": CLARABEL_ATTEMPTS,
     "SCS": (MappingProxyType({"eps": 1e-8, "max_iters": 20_000}),),
 })
 #: the solver option capping an attempt's time, s
